@@ -1,0 +1,224 @@
+"""The ``swarm`` command: one entry point, a subcommand per job, ``--help`` on each.
+
+Exit status: 0 when everything held, 1 when a task, bound or design condition
+failed, 2 for bad input (a scenario file, a flag).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+
+from . import __version__
+from .errors import SwarmError
+
+EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
+
+
+def _positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not (value > 0 and math.isfinite(value)):
+        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}")
+    return value
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="swarm", description="Multi-agent STL control with k-hop prescribed-performance "
+                                  "observers (Zaccherini, Liu, Dimarogonas).")
+    parser.add_argument("--version", action="version", version=f"swarm-runtime {__version__}")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    p = sub.add_parser("graph", help="graph analysis: k-hop sets, M_i, clusters, cluster graph")
+    p.add_argument("scenario", help="scenario TOML file")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+
+    p = sub.add_parser("design", help="the full funnel and observer design and its verdict")
+    p.add_argument("scenario", help="scenario TOML file")
+    p.add_argument("--json", action="store_true", help="print the design as JSON")
+
+    p = sub.add_parser("sim", help="run the in-process reference simulation and print a verdict")
+    p.add_argument("scenario", help="scenario TOML file")
+    p.add_argument("--mode", choices=("lockstep", "continuous"), default="lockstep",
+                   help="lockstep: the sampled-data scheme of the runtime (default); "
+                        "continuous: the stiff-solver ground truth")
+    p.add_argument("--tick", type=_positive_float, help="override the scenario's tick [s]")
+    p.add_argument("--substep", type=_positive_float, help="override the world's substep [s]")
+    p.add_argument("--horizon", type=_positive_float, help="override the horizon [s]")
+    p.add_argument("--hold", choices=("onboard", "zoh"), help="override the input hold")
+    p.add_argument("--json", action="store_true", help="print the verdict as JSON")
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return {"graph": cmd_graph, "design": cmd_design, "sim": cmd_sim}[args.command](args)
+    except SwarmError as exc:
+        print(f"swarm {args.command}: error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+
+
+# --- graph ---------------------------------------------------------------------------
+
+def graph_report(s) -> dict:
+    from . import graph as graphs
+    comm, tasks = s.comm_graph(), s.task_graph()
+    k = s.k_value
+    parts = graphs.clusters(comm, tasks)
+    cg = graphs.cluster_graph(parts, tasks)
+    mats = {i: graphs.khop_matrices(comm, i, k, s.relay) for i in s.agent_ids}
+    return {
+        "scenario": s.name,
+        "k": k,
+        "k_minimal": graphs.minimal_k(comm, tasks),
+        "relay": s.relay,
+        "khop": {str(i): sorted(graphs.khop_neighbours(comm, i, k)) for i in s.agent_ids},
+        "estimators": {str(i): list(m.order) for i, m in mats.items()},
+        "task_edges": [list(e) for e in sorted(tasks.edges)],
+        "estimated_task_pairs": [list(p) for p in graphs.estimated_task_pairs(comm, tasks)],
+        "clusters": [list(c) for c in parts],
+        "cluster_edges": [list(e) for e in sorted(cg.edges)],
+        "leaf_clusters": graphs.leaf_clusters(cg),
+        "root_clusters": graphs.root_clusters(cg),
+        "m_min_eigenvalue": {str(i): m.min_eigenvalue() for i, m in mats.items()},
+    }
+
+
+def cmd_graph(args) -> int:
+    from . import scenario
+    report = graph_report(scenario.load(args.scenario))
+    if args.json:
+        print(json.dumps(report, indent=2))
+        return EXIT_OK
+    print(f"{report['scenario']}: k = {report['k']} (Corollary 1 needs k >= {report['k_minimal']}), "
+          f"{'relay of true states (Assumption 3)' if report['relay'] else 'no relay (Remark 2)'}")
+    print("agent  k-hop neighbours                 lambda_min(M_i)")
+    for i, hop in report["khop"].items():
+        print(f"{i:>5}  {str(hop):<32} {report['m_min_eigenvalue'][i]:.4f}")
+    names = [f"C{n + 1}={{{', '.join(map(str, c))}}}" for n, c in enumerate(report["clusters"])]
+    print("clusters:", " ".join(names))
+    print("cluster edges:", " ".join(f"(C{a + 1},C{b + 1})" for a, b in report["cluster_edges"]))
+    print("leaf clusters:", " ".join(f"C{c + 1}" for c in report["leaf_clusters"]),
+          " root clusters:", " ".join(f"C{c + 1}" for c in report["root_clusters"]))
+    print("estimated task pairs (i estimates j):",
+          " ".join(f"{i}->{j}" for i, j in report["estimated_task_pairs"]))
+    return EXIT_OK
+
+
+# --- design --------------------------------------------------------------------------
+
+def cmd_design(args) -> int:
+    from . import design as designs
+    from . import scenario
+    d = designs.design(scenario.load(args.scenario))
+    if args.json:
+        print(json.dumps(d.to_dict(), indent=2))
+        return EXIT_OK if d.ok else EXIT_FAILED
+    print(f"{d.scenario.name}: k = {d.k}, eta = {d.eta}")
+    print("\nobserver bounds of the estimates that tasks read "
+          "(delta bounds |x~|, rho bounds |xi|; v(t) = (v0 - vinf) e^-lt + vinf)")
+    print("estimate   used by   delta(0)  delta(inf)  rho(0)   rho(inf)  l")
+    for b in sorted(d.bounds.values(), key=lambda b: (b.estimator, b.target)):
+        if b.used_by:
+            print(f"x^{b.estimator}_{b.target:<6} {'phi_' + ','.join(map(str, b.used_by)):<9} "
+                  f"{b.delta.v0:<9.4g} {b.delta.vinf:<11.4g} {b.rho.v0:<8.4g} {b.rho.vinf:<9.4g} "
+                  f"{b.rho.l:.3g}")
+    unused = [b for b in d.bounds.values() if not b.used_by]
+    if unused:
+        print(f"({len(unused)} more estimates run for the relay of the observer; "
+              f"least rho(inf) {min(b.rho.vinf for b in unused):.4g})")
+    print("\ntask funnels (per conjunct: gamma0, gamma_inf, l)")
+    for t in sorted(d.tasks.values(), key=lambda t: t.agent):
+        conj = "; ".join(f"{c.gamma.v0:.4g}, {c.gamma.vinf:.4g}, {c.gamma.l:.3g}"
+                         for c in t.conjuncts)
+        est = f" estimates {list(t.estimated)}" if t.estimated else ""
+        print(f"phi_{t.agent:<3} rho_max {t.rho_max:<8.4g} rho_opt {t.rho_opt:<8.4g} "
+              f"rho_hat(0) {t.rho_init:<9.4g} [{conj}]{est}")
+    ratios = d.admissible_ratio
+    if ratios:
+        print(f"\nProposition 1: eq. (10) admits {min(ratios.values()):.3g}x to "
+              f"{max(ratios.values()):.3g}x the rho that eq. (11) admits")
+    failures = d.failures()
+    print(f"\n{len(d.checks)} conditions checked: eq. (10), Lemma 3, Assumptions 7 and 9, "
+          f"(i)-(iii)")
+    for c in failures:
+        print(f"FAILED {c.condition} for {c.subject}: margin {c.margin:.4g} ({c.detail})")
+    iii = next(c for c in d.checks if c.condition.startswith("(iii)"))
+    print(f"(iii) margin {iii.margin:.4g} ({iii.detail})")
+    print("verdict:", "every condition holds" if not failures else f"{len(failures)} failed")
+    return EXIT_OK if not failures else EXIT_FAILED
+
+
+# --- sim -----------------------------------------------------------------------------
+
+def cmd_sim(args) -> int:
+    from . import design as designs
+    from . import scenario, sim
+    s = scenario.load(args.scenario)
+    changes = {k: v for k, v in (("tick", args.tick), ("substep", args.substep),
+                                 ("horizon", args.horizon), ("hold", args.hold)) if v is not None}
+    if changes:
+        from .errors import ScenarioError
+        try:
+            s = s.replace(**changes)
+            scenario.validate(s)
+        except ScenarioError as exc:
+            raise ScenarioError(f"{exc} (from a command-line flag)") from None
+    d = designs.design(s)
+    if not d.ok and not args.json:
+        for c in d.failures():
+            print(f"design: FAILED {c.condition} for {c.subject}: {c.detail}", file=sys.stderr)
+    if args.mode == "continuous":
+        result = sim.run_continuous(d)
+    else:
+        result = sim.run_lockstep(d)
+    v = sim.verdict(result, d)
+    v["design_ok"] = d.ok
+    ok = v["ok"] and d.ok
+    if args.json:
+        print(json.dumps(v, indent=2))
+    else:
+        print_verdict(v, s)
+    return EXIT_OK if ok else EXIT_FAILED
+
+
+def print_verdict(v: dict, s) -> None:
+    c = v["counters"]
+    timing = (f"tick {s.tick * 1e3:g} ms, substep {s.substep * 1e3:g} ms, hold {s.hold}"
+              if v["mode"] == "lockstep" else f"BDF, {c.get('nfev', 0)} rhs evaluations")
+    print(f"{v['scenario']}: {v['mode']} ({timing}), {c['ticks']} samples, "
+          f"wall {v['wall_time_s']:.2f} s")
+    print(f"{'task':<7}{'window':<10}{'least robustness':>18}  held")
+    for t in v["tasks"]:
+        w = f"[{t['window'][0]:g},{t['window'][1]:g}]"
+        print(f"phi_{t['agent']:<3}{w:<10}{t['least_robustness']:>18.4f}  "
+              f"{'yes' if t['satisfied'] else 'NO'}")
+    print(f"{'estimate':<10}{'used by':<9}{'max|x~|/delta':>14}{'max|xi|/rho':>13}  held")
+    for e in v["estimates"]:
+        print(f"x^{e['estimator']}_{e['target']:<6}{'phi_' + ','.join(map(str, e['used_by'])):<9}"
+              f"{e['max_error_over_delta']:>14.4f}{e['max_xi_over_rho']:>13.4f}  "
+              f"{'yes' if e['held'] else 'NO'}")
+    lo, hi = v["task_e_range"]
+    print(f"all {len(v['tasks'])} tasks, all estimate pairs: max |x~|/delta "
+          f"{v['all_pairs_max_error_over_delta']:.4f}, max |xi|/rho "
+          f"{v['all_pairs_max_xi_over_rho']:.4f}; task e in [{lo:.4f}, {hi:.4f}] (must be in (-1, 0))")
+    if v["message"]:
+        print("note:", v["message"])
+    bad = [k for k in ("observer_bound_violations", "estimate_bound_violations",
+                       "funnel_violations", "onboard_funnel_violations") if c.get(k)]
+    for k in bad:
+        print(f"{k.replace('_', ' ')}: {c[k]}")
+    if v["ok"] and v.get("design_ok", True):
+        print("verdict: every task satisfied and every observer bound held")
+    else:
+        print("verdict: FAILED")
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,673 @@
+"""Prescribed-performance design: observer bounds delta and rho, task funnels gamma and rho_max.
+
+Paper references:
+
+- eq. (5): exponential performance functions (``Exponential``);
+- eq. (10): the component-wise constraint sum_r |(M_i^-1)_{j,r}| rho_r <= delta_j;
+- eq. (11): the older norm constraint ||rho_i|| <= lambda_min(M_i) min_j delta_j
+  (Proposition 1 says eq. 10 admits more);
+- Example 3 and the case study: rho^t = 2||delta|| r - ||delta||^2, which is only
+  meaningful while ||delta|| < r. We use its saturation
+  rho^t = r^2 - max(r - ||delta||, 0)^2, equal to it for ||delta|| <= r, C^1, and still
+  satisfying Assumption 8 (for ||delta|| >= r the premise of eq. (18) cannot hold);
+- Gamma = gamma - rho^t (eq. 19) and its smooth minimum (eq. 24);
+- conditions (i)-(iii) of Sec. "Prescribed performance functions design",
+  Assumption 7 (|xi(0)| < rho(0)) and Assumption 9 (funnel initialisation).
+
+The design is automatic, from the constraints, unless the scenario hand-sets values;
+hand-set values are checked the same way. A design never raises for a failed
+condition: it returns the failed ``Check`` records with their margins.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy import optimize
+
+from . import graph as graphs
+from . import stl
+from .scenario import Scenario
+
+
+# --- performance functions -------------------------------------------------------
+
+@dataclass(frozen=True)
+class Exponential:
+    """rho(t) = (v0 - vinf) exp(-l t) + vinf, eq. (5)."""
+
+    v0: float
+    vinf: float
+    l: float
+
+    def __call__(self, t):
+        return (self.v0 - self.vinf) * np.exp(-self.l * np.asarray(t, dtype=float)) + self.vinf
+
+    def derivative(self, t):
+        return -self.l * (self.v0 - self.vinf) * np.exp(-self.l * np.asarray(t, dtype=float))
+
+    def scaled(self, c: float) -> "Exponential":
+        return Exponential(c * self.v0, c * self.vinf, self.l)
+
+    def to_dict(self) -> dict:
+        return {"v0": self.v0, "vinf": self.vinf, "l": self.l}
+
+
+def rho_t_value(kind: str, r: float, delta_pred):
+    """rho^t of one predicate from the bound ``delta_pred`` on its estimated part.
+
+    kind "upper": ||v||^2 <= r^2 (Example 3, saturated); "lower": ||v||^2 >= r^2,
+    where ||v_hat|| >= r + delta suffices, i.e. rho^t = 2 r delta + delta^2;
+    "linear": |a . x~| <= sum |a_k| delta_k = delta_pred.
+    """
+    d = np.asarray(delta_pred, dtype=float)
+    if kind == "upper":
+        return r * r - np.maximum(r - d, 0.0) ** 2
+    if kind == "lower":
+        return 2.0 * r * d + d * d
+    return d
+
+
+def rho_t_derivative(kind: str, r: float, delta_pred, delta_pred_dot):
+    d = np.asarray(delta_pred, dtype=float)
+    if kind == "upper":
+        return 2.0 * np.maximum(r - d, 0.0) * delta_pred_dot
+    if kind == "lower":
+        return (2.0 * r + 2.0 * d) * delta_pred_dot
+    return np.asarray(delta_pred_dot, dtype=float)
+
+
+# --- design records ----------------------------------------------------------------
+
+@dataclass(frozen=True)
+class EstimateBound:
+    """Bounds of the estimate of ``target`` made by ``estimator`` (every state component).
+
+    ``delta`` bounds |x~| (eq. 8), ``rho`` bounds |xi| (eq. 9); ``used_by`` lists the
+    agents whose task reads this estimate.
+    """
+
+    estimator: int
+    target: int
+    delta: Exponential
+    rho: Exponential
+    used_by: tuple[int, ...] = ()
+
+
+@dataclass(frozen=True)
+class ConjunctFunnel:
+    """Funnel of one conjunct psi_{i,j}: gamma_{i,j} and what its rho^t depends on."""
+
+    predicate: object
+    kind: str                        # "upper", "lower" or "linear"
+    r: float                         # sqrt(bound) for norm predicates, 0 for linear
+    estimated: tuple[tuple[int, float], ...]  # (estimated agent, weight on its delta)
+    gamma: Exponential
+
+    def delta_pred(self, bounds: "dict[tuple[int, int], EstimateBound]", owner: int, t):
+        total = np.zeros_like(np.asarray(t, dtype=float))
+        for agent, weight in self.estimated:
+            total = total + weight * bounds[(owner, agent)].delta(t)
+        return total
+
+    def delta_pred_dot(self, bounds, owner: int, t):
+        total = np.zeros_like(np.asarray(t, dtype=float))
+        for agent, weight in self.estimated:
+            total = total + weight * bounds[(owner, agent)].delta.derivative(t)
+        return total
+
+
+@dataclass(frozen=True)
+class TaskFunnel:
+    """The funnel constraint (eq. 23) of one agent's task."""
+
+    agent: int
+    formula: object
+    window: tuple[float, float]
+    rho_max: float
+    rho_opt: float
+    rho_init: float            # smooth robustness at the initial (estimated) state
+    conjuncts: tuple[ConjunctFunnel, ...]
+    known: tuple[int, ...]     # agents whose true state the task reads
+    estimated: tuple[int, ...]  # agents the task reads through the owner's estimates
+
+
+@dataclass(frozen=True)
+class Check:
+    """One condition of the paper, evaluated: ``margin > 0`` means it holds."""
+
+    condition: str
+    subject: str
+    margin: float
+    detail: str = ""
+
+    @property
+    def ok(self) -> bool:
+        return bool(self.margin > 0)
+
+
+@dataclass
+class Design:
+    """Everything designed for a scenario: what each agent's laws read."""
+
+    scenario: Scenario
+    k: int
+    eta: float
+    matrices: dict[int, graphs.KhopMatrices]
+    bounds: dict[tuple[int, int], EstimateBound]
+    tasks: dict[int, TaskFunnel]
+    initial_estimates: dict[tuple[int, int], np.ndarray]
+    checks: list[Check] = field(default_factory=list)
+    admissible_ratio: dict[int, float] = field(default_factory=dict)
+
+    @property
+    def ok(self) -> bool:
+        return all(c.ok for c in self.checks)
+
+    def failures(self) -> list[Check]:
+        return [c for c in self.checks if not c.ok]
+
+    def rho_t(self, agent: int, t) -> np.ndarray:
+        """rho^t_{i,j}(t) of every conjunct of ``agent``'s task, shape (z,) or (z, len(t))."""
+        task = self.tasks[agent]
+        return np.array([rho_t_value(c.kind, c.r, c.delta_pred(self.bounds, agent, t))
+                         for c in task.conjuncts])
+
+    def Gamma(self, agent: int, t) -> np.ndarray:
+        """Gamma_{i,j}(t) = gamma_{i,j}(t) - rho^t_{i,j}(t) (eq. 19) of every conjunct."""
+        task = self.tasks[agent]
+        return np.array([c.gamma(t) for c in task.conjuncts]) - self.rho_t(agent, t)
+
+    def Gamma_bar(self, agent: int, t: float) -> float:
+        """Smooth minimum of the Gamma_{i,j} (eq. 24)."""
+        return stl.smooth_min(self.Gamma(agent, t), self.eta)
+
+    def to_dict(self) -> dict:
+        return design_to_dict(self)
+
+
+# --- the automatic design ----------------------------------------------------------
+
+def task_slots(comm, agent: int, formula) -> tuple[tuple[int, ...], tuple[int, ...]]:
+    """Split the agents of ``agent``'s task into known (itself, neighbours) and estimated."""
+    neighbours = set(comm.neighbors(agent))
+    known, estimated = [], []
+    for j in sorted(stl.agents_of(formula)):
+        (known if j == agent or j in neighbours else estimated).append(j)
+    return tuple(known), tuple(estimated)
+
+
+def predicate_kind(pred) -> tuple[str, object]:
+    """("upper" | "lower" | "linear", base predicate) after folding a negation."""
+    negated = isinstance(pred, stl.Not)
+    base = pred.predicate if negated else pred
+    if isinstance(base, stl.NormPredicate):
+        upper = base.upper != negated
+        return ("upper" if upper else "lower"), base
+    return "linear", base
+
+
+def _estimated_weights(kind: str, base, estimated: set[int]) -> tuple[tuple[int, float], ...]:
+    """How much each estimated agent's delta enters delta_pred of one predicate.
+
+    Norm predicates read the two position components, each bounded by delta:
+    ||p~|| < sqrt(2) delta. Linear ones read sum |a_k| delta.
+    """
+    if kind == "linear":
+        weight: dict[int, float] = {}
+        for agent, _, coeff in base.terms:
+            if agent in estimated:
+                weight[agent] = weight.get(agent, 0.0) + abs(coeff)
+        return tuple(sorted(weight.items()))
+    return tuple((a, math.sqrt(2.0)) for a in sorted(set(base.agents) & estimated))
+
+
+def initial_states(s: Scenario) -> dict[int, np.ndarray]:
+    return {a.id: np.asarray(a.x0, dtype=float) for a in s.agents}
+
+
+def draw_initial_estimates(matrices, rho0: dict[tuple[int, int], float], x0, seed: int,
+                           fraction: float) -> dict[tuple[int, int], np.ndarray]:
+    """x_hat(0) = x(0) + M_i^-1 xi(0), xi(0) = fraction * rho(0) * U(-1, 1) (Assumption 7).
+
+    Drawn per target from a seed of its own, so that the draw does not depend on
+    the order in which targets are visited.
+    """
+    out = {}
+    for target, mats in matrices.items():
+        if not mats.order:
+            continue
+        rng = np.random.default_rng([seed, 7919, target])
+        n = x0[target].shape[0]
+        scale = np.array([rho0[(j, target)] for j in mats.order])[:, None]
+        xi0 = fraction * scale * rng.uniform(-1.0, 1.0, size=(len(mats.order), n))
+        err = np.linalg.solve(mats.M, xi0)
+        for row, j in enumerate(mats.order):
+            out[(j, target)] = x0[target] + err[row]
+    return out
+
+
+def task_view(task: TaskFunnel, x: dict[int, np.ndarray], estimates) -> dict[int, np.ndarray]:
+    """The states a task's robustness reads: true for known agents, the owner's estimates else."""
+    view = {j: x[j] for j in task.known}
+    for j in task.estimated:
+        view[j] = estimates[(task.agent, j)]
+    return view
+
+
+def optimal_robustness(formula, x0: dict[int, np.ndarray], eta: float) -> float:
+    """rho^opt_psi = sup of the smooth robustness over the task's agents (local ascent).
+
+    Exact for concave predicates (the paper's Assumption 10); for others it is the
+    local optimum reached from x(0).
+    """
+    psi = stl.non_temporal(formula)
+    agents = sorted(stl.agents_of(psi))
+    if not agents:
+        return math.inf
+    sizes = [x0[a].shape[0] for a in agents]
+    cuts = np.cumsum(sizes)[:-1]
+
+    def unpack(z):
+        return dict(zip(agents, np.split(z, cuts)))
+
+    def objective(z):
+        states = unpack(z)
+        value = stl.smooth_robustness(psi, states, eta)
+        grad = stl.robustness_gradient(psi, states, eta)
+        return -value, -np.concatenate([grad[a] for a in agents])
+
+    z0 = np.concatenate([x0[a] for a in agents])
+    result = optimize.minimize(objective, z0, jac=True, method="BFGS",
+                               options={"gtol": 1e-10, "maxiter": 2000})
+    value = -float(result.fun)
+    return value if value < 1e12 else math.inf
+
+
+def joint_feasibility(formulas, margins, x0, agent_dims) -> tuple[float, tuple[int, int]]:
+    """Condition (iii): sup_x min_{i,j} [P_ij(x) - max_window rho^t_ij], and the binding conjunct.
+
+    Solved as the epigraph problem max s s.t. P_ij(x) - c_ij >= s (SLSQP); a global
+    optimum for concave predicates.
+    """
+    agents = sorted(x0)
+    sizes = [agent_dims[a] for a in agents]
+    offsets = dict(zip(agents, np.concatenate([[0], np.cumsum(sizes)[:-1]]).astype(int)))
+    nz = int(sum(sizes))
+    items = [(i, j, pred, margins[(i, j)])
+             for i, phi in formulas.items()
+             for j, pred in enumerate(stl.predicates_of(stl.non_temporal(phi)))]
+    if not items:
+        return math.inf, (0, 0)
+
+    def states(z):
+        return {a: z[offsets[a]: offsets[a] + agent_dims[a]] for a in agents}
+
+    def values(z):
+        st = states(z[:nz])
+        return np.array([stl.predicate_value(p, st) - c for _, _, p, c in items])
+
+    def constraint(z):
+        return values(z) - z[nz]
+
+    def constraint_jac(z):
+        st = states(z[:nz])
+        jac = np.zeros((len(items), nz + 1))
+        for row, (_, _, p, _) in enumerate(items):
+            for a, g in stl.predicate_gradient(p, st).items():
+                jac[row, offsets[a]: offsets[a] + agent_dims[a]] = g
+        jac[:, nz] = -1.0
+        return jac
+
+    z0 = np.concatenate([x0[a] for a in agents] + [[values(np.concatenate(
+        [x0[a] for a in agents] + [[0.0]])).min()]])
+    result = optimize.minimize(
+        lambda z: -z[nz], z0, jac=lambda z: np.r_[np.zeros(nz), -1.0], method="SLSQP",
+        constraints=[{"type": "ineq", "fun": constraint, "jac": constraint_jac}],
+        options={"maxiter": 500, "ftol": 1e-10})
+    v = values(result.x)
+    worst = int(np.argmin(v))
+    return float(v[worst]), (items[worst][0], items[worst][1])
+
+
+def design(s: Scenario) -> Design:
+    """Design every performance function of scenario ``s`` and check the paper's conditions."""
+    spec = s.design
+    comm = s.comm_graph()
+    k = s.k_value
+    eta = s.eta
+    formulas = s.formulas()
+    x0 = initial_states(s)
+    lam = spec.decay
+
+    matrices = {i: graphs.khop_matrices(comm, i, k, s.relay) for i in s.agent_ids}
+    row_sums = {i: np.abs(m.M_inv).sum(axis=1) if m.order else np.zeros(0)
+                for i, m in matrices.items()}
+    overrides = {(o.estimator, o.target): o for o in spec.observers}
+
+    # Which estimates do tasks read? (estimator, target) -> [task agents]
+    slots = {i: task_slots(comm, i, phi) for i, phi in formulas.items()}
+    used: dict[tuple[int, int], list[int]] = {}
+    for i, (_, est) in slots.items():
+        for j in est:
+            used.setdefault((i, j), []).append(i)
+
+    # 1. Initial bounds: delta(0) -> rho(0) from eq. (10) with equality and a rho(0)
+    #    common to all estimators of one target (the largest admitted, see below).
+    def delta0_of(pair):
+        o = overrides.get(pair)
+        return o.delta0 if o is not None and o.delta0 is not None else spec.delta0
+
+    rho0: dict[tuple[int, int], float] = {}
+    for target, mats in matrices.items():
+        if not mats.order:
+            continue
+        common = min(delta0_of((j, target)) / row_sums[target][r]
+                     for r, j in enumerate(mats.order))
+        for j in mats.order:
+            o = overrides.get((j, target))
+            rho0[(j, target)] = o.rho0 if o is not None and o.rho0 is not None else common
+
+    estimates0 = draw_initial_estimates(matrices, rho0, x0, s.seed, spec.init_fraction)
+
+    # 2. rho_max of each task, from its initial estimated robustness and its optimum.
+    task_info = {}
+    for i, phi in formulas.items():
+        known, est = slots[i]
+        view = {j: x0[j] for j in known} | {j: estimates0[(i, j)] for j in est}
+        psi = stl.non_temporal(phi)
+        rho_init = stl.smooth_robustness(psi, view, eta)
+        rho_opt = optimal_robustness(phi, x0, eta)
+        task_spec = next(t for t in s.tasks if t.agent == i)
+        if task_spec.funnel.rho_max is not None:
+            rho_max = task_spec.funnel.rho_max
+        else:
+            base = max(rho_init, 0.0)
+            rho_max = base + spec.rho_max_position * (rho_opt - base)
+        window = stl.window(phi, task_spec.funnel.t_star)
+        task_info[i] = (known, est, rho_init, rho_opt, rho_max, window, task_spec.funnel)
+
+    # 3. The final bound each used estimate needs: rho^t of every conjunct that reads it
+    #    must stay below estimation_share * rho_max from the window's start on.
+    need_at_window: dict[tuple[int, int], tuple[float, float]] = {}
+    for i, (known, est, _, _, rho_max, window, _) in task_info.items():
+        budget = spec.estimation_share * rho_max
+        for pred in stl.predicates_of(stl.non_temporal(formulas[i])):
+            kind, base = predicate_kind(pred)
+            weights = _estimated_weights(kind, base, set(est))
+            if not weights:
+                continue
+            r = math.sqrt(base.bound) if kind != "linear" else 0.0
+            if kind == "upper":
+                d_pred = r - math.sqrt(max(r * r - budget, 0.0))
+            elif kind == "lower":
+                d_pred = -r + math.sqrt(r * r + budget)
+            else:
+                d_pred = budget
+            share = d_pred / sum(w for _, w in weights)
+            for agent, _ in weights:
+                pair = (i, agent)
+                t_a = window[0]
+                old = need_at_window.get(pair)
+                if old is None or share < old[0] or t_a < old[1]:
+                    need_at_window[pair] = (min(share, old[0]) if old else share,
+                                            min(t_a, old[1]) if old else t_a)
+
+    # 4. delta(t) per estimate as an exponential with rate l (faster if the window needs),
+    #    then the common rho of each target from eq. (10), and delta back with equality.
+    delta_req: dict[tuple[int, int], Exponential] = {}
+    for target, mats in matrices.items():
+        for j in mats.order:
+            pair = (j, target)
+            d0 = delta0_of(pair)
+            o = overrides.get(pair)
+            if o is not None and o.delta_inf is not None:
+                delta_req[pair] = Exponential(d0, o.delta_inf, o.l if o.l is not None else lam)
+                continue
+            if pair in need_at_window:
+                d_a, t_a = need_at_window[pair]
+                delta_req[pair] = _exponential_through(d0, d_a, t_a, lam)
+            else:
+                delta_req[pair] = Exponential(d0, min(spec.delta_inf, d0), lam)
+
+    bounds: dict[tuple[int, int], EstimateBound] = {}
+    for target, mats in matrices.items():
+        if not mats.order:
+            continue
+        rs = row_sums[target]
+        r0 = min(rho0[(j, target)] for j in mats.order)
+        rinf = min(delta_req[(j, target)].vinf / rs[r] for r, j in enumerate(mats.order))
+        rl = max(delta_req[(j, target)].l for j in mats.order)
+        common = Exponential(r0, min(rinf, r0), rl)
+        rho = {}
+        for j in mats.order:
+            o = overrides.get((j, target))
+            if o is not None and (o.rho0 is not None or o.rho_inf is not None):
+                rho[j] = Exponential(o.rho0 if o.rho0 is not None else common.v0,
+                                     o.rho_inf if o.rho_inf is not None else common.vinf,
+                                     o.l if o.l is not None else common.l)
+            else:
+                rho[j] = common
+        for r, j in enumerate(mats.order):
+            o = overrides.get((j, target))
+            if o is not None and o.delta_inf is not None:
+                delta = delta_req[(j, target)]
+            else:
+                # eq. (10) with equality; exact when the rho share one rate.
+                A = np.abs(mats.M_inv[r])
+                delta = Exponential(float(sum(A[c] * rho[q].v0 for c, q in enumerate(mats.order))),
+                                    float(sum(A[c] * rho[q].vinf for c, q in enumerate(mats.order))),
+                                    max(rho[q].l for q in mats.order))
+            bounds[(j, target)] = EstimateBound(j, target, delta, rho[j],
+                                                tuple(used.get((j, target), ())))
+
+    # 5. Task funnels, conjunct by conjunct (Remark 3).
+    tasks: dict[int, TaskFunnel] = {}
+    for i, (known, est, rho_init, rho_opt, rho_max, window, funnel) in task_info.items():
+        preds = stl.predicates_of(stl.non_temporal(formulas[i]))
+        z = len(preds)
+        t_a = window[0]
+        head = 1.25 * (rho_max - rho_init) + math.log(max(z, 1)) / eta + 0.05 * abs(rho_max)
+        conjuncts = []
+        for n, pred in enumerate(preds):
+            kind, base = predicate_kind(pred)
+            weights = _estimated_weights(kind, base, set(est))
+            r = math.sqrt(base.bound) if kind != "linear" else 0.0
+            probe = ConjunctFunnel(pred, kind, r, weights, Exponential(0, 0, 0))
+            rt = lambda t, p=probe: rho_t_value(p.kind, p.r, p.delta_pred(bounds, i, t))
+            # gamma is non-increasing (the proof of Theorem 2 needs it): it starts wide
+            # enough for Assumption 9, at least as wide as in the window, and reaches
+            # gamma_window * rho_max at the window's start.
+            g_win = spec.gamma_window * rho_max
+            ginf = 0.5 * g_win + 0.5 * float(rt(1e6))
+            if t_a <= 0:
+                g0, gl = g_win, lam
+            else:
+                g0 = max(float(rt(0.0)) + max(head, 0.0), g_win)
+                gl = math.log((g0 - ginf) / (g_win - ginf)) / t_a if g0 > g_win else lam
+            gamma = Exponential(g0, ginf, gl)
+            gamma = Exponential(_pick(funnel.gamma0, n, gamma.v0), _pick(funnel.gamma_inf, n, gamma.vinf),
+                                _pick(funnel.l, n, gamma.l))
+            conjuncts.append(ConjunctFunnel(pred, kind, r, weights, gamma))
+        tasks[i] = TaskFunnel(i, formulas[i], window, float(rho_max), float(rho_opt),
+                              float(rho_init), tuple(conjuncts), known, est)
+
+    d = Design(s, k, eta, matrices, bounds, tasks, estimates0)
+    d.checks = check_design(d)
+    d.admissible_ratio = admissible_ratios(d)
+    return d
+
+
+def _pick(values, n, default):
+    if values is None:
+        return default
+    return values[n] if len(values) > 1 else values[0]
+
+
+def _exponential_through(d0: float, d_at: float, t_at: float, lam: float) -> Exponential:
+    """An exponential from d0 that is at most d_at at t_at, with rate lam if it can be."""
+    if d0 <= d_at:
+        return Exponential(d0, d0, lam)
+    decay = math.exp(-lam * t_at)
+    dinf = (d_at - d0 * decay) / (1.0 - decay) if t_at > 0 else d_at
+    if dinf > 0.25 * d_at:
+        return Exponential(d0, dinf, lam)
+    # Rate lam is too slow to reach d_at in time: keep dinf = d_at / 2, raise the rate.
+    dinf = 0.5 * d_at
+    if t_at <= 0:
+        return Exponential(d_at, d_at, lam)
+    rate = math.log((d0 - dinf) / (d_at - dinf)) / t_at
+    return Exponential(d0, dinf, rate)
+
+
+# --- checks ------------------------------------------------------------------------
+
+def _time_grid(d: Design) -> np.ndarray:
+    end = max([d.scenario.horizon] + [t.window[1] for t in d.tasks.values()])
+    return np.unique(np.concatenate([np.linspace(0.0, end, 4001),
+                                     [w for t in d.tasks.values() for w in t.window]]))
+
+
+def check_design(d: Design) -> list[Check]:
+    """Evaluate eq. (10), Lemma 3, Assumptions 7 and 9 and conditions (i)-(iii)."""
+    checks: list[Check] = []
+    grid = _time_grid(d)
+    x0 = initial_states(d.scenario)
+
+    for target, mats in d.matrices.items():
+        if not mats.order:
+            continue
+        checks.append(Check("Lemma 3: M_i positive definite", f"M_{target}",
+                            mats.min_eigenvalue(), "lambda_min(M_i)"))
+        A = np.abs(mats.M_inv)
+        rho = np.array([d.bounds[(j, target)].rho(grid) for j in mats.order])
+        delta = np.array([d.bounds[(j, target)].delta(grid) for j in mats.order])
+        slack = delta - A @ rho
+        # Relative margin: an equality design sits at rounding error from zero.
+        rel = slack / np.maximum(delta, 1e-300)
+        worst = np.unravel_index(np.argmin(rel), rel.shape)
+        checks.append(Check("eq. (10): sum_r |M_i^-1|_jr rho_r <= delta_j", f"estimates of {target}",
+                            float(rel[worst]) + 1e-9,
+                            f"worst at estimator {mats.order[worst[0]]}, t={grid[worst[1]]:.3f}: "
+                            f"slack {slack[worst]:.3e}"))
+        for j in mats.order:
+            b = d.bounds[(j, target)]
+            if b.rho.vinf <= 0 or b.rho.v0 < b.rho.vinf:
+                checks.append(Check("rho(0) >= rho(inf) > 0", f"rho_{target}^{j}",
+                                    min(b.rho.vinf, b.rho.v0 - b.rho.vinf),
+                                    f"rho(0)={b.rho.v0}, rho(inf)={b.rho.vinf}"))
+
+        # Assumption 7, from the definition of xi at the initial estimates.
+        xi0 = initial_disagreement(d, target, x0)
+        for r, j in enumerate(mats.order):
+            rho0 = d.bounds[(j, target)].rho.v0
+            margin = rho0 - float(np.max(np.abs(xi0[r])))
+            checks.append(Check("Assumption 7: |xi(0)| < rho(0)", f"xi_{target}^{j}", margin,
+                                f"max|xi(0)|={np.max(np.abs(xi0[r])):.4g}, rho(0)={rho0:.4g}"))
+
+    margins_iii = {}
+    for i, task in d.tasks.items():
+        window_mask = (grid >= task.window[0] - 1e-12) & (grid <= task.window[1] + 1e-12)
+        checks.append(Check("0 < rho_max < rho_opt", f"phi_{i}",
+                            min(task.rho_max, task.rho_opt - task.rho_max),
+                            f"rho_max={task.rho_max:.4g}, rho_opt={task.rho_opt:.4g}"))
+        G = d.Gamma(i, grid)
+        rt = d.rho_t(i, grid)
+        for n, c in enumerate(task.conjuncts):
+            label = f"phi_{i} conjunct {n + 1}"
+            worst = int(np.argmin(G[n]))
+            checks.append(Check("(i) Gamma > 0", label, float(G[n, worst]),
+                                f"least Gamma={G[n, worst]:.4g} at t={grid[worst]:.3f}"))
+            max_rt = float(rt[n, window_mask].max())
+            checks.append(Check("(ii) rho_max - max_window rho^t > 0", label,
+                                task.rho_max - max_rt,
+                                f"rho_max={task.rho_max:.4g}, max rho^t={max_rt:.4g}"))
+            g_win = float(c.gamma(task.window[0]))
+            checks.append(Check("gamma <= rho_max in the window", label,
+                                task.rho_max - g_win + 1e-9,
+                                f"gamma({task.window[0]})={g_win:.4g}, rho_max={task.rho_max:.4g}"))
+            margins_iii[(i, n)] = max_rt
+        G0 = stl.smooth_min(G[:, 0], d.eta)
+        checks.append(Check("Assumption 9: -Gamma(0) < rho_hat(0) - rho_max", f"phi_{i}",
+                            task.rho_init - task.rho_max + G0,
+                            f"rho_hat(0)={task.rho_init:.4g}, rho_max={task.rho_max:.4g}, "
+                            f"Gamma_bar(0)={G0:.4g}"))
+        checks.append(Check("Assumption 9: rho_hat(0) < rho_max", f"phi_{i}",
+                            task.rho_max - task.rho_init,
+                            f"rho_hat(0)={task.rho_init:.4g}, rho_max={task.rho_max:.4g}"))
+
+    dims = {a.id: a.n for a in d.scenario.agents}
+    value, (i, n) = joint_feasibility({i: t.formula for i, t in d.tasks.items()},
+                                      margins_iii, x0, dims)
+    checks.append(Check("(iii) sup_x min [rho_ij(x) - max rho^t_ij] > 0", "all tasks", value,
+                        f"binding conjunct: phi_{i} conjunct {n + 1}"))
+    return checks
+
+
+def initial_disagreement(d: Design, target: int, x0) -> np.ndarray:
+    """xi_target^j(0) for every estimator j, from the definition eq. (7)."""
+    mats = d.matrices[target]
+    comm = d.scenario.comm_graph()
+    out = []
+    for j in mats.order:
+        peers, h = graphs.disagreement_sources(comm, target, j, d.k, d.scenario.relay)
+        own = d.initial_estimates[(j, target)]
+        xi = sum((own - d.initial_estimates[(l, target)] for l in peers), np.zeros_like(own))
+        out.append(xi + h * (own - x0[target]))
+    return np.array(out)
+
+
+def admissible_ratios(d: Design) -> dict[int, float]:
+    """Per target: the uniform rho eq. (10) admits over the one eq. (11) admits (Prop. 1: >= 1).
+
+    Both at t = 0 with the designed delta(0): eq. (10) admits min_j delta_j / rowsum_j,
+    eq. (11) admits lambda_min(M) min_j delta_j / sqrt(eta_i) per component.
+    """
+    out = {}
+    for target, mats in d.matrices.items():
+        if not mats.order:
+            continue
+        delta = np.array([d.bounds[(j, target)].delta.v0 for j in mats.order])
+        comp = float(np.min(delta / np.abs(mats.M_inv).sum(axis=1)))
+        norm = mats.min_eigenvalue() * float(delta.min()) / math.sqrt(len(mats.order))
+        out[target] = comp / norm
+    return out
+
+
+def norm_constraint_holds(mats: graphs.KhopMatrices, rho: np.ndarray, delta: np.ndarray) -> bool:
+    """eq. (11): ||rho|| <= lambda_min(M_i) min_j delta_j."""
+    return bool(np.linalg.norm(rho) <= mats.min_eigenvalue() * float(np.min(delta)))
+
+
+def componentwise_constraint_holds(mats: graphs.KhopMatrices, rho: np.ndarray,
+                                   delta: np.ndarray) -> bool:
+    """eq. (10): sum_r |(M_i^-1)_{j,r}| rho_r <= delta_j for every j."""
+    return bool(np.all(np.abs(mats.M_inv) @ rho <= delta * (1 + 1e-12)))
+
+
+# --- plain data -------------------------------------------------------------------
+
+def design_to_dict(d: Design) -> dict:
+    return {
+        "scenario": d.scenario.name,
+        "k": d.k,
+        "eta": d.eta,
+        "ok": d.ok,
+        "observer": [
+            {"estimator": b.estimator, "target": b.target, "delta": b.delta.to_dict(),
+             "rho": b.rho.to_dict(), "used_by": list(b.used_by)}
+            for b in sorted(d.bounds.values(), key=lambda b: (b.target, b.estimator))],
+        "tasks": [
+            {"agent": t.agent, "formula": stl.format_formula(t.formula),
+             "window": list(t.window), "rho_max": t.rho_max, "rho_opt": t.rho_opt,
+             "rho_init": t.rho_init, "known": list(t.known), "estimated": list(t.estimated),
+             "conjuncts": [{"predicate": stl.format_formula(c.predicate), "kind": c.kind,
+                            "r": c.r, "estimated": [list(e) for e in c.estimated],
+                            "gamma": c.gamma.to_dict()} for c in t.conjuncts]}
+            for t in sorted(d.tasks.values(), key=lambda t: t.agent)],
+        "admissible_ratio": {str(k): v for k, v in sorted(d.admissible_ratio.items())},
+        "checks": [{"condition": c.condition, "subject": c.subject, "margin": c.margin,
+                    "ok": c.ok, "detail": c.detail} for c in d.checks],
+    }

@@ -1,0 +1,141 @@
+"""Agent dynamics of eq. (3) and of the case study, the coupling term and the disturbance.
+
+Every agent's state is a row of a padded array ``X`` of shape (N, n) where n is the
+largest state dimension in the swarm; unused trailing entries of smaller agents
+stay zero. Positions are ``X[:, :2]``. Inputs ``U`` have the same padded shape.
+
+Case study (Sec. "Case Study"):  x_i' = -f_i(x) + A_i (B_i^T)^{-1} R_i u_i + w_i(t),
+with the sign and gain of the coupling f_i kept as parameters.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .scenario import AgentSpec, CouplingSpec, DisturbanceSpec
+
+
+def omni_B(L: float) -> np.ndarray:
+    """B_i of the case study for body radius L (wheels at 0, 120, 240 degrees)."""
+    c, s = np.cos(np.pi / 6), np.sin(np.pi / 6)
+    return np.array([[0.0, c, -c], [-1.0, s, s], [L, L, L]])
+
+
+def rotation(theta: np.ndarray) -> np.ndarray:
+    """A_i(theta) for an array of angles, shape (..., 3, 3)."""
+    theta = np.asarray(theta, dtype=float)
+    c, s = np.cos(theta), np.sin(theta)
+    A = np.zeros(theta.shape + (3, 3))
+    A[..., 0, 0], A[..., 0, 1] = c, -s
+    A[..., 1, 0], A[..., 1, 1] = s, c
+    A[..., 2, 2] = 1.0
+    return A
+
+
+@dataclass(frozen=True)
+class SwarmModel:
+    """The input matrices g_i and the coupling of a whole swarm, vectorised.
+
+    Attributes
+    ----------
+    ids : tuple of int
+        Agent ids, in row order.
+    dims : ndarray of int, shape (N,)
+        State dimension of each agent.
+    n : int
+        Padded state width.
+    C : ndarray, shape (N, n, n)
+        Constant factor of g_i: (B_i^T)^{-1} R_i for omni robots, I for integrators.
+    omni : ndarray of bool, shape (N,)
+        Whether g_i is rotated by A_i(theta_i) (omni robots).
+    gains : ndarray, shape (N,)
+        Coupling gains k_i.
+    """
+
+    ids: tuple[int, ...]
+    dims: np.ndarray
+    n: int
+    C: np.ndarray
+    omni: np.ndarray
+    gains: np.ndarray
+    coupling_sign: float
+    coupling_epsilon: float
+
+    @classmethod
+    def build(cls, agents: tuple[AgentSpec, ...], coupling: CouplingSpec) -> "SwarmModel":
+        dims = np.array([a.n for a in agents])
+        n = int(dims.max())
+        C = np.zeros((len(agents), n, n))
+        for r, a in enumerate(agents):
+            if a.model == "omni":
+                C[r, :3, :3] = np.linalg.inv(omni_B(a.L).T) * a.R
+            else:
+                C[r, : a.n, : a.n] = np.eye(a.n)
+        gains = np.array([coupling.gain if a.coupling_gain is None else a.coupling_gain
+                          for a in agents])
+        return cls(tuple(a.id for a in agents), dims, n, C,
+                   np.array([a.model == "omni" for a in agents]), gains,
+                   float(coupling.sign), float(coupling.epsilon))
+
+    def row(self, agent_id: int) -> int:
+        return self.ids.index(agent_id)
+
+    def input_matrix(self, X: np.ndarray) -> np.ndarray:
+        """g_i(x_i) for every agent, shape (N, n, n)."""
+        G = self.C.copy()
+        if self.omni.any():
+            A = rotation(X[self.omni, 2])
+            G[self.omni, :3, :] = np.einsum("kab,kbc->kac", A, self.C[self.omni, :3, :])
+        return G
+
+    def input_matrix_of(self, row: int, x: np.ndarray) -> np.ndarray:
+        """g_i(x_i) of one agent, shape (n, n)."""
+        if self.omni[row]:
+            g = self.C[row].copy()
+            g[:3, :] = rotation(x[2]) @ self.C[row, :3, :]
+            return g
+        return self.C[row]
+
+    def coupling(self, X: np.ndarray) -> np.ndarray:
+        """sign * f_i(x) for every agent, shape (N, n); only position rows are non-zero.
+
+        f_i = sum_{j != i} k_i (p_i - p_j) / (||p_i - p_j|| + eps), as printed.
+        """
+        P = X[:, :2]
+        diff = P[:, None, :] - P[None, :, :]
+        dist = np.sqrt(np.einsum("ijk,ijk->ij", diff, diff))
+        f = np.einsum("ijk,ij->ik", diff, 1.0 / (dist + self.coupling_epsilon))
+        out = np.zeros_like(X)
+        out[:, :2] = self.coupling_sign * self.gains[:, None] * f
+        return out
+
+    def drift_and_input(self, X: np.ndarray, U: np.ndarray) -> np.ndarray:
+        """x' without the disturbance: sign f(x) + g(x) u."""
+        return self.coupling(X) + np.einsum("kab,kb->ka", self.input_matrix(X), U)
+
+
+class Disturbance:
+    """w_i(t): per component, amplitude * sum_m a_m sin(2 pi f_m t + phi_m), sum_m a_m = 1.
+
+    Smooth, bounded by ``amplitude`` in every component, and a pure function of
+    (seed, agent id, t): a run repeats exactly under the same seed.
+    """
+
+    def __init__(self, spec: DisturbanceSpec, seed: int, ids, dims, n: int):
+        N, m = len(ids), spec.components
+        self.amp = np.zeros((N, n, m))
+        self.freq = np.zeros((N, n, m))
+        self.phase = np.zeros((N, n, m))
+        for r, (i, d) in enumerate(zip(ids, dims)):
+            rng = np.random.default_rng([seed, i])
+            weights = rng.uniform(0.2, 1.0, size=(d, m))
+            self.amp[r, :d] = spec.amplitude * weights / weights.sum(axis=1, keepdims=True)
+            self.freq[r, :d] = rng.uniform(spec.min_frequency, spec.max_frequency, size=(d, m))
+            self.phase[r, :d] = rng.uniform(-np.pi, np.pi, size=(d, m))
+        self.bound = spec.amplitude
+
+    def __call__(self, t: float) -> np.ndarray:
+        """w(t), shape (N, n)."""
+        return np.einsum("knm->kn", self.amp * np.sin(2 * np.pi * self.freq * t + self.phase))

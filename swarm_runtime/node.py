@@ -1,0 +1,235 @@
+"""One agent's tick: what it publishes to its neighbours and how it updates.
+
+The tick semantics (the same in the reference simulator and in the runtime):
+
+1. At t_k the world gives agent i an ``Observation``: x_i(k) and, by onboard
+   sensing (Assumption 3), x_j(k) of its direct neighbours.
+2. Agent i publishes one ``NeighbourMessage`` of tick k: its estimates
+   x_hat^i(k), the states it senses (the relay of Assumption 3), and, for each
+   cluster mate whose state its task reads, its term of eq. (27) evaluated at
+   tick-k data.
+3. When it holds the tick-k messages of all its neighbours, it updates:
+   - the observer, from tick-k data only: x_hat^i(k+1) = observer_step(...);
+   - the input of tick k, u_i(k) = -g_i^T(x_i(k)) (own term + the mates' terms),
+     and the ``Hold`` that lets the robot re-evaluate the same law between
+     t_k and t_{k+1} (see ``world.py``).
+4. The world integrates [t_k, t_{k+1}) with every agent's tick-k input, then tick k+1.
+
+An update at tick k reads tick-k values only; nothing reads tick k+1 before it exists.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import graph as graphs
+from .design import Design
+from .dynamics import SwarmModel
+from .laws import FunnelBank, TaskInstance, control_input, disagreement, observer_step
+
+
+@dataclass(frozen=True)
+class Observation:
+    """What the world tells agent ``agent`` at tick ``tick``: its state and sensed neighbours."""
+
+    agent: int
+    tick: int
+    t: float
+    own: np.ndarray
+    sensed: dict  # neighbour id -> x_j(k)
+
+
+@dataclass(frozen=True)
+class NeighbourMessage:
+    """Tick-k message from ``sender`` to each of its neighbours."""
+
+    sender: int
+    tick: int
+    estimates: dict   # target id -> x_hat^sender_target(k)
+    relayed: dict     # sensed neighbour id -> x_j(k) (empty without relay)
+    terms: dict       # cluster mate id -> term of eq. (27) for that mate's input
+
+
+@dataclass(frozen=True)
+class Hold:
+    """What the robot needs to re-evaluate its law between t_k and t_{k+1} (onboard hold).
+
+    ``own_start``/``own_end``: its own task's estimates at ticks k and k+1 (ramped);
+    ``mate_estimates``: (mate, target) -> the mate's tick-k estimate its task reads;
+    ``sampled``: true states its laws read but it does not sense, as relayed at tick k.
+    """
+
+    own_start: dict
+    own_end: dict
+    mate_estimates: dict
+    sampled: dict
+
+
+@dataclass(frozen=True)
+class ControlMessage:
+    """Tick-k input of ``sender`` for the world: u_i(k) and its hold."""
+
+    sender: int
+    tick: int
+    u: np.ndarray
+    hold: Hold | None
+
+
+@dataclass
+class AgentState:
+    """The one explicit state object of an agent: its estimates and its tick."""
+
+    agent: int
+    tick: int
+    estimates: dict  # target id -> x_hat^agent_target (current tick)
+
+
+@dataclass(frozen=True)
+class TickRecord:
+    """Diagnostics of one agent update: normalized disagreements and task funnel state."""
+
+    e_observer: dict  # target -> e = xi / rho at tick k, shape (n,)
+    xi: dict          # target -> xi at tick k
+    rho: dict         # target -> rho at tick k
+    rho_bar: float | None
+    Gamma_bar: float | None
+    e_task: float | None
+
+
+@dataclass(frozen=True)
+class _TargetPlan:
+    target: int
+    peers: tuple[int, ...]
+    relays: tuple[int, ...]  # neighbours that relay x_target (or the target itself, Remark 2)
+    degree: int
+
+
+class AgentLaws:
+    """The static plan of one agent (from the scenario and its design) and its tick functions."""
+
+    def __init__(self, design: Design, agent: int, model: SwarmModel):
+        s = design.scenario
+        self.design = design
+        self.agent = agent
+        self.model = model
+        self.row = model.row(agent)
+        self.n = model.n
+        self.dt = s.tick
+        comm = s.comm_graph()
+        self.neighbours = tuple(sorted(comm.neighbors(agent)))
+        self.relay = s.relay
+        plans = []
+        for target in graphs.estimated_by(comm, agent, design.k, s.relay):
+            peers, h = graphs.disagreement_sources(comm, target, agent, design.k, s.relay)
+            if s.relay:
+                relays = tuple(sorted(set(self.neighbours) & set(comm.neighbors(target))))
+            else:
+                relays = (target,) if h else ()
+            plans.append(_TargetPlan(target, peers, relays, len(peers) + len(relays)))
+        self.targets = tuple(plans)
+        self.task = design.tasks.get(agent)
+        # The own task's instances, one per known agent: their terms go to those agents.
+        if self.task is not None:
+            rows = {a: r for r, a in enumerate(self.task.known + self.task.estimated)}
+            self.own_bank = FunnelBank(design, [TaskInstance(self.task, a, rows)
+                                                for a in self.task.known], self.n)
+            self.own_rows = rows
+        else:
+            self.own_bank = None
+        # Cluster mates whose tasks read x_agent (their terms arrive in their messages).
+        self.mates = tuple(sorted(o for o, t in design.tasks.items()
+                                  if o != agent and agent in t.known))
+
+    # --- step 2 ---
+    def publish(self, state: AgentState, obs: Observation) -> NeighbourMessage:
+        terms = {}
+        if self.own_bank is not None:
+            S = self._own_sources(state, obs, state.estimates)
+            values, *_ = self.own_bank.evaluate(S, obs.t)
+            terms = {inst.target: values[n] for n, inst in enumerate(self.own_bank.instances)
+                     if inst.target != self.agent}
+        relayed = dict(obs.sensed) if self.relay else {}
+        return NeighbourMessage(self.agent, obs.tick, dict(state.estimates), relayed, terms)
+
+    def _own_sources(self, state, obs, estimates) -> np.ndarray:
+        S = np.zeros((len(self.own_rows), self.n))
+        for a, r in self.own_rows.items():
+            if a == self.agent:
+                S[r] = obs.own
+            elif a in self.task.known:
+                S[r] = obs.sensed[a]
+            else:
+                S[r] = estimates[a]
+        return S
+
+    # --- step 3 ---
+    def update(self, state: AgentState, obs: Observation, inbox: dict[int, NeighbourMessage]
+               ) -> tuple[AgentState, ControlMessage, TickRecord]:
+        """Observer step and tick-k input from tick-k data (``inbox``: sender -> message)."""
+        t_next = obs.t + self.dt
+        new_estimates, e_obs, xis, rhos = {}, {}, {}, {}
+        for plan in self.targets:
+            own = state.estimates[plan.target]
+            peers = [inbox[l].estimates[plan.target] for l in plan.peers]
+            relayed = [self._true_state_from(l, plan.target, obs, inbox) for l in plan.relays]
+            xi = disagreement(own, peers, relayed)
+            bound = self.design.bounds[(self.agent, plan.target)].rho
+            rho_now = float(bound(obs.t))
+            new_estimates[plan.target], _ = observer_step(
+                own, xi, plan.degree, float(bound(t_next)), self.dt)
+            e_obs[plan.target] = xi / rho_now
+            xis[plan.target] = xi
+            rhos[plan.target] = rho_now
+
+        total = np.zeros(self.n)
+        rho_bar = Gamma_bar = e_task = None
+        if self.own_bank is not None and self.agent in self.task.known:
+            S = self._own_sources(state, obs, state.estimates)
+            values, rb, gb, et = self.own_bank.evaluate(S, obs.t)
+            n_self = next(n for n, inst in enumerate(self.own_bank.instances)
+                          if inst.target == self.agent)
+            total += values[n_self]
+            rho_bar, Gamma_bar, e_task = float(rb[0]), float(gb[0]), float(et[0])
+        elif self.own_bank is not None:
+            S = self._own_sources(state, obs, state.estimates)
+            _, rb, gb, et = self.own_bank.evaluate(S, obs.t)
+            rho_bar, Gamma_bar, e_task = float(rb[0]), float(gb[0]), float(et[0])
+        for mate in self.mates:
+            total += inbox[mate].terms[self.agent]
+        g = self.model.input_matrix_of(self.row, obs.own)
+        u = control_input(g, total)
+
+        hold = self._hold(state, new_estimates, obs, inbox)
+        new_state = AgentState(self.agent, obs.tick + 1, new_estimates)
+        record = TickRecord(e_obs, xis, rhos, rho_bar, Gamma_bar, e_task)
+        return new_state, ControlMessage(self.agent, obs.tick, u, hold), record
+
+    def _true_state_from(self, sender: int, target: int, obs: Observation, inbox) -> np.ndarray:
+        if self.relay:
+            return inbox[sender].relayed[target]
+        return obs.sensed[target]  # Remark 2: the target is a neighbour and sends its own state
+
+    def _hold(self, state, new_estimates, obs, inbox) -> Hold:
+        sensed = set(self.neighbours) | {self.agent}
+        own_start, own_end, mate_est, sampled = {}, {}, {}, {}
+        if self.task is not None:
+            for a in self.task.estimated:
+                own_start[a] = state.estimates[a]
+                own_end[a] = new_estimates[a]
+        for mate in self.mates:
+            task = self.design.tasks[mate]
+            for a in task.estimated:
+                mate_est[(mate, a)] = inbox[mate].estimates[a]
+            for a in task.known:
+                if a not in sensed:
+                    # Without relay the robot cannot hear x_a: it uses its own estimate.
+                    sampled[a] = inbox[mate].relayed[a] if self.relay else state.estimates[a]
+        return Hold(own_start, own_end, mate_est, sampled)
+
+
+def initial_agent_state(design: Design, agent: int) -> AgentState:
+    comm = design.scenario.comm_graph()
+    targets = graphs.estimated_by(comm, agent, design.k, design.scenario.relay)
+    return AgentState(agent, 0, {j: design.initial_estimates[(agent, j)].copy() for j in targets})

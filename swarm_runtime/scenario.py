@@ -1,0 +1,431 @@
+"""Scenario files: TOML, loaded strictly into frozen dataclasses.
+
+A scenario holds everything a run needs: the agents and their dynamics, the
+communication edges, k, the STL tasks as text, the disturbance, the coupling
+term, horizon, tick, seed, and optional hand-set funnel and observer
+parameters. Loading fails on an unknown key, a wrong type, a task naming a
+missing agent, a disconnected graph, a cyclic task graph, or an intra-cluster
+task pair without a link (Assumption 6); the error names the field.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+import types
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from . import graph as graphs
+from . import stl
+from .errors import ScenarioError
+
+
+# --- schema -------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class AgentSpec:
+    """One robot. ``model`` is "omni" (state x, y, theta; 3 wheel speeds) or
+    "single_integrator" (state of dimension ``dim``, input of the same size)."""
+
+    id: int
+    x0: tuple[float, ...]
+    model: str = "omni"
+    R: float = 0.1        # wheel radius [m] (omni)
+    L: float = 0.2        # body radius [m] (omni)
+    dim: int = 2          # state dimension (single_integrator)
+    coupling_gain: float | None = None  # k_i; defaults to [coupling].gain
+
+    def __post_init__(self):
+        if self.id < 1:
+            raise ScenarioError(f"agent id must be a positive integer, got {self.id}", "id")
+        if self.model not in ("omni", "single_integrator"):
+            raise ScenarioError(
+                f"unknown model {self.model!r}; expected 'omni' or 'single_integrator'", "model")
+        if self.model == "omni":
+            if not (self.R > 0 and self.L > 0):
+                raise ScenarioError(f"R and L must be > 0, got R={self.R}, L={self.L}", "R")
+            if len(self.x0) != 3:
+                raise ScenarioError(
+                    f"an omni robot's x0 has 3 components (x, y, theta), got {len(self.x0)}", "x0")
+        else:
+            if self.dim < 2:
+                raise ScenarioError(f"dim must be >= 2 (positions are x[:2]), got {self.dim}", "dim")
+            if len(self.x0) != self.dim:
+                raise ScenarioError(f"x0 has {len(self.x0)} components, dim is {self.dim}", "x0")
+        if not all(math.isfinite(v) for v in self.x0):
+            raise ScenarioError(f"x0 must be finite, got {list(self.x0)}", "x0")
+
+    @property
+    def n(self) -> int:
+        return 3 if self.model == "omni" else self.dim
+
+
+@dataclass(frozen=True)
+class FunnelSpec:
+    """Hand-set funnel for one task: per-conjunct gamma (eq. after (17)) and rho_max.
+
+    Each list has one entry per conjunct psi_{i,j} of the task, in text order;
+    a scalar applies to all conjuncts. Any field left out is designed.
+    """
+
+    rho_max: float | None = None
+    gamma0: tuple[float, ...] | None = None
+    gamma_inf: tuple[float, ...] | None = None
+    l: tuple[float, ...] | None = None
+    t_star: float | None = None  # for F and F G: the chosen satisfaction time
+
+
+@dataclass(frozen=True)
+class TaskSpec:
+    agent: int
+    formula: str
+    funnel: FunnelSpec = field(default_factory=FunnelSpec)
+
+
+@dataclass(frozen=True)
+class ObserverBoundSpec:
+    """Hand-set performance functions for the estimate of ``target`` by ``estimator``.
+
+    delta bounds |x~| (eq. 8); rho bounds |xi| (eq. 9). Any part left out is designed.
+    """
+
+    estimator: int
+    target: int
+    delta0: float | None = None
+    delta_inf: float | None = None
+    rho0: float | None = None
+    rho_inf: float | None = None
+    l: float | None = None
+
+
+@dataclass(frozen=True)
+class DesignSpec:
+    """Knobs of the automatic design (section "Prescribed performance functions design")."""
+
+    decay: float = 0.5            # l of every exponential performance function [1/s]
+    delta0: float = 2.0           # initial bound on every estimation error component [m]
+    delta_inf: float = 0.5        # final bound for estimates no task uses [m]
+    estimation_share: float = 0.5  # share of rho_max a task may spend on rho^t in its window
+    rho_max_position: float = 0.5  # rho_max = rho0 + this * (rho_opt - rho0), rho0 = max(rho(0), 0)
+    gamma_window: float = 0.9     # gamma(window start) = this * rho_max
+    init_fraction: float = 0.5    # |xi(0)| <= this * rho(0) when drawing initial estimates
+    observers: tuple[ObserverBoundSpec, ...] = ()
+
+
+@dataclass(frozen=True)
+class CouplingSpec:
+    """The case study's coupling f_i (printed as x' = -f_i + ...)."""
+
+    gain: float = 0.1      # k_i
+    sign: float = -1.0     # -1 as printed (pulls robots together); +1 repels
+    epsilon: float = 1e-4
+
+
+@dataclass(frozen=True)
+class DisturbanceSpec:
+    """Seeded sum of sines per state component, bounded by ``amplitude``."""
+
+    amplitude: float = 1.5
+    components: int = 4
+    min_frequency: float = 0.05  # Hz
+    max_frequency: float = 1.0   # Hz
+
+    def __post_init__(self):
+        if self.amplitude < 0:
+            raise ScenarioError(f"must be >= 0, got {self.amplitude}", "amplitude")
+        if self.components < 1:
+            raise ScenarioError(f"must be >= 1, got {self.components}", "components")
+        if not 0 <= self.min_frequency <= self.max_frequency:
+            raise ScenarioError(
+                f"need 0 <= min_frequency <= max_frequency, got "
+                f"{self.min_frequency}, {self.max_frequency}", "min_frequency")
+
+
+@dataclass(frozen=True)
+class Scenario:
+    name: str
+    agents: tuple[AgentSpec, ...]
+    edges: tuple[tuple[int, int], ...]
+    tasks: tuple[TaskSpec, ...]
+    k: int | str = "auto"
+    relay: bool = True          # Assumption 3; False is Remark 2's extended neighbourhood
+    eta: float = 2.0            # smooth-min sharpness
+    horizon: float = 5.0
+    tick: float = 0.01          # lockstep network tick [s]
+    substep: float = 0.001      # the world's integration step inside a tick [s]
+    hold: str = "onboard"       # how an input is held over a tick: "onboard" or "zoh"
+    seed: int = 0
+    description: str = ""
+    coupling: CouplingSpec = field(default_factory=CouplingSpec)
+    disturbance: DisturbanceSpec = field(default_factory=DisturbanceSpec)
+    design: DesignSpec = field(default_factory=DesignSpec)
+
+    # --- derived, cheap accessors ---
+    @property
+    def agent_ids(self) -> tuple[int, ...]:
+        return tuple(a.id for a in self.agents)
+
+    def agent(self, i: int) -> AgentSpec:
+        for a in self.agents:
+            if a.id == i:
+                return a
+        raise KeyError(i)
+
+    def comm_graph(self):
+        return graphs.communication_graph(self.agent_ids, self.edges)
+
+    def formulas(self) -> dict[int, Any]:
+        """Parsed task formula per agent (agents without a task are absent)."""
+        return {t.agent: stl.parse(t.formula) for t in self.tasks}
+
+    def task_edges(self) -> list[tuple[int, int]]:
+        edges = []
+        for i, phi in self.formulas().items():
+            edges += [(i, j) for j in sorted(stl.agents_of(phi)) if j != i]
+        return edges
+
+    def task_graph(self):
+        return graphs.task_graph(self.agent_ids, self.task_edges())
+
+    @property
+    def k_value(self) -> int:
+        if self.k == "auto":
+            return graphs.minimal_k(self.comm_graph(), self.task_graph())
+        return int(self.k)
+
+    def to_dict(self) -> dict:
+        """Plain data (JSON/TOML-able) of the effective scenario."""
+        return _plain(self)
+
+    def replace(self, **changes) -> "Scenario":
+        return dataclasses.replace(self, **changes)
+
+
+def _plain(value):
+    if dataclasses.is_dataclass(value):
+        return {f.name: _plain(getattr(value, f.name)) for f in dataclasses.fields(value)}
+    if isinstance(value, (tuple, list)):
+        return [_plain(v) for v in value]
+    return value
+
+
+# --- strict loading -------------------------------------------------------------
+
+def load(path: str | Path) -> Scenario:
+    """Load and validate a scenario TOML file; raise ScenarioError naming the field."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ScenarioError(f"cannot read scenario file: {exc.strerror}", str(path)) from None
+    return loads(text, source=str(path))
+
+
+def loads(text: str, source: str = "<string>") -> Scenario:
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"not valid TOML: {exc}", source) from None
+    return from_dict(data)
+
+
+def from_dict(data: dict) -> Scenario:
+    """Build a Scenario from plain data (the TOML layout) and check the paper's assumptions."""
+    data = dict(data)
+    top = data.pop("scenario", None)
+    if top is None:
+        raise ScenarioError("missing table [scenario]", "scenario")
+    if not isinstance(top, dict):
+        raise ScenarioError("must be a table", "scenario")
+    merged = dict(top)
+    for key in ("agents", "tasks", "coupling", "disturbance", "design"):
+        if key in data:
+            merged[key] = data.pop(key)
+    if "graph" in data:
+        graph_table = data.pop("graph")
+        if not isinstance(graph_table, dict):
+            raise ScenarioError("must be a table", "graph")
+        graph_table = dict(graph_table)
+        if "edges" in graph_table:
+            merged["edges"] = graph_table.pop("edges")
+        if graph_table:
+            raise ScenarioError(f"unknown keys {sorted(graph_table)}; expected 'edges'", "graph")
+    if data:
+        raise ScenarioError(
+            f"unknown top-level tables {sorted(data)}; expected scenario, graph, agents, tasks, "
+            "coupling, disturbance, design", "<file>")
+    for required in ("agents", "edges", "tasks"):
+        if required not in merged:
+            where = "graph.edges" if required == "edges" else required
+            raise ScenarioError("is required", where)
+    scenario = _build(Scenario, merged, "")
+    validate(scenario)
+    return scenario
+
+
+def _build(cls, data, path: str):
+    """Construct dataclass ``cls`` from ``data``, strictly: no unknown keys, exact types."""
+    if not isinstance(data, dict):
+        raise ScenarioError(f"expected a table, got {type(data).__name__}", path or cls.__name__)
+    hints = typing.get_type_hints(cls)
+    names = {f.name for f in dataclasses.fields(cls)}
+    unknown = sorted(set(data) - names)
+    if unknown:
+        raise ScenarioError(
+            f"unknown key(s) {unknown}; the fields of {cls.__name__} are {sorted(names)}",
+            path or cls.__name__)
+    kwargs = {}
+    for f in dataclasses.fields(cls):
+        where = f"{path}.{f.name}" if path else f.name
+        if f.name in data:
+            kwargs[f.name] = _coerce(hints[f.name], data[f.name], where)
+        elif f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
+            raise ScenarioError("is required", where)
+    try:
+        return cls(**kwargs)
+    except ScenarioError as exc:
+        if exc.field is not None and path and not exc.field.startswith(path):
+            raise ScenarioError(str(exc).split(": ", 1)[-1], f"{path}.{exc.field}") from None
+        raise
+
+
+def _coerce(hint, value, where: str):
+    origin = typing.get_origin(hint)
+    args = typing.get_args(hint)
+    if origin in (typing.Union, types.UnionType):
+        if value is None and type(None) in args:
+            return None
+        options = [a for a in args if a is not type(None)]
+        errors = []
+        for option in options:
+            try:
+                return _coerce(option, value, where)
+            except ScenarioError as exc:
+                errors.append(str(exc))
+        raise ScenarioError(
+            f"expected {' or '.join(_name(o) for o in options)}, got {value!r}", where)
+    if hint is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ScenarioError(f"expected a number, got {value!r}", where)
+        if not math.isfinite(value):
+            raise ScenarioError(f"expected a finite number, got {value!r}", where)
+        return float(value)
+    if hint is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ScenarioError(f"expected an integer, got {value!r}", where)
+        return value
+    if hint is bool:
+        if not isinstance(value, bool):
+            raise ScenarioError(f"expected true or false, got {value!r}", where)
+        return value
+    if hint is str:
+        if not isinstance(value, str):
+            raise ScenarioError(f"expected a string, got {value!r}", where)
+        return value
+    if origin is tuple:
+        if not isinstance(value, list):
+            raise ScenarioError(f"expected an array, got {value!r}", where)
+        if len(args) == 2 and args[1] is Ellipsis:
+            return tuple(_coerce(args[0], v, f"{where}[{n}]") for n, v in enumerate(value))
+        if len(value) != len(args):
+            raise ScenarioError(f"expected {len(args)} values, got {len(value)}", where)
+        return tuple(_coerce(a, v, f"{where}[{n}]") for n, (a, v) in enumerate(zip(args, value)))
+    if dataclasses.is_dataclass(hint):
+        return _build(hint, value, where)
+    raise TypeError(f"schema type {hint!r} not handled")  # a bug in the schema, not in input
+
+
+def _name(hint) -> str:
+    if hint is float:
+        return "a number"
+    if hint is int:
+        return "an integer"
+    if hint is str:
+        return "a string"
+    if typing.get_origin(hint) is tuple:
+        return "an array"
+    return getattr(hint, "__name__", str(hint))
+
+
+def validate(s: Scenario) -> None:
+    """Check a Scenario built in code (or changed with ``replace``) as ``load`` would."""
+    ids = s.agent_ids
+    if not ids:
+        raise ScenarioError("at least one agent is required", "agents")
+    seen = set()
+    for n, a in enumerate(s.agents):
+        if a.id in seen:
+            raise ScenarioError(f"duplicate agent id {a.id}", f"agents[{n}].id")
+        seen.add(a.id)
+    for n, (i, j) in enumerate(s.edges):
+        for end in (i, j):
+            if end not in seen:
+                raise ScenarioError(f"edge ({i}, {j}) names agent {end}, which does not exist",
+                                    f"graph.edges[{n}]")
+        if i == j:
+            raise ScenarioError(f"self-loop ({i}, {j}) is not a communication link",
+                                f"graph.edges[{n}]")
+    if isinstance(s.k, str):
+        if s.k != "auto":
+            raise ScenarioError(f"expected an integer >= 2 or \"auto\", got {s.k!r}", "k")
+    elif s.k < 1:
+        raise ScenarioError(f"expected an integer >= 1 or \"auto\", got {s.k}", "k")
+    for name in ("horizon", "tick", "substep", "eta"):
+        if not getattr(s, name) > 0:
+            raise ScenarioError(f"must be > 0, got {getattr(s, name)}", name)
+    if s.substep > s.tick:
+        raise ScenarioError(f"must not exceed tick={s.tick}, got {s.substep}", "substep")
+    if s.hold not in ("onboard", "zoh"):
+        raise ScenarioError(f"expected 'onboard' or 'zoh', got {s.hold!r}", "hold")
+    owners = set()
+    for n, t in enumerate(s.tasks):
+        where = f"tasks[{n}]"
+        if t.agent not in seen:
+            raise ScenarioError(f"task assigned to agent {t.agent}, which does not exist",
+                                f"{where}.agent")
+        if t.agent in owners:
+            raise ScenarioError(f"agent {t.agent} has two tasks; conjoin them in one formula",
+                                f"{where}.agent")
+        owners.add(t.agent)
+        phi = stl.parse(t.formula, field=f"{where}.formula")
+        if not isinstance(phi, (stl.Always, stl.Eventually, stl.EventuallyAlways)):
+            raise ScenarioError("a task must be temporal: G[a,b](...), F[a,b](...) or "
+                                "F[a,b] G[c,d] (...)", f"{where}.formula")
+        for j in sorted(stl.agents_of(phi)):
+            if j not in seen:
+                raise ScenarioError(f"formula names agent {j}, which does not exist",
+                                    f"{where}.formula")
+        dims = {j: s.agent(j).n for j in stl.agents_of(phi)}
+        for pred in stl.predicates_of(phi):
+            base = pred.predicate if isinstance(pred, stl.Not) else pred
+            if isinstance(base, stl.LinearPredicate):
+                for agent, comp, _ in base.terms:
+                    if comp >= dims[agent]:
+                        raise ScenarioError(
+                            f"x{agent}[{comp}] is out of range: agent {agent} has a state of "
+                            f"dimension {dims[agent]}", f"{where}.formula")
+        _check_funnel(t.funnel, len(stl.predicates_of(phi)), f"{where}.funnel")
+    comm = s.comm_graph()
+    tasks = s.task_graph()
+    graphs.check_assumptions(comm, tasks)
+    k = s.k_value
+    need = graphs.minimal_k(comm, tasks)
+    if k < need:
+        raise ScenarioError(f"k={k} is too small: Corollary 1 needs k >= {need}", "k")
+    for n, o in enumerate(s.design.observers):
+        where = f"design.observers[{n}]"
+        if o.target not in graphs.estimated_by(comm, o.estimator, k, s.relay):
+            raise ScenarioError(
+                f"agent {o.estimator} does not estimate agent {o.target} with k={k}", where)
+
+
+def _check_funnel(f: FunnelSpec, conjuncts: int, where: str) -> None:
+    for name in ("gamma0", "gamma_inf", "l"):
+        values = getattr(f, name)
+        if values is not None and len(values) not in (1, conjuncts):
+            raise ScenarioError(
+                f"has {len(values)} values; the formula has {conjuncts} conjuncts", f"{where}.{name}")

@@ -1,0 +1,400 @@
+"""The reference simulator: the whole closed loop in one process, with the same laws.
+
+- ``run_lockstep``: the sampled-data scheme of the distributed runtime (``node.py``
+  for the agents' tick, ``world.py`` for the physics), agent by agent, tick by tick.
+- ``run_continuous``: the continuous-time closed loop of the paper (observer eq. 15,
+  controller eq. 27) integrated by a stiff solver (scipy BDF with a sparse Jacobian
+  pattern): the ground truth.
+
+Both return a ``RunResult`` with the time series and counters; ``verdict`` turns one
+into the per-task and per-estimate table.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy import integrate, sparse
+
+from . import graph as graphs
+from . import stl
+from .design import Design, task_view
+from .dynamics import SwarmModel
+from .laws import FunnelBank, TaskInstance, transform, transform_jacobian
+from .node import AgentLaws, AgentState, Observation, initial_agent_state
+from .world import WorldPhysics
+
+
+@dataclass
+class RunResult:
+    """Time series and counters of one run.
+
+    Shapes: K+1 samples (ticks 0..K), N agents, P (estimator, target) pairs,
+    n padded state width, T tasks (in ``task_agents`` order).
+    """
+
+    mode: str
+    times: np.ndarray                 # (K+1,)
+    ids: tuple[int, ...]
+    X: np.ndarray                     # (K+1, N, n) true states
+    pairs: list[tuple[int, int]]      # (estimator, target)
+    X_hat: np.ndarray                 # (K+1, P, n) estimates
+    xi: np.ndarray                    # (K+1, P, n) disagreement, from eq. (7)
+    rho: np.ndarray                   # (K+1, P)
+    delta: np.ndarray                 # (K+1, P)
+    U: np.ndarray                     # (K, N, n) inputs at the ticks
+    task_agents: list[int]
+    rho_hat: np.ndarray               # (K+1, T) agent's smooth robustness from its view
+    rho_true: np.ndarray              # (K+1, T) exact robustness of the true states
+    Gamma_bar: np.ndarray             # (K+1, T)
+    e_task: np.ndarray                # (K+1, T)
+    rho_max: np.ndarray               # (T,)
+    fine_times: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    fine_rho_true: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+    fine_e_min: np.ndarray = field(default_factory=lambda: np.zeros(0))  # per onboard instance
+    fine_e_max: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    wall_time: float = 0.0
+    counters: dict = field(default_factory=dict)
+    status: int = 0
+    message: str = ""
+
+    @property
+    def x_tilde(self) -> np.ndarray:
+        """Estimation errors x_hat - x per pair, shape (K+1, P, n)."""
+        rows = [self.ids.index(t) for _, t in self.pairs]
+        return self.X_hat - self.X[:, rows, :]
+
+
+# --- lockstep ----------------------------------------------------------------------
+
+def run_lockstep(design: Design, horizon: float | None = None, tick: float | None = None,
+                 substep: float | None = None, hold: str | None = None) -> RunResult:
+    """Run the sampled-data lockstep scheme; optional overrides of the scenario's timing."""
+    s = design.scenario
+    changes = {k: v for k, v in (("horizon", horizon), ("tick", tick), ("substep", substep),
+                                 ("hold", hold)) if v is not None}
+    if changes:
+        s = s.replace(**changes)
+        design = _with_scenario(design, s)
+    started = time.perf_counter()
+    model = SwarmModel.build(s.agents, s.coupling)
+    world = WorldPhysics(design, model)
+    comm = s.comm_graph()
+    ids = model.ids
+    laws = {i: AgentLaws(design, i, model) for i in ids}
+    states: dict[int, AgentState] = {i: initial_agent_state(design, i) for i in ids}
+    K = int(round(s.horizon / s.tick))
+    times = np.arange(K + 1) * s.tick
+    X = np.zeros((model.N if hasattr(model, "N") else len(ids), model.n))
+    X = np.zeros((len(ids), model.n))
+    for r, a in enumerate(s.agents):
+        X[r, : a.n] = a.x0
+    pairs = sorted(design.bounds)
+    pair_index = {p: n for n, p in enumerate(pairs)}
+    task_agents = sorted(design.tasks)
+    rec = _Recorder(K, len(ids), len(pairs), model.n, len(task_agents))
+    rec.X[0] = X
+    for p, (j, target) in enumerate(pairs):
+        rec.X_hat[0, p] = states[j].estimates[target]
+    neighbours = {i: tuple(sorted(comm.neighbors(i))) for i in ids}
+    fine_times, fine_rho = [], []
+    e_min = np.full(world.bank.n_inst, np.inf)
+    e_max = np.full(world.bank.n_inst, -np.inf)
+    for k in range(K + 1):
+        t = times[k]
+        obs = {i: Observation(i, k, t, X[model.row(i)].copy(),
+                              {j: X[model.row(j)].copy() for j in neighbours[i]}) for i in ids}
+        inbox_all = {i: laws[i].publish(states[i], obs[i]) for i in ids}
+        controls = {}
+        for i in ids:
+            inbox = {j: inbox_all[j] for j in neighbours[i]}
+            new_state, ctrl, record = laws[i].update(states[i], obs[i], inbox)
+            controls[i] = ctrl
+            for target, xi in record.xi.items():
+                p = pair_index[(i, target)]
+                rec.xi[k, p] = xi
+                rec.rho[k, p] = record.rho[target]
+            if i in design.tasks:
+                c = task_agents.index(i)
+                rec.rho_hat[k, c] = record.rho_bar
+                rec.Gamma_bar[k, c] = record.Gamma_bar
+                rec.e_task[k, c] = record.e_task
+            if k < K:
+                rec.U[k, model.row(i)] = ctrl.u
+                states[i] = new_state
+        rec.rho_true[k] = _true_robustness(design, task_agents, X, model)
+        for p, (j, target) in enumerate(pairs):
+            rec.delta[k, p] = float(design.bounds[(j, target)].delta(t))
+        if k == K:
+            break
+        X, stats = world.advance(X, t, controls)
+        if stats is not None:
+            np.minimum(e_min, stats.e_min, out=e_min)
+            np.maximum(e_max, stats.e_max, out=e_max)
+        rec.X[k + 1] = X
+        for p, (j, target) in enumerate(pairs):
+            rec.X_hat[k + 1, p] = states[j].estimates[target]
+    result = rec.result("lockstep", times, ids, pairs, task_agents, design)
+    result.fine_e_min, result.fine_e_max = e_min, e_max
+    result.wall_time = time.perf_counter() - started
+    _count(result, design)
+    return result
+
+
+def _with_scenario(design: Design, s) -> Design:
+    from dataclasses import replace
+    return replace(design, scenario=s)
+
+
+def _true_robustness(design: Design, task_agents, X, model) -> np.ndarray:
+    states = {a: X[model.row(a), : model.dims[model.row(a)]] for a in model.ids}
+    return np.array([stl.robustness(stl.non_temporal(design.tasks[a].formula), states)
+                     for a in task_agents])
+
+
+class _Recorder:
+    def __init__(self, K, N, P, n, T):
+        self.X = np.zeros((K + 1, N, n))
+        self.X_hat = np.zeros((K + 1, P, n))
+        self.xi = np.zeros((K + 1, P, n))
+        self.rho = np.zeros((K + 1, P))
+        self.delta = np.zeros((K + 1, P))
+        self.U = np.zeros((K, N, n))
+        self.rho_hat = np.full((K + 1, T), np.nan)
+        self.rho_true = np.zeros((K + 1, T))
+        self.Gamma_bar = np.full((K + 1, T), np.nan)
+        self.e_task = np.full((K + 1, T), np.nan)
+
+    def result(self, mode, times, ids, pairs, task_agents, design) -> RunResult:
+        return RunResult(mode, times, ids, self.X, pairs, self.X_hat, self.xi, self.rho,
+                         self.delta, self.U, task_agents, self.rho_hat, self.rho_true,
+                         self.Gamma_bar, self.e_task,
+                         np.array([design.tasks[a].rho_max for a in task_agents]))
+
+
+# --- continuous time -----------------------------------------------------------------
+
+class ContinuousLoop:
+    """The paper's closed loop as one ODE over [x; x_hat], vectorised over the swarm.
+
+    The disagreement is eq. (7) written for all pairs at once,
+    xi_p = deg_p x_hat_p - sum_{q in peers(p)} x_hat_q - h_p x_target(p),
+    which is the per-agent ``laws.disagreement`` stacked (a test checks it).
+    """
+
+    def __init__(self, design: Design):
+        s = design.scenario
+        self.design = design
+        self.model = SwarmModel.build(s.agents, s.coupling)
+        self.world = WorldPhysics(design, self.model)
+        self.N, self.n = len(self.model.ids), self.model.n
+        comm = s.comm_graph()
+        self.pairs = sorted(design.bounds)
+        index = {p: n for n, p in enumerate(self.pairs)}
+        P = len(self.pairs)
+        rows, cols = [], []
+        self.degree = np.zeros(P)
+        self.h = np.zeros(P)
+        self.target_row = np.zeros(P, dtype=int)
+        for n, (j, target) in enumerate(self.pairs):
+            peers, h = graphs.disagreement_sources(comm, target, j, design.k, s.relay)
+            for q in peers:
+                rows.append(n)
+                cols.append(index[(q, target)])
+            self.degree[n] = len(peers) + h
+            self.h[n] = h
+            self.target_row[n] = self.model.row(target)
+        self.peer_sum = sparse.csr_matrix((np.ones(len(rows)), (rows, cols)), shape=(P, P))
+        self.rho_fns = [design.bounds[p].rho for p in self.pairs]
+        self.rho_v0 = np.array([f.v0 for f in self.rho_fns])
+        self.rho_vinf = np.array([f.vinf for f in self.rho_fns])
+        self.rho_l = np.array([f.l for f in self.rho_fns])
+        # Controller: every task, one instance per known agent, reading true states and
+        # the owner's current estimates.
+        instances = []
+        self.est_rows = []
+        for o, task in sorted(design.tasks.items()):
+            sources = {a: self.model.row(a) for a in task.known}
+            for a in task.estimated:
+                sources[a] = self.N + len(self.est_rows)
+                self.est_rows.append(index[(o, a)])
+            for a in task.known:
+                instances.append(TaskInstance(task, a, sources))
+        self.est_rows = np.asarray(self.est_rows, dtype=int)
+        self.bank = FunnelBank(design, instances, self.n)
+        self.inst_target = np.array([self.model.row(inst.target) for inst in instances], dtype=int)
+        self.size = self.N * self.n + P * self.n
+        self.clipped = 0
+
+    def rho(self, t):
+        return (self.rho_v0 - self.rho_vinf) * np.exp(-self.rho_l * t) + self.rho_vinf
+
+    def split(self, y):
+        X = y[: self.N * self.n].reshape(self.N, self.n)
+        E = y[self.N * self.n:].reshape(-1, self.n)
+        return X, E
+
+    def disagreement(self, X, E):
+        return self.degree[:, None] * E - self.peer_sum @ E - self.h[:, None] * X[self.target_row]
+
+    def rhs(self, t, y):
+        X, E = self.split(y)
+        rho = self.rho(t)
+        e = self.disagreement(X, E) / rho[:, None]
+        if np.any(np.abs(e) >= 1.0):
+            self.clipped += 1
+            e = np.clip(e, -1 + 1e-12, 1 - 1e-12)
+        E_dot = -transform_jacobian(e) * transform(e) / rho[:, None]
+        S = np.vstack([X, E[self.est_rows]])
+        terms, _, _, _ = self.bank.evaluate(S, t)
+        total = np.zeros((self.N, self.n))
+        for comp in range(self.n):
+            total[:, comp] = np.bincount(self.inst_target, terms[:, comp], minlength=self.N)
+        U = -np.einsum("kba,kb->ka", self.model.input_matrix(X), total)
+        X_dot = self.world.rates(t, X, U)
+        return np.concatenate([X_dot.ravel(), E_dot.ravel()])
+
+    def sparsity(self) -> sparse.csr_matrix:
+        """Jacobian pattern: physics is dense (all-to-all coupling); observers are local."""
+        Nn, n, P = self.N * self.n, self.n, len(self.pairs)
+        pattern = sparse.lil_matrix((self.size, self.size), dtype=bool)
+        pattern[:Nn, :Nn] = True
+        for r in self.est_rows:  # tasks read these estimates
+            pattern[:Nn, Nn + r * n: Nn + (r + 1) * n] = True
+        A = self.peer_sum.tolil()
+        for p in range(P):
+            block = slice(Nn + p * n, Nn + (p + 1) * n)
+            for c in range(n):
+                row = Nn + p * n + c
+                pattern[row, Nn + p * n + c] = True
+                for q in A.rows[p]:
+                    pattern[row, Nn + q * n + c] = True
+                pattern[row, self.target_row[p] * n + c] = True
+        return pattern.tocsr()
+
+
+def run_continuous(design: Design, horizon: float | None = None, rtol: float = 1e-8,
+                   atol: float = 1e-9, method: str = "BDF") -> RunResult:
+    """Integrate the continuous-time closed loop with a stiff solver; sample at the ticks."""
+    s = design.scenario
+    if horizon is not None:
+        s = s.replace(horizon=horizon)
+        design = _with_scenario(design, s)
+    started = time.perf_counter()
+    loop = ContinuousLoop(design)
+    model = loop.model
+    X0 = np.zeros((loop.N, loop.n))
+    for r, a in enumerate(s.agents):
+        X0[r, : a.n] = a.x0
+    E0 = np.array([design.initial_estimates[p] for p in loop.pairs])
+    y0 = np.concatenate([X0.ravel(), E0.ravel()])
+    K = int(round(s.horizon / s.tick))
+    times = np.arange(K + 1) * s.tick
+    options = {"jac_sparsity": loop.sparsity()} if method in ("BDF", "Radau") else {}
+    sol = integrate.solve_ivp(loop.rhs, (0.0, s.horizon), y0, method=method, t_eval=times,
+                              rtol=rtol, atol=atol, **options)
+    pairs = loop.pairs
+    task_agents = sorted(design.tasks)
+    rec = _Recorder(K, loop.N, len(pairs), loop.n, len(task_agents))
+    Kdone = sol.y.shape[1]
+    for k in range(Kdone):
+        X, E = loop.split(sol.y[:, k])
+        t = times[k]
+        rec.X[k], rec.X_hat[k] = X, E
+        rec.xi[k] = loop.disagreement(X, E)
+        rec.rho[k] = loop.rho(t)
+        rec.delta[k] = [float(design.bounds[p].delta(t)) for p in pairs]
+        rec.rho_true[k] = _true_robustness(design, task_agents, X, model)
+        estimates = {p: E[n] for n, p in enumerate(pairs)}
+        states = {a: X[model.row(a)] for a in model.ids}
+        for c, a in enumerate(task_agents):
+            task = design.tasks[a]
+            view = task_view(task, states, estimates)
+            rb = stl.smooth_robustness(stl.non_temporal(task.formula), view, design.eta)
+            gb = design.Gamma_bar(a, t)
+            rec.rho_hat[k, c], rec.Gamma_bar[k, c] = rb, gb
+            rec.e_task[k, c] = (rb - task.rho_max) / gb
+        if k < K:
+            S = np.vstack([X, E[loop.est_rows]])
+            terms, *_ = loop.bank.evaluate(S, t)
+            total = np.zeros((loop.N, loop.n))
+            for comp in range(loop.n):
+                total[:, comp] = np.bincount(loop.inst_target, terms[:, comp], minlength=loop.N)
+            rec.U[k] = -np.einsum("kba,kb->ka", model.input_matrix(X), total)
+    result = rec.result("continuous", times, model.ids, pairs, task_agents, design)
+    result.wall_time = time.perf_counter() - started
+    result.counters["nfev"] = int(sol.nfev)
+    result.counters["njev"] = int(sol.njev)
+    result.counters["solver_clipped"] = loop.clipped
+    if not sol.success or Kdone < K + 1:
+        result.status = 2
+        result.message = f"solver stopped at t={sol.t[-1] if len(sol.t) else 0:.4f}: {sol.message}"
+    _count(result, design)
+    return result
+
+
+# --- verdict -----------------------------------------------------------------------
+
+def _count(result: RunResult, design: Design) -> None:
+    e_obs = np.abs(result.xi) / result.rho[:, :, None]
+    ratio = np.abs(result.x_tilde) / result.delta[:, :, None]
+    c = result.counters
+    c["ticks"] = len(result.times) - 1
+    c["observer_bound_violations"] = int(np.sum(e_obs >= 1.0))
+    c["estimate_bound_violations"] = int(np.sum(ratio >= 1.0))
+    e = result.e_task
+    c["funnel_violations"] = int(np.sum(~((e > -1.0) & (e < 0.0))))
+    if result.fine_e_min.size:
+        c["onboard_funnel_violations"] = int(np.sum(result.fine_e_min <= -1.0)
+                                             + np.sum(result.fine_e_max >= 0.0))
+
+
+def verdict(result: RunResult, design: Design) -> dict:
+    """Per task: least true robustness over its window; per used estimate: max |x~|/delta."""
+    tasks = []
+    for c, a in enumerate(result.task_agents):
+        task = design.tasks[a]
+        a0, b0 = task.window
+        mask = (result.times >= a0 - 1e-9) & (result.times <= b0 + 1e-9)
+        if mask.any():
+            least = float(np.min(result.rho_true[mask, c]))
+        else:
+            least = float("nan")
+        tasks.append({"agent": a, "formula": stl.format_formula(task.formula),
+                      "window": [a0, b0], "least_robustness": least,
+                      "satisfied": bool(mask.any() and least > 0),
+                      "evaluated": bool(mask.any())})
+    ratio = np.abs(result.x_tilde) / result.delta[:, :, None]
+    e_obs = np.abs(result.xi) / result.rho[:, :, None]
+    estimates = []
+    for p, (j, target) in enumerate(result.pairs):
+        b = design.bounds[(j, target)]
+        worst = float(ratio[:, p].max())
+        if b.used_by:
+            estimates.append({"estimator": j, "target": target, "used_by": list(b.used_by),
+                              "max_error_over_delta": worst,
+                              "max_xi_over_rho": float(e_obs[:, p].max()),
+                              "held": worst < 1.0})
+    all_ratio = float(ratio.max()) if ratio.size else 0.0
+    all_e = float(e_obs.max()) if e_obs.size else 0.0
+    e = result.e_task
+    held = (all(t["satisfied"] for t in tasks) and all_ratio < 1.0 and all_e < 1.0
+            and result.counters.get("funnel_violations", 0) == 0
+            and result.counters.get("onboard_funnel_violations", 0) == 0
+            and result.status == 0)
+    return {
+        "mode": result.mode,
+        "scenario": design.scenario.name,
+        "ok": bool(held),
+        "tasks": tasks,
+        "estimates": estimates,
+        "all_pairs_max_error_over_delta": all_ratio,
+        "all_pairs_max_xi_over_rho": all_e,
+        "task_e_range": [float(np.nanmin(e)), float(np.nanmax(e))] if e.size else [0, 0],
+        "counters": dict(result.counters),
+        "wall_time_s": result.wall_time,
+        "status": result.status,
+        "message": result.message,
+    }

@@ -1,0 +1,145 @@
+"""The physics of a lockstep run: integrate [t_k, t_{k+1}) with every agent's tick-k input.
+
+How an input is held over a tick (``Scenario.hold``):
+
+- ``"zoh"``: u_i(t) = u_i(k), a zero-order hold.
+- ``"onboard"`` (default): a two-rate scheme. Between ticks each robot re-evaluates
+  the same Theorem-2 law that it evaluated at t_k, at the world's integration
+  step, with the states it senses onboard (its own and its direct neighbours',
+  Assumption 3) taken at t, its own estimates ramped linearly from x_hat(k) to
+  x_hat(k+1), and everything that came over the network (cluster mates'
+  estimates, relayed states) held at its tick-k value. The network runs at the
+  tick; the local loop runs at the substep. The world stands in for the robot
+  hardware and runs that onboard loop; the agent process sends it the ``Hold``.
+
+The integrator is classical RK4 at ``Scenario.substep``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .design import Design
+from .dynamics import Disturbance, SwarmModel
+from .laws import FunnelBank, TaskInstance
+from .node import ControlMessage
+
+
+@dataclass
+class SubstepStats:
+    """Extremes seen by the onboard law at the substeps of one tick, per instance."""
+
+    e_min: np.ndarray
+    e_max: np.ndarray
+
+
+class WorldPhysics:
+    """Swarm dynamics, disturbance and (for the onboard hold) every robot's local loop."""
+
+    def __init__(self, design: Design, model: SwarmModel | None = None):
+        s = design.scenario
+        self.design = design
+        self.model = model or SwarmModel.build(s.agents, s.coupling)
+        self.N, self.n = len(self.model.ids), self.model.n
+        self.disturbance = Disturbance(s.disturbance, s.seed, self.model.ids, self.model.dims,
+                                       self.n)
+        self.tick = s.tick
+        self.substeps = max(1, int(round(s.tick / s.substep)))
+        self.hold_mode = s.hold
+        self._build_onboard_bank()
+
+    def _build_onboard_bank(self):
+        """One task instance per (robot e, task reading x_e), with its source rows."""
+        comm = self.design.scenario.comm_graph()
+        rows: dict = {}
+
+        def row(key):
+            if key not in rows:
+                rows[key] = self.N + len(rows)
+            return rows[key]
+
+        instances, evaluator = [], []
+        for e in self.model.ids:
+            sensed = set(comm.neighbors(e)) | {e}
+            for o, task in sorted(self.design.tasks.items()):
+                if e not in task.known:
+                    continue
+                sources = {}
+                for a in task.known:
+                    sources[a] = self.model.row(a) if a in sensed else row(("sampled", e, a))
+                for a in task.estimated:
+                    sources[a] = row(("ramp", e, a)) if o == e else row(("mate", e, o, a))
+                instances.append(TaskInstance(task, e, sources))
+                evaluator.append(self.model.row(e))
+        self.rows = rows
+        self.bank = FunnelBank(self.design, instances, self.n)
+        self.evaluator = np.asarray(evaluator, dtype=int)
+        self.ramp_rows = np.array([r for k, r in rows.items() if k[0] == "ramp"], dtype=int)
+        self.ramp_keys = [k for k in rows if k[0] == "ramp"]
+
+    # --- the right-hand side -------------------------------------------------------
+    def rates(self, t: float, X: np.ndarray, U: np.ndarray) -> np.ndarray:
+        """x' = sign f(x) + g(x) u + w(t), shape (N, n)."""
+        return self.model.drift_and_input(X, U) + self.disturbance(t)
+
+    def onboard_inputs(self, t: float, X: np.ndarray, S: np.ndarray):
+        """Every robot's input from its onboard loop at time t; also the instances' e."""
+        S[: self.N] = X
+        terms, _, _, e = self.bank.evaluate(S, t)
+        total = np.zeros((self.N, self.n))
+        for comp in range(self.n):
+            total[:, comp] = np.bincount(self.evaluator, terms[:, comp], minlength=self.N)
+        G = self.model.input_matrix(X)
+        return -np.einsum("kba,kb->ka", G, total), e
+
+    # --- one tick --------------------------------------------------------------------
+    def advance(self, X: np.ndarray, t_k: float, controls: dict[int, ControlMessage]
+                ) -> tuple[np.ndarray, SubstepStats | None]:
+        """Integrate from t_k to t_k + tick with the tick-k inputs; return x(k+1)."""
+        h = self.tick / self.substeps
+        if self.hold_mode == "zoh":
+            U = np.zeros((self.N, self.n))
+            for agent, msg in controls.items():
+                U[self.model.row(agent)] = msg.u
+            for m in range(self.substeps):
+                t = t_k + m * h
+                X = _rk4(lambda tt, xx: self.rates(tt, xx, U), t, X, h)
+            return X, None
+
+        S = np.zeros((self.N + len(self.rows), self.n))
+        start = np.zeros((len(self.ramp_rows), self.n))
+        slope = np.zeros((len(self.ramp_rows), self.n))
+        for key, r in self.rows.items():
+            kind, e = key[0], key[1]
+            hold = controls[e].hold
+            if kind == "sampled":
+                S[r] = hold.sampled[key[2]]
+            elif kind == "mate":
+                S[r] = hold.mate_estimates[(key[2], key[3])]
+        for n_r, key in enumerate(self.ramp_keys):
+            hold = controls[key[1]].hold
+            start[n_r] = hold.own_start[key[2]]
+            slope[n_r] = (hold.own_end[key[2]] - start[n_r]) / self.tick
+        e_min = np.full(self.bank.n_inst, np.inf)
+        e_max = np.full(self.bank.n_inst, -np.inf)
+
+        def rhs(tt, xx):
+            S[self.ramp_rows] = start + slope * (tt - t_k)
+            U, e = self.onboard_inputs(tt, xx, S)
+            np.minimum(e_min, e, out=e_min)
+            np.maximum(e_max, e, out=e_max)
+            return self.rates(tt, xx, U)
+
+        for m in range(self.substeps):
+            X = _rk4(rhs, t_k + m * h, X, h)
+        return X, SubstepStats(e_min, e_max)
+
+
+def _rk4(f, t: float, x: np.ndarray, h: float) -> np.ndarray:
+    k1 = f(t, x)
+    k2 = f(t + 0.5 * h, x + 0.5 * h * k1)
+    k3 = f(t + 0.5 * h, x + 0.5 * h * k2)
+    k4 = f(t + h, x + h * k3)
+    return x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
