@@ -83,11 +83,14 @@ class SwarmModel:
         return self.ids.index(agent_id)
 
     def input_matrix(self, X: np.ndarray) -> np.ndarray:
-        """g_i(x_i) for every agent, shape (N, n, n)."""
+        """g_i(x_i) for every agent, shape (N, n, n): the rows of C rotated by A_i(theta_i)."""
         G = self.C.copy()
         if self.omni.any():
-            A = rotation(X[self.omni, 2])
-            G[self.omni, :3, :] = np.einsum("kab,kbc->kac", A, self.C[self.omni, :3, :])
+            theta = X[self.omni, 2]
+            c, s = np.cos(theta)[:, None], np.sin(theta)[:, None]
+            C0, C1 = self.C[self.omni, 0, :], self.C[self.omni, 1, :]
+            G[self.omni, 0, :] = c * C0 - s * C1
+            G[self.omni, 1, :] = s * C0 + c * C1
         return G
 
     def input_matrix_of(self, row: int, x: np.ndarray) -> np.ndarray:
@@ -111,9 +114,11 @@ class SwarmModel:
         out[:, :2] = self.coupling_sign * self.gains[:, None] * f
         return out
 
-    def drift_and_input(self, X: np.ndarray, U: np.ndarray) -> np.ndarray:
-        """x' without the disturbance: sign f(x) + g(x) u."""
-        return self.coupling(X) + np.einsum("kab,kb->ka", self.input_matrix(X), U)
+    def drift_and_input(self, X: np.ndarray, U: np.ndarray, G: np.ndarray | None = None
+                        ) -> np.ndarray:
+        """x' without the disturbance: sign f(x) + g(x) u (``G`` = g(x) if already known)."""
+        G = self.input_matrix(X) if G is None else G
+        return self.coupling(X) + np.einsum("kab,kb->ka", G, U)
 
 
 class Disturbance:

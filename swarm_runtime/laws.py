@@ -70,8 +70,8 @@ def observer_rate(xi: np.ndarray, rho: float) -> np.ndarray:
     return -transform_jacobian(e) * transform(e) / rho
 
 
-def observer_step(own: np.ndarray, xi: np.ndarray, degree: float, rho_next: float,
-                  dt: float) -> tuple[np.ndarray, np.ndarray]:
+def observer_step(own: np.ndarray, xi: np.ndarray, degree, rho_next, dt: float
+                  ) -> tuple[np.ndarray, np.ndarray]:
     """One sampled-data step of eq. (15): backward Euler in the own estimate, neighbours held.
 
     With the peers' estimates and the relayed state held at their tick-k values,
@@ -83,48 +83,57 @@ def observer_step(own: np.ndarray, xi: np.ndarray, degree: float, rho_next: floa
     whose left side increases strictly from -inf to +inf on (-1, 1): a unique root
     for any right side. In eps = T(e): e = tanh(eps/2), J_T(e) T(e) = (1 + cosh eps) eps.
 
+    Parameters
+    ----------
+    own, xi : ndarray, shape (m, n) or (n,)
+        Own estimates and their disagreements at tick k, one row per target.
+    degree, rho_next : float or ndarray, shape (m,)
+        M_jj and rho(t_{k+1}) per row.
+
     Returns
     -------
-    new_estimate : ndarray, shape (n,)
-    e_next : ndarray, shape (n,)
+    new_estimate : ndarray, same shape as ``own``
+    e_next : ndarray, same shape
         The predicted normalized disagreement, always inside (-1, 1).
     """
-    target = xi / rho_next
-    c = dt * degree / (rho_next * rho_next)
-    eps = _solve_observer_root(target, c)
+    rho_next = np.asarray(rho_next, dtype=float)
+    degree = np.asarray(degree, dtype=float)
+    if np.ndim(own) == 2:
+        rho_next, degree = rho_next[:, None], degree[:, None]
+    eps = _solve_observer_root(xi / rho_next, dt * degree / (rho_next * rho_next))
     step = (1.0 + np.cosh(eps)) * eps
     return own - (dt / rho_next) * step, np.tanh(0.5 * eps)
 
 
-def _solve_observer_root(target: np.ndarray, c: float) -> np.ndarray:
-    """Root of tanh(eps/2) + c (1 + cosh eps) eps = target, vectorised, safeguarded Newton."""
-    target = np.asarray(target, dtype=float)
-    mag = np.abs(target)
-    if c <= 0:
-        return transform(np.clip(target, -1 + 1e-15, 1 - 1e-15))
-    # Upper brackets for |eps|: 2 c |eps| >= |target|, or cosh|eps| >= |target|/c with |eps| >= 1;
-    # and T(|target|) when |target| < 1.
-    b1 = mag / (2.0 * c)
-    b2 = np.maximum(1.0, np.arccosh(np.maximum(mag / c, 1.0)))
+def _solve_observer_root(target: np.ndarray, c) -> np.ndarray:
+    """Root of tanh(eps/2) + c (1 + cosh eps) eps = target, vectorised, safeguarded Newton.
+
+    The left side is odd and strictly increasing, so we solve for |eps| on a bracket
+    [0, hi] and restore the sign. Upper brackets: 2 c |eps| >= |target|; cosh|eps| >=
+    |target| / c once |eps| >= 1; and T(|target|) when |target| < 1.
+    """
+    mag = np.abs(np.asarray(target, dtype=float))
+    c = np.broadcast_to(np.asarray(c, dtype=float), mag.shape)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        b1 = np.where(c > 0, mag / (2.0 * c), np.inf)
+        b2 = np.where(c > 0, np.maximum(1.0, np.arccosh(np.maximum(mag / c, 1.0))), np.inf)
     b3 = np.where(mag < 1.0, transform(np.minimum(mag, 1 - 1e-16)), np.inf)
     hi = np.minimum(np.minimum(b1, b2), b3)
     lo = np.zeros_like(hi)
-    sign = np.where(target < 0, -1.0, 1.0)
-    x = 0.5 * (lo + hi)
+    x = np.minimum(hi, transform(np.minimum(mag, 0.999999)))  # the c -> 0 root
     for _ in range(100):
-        ch, sh = np.cosh(x), np.sinh(x)
+        ch = np.cosh(x)
         f = np.tanh(0.5 * x) + c * (1.0 + ch) * x - mag
-        lo = np.where(f < 0, x, lo)
-        hi = np.where(f > 0, x, hi)
-        fp = 0.5 / np.cosh(0.5 * x) ** 2 + c * (1.0 + ch + x * sh)
+        np.copyto(lo, x, where=f < 0)
+        np.copyto(hi, x, where=f > 0)
+        fp = 0.5 / np.cosh(0.5 * x) ** 2 + c * (1.0 + ch + x * np.sinh(x))
         newton = x - f / fp
-        inside = (newton > lo) & (newton < hi)
-        x_new = np.where(inside, newton, 0.5 * (lo + hi))
-        if np.all(np.abs(x_new - x) <= 1e-15 * np.maximum(1.0, np.abs(x))):
-            x = x_new
-            break
+        x_new = np.where((newton > lo) & (newton < hi), newton, 0.5 * (lo + hi))
+        done = np.max(np.abs(x_new - x) - 4e-16 * np.maximum(1.0, np.abs(x))) <= 0
         x = x_new
-    return sign * x
+        if done:
+            break
+    return np.copysign(x, target)
 
 
 # --- controller ----------------------------------------------------------------------
@@ -223,6 +232,8 @@ class FunnelBank:
         self.lin_comp = ia(lin_comp, dtype=int)
         self.lin_coeff = ia(lin_coeff, dtype=float)
         self.lin_const = ia(lin_const, dtype=float)
+        self.lin_mask = np.ones(p, bool)
+        self.lin_mask[self.norm_pred] = False
         self.rho_max = ia(rho_max, dtype=float)
         self.target_row = ia(target_row, dtype=int)
         # Which predicate endpoints are the instance's target (their gradient is the term).
@@ -256,6 +267,25 @@ class FunnelBank:
         total = np.add.reduceat(ex, self.starts)
         return m - np.log(total) / self.eta, ex / total[self.pred_inst]
 
+    def predicate_values(self, S: np.ndarray):
+        """P of every predicate at sources ``S``; also the norm predicates' vectors v."""
+        P = np.empty(self.n_pred)
+        v = None
+        if len(self.norm_pred):
+            v = S[self.norm_a, :2] - self.norm_off
+            v[self.norm_has_b] -= S[self.norm_b[self.norm_has_b], :2]
+            P[self.norm_pred] = self.norm_sign * (self.norm_bound - np.einsum("ij,ij->i", v, v))
+        if self.lin_mask.any():
+            lin = np.bincount(self.lin_pred, self.lin_coeff * S[self.lin_src, self.lin_comp],
+                              minlength=self.n_pred) + self.lin_const
+            P[self.lin_mask] = lin[self.lin_mask]
+        return P, v
+
+    def exact_robustness(self, S: np.ndarray) -> np.ndarray:
+        """rho^psi of each instance in the exact (min) semantics, shape (n_inst,)."""
+        P, _ = self.predicate_values(S)
+        return np.minimum.reduceat(P, self.starts)
+
     def evaluate(self, S: np.ndarray, t: float):
         """Evaluate every instance at sources ``S`` (shape (R, n)) and time ``t``.
 
@@ -266,17 +296,7 @@ class FunnelBank:
         rho_bar, Gamma_bar, e : ndarray, shape (n_inst,)
             Smooth robustness, smooth funnel and normalized error (before clipping).
         """
-        P = np.empty(self.n_pred)
-        if len(self.norm_pred):
-            v = S[self.norm_a, :2] - self.norm_off
-            v[self.norm_has_b] -= S[self.norm_b[self.norm_has_b], :2]
-            P[self.norm_pred] = self.norm_sign * (self.norm_bound - np.einsum("ij,ij->i", v, v))
-        if len(self.lin_pred) or len(self.lin_const):
-            lin = np.bincount(self.lin_pred, self.lin_coeff * S[self.lin_src, self.lin_comp],
-                              minlength=self.n_pred) + self.lin_const
-            lin_mask = np.ones(self.n_pred, bool)
-            lin_mask[self.norm_pred] = False
-            P[lin_mask] = lin[lin_mask]
+        P, v = self.predicate_values(S)
         rho_bar, weight = self._smooth_min(P)
         Gamma_bar, _ = self._smooth_min(self.Gamma(t))
         e = (rho_bar - self.rho_max) / Gamma_bar

@@ -129,6 +129,8 @@ class AgentLaws:
                 relays = (target,) if h else ()
             plans.append(_TargetPlan(target, peers, relays, len(peers) + len(relays)))
         self.targets = tuple(plans)
+        self._degree = np.array([p.degree for p in plans], dtype=float)
+        self._rho = {p.target: design.bounds[(agent, p.target)].rho for p in plans}
         self.task = design.tasks.get(agent)
         # The own task's instances, one per known agent: their terms go to those agents.
         if self.task is not None:
@@ -169,19 +171,24 @@ class AgentLaws:
                ) -> tuple[AgentState, ControlMessage, TickRecord]:
         """Observer step and tick-k input from tick-k data (``inbox``: sender -> message)."""
         t_next = obs.t + self.dt
-        new_estimates, e_obs, xis, rhos = {}, {}, {}, {}
-        for plan in self.targets:
-            own = state.estimates[plan.target]
-            peers = [inbox[l].estimates[plan.target] for l in plan.peers]
-            relayed = [self._true_state_from(l, plan.target, obs, inbox) for l in plan.relays]
-            xi = disagreement(own, peers, relayed)
-            bound = self.design.bounds[(self.agent, plan.target)].rho
-            rho_now = float(bound(obs.t))
-            new_estimates[plan.target], _ = observer_step(
-                own, xi, plan.degree, float(bound(t_next)), self.dt)
-            e_obs[plan.target] = xi / rho_now
-            xis[plan.target] = xi
-            rhos[plan.target] = rho_now
+        e_obs, xis, rhos = {}, {}, {}
+        if self.targets:
+            own = np.array([state.estimates[p.target] for p in self.targets])
+            xi = np.array([
+                disagreement(state.estimates[p.target],
+                             [inbox[l].estimates[p.target] for l in p.peers],
+                             [self._true_state_from(l, p.target, obs, inbox) for l in p.relays])
+                for p in self.targets])
+            rho_now = np.array([float(self._rho[p.target](obs.t)) for p in self.targets])
+            rho_next = np.array([float(self._rho[p.target](t_next)) for p in self.targets])
+            stepped, _ = observer_step(own, xi, self._degree, rho_next, self.dt)
+            new_estimates = {p.target: stepped[r] for r, p in enumerate(self.targets)}
+            for r, p in enumerate(self.targets):
+                e_obs[p.target] = xi[r] / rho_now[r]
+                xis[p.target] = xi[r]
+                rhos[p.target] = rho_now[r]
+        else:
+            new_estimates = {}
 
         total = np.zeros(self.n)
         rho_bar = Gamma_bar = e_task = None

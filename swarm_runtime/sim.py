@@ -124,20 +124,26 @@ def run_lockstep(design: Design, horizon: float | None = None, tick: float | Non
             if k < K:
                 rec.U[k, model.row(i)] = ctrl.u
                 states[i] = new_state
-        rec.rho_true[k] = _true_robustness(design, task_agents, X, model)
+        rec.rho_true[k] = world.true_robustness(X)
         for p, (j, target) in enumerate(pairs):
             rec.delta[k, p] = float(design.bounds[(j, target)].delta(t))
         if k == K:
             break
         X, stats = world.advance(X, t, controls)
-        if stats is not None:
+        fine_times.append(stats.times)
+        fine_rho.append(stats.rho_true)
+        if stats.e_min is not None:
             np.minimum(e_min, stats.e_min, out=e_min)
             np.maximum(e_max, stats.e_max, out=e_max)
         rec.X[k + 1] = X
         for p, (j, target) in enumerate(pairs):
             rec.X_hat[k + 1, p] = states[j].estimates[target]
     result = rec.result("lockstep", times, ids, pairs, task_agents, design)
-    result.fine_e_min, result.fine_e_max = e_min, e_max
+    if world.hold_mode == "onboard":
+        result.fine_e_min, result.fine_e_max = e_min, e_max
+    if fine_times:
+        result.fine_times = np.concatenate(fine_times)
+        result.fine_rho_true = np.vstack(fine_rho)
     result.wall_time = time.perf_counter() - started
     _count(result, design)
     return result
@@ -358,10 +364,11 @@ def verdict(result: RunResult, design: Design) -> dict:
         task = design.tasks[a]
         a0, b0 = task.window
         mask = (result.times >= a0 - 1e-9) & (result.times <= b0 + 1e-9)
-        if mask.any():
-            least = float(np.min(result.rho_true[mask, c]))
-        else:
-            least = float("nan")
+        least = float(np.min(result.rho_true[mask, c])) if mask.any() else float("nan")
+        if result.fine_times.size:
+            fine = (result.fine_times >= a0 - 1e-9) & (result.fine_times <= b0 + 1e-9)
+            if fine.any():
+                least = min(least, float(np.min(result.fine_rho_true[fine, c])))
         tasks.append({"agent": a, "formula": stl.format_formula(task.formula),
                       "window": [a0, b0], "least_robustness": least,
                       "satisfied": bool(mask.any() and least > 0),

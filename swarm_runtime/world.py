@@ -29,10 +29,13 @@ from .node import ControlMessage
 
 @dataclass
 class SubstepStats:
-    """Extremes seen by the onboard law at the substeps of one tick, per instance."""
+    """What the substeps of one tick saw: onboard-law extremes per instance, and the
+    true robustness of every task (exact semantics) after each substep."""
 
-    e_min: np.ndarray
-    e_max: np.ndarray
+    e_min: np.ndarray | None
+    e_max: np.ndarray | None
+    times: np.ndarray
+    rho_true: np.ndarray  # (substeps, tasks)
 
 
 class WorldPhysics:
@@ -75,24 +78,32 @@ class WorldPhysics:
                 evaluator.append(self.model.row(e))
         self.rows = rows
         self.bank = FunnelBank(self.design, instances, self.n)
+        # The truth: every task on the true states, for monitoring at every substep.
+        self.task_agents = sorted(self.design.tasks)
+        self.truth = FunnelBank(self.design, [
+            TaskInstance(self.design.tasks[o], o,
+                         {a: self.model.row(a) for a in self.design.tasks[o].known
+                          + self.design.tasks[o].estimated})
+            for o in self.task_agents], self.n) if self.task_agents else None
         self.evaluator = np.asarray(evaluator, dtype=int)
         self.ramp_rows = np.array([r for k, r in rows.items() if k[0] == "ramp"], dtype=int)
         self.ramp_keys = [k for k in rows if k[0] == "ramp"]
 
     # --- the right-hand side -------------------------------------------------------
-    def rates(self, t: float, X: np.ndarray, U: np.ndarray) -> np.ndarray:
+    def rates(self, t: float, X: np.ndarray, U: np.ndarray, G: np.ndarray | None = None
+              ) -> np.ndarray:
         """x' = sign f(x) + g(x) u + w(t), shape (N, n)."""
-        return self.model.drift_and_input(X, U) + self.disturbance(t)
+        return self.model.drift_and_input(X, U, G) + self.disturbance(t)
 
     def onboard_inputs(self, t: float, X: np.ndarray, S: np.ndarray):
-        """Every robot's input from its onboard loop at time t; also the instances' e."""
+        """Every robot's input from its onboard loop at time t; also the instances' e and g(x)."""
         S[: self.N] = X
         terms, _, _, e = self.bank.evaluate(S, t)
         total = np.zeros((self.N, self.n))
         for comp in range(self.n):
             total[:, comp] = np.bincount(self.evaluator, terms[:, comp], minlength=self.N)
         G = self.model.input_matrix(X)
-        return -np.einsum("kba,kb->ka", G, total), e
+        return -np.einsum("kba,kb->ka", G, total), e, G
 
     # --- one tick --------------------------------------------------------------------
     def advance(self, X: np.ndarray, t_k: float, controls: dict[int, ControlMessage]
@@ -103,10 +114,12 @@ class WorldPhysics:
             U = np.zeros((self.N, self.n))
             for agent, msg in controls.items():
                 U[self.model.row(agent)] = msg.u
+            truth = np.zeros((self.substeps, len(self.task_agents)))
             for m in range(self.substeps):
                 t = t_k + m * h
                 X = _rk4(lambda tt, xx: self.rates(tt, xx, U), t, X, h)
-            return X, None
+                truth[m] = self.true_robustness(X)
+            return X, SubstepStats(None, None, t_k + h * np.arange(1, self.substeps + 1), truth)
 
         S = np.zeros((self.N + len(self.rows), self.n))
         start = np.zeros((len(self.ramp_rows), self.n))
@@ -127,14 +140,22 @@ class WorldPhysics:
 
         def rhs(tt, xx):
             S[self.ramp_rows] = start + slope * (tt - t_k)
-            U, e = self.onboard_inputs(tt, xx, S)
+            U, e, G = self.onboard_inputs(tt, xx, S)
             np.minimum(e_min, e, out=e_min)
             np.maximum(e_max, e, out=e_max)
-            return self.rates(tt, xx, U)
+            return self.rates(tt, xx, U, G)
 
+        truth = np.zeros((self.substeps, len(self.task_agents)))
         for m in range(self.substeps):
             X = _rk4(rhs, t_k + m * h, X, h)
-        return X, SubstepStats(e_min, e_max)
+            truth[m] = self.true_robustness(X)
+        return X, SubstepStats(e_min, e_max, t_k + h * np.arange(1, self.substeps + 1), truth)
+
+    def true_robustness(self, X: np.ndarray) -> np.ndarray:
+        """Exact robustness of every task's psi at the true states X, in ``task_agents`` order."""
+        if self.truth is None:
+            return np.zeros(0)
+        return self.truth.exact_robustness(X)
 
 
 def _rk4(f, t: float, x: np.ndarray, h: float) -> np.ndarray:

@@ -1,0 +1,137 @@
+"""The reference simulator reproduces the paper's case study, in both modes.
+
+Each guarantee is measured in a run against the bounds the design computed:
+Theorem 2 (every task satisfied over its window), Theorem 1 (every estimation
+error inside delta, every disagreement inside rho), and the funnel (every task's
+normalized error inside (-1, 0)).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from swarm_runtime import design as designs
+from swarm_runtime import scenario, sim, stl
+
+PAPER16 = "scenarios/paper16.toml"
+
+
+@pytest.fixture(scope="module")
+def paper_design():
+    return designs.design(scenario.load(PAPER16))
+
+
+@pytest.fixture(scope="module")
+def lockstep(paper_design):
+    return sim.run_lockstep(paper_design)
+
+
+@pytest.fixture(scope="module")
+def continuous(paper_design):
+    return sim.run_continuous(paper_design)
+
+
+def window_masks(result, d):
+    for c, agent in enumerate(result.task_agents):
+        a, b = d.tasks[agent].window
+        yield c, agent, (result.times >= a - 1e-9) & (result.times <= b + 1e-9)
+
+
+def test_design_of_the_case_study_holds(paper_design):
+    assert paper_design.ok, [str(c) for c in paper_design.failures()]
+
+
+@pytest.mark.parametrize("mode", ["lockstep", "continuous"])
+def test_every_task_satisfied_over_its_window(mode, request, paper_design):
+    result = request.getfixturevalue(mode)
+    assert result.status == 0, result.message
+    for c, agent, mask in window_masks(result, paper_design):
+        assert mask.sum() >= 100, "the window [4, 5] is sampled at every tick"
+        assert np.all(result.rho_true[mask, c] > 0), f"phi_{agent} violated at a tick sample"
+    if result.fine_times.size:  # lockstep: also at every world substep
+        for c, agent in enumerate(result.task_agents):
+            a, b = paper_design.tasks[agent].window
+            fine = (result.fine_times >= a - 1e-9) & (result.fine_times <= b + 1e-9)
+            assert fine.sum() >= 1000
+            assert np.all(result.fine_rho_true[fine, c] > 0), f"phi_{agent} violated at a substep"
+
+
+@pytest.mark.parametrize("mode", ["lockstep", "continuous"])
+def test_true_robustness_recomputed_from_states(mode, request, paper_design):
+    """The recorded robustness is the STL robustness of the recorded true states."""
+    result = request.getfixturevalue(mode)
+    for k in (0, 250, 450, 500):
+        states = {a: result.X[k, result.ids.index(a)] for a in result.ids}
+        for c, agent in enumerate(result.task_agents):
+            psi = stl.non_temporal(paper_design.tasks[agent].formula)
+            assert result.rho_true[k, c] == pytest.approx(stl.robustness(psi, states), abs=1e-9)
+
+
+@pytest.mark.parametrize("mode", ["lockstep", "continuous"])
+def test_every_estimation_error_inside_delta(mode, request):
+    result = request.getfixturevalue(mode)
+    ratio = np.abs(result.x_tilde) / result.delta[:, :, None]
+    assert ratio.shape[1] == 90, "all 90 k-hop pairs of the case study are observed"
+    assert np.all(ratio < 1.0), f"max |x~|/delta = {ratio.max()}"
+
+
+@pytest.mark.parametrize("mode", ["lockstep", "continuous"])
+def test_no_normalized_error_leaves_its_interval(mode, request):
+    result = request.getfixturevalue(mode)
+    e_obs = result.xi / result.rho[:, :, None]
+    assert np.all(np.abs(e_obs) < 1.0), f"max |xi|/rho = {np.abs(e_obs).max()}"
+    assert np.all((result.e_task > -1.0) & (result.e_task < 0.0))
+    if result.fine_e_min.size:  # the onboard law at every substep
+        assert np.all(result.fine_e_min > -1.0) and np.all(result.fine_e_max < 0.0)
+
+
+def test_disagreement_recorded_from_definition_matches_M_x_tilde(lockstep, paper_design):
+    """xi from eq. (7) (what the agents computed) equals M_i x~ (eq. 8), at every tick."""
+    result = lockstep
+    index = {p: n for n, p in enumerate(result.pairs)}
+    for target, mats in paper_design.matrices.items():
+        rows = [index[(j, target)] for j in mats.order]
+        x_tilde = result.x_tilde[:, rows, :]
+        predicted = np.einsum("ab,kbn->kan", mats.M, x_tilde)
+        assert np.allclose(result.xi[:, rows, :], predicted, atol=1e-12)
+
+
+def test_verdict_agrees_with_the_arrays(lockstep, paper_design):
+    v = sim.verdict(lockstep, paper_design)
+    assert v["ok"]
+    for row, (c, agent, mask) in zip(v["tasks"], window_masks(lockstep, paper_design)):
+        assert row["agent"] == agent
+        assert row["least_robustness"] <= lockstep.rho_true[mask, c].min() + 1e-12
+    used = {(e["estimator"], e["target"]) for e in v["estimates"]}
+    assert used == {(2, 5), (2, 6), (6, 10), (8, 6), (10, 14), (13, 16)}
+
+
+def test_lockstep_repeats_exactly(paper_design):
+    a = sim.run_lockstep(paper_design, horizon=0.3)
+    b = sim.run_lockstep(paper_design, horizon=0.3)
+    assert np.array_equal(a.X, b.X) and np.array_equal(a.X_hat, b.X_hat)
+    assert np.array_equal(a.U, b.U)
+
+
+def test_the_two_modes_agree_and_lockstep_converges_at_first_order(paper_design):
+    """The sampled-data scheme is a consistent discretisation of the paper's loop:
+    its distance to the continuous ground truth halves when the tick halves."""
+    horizon = 1.5
+    truth = sim.run_continuous(paper_design, horizon=horizon)
+    errors = []
+    for tick in (0.01, 0.005):
+        run = sim.run_lockstep(paper_design, horizon=horizon, tick=tick, substep=0.001)
+        idx = np.searchsorted(run.times, truth.times - 1e-9)
+        errors.append(np.abs(run.X[idx, :, :2] - truth.X[:, :, :2]).max())
+    assert errors[0] < 0.5, "positions within half a metre of the ground truth at a 10 ms tick"
+    assert 1.6 < errors[0] / errors[1] < 2.5, errors
+
+
+def test_modes_agree_on_the_verdict(lockstep, continuous, paper_design):
+    a = sim.verdict(lockstep, paper_design)
+    b = sim.verdict(continuous, paper_design)
+    assert a["ok"] and b["ok"]
+    for ta, tb in zip(a["tasks"], b["tasks"]):
+        scale = max(1.0, abs(tb["least_robustness"]))
+        assert abs(ta["least_robustness"] - tb["least_robustness"]) < 0.1 * scale
