@@ -100,6 +100,7 @@ def run_lockstep(design: Design, horizon: float | None = None, tick: float | Non
         rec.X_hat[0, p] = states[j].estimates[target]
     neighbours = {i: tuple(sorted(comm.neighbors(i))) for i in ids}
     fine_times, fine_rho = [], []
+    status, message = 0, ""
     e_min = np.full(world.bank.n_inst, np.inf)
     e_max = np.full(world.bank.n_inst, -np.inf)
     for k in range(K + 1):
@@ -132,15 +133,19 @@ def run_lockstep(design: Design, horizon: float | None = None, tick: float | Non
         X, stats = world.advance(X, t, controls)
         fine_times.append(stats.times)
         fine_rho.append(stats.rho_true)
-        if stats.e_min is not None:
-            np.minimum(e_min, stats.e_min, out=e_min)
-            np.maximum(e_max, stats.e_max, out=e_max)
+        np.minimum(e_min, stats.e_min, out=e_min)
+        np.maximum(e_max, stats.e_max, out=e_max)
         rec.X[k + 1] = X
         for p, (j, target) in enumerate(pairs):
             rec.X_hat[k + 1, p] = states[j].estimates[target]
+        if not (np.all(np.isfinite(X)) and np.abs(X[:, :2]).max() < DIVERGED):
+            status, message = 3, f"diverged at t={times[k + 1]:.4f} s (|p| >= {DIVERGED:g} m)"
+            rec.truncate(k + 1)  # the last tick whose samples are all recorded
+            times = times[: k + 1]
+            break
     result = rec.result("lockstep", times, ids, pairs, task_agents, design)
-    if world.hold_mode == "onboard":
-        result.fine_e_min, result.fine_e_max = e_min, e_max
+    result.status, result.message = status, message
+    result.fine_e_min, result.fine_e_max = e_min, e_max
     if fine_times:
         result.fine_times = np.concatenate(fine_times)
         result.fine_rho_true = np.vstack(fine_rho)
@@ -160,7 +165,15 @@ def _true_robustness(design: Design, task_agents, X, model) -> np.ndarray:
                      for a in task_agents])
 
 
+DIVERGED = 1e6  # [m]: a position this far out means the closed loop has blown up
+
+
 class _Recorder:
+    def truncate(self, samples: int) -> None:
+        """Keep the first ``samples`` samples (a run that stopped early)."""
+        for name, value in vars(self).items():
+            setattr(self, name, value[: samples if name != "U" else samples - 1])
+
     def __init__(self, K, N, P, n, T):
         self.X = np.zeros((K + 1, N, n))
         self.X_hat = np.zeros((K + 1, P, n))

@@ -32,8 +32,8 @@ class SubstepStats:
     """What the substeps of one tick saw: onboard-law extremes per instance, and the
     true robustness of every task (exact semantics) after each substep."""
 
-    e_min: np.ndarray | None
-    e_max: np.ndarray | None
+    e_min: np.ndarray
+    e_max: np.ndarray
     times: np.ndarray
     rho_true: np.ndarray  # (substeps, tasks)
 
@@ -110,17 +110,39 @@ class WorldPhysics:
                 ) -> tuple[np.ndarray, SubstepStats | None]:
         """Integrate from t_k to t_k + tick with the tick-k inputs; return x(k+1)."""
         h = self.tick / self.substeps
+        S, start, slope = self._load_holds(t_k, controls)
+        e_min = np.full(self.bank.n_inst, np.inf)
+        e_max = np.full(self.bank.n_inst, -np.inf)
+        truth = np.zeros((self.substeps, len(self.task_agents)))
         if self.hold_mode == "zoh":
+            # u_i(k) held; the law is still evaluated at the substeps, with the tick-k
+            # view held, to monitor the funnels between ticks (it does not act).
             U = np.zeros((self.N, self.n))
             for agent, msg in controls.items():
                 U[self.model.row(agent)] = msg.u
-            truth = np.zeros((self.substeps, len(self.task_agents)))
-            for m in range(self.substeps):
-                t = t_k + m * h
-                X = _rk4(lambda tt, xx: self.rates(tt, xx, U), t, X, h)
-                truth[m] = self.true_robustness(X)
-            return X, SubstepStats(None, None, t_k + h * np.arange(1, self.substeps + 1), truth)
+            S[self.ramp_rows] = start
 
+            def rhs(tt, xx):
+                return self.rates(tt, xx, U)
+        else:
+            def rhs(tt, xx):
+                S[self.ramp_rows] = start + slope * (tt - t_k)
+                U, e, G = self.onboard_inputs(tt, xx, S)
+                np.minimum(e_min, e, out=e_min)
+                np.maximum(e_max, e, out=e_max)
+                return self.rates(tt, xx, U, G)
+
+        for m in range(self.substeps):
+            X = _rk4(rhs, t_k + m * h, X, h)
+            truth[m] = self.true_robustness(X)
+            if self.hold_mode == "zoh":
+                _, e, _ = self.onboard_inputs(t_k + (m + 1) * h, X, S)
+                np.minimum(e_min, e, out=e_min)
+                np.maximum(e_max, e, out=e_max)
+        return X, SubstepStats(e_min, e_max, t_k + h * np.arange(1, self.substeps + 1), truth)
+
+    def _load_holds(self, t_k: float, controls: dict[int, ControlMessage]):
+        """The source array of the onboard law, filled from every robot's tick-k hold."""
         S = np.zeros((self.N + len(self.rows), self.n))
         start = np.zeros((len(self.ramp_rows), self.n))
         slope = np.zeros((len(self.ramp_rows), self.n))
@@ -135,21 +157,7 @@ class WorldPhysics:
             hold = controls[key[1]].hold
             start[n_r] = hold.own_start[key[2]]
             slope[n_r] = (hold.own_end[key[2]] - start[n_r]) / self.tick
-        e_min = np.full(self.bank.n_inst, np.inf)
-        e_max = np.full(self.bank.n_inst, -np.inf)
-
-        def rhs(tt, xx):
-            S[self.ramp_rows] = start + slope * (tt - t_k)
-            U, e, G = self.onboard_inputs(tt, xx, S)
-            np.minimum(e_min, e, out=e_min)
-            np.maximum(e_max, e, out=e_max)
-            return self.rates(tt, xx, U, G)
-
-        truth = np.zeros((self.substeps, len(self.task_agents)))
-        for m in range(self.substeps):
-            X = _rk4(rhs, t_k + m * h, X, h)
-            truth[m] = self.true_robustness(X)
-        return X, SubstepStats(e_min, e_max, t_k + h * np.arange(1, self.substeps + 1), truth)
+        return S, start, slope
 
     def true_robustness(self, X: np.ndarray) -> np.ndarray:
         """Exact robustness of every task's psi at the true states X, in ``task_agents`` order."""
