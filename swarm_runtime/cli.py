@@ -86,7 +86,9 @@ def graph_report(s) -> dict:
         "cluster_edges": [list(e) for e in sorted(cg.edges)],
         "leaf_clusters": graphs.leaf_clusters(cg),
         "root_clusters": graphs.root_clusters(cg),
-        "m_min_eigenvalue": {str(i): m.min_eigenvalue() for i, m in mats.items()},
+        # An agent with no k-hop neighbour has an empty M_i: null, not Infinity (not JSON).
+        "m_min_eigenvalue": {str(i): (m.min_eigenvalue() if m.order else None)
+                             for i, m in mats.items()},
     }
 
 
@@ -100,7 +102,8 @@ def cmd_graph(args) -> int:
           f"{'relay of true states (Assumption 3)' if report['relay'] else 'no relay (Remark 2)'}")
     print("agent  k-hop neighbours                 lambda_min(M_i)")
     for i, hop in report["khop"].items():
-        print(f"{i:>5}  {str(hop):<32} {report['m_min_eigenvalue'][i]:.4f}")
+        lam = report["m_min_eigenvalue"][i]
+        print(f"{i:>5}  {str(hop):<32} {'-' if lam is None else f'{lam:.4f}'}")
     names = [f"C{n + 1}={{{', '.join(map(str, c))}}}" for n, c in enumerate(report["clusters"])]
     print("clusters:", " ".join(names))
     print("cluster edges:", " ".join(f"(C{a + 1},C{b + 1})" for a, b in report["cluster_edges"]))

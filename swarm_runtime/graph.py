@@ -180,7 +180,8 @@ def check_assumptions(comm: nx.Graph, tasks: nx.DiGraph) -> None:
     if comm.number_of_nodes() and not nx.is_connected(comm):
         parts = sorted((sorted(c) for c in nx.connected_components(comm)), key=lambda c: c[0])
         raise ScenarioError(
-            f"communication graph is disconnected (Assumption 2): components {parts}", "edges")
+            f"communication graph is disconnected (Assumption 2): components {parts}",
+            "graph.edges")
     if not nx.is_directed_acyclic_graph(tasks):
         cycle = [u for u, _ in nx.find_cycle(tasks)]
         raise ScenarioError(

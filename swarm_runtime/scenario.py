@@ -241,6 +241,11 @@ def from_dict(data: dict) -> Scenario:
         raise ScenarioError("missing table [scenario]", "scenario")
     if not isinstance(top, dict):
         raise ScenarioError("must be a table", "scenario")
+    misplaced = sorted(set(top) & {"agents", "tasks", "coupling", "disturbance", "design", "edges"})
+    if misplaced:
+        raise ScenarioError(
+            f"key(s) {misplaced} belong in their own tables ([[agents]], [[tasks]], [coupling], "
+            "[disturbance], [design], [graph] edges), not in [scenario]", "scenario")
     merged = dict(top)
     for key in ("agents", "tasks", "coupling", "disturbance", "design"):
         if key in data:
@@ -262,25 +267,33 @@ def from_dict(data: dict) -> Scenario:
         if required not in merged:
             where = "graph.edges" if required == "edges" else required
             raise ScenarioError("is required", where)
-    scenario = _build(Scenario, merged, "")
+    scenario = _build(Scenario, merged, "", root="scenario")
     validate(scenario)
     return scenario
 
 
-def _build(cls, data, path: str):
-    """Construct dataclass ``cls`` from ``data``, strictly: no unknown keys, exact types."""
+# Fields of Scenario that live in another table of the file, for error messages.
+_FILE_PATH = {"edges": "graph.edges"}
+
+
+def _build(cls, data, path: str, root: str | None = None):
+    """Construct dataclass ``cls`` from ``data``, strictly: no unknown keys, exact types.
+
+    ``root`` names the table of the top-level dataclass in messages.
+    """
     if not isinstance(data, dict):
-        raise ScenarioError(f"expected a table, got {type(data).__name__}", path or cls.__name__)
+        raise ScenarioError(f"expected a table, got {type(data).__name__}",
+                            path or root or cls.__name__)
     hints = typing.get_type_hints(cls)
     names = {f.name for f in dataclasses.fields(cls)}
     unknown = sorted(set(data) - names)
     if unknown:
         raise ScenarioError(
             f"unknown key(s) {unknown}; the fields of {cls.__name__} are {sorted(names)}",
-            path or cls.__name__)
+            path or root or cls.__name__)
     kwargs = {}
     for f in dataclasses.fields(cls):
-        where = f"{path}.{f.name}" if path else f.name
+        where = f"{path}.{f.name}" if path else _FILE_PATH.get(f.name, f.name)
         if f.name in data:
             kwargs[f.name] = _coerce(hints[f.name], data[f.name], where)
         elif f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
@@ -371,7 +384,7 @@ def validate(s: Scenario) -> None:
                                 f"graph.edges[{n}]")
     if isinstance(s.k, str):
         if s.k != "auto":
-            raise ScenarioError(f"expected an integer >= 2 or \"auto\", got {s.k!r}", "k")
+            raise ScenarioError(f"expected an integer >= 1 or \"auto\", got {s.k!r}", "k")
     elif s.k < 1:
         raise ScenarioError(f"expected an integer >= 1 or \"auto\", got {s.k}", "k")
     for name in ("horizon", "tick", "substep", "eta"):
