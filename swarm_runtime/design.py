@@ -589,7 +589,14 @@ def check_design(d: Design) -> list[Check]:
                                 task.rho_max - g_win + 1e-9,
                                 f"gamma({task.window[0]})={g_win:.4g}, rho_max={task.rho_max:.4g}"))
             margins_iii[(i, n)] = max_rt
-        G0 = stl.smooth_min(G[:, 0], d.eta)
+        # The funnel the law divides by is the smooth minimum Gamma_bar (eq. 23), lower
+        # than min_j Gamma_j by up to ln(z)/eta: it must stay positive too.
+        G_bar = np.array([stl.smooth_min(G[:, m], d.eta) for m in range(G.shape[1])]) \
+            if G.shape[0] > 1 else G[0]
+        worst = int(np.argmin(G_bar))
+        checks.append(Check("(i) Gamma_bar > 0 (eq. 23)", f"phi_{i}", float(G_bar[worst]),
+                            f"least Gamma_bar={G_bar[worst]:.4g} at t={grid[worst]:.3f}"))
+        G0 = float(G_bar[0])
         checks.append(Check("Assumption 9: -Gamma(0) < rho_hat(0) - rho_max", f"phi_{i}",
                             task.rho_init - task.rho_max + G0,
                             f"rho_hat(0)={task.rho_init:.4g}, rho_max={task.rho_max:.4g}, "

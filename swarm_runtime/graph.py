@@ -32,7 +32,12 @@ def communication_graph(agent_ids, edges) -> nx.Graph:
 
 
 def khop_neighbours(graph: nx.Graph, i: int, k: int) -> frozenset[int]:
-    """N_i^{k-hop}: agents at graph distance 2..k from ``i``."""
+    """N_i^{k-hop}: agents at graph distance 2..k from ``i``.
+
+    By shortest-path distance D_ij, as Lemma 1's proof and Remark 2 use it, not "some
+    path of length 2..k" (which, with triangles, would put direct neighbours in too).
+    It gives back every 3-hop set the paper publishes for its case study.
+    """
     dist = nx.single_source_shortest_path_length(graph, i, cutoff=k)
     return frozenset(j for j, d in dist.items() if 2 <= d <= k)
 

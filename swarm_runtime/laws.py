@@ -94,7 +94,8 @@ def observer_step(own: np.ndarray, xi: np.ndarray, degree, rho_next, dt: float
     -------
     new_estimate : ndarray, same shape as ``own``
     e_next : ndarray, same shape
-        The predicted normalized disagreement, always inside (-1, 1).
+        The normalized disagreement this step predicts with the neighbours held; it is
+        always inside (-1, 1). The actual e at tick k+1 also moves with the neighbours.
     """
     rho_next = np.asarray(rho_next, dtype=float)
     degree = np.asarray(degree, dtype=float)
@@ -261,7 +262,7 @@ class FunnelBank:
         return G
 
     def _smooth_min(self, values: np.ndarray):
-        """Segment-wise smooth min (eq. 24) and its weights."""
+        """Segment-wise smooth min and its weights: of the robustness (eq. 24) or of Gamma (eq. 23)."""
         m = np.minimum.reduceat(values, self.starts)
         ex = np.exp(-self.eta * (values - m[self.pred_inst]))
         total = np.add.reduceat(ex, self.starts)
@@ -300,6 +301,8 @@ class FunnelBank:
         rho_bar, weight = self._smooth_min(P)
         Gamma_bar, _ = self._smooth_min(self.Gamma(t))
         e = (rho_bar - self.rho_max) / Gamma_bar
+        # Outside (-1, 0) the funnel is broken and T_psi undefined: the law saturates there,
+        # and callers count e (returned unclipped) as a violation.
         ec = np.clip(e, -1.0 + 1e-12, -1e-12)
         eps = np.log(-(ec + 1.0) / ec)
         J = -1.0 / (ec * (ec + 1.0))

@@ -141,6 +141,9 @@ class AgentLaws:
         else:
             self.own_bank = None
         # Cluster mates whose tasks read x_agent (their terms arrive in their messages).
+        # Theorem 2 sums over the agent's cluster; a task reads a true state only through a
+        # link, and a task edge on a link lies inside one cluster (clusters are the
+        # components of G_CT), so "tasks that read my true state" is that same set.
         self.mates = tuple(sorted(o for o, t in design.tasks.items()
                                   if o != agent and agent in t.known))
 

@@ -87,7 +87,6 @@ def run_lockstep(design: Design, horizon: float | None = None, tick: float | Non
     states: dict[int, AgentState] = {i: initial_agent_state(design, i) for i in ids}
     K = int(round(s.horizon / s.tick))
     times = np.arange(K + 1) * s.tick
-    X = np.zeros((model.N if hasattr(model, "N") else len(ids), model.n))
     X = np.zeros((len(ids), model.n))
     for r, a in enumerate(s.agents):
         X[r, : a.n] = a.x0
@@ -245,7 +244,8 @@ class ContinuousLoop:
         self.bank = FunnelBank(design, instances, self.n)
         self.inst_target = np.array([self.model.row(inst.target) for inst in instances], dtype=int)
         self.size = self.N * self.n + P * self.n
-        self.clipped = 0
+        self.clipped = 0         # rhs evaluations with an observer e outside (-1, 1)
+        self.funnel_clipped = 0  # rhs evaluations with a task e outside (-1, 0)
 
     def rho(self, t):
         return (self.rho_v0 - self.rho_vinf) * np.exp(-self.rho_l * t) + self.rho_vinf
@@ -267,7 +267,9 @@ class ContinuousLoop:
             e = np.clip(e, -1 + 1e-12, 1 - 1e-12)
         E_dot = -transform_jacobian(e) * transform(e) / rho[:, None]
         S = np.vstack([X, E[self.est_rows]])
-        terms, _, _, _ = self.bank.evaluate(S, t)
+        terms, _, _, e_task = self.bank.evaluate(S, t)
+        if not np.all((e_task > -1.0) & (e_task < 0.0)):
+            self.funnel_clipped += 1
         total = np.zeros((self.N, self.n))
         for comp in range(self.n):
             total[:, comp] = np.bincount(self.inst_target, terms[:, comp], minlength=self.N)
@@ -346,7 +348,8 @@ def run_continuous(design: Design, horizon: float | None = None, rtol: float = 1
     result.wall_time = time.perf_counter() - started
     result.counters["nfev"] = int(sol.nfev)
     result.counters["njev"] = int(sol.njev)
-    result.counters["solver_clipped"] = loop.clipped
+    result.counters["solver_observer_clipped"] = loop.clipped
+    result.counters["solver_funnel_clipped"] = loop.funnel_clipped
     if not sol.success or Kdone < K + 1:
         result.status = 2
         result.message = f"solver stopped at t={sol.t[-1] if len(sol.t) else 0:.4f}: {sol.message}"

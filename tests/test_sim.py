@@ -135,3 +135,36 @@ def test_modes_agree_on_the_verdict(lockstep, continuous, paper_design):
     for ta, tb in zip(a["tasks"], b["tasks"]):
         scale = max(1.0, abs(tb["least_robustness"]))
         assert abs(ta["least_robustness"] - tb["least_robustness"]) < 0.1 * scale
+
+
+def test_onboard_law_at_the_tick_is_the_input_the_agents_sent(paper_design):
+    """The two-rate hold re-evaluates the same law: at t_k it gives u_i(k) back."""
+    from swarm_runtime.dynamics import SwarmModel
+    from swarm_runtime.node import AgentLaws, Observation, initial_agent_state
+    from swarm_runtime.world import WorldPhysics
+
+    s = paper_design.scenario
+    model = SwarmModel.build(s.agents, s.coupling)
+    world = WorldPhysics(paper_design, model)
+    comm = s.comm_graph()
+    laws = {i: AgentLaws(paper_design, i, model) for i in model.ids}
+    states = {i: initial_agent_state(paper_design, i) for i in model.ids}
+    X = np.zeros((len(model.ids), model.n))
+    for r, a in enumerate(s.agents):
+        X[r, : a.n] = a.x0
+    for k in range(3):
+        t = k * s.tick
+        obs = {i: Observation(i, k, t, X[model.row(i)].copy(),
+                              {j: X[model.row(j)].copy() for j in comm.neighbors(i)})
+               for i in model.ids}
+        msgs = {i: laws[i].publish(states[i], obs[i]) for i in model.ids}
+        controls = {}
+        for i in model.ids:
+            states[i], controls[i], _ = laws[i].update(
+                states[i], obs[i], {j: msgs[j] for j in comm.neighbors(i)})
+        S, start, _ = world._load_holds(t, controls)
+        S[world.ramp_rows] = start
+        U, _, _ = world.onboard_inputs(t, X, S)
+        sent = np.array([controls[i].u for i in model.ids])
+        assert np.allclose(U, sent, rtol=1e-12, atol=1e-12 * np.abs(sent).max())
+        X, _ = world.advance(X, t, controls)
