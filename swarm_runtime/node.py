@@ -12,7 +12,7 @@ The tick semantics (the same in the reference simulator and in the runtime):
    - the observer, from tick-k data only: x_hat^i(k+1) = observer_step(...);
    - the input of tick k, u_i(k) = -g_i^T(x_i(k)) (own term + the mates' terms),
      and the ``Hold`` that lets the robot re-evaluate the same law between
-     t_k and t_{k+1} (see ``world.py``).
+     t_k and t_{k+1} (see ``physics.py``).
 4. The world integrates [t_k, t_{k+1}) with every agent's tick-k input, then tick k+1.
 
 An update at tick k reads tick-k values only; nothing reads tick k+1 before it exists.

@@ -1,7 +1,7 @@
 """The reference simulator: the whole closed loop in one process, with the same laws.
 
 - ``run_lockstep``: the sampled-data scheme of the distributed runtime (``node.py``
-  for the agents' tick, ``world.py`` for the physics), agent by agent, tick by tick.
+  for the agents' tick, ``physics.py`` for the physics), agent by agent, tick by tick.
 - ``run_continuous``: the continuous-time closed loop of the paper (observer eq. 15,
   controller eq. 27) integrated by a stiff solver (scipy BDF with a sparse Jacobian
   pattern): the ground truth.
@@ -24,7 +24,7 @@ from .design import Design, task_view
 from .dynamics import SwarmModel
 from .laws import FunnelBank, TaskInstance, transform, transform_jacobian
 from .node import AgentLaws, AgentState, Observation, initial_agent_state
-from .world import WorldPhysics
+from .physics import WorldPhysics
 
 
 @dataclass

@@ -141,7 +141,7 @@ def test_onboard_law_at_the_tick_is_the_input_the_agents_sent(paper_design):
     """The two-rate hold re-evaluates the same law: at t_k it gives u_i(k) back."""
     from swarm_runtime.dynamics import SwarmModel
     from swarm_runtime.node import AgentLaws, Observation, initial_agent_state
-    from swarm_runtime.world import WorldPhysics
+    from swarm_runtime.physics import WorldPhysics
 
     s = paper_design.scenario
     model = SwarmModel.build(s.agents, s.coupling)
