@@ -361,11 +361,13 @@ def design(s: Scenario) -> Design:
         return o.delta0 if o is not None and o.delta0 is not None else spec.delta0
 
     rho0: dict[tuple[int, int], float] = {}
+    common0: dict[int, float] = {}
     for target, mats in matrices.items():
         if not mats.order:
             continue
         common = min(delta0_of((j, target)) / row_sums[target][r]
                      for r, j in enumerate(mats.order))
+        common0[target] = common
         for j in mats.order:
             o = overrides.get((j, target))
             rho0[(j, target)] = o.rho0 if o is not None and o.rho0 is not None else common
@@ -437,7 +439,8 @@ def design(s: Scenario) -> Design:
         if not mats.order:
             continue
         rs = row_sums[target]
-        r0 = min(rho0[(j, target)] for j in mats.order)
+        # rho(0) is the one the initial estimates were drawn with (Assumption 7).
+        r0 = common0[target]
         rinf = min(delta_req[(j, target)].vinf / rs[r] for r, j in enumerate(mats.order))
         rl = max(delta_req[(j, target)].l for j in mats.order)
         common = Exponential(r0, min(rinf, r0), rl)
