@@ -28,53 +28,7 @@ from . import graph as graphs
 from .design import Design
 from .dynamics import SwarmModel
 from .laws import FunnelBank, TaskInstance, control_input, disagreement, observer_step
-
-
-@dataclass(frozen=True)
-class Observation:
-    """What the world tells agent ``agent`` at tick ``tick``: its state and sensed neighbours."""
-
-    agent: int
-    tick: int
-    t: float
-    own: np.ndarray
-    sensed: dict  # neighbour id -> x_j(k)
-
-
-@dataclass(frozen=True)
-class NeighbourMessage:
-    """Tick-k message from ``sender`` to each of its neighbours."""
-
-    sender: int
-    tick: int
-    estimates: dict   # target id -> x_hat^sender_target(k)
-    relayed: dict     # sensed neighbour id -> x_j(k) (empty without relay)
-    terms: dict       # cluster mate id -> term of eq. (27) for that mate's input
-
-
-@dataclass(frozen=True)
-class Hold:
-    """What the robot needs to re-evaluate its law between t_k and t_{k+1} (onboard hold).
-
-    ``own_start``/``own_end``: its own task's estimates at ticks k and k+1 (ramped);
-    ``mate_estimates``: (mate, target) -> the mate's tick-k estimate its task reads;
-    ``sampled``: true states its laws read but it does not sense, as relayed at tick k.
-    """
-
-    own_start: dict
-    own_end: dict
-    mate_estimates: dict
-    sampled: dict
-
-
-@dataclass(frozen=True)
-class ControlMessage:
-    """Tick-k input of ``sender`` for the world: u_i(k) and its hold."""
-
-    sender: int
-    tick: int
-    u: np.ndarray
-    hold: Hold | None
+from .protocol import ControlMessage, Diagnostics, Hold, NeighbourMessage, Observation
 
 
 @dataclass
@@ -84,18 +38,6 @@ class AgentState:
     agent: int
     tick: int
     estimates: dict  # target id -> x_hat^agent_target (current tick)
-
-
-@dataclass(frozen=True)
-class TickRecord:
-    """Diagnostics of one agent update: normalized disagreements and task funnel state."""
-
-    e_observer: dict  # target -> e = xi / rho at tick k, shape (n,)
-    xi: dict          # target -> xi at tick k
-    rho: dict         # target -> rho at tick k
-    rho_bar: float | None
-    Gamma_bar: float | None
-    e_task: float | None
 
 
 @dataclass(frozen=True)
@@ -171,10 +113,10 @@ class AgentLaws:
 
     # --- step 3 ---
     def update(self, state: AgentState, obs: Observation, inbox: dict[int, NeighbourMessage]
-               ) -> tuple[AgentState, ControlMessage, TickRecord]:
+               ) -> tuple[AgentState, ControlMessage]:
         """Observer step and tick-k input from tick-k data (``inbox``: sender -> message)."""
         t_next = obs.t + self.dt
-        e_obs, xis, rhos = {}, {}, {}
+        xis = {}
         if self.targets:
             own = np.array([state.estimates[p.target] for p in self.targets])
             xi = np.array([
@@ -182,19 +124,15 @@ class AgentLaws:
                              [inbox[l].estimates[p.target] for l in p.peers],
                              [self._true_state_from(l, p.target, obs, inbox) for l in p.relays])
                 for p in self.targets])
-            rho_now = np.array([float(self._rho[p.target](obs.t)) for p in self.targets])
             rho_next = np.array([float(self._rho[p.target](t_next)) for p in self.targets])
             stepped, _ = observer_step(own, xi, self._degree, rho_next, self.dt)
             new_estimates = {p.target: stepped[r] for r, p in enumerate(self.targets)}
-            for r, p in enumerate(self.targets):
-                e_obs[p.target] = xi[r] / rho_now[r]
-                xis[p.target] = xi[r]
-                rhos[p.target] = rho_now[r]
+            xis = {p.target: xi[r] for r, p in enumerate(self.targets)}
         else:
             new_estimates = {}
 
         total = np.zeros(self.n)
-        rho_bar = Gamma_bar = e_task = None
+        rho_bar = Gamma_bar = e_task = float("nan")
         if self.own_bank is not None and self.agent in self.task.known:
             S = self._own_sources(state, obs, state.estimates)
             values, rb, gb, et = self.own_bank.evaluate(S, obs.t)
@@ -213,8 +151,8 @@ class AgentLaws:
 
         hold = self._hold(state, new_estimates, obs, inbox)
         new_state = AgentState(self.agent, obs.tick + 1, new_estimates)
-        record = TickRecord(e_obs, xis, rhos, rho_bar, Gamma_bar, e_task)
-        return new_state, ControlMessage(self.agent, obs.tick, u, hold), record
+        diagnostics = Diagnostics(dict(state.estimates), xis, rho_bar, Gamma_bar, e_task)
+        return new_state, ControlMessage(self.agent, obs.tick, u, hold, diagnostics)
 
     def _true_state_from(self, sender: int, target: int, obs: Observation, inbox) -> np.ndarray:
         if self.relay:

@@ -23,7 +23,8 @@ from . import stl
 from .design import Design, task_view
 from .dynamics import SwarmModel
 from .laws import FunnelBank, TaskInstance, transform, transform_jacobian
-from .node import AgentLaws, AgentState, Observation, initial_agent_state
+from .node import AgentLaws, AgentState, initial_agent_state
+from .protocol import Observation
 from .physics import WorldPhysics
 
 
@@ -110,23 +111,14 @@ def run_lockstep(design: Design, horizon: float | None = None, tick: float | Non
         controls = {}
         for i in ids:
             inbox = {j: inbox_all[j] for j in neighbours[i]}
-            new_state, ctrl, record = laws[i].update(states[i], obs[i], inbox)
+            new_state, ctrl = laws[i].update(states[i], obs[i], inbox)
             controls[i] = ctrl
-            for target, xi in record.xi.items():
-                p = pair_index[(i, target)]
-                rec.xi[k, p] = xi
-                rec.rho[k, p] = record.rho[target]
-            if i in design.tasks:
-                c = task_agents.index(i)
-                rec.rho_hat[k, c] = record.rho_bar
-                rec.Gamma_bar[k, c] = record.Gamma_bar
-                rec.e_task[k, c] = record.e_task
+            rec.record_diagnostics(k, i, ctrl.diagnostics, pair_index, task_agents)
             if k < K:
                 rec.U[k, model.row(i)] = ctrl.u
                 states[i] = new_state
         rec.rho_true[k] = world.true_robustness(X)
-        for p, (j, target) in enumerate(pairs):
-            rec.delta[k, p] = float(design.bounds[(j, target)].delta(t))
+        rec.record_bounds(k, t, design, pairs)
         if k == K:
             break
         X, stats = world.advance(X, t, controls)
@@ -172,6 +164,22 @@ class _Recorder:
         """Keep the first ``samples`` samples (a run that stopped early)."""
         for name, value in vars(self).items():
             setattr(self, name, value[: samples if name != "U" else samples - 1])
+
+    def record_diagnostics(self, k, agent, diag, pair_index, task_agents) -> None:
+        """What agent ``agent`` reported for tick k (its xi, from eq. 7, and its funnel)."""
+        for target, xi in diag.xi.items():
+            self.xi[k, pair_index[(agent, target)]] = xi
+        if agent in task_agents:
+            c = task_agents.index(agent)
+            self.rho_hat[k, c] = diag.rho_bar
+            self.Gamma_bar[k, c] = diag.Gamma_bar
+            self.e_task[k, c] = diag.e_task
+
+    def record_bounds(self, k, t, design, pairs) -> None:
+        for p, pair in enumerate(pairs):
+            b = design.bounds[pair]
+            self.rho[k, p] = float(b.rho(t))
+            self.delta[k, p] = float(b.delta(t))
 
     def __init__(self, K, N, P, n, T):
         self.X = np.zeros((K + 1, N, n))

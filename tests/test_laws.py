@@ -32,7 +32,8 @@ from swarm_runtime.laws import (
     transform,
     transform_jacobian,
 )
-from swarm_runtime.node import AgentLaws, Observation, initial_agent_state
+from swarm_runtime.node import AgentLaws, initial_agent_state
+from swarm_runtime.protocol import Observation
 
 PAPER16 = Path(__file__).resolve().parents[1] / "scenarios" / "paper16.toml"
 FAST = settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -593,7 +594,7 @@ def test_control_input_ascends_the_robustness_of_a_point_task():
         obs = Observation(1, 0, t, x, {2: x0[2]})
         other = AgentLaws(d, 2, model)
         msg = other.publish(initial_agent_state(d, 2), Observation(2, 0, t, x0[2], {1: x}))
-        _, control, _ = laws.update(state, obs, {2: msg})
+        _, control = laws.update(state, obs, {2: msg})
         np.testing.assert_allclose(control.u, u, rtol=1e-12, atol=1e-15)
         h = 1e-6 / max(1.0, float(np.linalg.norm(g @ u)))
         step = stl.smooth_robustness(psi, {1: x + h * (g @ u)}, d.eta) - rho_bar[0]

@@ -140,7 +140,8 @@ def test_modes_agree_on_the_verdict(lockstep, continuous, paper_design):
 def test_onboard_law_at_the_tick_is_the_input_the_agents_sent(paper_design):
     """The two-rate hold re-evaluates the same law: at t_k it gives u_i(k) back."""
     from swarm_runtime.dynamics import SwarmModel
-    from swarm_runtime.node import AgentLaws, Observation, initial_agent_state
+    from swarm_runtime.node import AgentLaws, initial_agent_state
+    from swarm_runtime.protocol import Observation
     from swarm_runtime.physics import WorldPhysics
 
     s = paper_design.scenario
@@ -160,7 +161,7 @@ def test_onboard_law_at_the_tick_is_the_input_the_agents_sent(paper_design):
         msgs = {i: laws[i].publish(states[i], obs[i]) for i in model.ids}
         controls = {}
         for i in model.ids:
-            states[i], controls[i], _ = laws[i].update(
+            states[i], controls[i] = laws[i].update(
                 states[i], obs[i], {j: msgs[j] for j in comm.neighbors(i)})
         S, start, _ = world._load_holds(t, controls)
         S[world.ramp_rows] = start

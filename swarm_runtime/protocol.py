@@ -1,0 +1,411 @@
+"""The wire protocol of a run: key expressions, who speaks on them, and the messages.
+
+Pure: no zenoh here; ``transport.py`` moves these bytes.
+
+Keys (one run prefix ``swarm/<run>``, so that two runs never hear each other)::
+
+    swarm/<run>/world/obs/<i>     world -> agent i     Observation  (tick k: x_i, sensed x_j)
+    swarm/<run>/agent/<i>/nbr     agent i -> N_i       NeighbourMessage (x_hat^i(k), relay, terms)
+    swarm/<run>/agent/<i>/ctrl    agent i -> world     ControlMessage (u_i(k), hold, diagnostics)
+                                                       and, at the end, AgentReport
+    swarm/<run>/world/ctl         world -> everyone    Stop (horizon, abort, with a reason)
+    swarm/<run>/alive/world       liveliness token of the world
+    swarm/<run>/alive/agent/<i>   liveliness token of agent i (declared after its subscriptions)
+
+An agent subscribes only to ``world/obs/<i>``, ``world/ctl`` and ``agent/<j>/nbr`` of its
+direct neighbours j. Every lockstep publisher is RELIABLE with congestion control BLOCK:
+lockstep traffic is never dropped (Zenoh's default, DROP, drops under load).
+
+Tick semantics: see ``node.py``. One tick costs N observations, sum_i |N_i| neighbour
+deliveries and N inputs.
+
+Encoding: little-endian, a 12-byte header (magic ``SW``, version, type, sender, tick)
+then the body; vectors are float64 so that a run over the wire equals the in-process
+reference bit for bit. Every length read from the wire is capped.
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .errors import SwarmError
+
+VERSION = 1
+MAGIC = b"SW"
+WORLD = 0  # sender id of the world
+HEADER = struct.Struct("<2sBBiI")
+MAX_ENTRIES = 4096
+MAX_DIM = 64
+MAX_TEXT = 4096
+
+OBSERVATION, NEIGHBOUR, CONTROL, STOP, REPORT = 1, 2, 3, 4, 5
+
+
+class ProtocolError(SwarmError, ValueError):
+    """Bytes that are not a message of this protocol (malformed, foreign, or truncated)."""
+
+
+# --- keys ----------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class Keys:
+    """Every key expression of one run."""
+
+    run: str
+
+    def __post_init__(self):
+        if not self.run or any(c in self.run for c in "/*$#?") or self.run != self.run.strip():
+            raise ValueError(f"run id {self.run!r} must be a non-empty key chunk "
+                             "(no '/', '*', '$', '#', '?' or surrounding spaces)")
+
+    @property
+    def prefix(self) -> str:
+        return f"swarm/{self.run}"
+
+    def observation(self, i: int) -> str:
+        return f"{self.prefix}/world/obs/{i}"
+
+    def neighbour(self, i: int) -> str:
+        return f"{self.prefix}/agent/{i}/nbr"
+
+    def control(self, i: int) -> str:
+        return f"{self.prefix}/agent/{i}/ctrl"
+
+    @property
+    def all_controls(self) -> str:
+        return f"{self.prefix}/agent/*/ctrl"
+
+    @property
+    def world_control(self) -> str:
+        return f"{self.prefix}/world/ctl"
+
+    @property
+    def world_alive(self) -> str:
+        return f"{self.prefix}/alive/world"
+
+    def agent_alive(self, i: int) -> str:
+        return f"{self.prefix}/alive/agent/{i}"
+
+    @property
+    def all_agents_alive(self) -> str:
+        return f"{self.prefix}/alive/agent/*"
+
+    def agent_of_key(self, key: str) -> int | None:
+        """The agent id in ``.../agent/<i>/...`` or ``.../alive/agent/<i>``, else None."""
+        parts = key.split("/")
+        try:
+            return int(parts[parts.index("agent") + 1])
+        except (ValueError, IndexError):
+            return None
+
+
+# --- encoding helpers ----------------------------------------------------------------
+
+class _Writer:
+    def __init__(self):
+        self.parts: list[bytes] = []
+
+    def header(self, kind: int, sender: int, tick: int):
+        self.parts.append(HEADER.pack(MAGIC, VERSION, kind, sender, tick))
+
+    def f64(self, value: float):
+        self.parts.append(struct.pack("<d", value))
+
+    def i32(self, value: int):
+        self.parts.append(struct.pack("<i", value))
+
+    def vec(self, v):
+        a = np.ascontiguousarray(v, dtype="<f8")
+        if a.ndim != 1 or a.size > MAX_DIM:
+            raise ValueError(f"vector of shape {a.shape} cannot be encoded (1-D, <= {MAX_DIM})")
+        self.parts.append(struct.pack("<B", a.size) + a.tobytes())
+
+    def vec_map(self, m: dict):
+        self.parts.append(struct.pack("<H", len(m)))
+        for key in sorted(m):
+            self.i32(key)
+            self.vec(m[key])
+
+    def pair_map(self, m: dict):
+        self.parts.append(struct.pack("<H", len(m)))
+        for a, b in sorted(m):
+            self.parts.append(struct.pack("<ii", a, b))
+            self.vec(m[(a, b)])
+
+    def count_map(self, m: dict):
+        self.parts.append(struct.pack("<H", len(m)))
+        for key in sorted(m):
+            self.parts.append(struct.pack("<iQ", key, m[key]))
+
+    def text(self, s: str):
+        b = s.encode("utf-8")[:MAX_TEXT]
+        self.parts.append(struct.pack("<H", len(b)) + b)
+
+    def bytes(self) -> bytes:
+        return b"".join(self.parts)
+
+
+class _Reader:
+    def __init__(self, data: bytes):
+        self.data = memoryview(data)
+        self.pos = 0
+
+    def take(self, n: int) -> memoryview:
+        if self.pos + n > len(self.data):
+            raise ProtocolError(f"truncated message: needs {self.pos + n} bytes, has {len(self.data)}")
+        out = self.data[self.pos: self.pos + n]
+        self.pos += n
+        return out
+
+    def unpack(self, fmt: str):
+        s = struct.Struct(fmt)
+        return s.unpack(self.take(s.size))
+
+    def f64(self) -> float:
+        return self.unpack("<d")[0]
+
+    def i32(self) -> int:
+        return self.unpack("<i")[0]
+
+    def vec(self) -> np.ndarray:
+        (n,) = self.unpack("<B")
+        if n > MAX_DIM:
+            raise ProtocolError(f"vector length {n} exceeds {MAX_DIM}")
+        return np.frombuffer(self.take(8 * n), dtype="<f8").astype(float)
+
+    def count(self) -> int:
+        (n,) = self.unpack("<H")
+        if n > MAX_ENTRIES:
+            raise ProtocolError(f"map of {n} entries exceeds {MAX_ENTRIES}")
+        return n
+
+    def vec_map(self) -> dict:
+        out = {}
+        for _ in range(self.count()):
+            key = self.i32()
+            out[key] = self.vec()
+        return out
+
+    def pair_map(self) -> dict:
+        out = {}
+        for _ in range(self.count()):
+            a, b = self.unpack("<ii")
+            out[(a, b)] = self.vec()
+        return out
+
+    def count_map(self) -> dict:
+        out = {}
+        for _ in range(self.count()):
+            key, value = self.unpack("<iQ")
+            out[key] = value
+        return out
+
+    def text(self) -> str:
+        (n,) = self.unpack("<H")
+        if n > MAX_TEXT:
+            raise ProtocolError(f"text of {n} bytes exceeds {MAX_TEXT}")
+        try:
+            return bytes(self.take(n)).decode("utf-8")
+        except UnicodeDecodeError as exc:
+            raise ProtocolError(f"text is not UTF-8: {exc}") from None
+
+    def end(self):
+        if self.pos != len(self.data):
+            raise ProtocolError(f"{len(self.data) - self.pos} trailing bytes after the message")
+
+
+def _finite(name: str, value: float) -> float:
+    if not math.isfinite(value):
+        raise ProtocolError(f"{name} is not finite: {value}")
+    return value
+
+
+# --- messages --------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class Observation:
+    """What the world tells agent ``agent`` at tick ``tick``: its state and sensed neighbours."""
+
+    agent: int
+    tick: int
+    t: float
+    own: np.ndarray
+    sensed: dict  # neighbour id -> x_j(k)
+    KIND = OBSERVATION
+
+    @property
+    def sender(self) -> int:
+        return WORLD
+
+    def encode(self) -> bytes:
+        w = _Writer()
+        w.header(self.KIND, WORLD, self.tick)
+        w.i32(self.agent)
+        w.f64(self.t)
+        w.vec(self.own)
+        w.vec_map(self.sensed)
+        return w.bytes()
+
+    @classmethod
+    def _decode(cls, r: _Reader, sender: int, tick: int):
+        agent = r.i32()
+        t = _finite("t", r.f64())
+        return cls(agent, tick, t, r.vec(), r.vec_map())
+
+
+@dataclass(frozen=True)
+class NeighbourMessage:
+    """Tick-k message from ``sender`` to each of its neighbours."""
+
+    sender: int
+    tick: int
+    estimates: dict   # target id -> x_hat^sender_target(k)
+    relayed: dict     # sensed neighbour id -> x_j(k) (empty without relay)
+    terms: dict       # cluster mate id -> term of eq. (27) for that mate's input
+    KIND = NEIGHBOUR
+
+    def encode(self) -> bytes:
+        w = _Writer()
+        w.header(self.KIND, self.sender, self.tick)
+        w.vec_map(self.estimates)
+        w.vec_map(self.relayed)
+        w.vec_map(self.terms)
+        return w.bytes()
+
+    @classmethod
+    def _decode(cls, r: _Reader, sender: int, tick: int):
+        return cls(sender, tick, r.vec_map(), r.vec_map(), r.vec_map())
+
+
+@dataclass(frozen=True)
+class Hold:
+    """What the robot needs to re-evaluate its law between t_k and t_{k+1} (onboard hold).
+
+    ``own_start``/``own_end``: its own task's estimates at ticks k and k+1 (ramped);
+    ``mate_estimates``: (mate, target) -> the mate's tick-k estimate its task reads;
+    ``sampled``: true states its laws read but it does not sense, as relayed at tick k.
+    """
+
+    own_start: dict
+    own_end: dict
+    mate_estimates: dict
+    sampled: dict
+
+
+@dataclass(frozen=True)
+class Diagnostics:
+    """What an agent computed at tick k, for the run's record (not used by any law)."""
+
+    estimates: dict   # target -> x_hat(k)
+    xi: dict          # target -> xi(k), from eq. (7)
+    rho_bar: float = math.nan
+    Gamma_bar: float = math.nan
+    e_task: float = math.nan
+
+
+@dataclass(frozen=True)
+class ControlMessage:
+    """Tick-k input of ``sender`` for the world: u_i(k), its hold and diagnostics."""
+
+    sender: int
+    tick: int
+    u: np.ndarray
+    hold: Hold
+    diagnostics: Diagnostics | None = None
+    KIND = CONTROL
+
+    def encode(self) -> bytes:
+        w = _Writer()
+        w.header(self.KIND, self.sender, self.tick)
+        w.vec(self.u)
+        w.vec_map(self.hold.own_start)
+        w.vec_map(self.hold.own_end)
+        w.pair_map(self.hold.mate_estimates)
+        w.vec_map(self.hold.sampled)
+        d = self.diagnostics or Diagnostics({}, {})
+        w.vec_map(d.estimates)
+        w.vec_map(d.xi)
+        for value in (d.rho_bar, d.Gamma_bar, d.e_task):
+            w.f64(math.nan if value is None else value)
+        return w.bytes()
+
+    @classmethod
+    def _decode(cls, r: _Reader, sender: int, tick: int):
+        u = r.vec()
+        hold = Hold(r.vec_map(), r.vec_map(), r.pair_map(), r.vec_map())
+        estimates, xi = r.vec_map(), r.vec_map()
+        rho_bar, Gamma_bar, e_task = r.f64(), r.f64(), r.f64()
+        return cls(sender, tick, u, hold, Diagnostics(estimates, xi, rho_bar, Gamma_bar, e_task))
+
+
+@dataclass(frozen=True)
+class Stop:
+    """The world ends the run: ``reason`` is "horizon" or what went wrong."""
+
+    tick: int
+    reason: str
+    ok: bool
+    KIND = STOP
+
+    @property
+    def sender(self) -> int:
+        return WORLD
+
+    def encode(self) -> bytes:
+        w = _Writer()
+        w.header(self.KIND, WORLD, self.tick)
+        w.parts.append(struct.pack("<B", 1 if self.ok else 0))
+        w.text(self.reason)
+        return w.bytes()
+
+    @classmethod
+    def _decode(cls, r: _Reader, sender: int, tick: int):
+        (ok,) = r.unpack("<B")
+        return cls(tick, r.text(), bool(ok))
+
+
+@dataclass(frozen=True)
+class AgentReport:
+    """An agent's last word: who it heard from, and what it rejected."""
+
+    sender: int
+    tick: int
+    received: dict = field(default_factory=dict)  # sender id -> messages received
+    rejected: int = 0                             # undecodable or foreign messages dropped
+    KIND = REPORT
+
+    def encode(self) -> bytes:
+        w = _Writer()
+        w.header(self.KIND, self.sender, self.tick)
+        w.count_map(self.received)
+        w.parts.append(struct.pack("<Q", self.rejected))
+        return w.bytes()
+
+    @classmethod
+    def _decode(cls, r: _Reader, sender: int, tick: int):
+        received = r.count_map()
+        (rejected,) = r.unpack("<Q")
+        return cls(sender, tick, received, rejected)
+
+
+_KINDS = {c.KIND: c for c in (Observation, NeighbourMessage, ControlMessage, Stop, AgentReport)}
+
+
+def decode(data: bytes):
+    """Decode any message of this protocol; raise ProtocolError on anything else."""
+    r = _Reader(bytes(data))
+    magic, version, kind, sender, tick = r.unpack(HEADER.format)
+    if magic != MAGIC:
+        raise ProtocolError(f"not a swarm message (magic {bytes(magic)!r})")
+    if version != VERSION:
+        raise ProtocolError(f"protocol version {version}, this build speaks {VERSION}")
+    cls = _KINDS.get(kind)
+    if cls is None:
+        raise ProtocolError(f"unknown message type {kind}")
+    message = cls._decode(r, sender, tick)
+    r.end()
+    return message
