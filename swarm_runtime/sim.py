@@ -72,82 +72,124 @@ class RunResult:
 
 def run_lockstep(design: Design, horizon: float | None = None, tick: float | None = None,
                  substep: float | None = None, hold: str | None = None) -> RunResult:
-    """Run the sampled-data lockstep scheme; optional overrides of the scenario's timing."""
-    s = design.scenario
-    changes = {k: v for k, v in (("horizon", horizon), ("tick", tick), ("substep", substep),
-                                 ("hold", hold)) if v is not None}
-    if changes:
-        s = s.replace(**changes)
-        design = _with_scenario(design, s)
-    started = time.perf_counter()
-    model = SwarmModel.build(s.agents, s.coupling)
-    world = WorldPhysics(design, model)
-    comm = s.comm_graph()
-    ids = model.ids
-    laws = {i: AgentLaws(design, i, model) for i in ids}
+    """Run the sampled-data lockstep scheme in one process; optional timing overrides.
+
+    The world side is ``LockstepWorld`` and the agents are ``node.AgentLaws``: the same
+    objects the world and agent processes run, with the network replaced by dicts.
+    """
+    design = with_timing(design, horizon=horizon, tick=tick, substep=substep, hold=hold)
+    world = LockstepWorld(design)
+    ids = world.model.ids
+    laws = {i: AgentLaws(design, i, world.model) for i in ids}
     states: dict[int, AgentState] = {i: initial_agent_state(design, i) for i in ids}
-    K = int(round(s.horizon / s.tick))
-    times = np.arange(K + 1) * s.tick
-    X = np.zeros((len(ids), model.n))
-    for r, a in enumerate(s.agents):
-        X[r, : a.n] = a.x0
-    pairs = sorted(design.bounds)
-    pair_index = {p: n for n, p in enumerate(pairs)}
-    task_agents = sorted(design.tasks)
-    rec = _Recorder(K, len(ids), len(pairs), model.n, len(task_agents))
-    rec.X[0] = X
-    for p, (j, target) in enumerate(pairs):
-        rec.X_hat[0, p] = states[j].estimates[target]
-    neighbours = {i: tuple(sorted(comm.neighbors(i))) for i in ids}
-    fine_times, fine_rho = [], []
-    status, message = 0, ""
-    e_min = np.full(world.bank.n_inst, np.inf)
-    e_max = np.full(world.bank.n_inst, -np.inf)
-    for k in range(K + 1):
-        t = times[k]
-        obs = {i: Observation(i, k, t, X[model.row(i)].copy(),
-                              {j: X[model.row(j)].copy() for j in neighbours[i]}) for i in ids}
-        inbox_all = {i: laws[i].publish(states[i], obs[i]) for i in ids}
+    while True:
+        obs = world.observations()
+        outbox = {i: laws[i].publish(states[i], obs[i]) for i in ids}
         controls = {}
         for i in ids:
-            inbox = {j: inbox_all[j] for j in neighbours[i]}
-            new_state, ctrl = laws[i].update(states[i], obs[i], inbox)
-            controls[i] = ctrl
-            rec.record_diagnostics(k, i, ctrl.diagnostics, pair_index, task_agents)
-            if k < K:
-                rec.U[k, model.row(i)] = ctrl.u
-                states[i] = new_state
-        rec.rho_true[k] = world.true_robustness(X)
-        rec.record_bounds(k, t, design, pairs)
-        if k == K:
+            inbox = {j: outbox[j] for j in world.neighbours[i]}
+            states[i], controls[i] = laws[i].update(states[i], obs[i], inbox)
+        if not world.step(controls):
             break
-        X, stats = world.advance(X, t, controls)
-        fine_times.append(stats.times)
-        fine_rho.append(stats.rho_true)
-        np.minimum(e_min, stats.e_min, out=e_min)
-        np.maximum(e_max, stats.e_max, out=e_max)
-        rec.X[k + 1] = X
-        for p, (j, target) in enumerate(pairs):
-            rec.X_hat[k + 1, p] = states[j].estimates[target]
-        if not (np.all(np.isfinite(X)) and np.abs(X[:, :2]).max() < DIVERGED):
-            status, message = 3, f"diverged at t={times[k + 1]:.4f} s (|p| >= {DIVERGED:g} m)"
-            rec.truncate(k + 1)  # the last tick whose samples are all recorded
-            times = times[: k + 1]
-            break
-    result = rec.result("lockstep", times, ids, pairs, task_agents, design)
-    result.status, result.message = status, message
-    result.fine_e_min, result.fine_e_max = e_min, e_max
-    if fine_times:
-        result.fine_times = np.concatenate(fine_times)
-        result.fine_rho_true = np.vstack(fine_rho)
-    result.wall_time = time.perf_counter() - started
-    _count(result, design)
-    return result
+    return world.finish()
 
 
-def _with_scenario(design: Design, s) -> Design:
+def with_timing(design: Design, **changes) -> Design:
+    """The design with some of the scenario's timing (horizon, tick, substep, hold) changed."""
+    changes = {k: v for k, v in changes.items() if v is not None}
+    if not changes:
+        return design
     from dataclasses import replace
-    return replace(design, scenario=s)
+    return replace(design, scenario=design.scenario.replace(**changes))
+
+
+class LockstepWorld:
+    """The world's side of a lockstep run: observations out, inputs in, physics, record.
+
+    Used as it is by the in-process reference (``run_lockstep``) and by the world process.
+    ``observations()`` gives tick k's messages to the agents; ``step(controls)`` takes their
+    tick-k inputs, records the tick and advances to k+1 (False when the run is over).
+    """
+
+    def __init__(self, design: Design):
+        s = design.scenario
+        self.design = design
+        self.started = time.perf_counter()
+        self.model = SwarmModel.build(s.agents, s.coupling)
+        self.physics = WorldPhysics(design, self.model)
+        comm = s.comm_graph()
+        self.neighbours = {i: tuple(sorted(comm.neighbors(i))) for i in self.model.ids}
+        self.K = int(round(s.horizon / s.tick))
+        self.times = np.arange(self.K + 1) * s.tick
+        self.X = np.zeros((len(self.model.ids), self.model.n))
+        for r, a in enumerate(s.agents):
+            self.X[r, : a.n] = a.x0
+        self.pairs = sorted(design.bounds)
+        self.pair_index = {p: n for n, p in enumerate(self.pairs)}
+        self.task_agents = sorted(design.tasks)
+        self.rec = _Recorder(self.K, len(self.model.ids), len(self.pairs), self.model.n,
+                             len(self.task_agents))
+        self.rec.X[0] = self.X
+        self.fine_times, self.fine_rho = [], []
+        self.e_min = np.full(self.physics.bank.n_inst, np.inf)
+        self.e_max = np.full(self.physics.bank.n_inst, -np.inf)
+        self.k = 0
+        self.status, self.message = 0, ""
+
+    @property
+    def t(self) -> float:
+        return float(self.times[self.k])
+
+    def observations(self) -> dict:
+        """Tick k's Observation for every agent: its state and its neighbours' (sensing)."""
+        row, X = self.model.row, self.X
+        return {i: Observation(i, self.k, self.t, X[row(i)].copy(),
+                               {j: X[row(j)].copy() for j in self.neighbours[i]})
+                for i in self.model.ids}
+
+    def step(self, controls: dict) -> bool:
+        """Record tick k from the agents' inputs and diagnostics, then advance to k+1."""
+        k, rec = self.k, self.rec
+        for i, ctrl in controls.items():
+            d = ctrl.diagnostics
+            rec.record_diagnostics(k, i, d, self.pair_index, self.task_agents)
+            for target, estimate in d.estimates.items():
+                rec.X_hat[k, self.pair_index[(i, target)]] = estimate
+            if k < self.K:
+                rec.U[k, self.model.row(i)] = ctrl.u
+        rec.rho_true[k] = self.physics.true_robustness(self.X)
+        rec.record_bounds(k, self.t, self.design, self.pairs)
+        if k == self.K:
+            return False
+        self.X, stats = self.physics.advance(self.X, self.t, controls)
+        self.fine_times.append(stats.times)
+        self.fine_rho.append(stats.rho_true)
+        np.minimum(self.e_min, stats.e_min, out=self.e_min)
+        np.maximum(self.e_max, stats.e_max, out=self.e_max)
+        self.k = k + 1
+        rec.X[self.k] = self.X
+        if not (np.all(np.isfinite(self.X)) and np.abs(self.X[:, :2]).max() < DIVERGED):
+            self.stop(3, f"diverged at t={self.t:.4f} s (|p| >= {DIVERGED:g} m)")
+            return False
+        return True
+
+    def stop(self, status: int, message: str) -> None:
+        """End the run early: keep the ticks whose samples are all recorded."""
+        self.status, self.message = status, message
+        self.rec.truncate(self.k)
+        self.times = self.times[: self.k]
+
+    def finish(self) -> RunResult:
+        result = self.rec.result("lockstep", self.times, self.model.ids, self.pairs,
+                                 self.task_agents, self.design)
+        result.status, result.message = self.status, self.message
+        result.fine_e_min, result.fine_e_max = self.e_min, self.e_max
+        if self.fine_times:
+            result.fine_times = np.concatenate(self.fine_times)
+            result.fine_rho_true = np.vstack(self.fine_rho)
+        result.wall_time = time.perf_counter() - self.started
+        _count(result, self.design)
+        return result
 
 
 def _true_robustness(design: Design, task_agents, X, model) -> np.ndarray:
@@ -160,10 +202,10 @@ DIVERGED = 1e6  # [m]: a position this far out means the closed loop has blown u
 
 
 class _Recorder:
-    def truncate(self, samples: int) -> None:
-        """Keep the first ``samples`` samples (a run that stopped early)."""
+    def truncate(self, last: int) -> None:
+        """Keep samples 0..last-1, and the inputs of ticks 0..last-2 (a run that stopped early)."""
         for name, value in vars(self).items():
-            setattr(self, name, value[: samples if name != "U" else samples - 1])
+            setattr(self, name, value[: last if name != "U" else max(last - 1, 0)])
 
     def record_diagnostics(self, k, agent, diag, pair_index, task_agents) -> None:
         """What agent ``agent`` reported for tick k (its xi, from eq. 7, and its funnel)."""
@@ -307,10 +349,8 @@ class ContinuousLoop:
 def run_continuous(design: Design, horizon: float | None = None, rtol: float = 1e-8,
                    atol: float = 1e-9, method: str = "BDF") -> RunResult:
     """Integrate the continuous-time closed loop with a stiff solver; sample at the ticks."""
+    design = with_timing(design, horizon=horizon)
     s = design.scenario
-    if horizon is not None:
-        s = s.replace(horizon=horizon)
-        design = _with_scenario(design, s)
     started = time.perf_counter()
     loop = ContinuousLoop(design)
     model = loop.model

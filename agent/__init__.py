@@ -1,0 +1,1 @@
+"""The agent process: one robot's observer and controller, on the network."""

@@ -1,0 +1,131 @@
+"""Zenoh sessions for the processes of a run: connection flags, publishers, one inbox.
+
+This is the only module of the package that imports zenoh, and nothing in the maths
+imports it. The embedded default needs nothing installed: the world is a Zenoh router
+listening on loopback and every other process connects to it as a client. ``swarm
+router`` runs a router of its own for runs across machines.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import queue
+import socket
+import threading
+import time
+
+import zenoh
+
+DEFAULT_PORT = 7447
+LEASE_MS = 1000  # a frozen (SIGSTOPped) peer is declared gone after about this long
+
+
+def add_zenoh_flags(parser: argparse.ArgumentParser, default_mode: str) -> None:
+    """The connection flags every process shares (as in zenoh-python's examples)."""
+    group = parser.add_argument_group("zenoh")
+    group.add_argument("--mode", choices=("peer", "client", "router"), default=default_mode,
+                       help=f"zenoh session mode (default: {default_mode})")
+    group.add_argument("--connect", action="append", default=[], metavar="ENDPOINT",
+                       help="endpoint to connect to, e.g. tcp/127.0.0.1:7447 (repeatable)")
+    group.add_argument("--listen", action="append", default=[], metavar="ENDPOINT",
+                       help="endpoint to listen on, e.g. tcp/127.0.0.1:7447 (repeatable)")
+    group.add_argument("--run", default="default", metavar="ID",
+                       help="run id: the key prefix swarm/<ID>, so that runs never mix")
+
+
+def check_endpoint(text: str) -> str:
+    """A zenoh endpoint such as tcp/127.0.0.1:7447; raise ValueError naming the problem."""
+    proto, sep, address = text.partition("/")
+    if not sep or proto not in ("tcp", "udp", "tls", "quic", "unixsock-stream", "ws"):
+        raise ValueError(f"endpoint {text!r} must look like tcp/HOST:PORT")
+    if proto in ("tcp", "udp", "tls", "quic", "ws"):
+        host, colon, port = address.rpartition(":")
+        if not colon or not host or not port.isdigit() or not 0 < int(port) < 65536:
+            raise ValueError(f"endpoint {text!r} needs HOST:PORT with a port in 1..65535")
+    return text
+
+
+def open_session(mode: str, connect: list[str], listen: list[str]) -> zenoh.Session:
+    """Open a session; multicast scouting is off, so only the given endpoints are used."""
+    conf = zenoh.Config()
+    conf.insert_json5("mode", json.dumps(mode))
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    conf.insert_json5("transport/link/tx/lease", str(LEASE_MS))
+    if connect:
+        conf.insert_json5("connect/endpoints", json.dumps([check_endpoint(e) for e in connect]))
+    if listen:
+        conf.insert_json5("listen/endpoints", json.dumps([check_endpoint(e) for e in listen]))
+    return zenoh.open(conf)
+
+
+def free_port() -> int:
+    """A TCP port on loopback that nobody listens on now."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def lockstep_publisher(session: zenoh.Session, key: str):
+    """Reliable, congestion control BLOCK (never drops), batched (express off)."""
+    return session.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK,
+                                     reliability=zenoh.Reliability.RELIABLE, express=False)
+
+
+class Inbox:
+    """Every subscription of a process feeds one queue, read by the main thread.
+
+    Zenoh runs the callback on its own thread; it only enqueues the raw bytes. The
+    main thread decodes, so a malformed message is counted where it is handled.
+    """
+
+    def __init__(self, session: zenoh.Session):
+        self.session = session
+        self.queue: queue.SimpleQueue = queue.SimpleQueue()
+        self.subscribers = []
+
+    def subscribe(self, key: str) -> None:
+        q = self.queue
+
+        def on_sample(sample):
+            q.put(("data", str(sample.key_expr), sample.payload.to_bytes()))
+
+        self.subscribers.append(self.session.declare_subscriber(key, on_sample))
+
+    def watch_liveliness(self, key: str) -> None:
+        """Liveliness changes of tokens under ``key`` arrive as ("alive"|"gone", key, b"")."""
+        q = self.queue
+
+        def on_change(sample):
+            kind = "alive" if sample.kind == zenoh.SampleKind.PUT else "gone"
+            q.put((kind, str(sample.key_expr), b""))
+
+        self.subscribers.append(
+            self.session.liveliness().declare_subscriber(key, on_change, history=True))
+
+    def get(self, timeout: float):
+        """The next (kind, key, payload), or None after ``timeout`` seconds."""
+        try:
+            return self.queue.get(timeout=max(timeout, 0.0))
+        except queue.Empty:
+            return None
+
+
+class Deadline:
+    """A point in monotonic time; ``left()`` seconds remain until it passes."""
+
+    def __init__(self, seconds: float):
+        self.at = time.monotonic() + seconds
+
+    def left(self) -> float:
+        return self.at - time.monotonic()
+
+    def passed(self) -> bool:
+        return self.left() <= 0
+
+
+def close_quietly(session: zenoh.Session) -> None:
+    """Close a session; a close that hangs must not keep a process alive at exit."""
+    closer = threading.Thread(target=session.close, daemon=True)
+    closer.start()
+    closer.join(timeout=2.0)

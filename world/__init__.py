@@ -1,0 +1,1 @@
+"""The world process: the physics of the swarm, in lockstep with the agents."""

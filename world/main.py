@@ -1,0 +1,216 @@
+"""``python -m world --scenario FILE``: the physics of a run, in lockstep with the agents.
+
+It starts when every agent has declared itself (liveliness, after its subscriptions),
+publishes tick k's observations, collects every agent's tick-k input, advances, and
+repeats to the horizon. It writes the verdict (and, with ``--out``, the run's arrays).
+
+Per-tick deadline: when an input has not arrived ``--deadline`` seconds after the
+observations went out, the world records the decision "abort" with the missing agents,
+stops the run and tells everyone. A vanished agent (its liveliness token gone) aborts at
+once. Exit status: 0 when every task and bound held, 1 when one failed, 2 for bad input,
+3 when the run was aborted.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from swarm_runtime import design as designs
+from swarm_runtime import protocol, scenario, sim
+from swarm_runtime.errors import SwarmError
+from swarm_runtime.transport import (DEFAULT_PORT, Deadline, Inbox, add_zenoh_flags,
+                                     close_quietly, lockstep_publisher, open_session)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m world", description=__doc__.splitlines()[0])
+    p.add_argument("--scenario", required=True, help="scenario TOML file")
+    p.add_argument("--deadline", type=float, default=10.0, metavar="S",
+                   help="seconds to wait for every input of a tick (default 10)")
+    p.add_argument("--barrier", type=float, default=60.0, metavar="S",
+                   help="seconds to wait for every agent to declare itself (default 60)")
+    p.add_argument("--out", metavar="DIR", help="write verdict.json and result.npz here")
+    p.add_argument("--progress", type=float, default=1.0, metavar="S",
+                   help="print progress every S seconds on stderr (0: never)")
+    add_zenoh_flags(p, default_mode="router")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        s = scenario.load(args.scenario)
+        keys = protocol.Keys(args.run)
+        listen = args.listen or ([f"tcp/127.0.0.1:{DEFAULT_PORT}"]
+                                 if args.mode == "router" and not args.connect else [])
+        d = designs.design(s)
+        session = open_session(args.mode, args.connect, listen)
+    except (SwarmError, ValueError) as exc:
+        print(f"world: error: {exc}", file=sys.stderr)
+        return 2
+    try:
+        world = WorldProcess(d, keys, session, args)
+        return world.run()
+    except KeyboardInterrupt:
+        return 130
+    finally:
+        close_quietly(session)
+
+
+class WorldProcess:
+    def __init__(self, d, keys: protocol.Keys, session, args):
+        self.design, self.keys, self.args = d, keys, args
+        self.world = sim.LockstepWorld(d)
+        self.ids = self.world.model.ids
+        self.inbox = Inbox(session)
+        self.inbox.subscribe(keys.all_controls)
+        self.inbox.watch_liveliness(keys.all_agents_alive)
+        self.pub_obs = {i: lockstep_publisher(session, keys.observation(i)) for i in self.ids}
+        self.pub_ctl = lockstep_publisher(session, keys.world_control)
+        self.token = session.liveliness().declare_token(keys.world_alive)
+        self.alive: set[int] = set()
+        self.controls: dict[int, protocol.ControlMessage] = {}
+        self.reports: dict[int, protocol.AgentReport] = {}
+        self.counters = {"messages_sent": 0, "messages_received": 0, "rejected": 0,
+                         "deadline_misses": 0, "decisions": []}
+        self.timing = {"publish": 0.0, "collect": 0.0, "physics": 0.0}
+
+    def log(self, text: str) -> None:
+        print(f"world: {text}", file=sys.stderr, flush=True)
+
+    # --- the run ---
+    def run(self) -> int:
+        if not self.barrier():
+            return self.abort(f"agents {sorted(set(self.ids) - self.alive)} did not declare "
+                              f"themselves within {self.args.barrier:g} s", started=False)
+        self.log(f"all {len(self.ids)} agents ready; running {self.world.K} ticks of "
+                 f"{self.design.scenario.tick * 1e3:g} ms")
+        started = time.perf_counter()
+        last_progress = started
+        while True:
+            k = self.world.k
+            t0 = time.perf_counter()
+            for i, obs in self.world.observations().items():
+                self.pub_obs[i].put(obs.encode())
+            self.counters["messages_sent"] += len(self.ids)
+            t1 = time.perf_counter()
+            failure = self.collect(k)
+            t2 = time.perf_counter()
+            if failure:
+                return self.abort(failure)
+            controls, self.controls = self.controls, {}
+            more = self.world.step(controls)
+            t3 = time.perf_counter()
+            self.timing["publish"] += t1 - t0
+            self.timing["collect"] += t2 - t1
+            self.timing["physics"] += t3 - t2
+            if self.args.progress and t3 - last_progress >= self.args.progress:
+                rate = (k + 1) / (t3 - started)
+                self.log(f"tick {k + 1}/{self.world.K + 1}, t = {self.world.t:.2f} s, "
+                         f"{rate:.0f} ticks/s")
+                last_progress = t3
+            if not more:
+                break
+        self.counters["run_seconds"] = time.perf_counter() - started
+        reason = "horizon" if self.world.status == 0 else self.world.message
+        return self.end(reason, ok=self.world.status == 0)
+
+    def barrier(self) -> bool:
+        deadline = Deadline(self.args.barrier)
+        while self.alive != set(self.ids):
+            item = self.inbox.get(deadline.left())
+            if item is None:
+                return False
+            self.handle(*item, tick=0)
+        return True
+
+    def collect(self, k: int) -> str | None:
+        """Wait for every tick-k input; return what went wrong, or None."""
+        deadline = Deadline(self.args.deadline)
+        while len(self.controls) < len(self.ids):
+            missing = sorted(set(self.ids) - set(self.controls))
+            gone = sorted(set(self.ids) - self.alive)
+            if gone:
+                return f"agent(s) {gone} vanished (liveliness lost) at tick {k}"
+            item = self.inbox.get(deadline.left())
+            if item is None:
+                self.counters["deadline_misses"] += 1
+                self.counters["decisions"].append(
+                    {"tick": k, "decision": "abort", "missing": missing,
+                     "deadline_s": self.args.deadline})
+                return (f"deadline of {self.args.deadline:g} s passed at tick {k}: no input "
+                        f"from agent(s) {missing}; decision: abort")
+            self.handle(*item, tick=k)
+        return None
+
+    def handle(self, kind: str, key: str, payload: bytes, tick: int) -> None:
+        agent = self.keys.agent_of_key(key)
+        if kind == "alive":
+            if agent in self.ids:
+                self.alive.add(agent)
+            return
+        if kind == "gone":
+            self.alive.discard(agent)
+            return
+        try:
+            message = protocol.decode(payload)
+        except protocol.ProtocolError as exc:
+            self.counters["rejected"] += 1
+            self.log(f"dropped a malformed message on {key}: {exc}")
+            return
+        if message.sender != agent or agent not in self.ids:
+            self.counters["rejected"] += 1
+            self.log(f"dropped a message on {key} claiming sender {message.sender}")
+            return
+        self.counters["messages_received"] += 1
+        if isinstance(message, protocol.ControlMessage) and message.tick == tick:
+            self.controls[agent] = message
+        elif isinstance(message, protocol.AgentReport):
+            self.reports[agent] = message
+        else:
+            self.counters["rejected"] += 1
+            self.log(f"dropped a {type(message).__name__} of tick {message.tick} on {key} "
+                     f"(expected tick {tick})")
+
+    # --- the end ---
+    def abort(self, reason: str, started: bool = True) -> int:
+        self.log(f"aborting: {reason}")
+        if started:
+            self.world.stop(4, f"aborted: {reason}")
+        self.end(reason, ok=False)
+        return 3
+
+    def end(self, reason: str, ok: bool) -> int:
+        self.pub_ctl.put(protocol.Stop(self.world.k, reason, ok).encode())
+        deadline = Deadline(2.0)
+        while len(self.reports) < len(self.alive) and not deadline.passed():
+            item = self.inbox.get(deadline.left())
+            if item is not None:
+                self.handle(*item, tick=-1)
+        result = self.world.finish()
+        verdict = sim.verdict(result, self.design)
+        verdict["mode"] = "distributed"
+        verdict["design_ok"] = self.design.ok
+        verdict["stop_reason"] = reason
+        verdict["counters"].update(self.counters)
+        verdict["counters"]["timing_s"] = self.timing
+        verdict["received_by"] = {str(a): {str(s): n for s, n in sorted(r.received.items())}
+                                  for a, r in sorted(self.reports.items())}
+        verdict["agents_rejected"] = {str(a): r.rejected for a, r in sorted(self.reports.items())}
+        if self.args.out:
+            out = Path(self.args.out)
+            out.mkdir(parents=True, exist_ok=True)
+            (out / "verdict.json").write_text(json.dumps(verdict, indent=2))
+            np.savez(out / "result.npz", times=result.times, X=result.X, X_hat=result.X_hat,
+                     xi=result.xi, U=result.U, rho_true=result.rho_true,
+                     rho_hat=result.rho_hat, e_task=result.e_task,
+                     pairs=np.array(result.pairs), ids=np.array(result.ids))
+        if result.status == 4:
+            return 3
+        return 0 if verdict["ok"] and self.design.ok else 1
