@@ -52,13 +52,29 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--horizon", type=_positive_float, help="override the horizon [s]")
     p.add_argument("--hold", choices=("onboard", "zoh"), help="override the input hold")
     p.add_argument("--json", action="store_true", help="print the verdict as JSON")
+
+    p = sub.add_parser("up", help="run the swarm as processes: a world and one per agent")
+    p.add_argument("scenario", help="scenario TOML file")
+    p.add_argument("--out", metavar="DIR", help="where the run writes (default runs/<run id>)")
+    p.add_argument("--deadline", type=_positive_float, default=10.0, metavar="S",
+                   help="per-tick deadline of the world for every input (default 10 s)")
+    p.add_argument("--port", type=int, help="loopback port of the world (default: a free one)")
+    p.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    p.add_argument("--json", action="store_true", help="print the verdict as JSON")
+
+    p = sub.add_parser("router", help="run a Zenoh router for runs across machines")
+    p.add_argument("--listen", action="append", default=[], metavar="ENDPOINT",
+                   help="endpoint to listen on (default tcp/0.0.0.0:7447; repeatable)")
+    p.add_argument("--connect", action="append", default=[], metavar="ENDPOINT",
+                   help="another router to connect to (repeatable)")
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
-        return {"graph": cmd_graph, "design": cmd_design, "sim": cmd_sim}[args.command](args)
+        return {"graph": cmd_graph, "design": cmd_design, "sim": cmd_sim, "up": cmd_up,
+                "router": cmd_router}[args.command](args)
     except SwarmError as exc:
         print(f"swarm {args.command}: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
@@ -189,6 +205,54 @@ def cmd_sim(args) -> int:
     else:
         print_verdict(v, s)
     return EXIT_OK if ok else EXIT_FAILED
+
+
+def cmd_up(args) -> int:
+    from . import launcher, scenario
+    s = scenario.load(args.scenario)
+    if args.port is not None and not 0 < args.port < 65536:
+        from .errors import ScenarioError
+        raise ScenarioError(f"expected a port in 1..65535, got {args.port}", "--port")
+    if not args.quiet:
+        print(f"swarm up: {s.name}: a world and {len(s.agents)} agent processes", file=sys.stderr)
+    launch = launcher.up(args.scenario, s.agent_ids, out=args.out, port=args.port,
+                         deadline=args.deadline, progress=not args.quiet)
+    v = launch.verdict
+    ok = bool(v and v["ok"] and v.get("design_ok", True) and launch.world_status == 0)
+    if args.json:
+        print(json.dumps(v if v is not None else {"ok": False, "message": launch.message},
+                         indent=2))
+    elif v is not None and v["counters"]["ticks"] > 0:
+        print_verdict(v, s)
+        c = v["counters"]
+        print(f"distributed: run {launch.run}, {c['messages_sent']} messages sent by the world, "
+              f"{c['messages_received']} received, {c['deadline_misses']} deadline misses, "
+              f"{c['rejected']} rejected; {c.get('run_seconds', 0):.2f} s of lockstep")
+    print(f"swarm up: {launch.message}; files in {launch.out}", file=sys.stderr)
+    return EXIT_OK if ok else EXIT_FAILED
+
+
+def cmd_router(args) -> int:
+    import signal
+    import threading
+
+    from .transport import open_session
+    listen = args.listen or ["tcp/0.0.0.0:7447"]
+    try:
+        session = open_session("router", args.connect, listen)
+    except ValueError as exc:
+        print(f"swarm router: error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    print(f"swarm router: routing on {', '.join(listen)} (Ctrl-C to stop)", file=sys.stderr,
+          flush=True)
+    stop = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    try:
+        stop.wait()
+    except KeyboardInterrupt:
+        pass
+    session.close()
+    return EXIT_OK
 
 
 def print_verdict(v: dict, s) -> None:

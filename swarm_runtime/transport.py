@@ -46,8 +46,17 @@ def check_endpoint(text: str) -> str:
     return text
 
 
-def open_session(mode: str, connect: list[str], listen: list[str]) -> zenoh.Session:
-    """Open a session; multicast scouting is off, so only the given endpoints are used."""
+class ConnectError(ValueError):
+    """A session could not reach any of its endpoints in time."""
+
+
+def open_session(mode: str, connect: list[str], listen: list[str],
+                 patience: float = 30.0) -> zenoh.Session:
+    """Open a session; multicast scouting is off, so only the given endpoints are used.
+
+    A process may start before the one it connects to listens (compose starts services
+    in any order): opening is retried for ``patience`` seconds, then ConnectError.
+    """
     conf = zenoh.Config()
     conf.insert_json5("mode", json.dumps(mode))
     conf.insert_json5("scouting/multicast/enabled", "false")
@@ -56,7 +65,16 @@ def open_session(mode: str, connect: list[str], listen: list[str]) -> zenoh.Sess
         conf.insert_json5("connect/endpoints", json.dumps([check_endpoint(e) for e in connect]))
     if listen:
         conf.insert_json5("listen/endpoints", json.dumps([check_endpoint(e) for e in listen]))
-    return zenoh.open(conf)
+    deadline = Deadline(patience)
+    while True:
+        try:
+            return zenoh.open(conf)
+        except zenoh.ZError as exc:
+            if deadline.passed():
+                where = ", ".join(connect or listen) or "no endpoint"
+                raise ConnectError(f"cannot open a zenoh session ({mode}) on {where} within "
+                                   f"{patience:g} s: {str(exc).split(' at ')[0]}") from None
+            time.sleep(0.1)
 
 
 def free_port() -> int:

@@ -1,0 +1,152 @@
+"""``swarm up``: the world and every agent as separate OS processes, supervised.
+
+The launcher picks a free loopback port and a fresh run id, starts ``python -m world``
+(a Zenoh router listening on that port) and one ``python -m agent`` per agent (clients
+connecting to it), passes the world's progress through, and reads the world's verdict.
+It never leaves a process behind: children get SIGTERM if the launcher dies
+(PR_SET_PDEATHSIG), and on Ctrl-C, on the world's exit or on an error every child is
+terminated, then killed.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import json
+import os
+import secrets
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+PR_SET_PDEATHSIG = 1
+
+
+def _die_with_parent() -> None:  # runs in the child between fork and exec
+    try:
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
+    except OSError:
+        pass
+
+
+@dataclass
+class Launch:
+    """What ``up`` started and how it ended."""
+
+    run: str
+    out: Path
+    world_status: int | None = None
+    agent_status: dict = field(default_factory=dict)
+    verdict: dict | None = None
+    message: str = ""
+    wall_time: float = 0.0
+
+
+def process_commands(scenario_path: str, agent_ids, run: str, port: int, out: Path,
+                     deadline: float, python: str = sys.executable) -> dict[str, list[str]]:
+    """The command line of every process of a run on one machine (also used by tests)."""
+    endpoint = f"tcp/127.0.0.1:{port}"
+    commands = {"world": [python, "-m", "world", "--scenario", scenario_path, "--run", run,
+                          "--listen", endpoint, "--out", str(out), "--deadline", str(deadline)]}
+    for i in agent_ids:
+        commands[f"agent-{i}"] = [python, "-m", "agent", "--scenario", scenario_path,
+                                  "--id", str(i), "--run", run, "--connect", endpoint]
+    return commands
+
+
+def up(scenario_path: str, agent_ids, out: Path | None = None, port: int | None = None,
+       deadline: float = 10.0, progress: bool = True, run: str | None = None,
+       commands: dict[str, list[str]] | None = None) -> Launch:
+    """Run a scenario as processes and wait for the world's verdict."""
+    from .transport import free_port
+
+    run = run or f"run-{secrets.token_hex(4)}"
+    out = Path(out or Path("runs") / run)
+    out.mkdir(parents=True, exist_ok=True)
+    commands = commands or process_commands(scenario_path, agent_ids, run, port or free_port(),
+                                            out, deadline)
+    launch = Launch(run, out)
+    started = time.perf_counter()
+    procs: dict[str, subprocess.Popen] = {}
+    logs = []
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    try:
+        for name, cmd in commands.items():
+            if name == "world":
+                stderr = None if progress else subprocess.DEVNULL
+                procs[name] = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=stderr,
+                                               env=env, preexec_fn=_die_with_parent,
+                                               start_new_session=True)
+            else:
+                log = open(out / f"{name}.log", "wb")
+                logs.append(log)
+                procs[name] = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=env,
+                                               preexec_fn=_die_with_parent,
+                                               start_new_session=True)
+        launch.world_status = _supervise(procs, launch)
+        _stop_all(procs, grace=5.0)
+    except KeyboardInterrupt:
+        launch.message = "interrupted (Ctrl-C): every process stopped"
+        _stop_all(procs, grace=2.0)
+    finally:
+        _stop_all(procs, grace=0.0)
+        for log in logs:
+            log.close()
+    launch.agent_status = {n: p.returncode for n, p in procs.items() if n != "world"}
+    verdict_file = out / "verdict.json"
+    if verdict_file.exists():
+        launch.verdict = json.loads(verdict_file.read_text())
+    if not launch.message:
+        launch.message = _explain(launch)
+    launch.wall_time = time.perf_counter() - started
+    return launch
+
+
+def _supervise(procs: dict[str, subprocess.Popen], launch: Launch) -> int:
+    """Wait for the world, which ends the run (it sees a vanished agent and aborts)."""
+    world = procs["world"]
+    while world.poll() is None:
+        time.sleep(0.05)
+    return world.returncode
+
+
+def _stop_all(procs: dict[str, subprocess.Popen], grace: float) -> None:
+    """SIGTERM whoever is still running, wait up to ``grace`` s, then SIGKILL."""
+    limit = time.monotonic() + grace
+    for p in procs.values():
+        while p.poll() is None and time.monotonic() < limit:
+            time.sleep(0.02)
+    for p in procs.values():
+        if p.poll() is None:
+            p.terminate()
+    limit = time.monotonic() + 1.0
+    for p in procs.values():
+        while p.poll() is None and time.monotonic() < limit:
+            time.sleep(0.02)
+        if p.poll() is None:
+            p.kill()
+            p.wait()
+
+
+def _describe_status(code: int | None) -> str:
+    if code is None:
+        return "still running"
+    if code < 0:
+        return f"killed by {signal.Signals(-code).name}"
+    return f"exit status {code}"
+
+
+def _explain(launch: Launch) -> str:
+    v = launch.verdict
+    died = {n: c for n, c in launch.agent_status.items() if c not in (0, None)}
+    if v is None:
+        return (f"the world ended with {_describe_status(launch.world_status)} and wrote no "
+                f"verdict" + (f"; agents that failed: {died}" if died else ""))
+    if v.get("stop_reason") not in (None, "horizon"):
+        extra = ""
+        if died:
+            extra = "; " + ", ".join(f"{n}: {_describe_status(c)}" for n, c in sorted(died.items()))
+        return f"run aborted: {v['stop_reason']}{extra}"
+    return "run completed"
