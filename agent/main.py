@@ -78,22 +78,33 @@ class AgentProcess:
         self.observations: dict[int, protocol.Observation] = {}
         self.messages: dict[int, dict[int, protocol.NeighbourMessage]] = defaultdict(dict)
         self.stop: protocol.Stop | None = None
+        self.timing = dict.fromkeys(protocol.AgentReport.PHASES, 0.0)
 
     def log(self, text: str) -> None:
         print(f"agent {self.agent}: {text}", file=sys.stderr, flush=True)
 
     def run(self) -> int:
         tick = 0
+        clock = time.perf_counter
         while True:
+            t0 = clock()
             obs = self.wait(lambda: self.observations.get(tick))
             if obs is None:
                 return self.finish(tick)
+            t1 = clock()
             self.pub_neighbour.put(self.laws.publish(self.state, obs).encode())
+            t2 = clock()
             inbox = self.wait(lambda: self._complete(tick))
             if inbox is None:
                 return self.finish(tick)
+            t3 = clock()
             self.state, control = self.laws.update(self.state, obs, inbox)
             self.pub_control.put(control.encode())
+            t4 = clock()
+            if tick > 0:  # tick 0 waits for the start barrier, not for the network
+                self.timing["wait_world"] += t1 - t0
+            self.timing["wait_neighbours"] += t3 - t2
+            self.timing["compute"] += (t2 - t1) + (t4 - t3)
             del self.observations[tick]
             self.messages.pop(tick, None)
             tick += 1
@@ -150,7 +161,8 @@ class AgentProcess:
             self.log(f"dropped an unexpected {type(message).__name__} on {key}")
 
     def finish(self, tick: int) -> int:
-        report = protocol.AgentReport(self.agent, tick, dict(self.received), self.rejected)
+        report = protocol.AgentReport(self.agent, tick, dict(self.received), self.rejected,
+                                      self.timing)
         self.pub_control.put(report.encode())
         time.sleep(0.05)  # let the report leave before the session closes
         if self.stop is not None and self.stop.tick >= 0:

@@ -85,6 +85,7 @@ def up(scenario_path: str, agent_ids, out: Path | None = None, port: int | None 
                 procs[name] = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=env,
                                                preexec_fn=_die_with_parent,
                                                start_new_session=True)
+        (out / "pids.json").write_text(json.dumps({n: p.pid for n, p in procs.items()}))
         launch.world_status = _supervise(procs, launch)
         _stop_all(procs, grace=5.0)
     except KeyboardInterrupt:

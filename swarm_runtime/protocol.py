@@ -376,20 +376,25 @@ class AgentReport:
     tick: int
     received: dict = field(default_factory=dict)  # sender id -> messages received
     rejected: int = 0                             # undecodable or foreign messages dropped
+    timing: dict = field(default_factory=dict)    # phase -> seconds spent in it
     KIND = REPORT
+    PHASES = ("wait_world", "wait_neighbours", "compute")
 
     def encode(self) -> bytes:
         w = _Writer()
         w.header(self.KIND, self.sender, self.tick)
         w.count_map(self.received)
         w.parts.append(struct.pack("<Q", self.rejected))
+        for phase in self.PHASES:
+            w.f64(float(self.timing.get(phase, 0.0)))
         return w.bytes()
 
     @classmethod
     def _decode(cls, r: _Reader, sender: int, tick: int):
         received = r.count_map()
         (rejected,) = r.unpack("<Q")
-        return cls(sender, tick, received, rejected)
+        timing = {phase: r.f64() for phase in cls.PHASES}
+        return cls(sender, tick, received, rejected, timing)
 
 
 _KINDS = {c.KIND: c for c in (Observation, NeighbourMessage, ControlMessage, Stop, AgentReport)}

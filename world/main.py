@@ -78,7 +78,8 @@ class WorldProcess:
         self.controls: dict[int, protocol.ControlMessage] = {}
         self.reports: dict[int, protocol.AgentReport] = {}
         self.counters = {"messages_sent": 0, "messages_received": 0, "rejected": 0,
-                         "deadline_misses": 0, "decisions": []}
+                         "late": 0, "deadline_misses": 0, "decisions": []}
+        self.started = time.perf_counter()
         self.timing = {"publish": 0.0, "collect": 0.0, "physics": 0.0}
 
     def log(self, text: str) -> None:
@@ -91,7 +92,7 @@ class WorldProcess:
                               f"themselves within {self.args.barrier:g} s", started=False)
         self.log(f"all {len(self.ids)} agents ready; running {self.world.K} ticks of "
                  f"{self.design.scenario.tick * 1e3:g} ms")
-        started = time.perf_counter()
+        started = self.started = time.perf_counter()
         last_progress = started
         while True:
             k = self.world.k
@@ -117,7 +118,6 @@ class WorldProcess:
                 last_progress = t3
             if not more:
                 break
-        self.counters["run_seconds"] = time.perf_counter() - started
         reason = "horizon" if self.world.status == 0 else self.world.message
         return self.end(reason, ok=self.world.status == 0)
 
@@ -173,6 +173,8 @@ class WorldProcess:
             self.controls[agent] = message
         elif isinstance(message, protocol.AgentReport):
             self.reports[agent] = message
+        elif isinstance(message, protocol.ControlMessage) and message.tick < tick or tick < 0:
+            self.counters["late"] += 1  # an input of a tick already closed (or after the end)
         else:
             self.counters["rejected"] += 1
             self.log(f"dropped a {type(message).__name__} of tick {message.tick} on {key} "
@@ -187,6 +189,7 @@ class WorldProcess:
         return 3
 
     def end(self, reason: str, ok: bool) -> int:
+        self.counters["run_seconds"] = time.perf_counter() - self.started
         self.pub_ctl.put(protocol.Stop(self.world.k, reason, ok).encode())
         deadline = Deadline(2.0)
         while len(self.reports) < len(self.alive) and not deadline.passed():
@@ -203,6 +206,7 @@ class WorldProcess:
         verdict["received_by"] = {str(a): {str(s): n for s, n in sorted(r.received.items())}
                                   for a, r in sorted(self.reports.items())}
         verdict["agents_rejected"] = {str(a): r.rejected for a, r in sorted(self.reports.items())}
+        verdict["agent_timing_s"] = {str(a): r.timing for a, r in sorted(self.reports.items())}
         if self.args.out:
             out = Path(self.args.out)
             out.mkdir(parents=True, exist_ok=True)

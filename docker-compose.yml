@@ -1,0 +1,105 @@
+# The 16-robot case study as containers: a Zenoh router, the world and one service per agent.
+#
+#   docker compose up --abort-on-container-exit
+#
+# Every process connects to the router; the run id keeps this run's keys apart.
+# The world writes its verdict to ./runs/compose (mounted).
+x-swarm: &swarm
+  build: .
+  image: swarm-runtime:latest
+  environment:
+    PYTHONUNBUFFERED: "1"
+  depends_on: [router]
+
+services:
+  router:
+    build: .
+    image: swarm-runtime:latest
+    command: ["swarm", "router", "--listen", "tcp/0.0.0.0:7447"]
+
+  world:
+    <<: *swarm
+    command: ["python", "-m", "world", "--scenario", "scenarios/paper16.toml", "--run", "compose",
+              "--mode", "client", "--connect", "tcp/router:7447", "--out", "runs/compose"]
+    volumes:
+      - ./runs:/app/runs
+
+  agent-1:
+    <<: *swarm
+    command: ["python", "-m", "agent", "--scenario", "scenarios/paper16.toml", "--id", "1",
+              "--run", "compose", "--mode", "client", "--connect", "tcp/router:7447"]
+
+  agent-2:
+    <<: *swarm
+    command: ["python", "-m", "agent", "--scenario", "scenarios/paper16.toml", "--id", "2",
+              "--run", "compose", "--mode", "client", "--connect", "tcp/router:7447"]
+
+  agent-3:
+    <<: *swarm
+    command: ["python", "-m", "agent", "--scenario", "scenarios/paper16.toml", "--id", "3",
+              "--run", "compose", "--mode", "client", "--connect", "tcp/router:7447"]
+
+  agent-4:
+    <<: *swarm
+    command: ["python", "-m", "agent", "--scenario", "scenarios/paper16.toml", "--id", "4",
+              "--run", "compose", "--mode", "client", "--connect", "tcp/router:7447"]
+
+  agent-5:
+    <<: *swarm
+    command: ["python", "-m", "agent", "--scenario", "scenarios/paper16.toml", "--id", "5",
+              "--run", "compose", "--mode", "client", "--connect", "tcp/router:7447"]
+
+  agent-6:
+    <<: *swarm
+    command: ["python", "-m", "agent", "--scenario", "scenarios/paper16.toml", "--id", "6",
+              "--run", "compose", "--mode", "client", "--connect", "tcp/router:7447"]
+
+  agent-7:
+    <<: *swarm
+    command: ["python", "-m", "agent", "--scenario", "scenarios/paper16.toml", "--id", "7",
+              "--run", "compose", "--mode", "client", "--connect", "tcp/router:7447"]
+
+  agent-8:
+    <<: *swarm
+    command: ["python", "-m", "agent", "--scenario", "scenarios/paper16.toml", "--id", "8",
+              "--run", "compose", "--mode", "client", "--connect", "tcp/router:7447"]
+
+  agent-9:
+    <<: *swarm
+    command: ["python", "-m", "agent", "--scenario", "scenarios/paper16.toml", "--id", "9",
+              "--run", "compose", "--mode", "client", "--connect", "tcp/router:7447"]
+
+  agent-10:
+    <<: *swarm
+    command: ["python", "-m", "agent", "--scenario", "scenarios/paper16.toml", "--id", "10",
+              "--run", "compose", "--mode", "client", "--connect", "tcp/router:7447"]
+
+  agent-11:
+    <<: *swarm
+    command: ["python", "-m", "agent", "--scenario", "scenarios/paper16.toml", "--id", "11",
+              "--run", "compose", "--mode", "client", "--connect", "tcp/router:7447"]
+
+  agent-12:
+    <<: *swarm
+    command: ["python", "-m", "agent", "--scenario", "scenarios/paper16.toml", "--id", "12",
+              "--run", "compose", "--mode", "client", "--connect", "tcp/router:7447"]
+
+  agent-13:
+    <<: *swarm
+    command: ["python", "-m", "agent", "--scenario", "scenarios/paper16.toml", "--id", "13",
+              "--run", "compose", "--mode", "client", "--connect", "tcp/router:7447"]
+
+  agent-14:
+    <<: *swarm
+    command: ["python", "-m", "agent", "--scenario", "scenarios/paper16.toml", "--id", "14",
+              "--run", "compose", "--mode", "client", "--connect", "tcp/router:7447"]
+
+  agent-15:
+    <<: *swarm
+    command: ["python", "-m", "agent", "--scenario", "scenarios/paper16.toml", "--id", "15",
+              "--run", "compose", "--mode", "client", "--connect", "tcp/router:7447"]
+
+  agent-16:
+    <<: *swarm
+    command: ["python", "-m", "agent", "--scenario", "scenarios/paper16.toml", "--id", "16",
+              "--run", "compose", "--mode", "client", "--connect", "tcp/router:7447"]

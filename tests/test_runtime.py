@@ -1,0 +1,131 @@
+"""The distributed runtime: real processes on loopback, against the in-process reference."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from swarm_runtime import design as designs
+from swarm_runtime import launcher, scenario, sim
+
+ROOT = Path(__file__).resolve().parents[1]
+PAPER16 = str(ROOT / "scenarios" / "paper16.toml")
+
+
+@pytest.fixture(scope="module")
+def paper():
+    s = scenario.load(PAPER16)
+    return s, designs.design(s)
+
+
+@pytest.fixture(scope="module")
+def distributed(tmp_path_factory, paper):
+    s, _ = paper
+    out = tmp_path_factory.mktemp("up")
+    launch = launcher.up(PAPER16, s.agent_ids, out=out, progress=False)
+    assert launch.verdict is not None, launch.message
+    return launch, np.load(out / "result.npz")
+
+
+@pytest.fixture(scope="module")
+def reference(paper):
+    return sim.run_lockstep(paper[1])
+
+
+def test_distributed_case_study_holds(distributed):
+    launch, _ = distributed
+    v = launch.verdict
+    assert launch.world_status == 0, launch.message
+    assert v["ok"] and v["stop_reason"] == "horizon"
+    assert v["counters"]["ticks"] == 500
+    assert v["counters"]["deadline_misses"] == 0 and v["counters"]["rejected"] == 0
+    assert all(t["satisfied"] for t in v["tasks"])
+    assert all(code == 0 for code in launch.agent_status.values()), launch.agent_status
+
+
+def test_distributed_run_equals_the_reference_bit_for_bit(distributed, reference):
+    """The backbone: same scenario and seed, same world state and estimates, every tick.
+
+    Bit-equal, not merely close: every agent process runs the same functions on the
+    same float64 inputs in the same order (the wire carries float64 exactly, sums run
+    in a fixed order), so nothing differs.
+    """
+    _, arrays = distributed
+    assert np.array_equal(arrays["times"], reference.times)
+    assert np.array_equal(arrays["X"], reference.X)
+    assert np.array_equal(arrays["X_hat"], reference.X_hat)
+    assert np.array_equal(arrays["xi"], reference.xi)
+    assert np.array_equal(arrays["U"], reference.U)
+    assert [tuple(p) for p in arrays["pairs"]] == reference.pairs
+
+
+def test_agents_hear_only_their_neighbours_and_the_world(distributed, paper):
+    s, _ = paper
+    launch, _ = distributed
+    comm = s.comm_graph()
+    heard = launch.verdict["received_by"]
+    assert set(heard) == {str(i) for i in s.agent_ids}
+    K = launch.verdict["counters"]["ticks"]
+    for agent, senders in heard.items():
+        allowed = {str(j) for j in comm.neighbors(int(agent))} | {"0"}
+        assert set(senders) <= allowed, f"agent {agent} heard from {set(senders) - allowed}"
+        # Every neighbour's message of every tick arrived, and the world's K+1 plus its Stop.
+        assert set(senders) == allowed
+        assert senders["0"] == K + 2
+        assert all(n == K + 1 for j, n in senders.items() if j != "0")
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    try:  # a zombie is not alive
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().split()[2] != "Z"
+    except FileNotFoundError:
+        return False
+
+
+def test_a_killed_agent_ends_the_run_with_a_clear_message(tmp_path):
+    out = tmp_path / "run"
+    proc = subprocess.Popen([sys.executable, "-m", "swarm_runtime.cli", "up", PAPER16,
+                             "--out", str(out), "--json"], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, cwd=ROOT)
+    try:
+        for line in proc.stderr:  # wait for the run to be well under way
+            if line.startswith("world: tick") and int(line.split()[2].split("/")[0]) >= 50:
+                break
+        else:
+            pytest.fail("the run never got going")
+        pids = json.loads((out / "pids.json").read_text())
+        os.kill(pids["agent-7"], signal.SIGKILL)
+        killed_at = time.monotonic()
+        stdout, _ = proc.communicate(timeout=30)
+        took = time.monotonic() - killed_at
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 1
+    v = json.loads(stdout)
+    assert not v["ok"]
+    assert "agent(s) [7] vanished" in v["stop_reason"]
+    assert took < 10, f"took {took:.1f} s to end"
+    assert not any(_alive(pid) for pid in pids.values()), "a process was left behind"
+
+
+def test_the_maths_imports_no_transport():
+    code = ("import sys; import swarm_runtime.sim, swarm_runtime.design, swarm_runtime.laws, "
+            "swarm_runtime.node, swarm_runtime.physics, swarm_runtime.protocol, "
+            "swarm_runtime.stl, swarm_runtime.graph, swarm_runtime.cli; "
+            "bad = [m for m in ('zenoh', 'mcap', 'rerun') if m in sys.modules]; "
+            "assert not bad, bad")
+    subprocess.run([sys.executable, "-c", code], check=True, cwd=ROOT)
