@@ -1,4 +1,5 @@
-# Two commands do all the set-up: `make demo` runs the 16-robot case study, `make test`
+# Two commands do all the set-up: `make demo` runs the 16-robot case study as 17 processes
+# (a world and 16 agents over Zenoh on loopback), `make test`
 # runs the tests. Both start from a bare python3 and build .venv on first use.
 PYTHON ?= python3
 VENV := .venv
@@ -14,7 +15,10 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 demo: $(STAMP)
-	$(BIN)/swarm sim scenarios/paper16.toml
+	$(BIN)/swarm up scenarios/paper16.toml
+
+bench: $(STAMP)
+	$(BIN)/swarm bench scenarios/paper16.toml
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q

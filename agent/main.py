@@ -18,7 +18,8 @@ from swarm_runtime import protocol, scenario
 from swarm_runtime.dynamics import SwarmModel
 from swarm_runtime.errors import SwarmError
 from swarm_runtime.node import AgentLaws, initial_agent_state
-from swarm_runtime.transport import (DEFAULT_PORT, Deadline, Inbox, add_zenoh_flags,
+from swarm_runtime.transport import (DEFAULT_PORT, Deadline, Inbox, add_timing_flags,
+                                     add_zenoh_flags, timing_overrides,
                                      close_quietly, lockstep_publisher, open_session)
 
 
@@ -28,6 +29,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--id", type=int, required=True, help="this agent's id in the scenario")
     p.add_argument("--silence", type=float, default=30.0, metavar="S",
                    help="give up when the world is silent this long (default 30 s)")
+    add_timing_flags(p)
     add_zenoh_flags(p, default_mode="client")
     return p
 
@@ -35,7 +37,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
-        s = scenario.load(args.scenario)
+        s = scenario.load(args.scenario, **timing_overrides(args))
         if args.id not in s.agent_ids:
             raise SwarmError(f"--id {args.id}: the scenario has agents {list(s.agent_ids)}")
         keys = protocol.Keys(args.run)

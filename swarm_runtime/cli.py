@@ -11,6 +11,8 @@ import json
 import math
 import sys
 
+import numpy as np
+
 from . import __version__
 from .errors import SwarmError
 
@@ -25,6 +27,18 @@ def _positive_float(text: str) -> float:
     if not (value > 0 and math.isfinite(value)):
         raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}")
     return value
+
+
+def _timing_flags(p) -> None:
+    p.add_argument("--tick", type=_positive_float, help="override the scenario's tick [s]")
+    p.add_argument("--substep", type=_positive_float, help="override the world's substep [s]")
+    p.add_argument("--horizon", type=_positive_float, help="override the horizon [s]")
+    p.add_argument("--hold", choices=("onboard", "zoh"), help="override the input hold")
+
+
+def _overrides(args) -> dict:
+    return {k: getattr(args, k) for k in ("tick", "substep", "horizon", "hold")
+            if getattr(args, k, None) is not None}
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -47,10 +61,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--mode", choices=("lockstep", "continuous"), default="lockstep",
                    help="lockstep: the sampled-data scheme of the runtime (default); "
                         "continuous: the stiff-solver ground truth")
-    p.add_argument("--tick", type=_positive_float, help="override the scenario's tick [s]")
-    p.add_argument("--substep", type=_positive_float, help="override the world's substep [s]")
-    p.add_argument("--horizon", type=_positive_float, help="override the horizon [s]")
-    p.add_argument("--hold", choices=("onboard", "zoh"), help="override the input hold")
+    _timing_flags(p)
     p.add_argument("--json", action="store_true", help="print the verdict as JSON")
 
     p = sub.add_parser("up", help="run the swarm as processes: a world and one per agent")
@@ -61,6 +72,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--port", type=int, help="loopback port of the world (default: a free one)")
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
     p.add_argument("--json", action="store_true", help="print the verdict as JSON")
+    _timing_flags(p)
+
+    p = sub.add_parser("bench", help="ticks per second: distributed run against the in-process "
+                                     "reference, with the time per phase")
+    p.add_argument("scenario", help="scenario TOML file")
+    p.add_argument("--json", action="store_true", help="print the figures as JSON")
+    _timing_flags(p)
 
     p = sub.add_parser("router", help="run a Zenoh router for runs across machines")
     p.add_argument("--listen", action="append", default=[], metavar="ENDPOINT",
@@ -74,7 +92,7 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return {"graph": cmd_graph, "design": cmd_design, "sim": cmd_sim, "up": cmd_up,
-                "router": cmd_router}[args.command](args)
+                "bench": cmd_bench, "router": cmd_router}[args.command](args)
     except SwarmError as exc:
         print(f"swarm {args.command}: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
@@ -179,16 +197,7 @@ def cmd_design(args) -> int:
 def cmd_sim(args) -> int:
     from . import design as designs
     from . import scenario, sim
-    s = scenario.load(args.scenario)
-    changes = {k: v for k, v in (("tick", args.tick), ("substep", args.substep),
-                                 ("horizon", args.horizon), ("hold", args.hold)) if v is not None}
-    if changes:
-        from .errors import ScenarioError
-        try:
-            s = s.replace(**changes)
-            scenario.validate(s)
-        except ScenarioError as exc:
-            raise ScenarioError(f"{exc} (from a command-line flag)") from None
+    s = scenario.load(args.scenario, **_overrides(args))
     d = designs.design(s)
     if not d.ok and not args.json:
         for c in d.failures():
@@ -209,14 +218,15 @@ def cmd_sim(args) -> int:
 
 def cmd_up(args) -> int:
     from . import launcher, scenario
-    s = scenario.load(args.scenario)
+    s = scenario.load(args.scenario, **_overrides(args))
     if args.port is not None and not 0 < args.port < 65536:
         from .errors import ScenarioError
         raise ScenarioError(f"expected a port in 1..65535, got {args.port}", "--port")
     if not args.quiet:
         print(f"swarm up: {s.name}: a world and {len(s.agents)} agent processes", file=sys.stderr)
     launch = launcher.up(args.scenario, s.agent_ids, out=args.out, port=args.port,
-                         deadline=args.deadline, progress=not args.quiet)
+                         deadline=args.deadline, progress=not args.quiet,
+                         overrides=_overrides(args))
     v = launch.verdict
     ok = bool(v and v["ok"] and v.get("design_ok", True) and launch.world_status == 0)
     if args.json:
@@ -230,6 +240,63 @@ def cmd_up(args) -> int:
               f"{c['rejected']} rejected; {c.get('run_seconds', 0):.2f} s of lockstep")
     print(f"swarm up: {launch.message}; files in {launch.out}", file=sys.stderr)
     return EXIT_OK if ok else EXIT_FAILED
+
+
+def cmd_bench(args) -> int:
+    import tempfile
+    import time
+
+    from . import design as designs
+    from . import launcher, scenario, sim
+    s = scenario.load(args.scenario, **_overrides(args))
+    d = designs.design(s)
+    t0 = time.perf_counter()
+    ref = sim.run_lockstep(d)
+    ref_wall = time.perf_counter() - t0
+    K = len(ref.times) - 1
+    with tempfile.TemporaryDirectory() as tmp:
+        launch = launcher.up(args.scenario, s.agent_ids, out=tmp, progress=False,
+                             overrides=_overrides(args))
+    v = launch.verdict or {}
+    c = v.get("counters", {})
+    run_s = c.get("run_seconds", float("nan"))
+    ticks = c.get("ticks", 0)
+    degree = sum(len(list(s.comm_graph().neighbors(i))) for i in s.agent_ids)
+    agent_timing = v.get("agent_timing_s", {})
+    per_tick = lambda x: 1e3 * x / max(ticks, 1)  # noqa: E731
+    figures = {
+        "scenario": s.name, "tick_s": s.tick, "ticks": K, "agents": len(s.agents),
+        "reference_ticks_per_s": K / ref_wall, "reference_wall_s": ref_wall,
+        "distributed_ok": bool(v.get("ok")), "distributed_ticks": ticks,
+        "distributed_ticks_per_s": ticks / run_s if ticks else 0.0,
+        "distributed_lockstep_s": run_s, "distributed_wall_s": launch.wall_time,
+        "messages_per_tick": {"observations": len(s.agents), "neighbour_deliveries": degree,
+                              "inputs": len(s.agents)},
+        "world_ms_per_tick": {k: per_tick(x) for k, x in c.get("timing_s", {}).items()},
+        "agent_ms_per_tick_mean": {
+            phase: float(np.mean([per_tick(t[phase]) for t in agent_timing.values()]))
+            for phase in ("wait_world", "wait_neighbours", "compute")} if agent_timing else {},
+        "real_time_factor": (K * s.tick) / run_s if ticks else 0.0,
+    }
+    if args.json:
+        print(json.dumps(figures, indent=2))
+    else:
+        f = figures
+        print(f"{f['scenario']}: {f['agents']} agents, {f['ticks']} ticks of {s.tick * 1e3:g} ms")
+        print(f"in-process reference: {f['reference_ticks_per_s']:.0f} ticks/s "
+              f"({f['reference_wall_s']:.2f} s)")
+        print(f"distributed: {f['distributed_ticks_per_s']:.0f} ticks/s "
+              f"({f['distributed_lockstep_s']:.2f} s of lockstep, {f['distributed_wall_s']:.2f} s "
+              f"with start-up), verdict {'held' if f['distributed_ok'] else 'FAILED'}")
+        m = f["messages_per_tick"]
+        print(f"messages per tick: {m['observations']} observations, "
+              f"{m['neighbour_deliveries']} neighbour deliveries, {m['inputs']} inputs")
+        w = f["world_ms_per_tick"]
+        print("world, ms per tick: " + ", ".join(f"{k} {x:.2f}" for k, x in w.items()))
+        a = f["agent_ms_per_tick_mean"]
+        print("agent (mean), ms per tick: " + ", ".join(f"{k} {x:.2f}" for k, x in a.items()))
+        print(f"real-time factor: {f['real_time_factor']:.2f} (simulated s per wall s)")
+    return EXIT_OK if figures["distributed_ok"] else EXIT_FAILED
 
 
 def cmd_router(args) -> int:

@@ -45,20 +45,23 @@ class Launch:
 
 
 def process_commands(scenario_path: str, agent_ids, run: str, port: int, out: Path,
-                     deadline: float, python: str = sys.executable) -> dict[str, list[str]]:
+                     deadline: float, overrides: dict | None = None,
+                     python: str = sys.executable) -> dict[str, list[str]]:
     """The command line of every process of a run on one machine (also used by tests)."""
     endpoint = f"tcp/127.0.0.1:{port}"
+    timing = [arg for k, v in sorted((overrides or {}).items()) for arg in (f"--{k}", str(v))]
     commands = {"world": [python, "-m", "world", "--scenario", scenario_path, "--run", run,
-                          "--listen", endpoint, "--out", str(out), "--deadline", str(deadline)]}
+                          "--listen", endpoint, "--out", str(out), "--deadline", str(deadline),
+                          *timing]}
     for i in agent_ids:
         commands[f"agent-{i}"] = [python, "-m", "agent", "--scenario", scenario_path,
-                                  "--id", str(i), "--run", run, "--connect", endpoint]
+                                  "--id", str(i), "--run", run, "--connect", endpoint, *timing]
     return commands
 
 
 def up(scenario_path: str, agent_ids, out: Path | None = None, port: int | None = None,
        deadline: float = 10.0, progress: bool = True, run: str | None = None,
-       commands: dict[str, list[str]] | None = None) -> Launch:
+       commands: dict[str, list[str]] | None = None, overrides: dict | None = None) -> Launch:
     """Run a scenario as processes and wait for the world's verdict."""
     from .transport import free_port
 
@@ -66,7 +69,7 @@ def up(scenario_path: str, agent_ids, out: Path | None = None, port: int | None 
     out = Path(out or Path("runs") / run)
     out.mkdir(parents=True, exist_ok=True)
     commands = commands or process_commands(scenario_path, agent_ids, run, port or free_port(),
-                                            out, deadline)
+                                            out, deadline, overrides)
     launch = Launch(run, out)
     started = time.perf_counter()
     procs: dict[str, subprocess.Popen] = {}

@@ -215,8 +215,18 @@ def _plain(value):
 
 # --- strict loading -------------------------------------------------------------
 
-def load(path: str | Path) -> Scenario:
-    """Load and validate a scenario TOML file; raise ScenarioError naming the field."""
+def load(path: str | Path, **overrides) -> Scenario:
+    """Load and validate a scenario TOML file; raise ScenarioError naming the field.
+
+    ``overrides`` replace top-level fields (e.g. tick, horizon) and are validated too.
+    """
+    if overrides:
+        changed = load(path).replace(**overrides)
+        try:
+            validate(changed)
+        except ScenarioError as exc:
+            raise ScenarioError(f"{exc} (from a command-line override)") from None
+        return changed
     path = Path(path)
     try:
         text = path.read_text(encoding="utf-8")

@@ -34,6 +34,21 @@ def add_zenoh_flags(parser: argparse.ArgumentParser, default_mode: str) -> None:
                        help="run id: the key prefix swarm/<ID>, so that runs never mix")
 
 
+def add_timing_flags(parser: argparse.ArgumentParser) -> None:
+    """Overrides of the scenario's timing, given alike to every process of a run."""
+    group = parser.add_argument_group("timing overrides")
+    for name, what in (("tick", "lockstep tick"), ("substep", "world integration step"),
+                       ("horizon", "horizon")):
+        group.add_argument(f"--{name}", type=float, metavar="S",
+                           help=f"override the scenario's {what} [s]")
+    group.add_argument("--hold", choices=("onboard", "zoh"), help="override the input hold")
+
+
+def timing_overrides(args) -> dict:
+    return {k: getattr(args, k) for k in ("tick", "substep", "horizon", "hold")
+            if getattr(args, k, None) is not None}
+
+
 def check_endpoint(text: str) -> str:
     """A zenoh endpoint such as tcp/127.0.0.1:7447; raise ValueError naming the problem."""
     proto, sep, address = text.partition("/")

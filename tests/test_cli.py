@@ -93,7 +93,7 @@ def test_bad_inputs_are_named(capsys, tmp_path):
     code, _, err = run(capsys, "design", str(bad))
     assert code == 2 and "tick" in err and "expected a number" in err
     code, _, err = run(capsys, "sim", PAPER16, "--substep", "0.5")
-    assert code == 2 and "substep" in err and "command-line flag" in err
+    assert code == 2 and "substep" in err and "command-line override" in err
 
 
 def test_bad_flag_value_exits_2():

@@ -24,7 +24,8 @@ import numpy as np
 from swarm_runtime import design as designs
 from swarm_runtime import protocol, scenario, sim
 from swarm_runtime.errors import SwarmError
-from swarm_runtime.transport import (DEFAULT_PORT, Deadline, Inbox, add_zenoh_flags,
+from swarm_runtime.transport import (DEFAULT_PORT, Deadline, Inbox, add_timing_flags,
+                                     add_zenoh_flags, timing_overrides,
                                      close_quietly, lockstep_publisher, open_session)
 
 
@@ -38,6 +39,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", metavar="DIR", help="write verdict.json and result.npz here")
     p.add_argument("--progress", type=float, default=1.0, metavar="S",
                    help="print progress every S seconds on stderr (0: never)")
+    add_timing_flags(p)
     add_zenoh_flags(p, default_mode="router")
     return p
 
@@ -45,7 +47,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
-        s = scenario.load(args.scenario)
+        s = scenario.load(args.scenario, **timing_overrides(args))
         keys = protocol.Keys(args.run)
         listen = args.listen or ([f"tcp/127.0.0.1:{DEFAULT_PORT}"]
                                  if args.mode == "router" and not args.connect else [])
