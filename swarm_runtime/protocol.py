@@ -95,55 +95,78 @@ class Keys:
         return f"{self.prefix}/alive/agent/*"
 
     def agent_of_key(self, key: str) -> int | None:
-        """The agent id in ``.../agent/<i>/...`` or ``.../alive/agent/<i>``, else None."""
-        parts = key.split("/")
-        try:
-            return int(parts[parts.index("agent") + 1])
-        except (ValueError, IndexError):
+        """The agent id in ``<prefix>/agent/<i>/...`` or ``<prefix>/alive/agent/<i>``, else None."""
+        head = self.prefix + "/"
+        if not key.startswith(head):
             return None
+        parts = key[len(head):].split("/")
+        if parts[:1] == ["agent"] and len(parts) >= 2:
+            chunk = parts[1]
+        elif parts[:2] == ["alive", "agent"] and len(parts) == 3:
+            chunk = parts[2]
+        else:
+            return None
+        return int(chunk) if chunk.isdigit() else None
 
 
 # --- encoding helpers ----------------------------------------------------------------
 
 class _Writer:
+    """Encodes; refuses (ValueError) anything the decoder would reject."""
+
     def __init__(self):
         self.parts: list[bytes] = []
 
+    def pack(self, fmt: str, *values):
+        try:
+            self.parts.append(struct.pack(fmt, *values))
+        except struct.error as exc:
+            raise ValueError(f"cannot encode {values} as {fmt!r}: {exc}") from None
+
     def header(self, kind: int, sender: int, tick: int):
-        self.parts.append(HEADER.pack(MAGIC, VERSION, kind, sender, tick))
+        self.pack(HEADER.format, MAGIC, VERSION, kind, sender, tick)
 
     def f64(self, value: float):
-        self.parts.append(struct.pack("<d", value))
+        self.pack("<d", value)
 
     def i32(self, value: int):
-        self.parts.append(struct.pack("<i", value))
+        self.pack("<i", value)
 
     def vec(self, v):
         a = np.ascontiguousarray(v, dtype="<f8")
         if a.ndim != 1 or a.size > MAX_DIM:
             raise ValueError(f"vector of shape {a.shape} cannot be encoded (1-D, <= {MAX_DIM})")
-        self.parts.append(struct.pack("<B", a.size) + a.tobytes())
+        self.pack("<B", a.size)
+        self.parts.append(a.tobytes())
+
+    def count(self, m: dict):
+        if len(m) > MAX_ENTRIES:
+            raise ValueError(f"map of {len(m)} entries exceeds {MAX_ENTRIES}")
+        self.pack("<H", len(m))
 
     def vec_map(self, m: dict):
-        self.parts.append(struct.pack("<H", len(m)))
+        self.count(m)
         for key in sorted(m):
             self.i32(key)
             self.vec(m[key])
 
     def pair_map(self, m: dict):
-        self.parts.append(struct.pack("<H", len(m)))
+        self.count(m)
         for a, b in sorted(m):
-            self.parts.append(struct.pack("<ii", a, b))
+            self.pack("<ii", a, b)
             self.vec(m[(a, b)])
 
     def count_map(self, m: dict):
-        self.parts.append(struct.pack("<H", len(m)))
+        self.count(m)
         for key in sorted(m):
-            self.parts.append(struct.pack("<iQ", key, m[key]))
+            self.pack("<iQ", key, m[key])
 
     def text(self, s: str):
-        b = s.encode("utf-8")[:MAX_TEXT]
-        self.parts.append(struct.pack("<H", len(b)) + b)
+        b = s.encode("utf-8")
+        if len(b) > MAX_TEXT:
+            raise ValueError(f"text of {len(b)} bytes exceeds {MAX_TEXT}")
+        self.pack("<H", len(b))
+        self.parts.append(b)
 
     def bytes(self) -> bytes:
         return b"".join(self.parts)
@@ -183,25 +206,31 @@ class _Reader:
             raise ProtocolError(f"map of {n} entries exceeds {MAX_ENTRIES}")
         return n
 
+    @staticmethod
+    def _put(out: dict, key, value) -> None:
+        if key in out:
+            raise ProtocolError(f"map repeats key {key}")
+        out[key] = value
+
     def vec_map(self) -> dict:
-        out = {}
+        out: dict = {}
         for _ in range(self.count()):
             key = self.i32()
-            out[key] = self.vec()
+            self._put(out, key, self.vec())
         return out
 
     def pair_map(self) -> dict:
-        out = {}
+        out: dict = {}
         for _ in range(self.count()):
             a, b = self.unpack("<ii")
-            out[(a, b)] = self.vec()
+            self._put(out, (a, b), self.vec())
         return out
 
     def count_map(self) -> dict:
-        out = {}
+        out: dict = {}
         for _ in range(self.count()):
             key, value = self.unpack("<iQ")
-            out[key] = value
+            self._put(out, key, value)
         return out
 
     def text(self) -> str:
@@ -242,6 +271,8 @@ class Observation:
         return WORLD
 
     def encode(self) -> bytes:
+        if not math.isfinite(self.t):
+            raise ValueError(f"observation time must be finite, got {self.t}")
         w = _Writer()
         w.header(self.KIND, WORLD, self.tick)
         w.i32(self.agent)
@@ -358,13 +389,15 @@ class Stop:
     def encode(self) -> bytes:
         w = _Writer()
         w.header(self.KIND, WORLD, self.tick)
-        w.parts.append(struct.pack("<B", 1 if self.ok else 0))
+        w.pack("<B", 1 if self.ok else 0)
         w.text(self.reason)
         return w.bytes()
 
     @classmethod
     def _decode(cls, r: _Reader, sender: int, tick: int):
         (ok,) = r.unpack("<B")
+        if ok not in (0, 1):
+            raise ProtocolError(f"stop flag must be 0 or 1, got {ok}")
         return cls(tick, r.text(), bool(ok))
 
 
@@ -384,7 +417,7 @@ class AgentReport:
         w = _Writer()
         w.header(self.KIND, self.sender, self.tick)
         w.count_map(self.received)
-        w.parts.append(struct.pack("<Q", self.rejected))
+        w.pack("<Q", self.rejected)
         for phase in self.PHASES:
             w.f64(float(self.timing.get(phase, 0.0)))
         return w.bytes()
@@ -413,4 +446,6 @@ def decode(data: bytes):
         raise ProtocolError(f"unknown message type {kind}")
     message = cls._decode(r, sender, tick)
     r.end()
+    if cls in (Observation, Stop) and sender != WORLD:
+        raise ProtocolError(f"{cls.__name__} must come from the world, header says {sender}")
     return message

@@ -208,7 +208,7 @@ def test_disturbance_bound_holds_for_any_spec(seed, amplitude, components, t):
                            max_frequency=3.0)
     w = _disturbance(seed, spec, ids=(1, 2, 3), dims=[3, 2, 3])
     value = w(t)
-    assert np.all(np.abs(value) <= amplitude * (1 + 1e-12))
+    assert np.all(np.abs(value) <= amplitude * (1 + 1e-12) + 1e-300)  # subnormals round
     assert np.all(value[1, 2:] == 0.0)  # padding of the 2-dimensional agent
 
 

@@ -449,7 +449,7 @@ def test_observation_with_non_finite_time_is_rejected(value):
      + struct.pack("<iBd", 5, 1, 2.0) + struct.pack("<HH", 0, 0)),
     ("count_map", struct.pack("<H", 2) + struct.pack("<iQ", 3, 10) + struct.pack("<iQ", 3, 20)
      + struct.pack("<Q", 0) + struct.pack("<ddd", 0, 0, 0)),
-])
+], ids=["vec_map", "count_map"])
 def test_map_with_a_duplicate_key_is_rejected(kind, body):
     # The map declares two entries and holds one key twice: the decoder keeps the last
     # and silently loses the other, so the message is not what its sender encoded.
@@ -513,7 +513,7 @@ def test_two_runs_share_no_key(a, b, agents):
         assert not any(key_matches(pattern, key) for key in kb), pattern
 
 
-@given(run=run_ids, i=ids)
+@given(run=run_ids, i=st.integers(1, 2**31 - 1))  # agent ids are positive (scenario.py)
 def test_agent_of_key_inverts_the_agent_keys(run, i):
     keys = Keys(run)
     for key in (keys.neighbour(i), keys.control(i), keys.agent_alive(i)):
@@ -610,16 +610,16 @@ def test_encoding_refuses_an_observation_at_a_non_finite_time(value):
         m.encode()
 
 
-@pytest.mark.parametrize("name,message", [
-    ("tick 2**32", Stop(2**32, "x", True)),
-    ("tick -1", Stop(-1, "world silent", False)),
-    ("sender 2**31", NeighbourMessage(2**31, 0, {}, {}, {})),
-    ("agent below int32", Observation(INT32_MIN - 1, 0, 0.0, vec(), {})),
-    ("map key 2**31", NeighbourMessage(1, 0, {2**31: vec()}, {}, {})),
-    ("rejected -1", AgentReport(1, 0, {}, -1)),
+@pytest.mark.parametrize("message", [
+    pytest.param(Stop(2**32, "x", True), id="tick 2**32"),
+    pytest.param(Stop(-1, "world silent", False), id="tick -1"),
+    pytest.param(NeighbourMessage(2**31, 0, {}, {}, {}), id="sender 2**31"),
+    pytest.param(Observation(INT32_MIN - 1, 0, 0.0, vec(), {}), id="agent below int32"),
+    pytest.param(NeighbourMessage(1, 0, {2**31: vec()}, {}, {}), id="map key 2**31"),
+    pytest.param(AgentReport(1, 0, {}, -1), id="rejected -1"),
 ])
-def test_encoding_refuses_an_integer_out_of_range_with_value_error(name, message):
-    # struct.error is not a ValueError: callers catching ValueError (as the STYLE's one
-    # family of exceptions promises) would not catch it.
+def test_encoding_refuses_an_integer_out_of_range_with_value_error(message):
+    # Today these raise struct.error, which is not a ValueError: callers catching
+    # ValueError (the one family of exceptions) would not catch it.
     with pytest.raises(ValueError):
         message.encode()

@@ -192,7 +192,7 @@ class WorldProcess:
 
     def end(self, reason: str, ok: bool) -> int:
         self.counters["run_seconds"] = time.perf_counter() - self.started
-        self.pub_ctl.put(protocol.Stop(self.world.k, reason, ok).encode())
+        self.pub_ctl.put(protocol.Stop(self.world.k, reason[:1000], ok).encode())
         deadline = Deadline(2.0)
         while len(self.reports) < len(self.alive) and not deadline.passed():
             item = self.inbox.get(deadline.left())
