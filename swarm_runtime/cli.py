@@ -72,6 +72,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--port", type=int, help="loopback port of the world (default: a free one)")
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
     p.add_argument("--json", action="store_true", help="print the verdict as JSON")
+    p.add_argument("--no-record", action="store_true",
+                   help="do not start the recorder (default: DIR/recording.mcap)")
     _timing_flags(p)
 
     p = sub.add_parser("bench", help="ticks per second: distributed run against the in-process "
@@ -226,7 +228,7 @@ def cmd_up(args) -> int:
         print(f"swarm up: {s.name}: a world and {len(s.agents)} agent processes", file=sys.stderr)
     launch = launcher.up(args.scenario, s.agent_ids, out=args.out, port=args.port,
                          deadline=args.deadline, progress=not args.quiet,
-                         overrides=_overrides(args))
+                         overrides=_overrides(args), record=not args.no_record)
     v = launch.verdict
     ok = bool(v and v["ok"] and v.get("design_ok", True) and launch.world_status == 0)
     if args.json:
@@ -256,7 +258,7 @@ def cmd_bench(args) -> int:
     K = len(ref.times) - 1
     with tempfile.TemporaryDirectory() as tmp:
         launch = launcher.up(args.scenario, s.agent_ids, out=tmp, progress=False,
-                             overrides=_overrides(args))
+                             overrides=_overrides(args), record=False)
     v = launch.verdict or {}
     c = v.get("counters", {})
     run_s = c.get("run_seconds", float("nan"))

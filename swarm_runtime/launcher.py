@@ -45,14 +45,18 @@ class Launch:
 
 
 def process_commands(scenario_path: str, agent_ids, run: str, port: int, out: Path,
-                     deadline: float, overrides: dict | None = None,
+                     deadline: float, overrides: dict | None = None, record: bool = True,
                      python: str = sys.executable) -> dict[str, list[str]]:
     """The command line of every process of a run on one machine (also used by tests)."""
     endpoint = f"tcp/127.0.0.1:{port}"
     timing = [arg for k, v in sorted((overrides or {}).items()) for arg in (f"--{k}", str(v))]
     commands = {"world": [python, "-m", "world", "--scenario", scenario_path, "--run", run,
                           "--listen", endpoint, "--out", str(out), "--deadline", str(deadline),
-                          *timing]}
+                          *timing, *(["--recorder"] if record else [])]}
+    if record:
+        commands["recorder"] = [python, "-m", "tools.recorder", "--scenario", scenario_path,
+                                "--run", run, "--connect", endpoint,
+                                "--out", str(Path(out) / "recording.mcap"), *timing]
     for i in agent_ids:
         commands[f"agent-{i}"] = [python, "-m", "agent", "--scenario", scenario_path,
                                   "--id", str(i), "--run", run, "--connect", endpoint, *timing]
@@ -61,7 +65,8 @@ def process_commands(scenario_path: str, agent_ids, run: str, port: int, out: Pa
 
 def up(scenario_path: str, agent_ids, out: Path | None = None, port: int | None = None,
        deadline: float = 10.0, progress: bool = True, run: str | None = None,
-       commands: dict[str, list[str]] | None = None, overrides: dict | None = None) -> Launch:
+       commands: dict[str, list[str]] | None = None, overrides: dict | None = None,
+       record: bool = True) -> Launch:
     """Run a scenario as processes and wait for the world's verdict."""
     from .transport import free_port
 
@@ -69,7 +74,7 @@ def up(scenario_path: str, agent_ids, out: Path | None = None, port: int | None 
     out = Path(out or Path("runs") / run)
     out.mkdir(parents=True, exist_ok=True)
     commands = commands or process_commands(scenario_path, agent_ids, run, port or free_port(),
-                                            out, deadline, overrides)
+                                            out, deadline, overrides, record)
     launch = Launch(run, out)
     started = time.perf_counter()
     procs: dict[str, subprocess.Popen] = {}
@@ -90,7 +95,7 @@ def up(scenario_path: str, agent_ids, out: Path | None = None, port: int | None 
                                                start_new_session=True)
         (out / "pids.json").write_text(json.dumps({n: p.pid for n, p in procs.items()}))
         launch.world_status = _supervise(procs, launch)
-        _stop_all(procs, grace=5.0)
+        _stop_all(procs, grace=5.0)  # the recorder closes its file at the world's Stop
     except KeyboardInterrupt:
         launch.message = "interrupted (Ctrl-C): every process stopped"
         _stop_all(procs, grace=2.0)

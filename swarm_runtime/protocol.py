@@ -11,6 +11,7 @@ Keys (one run prefix ``swarm/<run>``, so that two runs never hear each other)::
     swarm/<run>/world/ctl         world -> everyone    Stop (horizon, abort, with a reason)
     swarm/<run>/alive/world       liveliness token of the world
     swarm/<run>/alive/agent/<i>   liveliness token of agent i (declared after its subscriptions)
+    swarm/<run>/alive/recorder    liveliness token of the recorder (it subscribes to swarm/<run>/**)
 
 An agent subscribes only to ``world/obs/<i>``, ``world/ctl`` and ``agent/<j>/nbr`` of its
 direct neighbours j. Every lockstep publisher is RELIABLE with congestion control BLOCK:
@@ -89,6 +90,10 @@ class Keys:
 
     def agent_alive(self, i: int) -> str:
         return f"{self.prefix}/alive/agent/{i}"
+
+    @property
+    def recorder_alive(self) -> str:
+        return f"{self.prefix}/alive/recorder"
 
     @property
     def all_agents_alive(self) -> str:

@@ -37,6 +37,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--barrier", type=float, default=60.0, metavar="S",
                    help="seconds to wait for every agent to declare itself (default 60)")
     p.add_argument("--out", metavar="DIR", help="write verdict.json and result.npz here")
+    p.add_argument("--recorder", action="store_true",
+                   help="wait for the recorder to declare itself before tick 0")
     p.add_argument("--progress", type=float, default=1.0, metavar="S",
                    help="print progress every S seconds on stderr (0: never)")
     add_timing_flags(p)
@@ -73,6 +75,9 @@ class WorldProcess:
         self.inbox = Inbox(session)
         self.inbox.subscribe(keys.all_controls)
         self.inbox.watch_liveliness(keys.all_agents_alive)
+        if args.recorder:
+            self.inbox.watch_liveliness(keys.recorder_alive)
+        self.recorder_seen = not args.recorder
         self.pub_obs = {i: lockstep_publisher(session, keys.observation(i)) for i in self.ids}
         self.pub_ctl = lockstep_publisher(session, keys.world_control)
         self.token = session.liveliness().declare_token(keys.world_alive)
@@ -90,8 +95,10 @@ class WorldProcess:
     # --- the run ---
     def run(self) -> int:
         if not self.barrier():
-            return self.abort(f"agents {sorted(set(self.ids) - self.alive)} did not declare "
-                              f"themselves within {self.args.barrier:g} s", started=False)
+            missing = [f"agent {i}" for i in sorted(set(self.ids) - self.alive)]
+            missing += [] if self.recorder_seen else ["the recorder"]
+            return self.abort(f"{', '.join(missing)} did not declare themselves within "
+                              f"{self.args.barrier:g} s", started=False)
         self.log(f"all {len(self.ids)} agents ready; running {self.world.K} ticks of "
                  f"{self.design.scenario.tick * 1e3:g} ms")
         started = self.started = time.perf_counter()
@@ -125,7 +132,7 @@ class WorldProcess:
 
     def barrier(self) -> bool:
         deadline = Deadline(self.args.barrier)
-        while self.alive != set(self.ids):
+        while self.alive != set(self.ids) or not self.recorder_seen:
             item = self.inbox.get(deadline.left())
             if item is None:
                 return False
@@ -153,6 +160,9 @@ class WorldProcess:
 
     def handle(self, kind: str, key: str, payload: bytes, tick: int) -> None:
         agent = self.keys.agent_of_key(key)
+        if key == self.keys.recorder_alive:
+            self.recorder_seen = self.recorder_seen or kind == "alive"
+            return
         if kind == "alive":
             if agent in self.ids:
                 self.alive.add(agent)

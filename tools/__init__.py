@@ -1,0 +1,1 @@
+"""Tools around a run: the recorder, recordings, and their analysis."""

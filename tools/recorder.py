@@ -1,0 +1,187 @@
+"""``python -m tools.recorder --scenario FILE --run ID --out FILE.mcap``: record a run.
+
+It subscribes to every key of the run, writes every message to MCAP as it arrives,
+and derives per tick, per agent, the funnels, the bounds delta and rho and the
+estimated and true robustness (see ``tools/recording.py`` for the layout). It
+declares itself with a liveliness token; the world waits for it when told to
+(``--recorder``), so that no tick goes unrecorded. It stops at the world's Stop, or
+when the world's token vanishes, and writes what it counted.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from collections import Counter, defaultdict
+from pathlib import Path
+
+import numpy as np
+
+from swarm_runtime import design as designs
+from swarm_runtime import protocol, scenario, stl
+from swarm_runtime.errors import SwarmError
+from swarm_runtime.transport import (DEFAULT_PORT, Deadline, Inbox, add_timing_flags,
+                                     add_zenoh_flags, close_quietly, open_session,
+                                     timing_overrides)
+from tools.recording import RecordingWriter
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m tools.recorder",
+                                description=__doc__.splitlines()[0])
+    p.add_argument("--scenario", required=True, help="scenario TOML file")
+    p.add_argument("--out", required=True, metavar="FILE.mcap", help="the recording to write")
+    p.add_argument("--silence", type=float, default=60.0, metavar="S",
+                   help="stop when nothing arrives for this long (default 60 s)")
+    add_timing_flags(p)
+    add_zenoh_flags(p, default_mode="client")
+    return p
+
+
+def message_json(message) -> dict:
+    """A decoded protocol message as plain data, with its type."""
+    out = {"type": type(message).__name__}
+    for name in message.__dataclass_fields__:
+        value = getattr(message, name)
+        if hasattr(value, "__dataclass_fields__"):
+            value = {n: getattr(value, n) for n in value.__dataclass_fields__}
+        if isinstance(value, dict):
+            value = {(f"{k[0]},{k[1]}" if isinstance(k, tuple) else str(k)):
+                     (v if not isinstance(v, dict) else
+                      {(f"{a[0]},{a[1]}" if isinstance(a, tuple) else str(a)): b
+                       for a, b in v.items()})
+                     for k, v in value.items()}
+        out[name] = value
+    if hasattr(message, "sender") and "sender" not in out:
+        out["sender"] = message.sender
+    return out
+
+
+class Recorder:
+    def __init__(self, s, text: str, keys: protocol.Keys, session, out: Path, silence: float):
+        self.s, self.keys, self.silence = s, keys, silence
+        self.design = designs.design(s)
+        self.writer = RecordingWriter(out)
+        self.writer.metadata("scenario", {"toml": text, "name": s.name, "run": keys.run,
+                                          "overrides": json.dumps({
+                                              "tick": s.tick, "substep": s.substep,
+                                              "horizon": s.horizon, "hold": s.hold})})
+        self.writer.metadata("design", {"json": json.dumps(self.design.to_dict())})
+        self.writer.flush()
+        self.inbox = Inbox(session)
+        self.inbox.subscribe(f"{keys.prefix}/**")
+        self.inbox.watch_liveliness(keys.world_alive)
+        self.token = session.liveliness().declare_token(keys.recorder_alive)
+        self.ids = s.agent_ids
+        self.states: dict[int, dict[int, np.ndarray]] = defaultdict(dict)   # tick -> agent -> x
+        self.diagnostics: dict[int, dict[int, protocol.Diagnostics]] = defaultdict(dict)
+        self.received: Counter = Counter()
+        self.rejected = 0
+        self.last_tick = -1
+        self.dims = {a.id: a.n for a in s.agents}
+
+    def run(self) -> int:
+        deadline = Deadline(self.silence)
+        stopped = False
+        while not stopped:
+            item = self.inbox.get(deadline.left())
+            if item is None:
+                print("recorder: nothing arrived for "
+                      f"{self.silence:g} s; closing the recording", file=sys.stderr)
+                break
+            kind, key, payload = item
+            if kind == "gone":
+                print("recorder: the world is gone; closing the recording", file=sys.stderr)
+                break
+            if kind != "data":
+                continue
+            deadline = Deadline(self.silence)
+            stopped = self.record(key, payload)
+        self.writer.write("/recorder/status", "swarm.RecorderStatus",
+                          {"received": dict(self.received), "rejected": self.rejected,
+                           "last_tick": self.last_tick},
+                          int(max(self.last_tick, 0) * self.s.tick * 1e9))
+        self.writer.close()
+        return 0
+
+    def record(self, key: str, payload: bytes) -> bool:
+        try:
+            message = protocol.decode(payload)
+        except protocol.ProtocolError as exc:
+            self.rejected += 1
+            print(f"recorder: dropped a malformed message on {key}: {exc}", file=sys.stderr)
+            return False
+        self.received[key] += 1
+        t = message.t if isinstance(message, protocol.Observation) else message.tick * self.s.tick
+        self.writer.write(key, "swarm.Message", message_json(message), int(round(t * 1e9)))
+        if isinstance(message, protocol.Observation):
+            self.states[message.tick][message.agent] = message.own
+        elif isinstance(message, protocol.ControlMessage):
+            self.diagnostics[message.tick][message.sender] = message.diagnostics
+        if isinstance(message, (protocol.Observation, protocol.ControlMessage)):
+            self._derive(message.tick)
+        if isinstance(message, protocol.Stop):
+            self.writer.flush()
+            return True
+        return False
+
+    def _derive(self, tick: int) -> None:
+        """Once tick k's states and diagnostics are all in, write the derived channels."""
+        if len(self.states[tick]) < len(self.ids) or len(self.diagnostics[tick]) < len(self.ids):
+            return
+        x = {a: v[: self.dims[a]] for a, v in self.states.pop(tick).items()}
+        diags = self.diagnostics.pop(tick)
+        t = tick * self.s.tick
+        ns = int(round(t * 1e9))
+        poses = []
+        for a in self.ids:
+            theta = float(x[a][2]) if self.dims[a] > 2 else 0.0
+            poses.append({"position": {"x": float(x[a][0]), "y": float(x[a][1]), "z": 0.0},
+                          "orientation": {"x": 0.0, "y": 0.0, "z": math.sin(theta / 2),
+                                          "w": math.cos(theta / 2)}})
+        self.writer.write("/world/poses", "foxglove.PosesInFrame",
+                          {"timestamp": {"sec": ns // 10**9, "nsec": ns % 10**9},
+                           "frame_id": "world", "poses": poses}, ns)
+        for agent, task in self.design.tasks.items():
+            d = diags[agent]
+            true = stl.robustness(stl.non_temporal(task.formula), x)
+            self.writer.write(f"/derived/task/{agent}", "swarm.TaskFunnel", {
+                "t": t, "tick": tick, "rho_hat": d.rho_bar, "rho_true": true,
+                "rho_max": task.rho_max, "funnel_lower": task.rho_max - d.Gamma_bar,
+                "Gamma_bar": d.Gamma_bar, "e": d.e_task}, ns)
+        for agent, d in diags.items():
+            for target, xi in d.xi.items():
+                b = self.design.bounds[(agent, target)]
+                rho, delta = float(b.rho(t)), float(b.delta(t))
+                err = d.estimates[target] - x[target]
+                self.writer.write(f"/derived/estimate/{agent}/{target}", "swarm.EstimateBound", {
+                    "t": t, "tick": tick, "xi": xi, "rho": rho, "error": err, "delta": delta,
+                    "max_xi_over_rho": float(np.max(np.abs(xi)) / rho),
+                    "max_error_over_delta": float(np.max(np.abs(err)) / delta)}, ns)
+        self.last_tick = tick
+        self.writer.flush()
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        text = Path(args.scenario).read_text(encoding="utf-8")
+        s = scenario.load(args.scenario, **timing_overrides(args))
+        keys = protocol.Keys(args.run)
+        connect = args.connect or [f"tcp/127.0.0.1:{DEFAULT_PORT}"]
+        session = open_session(args.mode, connect, args.listen)
+    except (SwarmError, ValueError, OSError) as exc:
+        print(f"recorder: error: {exc}", file=sys.stderr)
+        return 2
+    try:
+        return Recorder(s, text, keys, session, Path(args.out), args.silence).run()
+    except KeyboardInterrupt:
+        return 130
+    finally:
+        close_quietly(session)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,178 @@
+"""MCAP recordings of a run: channels, schemas, a crash-safe writer and a tolerant reader.
+
+Layout of a recording (all channels JSON-encoded with a JSON schema, so that Foxglove's
+Plot, Raw Messages and 3D panels open it):
+
+- ``<key>`` for every protocol key (``swarm/<run>/world/obs/3`` ...): the decoded message;
+- ``/world/poses`` (``foxglove.PosesInFrame``): every agent's pose at each tick;
+- ``/derived/task/<i>``: per tick, agent i's estimated robustness rho_hat, its funnel
+  (rho_max, rho_max - Gamma_bar), e, and the true robustness;
+- ``/derived/estimate/<i>/<j>``: per tick, agent i's disagreement on agent j against
+  rho, and its true error x_hat - x against delta;
+- ``/recorder/status``: what the recorder counted, at the end.
+
+Metadata ``scenario`` (the TOML text, run id) and ``design`` (the full design as JSON)
+make a recording describe itself. Log times are simulation time in nanoseconds.
+
+Crash safety: the writer is unchunked and flushes after every tick, so a recorder
+killed with SIGKILL leaves a file readable up to its last tick (``read_records``
+reads up to the break and says where it ended).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from mcap.exceptions import McapError
+from mcap.stream_reader import StreamReader
+from mcap.writer import CompressionType, Writer
+
+RECORD_SIZE_LIMIT = 64 * 1024 * 1024  # no message of ours comes near; a corrupt length would
+
+
+class RecordingError(ValueError):
+    """A file that is not a readable swarm recording."""
+
+
+def _object_schema(title: str, properties: dict) -> bytes:
+    return json.dumps({"title": title, "type": "object", "properties": properties}).encode()
+
+
+NUMBER = {"type": "number"}
+VECTOR = {"type": "array", "items": {"type": ["number", "null"]}}
+SCHEMAS = {
+    "swarm.Message": _object_schema("swarm.Message", {
+        "type": {"type": "string"}, "sender": {"type": "integer"}, "tick": {"type": "integer"}}),
+    "foxglove.PosesInFrame": _object_schema("foxglove.PosesInFrame", {
+        "timestamp": {"type": "object", "properties": {"sec": {"type": "integer"},
+                                                       "nsec": {"type": "integer"}}},
+        "frame_id": {"type": "string"},
+        "poses": {"type": "array", "items": {"type": "object", "properties": {
+            "position": {"type": "object", "properties": {"x": NUMBER, "y": NUMBER, "z": NUMBER}},
+            "orientation": {"type": "object", "properties": {
+                "x": NUMBER, "y": NUMBER, "z": NUMBER, "w": NUMBER}}}}}}),
+    "swarm.TaskFunnel": _object_schema("swarm.TaskFunnel", {
+        "t": NUMBER, "tick": {"type": "integer"}, "rho_hat": NUMBER, "rho_true": NUMBER,
+        "rho_max": NUMBER, "funnel_lower": NUMBER, "Gamma_bar": NUMBER, "e": NUMBER}),
+    "swarm.EstimateBound": _object_schema("swarm.EstimateBound", {
+        "t": NUMBER, "tick": {"type": "integer"}, "xi": VECTOR, "rho": NUMBER,
+        "error": VECTOR, "delta": NUMBER, "max_xi_over_rho": NUMBER,
+        "max_error_over_delta": NUMBER}),
+    "swarm.RecorderStatus": _object_schema("swarm.RecorderStatus", {
+        "received": {"type": "object"}, "rejected": {"type": "integer"},
+        "last_tick": {"type": "integer"}}),
+}
+
+
+def plain(value):
+    """JSON-ready: arrays to lists, non-finite floats to null (JSON has no NaN)."""
+    if isinstance(value, dict):
+        return {str(k): plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [plain(v) for v in value]
+    if hasattr(value, "tolist"):
+        return plain(value.tolist())
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
+
+
+class RecordingWriter:
+    """An unchunked MCAP writer that flushes to disk on ``flush()``; channels on first use."""
+
+    def __init__(self, path: str | Path):
+        self.file = open(path, "wb")
+        self.writer = Writer(self.file, use_chunking=False, compression=CompressionType.NONE)
+        self.writer.start(profile="", library="swarm-runtime")
+        self.schemas = {name: self.writer.register_schema(name, "jsonschema", data)
+                        for name, data in SCHEMAS.items()}
+        self.channels: dict[str, int] = {}
+        self.count = 0
+
+    def metadata(self, name: str, data: dict[str, str]) -> None:
+        self.writer.add_metadata(name, data)
+
+    def write(self, topic: str, schema: str, message: dict, log_time_ns: int) -> None:
+        channel = self.channels.get(topic)
+        if channel is None:
+            channel = self.writer.register_channel(topic, "json", self.schemas[schema])
+            self.channels[topic] = channel
+        self.writer.add_message(channel, log_time=max(int(log_time_ns), 0),
+                                data=json.dumps(plain(message)).encode(),
+                                publish_time=time.time_ns(), sequence=self.count)
+        self.count += 1
+
+    def flush(self) -> None:
+        self.file.flush()
+
+    def close(self) -> None:
+        self.writer.finish()
+        self.file.close()
+
+
+@dataclass
+class Recording:
+    """What a recording holds, read tolerantly."""
+
+    path: Path
+    metadata: dict[str, dict[str, str]] = field(default_factory=dict)
+    topics: dict[int, str] = field(default_factory=dict)
+    messages: list[tuple[str, int, dict]] = field(default_factory=list)  # (topic, log_time, msg)
+    complete: bool = True
+    end_note: str = ""
+
+
+def read_recording(path: str | Path, progress=None) -> Recording:
+    """Read every record up to the end or the first break; never raise past a break.
+
+    Raises RecordingError only if the file is not an MCAP file at all or holds no run.
+    """
+    path = Path(path)
+    try:
+        stream = open(path, "rb")
+    except OSError as exc:
+        raise RecordingError(f"{path}: cannot open: {exc.strerror}") from None
+    rec = Recording(path)
+    size = path.stat().st_size
+    with stream:
+        try:
+            reader = StreamReader(stream, record_size_limit=RECORD_SIZE_LIMIT,
+                                  validate_crcs=True)
+            records = reader.records
+            for n, record in enumerate(records):
+                kind = type(record).__name__
+                if kind == "Channel":
+                    rec.topics[record.id] = record.topic
+                elif kind == "Message":
+                    topic = rec.topics.get(record.channel_id)
+                    if topic is None:
+                        raise RecordingError(f"message on unknown channel {record.channel_id}")
+                    rec.messages.append((topic, record.log_time, json.loads(record.data)))
+                elif kind == "Metadata":
+                    rec.metadata[record.name] = dict(record.metadata)
+                if progress is not None and n % 20000 == 0:
+                    progress(stream.tell() / max(size, 1))
+        except Exception as exc:  # noqa: BLE001 - a broken file raises many kinds; see below
+            # mcap raises McapError, EndOfFile, struct.error, UnicodeDecodeError, ValueError,
+            # OverflowError or MemoryError on truncated or corrupted input (measured).
+            if isinstance(exc, RecordingError):
+                raise
+            if not rec.messages and not rec.metadata:
+                raise RecordingError(f"{path}: not a readable MCAP recording "
+                                     f"({type(exc).__name__}: {exc})") from None
+            rec.complete = False
+            last = rec.messages[-1][1] / 1e9 if rec.messages else 0.0
+            rec.end_note = (f"the recording breaks after {len(rec.messages)} messages "
+                            f"(at t = {last:.3f} s): {type(exc).__name__}"
+                            + (f": {exc}" if str(exc) else ""))
+    if "scenario" not in rec.metadata:
+        raise RecordingError(f"{path}: no 'scenario' metadata: not a swarm recording")
+    return rec
+
+
+__all__ = ["RecordingWriter", "read_recording", "Recording", "RecordingError", "plain",
+           "McapError"]
