@@ -10,6 +10,7 @@ import argparse
 import json
 import math
 import sys
+from pathlib import Path
 
 import numpy as np
 
@@ -82,6 +83,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print the figures as JSON")
     _timing_flags(p)
 
+    p = sub.add_parser("analyze", help="analyse a recording: tasks, bounds, links, figures")
+    p.add_argument("recording", help="a recording (.mcap) written by the recorder")
+    p.add_argument("--out", metavar="DIR", help="write report.md and the figures here")
+    p.add_argument("--agent", type=int, default=2, help="the agent of the figures (default 2)")
+    p.add_argument("--json", action="store_true", help="print the analysis as JSON")
+
     p = sub.add_parser("router", help="run a Zenoh router for runs across machines")
     p.add_argument("--listen", action="append", default=[], metavar="ENDPOINT",
                    help="endpoint to listen on (default tcp/0.0.0.0:7447; repeatable)")
@@ -94,7 +101,7 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return {"graph": cmd_graph, "design": cmd_design, "sim": cmd_sim, "up": cmd_up,
-                "bench": cmd_bench, "router": cmd_router}[args.command](args)
+                "bench": cmd_bench, "router": cmd_router, "analyze": cmd_analyze}[args.command](args)
     except SwarmError as exc:
         print(f"swarm {args.command}: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
@@ -299,6 +306,43 @@ def cmd_bench(args) -> int:
         print("agent (mean), ms per tick: " + ", ".join(f"{k} {x:.2f}" for k, x in a.items()))
         print(f"real-time factor: {f['real_time_factor']:.2f} (simulated s per wall s)")
     return EXIT_OK if figures["distributed_ok"] else EXIT_FAILED
+
+
+def cmd_analyze(args) -> int:
+    from tools.analyze import analyze, print_progress
+    from tools.recording import RecordingError
+    try:
+        report = analyze(args.recording, out=args.out, agent=args.agent,
+                         progress=None if args.json else print_progress)
+    except RecordingError as exc:
+        print(f"\nswarm analyze: error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    if not args.json:
+        print(file=sys.stderr)
+    if args.json:
+        print(json.dumps(report, indent=2))
+        return EXIT_OK if report["ok"] else EXIT_FAILED
+    print(f"{report['scenario']} (run {report['run']}): {report['ticks_recorded']} ticks, "
+          f"up to t = {report['ends_at_s']:.3f} s"
+          + ("" if report["complete"] else f"; TRUNCATED: {report['end_note']}"))
+    for t in report["tasks"]:
+        least = "window not recorded" if not t["window_recorded"] else f"{t['least_robustness']:.4f}"
+        print(f"phi_{t['agent']:<3} least robustness {least:<20} "
+              f"{'satisfied' if t['satisfied'] else 'NOT satisfied'}")
+    for e in report["estimates"]:
+        if e["used_by"]:
+            brk = f", first broken at {e['first_break_s']} s" if e["first_break_s"] is not None else ""
+            print(f"x^{e['estimator']}_{e['target']:<4} max |x~|/delta {e['max_error_over_delta']:.4f}, "
+                  f"max |xi|/rho {e['max_xi_over_rho']:.4f}{brk}")
+    worst = max(e["max_error_over_delta"] for e in report["estimates"])
+    print(f"all {len(report['estimates'])} estimates: max |x~|/delta {worst:.4f}; "
+          f"{sum(l['gaps'] for l in report['links'])} gaps over {len(report['links'])} links")
+    if report["stop_reason"] and report["stop_reason"] != "horizon":
+        print(f"stopped: {report['stop_reason']}")
+    if args.out:
+        print(f"report: {Path(args.out) / 'report.md'} with {len(report.get('figures', []))} figures")
+    print("verdict:", "every task satisfied and every bound held" if report["ok"] else "FAILED")
+    return EXIT_OK if report["ok"] else EXIT_FAILED
 
 
 def cmd_router(args) -> int:

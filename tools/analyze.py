@@ -1,0 +1,351 @@
+"""``swarm analyze RECORDING.mcap``: what a recording says, from the recording alone.
+
+The scenario and its design come from the recording's metadata. The robustness of
+every task is computed here from the recorded true states (the world's observations),
+not taken from what the agents reported; the estimation errors are the agents' recorded
+estimates against the recorded true states, against delta from the design. A truncated
+recording is analysed up to its last complete tick, and the report says where it ends.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+from collections import defaultdict
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from swarm_runtime import design as designs
+from swarm_runtime import scenario, stl
+from tools.recording import Recording, RecordingError, read_recording
+
+
+@dataclass
+class Trace:
+    """The arrays a recording holds, tick by tick (ticks 0..K-1 complete)."""
+
+    times: np.ndarray
+    ids: tuple[int, ...]
+    X: dict[int, np.ndarray]                 # agent -> (K, n)
+    X_hat: dict[tuple[int, int], np.ndarray]  # (estimator, target) -> (K, n), NaN where missing
+    xi: dict[tuple[int, int], np.ndarray]
+    rho_hat: dict[int, np.ndarray]           # task agent -> (K,)
+    Gamma_bar: dict[int, np.ndarray]
+    e_task: dict[int, np.ndarray]
+    neighbour_ticks: dict[int, set]          # sender -> ticks of its recorded neighbour messages
+    stop_reason: str | None = None
+    notes: list[str] = field(default_factory=list)
+
+
+def load_scenario(rec: Recording):
+    meta = rec.metadata["scenario"]
+    s = scenario.loads(meta["toml"], source=f"{rec.path} metadata")
+    overrides = json.loads(meta.get("overrides", "{}"))
+    if overrides:
+        s = s.replace(**overrides)
+        scenario.validate(s)
+    return s
+
+
+def build_trace(rec: Recording, s) -> Trace:
+    ids = s.agent_ids
+    dims = {a.id: a.n for a in s.agents}
+    states: dict[int, dict[int, list]] = defaultdict(dict)
+    diags: dict[int, dict[int, dict]] = defaultdict(dict)
+    neighbour_ticks: dict[int, set] = defaultdict(set)
+    stop = None
+    for topic, _, msg in rec.messages:
+        kind = msg.get("type") if isinstance(msg, dict) else None
+        if kind == "Observation":
+            states[msg["tick"]][msg["agent"]] = msg["own"]
+        elif kind == "ControlMessage":
+            diags[msg["tick"]][msg["sender"]] = msg["diagnostics"]
+        elif kind == "NeighbourMessage":
+            neighbour_ticks[msg["sender"]].add(msg["tick"])
+        elif kind == "Stop":
+            stop = msg["reason"]
+    K = 0
+    while len(states.get(K, {})) == len(ids):
+        K += 1
+    notes = []
+    if K == 0:
+        raise RecordingError(f"{rec.path}: no complete tick (every agent's state) recorded")
+    times = np.arange(K) * s.tick
+    X = {a: np.array([np.asarray(states[k][a], float)[: dims[a]] for k in range(K)]) for a in ids}
+    d = designs.design(s)
+    pairs = sorted(d.bounds)
+    X_hat = {p: np.full((K, dims[p[1]]), np.nan) for p in pairs}
+    xi = {p: np.full((K, dims[p[1]]), np.nan) for p in pairs}
+    task_agents = sorted(d.tasks)
+    rho_hat = {a: np.full(K, np.nan) for a in task_agents}
+    Gamma_bar = {a: np.full(K, np.nan) for a in task_agents}
+    e_task = {a: np.full(K, np.nan) for a in task_agents}
+    missing_diag = 0
+    for k in range(K):
+        for agent in ids:
+            dg = diags.get(k, {}).get(agent)
+            if dg is None:
+                missing_diag += 1
+                continue
+            for target, value in dg["estimates"].items():
+                X_hat[(agent, int(target))][k] = value
+            for target, value in dg["xi"].items():
+                xi[(agent, int(target))][k] = value
+            if agent in rho_hat:
+                for name, store in (("rho_bar", rho_hat), ("Gamma_bar", Gamma_bar),
+                                    ("e_task", e_task)):
+                    v = dg.get(name)
+                    store[agent][k] = np.nan if v is None else v
+    if missing_diag:
+        notes.append(f"{missing_diag} agent-ticks have no recorded input (diagnostics)")
+    return Trace(times, ids, X, X_hat, xi, rho_hat, Gamma_bar, e_task, dict(neighbour_ticks),
+                 stop, notes)
+
+
+def analyze(path: str | Path, out: str | Path | None = None, agent: int = 2,
+            progress=None) -> dict:
+    """Analyse a recording; write report.md and figures to ``out`` when given."""
+    rec = read_recording(path, progress=progress)
+    s = load_scenario(rec)
+    d = designs.design(s)
+    trace = build_trace(rec, s)
+    if agent not in s.agent_ids:
+        raise RecordingError(f"--agent {agent}: the recording has agents {list(s.agent_ids)}")
+    times = trace.times
+    K = len(times)
+    report = {"recording": str(path), "scenario": s.name, "run": rec.metadata["scenario"].get("run"),
+              "complete": rec.complete, "ticks_recorded": K, "ends_at_s": float(times[-1]),
+              "end_note": rec.end_note, "stop_reason": trace.stop_reason, "notes": trace.notes}
+
+    tasks = []
+    states_at = lambda k: {a: trace.X[a][k] for a in trace.ids}  # noqa: E731
+    true_rho = {a: np.array([stl.robustness(stl.non_temporal(t.formula), states_at(k))
+                             for k in range(K)]) for a, t in d.tasks.items()}
+    for a, task in sorted(d.tasks.items()):
+        lo, hi = task.window
+        mask = (times >= lo - 1e-9) & (times <= hi + 1e-9)
+        reached = bool(times[-1] >= hi - 1e-9)
+        least = float(true_rho[a][mask].min()) if mask.any() else float("nan")
+        tasks.append({"agent": a, "formula": stl.format_formula(task.formula),
+                      "window": [lo, hi], "window_recorded": reached,
+                      "least_robustness": least, "margin": least,
+                      "satisfied": bool(reached and mask.any() and least > 0)})
+    report["tasks"] = tasks
+
+    estimates = []
+    for (j, target), b in sorted(d.bounds.items()):
+        err = np.abs(trace.X_hat[(j, target)] - trace.X[target])
+        ratio = np.nanmax(err, axis=1) / b.delta(times)
+        xi_ratio = np.nanmax(np.abs(trace.xi[(j, target)]), axis=1) / b.rho(times)
+        broke = np.nonzero(ratio >= 1.0)[0]
+        broke_xi = np.nonzero(xi_ratio >= 1.0)[0]
+        estimates.append({"estimator": j, "target": target, "used_by": list(b.used_by),
+                          "max_error_over_delta": float(np.nanmax(ratio)),
+                          "first_break_s": float(times[broke[0]]) if broke.size else None,
+                          "max_xi_over_rho": float(np.nanmax(xi_ratio)),
+                          "first_xi_break_s": float(times[broke_xi[0]]) if broke_xi.size else None})
+    report["estimates"] = estimates
+
+    comm = s.comm_graph()
+    links = []
+    for j in sorted(comm.nodes):
+        got = trace.neighbour_ticks.get(j, set())
+        age = 0
+        last = -1
+        for k in range(K):
+            if k in got:
+                last = k
+            age = max(age, k - last)
+        for i in sorted(comm.neighbors(j)):
+            links.append({"from": j, "to": i, "messages": len([k for k in got if k < K]),
+                          "gaps": K - len([k for k in got if k < K]),
+                          "largest_data_age_ticks": age})
+    report["links"] = links
+    decisions = []
+    if trace.stop_reason and trace.stop_reason != "horizon":
+        decisions.append({"decision": "stop", "reason": trace.stop_reason})
+    report["decisions"] = decisions
+    report["faults"] = []
+    held_tasks = all(t["satisfied"] for t in tasks)
+    held_bounds = all(e["first_break_s"] is None and e["first_xi_break_s"] is None
+                      for e in estimates)
+    report["ok"] = bool(held_tasks and held_bounds and rec.complete)
+    report["all_bounds_held"] = bool(held_bounds)
+
+    if out is not None:
+        out = Path(out)
+        out.mkdir(parents=True, exist_ok=True)
+        figures = draw_figures(trace, d, s, agent, out, true_rho)
+        report["figures"] = figures
+        (out / "report.md").write_text(markdown(report, agent, figures))
+        (out / "analysis.json").write_text(json.dumps(report, indent=2))
+    return report
+
+
+# --- figures: the panels of the paper's Fig. 2 for one agent ----------------------------
+
+def _used_estimates(d, agent: int) -> list[int]:
+    task = d.tasks.get(agent)
+    if task is not None and task.estimated:
+        return list(task.estimated)
+    return sorted(t for (j, t) in d.bounds if j == agent)[:3]
+
+
+def draw_figures(trace: Trace, d, s, agent: int, out: Path, true_rho) -> list[str]:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    times = trace.times
+    targets = _used_estimates(d, agent)
+    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    files = []
+
+    # (a) trajectories, estimates and their uncertainty regions, target regions
+    fig, ax = plt.subplots(figsize=(7, 7))
+    for a in trace.ids:
+        p = trace.X[a]
+        ax.plot(p[:, 0], p[:, 1], color="0.6", lw=0.8)
+        ax.plot(p[0, 0], p[0, 1], "x", color="0.3", ms=5)
+        ax.plot(p[-1, 0], p[-1, 1], "o", color="0.3", ms=3)
+        ax.annotate(str(a), p[-1, :2], fontsize=7, xytext=(3, 3), textcoords="offset points")
+    for task in d.tasks.values():
+        for c in task.conjuncts:
+            base = c.predicate.predicate if isinstance(c.predicate, stl.Not) else c.predicate
+            if isinstance(base, stl.NormPredicate) and len(base.agents) == 1 and c.kind == "upper":
+                ax.add_patch(plt.Circle(base.offset, math.sqrt(base.bound), color="red",
+                                        fill=False, lw=1.2))
+    marks = np.linspace(0, len(times) - 1, 6).astype(int)
+    for n, target in enumerate(targets):
+        est = trace.X_hat[(agent, target)]
+        col = colors[(n + 1) % len(colors)]
+        ax.plot(est[:, 0], est[:, 1], "--", color=col, lw=1.2,
+                label=f"x_hat^{agent}_{target} (estimate of {target} by {agent})")
+        delta = d.bounds[(agent, target)].delta
+        for k in marks:
+            if np.isfinite(est[k, 0]):
+                ax.add_patch(plt.Circle(est[k, :2], math.sqrt(2) * float(delta(times[k])),
+                                        color=col, alpha=0.15))
+    ax.set_aspect("equal")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_title(f"(a) trajectories; estimates by agent {agent} with regions of radius ||delta(t)||")
+    ax.legend(fontsize=7, loc="best")
+    files.append(_save(fig, out, "fig2a_trajectories.png"))
+
+    # (b) disagreement components against +-rho
+    fig, ax = plt.subplots(figsize=(8, 4))
+    for n, target in enumerate(targets):
+        col = colors[(n + 1) % len(colors)]
+        xi = trace.xi[(agent, target)]
+        rho = d.bounds[(agent, target)].rho(times)
+        for comp, style in zip(range(min(2, xi.shape[1])), ("-", ":")):
+            ax.plot(times, xi[:, comp], style, color=col, lw=1,
+                    label=f"xi_{target}^{agent} component {comp + 1}")
+        ax.plot(times, rho, "--", color=col, lw=1)
+        ax.plot(times, -rho, "--", color=col, lw=1)
+    ax.set_xlabel("t [s]")
+    ax.set_title(f"(b) disagreement on agent {agent}'s estimates; dashed: +-rho")
+    ax.legend(fontsize=7)
+    files.append(_save(fig, out, "fig2b_disagreement.png"))
+
+    # (c) estimation error norm against its bound
+    fig, ax = plt.subplots(figsize=(8, 4))
+    for n, target in enumerate(targets):
+        col = colors[(n + 1) % len(colors)]
+        err = trace.X_hat[(agent, target)][:, :2] - trace.X[target][:, :2]
+        ax.plot(times, np.linalg.norm(err, axis=1), color=col, label=f"||p~^{agent}_{target}||")
+        ax.plot(times, math.sqrt(2) * d.bounds[(agent, target)].delta(times), "--", color=col,
+                label=f"sqrt(2) delta^{agent}_{target}")
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("[m]")
+    ax.set_title(f"(c) norm of agent {agent}'s position estimation errors and their bound")
+    ax.legend(fontsize=7)
+    files.append(_save(fig, out, "fig2c_error_norm.png"))
+
+    # (d) estimated robustness inside its funnel
+    fig, ax = plt.subplots(figsize=(8, 4))
+    task = d.tasks.get(agent)
+    if task is not None:
+        gb = np.array([d.Gamma_bar(agent, t) for t in times])
+        ax.plot(times, trace.rho_hat[agent], color=colors[0], label="estimated robustness rho_hat")
+        ax.axhline(task.rho_max, ls="--", color="k", lw=1, label="rho_max")
+        ax.plot(times, task.rho_max - gb, "--", color="0.4", lw=1, label="rho_max - Gamma_bar")
+        ax.axvspan(*task.window, color="green", alpha=0.08, label="task window")
+    ax.set_xlabel("t [s]")
+    ax.set_title(f"(d) estimated robustness of phi_{agent} in its funnel")
+    ax.legend(fontsize=7)
+    files.append(_save(fig, out, "fig2d_estimated_robustness.png"))
+
+    # (e) true robustness of each conjunct
+    fig, ax = plt.subplots(figsize=(8, 4))
+    if task is not None:
+        for n, c in enumerate(task.conjuncts):
+            values = [stl.predicate_value(c.predicate, {a: trace.X[a][k] for a in trace.ids})
+                      for k in range(len(times))]
+            ax.plot(times, values, color=colors[n % len(colors)],
+                    label=stl.format_formula(c.predicate))
+        ax.axhline(0, color="k", lw=0.8)
+        ax.axvspan(*task.window, color="green", alpha=0.08, label="task window")
+    ax.set_xlabel("t [s]")
+    ax.set_title(f"(e) robustness of the conjuncts of phi_{agent} at the true states")
+    ax.legend(fontsize=7)
+    files.append(_save(fig, out, "fig2e_true_robustness.png"))
+    return files
+
+
+def _save(fig, out: Path, name: str) -> str:
+    fig.tight_layout()
+    fig.savefig(out / name, dpi=110)
+    import matplotlib.pyplot as plt
+    plt.close(fig)
+    return name
+
+
+def markdown(report: dict, agent: int, figures: list[str]) -> str:
+    lines = [f"# Analysis of {Path(report['recording']).name}", "",
+             f"Scenario `{report['scenario']}`, run `{report['run']}`: "
+             f"{report['ticks_recorded']} ticks recorded, up to t = {report['ends_at_s']:.3f} s."]
+    if not report["complete"]:
+        lines += ["", f"**The recording is truncated:** {report['end_note']}. "
+                      "Everything below is computed from what is there."]
+    if report["stop_reason"] and report["stop_reason"] != "horizon":
+        lines += ["", f"**The run was stopped:** {report['stop_reason']}"]
+    lines += ["", f"Verdict: {'every task satisfied and every bound held' if report['ok'] else 'FAILED'}",
+              "", "## Tasks (robustness recomputed from the recorded true states)", "",
+              "| task | window | least robustness in the window | satisfied |", "|---|---|---|---|"]
+    for t in report["tasks"]:
+        least = "not reached" if not t["window_recorded"] else f"{t['least_robustness']:.4f}"
+        lines.append(f"| phi_{t['agent']} | [{t['window'][0]:g}, {t['window'][1]:g}] | {least} | "
+                     f"{'yes' if t['satisfied'] else 'NO'} |")
+    lines += ["", "## Estimates read by tasks", "",
+              "| estimate | used by | max abs(x~)/delta | first break | max abs(xi)/rho | first break |",
+              "|---|---|---|---|---|---|"]
+    for e in report["estimates"]:
+        if e["used_by"]:
+            lines.append(f"| x^{e['estimator']}_{e['target']} | phi_{','.join(map(str, e['used_by']))} | "
+                         f"{e['max_error_over_delta']:.4f} | {e['first_break_s'] or '-'} | "
+                         f"{e['max_xi_over_rho']:.4f} | {e['first_xi_break_s'] or '-'} |")
+    others = [e for e in report["estimates"] if not e["used_by"]]
+    if others:
+        worst = max(others, key=lambda e: e["max_error_over_delta"])
+        lines += ["", f"The other {len(others)} estimates: largest abs(x~)/delta "
+                      f"{worst['max_error_over_delta']:.4f} (x^{worst['estimator']}_{worst['target']})."]
+    gaps = [l for l in report["links"] if l["gaps"]]
+    lines += ["", "## Links", "", f"{len(report['links'])} directed links; "
+              + (f"{len(gaps)} with gaps." if gaps else "no gaps, largest data age 0 ticks.")]
+    for l in gaps:
+        lines.append(f"- {l['from']} -> {l['to']}: {l['messages']} messages, {l['gaps']} gaps, "
+                     f"largest data age {l['largest_data_age_ticks']} ticks")
+    lines += ["", "## Decisions and faults", ""]
+    lines += [f"- {d['decision']}: {d['reason']}" for d in report["decisions"]] or ["- none"]
+    lines += ["", f"## Figures for agent {agent} (the panels of the paper's Fig. 2)", ""]
+    lines += [f"![{f}]({f})" for f in figures]
+    return "\n".join(lines) + "\n"
+
+
+def print_progress(fraction: float) -> None:
+    print(f"\ranalyze: reading {100 * fraction:5.1f}%", end="", file=sys.stderr, flush=True)
