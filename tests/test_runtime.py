@@ -20,26 +20,6 @@ ROOT = Path(__file__).resolve().parents[1]
 PAPER16 = str(ROOT / "scenarios" / "paper16.toml")
 
 
-@pytest.fixture(scope="module")
-def paper():
-    s = scenario.load(PAPER16)
-    return s, designs.design(s)
-
-
-@pytest.fixture(scope="module")
-def distributed(tmp_path_factory, paper):
-    s, _ = paper
-    out = tmp_path_factory.mktemp("up")
-    launch = launcher.up(PAPER16, s.agent_ids, out=out, progress=False)
-    assert launch.verdict is not None, launch.message
-    return launch, np.load(out / "result.npz")
-
-
-@pytest.fixture(scope="module")
-def reference(paper):
-    return sim.run_lockstep(paper[1])
-
-
 def test_distributed_case_study_holds(distributed):
     launch, _ = distributed
     v = launch.verdict

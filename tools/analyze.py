@@ -40,6 +40,12 @@ class Trace:
     notes: list[str] = field(default_factory=list)
 
 
+def _nanmax(values) -> float:
+    """Largest finite-or-inf value, NaN when nothing was recorded (no warning)."""
+    values = np.asarray(values, dtype=float)
+    return float(np.nanmax(values)) if np.any(~np.isnan(values)) else float("nan")
+
+
 def load_scenario(rec: Recording):
     meta = rec.metadata["scenario"]
     s = scenario.loads(meta["toml"], source=f"{rec.path} metadata")
@@ -57,16 +63,28 @@ def build_trace(rec: Recording, s) -> Trace:
     diags: dict[int, dict[int, dict]] = defaultdict(dict)
     neighbour_ticks: dict[int, set] = defaultdict(set)
     stop = None
+    unreadable = 0
     for topic, _, msg in rec.messages:
         kind = msg.get("type") if isinstance(msg, dict) else None
-        if kind == "Observation":
-            states[msg["tick"]][msg["agent"]] = msg["own"]
-        elif kind == "ControlMessage":
-            diags[msg["tick"]][msg["sender"]] = msg["diagnostics"]
-        elif kind == "NeighbourMessage":
-            neighbour_ticks[msg["sender"]].add(msg["tick"])
-        elif kind == "Stop":
-            stop = msg["reason"]
+        try:
+            if kind == "Observation":
+                own = np.asarray(msg["own"], dtype=float)
+                if msg["agent"] in dims and own.shape[0] >= dims[msg["agent"]]:
+                    states[int(msg["tick"])][msg["agent"]] = own
+                else:
+                    unreadable += 1
+            elif kind == "ControlMessage":
+                diag = msg["diagnostics"]
+                if not (isinstance(diag, dict) and isinstance(diag.get("estimates"), dict)
+                        and isinstance(diag.get("xi"), dict)):
+                    raise ValueError("diagnostics")
+                diags[int(msg["tick"])][msg["sender"]] = diag
+            elif kind == "NeighbourMessage":
+                neighbour_ticks[msg["sender"]].add(int(msg["tick"]))
+            elif kind == "Stop":
+                stop = str(msg["reason"])
+        except (KeyError, TypeError, ValueError):
+            unreadable += 1  # a recorded message altered on disk: counted, not trusted
     K = 0
     while len(states.get(K, {})) == len(ids):
         K += 1
@@ -90,17 +108,23 @@ def build_trace(rec: Recording, s) -> Trace:
             if dg is None:
                 missing_diag += 1
                 continue
-            for target, value in dg["estimates"].items():
-                X_hat[(agent, int(target))][k] = value
-            for target, value in dg["xi"].items():
-                xi[(agent, int(target))][k] = value
+            try:
+                for target, value in dg["estimates"].items():
+                    X_hat[(agent, int(target))][k] = value
+                for target, value in dg["xi"].items():
+                    xi[(agent, int(target))][k] = value
+            except (KeyError, TypeError, ValueError):
+                unreadable += 1
+                continue
             if agent in rho_hat:
                 for name, store in (("rho_bar", rho_hat), ("Gamma_bar", Gamma_bar),
                                     ("e_task", e_task)):
                     v = dg.get(name)
-                    store[agent][k] = np.nan if v is None else v
+                    store[agent][k] = v if isinstance(v, (int, float)) else np.nan
     if missing_diag:
         notes.append(f"{missing_diag} agent-ticks have no recorded input (diagnostics)")
+    if unreadable:
+        notes.append(f"{unreadable} recorded messages were unreadable and skipped")
     return Trace(times, ids, X, X_hat, xi, rho_hat, Gamma_bar, e_task, dict(neighbour_ticks),
                  stop, notes)
 
@@ -138,14 +162,14 @@ def analyze(path: str | Path, out: str | Path | None = None, agent: int = 2,
     estimates = []
     for (j, target), b in sorted(d.bounds.items()):
         err = np.abs(trace.X_hat[(j, target)] - trace.X[target])
-        ratio = np.nanmax(err, axis=1) / b.delta(times)
-        xi_ratio = np.nanmax(np.abs(trace.xi[(j, target)]), axis=1) / b.rho(times)
+        ratio = np.array([_nanmax(row) for row in err]) / b.delta(times)
+        xi_ratio = np.array([_nanmax(row) for row in np.abs(trace.xi[(j, target)])]) / b.rho(times)
         broke = np.nonzero(ratio >= 1.0)[0]
         broke_xi = np.nonzero(xi_ratio >= 1.0)[0]
         estimates.append({"estimator": j, "target": target, "used_by": list(b.used_by),
-                          "max_error_over_delta": float(np.nanmax(ratio)),
+                          "max_error_over_delta": _nanmax(ratio),
                           "first_break_s": float(times[broke[0]]) if broke.size else None,
-                          "max_xi_over_rho": float(np.nanmax(xi_ratio)),
+                          "max_xi_over_rho": _nanmax(xi_ratio),
                           "first_xi_break_s": float(times[broke_xi[0]]) if broke_xi.size else None})
     report["estimates"] = estimates
 

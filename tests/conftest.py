@@ -1,0 +1,35 @@
+"""Fixtures shared by the runtime and recording tests: one real run of the case study."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from swarm_runtime import design as designs
+from swarm_runtime import launcher, scenario, sim
+
+ROOT = Path(__file__).resolve().parents[1]
+PAPER16_PATH = str(ROOT / "scenarios" / "paper16.toml")
+
+
+@pytest.fixture(scope="session")
+def paper():
+    s = scenario.load(PAPER16_PATH)
+    return s, designs.design(s)
+
+
+@pytest.fixture(scope="session")
+def distributed(tmp_path_factory, paper):
+    """`swarm up` of the case study, with the recorder: (launch, result arrays)."""
+    s, _ = paper
+    out = tmp_path_factory.mktemp("up")
+    launch = launcher.up(PAPER16_PATH, s.agent_ids, out=out, progress=False)
+    assert launch.verdict is not None, launch.message
+    return launch, np.load(out / "result.npz")
+
+
+@pytest.fixture(scope="session")
+def reference(paper):
+    return sim.run_lockstep(paper[1])

@@ -1,0 +1,202 @@
+"""Recordings: complete, crash-safe, self-describing, and analysed from themselves alone."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from collections import Counter
+from pathlib import Path
+
+import numpy as np
+import pytest
+import rtamt
+
+from swarm_runtime import stl
+from tools.analyze import analyze, build_trace, load_scenario
+from tools.recording import RecordingError, read_recording
+
+ROOT = Path(__file__).resolve().parents[1]
+PAPER16 = str(ROOT / "scenarios" / "paper16.toml")
+PNG = b"\x89PNG\r\n\x1a\n"
+
+
+@pytest.fixture(scope="module")
+def recording(distributed):
+    launch, _ = distributed
+    return launch, launch.out / "recording.mcap"
+
+
+def test_the_recording_of_the_case_study_agrees_with_the_run(recording, tmp_path):
+    launch, path = recording
+    report = analyze(path, out=tmp_path)
+    assert report["complete"] and report["ok"], report.get("end_note")
+    assert report["ticks_recorded"] == launch.verdict["counters"]["ticks"] + 1
+    for mine, run in zip(report["tasks"], launch.verdict["tasks"]):
+        assert mine["agent"] == run["agent"] and mine["satisfied"] == run["satisfied"]
+        # The run also checked every substep; the recording has the ticks.
+        assert mine["least_robustness"] >= run["least_robustness"] - 1e-9
+        assert mine["least_robustness"] - run["least_robustness"] < 0.05 * max(1, abs(run["least_robustness"]))
+    used = {(e["estimator"], e["target"]): e for e in report["estimates"] if e["used_by"]}
+    for e in launch.verdict["estimates"]:
+        assert used[(e["estimator"], e["target"])]["max_error_over_delta"] == \
+            pytest.approx(e["max_error_over_delta"], rel=1e-12)
+    assert len(report["figures"]) == 5
+    for name in report["figures"]:
+        data = (tmp_path / name).read_bytes()
+        assert data.startswith(PNG) and len(data) > 10_000
+        assert f"({name})" in (tmp_path / "report.md").read_text()
+
+
+def test_every_message_sent_is_in_the_recording(recording, paper):
+    launch, path = recording
+    s, _ = paper
+    rec = read_recording(path)
+    counts = Counter(topic for topic, _, _ in rec.messages)
+    K1 = launch.verdict["counters"]["ticks"] + 1
+    prefix = f"swarm/{launch.run}"
+    for i in s.agent_ids:
+        assert counts[f"{prefix}/world/obs/{i}"] == K1
+        assert counts[f"{prefix}/agent/{i}/nbr"] == K1
+        assert counts[f"{prefix}/agent/{i}/ctrl"] == K1
+    assert counts[f"{prefix}/world/ctl"] == 1  # the Stop
+    assert K1 * len(s.agent_ids) == launch.verdict["counters"]["messages_sent"]
+    assert counts["/world/poses"] == K1
+    assert all(counts[f"/derived/task/{i}"] == K1 for i in s.agent_ids)
+    (status,) = [m for topic, _, m in rec.messages if topic == "/recorder/status"]
+    assert status["rejected"] == 0 and status["last_tick"] == K1 - 1
+    assert status["received"] == {k: v for k, v in counts.items() if k.startswith(prefix)}
+
+
+def test_the_recording_describes_itself(recording):
+    _, path = recording
+    rec = read_recording(path)
+    s = load_scenario(rec)
+    assert s.name == "paper16" and len(s.agents) == 16
+    design = json.loads(rec.metadata["design"]["json"])
+    assert design["ok"] and len(design["observer"]) == 90
+
+
+def rtamt_text(psi) -> tuple[str, set[str]]:
+    """psi in rtamt's syntax, built from our predicate objects, and its variables."""
+    parts, names = [], set()
+    for pred in stl.predicates_of(psi):
+        assert isinstance(pred, stl.NormPredicate) and pred.upper
+        a = pred.agents[0]
+        names |= {f"p{a}x", f"p{a}y"}
+        if len(pred.agents) == 1:
+            dx, dy = f"p{a}x - {pred.offset[0]!r}", f"p{a}y - {pred.offset[1]!r}"
+        else:
+            b = pred.agents[1]
+            names |= {f"p{b}x", f"p{b}y"}
+            dx = f"p{a}x - p{b}x - {pred.offset[0]!r}"
+            dy = f"p{a}y - p{b}y - {pred.offset[1]!r}"
+        parts.append(f"(({pred.bound!r} - (({dx})*({dx}) + ({dy})*({dy}))) >= 0)")
+    return " and ".join(parts), names
+
+
+def test_task_robustness_agrees_with_an_independent_monitor(recording, tmp_path):
+    """rtamt evaluates G[4,5](...) over the recorded true trace: the same least robustness."""
+    _, path = recording
+    report = analyze(path)
+    rec = read_recording(path)
+    s = load_scenario(rec)
+    trace = build_trace(rec, s)
+    for row in report["tasks"]:
+        phi = stl.parse(row["formula"])
+        body, names = rtamt_text(stl.non_temporal(phi))
+        spec = rtamt.StlDiscreteTimeOfflineSpecification()  # a fresh one per evaluation
+        for name in sorted(names):
+            spec.declare_var(name, "float")
+        a, b = row["window"]
+        spec.spec = f"always[{a:g},{b:g}]({body})"
+        spec.set_sampling_period(int(round(s.tick * 1000)), "ms", 0.1)
+        spec.parse()
+        data = {"time": list(trace.times)}
+        for name in names:
+            agent, comp = int(name[1:-1]), 0 if name[-1] == "x" else 1
+            data[name] = list(trace.X[agent][:, comp])
+        value = spec.evaluate(data)[0][1]
+        assert value == pytest.approx(row["least_robustness"], rel=1e-9, abs=1e-9), row["agent"]
+
+
+def test_truncated_recordings_are_read_up_to_the_break(recording, tmp_path):
+    _, path = recording
+    data = path.read_bytes()
+    previous = 0
+    for fraction in (0.05, 0.3, 0.6, 0.9, 0.999):
+        cut = tmp_path / f"cut-{fraction}.mcap"
+        cut.write_bytes(data[: int(len(data) * fraction)])
+        report = analyze(cut)
+        assert not report["complete"]
+        assert "breaks after" in report["end_note"]
+        assert report["ticks_recorded"] >= previous
+        previous = report["ticks_recorded"]
+    assert previous >= 495  # 99.9% of the file keeps all but the last few ticks
+
+
+@pytest.mark.parametrize("content", [b"", b"not an mcap file at all", b"\x89MCAP0\r\n" + b"\0" * 9,
+                                     PNG + b"\0" * 100])
+def test_files_that_are_not_recordings_give_a_clear_error(tmp_path, content):
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(content)
+    with pytest.raises(RecordingError, match="bad.mcap"):
+        analyze(bad)
+
+
+def test_a_missing_file_gives_a_clear_error(tmp_path):
+    with pytest.raises(RecordingError, match="cannot open"):
+        analyze(tmp_path / "missing.mcap")
+
+
+def test_corrupted_recordings_never_raise_anything_but_a_recording_error(recording, tmp_path):
+    _, path = recording
+    data = bytearray(path.read_bytes()[:400_000])  # the head: metadata, channels, ticks
+    rng = np.random.default_rng(4)
+    for n in range(25):
+        corrupt = bytearray(data)
+        for offset in rng.integers(0, len(corrupt), size=int(rng.integers(1, 8))):
+            corrupt[offset] ^= 1 << int(rng.integers(0, 8))
+        if n % 5 == 0:  # a record length made huge: must not allocate it
+            at = int(rng.integers(16, 2000))
+            corrupt[at: at + 8] = (2**62).to_bytes(8, "little")
+        bad = tmp_path / f"corrupt-{n}.mcap"
+        bad.write_bytes(bytes(corrupt))
+        started = time.monotonic()
+        try:
+            report = analyze(bad)
+        except RecordingError:
+            pass
+        else:
+            assert isinstance(report["ticks_recorded"], int)
+        assert time.monotonic() - started < 30
+
+
+def test_a_recorder_killed_mid_run_leaves_a_readable_recording(tmp_path):
+    out = tmp_path / "run"
+    proc = subprocess.Popen([sys.executable, "-m", "swarm_runtime.cli", "up", PAPER16,
+                             "--out", str(out), "--horizon", "2", "--json"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
+    try:
+        for line in proc.stderr:
+            if line.startswith("world: tick") and int(line.split()[2].split("/")[0]) >= 60:
+                break
+        else:
+            pytest.fail("the run never got going")
+        pids = json.loads((out / "pids.json").read_text())
+        os.kill(pids["recorder"], signal.SIGKILL)
+        stdout, _ = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    verdict = json.loads(stdout)
+    # The run goes on without its recorder, to its (shortened) horizon.
+    assert verdict["stop_reason"] == "horizon" and verdict["counters"]["ticks"] == 200
+    report = analyze(out / "recording.mcap", out=tmp_path / "report")
+    assert not report["complete"] and "breaks after" in report["end_note"]
+    assert report["ticks_recorded"] >= 60, "readable up to a recent tick"
+    assert all(not t["window_recorded"] for t in report["tasks"])
+    assert "truncated" in (tmp_path / "report" / "report.md").read_text()
