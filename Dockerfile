@@ -5,6 +5,7 @@ COPY pyproject.toml README.md ./
 COPY swarm_runtime ./swarm_runtime
 COPY agent ./agent
 COPY world ./world
+COPY tools ./tools
 COPY scenarios ./scenarios
 RUN pip install --no-cache-dir .
 CMD ["swarm", "--help"]

@@ -1,9 +1,10 @@
-# The 16-robot case study as containers: a Zenoh router, the world and one service per agent.
+# The 16-robot case study as containers: a Zenoh router, the world, the recorder and one
+# service per agent.
 #
 #   docker compose up --abort-on-container-exit
 #
 # Every process connects to the router; the run id keeps this run's keys apart.
-# The world writes its verdict to ./runs/compose (mounted).
+# The world writes its verdict, and the recorder its recording, to ./runs/compose (mounted).
 x-swarm: &swarm
   build: .
   image: swarm-runtime:latest
@@ -20,7 +21,16 @@ services:
   world:
     <<: *swarm
     command: ["python", "-m", "world", "--scenario", "scenarios/paper16.toml", "--run", "compose",
-              "--mode", "client", "--connect", "tcp/router:7447", "--out", "runs/compose"]
+              "--mode", "client", "--connect", "tcp/router:7447", "--out", "runs/compose",
+              "--recorder"]
+    volumes:
+      - ./runs:/app/runs
+
+  recorder:
+    <<: *swarm
+    command: ["python", "-m", "tools.recorder", "--scenario", "scenarios/paper16.toml",
+              "--run", "compose", "--mode", "client", "--connect", "tcp/router:7447",
+              "--out", "runs/compose/recording.mcap"]
     volumes:
       - ./runs:/app/runs
 

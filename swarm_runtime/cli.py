@@ -75,6 +75,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print the verdict as JSON")
     p.add_argument("--no-record", action="store_true",
                    help="do not start the recorder (default: DIR/recording.mcap)")
+    p.add_argument("--rerun", nargs="+", metavar="MODE",
+                   help="stream live to Rerun: spawn | connect [URL] | save FILE.rrd")
     _timing_flags(p)
 
     p = sub.add_parser("bench", help="ticks per second: distributed run against the in-process "
@@ -89,6 +91,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--agent", type=int, default=2, help="the agent of the figures (default 2)")
     p.add_argument("--json", action="store_true", help="print the analysis as JSON")
 
+    p = sub.add_parser("replay", help="stream a recording to Rerun, as the live view does")
+    p.add_argument("recording", help="a recording (.mcap) written by the recorder")
+    p.add_argument("--rerun", nargs="+", required=True, metavar="MODE",
+                   help="spawn | connect [URL] | save FILE.rrd")
+
     p = sub.add_parser("router", help="run a Zenoh router for runs across machines")
     p.add_argument("--listen", action="append", default=[], metavar="ENDPOINT",
                    help="endpoint to listen on (default tcp/0.0.0.0:7447; repeatable)")
@@ -101,7 +108,8 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return {"graph": cmd_graph, "design": cmd_design, "sim": cmd_sim, "up": cmd_up,
-                "bench": cmd_bench, "router": cmd_router, "analyze": cmd_analyze}[args.command](args)
+                "bench": cmd_bench, "router": cmd_router, "analyze": cmd_analyze,
+                "replay": cmd_replay}[args.command](args)
     except SwarmError as exc:
         print(f"swarm {args.command}: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
@@ -231,11 +239,24 @@ def cmd_up(args) -> int:
     if args.port is not None and not 0 < args.port < 65536:
         from .errors import ScenarioError
         raise ScenarioError(f"expected a port in 1..65535, got {args.port}", "--port")
+    rerun = None
+    if args.rerun:
+        from tools.live import parse_rerun_flag
+        try:
+            rerun = parse_rerun_flag(args.rerun)
+        except ValueError as exc:
+            from .errors import ScenarioError
+            raise ScenarioError(str(exc), "--rerun") from None
+        if args.no_record:
+            from .errors import ScenarioError
+            raise ScenarioError("the live view comes from the recorder: drop --no-record",
+                                "--rerun")
     if not args.quiet:
         print(f"swarm up: {s.name}: a world and {len(s.agents)} agent processes", file=sys.stderr)
     launch = launcher.up(args.scenario, s.agent_ids, out=args.out, port=args.port,
                          deadline=args.deadline, progress=not args.quiet,
-                         overrides=_overrides(args), record=not args.no_record)
+                         overrides=_overrides(args), record=not args.no_record,
+                         rerun=rerun)
     v = launch.verdict
     ok = bool(v and v["ok"] and v.get("design_ok", True) and launch.world_status == 0)
     if args.json:
@@ -343,6 +364,21 @@ def cmd_analyze(args) -> int:
         print(f"report: {Path(args.out) / 'report.md'} with {len(report.get('figures', []))} figures")
     print("verdict:", "every task satisfied and every bound held" if report["ok"] else "FAILED")
     return EXIT_OK if report["ok"] else EXIT_FAILED
+
+
+def cmd_replay(args) -> int:
+    from tools.analyze import print_progress
+    from tools.live import parse_rerun_flag, replay
+    from tools.recording import RecordingError
+    try:
+        mode, target = parse_rerun_flag(args.rerun)
+        ticks = replay(args.recording, mode, target, progress=print_progress)
+    except (RecordingError, ValueError) as exc:
+        print(f"\nswarm replay: error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    print(f"\nswarm replay: {ticks} ticks streamed to Rerun ({mode}"
+          + (f" {target}" if target else "") + ")", file=sys.stderr)
+    return EXIT_OK
 
 
 def cmd_router(args) -> int:

@@ -46,6 +46,7 @@ class Launch:
 
 def process_commands(scenario_path: str, agent_ids, run: str, port: int, out: Path,
                      deadline: float, overrides: dict | None = None, record: bool = True,
+                     rerun: tuple | None = None,
                      python: str = sys.executable) -> dict[str, list[str]]:
     """The command line of every process of a run on one machine (also used by tests)."""
     endpoint = f"tcp/127.0.0.1:{port}"
@@ -57,6 +58,8 @@ def process_commands(scenario_path: str, agent_ids, run: str, port: int, out: Pa
         commands["recorder"] = [python, "-m", "tools.recorder", "--scenario", scenario_path,
                                 "--run", run, "--connect", endpoint,
                                 "--out", str(Path(out) / "recording.mcap"), *timing]
+        if rerun:
+            commands["recorder"] += ["--rerun", *[v for v in rerun if v]]
     for i in agent_ids:
         commands[f"agent-{i}"] = [python, "-m", "agent", "--scenario", scenario_path,
                                   "--id", str(i), "--run", run, "--connect", endpoint, *timing]
@@ -66,7 +69,7 @@ def process_commands(scenario_path: str, agent_ids, run: str, port: int, out: Pa
 def up(scenario_path: str, agent_ids, out: Path | None = None, port: int | None = None,
        deadline: float = 10.0, progress: bool = True, run: str | None = None,
        commands: dict[str, list[str]] | None = None, overrides: dict | None = None,
-       record: bool = True) -> Launch:
+       record: bool = True, rerun: tuple | None = None) -> Launch:
     """Run a scenario as processes and wait for the world's verdict."""
     from .transport import free_port
 
@@ -74,7 +77,7 @@ def up(scenario_path: str, agent_ids, out: Path | None = None, port: int | None 
     out = Path(out or Path("runs") / run)
     out.mkdir(parents=True, exist_ok=True)
     commands = commands or process_commands(scenario_path, agent_ids, run, port or free_port(),
-                                            out, deadline, overrides, record)
+                                            out, deadline, overrides, record, rerun)
     launch = Launch(run, out)
     started = time.perf_counter()
     procs: dict[str, subprocess.Popen] = {}

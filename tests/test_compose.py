@@ -28,7 +28,8 @@ def flag(command: list[str], name: str) -> str:
 def test_compose_has_the_router_the_world_and_every_agent(compose):
     services = compose["services"]
     s = scenario.load(ROOT / flag(services["world"]["command"], "--scenario"))
-    assert set(services) == {"router", "world"} | {f"agent-{i}" for i in s.agent_ids}
+    assert set(services) == {"router", "world", "recorder"} | {f"agent-{i}" for i in s.agent_ids}
+    assert "--recorder" in services["world"]["command"]
     router = services["router"]["command"]
     listen = flag(router, "--listen")
     port = listen.rsplit(":", 1)[1]
@@ -54,7 +55,8 @@ def localise(command: list[str], port: int, out: Path) -> list[str]:
            for c in cmd]
     cmd = [c.replace(":7447", f":{port}") if c.startswith("tcp/") else c for c in cmd]
     if "--out" in cmd:
-        cmd[cmd.index("--out") + 1] = str(out)
+        given = Path(cmd[cmd.index("--out") + 1])
+        cmd[cmd.index("--out") + 1] = str(out / given.name if given.suffix else out)
     if "--scenario" in cmd:
         cmd[cmd.index("--scenario") + 1] = str(ROOT / flag(cmd, "--scenario"))
     return cmd
@@ -76,6 +78,7 @@ def test_compose_services_run_as_processes_and_reach_the_reference_verdict(compo
     arrays = np.load(out / "result.npz")
     assert np.array_equal(arrays["X"], reference.X)
     assert np.array_equal(arrays["X_hat"], reference.X_hat)
+    assert (out / "recording.mcap").stat().st_size > 1_000_000  # the recorder service recorded
     ref_verdict = sim.verdict(reference, designs.design(s))
     for a, b in zip(v["tasks"], ref_verdict["tasks"]):
         assert a["least_robustness"] == b["least_robustness"]

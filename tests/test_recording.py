@@ -200,3 +200,33 @@ def test_a_recorder_killed_mid_run_leaves_a_readable_recording(tmp_path):
     assert report["ticks_recorded"] >= 60, "readable up to a recent tick"
     assert all(not t["window_recorded"] for t in report["tasks"])
     assert "truncated" in (tmp_path / "report" / "report.md").read_text()
+
+
+def test_replay_to_rerun_round_trips_through_an_rrd_file(recording, tmp_path):
+    """Headless: stream a recording to an .rrd, then read it back with the rerun CLI."""
+    from tools.live import replay
+    _, path = recording
+    rrd = tmp_path / "replay.rrd"
+    ticks = replay(path, "save", str(rrd))
+    assert ticks == 501
+    rerun = Path(sys.executable).parent / "rerun"
+    env = dict(os.environ, RERUN_ANALYTICS="false")
+    subprocess.run([str(rerun), "rrd", "verify", str(rrd)], check=True, capture_output=True,
+                   env=env)
+    printed = subprocess.run([str(rerun), "rrd", "print", str(rrd)], check=True,
+                             capture_output=True, text=True, env=env).stdout
+    for entity in ("/world/agents", "/world/comm_graph", "/world/targets", "/world/trails/16",
+                   "/world/estimates/2_5", "/world/estimates/13_16",
+                   "/plots/observer/2_6/xi_x", "/plots/observer/2_6/rho_upper",
+                   "/plots/error/10_14/norm", "/plots/task/2/rho_hat",
+                   "/plots/task/2/funnel_lower"):
+        assert entity in printed, entity
+
+
+def test_bad_rerun_flags_are_named():
+    from tools.live import parse_rerun_flag
+    for bad in (["show"], ["save"], ["save", "x.txt"], ["spawn", "now"], ["connect", "a", "b"]):
+        with pytest.raises(ValueError, match="--rerun"):
+            parse_rerun_flag(bad)
+    assert parse_rerun_flag(["save", "a.rrd"]) == ("save", "a.rrd")
+    assert parse_rerun_flag(["connect"]) == ("connect", None)

@@ -35,6 +35,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, metavar="FILE.mcap", help="the recording to write")
     p.add_argument("--silence", type=float, default=60.0, metavar="S",
                    help="stop when nothing arrives for this long (default 60 s)")
+    p.add_argument("--rerun", nargs="+", metavar="MODE",
+                   help="also stream to Rerun: spawn | connect [URL] | save FILE.rrd")
     add_timing_flags(p)
     add_zenoh_flags(p, default_mode="client")
     return p
@@ -60,9 +62,14 @@ def message_json(message) -> dict:
 
 
 class Recorder:
-    def __init__(self, s, text: str, keys: protocol.Keys, session, out: Path, silence: float):
+    def __init__(self, s, text: str, keys: protocol.Keys, session, out: Path, silence: float,
+                 rerun: tuple | None = None):
         self.s, self.keys, self.silence = s, keys, silence
         self.design = designs.design(s)
+        self.live = None
+        if rerun:
+            from tools.live import RerunSink
+            self.live = RerunSink(self.design, rerun[0], rerun[1], run=keys.run)
         self.writer = RecordingWriter(out)
         self.writer.metadata("scenario", {"toml": text, "name": s.name, "run": keys.run,
                                           "overrides": json.dumps({
@@ -104,6 +111,8 @@ class Recorder:
                            "last_tick": self.last_tick},
                           int(max(self.last_tick, 0) * self.s.tick * 1e9))
         self.writer.close()
+        if self.live is not None:
+            self.live.close()
         return 0
 
     def record(self, key: str, payload: bytes) -> bool:
@@ -162,11 +171,19 @@ class Recorder:
                     "max_error_over_delta": float(np.max(np.abs(err)) / delta)}, ns)
         self.last_tick = tick
         self.writer.flush()
+        if self.live is not None:
+            self.live.tick(tick, t, x, {a: {"estimates": dg.estimates, "xi": dg.xi,
+                                            "rho_bar": dg.rho_bar, "Gamma_bar": dg.Gamma_bar}
+                                        for a, dg in diags.items()})
 
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
+        rerun = None
+        if args.rerun:
+            from tools.live import parse_rerun_flag
+            rerun = parse_rerun_flag(args.rerun)
         text = Path(args.scenario).read_text(encoding="utf-8")
         s = scenario.load(args.scenario, **timing_overrides(args))
         keys = protocol.Keys(args.run)
@@ -176,7 +193,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"recorder: error: {exc}", file=sys.stderr)
         return 2
     try:
-        return Recorder(s, text, keys, session, Path(args.out), args.silence).run()
+        return Recorder(s, text, keys, session, Path(args.out), args.silence, rerun).run()
     except KeyboardInterrupt:
         return 130
     finally:
