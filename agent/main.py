@@ -17,7 +17,9 @@ from swarm_runtime import design as designs
 from swarm_runtime import protocol, scenario
 from swarm_runtime.dynamics import SwarmModel
 from swarm_runtime.errors import SwarmError
+from swarm_runtime.faults import schedule_for
 from swarm_runtime.node import AgentLaws, initial_agent_state
+from swarm_runtime.sim import LinkLayer
 from swarm_runtime.transport import (DEFAULT_PORT, Deadline, Inbox, add_timing_flags,
                                      add_zenoh_flags, timing_overrides,
                                      close_quietly, lockstep_publisher, open_session)
@@ -64,6 +66,8 @@ class AgentProcess:
         self.laws = AgentLaws(d, agent, SwarmModel.build(d.scenario.agents, d.scenario.coupling))
         self.state = initial_agent_state(d, agent)
         self.neighbours = set(self.laws.neighbours)
+        # Link faults act here, on the receiving side, as in the reference (faults.py).
+        self.links = LinkLayer(schedule_for(d.scenario))
         self.inbox = Inbox(session)
         # Narrow subscriptions only: my world key, the world's control key, my neighbours.
         self.inbox.subscribe(keys.observation(agent))
@@ -96,9 +100,11 @@ class AgentProcess:
             t1 = clock()
             self.pub_neighbour.put(self.laws.publish(self.state, obs).encode())
             t2 = clock()
-            inbox = self.wait(lambda: self._complete(tick))
-            if inbox is None:
+            complete = self.wait(lambda: self._complete(tick))
+            if complete is None:
                 return self.finish(tick)
+            self.links.sent(complete, tick)
+            inbox = self.links.inbox(self.agent, self.laws.neighbours, tick)
             t3 = clock()
             self.state, control = self.laws.update(self.state, obs, inbox)
             self.pub_control.put(control.encode())

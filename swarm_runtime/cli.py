@@ -357,7 +357,15 @@ def cmd_analyze(args) -> int:
                   f"max |xi|/rho {e['max_xi_over_rho']:.4f}{brk}")
     worst = max(e["max_error_over_delta"] for e in report["estimates"])
     print(f"all {len(report['estimates'])} estimates: max |x~|/delta {worst:.4f}; "
-          f"{sum(l['gaps'] for l in report['links'])} gaps over {len(report['links'])} links")
+          f"{sum(l['gaps'] for l in report['links'])} gaps and "
+          f"{sum(l['held_ticks'] for l in report['links'])} held messages over "
+          f"{len(report['links'])} links")
+    for f in report["faults"]:
+        broken = f["broken_bounds"]
+        print(f"fault: {f['fault']}: {len(broken)} bounds broken"
+              + (f" (largest |x~|/delta {max(b['max_error_over_delta'] for b in broken):.3f}), "
+                 + ("all recovered" if f["recovered"] else "NOT all recovered") if broken else "")
+              + (f"; tasks broken {f['tasks_broken']}" if f["tasks_broken"] else "; tasks held"))
     if report["stop_reason"] and report["stop_reason"] != "horizon":
         print(f"stopped: {report['stop_reason']}")
     if args.out:

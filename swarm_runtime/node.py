@@ -33,11 +33,13 @@ from .protocol import ControlMessage, Diagnostics, Hold, NeighbourMessage, Obser
 
 @dataclass
 class AgentState:
-    """The one explicit state object of an agent: its estimates and its tick."""
+    """The one explicit state object of an agent: its estimates, its tick, and the last
+    message it got from each neighbour (held when a newer one is missing)."""
 
     agent: int
     tick: int
     estimates: dict  # target id -> x_hat^agent_target (current tick)
+    heard: dict = field(default_factory=dict)  # neighbour -> last NeighbourMessage delivered
 
 
 @dataclass(frozen=True)
@@ -114,18 +116,29 @@ class AgentLaws:
     # --- step 3 ---
     def update(self, state: AgentState, obs: Observation, inbox: dict[int, NeighbourMessage]
                ) -> tuple[AgentState, ControlMessage]:
-        """Observer step and tick-k input from tick-k data (``inbox``: sender -> message)."""
+        """Observer step and tick-k input from tick-k data (``inbox``: sender -> message).
+
+        A neighbour missing from ``inbox`` (a link fault) is stood in for by the last
+        message it delivered, held, whose age the diagnostics report (see ``faults.py``).
+        """
         t_next = obs.t + self.dt
+        heard = dict(state.heard)
+        heard.update(inbox)
+        inbox = heard
+        ages = {j: obs.tick - inbox[j].tick if j in inbox else -1 for j in self.neighbours}
         xis = {}
         if self.targets:
             own = np.array([state.estimates[p.target] for p in self.targets])
-            xi = np.array([
-                disagreement(state.estimates[p.target],
-                             [inbox[l].estimates[p.target] for l in p.peers],
-                             [self._true_state_from(l, p.target, obs, inbox) for l in p.relays])
-                for p in self.targets])
+            xi, degree = [], []
+            for p in self.targets:
+                peers = [inbox[l].estimates[p.target] for l in p.peers if l in inbox]
+                relayed = [self._true_state_from(l, p.target, obs, inbox) for l in p.relays
+                           if l in inbox or not self.relay]
+                xi.append(disagreement(state.estimates[p.target], peers, relayed))
+                degree.append(len(peers) + len(relayed))
+            xi = np.array(xi)
             rho_next = np.array([float(self._rho[p.target](t_next)) for p in self.targets])
-            stepped, _ = observer_step(own, xi, self._degree, rho_next, self.dt)
+            stepped, _ = observer_step(own, xi, np.array(degree, float), rho_next, self.dt)
             new_estimates = {p.target: stepped[r] for r, p in enumerate(self.targets)}
             xis = {p.target: xi[r] for r, p in enumerate(self.targets)}
         else:
@@ -145,13 +158,14 @@ class AgentLaws:
             _, rb, gb, et = self.own_bank.evaluate(S, obs.t)
             rho_bar, Gamma_bar, e_task = float(rb[0]), float(gb[0]), float(et[0])
         for mate in self.mates:
-            total += inbox[mate].terms[self.agent]
+            if mate in inbox:
+                total += inbox[mate].terms[self.agent]
         g = self.model.input_matrix_of(self.row, obs.own)
         u = control_input(g, total)
 
         hold = self._hold(state, new_estimates, obs, inbox)
-        new_state = AgentState(self.agent, obs.tick + 1, new_estimates)
-        diagnostics = Diagnostics(dict(state.estimates), xis, rho_bar, Gamma_bar, e_task)
+        new_state = AgentState(self.agent, obs.tick + 1, new_estimates, heard)
+        diagnostics = Diagnostics(dict(state.estimates), xis, rho_bar, Gamma_bar, e_task, ages)
         return new_state, ControlMessage(self.agent, obs.tick, u, hold, diagnostics)
 
     def _true_state_from(self, sender: int, target: int, obs: Observation, inbox) -> np.ndarray:

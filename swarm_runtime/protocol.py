@@ -9,6 +9,7 @@ Keys (one run prefix ``swarm/<run>``, so that two runs never hear each other)::
     swarm/<run>/agent/<i>/ctrl    agent i -> world     ControlMessage (u_i(k), hold, diagnostics)
                                                        and, at the end, AgentReport
     swarm/<run>/world/ctl         world -> everyone    Stop (horizon, abort, with a reason)
+    swarm/<run>/world/faults      world -> recorder    FaultEvent (a fault starts or heals)
     swarm/<run>/alive/world       liveliness token of the world
     swarm/<run>/alive/agent/<i>   liveliness token of agent i (declared after its subscriptions)
     swarm/<run>/alive/recorder    liveliness token of the recorder (it subscribes to swarm/<run>/**)
@@ -43,7 +44,7 @@ MAX_ENTRIES = 4096
 MAX_DIM = 64
 MAX_TEXT = 4096
 
-OBSERVATION, NEIGHBOUR, CONTROL, STOP, REPORT = 1, 2, 3, 4, 5
+OBSERVATION, NEIGHBOUR, CONTROL, STOP, REPORT, FAULT = 1, 2, 3, 4, 5, 6
 
 
 class ProtocolError(SwarmError, ValueError):
@@ -83,6 +84,10 @@ class Keys:
     @property
     def world_control(self) -> str:
         return f"{self.prefix}/world/ctl"
+
+    @property
+    def faults(self) -> str:
+        return f"{self.prefix}/world/faults"
 
     @property
     def world_alive(self) -> str:
@@ -341,6 +346,7 @@ class Diagnostics:
     rho_bar: float = math.nan
     Gamma_bar: float = math.nan
     e_task: float = math.nan
+    ages: dict = field(default_factory=dict)  # neighbour -> age in ticks of what was used
 
 
 @dataclass(frozen=True)
@@ -367,6 +373,9 @@ class ControlMessage:
         w.vec_map(d.xi)
         for value in (d.rho_bar, d.Gamma_bar, d.e_task):
             w.f64(math.nan if value is None else value)
+        w.count(d.ages)
+        for key in sorted(d.ages):
+            w.pack("<ii", key, d.ages[key])
         return w.bytes()
 
     @classmethod
@@ -375,7 +384,12 @@ class ControlMessage:
         hold = Hold(r.vec_map(), r.vec_map(), r.pair_map(), r.vec_map())
         estimates, xi = r.vec_map(), r.vec_map()
         rho_bar, Gamma_bar, e_task = r.f64(), r.f64(), r.f64()
-        return cls(sender, tick, u, hold, Diagnostics(estimates, xi, rho_bar, Gamma_bar, e_task))
+        ages: dict = {}
+        for _ in range(r.count()):
+            key, age = r.unpack("<ii")
+            r._put(ages, key, age)
+        return cls(sender, tick, u, hold,
+                   Diagnostics(estimates, xi, rho_bar, Gamma_bar, e_task, ages))
 
 
 @dataclass(frozen=True)
@@ -435,7 +449,36 @@ class AgentReport:
         return cls(sender, tick, received, rejected, timing)
 
 
-_KINDS = {c.KIND: c for c in (Observation, NeighbourMessage, ControlMessage, Stop, AgentReport)}
+@dataclass(frozen=True)
+class FaultEvent:
+    """The world marks a fault's start or heal at tick ``tick``, beside the traffic."""
+
+    tick: int
+    phase: str        # "start" or "heal"
+    description: str
+    KIND = FAULT
+
+    @property
+    def sender(self) -> int:
+        return WORLD
+
+    def encode(self) -> bytes:
+        w = _Writer()
+        w.header(self.KIND, WORLD, self.tick)
+        w.text(self.phase)
+        w.text(self.description)
+        return w.bytes()
+
+    @classmethod
+    def _decode(cls, r: _Reader, sender: int, tick: int):
+        phase = r.text()
+        if phase not in ("start", "heal"):
+            raise ProtocolError(f"fault phase must be 'start' or 'heal', got {phase!r}")
+        return cls(tick, phase, r.text())
+
+
+_KINDS = {c.KIND: c for c in (Observation, NeighbourMessage, ControlMessage, Stop, AgentReport,
+                              FaultEvent)}
 
 
 def decode(data: bytes):
@@ -451,6 +494,6 @@ def decode(data: bytes):
         raise ProtocolError(f"unknown message type {kind}")
     message = cls._decode(r, sender, tick)
     r.end()
-    if cls in (Observation, Stop) and sender != WORLD:
+    if cls in (Observation, Stop, FaultEvent) and sender != WORLD:
         raise ProtocolError(f"{cls.__name__} must come from the world, header says {sender}")
     return message

@@ -22,6 +22,7 @@ from typing import Any
 from . import graph as graphs
 from . import stl
 from .errors import ScenarioError
+from .faults import Fault
 
 
 # --- schema -------------------------------------------------------------------
@@ -163,6 +164,7 @@ class Scenario:
     coupling: CouplingSpec = field(default_factory=CouplingSpec)
     disturbance: DisturbanceSpec = field(default_factory=DisturbanceSpec)
     design: DesignSpec = field(default_factory=DesignSpec)
+    faults: tuple[Fault, ...] = ()
 
     # --- derived, cheap accessors ---
     @property
@@ -251,13 +253,14 @@ def from_dict(data: dict) -> Scenario:
         raise ScenarioError("missing table [scenario]", "scenario")
     if not isinstance(top, dict):
         raise ScenarioError("must be a table", "scenario")
-    misplaced = sorted(set(top) & {"agents", "tasks", "coupling", "disturbance", "design", "edges"})
+    misplaced = sorted(set(top) & {"agents", "tasks", "coupling", "disturbance", "design", "edges",
+                                   "faults"})
     if misplaced:
         raise ScenarioError(
             f"key(s) {misplaced} belong in their own tables ([[agents]], [[tasks]], [coupling], "
             "[disturbance], [design], [graph] edges), not in [scenario]", "scenario")
     merged = dict(top)
-    for key in ("agents", "tasks", "coupling", "disturbance", "design"):
+    for key in ("agents", "tasks", "coupling", "disturbance", "design", "faults"):
         if key in data:
             merged[key] = data.pop(key)
     if "graph" in data:
@@ -272,7 +275,7 @@ def from_dict(data: dict) -> Scenario:
     if data:
         raise ScenarioError(
             f"unknown top-level tables {sorted(data)}; expected scenario, graph, agents, tasks, "
-            "coupling, disturbance, design", "<file>")
+            "coupling, disturbance, design, faults", "<file>")
     for required in ("agents", "edges", "tasks"):
         if required not in merged:
             where = "graph.edges" if required == "edges" else required
@@ -439,6 +442,21 @@ def validate(s: Scenario) -> None:
     need = graphs.minimal_k(comm, tasks)
     if k < need:
         raise ScenarioError(f"k={k} is too small: Corollary 1 needs k >= {need}", "k")
+    edge_set = {tuple(sorted(e)) for e in s.edges}
+    for n, f in enumerate(s.faults):
+        where = f"faults[{n}]"
+        if f.kind == "partition":
+            members = [a for g in f.groups for a in g]
+            unknown = sorted(set(members) - seen)
+            if unknown:
+                raise ScenarioError(f"partition names agents {unknown}, which do not exist", where)
+            if len(members) != len(set(members)):
+                raise ScenarioError("an agent appears in two partition groups", where)
+        elif tuple(sorted((f.source, f.target))) not in edge_set:
+            raise ScenarioError(f"({f.source}, {f.target}) is not a communication link", where)
+        if f.start < s.tick - 1e-12:
+            raise ScenarioError(f"a fault starts at tick 1 at the earliest (t >= {s.tick:g} s): "
+                                "every agent hears every neighbour once first", f"{where}.start")
     for n, o in enumerate(s.design.observers):
         where = f"design.observers[{n}]"
         if o.target not in graphs.estimated_by(comm, o.estimator, k, s.relay):

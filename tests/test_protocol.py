@@ -24,6 +24,7 @@ from hypothesis import strategies as st
 
 from swarm_runtime import protocol
 from swarm_runtime.protocol import (
+    FaultEvent,
     HEADER, MAGIC, MAX_DIM, MAX_ENTRIES, MAX_TEXT, VERSION, WORLD,
     AgentReport, ControlMessage, Diagnostics, Hold, Keys, NeighbourMessage, Observation,
     ProtocolError, Stop, decode,
@@ -81,7 +82,8 @@ neighbour_messages = st.builds(NeighbourMessage, sender=ids, tick=ticks, estimat
 holds = st.builds(Hold, own_start=vec_maps, own_end=vec_maps, mate_estimates=pair_maps,
                   sampled=vec_maps)
 diagnostics = st.builds(Diagnostics, estimates=vec_maps, xi=vec_maps, rho_bar=scalars,
-                        Gamma_bar=scalars, e_task=scalars)
+                        Gamma_bar=scalars, e_task=scalars,
+                        ages=st.dictionaries(ids, st.integers(-2**31, 2**31 - 1), max_size=4))
 control_messages = st.builds(ControlMessage, sender=ids, tick=ticks, u=vectors, hold=holds,
                              diagnostics=diagnostics)
 stops = st.builds(Stop, tick=ticks, reason=reasons, ok=st.booleans())
@@ -95,9 +97,11 @@ STRATEGIES = {
     "ControlMessage": control_messages,
     "Stop": stops,
     "AgentReport": reports,
+    "FaultEvent": st.builds(FaultEvent, tick=ticks, phase=st.sampled_from(["start", "heal"]),
+                            description=reasons),
 }
 any_message = st.one_of(*STRATEGIES.values())
-KNOWN_TYPES = (Observation, NeighbourMessage, ControlMessage, Stop, AgentReport)
+KNOWN_TYPES = (Observation, NeighbourMessage, ControlMessage, Stop, AgentReport, FaultEvent)
 
 
 def vec(*values) -> np.ndarray:
@@ -113,10 +117,11 @@ EXAMPLES = {
     "ControlMessage": ControlMessage(
         2, 9, vec(0.1, -0.2),
         Hold({1: vec(1.0)}, {1: vec(2.0)}, {(3, 1): vec(0.5), (2, 1): vec()}, {6: vec(3.0)}),
-        Diagnostics({1: vec(1.1)}, {1: vec(-0.3)}, 0.5, 1.25, -2.0)),
+        Diagnostics({1: vec(1.1)}, {1: vec(-0.3)}, 0.5, 1.25, -2.0, {3: 0, 4: -1})),
     "Stop": Stop(120, "horizon — done ✓", True),
     "AgentReport": AgentReport(8, 120, {0: 121, 3: 120}, 2,
                                {"wait_world": 0.5, "wait_neighbours": 0.25, "compute": 1e-3}),
+    "FaultEvent": FaultEvent(250, "start", "drop on 5<->9 from 2.5 s to 3.5 s"),
 }
 EXAMPLE_IDS = list(EXAMPLES)
 
@@ -337,7 +342,7 @@ def test_trailing_bytes_are_rejected(kind):
             decode(encoded + extra)
 
 
-@pytest.mark.parametrize("kind", [0, 6, 7, 128, 255])
+@pytest.mark.parametrize("kind", [0, 7, 128, 255])
 def test_unknown_message_type_is_rejected(kind):
     body = EXAMPLES["Stop"].encode()[HEADER.size:]
     with pytest.raises(ProtocolError, match="unknown message type"):

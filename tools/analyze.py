@@ -36,8 +36,57 @@ class Trace:
     Gamma_bar: dict[int, np.ndarray]
     e_task: dict[int, np.ndarray]
     neighbour_ticks: dict[int, set]          # sender -> ticks of its recorded neighbour messages
+    held: dict = field(default_factory=dict)  # (sender, receiver) -> ticks it used a held message
+    fault_events: list = field(default_factory=list)  # (tick, phase, description)
     stop_reason: str | None = None
     notes: list[str] = field(default_factory=list)
+
+
+def _longest_run(ticks) -> int:
+    """Longest run of consecutive ticks: how old a held message got."""
+    best = run = 0
+    previous = None
+    for k in sorted(ticks):
+        run = run + 1 if previous is not None and k == previous + 1 else 1
+        best = max(best, run)
+        previous = k
+    return best
+
+
+def fault_report(trace: Trace, estimates, tasks, true_rho, d) -> list[dict]:
+    """Per fault: what broke while it lasted or after, and whether it recovered."""
+    times = trace.times
+    starts = {}
+    out = []
+    for tick, phase, text in trace.fault_events:
+        if phase == "start":
+            starts[text] = tick
+            continue
+        start = starts.pop(text, None)
+        if start is None:
+            continue
+        t0, t1 = start * d.scenario.tick, tick * d.scenario.tick
+        broken = []
+        for e in estimates:
+            err = np.array([_nanmax(r) for r in np.abs(
+                trace.X_hat[(e["estimator"], e["target"])] - trace.X[e["target"]])])
+            ratio = err / d.bounds[(e["estimator"], e["target"])].delta(times)
+            bad = np.nonzero((ratio >= 1.0) & (times >= t0 - 1e-9))[0]
+            if bad.size:
+                last = float(times[bad[-1]])
+                broken.append({"estimate": f"x^{e['estimator']}_{e['target']}",
+                               "used_by": e["used_by"], "first_s": float(times[bad[0]]),
+                               "last_s": last, "recovered": bool(last < times[-1] - 1e-9),
+                               "max_error_over_delta": float(np.nanmax(ratio[bad]))})
+        out.append({"fault": text, "start_s": t0, "heal_s": t1, "broken_bounds": broken,
+                    "tasks_broken": [t["agent"] for t in tasks
+                                     if t["window_recorded"] and not t["satisfied"]],
+                    "recovered": all(b["recovered"] for b in broken)})
+    for text, start in starts.items():
+        out.append({"fault": text, "start_s": start * d.scenario.tick, "heal_s": None,
+                    "broken_bounds": [], "tasks_broken": [], "recovered": False,
+                    "note": "the recording ends before the heal"})
+    return out
 
 
 def _nanmax(values) -> float:
@@ -64,6 +113,7 @@ def build_trace(rec: Recording, s) -> Trace:
     neighbour_ticks: dict[int, set] = defaultdict(set)
     stop = None
     unreadable = 0
+    fault_events = []
     for topic, _, msg in rec.messages:
         kind = msg.get("type") if isinstance(msg, dict) else None
         try:
@@ -83,6 +133,8 @@ def build_trace(rec: Recording, s) -> Trace:
                 neighbour_ticks[msg["sender"]].add(int(msg["tick"]))
             elif kind == "Stop":
                 stop = str(msg["reason"])
+            elif kind == "FaultEvent":
+                fault_events.append((int(msg["tick"]), str(msg["phase"]), str(msg["description"])))
         except (KeyError, TypeError, ValueError):
             unreadable += 1  # a recorded message altered on disk: counted, not trusted
     K = 0
@@ -102,6 +154,7 @@ def build_trace(rec: Recording, s) -> Trace:
     Gamma_bar = {a: np.full(K, np.nan) for a in task_agents}
     e_task = {a: np.full(K, np.nan) for a in task_agents}
     missing_diag = 0
+    held: dict = {}
     for k in range(K):
         for agent in ids:
             dg = diags.get(k, {}).get(agent)
@@ -113,6 +166,9 @@ def build_trace(rec: Recording, s) -> Trace:
                     X_hat[(agent, int(target))][k] = value
                 for target, value in dg["xi"].items():
                     xi[(agent, int(target))][k] = value
+                for sender, age in (dg.get("ages") or {}).items():
+                    if isinstance(age, int) and age > 0:
+                        held.setdefault((int(sender), agent), []).append(k)
             except (KeyError, TypeError, ValueError):
                 unreadable += 1
                 continue
@@ -126,7 +182,7 @@ def build_trace(rec: Recording, s) -> Trace:
     if unreadable:
         notes.append(f"{unreadable} recorded messages were unreadable and skipped")
     return Trace(times, ids, X, X_hat, xi, rho_hat, Gamma_bar, e_task, dict(neighbour_ticks),
-                 stop, notes)
+                 held, sorted(fault_events), stop, notes)
 
 
 def analyze(path: str | Path, out: str | Path | None = None, agent: int = 2,
@@ -184,15 +240,18 @@ def analyze(path: str | Path, out: str | Path | None = None, agent: int = 2,
                 last = k
             age = max(age, k - last)
         for i in sorted(comm.neighbors(j)):
+            held_ticks = trace.held.get((j, i), [])
+            longest = _longest_run(held_ticks)
             links.append({"from": j, "to": i, "messages": len([k for k in got if k < K]),
                           "gaps": K - len([k for k in got if k < K]),
-                          "largest_data_age_ticks": age})
+                          "held_ticks": len(held_ticks),
+                          "largest_data_age_ticks": max(age, longest)})
     report["links"] = links
     decisions = []
     if trace.stop_reason and trace.stop_reason != "horizon":
         decisions.append({"decision": "stop", "reason": trace.stop_reason})
     report["decisions"] = decisions
-    report["faults"] = []
+    report["faults"] = fault_report(trace, estimates, tasks, true_rho, d)
     held_tasks = all(t["satisfied"] for t in tasks)
     held_bounds = all(e["first_break_s"] is None and e["first_xi_break_s"] is None
                       for e in estimates)
@@ -364,8 +423,23 @@ def markdown(report: dict, agent: int, figures: list[str]) -> str:
     for l in gaps:
         lines.append(f"- {l['from']} -> {l['to']}: {l['messages']} messages, {l['gaps']} gaps, "
                      f"largest data age {l['largest_data_age_ticks']} ticks")
-    lines += ["", "## Decisions and faults", ""]
+    lines += ["", "## Decisions", ""]
     lines += [f"- {d['decision']}: {d['reason']}" for d in report["decisions"]] or ["- none"]
+    lines += ["", "## Faults", ""]
+    if not report["faults"]:
+        lines.append("- none")
+    for f in report["faults"]:
+        heal = f"healed at {f['heal_s']:g} s" if f["heal_s"] is not None else "not healed"
+        lines.append(f"- {f['fault']} ({heal}): "
+                     + (f"{len(f['broken_bounds'])} estimation bounds broken; "
+                        + ("all held again after the heal" if f["recovered"] else "NOT all recovered")
+                        if f["broken_bounds"] else "no bound broken")
+                     + (f"; tasks broken: {f['tasks_broken']}" if f["tasks_broken"] else
+                        "; every task still satisfied"))
+        for b in f["broken_bounds"]:
+            lines.append(f"  - {b['estimate']}{' (read by phi_' + ','.join(map(str, b['used_by'])) + ')' if b['used_by'] else ''}: "
+                         f"abs(x~)/delta up to {b['max_error_over_delta']:.3f} between {b['first_s']:.2f} s "
+                         f"and {b['last_s']:.2f} s; {'recovered' if b['recovered'] else 'not recovered'}")
     lines += ["", f"## Figures for agent {agent} (the panels of the paper's Fig. 2)", ""]
     lines += [f"![{f}]({f})" for f in figures]
     return "\n".join(lines) + "\n"

@@ -80,6 +80,9 @@ class WorldProcess:
         self.recorder_seen = not args.recorder
         self.pub_obs = {i: lockstep_publisher(session, keys.observation(i)) for i in self.ids}
         self.pub_ctl = lockstep_publisher(session, keys.world_control)
+        self.pub_faults = lockstep_publisher(session, keys.faults)
+        from swarm_runtime.faults import schedule_for
+        self.fault_events = schedule_for(d.scenario).events()
         self.token = session.liveliness().declare_token(keys.world_alive)
         self.alive: set[int] = set()
         self.controls: dict[int, protocol.ControlMessage] = {}
@@ -106,6 +109,10 @@ class WorldProcess:
         while True:
             k = self.world.k
             t0 = time.perf_counter()
+            while self.fault_events and self.fault_events[0][0] <= k:
+                tick, phase, fault = self.fault_events.pop(0)
+                self.pub_faults.put(protocol.FaultEvent(tick, phase, fault.describe()).encode())
+                self.log(f"fault {phase}: {fault.describe()}")
             for i, obs in self.world.observations().items():
                 self.pub_obs[i].put(obs.encode())
             self.counters["messages_sent"] += len(self.ids)

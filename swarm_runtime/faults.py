@@ -1,0 +1,190 @@
+"""Faults as data: records, pure target choice, and a deterministic link schedule.
+
+A fault is a record (kind, target, start, duration) with a heal at start + duration.
+Link faults act in our own link layer, on the receiving side, deterministically under
+the seed: the receiver decides, per neighbour message of tick k, whether it is
+delivered and how late (``LinkSchedule.delivery``). The in-process reference and the
+agent processes consult the same schedule, so a faulted distributed run still equals
+the faulted reference tick for tick.
+
+Kinds and their parameters (names after tc netem / Chaos Mesh NetworkChaos):
+
+- ``drop``: link ``source -> target`` (``direction = "both"`` for both ways) delivers nothing;
+- ``loss``: each message lost with probability ``loss``; with ``correlation`` > 0, a
+  Gilbert-Elliott chain: a bad state entered with probability ``loss`` and left with
+  probability ``1 - correlation``, which loses every message;
+- ``delay``: messages arrive ``delay`` ticks late (the receiver uses tick k - delay's);
+- ``partition``: ``groups`` of agents; links between groups deliver nothing.
+
+What the receiving agent does when a message is missing or old: it holds the last
+message it got from that neighbour and tracks its age (``node.py``). Holding keeps
+xi a sum over the same terms as eq. (7), with a stale value in place of the missing
+one; dropping the term instead would change M_i and with it every bound the design
+computed from M_i^-1.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .errors import ScenarioError
+
+LINK_KINDS = ("drop", "loss", "delay", "partition")
+KINDS = LINK_KINDS
+
+
+@dataclass(frozen=True)
+class Fault:
+    """One fault record. Times in seconds; the heal is at ``start + duration``."""
+
+    kind: str
+    start: float
+    duration: float
+    source: int | None = None       # link faults: the sender
+    target: int | None = None       # link faults: the receiver
+    direction: str = "to"           # "to" (source -> target only) or "both"
+    loss: float = 0.0               # loss probability (kind "loss")
+    correlation: float = 0.0        # Gilbert-Elliott stickiness of the bad state
+    delay: int = 0                  # ticks (kind "delay")
+    groups: tuple[tuple[int, ...], ...] = ()  # kind "partition"
+
+    def __post_init__(self):
+        if self.kind not in KINDS:
+            raise ScenarioError(f"unknown fault kind {self.kind!r}; expected one of {list(KINDS)}",
+                                "kind")
+        if not (self.start >= 0 and self.duration > 0 and math.isfinite(self.duration)):
+            raise ScenarioError(f"need start >= 0 and a finite duration > 0, got start="
+                                f"{self.start}, duration={self.duration}", "duration")
+        if self.kind in ("drop", "loss", "delay") and (self.source is None or self.target is None):
+            raise ScenarioError(f"a {self.kind} fault needs source and target", "source")
+        if self.direction not in ("to", "both"):
+            raise ScenarioError(f"direction must be 'to' or 'both', got {self.direction!r}",
+                                "direction")
+        if self.kind == "loss" and not 0 <= self.loss <= 1:
+            raise ScenarioError(f"loss must be in [0, 1], got {self.loss}", "loss")
+        if not 0 <= self.correlation < 1:
+            raise ScenarioError(f"correlation must be in [0, 1), got {self.correlation}",
+                                "correlation")
+        if self.kind == "delay" and self.delay < 1:
+            raise ScenarioError(f"delay must be >= 1 tick, got {self.delay}", "delay")
+        if self.kind == "partition" and len(self.groups) < 2:
+            raise ScenarioError("a partition needs at least two groups", "groups")
+
+    @property
+    def heal(self) -> float:
+        return self.start + self.duration
+
+    def links(self, edges) -> set[tuple[int, int]]:
+        """The directed links (sender, receiver) this fault acts on."""
+        if self.kind == "partition":
+            where = {a: n for n, g in enumerate(self.groups) for a in g}
+            out = set()
+            for i, j in edges:
+                if i in where and j in where and where[i] != where[j]:
+                    out |= {(i, j), (j, i)}
+            return out
+        out = {(self.source, self.target)}
+        if self.direction == "both":
+            out.add((self.target, self.source))
+        return out
+
+    def describe(self) -> str:
+        what = {"drop": "drop", "loss": f"loss {self.loss:g}", "delay": f"delay {self.delay} ticks",
+                "partition": "partition"}[self.kind]
+        where = (" | ".join(",".join(map(str, g)) for g in self.groups) if self.kind == "partition"
+                 else f"{self.source}{'<->' if self.direction == 'both' else '->'}{self.target}")
+        return f"{what} on {where} from {self.start:g} s to {self.heal:g} s"
+
+
+# --- choosing targets: pure --------------------------------------------------------------
+
+def one_agent(rng: np.random.Generator, ids) -> int:
+    return int(rng.choice(sorted(ids)))
+
+
+def random_link(rng: np.random.Generator, edges) -> tuple[int, int]:
+    edges = sorted(tuple(sorted(e)) for e in edges)
+    return edges[int(rng.integers(len(edges)))]
+
+
+def minority(rng: np.random.Generator, ids) -> tuple[tuple[int, ...], tuple[int, ...]]:
+    """A random minority and the rest, as partition groups."""
+    ids = sorted(ids)
+    size = max(1, (len(ids) - 1) // 2)
+    chosen = sorted(int(a) for a in rng.choice(ids, size=size, replace=False))
+    return tuple(chosen), tuple(a for a in ids if a not in chosen)
+
+
+# --- the schedule ------------------------------------------------------------------------
+
+@dataclass
+class LinkSchedule:
+    """Deterministic delivery decisions for every directed link and tick."""
+
+    faults: tuple[Fault, ...]
+    edges: tuple[tuple[int, int], ...]
+    tick: float
+    seed: int
+    _links: list = field(default_factory=list, init=False)
+    _chains: dict = field(default_factory=dict, init=False)
+
+    def __post_init__(self):
+        self._links = [f.links(self.edges) for f in self.faults]
+
+    def _active(self, f: Fault, k: int) -> bool:
+        start = int(round(f.start / self.tick))
+        stop = int(round(f.heal / self.tick))
+        return start <= k < stop
+
+    def _lost(self, n: int, f: Fault, link: tuple[int, int], k: int) -> bool:
+        if f.correlation == 0:
+            u = np.random.default_rng([self.seed, 4211, n, link[0], link[1], k]).random()
+            return bool(u < f.loss)
+        key = (n, link)
+        chain = self._chains.get(key)
+        if chain is None:
+            start = int(round(f.start / self.tick))
+            steps = int(round(f.heal / self.tick)) - start
+            rng = np.random.default_rng([self.seed, 4212, n, link[0], link[1]])
+            draws = rng.random(steps)
+            bad, states = False, np.zeros(steps, bool)
+            for m in range(steps):
+                bad = draws[m] < (f.correlation if bad else f.loss)
+                states[m] = bad
+            chain = (start, states)
+            self._chains[key] = chain
+        start, states = chain
+        return bool(states[k - start])
+
+    def delivery(self, sender: int, receiver: int, k: int) -> int | None:
+        """Which tick's message of ``sender`` ``receiver`` gets at tick k: k, k - delay, or None."""
+        lag = 0
+        for n, f in enumerate(self.faults):
+            if (sender, receiver) not in self._links[n] or not self._active(f, k):
+                continue
+            if f.kind in ("drop", "partition"):
+                return None
+            if f.kind == "loss" and self._lost(n, f, (sender, receiver), k):
+                return None
+            if f.kind == "delay":
+                lag = max(lag, f.delay)
+        return k - lag if k - lag >= 0 else None
+
+    @property
+    def max_delay(self) -> int:
+        return max([f.delay for f in self.faults if f.kind == "delay"] + [0])
+
+    def events(self) -> list[tuple[int, str, Fault]]:
+        """(tick, "start" | "heal", fault), in time order."""
+        out = []
+        for f in self.faults:
+            out.append((int(round(f.start / self.tick)), "start", f))
+            out.append((int(round(f.heal / self.tick)), "heal", f))
+        return sorted(out, key=lambda e: (e[0], e[1] != "heal"))
+
+
+def schedule_for(s) -> LinkSchedule:
+    return LinkSchedule(tuple(s.faults), tuple(s.edges), s.tick, s.seed)
