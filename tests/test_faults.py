@@ -1,0 +1,148 @@
+"""Faults: records, the deterministic link schedule, and the faulted runs."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from swarm_runtime import design as designs
+from swarm_runtime import faults, launcher, scenario, sim
+from swarm_runtime.errors import ScenarioError
+from tools.analyze import analyze
+
+ROOT = Path(__file__).resolve().parents[1]
+PAPER16 = ROOT / "scenarios" / "paper16.toml"
+FAULTS = ROOT / "scenarios" / "paper16-faults.toml"
+EDGES = ((1, 2), (2, 3), (3, 4))
+
+
+def schedule(*records, tick=0.01, seed=3):
+    return faults.LinkSchedule(tuple(records), EDGES, tick, seed)
+
+
+def test_a_dropped_link_delivers_nothing_between_start_and_heal():
+    s = schedule(faults.Fault("drop", start=0.5, duration=0.2, source=2, target=3))
+    assert s.delivery(2, 3, 49) == 49
+    assert all(s.delivery(2, 3, k) is None for k in range(50, 70))
+    assert s.delivery(2, 3, 70) == 70                  # healed
+    assert all(s.delivery(3, 2, k) == k for k in range(40, 80))  # one direction only
+    both = schedule(faults.Fault("drop", start=0.5, duration=0.2, source=2, target=3,
+                                 direction="both"))
+    assert both.delivery(3, 2, 55) is None and both.delivery(2, 3, 55) is None
+
+
+def test_delay_hands_over_an_older_tick_and_partition_cuts_between_groups():
+    s = schedule(faults.Fault("delay", start=0.1, duration=0.1, source=1, target=2, delay=3))
+    assert [s.delivery(1, 2, k) for k in (9, 10, 15, 20)] == [9, 7, 12, 20]
+    assert s.max_delay == 3
+    p = schedule(faults.Fault("partition", start=0.1, duration=0.1, groups=((1, 2), (3, 4))))
+    assert p.delivery(2, 3, 12) is None and p.delivery(3, 2, 12) is None
+    assert p.delivery(1, 2, 12) == 12 and p.delivery(3, 4, 12) == 12
+
+
+@pytest.mark.parametrize("loss", [0.05, 0.2, 0.5])
+def test_loss_is_seeded_and_near_its_probability(loss):
+    f = faults.Fault("loss", start=0.01, duration=50.0, source=1, target=2, loss=loss)
+    a, b = schedule(f), schedule(f)
+    ticks = range(1, 5001)
+    lost = [a.delivery(1, 2, k) is None for k in ticks]
+    assert lost == [b.delivery(1, 2, k) is None for k in ticks]  # same seed, same schedule
+    assert lost != [schedule(f, seed=4).delivery(1, 2, k) is None for k in ticks]
+    n = len(lost)
+    assert abs(sum(lost) - loss * n) < 5 * np.sqrt(n * loss * (1 - loss))
+
+
+def test_gilbert_elliott_loss_comes_in_bursts():
+    f = faults.Fault("loss", start=0.01, duration=100.0, source=1, target=2, loss=0.05,
+                     correlation=0.8)
+    s = schedule(f)
+    lost = np.array([s.delivery(1, 2, k) is None for k in range(1, 10001)])
+    runs = np.diff(np.flatnonzero(np.diff(np.r_[0, lost.astype(int), 0])))[::2]
+    assert runs.mean() == pytest.approx(1 / (1 - 0.8), rel=0.25)  # mean stay in the bad state
+
+
+def test_targets_are_chosen_by_pure_code():
+    rng = lambda: np.random.default_rng(11)  # noqa: E731
+    ids = list(range(1, 17))
+    assert faults.one_agent(rng(), ids) == faults.one_agent(rng(), ids)
+    assert faults.random_link(rng(), EDGES) in {tuple(sorted(e)) for e in EDGES}
+    small, rest = faults.minority(rng(), ids)
+    assert len(small) < len(rest) and sorted(small + rest) == ids
+
+
+@pytest.mark.parametrize("extra, field, words", [
+    ('[[faults]]\nkind = "drop"\nsource = 1\ntarget = 9\nstart = 1.0\nduration = 1.0\n',
+     "faults[0]", "not a communication link"),
+    ('[[faults]]\nkind = "drop"\nsource = 5\ntarget = 9\nstart = 0.0\nduration = 1.0\n',
+     "faults[0].start", "tick 1 at the earliest"),
+    ('[[faults]]\nkind = "jam"\nsource = 5\ntarget = 9\nstart = 1.0\nduration = 1.0\n',
+     "faults[0].kind", "unknown fault kind"),
+    ('[[faults]]\nkind = "loss"\nsource = 5\ntarget = 9\nloss = 1.5\nstart = 1.0\nduration = 1.0\n',
+     "faults[0].loss", "loss must be in [0, 1]"),
+    ('[[faults]]\nkind = "drop"\nsource = 5\ntarget = 9\nstart = 1.0\n',
+     "faults[0].duration", "required"),
+])
+def test_bad_fault_records_fail_at_load(extra, field, words):
+    with pytest.raises(ScenarioError) as info:
+        scenario.loads(PAPER16.read_text() + "\n" + extra)
+    assert info.value.field == field and words in str(info.value)
+
+
+def test_the_reference_counts_the_drops_the_schedule_decides():
+    text = PAPER16.read_text() + """
+[[faults]]
+kind = "loss"
+source = 3
+target = 5
+direction = "both"
+loss = 0.3
+start = 0.1
+duration = 0.5
+"""
+    s = scenario.loads(text)
+    d = designs.design(s)
+    result = sim.run_lockstep(d, horizon=0.8)
+    sched = faults.schedule_for(s.replace(horizon=0.8))
+    K = len(result.times) - 1
+    expected = sum(sched.delivery(j, i, k) is None
+                   for k in range(K + 1) for i in s.agent_ids
+                   for j in s.comm_graph().neighbors(i))
+    assert expected > 0 and result.counters["link_drops"] == expected
+
+
+@pytest.fixture(scope="module")
+def faulted_run(tmp_path_factory):
+    """paper16 with link (5,9) dropped both ways from 2 s to 3 s, shortened to 3.5 s."""
+    s = scenario.load(FAULTS)
+    out = tmp_path_factory.mktemp("faults")
+    launch = launcher.up(str(FAULTS), s.agent_ids, out=out, progress=False,
+                         overrides={"horizon": 3.5})
+    return s, launch, np.load(out / "result.npz")
+
+
+def test_the_faulted_distributed_run_equals_the_faulted_reference(faulted_run):
+    s, launch, arrays = faulted_run
+    reference = sim.run_lockstep(designs.design(s), horizon=3.5)
+    assert launch.verdict["stop_reason"] == "horizon"
+    assert np.array_equal(arrays["X"], reference.X)
+    assert np.array_equal(arrays["X_hat"], reference.X_hat)
+    assert np.array_equal(arrays["xi"], reference.xi)
+    assert reference.counters["link_drops"] == 200  # 100 ticks, both directions
+
+
+def test_the_analysis_shows_the_fault_what_it_broke_and_the_recovery(faulted_run, tmp_path):
+    s, launch, _ = faulted_run
+    report = analyze(launch.out / "recording.mcap", out=tmp_path)
+    (fault,) = report["faults"]
+    assert fault["start_s"] == pytest.approx(2.0) and fault["heal_s"] == pytest.approx(3.0)
+    held = {(l["from"], l["to"]): l["held_ticks"] for l in report["links"]}
+    assert held[(5, 9)] == held[(9, 5)] == 100
+    assert sum(held.values()) == 200
+    assert fault["broken_bounds"], "dropping 5-9 starves the estimates relayed over it"
+    for b in fault["broken_bounds"]:
+        assert b["first_s"] >= 2.0 and b["max_error_over_delta"] >= 1.0 and b["recovered"]
+    assert not fault["tasks_broken"]
+    text = (tmp_path / "report.md").read_text()
+    assert "drop on 5<->9 from 2 s to 3 s" in text
