@@ -163,6 +163,13 @@ class AgentProcess:
             self.messages[message.tick][message.sender] = message
         elif isinstance(message, protocol.Stop):
             self.stop = message
+        elif isinstance(message, protocol.FaultCommand) and key == self.keys.world_control:
+            from swarm_runtime.faults import fault_from_json
+            try:
+                self.links.schedule.add(fault_from_json(message.record))
+            except ValueError as exc:
+                self.rejected += 1
+                self.log(f"dropped a fault command: {exc}")
         else:
             self.rejected += 1
             self.received[message.sender] -= 1

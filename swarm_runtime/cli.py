@@ -96,6 +96,24 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--rerun", nargs="+", required=True, metavar="MODE",
                    help="spawn | connect [URL] | save FILE.rrd")
 
+    p = sub.add_parser("fault", help="send a link fault to a running swarm")
+    p.add_argument("kind", choices=("drop", "loss", "delay", "partition"))
+    p.add_argument("--run", required=True, help="the run id (swarm up prints it; runs/<id>/run.json)")
+    p.add_argument("--connect", default="tcp/127.0.0.1:7447", metavar="ENDPOINT",
+                   help="the world's endpoint (default tcp/127.0.0.1:7447)")
+    p.add_argument("--source", type=int, help="link faults: the sender")
+    p.add_argument("--target", type=int, help="link faults: the receiver")
+    p.add_argument("--both", action="store_true", help="both directions of the link")
+    p.add_argument("--loss", type=float, default=0.0, help="loss probability (kind loss)")
+    p.add_argument("--correlation", type=float, default=0.0,
+                   help="Gilbert-Elliott stickiness of the bad state (kind loss)")
+    p.add_argument("--delay", type=int, default=0, help="ticks (kind delay)")
+    p.add_argument("--groups", help='partition groups, e.g. "1,2,3|4,5,6"')
+    p.add_argument("--duration", type=_positive_float, required=True, metavar="S",
+                   help="seconds until the heal")
+    p.add_argument("--wait", type=_positive_float, default=10.0, metavar="S",
+                   help="seconds to wait for the world to confirm (default 10)")
+
     p = sub.add_parser("router", help="run a Zenoh router for runs across machines")
     p.add_argument("--listen", action="append", default=[], metavar="ENDPOINT",
                    help="endpoint to listen on (default tcp/0.0.0.0:7447; repeatable)")
@@ -109,7 +127,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return {"graph": cmd_graph, "design": cmd_design, "sim": cmd_sim, "up": cmd_up,
                 "bench": cmd_bench, "router": cmd_router, "analyze": cmd_analyze,
-                "replay": cmd_replay}[args.command](args)
+                "replay": cmd_replay, "fault": cmd_fault}[args.command](args)
     except SwarmError as exc:
         print(f"swarm {args.command}: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
@@ -387,6 +405,59 @@ def cmd_replay(args) -> int:
     print(f"\nswarm replay: {ticks} ticks streamed to Rerun ({mode}"
           + (f" {target}" if target else "") + ")", file=sys.stderr)
     return EXIT_OK
+
+
+def cmd_fault(args) -> int:
+    from . import protocol
+    from .errors import ScenarioError
+    from .faults import Fault, fault_from_json, fault_to_json
+    from .transport import ConnectError, Deadline, Inbox, lockstep_publisher, open_session
+    try:
+        groups = ()
+        if args.groups:
+            try:
+                groups = tuple(tuple(int(a) for a in g.split(",")) for g in args.groups.split("|"))
+            except ValueError:
+                raise ScenarioError(f"expected groups like 1,2|3,4, got {args.groups!r}",
+                                    "--groups") from None
+        fault = Fault(args.kind, start=1.0, duration=args.duration, source=args.source,
+                      target=args.target, direction="both" if args.both else "to",
+                      loss=args.loss, correlation=args.correlation, delay=args.delay,
+                      groups=groups)
+        keys = protocol.Keys(args.run)
+        session = open_session("client", [args.connect], [], patience=5.0)
+    except (ScenarioError, ConnectError, ValueError) as exc:
+        print(f"swarm fault: error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    try:
+        inbox = Inbox(session)
+        inbox.subscribe(keys.world_control)
+        inbox.watch_liveliness(keys.world_alive)
+        publisher = lockstep_publisher(session, keys.fault_commands)
+        deadline = Deadline(args.wait)
+        sent = False
+        while not deadline.passed():
+            item = inbox.get(deadline.left())
+            if item is None:
+                break
+            kind, key, payload = item
+            if kind == "alive" and not sent:  # connected, and the world is there
+                publisher.put(protocol.FaultCommand(0, fault_to_json(fault)).encode())
+                sent = True
+            elif kind == "data" and sent:
+                try:
+                    message = protocol.decode(payload)
+                except protocol.ProtocolError:
+                    continue
+                if isinstance(message, protocol.FaultCommand):
+                    active = fault_from_json(message.record)
+                    print(f"swarm fault: in force from tick {message.tick}: {active.describe()}")
+                    return EXIT_OK
+        print(f"swarm fault: error: no world of run {args.run!r} confirmed the fault within "
+              f"{args.wait:g} s" + ("" if sent else " (no world found)"), file=sys.stderr)
+        return EXIT_FAILED
+    finally:
+        session.close()
 
 
 def cmd_router(args) -> int:

@@ -99,6 +99,28 @@ class Fault:
         return f"{what} on {where} from {self.start:g} s to {self.heal:g} s"
 
 
+def fault_to_json(f: Fault) -> str:
+    import dataclasses
+    import json
+    return json.dumps({k: v for k, v in dataclasses.asdict(f).items()})
+
+
+def fault_from_json(text: str) -> Fault:
+    """A Fault from its JSON; ScenarioError (a ValueError) naming what is wrong."""
+    import json
+    try:
+        data = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise ScenarioError(f"fault record is not JSON: {exc}") from None
+    if not isinstance(data, dict):
+        raise ScenarioError("fault record must be an object")
+    data["groups"] = tuple(tuple(g) for g in data.get("groups", ()))
+    try:
+        return Fault(**data)
+    except TypeError as exc:
+        raise ScenarioError(f"fault record: {exc}") from None
+
+
 # --- choosing targets: pure --------------------------------------------------------------
 
 def one_agent(rng: np.random.Generator, ids) -> int:
@@ -133,6 +155,11 @@ class LinkSchedule:
 
     def __post_init__(self):
         self._links = [f.links(self.edges) for f in self.faults]
+
+    def add(self, fault: Fault) -> None:
+        """A fault injected into a running swarm (its start already set to a tick)."""
+        self.faults = self.faults + (fault,)
+        self._links.append(fault.links(self.edges))
 
     def _active(self, f: Fault, k: int) -> bool:
         start = int(round(f.start / self.tick))

@@ -76,8 +76,10 @@ def up(scenario_path: str, agent_ids, out: Path | None = None, port: int | None 
     run = run or f"run-{secrets.token_hex(4)}"
     out = Path(out or Path("runs") / run)
     out.mkdir(parents=True, exist_ok=True)
-    commands = commands or process_commands(scenario_path, agent_ids, run, port or free_port(),
+    port = port or free_port()
+    commands = commands or process_commands(scenario_path, agent_ids, run, port,
                                             out, deadline, overrides, record, rerun)
+    (out / "run.json").write_text(json.dumps({"run": run, "endpoint": f"tcp/127.0.0.1:{port}"}))
     launch = Launch(run, out)
     started = time.perf_counter()
     procs: dict[str, subprocess.Popen] = {}

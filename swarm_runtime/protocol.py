@@ -10,6 +10,8 @@ Keys (one run prefix ``swarm/<run>``, so that two runs never hear each other)::
                                                        and, at the end, AgentReport
     swarm/<run>/world/ctl         world -> everyone    Stop (horizon, abort, with a reason)
     swarm/<run>/world/faults      world -> recorder    FaultEvent (a fault starts or heals)
+    swarm/<run>/control/faults    swarm fault -> world FaultCommand (a fault for a running swarm);
+                                                       the world re-publishes it on world/ctl
     swarm/<run>/alive/world       liveliness token of the world
     swarm/<run>/alive/agent/<i>   liveliness token of agent i (declared after its subscriptions)
     swarm/<run>/alive/recorder    liveliness token of the recorder (it subscribes to swarm/<run>/**)
@@ -30,7 +32,7 @@ from __future__ import annotations
 
 import math
 import struct
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 
 import numpy as np
 
@@ -44,7 +46,7 @@ MAX_ENTRIES = 4096
 MAX_DIM = 64
 MAX_TEXT = 4096
 
-OBSERVATION, NEIGHBOUR, CONTROL, STOP, REPORT, FAULT = 1, 2, 3, 4, 5, 6
+OBSERVATION, NEIGHBOUR, CONTROL, STOP, REPORT, FAULT, COMMAND = 1, 2, 3, 4, 5, 6, 7
 
 
 class ProtocolError(SwarmError, ValueError):
@@ -88,6 +90,10 @@ class Keys:
     @property
     def faults(self) -> str:
         return f"{self.prefix}/world/faults"
+
+    @property
+    def fault_commands(self) -> str:
+        return f"{self.prefix}/control/faults"
 
     @property
     def world_alive(self) -> str:
@@ -449,14 +455,8 @@ class AgentReport:
         return cls(sender, tick, received, rejected, timing)
 
 
-@dataclass(frozen=True)
-class FaultEvent:
-    """The world marks a fault's start or heal at tick ``tick``, beside the traffic."""
-
-    tick: int
-    phase: str        # "start" or "heal"
-    description: str
-    KIND = FAULT
+class _WorldText:
+    """A message from the world whose body is its text fields, in order."""
 
     @property
     def sender(self) -> int:
@@ -465,9 +465,19 @@ class FaultEvent:
     def encode(self) -> bytes:
         w = _Writer()
         w.header(self.KIND, WORLD, self.tick)
-        w.text(self.phase)
-        w.text(self.description)
+        for f in fields(self)[1:]:
+            w.text(getattr(self, f.name))
         return w.bytes()
+
+
+@dataclass(frozen=True)
+class FaultEvent(_WorldText):
+    """The world marks a fault's start or heal at tick ``tick``, beside the traffic."""
+
+    tick: int
+    phase: str        # "start" or "heal"
+    description: str
+    KIND = FAULT
 
     @classmethod
     def _decode(cls, r: _Reader, sender: int, tick: int):
@@ -477,8 +487,26 @@ class FaultEvent:
         return cls(tick, phase, r.text())
 
 
+@dataclass(frozen=True)
+class FaultCommand(_WorldText):
+    """A fault record sent to a running swarm (``swarm fault``), as JSON of faults.Fault.
+
+    The operator sends it with ``tick`` 0 on the control key; the world answers by
+    re-publishing it on ``world/ctl`` with the tick it takes effect, and with its start
+    set to that tick, so that every agent applies it from the same tick.
+    """
+
+    tick: int
+    record: str
+    KIND = COMMAND
+
+    @classmethod
+    def _decode(cls, r: _Reader, sender: int, tick: int):
+        return cls(tick, r.text())
+
+
 _KINDS = {c.KIND: c for c in (Observation, NeighbourMessage, ControlMessage, Stop, AgentReport,
-                              FaultEvent)}
+                              FaultEvent, FaultCommand)}
 
 
 def decode(data: bytes):
@@ -494,6 +522,6 @@ def decode(data: bytes):
         raise ProtocolError(f"unknown message type {kind}")
     message = cls._decode(r, sender, tick)
     r.end()
-    if cls in (Observation, Stop, FaultEvent) and sender != WORLD:
+    if cls in (Observation, Stop, FaultEvent, FaultCommand) and sender != WORLD:
         raise ProtocolError(f"{cls.__name__} must come from the world, header says {sender}")
     return message

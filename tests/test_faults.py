@@ -146,3 +146,64 @@ def test_the_analysis_shows_the_fault_what_it_broke_and_the_recovery(faulted_run
     assert not fault["tasks_broken"]
     text = (tmp_path / "report.md").read_text()
     assert "drop on 5<->9 from 2 s to 3 s" in text
+
+
+def test_a_fault_sent_to_a_running_swarm_acts_and_the_run_still_equals_the_reference(tmp_path):
+    import json
+    import subprocess
+    import sys
+
+    from swarm_runtime.faults import fault_from_json
+    from tools.recording import read_recording
+
+    out = tmp_path / "run"
+    proc = subprocess.Popen([sys.executable, "-m", "swarm_runtime.cli", "up", str(PAPER16),
+                             "--out", str(out), "--horizon", "2", "--json"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
+    try:
+        for line in proc.stderr:
+            if line.startswith("world: tick") and int(line.split()[2].split("/")[0]) >= 30:
+                break
+        else:
+            pytest.fail("the run never got going")
+        where = json.loads((out / "run.json").read_text())
+        sent = subprocess.run([sys.executable, "-m", "swarm_runtime.cli", "fault", "drop",
+                               "--run", where["run"], "--connect", where["endpoint"],
+                               "--source", "5", "--target", "9", "--both", "--duration", "0.5"],
+                              capture_output=True, text=True, cwd=ROOT, timeout=60)
+        stdout, _ = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert sent.returncode == 0 and "in force from tick" in sent.stdout, sent.stderr
+    verdict = json.loads(stdout)
+    (injected,) = verdict["counters"]["faults_injected"]
+    # The recording holds the record as it took effect: replay it into the reference.
+    rec = read_recording(out / "recording.mcap")
+    commands = [(topic, m) for topic, _, m in rec.messages
+                if isinstance(m, dict) and m.get("type") == "FaultCommand"]
+    # The operator's request and the world's answer are both on the record; the answer
+    # (on world/ctl) is what every agent applied.
+    assert sorted(topic.split("/")[2] for topic, _ in commands) == ["control", "world"]
+    records = [fault_from_json(m["record"]) for topic, m in commands
+               if topic.endswith("/world/ctl")]
+    assert len(records) == 1 and records[0].start == pytest.approx(injected["tick"] * 0.01)
+    s = scenario.load(PAPER16, horizon=2.0).replace(faults=tuple(records))
+    scenario.validate(s)
+    reference = sim.run_lockstep(designs.design(s))
+    arrays = np.load(out / "result.npz")
+    assert np.array_equal(arrays["X"], reference.X)
+    assert np.array_equal(arrays["X_hat"], reference.X_hat)
+    assert reference.counters["link_drops"] > 0
+
+
+def test_swarm_fault_with_bad_arguments_gives_a_clear_error(capsys):
+    from swarm_runtime import cli
+    assert cli.main(["fault", "drop", "--run", "x", "--duration", "1"]) == 2
+    assert "needs source and target" in capsys.readouterr().err
+    assert cli.main(["fault", "loss", "--run", "x", "--source", "1", "--target", "2",
+                     "--loss", "2", "--duration", "1"]) == 2
+    assert "loss must be in [0, 1]" in capsys.readouterr().err
+    assert cli.main(["fault", "partition", "--run", "x", "--groups", "1,a|3",
+                     "--duration", "1"]) == 2
+    assert "expected groups like" in capsys.readouterr().err

@@ -24,7 +24,7 @@ from hypothesis import strategies as st
 
 from swarm_runtime import protocol
 from swarm_runtime.protocol import (
-    FaultEvent,
+    FaultCommand, FaultEvent,
     HEADER, MAGIC, MAX_DIM, MAX_ENTRIES, MAX_TEXT, VERSION, WORLD,
     AgentReport, ControlMessage, Diagnostics, Hold, Keys, NeighbourMessage, Observation,
     ProtocolError, Stop, decode,
@@ -99,9 +99,11 @@ STRATEGIES = {
     "AgentReport": reports,
     "FaultEvent": st.builds(FaultEvent, tick=ticks, phase=st.sampled_from(["start", "heal"]),
                             description=reasons),
+    "FaultCommand": st.builds(FaultCommand, tick=ticks, record=reasons),
 }
 any_message = st.one_of(*STRATEGIES.values())
-KNOWN_TYPES = (Observation, NeighbourMessage, ControlMessage, Stop, AgentReport, FaultEvent)
+KNOWN_TYPES = (Observation, NeighbourMessage, ControlMessage, Stop, AgentReport, FaultEvent,
+               FaultCommand)
 
 
 def vec(*values) -> np.ndarray:
@@ -122,6 +124,7 @@ EXAMPLES = {
     "AgentReport": AgentReport(8, 120, {0: 121, 3: 120}, 2,
                                {"wait_world": 0.5, "wait_neighbours": 0.25, "compute": 1e-3}),
     "FaultEvent": FaultEvent(250, "start", "drop on 5<->9 from 2.5 s to 3.5 s"),
+    "FaultCommand": FaultCommand(62, '{"kind": "drop", "source": 5, "target": 9}'),
 }
 EXAMPLE_IDS = list(EXAMPLES)
 
@@ -342,7 +345,7 @@ def test_trailing_bytes_are_rejected(kind):
             decode(encoded + extra)
 
 
-@pytest.mark.parametrize("kind", [0, 7, 128, 255])
+@pytest.mark.parametrize("kind", [0, 8, 128, 255])
 def test_unknown_message_type_is_rejected(kind):
     body = EXAMPLES["Stop"].encode()[HEADER.size:]
     with pytest.raises(ProtocolError, match="unknown message type"):

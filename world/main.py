@@ -74,6 +74,8 @@ class WorldProcess:
         self.ids = self.world.model.ids
         self.inbox = Inbox(session)
         self.inbox.subscribe(keys.all_controls)
+        self.inbox.subscribe(keys.fault_commands)
+        self.edges = {tuple(sorted(e)) for e in d.scenario.edges}
         self.inbox.watch_liveliness(keys.all_agents_alive)
         if args.recorder:
             self.inbox.watch_liveliness(keys.recorder_alive)
@@ -170,6 +172,9 @@ class WorldProcess:
         if key == self.keys.recorder_alive:
             self.recorder_seen = self.recorder_seen or kind == "alive"
             return
+        if key == self.keys.fault_commands:
+            self.inject(payload, tick)
+            return
         if kind == "alive":
             if agent in self.ids:
                 self.alive.add(agent)
@@ -198,6 +203,39 @@ class WorldProcess:
             self.counters["rejected"] += 1
             self.log(f"dropped a {type(message).__name__} of tick {message.tick} on {key} "
                      f"(expected tick {tick})")
+
+    def inject(self, payload: bytes, tick: int) -> None:
+        """A fault sent to the running swarm: in force from tick k + 2 for everyone.
+
+        Two ticks ahead: the world re-publishes the record on world/ctl before the
+        observations of tick k + 1, so every agent holds it before it computes tick k + 2.
+        """
+        from dataclasses import replace
+
+        from swarm_runtime.faults import fault_from_json, fault_to_json
+        from swarm_runtime.errors import ScenarioError
+        try:
+            command = protocol.decode(payload)
+            if not isinstance(command, protocol.FaultCommand):
+                raise ScenarioError(f"expected a FaultCommand, got {type(command).__name__}")
+            fault = fault_from_json(command.record)
+            if fault.kind != "partition" and tuple(sorted((fault.source, fault.target))) \
+                    not in self.edges:
+                raise ScenarioError(f"({fault.source}, {fault.target}) is not a link")
+        except (protocol.ProtocolError, ScenarioError) as exc:
+            self.counters["rejected"] += 1
+            self.log(f"rejected a fault command: {exc}")
+            return
+        at = max(tick, 0) + 2
+        dt = self.design.scenario.tick
+        fault = replace(fault, start=at * dt)
+        self.pub_ctl.put(protocol.FaultCommand(at, fault_to_json(fault)).encode())
+        self.counters.setdefault("faults_injected", []).append(
+            {"tick": at, "fault": fault.describe()})
+        self.fault_events = sorted(self.fault_events + [
+            (at, "start", fault), (int(round(fault.heal / dt)), "heal", fault)],
+            key=lambda e: (e[0], e[1] != "heal"))
+        self.log(f"fault injected from tick {at}: {fault.describe()}")
 
     # --- the end ---
     def abort(self, reason: str, started: bool = True) -> int:
