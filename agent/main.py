@@ -4,11 +4,20 @@ It hears only its own world key, the world's control key and its direct neighbou
 keys, and runs ``swarm_runtime.node.AgentLaws`` unchanged (see ``node.py`` for the
 tick semantics). Exit status: 0 when the world ended the run, 2 for bad input,
 3 when the world is gone or silent.
+
+Membership: the world's ``Membership`` messages name the agents it no longer waits
+for; this agent stops waiting for those neighbours too and holds their last message.
+When the world names this agent itself as down (it was paused past the lease, or
+missed a deadline), or when the agent starts with ``--rejoin`` (restarted), it waits
+for the tick r from which the world waits for it again, takes fresh estimates from its
+neighbours' tick-r messages (``AgentLaws.rejoin_state``), says whether Assumption 7
+holds again, and carries on from tick r.
 """
 
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 import time
 from collections import Counter, defaultdict
@@ -31,6 +40,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--id", type=int, required=True, help="this agent's id in the scenario")
     p.add_argument("--silence", type=float, default=30.0, metavar="S",
                    help="give up when the world is silent this long (default 30 s)")
+    p.add_argument("--rejoin", action="store_true",
+                   help="join a run under way (a restarted agent): wait for the world's "
+                        "rejoin tick and re-initialise the estimates there")
     add_timing_flags(p)
     add_zenoh_flags(p, default_mode="client")
     return p
@@ -51,18 +63,27 @@ def main(argv: list[str] | None = None) -> int:
         print(f"agent {args.id}: error: {exc}", file=sys.stderr)
         return 2
     try:
-        return AgentProcess(d, args.id, keys, session, args.silence).run()
+        return AgentProcess(d, args.id, keys, session, args.silence, args.rejoin).run()
     except KeyboardInterrupt:
         return 130
     finally:
         close_quietly(session)
 
 
+WORLD_GRACE = 3.0  # [s] a vanished world token may come back this soon (a reconnect)
+
+
 class AgentProcess:
     """The network shell around one agent's laws."""
 
-    def __init__(self, d, agent: int, keys: protocol.Keys, session, silence: float):
+    def __init__(self, d, agent: int, keys: protocol.Keys, session, silence: float,
+                 rejoin: bool = False):
         self.agent, self.keys, self.silence = agent, keys, silence
+        self.down: set[int] = set()          # as the world said; not waited for
+        self.back_at: dict[int, int] = {}    # neighbour -> tick it is waited for again
+        self.resume_at: int | None = None    # this agent is down; rejoin at this tick
+        self.lost = rejoin                   # waiting for the world to name a rejoin tick
+        self.tick = 0
         self.laws = AgentLaws(d, agent, SwarmModel.build(d.scenario.agents, d.scenario.coupling))
         self.state = initial_agent_state(d, agent)
         self.neighbours = set(self.laws.neighbours)
@@ -90,18 +111,39 @@ class AgentProcess:
         print(f"agent {self.agent}: {text}", file=sys.stderr, flush=True)
 
     def run(self) -> int:
-        tick = 0
+        tick = self.tick = 0
         clock = time.perf_counter
         while True:
+            rejoining = False
+            if self.lost:
+                tick = self.tick = self.wait(lambda: self.resume_at, while_lost=True)
+                if tick is None:
+                    return self.finish(-1)
+                self.lost, self.resume_at, rejoining = False, None, True
+                for old in [k for k in self.observations if k < tick]:
+                    del self.observations[old]
             t0 = clock()
             obs = self.wait(lambda: self.observations.get(tick))
             if obs is None:
+                if self.stop is None:
+                    continue  # lost: wait for the world's rejoin tick
                 return self.finish(tick)
             t1 = clock()
+            if rejoining:
+                complete = self.wait(lambda: self._complete(tick))
+                if complete is None:
+                    if self.stop is None:
+                        continue
+                    return self.finish(tick)
+                self.state, report = self.laws.rejoin_state(obs, complete)
+                self.log(f"rejoined at tick {tick}: Assumption 7 "
+                         f"{'holds again' if report['holds'] else 'does NOT hold'}: {report}")
             self.pub_neighbour.put(self.laws.publish(self.state, obs).encode())
             t2 = clock()
             complete = self.wait(lambda: self._complete(tick))
             if complete is None:
+                if self.stop is None:
+                    continue
                 return self.finish(tick)
             self.links.sent(complete, tick)
             inbox = self.links.inbox(self.agent, self.laws.neighbours, tick)
@@ -114,32 +156,58 @@ class AgentProcess:
             self.timing["wait_neighbours"] += t3 - t2
             self.timing["compute"] += (t2 - t1) + (t4 - t3)
             del self.observations[tick]
-            self.messages.pop(tick, None)
-            tick += 1
+            for old in [k for k in self.messages if k <= tick]:
+                del self.messages[old]
+            tick = self.tick = tick + 1
 
     def _complete(self, tick: int):
+        """The tick's messages once every neighbour the world waits for has sent one."""
         got = self.messages.get(tick, {})
-        return got if len(got) == len(self.neighbours) else None
+        for j in self.neighbours:
+            if j not in got and j not in self.down and tick >= self.back_at.get(j, 0):
+                return None
+        return got
 
-    def wait(self, ready):
-        """Handle incoming messages until ``ready()`` gives a value, or the run ends (None)."""
+    def on_membership(self, m: protocol.Membership) -> None:
+        """Who the world waits for; whether it lost this agent, and when to come back."""
+        self.down = set(m.down) - {self.agent}
+        self.back_at.update({j: r for j, r in m.back.items() if j != self.agent})
+        if self.agent in m.down:
+            if not self.lost:
+                self.log(f"the world lost me at tick {m.down[self.agent]}: {m.reason}")
+            self.lost, self.resume_at = True, None
+        elif self.agent in m.back and m.back[self.agent] > self.tick:
+            self.lost, self.resume_at = True, m.back[self.agent]
+
+    def wait(self, ready, while_lost: bool = False):
+        """Handle incoming messages until ``ready()`` gives a value; None when the run
+        ends (``self.stop`` is set) or, unless ``while_lost``, when the world lost us."""
         deadline = Deadline(self.silence)
+        gone: Deadline | None = None  # the world's token vanished: is it back within grace?
         while True:
             value = ready()
             if value is not None:
                 return value
-            if self.stop is not None:
+            if self.stop is not None or (self.lost and not while_lost):
                 return None
-            item = self.inbox.get(deadline.left())
+            item = self.inbox.get(min(deadline.left(), gone.left() if gone else math.inf))
+            if gone is not None and gone.passed():
+                self.log("the world is gone; stopping")
+                self.stop = protocol.Stop(-1, "world gone", False)
+                return None
             if item is None:
+                if gone is not None:
+                    continue
                 self.log(f"the world has been silent for {self.silence:g} s; giving up")
                 self.stop = protocol.Stop(-1, "world silent", False)
                 return None
             kind, key, payload = item
             if kind == "gone":
-                self.log("the world is gone; stopping")
-                self.stop = protocol.Stop(-1, "world gone", False)
-                return None
+                # A dead world, or our own link to it lost (this process was paused past
+                # the lease): the session reconnects by itself, so wait a little.
+                gone = Deadline(WORLD_GRACE)
+            elif kind == "alive":
+                gone = None
             if kind == "data":
                 self.handle(key, payload)
                 deadline = Deadline(self.silence)
@@ -163,6 +231,8 @@ class AgentProcess:
             self.messages[message.tick][message.sender] = message
         elif isinstance(message, protocol.Stop):
             self.stop = message
+        elif isinstance(message, protocol.Membership):
+            self.on_membership(message)
         elif isinstance(message, protocol.FaultCommand) and key == self.keys.world_control:
             from swarm_runtime.faults import fault_from_json
             try:

@@ -77,6 +77,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="do not start the recorder (default: DIR/recording.mcap)")
     p.add_argument("--rerun", nargs="+", metavar="MODE",
                    help="stream live to Rerun: spawn | connect [URL] | save FILE.rrd")
+    p.add_argument("--on-loss", choices=("continue", "abort"), default="continue",
+                   help="a lost agent (killed, paused, past its deadline): carry on without "
+                        "it until it rejoins, or end the run (default continue)")
+    p.add_argument("--missing-input", choices=("hold", "zero"), default="hold",
+                   help="a lost agent's robot: its last hold, or zero input (default hold)")
     _timing_flags(p)
 
     p = sub.add_parser("bench", help="ticks per second: distributed run against the in-process "
@@ -97,7 +102,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="spawn | connect [URL] | save FILE.rrd")
 
     p = sub.add_parser("fault", help="send a link fault to a running swarm")
-    p.add_argument("kind", choices=("drop", "loss", "delay", "partition"))
+    p.add_argument("kind", choices=("drop", "loss", "delay", "partition", "kill", "pause"))
     p.add_argument("--run", required=True, help="the run id (swarm up prints it; runs/<id>/run.json)")
     p.add_argument("--connect", default="tcp/127.0.0.1:7447", metavar="ENDPOINT",
                    help="the world's endpoint (default tcp/127.0.0.1:7447)")
@@ -109,6 +114,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="Gilbert-Elliott stickiness of the bad state (kind loss)")
     p.add_argument("--delay", type=int, default=0, help="ticks (kind delay)")
     p.add_argument("--groups", help='partition groups, e.g. "1,2,3|4,5,6"')
+    p.add_argument("--agent", type=int, help="kill, pause: the agent (swarm up applies it)")
     p.add_argument("--duration", type=_positive_float, required=True, metavar="S",
                    help="seconds until the heal")
     p.add_argument("--wait", type=_positive_float, default=10.0, metavar="S",
@@ -234,6 +240,10 @@ def cmd_sim(args) -> int:
     from . import scenario, sim
     s = scenario.load(args.scenario, **_overrides(args))
     d = designs.design(s)
+    from .faults import process_faults
+    if process_faults(s.faults):
+        print("swarm sim: note: kill and pause faults act on processes, under swarm up; "
+              "the reference runs without them", file=sys.stderr)
     if not d.ok and not args.json:
         for c in d.failures():
             print(f"design: FAILED {c.condition} for {c.subject}: {c.detail}", file=sys.stderr)
@@ -274,7 +284,8 @@ def cmd_up(args) -> int:
     launch = launcher.up(args.scenario, s.agent_ids, out=args.out, port=args.port,
                          deadline=args.deadline, progress=not args.quiet,
                          overrides=_overrides(args), record=not args.no_record,
-                         rerun=rerun)
+                         rerun=rerun, world_flags=["--on-loss", args.on_loss,
+                                                   "--missing-input", args.missing_input])
     v = launch.verdict
     ok = bool(v and v["ok"] and v.get("design_ok", True) and launch.world_status == 0)
     if args.json:
@@ -423,7 +434,7 @@ def cmd_fault(args) -> int:
         fault = Fault(args.kind, start=1.0, duration=args.duration, source=args.source,
                       target=args.target, direction="both" if args.both else "to",
                       loss=args.loss, correlation=args.correlation, delay=args.delay,
-                      groups=groups)
+                      groups=groups, agent=args.agent)
         keys = protocol.Keys(args.run)
         session = open_session("client", [args.connect], [], patience=5.0)
     except (ScenarioError, ConnectError, ValueError) as exc:

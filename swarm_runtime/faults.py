@@ -16,6 +16,13 @@ Kinds and their parameters (names after tc netem / Chaos Mesh NetworkChaos):
 - ``delay``: messages arrive ``delay`` ticks late (the receiver uses tick k - delay's);
 - ``partition``: ``groups`` of agents; links between groups deliver nothing.
 
+Process faults act on an agent's OS process, so they need whoever started it (``swarm
+up``; in compose, ``docker kill`` / ``docker pause`` do the same): they are timed by the
+world's fault events, applied by the launcher, and are not deterministic under the seed.
+
+- ``kill``: SIGKILL to agent ``agent``; the heal starts it again (a restarted agent);
+- ``pause``: SIGSTOP to agent ``agent``; the heal sends SIGCONT.
+
 What the receiving agent does when a message is missing or old: it holds the last
 message it got from that neighbour and tracks its age (``node.py``). Holding keeps
 xi a sum over the same terms as eq. (7), with a stale value in place of the missing
@@ -33,7 +40,8 @@ import numpy as np
 from .errors import ScenarioError
 
 LINK_KINDS = ("drop", "loss", "delay", "partition")
-KINDS = LINK_KINDS
+PROCESS_KINDS = ("kill", "pause")
+KINDS = LINK_KINDS + PROCESS_KINDS
 
 
 @dataclass(frozen=True)
@@ -50,6 +58,7 @@ class Fault:
     correlation: float = 0.0        # Gilbert-Elliott stickiness of the bad state
     delay: int = 0                  # ticks (kind "delay")
     groups: tuple[tuple[int, ...], ...] = ()  # kind "partition"
+    agent: int | None = None        # process faults: the agent whose process it acts on
 
     def __post_init__(self):
         if self.kind not in KINDS:
@@ -72,6 +81,8 @@ class Fault:
             raise ScenarioError(f"delay must be >= 1 tick, got {self.delay}", "delay")
         if self.kind == "partition" and len(self.groups) < 2:
             raise ScenarioError("a partition needs at least two groups", "groups")
+        if self.kind in PROCESS_KINDS and self.agent is None:
+            raise ScenarioError(f"a {self.kind} fault needs agent", "agent")
 
     @property
     def heal(self) -> float:
@@ -79,6 +90,8 @@ class Fault:
 
     def links(self, edges) -> set[tuple[int, int]]:
         """The directed links (sender, receiver) this fault acts on."""
+        if self.kind in PROCESS_KINDS:
+            return set()
         if self.kind == "partition":
             where = {a: n for n, g in enumerate(self.groups) for a in g}
             out = set()
@@ -92,6 +105,11 @@ class Fault:
         return out
 
     def describe(self) -> str:
+        if self.kind == "kill":
+            return (f"kill of agent {self.agent} at {self.start:g} s, restarted at "
+                    f"{self.heal:g} s")
+        if self.kind == "pause":
+            return f"pause of agent {self.agent} from {self.start:g} s to {self.heal:g} s"
         what = {"drop": "drop", "loss": f"loss {self.loss:g}", "delay": f"delay {self.delay} ticks",
                 "partition": "partition"}[self.kind]
         where = (" | ".join(",".join(map(str, g)) for g in self.groups) if self.kind == "partition"
@@ -215,3 +233,7 @@ class LinkSchedule:
 
 def schedule_for(s) -> LinkSchedule:
     return LinkSchedule(tuple(s.faults), tuple(s.edges), s.tick, s.seed)
+
+
+def process_faults(faults) -> list[Fault]:
+    return [f for f in faults if f.kind in PROCESS_KINDS]

@@ -42,18 +42,20 @@ class Launch:
     verdict: dict | None = None
     message: str = ""
     wall_time: float = 0.0
+    process_faults: list = field(default_factory=list)
 
 
 def process_commands(scenario_path: str, agent_ids, run: str, port: int, out: Path,
                      deadline: float, overrides: dict | None = None, record: bool = True,
-                     rerun: tuple | None = None,
+                     rerun: tuple | None = None, world_flags: list[str] | None = None,
                      python: str = sys.executable) -> dict[str, list[str]]:
     """The command line of every process of a run on one machine (also used by tests)."""
     endpoint = f"tcp/127.0.0.1:{port}"
     timing = [arg for k, v in sorted((overrides or {}).items()) for arg in (f"--{k}", str(v))]
     commands = {"world": [python, "-m", "world", "--scenario", scenario_path, "--run", run,
                           "--listen", endpoint, "--out", str(out), "--deadline", str(deadline),
-                          *timing, *(["--recorder"] if record else [])]}
+                          *timing, *(world_flags or []),
+                          *(["--recorder"] if record else [])]}
     if record:
         commands["recorder"] = [python, "-m", "tools.recorder", "--scenario", scenario_path,
                                 "--run", run, "--connect", endpoint,
@@ -69,7 +71,8 @@ def process_commands(scenario_path: str, agent_ids, run: str, port: int, out: Pa
 def up(scenario_path: str, agent_ids, out: Path | None = None, port: int | None = None,
        deadline: float = 10.0, progress: bool = True, run: str | None = None,
        commands: dict[str, list[str]] | None = None, overrides: dict | None = None,
-       record: bool = True, rerun: tuple | None = None) -> Launch:
+       record: bool = True, rerun: tuple | None = None,
+       world_flags: list[str] | None = None) -> Launch:
     """Run a scenario as processes and wait for the world's verdict."""
     from .transport import free_port
 
@@ -77,8 +80,10 @@ def up(scenario_path: str, agent_ids, out: Path | None = None, port: int | None 
     out = Path(out or Path("runs") / run)
     out.mkdir(parents=True, exist_ok=True)
     port = port or free_port()
+    own = commands is None  # our own commands: we know the world's endpoint
     commands = commands or process_commands(scenario_path, agent_ids, run, port,
-                                            out, deadline, overrides, record, rerun)
+                                            out, deadline, overrides, record, rerun,
+                                            world_flags)
     (out / "run.json").write_text(json.dumps({"run": run, "endpoint": f"tcp/127.0.0.1:{port}"}))
     launch = Launch(run, out)
     started = time.perf_counter()
@@ -99,7 +104,12 @@ def up(scenario_path: str, agent_ids, out: Path | None = None, port: int | None 
                                                preexec_fn=_die_with_parent,
                                                start_new_session=True)
         (out / "pids.json").write_text(json.dumps({n: p.pid for n, p in procs.items()}))
-        launch.world_status = _supervise(procs, launch)
+        chaos = ProcessFaults(run, f"tcp/127.0.0.1:{port}" if own else None, procs, commands,
+                              out, env, logs)
+        try:
+            launch.world_status = _supervise(procs, chaos)
+        finally:
+            launch.process_faults = chaos.close()
         _stop_all(procs, grace=5.0)  # the recorder closes its file at the world's Stop
     except KeyboardInterrupt:
         launch.message = "interrupted (Ctrl-C): every process stopped"
@@ -118,12 +128,86 @@ def up(scenario_path: str, agent_ids, out: Path | None = None, port: int | None 
     return launch
 
 
-def _supervise(procs: dict[str, subprocess.Popen], launch: Launch) -> int:
-    """Wait for the world, which ends the run (it sees a vanished agent and aborts)."""
+def _supervise(procs: dict[str, subprocess.Popen], chaos: "ProcessFaults") -> int:
+    """Wait for the world, which ends the run; apply process faults as they fall due."""
     world = procs["world"]
     while world.poll() is None:
-        time.sleep(0.05)
+        chaos.poll()
+        time.sleep(0.02)
     return world.returncode
+
+
+class ProcessFaults:
+    """Applies kill and pause faults to the agents' processes when the world says so.
+
+    The world times every fault and publishes a ``FaultEvent`` (with the record) at its
+    start and at its heal, for faults of the scenario and for those sent with ``swarm
+    fault``; this is the side that owns the processes, so it sends the signals: kill:
+    SIGKILL, healed by starting the agent again with ``--rejoin``; pause: SIGSTOP, healed
+    by SIGCONT. What it did, with wall-clock times, goes to ``process_faults.json``.
+    """
+
+    def __init__(self, run: str, endpoint: str, procs, commands, out: Path, env, logs):
+        from .protocol import Keys
+        from .transport import Inbox, open_session
+        self.procs, self.commands, self.out, self.env, self.logs = procs, commands, out, env, logs
+        self.applied: list[dict] = []
+        self.restarted: list[int] = []
+        self.session = self.inbox = None
+        if endpoint is None:  # processes started from given commands (compose): no faults
+            return
+        self.session = open_session("client", [endpoint], [], patience=30.0)
+        self.inbox = Inbox(self.session)
+        self.inbox.subscribe(Keys(run).faults)
+
+    def poll(self) -> None:
+        from . import protocol
+        from .faults import PROCESS_KINDS, fault_from_json
+        while self.inbox is not None and (item := self.inbox.get(0.0)) is not None:
+            try:
+                event = protocol.decode(item[2])
+                fault = fault_from_json(event.record) if isinstance(event, protocol.FaultEvent) \
+                    else None
+            except ValueError as exc:
+                print(f"swarm up: ignored a fault event: {exc}", file=sys.stderr)
+                continue
+            if fault is not None and fault.kind in PROCESS_KINDS:
+                self.apply(fault, event.phase, event.tick)
+
+    def apply(self, fault, phase: str, tick: int) -> None:
+        name = f"agent-{fault.agent}"
+        proc = self.procs.get(name)
+        if proc is None:
+            return
+        action = {("kill", "start"): "SIGKILL", ("kill", "heal"): "restart",
+                  ("pause", "start"): "SIGSTOP", ("pause", "heal"): "SIGCONT"}[fault.kind, phase]
+        if action == "restart":
+            if proc.poll() is None:
+                return  # never died: nothing to restart
+            log = open(self.out / f"{name}.log", "ab")
+            self.logs.append(log)
+            self.procs[name] = subprocess.Popen(
+                self.commands[name] + ["--rejoin"], stdout=log, stderr=subprocess.STDOUT,
+                env=self.env, preexec_fn=_die_with_parent, start_new_session=True)
+            self.restarted.append(self.procs[name].pid)
+            (self.out / "pids.json").write_text(json.dumps(
+                {n: p.pid for n, p in self.procs.items()} | {"restarted": self.restarted}))
+        elif proc.poll() is None:
+            proc.send_signal(getattr(signal, action))
+        self.applied.append({"agent": fault.agent, "action": action, "tick": tick,
+                             "wall_time": time.time(), "fault": fault.describe()})
+        print(f"swarm up: {action} {name} (tick {tick}: {fault.describe()})", file=sys.stderr,
+              flush=True)
+
+    def close(self) -> list[dict]:
+        from .transport import close_quietly
+        for proc in self.procs.values():  # nobody stays stopped
+            if proc.poll() is None:
+                proc.send_signal(signal.SIGCONT)
+        if self.session is not None:
+            close_quietly(self.session)
+        (self.out / "process_faults.json").write_text(json.dumps(self.applied, indent=2))
+        return self.applied
 
 
 def _stop_all(procs: dict[str, subprocess.Popen], grace: float) -> None:

@@ -326,6 +326,21 @@ class FunnelBank:
         return terms * coeff[:, None], rho_bar, Gamma_bar, e
 
 
-def control_input(g: np.ndarray, terms_sum: np.ndarray) -> np.ndarray:
-    """u_{l_i} = -g^T(x_{l_i}) sum_{l_j} (d rho_bar_{l_j} / d x_{l_i}) Gamma^-1 J eps, eq. (27)."""
-    return -g.T @ terms_sum
+def control_input(g: np.ndarray, terms_sum: np.ndarray, u_max: float | None = None
+                  ) -> np.ndarray:
+    """u_{l_i} = -g^T(x_{l_i}) sum_{l_j} (d rho_bar_{l_j} / d x_{l_i}) Gamma^-1 J eps, eq. (27),
+    saturated to |u| <= u_max when the scenario bounds the actuators."""
+    return saturate(-g.T @ terms_sum, u_max)
+
+
+def saturate(u: np.ndarray, u_max: float | None) -> np.ndarray:
+    """Scale each input (last axis) down to Euclidean norm u_max; None leaves it unbounded.
+
+    Not part of the paper's law, which is unbounded and, near a funnel's boundary, huge
+    (J = -1/(e(e+1)) grows without limit). With a fault that breaks a funnel, a bound
+    keeps the robots physical while the violation is recorded.
+    """
+    if u_max is None:
+        return u
+    norm = np.linalg.norm(u, axis=-1, keepdims=True)
+    return u * np.minimum(1.0, u_max / np.maximum(norm, 1e-300))

@@ -161,12 +161,50 @@ class AgentLaws:
             if mate in inbox:
                 total += inbox[mate].terms[self.agent]
         g = self.model.input_matrix_of(self.row, obs.own)
-        u = control_input(g, total)
+        u = control_input(g, total, self.design.scenario.u_max)
 
         hold = self._hold(state, new_estimates, obs, inbox)
         new_state = AgentState(self.agent, obs.tick + 1, new_estimates, heard)
         diagnostics = Diagnostics(dict(state.estimates), xis, rho_bar, Gamma_bar, e_task, ages)
         return new_state, ControlMessage(self.agent, obs.tick, u, hold, diagnostics)
+
+    # --- a restarted agent rejoins ---
+    def rejoin_state(self, obs: Observation, inbox: dict[int, NeighbourMessage]
+                     ) -> tuple[AgentState, dict]:
+        """Fresh estimates at tick k from the neighbours' tick-k messages, and whether
+        Assumption 7 holds again with them.
+
+        Each estimate is the mean of what eq. (7) compares it with: the neighbours'
+        estimates of the target and the true states relayed for it. That makes this
+        agent's disagreement xi_j(t_k) zero, so |xi_j(t_k)| < rho_j(t_k) (Assumption 7)
+        holds for its own estimates whatever the funnels' time. The funnels are not
+        restarted. What can still fail is the task's funnel (e must lie in (-1, 0)) and
+        the neighbours' side: their estimates are only as good as they are now.
+        """
+        estimates = {}
+        for p in self.targets:
+            sources = [inbox[l].estimates[p.target] for l in p.peers if l in inbox]
+            sources += [self._true_state_from(l, p.target, obs, inbox) for l in p.relays
+                        if l in inbox or not self.relay]
+            if not sources:
+                return initial_agent_state(self.design, self.agent), {
+                    "holds": False, "why": f"no neighbour told it anything of agent {p.target}"}
+            estimates[p.target] = np.mean(sources, axis=0)
+        state = AgentState(self.agent, obs.tick, estimates, dict(inbox))
+        ratio = 0.0
+        for p in self.targets:
+            peers = [inbox[l].estimates[p.target] for l in p.peers if l in inbox]
+            relayed = [self._true_state_from(l, p.target, obs, inbox) for l in p.relays
+                       if l in inbox or not self.relay]
+            xi = disagreement(estimates[p.target], peers, relayed)
+            ratio = max(ratio, float(np.max(np.abs(xi)) / self._rho[p.target](obs.t)))
+        report = {"holds": ratio < 1.0, "max_xi_over_rho": ratio}
+        if self.own_bank is not None:
+            S = self._own_sources(state, obs, estimates)
+            _, _, _, e = self.own_bank.evaluate(S, obs.t)
+            report["e_task"] = float(e[0])
+            report["holds"] = report["holds"] and -1.0 < float(e[0]) < 0.0
+        return state, report
 
     def _true_state_from(self, sender: int, target: int, obs: Observation, inbox) -> np.ndarray:
         if self.relay:

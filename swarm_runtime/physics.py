@@ -23,7 +23,7 @@ import numpy as np
 
 from .design import Design
 from .dynamics import Disturbance, SwarmModel
-from .laws import FunnelBank, TaskInstance
+from .laws import FunnelBank, TaskInstance, saturate
 from .node import ControlMessage
 
 
@@ -51,6 +51,7 @@ class WorldPhysics:
         self.tick = s.tick
         self.substeps = max(1, int(round(s.tick / s.substep)))
         self.hold_mode = s.hold
+        self.u_max = s.u_max
         self._build_onboard_bank()
 
     def _build_onboard_bank(self):
@@ -103,13 +104,18 @@ class WorldPhysics:
         for comp in range(self.n):
             total[:, comp] = np.bincount(self.evaluator, terms[:, comp], minlength=self.N)
         G = self.model.input_matrix(X)
-        return -np.einsum("kba,kb->ka", G, total), e, G
+        return saturate(-np.einsum("kba,kb->ka", G, total), self.u_max), e, G
 
     # --- one tick --------------------------------------------------------------------
-    def advance(self, X: np.ndarray, t_k: float, controls: dict[int, ControlMessage]
-                ) -> tuple[np.ndarray, SubstepStats | None]:
-        """Integrate from t_k to t_k + tick with the tick-k inputs; return x(k+1)."""
+    def advance(self, X: np.ndarray, t_k: float, controls: dict[int, ControlMessage],
+                silent=()) -> tuple[np.ndarray, SubstepStats | None]:
+        """Integrate from t_k to t_k + tick with the tick-k inputs; return x(k+1).
+
+        ``silent``: robots whose input is zero over this tick (an agent lost, with the
+        world's "zero" policy for a missing input).
+        """
         h = self.tick / self.substeps
+        mute = [self.model.row(a) for a in silent]
         S, start, slope = self._load_holds(t_k, controls)
         e_min = np.full(self.bank.n_inst, np.inf)
         e_max = np.full(self.bank.n_inst, -np.inf)
@@ -120,6 +126,7 @@ class WorldPhysics:
             U = np.zeros((self.N, self.n))
             for agent, msg in controls.items():
                 U[self.model.row(agent)] = msg.u
+            U[mute] = 0.0
             S[self.ramp_rows] = start
 
             def rhs(tt, xx):
@@ -128,6 +135,7 @@ class WorldPhysics:
             def rhs(tt, xx):
                 S[self.ramp_rows] = start + slope * (tt - t_k)
                 U, e, G = self.onboard_inputs(tt, xx, S)
+                U[mute] = 0.0
                 np.minimum(e_min, e, out=e_min)
                 np.maximum(e_max, e, out=e_max)
                 return self.rates(tt, xx, U, G)

@@ -8,7 +8,9 @@ Keys (one run prefix ``swarm/<run>``, so that two runs never hear each other)::
     swarm/<run>/agent/<i>/nbr     agent i -> N_i       NeighbourMessage (x_hat^i(k), relay, terms)
     swarm/<run>/agent/<i>/ctrl    agent i -> world     ControlMessage (u_i(k), hold, diagnostics)
                                                        and, at the end, AgentReport
-    swarm/<run>/world/ctl         world -> everyone    Stop (horizon, abort, with a reason)
+    swarm/<run>/world/ctl         world -> everyone    Stop (horizon, abort, with a reason),
+                                                       FaultCommand (an injected fault in force),
+                                                       Membership (agents down / back)
     swarm/<run>/world/faults      world -> recorder    FaultEvent (a fault starts or heals)
     swarm/<run>/control/faults    swarm fault -> world FaultCommand (a fault for a running swarm);
                                                        the world re-publishes it on world/ctl
@@ -38,7 +40,7 @@ import numpy as np
 
 from .errors import SwarmError
 
-VERSION = 1
+VERSION = 2
 MAGIC = b"SW"
 WORLD = 0  # sender id of the world
 HEADER = struct.Struct("<2sBBiI")
@@ -46,7 +48,7 @@ MAX_ENTRIES = 4096
 MAX_DIM = 64
 MAX_TEXT = 4096
 
-OBSERVATION, NEIGHBOUR, CONTROL, STOP, REPORT, FAULT, COMMAND = 1, 2, 3, 4, 5, 6, 7
+OBSERVATION, NEIGHBOUR, CONTROL, STOP, REPORT, FAULT, COMMAND, MEMBERSHIP = 1, 2, 3, 4, 5, 6, 7, 8
 
 
 class ProtocolError(SwarmError, ValueError):
@@ -477,6 +479,7 @@ class FaultEvent(_WorldText):
     tick: int
     phase: str        # "start" or "heal"
     description: str
+    record: str = "{}"  # the fault as JSON (faults.fault_to_json): what the launcher applies
     KIND = FAULT
 
     @classmethod
@@ -484,7 +487,7 @@ class FaultEvent(_WorldText):
         phase = r.text()
         if phase not in ("start", "heal"):
             raise ProtocolError(f"fault phase must be 'start' or 'heal', got {phase!r}")
-        return cls(tick, phase, r.text())
+        return cls(tick, phase, r.text(), r.text())
 
 
 @dataclass(frozen=True)
@@ -505,8 +508,42 @@ class FaultCommand(_WorldText):
         return cls(tick, r.text())
 
 
+@dataclass(frozen=True)
+class Membership:
+    """The world's view of who is in the run, sent on ``world/ctl`` when it changes.
+
+    ``down`` maps each agent the world no longer waits for to the tick it went down;
+    its neighbours stop waiting for it too and hold its last message. ``back`` maps
+    each agent coming back to the tick from which everyone waits for it again.
+    ``reason`` says what changed last ("agent 7 lost at tick 150: liveliness lost", ...).
+    The world repeats it every tick while someone is coming back.
+    """
+
+    tick: int
+    down: dict
+    back: dict
+    reason: str
+    KIND = MEMBERSHIP
+
+    @property
+    def sender(self) -> int:
+        return WORLD
+
+    def encode(self) -> bytes:
+        w = _Writer()
+        w.header(self.KIND, WORLD, self.tick)
+        w.count_map(self.down)
+        w.count_map(self.back)
+        w.text(self.reason)
+        return w.bytes()
+
+    @classmethod
+    def _decode(cls, r: _Reader, sender: int, tick: int):
+        return cls(tick, r.count_map(), r.count_map(), r.text())
+
+
 _KINDS = {c.KIND: c for c in (Observation, NeighbourMessage, ControlMessage, Stop, AgentReport,
-                              FaultEvent, FaultCommand)}
+                              FaultEvent, FaultCommand, Membership)}
 
 
 def decode(data: bytes):
@@ -522,6 +559,6 @@ def decode(data: bytes):
         raise ProtocolError(f"unknown message type {kind}")
     message = cls._decode(r, sender, tick)
     r.end()
-    if cls in (Observation, Stop, FaultEvent, FaultCommand) and sender != WORLD:
+    if cls in (Observation, Stop, FaultEvent, FaultCommand, Membership) and sender != WORLD:
         raise ProtocolError(f"{cls.__name__} must come from the world, header says {sender}")
     return message

@@ -160,6 +160,7 @@ class Scenario:
     substep: float = 0.001      # the world's integration step inside a tick [s]
     hold: str = "onboard"       # how an input is held over a tick: "onboard" or "zoh"
     seed: int = 0
+    u_max: float | None = None  # actuator bound |u_i| <= u_max; None: the paper's unbounded law
     description: str = ""
     coupling: CouplingSpec = field(default_factory=CouplingSpec)
     disturbance: DisturbanceSpec = field(default_factory=DisturbanceSpec)
@@ -442,6 +443,8 @@ def validate(s: Scenario) -> None:
     need = graphs.minimal_k(comm, tasks)
     if k < need:
         raise ScenarioError(f"k={k} is too small: Corollary 1 needs k >= {need}", "k")
+    if s.u_max is not None and not (math.isfinite(s.u_max) and s.u_max > 0):
+        raise ScenarioError(f"u_max must be a finite number > 0, got {s.u_max}", "scenario.u_max")
     edge_set = {tuple(sorted(e)) for e in s.edges}
     for n, f in enumerate(s.faults):
         where = f"faults[{n}]"
@@ -452,6 +455,9 @@ def validate(s: Scenario) -> None:
                 raise ScenarioError(f"partition names agents {unknown}, which do not exist", where)
             if len(members) != len(set(members)):
                 raise ScenarioError("an agent appears in two partition groups", where)
+        elif f.kind in ("kill", "pause"):
+            if f.agent not in seen:
+                raise ScenarioError(f"agent {f.agent} does not exist", f"{where}.agent")
         elif tuple(sorted((f.source, f.target))) not in edge_set:
             raise ScenarioError(f"({f.source}, {f.target}) is not a communication link", where)
         if f.start < s.tick - 1e-12:

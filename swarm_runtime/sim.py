@@ -180,8 +180,11 @@ class LockstepWorld:
                                {j: X[row(j)].copy() for j in self.neighbours[i]})
                 for i in self.model.ids}
 
-    def step(self, controls: dict) -> bool:
-        """Record tick k from the agents' inputs and diagnostics, then advance to k+1."""
+    def step(self, controls: dict, silent=()) -> bool:
+        """Record tick k from the agents' inputs and diagnostics, then advance to k+1.
+
+        ``silent``: agents whose robot gets zero input this tick (``WorldPhysics.advance``).
+        """
         k, rec = self.k, self.rec
         for i, ctrl in controls.items():
             d = ctrl.diagnostics
@@ -189,12 +192,12 @@ class LockstepWorld:
             for target, estimate in d.estimates.items():
                 rec.X_hat[k, self.pair_index[(i, target)]] = estimate
             if k < self.K:
-                rec.U[k, self.model.row(i)] = ctrl.u
+                rec.U[k, self.model.row(i)] = 0.0 if i in silent else ctrl.u
         rec.rho_true[k] = self.physics.true_robustness(self.X)
         rec.record_bounds(k, self.t, self.design, self.pairs)
         if k == self.K:
             return False
-        self.X, stats = self.physics.advance(self.X, self.t, controls)
+        self.X, stats = self.physics.advance(self.X, self.t, controls, silent)
         self.fine_times.append(stats.times)
         self.fine_rho.append(stats.rho_true)
         np.minimum(self.e_min, stats.e_min, out=self.e_min)

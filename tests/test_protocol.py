@@ -24,7 +24,7 @@ from hypothesis import strategies as st
 
 from swarm_runtime import protocol
 from swarm_runtime.protocol import (
-    FaultCommand, FaultEvent,
+    FaultCommand, FaultEvent, Membership,
     HEADER, MAGIC, MAX_DIM, MAX_ENTRIES, MAX_TEXT, VERSION, WORLD,
     AgentReport, ControlMessage, Diagnostics, Hold, Keys, NeighbourMessage, Observation,
     ProtocolError, Stop, decode,
@@ -98,12 +98,16 @@ STRATEGIES = {
     "Stop": stops,
     "AgentReport": reports,
     "FaultEvent": st.builds(FaultEvent, tick=ticks, phase=st.sampled_from(["start", "heal"]),
-                            description=reasons),
+                            description=reasons, record=reasons),
+    "Membership": st.builds(Membership, tick=ticks,
+                            down=st.dictionaries(ids, st.integers(0, 2**64 - 1), max_size=16),
+                            back=st.dictionaries(ids, st.integers(0, 2**64 - 1), max_size=16),
+                            reason=reasons),
     "FaultCommand": st.builds(FaultCommand, tick=ticks, record=reasons),
 }
 any_message = st.one_of(*STRATEGIES.values())
 KNOWN_TYPES = (Observation, NeighbourMessage, ControlMessage, Stop, AgentReport, FaultEvent,
-               FaultCommand)
+               FaultCommand, Membership)
 
 
 def vec(*values) -> np.ndarray:
@@ -123,7 +127,8 @@ EXAMPLES = {
     "Stop": Stop(120, "horizon — done ✓", True),
     "AgentReport": AgentReport(8, 120, {0: 121, 3: 120}, 2,
                                {"wait_world": 0.5, "wait_neighbours": 0.25, "compute": 1e-3}),
-    "FaultEvent": FaultEvent(250, "start", "drop on 5<->9 from 2.5 s to 3.5 s"),
+    "FaultEvent": FaultEvent(250, "start", "drop on 5<->9 from 2.5 s to 3.5 s", '{"kind": "drop"}'),
+    "Membership": Membership(230, {7: 229}, {12: 232}, "agent 12 rejoins at tick 232"),
     "FaultCommand": FaultCommand(62, '{"kind": "drop", "source": 5, "target": 9}'),
 }
 EXAMPLE_IDS = list(EXAMPLES)
@@ -345,7 +350,7 @@ def test_trailing_bytes_are_rejected(kind):
             decode(encoded + extra)
 
 
-@pytest.mark.parametrize("kind", [0, 8, 128, 255])
+@pytest.mark.parametrize("kind", [0, 9, 128, 255])
 def test_unknown_message_type_is_rejected(kind):
     body = EXAMPLES["Stop"].encode()[HEADER.size:]
     with pytest.raises(ProtocolError, match="unknown message type"):

@@ -56,12 +56,16 @@ def test_every_message_sent_is_in_the_recording(recording, paper):
     s, _ = paper
     rec = read_recording(path)
     counts = Counter(topic for topic, _, _ in rec.messages)
+    controls = Counter(topic for topic, _, m in rec.messages
+                       if isinstance(m, dict) and m.get("type") == "ControlMessage")
     K1 = launch.verdict["counters"]["ticks"] + 1
     prefix = f"swarm/{launch.run}"
     for i in s.agent_ids:
         assert counts[f"{prefix}/world/obs/{i}"] == K1
         assert counts[f"{prefix}/agent/{i}/nbr"] == K1
-        assert counts[f"{prefix}/agent/{i}/ctrl"] == K1
+        assert controls[f"{prefix}/agent/{i}/ctrl"] == K1
+        # The agent's final AgentReport shares the key; it races the recorder's stop.
+        assert counts[f"{prefix}/agent/{i}/ctrl"] - K1 in (0, 1)
     assert counts[f"{prefix}/world/ctl"] == 1  # the Stop
     assert K1 * len(s.agent_ids) == launch.verdict["counters"]["messages_sent"]
     assert counts["/world/poses"] == K1

@@ -75,10 +75,11 @@ def _alive(pid: int) -> bool:
         return False
 
 
-def test_a_killed_agent_ends_the_run_with_a_clear_message(tmp_path):
+def test_a_killed_agent_ends_the_run_with_a_clear_message_under_abort(tmp_path):
     out = tmp_path / "run"
     proc = subprocess.Popen([sys.executable, "-m", "swarm_runtime.cli", "up", PAPER16,
-                             "--out", str(out), "--json"], stdout=subprocess.PIPE,
+                             "--out", str(out), "--json", "--on-loss", "abort"],
+                            stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, cwd=ROOT)
     try:
         for line in proc.stderr:  # wait for the run to be well under way
@@ -88,7 +89,7 @@ def test_a_killed_agent_ends_the_run_with_a_clear_message(tmp_path):
             pytest.fail("the run never got going")
         pids = json.loads((out / "pids.json").read_text())
         os.kill(pids["agent-7"], signal.SIGKILL)
-        killed_at = time.monotonic()
+        killed_at, killed_wall = time.monotonic(), time.time()
         stdout, _ = proc.communicate(timeout=30)
         took = time.monotonic() - killed_at
     finally:
@@ -97,7 +98,12 @@ def test_a_killed_agent_ends_the_run_with_a_clear_message(tmp_path):
     assert proc.returncode == 1
     v = json.loads(stdout)
     assert not v["ok"]
-    assert "agent(s) [7] vanished" in v["stop_reason"]
+    assert "agent(s) [7] lost at tick" in v["stop_reason"]
+    assert "liveliness lost" in v["stop_reason"] and "decision: abort" in v["stop_reason"]
+    (decision,) = v["counters"]["decisions"]
+    assert decision["decision"] == "abort" and decision["missing"] == [7]
+    detected = decision["wall_time"] - killed_wall
+    assert 0 <= detected < 1.0, f"the world took {detected:.2f} s to see the kill"
     assert took < 10, f"took {took:.1f} s to end"
     assert not any(_alive(pid) for pid in pids.values()), "a process was left behind"
 

@@ -87,6 +87,8 @@ class Recorder:
         self.received: Counter = Counter()
         self.rejected = 0
         self.last_tick = -1
+        self.down: set[int] = set()
+        self.last_diagnostics: dict[int, protocol.Diagnostics] = {}
         self.dims = {a.id: a.n for a in s.agents}
 
     def run(self) -> int:
@@ -129,6 +131,12 @@ class Recorder:
             self.states[message.tick][message.agent] = message.own
         elif isinstance(message, protocol.ControlMessage):
             self.diagnostics[message.tick][message.sender] = message.diagnostics
+            self.last_diagnostics[message.sender] = message.diagnostics
+        elif isinstance(message, protocol.Membership):
+            # Lost agents send nothing: their derived channels hold their last diagnostics.
+            self.down = set(message.down)
+            for tick in sorted(self.states):
+                self._derive(tick)
         if isinstance(message, (protocol.Observation, protocol.ControlMessage)):
             self._derive(message.tick)
         if isinstance(message, protocol.Stop):
@@ -138,10 +146,14 @@ class Recorder:
 
     def _derive(self, tick: int) -> None:
         """Once tick k's states and diagnostics are all in, write the derived channels."""
-        if len(self.states[tick]) < len(self.ids) or len(self.diagnostics[tick]) < len(self.ids):
+        diags = self.diagnostics[tick]
+        if len(self.states[tick]) < len(self.ids) or any(
+                a not in diags and (a not in self.down or a not in self.last_diagnostics)
+                for a in self.ids):
             return
         x = {a: v[: self.dims[a]] for a, v in self.states.pop(tick).items()}
-        diags = self.diagnostics.pop(tick)
+        diags = {a: diags.get(a) or self.last_diagnostics[a] for a in self.ids}
+        del self.diagnostics[tick]
         t = tick * self.s.tick
         ns = int(round(t * 1e9))
         poses = []

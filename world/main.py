@@ -4,10 +4,16 @@ It starts when every agent has declared itself (liveliness, after its subscripti
 publishes tick k's observations, collects every agent's tick-k input, advances, and
 repeats to the horizon. It writes the verdict (and, with ``--out``, the run's arrays).
 
-Per-tick deadline: when an input has not arrived ``--deadline`` seconds after the
-observations went out, the world records the decision "abort" with the missing agents,
-stops the run and tells everyone. A vanished agent (its liveliness token gone) aborts at
-once. Exit status: 0 when every task and bound held, 1 when one failed, 2 for bad input,
+A lost agent: its liveliness token vanished (SIGKILL: within milliseconds; SIGSTOP:
+after the 1 s lease), or its input missed the ``--deadline`` of a tick. With
+``--on-loss continue`` (the default) the world records the decision, stops waiting for
+it, tells everyone with a ``Membership`` on world/ctl (its neighbours then hold its last
+message), and drives its robot with ``--missing-input``: ``hold`` (its last hold, the
+onboard loop running on frozen estimates) or ``zero`` (no input). When its token comes
+back, or a late input shows it working, the world names a tick two ahead from which
+everyone waits for it again; the agent re-initialises its estimates there
+(``agent/main.py``). With ``--on-loss abort`` the world ends the run at the first loss.
+Exit status: 0 when every task and bound held, 1 when one failed, 2 for bad input,
 3 when the run was aborted.
 """
 
@@ -24,6 +30,7 @@ import numpy as np
 from swarm_runtime import design as designs
 from swarm_runtime import protocol, scenario, sim
 from swarm_runtime.errors import SwarmError
+from swarm_runtime.faults import fault_from_json, fault_to_json
 from swarm_runtime.transport import (DEFAULT_PORT, Deadline, Inbox, add_timing_flags,
                                      add_zenoh_flags, timing_overrides,
                                      close_quietly, lockstep_publisher, open_session)
@@ -39,6 +46,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", metavar="DIR", help="write verdict.json and result.npz here")
     p.add_argument("--recorder", action="store_true",
                    help="wait for the recorder to declare itself before tick 0")
+    p.add_argument("--on-loss", choices=("continue", "abort"), default="continue",
+                   help="what a lost agent does to the run (default continue)")
+    p.add_argument("--missing-input", choices=("hold", "zero"), default="hold",
+                   help="a lost agent's robot: its last hold, or zero input (default hold)")
     p.add_argument("--progress", type=float, default=1.0, metavar="S",
                    help="print progress every S seconds on stderr (0: never)")
     add_timing_flags(p)
@@ -67,6 +78,9 @@ def main(argv: list[str] | None = None) -> int:
         close_quietly(session)
 
 
+REJOIN_AHEAD = 5  # ticks between "agent i is back" and the tick everyone waits for it
+
+
 class WorldProcess:
     def __init__(self, d, keys: protocol.Keys, session, args):
         self.design, self.keys, self.args = d, keys, args
@@ -87,6 +101,10 @@ class WorldProcess:
         self.fault_events = schedule_for(d.scenario).events()
         self.token = session.liveliness().declare_token(keys.world_alive)
         self.alive: set[int] = set()
+        self.down: dict[int, int] = {}       # agent -> tick it went down
+        self.rejoin: dict[int, int] = {}     # agent -> tick everyone waits for it again
+        self.last_reason = ""
+        self.last: dict[int, protocol.ControlMessage] = {}
         self.controls: dict[int, protocol.ControlMessage] = {}
         self.reports: dict[int, protocol.AgentReport] = {}
         self.counters = {"messages_sent": 0, "messages_received": 0, "rejected": 0,
@@ -113,8 +131,13 @@ class WorldProcess:
             t0 = time.perf_counter()
             while self.fault_events and self.fault_events[0][0] <= k:
                 tick, phase, fault = self.fault_events.pop(0)
-                self.pub_faults.put(protocol.FaultEvent(tick, phase, fault.describe()).encode())
+                self.pub_faults.put(protocol.FaultEvent(tick, phase, fault.describe(),
+                                                        fault_to_json(fault)).encode())
                 self.log(f"fault {phase}: {fault.describe()}")
+            for i in [i for i, r in self.rejoin.items() if r <= k]:
+                del self.rejoin[i], self.down[i]
+            if self.rejoin:  # a message lost on a reconnecting link must not strand anyone
+                self.announce(k, self.last_reason)
             for i, obs in self.world.observations().items():
                 self.pub_obs[i].put(obs.encode())
             self.counters["messages_sent"] += len(self.ids)
@@ -124,7 +147,13 @@ class WorldProcess:
             if failure:
                 return self.abort(failure)
             controls, self.controls = self.controls, {}
-            more = self.world.step(controls)
+            self.last.update(controls)
+            silent = []
+            for i in self.down:
+                controls[i] = self.substitute(i, k)
+                if self.args.missing_input == "zero":
+                    silent.append(i)
+            more = self.world.step(controls, silent)
             t3 = time.perf_counter()
             self.timing["publish"] += t1 - t0
             self.timing["collect"] += t2 - t1
@@ -149,23 +178,70 @@ class WorldProcess:
         return True
 
     def collect(self, k: int) -> str | None:
-        """Wait for every tick-k input; return what went wrong, or None."""
+        """Wait for every tick-k input of the agents not down; return why the run ends, or None."""
         deadline = Deadline(self.args.deadline)
-        while len(self.controls) < len(self.ids):
-            missing = sorted(set(self.ids) - set(self.controls))
-            gone = sorted(set(self.ids) - self.alive)
+        while True:
+            waiting = set(self.ids) - set(self.controls) - set(self.down)
+            gone = sorted(waiting - self.alive)
             if gone:
-                return f"agent(s) {gone} vanished (liveliness lost) at tick {k}"
+                failure = self.lose(gone, k, "liveliness lost")
+                if failure:
+                    return failure
+                continue
+            if not waiting:
+                return None
             item = self.inbox.get(deadline.left())
             if item is None:
                 self.counters["deadline_misses"] += 1
-                self.counters["decisions"].append(
-                    {"tick": k, "decision": "abort", "missing": missing,
-                     "deadline_s": self.args.deadline})
-                return (f"deadline of {self.args.deadline:g} s passed at tick {k}: no input "
-                        f"from agent(s) {missing}; decision: abort")
+                failure = self.lose(sorted(waiting), k,
+                                    f"no input within the {self.args.deadline:g} s deadline")
+                if failure:
+                    return failure
+                continue
             self.handle(*item, tick=k)
+
+    def lose(self, agents: list[int], k: int, why: str) -> str | None:
+        """Agents lost at tick k: end the run (abort), or carry on without them (continue)."""
+        policy = self.args.on_loss
+        missing_input = self.args.missing_input
+        if policy == "continue" and any(i not in self.last for i in agents):
+            policy, why = "abort", why + ", before its first input"
+        decision = "abort" if policy == "abort" else f"continue, {missing_input} input"
+        self.counters["decisions"].append(
+            {"tick": k, "decision": decision, "missing": agents, "why": why,
+             "deadline_s": self.args.deadline, "wall_time": time.time()})
+        if policy == "abort":
+            return f"agent(s) {agents} lost at tick {k} ({why}); decision: abort"
+        for i in agents:
+            self.down[i] = k
+            self.rejoin.pop(i, None)
+        reason = f"agent(s) {agents} lost at tick {k}: {why}"
+        self.announce(k, reason)
+        self.log(f"{reason}; decision: {decision}")
         return None
+
+    def announce(self, k: int, reason: str) -> None:
+        self.last_reason = reason
+        down = {i: since for i, since in self.down.items() if i not in self.rejoin}
+        self.pub_ctl.put(protocol.Membership(k, down, dict(self.rejoin), reason).encode())
+
+    def welcome_back(self, agent: int, tick: int, why: str) -> None:
+        """A lost agent is back: everyone waits for it again from a few ticks ahead."""
+        if agent not in self.down or agent in self.rejoin:
+            return
+        at = max(tick, 0) + REJOIN_AHEAD
+        self.rejoin[agent] = at
+        reason = f"agent {agent} rejoins at tick {at}: {why}"
+        self.announce(tick, reason)
+        self.counters["decisions"].append({"tick": tick, "decision": "rejoin", "agent": agent,
+                                           "at": at, "why": why, "wall_time": time.time()})
+        self.log(reason)
+
+    def substitute(self, agent: int, k: int) -> protocol.ControlMessage:
+        """A lost agent's input at tick k: its last message, with its ramp stopped."""
+        from dataclasses import replace
+        last = self.last[agent]
+        return replace(last, tick=k, hold=replace(last.hold, own_start=last.hold.own_end))
 
     def handle(self, kind: str, key: str, payload: bytes, tick: int) -> None:
         agent = self.keys.agent_of_key(key)
@@ -178,6 +254,8 @@ class WorldProcess:
         if kind == "alive":
             if agent in self.ids:
                 self.alive.add(agent)
+                if agent in self.down:
+                    self.welcome_back(agent, tick, "liveliness back")
             return
         if kind == "gone":
             self.alive.discard(agent)
@@ -194,11 +272,16 @@ class WorldProcess:
             return
         self.counters["messages_received"] += 1
         if isinstance(message, protocol.ControlMessage) and message.tick == tick:
-            self.controls[agent] = message
+            if agent in self.down:  # on time, but not waited for: it may rejoin
+                self.welcome_back(agent, tick, "an input on time shows it working")
+            else:
+                self.controls[agent] = message
         elif isinstance(message, protocol.AgentReport):
             self.reports[agent] = message
         elif isinstance(message, protocol.ControlMessage) and message.tick < tick or tick < 0:
             self.counters["late"] += 1  # an input of a tick already closed (or after the end)
+            if agent in self.down and agent in self.alive and tick >= 0:
+                self.welcome_back(agent, tick, "a late input shows it working")
         else:
             self.counters["rejected"] += 1
             self.log(f"dropped a {type(message).__name__} of tick {message.tick} on {key} "
@@ -212,14 +295,16 @@ class WorldProcess:
         """
         from dataclasses import replace
 
-        from swarm_runtime.faults import fault_from_json, fault_to_json
         from swarm_runtime.errors import ScenarioError
         try:
             command = protocol.decode(payload)
             if not isinstance(command, protocol.FaultCommand):
                 raise ScenarioError(f"expected a FaultCommand, got {type(command).__name__}")
             fault = fault_from_json(command.record)
-            if fault.kind != "partition" and tuple(sorted((fault.source, fault.target))) \
+            if fault.kind in ("kill", "pause"):
+                if fault.agent not in self.ids:
+                    raise ScenarioError(f"agent {fault.agent} does not exist")
+            elif fault.kind != "partition" and tuple(sorted((fault.source, fault.target))) \
                     not in self.edges:
                 raise ScenarioError(f"({fault.source}, {fault.target}) is not a link")
         except (protocol.ProtocolError, ScenarioError) as exc:

@@ -1,0 +1,221 @@
+"""Process faults and hostile input: agents killed, paused and restarted, the world
+killed, and a rogue process on the run's keys. Each case is a real distributed run."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from collections import Counter
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from swarm_runtime import design as designs
+from swarm_runtime import launcher, protocol, scenario, sim
+from swarm_runtime.transport import lockstep_publisher, open_session
+from tools.analyze import analyze
+from tools.recording import read_recording
+
+ROOT = Path(__file__).resolve().parents[1]
+PAPER16 = ROOT / "scenarios" / "paper16.toml"
+PROCESS = ROOT / "scenarios" / "paper16-process.toml"
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().split()[2] != "Z"
+    except (ProcessLookupError, FileNotFoundError):
+        return False
+
+
+def _all_pids(out: Path) -> list[int]:
+    pids = json.loads((out / "pids.json").read_text())
+    return [p for n, p in pids.items() if n != "restarted"] + pids.get("restarted", [])
+
+
+@pytest.fixture(scope="module")
+def process_run(tmp_path_factory):
+    """paper16 with agent 7 killed at 1.5 s (restarted at 2.5 s) and 12 paused 2 s to 3 s."""
+    s = scenario.load(PROCESS)
+    out = tmp_path_factory.mktemp("process")
+    launch = launcher.up(str(PROCESS), s.agent_ids, out=out, progress=False)
+    return s, launch, out
+
+
+def _decisions(launch, kind):
+    return [d for d in launch.verdict["counters"]["decisions"] if d["decision"].startswith(kind)]
+
+
+def test_kill_and_pause_are_applied_at_their_ticks_and_healed(process_run):
+    s, launch, out = process_run
+    applied = [(a["agent"], a["action"], a["tick"]) for a in launch.process_faults]
+    assert applied == [(7, "SIGKILL", 150), (12, "SIGSTOP", 200), (7, "restart", 250),
+                       (12, "SIGCONT", 300)]
+    assert json.loads((out / "process_faults.json").read_text()) == launch.process_faults
+
+
+def test_a_killed_or_paused_agent_is_detected_within_about_a_second(process_run):
+    s, launch, out = process_run
+    lost = {d["missing"][0]: d for d in _decisions(launch, "continue")}
+    sent = {(a["agent"], a["action"]): a["wall_time"] for a in launch.process_faults}
+    kill_seen = lost[7]["wall_time"] - sent[7, "SIGKILL"]
+    pause_seen = lost[12]["wall_time"] - sent[12, "SIGSTOP"]
+    # SIGKILL closes the socket: the token vanishes at once. SIGSTOP: after the 1 s lease.
+    assert 0 <= kill_seen < 1.0, kill_seen
+    assert 0.5 < pause_seen < 2.5, pause_seen
+    assert lost[7]["why"] == lost[12]["why"] == "liveliness lost"
+    assert lost[7]["decision"] == "continue, hold input"
+    assert launch.verdict["counters"]["deadline_misses"] == 0
+
+
+def test_the_lost_agents_rejoin_with_assumption_7_restored(process_run):
+    s, launch, out = process_run
+    back = {d["agent"]: d for d in _decisions(launch, "rejoin")}
+    assert set(back) == {7, 12}
+    assert back[12]["why"] == "liveliness back" and back[12]["at"] > 300
+    assert back[7]["at"] > 250
+    rec = read_recording(out / "recording.mcap")
+    prefix = f"swarm/{launch.run}"
+    for agent, d in back.items():
+        ticks = sorted(m["tick"] for topic, _, m in rec.messages
+                       if topic == f"{prefix}/agent/{agent}/ctrl" and m["type"] == "ControlMessage")
+        # It spoke until it was lost, then not, then from its rejoin tick to the end.
+        assert ticks[-1] == 500 and d["at"] in ticks
+        gap = set(range(ticks[0], 501)) - set(ticks)
+        assert gap and min(gap) <= (150 if agent == 7 else 201) and max(gap) == d["at"] - 1
+        # At the rejoin tick its own disagreement is zero: Assumption 7 holds again.
+        ratios = [m["max_xi_over_rho"] for topic, _, m in rec.messages
+                  if topic.startswith(f"/derived/estimate/{agent}/") and m["tick"] == d["at"]]
+        assert ratios and max(ratios) < 1e-9
+    for agent in (7, 12):
+        log = (out / f"agent-{agent}.log").read_text()
+        assert f"rejoined at tick {back[agent]['at']}: Assumption 7 holds again" in log
+
+
+def test_the_process_faulted_run_ends_at_the_horizon_recorded_and_with_no_process_left(
+        process_run, tmp_path):
+    s, launch, out = process_run
+    assert launch.verdict["stop_reason"] == "horizon"
+    assert not any(_alive(p) for p in _all_pids(out)), "a process was left behind"
+    report = analyze(out / "recording.mcap", out=tmp_path)
+    assert report["complete"] and report["ticks_recorded"] == 501
+    rec = read_recording(out / "recording.mcap")
+    kinds = Counter(m["type"] for _, _, m in rec.messages if isinstance(m, dict) and "type" in m)
+    assert kinds["Membership"] >= 4 and kinds["FaultEvent"] == 4
+    # What the faults broke, measured: stale relays of a lost agent break estimate bounds.
+    assert launch.verdict["counters"]["estimate_bound_violations"] > 0
+    assert all(t["satisfied"] for t in launch.verdict["tasks"])
+
+
+def test_a_lost_agent_gets_zero_input_when_asked(tmp_path):
+    """--missing-input zero: the robot of a killed agent gets u = 0 until the run ends."""
+    s = scenario.load(PROCESS)
+    out = tmp_path / "run"
+    launch = launcher.up(str(PROCESS), s.agent_ids, out=out, progress=False,
+                         overrides={"horizon": 2.0},
+                         world_flags=["--missing-input", "zero"])
+    U = np.load(out / "result.npz")["U"]
+    row = s.agent_ids.index(7)
+    (lost,) = [d for d in launch.verdict["counters"]["decisions"] if d["missing"] == [7]]
+    assert lost["decision"] == "continue, zero input"
+    assert np.all(U[lost["tick"]:, row] == 0) and np.any(U[: lost["tick"], row] != 0)
+
+
+def test_a_killed_world_leaves_a_readable_recording_and_no_process(tmp_path):
+    out = tmp_path / "run"
+    proc = subprocess.Popen([sys.executable, "-m", "swarm_runtime.cli", "up", str(PAPER16),
+                             "--out", str(out)], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, cwd=ROOT)
+    try:
+        for line in proc.stderr:
+            if line.startswith("world: tick") and int(line.split()[2].split("/")[0]) >= 60:
+                break
+        else:
+            pytest.fail("the run never got going")
+        pids = json.loads((out / "pids.json").read_text())
+        os.kill(pids["world"], signal.SIGKILL)
+        killed = time.monotonic()
+        proc.communicate(timeout=60)
+        took = time.monotonic() - killed
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode != 0
+    assert took < 20, f"took {took:.1f} s to wind down"
+    assert not any(_alive(p) for p in pids.values()), "a process was left behind"
+    rec = read_recording(out / "recording.mcap")
+    ticks = {m["tick"] for topic, _, m in rec.messages if topic.startswith("/derived/task/")}
+    assert len(ticks) >= 60 and ticks == set(range(len(ticks)))
+
+
+def _rogue_payloads(run: str) -> list[tuple[str, bytes]]:
+    """Malformed and foreign messages, each on a key someone of the run hears."""
+    keys = protocol.Keys(run)
+    rng = np.random.default_rng(7)
+    valid = protocol.NeighbourMessage(5, 3, {1: np.zeros(3)}, {}, {}).encode()
+    payloads = [bytes(rng.integers(0, 256, size=int(n), dtype=np.uint8))
+                for n in rng.integers(0, 200, size=10)]
+    payloads += [valid[:n] for n in (0, 5, len(valid) // 2, len(valid) - 1)]  # truncated
+    payloads += [valid[:2] + bytes([protocol.VERSION + 1]) + valid[3:]]          # a future version
+    payloads += [protocol.Stop(3, "not from the world", False).encode()[:3] + b"\x07"]
+    out = []
+    for p in payloads:
+        out += [(keys.neighbour(5), p), (keys.observation(2), p), (keys.control(4), p)]
+    # Well formed, but claiming the wrong sender for the key it is on.
+    out.append((keys.neighbour(5), protocol.NeighbourMessage(3, 3, {}, {}, {}).encode()))
+    out.append((keys.control(4), protocol.ControlMessage(
+        9, 3, np.zeros(3), protocol.Hold({}, {}, {}, {})).encode()))
+    return out
+
+
+def test_a_rogue_process_on_the_run_keys_is_counted_and_dropped(tmp_path, paper):
+    s, d = paper
+    out = tmp_path / "run"
+    proc = subprocess.Popen([sys.executable, "-m", "swarm_runtime.cli", "up", str(PAPER16),
+                             "--out", str(out), "--horizon", "1.5", "--json"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
+    try:
+        for line in proc.stderr:
+            if line.startswith("world: tick") and int(line.split()[2].split("/")[0]) >= 20:
+                break
+        else:
+            pytest.fail("the run never got going")
+        where = json.loads((out / "run.json").read_text())
+        rogue = _rogue_payloads(where["run"])
+        session = open_session("client", [where["endpoint"]], [], patience=10)
+        try:
+            publishers = {}
+            for key, payload in rogue:
+                if key not in publishers:
+                    publishers[key] = lockstep_publisher(session, key)
+                publishers[key].put(payload)
+            time.sleep(0.5)
+        finally:
+            session.close()
+        stdout, _ = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, stdout[-2000:]
+    v = json.loads(stdout)
+    per_key = Counter(key for key, _ in rogue)
+    keys = protocol.Keys(where["run"])
+    # Agent 5's neighbours hear agent/5/nbr, agent 2 hears world/obs/2, the world agent/4/ctrl.
+    for i in s.comm_graph().neighbors(5):
+        assert v["agents_rejected"][str(i)] == per_key[keys.neighbour(5)], i
+    assert v["agents_rejected"]["2"] == per_key[keys.observation(2)]
+    assert v["counters"]["rejected"] == per_key[keys.control(4)]
+    untouched = set(s.agent_ids) - set(s.comm_graph().neighbors(5)) - {2}
+    assert all(v["agents_rejected"][str(i)] == 0 for i in untouched)
+    # And nothing else changed: the run is still the reference, bit for bit.
+    reference = sim.run_lockstep(designs.design(s), horizon=1.5)
+    arrays = np.load(out / "result.npz")
+    assert np.array_equal(arrays["X"], reference.X)
+    assert np.array_equal(arrays["X_hat"], reference.X_hat)
