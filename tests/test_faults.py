@@ -83,6 +83,10 @@ def test_targets_are_chosen_by_pure_code():
      "faults[0].loss", "loss must be in [0, 1]"),
     ('[[faults]]\nkind = "drop"\nsource = 5\ntarget = 9\nstart = 1.0\n',
      "faults[0].duration", "required"),
+    ('[[faults]]\nkind = "kill"\nstart = 1.0\nduration = 1.0\n',
+     "faults[0].agent", "a kill fault needs agent"),
+    ('[[faults]]\nkind = "pause"\nagent = 17\nstart = 1.0\nduration = 1.0\n',
+     "faults[0].agent", "agent 17 does not exist"),
 ])
 def test_bad_fault_records_fail_at_load(extra, field, words):
     with pytest.raises(ScenarioError) as info:
@@ -90,14 +94,16 @@ def test_bad_fault_records_fail_at_load(extra, field, words):
     assert info.value.field == field and words in str(info.value)
 
 
-def test_the_reference_counts_the_drops_the_schedule_decides():
-    text = PAPER16.read_text() + """
+@pytest.mark.parametrize("loss, correlation", [(0.1, 0.0), (0.3, 0.0), (0.6, 0.0), (0.3, 0.7)])
+def test_the_reference_counts_the_drops_the_schedule_decides(loss, correlation):
+    text = PAPER16.read_text() + f"""
 [[faults]]
 kind = "loss"
 source = 3
 target = 5
 direction = "both"
-loss = 0.3
+loss = {loss}
+correlation = {correlation}
 start = 0.1
 duration = 0.5
 """
@@ -110,6 +116,9 @@ duration = 0.5
                    for k in range(K + 1) for i in s.agent_ids
                    for j in s.comm_graph().neighbors(i))
     assert expected > 0 and result.counters["link_drops"] == expected
+    # 50 ticks, two directions: the count is near its probability (Bernoulli only).
+    if correlation == 0:
+        assert abs(expected / 100 - loss) < 4 * (loss * (1 - loss) / 100) ** 0.5 + 0.01
 
 
 @pytest.fixture(scope="module")
@@ -207,3 +216,5 @@ def test_swarm_fault_with_bad_arguments_gives_a_clear_error(capsys):
     assert cli.main(["fault", "partition", "--run", "x", "--groups", "1,a|3",
                      "--duration", "1"]) == 2
     assert "expected groups like" in capsys.readouterr().err
+    assert cli.main(["fault", "kill", "--run", "x", "--duration", "1"]) == 2
+    assert "a kill fault needs agent" in capsys.readouterr().err

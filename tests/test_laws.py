@@ -610,3 +610,21 @@ def test_control_input_ascends_the_robustness_of_a_point_task():
             assert step < 0
             backs_off += 1
     assert climbs >= 5 and backs_off >= 1
+
+
+def test_saturation_scales_each_input_to_the_bound_and_keeps_its_direction():
+    from swarm_runtime.laws import saturate
+    u = np.array([[3.0, 4.0, 0.0], [0.3, 0.4, 0.0], [0.0, 0.0, 0.0]])
+    out = saturate(u, 1.0)
+    assert np.allclose(np.linalg.norm(out, axis=1), [1.0, 0.5, 0.0])
+    assert np.allclose(out[0], u[0] / 5.0) and np.array_equal(out[1], u[1])
+    assert saturate(u, None) is u
+
+
+def test_a_bad_actuator_bound_fails_at_load():
+    from swarm_runtime import scenario
+    from swarm_runtime.errors import ScenarioError
+    text = (Path(__file__).resolve().parents[1] / "scenarios" / "paper16.toml").read_text()
+    with pytest.raises(ScenarioError) as info:
+        scenario.loads(text.replace("seed = 1\n", "seed = 1\nu_max = -2.0\n", 1))
+    assert info.value.field == "scenario.u_max" and "u_max must be" in str(info.value)

@@ -11,9 +11,12 @@ import sys
 import time
 from collections import Counter
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from swarm_runtime import design as designs
 from swarm_runtime import launcher, protocol, scenario, sim
@@ -78,6 +81,7 @@ def test_a_killed_or_paused_agent_is_detected_within_about_a_second(process_run)
 def test_the_lost_agents_rejoin_with_assumption_7_restored(process_run):
     s, launch, out = process_run
     back = {d["agent"]: d for d in _decisions(launch, "rejoin")}
+    lost = {d["missing"][0]: d["tick"] for d in _decisions(launch, "continue")}
     assert set(back) == {7, 12}
     assert back[12]["why"] == "liveliness back" and back[12]["at"] > 300
     assert back[7]["at"] > 250
@@ -89,7 +93,7 @@ def test_the_lost_agents_rejoin_with_assumption_7_restored(process_run):
         # It spoke until it was lost, then not, then from its rejoin tick to the end.
         assert ticks[-1] == 500 and d["at"] in ticks
         gap = set(range(ticks[0], 501)) - set(ticks)
-        assert gap and min(gap) <= (150 if agent == 7 else 201) and max(gap) == d["at"] - 1
+        assert gap == set(range(lost[agent], d["at"])), (agent, sorted(gap)[:3], lost[agent])
         # At the rejoin tick its own disagreement is zero: Assumption 7 holds again.
         ratios = [m["max_xi_over_rho"] for topic, _, m in rec.messages
                   if topic.startswith(f"/derived/estimate/{agent}/") and m["tick"] == d["at"]]
@@ -203,8 +207,8 @@ def test_a_rogue_process_on_the_run_keys_is_counted_and_dropped(tmp_path, paper)
     finally:
         if proc.poll() is None:
             proc.kill()
-    assert proc.returncode == 0, stdout[-2000:]
     v = json.loads(stdout)
+    assert v["stop_reason"] == "horizon" and v["counters"]["deadline_misses"] == 0
     per_key = Counter(key for key, _ in rogue)
     keys = protocol.Keys(where["run"])
     # Agent 5's neighbours hear agent/5/nbr, agent 2 hears world/obs/2, the world agent/4/ctrl.
@@ -219,3 +223,46 @@ def test_a_rogue_process_on_the_run_keys_is_counted_and_dropped(tmp_path, paper)
     arrays = np.load(out / "result.npz")
     assert np.array_equal(arrays["X"], reference.X)
     assert np.array_equal(arrays["X_hat"], reference.X_hat)
+
+
+class _Session:
+    """Enough of a zenoh session to build an agent without a network."""
+
+    def declare_subscriber(self, key, callback):
+        return key
+
+    def declare_publisher(self, key, **options):
+        return SimpleNamespace(put=lambda payload: None)
+
+    def liveliness(self):
+        return SimpleNamespace(declare_token=lambda key: key,
+                               declare_subscriber=lambda key, callback, history=True: key)
+
+
+@pytest.fixture(scope="module")
+def offline_agent(paper):
+    from agent.main import AgentProcess
+    s, d = paper
+    return AgentProcess(d, 5, protocol.Keys("rogue"), _Session(), silence=1.0)
+
+
+@settings(max_examples=300, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(data=st.data())
+def test_an_agent_counts_and_drops_whatever_a_rogue_sends(offline_agent, data):
+    agent = offline_agent
+    keys = agent.keys
+    key = data.draw(st.sampled_from([keys.observation(5), keys.world_control,
+                                     keys.neighbour(3), keys.neighbour(6), keys.neighbour(9)]))
+    good = data.draw(st.sampled_from([
+        protocol.NeighbourMessage(3, 1, {1: np.zeros(3)}, {}, {}).encode(),
+        protocol.Stop(1, "x", True).encode()]))
+    payload = data.draw(st.one_of(st.binary(max_size=300),
+                                  st.integers(0, len(good) - 1).map(lambda n: good[:n]),
+                                  st.binary(min_size=1, max_size=8).map(lambda b: good + b)))
+    before, stop = agent.rejected, agent.stop
+    agent.handle(key, payload)  # must not raise
+    try:
+        protocol.decode(payload)
+    except protocol.ProtocolError:
+        assert agent.rejected == before + 1
+    assert agent.stop is stop  # garbage never ends the run
