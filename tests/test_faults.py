@@ -7,6 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from helpers import running_swarm
 from swarm_runtime import design as designs
 from swarm_runtime import faults, launcher, scenario, sim
 from swarm_runtime.errors import ScenarioError
@@ -166,24 +167,13 @@ def test_a_fault_sent_to_a_running_swarm_acts_and_the_run_still_equals_the_refer
     from tools.recording import read_recording
 
     out = tmp_path / "run"
-    proc = subprocess.Popen([sys.executable, "-m", "swarm_runtime.cli", "up", str(PAPER16),
-                             "--out", str(out), "--horizon", "2", "--json"],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
-    try:
-        for line in proc.stderr:
-            if line.startswith("world: tick") and int(line.split()[2].split("/")[0]) >= 30:
-                break
-        else:
-            pytest.fail("the run never got going")
+    with running_swarm(str(PAPER16), out, "--horizon", "2", "--json", until_tick=30) as proc:
         where = json.loads((out / "run.json").read_text())
         sent = subprocess.run([sys.executable, "-m", "swarm_runtime.cli", "fault", "drop",
                                "--run", where["run"], "--connect", where["endpoint"],
                                "--source", "5", "--target", "9", "--both", "--duration", "0.5"],
                               capture_output=True, text=True, cwd=ROOT, timeout=60)
         stdout, _ = proc.communicate(timeout=120)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
     assert sent.returncode == 0 and "in force from tick" in sent.stdout, sent.stderr
     verdict = json.loads(stdout)
     (injected,) = verdict["counters"]["faults_injected"]

@@ -6,8 +6,6 @@ from __future__ import annotations
 import json
 import os
 import signal
-import subprocess
-import sys
 import time
 from collections import Counter
 from pathlib import Path
@@ -18,6 +16,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from helpers import running_swarm
 from swarm_runtime import design as designs
 from swarm_runtime import launcher, protocol, scenario, sim
 from swarm_runtime.transport import lockstep_publisher, open_session
@@ -134,23 +133,12 @@ def test_a_lost_agent_gets_zero_input_when_asked(tmp_path):
 
 def test_a_killed_world_leaves_a_readable_recording_and_no_process(tmp_path):
     out = tmp_path / "run"
-    proc = subprocess.Popen([sys.executable, "-m", "swarm_runtime.cli", "up", str(PAPER16),
-                             "--out", str(out)], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, cwd=ROOT)
-    try:
-        for line in proc.stderr:
-            if line.startswith("world: tick") and int(line.split()[2].split("/")[0]) >= 60:
-                break
-        else:
-            pytest.fail("the run never got going")
+    with running_swarm(PAPER16, out, until_tick=60) as proc:
         pids = json.loads((out / "pids.json").read_text())
         os.kill(pids["world"], signal.SIGKILL)
         killed = time.monotonic()
         proc.communicate(timeout=60)
         took = time.monotonic() - killed
-    finally:
-        if proc.poll() is None:
-            proc.kill()
     assert proc.returncode != 0
     assert took < 20, f"took {took:.1f} s to wind down"
     assert not any(_alive(p) for p in pids.values()), "a process was left behind"
@@ -182,15 +170,7 @@ def _rogue_payloads(run: str) -> list[tuple[str, bytes]]:
 def test_a_rogue_process_on_the_run_keys_is_counted_and_dropped(tmp_path, paper):
     s, d = paper
     out = tmp_path / "run"
-    proc = subprocess.Popen([sys.executable, "-m", "swarm_runtime.cli", "up", str(PAPER16),
-                             "--out", str(out), "--horizon", "1.5", "--json"],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
-    try:
-        for line in proc.stderr:
-            if line.startswith("world: tick") and int(line.split()[2].split("/")[0]) >= 20:
-                break
-        else:
-            pytest.fail("the run never got going")
+    with running_swarm(str(PAPER16), out, "--horizon", "1.5", "--json", until_tick=20) as proc:
         where = json.loads((out / "run.json").read_text())
         rogue = _rogue_payloads(where["run"])
         session = open_session("client", [where["endpoint"]], [], patience=10)
@@ -204,9 +184,6 @@ def test_a_rogue_process_on_the_run_keys_is_counted_and_dropped(tmp_path, paper)
         finally:
             session.close()
         stdout, _ = proc.communicate(timeout=120)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
     v = json.loads(stdout)
     assert v["stop_reason"] == "horizon" and v["counters"]["deadline_misses"] == 0
     per_key = Counter(key for key, _ in rogue)

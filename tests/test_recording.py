@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 import rtamt
 
+from helpers import running_swarm
 from swarm_runtime import stl
 from tools.analyze import analyze, build_trace, load_scenario
 from tools.recording import RecordingError, read_recording
@@ -181,21 +182,10 @@ def test_corrupted_recordings_never_raise_anything_but_a_recording_error(recordi
 
 def test_a_recorder_killed_mid_run_leaves_a_readable_recording(tmp_path):
     out = tmp_path / "run"
-    proc = subprocess.Popen([sys.executable, "-m", "swarm_runtime.cli", "up", PAPER16,
-                             "--out", str(out), "--horizon", "2", "--json"],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
-    try:
-        for line in proc.stderr:
-            if line.startswith("world: tick") and int(line.split()[2].split("/")[0]) >= 60:
-                break
-        else:
-            pytest.fail("the run never got going")
+    with running_swarm(PAPER16, out, "--horizon", "2", "--json", until_tick=60) as proc:
         pids = json.loads((out / "pids.json").read_text())
         os.kill(pids["recorder"], signal.SIGKILL)
         stdout, _ = proc.communicate(timeout=120)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
     verdict = json.loads(stdout)
     # The run goes on without its recorder, to its (shortened) horizon.
     assert verdict["stop_reason"] == "horizon" and verdict["counters"]["ticks"] == 200

@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from helpers import running_swarm
 from swarm_runtime import design as designs
 from swarm_runtime import launcher, scenario, sim
 
@@ -77,24 +78,12 @@ def _alive(pid: int) -> bool:
 
 def test_a_killed_agent_ends_the_run_with_a_clear_message_under_abort(tmp_path):
     out = tmp_path / "run"
-    proc = subprocess.Popen([sys.executable, "-m", "swarm_runtime.cli", "up", PAPER16,
-                             "--out", str(out), "--json", "--on-loss", "abort"],
-                            stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, cwd=ROOT)
-    try:
-        for line in proc.stderr:  # wait for the run to be well under way
-            if line.startswith("world: tick") and int(line.split()[2].split("/")[0]) >= 50:
-                break
-        else:
-            pytest.fail("the run never got going")
+    with running_swarm(PAPER16, out, "--json", "--on-loss", "abort", until_tick=50) as proc:
         pids = json.loads((out / "pids.json").read_text())
         os.kill(pids["agent-7"], signal.SIGKILL)
         killed_at, killed_wall = time.monotonic(), time.time()
         stdout, _ = proc.communicate(timeout=30)
         took = time.monotonic() - killed_at
-    finally:
-        if proc.poll() is None:
-            proc.kill()
     assert proc.returncode == 1
     v = json.loads(stdout)
     assert not v["ok"]
