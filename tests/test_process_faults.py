@@ -110,6 +110,10 @@ def test_the_process_faulted_run_ends_at_the_horizon_recorded_and_with_no_proces
     report = analyze(out / "recording.mcap", out=tmp_path)
     assert report["complete"] and report["ticks_recorded"] == 501
     rec = read_recording(out / "recording.mcap")
+    # Derived channels for every tick, those while an agent was lost or coming back included.
+    for agent in (7, 12):
+        ticks = [m["tick"] for topic, _, m in rec.messages if topic == f"/derived/task/{agent}"]
+        assert sorted(ticks) == list(range(501)), sorted(set(range(501)) - set(ticks))[:5]
     kinds = Counter(m["type"] for _, _, m in rec.messages if isinstance(m, dict) and "type" in m)
     assert kinds["Membership"] >= 4 and kinds["FaultEvent"] == 4
     # What the faults broke, measured: stale relays of a lost agent break estimate bounds.

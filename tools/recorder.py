@@ -87,7 +87,8 @@ class Recorder:
         self.received: Counter = Counter()
         self.rejected = 0
         self.last_tick = -1
-        self.down: set[int] = set()
+        self.down: set[int] = set()       # agents the world does not wait for (Membership)
+        self.back: dict[int, int] = {}    # agent -> tick from which it is waited for again
         self.last_diagnostics: dict[int, protocol.Diagnostics] = {}
         self.dims = {a.id: a.n for a in s.agents}
 
@@ -133,8 +134,9 @@ class Recorder:
             self.diagnostics[message.tick][message.sender] = message.diagnostics
             self.last_diagnostics[message.sender] = message.diagnostics
         elif isinstance(message, protocol.Membership):
-            # Lost agents send nothing: their derived channels hold their last diagnostics.
-            self.down = set(message.down)
+            # Lost agents send nothing: their derived channels hold their last diagnostics,
+            # until the tick from which the world waits for them again.
+            self.down, self.back = set(message.down), dict(message.back)
             for tick in sorted(self.states):
                 self._derive(tick)
         if isinstance(message, (protocol.Observation, protocol.ControlMessage)):
@@ -147,8 +149,9 @@ class Recorder:
     def _derive(self, tick: int) -> None:
         """Once tick k's states and diagnostics are all in, write the derived channels."""
         diags = self.diagnostics[tick]
+        silent = self.down | {a for a, r in self.back.items() if tick < r}
         if len(self.states[tick]) < len(self.ids) or any(
-                a not in diags and (a not in self.down or a not in self.last_diagnostics)
+                a not in diags and (a not in silent or a not in self.last_diagnostics)
                 for a in self.ids):
             return
         x = {a: v[: self.dims[a]] for a, v in self.states.pop(tick).items()}
