@@ -26,7 +26,7 @@ from swarm_runtime import design as designs
 from swarm_runtime import protocol, scenario
 from swarm_runtime.dynamics import SwarmModel
 from swarm_runtime.errors import SwarmError
-from swarm_runtime.faults import schedule_for
+from swarm_runtime.faults import fault_from_json, schedule_for
 from swarm_runtime.node import AgentLaws, initial_agent_state
 from swarm_runtime.sim import LinkLayer
 from swarm_runtime.transport import (DEFAULT_PORT, Deadline, Inbox, add_timing_flags,
@@ -234,7 +234,6 @@ class AgentProcess:
         elif isinstance(message, protocol.Membership):
             self.on_membership(message)
         elif isinstance(message, protocol.FaultCommand) and key == self.keys.world_control:
-            from swarm_runtime.faults import fault_from_json
             try:
                 self.links.schedule.add(fault_from_json(message.record))
             except ValueError as exc:

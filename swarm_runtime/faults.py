@@ -224,11 +224,18 @@ class LinkSchedule:
 
     def events(self) -> list[tuple[int, str, Fault]]:
         """(tick, "start" | "heal", fault), in time order."""
-        out = []
-        for f in self.faults:
-            out.append((int(round(f.start / self.tick)), "start", f))
-            out.append((int(round(f.heal / self.tick)), "heal", f))
-        return sorted(out, key=lambda e: (e[0], e[1] != "heal"))
+        return sorted((e for f in self.faults for e in fault_events(f, self.tick)),
+                      key=event_order)
+
+
+def fault_events(f: Fault, tick: float) -> list[tuple[int, str, Fault]]:
+    """A fault's start and heal as (tick, phase, fault)."""
+    return [(int(round(f.start / tick)), "start", f), (int(round(f.heal / tick)), "heal", f)]
+
+
+def event_order(event: tuple[int, str, Fault]):
+    """Events in tick order; at one tick, heals before starts."""
+    return event[0], event[1] != "heal"
 
 
 def schedule_for(s) -> LinkSchedule:

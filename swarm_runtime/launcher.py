@@ -147,7 +147,8 @@ class ProcessFaults:
     by SIGCONT. What it did, with wall-clock times, goes to ``process_faults.json``.
     """
 
-    def __init__(self, run: str, endpoint: str, procs, commands, out: Path, env, logs):
+    def __init__(self, run: str, endpoint: str | None, procs, commands, out: Path, env,
+                 logs):
         from .protocol import Keys
         from .transport import Inbox, open_session
         self.procs, self.commands, self.out, self.env, self.logs = procs, commands, out, env, logs

@@ -131,9 +131,7 @@ class AgentLaws:
             own = np.array([state.estimates[p.target] for p in self.targets])
             xi, degree = [], []
             for p in self.targets:
-                peers = [inbox[l].estimates[p.target] for l in p.peers if l in inbox]
-                relayed = [self._true_state_from(l, p.target, obs, inbox) for l in p.relays
-                           if l in inbox or not self.relay]
+                peers, relayed = self._sources(p, obs, inbox)
                 xi.append(disagreement(state.estimates[p.target], peers, relayed))
                 degree.append(len(peers) + len(relayed))
             xi = np.array(xi)
@@ -181,23 +179,16 @@ class AgentLaws:
         restarted. What can still fail is the task's funnel (e must lie in (-1, 0)) and
         the neighbours' side: their estimates are only as good as they are now.
         """
-        estimates = {}
+        estimates, ratio = {}, 0.0
         for p in self.targets:
-            sources = [inbox[l].estimates[p.target] for l in p.peers if l in inbox]
-            sources += [self._true_state_from(l, p.target, obs, inbox) for l in p.relays
-                        if l in inbox or not self.relay]
-            if not sources:
+            peers, relayed = self._sources(p, obs, inbox)
+            if not peers + relayed:
                 return initial_agent_state(self.design, self.agent), {
                     "holds": False, "why": f"no neighbour told it anything of agent {p.target}"}
-            estimates[p.target] = np.mean(sources, axis=0)
-        state = AgentState(self.agent, obs.tick, estimates, dict(inbox))
-        ratio = 0.0
-        for p in self.targets:
-            peers = [inbox[l].estimates[p.target] for l in p.peers if l in inbox]
-            relayed = [self._true_state_from(l, p.target, obs, inbox) for l in p.relays
-                       if l in inbox or not self.relay]
+            estimates[p.target] = np.mean(peers + relayed, axis=0)
             xi = disagreement(estimates[p.target], peers, relayed)
             ratio = max(ratio, float(np.max(np.abs(xi)) / self._rho[p.target](obs.t)))
+        state = AgentState(self.agent, obs.tick, estimates, dict(inbox))
         report = {"holds": ratio < 1.0, "max_xi_over_rho": ratio}
         if self.own_bank is not None:
             S = self._own_sources(state, obs, estimates)
@@ -205,6 +196,14 @@ class AgentLaws:
             report["e_task"] = float(e[0])
             report["holds"] = report["holds"] and -1.0 < float(e[0]) < 0.0
         return state, report
+
+    def _sources(self, p: _TargetPlan, obs: Observation, inbox) -> tuple[list, list]:
+        """What eq. (7) compares x_hat_target with: the neighbours' estimates of the target
+        (those heard) and its true state, relayed or (Remark 2) sent by the target itself."""
+        peers = [inbox[l].estimates[p.target] for l in p.peers if l in inbox]
+        relayed = [self._true_state_from(l, p.target, obs, inbox) for l in p.relays
+                   if l in inbox or not self.relay]
+        return peers, relayed
 
     def _true_state_from(self, sender: int, target: int, obs: Observation, inbox) -> np.ndarray:
         if self.relay:

@@ -22,7 +22,7 @@ from typing import Any
 from . import graph as graphs
 from . import stl
 from .errors import ScenarioError
-from .faults import Fault
+from .faults import PROCESS_KINDS, Fault
 
 
 # --- schema -------------------------------------------------------------------
@@ -445,29 +445,34 @@ def validate(s: Scenario) -> None:
         raise ScenarioError(f"k={k} is too small: Corollary 1 needs k >= {need}", "k")
     if s.u_max is not None and not (math.isfinite(s.u_max) and s.u_max > 0):
         raise ScenarioError(f"u_max must be a finite number > 0, got {s.u_max}", "scenario.u_max")
-    edge_set = {tuple(sorted(e)) for e in s.edges}
     for n, f in enumerate(s.faults):
-        where = f"faults[{n}]"
-        if f.kind == "partition":
-            members = [a for g in f.groups for a in g]
-            unknown = sorted(set(members) - seen)
-            if unknown:
-                raise ScenarioError(f"partition names agents {unknown}, which do not exist", where)
-            if len(members) != len(set(members)):
-                raise ScenarioError("an agent appears in two partition groups", where)
-        elif f.kind in ("kill", "pause"):
-            if f.agent not in seen:
-                raise ScenarioError(f"agent {f.agent} does not exist", f"{where}.agent")
-        elif tuple(sorted((f.source, f.target))) not in edge_set:
-            raise ScenarioError(f"({f.source}, {f.target}) is not a communication link", where)
+        check_fault(s, f, f"faults[{n}]")
         if f.start < s.tick - 1e-12:
             raise ScenarioError(f"a fault starts at tick 1 at the earliest (t >= {s.tick:g} s): "
-                                "every agent hears every neighbour once first", f"{where}.start")
+                                "every agent hears every neighbour once first",
+                                f"faults[{n}].start")
     for n, o in enumerate(s.design.observers):
         where = f"design.observers[{n}]"
         if o.target not in graphs.estimated_by(comm, o.estimator, k, s.relay):
             raise ScenarioError(
                 f"agent {o.estimator} does not estimate agent {o.target} with k={k}", where)
+
+
+def check_fault(s: Scenario, f: Fault, where: str = "fault") -> None:
+    """A fault record names agents and links of this scenario (also for ``swarm fault``)."""
+    ids = set(s.agent_ids)
+    if f.kind == "partition":
+        members = [a for g in f.groups for a in g]
+        unknown = sorted(set(members) - ids)
+        if unknown:
+            raise ScenarioError(f"partition names agents {unknown}, which do not exist", where)
+        if len(members) != len(set(members)):
+            raise ScenarioError("an agent appears in two partition groups", where)
+    elif f.kind in PROCESS_KINDS:
+        if f.agent not in ids:
+            raise ScenarioError(f"agent {f.agent} does not exist", f"{where}.agent")
+    elif tuple(sorted((f.source, f.target))) not in {tuple(sorted(e)) for e in s.edges}:
+        raise ScenarioError(f"({f.source}, {f.target}) is not a communication link", where)
 
 
 def _check_funnel(f: FunnelSpec, conjuncts: int, where: str) -> None:

@@ -186,7 +186,8 @@ def test_a_fault_sent_to_a_running_swarm_acts_and_the_run_still_equals_the_refer
     assert sorted(topic.split("/")[2] for topic, _ in commands) == ["control", "world"]
     records = [fault_from_json(m["record"]) for topic, m in commands
                if topic.endswith("/world/ctl")]
-    assert len(records) == 1 and records[0].start == pytest.approx(injected["tick"] * 0.01)
+    tick = scenario.load(PAPER16).tick
+    assert len(records) == 1 and records[0].start == pytest.approx(injected["tick"] * tick)
     s = scenario.load(PAPER16, horizon=2.0).replace(faults=tuple(records))
     scenario.validate(s)
     reference = sim.run_lockstep(designs.design(s))

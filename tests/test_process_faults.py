@@ -19,7 +19,8 @@ from hypothesis import strategies as st
 from helpers import running_swarm
 from swarm_runtime import design as designs
 from swarm_runtime import launcher, protocol, scenario, sim
-from swarm_runtime.transport import lockstep_publisher, open_session
+from swarm_runtime.faults import event_order, fault_events
+from swarm_runtime.transport import LEASE_MS, lockstep_publisher, open_session
 from tools.analyze import analyze
 from tools.recording import read_recording
 
@@ -58,8 +59,11 @@ def _decisions(launch, kind):
 def test_kill_and_pause_are_applied_at_their_ticks_and_healed(process_run):
     s, launch, out = process_run
     applied = [(a["agent"], a["action"], a["tick"]) for a in launch.process_faults]
-    assert applied == [(7, "SIGKILL", 150), (12, "SIGSTOP", 200), (7, "restart", 250),
-                       (12, "SIGCONT", 300)]
+    action = {("kill", "start"): "SIGKILL", ("kill", "heal"): "restart",
+              ("pause", "start"): "SIGSTOP", ("pause", "heal"): "SIGCONT"}
+    expected = sorted((e for f in s.faults for e in fault_events(f, s.tick)), key=event_order)
+    assert applied == [(f.agent, action[f.kind, phase], tick) for tick, phase, f in expected]
+    assert len(applied) == 4
     assert json.loads((out / "process_faults.json").read_text()) == launch.process_faults
 
 
@@ -71,7 +75,8 @@ def test_a_killed_or_paused_agent_is_detected_within_about_a_second(process_run)
     pause_seen = lost[12]["wall_time"] - sent[12, "SIGSTOP"]
     # SIGKILL closes the socket: the token vanishes at once. SIGSTOP: after the 1 s lease.
     assert 0 <= kill_seen < 1.0, kill_seen
-    assert 0.5 < pause_seen < 2.5, pause_seen
+    lease = LEASE_MS / 1000
+    assert 0.5 * lease < pause_seen < 2.5 * lease, pause_seen
     assert lost[7]["why"] == lost[12]["why"] == "liveliness lost"
     assert lost[7]["decision"] == "continue, hold input"
     assert launch.verdict["counters"]["deadline_misses"] == 0
@@ -82,16 +87,18 @@ def test_the_lost_agents_rejoin_with_assumption_7_restored(process_run):
     back = {d["agent"]: d for d in _decisions(launch, "rejoin")}
     lost = {d["missing"][0]: d["tick"] for d in _decisions(launch, "continue")}
     assert set(back) == {7, 12}
-    assert back[12]["why"] == "liveliness back" and back[12]["at"] > 300
-    assert back[7]["at"] > 250
+    heal = {f.agent: round(f.heal / s.tick) for f in s.faults}
+    assert back[12]["why"] == "liveliness back" and back[12]["at"] > heal[12]
+    assert back[7]["at"] > heal[7]
+    K = round(s.horizon / s.tick)
     rec = read_recording(out / "recording.mcap")
     prefix = f"swarm/{launch.run}"
     for agent, d in back.items():
         ticks = sorted(m["tick"] for topic, _, m in rec.messages
                        if topic == f"{prefix}/agent/{agent}/ctrl" and m["type"] == "ControlMessage")
         # It spoke until it was lost, then not, then from its rejoin tick to the end.
-        assert ticks[-1] == 500 and d["at"] in ticks
-        gap = set(range(ticks[0], 501)) - set(ticks)
+        assert ticks[-1] == K and d["at"] in ticks
+        gap = set(range(ticks[0], K + 1)) - set(ticks)
         assert gap == set(range(lost[agent], d["at"])), (agent, sorted(gap)[:3], lost[agent])
         # At the rejoin tick its own disagreement is zero: Assumption 7 holds again.
         ratios = [m["max_xi_over_rho"] for topic, _, m in rec.messages
@@ -107,15 +114,16 @@ def test_the_process_faulted_run_ends_at_the_horizon_recorded_and_with_no_proces
     s, launch, out = process_run
     assert launch.verdict["stop_reason"] == "horizon"
     assert not any(_alive(p) for p in _all_pids(out)), "a process was left behind"
+    K = round(s.horizon / s.tick)
     report = analyze(out / "recording.mcap", out=tmp_path)
-    assert report["complete"] and report["ticks_recorded"] == 501
+    assert report["complete"] and report["ticks_recorded"] == K + 1
     rec = read_recording(out / "recording.mcap")
     # Derived channels for every tick, those while an agent was lost or coming back included.
     for agent in (7, 12):
         ticks = [m["tick"] for topic, _, m in rec.messages if topic == f"/derived/task/{agent}"]
-        assert sorted(ticks) == list(range(501)), sorted(set(range(501)) - set(ticks))[:5]
+        assert sorted(ticks) == list(range(K + 1)), sorted(set(range(K + 1)) - set(ticks))[:5]
     kinds = Counter(m["type"] for _, _, m in rec.messages if isinstance(m, dict) and "type" in m)
-    assert kinds["Membership"] >= 4 and kinds["FaultEvent"] == 4
+    assert kinds["Membership"] >= 4 and kinds["FaultEvent"] == 2 * len(s.faults)
     # What the faults broke, measured: stale relays of a lost agent break estimate bounds.
     assert launch.verdict["counters"]["estimate_bound_violations"] > 0
     assert all(t["satisfied"] for t in launch.verdict["tasks"])

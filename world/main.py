@@ -10,8 +10,8 @@ after the 1 s lease), or its input missed the ``--deadline`` of a tick. With
 it, tells everyone with a ``Membership`` on world/ctl (its neighbours then hold its last
 message), and drives its robot with ``--missing-input``: ``hold`` (its last hold, the
 onboard loop running on frozen estimates) or ``zero`` (no input). When its token comes
-back, or a late input shows it working, the world names a tick two ahead from which
-everyone waits for it again; the agent re-initialises its estimates there
+back, or a late input shows it working, the world names a tick ``REJOIN_AHEAD`` ticks
+ahead from which everyone waits for it again (repeating it every tick until then); the agent re-initialises its estimates there
 (``agent/main.py``). With ``--on-loss abort`` the world ends the run at the first loss.
 Exit status: 0 when every task and bound held, 1 when one failed, 2 for bad input,
 3 when the run was aborted.
@@ -30,7 +30,7 @@ import numpy as np
 from swarm_runtime import design as designs
 from swarm_runtime import protocol, scenario, sim
 from swarm_runtime.errors import SwarmError
-from swarm_runtime.faults import fault_from_json, fault_to_json
+from swarm_runtime.faults import event_order, fault_events, fault_from_json, fault_to_json
 from swarm_runtime.transport import (DEFAULT_PORT, Deadline, Inbox, add_timing_flags,
                                      add_zenoh_flags, timing_overrides,
                                      close_quietly, lockstep_publisher, open_session)
@@ -89,7 +89,6 @@ class WorldProcess:
         self.inbox = Inbox(session)
         self.inbox.subscribe(keys.all_controls)
         self.inbox.subscribe(keys.fault_commands)
-        self.edges = {tuple(sorted(e)) for e in d.scenario.edges}
         self.inbox.watch_liveliness(keys.all_agents_alive)
         if args.recorder:
             self.inbox.watch_liveliness(keys.recorder_alive)
@@ -301,12 +300,7 @@ class WorldProcess:
             if not isinstance(command, protocol.FaultCommand):
                 raise ScenarioError(f"expected a FaultCommand, got {type(command).__name__}")
             fault = fault_from_json(command.record)
-            if fault.kind in ("kill", "pause"):
-                if fault.agent not in self.ids:
-                    raise ScenarioError(f"agent {fault.agent} does not exist")
-            elif fault.kind != "partition" and tuple(sorted((fault.source, fault.target))) \
-                    not in self.edges:
-                raise ScenarioError(f"({fault.source}, {fault.target}) is not a link")
+            scenario.check_fault(self.design.scenario, fault)
         except (protocol.ProtocolError, ScenarioError) as exc:
             self.counters["rejected"] += 1
             self.log(f"rejected a fault command: {exc}")
@@ -317,9 +311,7 @@ class WorldProcess:
         self.pub_ctl.put(protocol.FaultCommand(at, fault_to_json(fault)).encode())
         self.counters.setdefault("faults_injected", []).append(
             {"tick": at, "fault": fault.describe()})
-        self.fault_events = sorted(self.fault_events + [
-            (at, "start", fault), (int(round(fault.heal / dt)), "heal", fault)],
-            key=lambda e: (e[0], e[1] != "heal"))
+        self.fault_events = sorted(self.fault_events + fault_events(fault, dt), key=event_order)
         self.log(f"fault injected from tick {at}: {fault.describe()}")
 
     # --- the end ---
