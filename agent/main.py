@@ -29,9 +29,10 @@ from swarm_runtime.errors import SwarmError
 from swarm_runtime.faults import fault_from_json, schedule_for
 from swarm_runtime.node import AgentLaws, initial_agent_state
 from swarm_runtime.sim import LinkLayer
-from swarm_runtime.transport import (DEFAULT_PORT, Deadline, Inbox, add_timing_flags,
-                                     add_zenoh_flags, timing_overrides,
-                                     close_quietly, lockstep_publisher, open_session)
+from swarm_runtime.certs import agent_name
+from swarm_runtime.transport import (Deadline, Inbox, add_timing_flags, add_zenoh_flags,
+                                     close_quietly, default_endpoint, lockstep_publisher,
+                                     open_for, timing_overrides)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -55,10 +56,9 @@ def main(argv: list[str] | None = None) -> int:
         if args.id not in s.agent_ids:
             raise SwarmError(f"--id {args.id}: the scenario has agents {list(s.agent_ids)}")
         keys = protocol.Keys(args.run)
-        connect = args.connect or ([] if args.mode == "router"
-                                   else [f"tcp/127.0.0.1:{DEFAULT_PORT}"])
+        connect = args.connect or ([] if args.mode == "router" else [default_endpoint(args)])
         d = designs.design(s)
-        session = open_session(args.mode, connect, args.listen)
+        session = open_for(args, agent_name(args.id), s, connect, args.listen)
     except (SwarmError, ValueError) as exc:
         print(f"agent {args.id}: error: {exc}", file=sys.stderr)
         return 2

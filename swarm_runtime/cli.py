@@ -82,7 +82,17 @@ def build_parser() -> argparse.ArgumentParser:
                         "it until it rejoins, or end the run (default continue)")
     p.add_argument("--missing-input", choices=("hold", "zero"), default="hold",
                    help="a lost agent's robot: its last hold, or zero input (default hold)")
+    p.add_argument("--secure", nargs="?", const="", metavar="DIR",
+                   help="secure mode: mutual TLS and access control from the graph; with "
+                        "the certificates in DIR, or a throwaway authority in OUT/certs")
     _timing_flags(p)
+
+    p = sub.add_parser("certs", help="create a throwaway certificate authority and one "
+                                     "certificate per process, for secure mode")
+    p.add_argument("dir", help="directory to write ca.pem and NAME.pem/NAME.key into")
+    p.add_argument("scenario", nargs="?", default="scenarios/paper16.toml",
+                   help="scenario whose agents get certificates (default scenarios/paper16.toml)")
+    p.add_argument("--days", type=int, default=30, help="validity in days (default 30)")
 
     p = sub.add_parser("bench", help="ticks per second: distributed run against the in-process "
                                      "reference, with the time per phase")
@@ -104,8 +114,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("fault", help="send a link fault to a running swarm")
     p.add_argument("kind", choices=("drop", "loss", "delay", "partition", "kill", "pause"))
     p.add_argument("--run", required=True, help="the run id (swarm up prints it; runs/<id>/run.json)")
-    p.add_argument("--connect", default="tcp/127.0.0.1:7447", metavar="ENDPOINT",
-                   help="the world's endpoint (default tcp/127.0.0.1:7447)")
+    p.add_argument("--connect", metavar="ENDPOINT",
+                   help="the world's endpoint (default tcp/127.0.0.1:7447, tls/ with --secure)")
     p.add_argument("--source", type=int, help="link faults: the sender")
     p.add_argument("--target", type=int, help="link faults: the receiver")
     p.add_argument("--both", action="store_true", help="both directions of the link")
@@ -119,12 +129,19 @@ def build_parser() -> argparse.ArgumentParser:
                    help="seconds until the heal")
     p.add_argument("--wait", type=_positive_float, default=10.0, metavar="S",
                    help="seconds to wait for the world to confirm (default 10)")
+    p.add_argument("--secure", metavar="DIR",
+                   help="a secure run: the certificates (operator.pem) in DIR; connect to tls/")
 
     p = sub.add_parser("router", help="run a Zenoh router for runs across machines")
     p.add_argument("--listen", action="append", default=[], metavar="ENDPOINT",
                    help="endpoint to listen on (default tcp/0.0.0.0:7447; repeatable)")
     p.add_argument("--connect", action="append", default=[], metavar="ENDPOINT",
                    help="another router to connect to (repeatable)")
+    p.add_argument("--secure", metavar="DIR",
+                   help="secure mode: router.pem from DIR, tls/ only, the access rules of "
+                        "--scenario and --run")
+    p.add_argument("--scenario", help="secure mode: the scenario whose graph gives the rules")
+    p.add_argument("--run", default="default", help="secure mode: the run id the rules cover")
     return parser
 
 
@@ -133,7 +150,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return {"graph": cmd_graph, "design": cmd_design, "sim": cmd_sim, "up": cmd_up,
                 "bench": cmd_bench, "router": cmd_router, "analyze": cmd_analyze,
-                "replay": cmd_replay, "fault": cmd_fault}[args.command](args)
+                "replay": cmd_replay, "fault": cmd_fault, "certs": cmd_certs}[args.command](args)
     except SwarmError as exc:
         print(f"swarm {args.command}: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
@@ -285,7 +302,8 @@ def cmd_up(args) -> int:
                          deadline=args.deadline, progress=not args.quiet,
                          overrides=_overrides(args), record=not args.no_record,
                          rerun=rerun, world_flags=["--on-loss", args.on_loss,
-                                                   "--missing-input", args.missing_input])
+                                                   "--missing-input", args.missing_input],
+                         secure=args.secure)
     v = launch.verdict
     ok = bool(v and v["ok"] and v.get("design_ok", True) and launch.world_status == 0)
     if args.json:
@@ -422,7 +440,8 @@ def cmd_fault(args) -> int:
     from . import protocol
     from .errors import ScenarioError
     from .faults import Fault, fault_from_json, fault_to_json
-    from .transport import ConnectError, Deadline, Inbox, lockstep_publisher, open_session
+    from .transport import (ConnectError, Deadline, Inbox, default_endpoint, lockstep_publisher,
+                            open_for)
     try:
         groups = ()
         if args.groups:
@@ -436,7 +455,9 @@ def cmd_fault(args) -> int:
                       loss=args.loss, correlation=args.correlation, delay=args.delay,
                       groups=groups, agent=args.agent)
         keys = protocol.Keys(args.run)
-        session = open_session("client", [args.connect], [], patience=5.0)
+        args.mode = "client"
+        session = open_for(args, "operator", None, [args.connect or default_endpoint(args)], [],
+                           patience=5.0)
     except (ScenarioError, ConnectError, ValueError) as exc:
         print(f"swarm fault: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
@@ -471,14 +492,34 @@ def cmd_fault(args) -> int:
         session.close()
 
 
+def cmd_certs(args) -> int:
+    from . import scenario
+    from .certs import create_authority, identities
+    if args.days < 1:
+        from .errors import ScenarioError
+        raise ScenarioError(f"expected at least 1 day, got {args.days}", "--days")
+    s = scenario.load(args.scenario)
+    names = identities(s.agent_ids)
+    out = create_authority(args.dir, names, days=args.days)
+    print(f"swarm certs: a throwaway CA and {len(names)} certificates in {out} "
+          f"(valid {args.days} days): {', '.join(names)}")
+    return EXIT_OK
+
+
 def cmd_router(args) -> int:
     import signal
     import threading
 
-    from .transport import open_session
-    listen = args.listen or ["tcp/0.0.0.0:7447"]
+    from . import scenario
+    from .transport import open_for
+    listen = args.listen or [f"{'tls' if args.secure else 'tcp'}/0.0.0.0:7447"]
+    args.mode = "router"
     try:
-        session = open_session("router", args.connect, listen)
+        if args.secure and not args.scenario:
+            raise ValueError("--secure needs --scenario (and --run): the access rules come "
+                             "from the scenario's graph and the run id")
+        s = scenario.load(args.scenario) if args.secure else None
+        session = open_for(args, "router", s, args.connect, listen)
     except ValueError as exc:
         print(f"swarm router: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT

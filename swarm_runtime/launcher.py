@@ -48,23 +48,29 @@ class Launch:
 def process_commands(scenario_path: str, agent_ids, run: str, port: int, out: Path,
                      deadline: float, overrides: dict | None = None, record: bool = True,
                      rerun: tuple | None = None, world_flags: list[str] | None = None,
-                     python: str = sys.executable) -> dict[str, list[str]]:
-    """The command line of every process of a run on one machine (also used by tests)."""
-    endpoint = f"tcp/127.0.0.1:{port}"
-    timing = [arg for k, v in sorted((overrides or {}).items()) for arg in (f"--{k}", str(v))]
+                     python: str = sys.executable,
+                     secure: Path | None = None) -> dict[str, list[str]]:
+    """The command line of every process of a run on one machine (also used by tests).
+
+    ``secure``: the certificate directory; every process then speaks TLS with its own
+    certificate, under the access rules of the scenario's graph.
+    """
+    endpoint = f"{'tls' if secure else 'tcp'}/127.0.0.1:{port}"
+    shared = [arg for k, v in sorted((overrides or {}).items()) for arg in (f"--{k}", str(v))]
+    shared += ["--secure", str(secure)] if secure else []
     commands = {"world": [python, "-m", "world", "--scenario", scenario_path, "--run", run,
                           "--listen", endpoint, "--out", str(out), "--deadline", str(deadline),
-                          *timing, *(world_flags or []),
+                          *shared, *(world_flags or []),
                           *(["--recorder"] if record else [])]}
     if record:
         commands["recorder"] = [python, "-m", "tools.recorder", "--scenario", scenario_path,
                                 "--run", run, "--connect", endpoint,
-                                "--out", str(Path(out) / "recording.mcap"), *timing]
+                                "--out", str(Path(out) / "recording.mcap"), *shared]
         if rerun:
             commands["recorder"] += ["--rerun", *[v for v in rerun if v]]
     for i in agent_ids:
         commands[f"agent-{i}"] = [python, "-m", "agent", "--scenario", scenario_path,
-                                  "--id", str(i), "--run", run, "--connect", endpoint, *timing]
+                                  "--id", str(i), "--run", run, "--connect", endpoint, *shared]
     return commands
 
 
@@ -72,19 +78,29 @@ def up(scenario_path: str, agent_ids, out: Path | None = None, port: int | None 
        deadline: float = 10.0, progress: bool = True, run: str | None = None,
        commands: dict[str, list[str]] | None = None, overrides: dict | None = None,
        record: bool = True, rerun: tuple | None = None,
-       world_flags: list[str] | None = None) -> Launch:
-    """Run a scenario as processes and wait for the world's verdict."""
+       world_flags: list[str] | None = None, secure: Path | str | None = None) -> Launch:
+    """Run a scenario as processes and wait for the world's verdict.
+
+    ``secure``: a certificate directory, or "" for a throwaway authority made for this
+    run in ``out/certs``.
+    """
     from .transport import free_port
 
     run = run or f"run-{secrets.token_hex(4)}"
     out = Path(out or Path("runs") / run)
     out.mkdir(parents=True, exist_ok=True)
     port = port or free_port()
+    if secure == "":
+        from .certs import create_authority, identities
+        secure = create_authority(out / "certs", identities(agent_ids))
+    secure = Path(secure).resolve() if secure else None
+    endpoint = f"{'tls' if secure else 'tcp'}/127.0.0.1:{port}"
     own = commands is None  # our own commands: we know the world's endpoint
     commands = commands or process_commands(scenario_path, agent_ids, run, port,
                                             out, deadline, overrides, record, rerun,
-                                            world_flags)
-    (out / "run.json").write_text(json.dumps({"run": run, "endpoint": f"tcp/127.0.0.1:{port}"}))
+                                            world_flags, secure=secure)
+    (out / "run.json").write_text(json.dumps({"run": run, "endpoint": endpoint,
+                                              "secure": str(secure) if secure else None}))
     launch = Launch(run, out)
     started = time.perf_counter()
     procs: dict[str, subprocess.Popen] = {}
@@ -104,8 +120,8 @@ def up(scenario_path: str, agent_ids, out: Path | None = None, port: int | None 
                                                preexec_fn=_die_with_parent,
                                                start_new_session=True)
         (out / "pids.json").write_text(json.dumps({n: p.pid for n, p in procs.items()}))
-        chaos = ProcessFaults(run, f"tcp/127.0.0.1:{port}" if own else None, procs, commands,
-                              out, env, logs)
+        chaos = ProcessFaults(run, endpoint if own else None, procs, commands, out, env, logs,
+                              secure)
         try:
             launch.world_status = _supervise(procs, chaos)
         finally:
@@ -148,7 +164,7 @@ class ProcessFaults:
     """
 
     def __init__(self, run: str, endpoint: str | None, procs, commands, out: Path, env,
-                 logs):
+                 logs, secure: Path | None = None):
         from .protocol import Keys
         from .transport import Inbox, open_session
         self.procs, self.commands, self.out, self.env, self.logs = procs, commands, out, env, logs
@@ -157,7 +173,11 @@ class ProcessFaults:
         self.session = self.inbox = None
         if endpoint is None:  # processes started from given commands (compose): no faults
             return
-        self.session = open_session("client", [endpoint], [], patience=30.0)
+        settings = None
+        if secure:  # the operator's certificate: it may hear world/faults, nothing more
+            from .security import grants, session_settings
+            settings = session_settings(secure, "operator", False, grants({}, Keys(run)))
+        self.session = open_session("client", [endpoint], [], patience=30.0, settings=settings)
         self.inbox = Inbox(self.session)
         self.inbox.subscribe(Keys(run).faults)
 

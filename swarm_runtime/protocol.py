@@ -16,7 +16,7 @@ Keys (one run prefix ``swarm/<run>``, so that two runs never hear each other)::
                                                        the world re-publishes it on world/ctl
     swarm/<run>/alive/world       liveliness token of the world
     swarm/<run>/alive/agent/<i>   liveliness token of agent i (declared after its subscriptions)
-    swarm/<run>/alive/recorder    liveliness token of the recorder (it subscribes to swarm/<run>/**)
+    swarm/<run>/alive/recorder    liveliness token of the recorder (it subscribes to every key above)
 
 An agent subscribes only to ``world/obs/<i>``, ``world/ctl`` and ``agent/<j>/nbr`` of its
 direct neighbours j. Every lockstep publisher is RELIABLE with congestion control BLOCK:
@@ -107,6 +107,14 @@ class Keys:
     @property
     def recorder_alive(self) -> str:
         return f"{self.prefix}/alive/recorder"
+
+    def recorded(self, ids) -> tuple[str, ...]:
+        """Every data key of a run of agents ``ids``, one exact key each (the recorder's
+        subscriptions): no wildcard, since access control denies a declaration wider than
+        what it grants, and the agents must see the recorder's subscriptions to their keys."""
+        per_agent = tuple(key for i in ids for key in (self.observation(i), self.neighbour(i),
+                                                       self.control(i)))
+        return (self.world_control, self.faults, self.fault_commands) + per_agent
 
     @property
     def all_agents_alive(self) -> str:

@@ -478,12 +478,15 @@ def verdict(result: RunResult, design: Design) -> dict:
     estimates = []
     for p, (j, target) in enumerate(result.pairs):
         b = design.bounds[(j, target)]
-        worst = float(ratio[:, p].max())
-        if b.used_by:
-            estimates.append({"estimator": j, "target": target, "used_by": list(b.used_by),
-                              "max_error_over_delta": worst,
-                              "max_xi_over_rho": float(e_obs[:, p].max()),
-                              "held": worst < 1.0})
+        if not b.used_by:
+            continue
+        # A run that ended before its first sample (an abort at tick 0) has nothing to bound.
+        worst = float(ratio[:, p].max()) if ratio.size else float("nan")
+        estimates.append({"estimator": j, "target": target, "used_by": list(b.used_by),
+                          "max_error_over_delta": worst,
+                          "max_xi_over_rho": float(e_obs[:, p].max()) if e_obs.size
+                          else float("nan"),
+                          "held": bool(ratio.size) and worst < 1.0})
     all_ratio = float(ratio.max()) if ratio.size else 0.0
     all_e = float(e_obs.max()) if e_obs.size else 0.0
     e = result.e_task

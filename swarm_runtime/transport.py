@@ -12,6 +12,7 @@ import argparse
 import json
 import queue
 import socket
+import ssl
 import threading
 import time
 
@@ -32,6 +33,38 @@ def add_zenoh_flags(parser: argparse.ArgumentParser, default_mode: str) -> None:
                        help="endpoint to listen on, e.g. tcp/127.0.0.1:7447 (repeatable)")
     group.add_argument("--run", default="default", metavar="ID",
                        help="run id: the key prefix swarm/<ID>, so that runs never mix")
+    group.add_argument("--secure", metavar="DIR",
+                       help="secure mode: mutual TLS with the certificates in DIR (swarm certs "
+                            "DIR) and access control from the scenario's graph; tls/ endpoints")
+
+
+def default_endpoint(args) -> str:
+    """The loopback endpoint of the embedded default, TLS in secure mode."""
+    return f"{'tls' if getattr(args, 'secure', None) else 'tcp'}/127.0.0.1:{DEFAULT_PORT}"
+
+
+def open_for(args, identity: str, s, connect: list[str], listen: list[str],
+             patience: float = 30.0) -> zenoh.Session:
+    """The session of one process of a run, secure when ``--secure`` is given.
+
+    ``identity`` is the common name of the process's certificate; the access-control
+    rules come from the scenario ``s`` and the run id (``security.py``). A process whose
+    grant does not depend on the graph (the operator) may pass ``s=None``.
+    """
+    settings = None
+    if getattr(args, "secure", None):
+        from . import security
+        from .protocol import Keys
+        if args.mode == "peer":
+            raise ValueError("--secure needs --mode client or router: the access rules are "
+                             "enforced where every link ends, at a router")
+        connect = [security.require_tls(e) for e in connect]
+        listen = [security.require_tls(e) for e in listen]
+        keys = Keys(args.run)
+        grants = security.run_grants(s, keys) if s is not None else security.grants({}, keys)
+        settings = security.session_settings(args.secure, identity, args.mode == "router",
+                                             grants)
+    return open_session(args.mode, connect, listen, patience, settings)
 
 
 def add_timing_flags(parser: argparse.ArgumentParser) -> None:
@@ -66,11 +99,13 @@ class ConnectError(ValueError):
 
 
 def open_session(mode: str, connect: list[str], listen: list[str],
-                 patience: float = 30.0) -> zenoh.Session:
+                 patience: float = 30.0, settings: dict | None = None) -> zenoh.Session:
     """Open a session; multicast scouting is off, so only the given endpoints are used.
 
     A process may start before the one it connects to listens (compose starts services
     in any order): opening is retried for ``patience`` seconds, then ConnectError.
+    ``settings`` (config path -> value) are the secure mode's TLS and access control; a
+    TLS handshake that is refused is not retried: ConnectError says which side refused.
     """
     conf = zenoh.Config()
     conf.insert_json5("mode", json.dumps(mode))
@@ -80,16 +115,62 @@ def open_session(mode: str, connect: list[str], listen: list[str],
         conf.insert_json5("connect/endpoints", json.dumps([check_endpoint(e) for e in connect]))
     if listen:
         conf.insert_json5("listen/endpoints", json.dumps([check_endpoint(e) for e in listen]))
+    for path, value in (settings or {}).items():
+        conf.insert_json5(path, json.dumps(value))
+    tls_files = (settings or {}).get("transport/link/tls")
     deadline = Deadline(patience)
     while True:
         try:
             return zenoh.open(conf)
         except zenoh.ZError as exc:
+            where = ", ".join(connect or listen) or "no endpoint"
+            refused = [f"{e}: {why}" for e in connect
+                       if tls_files and (why := tls_refusal(e, tls_files))]
+            if refused:
+                raise ConnectError(f"cannot join the run on {where}: the TLS handshake "
+                                   f"failed: {'; '.join(refused)}") from None
             if deadline.passed():
-                where = ", ".join(connect or listen) or "no endpoint"
+                hint = ("" if tls_files or not any(e.startswith("tcp/") for e in connect) else
+                        " (a secure run listens on tls/ only: join it with --secure DIR)")
                 raise ConnectError(f"cannot open a zenoh session ({mode}) on {where} within "
-                                   f"{patience:g} s: {str(exc).split(' at ')[0]}") from None
+                                   f"{patience:g} s: {str(exc).split(' at ')[0]}{hint}") from None
             time.sleep(0.1)
+
+
+def tls_refusal(endpoint: str, tls_files: dict) -> str | None:
+    """Why a TLS handshake with ``endpoint`` fails with these files; None when it succeeds
+    or when nobody listens there yet (then opening is worth retrying).
+
+    Zenoh only says "unable to connect"; this handshake, done with Python's ssl, tells
+    an untrusted server from a refused certificate. A missing client certificate
+    (``connect_certificate`` absent) is probed as such.
+    """
+    proto, _, address = endpoint.partition("/")
+    if proto != "tls":
+        return None
+    host, _, port = address.rpartition(":")
+    host = host.strip("[]")
+    ctx = ssl.SSLContext(ssl.PROTOCOL_TLS_CLIENT)
+    ctx.load_verify_locations(tls_files["root_ca_certificate"])
+    if tls_files.get("connect_certificate"):
+        ctx.load_cert_chain(tls_files["connect_certificate"], tls_files["connect_private_key"])
+    try:
+        sock = socket.create_connection((host, int(port)), timeout=2.0)
+    except OSError:
+        return None
+    try:
+        with ctx.wrap_socket(sock, server_hostname=host) as tls:
+            tls.settimeout(0.5)
+            tls.recv(1)  # TLS 1.3: a refused client certificate shows up on the first read
+    except ssl.SSLCertVerificationError as exc:
+        return f"the server's certificate is not trusted by this run's CA ({exc.verify_message})"
+    except ssl.SSLError as exc:
+        return f"the server refused this process's certificate ({exc.reason or exc})"
+    except (TimeoutError, OSError):
+        return None
+    finally:
+        sock.close()
+    return None
 
 
 def free_port() -> int:

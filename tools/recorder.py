@@ -1,6 +1,6 @@
 """``python -m tools.recorder --scenario FILE --run ID --out FILE.mcap``: record a run.
 
-It subscribes to every key of the run, writes every message to MCAP as it arrives,
+It subscribes to every key of the run (one exact subscription per key), writes every message to MCAP as it arrives,
 and derives per tick, per agent, the funnels, the bounds delta and rho and the
 estimated and true robustness (see ``tools/recording.py`` for the layout). It
 declares itself with a liveliness token; the world waits for it when told to
@@ -22,8 +22,8 @@ import numpy as np
 from swarm_runtime import design as designs
 from swarm_runtime import protocol, scenario, stl
 from swarm_runtime.errors import SwarmError
-from swarm_runtime.transport import (DEFAULT_PORT, Deadline, Inbox, add_timing_flags,
-                                     add_zenoh_flags, close_quietly, open_session,
+from swarm_runtime.transport import (Deadline, Inbox, add_timing_flags, add_zenoh_flags,
+                                     close_quietly, default_endpoint, open_for,
                                      timing_overrides)
 from tools.recording import RecordingWriter
 
@@ -78,7 +78,8 @@ class Recorder:
         self.writer.metadata("design", {"json": json.dumps(self.design.to_dict())})
         self.writer.flush()
         self.inbox = Inbox(session)
-        self.inbox.subscribe(f"{keys.prefix}/**")
+        for key in keys.recorded(s.agent_ids):  # exact keys: see swarm_runtime/security.py
+            self.inbox.subscribe(key)
         self.inbox.watch_liveliness(keys.world_alive)
         self.token = session.liveliness().declare_token(keys.recorder_alive)
         self.ids = s.agent_ids
@@ -202,8 +203,8 @@ def main(argv: list[str] | None = None) -> int:
         text = Path(args.scenario).read_text(encoding="utf-8")
         s = scenario.load(args.scenario, **timing_overrides(args))
         keys = protocol.Keys(args.run)
-        connect = args.connect or [f"tcp/127.0.0.1:{DEFAULT_PORT}"]
-        session = open_session(args.mode, connect, args.listen)
+        connect = args.connect or [default_endpoint(args)]
+        session = open_for(args, "recorder", s, connect, args.listen)
     except (SwarmError, ValueError, OSError) as exc:
         print(f"recorder: error: {exc}", file=sys.stderr)
         return 2

@@ -31,9 +31,9 @@ from swarm_runtime import design as designs
 from swarm_runtime import protocol, scenario, sim
 from swarm_runtime.errors import SwarmError
 from swarm_runtime.faults import event_order, fault_events, fault_from_json, fault_to_json
-from swarm_runtime.transport import (DEFAULT_PORT, Deadline, Inbox, add_timing_flags,
-                                     add_zenoh_flags, timing_overrides,
-                                     close_quietly, lockstep_publisher, open_session)
+from swarm_runtime.transport import (Deadline, Inbox, add_timing_flags, add_zenoh_flags,
+                                     close_quietly, default_endpoint, lockstep_publisher,
+                                     open_for, timing_overrides)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -62,10 +62,10 @@ def main(argv: list[str] | None = None) -> int:
     try:
         s = scenario.load(args.scenario, **timing_overrides(args))
         keys = protocol.Keys(args.run)
-        listen = args.listen or ([f"tcp/127.0.0.1:{DEFAULT_PORT}"]
+        listen = args.listen or ([default_endpoint(args)]
                                  if args.mode == "router" and not args.connect else [])
         d = designs.design(s)
-        session = open_session(args.mode, args.connect, listen)
+        session = open_for(args, "world", s, args.connect, listen)
     except (SwarmError, ValueError) as exc:
         print(f"world: error: {exc}", file=sys.stderr)
         return 2
@@ -87,7 +87,8 @@ class WorldProcess:
         self.world = sim.LockstepWorld(d)
         self.ids = self.world.model.ids
         self.inbox = Inbox(session)
-        self.inbox.subscribe(keys.all_controls)
+        for i in self.ids:  # one exact key per agent: see security.py
+            self.inbox.subscribe(keys.control(i))
         self.inbox.subscribe(keys.fault_commands)
         self.inbox.watch_liveliness(keys.all_agents_alive)
         if args.recorder:
