@@ -32,7 +32,7 @@ from swarm_runtime.sim import LinkLayer
 from swarm_runtime.certs import agent_name
 from swarm_runtime.transport import (Deadline, Inbox, add_timing_flags, add_zenoh_flags,
                                      close_quietly, default_endpoint, lockstep_publisher,
-                                     open_for, timing_overrides)
+                                     not_connected, open_for, timing_overrides)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -83,6 +83,7 @@ class AgentProcess:
         self.back_at: dict[int, int] = {}    # neighbour -> tick it is waited for again
         self.resume_at: int | None = None    # this agent is down; rejoin at this tick
         self.lost = rejoin                   # waiting for the world to name a rejoin tick
+        self.connected = False               # the world's liveliness token has been seen
         self.tick = 0
         self.laws = AgentLaws(d, agent, SwarmModel.build(d.scenario.agents, d.scenario.coupling))
         self.state = initial_agent_state(d, agent)
@@ -198,6 +199,10 @@ class AgentProcess:
             if item is None:
                 if gone is not None:
                     continue
+                if not self.connected:
+                    self.log(not_connected(self.silence))
+                    self.stop = protocol.Stop(-1, "not connected", False)
+                    return None
                 self.log(f"the world has been silent for {self.silence:g} s; giving up")
                 self.stop = protocol.Stop(-1, "world silent", False)
                 return None
@@ -207,7 +212,7 @@ class AgentProcess:
                 # the lease): the session reconnects by itself, so wait a little.
                 gone = Deadline(WORLD_GRACE)
             elif kind == "alive":
-                gone = None
+                gone, self.connected = None, True
             if kind == "data":
                 self.handle(key, payload)
                 deadline = Deadline(self.silence)

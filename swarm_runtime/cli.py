@@ -441,7 +441,7 @@ def cmd_fault(args) -> int:
     from .errors import ScenarioError
     from .faults import Fault, fault_from_json, fault_to_json
     from .transport import (ConnectError, Deadline, Inbox, default_endpoint, lockstep_publisher,
-                            open_for)
+                            not_connected, open_for)
     try:
         groups = ()
         if args.groups:
@@ -486,7 +486,8 @@ def cmd_fault(args) -> int:
                     print(f"swarm fault: in force from tick {message.tick}: {active.describe()}")
                     return EXIT_OK
         print(f"swarm fault: error: no world of run {args.run!r} confirmed the fault within "
-              f"{args.wait:g} s" + ("" if sent else " (no world found)"), file=sys.stderr)
+              f"{args.wait:g} s" if sent else f"swarm fault: error: {not_connected(args.wait)}",
+              file=sys.stderr)
         return EXIT_FAILED
     finally:
         session.close()

@@ -137,6 +137,19 @@ def open_session(mode: str, connect: list[str], listen: list[str],
             time.sleep(0.1)
 
 
+def not_connected(seconds: float) -> str:
+    """Why a process that never saw the world's liveliness token gives up.
+
+    ``zenoh.open`` can return a session that reaches nobody: a peer whose authentication
+    failed, or a client whose certificate names an identity the rules grant nothing.
+    The token is the proof of a working connection, so every process waits for it.
+    """
+    return (f"not connected to the run: the world's liveliness token did not appear within "
+            f"{seconds:g} s (the world is not up, or this process is not let in: in a "
+            f"secure run its certificate must come from the run's CA and name an identity "
+            f"of this scenario)")
+
+
 def tls_refusal(endpoint: str, tls_files: dict) -> str | None:
     """Why a TLS handshake with ``endpoint`` fails with these files; None when it succeeds
     or when nobody listens there yet (then opening is worth retrying).

@@ -7,9 +7,13 @@ import sys
 from contextlib import contextmanager
 from pathlib import Path
 
+from types import SimpleNamespace
+
 import networkx as nx
 import numpy as np
 import pytest
+
+from swarm_runtime import protocol
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -45,3 +49,49 @@ def running_swarm(scenario, out, *flags, until_tick: int):
     finally:
         if proc.poll() is None:
             proc.kill()
+
+
+def rogue_payloads(run: str) -> list[tuple[str, bytes]]:
+    """Malformed and foreign messages, each on a key someone of the run hears."""
+    keys = protocol.Keys(run)
+    rng = np.random.default_rng(7)
+    valid = protocol.NeighbourMessage(5, 3, {1: np.zeros(3)}, {}, {}).encode()
+    payloads = [bytes(rng.integers(0, 256, size=int(n), dtype=np.uint8))
+                for n in rng.integers(0, 200, size=10)]
+    payloads += [valid[:n] for n in (0, 5, len(valid) // 2, len(valid) - 1)]  # truncated
+    payloads += [valid[:2] + bytes([protocol.VERSION + 1]) + valid[3:]]          # a future version
+    payloads += [protocol.Stop(3, "not from the world", False).encode()[:3] + b"\x07"]
+    out = []
+    for p in payloads:
+        out += [(keys.neighbour(5), p), (keys.observation(2), p), (keys.control(4), p)]
+    # Well formed, but claiming the wrong sender for the key it is on.
+    out.append((keys.neighbour(5), protocol.NeighbourMessage(3, 3, {}, {}, {}).encode()))
+    out.append((keys.control(4), protocol.ControlMessage(
+        9, 3, np.zeros(3), protocol.Hold({}, {}, {}, {})).encode()))
+    return out
+
+
+class FakeSession:
+    """Enough of a zenoh session to build a process without a network; it keeps every
+    key expression declared on it, by kind."""
+
+    def __init__(self):
+        self.declared = {"subscriber": [], "publisher": [], "token": [], "watch": []}
+
+    def declare_subscriber(self, key, callback):
+        self.declared["subscriber"].append(key)
+        return key
+
+    def declare_publisher(self, key, **options):
+        self.declared["publisher"].append(key)
+        return SimpleNamespace(put=lambda payload: None)
+
+    def liveliness(self):
+        def token(key):
+            self.declared["token"].append(key)
+            return key
+
+        def watch(key, callback, history=True):
+            self.declared["watch"].append(key)
+            return key
+        return SimpleNamespace(declare_token=token, declare_subscriber=watch)

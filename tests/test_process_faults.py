@@ -9,14 +9,13 @@ import signal
 import time
 from collections import Counter
 from pathlib import Path
-from types import SimpleNamespace
 
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from helpers import running_swarm
+from helpers import FakeSession, rogue_payloads, running_swarm
 from swarm_runtime import design as designs
 from swarm_runtime import launcher, protocol, scenario, sim
 from swarm_runtime.faults import event_order, fault_events
@@ -159,32 +158,12 @@ def test_a_killed_world_leaves_a_readable_recording_and_no_process(tmp_path):
     assert len(ticks) >= 60 and ticks == set(range(len(ticks)))
 
 
-def _rogue_payloads(run: str) -> list[tuple[str, bytes]]:
-    """Malformed and foreign messages, each on a key someone of the run hears."""
-    keys = protocol.Keys(run)
-    rng = np.random.default_rng(7)
-    valid = protocol.NeighbourMessage(5, 3, {1: np.zeros(3)}, {}, {}).encode()
-    payloads = [bytes(rng.integers(0, 256, size=int(n), dtype=np.uint8))
-                for n in rng.integers(0, 200, size=10)]
-    payloads += [valid[:n] for n in (0, 5, len(valid) // 2, len(valid) - 1)]  # truncated
-    payloads += [valid[:2] + bytes([protocol.VERSION + 1]) + valid[3:]]          # a future version
-    payloads += [protocol.Stop(3, "not from the world", False).encode()[:3] + b"\x07"]
-    out = []
-    for p in payloads:
-        out += [(keys.neighbour(5), p), (keys.observation(2), p), (keys.control(4), p)]
-    # Well formed, but claiming the wrong sender for the key it is on.
-    out.append((keys.neighbour(5), protocol.NeighbourMessage(3, 3, {}, {}, {}).encode()))
-    out.append((keys.control(4), protocol.ControlMessage(
-        9, 3, np.zeros(3), protocol.Hold({}, {}, {}, {})).encode()))
-    return out
-
-
 def test_a_rogue_process_on_the_run_keys_is_counted_and_dropped(tmp_path, paper):
     s, d = paper
     out = tmp_path / "run"
     with running_swarm(str(PAPER16), out, "--horizon", "1.5", "--json", until_tick=20) as proc:
         where = json.loads((out / "run.json").read_text())
-        rogue = _rogue_payloads(where["run"])
+        rogue = rogue_payloads(where["run"])
         session = open_session("client", [where["endpoint"]], [], patience=10)
         try:
             publishers = {}
@@ -214,25 +193,11 @@ def test_a_rogue_process_on_the_run_keys_is_counted_and_dropped(tmp_path, paper)
     assert np.array_equal(arrays["X_hat"], reference.X_hat)
 
 
-class _Session:
-    """Enough of a zenoh session to build an agent without a network."""
-
-    def declare_subscriber(self, key, callback):
-        return key
-
-    def declare_publisher(self, key, **options):
-        return SimpleNamespace(put=lambda payload: None)
-
-    def liveliness(self):
-        return SimpleNamespace(declare_token=lambda key: key,
-                               declare_subscriber=lambda key, callback, history=True: key)
-
-
 @pytest.fixture(scope="module")
 def offline_agent(paper):
     from agent.main import AgentProcess
     s, d = paper
-    return AgentProcess(d, 5, protocol.Keys("rogue"), _Session(), silence=1.0)
+    return AgentProcess(d, 5, protocol.Keys("rogue"), FakeSession(), silence=1.0)
 
 
 @settings(max_examples=300, suppress_health_check=[HealthCheck.function_scoped_fixture])

@@ -23,8 +23,8 @@ from swarm_runtime import design as designs
 from swarm_runtime import protocol, scenario, stl
 from swarm_runtime.errors import SwarmError
 from swarm_runtime.transport import (Deadline, Inbox, add_timing_flags, add_zenoh_flags,
-                                     close_quietly, default_endpoint, open_for,
-                                     timing_overrides)
+                                     close_quietly, default_endpoint, not_connected,
+                                     open_for, timing_overrides)
 from tools.recording import RecordingWriter
 
 
@@ -95,17 +95,19 @@ class Recorder:
 
     def run(self) -> int:
         deadline = Deadline(self.silence)
-        stopped = False
+        stopped = connected = False
         while not stopped:
             item = self.inbox.get(deadline.left())
             if item is None:
-                print("recorder: nothing arrived for "
-                      f"{self.silence:g} s; closing the recording", file=sys.stderr)
+                print(f"recorder: {not_connected(self.silence)}" if not connected else
+                      f"recorder: nothing arrived for {self.silence:g} s", file=sys.stderr)
+                print("recorder: closing the recording", file=sys.stderr)
                 break
             kind, key, payload = item
             if kind == "gone":
                 print("recorder: the world is gone; closing the recording", file=sys.stderr)
                 break
+            connected = connected or kind == "alive"
             if kind != "data":
                 continue
             deadline = Deadline(self.silence)
@@ -117,7 +119,7 @@ class Recorder:
         self.writer.close()
         if self.live is not None:
             self.live.close()
-        return 0
+        return 0 if connected else 3
 
     def record(self, key: str, payload: bytes) -> bool:
         try:

@@ -1,0 +1,327 @@
+"""Secure mode: certificates, the access rules written from the graph, and a secure run
+under attack: an impostor with agent 3's certificate, a snooper, an identity the run does
+not know, a certificate of another CA, no certificate at all, and plain TCP."""
+
+from __future__ import annotations
+
+import json
+import time
+from collections import Counter
+from pathlib import Path
+
+import numpy as np
+import pytest
+from cryptography import x509
+from cryptography.x509.oid import NameOID
+
+from helpers import FakeSession, rogue_payloads, running_swarm
+from swarm_runtime import design as designs
+from swarm_runtime import protocol, security, sim
+from swarm_runtime.certs import (CertificateError, create_authority, identities,
+                                 identity_files)
+from swarm_runtime.transport import (ConnectError, Inbox, free_port, lockstep_publisher,
+                                     open_session)
+
+ROOT = Path(__file__).resolve().parents[1]
+PAPER16 = ROOT / "scenarios" / "paper16.toml"
+HORIZON = 1.5
+
+
+# --- the rules, without a network -----------------------------------------------------
+
+def test_each_agent_may_put_on_its_own_keys_and_hear_only_its_world_key_and_neighbours(paper):
+    s, _ = paper
+    keys = protocol.Keys("r")
+    grants = security.run_grants(s, keys)
+    comm = s.comm_graph()
+    for i in s.agent_ids:
+        g = grants[f"agent-{i}"]
+        assert set(g.publish) == {keys.neighbour(i), keys.control(i)}
+        assert set(g.subscribe) == ({keys.observation(i), keys.world_control}
+                                    | {keys.neighbour(j) for j in comm.neighbors(i)})
+        assert g.tokens == (keys.agent_alive(i),)
+    assert grants["recorder"].publish == ()
+    assert set(grants["recorder"].subscribe) == set(keys.recorded(s.agent_ids))
+    assert set(grants["world"].publish) >= {keys.observation(i) for i in s.agent_ids}
+    # Whatever anyone may hear, somebody may say (the operator says control/faults).
+    said = {k for g in grants.values() for k in g.publish}
+    heard = {k for g in grants.values() for k in g.subscribe}
+    assert heard <= said
+
+
+def test_every_process_declares_exactly_keys_its_grant_names(paper, tmp_path):
+    """The processes' own subscriptions, publishers and tokens are in their grants, key
+    for key: no wildcard wider than the rules (the rules would deny it)."""
+    from agent.main import AgentProcess
+    from tools.recorder import Recorder
+    from world.main import WorldProcess, build_parser
+    s, d = paper
+    keys = protocol.Keys("r")
+    grants = security.run_grants(s, keys)
+    sessions = {}
+    for i in s.agent_ids:
+        sessions[f"agent-{i}"] = FakeSession()
+        AgentProcess(d, i, keys, sessions[f"agent-{i}"], silence=1.0)
+    sessions["world"] = FakeSession()
+    WorldProcess(d, keys, sessions["world"],
+                 build_parser().parse_args(["--scenario", str(PAPER16), "--recorder"]))
+    sessions["recorder"] = FakeSession()
+    Recorder(s, PAPER16.read_text(), keys, sessions["recorder"], tmp_path / "r.mcap", 1.0)
+    for name, session in sessions.items():
+        g = grants[name]
+        assert set(session.declared["subscriber"]) == set(g.subscribe), name
+        assert set(session.declared["publisher"]) <= set(g.publish), name
+        assert set(session.declared["token"]) == set(g.tokens), name
+        assert set(session.declared["watch"]) == set(g.watch), name
+
+
+def test_the_hub_applies_each_far_ends_grant_and_a_spoke_its_own_mirrored(paper):
+    s, _ = paper
+    keys = protocol.Keys("r")
+    grants = security.run_grants(s, keys)
+    hub = security.access_control("world", True, grants)
+    assert hub["default_permission"] == "deny"
+    names = {n for subject in hub["subjects"] for n in subject["cert_common_names"]}
+    assert names == set(grants) - {"world", "router"}  # the router is granted nothing
+    rules = {r["id"]: r for r in hub["rules"]}
+    assert rules["agent-3 puts"]["flows"] == ["ingress"]
+    assert set(rules["agent-3 puts"]["key_exprs"]) == set(grants["agent-3"].publish)
+    assert set(rules["agent-3 hears"]["key_exprs"]) == set(grants["agent-3"].subscribe)
+    assert rules["agent-3 hears"]["flows"] == ["egress"]
+    spoke = security.access_control("agent-3", False, grants)
+    assert spoke["subjects"] == [{"id": "cn hub", "cert_common_names": list(security.HUBS)}]
+    mirrored = {r["id"]: r for r in spoke["rules"]}
+    assert mirrored["agent-3 puts"]["flows"] == ["egress"]
+    assert mirrored["agent-3 hears"]["flows"] == ["ingress"]
+    with pytest.raises(ValueError, match="'mallory' has no grant"):
+        security.access_control("mallory", False, grants)
+
+
+def test_certificates_name_their_identity_and_a_missing_or_wrong_one_is_named(tmp_path):
+    out = create_authority(tmp_path / "c", ["world", "agent-3"])
+    ca, cert, key = identity_files(out, "agent-3")
+    c = x509.load_pem_x509_certificate(cert.read_bytes())
+    assert c.subject.get_attributes_for_oid(NameOID.COMMON_NAME)[0].value == "agent-3"
+    issuer = x509.load_pem_x509_certificate(ca.read_bytes())
+    assert c.issuer == issuer.subject
+    c.verify_directly_issued_by(issuer)
+    hosts = c.extensions.get_extension_for_class(x509.SubjectAlternativeName).value
+    assert "agent-3" in hosts.get_values_for_type(x509.DNSName)
+    assert oct(key.stat().st_mode & 0o777) == "0o600"
+    with pytest.raises(CertificateError, match=r"no agent-5\.pem, agent-5\.key for identity"):
+        identity_files(out, "agent-5")
+    (out / "agent-5.pem").write_bytes(cert.read_bytes())
+    (out / "agent-5.key").write_bytes(key.read_bytes())
+    with pytest.raises(CertificateError, match="issued to 'agent-3', not to 'agent-5'"):
+        identity_files(out, "agent-5")
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--mode", "peer"], "--secure needs --mode client or router"),
+    (["--connect", "tcp/127.0.0.1:7447"], "speaks only TLS; use tls/127.0.0.1:7447"),
+])
+def test_an_agent_refuses_a_secure_setting_it_cannot_honour(tmp_path, argv, message, capsys):
+    from agent.main import main
+    certs = create_authority(tmp_path / "c", identities([3]))
+    code = main(["--scenario", str(PAPER16), "--id", "3", "--secure", str(certs), *argv])
+    assert code == 2
+    assert message in capsys.readouterr().err
+
+
+def test_swarm_certs_writes_one_certificate_per_process_of_the_scenario(tmp_path, paper):
+    from swarm_runtime.cli import main
+    s, _ = paper
+    assert main(["certs", str(tmp_path / "c"), str(PAPER16)]) == 0
+    for name in identities(s.agent_ids):
+        identity_files(tmp_path / "c", name)
+    assert main(["certs", str(tmp_path / "d"), str(PAPER16), "--days", "0"]) == 2
+
+
+# --- a spoke's own rules, on a real link ------------------------------------------------
+
+def test_a_spoke_sends_only_what_its_own_rules_grant_even_through_an_open_router(tmp_path):
+    """A router without rules forwards anything; agent 3's own (mirrored) rules still keep
+    it from putting on agent 5's keys, and let its own keys through."""
+    certs = create_authority(tmp_path / "c", ["router", "agent-3", "agent-4"])
+    keys = protocol.Keys("spoke")
+    grants = security.grants({3: (4,), 4: (3,), 5: (4,)}, keys)
+    endpoint = f"tls/127.0.0.1:{free_port()}"
+    tls_only = {"transport/link/protocols": ["tls"]}
+    router = open_session("router", [], [endpoint], settings=tls_only | {
+        "transport/link/tls": security.tls(certs, "router")})
+    try:
+        listener = open_session("client", [endpoint], [], settings=tls_only | {
+            "transport/link/tls": security.tls(certs, "agent-4")})
+        sender = open_session("client", [endpoint], [], settings=security.session_settings(
+            certs, "agent-3", False, grants))
+        heard = Counter()
+        subs = [listener.declare_subscriber(k, lambda s: heard.update([str(s.key_expr)]))
+                for k in (keys.neighbour(3), keys.neighbour(5))]
+        time.sleep(0.5)
+        for _ in range(5):
+            sender.put(keys.neighbour(5), b"forged")
+            sender.put(keys.neighbour(3), b"mine")
+        time.sleep(0.5)
+        assert heard == {keys.neighbour(3): 5}
+        del subs
+        for s in (listener, sender):
+            s.close()
+    finally:
+        router.close()
+
+
+# --- a secure run under attack ----------------------------------------------------------
+
+def _tls_only(certs: Path, name: str) -> dict:
+    """TLS with ``name``'s certificate and no access rules of its own: a process that does
+    not restrict itself, so that what stops it is the hub."""
+    return {"transport/link/protocols": ["tls"], "transport/link/tls": security.tls(certs, name)}
+
+
+def _malformed(payload: bytes) -> bool:
+    try:
+        protocol.decode(payload)
+    except protocol.ProtocolError:
+        return True
+    return False
+
+
+def _listen(inbox: Inbox, seconds: float) -> Counter:
+    got = Counter()
+    end = time.monotonic() + seconds
+    while (left := end - time.monotonic()) > 0:
+        item = inbox.get(left)
+        if item is not None:
+            got[(item[0], item[1])] += 1
+    return got
+
+
+@pytest.fixture(scope="module")
+def attacked(tmp_path_factory, paper):
+    """A secure `swarm up` of the case study, attacked while it runs."""
+    s, _ = paper
+    tmp = tmp_path_factory.mktemp("secure")
+    certs = create_authority(tmp / "certs", identities(s.agent_ids) + ["mallory"])
+    other = create_authority(tmp / "other", ["agent-3"])
+    out = tmp / "run"
+    found = {}
+    with running_swarm(str(PAPER16), out, "--secure", str(certs), "--horizon", str(HORIZON),
+                       "--json", until_tick=20) as proc:
+        where = json.loads((out / "run.json").read_text())
+        keys = protocol.Keys(where["run"])
+        endpoint = where["endpoint"]
+        found["endpoint"], found["run"] = endpoint, where["run"]
+        # The impostor: agent 3's certificate, publishing on agent 5's keys and others'.
+        impostor = open_session("client", [endpoint], [], settings=_tls_only(certs, "agent-3"))
+        snooper = open_session("client", [endpoint], [], settings=_tls_only(certs, "agent-3"))
+        stranger = open_session("client", [endpoint], [], settings=_tls_only(certs, "mallory"))
+        try:
+            spy = Inbox(snooper)
+            for key in (keys.neighbour(9), keys.observation(9), keys.control(9),
+                        f"{keys.prefix}/**", keys.neighbour(4)):
+                spy.subscribe(key)
+            spy.watch_liveliness(keys.world_alive)
+            lurker = Inbox(stranger)
+            lurker.subscribe(keys.neighbour(4))
+            lurker.watch_liveliness(keys.world_alive)
+            rogue = rogue_payloads(where["run"])
+            forged = protocol.NeighbourMessage(5, 10_000, {}, {}, {}).encode()  # claims to be 5
+            sent = rogue + [(keys.neighbour(5), forged)] * 3
+            own = [(keys.neighbour(3), p) for k, p in rogue
+                   if k == keys.neighbour(5) and _malformed(p)]
+            publishers = {}
+            for key, payload in sent + own:
+                if key not in publishers:
+                    publishers[key] = lockstep_publisher(impostor, key)
+                publishers[key].put(payload)
+            found["sent"], found["own"] = Counter(k for k, _ in sent), len(own)
+            found["spy"] = _listen(spy, 1.0)
+            found["lurker"] = _listen(lurker, 0.5)
+        finally:
+            for session in (impostor, snooper, stranger):
+                session.close()
+        # Strangers at the door: another CA, no certificate, plain TCP.
+        for case, settings in (
+                ("other CA", _tls_only(other, "agent-3") | {
+                    "transport/link/tls": security.tls(other, "agent-3")}),
+                ("foreign certificate", {  # trusts the run's CA, shows another CA's cert
+                    "transport/link/protocols": ["tls"],
+                    "transport/link/tls": security.tls(certs, "agent-3") | {
+                        "connect_certificate": str(other / "agent-3.pem"),
+                        "connect_private_key": str(other / "agent-3.key")}}),
+                ("no certificate", {"transport/link/protocols": ["tls"],
+                                    "transport/link/tls": {
+                                        "root_ca_certificate": str(certs / "ca.pem")}}),
+                ("plain TCP", None)):
+            target = endpoint if settings else endpoint.replace("tls/", "tcp/")
+            t0 = time.monotonic()
+            with pytest.raises(ConnectError) as refused:
+                open_session("client", [target], [], patience=3.0, settings=settings).close()
+            found[case] = (str(refused.value), time.monotonic() - t0)
+        stdout, _ = proc.communicate(timeout=180)
+    found["verdict"] = json.loads(stdout)
+    found["out"] = out
+    return found
+
+
+def test_the_secure_case_study_is_the_reference_bit_for_bit(attacked, paper):
+    v = attacked["verdict"]
+    assert v["stop_reason"] == "horizon", v.get("message")
+    c = v["counters"]
+    assert c["deadline_misses"] == 0 and c["observer_bound_violations"] == 0
+    assert c["estimate_bound_violations"] == 0 and c["funnel_violations"] == 0
+    reference = sim.run_lockstep(designs.design(paper[0]), horizon=HORIZON)
+    arrays = np.load(attacked["out"] / "result.npz")
+    assert np.array_equal(arrays["X"], reference.X)
+    assert np.array_equal(arrays["X_hat"], reference.X_hat)
+    assert attacked["endpoint"].startswith("tls/")
+
+
+def test_agent_3s_certificate_on_agent_5s_keys_is_heard_by_none_of_5s_neighbours(attacked,
+                                                                                 paper):
+    s, _ = paper
+    v = attacked["verdict"]
+    published = v["counters"]["ticks"] + 1  # agent 5 speaks at ticks 0..K
+    comm = s.comm_graph()
+    assert attacked["sent"][protocol.Keys(attacked["run"]).neighbour(5)] == 20
+    for i in comm.neighbors(5):
+        # One message from 5 per tick, the genuine ones; none of the impostor's 20.
+        assert v["received_by"][str(i)]["5"] == published, i
+        if i not in comm.neighbors(3):
+            assert v["agents_rejected"][str(i)] == 0, i
+    # The same impostor on its own key is heard: it was connected and heard where allowed.
+    for i in comm.neighbors(3):
+        assert v["agents_rejected"][str(i)] == attacked["own"], i
+    # Nor did its puts on world/obs/2 and agent/4/ctrl reach agent 2 or the world.
+    assert v["agents_rejected"]["2"] == (attacked["own"] if 2 in comm.neighbors(3) else 0)
+    assert v["counters"]["rejected"] == 0
+
+
+def test_an_agent_cannot_hear_a_non_neighbour(attacked, paper):
+    s, _ = paper
+    spy = attacked["spy"]
+    assert 9 not in s.comm_graph().neighbors(3) and 4 in s.comm_graph().neighbors(3)
+    keys = protocol.Keys(attacked["run"])
+    heard = {key for kind, key in spy if kind == "data"}
+    # Agent 9's keys and the wildcard brought nothing; the neighbour's key did.
+    assert heard == {keys.neighbour(4)}, heard
+    assert ("alive", keys.world_alive) in spy
+
+
+def test_an_identity_the_run_does_not_know_is_let_in_by_tls_and_granted_nothing(attacked):
+    # zenoh.open returned a session, and it reaches nobody: not even the world's token,
+    # which is how every process of a run finds out (transport.not_connected).
+    assert attacked["lurker"] == Counter()
+
+
+@pytest.mark.parametrize("case, says", [
+    ("other CA", "the server's certificate is not trusted by this run's CA"),
+    ("foreign certificate", "the server refused this process's certificate"),
+    ("no certificate", "the server refused this process's certificate"),
+    ("plain TCP", "a secure run listens on tls/ only"),
+])
+def test_a_stranger_cannot_join_and_is_told_why(attacked, case, says):
+    message, seconds = attacked[case]
+    assert says in message, message
+    if case != "plain TCP":  # a refused handshake is not retried
+        assert seconds < 2.0
