@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import subprocess
 import sys
 from pathlib import Path
 
@@ -47,13 +48,17 @@ def test_compose_has_the_router_the_world_and_every_agent(compose):
     assert (ROOT / "Dockerfile").exists()
 
 
-def localise(command: list[str], port: int, out: Path) -> list[str]:
-    """A service's command line as a local process: loopback instead of the router's name."""
+def localise(command: list[str], port: int, out: Path, certs: Path | None = None) -> list[str]:
+    """A service's command line as a local process: loopback instead of the router's name,
+    and the certificate volume ``/certs`` at ``certs``."""
     head = {"swarm": [sys.executable, "-m", "swarm_runtime.cli"], "python": [sys.executable]}
     cmd = head.get(command[0], [command[0]]) + list(command[1:])
-    cmd = [c.replace("tcp/router:", "tcp/127.0.0.1:").replace("tcp/0.0.0.0:", "tcp/127.0.0.1:")
-           for c in cmd]
-    cmd = [c.replace(":7447", f":{port}") if c.startswith("tcp/") else c for c in cmd]
+    for proto in ("tcp", "tls"):
+        cmd = [c.replace(f"{proto}/router:", f"{proto}/127.0.0.1:")
+               .replace(f"{proto}/0.0.0.0:", f"{proto}/127.0.0.1:") for c in cmd]
+    cmd = [c.replace(":7447", f":{port}") if c.startswith(("tcp/", "tls/")) else c for c in cmd]
+    if certs is not None:
+        cmd = [str(certs) if c == "/certs" else c for c in cmd]
     if "--out" in cmd:
         given = Path(cmd[cmd.index("--out") + 1])
         cmd[cmd.index("--out") + 1] = str(out / given.name if given.suffix else out)
@@ -62,12 +67,15 @@ def localise(command: list[str], port: int, out: Path) -> list[str]:
     return cmd
 
 
-def test_compose_services_run_as_processes_and_reach_the_reference_verdict(compose, tmp_path):
+def run_as_processes(services: dict, out: Path, certs: Path | None = None) -> None:
+    """Run compose services as local processes, in compose's order (a one-shot certs
+    service to completion, then the router, the world supervised last), and check that
+    the run is the reference, bit for bit, and was recorded."""
     port = free_port()
-    out = tmp_path / "compose"
-    commands = {name: localise(svc["command"], port, out)
-                for name, svc in compose["services"].items()}
-    # The router first, as compose's depends_on says; the world is supervised last.
+    commands = {name: localise(svc["command"], port, out, certs)
+                for name, svc in services.items()}
+    if "certs" in commands:
+        assert subprocess.run(commands.pop("certs"), cwd=ROOT).returncode == 0
     ordered = {"router": commands.pop("router"), **commands}
     s = scenario.load(flag(ordered["world"], "--scenario"))
     launch = launcher.up("", s.agent_ids, out=out, progress=False, commands=ordered)
@@ -82,3 +90,48 @@ def test_compose_services_run_as_processes_and_reach_the_reference_verdict(compo
     ref_verdict = sim.verdict(reference, designs.design(s))
     for a, b in zip(v["tasks"], ref_verdict["tasks"]):
         assert a["least_robustness"] == b["least_robustness"]
+
+
+def test_compose_services_run_as_processes_and_reach_the_reference_verdict(compose, tmp_path):
+    run_as_processes(compose["services"], tmp_path / "compose")
+
+
+# --- the secure override -------------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def secure_compose(compose):
+    """docker-compose.yml with docker-compose.secure.yml over it, merged as compose does
+    for these keys: a command is replaced, volumes and depends_on are added to."""
+    override = yaml.safe_load((ROOT / "docker-compose.secure.yml").read_text())
+    merged = {name: dict(svc) for name, svc in compose["services"].items()}
+    for name, svc in override["services"].items():
+        base = merged.setdefault(name, {})
+        base["command"] = svc["command"]
+        base["volumes"] = list(base.get("volumes", [])) + list(svc.get("volumes", []))
+        deps = base.get("depends_on", [])
+        deps = dict.fromkeys(deps, {"condition": "service_started"}) if isinstance(
+            deps, list) else dict(deps)
+        base["depends_on"] = deps | dict(svc.get("depends_on", {}))
+    return merged, override
+
+
+def test_the_secure_override_puts_every_service_on_tls_with_its_certificate(secure_compose):
+    merged, override = secure_compose
+    assert set(override["services"]) == set(merged)  # nothing left on the plain commands
+    assert "certs" in override["volumes"]
+    merged = dict(merged)
+    certs = merged.pop("certs")
+    assert certs["command"][:3] == ["swarm", "certs", "/certs"]
+    for name, svc in merged.items():
+        cmd = svc["command"]
+        assert flag(cmd, "--secure") == "/certs", name
+        assert not any(c.startswith("tcp/") for c in cmd), name
+        assert svc["depends_on"]["certs"] == {"condition": "service_completed_successfully"}
+        assert "certs:/certs:ro" in svc["volumes"], name
+        assert flag(cmd, "--run") == flag(merged["world"]["command"], "--run"), name
+    assert flag(merged["router"]["command"], "--listen").startswith("tls/")
+
+
+def test_the_secure_services_run_as_processes_and_reach_the_reference_verdict(
+        secure_compose, tmp_path):
+    run_as_processes(secure_compose[0], tmp_path / "compose-secure", tmp_path / "certs")

@@ -5,6 +5,8 @@ not know, a certificate of another CA, no certificate at all, and plain TCP."""
 from __future__ import annotations
 
 import json
+import subprocess
+import sys
 import time
 from collections import Counter
 from pathlib import Path
@@ -325,3 +327,27 @@ def test_a_stranger_cannot_join_and_is_told_why(attacked, case, says):
     assert says in message, message
     if case != "plain TCP":  # a refused handshake is not retried
         assert seconds < 2.0
+
+
+def test_an_agent_that_never_sees_the_world_says_it_is_not_connected(tmp_path):
+    """A secure router is up and lets agent 3 in, but there is no world: zenoh.open
+    succeeds, and the agent gives up on the missing token with a message, exit status 3."""
+    certs = create_authority(tmp_path / "c", identities([3]))
+    endpoint = f"tls/127.0.0.1:{free_port()}"
+    scenario_file = PAPER16
+    router = subprocess.Popen([sys.executable, "-m", "swarm_runtime.cli", "router", "--listen",
+                               endpoint, "--secure", str(certs), "--scenario",
+                               str(scenario_file), "--run", "lonely"],
+                              stderr=subprocess.PIPE, text=True, cwd=ROOT)
+    try:
+        assert "routing on tls/" in router.stderr.readline()
+        agent = subprocess.run([sys.executable, "-m", "agent", "--scenario", str(scenario_file),
+                                "--id", "3", "--run", "lonely", "--connect", endpoint,
+                                "--secure", str(certs), "--silence", "2"],
+                               capture_output=True, text=True, cwd=ROOT, timeout=60)
+    finally:
+        router.terminate()
+        router.wait(timeout=10)
+    assert agent.returncode == 3, agent.stderr
+    assert "not connected to the run: the world's liveliness token did not appear within 2 s" \
+        in agent.stderr
