@@ -98,6 +98,8 @@ def build_parser() -> argparse.ArgumentParser:
                                      "reference, with the time per phase")
     p.add_argument("scenario", help="scenario TOML file")
     p.add_argument("--json", action="store_true", help="print the figures as JSON")
+    p.add_argument("--secure", action="store_true",
+                   help="also run it in secure mode (TLS, access control) and compare the two")
     _timing_flags(p)
 
     p = sub.add_parser("analyze", help="analyse a recording: tasks, bounds, links, figures")
@@ -331,12 +333,19 @@ def cmd_bench(args) -> int:
     ref = sim.run_lockstep(d)
     ref_wall = time.perf_counter() - t0
     K = len(ref.times) - 1
-    with tempfile.TemporaryDirectory() as tmp:
-        launch = launcher.up(args.scenario, s.agent_ids, out=tmp, progress=False,
-                             overrides=_overrides(args), record=False)
-    v = launch.verdict or {}
+    def distributed(secure):
+        with tempfile.TemporaryDirectory() as tmp:
+            launch = launcher.up(args.scenario, s.agent_ids, out=tmp, progress=False,
+                                 overrides=_overrides(args), record=False, secure=secure)
+        v = launch.verdict or {}
+        run_s = v.get("counters", {}).get("run_seconds", float("nan"))
+        return launch, v, run_s
+
+    launch, v, run_s = distributed(None)
+    if args.secure:  # measured in the same invocation, so that the ratio means something
+        s_launch, s_v, s_run = distributed("")
+        s_ticks = s_v.get("counters", {}).get("ticks", 0)
     c = v.get("counters", {})
-    run_s = c.get("run_seconds", float("nan"))
     ticks = c.get("ticks", 0)
     degree = sum(len(list(s.comm_graph().neighbors(i))) for i in s.agent_ids)
     agent_timing = v.get("agent_timing_s", {})
@@ -355,6 +364,12 @@ def cmd_bench(args) -> int:
             for phase in ("wait_world", "wait_neighbours", "compute")} if agent_timing else {},
         "real_time_factor": (K * s.tick) / run_s if ticks else 0.0,
     }
+    if args.secure:
+        figures["secure"] = {"ok": bool(s_v.get("ok")), "ticks_per_s": s_ticks / s_run
+                             if s_ticks else 0.0, "lockstep_s": s_run,
+                             "wall_s": s_launch.wall_time}
+        figures["secure_to_plain_ticks_per_s"] = (figures["secure"]["ticks_per_s"]
+                                                  / max(figures["distributed_ticks_per_s"], 1e-9))
     if args.json:
         print(json.dumps(figures, indent=2))
     else:
@@ -373,7 +388,14 @@ def cmd_bench(args) -> int:
         a = f["agent_ms_per_tick_mean"]
         print("agent (mean), ms per tick: " + ", ".join(f"{k} {x:.2f}" for k, x in a.items()))
         print(f"real-time factor: {f['real_time_factor']:.2f} (simulated s per wall s)")
-    return EXIT_OK if figures["distributed_ok"] else EXIT_FAILED
+        if args.secure:
+            sec = f["secure"]
+            print(f"secure (TLS, access control): {sec['ticks_per_s']:.0f} ticks/s "
+                  f"({sec['lockstep_s']:.2f} s of lockstep, {sec['wall_s']:.2f} s with start-up), "
+                  f"verdict {'held' if sec['ok'] else 'FAILED'}; "
+                  f"{f['secure_to_plain_ticks_per_s']:.2f} x the plain run's ticks/s")
+    ok = figures["distributed_ok"] and (not args.secure or figures["secure"]["ok"])
+    return EXIT_OK if ok else EXIT_FAILED
 
 
 def cmd_analyze(args) -> int:

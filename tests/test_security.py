@@ -351,3 +351,37 @@ def test_an_agent_that_never_sees_the_world_says_it_is_not_connected(tmp_path):
     assert agent.returncode == 3, agent.stderr
     assert "not connected to the run: the world's liveliness token did not appear within 2 s" \
         in agent.stderr
+
+
+@pytest.mark.parametrize("rules", [True, False])
+def test_agent_3_cannot_hide_the_death_of_agent_7_behind_a_token_of_its_own(paper, tmp_path,
+                                                                           rules):
+    """Two liveliness tokens on one key look like one, and the key goes only when both
+    go: a second alive/agent/7 would hide agent 7's death from the world. With the rules,
+    agent 3 may declare only its own token, and the world sees agent 7 go; without them
+    (the control), it does not."""
+    s, _ = paper
+    certs = create_authority(tmp_path / "c", identities(s.agent_ids))
+    keys = protocol.Keys("tokens")
+    grants = security.run_grants(s, keys)
+    endpoint = f"tls/127.0.0.1:{free_port()}"
+    hub = (security.session_settings(certs, "router", True, grants) if rules else
+           _tls_only(certs, "router"))
+    router = open_session("router", [], [endpoint], settings=hub)
+    try:
+        world = open_session("client", [endpoint], [], settings=_tls_only(certs, "world"))
+        agent7 = open_session("client", [endpoint], [], settings=_tls_only(certs, "agent-7"))
+        agent3 = open_session("client", [endpoint], [], settings=_tls_only(certs, "agent-3"))
+        tokens = [agent7.liveliness().declare_token(keys.agent_alive(7)),
+                  agent3.liveliness().declare_token(keys.agent_alive(7))]
+        inbox = Inbox(world)
+        inbox.watch_liveliness(keys.all_agents_alive)
+        assert _listen(inbox, 0.5) == {("alive", keys.agent_alive(7)): 1}
+        agent7.close()  # agent 7 dies
+        seen = _listen(inbox, 1.0)
+        assert (("gone", keys.agent_alive(7)) in seen) == rules, seen
+        del tokens
+        for session in (world, agent3):
+            session.close()
+    finally:
+        router.close()
