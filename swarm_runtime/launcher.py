@@ -177,7 +177,9 @@ class ProcessFaults:
         if secure:  # the operator's certificate: it may hear world/faults, nothing more
             from .security import grants, session_settings
             settings = session_settings(secure, "operator", False, grants({}, Keys(run)))
-        self.session = open_session("client", [endpoint], [], patience=30.0, settings=settings)
+        # As patient as the world's start barrier: on a loaded machine it takes a while
+        # before the world listens.
+        self.session = open_session("client", [endpoint], [], patience=60.0, settings=settings)
         self.inbox = Inbox(self.session)
         self.inbox.subscribe(Keys(run).faults)
 

@@ -130,11 +130,27 @@ def open_session(mode: str, connect: list[str], listen: list[str],
                 raise ConnectError(f"cannot join the run on {where}: the TLS handshake "
                                    f"failed: {'; '.join(refused)}") from None
             if deadline.passed():
-                hint = ("" if tls_files or not any(e.startswith("tcp/") for e in connect) else
-                        " (a secure run listens on tls/ only: join it with --secure DIR)")
+                hint = "" if tls_files else plain_hint(connect)
                 raise ConnectError(f"cannot open a zenoh session ({mode}) on {where} within "
                                    f"{patience:g} s: {str(exc).split(' at ')[0]}{hint}") from None
             time.sleep(0.1)
+
+
+def plain_hint(connect: list[str]) -> str:
+    """Why plain Zenoh found nobody: a listener that does not answer it is most likely a
+    secure run (TLS only); no listener at all is a world not up (yet)."""
+    for endpoint in connect:
+        proto, _, address = endpoint.partition("/")
+        host, _, port = address.rpartition(":")
+        if proto != "tcp" or not port.isdigit():
+            continue
+        try:
+            socket.create_connection((host.strip("[]"), int(port)), timeout=1.0).close()
+        except OSError:
+            continue
+        return (f" (something listens on {address} but does not answer plain Zenoh: a secure "
+                f"run listens on tls/ only; join it with --secure DIR)")
+    return " (nobody listens there)"
 
 
 def not_connected(seconds: float) -> str:

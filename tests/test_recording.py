@@ -65,7 +65,8 @@ def test_every_message_sent_is_in_the_recording(recording, paper):
         assert counts[f"{prefix}/world/obs/{i}"] == K1
         assert counts[f"{prefix}/agent/{i}/nbr"] == K1
         assert controls[f"{prefix}/agent/{i}/ctrl"] == K1
-        # The agent's final AgentReport shares the key; it races the recorder's stop.
+        # The agent's final AgentReport shares the key; the recorder drains after the Stop
+        # until the run is quiet, and a report later than that is not waited for.
         assert counts[f"{prefix}/agent/{i}/ctrl"] - K1 in (0, 1)
     assert counts[f"{prefix}/world/ctl"] == 1  # the Stop
     assert K1 * len(s.agent_ids) == launch.verdict["counters"]["messages_sent"]

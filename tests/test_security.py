@@ -26,7 +26,7 @@ from swarm_runtime.transport import (ConnectError, Inbox, free_port, lockstep_pu
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER16 = ROOT / "scenarios" / "paper16.toml"
-HORIZON = 1.5
+HORIZON = 2.5  # long enough for every attack to happen while the swarm runs
 
 
 # --- the rules, without a network -----------------------------------------------------
@@ -213,6 +213,24 @@ def attacked(tmp_path_factory, paper):
         keys = protocol.Keys(where["run"])
         endpoint = where["endpoint"]
         found["endpoint"], found["run"] = endpoint, where["run"]
+        # Strangers at the door: another CA, no certificate, plain TCP.
+        for case, settings in (
+                ("other CA", _tls_only(other, "agent-3") | {
+                    "transport/link/tls": security.tls(other, "agent-3")}),
+                ("foreign certificate", {  # trusts the run's CA, shows another CA's cert
+                    "transport/link/protocols": ["tls"],
+                    "transport/link/tls": security.tls(certs, "agent-3") | {
+                        "connect_certificate": str(other / "agent-3.pem"),
+                        "connect_private_key": str(other / "agent-3.key")}}),
+                ("no certificate", {"transport/link/protocols": ["tls"],
+                                    "transport/link/tls": {
+                                        "root_ca_certificate": str(certs / "ca.pem")}}),
+                ("plain TCP", None)):
+            target = endpoint if settings else endpoint.replace("tls/", "tcp/")
+            t0 = time.monotonic()
+            with pytest.raises(ConnectError) as refused:
+                open_session("client", [target], [], patience=3.0, settings=settings).close()
+            found[case] = (str(refused.value), time.monotonic() - t0)
         # The impostor: agent 3's certificate, publishing on agent 5's keys and others'.
         impostor = open_session("client", [endpoint], [], settings=_tls_only(certs, "agent-3"))
         snooper = open_session("client", [endpoint], [], settings=_tls_only(certs, "agent-3"))
@@ -239,27 +257,10 @@ def attacked(tmp_path_factory, paper):
             found["sent"], found["own"] = Counter(k for k, _ in sent), len(own)
             found["spy"] = _listen(spy, 1.0)
             found["lurker"] = _listen(lurker, 0.5)
+            assert proc.poll() is None, "the run ended before the attacks did"
         finally:
             for session in (impostor, snooper, stranger):
                 session.close()
-        # Strangers at the door: another CA, no certificate, plain TCP.
-        for case, settings in (
-                ("other CA", _tls_only(other, "agent-3") | {
-                    "transport/link/tls": security.tls(other, "agent-3")}),
-                ("foreign certificate", {  # trusts the run's CA, shows another CA's cert
-                    "transport/link/protocols": ["tls"],
-                    "transport/link/tls": security.tls(certs, "agent-3") | {
-                        "connect_certificate": str(other / "agent-3.pem"),
-                        "connect_private_key": str(other / "agent-3.key")}}),
-                ("no certificate", {"transport/link/protocols": ["tls"],
-                                    "transport/link/tls": {
-                                        "root_ca_certificate": str(certs / "ca.pem")}}),
-                ("plain TCP", None)):
-            target = endpoint if settings else endpoint.replace("tls/", "tcp/")
-            t0 = time.monotonic()
-            with pytest.raises(ConnectError) as refused:
-                open_session("client", [target], [], patience=3.0, settings=settings).close()
-            found[case] = (str(refused.value), time.monotonic() - t0)
         stdout, _ = proc.communicate(timeout=180)
     found["verdict"] = json.loads(stdout)
     found["out"] = out

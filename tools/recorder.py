@@ -61,6 +61,10 @@ def message_json(message) -> dict:
     return out
 
 
+DRAIN_QUIET = 0.5  # [s] after the Stop: quiet this long means nothing is in flight
+DRAIN_MAX = 5.0    # [s] after the Stop: record late messages for at most this long
+
+
 class Recorder:
     def __init__(self, s, text: str, keys: protocol.Keys, session, out: Path, silence: float,
                  rerun: tuple | None = None):
@@ -112,6 +116,8 @@ class Recorder:
                 continue
             deadline = Deadline(self.silence)
             stopped = self.record(key, payload)
+        if stopped:
+            self.drain()
         self.writer.write("/recorder/status", "swarm.RecorderStatus",
                           {"received": dict(self.received), "rejected": self.rejected,
                            "last_tick": self.last_tick},
@@ -120,6 +126,23 @@ class Recorder:
         if self.live is not None:
             self.live.close()
         return 0 if connected else 3
+
+    def drain(self) -> None:
+        """Record what was still in flight when the Stop came.
+
+        The Stop can overtake messages: an agent's last input reaches the world (the
+        router) and, on another path through the same router, the recorder. The world
+        may publish its Stop before the router has forwarded that input, so the recorder
+        keeps recording until the run has been quiet for DRAIN_QUIET (at most DRAIN_MAX).
+        The agents' final reports arrive here too.
+        """
+        cap = Deadline(DRAIN_MAX)
+        while not cap.passed():
+            item = self.inbox.get(min(DRAIN_QUIET, cap.left()))
+            if item is None or item[0] == "gone":
+                return
+            if item[0] == "data":
+                self.record(item[1], item[2])
 
     def record(self, key: str, payload: bytes) -> bool:
         try:
