@@ -300,6 +300,10 @@ def cmd_up(args) -> int:
                                 "--rerun")
     if not args.quiet:
         print(f"swarm up: {s.name}: a world and {len(s.agents)} agent processes", file=sys.stderr)
+        if args.secure is not None:
+            where = args.secure or "a throwaway CA in OUT/certs"
+            print(f"swarm up: secure mode: mutual TLS and access control from the graph; "
+                  f"certificates: {where}", file=sys.stderr)
     launch = launcher.up(args.scenario, s.agent_ids, out=args.out, port=args.port,
                          deadline=args.deadline, progress=not args.quiet,
                          overrides=_overrides(args), record=not args.no_record,
@@ -561,7 +565,7 @@ def cmd_router(args) -> int:
 def print_verdict(v: dict, s) -> None:
     c = v["counters"]
     timing = (f"tick {s.tick * 1e3:g} ms, substep {s.substep * 1e3:g} ms, hold {s.hold}"
-              if v["mode"] == "lockstep" else f"BDF, {c.get('nfev', 0)} rhs evaluations")
+              if v["mode"] != "continuous" else f"BDF, {c.get('nfev', 0)} rhs evaluations")
     print(f"{v['scenario']}: {v['mode']} ({timing}), {c['ticks']} samples, "
           f"wall {v['wall_time_s']:.2f} s")
     print(f"{'task':<7}{'window':<10}{'least robustness':>18}  held")
