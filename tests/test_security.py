@@ -21,6 +21,8 @@ from swarm_runtime import design as designs
 from swarm_runtime import protocol, security, sim
 from swarm_runtime.certs import (CertificateError, create_authority, identities,
                                  identity_files)
+from swarm_runtime.cli import main as swarm
+from swarm_runtime.faults import Fault, fault_to_json
 from swarm_runtime.transport import (ConnectError, Inbox, free_port, lockstep_publisher,
                                      open_session)
 
@@ -131,12 +133,11 @@ def test_an_agent_refuses_a_secure_setting_it_cannot_honour(tmp_path, argv, mess
 
 
 def test_swarm_certs_writes_one_certificate_per_process_of_the_scenario(tmp_path, paper):
-    from swarm_runtime.cli import main
     s, _ = paper
-    assert main(["certs", str(tmp_path / "c"), str(PAPER16)]) == 0
+    assert swarm(["certs", str(tmp_path / "c"), str(PAPER16)]) == 0
     for name in identities(s.agent_ids):
         identity_files(tmp_path / "c", name)
-    assert main(["certs", str(tmp_path / "d"), str(PAPER16), "--days", "0"]) == 2
+    assert swarm(["certs", str(tmp_path / "d"), str(PAPER16), "--days", "0"]) == 2
 
 
 # --- a spoke's own rules, on a real link ------------------------------------------------
@@ -257,6 +258,14 @@ def attacked(tmp_path_factory, paper):
             found["sent"], found["own"] = Counter(k for k, _ in sent), len(own)
             found["spy"] = _listen(spy, 1.0)
             found["lurker"] = _listen(lurker, 0.5)
+            # Faults: the impostor's command is not let in; the operator's is (a loss of
+            # probability 0, which changes nothing, so the run stays the reference).
+            forged_fault = Fault("drop", start=1.0, duration=0.2, source=1, target=2)
+            lockstep_publisher(impostor, keys.fault_commands).put(
+                protocol.FaultCommand(0, fault_to_json(forged_fault)).encode())
+            found["operator"] = swarm(["fault", "loss", "--run", where["run"], "--connect",
+                                       endpoint, "--secure", str(certs), "--source", "1",
+                                       "--target", "2", "--loss", "0", "--duration", "0.1"])
             assert proc.poll() is None, "the run ended before the attacks did"
         finally:
             for session in (impostor, snooper, stranger):
@@ -298,6 +307,12 @@ def test_agent_3s_certificate_on_agent_5s_keys_is_heard_by_none_of_5s_neighbours
     # Nor did its puts on world/obs/2 and agent/4/ctrl reach agent 2 or the world.
     assert v["agents_rejected"]["2"] == (attacked["own"] if 2 in comm.neighbors(3) else 0)
     assert v["counters"]["rejected"] == 0
+
+
+def test_only_the_operator_can_inject_a_fault(attacked):
+    assert attacked["operator"] == 0  # swarm fault --secure: confirmed by the world
+    (injected,) = attacked["verdict"]["counters"]["faults_injected"]
+    assert "loss 0" in injected["fault"]  # and agent 3's forged drop never arrived
 
 
 def test_an_agent_cannot_hear_a_non_neighbour(attacked, paper):
