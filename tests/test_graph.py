@@ -1,7 +1,7 @@
 """Tests of swarm_runtime.graph: k-hop sets, M_i^kc, clusters and the paper's assumptions.
 
 Known answers come from the paper (Example 1, the Case Study's published 3-hop sets,
-clusters and cluster edges) and from /work/shared/CASE_STUDY.md; the lemmas (Lemma 1,
+clusters and cluster edges) and from the case-study notes that complete it; the lemmas (Lemma 1,
 Lemma 3, eq. (8), Corollary 1) are checked as hypothesis properties on random connected
 graphs, in both the relay mode (Assumption 3) and Remark 2's extended-neighbourhood mode.
 """

@@ -82,7 +82,7 @@ CASE_STUDY_CONJUNCTS = {
     16: [((16,), (-1.175, -1.618), 7.05)],
 }
 
-# Task graph G_T (i depends on j) as listed in /work/shared/CASE_STUDY.md.
+# Task graph G_T (i depends on j) as listed in the case-study notes that complete the paper.
 CASE_STUDY_TASK_EDGES = {
     (1, 2), (1, 3), (2, 3), (2, 5), (2, 6), (4, 3), (5, 9), (6, 10), (7, 8), (8, 6),
     (9, 10), (10, 11), (10, 14), (11, 13), (12, 11), (12, 13), (13, 16), (14, 15), (15, 16),
