@@ -1,15 +1,20 @@
 """A throwaway certificate authority for a secure run: one CA, one certificate per process.
 
-``swarm certs DIR`` (and ``swarm up --secure``) writes, in DIR:
+``swarm certs DIR`` (and ``swarm up --secure``) writes one directory per process identity,
+holding what that process needs and nothing more:
 
-    ca.pem                      the authority's certificate (every process trusts only it)
-    <name>.pem, <name>.key      one certificate and private key per process identity
+    DIR/<name>/ca.pem                      the authority's certificate (the only one trusted)
+    DIR/<name>/<name>.pem, <name>.key      the process's certificate and private key
+
+so that each process (each container of the compose file) can be given its own directory
+only. ``--secure`` takes that directory, or a flat one holding ca.pem and the pair.
 
 The names are the identities the access-control rules match (``security.py``): ``world``,
-``recorder``, ``router``, ``operator`` (``swarm up``'s supervisor and ``swarm fault``) and
-``agent-<i>`` for every agent. Each name is the certificate's common name. Every certificate
-is valid for TLS server and client authentication and names ``localhost``, ``127.0.0.1``
-and its own name as the hosts it serves (compose reaches a service by its name).
+``recorder``, ``router`` (only where a separate router runs), ``operator`` (``swarm up``'s
+supervisor and ``swarm fault``) and ``agent-<i>`` for every agent. Each name is the
+certificate's common name. Every certificate is valid for TLS server and client
+authentication and names ``localhost``, ``127.0.0.1`` and its own name as the hosts it
+serves (compose reaches a service by its name).
 
 The CA's private key is not kept: the authority issues this set and nothing else.
 """
@@ -22,6 +27,7 @@ import os
 from pathlib import Path
 
 from cryptography import x509
+from cryptography.exceptions import InvalidSignature
 from cryptography.hazmat.primitives import hashes, serialization
 from cryptography.hazmat.primitives.asymmetric import ec
 from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
@@ -40,9 +46,11 @@ def agent_name(i: int) -> str:
     return f"agent-{i}"
 
 
-def identities(agent_ids) -> list[str]:
-    """Every process identity of a run with these agents."""
-    return ["world", "recorder", "router", "operator"] + [agent_name(i) for i in agent_ids]
+def identities(agent_ids, router: bool = True) -> list[str]:
+    """Every process identity of a run with these agents; ``router``: a separate router
+    runs (compose, several machines), not the world as the router."""
+    return (["world", "recorder"] + (["router"] if router else []) + ["operator"]
+            + [agent_name(i) for i in agent_ids])
 
 
 def _name(cn: str) -> x509.Name:
@@ -56,8 +64,9 @@ def _key_pem(key) -> bytes:
 
 
 def create_authority(directory: str | os.PathLike, names: list[str],
-                     days: int = VALID_DAYS) -> Path:
-    """Write a fresh CA certificate and one certificate and key per name into ``directory``."""
+                     days: int = VALID_DAYS, split: bool = False) -> Path:
+    """Write a fresh CA certificate and one certificate and key per name into ``directory``;
+    with ``split``, into one subdirectory per name, each with its own copy of ca.pem."""
     out = Path(directory)
     out.mkdir(parents=True, exist_ok=True)
     now = datetime.datetime.now(datetime.timezone.utc)
@@ -73,7 +82,9 @@ def create_authority(directory: str | os.PathLike, names: list[str],
                                        data_encipherment=False, key_agreement=False,
                                        encipher_only=False, decipher_only=False), critical=True)
           .sign(ca_key, hashes.SHA256()))
-    (out / CA_FILE).write_bytes(ca.public_bytes(serialization.Encoding.PEM))
+    ca_pem = ca.public_bytes(serialization.Encoding.PEM)
+    if not split:
+        (out / CA_FILE).write_bytes(ca_pem)
     for cn in names:
         key = ec.generate_private_key(ec.SECP256R1())
         hosts = [x509.DNSName(cn), x509.DNSName("localhost"),
@@ -87,16 +98,28 @@ def create_authority(directory: str | os.PathLike, names: list[str],
                                                       ExtendedKeyUsageOID.CLIENT_AUTH]),
                                critical=False)
                 .sign(ca_key, hashes.SHA256()))
-        key_path = out / f"{cn}.key"
+        own = out / cn if split else out
+        own.mkdir(exist_ok=True)
+        if split:
+            (own / CA_FILE).write_bytes(ca_pem)
+        key_path = own / f"{cn}.key"
         key_path.write_bytes(_key_pem(key))
         key_path.chmod(0o600)
-        (out / f"{cn}.pem").write_bytes(cert.public_bytes(serialization.Encoding.PEM))
+        (own / f"{cn}.pem").write_bytes(cert.public_bytes(serialization.Encoding.PEM))
     return out
 
 
-def identity_files(directory: str | os.PathLike, name: str) -> tuple[Path, Path, Path]:
-    """(ca.pem, <name>.pem, <name>.key) in ``directory``; CertificateError naming what is missing."""
+def own_directory(directory: str | os.PathLike, name: str) -> Path:
+    """The directory with ``name``'s files: ``directory/name`` when it exists, else
+    ``directory`` itself."""
     base = Path(directory)
+    return base / name if (base / name).is_dir() else base
+
+
+def identity_files(directory: str | os.PathLike, name: str) -> tuple[Path, Path, Path]:
+    """(ca.pem, <name>.pem, <name>.key) for ``name`` in ``directory`` (see own_directory);
+    CertificateError naming what is missing, or a certificate the CA did not issue."""
+    base = own_directory(directory, name)
     files = (base / CA_FILE, base / f"{name}.pem", base / f"{name}.key")
     missing = [str(p) for p in files if not p.is_file()]
     if missing:
@@ -108,4 +131,10 @@ def identity_files(directory: str | os.PathLike, name: str) -> tuple[Path, Path,
     if not cn or cn[0].value != name:
         raise CertificateError(f"{files[1]} is issued to {cn[0].value if cn else 'nobody'!r}, "
                                f"not to {name!r}")
+    ca = x509.load_pem_x509_certificate(files[0].read_bytes())
+    try:
+        cert.verify_directly_issued_by(ca)
+    except (ValueError, TypeError, InvalidSignature):
+        raise CertificateError(f"{files[1]} was not issued by the CA of {files[0]} (a "
+                               f"certificate of an older run?)") from None
     return files

@@ -527,9 +527,11 @@ def cmd_certs(args) -> int:
         raise ScenarioError(f"expected at least 1 day, got {args.days}", "--days")
     s = scenario.load(args.scenario)
     names = identities(s.agent_ids)
-    out = create_authority(args.dir, names, days=args.days)
-    print(f"swarm certs: a throwaway CA and {len(names)} certificates in {out} "
-          f"(valid {args.days} days): {', '.join(names)}")
+    out = create_authority(args.dir, names, days=args.days, split=True)
+    print(f"swarm certs: a throwaway CA and {len(names)} certificates (valid {args.days} "
+          f"days), one directory per process in {out}: {', '.join(names)}")
+    print(f"give each process only its own directory: --secure {out}/NAME "
+          f"(swarm up --secure {out} does)")
     return EXIT_OK
 
 

@@ -21,6 +21,8 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from .certs import agent_name, create_authority, identities, own_directory
+
 PR_SET_PDEATHSIG = 1
 
 
@@ -57,20 +59,25 @@ def process_commands(scenario_path: str, agent_ids, run: str, port: int, out: Pa
     """
     endpoint = f"{'tls' if secure else 'tcp'}/127.0.0.1:{port}"
     shared = [arg for k, v in sorted((overrides or {}).items()) for arg in (f"--{k}", str(v))]
-    shared += ["--secure", str(secure)] if secure else []
+
+    def own(name: str) -> list[str]:  # each process is given only its own certificate
+        return ["--secure", str(own_directory(secure, name))] if secure else []
+
     commands = {"world": [python, "-m", "world", "--scenario", scenario_path, "--run", run,
                           "--listen", endpoint, "--out", str(out), "--deadline", str(deadline),
-                          *shared, *(world_flags or []),
+                          *shared, *own("world"), *(world_flags or []),
                           *(["--recorder"] if record else [])]}
     if record:
         commands["recorder"] = [python, "-m", "tools.recorder", "--scenario", scenario_path,
                                 "--run", run, "--connect", endpoint,
-                                "--out", str(Path(out) / "recording.mcap"), *shared]
+                                "--out", str(Path(out) / "recording.mcap"), *shared,
+                                *own("recorder")]
         if rerun:
             commands["recorder"] += ["--rerun", *[v for v in rerun if v]]
     for i in agent_ids:
-        commands[f"agent-{i}"] = [python, "-m", "agent", "--scenario", scenario_path,
-                                  "--id", str(i), "--run", run, "--connect", endpoint, *shared]
+        name = agent_name(i)
+        commands[name] = [python, "-m", "agent", "--scenario", scenario_path, "--id", str(i),
+                          "--run", run, "--connect", endpoint, *shared, *own(name)]
     return commands
 
 
@@ -90,9 +97,9 @@ def up(scenario_path: str, agent_ids, out: Path | None = None, port: int | None 
     out = Path(out or Path("runs") / run)
     out.mkdir(parents=True, exist_ok=True)
     port = port or free_port()
-    if secure == "":
-        from .certs import create_authority, identities
-        secure = create_authority(out / "certs", identities(agent_ids))
+    if secure == "":  # the world is the router here: no router certificate
+        secure = create_authority(out / "certs", identities(agent_ids, router=False),
+                                  split=True)
     secure = Path(secure).resolve() if secure else None
     endpoint = f"{'tls' if secure else 'tcp'}/127.0.0.1:{port}"
     own = commands is None  # our own commands: we know the world's endpoint
@@ -176,17 +183,23 @@ class ProcessFaults:
         settings = None
         if secure:  # the operator's certificate: it may hear world/faults, nothing more
             from .security import grants, session_settings
-            settings = session_settings(secure, "operator", False, grants({}, Keys(run)))
+            settings = session_settings(own_directory(secure, "operator"), "operator", False,
+                                        grants({}, Keys(run)))
         # As patient as the world's start barrier: on a loaded machine it takes a while
         # before the world listens.
         self.session = open_session("client", [endpoint], [], patience=60.0, settings=settings)
         self.inbox = Inbox(self.session)
         self.inbox.subscribe(Keys(run).faults)
+        self.connected = False  # the world's token seen: fault events can reach us
+        self.inbox.watch_liveliness(Keys(run).world_alive)
 
     def poll(self) -> None:
         from . import protocol
         from .faults import PROCESS_KINDS, fault_from_json
         while self.inbox is not None and (item := self.inbox.get(0.0)) is not None:
+            if item[0] != "data":
+                self.connected = self.connected or item[0] == "alive"
+                continue
             try:
                 event = protocol.decode(item[2])
                 fault = fault_from_json(event.record) if isinstance(event, protocol.FaultEvent) \
@@ -224,6 +237,9 @@ class ProcessFaults:
 
     def close(self) -> list[dict]:
         from .transport import close_quietly
+        if self.session is not None and not self.connected:
+            print("swarm up: the supervisor never saw the world's liveliness token, so it was "
+                  "not connected to the run and could apply no process fault", file=sys.stderr)
         for proc in self.procs.values():  # nobody stays stopped
             if proc.poll() is None:
                 proc.send_signal(signal.SIGCONT)

@@ -29,11 +29,11 @@ the hub that its certificate is not granted.
 
 A measured property of Zenoh's rules shapes the subscriptions: a subscription whose key
 expression is wider than what the rules allow (``swarm/<run>/**`` where only parts of it
-are granted) is itself denied, on the way in and on the way out. A client sends a put only
-where it has heard of a subscriber, so a world subscribed to ``agent/*/ctrl`` would never
-hear agent 3, whose link may carry only ``agent/3/...`` declarations. Every process
-therefore declares exact subscriptions, one per key (the world and the recorder
-included), and the rules grant exactly those.
+are granted) is itself denied. And in a secure run whose world subscribed to
+``agent/*/ctrl``, no agent's input reached the world: tick 0 timed out. With one exact
+subscription per agent every input arrives. Every process therefore declares exact
+subscriptions, one per key (the world and the recorder included), so that every
+declaration on every link lies inside the grants, and the rules grant exactly those.
 """
 
 from __future__ import annotations

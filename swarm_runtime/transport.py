@@ -58,6 +58,10 @@ def open_for(args, identity: str, s, connect: list[str], listen: list[str],
         if args.mode == "peer":
             raise ValueError("--secure needs --mode client or router: the access rules are "
                              "enforced where every link ends, at a router")
+        if args.mode == "router" and connect:
+            raise ValueError("--secure with --mode router and --connect: a secure run has "
+                             "one router, where every link ends; connect to it with "
+                             "--mode client")
         connect = [security.require_tls(e) for e in connect]
         listen = [security.require_tls(e) for e in listen]
         keys = Keys(args.run)
@@ -156,14 +160,15 @@ def plain_hint(connect: list[str]) -> str:
 def not_connected(seconds: float) -> str:
     """Why a process that never saw the world's liveliness token gives up.
 
-    ``zenoh.open`` can return a session that reaches nobody: a peer whose authentication
-    failed, or a client whose certificate names an identity the rules grant nothing.
-    The token is the proof of a working connection, so every process waits for it.
+    ``zenoh.open`` can return a session that reaches nobody: a client whose certificate
+    names an identity the rules grant nothing, or one whose run id the rules do not
+    cover (a Zenoh peer whose authentication failed gets a session too). The token is
+    the proof of a working connection, so every process waits for it.
     """
     return (f"not connected to the run: the world's liveliness token did not appear within "
-            f"{seconds:g} s (the world is not up, or this process is not let in: in a "
-            f"secure run its certificate must come from the run's CA and name an identity "
-            f"of this scenario)")
+            f"{seconds:g} s (the world is not up, it runs under another --run, or this "
+            f"process is not let in: in a secure run its certificate must come from the "
+            f"run's CA and name an identity of this scenario)")
 
 
 def tls_refusal(endpoint: str, tls_files: dict) -> str | None:

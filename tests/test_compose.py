@@ -72,7 +72,8 @@ def run_as_processes(services: dict, out: Path, certs: Path | None = None) -> No
     service to completion, then the router, the world supervised last), and check that
     the run is the reference, bit for bit, and was recorded."""
     port = free_port()
-    commands = {name: localise(svc["command"], port, out, certs)
+    commands = {name: localise(svc["command"], port, out,
+                               certs and certs / mounted_subpath(svc))
                 for name, svc in services.items()}
     if "certs" in commands:
         assert subprocess.run(commands.pop("certs"), cwd=ROOT).returncode == 0
@@ -90,6 +91,16 @@ def run_as_processes(services: dict, out: Path, certs: Path | None = None) -> No
     ref_verdict = sim.verdict(reference, designs.design(s))
     for a, b in zip(v["tasks"], ref_verdict["tasks"]):
         assert a["least_robustness"] == b["least_robustness"]
+
+
+def mounted_subpath(service: dict) -> str:
+    """The part of the certs volume a service mounts at /certs ("" for all of it)."""
+    for v in service.get("volumes", []):
+        if isinstance(v, dict) and v.get("target") == "/certs":
+            return v.get("volume", {}).get("subpath", "")
+        if isinstance(v, str) and v.split(":")[1:2] == ["/certs"]:
+            return ""
+    return ""
 
 
 def test_compose_services_run_as_processes_and_reach_the_reference_verdict(compose, tmp_path):
@@ -127,7 +138,10 @@ def test_the_secure_override_puts_every_service_on_tls_with_its_certificate(secu
         assert flag(cmd, "--secure") == "/certs", name
         assert not any(c.startswith("tcp/") for c in cmd), name
         assert svc["depends_on"]["certs"] == {"condition": "service_completed_successfully"}
-        assert "certs:/certs:ro" in svc["volumes"], name
+        # Each service mounts, read-only, only its own identity's directory.
+        (mount,) = [v for v in svc["volumes"] if isinstance(v, dict)]
+        assert mount["source"] == "certs" and mount["read_only"], name
+        assert mounted_subpath(svc) == name, name
         assert flag(cmd, "--run") == flag(merged["world"]["command"], "--run"), name
     assert flag(merged["router"]["command"], "--listen").startswith("tls/")
 

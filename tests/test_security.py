@@ -118,6 +118,12 @@ def test_certificates_name_their_identity_and_a_missing_or_wrong_one_is_named(tm
     (out / "agent-5.key").write_bytes(key.read_bytes())
     with pytest.raises(CertificateError, match="issued to 'agent-3', not to 'agent-5'"):
         identity_files(out, "agent-5")
+    # A certificate of another authority (an older run's) beside this run's ca.pem.
+    older = create_authority(tmp_path / "old", ["agent-3"])
+    for suffix in ("pem", "key"):
+        (out / f"agent-3.{suffix}").write_bytes((older / f"agent-3.{suffix}").read_bytes())
+    with pytest.raises(CertificateError, match="was not issued by the CA of"):
+        identity_files(out, "agent-3")
 
 
 @pytest.mark.parametrize("argv, message", [
@@ -137,7 +143,33 @@ def test_swarm_certs_writes_one_certificate_per_process_of_the_scenario(tmp_path
     assert swarm(["certs", str(tmp_path / "c"), str(PAPER16)]) == 0
     for name in identities(s.agent_ids):
         identity_files(tmp_path / "c", name)
+        # Each process's directory holds the CA and its own pair, and no other key.
+        assert sorted(p.name for p in (tmp_path / "c" / name).iterdir()) == sorted(
+            ["ca.pem", f"{name}.pem", f"{name}.key"])
     assert swarm(["certs", str(tmp_path / "d"), str(PAPER16), "--days", "0"]) == 2
+
+
+# --- TLS only ---------------------------------------------------------------------------
+
+def test_secure_settings_neither_listen_nor_connect_on_plain_tcp(tmp_path):
+    """transport/link/protocols = ["tls"]: a secure hub cannot even listen on tcp/, and a
+    secure spoke cannot reach a plain router that is there."""
+    certs = create_authority(tmp_path / "c", ["world", "agent-3"])
+    grants = security.grants({3: ()}, protocol.Keys("tcp"))
+    with pytest.raises(ConnectError, match="Unsupported protocol: tcp"):
+        open_session("router", [], [f"tcp/127.0.0.1:{free_port()}"], patience=0.5,
+                     settings=security.session_settings(certs, "world", True, grants))
+    plain = f"tcp/127.0.0.1:{free_port()}"
+    router = open_session("router", [], [plain])
+    spoke = security.session_settings(certs, "agent-3", False, grants)
+    try:
+        # The control: the same settings but the protocol list reach the plain router.
+        open_session("client", [plain], [], patience=5.0, settings={
+            k: v for k, v in spoke.items() if k != "transport/link/protocols"}).close()
+        with pytest.raises(ConnectError, match="Unable to connect"):
+            open_session("client", [plain], [], patience=0.5, settings=spoke)
+    finally:
+        router.close()
 
 
 # --- a spoke's own rules, on a real link ------------------------------------------------
@@ -248,6 +280,11 @@ def attacked(tmp_path_factory, paper):
             rogue = rogue_payloads(where["run"])
             forged = protocol.NeighbourMessage(5, 10_000, {}, {}, {}).encode()  # claims to be 5
             sent = rogue + [(keys.neighbour(5), forged)] * 3
+            # As the world: a Stop and a Membership that drops agent 7. Either would end or
+            # change the run, which the tests below would see.
+            sent += [(keys.world_control, protocol.Stop(30, "forged", True).encode()),
+                     (keys.world_control, protocol.Membership(30, {7: 30}, {},
+                                                              "forged").encode())]
             own = [(keys.neighbour(3), p) for k, p in rogue
                    if k == keys.neighbour(5) and _malformed(p)]
             publishers = {}
@@ -296,6 +333,7 @@ def test_agent_3s_certificate_on_agent_5s_keys_is_heard_by_none_of_5s_neighbours
     published = v["counters"]["ticks"] + 1  # agent 5 speaks at ticks 0..K
     comm = s.comm_graph()
     assert attacked["sent"][protocol.Keys(attacked["run"]).neighbour(5)] == 20
+    assert attacked["sent"][protocol.Keys(attacked["run"]).world_control] == 2
     for i in comm.neighbors(5):
         # One message from 5 per tick, the genuine ones; none of the impostor's 20.
         assert v["received_by"][str(i)]["5"] == published, i
@@ -369,9 +407,10 @@ def test_an_agent_that_never_sees_the_world_says_it_is_not_connected(tmp_path):
         in agent.stderr
 
 
+@pytest.mark.parametrize("hub_name", ["world", "router"])
 @pytest.mark.parametrize("rules", [True, False])
 def test_agent_3_cannot_hide_the_death_of_agent_7_behind_a_token_of_its_own(paper, tmp_path,
-                                                                           rules):
+                                                                           rules, hub_name):
     """Two liveliness tokens on one key look like one, and the key goes only when both
     go: a second alive/agent/7 would hide agent 7's death from the world. With the rules,
     agent 3 may declare only its own token, and the world sees agent 7 go; without them
@@ -381,11 +420,13 @@ def test_agent_3_cannot_hide_the_death_of_agent_7_behind_a_token_of_its_own(pape
     keys = protocol.Keys("tokens")
     grants = security.run_grants(s, keys)
     endpoint = f"tls/127.0.0.1:{free_port()}"
-    hub = (security.session_settings(certs, "router", True, grants) if rules else
-           _tls_only(certs, "router"))
+    hub = (security.session_settings(certs, hub_name, True, grants) if rules else
+           _tls_only(certs, hub_name))
     router = open_session("router", [], [endpoint], settings=hub)
     try:
-        world = open_session("client", [endpoint], [], settings=_tls_only(certs, "world"))
+        # The world watches: the hub itself (swarm up), or a client of a router (compose).
+        world = router if hub_name == "world" else open_session(
+            "client", [endpoint], [], settings=_tls_only(certs, "world"))
         agent7 = open_session("client", [endpoint], [], settings=_tls_only(certs, "agent-7"))
         agent3 = open_session("client", [endpoint], [], settings=_tls_only(certs, "agent-3"))
         tokens = [agent7.liveliness().declare_token(keys.agent_alive(7)),
@@ -397,7 +438,7 @@ def test_agent_3_cannot_hide_the_death_of_agent_7_behind_a_token_of_its_own(pape
         seen = _listen(inbox, 1.0)
         assert (("gone", keys.agent_alive(7)) in seen) == rules, seen
         del tokens
-        for session in (world, agent3):
+        for session in {world, agent3} - {router}:
             session.close()
     finally:
         router.close()

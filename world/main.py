@@ -120,8 +120,13 @@ class WorldProcess:
         if not self.barrier():
             missing = [f"agent {i}" for i in sorted(set(self.ids) - self.alive)]
             missing += [] if self.recorder_seen else ["the recorder"]
+            # Nobody at all: most likely this world is the one not connected.
+            alone = ("; nobody declared itself: is this world connected to the run (same "
+                     "--run, and in a secure run a certificate the router grants)?"
+                     if not self.alive and not (self.args.recorder and self.recorder_seen)
+                     else "")
             return self.abort(f"{', '.join(missing)} did not declare themselves within "
-                              f"{self.args.barrier:g} s", started=False)
+                              f"{self.args.barrier:g} s{alone}", started=False)
         self.log(f"all {len(self.ids)} agents ready; running {self.world.K} ticks of "
                  f"{self.design.scenario.tick * 1e3:g} ms")
         started = self.started = time.perf_counter()
