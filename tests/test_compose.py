@@ -67,10 +67,12 @@ def localise(command: list[str], port: int, out: Path, certs: Path | None = None
     return cmd
 
 
-def run_as_processes(services: dict, out: Path, certs: Path | None = None) -> None:
+def run_as_processes(services: dict, out: Path, certs: Path | None = None,
+                     horizon: float | None = None) -> None:
     """Run compose services as local processes, in compose's order (a one-shot certs
     service to completion, then the router, the world supervised last), and check that
-    the run is the reference, bit for bit, and was recorded."""
+    the run is the reference, bit for bit, and was recorded. ``horizon`` shortens the run
+    (every process of the run gets the same --horizon)."""
     port = free_port()
     commands = {name: localise(svc["command"], port, out,
                                certs and certs / mounted_subpath(svc))
@@ -78,19 +80,26 @@ def run_as_processes(services: dict, out: Path, certs: Path | None = None) -> No
     if "certs" in commands:
         assert subprocess.run(commands.pop("certs"), cwd=ROOT).returncode == 0
     ordered = {"router": commands.pop("router"), **commands}
+    if horizon is not None:
+        ordered = {name: cmd + (["--horizon", str(horizon)] if name != "router" else [])
+                   for name, cmd in ordered.items()}
     s = scenario.load(flag(ordered["world"], "--scenario"))
     launch = launcher.up("", s.agent_ids, out=out, progress=False, commands=ordered)
-    assert launch.world_status == 0, launch.message
+    assert launch.world_status in (0, 1), launch.message  # 1: tasks not yet due
     v = launch.verdict
-    assert v["ok"] and v["counters"]["ticks"] == 500
-    reference = sim.run_lockstep(designs.design(s))
+    assert v["stop_reason"] == "horizon" and v["counters"]["deadline_misses"] == 0
+    d = designs.design(s)
+    reference = sim.run_lockstep(d, horizon=horizon)
+    assert v["counters"]["ticks"] == len(reference.times) - 1
     arrays = np.load(out / "result.npz")
     assert np.array_equal(arrays["X"], reference.X)
     assert np.array_equal(arrays["X_hat"], reference.X_hat)
-    assert (out / "recording.mcap").stat().st_size > 1_000_000  # the recorder service recorded
-    ref_verdict = sim.verdict(reference, designs.design(s))
-    for a, b in zip(v["tasks"], ref_verdict["tasks"]):
-        assert a["least_robustness"] == b["least_robustness"]
+    assert (out / "recording.mcap").stat().st_size > 100_000  # the recorder service recorded
+    if horizon is None:  # the whole case study: the reference's verdict, task for task
+        assert v["ok"] and launch.world_status == 0
+        ref_verdict = sim.verdict(reference, d)
+        for a, b in zip(v["tasks"], ref_verdict["tasks"]):
+            assert a["least_robustness"] == b["least_robustness"]
 
 
 def mounted_subpath(service: dict) -> str:
@@ -104,7 +113,8 @@ def mounted_subpath(service: dict) -> str:
 
 
 def test_compose_services_run_as_processes_and_reach_the_reference_verdict(compose, tmp_path):
-    run_as_processes(compose["services"], tmp_path / "compose")
+    # Shortened: the whole plain case study over processes is tests/test_runtime.py's.
+    run_as_processes(compose["services"], tmp_path / "compose", horizon=1.0)
 
 
 # --- the secure override -------------------------------------------------------------------
