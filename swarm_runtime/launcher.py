@@ -21,7 +21,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from .certs import agent_name, create_authority, identities, own_directory
+from .certs import agent_name, create_authority, identities, identity_files, own_directory
 
 PR_SET_PDEATHSIG = 1
 
@@ -101,6 +101,9 @@ def up(scenario_path: str, agent_ids, out: Path | None = None, port: int | None 
         secure = create_authority(out / "certs", identities(agent_ids, router=False),
                                   split=True)
     secure = Path(secure).resolve() if secure else None
+    if secure and commands is None:  # every certificate in place before anything starts
+        for name in identities(agent_ids, router=False):
+            identity_files(secure, name)
     endpoint = f"{'tls' if secure else 'tcp'}/127.0.0.1:{port}"
     own = commands is None  # our own commands: we know the world's endpoint
     commands = commands or process_commands(scenario_path, agent_ids, run, port,

@@ -149,6 +149,15 @@ def test_swarm_certs_writes_one_certificate_per_process_of_the_scenario(tmp_path
     assert swarm(["certs", str(tmp_path / "d"), str(PAPER16), "--days", "0"]) == 2
 
 
+def test_swarm_up_checks_every_certificate_before_it_starts_anything(tmp_path, capsys):
+    certs = create_authority(tmp_path / "c", ["world", "recorder", "operator"], split=True)
+    code = swarm(["up", str(PAPER16), "--secure", str(certs), "--out", str(tmp_path / "run")])
+    assert code == 2
+    assert "has no ca.pem, agent-1.pem, agent-1.key for identity 'agent-1'" in \
+        capsys.readouterr().err
+    assert not (tmp_path / "run" / "pids.json").exists()  # no process was started
+
+
 # --- TLS only ---------------------------------------------------------------------------
 
 def test_secure_settings_neither_listen_nor_connect_on_plain_tcp(tmp_path):
