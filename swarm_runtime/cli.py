@@ -337,29 +337,33 @@ def cmd_bench(args) -> int:
     ref = sim.run_lockstep(d)
     ref_wall = time.perf_counter() - t0
     K = len(ref.times) - 1
-    def distributed(secure):
+
+    def distributed(secure) -> tuple[dict, dict]:
+        """One run as processes: its verdict, and ok, ticks/s, lockstep and wall seconds."""
         with tempfile.TemporaryDirectory() as tmp:
             launch = launcher.up(args.scenario, s.agent_ids, out=tmp, progress=False,
                                  overrides=_overrides(args), record=False, secure=secure)
         v = launch.verdict or {}
-        run_s = v.get("counters", {}).get("run_seconds", float("nan"))
-        return launch, v, run_s
+        c = v.get("counters", {})
+        run_s, ticks = c.get("run_seconds", float("nan")), c.get("ticks", 0)
+        return v, {"ok": bool(v.get("ok")), "ticks": ticks,
+                   "ticks_per_s": ticks / run_s if ticks else 0.0, "lockstep_s": run_s,
+                   "wall_s": launch.wall_time}
 
-    launch, v, run_s = distributed(None)
+    v, plain = distributed(None)
     if args.secure:  # measured in the same invocation, so that the ratio means something
-        s_launch, s_v, s_run = distributed("")
-        s_ticks = s_v.get("counters", {}).get("ticks", 0)
+        _, secure = distributed("")
     c = v.get("counters", {})
-    ticks = c.get("ticks", 0)
+    ticks, run_s = plain["ticks"], plain["lockstep_s"]
     degree = sum(len(list(s.comm_graph().neighbors(i))) for i in s.agent_ids)
     agent_timing = v.get("agent_timing_s", {})
     per_tick = lambda x: 1e3 * x / max(ticks, 1)  # noqa: E731
     figures = {
         "scenario": s.name, "tick_s": s.tick, "ticks": K, "agents": len(s.agents),
         "reference_ticks_per_s": K / ref_wall, "reference_wall_s": ref_wall,
-        "distributed_ok": bool(v.get("ok")), "distributed_ticks": ticks,
-        "distributed_ticks_per_s": ticks / run_s if ticks else 0.0,
-        "distributed_lockstep_s": run_s, "distributed_wall_s": launch.wall_time,
+        "distributed_ok": plain["ok"], "distributed_ticks": ticks,
+        "distributed_ticks_per_s": plain["ticks_per_s"],
+        "distributed_lockstep_s": run_s, "distributed_wall_s": plain["wall_s"],
         "messages_per_tick": {"observations": len(s.agents), "neighbour_deliveries": degree,
                               "inputs": len(s.agents)},
         "world_ms_per_tick": {k: per_tick(x) for k, x in c.get("timing_s", {}).items()},
@@ -369,11 +373,9 @@ def cmd_bench(args) -> int:
         "real_time_factor": (K * s.tick) / run_s if ticks else 0.0,
     }
     if args.secure:
-        figures["secure"] = {"ok": bool(s_v.get("ok")), "ticks_per_s": s_ticks / s_run
-                             if s_ticks else 0.0, "lockstep_s": s_run,
-                             "wall_s": s_launch.wall_time}
-        figures["secure_to_plain_ticks_per_s"] = (figures["secure"]["ticks_per_s"]
-                                                  / max(figures["distributed_ticks_per_s"], 1e-9))
+        figures["secure"] = {k: secure[k] for k in ("ok", "ticks_per_s", "lockstep_s", "wall_s")}
+        figures["secure_to_plain_ticks_per_s"] = (secure["ticks_per_s"]
+                                                  / max(plain["ticks_per_s"], 1e-9))
     if args.json:
         print(json.dumps(figures, indent=2))
     else:

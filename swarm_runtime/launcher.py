@@ -185,9 +185,8 @@ class ProcessFaults:
             return
         settings = None
         if secure:  # the operator's certificate: it may hear world/faults, nothing more
-            from .security import grants, session_settings
-            settings = session_settings(own_directory(secure, "operator"), "operator", False,
-                                        grants({}, Keys(run)))
+            from .security import run_settings
+            settings = run_settings(secure, "operator", False, run)
         # As patient as the world's start barrier: on a loaded machine it takes a while
         # before the world listens.
         self.session = open_session("client", [endpoint], [], patience=60.0, settings=settings)
@@ -214,7 +213,7 @@ class ProcessFaults:
                 self.apply(fault, event.phase, event.tick)
 
     def apply(self, fault, phase: str, tick: int) -> None:
-        name = f"agent-{fault.agent}"
+        name = agent_name(fault.agent)
         proc = self.procs.get(name)
         if proc is None:
             return

@@ -281,8 +281,23 @@ def _finite(name: str, value: float) -> float:
 
 # --- messages --------------------------------------------------------------------------
 
+class _FromWorld:
+    """A message only the world sends: its sender is WORLD, and ``encode`` writes the
+    header, then the body (``_body``)."""
+
+    @property
+    def sender(self) -> int:
+        return WORLD
+
+    def encode(self) -> bytes:
+        w = _Writer()
+        w.header(self.KIND, WORLD, self.tick)
+        self._body(w)
+        return w.bytes()
+
+
 @dataclass(frozen=True)
-class Observation:
+class Observation(_FromWorld):
     """What the world tells agent ``agent`` at tick ``tick``: its state and sensed neighbours."""
 
     agent: int
@@ -292,20 +307,13 @@ class Observation:
     sensed: dict  # neighbour id -> x_j(k)
     KIND = OBSERVATION
 
-    @property
-    def sender(self) -> int:
-        return WORLD
-
-    def encode(self) -> bytes:
+    def _body(self, w: _Writer) -> None:
         if not math.isfinite(self.t):
             raise ValueError(f"observation time must be finite, got {self.t}")
-        w = _Writer()
-        w.header(self.KIND, WORLD, self.tick)
         w.i32(self.agent)
         w.f64(self.t)
         w.vec(self.own)
         w.vec_map(self.sensed)
-        return w.bytes()
 
     @classmethod
     def _decode(cls, r: _Reader, sender: int, tick: int):
@@ -409,7 +417,7 @@ class ControlMessage:
 
 
 @dataclass(frozen=True)
-class Stop:
+class Stop(_FromWorld):
     """The world ends the run: ``reason`` is "horizon" or what went wrong."""
 
     tick: int
@@ -417,16 +425,9 @@ class Stop:
     ok: bool
     KIND = STOP
 
-    @property
-    def sender(self) -> int:
-        return WORLD
-
-    def encode(self) -> bytes:
-        w = _Writer()
-        w.header(self.KIND, WORLD, self.tick)
+    def _body(self, w: _Writer) -> None:
         w.pack("<B", 1 if self.ok else 0)
         w.text(self.reason)
-        return w.bytes()
 
     @classmethod
     def _decode(cls, r: _Reader, sender: int, tick: int):
@@ -465,19 +466,12 @@ class AgentReport:
         return cls(sender, tick, received, rejected, timing)
 
 
-class _WorldText:
+class _WorldText(_FromWorld):
     """A message from the world whose body is its text fields, in order."""
 
-    @property
-    def sender(self) -> int:
-        return WORLD
-
-    def encode(self) -> bytes:
-        w = _Writer()
-        w.header(self.KIND, WORLD, self.tick)
+    def _body(self, w: _Writer) -> None:
         for f in fields(self)[1:]:
             w.text(getattr(self, f.name))
-        return w.bytes()
 
 
 @dataclass(frozen=True)
@@ -517,7 +511,7 @@ class FaultCommand(_WorldText):
 
 
 @dataclass(frozen=True)
-class Membership:
+class Membership(_FromWorld):
     """The world's view of who is in the run, sent on ``world/ctl`` when it changes.
 
     ``down`` maps each agent the world no longer waits for to the tick it went down;
@@ -533,17 +527,10 @@ class Membership:
     reason: str
     KIND = MEMBERSHIP
 
-    @property
-    def sender(self) -> int:
-        return WORLD
-
-    def encode(self) -> bytes:
-        w = _Writer()
-        w.header(self.KIND, WORLD, self.tick)
+    def _body(self, w: _Writer) -> None:
         w.count_map(self.down)
         w.count_map(self.back)
         w.text(self.reason)
-        return w.bytes()
 
     @classmethod
     def _decode(cls, r: _Reader, sender: int, tick: int):
@@ -567,6 +554,6 @@ def decode(data: bytes):
         raise ProtocolError(f"unknown message type {kind}")
     message = cls._decode(r, sender, tick)
     r.end()
-    if cls in (Observation, Stop, FaultEvent, FaultCommand, Membership) and sender != WORLD:
+    if issubclass(cls, _FromWorld) and sender != WORLD:
         raise ProtocolError(f"{cls.__name__} must come from the world, header says {sender}")
     return message

@@ -154,6 +154,15 @@ def session_settings(cert_dir: str | Path, identity: str, hub: bool,
             "access_control": access_control(identity, hub, all_grants)}
 
 
+def run_settings(cert_dir: str | Path, identity: str, hub: bool, run: str,
+                 s=None) -> dict[str, object]:
+    """``session_settings`` for one process of run ``run``; the grants come from the
+    scenario ``s``, or need no graph (``s=None``: the operator)."""
+    keys = Keys(run)
+    return session_settings(cert_dir, identity, hub,
+                            run_grants(s, keys) if s is not None else grants({}, keys))
+
+
 def require_tls(endpoint: str) -> str:
     """A secure run's endpoint: tls/HOST:PORT, or a ValueError naming the endpoint."""
     if not endpoint.startswith("tls/"):

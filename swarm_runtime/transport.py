@@ -54,7 +54,6 @@ def open_for(args, identity: str, s, connect: list[str], listen: list[str],
     settings = None
     if getattr(args, "secure", None):
         from . import security
-        from .protocol import Keys
         if args.mode == "peer":
             raise ValueError("--secure needs --mode client or router: the access rules are "
                              "enforced where every link ends, at a router")
@@ -64,10 +63,8 @@ def open_for(args, identity: str, s, connect: list[str], listen: list[str],
                              "--mode client")
         connect = [security.require_tls(e) for e in connect]
         listen = [security.require_tls(e) for e in listen]
-        keys = Keys(args.run)
-        grants = security.run_grants(s, keys) if s is not None else security.grants({}, keys)
-        settings = security.session_settings(args.secure, identity, args.mode == "router",
-                                             grants)
+        settings = security.run_settings(args.secure, identity, args.mode == "router",
+                                         args.run, s)
     return open_session(args.mode, connect, listen, patience, settings)
 
 
