@@ -10,7 +10,7 @@ for; this agent stops waiting for those neighbours too and holds their last mess
 When the world names this agent itself as down (it was paused past the lease, or
 missed a deadline), or when the agent starts with ``--rejoin`` (restarted), it waits
 for the tick r from which the world waits for it again, takes fresh estimates from its
-neighbours' tick-r messages (``AgentLaws.rejoin_state``), says whether Assumption 7
+neighbours' tick-r messages (``AgentLaws.rejoin_state``), says whether Assumption 10
 holds again, and carries on from tick r.
 """
 
@@ -137,7 +137,7 @@ class AgentProcess:
                         continue
                     return self.finish(tick)
                 self.state, report = self.laws.rejoin_state(obs, complete)
-                self.log(f"rejoined at tick {tick}: Assumption 7 "
+                self.log(f"rejoined at tick {tick}: Assumption 10 "
                          f"{'holds again' if report['holds'] else 'does NOT hold'}: {report}")
             self.pub_neighbour.put(self.laws.publish(self.state, obs).encode())
             t2 = clock()

@@ -193,7 +193,7 @@ def cmd_graph(args) -> int:
         print(json.dumps(report, indent=2))
         return EXIT_OK
     print(f"{report['scenario']}: k = {report['k']} (Corollary 1 needs k >= {report['k_minimal']}), "
-          f"{'relay of true states (Assumption 3)' if report['relay'] else 'no relay (Remark 2)'}")
+          f"{'relay of true states (Assumption 3)' if report['relay'] else 'no relay (Remark 3)'}")
     print("agent  k-hop neighbours                 lambda_min(M_i)")
     for i, hop in report["khop"].items():
         lam = report["m_min_eigenvalue"][i]
@@ -239,10 +239,10 @@ def cmd_design(args) -> int:
               f"rho_hat(0) {t.rho_init:<9.4g} [{conj}]{est}")
     ratios = d.admissible_ratio
     if ratios:
-        print(f"\nProposition 1: eq. (10) admits {min(ratios.values()):.3g}x to "
-              f"{max(ratios.values()):.3g}x the rho that eq. (11) admits")
+        print(f"\nProposition 1: eq. (14) admits {min(ratios.values()):.3g}x to "
+              f"{max(ratios.values()):.3g}x the rho that eq. (15) admits")
     failures = d.failures()
-    print(f"\n{len(d.checks)} conditions checked: eq. (10), Lemma 3, Assumptions 7 and 9, "
+    print(f"\n{len(d.checks)} conditions checked: eq. (14), Lemma 5, Assumption 10, "
           f"(i)-(iii)")
     for c in failures:
         print(f"FAILED {c.condition} for {c.subject}: margin {c.margin:.4g} ({c.detail})")

@@ -2,17 +2,17 @@
 
 Paper references:
 
-- eq. (5): exponential performance functions (``Exponential``);
-- eq. (10): the component-wise constraint sum_r |(M_i^-1)_{j,r}| rho_r <= delta_j;
-- eq. (11): the older norm constraint ||rho_i|| <= lambda_min(M_i) min_j delta_j
-  (Proposition 1 says eq. 10 admits more);
+- eq. (8): exponential performance functions (``Exponential``);
+- eq. (14): the component-wise constraint sum_r |(M_i^-1)_{j,r}| rho_r <= delta_j;
+- eq. (15): the older norm constraint ||rho_i|| <= lambda_min(M_i) min_j delta_j
+  (Proposition 1 says eq. 14 admits more);
 - Example 3 and the case study: rho^t = 2||delta|| r - ||delta||^2, which is only
   meaningful while ||delta|| < r. We use its saturation
   rho^t = r^2 - max(r - ||delta||, 0)^2, equal to it for ||delta|| <= r, C^1, and still
-  satisfying Assumption 8 (for ||delta|| >= r the premise of eq. (18) cannot hold);
-- Gamma = gamma - rho^t (eq. 19) and its smooth minimum (eq. 24);
+  satisfying Assumption 8 (for ||delta|| >= r the premise of eq. (26) cannot hold);
+- Gamma = gamma - rho^t (defined before eq. 28) and its smooth minimum (eq. 31);
 - conditions (i)-(iii) of Sec. "Prescribed performance functions design",
-  Assumption 7 (|xi(0)| < rho(0)) and Assumption 9 (funnel initialisation).
+  Assumption 10 (both parts: |xi(0)| < rho(0) and the funnel initialisation).
 
 The design is automatic, from the constraints, unless the scenario hand-sets values;
 hand-set values are checked the same way. A design never raises for a failed
@@ -36,7 +36,7 @@ from .scenario import Scenario
 
 @dataclass(frozen=True)
 class Exponential:
-    """rho(t) = (v0 - vinf) exp(-l t) + vinf, eq. (5)."""
+    """rho(t) = (v0 - vinf) exp(-l t) + vinf, eq. (8)."""
 
     v0: float
     vinf: float
@@ -85,7 +85,7 @@ def rho_t_derivative(kind: str, r: float, delta_pred, delta_pred_dot):
 class EstimateBound:
     """Bounds of the estimate of ``target`` made by ``estimator`` (every state component).
 
-    ``delta`` bounds |x~| (eq. 8), ``rho`` bounds |xi| (eq. 9); ``used_by`` lists the
+    ``delta`` bounds |x~| (eq. 12), ``rho`` bounds |xi| (eq. 13); ``used_by`` lists the
     agents whose task reads this estimate.
     """
 
@@ -121,7 +121,7 @@ class ConjunctFunnel:
 
 @dataclass(frozen=True)
 class TaskFunnel:
-    """The funnel constraint (eq. 23) of one agent's task."""
+    """The funnel constraint (eq. 30) of one agent's task."""
 
     agent: int
     formula: object
@@ -176,12 +176,12 @@ class Design:
                          for c in task.conjuncts])
 
     def Gamma(self, agent: int, t) -> np.ndarray:
-        """Gamma_{i,j}(t) = gamma_{i,j}(t) - rho^t_{i,j}(t) (eq. 19) of every conjunct."""
+        """Gamma_{i,j}(t) = gamma_{i,j}(t) - rho^t_{i,j}(t) (defined before eq. 28) of every conjunct."""
         task = self.tasks[agent]
         return np.array([c.gamma(t) for c in task.conjuncts]) - self.rho_t(agent, t)
 
     def Gamma_bar(self, agent: int, t: float) -> float:
-        """Smooth minimum of the Gamma_{i,j} (eq. 24)."""
+        """Smooth minimum of the Gamma_{i,j} (eq. 31)."""
         return stl.smooth_min(self.Gamma(agent, t), self.eta)
 
     def to_dict(self) -> dict:
@@ -230,7 +230,7 @@ def initial_states(s: Scenario) -> dict[int, np.ndarray]:
 
 def draw_initial_estimates(matrices, rho0: dict[tuple[int, int], float], x0, seed: int,
                            fraction: float) -> dict[tuple[int, int], np.ndarray]:
-    """x_hat(0) = x(0) + M_i^-1 xi(0), xi(0) = fraction * rho(0) * U(-1, 1) (Assumption 7).
+    """x_hat(0) = x(0) + M_i^-1 xi(0), xi(0) = fraction * rho(0) * U(-1, 1) (Assumption 10).
 
     Drawn per target from a seed of its own, so that the draw does not depend on
     the order in which targets are visited.
@@ -260,7 +260,7 @@ def task_view(task: TaskFunnel, x: dict[int, np.ndarray], estimates) -> dict[int
 def optimal_robustness(formula, x0: dict[int, np.ndarray], eta: float) -> float:
     """rho^opt_psi = sup of the smooth robustness over the task's agents (local ascent).
 
-    Exact for concave predicates (the paper's Assumption 10); for others it is the
+    Exact for concave predicates (the paper's Assumption 9); for others it is the
     local optimum reached from x(0).
     """
     psi = stl.non_temporal(formula)
@@ -354,7 +354,7 @@ def design(s: Scenario) -> Design:
         for j in est:
             used.setdefault((i, j), []).append(i)
 
-    # 1. Initial bounds: delta(0) -> rho(0) from eq. (10) with equality and a rho(0)
+    # 1. Initial bounds: delta(0) -> rho(0) from eq. (14) with equality and a rho(0)
     #    common to all estimators of one target (the largest admitted, see below).
     def delta0_of(pair):
         o = overrides.get(pair)
@@ -418,7 +418,7 @@ def design(s: Scenario) -> Design:
                                             min(t_a, old[1]) if old else t_a)
 
     # 4. delta(t) per estimate as an exponential with rate l (faster if the window needs),
-    #    then the common rho of each target from eq. (10), and delta back with equality.
+    #    then the common rho of each target from eq. (14), and delta back with equality.
     delta_req: dict[tuple[int, int], Exponential] = {}
     for target, mats in matrices.items():
         for j in mats.order:
@@ -439,7 +439,7 @@ def design(s: Scenario) -> Design:
         if not mats.order:
             continue
         rs = row_sums[target]
-        # rho(0) is the one the initial estimates were drawn with (Assumption 7).
+        # rho(0) is the one the initial estimates were drawn with (Assumption 10).
         r0 = common0[target]
         rinf = min(delta_req[(j, target)].vinf / rs[r] for r, j in enumerate(mats.order))
         rl = max(delta_req[(j, target)].l for j in mats.order)
@@ -458,7 +458,7 @@ def design(s: Scenario) -> Design:
             if o is not None and o.delta_inf is not None:
                 delta = delta_req[(j, target)]
             else:
-                # eq. (10) with equality; exact when the rho share one rate.
+                # eq. (14) with equality; exact when the rho share one rate.
                 A = np.abs(mats.M_inv[r])
                 delta = Exponential(float(sum(A[c] * rho[q].v0 for c, q in enumerate(mats.order))),
                                     float(sum(A[c] * rho[q].vinf for c, q in enumerate(mats.order))),
@@ -466,7 +466,7 @@ def design(s: Scenario) -> Design:
             bounds[(j, target)] = EstimateBound(j, target, delta, rho[j],
                                                 tuple(used.get((j, target), ())))
 
-    # 5. Task funnels, conjunct by conjunct (Remark 3).
+    # 5. Task funnels, conjunct by conjunct (Remark 8).
     tasks: dict[int, TaskFunnel] = {}
     for i, (known, est, rho_init, rho_opt, rho_max, window, funnel) in task_info.items():
         preds = stl.predicates_of(stl.non_temporal(formulas[i]))
@@ -481,7 +481,7 @@ def design(s: Scenario) -> Design:
             probe = ConjunctFunnel(pred, kind, r, weights, Exponential(0, 0, 0))
             rt = lambda t, p=probe: rho_t_value(p.kind, p.r, p.delta_pred(bounds, i, t))
             # gamma is non-increasing (the proof of Theorem 2 needs it): it starts wide
-            # enough for Assumption 9, at least as wide as in the window, and reaches
+            # enough for Assumption 10, at least as wide as in the window, and reaches
             # gamma_window * rho_max at the window's start.
             g_win = spec.gamma_window * rho_max
             ginf = 0.5 * g_win + 0.5 * float(rt(1e6))
@@ -534,7 +534,7 @@ def _time_grid(d: Design) -> np.ndarray:
 
 
 def check_design(d: Design) -> list[Check]:
-    """Evaluate eq. (10), Lemma 3, Assumptions 7 and 9 and conditions (i)-(iii)."""
+    """Evaluate eq. (14), Lemma 5, Assumption 10 and conditions (i)-(iii)."""
     checks: list[Check] = []
     grid = _time_grid(d)
     x0 = initial_states(d.scenario)
@@ -542,7 +542,7 @@ def check_design(d: Design) -> list[Check]:
     for target, mats in d.matrices.items():
         if not mats.order:
             continue
-        checks.append(Check("Lemma 3: M_i positive definite", f"M_{target}",
+        checks.append(Check("Lemma 5: M_i positive definite", f"M_{target}",
                             mats.min_eigenvalue(), "lambda_min(M_i)"))
         A = np.abs(mats.M_inv)
         rho = np.array([d.bounds[(j, target)].rho(grid) for j in mats.order])
@@ -551,7 +551,7 @@ def check_design(d: Design) -> list[Check]:
         # Relative margin: an equality design sits at rounding error from zero.
         rel = slack / np.maximum(delta, 1e-300)
         worst = np.unravel_index(np.argmin(rel), rel.shape)
-        checks.append(Check("eq. (10): sum_r |M_i^-1|_jr rho_r <= delta_j", f"estimates of {target}",
+        checks.append(Check("eq. (14): sum_r |M_i^-1|_jr rho_r <= delta_j", f"estimates of {target}",
                             float(rel[worst]) + 1e-9,
                             f"worst at estimator {mats.order[worst[0]]}, t={grid[worst[1]]:.3f}: "
                             f"slack {slack[worst]:.3e}"))
@@ -562,12 +562,12 @@ def check_design(d: Design) -> list[Check]:
                                     min(b.rho.vinf, b.rho.v0 - b.rho.vinf),
                                     f"rho(0)={b.rho.v0}, rho(inf)={b.rho.vinf}"))
 
-        # Assumption 7, from the definition of xi at the initial estimates.
+        # Assumption 10, from the definition of xi at the initial estimates.
         xi0 = initial_disagreement(d, target, x0)
         for r, j in enumerate(mats.order):
             rho0 = d.bounds[(j, target)].rho.v0
             margin = rho0 - float(np.max(np.abs(xi0[r])))
-            checks.append(Check("Assumption 7: |xi(0)| < rho(0)", f"xi_{target}^{j}", margin,
+            checks.append(Check("Assumption 10: |xi(0)| < rho(0)", f"xi_{target}^{j}", margin,
                                 f"max|xi(0)|={np.max(np.abs(xi0[r])):.4g}, rho(0)={rho0:.4g}"))
 
     margins_iii = {}
@@ -592,19 +592,19 @@ def check_design(d: Design) -> list[Check]:
                                 task.rho_max - g_win + 1e-9,
                                 f"gamma({task.window[0]})={g_win:.4g}, rho_max={task.rho_max:.4g}"))
             margins_iii[(i, n)] = max_rt
-        # The funnel the law divides by is the smooth minimum Gamma_bar (eq. 23), lower
+        # The funnel the law divides by is the smooth minimum Gamma_bar (eq. 31), lower
         # than min_j Gamma_j by up to ln(z)/eta: it must stay positive too.
         G_bar = np.array([stl.smooth_min(G[:, m], d.eta) for m in range(G.shape[1])]) \
             if G.shape[0] > 1 else G[0]
         worst = int(np.argmin(G_bar))
-        checks.append(Check("(i) Gamma_bar > 0 (eq. 23)", f"phi_{i}", float(G_bar[worst]),
+        checks.append(Check("(i) Gamma_bar > 0 (eq. 31)", f"phi_{i}", float(G_bar[worst]),
                             f"least Gamma_bar={G_bar[worst]:.4g} at t={grid[worst]:.3f}"))
         G0 = float(G_bar[0])
-        checks.append(Check("Assumption 9: -Gamma(0) < rho_hat(0) - rho_max", f"phi_{i}",
+        checks.append(Check("Assumption 10: -Gamma(0) < rho_hat(0) - rho_max", f"phi_{i}",
                             task.rho_init - task.rho_max + G0,
                             f"rho_hat(0)={task.rho_init:.4g}, rho_max={task.rho_max:.4g}, "
                             f"Gamma_bar(0)={G0:.4g}"))
-        checks.append(Check("Assumption 9: rho_hat(0) < rho_max", f"phi_{i}",
+        checks.append(Check("Assumption 10: rho_hat(0) < rho_max", f"phi_{i}",
                             task.rho_max - task.rho_init,
                             f"rho_hat(0)={task.rho_init:.4g}, rho_max={task.rho_max:.4g}"))
 
@@ -617,7 +617,7 @@ def check_design(d: Design) -> list[Check]:
 
 
 def initial_disagreement(d: Design, target: int, x0) -> np.ndarray:
-    """xi_target^j(0) for every estimator j, from the definition eq. (7)."""
+    """xi_target^j(0) for every estimator j, from the definition eq. (10)."""
     mats = d.matrices[target]
     comm = d.scenario.comm_graph()
     out = []
@@ -630,10 +630,10 @@ def initial_disagreement(d: Design, target: int, x0) -> np.ndarray:
 
 
 def admissible_ratios(d: Design) -> dict[int, float]:
-    """Per target: the uniform rho eq. (10) admits over the one eq. (11) admits (Prop. 1: >= 1).
+    """Per target: the uniform rho eq. (14) admits over the one eq. (15) admits (Prop. 1: >= 1).
 
-    Both at t = 0 with the designed delta(0): eq. (10) admits min_j delta_j / rowsum_j,
-    eq. (11) admits lambda_min(M) min_j delta_j / sqrt(eta_i) per component.
+    Both at t = 0 with the designed delta(0): eq. (14) admits min_j delta_j / rowsum_j,
+    eq. (15) admits lambda_min(M) min_j delta_j / sqrt(eta_i) per component.
     """
     out = {}
     for target, mats in d.matrices.items():
@@ -647,13 +647,13 @@ def admissible_ratios(d: Design) -> dict[int, float]:
 
 
 def norm_constraint_holds(mats: graphs.KhopMatrices, rho: np.ndarray, delta: np.ndarray) -> bool:
-    """eq. (11): ||rho|| <= lambda_min(M_i) min_j delta_j."""
+    """eq. (15): ||rho|| <= lambda_min(M_i) min_j delta_j."""
     return bool(np.linalg.norm(rho) <= mats.min_eigenvalue() * float(np.min(delta)))
 
 
 def componentwise_constraint_holds(mats: graphs.KhopMatrices, rho: np.ndarray,
                                    delta: np.ndarray) -> bool:
-    """eq. (10): sum_r |(M_i^-1)_{j,r}| rho_r <= delta_j for every j."""
+    """eq. (14): sum_r |(M_i^-1)_{j,r}| rho_r <= delta_j for every j."""
     return bool(np.all(np.abs(mats.M_inv) @ rho <= delta * (1 + 1e-12)))
 
 

@@ -25,7 +25,7 @@ world's fault events, applied by the launcher, and are not deterministic under t
 
 What the receiving agent does when a message is missing or old: it holds the last
 message it got from that neighbour and tracks its age (``node.py``). Holding keeps
-xi a sum over the same terms as eq. (7), with a stale value in place of the missing
+xi a sum over the same terms as eq. (10), with a stale value in place of the missing
 one; dropping the term instead would change M_i and with it every bound the design
 computed from M_i^-1.
 """

@@ -9,7 +9,7 @@ Notation (paper, Sec. "Decentralized State Observer"):
   symmetric), so the observer of the estimates of x_i is indexed by
   ``estimators(G, i, k, relay)`` and M_i^kc has one row per estimator.
 - ``relay=True`` is the Assumption-3 mode: every agent senses its direct
-  neighbours and relays their true states. ``relay=False`` is Remark 2: no
+  neighbours and relays their true states. ``relay=False`` is Remark 3: no
   relay, the estimator set is extended with N_i^C and h = 1 for those.
 """
 
@@ -34,7 +34,7 @@ def communication_graph(agent_ids, edges) -> nx.Graph:
 def khop_neighbours(graph: nx.Graph, i: int, k: int) -> frozenset[int]:
     """N_i^{k-hop}: agents at graph distance 2..k from ``i``.
 
-    By shortest-path distance D_ij, as Lemma 1's proof and Remark 2 use it, not "some
+    By shortest-path distance D_ij, as Lemma 3's proof and Remark 3 use it, not "some
     path of length 2..k" (which, with triangles, would put direct neighbours in too).
     It gives back every 3-hop set the paper publishes for its case study.
     """
@@ -43,7 +43,7 @@ def khop_neighbours(graph: nx.Graph, i: int, k: int) -> frozenset[int]:
 
 
 def estimators(graph: nx.Graph, i: int, k: int, relay: bool = True) -> tuple[int, ...]:
-    """Sorted agents that estimate x_i: N_i^{k-hop}, plus N_i^C without relay (Remark 2)."""
+    """Sorted agents that estimate x_i: N_i^{k-hop}, plus N_i^C without relay (Remark 3)."""
     group = set(khop_neighbours(graph, i, k))
     if not relay:
         group |= set(graph.neighbors(i))
@@ -57,7 +57,7 @@ def estimated_by(graph: nx.Graph, j: int, k: int, relay: bool = True) -> tuple[i
 
 @dataclass(frozen=True)
 class KhopMatrices:
-    """L_i^kc, H_i^kc and M_i^kc = L + H of eq. (4) for target agent ``target``.
+    """L_i^kc, H_i^kc and M_i^kc = L + H of eq. (9) for target agent ``target``.
 
     Rows and columns follow ``order`` (the estimators of ``target``).
     """
@@ -76,7 +76,7 @@ class KhopMatrices:
         return np.linalg.inv(self.M)
 
     def min_eigenvalue(self) -> float:
-        """lambda_min(M_i); Lemma 3 says it is positive."""
+        """lambda_min(M_i); Lemma 5 says it is positive."""
         if not self.order:
             return float("inf")
         return float(np.linalg.eigvalsh(self.M)[0])
@@ -86,7 +86,7 @@ def khop_matrices(graph: nx.Graph, i: int, k: int, relay: bool = True) -> KhopMa
     """Build L_i^kc (Laplacian of the induced graph) and H_i^kc for target ``i``.
 
     With relay, H_jj = |N_j^C cap N_i^C| (the neighbours of j that sense x_i);
-    without relay (Remark 2), H_jj = 1 when j is a direct neighbour of i.
+    without relay (Remark 3), H_jj = 1 when j is a direct neighbour of i.
     """
     order = estimators(graph, i, k, relay)
     induced = graph.subgraph(order)
@@ -104,12 +104,12 @@ def khop_matrices(graph: nx.Graph, i: int, k: int, relay: bool = True) -> KhopMa
 
 def disagreement_sources(graph: nx.Graph, target: int, estimator: int, k: int,
                          relay: bool = True) -> tuple[tuple[int, ...], int]:
-    """Who feeds the disagreement xi_target^estimator of eq. (7).
+    """Who feeds the disagreement xi_target^estimator of eq. (10).
 
     Returns ``(peers, h)``: the neighbours of ``estimator`` that also estimate
     ``target`` (their estimates enter the sum), and the weight h of the true
     state x_target (relayed by the common neighbours, or heard directly in
-    Remark 2's mode).
+    Remark 3's mode).
     """
     group = set(estimators(graph, target, k, relay))
     neighbours_j = set(graph.neighbors(estimator))
@@ -132,7 +132,7 @@ def task_graph(agent_ids, task_edges) -> nx.DiGraph:
 
 
 def ct_graph(comm: nx.Graph, tasks: nx.DiGraph) -> nx.Graph:
-    """G_CT = G_C cap G_T (Definition 1), as an undirected graph over all agents."""
+    """G_CT = G_C cap G_T (Definition 2), as an undirected graph over all agents."""
     graph = nx.Graph()
     graph.add_nodes_from(comm.nodes)
     graph.add_edges_from((i, j) for i, j in tasks.edges if comm.has_edge(i, j))
@@ -146,7 +146,7 @@ def clusters(comm: nx.Graph, tasks: nx.DiGraph) -> list[tuple[int, ...]]:
 
 
 def cluster_graph(cluster_list, tasks: nx.DiGraph) -> nx.DiGraph:
-    """G' (Definition 2): an edge between cluster indices when a task crosses them."""
+    """G' (Definition 3): an edge between cluster indices when a task crosses them."""
     where = {a: n for n, members in enumerate(cluster_list) for a in members}
     graph = nx.DiGraph()
     graph.add_nodes_from(range(len(cluster_list)))
@@ -181,7 +181,7 @@ def minimal_k(comm: nx.Graph, tasks: nx.DiGraph) -> int:
 
 
 def check_assumptions(comm: nx.Graph, tasks: nx.DiGraph) -> None:
-    """Raise ScenarioError naming the agents when Assumptions 2, 5 or 6 fail."""
+    """Raise ScenarioError naming the agents when Assumptions 2, 4 or 6 fail."""
     if comm.number_of_nodes() and not nx.is_connected(comm):
         parts = sorted((sorted(c) for c in nx.connected_components(comm)), key=lambda c: c[0])
         raise ScenarioError(
@@ -190,7 +190,7 @@ def check_assumptions(comm: nx.Graph, tasks: nx.DiGraph) -> None:
     if not nx.is_directed_acyclic_graph(tasks):
         cycle = [u for u, _ in nx.find_cycle(tasks)]
         raise ScenarioError(
-            f"task graph has a cycle {' -> '.join(map(str, cycle + cycle[:1]))} (Assumption 5)",
+            f"task graph has a cycle {' -> '.join(map(str, cycle + cycle[:1]))} (Assumption 4)",
             "tasks")
     for members in clusters(comm, tasks):
         inside = set(members)

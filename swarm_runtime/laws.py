@@ -2,19 +2,19 @@
 
 Observer (Sec. "Decentralized State Observer"):
 
-- ``disagreement``: xi_i^j of eq. (7), from its definition: the estimator's own
+- ``disagreement``: xi_i^j of eq. (10), from its definition: the estimator's own
   estimate against its peers' estimates and the relayed true state. (Never M x~,
   which no agent can compute.)
 - ``normalized``/``transform``/``transform_jacobian``: e = xi / rho, T(e) = ln((1+e)/(1-e)),
-  J_T(e) = 2 / (1 - e^2) (eq. 13).
-- ``observer_rate``: the continuous update of eq. (15), x_hat' = -rho^-1 J_T(e) T(e).
+  J_T(e) = 2 / (1 - e^2) (eq. 16).
+- ``observer_rate``: the continuous update of eq. (18), x_hat' = -rho^-1 J_T(e) T(e).
 - ``observer_step``: its sampled-data form (see ``observer_step``).
 
 Controller (Sec. "Distributed Controller Design", Theorem 2):
 
 - ``FunnelBank`` evaluates, for a batch of task instances, e = (rho_bar - rho_max) / Gamma_bar,
-  eps = T_psi(e) = ln(-(e+1)/e), J_psi = -1/(e(e+1)) (eq. 25) and the term
-  d rho_bar / d x_target * Gamma_bar^-1 J_psi eps of eq. (27). The input of agent l_i
+  eps = T_psi(e) = ln(-(e+1)/e), J_psi = -1/(e(e+1)) (eq. 33) and the term
+  d rho_bar / d x_target * Gamma_bar^-1 J_psi eps of eq. (34). The input of agent l_i
   is u = -g^T(x) times the sum of those terms over the tasks of its cluster that read it.
 """
 
@@ -34,7 +34,7 @@ KIND_CODE = {"upper": 0, "lower": 1, "linear": 2}
 # --- observer -------------------------------------------------------------------------
 
 def disagreement(own: np.ndarray, peer_estimates, relayed_states) -> np.ndarray:
-    """xi_i^j of eq. (7) for one estimator j of target i (all state components).
+    """xi_i^j of eq. (10) for one estimator j of target i (all state components).
 
     Parameters
     ----------
@@ -44,7 +44,7 @@ def disagreement(own: np.ndarray, peer_estimates, relayed_states) -> np.ndarray:
         x_hat_i^l of each neighbour l of j that also estimates i (l in N_j cap N_i^k-hop).
     relayed_states : sequence of ndarray, shape (n,)
         x_i as relayed by each neighbour of j that senses i (|N_j cap N_i| copies); in
-        Remark 2's mode, the one value x_i heard from i itself when j is its neighbour.
+        Remark 3's mode, the one value x_i heard from i itself when j is its neighbour.
     """
     xi = np.zeros_like(own)
     for other in peer_estimates:
@@ -55,7 +55,7 @@ def disagreement(own: np.ndarray, peer_estimates, relayed_states) -> np.ndarray:
 
 
 def transform(e):
-    """T(e) = ln((1 + e) / (1 - e)), eq. (13)."""
+    """T(e) = ln((1 + e) / (1 - e)), eq. (16)."""
     return np.log1p(e) - np.log1p(-e)
 
 
@@ -65,14 +65,14 @@ def transform_jacobian(e):
 
 
 def observer_rate(xi: np.ndarray, rho: float) -> np.ndarray:
-    """x_hat' = -rho^-1 J_T(e) T(e), e = xi / rho (eq. 15). Requires |e| < 1."""
+    """x_hat' = -rho^-1 J_T(e) T(e), e = xi / rho (eq. 18). Requires |e| < 1."""
     e = xi / rho
     return -transform_jacobian(e) * transform(e) / rho
 
 
 def observer_step(own: np.ndarray, xi: np.ndarray, degree, rho_next, dt: float
                   ) -> tuple[np.ndarray, np.ndarray]:
-    """One sampled-data step of eq. (15): backward Euler in the own estimate, neighbours held.
+    """One sampled-data step of eq. (18): backward Euler in the own estimate, neighbours held.
 
     With the peers' estimates and the relayed state held at their tick-k values,
     xi is affine in the own estimate with slope ``degree`` = M_jj. Backward Euler
@@ -157,7 +157,7 @@ class FunnelBank:
 
     Every instance reads its agents' states from rows of a source array S of shape
     (R, n) laid out by the caller. ``terms(S, t)`` returns, per instance, the vector
-    d rho_bar / d x_target * Gamma_bar^-1 J_psi eps (shape (n,)), i.e. the summand of eq. (27).
+    d rho_bar / d x_target * Gamma_bar^-1 J_psi eps (shape (n,)), i.e. the summand of eq. (34).
     """
 
     def __init__(self, design: Design, instances: list[TaskInstance], n: int):
@@ -247,7 +247,7 @@ class FunnelBank:
         self._gamma_cache: tuple[float, np.ndarray] | None = None
 
     def Gamma(self, t: float) -> np.ndarray:
-        """Gamma_{i,j}(t) = gamma - rho^t of every predicate (eq. 19)."""
+        """Gamma_{i,j}(t) = gamma - rho^t of every predicate (defined before eq. 28)."""
         if self._gamma_cache is not None and self._gamma_cache[0] == t:
             return self._gamma_cache[1]
         v0, vinf, lg = self.gam
@@ -262,7 +262,7 @@ class FunnelBank:
         return G
 
     def _smooth_min(self, values: np.ndarray):
-        """Segment-wise smooth min and its weights: of the robustness (eq. 24) or of Gamma (eq. 23)."""
+        """Segment-wise smooth min and its weights: of the robustness (eq. 32) or of Gamma (eq. 31)."""
         m = np.minimum.reduceat(values, self.starts)
         ex = np.exp(-self.eta * (values - m[self.pred_inst]))
         total = np.add.reduceat(ex, self.starts)
@@ -328,7 +328,7 @@ class FunnelBank:
 
 def control_input(g: np.ndarray, terms_sum: np.ndarray, u_max: float | None = None
                   ) -> np.ndarray:
-    """u_{l_i} = -g^T(x_{l_i}) sum_{l_j} (d rho_bar_{l_j} / d x_{l_i}) Gamma^-1 J eps, eq. (27),
+    """u_{l_i} = -g^T(x_{l_i}) sum_{l_j} (d rho_bar_{l_j} / d x_{l_i}) Gamma^-1 J eps, eq. (34),
     saturated to |u| <= u_max when the scenario bounds the actuators."""
     return saturate(-g.T @ terms_sum, u_max)
 

@@ -6,7 +6,7 @@ The tick semantics (the same in the reference simulator and in the runtime):
    sensing (Assumption 3), x_j(k) of its direct neighbours.
 2. Agent i publishes one ``NeighbourMessage`` of tick k: its estimates
    x_hat^i(k), the states it senses (the relay of Assumption 3), and, for each
-   cluster mate whose state its task reads, its term of eq. (27) evaluated at
+   cluster mate whose state its task reads, its term of eq. (34) evaluated at
    tick-k data.
 3. When it holds the tick-k messages of all its neighbours, it updates:
    - the observer, from tick-k data only: x_hat^i(k+1) = observer_step(...);
@@ -46,7 +46,7 @@ class AgentState:
 class _TargetPlan:
     target: int
     peers: tuple[int, ...]
-    relays: tuple[int, ...]  # neighbours that relay x_target (or the target itself, Remark 2)
+    relays: tuple[int, ...]  # neighbours that relay x_target (or the target itself, Remark 3)
     degree: int
 
 
@@ -170,11 +170,11 @@ class AgentLaws:
     def rejoin_state(self, obs: Observation, inbox: dict[int, NeighbourMessage]
                      ) -> tuple[AgentState, dict]:
         """Fresh estimates at tick k from the neighbours' tick-k messages, and whether
-        Assumption 7 holds again with them.
+        Assumption 10 holds again with them.
 
-        Each estimate is the mean of what eq. (7) compares it with: the neighbours'
+        Each estimate is the mean of what eq. (10) compares it with: the neighbours'
         estimates of the target and the true states relayed for it. That makes this
-        agent's disagreement xi_j(t_k) zero, so |xi_j(t_k)| < rho_j(t_k) (Assumption 7)
+        agent's disagreement xi_j(t_k) zero, so |xi_j(t_k)| < rho_j(t_k) (Assumption 10)
         holds for its own estimates whatever the funnels' time. The funnels are not
         restarted. What can still fail is the task's funnel (e must lie in (-1, 0)) and
         the neighbours' side: their estimates are only as good as they are now.
@@ -198,8 +198,8 @@ class AgentLaws:
         return state, report
 
     def _sources(self, p: _TargetPlan, obs: Observation, inbox) -> tuple[list, list]:
-        """What eq. (7) compares x_hat_target with: the neighbours' estimates of the target
-        (those heard) and its true state, relayed or (Remark 2) sent by the target itself."""
+        """What eq. (10) compares x_hat_target with: the neighbours' estimates of the target
+        (those heard) and its true state, relayed or (Remark 3) sent by the target itself."""
         peers = [inbox[l].estimates[p.target] for l in p.peers if l in inbox]
         relayed = [self._true_state_from(l, p.target, obs, inbox) for l in p.relays
                    if l in inbox or not self.relay]
@@ -208,7 +208,7 @@ class AgentLaws:
     def _true_state_from(self, sender: int, target: int, obs: Observation, inbox) -> np.ndarray:
         if self.relay:
             return inbox[sender].relayed[target]
-        return obs.sensed[target]  # Remark 2: the target is a neighbour and sends its own state
+        return obs.sensed[target]  # Remark 3: the target is a neighbour and sends its own state
 
     def _hold(self, state, new_estimates, obs, inbox) -> Hold:
         sensed = set(self.neighbours) | {self.agent}

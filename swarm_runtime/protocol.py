@@ -330,7 +330,7 @@ class NeighbourMessage:
     tick: int
     estimates: dict   # target id -> x_hat^sender_target(k)
     relayed: dict     # sensed neighbour id -> x_j(k) (empty without relay)
-    terms: dict       # cluster mate id -> term of eq. (27) for that mate's input
+    terms: dict       # cluster mate id -> term of eq. (34) for that mate's input
     KIND = NEIGHBOUR
 
     def encode(self) -> bytes:
@@ -366,7 +366,7 @@ class Diagnostics:
     """What an agent computed at tick k, for the run's record (not used by any law)."""
 
     estimates: dict   # target -> x_hat(k)
-    xi: dict          # target -> xi(k), from eq. (7)
+    xi: dict          # target -> xi(k), from eq. (10)
     rho_bar: float = math.nan
     Gamma_bar: float = math.nan
     e_task: float = math.nan

@@ -67,7 +67,7 @@ class AgentSpec:
 
 @dataclass(frozen=True)
 class FunnelSpec:
-    """Hand-set funnel for one task: per-conjunct gamma (eq. after (17)) and rho_max.
+    """Hand-set funnel for one task: per-conjunct gamma (the text after eq. (25)) and rho_max.
 
     Each list has one entry per conjunct psi_{i,j} of the task, in text order;
     a scalar applies to all conjuncts. Any field left out is designed.
@@ -91,7 +91,7 @@ class TaskSpec:
 class ObserverBoundSpec:
     """Hand-set performance functions for the estimate of ``target`` by ``estimator``.
 
-    delta bounds |x~| (eq. 8); rho bounds |xi| (eq. 9). Any part left out is designed.
+    delta bounds |x~| (eq. 12); rho bounds |xi| (eq. 13). Any part left out is designed.
     """
 
     estimator: int
@@ -153,7 +153,7 @@ class Scenario:
     edges: tuple[tuple[int, int], ...]
     tasks: tuple[TaskSpec, ...]
     k: int | str = "auto"
-    relay: bool = True          # Assumption 3; False is Remark 2's extended neighbourhood
+    relay: bool = True          # Assumption 3; False is Remark 3's extended neighbourhood
     eta: float = 2.0            # smooth-min sharpness
     horizon: float = 5.0
     tick: float = 0.01          # lockstep network tick [s]

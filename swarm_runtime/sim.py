@@ -2,8 +2,8 @@
 
 - ``run_lockstep``: the sampled-data scheme of the distributed runtime (``node.py``
   for the agents' tick, ``physics.py`` for the physics), agent by agent, tick by tick.
-- ``run_continuous``: the continuous-time closed loop of the paper (observer eq. 15,
-  controller eq. 27) integrated by a stiff solver (scipy BDF with a sparse Jacobian
+- ``run_continuous``: the continuous-time closed loop of the paper (observer eqs. 18-19,
+  controller eq. 34) integrated by a stiff solver (scipy BDF with a sparse Jacobian
   pattern): the ground truth.
 
 Both return a ``RunResult`` with the time series and counters; ``verdict`` turns one
@@ -43,7 +43,7 @@ class RunResult:
     X: np.ndarray                     # (K+1, N, n) true states
     pairs: list[tuple[int, int]]      # (estimator, target)
     X_hat: np.ndarray                 # (K+1, P, n) estimates
-    xi: np.ndarray                    # (K+1, P, n) disagreement, from eq. (7)
+    xi: np.ndarray                    # (K+1, P, n) disagreement, from eq. (10)
     rho: np.ndarray                   # (K+1, P)
     delta: np.ndarray                 # (K+1, P)
     U: np.ndarray                     # (K, N, n) inputs at the ticks
@@ -244,7 +244,7 @@ class _Recorder:
             setattr(self, name, value[: last if name != "U" else max(last - 1, 0)])
 
     def record_diagnostics(self, k, agent, diag, pair_index, task_agents) -> None:
-        """What agent ``agent`` reported for tick k (its xi, from eq. 7, and its funnel)."""
+        """What agent ``agent`` reported for tick k (its xi, from eq. 10, and its funnel)."""
         for target, xi in diag.xi.items():
             self.xi[k, pair_index[(agent, target)]] = xi
         if agent in task_agents:
@@ -283,7 +283,7 @@ class _Recorder:
 class ContinuousLoop:
     """The paper's closed loop as one ODE over [x; x_hat], vectorised over the swarm.
 
-    The disagreement is eq. (7) written for all pairs at once,
+    The disagreement is eq. (10) written for all pairs at once,
     xi_p = deg_p x_hat_p - sum_{q in peers(p)} x_hat_q - h_p x_target(p),
     which is the per-agent ``laws.disagreement`` stacked (a test checks it).
     """

@@ -1,4 +1,4 @@
-"""Tests of swarm_runtime.design: observer bounds (eq. 10/11, Prop. 1), funnels, conditions (i)-(iii).
+"""Tests of swarm_runtime.design: observer bounds (eq. 14/15, Prop. 1), funnels, conditions (i)-(iii).
 
 The paper's case study (scenarios/paper16.toml) must be designed feasibly, every condition
 re-checked here from its definition; Proposition 1 and Assumption 8 are checked as
@@ -76,7 +76,7 @@ def test_paper16_design_is_feasible(paper):
     _, d = paper
     assert d.ok, [f"{c.condition} / {c.subject}: {c.detail}" for c in d.failures()]
     conditions = {c.condition for c in d.checks}
-    for needed in ("Lemma 3: M_i positive definite", "Assumption 7: |xi(0)| < rho(0)",
+    for needed in ("Lemma 5: M_i positive definite", "Assumption 10: |xi(0)| < rho(0)",
                    "(i) Gamma > 0", "(ii) rho_max - max_window rho^t > 0",
                    "0 < rho_max < rho_opt",
                    "(iii) sup_x min [rho_ij(x) - max rho^t_ij] > 0"):
@@ -84,7 +84,7 @@ def test_paper16_design_is_feasible(paper):
 
 
 def test_paper16_eq10_holds_at_every_time(paper):
-    """sum_r |(M_i^-1)_jr| rho_r(t) <= delta_j(t) for every target and estimator, eq. (10)."""
+    """sum_r |(M_i^-1)_jr| rho_r(t) <= delta_j(t) for every target and estimator, eq. (14)."""
     _, d = paper
     grid = horizon_grid(d, 401)
     for target, mats in d.matrices.items():
@@ -94,7 +94,7 @@ def test_paper16_eq10_holds_at_every_time(paper):
         delta = np.array([d.bounds[(j, target)].delta(grid) for j in mats.order])
         for n in range(len(grid)):
             assert componentwise_constraint_holds(mats, rho[:, n], delta[:, n]), (target, grid[n])
-        # The design takes delta from eq. (10) with equality: no slack is wasted.
+        # The design takes delta from eq. (14) with equality: no slack is wasted.
         np.testing.assert_allclose(np.abs(mats.M_inv) @ rho[:, 0], delta[:, 0], rtol=1e-12)
         # ... and the bounds are prescribed performance functions: positive, non-increasing.
         for j in mats.order:
@@ -112,7 +112,7 @@ def test_paper16_initial_estimates_satisfy_assumption_7(paper):
         if not mats.order:
             continue
         xi0 = initial_disagreement(d, target, x0)
-        # initial_disagreement is the definition, eq. (7) ...
+        # initial_disagreement is the definition, eq. (10) ...
         x_tilde = np.array([d.initial_estimates[(j, target)] - x0[target] for j in mats.order])
         np.testing.assert_allclose(xi0, mats.M @ x_tilde, rtol=0, atol=1e-12)
         for r, j in enumerate(mats.order):
@@ -131,7 +131,7 @@ def test_paper16_funnels_satisfy_conditions_i_and_ii(paper):
     for i, task in d.tasks.items():
         G = d.Gamma(i, fine)
         assert np.all(G > 0), f"phi_{i}: least Gamma {G.min()}"              # (i)
-        # The law divides by the smooth minimum Gamma_bar (eq. 24), up to ln(z)/eta lower.
+        # The law divides by the smooth minimum Gamma_bar (eq. 31), up to ln(z)/eta lower.
         G_bar = -np.log(np.sum(np.exp(-d.eta * G), axis=0)) / d.eta
         assert np.all(G_bar > 0), f"phi_{i}: least Gamma_bar {G_bar.min()}"
         window = np.linspace(*task.window, 501)
@@ -142,9 +142,9 @@ def test_paper16_funnels_satisfy_conditions_i_and_ii(paper):
             gamma = c.gamma(fine)
             assert np.all(np.diff(gamma) <= 1e-12), f"phi_{i}: gamma increases"
             assert c.gamma.l >= 0 and c.gamma.v0 >= c.gamma.vinf > 0
-            # -gamma + rho_max > 0 over the window (eq. 16): gamma(window start) <= rho_max.
+            # -gamma + rho_max > 0 over the window (eq. 25): gamma(window start) <= rho_max.
             assert c.gamma(task.window[0]) <= task.rho_max * (1 + 1e-12), f"phi_{i}"
-        # Gamma_bar is the smooth minimum of the Gamma (eq. 24), below each of them.
+        # Gamma_bar is the smooth minimum of the Gamma (eq. 31), below each of them.
         for t in (0.0, 2.0, 4.5):
             Gt = d.Gamma(i, t)
             expected = -np.log(np.sum(np.exp(-d.eta * Gt))) / d.eta
@@ -185,7 +185,7 @@ def test_paper16_optimal_robustness_and_initial_robustness(paper):
         assert task.rho_opt == pytest.approx(stl.smooth_min(bounds, d.eta), rel=1e-9)
         view = designs.task_view(task, x0, d.initial_estimates)
         assert task.rho_init == pytest.approx(stl.smooth_robustness(psi, view, d.eta), rel=1e-12)
-        # Assumption 9, recomputed.
+        # Assumption 10, recomputed.
         assert -d.Gamma_bar(i, 0.0) < task.rho_init - task.rho_max < 0, f"phi_{i}"
 
 
@@ -294,7 +294,7 @@ def test_assumption_8_linear_predicates(seed, negated, margin, corner):
 
 
 # --------------------------------------------------------------------------------------
-# Proposition 1: eq. (11) implies eq. (10)
+# Proposition 1: eq. (15) implies eq. (14)
 # --------------------------------------------------------------------------------------
 
 
@@ -308,9 +308,9 @@ def test_proposition_1_norm_design_is_admitted_componentwise(seed, n, extra, k, 
     mats = graphs.khop_matrices(g, target, k, relay)
     assume(mats.order)
     eta = len(mats.order)
-    assert mats.min_eigenvalue() > 0  # Lemma 3
+    assert mats.min_eigenvalue() > 0  # Lemma 5
     delta = rng.uniform(0.05, 3.0, size=eta)
-    # A random positive rho on or inside the ball of eq. (11).
+    # A random positive rho on or inside the ball of eq. (15).
     direction = rng.uniform(0.01, 1.0, size=eta)
     rho = fill * mats.min_eigenvalue() * delta.min() * direction / np.linalg.norm(direction)
     assert norm_constraint_holds(mats, rho, delta)
@@ -359,9 +359,9 @@ def test_hand_set_gamma0_too_small_breaks_assumption_9():
     d = designs.design(scenarios.loads(text))
     assert not d.ok
     failed = {(c.condition, c.subject) for c in d.failures()}
-    assert ("Assumption 9: -Gamma(0) < rho_hat(0) - rho_max", "phi_16") in failed
+    assert ("Assumption 10: -Gamma(0) < rho_hat(0) - rho_max", "phi_16") in failed
     (check,) = [c for c in d.failures() if c.subject == "phi_16"
-                and c.condition.startswith("Assumption 9: -Gamma")]
+                and c.condition.startswith("Assumption 10: -Gamma")]
     task = d.tasks[16]
     assert task.conjuncts[0].gamma.v0 == 10.0
     assert check.margin == pytest.approx(task.rho_init - task.rho_max + d.Gamma_bar(16, 0.0))
@@ -397,27 +397,27 @@ def test_paper_published_bounds_for_agent_2_estimating_5_hold_eq10_with_slack(pa
     mats = d.matrices[5]
     row = mats.order.index(2)
     A = np.abs(mats.M_inv)
-    assert A[row].sum() == pytest.approx(1.0)   # MEASUREMENTS.md: eq. (10) admits rho = delta
+    assert A[row].sum() == pytest.approx(1.0)   # MEASUREMENTS.md: eq. (14) admits rho = delta
     grid = np.linspace(0.0, s.horizon, 501)
     rho = np.array([d.bounds[(j, 5)].rho(grid) for j in mats.order])
     ratio = b.delta(grid) / (A[row] @ rho)
     print(f"delta / sum_r |M_5^-1|_(2,r) rho_r over [0, {s.horizon}]: "
           f"{ratio.max():.1f} at t=0 down to {ratio.min():.1f}")
     # The other estimators of 5 keep their designed (larger) rho, so this row has less
-    # slack than with the paper's rho everywhere, but eq. (10) still holds with room.
+    # slack than with the paper's rho everywhere, but eq. (14) still holds with room.
     assert ratio.min() > 2
     # With every estimator of 5 at the paper's rho, the slack is the 52-55x of MEASUREMENTS.md.
     paper_rho = Exponential(0.104, 0.004, 0.5)(grid)
     uniform = b.delta(grid) / (A[row].sum() * paper_rho)
     assert 52 < uniform.min() and uniform.max() < 55
-    (eq10,) = [c for c in d.checks if c.condition.startswith("eq. (10)")
+    (eq10,) = [c for c in d.checks if c.condition.startswith("eq. (14)")
                and c.subject == "estimates of 5"]
     assert eq10.ok
 
 
 def test_hand_set_bounds_leave_the_designed_estimates_satisfying_assumption_7(paper_bounds):
     """Only (2, 5) is hand-set; every other estimate of 5 is designed and drawn by the library,
-    so Assumption 7 (|xi(0)| < rho(0)) must hold for them (the paper initialises every
+    so Assumption 10 (|xi(0)| < rho(0)) must hold for them (the paper initialises every
     estimate so that it does)."""
     s, d = paper_bounds
     x0 = initial_states(s)
@@ -432,7 +432,7 @@ def test_hand_set_bounds_leave_the_designed_estimates_satisfying_assumption_7(pa
 
 
 def test_hand_set_observer_bounds_for_every_estimator_are_used_and_checked():
-    """All nine estimators of 5 at the paper's rho: the draw uses them and Assumption 7 holds."""
+    """All nine estimators of 5 at the paper's rho: the draw uses them and Assumption 10 holds."""
     s0 = scenarios.load(PAPER16)
     order = graphs.estimators(s0.comm_graph(), 5, 3)
     table = "\n".join(
@@ -444,7 +444,7 @@ def test_hand_set_observer_bounds_for_every_estimator_are_used_and_checked():
         assert (d.bounds[(j, 5)].rho.v0, d.bounds[(j, 5)].rho.vinf) == (0.104, 0.004)
     xi0 = initial_disagreement(d, 5, initial_states(d.scenario))
     assert np.all(np.abs(xi0) < 0.104)
-    # delta from eq. (10) with equality: row sums of |M_5^-1| times the common rho.
+    # delta from eq. (14) with equality: row sums of |M_5^-1| times the common rho.
     rows = np.abs(mats.M_inv).sum(axis=1)
     for r, j in enumerate(mats.order):
         assert d.bounds[(j, 5)].delta.v0 == pytest.approx(rows[r] * 0.104, rel=1e-12)
@@ -469,8 +469,8 @@ def test_design_is_deterministic_and_seeded(paper):
     differs = [key for key, value in d.initial_estimates.items()
                if not np.array_equal(other.initial_estimates[key], value)]
     assert len(differs) == len(d.initial_estimates)
-    # The other seed still satisfies Assumption 7.
-    assert not [c for c in other.failures() if c.condition.startswith("Assumption 7")]
+    # The other seed still satisfies Assumption 10.
+    assert not [c for c in other.failures() if c.condition.startswith("Assumption 10: |xi(0)|")]
 
 
 def test_initial_draw_does_not_depend_on_target_order(paper):

@@ -1,9 +1,9 @@
 """Tests of swarm_runtime.graph: k-hop sets, M_i^kc, clusters and the paper's assumptions.
 
 Known answers come from the paper (Example 1, the Case Study's published 3-hop sets,
-clusters and cluster edges) and from the case-study notes that complete it; the lemmas (Lemma 1,
-Lemma 3, eq. (8), Corollary 1) are checked as hypothesis properties on random connected
-graphs, in both the relay mode (Assumption 3) and Remark 2's extended-neighbourhood mode.
+clusters and cluster edges) and from the case-study notes that complete it; the lemmas (Lemma 3,
+Lemma 5, eq. (11), Corollary 1) are checked as hypothesis properties on random connected
+graphs, in both the relay mode (Assumption 3) and Remark 3's extended-neighbourhood mode.
 """
 
 from __future__ import annotations
@@ -120,7 +120,7 @@ def test_paper16_cluster_graph_leaves_and_roots(paper16):
     assert _paper_edges_of(parts, cgraph) == expected
     assert {frozenset(parts[n]) for n in graphs.leaf_clusters(cgraph)} == PAPER_LEAVES
     assert {frozenset(parts[n]) for n in graphs.root_clusters(cgraph)} == PAPER_ROOTS
-    # Remark 4: G' is acyclic under Assumption 5.
+    # Remark 7: G' is acyclic under Assumption 4.
     assert nx.is_directed_acyclic_graph(cgraph)
 
 
@@ -131,7 +131,7 @@ def test_paper16_minimal_k_and_estimated_pairs(paper16):
     # k = 3 lets every agent estimate what its task needs; k = 2 does not (Corollary 1).
     assert all(j in graphs.khop_neighbours(comm, i, 3) for i, j in PAPER_ESTIMATED_PAIRS)
     assert not all(j in graphs.khop_neighbours(comm, i, 2) for i, j in PAPER_ESTIMATED_PAIRS)
-    graphs.check_assumptions(comm, tasks)  # Assumptions 2, 5 and 6 hold for the case study
+    graphs.check_assumptions(comm, tasks)  # Assumptions 2, 4 and 6 hold for the case study
 
 
 @pytest.mark.parametrize("relay", [True, False])
@@ -237,7 +237,7 @@ def test_example1_disagreement_sources():
 
 
 def test_example1_without_relay_remark2():
-    # Remark 2: the estimator set becomes N_1^3 cup N_1^C = {2,...,6}; h = 1 only for 2.
+    # Remark 3: the estimator set becomes N_1^3 cup N_1^C = {2,...,6}; h = 1 only for 2.
     mats = graphs.khop_matrices(EXAMPLE1, 1, 3, relay=False)
     assert mats.order == (2, 3, 4, 5, 6)
     np.testing.assert_array_equal(np.diag(mats.H), [1, 0, 0, 0, 0])
@@ -300,7 +300,7 @@ def test_lemma3_M_positive_definite(graph, k, relay):
 @FAST
 @given(graph=connected_graphs(), k=st.integers(2, 4), relay=st.booleans())
 def test_lemma1_every_component_of_the_induced_graph_hears_x_i(graph, k, relay):
-    # Lemma 1 (ii): each connected component of G_i^{k-hop} has an agent with h > 0.
+    # Lemma 3 (ii): each connected component of G_i^{k-hop} has an agent with h > 0.
     for i in graph.nodes:
         mats = graphs.khop_matrices(graph, i, k, relay)
         h = dict(zip(mats.order, np.diag(mats.H)))
@@ -312,7 +312,7 @@ def test_lemma1_every_component_of_the_induced_graph_hears_x_i(graph, k, relay):
 @given(graph=connected_graphs(), k=st.integers(2, 4), relay=st.booleans(),
        dim=st.integers(1, 3), seed=st.integers(0, 2**32 - 1))
 def test_disagreement_equals_M_times_error(graph, k, relay, dim, seed):
-    # eq. (8): stacking xi_i^{N_j} of eq. (7) gives M_i x~_i (per state component).
+    # eq. (11): stacking xi_i^{N_j} of eq. (10) gives M_i x~_i (per state component).
     rng = np.random.default_rng(seed)
     for target in graph.nodes:
         mats = graphs.khop_matrices(graph, target, k, relay)
@@ -424,7 +424,7 @@ def test_minimal_k_uses_the_shortest_path():
 
 
 # --------------------------------------------------------------------------------------
-# check_assumptions: Assumptions 2, 5 and 6, with the agents named
+# check_assumptions: Assumptions 2, 4 and 6, with the agents named
 # --------------------------------------------------------------------------------------
 
 
@@ -442,14 +442,14 @@ def test_disconnected_graph_names_the_components():
 def test_cyclic_task_graph_names_the_cycle():
     comm = nx.path_graph(range(1, 6))
     tasks = graphs.task_graph(range(1, 6), [(1, 2), (2, 3), (3, 4), (4, 2), (4, 5)])
-    with pytest.raises(ScenarioError, match="Assumption 5") as info:
+    with pytest.raises(ScenarioError, match="Assumption 4") as info:
         graphs.check_assumptions(comm, tasks)
     cycle = str(info.value).split("cycle", 1)[1].split("(")[0]
     assert _numbers(cycle) == {2, 3, 4}
 
 
 def test_self_loops_are_not_cycles():
-    # Assumption 5 excludes self-loops from the cycles: phi_i may depend on x_i.
+    # Assumption 4 excludes self-loops from the cycles: phi_i may depend on x_i.
     comm = nx.path_graph(range(1, 4))
     tasks = graphs.task_graph(range(1, 4), [(1, 1), (1, 2), (2, 2), (2, 3)])
     assert not any(tasks.has_edge(i, i) for i in tasks.nodes)

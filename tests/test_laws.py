@@ -1,7 +1,7 @@
-"""Tests of swarm_runtime.laws: the observer of eqs. (7)-(15) and the funnel law of Theorem 2.
+"""Tests of swarm_runtime.laws: the observer of eqs. (10)-(18) and the funnel law of Theorem 2.
 
-The laws are checked against their definitions in the paper (eq. 7 against eq. 8, the
-implicit equation of the sampled observer, eq. 25-27 against an independent evaluation
+The laws are checked against their definitions in the paper (eq. 10 against eq. 11, the
+implicit equation of the sampled observer, eqs. 33-34 against an independent evaluation
 through ``stl`` and ``design``), against finite differences, and in small closed loops.
 """
 
@@ -47,7 +47,7 @@ def paper():
 
 
 def xi_from_definition(graph, target, estimates, x_target, k, relay=True):
-    """xi_target^j of eq. (7) for every estimator j, through ``laws.disagreement``."""
+    """xi_target^j of eq. (10) for every estimator j, through ``laws.disagreement``."""
     out = {}
     for j in graphs.estimators(graph, target, k, relay):
         peers, h = graphs.disagreement_sources(graph, target, j, k, relay)
@@ -56,7 +56,7 @@ def xi_from_definition(graph, target, estimates, x_target, k, relay=True):
 
 
 # --------------------------------------------------------------------------------------
-# Disagreement, eq. (7) = eq. (8)
+# Disagreement, eq. (10) = eq. (11)
 # --------------------------------------------------------------------------------------
 
 
@@ -109,7 +109,7 @@ def test_disagreement_equals_M_times_error_on_random_graphs(seed, n, extra, k, r
 
 
 # --------------------------------------------------------------------------------------
-# T and J_T (eq. 13)
+# T and J_T (eq. 16)
 # --------------------------------------------------------------------------------------
 
 
@@ -296,7 +296,7 @@ def test_sampled_observer_keeps_the_disagreement_inside_its_funnel(
     phase = rng.uniform(0, 2 * np.pi, size=2)
     x0 = rng.normal(size=2)
     true_state = lambda t: x0 + speed / omega * np.sin(omega * t + phase)
-    # Assumption 7 as the design draws it: xi(0) = f rho(0) U(-1, 1), x_hat(0) = x(0) + M^-1 xi(0),
+    # Assumption 10 as the design draws it: xi(0) = f rho(0) U(-1, 1), x_hat(0) = x(0) + M^-1 xi(0),
     # f = init_fraction = 0.5. (Every estimator steps at once with its neighbours held, so
     # the tick-1 xi is not the predicted one: from |xi(0)| near rho(0) and a stiff tick,
     # dt M_jj / rho^2 of order 1-10, it can leave the funnel at tick 1.)
@@ -321,7 +321,7 @@ def test_sampled_observer_keeps_the_disagreement_inside_its_funnel(
 
 
 # --------------------------------------------------------------------------------------
-# FunnelBank: the terms of eq. (27)
+# FunnelBank: the terms of eq. (34)
 # --------------------------------------------------------------------------------------
 
 BRANCHES = """
@@ -425,7 +425,7 @@ def _check_bank_against_stl(d, times, seed, samples, scale):
                 if not -1.0 < e_expected < 0.0:
                     continue
                 compared += 1
-                eps = np.log(-(e_expected + 1) / e_expected)        # T_psi, eq. (25)
+                eps = np.log(-(e_expected + 1) / e_expected)        # T_psi, eq. (33)
                 J = -1.0 / (e_expected * (e_expected + 1))          # J_psi
                 grad = stl.robustness_gradient(psi, states, d.eta)
                 for m, inst in enumerate(bank.instances):

@@ -99,13 +99,13 @@ def test_the_lost_agents_rejoin_with_assumption_7_restored(process_run):
         assert ticks[-1] == K and d["at"] in ticks
         gap = set(range(ticks[0], K + 1)) - set(ticks)
         assert gap == set(range(lost[agent], d["at"])), (agent, sorted(gap)[:3], lost[agent])
-        # At the rejoin tick its own disagreement is zero: Assumption 7 holds again.
+        # At the rejoin tick its own disagreement is zero: Assumption 10 holds again.
         ratios = [m["max_xi_over_rho"] for topic, _, m in rec.messages
                   if topic.startswith(f"/derived/estimate/{agent}/") and m["tick"] == d["at"]]
         assert ratios and max(ratios) < 1e-9
     for agent in (7, 12):
         log = (out / f"agent-{agent}.log").read_text()
-        assert f"rejoined at tick {back[agent]['at']}: Assumption 7 holds again" in log
+        assert f"rejoined at tick {back[agent]['at']}: Assumption 10 holds again" in log
 
 
 def test_the_process_faulted_run_ends_at_the_horizon_recorded_and_with_no_process_left(

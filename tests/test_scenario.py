@@ -2,7 +2,7 @@
 
 Every malformed scenario must fail at load with a ScenarioError whose message (and
 ``.field``) names what is wrong: an unknown key, a wrong type, a missing field, an agent
-that does not exist, or a graph that breaks an assumption of the paper (Assumptions 2, 5
+that does not exist, or a graph that breaks an assumption of the paper (Assumptions 2, 4
 and 6, Corollary 1). The bad files are built by editing the text of paper16.toml.
 """
 
@@ -214,7 +214,7 @@ def test_cyclic_task_graph_fails_naming_the_cycle():
     # phi_9 made to depend on p5 while phi_5 depends on p9: the cycle 5 -> 9 -> 5.
     error = load_error(edit(r"\|p9 - p10\|", "|p9 - p5|"))
     assert error.field == "tasks"
-    assert "Assumption 5" in str(error)
+    assert "Assumption 4" in str(error)
     cycle = str(error).split("cycle", 1)[1].split("(")[0]
     assert {int(n) for n in re.findall(r"\d+", cycle)} == {5, 9}
 

@@ -87,7 +87,7 @@ def test_no_normalized_error_leaves_its_interval(mode, request):
 
 
 def test_disagreement_recorded_from_definition_matches_M_x_tilde(lockstep, paper_design):
-    """xi from eq. (7) (what the agents computed) equals M_i x~ (eq. 8), at every tick."""
+    """xi from eq. (10) (what the agents computed) equals M_i x~ (eq. 11), at every tick."""
     result = lockstep
     index = {p: n for n, p in enumerate(result.pairs)}
     for target, mats in paper_design.matrices.items():

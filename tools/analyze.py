@@ -268,7 +268,7 @@ def analyze(path: str | Path, out: str | Path | None = None, agent: int = 2,
     return report
 
 
-# --- figures: the panels of the paper's Fig. 2 for one agent ----------------------------
+# --- figures: the panels of the paper's Fig. 4 for one agent ----------------------------
 
 def _used_estimates(d, agent: int) -> list[int]:
     task = d.tasks.get(agent)
@@ -440,7 +440,7 @@ def markdown(report: dict, agent: int, figures: list[str]) -> str:
             lines.append(f"  - {b['estimate']}{' (read by phi_' + ','.join(map(str, b['used_by'])) + ')' if b['used_by'] else ''}: "
                          f"abs(x~)/delta up to {b['max_error_over_delta']:.3f} between {b['first_s']:.2f} s "
                          f"and {b['last_s']:.2f} s; {'recovered' if b['recovered'] else 'not recovered'}")
-    lines += ["", f"## Figures for agent {agent} (the panels of the paper's Fig. 2)", ""]
+    lines += ["", f"## Figures for agent {agent} (the panels of the paper's Fig. 4)", ""]
     lines += [f"![{f}]({f})" for f in figures]
     return "\n".join(lines) + "\n"
 

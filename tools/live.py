@@ -6,7 +6,7 @@ What is streamed, with simulation time as the timeline ``sim_time``:
 - ``world/comm_graph``: the communication links between the current positions;
 - ``world/targets``: the target regions of the tasks' point predicates;
 - ``world/estimates/<i>_<j>``: each estimate a task reads, at x_hat with its uncertainty
-  region of radius ||delta(t)|| (the paper's Fig. 2a);
+  region of radius ||delta(t)|| (the paper's Fig. 4a);
 - ``plots/observer/<i>_<j>/{xi_x,xi_y,rho_upper,rho_lower}``, ``plots/error/<i>_<j>/{norm,bound}``
   and ``plots/task/<i>/{rho_hat,rho_max,funnel_lower}``: the time series.
 """
