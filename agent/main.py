@@ -57,7 +57,7 @@ def main(argv: list[str] | None = None) -> int:
             raise SwarmError(f"--id {args.id}: the scenario has agents {list(s.agent_ids)}")
         keys = protocol.Keys(args.run)
         connect = args.connect or ([] if args.mode == "router" else [default_endpoint(args)])
-        d = designs.design(s)
+        d = designs.design(s, verify=False)
         session = open_for(args, agent_name(args.id), s, connect, args.listen)
     except (SwarmError, ValueError) as exc:
         print(f"agent {args.id}: error: {exc}", file=sys.stderr)

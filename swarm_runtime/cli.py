@@ -134,6 +134,27 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--secure", metavar="DIR",
                    help="a secure run: the certificates (operator.pem) in DIR; connect to tls/")
 
+    p = sub.add_parser("scenario", help="generate a valid scenario file: a random swarm, or "
+                                        "robots on a grid, a ring or a line")
+    layouts = p.add_subparsers(dest="layout", required=True, metavar="LAYOUT")
+    for layout, text in (("random", "omni robots on a jittered grid with a sparse random graph"),
+                         ("grid", "robots on a square grid, linked to their grid neighbours"),
+                         ("ring", "robots on a circle, each linked to the next"),
+                         ("line", "robots on a line, each linked to the next")):
+        q = layouts.add_parser(layout, help=text, description=text + "; prints the TOML, or "
+                               "writes it with --out")
+        q.add_argument("--agents", type=int, required=True, metavar="N", help="number of robots")
+        q.add_argument("--k", type=int, default=3, help="hops of the observer (default 3)")
+        q.add_argument("--seed", type=int, default=0,
+                       help="seed of the draw and of the disturbance (default 0)")
+        if layout == "random":
+            q.add_argument("--tasks", choices=("mix", "paper", "goals"), default="mix",
+                           help="mix: goals, distances, avoidance and linear predicates under "
+                                "G, F and F G (default); paper: G[4,5] goals and distances as "
+                                "the case study; goals: goal regions only")
+        q.add_argument("--out", metavar="FILE", help="write the scenario here (default: stdout)")
+        q.add_argument("--force", action="store_true", help="overwrite FILE if it exists")
+
     p = sub.add_parser("router", help="run a Zenoh router for runs across machines")
     p.add_argument("--listen", action="append", default=[], metavar="ENDPOINT",
                    help="endpoint to listen on (default tcp/0.0.0.0:7447; repeatable)")
@@ -152,7 +173,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return {"graph": cmd_graph, "design": cmd_design, "sim": cmd_sim, "up": cmd_up,
                 "bench": cmd_bench, "router": cmd_router, "analyze": cmd_analyze,
-                "replay": cmd_replay, "fault": cmd_fault, "certs": cmd_certs}[args.command](args)
+                "replay": cmd_replay, "fault": cmd_fault, "certs": cmd_certs,
+                "scenario": cmd_scenario}[args.command](args)
     except SwarmError as exc:
         print(f"swarm {args.command}: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
@@ -237,18 +259,34 @@ def cmd_design(args) -> int:
         est = f" estimates {list(t.estimated)}" if t.estimated else ""
         print(f"phi_{t.agent:<3} rho_max {t.rho_max:<8.4g} rho_opt {t.rho_opt:<8.4g} "
               f"rho_hat(0) {t.rho_init:<9.4g} [{conj}]{est}")
-    ratios = d.admissible_ratio
+    ratios, initial = d.admissible_ratio, designs.admissible_ratios(d, initial=True)
     if ratios:
-        print(f"\nProposition 1: eq. (14) admits {min(ratios.values()):.3g}x to "
-              f"{max(ratios.values()):.3g}x the rho that eq. (15) admits")
+        print(f"\nProposition 1: eq. (14) admits {min(initial.values()):.3g}x to "
+              f"{max(initial.values()):.3g}x the rho that eq. (15) admits on the uniform "
+              f"delta(0) = {d.scenario.design.delta0:g}, and {min(ratios.values()):.3g}x to "
+              f"{max(ratios.values()):.3g}x on the designed delta(0), which is already fitted "
+              "to eq. (14) with equality")
+    tick = d.scenario.tick
+    lowered = (f" (the scenario asks {d.requested_tick * 1e3:g} ms; lowered)"
+               if d.requested_tick else "")
+    print(f"\ntick: largest certified {d.tick_certified * 1e3:.3g} ms (observer floor at "
+          f"{d.scenario.design.speed:g} m/s); runs at {tick * 1e3:g} ms, substep "
+          f"{d.scenario.substep * 1e3:g} ms{lowered}")
     failures = d.failures()
-    print(f"\n{len(d.checks)} conditions checked: eq. (14), Lemma 5, Assumption 10, "
-          f"(i)-(iii)")
+    print(f"\n{len(d.checks)} conditions checked: eqs. (13)-(14), Lemma 5, Assumptions 9 "
+          "and 10, (i)-(iii), Theorem 2's rank and Step C, the tick")
     for c in failures:
         print(f"FAILED {c.condition} for {c.subject}: margin {c.margin:.4g} ({c.detail})")
     iii = next(c for c in d.checks if c.condition.startswith("(iii)"))
     print(f"(iii) margin {iii.margin:.4g} ({iii.detail})")
-    print("verdict:", "every condition holds" if not failures else f"{len(failures)} failed")
+    caveats = [c for c in d.checks if c.ok and "formation" in c.detail]
+    for c in caveats:
+        print(f"caveat: {c.subject}: {c.detail.split('; ', 1)[-1]}")
+    if failures:
+        print(f"verdict: {len(failures)} failed")
+    else:
+        print("verdict: every condition holds" +
+              (f" ({len(caveats)} caveat(s) above)" if caveats else ""))
     return EXIT_OK if not failures else EXIT_FAILED
 
 
@@ -537,6 +575,36 @@ def cmd_certs(args) -> int:
     return EXIT_OK
 
 
+def cmd_scenario(args) -> int:
+    from . import generate
+    from .errors import ScenarioError
+    try:
+        made = generate.generate(args.layout, args.agents, args.k, args.seed,
+                                 getattr(args, "tasks", "mix"))
+    except ScenarioError as exc:
+        raise ScenarioError(str(exc).split(": ", 1)[-1], f"--{exc.field}") from None
+    if args.out is None:
+        sys.stdout.write(made.text)
+        return EXIT_OK
+    if Path(args.out).is_dir():
+        print(f"swarm scenario: error: {args.out} is a directory; --out takes a file name",
+              file=sys.stderr)
+        return EXIT_BAD_INPUT
+    try:
+        with open(args.out, "w" if args.force else "x", encoding="utf-8") as f:
+            f.write(made.text)
+    except FileExistsError:
+        print(f"swarm scenario: error: {args.out} exists; pass --force to overwrite it",
+              file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except OSError as exc:
+        print(f"swarm scenario: error: cannot write {args.out}: {exc.strerror}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    print(f"swarm scenario: wrote {args.out} ({made.name}; `swarm design {args.out}` designs it)",
+          file=sys.stderr)
+    return EXIT_OK
+
+
 def cmd_router(args) -> int:
     import signal
     import threading
@@ -588,6 +656,10 @@ def print_verdict(v: dict, s) -> None:
           f"{v['all_pairs_max_xi_over_rho']:.4f}; task e in [{lo:.4f}, {hi:.4f}] (must be in (-1, 0))")
     if v["message"]:
         print("note:", v["message"])
+    top, assumed = v.get("max_speed"), v.get("speed_assumed")
+    if top is not None and assumed is not None:
+        print(f"top robot speed {top:.2f} m/s (the tick certificate assumes at most "
+              f"{assumed:g} m/s{'' if top <= assumed else ': EXCEEDED, the certificate does not apply'})")
     bad = [k for k in ("observer_bound_violations", "estimate_bound_violations",
                        "funnel_violations", "onboard_funnel_violations") if c.get(k)]
     for k in bad:

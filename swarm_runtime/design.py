@@ -27,6 +27,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy import optimize
 
+from . import feasibility
 from . import graph as graphs
 from . import stl
 from .scenario import Scenario
@@ -161,6 +162,8 @@ class Design:
     initial_estimates: dict[tuple[int, int], np.ndarray]
     checks: list[Check] = field(default_factory=list)
     admissible_ratio: dict[int, float] = field(default_factory=dict)
+    tick_certified: float = math.inf   # the largest lockstep tick the observer floor admits
+    requested_tick: float | None = None  # the scenario's tick, when the design lowered it
 
     @property
     def ok(self) -> bool:
@@ -332,8 +335,12 @@ def joint_feasibility(formulas, margins, x0, agent_dims) -> tuple[float, tuple[i
     return float(v[worst]), (items[worst][0], items[worst][1])
 
 
-def design(s: Scenario) -> Design:
-    """Design every performance function of scenario ``s`` and check the paper's conditions."""
+def design(s: Scenario, verify: bool = True) -> Design:
+    """Design every performance function of scenario ``s`` and check the paper's conditions.
+
+    ``verify=False`` skips the costly robust-feasibility check (``feasibility``): a
+    process that only runs the laws needs the numbers, not the verdict on them.
+    """
     spec = s.design
     comm = s.comm_graph()
     k = s.k_value
@@ -481,8 +488,9 @@ def design(s: Scenario) -> Design:
             probe = ConjunctFunnel(pred, kind, r, weights, Exponential(0, 0, 0))
             rt = lambda t, p=probe: rho_t_value(p.kind, p.r, p.delta_pred(bounds, i, t))
             # gamma is non-increasing (the proof of Theorem 2 needs it): it starts wide
-            # enough for Assumption 10, at least as wide as in the window, and reaches
-            # gamma_window * rho_max at the window's start.
+            # enough for Assumption 10, at least as wide as in the window, and is at most
+            # gamma_window * rho_max at the window's start: equal when it starts above
+            # that (it decays onto it), below when it starts there (g0 = g_win, rate l).
             g_win = spec.gamma_window * rho_max
             ginf = 0.5 * g_win + 0.5 * float(rt(1e6))
             if t_a <= 0:
@@ -498,9 +506,61 @@ def design(s: Scenario) -> Design:
                               float(rho_init), tuple(conjuncts), known, est)
 
     d = Design(s, k, eta, matrices, bounds, tasks, estimates0)
-    d.checks = check_design(d)
+    d.tick_certified = observer_tick(d)
+    tick, substep = certified_timing(s.tick, s.substep, d.tick_certified)
+    if tick < s.tick:
+        d.requested_tick = s.tick
+        d.scenario = s.replace(tick=tick, substep=substep)
+    d.checks = check_design(d, robust=verify)
     d.admissible_ratio = admissible_ratios(d)
     return d
+
+
+# --- the tick -----------------------------------------------------------------------
+
+FLOOR = 1.0        # rho >= FLOOR * degree * speed * tick keeps the sampled observer inside
+TICK_DIVISORS = (1, 2, 4, 5, 8, 10, 16, 20)  # the design lowers the tick to tick/n, n in these
+
+
+def observer_tick(d: "Design") -> float:
+    """The largest tick at which the sampled observer keeps |xi| < rho (eq. (13)).
+
+    ``laws.observer_step`` keeps e inside (-1, 1) with the neighbours held over the
+    tick; by the next tick the relayed state x_i and each peer's estimate of it have
+    moved by up to ``speed * tick`` per component, so xi_i^j (eq. (10)) moves by up to
+    deg_j * speed * tick with deg_j = |peers| + h (the row of M_i). The step absorbs
+    that when rho(t) >= FLOOR * deg_j * speed * tick for all t, i.e. at rho(inf).
+    FLOOR = 1 is the edge (a steady lag of e ~ 1); the margin is in the speed, a bound
+    on the target's speed (``feasibility.speed_bound``: the assumed ``DesignSpec.speed``
+    for a driven robot, which the run checks, typical peaks being 1.5-3 m/s; the sound
+    drift bound for a robot no law moves). Measured:
+    a generated scenario whose observer bound broke at 10 ms had rho(t) = 0.024 where
+    deg * speed * tick = 2 * 1.42 m/s * 10 ms = 0.028.
+    """
+    s = d.scenario
+    comm = s.comm_graph()
+    driven = feasibility.driven_agents(d)
+    best = math.inf
+    for target, mats in d.matrices.items():
+        speed = feasibility.speed_bound(d, target, driven)
+        for j in mats.order:
+            peers, h = graphs.disagreement_sources(comm, target, j, d.k, s.relay)
+            degree = len(peers) + h
+            rho_low = min(d.bounds[(j, target)].rho.vinf, d.bounds[(j, target)].rho.v0)
+            best = min(best, rho_low / (FLOOR * degree * speed))
+    return best
+
+
+def certified_timing(tick: float, substep: float, certified: float) -> tuple[float, float]:
+    """The scenario's tick if certified, else the largest tick/n (n in TICK_DIVISORS)
+    that is; the substep keeps its count per tick (at least one)."""
+    per_tick = max(1, int(round(tick / substep)))
+    chosen = tick
+    for n in TICK_DIVISORS:
+        chosen = tick / n
+        if chosen <= certified:
+            break
+    return chosen, chosen / per_tick
 
 
 def _pick(values, n, default):
@@ -528,12 +588,19 @@ def _exponential_through(d0: float, d_at: float, t_at: float, lam: float) -> Exp
 # --- checks ------------------------------------------------------------------------
 
 def _time_grid(d: Design) -> np.ndarray:
+    """Times where the conditions are evaluated: dense to the horizon, then a tail to
+    where every exponential has settled (40 / slowest rate), so that condition (i),
+    which the paper asks for all t >= 0, is not only checked on the horizon."""
     end = max([d.scenario.horizon] + [t.window[1] for t in d.tasks.values()])
+    rates = [c.gamma.l for t in d.tasks.values() for c in t.conjuncts if c.gamma.l > 0]
+    rates += [b.delta.l for b in d.bounds.values() if b.delta.l > 0]
+    settle = end + 40.0 / min(rates) if rates else end
     return np.unique(np.concatenate([np.linspace(0.0, end, 4001),
+                                     np.geomspace(max(end, 1e-3), max(settle, end + 1), 200),
                                      [w for t in d.tasks.values() for w in t.window]]))
 
 
-def check_design(d: Design) -> list[Check]:
+def check_design(d: Design, robust: bool = True) -> list[Check]:
     """Evaluate eq. (14), Lemma 5, Assumption 10 and conditions (i)-(iii)."""
     checks: list[Check] = []
     grid = _time_grid(d)
@@ -613,6 +680,47 @@ def check_design(d: Design) -> list[Check]:
                                       margins_iii, x0, dims)
     checks.append(Check("(iii) sup_x min [rho_ij(x) - max rho^t_ij] > 0", "all tasks", value,
                         f"binding conjunct: phi_{i} conjunct {n + 1}"))
+    checks += theorem2_preconditions(d)
+    checks.append(Check("tick: rho >= deg * speed * tick (sampled observer)",
+                        f"tick {d.scenario.tick * 1e3:g} ms",
+                        d.tick_certified - d.scenario.tick + 1e-12,
+                        f"largest certified tick {d.tick_certified * 1e3:.3g} ms at "
+                        f"{d.scenario.design.speed:g} m/s"))
+    if robust and all(c.ok for c in checks):
+        # The robust check is the costly one; it only matters once the rest holds.
+        checks += feasibility.robust_checks(d)
+    return checks
+
+
+def theorem2_preconditions(d: Design) -> list[Check]:
+    """Assumption 9 (i) and (iii) and the rank condition of Theorem 2, per task.
+
+    - (i) concavity: "<=" norm predicates and linear ones are concave; a ">=" norm
+      predicate (avoidance) is convex, so the theorem says nothing about the task.
+    - rank: the diagonal of Lambda (Step B) is d rho_i / d x_i, so the task must read
+      its owner's own state.
+    - (iii) well-posedness: the owner's place must be bounded while its funnel holds:
+      a "<=" conjunct on its own position, or on the distance to an agent that is
+      bounded in turn (Remark 9: psi^Bound, or the hierarchy of Theorem 2's Step C).
+    """
+    checks = []
+    for i, task in sorted(d.tasks.items()):
+        convex = [n + 1 for n, c in enumerate(task.conjuncts) if c.kind == "lower"]
+        checks.append(Check("Assumption 9 (i): every predicate concave", f"phi_{i}",
+                            -1.0 if convex else 1.0,
+                            f"conjunct(s) {convex} are '>=' (avoidance): convex, outside "
+                            "Theorem 2" if convex else ""))
+        reads_owner = any(i in stl.agents_of(c.predicate) for c in task.conjuncts)
+        checks.append(Check("Theorem 2 rank: the task reads its owner's state", f"phi_{i}",
+                            1.0 if reads_owner else -1.0,
+                            "" if reads_owner else f"no predicate of phi_{i} reads x_{i}"))
+    disks = feasibility.agent_disks(d, max([t.window[1] for t in d.tasks.values()] + [0.0]))
+    for i in sorted(d.tasks):
+        bounded = disks[i].bounded
+        checks.append(Check("Assumption 9 (iii): well-posed (bounded in the hierarchy)",
+                            f"phi_{i}", 1.0 if bounded else -1.0,
+                            "" if bounded else f"nothing bounds x_{i}: add a goal region "
+                            f"|p{i} - c|^2 <= C^2 (Remark 9's psi^Bound)"))
     return checks
 
 
@@ -629,17 +737,22 @@ def initial_disagreement(d: Design, target: int, x0) -> np.ndarray:
     return np.array(out)
 
 
-def admissible_ratios(d: Design) -> dict[int, float]:
+def admissible_ratios(d: Design, initial: bool = False) -> dict[int, float]:
     """Per target: the uniform rho eq. (14) admits over the one eq. (15) admits (Prop. 1: >= 1).
 
-    Both at t = 0 with the designed delta(0): eq. (14) admits min_j delta_j / rowsum_j,
-    eq. (15) admits lambda_min(M) min_j delta_j / sqrt(eta_i) per component.
+    Both at t = 0: eq. (14) admits min_j delta_j / rowsum_j, eq. (15) admits
+    lambda_min(M) min_j delta_j / sqrt(eta_i) per component. With the designed delta(0)
+    (the default), delta is already fitted to eq. (14) with equality, which favours it;
+    ``initial=True`` takes the undesigned uniform delta(0) = DesignSpec.delta0 instead.
     """
     out = {}
     for target, mats in d.matrices.items():
         if not mats.order:
             continue
-        delta = np.array([d.bounds[(j, target)].delta.v0 for j in mats.order])
+        if initial:
+            delta = np.full(len(mats.order), d.scenario.design.delta0)
+        else:
+            delta = np.array([d.bounds[(j, target)].delta.v0 for j in mats.order])
         comp = float(np.min(delta / np.abs(mats.M_inv).sum(axis=1)))
         norm = mats.min_eigenvalue() * float(delta.min()) / math.sqrt(len(mats.order))
         out[target] = comp / norm

@@ -11,6 +11,11 @@ How an input is held over a tick (``Scenario.hold``):
   estimates, relayed states) held at its tick-k value. The network runs at the
   tick; the local loop runs at the substep. The world stands in for the robot
   hardware and runs that onboard loop; the agent process sends it the ``Hold``.
+  At t_k the onboard law gives back exactly u_i(k) with relay (Assumption 3): a
+  mate's term reads the state the mate relayed. Without relay (Remark 3) a known
+  agent of a mate's task that the robot cannot sense is read through the robot's
+  own estimate of it (``node.AgentLaws._hold``), so the onboard term differs from
+  the mate's by that estimation error, bounded by delta (eq. (12)).
 
 The integrator is classical RK4 at ``Scenario.substep``.
 """

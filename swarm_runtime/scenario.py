@@ -112,8 +112,9 @@ class DesignSpec:
     delta_inf: float = 0.5        # final bound for estimates no task uses [m]
     estimation_share: float = 0.5  # share of rho_max a task may spend on rho^t in its window
     rho_max_position: float = 0.5  # rho_max = rho0 + this * (rho_opt - rho0), rho0 = max(rho(0), 0)
-    gamma_window: float = 0.9     # gamma(window start) = this * rho_max
+    gamma_window: float = 0.9     # gamma(window start) <= this * rho_max (equal when gamma decays onto it)
     init_fraction: float = 0.5    # |xi(0)| <= this * rho(0) when drawing initial estimates
+    speed: float = 3.5            # [m/s] the top robot speed the certificate assumes (a run checks it)
     observers: tuple[ObserverBoundSpec, ...] = ()
 
 
@@ -443,6 +444,8 @@ def validate(s: Scenario) -> None:
     need = graphs.minimal_k(comm, tasks)
     if k < need:
         raise ScenarioError(f"k={k} is too small: Corollary 1 needs k >= {need}", "k")
+    if not s.design.speed > 0:
+        raise ScenarioError(f"must be > 0 [m/s], got {s.design.speed}", "design.speed")
     if s.u_max is not None and not (math.isfinite(s.u_max) and s.u_max > 0):
         raise ScenarioError(f"u_max must be a finite number > 0, got {s.u_max}", "scenario.u_max")
     for n, f in enumerate(s.faults):

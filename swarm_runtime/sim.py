@@ -494,10 +494,17 @@ def verdict(result: RunResult, design: Design) -> dict:
             and result.counters.get("funnel_violations", 0) == 0
             and result.counters.get("onboard_funnel_violations", 0) == 0
             and result.status == 0)
+    # The design's tick certificate assumes robots no faster than DesignSpec.speed.
+    steps = np.diff(result.X[:, :, :2], axis=0) if len(result.X) > 1 else np.zeros((0, 0, 2))
+    with np.errstate(invalid="ignore"):
+        top = float(np.nanmax(np.linalg.norm(steps, axis=2))) / design.scenario.tick \
+            if steps.size else 0.0
     return {
         "mode": result.mode,
         "scenario": design.scenario.name,
         "ok": bool(held),
+        "max_speed": top if np.isfinite(top) else None,
+        "speed_assumed": design.scenario.design.speed,
         "tasks": tasks,
         "estimates": estimates,
         "all_pairs_max_error_over_delta": all_ratio,

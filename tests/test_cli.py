@@ -89,7 +89,7 @@ def test_bad_inputs_are_named(capsys, tmp_path):
     code, _, err = run(capsys, "graph", str(tmp_path / "missing.toml"))
     assert code == 2 and "cannot read scenario file" in err
     bad = tmp_path / "bad.toml"
-    bad.write_text(Path(PAPER16).read_text().replace("tick = 0.01", "tick = \"fast\""))
+    bad.write_text(Path(PAPER16).read_text().replace("tick = 0.005", "tick = \"fast\""))
     code, _, err = run(capsys, "design", str(bad))
     assert code == 2 and "tick" in err and "expected a number" in err
     code, _, err = run(capsys, "sim", PAPER16, "--substep", "0.5")

@@ -117,9 +117,10 @@ duration = 0.5
                    for k in range(K + 1) for i in s.agent_ids
                    for j in s.comm_graph().neighbors(i))
     assert expected > 0 and result.counters["link_drops"] == expected
-    # 50 ticks, two directions: the count is near its probability (Bernoulli only).
+    # 0.5 s of ticks, two directions: the count is near its probability (Bernoulli only).
+    sent = 2 * round(0.5 / s.tick)
     if correlation == 0:
-        assert abs(expected / 100 - loss) < 4 * (loss * (1 - loss) / 100) ** 0.5 + 0.01
+        assert abs(expected / sent - loss) < 4 * (loss * (1 - loss) / sent) ** 0.5 + 0.01
 
 
 @pytest.fixture(scope="module")

@@ -26,7 +26,8 @@ def test_distributed_case_study_holds(distributed):
     v = launch.verdict
     assert launch.world_status == 0, launch.message
     assert v["ok"] and v["stop_reason"] == "horizon"
-    assert v["counters"]["ticks"] == 500
+    s = scenario.load(PAPER16)
+    assert v["counters"]["ticks"] == round(s.horizon / s.tick)
     assert v["counters"]["deadline_misses"] == 0 and v["counters"]["rejected"] == 0
     assert all(t["satisfied"] for t in v["tasks"])
     assert all(code == 0 for code in launch.agent_status.values()), launch.agent_status

@@ -9,6 +9,7 @@ import pytest
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
+from swarm_runtime import stl
 from swarm_runtime.errors import StlSyntaxError
 from swarm_runtime.stl import (
     Always,
@@ -778,3 +779,65 @@ def test_robustness_trace_validates_shapes():
     with pytest.raises(ValueError, match="component"):
         robustness_trace(parse("x1[2] >= 0"), times, {1: np.zeros((5, 2))})
     np.testing.assert_array_equal(robustness_trace(parse("true"), times, {}), np.full(5, np.inf))
+
+
+# --- an independent monitor on G, F, F G, norm and linear predicates ---------------------
+
+def _rtamt_atom(pred) -> str:
+    """One predicate in rtamt's syntax (positions as p{i}x / p{i}y, components as x{i}c{k})."""
+    sign = 1.0
+    if isinstance(pred, stl.Not):
+        sign, pred = -1.0, pred.predicate
+    if isinstance(pred, stl.NormPredicate):
+        a = pred.agents[0]
+        dx, dy = f"p{a}x - {pred.offset[0]!r}", f"p{a}y - {pred.offset[1]!r}"
+        if len(pred.agents) == 2:
+            b = pred.agents[1]
+            dx, dy = f"{dx} - p{b}x", f"{dy} - p{b}y"
+        q = f"(({dx})*({dx}) + ({dy})*({dy}))"
+        body = f"({pred.bound!r} - {q})" if pred.upper else f"({q} - {pred.bound!r})"
+    else:
+        terms = " + ".join(f"({c!r})*({'p%dx' % a if k == 0 else 'p%dy' % a})"
+                           for a, k, c in pred.terms)
+        body = f"({terms} + {pred.const!r})"
+    return f"(({sign!r})*{body} >= 0)"
+
+
+@pytest.mark.parametrize("text", [
+    "G[1,2](|p1 - [0.5, 0]|^2 <= 2 & |p1 - p2|^2 <= 3)",
+    "F[0.5,2.5](|p2 - [1, 1]|^2 <= 1.5)",
+    "F[0.5,1.5] G[0.2,0.8](|p1 - p2|^2 <= 2.5 & x1[0] - x2[1] <= 1)",
+    "G[0,3](x1[0] + 2 * x2[1] >= -1 & |p2 - p1|^2 >= 0.1)",
+    "F[1,3](!(|p1 - [0, 0]|^2 >= 4))",
+])
+def test_temporal_robustness_agrees_with_rtamt(text):
+    rtamt = pytest.importorskip("rtamt")
+    phi = stl.parse(text)
+    dt = 0.01
+    times = np.arange(0.0, 4.0 + dt / 2, dt)
+    rng = np.random.default_rng(7)
+    trace = {}
+    for agent in (1, 2):
+        f = rng.uniform(0.2, 1.0, size=3)
+        ph = rng.uniform(-np.pi, np.pi, size=3)
+        trace[agent] = np.stack([1.5 * np.sin(f[c] * times + ph[c]) for c in range(3)], axis=1)
+    ours = stl.temporal_robustness(phi, times, trace)
+    psi = " and ".join(_rtamt_atom(p) for p in stl.predicates_of(stl.non_temporal(phi)))
+    if isinstance(phi, stl.Always):
+        body = f"always[{phi.a:g},{phi.b:g}]({psi})"
+    elif isinstance(phi, stl.Eventually):
+        body = f"eventually[{phi.a:g},{phi.b:g}]({psi})"
+    else:
+        body = f"eventually[{phi.a:g},{phi.b:g}](always[{phi.c:g},{phi.d:g}]({psi}))"
+    spec = rtamt.StlDiscreteTimeOfflineSpecification()
+    names = {f"p{a}{c}" for a in (1, 2) for c in "xy"}
+    for name in sorted(names):
+        spec.declare_var(name, "float")
+    spec.spec = body
+    spec.set_sampling_period(10, "ms", 0.1)
+    spec.parse()
+    data = {"time": list(times)}
+    for name in names:
+        data[name] = list(trace[int(name[1])][:, 0 if name[2] == "x" else 1])
+    theirs = spec.evaluate(data)[0][1]
+    assert ours == pytest.approx(theirs, rel=1e-9, abs=1e-9)

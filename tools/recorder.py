@@ -68,8 +68,10 @@ DRAIN_MAX = 5.0    # [s] after the Stop: record late messages for at most this l
 class Recorder:
     def __init__(self, s, text: str, keys: protocol.Keys, session, out: Path, silence: float,
                  rerun: tuple | None = None):
+        self.design = designs.design(s, verify=False)
+        # The design may lower the tick (design.certified_timing): use its scenario.
+        s = self.design.scenario
         self.s, self.keys, self.silence = s, keys, silence
-        self.design = designs.design(s)
         self.live = None
         if rerun:
             from tools.live import RerunSink

@@ -1,0 +1,379 @@
+"""Robust feasibility of each cluster's funnels: Step C of Theorem 2, made checkable.
+
+Theorem 2 is proved cluster by cluster, leaves first. For a cluster that reads other
+clusters' agents through its estimates, its proof takes the downstream funnels as
+kept, and then needs the cluster's own funnels to stay feasible, with the owner's
+gradient d rho / d x_{l_i} nonzero at the lower edge (Assumption 9 (i) and the rank
+argument of Step B). The paper's condition (iii) asks only that *some* joint state
+satisfies every task (a sup over x of all agents). That does not suffice: an agent of
+another cluster is not moved by this cluster's law; it goes wherever its own funnel
+lets it, and a conjunction such as "stay in my goal region and near agent j" can be
+infeasible for some of those places. Measured on generated scenarios, that is how
+most designs that passed (iii) diverged.
+
+The check here closes that gap with sets a reader can verify by hand:
+
+- ``agent_disks``: a disk that holds each agent's position at time t while every
+  funnel downstream is kept. A task conjunct ``|p_j - c|^2 <= r^2`` with the funnel's
+  lower edge L_j(t) = rho_max - Gamma_bar(t) gives |p_j - c| < sqrt(r^2 - L_j(t)),
+  because rho_bar <= min_k P_k (Remark 8); a pair conjunct ``|p_j - p_m - d|^2 <= r^2``
+  gives the disk of m moved by d and widened by sqrt(r^2 - L_j) (plus sqrt(2) delta
+  when j reads m through an estimate, eq. (12)). An agent that no task's law moves
+  drifts at most (sqrt(2) w_max + k (N - 1)) t from x(0) (Assumption 1 (iii) and the
+  coupling bound). Every robot is also within ``speed * t`` of x(0), the speed the
+  certificate assumes (``DesignSpec.speed``; the run reports the top speed it saw).
+- ``cluster_margin``: for one cluster at time t, the worst case over the estimated
+  agents' positions (each estimate anywhere in its disk, widened by its delta) of the
+  best the cluster can do jointly: max over the cluster's own states of
+  min_i [rho_bar_i - L_i(t) - margin * Gamma_bar_i(t)]. Positive means every task of
+  the cluster can be kept at least ``margin`` of its funnel width above its lower edge,
+  wherever the agents it does not control go. The inner max is concave (Assumption 9
+  (i) for "<=" and linear predicates); the value kept is the min over tasks at the
+  point found, a lower bound on it whatever the solver does. The outer min is over a concave function of the estimated positions, so it sits on the
+  disks' boundaries, and it is searched there (centre, 8 boundary points per estimate,
+  coordinate sweeps). That search is numerical, not a proof of the global minimum.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import optimize
+
+from . import graph as graphs
+from . import stl
+
+MARGIN = 0.25         # share of Gamma_bar(t) kept between the reachable level and L(t)
+BOUNDARY_POINTS = 8   # candidates per estimate on its disk's boundary
+SHARP = 20.0          # smooth-min sharpness of the inner search
+
+
+@dataclass(frozen=True)
+class Disk:
+    """Positions {p : |p - centre| <= radius}; radius inf means unbounded.
+
+    ``absolute`` is True when the disk comes from a goal region of the agent's own
+    task, its free drift or the speed bound; False when it comes only through pair
+    conjuncts (a formation: the place is bounded relative to partners).
+    """
+
+    centre: tuple[float, float]
+    radius: float
+    absolute: bool = True
+
+    @property
+    def bounded(self) -> bool:
+        return math.isfinite(self.radius)
+
+    def moved(self, offset, widen: float) -> "Disk":
+        return Disk((self.centre[0] + offset[0], self.centre[1] + offset[1]),
+                    self.radius + widen, absolute=False)
+
+
+def lower_edge(design, agent: int, t: float) -> tuple[float, float]:
+    """(L(t), Gamma_bar(t)) of ``agent``'s funnel: L = rho_max - Gamma_bar (eq. (30))."""
+    G = float(design.Gamma_bar(agent, t))
+    return design.tasks[agent].rho_max - G, G
+
+
+def free_speed(design, agent: int) -> float:
+    """Bound on |p_dot| of a robot with no input: disturbance and coupling."""
+    s = design.scenario
+    gain = s.agent(agent).coupling_gain
+    k = s.coupling.gain if gain is None else gain
+    return math.sqrt(2.0) * s.disturbance.amplitude + abs(k) * (len(s.agents) - 1)
+
+
+def driven_agents(design) -> set[int]:
+    """Agents whose input some task's law sets: every known agent of a task (eq. (34))."""
+    return {a for task in design.tasks.values() for a in task.known}
+
+
+def speed_bound(design, agent: int, driven: set[int] | None = None) -> float:
+    """The top speed the certificate takes for ``agent``: ``DesignSpec.speed`` for a
+    robot some law drives, the (sound) drift bound ``free_speed`` for one no law moves."""
+    driven = driven_agents(design) if driven is None else driven
+    if agent in driven:
+        return design.scenario.design.speed
+    return free_speed(design, agent)
+
+
+def agent_disks(design, t: float) -> dict[int, Disk]:
+    """A disk holding each agent's position at time t while every funnel is kept."""
+    x0 = {a.id: a.x0 for a in design.scenario.agents}
+    driven = driven_agents(design)
+    out: dict[int, Disk] = {}
+
+    def disk(j: int) -> Disk:
+        if j in out:
+            return out[j]
+        out[j] = Disk((x0[j][0], x0[j][1]), math.inf)  # guards a (non-existent) cycle
+        best = None
+        task = design.tasks.get(j)
+        if task is not None:
+            L, _ = lower_edge(design, j, t)
+            for c in task.conjuncts:
+                pred = c.predicate
+                if c.kind != "upper" or j not in pred.agents:
+                    continue
+                if pred.bound <= L:
+                    reach = 0.0
+                else:
+                    reach = math.sqrt(pred.bound - L)
+                if len(pred.agents) == 1:
+                    cand = Disk(pred.offset, reach)
+                else:
+                    # v = p_a - d - p_b: p_a = p_b + d + v, p_b = p_a - d - v.
+                    a, b = pred.agents
+                    other = b if j == a else a
+                    sign = 1.0 if j == a else -1.0
+                    widen = reach
+                    if other in task.estimated:
+                        widen += math.sqrt(2.0) * float(design.bounds[(j, other)].delta(t))
+                    base = disk(other)
+                    cand = base.moved((sign * pred.offset[0], sign * pred.offset[1]), widen)
+                if best is None or cand.radius < best.radius or (
+                        cand.absolute and not best.absolute and cand.radius <= 2 * best.radius):
+                    best = cand
+        if best is None:
+            best = Disk((x0[j][0], x0[j][1]),
+                        math.inf if j in driven else free_speed(design, j) * t)
+        # The speed the certificate assumes bounds every robot from its start; a
+        # formation member stays one (its place is still taken relative to partners).
+        reach = Disk((x0[j][0], x0[j][1]), speed_bound(design, j, driven) * t, best.absolute)
+        if reach.radius < best.radius:
+            best = reach
+        out[j] = best
+        return best
+
+    for a in design.scenario.agent_ids:
+        disk(a)
+    return out
+
+
+def clusters_with_tasks(design) -> list[tuple[int, ...]]:
+    """The clusters of G_CT (Sec. "Cluster-induced graph") that hold at least one task."""
+    s = design.scenario
+    return [tuple(sorted(c)) for c in graphs.clusters(s.comm_graph(), s.task_graph())
+            if any(a in design.tasks for a in c)]
+
+
+@dataclass(frozen=True)
+class ClusterMargin:
+    margin: float                 # > 0: every task of the cluster stays feasible
+    binding: int                  # the task whose level is hardest to reach
+    worst: dict                   # (owner, estimated agent) -> worst estimated position
+    unbounded: tuple[int, ...]    # estimated agents with no disk (margin -inf)
+    formation: tuple[int, ...] = ()  # estimated agents held at their formation place
+
+
+def cluster_margin(design, cluster, t: float, disks: dict[int, Disk]) -> ClusterMargin:
+    """Worst case over estimated positions of the cluster's best joint funnel margin."""
+    owners = [i for i in cluster if i in design.tasks]
+    levels, widths = {}, {}
+    for i in owners:
+        L, G = lower_edge(design, i, t)
+        levels[i], widths[i] = L, G
+    slots = [(i, m) for i in owners for m in design.tasks[i].estimated]
+    unbounded = tuple(sorted({m for _, m in slots if not disks[m].bounded}))
+    if unbounded:
+        return ClusterMargin(-math.inf, owners[0], {}, unbounded)
+    free = sorted({a for i in owners for a in design.tasks[i].known})
+    x0 = {a.id: np.asarray(a.x0, dtype=float) for a in design.scenario.agents}
+    owners = sorted(owners)
+    radius = {(i, m): disks[m].radius + math.sqrt(2.0) * float(design.bounds[(i, m)].delta(t))
+              for i, m in slots}
+    centre = {(i, m): np.asarray(disks[m].centre) for i, m in slots}
+    inner = _InnerProblem(design, owners, free, x0, levels, widths)
+
+    def value(y) -> tuple[float, int]:
+        return inner.solve(y)
+
+    y = {slot: centre[slot] for slot in slots}
+    best, binding = value(y)
+    angles = np.linspace(0.0, 2 * np.pi, BOUNDARY_POINTS, endpoint=False)
+    ring = np.stack([np.cos(angles), np.sin(angles)], axis=1)
+    # Formation members are bounded only relative to partners; the worst case over
+    # their (chained, wide) disks is not what the law does, and is left out: they sit
+    # at their formation place, and the verdict says the check rests on that.
+    searched = [slot for slot in slots if disks[slot[1]].absolute]
+    formation = tuple(sorted({m for _, m in slots if not disks[m].absolute}))
+    for _ in range(2 if searched else 0):
+        improved = False
+        for slot in searched:
+            for point in centre[slot] + radius[slot] * ring:
+                trial = dict(y)
+                trial[slot] = point
+                v, b = value(trial)
+                if v < best - 1e-9:
+                    best, binding, y, improved = v, b, trial, True
+        if not improved:
+            break
+    return ClusterMargin(best, binding, {k: tuple(map(float, v)) for k, v in y.items()}, (),
+                         formation)
+
+
+class _InnerProblem:
+    """max over the cluster's states of min_i [rho_bar_i - L_i - MARGIN Gamma_bar_i].
+
+    The cluster's predicates are laid out as arrays over a source array S: one row per
+    agent the cluster moves (the optimisation variables), then one row per estimated
+    slot (owner, agent), whose position is the candidate y.
+    """
+
+    def __init__(self, design, owners, free, x0, levels, widths):
+        from .design import predicate_kind
+        self.eta = design.eta
+        self.owners = owners
+        self.need = np.array([levels[i] + MARGIN * widths[i] for i in owners])
+        self.n = max(v.shape[0] for v in x0.values())
+        self.free = free
+        self.dims = np.array([x0[a].shape[0] for a in free])
+        self.slots = [(i, m) for i in owners for m in design.tasks[i].estimated]
+        row = {a: r for r, a in enumerate(free)}
+        slot_row = {slot: len(free) + r for r, slot in enumerate(self.slots)}
+        self.S0 = np.zeros((len(free) + len(self.slots), self.n))
+        for a, r in row.items():
+            self.S0[r, : x0[a].shape[0]] = x0[a]
+        for (i, m), r in slot_row.items():
+            self.S0[r, : x0[m].shape[0]] = x0[m]
+        task_of, na, nb, off, bound, sign, norm_idx = [], [], [], [], [], [], []
+        lin_pred, lin_row, lin_comp, lin_coeff, const = [], [], [], [], []
+        for ti, i in enumerate(owners):
+            task = design.tasks[i]
+
+            def source(a, i=i, task=task):
+                return row[a] if a in task.known else slot_row[(i, a)]
+            for c in task.conjuncts:
+                kind, base = predicate_kind(c.predicate)
+                negated = isinstance(c.predicate, stl.Not)
+                sg = -1.0 if negated else 1.0
+                p = len(task_of)
+                task_of.append(ti)
+                if isinstance(base, stl.NormPredicate):
+                    norm_idx.append(p)
+                    na.append(source(base.agents[0]))
+                    nb.append(source(base.agents[1]) if len(base.agents) > 1 else -1)
+                    off.append(base.offset)
+                    bound.append(base.bound)
+                    sign.append(sg if base.upper else -sg)
+                    const.append(0.0)
+                else:
+                    for a, comp, coeff in base.terms:
+                        lin_pred.append(p)
+                        lin_row.append(source(a))
+                        lin_comp.append(comp)
+                        lin_coeff.append(sg * coeff)
+                    const.append(sg * base.const)
+        ia = np.asarray
+        self.task_of = ia(task_of, dtype=int)
+        self.starts = np.searchsorted(self.task_of, np.arange(len(owners)))
+        self.norm_idx, self.na, self.nb = ia(norm_idx, int), ia(na, int), ia(nb, int)
+        self.off = ia(off, float).reshape(-1, 2)
+        self.bound, self.sign = ia(bound, float), ia(sign, float)
+        self.lin_pred, self.lin_row = ia(lin_pred, int), ia(lin_row, int)
+        self.lin_comp, self.lin_coeff = ia(lin_comp, int), ia(lin_coeff, float)
+        self.const = ia(const, float)
+        self.mask = np.zeros(self.S0.shape, bool)
+        for r, d in enumerate(self.dims):
+            self.mask[r, :d] = True
+        self.start = None
+
+    def _values_and_jac(self, z, y):
+        S = self.S0.copy()
+        S[self.mask] = z
+        for r, slot in enumerate(self.slots):
+            S[len(self.free) + r, :2] = y[slot]
+        P = self.const.copy()
+        v = S[self.na, :2] - self.off
+        has_b = self.nb >= 0
+        v[has_b] -= S[self.nb[has_b], :2]
+        P[self.norm_idx] = self.sign * (self.bound - np.einsum("ij,ij->i", v, v))
+        if len(self.lin_pred):
+            np.add.at(P, self.lin_pred, self.lin_coeff * S[self.lin_row, self.lin_comp])
+        low = np.minimum.reduceat(P, self.starts)
+        ex = np.exp(-self.eta * (P - low[self.task_of]))
+        total = np.add.reduceat(ex, self.starts)
+        rho_bar = low - np.log(total) / self.eta
+        w = ex / total[self.task_of]
+        # d rho_bar_i / d S: one (rows, n) block per task.
+        G = np.zeros((len(self.owners),) + S.shape)
+        g = (w[self.norm_idx] * self.sign * -2.0)[:, None] * v
+        t_norm = self.task_of[self.norm_idx]
+        np.add.at(G, (t_norm, self.na), np.pad(g, ((0, 0), (0, self.n - 2))))
+        np.add.at(G, (t_norm[has_b], self.nb[has_b]),
+                  -np.pad(g[has_b], ((0, 0), (0, self.n - 2))))
+        if len(self.lin_pred):
+            np.add.at(G, (self.task_of[self.lin_pred], self.lin_row, self.lin_comp),
+                      w[self.lin_pred] * self.lin_coeff)
+        return rho_bar - self.need, G[:, self.mask]
+
+    def solve(self, y) -> tuple[float, int]:
+        """A lower bound on the inner max: the min over tasks at the point that
+        maximises their smooth minimum (sharpness SHARP; BFGS, warm-started)."""
+
+        def objective(z):
+            vals, jac = self._values_and_jac(z, y)
+            low = vals.min()
+            w = np.exp(-SHARP * (vals - low))
+            total = w.sum()
+            return -(low - math.log(total) / SHARP), -(w / total) @ jac
+
+        z0 = self.start if self.start is not None else self.S0[self.mask]
+        result = optimize.minimize(objective, z0, jac=True, method="BFGS",
+                                   options={"maxiter": 60, "gtol": 1e-6})
+        z = result.x if np.all(np.isfinite(result.x)) else z0
+        v, _ = self._values_and_jac(z, y)
+        v0, _ = self._values_and_jac(z0, y)
+        if not np.all(np.isfinite(v)) or v.min() < v0.min():
+            z, v = z0, v0
+        self.start = z
+        worst = int(np.argmin(v))
+        return float(v[worst]), self.owners[worst]
+
+
+def check_times(design, cluster) -> list[float]:
+    """Where the cluster's margin is checked: t = 0+, each window's ends and midpoints
+    between 0 and the first window start (the lower edges rise fastest early)."""
+    owners = [i for i in cluster if i in design.tasks]
+    ends = sorted({w for i in owners for w in design.tasks[i].window})
+    first = ends[0] if ends else 0.0
+    times = {0.0, *ends, *(first * f for f in (0.25, 0.5, 0.75))}
+    return sorted(times)
+
+
+def robust_checks(design) -> list:
+    """Per cluster: the worst margin over ``check_times`` (a ``design.Check`` each)."""
+    from .design import Check
+    checks = []
+    cache: dict[float, dict[int, Disk]] = {}
+    for cluster in clusters_with_tasks(design):
+        worst = None
+        for t in check_times(design, cluster):
+            if t not in cache:
+                cache[t] = agent_disks(design, t)
+            m = cluster_margin(design, cluster, t, cache[t])
+            if worst is None or m.margin < worst[1].margin:
+                worst = (t, m)
+        t, m = worst
+        others = sorted({a for _, a in m.worst})
+        if m.unbounded:
+            detail = (f"phi_{m.binding} reads agent(s) {list(m.unbounded)} through estimates, and "
+                      "no funnel bounds where they go: give them a goal region, or drop them "
+                      "from the conjunction")
+        elif m.margin > 0:
+            detail = f"least margin at t={t:.3f} (phi_{m.binding})"
+        else:
+            detail = (f"at t={t:.3f}, for some place of agent(s) {others} inside their own funnels, "
+                      f"phi_{m.binding} cannot be lifted to rho_max - {1 - MARGIN:g} Gamma_bar: "
+                      "relax its bounds, tighten the tasks of the agents it estimates, or "
+                      "start it later")
+        if m.formation and m.margin > 0:
+            detail += (f"; agent(s) {list(m.formation)} are bounded only by formation tasks "
+                       "and were taken at their formation place, not at their worst")
+        label = "cluster {" + ", ".join(map(str, cluster)) + "}"
+        checks.append(Check("Theorem 2, Step C: every task of the cluster stays reachable "
+                            "wherever the agents it estimates go", label, m.margin, detail))
+    return checks
