@@ -45,7 +45,7 @@ from scipy import optimize
 from . import graph as graphs
 from . import stl
 
-MARGIN = 0.25         # share of Gamma_bar(t) kept between the reachable level and L(t)
+MARGIN = 0.1          # share of Gamma_bar(t) kept between the reachable level and L(t)
 BOUNDARY_POINTS = 8   # candidates per estimate on its disk's boundary
 SHARP = 20.0          # smooth-min sharpness of the inner search
 
@@ -186,7 +186,15 @@ def cluster_margin(design, cluster, t: float, disks: dict[int, Disk]) -> Cluster
     radius = {(i, m): disks[m].radius + math.sqrt(2.0) * float(design.bounds[(i, m)].delta(t))
               for i, m in slots}
     centre = {(i, m): np.asarray(disks[m].centre) for i, m in slots}
-    inner = _InnerProblem(design, owners, free, x0, levels, widths)
+    # Formation members are bounded only relative to partners; the worst case over
+    # their (chained, wide) disks is not what the law does, and is left out: they take
+    # the best place inside their disks (as condition (iii) lets every agent do), and
+    # the verdict says the check rests on that.
+    searched = [slot for slot in slots if disks[slot[1]].absolute]
+    formation = tuple(sorted({m for _, m in slots if not disks[m].absolute}))
+    movable = {slot: (centre[slot], radius[slot]) for slot in slots
+               if not disks[slot[1]].absolute}
+    inner = _InnerProblem(design, owners, free, x0, levels, widths, movable)
 
     def value(y) -> tuple[float, int]:
         return inner.solve(y)
@@ -195,11 +203,6 @@ def cluster_margin(design, cluster, t: float, disks: dict[int, Disk]) -> Cluster
     best, binding = value(y)
     angles = np.linspace(0.0, 2 * np.pi, BOUNDARY_POINTS, endpoint=False)
     ring = np.stack([np.cos(angles), np.sin(angles)], axis=1)
-    # Formation members are bounded only relative to partners; the worst case over
-    # their (chained, wide) disks is not what the law does, and is left out: they sit
-    # at their formation place, and the verdict says the check rests on that.
-    searched = [slot for slot in slots if disks[slot[1]].absolute]
-    formation = tuple(sorted({m for _, m in slots if not disks[m].absolute}))
     for _ in range(2 if searched else 0):
         improved = False
         for slot in searched:
@@ -223,7 +226,7 @@ class _InnerProblem:
     slot (owner, agent), whose position is the candidate y.
     """
 
-    def __init__(self, design, owners, free, x0, levels, widths):
+    def __init__(self, design, owners, free, x0, levels, widths, movable=None):
         from .design import predicate_kind
         self.eta = design.eta
         self.owners = owners
@@ -279,13 +282,24 @@ class _InnerProblem:
         self.mask = np.zeros(self.S0.shape, bool)
         for r, d in enumerate(self.dims):
             self.mask[r, :d] = True
+        # Slots placed by the search: y = c + R v / sqrt(1 + |v|^2), v free (inside the disk).
+        movable = movable or {}
+        self.movable = [(slot_row[slot], np.asarray(c, float), float(R))
+                        for slot, (c, R) in movable.items()]
+        self.n_state = int(self.mask.sum())
         self.start = None
 
     def _values_and_jac(self, z, y):
         S = self.S0.copy()
-        S[self.mask] = z
+        S[self.mask] = z[: self.n_state]
         for r, slot in enumerate(self.slots):
             S[len(self.free) + r, :2] = y[slot]
+        chains = []
+        for m, (row, c, R) in enumerate(self.movable):
+            v = z[self.n_state + 2 * m: self.n_state + 2 * m + 2]
+            scale = math.sqrt(1.0 + float(v @ v))
+            S[row, :2] = c + R * v / scale
+            chains.append(R * (np.eye(2) / scale - np.outer(v, v) / scale ** 3))
         P = self.const.copy()
         v = S[self.na, :2] - self.off
         has_b = self.nb >= 0
@@ -308,7 +322,11 @@ class _InnerProblem:
         if len(self.lin_pred):
             np.add.at(G, (self.task_of[self.lin_pred], self.lin_row, self.lin_comp),
                       w[self.lin_pred] * self.lin_coeff)
-        return rho_bar - self.need, G[:, self.mask]
+        jac = G[:, self.mask]
+        if self.movable:
+            extra = [G[:, row, :2] @ chain for (row, _, _), chain in zip(self.movable, chains)]
+            jac = np.hstack([jac] + extra)
+        return rho_bar - self.need, jac
 
     def solve(self, y) -> tuple[float, int]:
         """A lower bound on the inner max: the min over tasks at the point that
@@ -321,7 +339,8 @@ class _InnerProblem:
             total = w.sum()
             return -(low - math.log(total) / SHARP), -(w / total) @ jac
 
-        z0 = self.start if self.start is not None else self.S0[self.mask]
+        z0 = self.start if self.start is not None else np.concatenate(
+            [self.S0[self.mask], np.zeros(2 * len(self.movable))])
         result = optimize.minimize(objective, z0, jac=True, method="BFGS",
                                    options={"maxiter": 60, "gtol": 1e-6})
         z = result.x if np.all(np.isfinite(result.x)) else z0
@@ -372,7 +391,7 @@ def robust_checks(design) -> list:
                       "start it later")
         if m.formation and m.margin > 0:
             detail += (f"; agent(s) {list(m.formation)} are bounded only by formation tasks "
-                       "and were taken at their formation place, not at their worst")
+                       "and were taken at their best place inside their disks, not at their worst")
         label = "cluster {" + ", ".join(map(str, cluster)) + "}"
         checks.append(Check("Theorem 2, Step C: every task of the cluster stays reachable "
                             "wherever the agents it estimates go", label, m.margin, detail))

@@ -1,0 +1,200 @@
+"""A design that passes is a run that holds: measured on generated scenarios.
+
+The property: for every generated scenario whose design passes, the lockstep run at the
+tick the design certifies satisfies every task and keeps every observer bound. The
+scenarios are seeded, so a failure replays with
+``swarm scenario random --agents N --seed S --tasks KIND`` and ``swarm sim``.
+
+Tiers: the ``ci`` tier (``make test-ci``, which ``.ci/run`` runs) holds the 10-scenario
+property and the measured mechanisms; the ``slow`` tier the 200-scenario sweep and the
+case study over 50 disturbance seeds.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from swarm_runtime import design as designs
+from swarm_runtime import feasibility, generate, scenario, sim
+
+from conftest import PAPER16_PATH
+
+
+def _design(kind: str, n: int, seed: int):
+    s = scenario.loads(generate.random_scenario(n, seed=seed, tasks=kind))
+    return s, designs.design(s)
+
+
+def _what_broke(v: dict) -> str:
+    bad = [f"phi_{t['agent']} least {t['least_robustness']:.3g}"
+           for t in v["tasks"] if not t["satisfied"]]
+    return (f"{v['message'] or 'ran to the horizon'}; unsatisfied {bad}; "
+            f"max |x~|/delta {v['all_pairs_max_error_over_delta']:.3g}, "
+            f"max |xi|/rho {v['all_pairs_max_xi_over_rho']:.3g}, "
+            f"funnel violations {v['counters'].get('funnel_violations')}, "
+            f"onboard {v['counters'].get('onboard_funnel_violations')}")
+
+
+# 10 scenarios of 6 to 16 robots, both task mixes the generator draws.
+PROPERTY_CASES = [("paper", 6, 11), ("goals", 8, 12), ("paper", 10, 13), ("mix", 6, 14),
+                  ("goals", 12, 15), ("paper", 8, 16), ("mix", 10, 17), ("goals", 6, 18),
+                  ("paper", 16, 19), ("mix", 8, 20)]
+_OUTCOMES: dict = {}
+
+
+@pytest.mark.ci
+@pytest.mark.parametrize("kind,n,seed", PROPERTY_CASES)
+def test_a_design_that_passes_holds_at_its_tick(kind, n, seed):
+    s, d = _design(kind, n, seed)
+    if not d.ok:
+        failed = d.failures()
+        _OUTCOMES[(kind, n, seed)] = "refused"
+        # A refusal names the condition, the subject and what to change.
+        assert all(c.condition and c.subject and c.detail for c in failed)
+        return
+    assert d.scenario.tick <= d.tick_certified
+    v = sim.verdict(sim.run_lockstep(d), d)
+    _OUTCOMES[(kind, n, seed)] = "held" if v["ok"] else "failed"
+    assert v["ok"], f"{kind} n={n} seed={seed}: {_what_broke(v)}"
+
+
+@pytest.mark.ci
+def test_most_generated_scenarios_are_designed():
+    """Refusing everything would make the property hold vacuously."""
+    missing = [c for c in PROPERTY_CASES if c not in _OUTCOMES]
+    for case in missing:
+        _OUTCOMES[case] = "refused" if not _design(*case)[1].ok else "designed"
+    designed = sum(o != "refused" for o in _OUTCOMES.values())
+    assert designed >= 6, _OUTCOMES
+
+
+@pytest.mark.ci
+def test_the_observer_floor_is_the_mechanism_the_tick_removes():
+    """At 10 ms, a generated scenario's observer bound breaks where rho(t) is below
+    deg * speed * tick; at the tick the design certifies, it holds."""
+    s, d = _design("paper", 6, 1)
+    assert d.requested_tick == pytest.approx(0.01) and d.scenario.tick < 0.01
+    coarse = sim.with_timing(d, tick=0.01, substep=0.001)
+    v_coarse = sim.verdict(sim.run_lockstep(coarse, horizon=5.0), coarse)
+    v_fine = sim.verdict(sim.run_lockstep(d, horizon=5.0), d)
+    assert v_coarse["all_pairs_max_xi_over_rho"] > 1.0
+    assert v_fine["all_pairs_max_xi_over_rho"] < 1.0
+
+
+STEP_C = """
+[scenario]
+name = "step-c"
+k = 3
+seed = 3
+
+[graph]
+edges = [[1, 2], [2, 3], [3, 4]]
+
+[[tasks]]
+agent = 1
+formula = "G[4,5](|p1 - [0, 0]|^2 <= 4 & |p1 - p4|^2 <= 4)"
+
+[[tasks]]
+agent = 4
+formula = "G[4,5](|p4 - [5, 0]|^2 <= 4)"
+
+[[agents]]
+id = 1
+x0 = [0.5, 0.0, 0.0]
+
+[[agents]]
+id = 2
+x0 = [2.0, 0.0, 0.0]
+
+[[agents]]
+id = 3
+x0 = [3.5, 0.0, 0.0]
+
+[[agents]]
+id = 4
+x0 = [4.5, 0.5, 0.0]
+"""
+
+
+def test_step_c_refuses_a_task_that_an_estimated_agent_can_break():
+    """phi_1 needs p1 within 2 m of the origin and of p4; phi_4 lets p4 anywhere within
+    2 m of (5, 0). Joint condition (iii) holds (p1 = (2, 0), p4 = (3, 0)), but for p4
+    near (7, 0) phi_1 is infeasible: the robust check refuses, naming agent 4."""
+    d = designs.design(scenario.loads(STEP_C))
+    iii = next(c for c in d.checks if c.condition.startswith("(iii)"))
+    assert iii.ok
+    (step_c,) = [c for c in d.failures() if c.condition.startswith("Theorem 2, Step C")]
+    assert "[4]" in step_c.detail and "phi_1" in step_c.detail
+    # The same scenario with phi_1's pair bound wide enough for every place of p4 passes.
+    wide = STEP_C.replace("|p1 - p4|^2 <= 4)", "|p1 - p4|^2 <= 144)")
+    assert designs.design(scenario.loads(wide)).ok
+
+
+def test_agent_disks_follow_the_funnels():
+    """A goal conjunct bounds its owner by sqrt(r^2 - L(t)); an agent no law moves
+    drifts at the disturbance and coupling speed; the speed assumption caps both."""
+    d = designs.design(scenario.loads(STEP_C), verify=False)
+    t = 4.5
+    disks = feasibility.agent_disks(d, t)
+    L, _ = feasibility.lower_edge(d, 4, t)
+    assert disks[4].centre == (5.0, 0.0)
+    assert disks[4].radius == pytest.approx(min(np.sqrt(4 - L), d.scenario.design.speed * t))
+    assert disks[4].absolute
+    # Agents 2 and 3 have no task and no law moves them (phi_1 reads 4 by estimate).
+    speed = min(feasibility.free_speed(d, 2), d.scenario.design.speed)
+    assert disks[2].radius == pytest.approx(speed * t)
+
+
+def test_avoidance_and_ownerless_tasks_are_outside_theorem_2():
+    avoid = STEP_C.replace("|p4 - [5, 0]|^2 <= 4)", "|p4 - [5, 0]|^2 <= 4 & |p4 - p3|^2 >= 0.25)")
+    d = designs.design(scenario.loads(avoid))
+    (c,) = [c for c in d.checks if c.condition.startswith("Assumption 9 (i)") and not c.ok]
+    assert c.subject == "phi_4" and "outside Theorem 2" in c.detail
+    ownerless = STEP_C.replace('formula = "G[4,5](|p4 - [5, 0]|^2 <= 4)"',
+                               'formula = "G[4,5](|p3 - [7, 0]|^2 <= 4)"')
+    d = designs.design(scenario.loads(ownerless))
+    assert any(c.condition.startswith("Theorem 2 rank") and c.subject == "phi_4"
+               for c in d.failures())
+
+
+def test_condition_i_is_checked_after_the_horizon():
+    """A hand-set gamma_inf below rho^t(inf) makes Gamma negative only once t is well
+    past the horizon; the check still finds it."""
+    d = designs.design(scenario.loads(STEP_C), verify=False)
+    task = d.tasks[1]
+    pair = task.conjuncts[1]
+    rt_inf = designs.rho_t_value(pair.kind, pair.r, pair.delta_pred(d.bounds, 1, 1e6))
+    low = STEP_C.replace('formula = "G[4,5](|p1 - [0, 0]|^2 <= 4 & |p1 - p4|^2 <= 4)"',
+                         'formula = "G[4,5](|p1 - [0, 0]|^2 <= 4 & |p1 - p4|^2 <= 4)"\n'
+                         f'funnel = {{ gamma_inf = [{0.5 * float(rt_inf):.6g}], l = [0.05] }}')
+    d_low = designs.design(scenario.loads(low), verify=False)
+    G = d_low.Gamma(1, np.array([d_low.scenario.horizon, 1e4]))
+    assert np.all(G[:, 0] > 0) and np.any(G[:, 1] < 0)
+    assert any(c.condition == "(i) Gamma > 0" and not c.ok for c in d_low.checks)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", range(1, 51))
+def test_paper16_holds_for_disturbance_seeds(seed):
+    s = scenario.load(PAPER16_PATH).replace(seed=seed)
+    d = designs.design(s)
+    assert d.ok
+    v = sim.verdict(sim.run_lockstep(d), d)
+    assert v["ok"], f"seed {seed}: {_what_broke(v)}"
+
+
+SWEEP = [(kind, n, seed) for seed in range(200)
+         for kind, n in [(("paper", "goals", "mix")[seed % 3], (4, 8, 16, 24, 32, 48, 64)[seed % 7])]]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("mode", ["lockstep", "continuous"])
+@pytest.mark.parametrize("kind,n,seed", SWEEP)
+def test_sweep_designs_that_pass_hold(kind, n, seed, mode):
+    s, d = _design(kind, n, seed)
+    if not d.ok:
+        pytest.skip("refused: " + "; ".join(sorted({c.condition for c in d.failures()})))
+    run = sim.run_lockstep(d) if mode == "lockstep" else sim.run_continuous(d)
+    v = sim.verdict(run, d)
+    assert v["ok"], f"{mode} {kind} n={n} seed={seed}: {_what_broke(v)}"
