@@ -269,8 +269,13 @@ def cmd_design(args) -> int:
     tick = d.scenario.tick
     lowered = (f" (the scenario asks {d.requested_tick * 1e3:g} ms; lowered)"
                if d.requested_tick else "")
-    print(f"\ntick: largest certified {d.tick_certified * 1e3:.3g} ms (observer floor at "
-          f"{d.scenario.design.speed:g} m/s); runs at {tick * 1e3:g} ms, substep "
+    binding = ""
+    if d.tick_binding:
+        j, target, rho_low, deg, speed = d.tick_binding
+        binding = (f", set by x^{j}_{target}: rho(inf) {rho_low:.3g} over deg {deg} at "
+                   f"{speed:.3g} m/s")
+    print(f"\ntick: largest certified {d.tick_certified * 1e3:.3g} ms (the observer floor "
+          f"rho >= deg * speed * tick{binding}); runs at {tick * 1e3:g} ms, substep "
           f"{d.scenario.substep * 1e3:g} ms{lowered}")
     failures = d.failures()
     print(f"\n{len(d.checks)} conditions checked: eqs. (13)-(14), Lemma 5, Assumptions 9 "

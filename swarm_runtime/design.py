@@ -163,6 +163,7 @@ class Design:
     checks: list[Check] = field(default_factory=list)
     admissible_ratio: dict[int, float] = field(default_factory=dict)
     tick_certified: float = math.inf   # the largest lockstep tick the observer floor admits
+    tick_binding: tuple | None = None  # (estimator, target, rho_low, deg, speed) that sets it
     requested_tick: float | None = None  # the scenario's tick, when the design lowered it
 
     @property
@@ -547,7 +548,9 @@ def observer_tick(d: "Design") -> float:
             peers, h = graphs.disagreement_sources(comm, target, j, d.k, s.relay)
             degree = len(peers) + h
             rho_low = min(d.bounds[(j, target)].rho.vinf, d.bounds[(j, target)].rho.v0)
-            best = min(best, rho_low / (FLOOR * degree * speed))
+            tick = rho_low / (FLOOR * degree * speed)
+            if tick < best:
+                best, d.tick_binding = tick, (j, target, rho_low, degree, speed)
     return best
 
 
@@ -661,8 +664,7 @@ def check_design(d: Design, robust: bool = True) -> list[Check]:
             margins_iii[(i, n)] = max_rt
         # The funnel the law divides by is the smooth minimum Gamma_bar (eq. 31), lower
         # than min_j Gamma_j by up to ln(z)/eta: it must stay positive too.
-        G_bar = np.array([stl.smooth_min(G[:, m], d.eta) for m in range(G.shape[1])]) \
-            if G.shape[0] > 1 else G[0]
+        G_bar = stl._smooth_min_axis0(G, d.eta) if G.shape[0] > 1 else G[0]
         worst = int(np.argmin(G_bar))
         checks.append(Check("(i) Gamma_bar > 0 (eq. 31)", f"phi_{i}", float(G_bar[worst]),
                             f"least Gamma_bar={G_bar[worst]:.4g} at t={grid[worst]:.3f}"))
@@ -791,6 +793,12 @@ def design_to_dict(d: Design) -> dict:
                             "gamma": c.gamma.to_dict()} for c in t.conjuncts]}
             for t in sorted(d.tasks.values(), key=lambda t: t.agent)],
         "admissible_ratio": {str(k): v for k, v in sorted(d.admissible_ratio.items())},
+        "admissible_ratio_uniform_delta0": {
+            str(k): v for k, v in sorted(admissible_ratios(d, initial=True).items())},
+        "tick": {"certified": d.tick_certified if math.isfinite(d.tick_certified) else None,
+                 "used": d.scenario.tick, "substep": d.scenario.substep,
+                 "requested": d.requested_tick, "speed": d.scenario.design.speed,
+                 "binding": list(d.tick_binding[:2]) if d.tick_binding else None},
         "checks": [{"condition": c.condition, "subject": c.subject, "margin": c.margin,
                     "ok": c.ok, "detail": c.detail} for c in d.checks],
     }

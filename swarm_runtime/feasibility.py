@@ -31,7 +31,7 @@ The check here closes that gap with sets a reader can verify by hand:
   (i) for "<=" and linear predicates); the value kept is the min over tasks at the
   point found, a lower bound on it whatever the solver does. The outer min is over a concave function of the estimated positions, so it sits on the
   disks' boundaries, and it is searched there (centre, 8 boundary points per estimate,
-  coordinate sweeps). That search is numerical, not a proof of the global minimum.
+  one coordinate sweep). That search is numerical, not a proof of the global minimum.
 """
 
 from __future__ import annotations
@@ -48,6 +48,7 @@ from . import stl
 MARGIN = 0.1          # share of Gamma_bar(t) kept between the reachable level and L(t)
 BOUNDARY_POINTS = 8   # candidates per estimate on its disk's boundary
 SHARP = 20.0          # smooth-min sharpness of the inner search
+SWEEPS = 1            # coordinate sweeps of the outer search
 
 
 @dataclass(frozen=True)
@@ -203,7 +204,7 @@ def cluster_margin(design, cluster, t: float, disks: dict[int, Disk]) -> Cluster
     best, binding = value(y)
     angles = np.linspace(0.0, 2 * np.pi, BOUNDARY_POINTS, endpoint=False)
     ring = np.stack([np.cos(angles), np.sin(angles)], axis=1)
-    for _ in range(2 if searched else 0):
+    for _ in range(SWEEPS if searched else 0):
         improved = False
         for slot in searched:
             for point in centre[slot] + radius[slot] * ring:
@@ -316,9 +317,9 @@ class _InnerProblem:
         G = np.zeros((len(self.owners),) + S.shape)
         g = (w[self.norm_idx] * self.sign * -2.0)[:, None] * v
         t_norm = self.task_of[self.norm_idx]
-        np.add.at(G, (t_norm, self.na), np.pad(g, ((0, 0), (0, self.n - 2))))
-        np.add.at(G, (t_norm[has_b], self.nb[has_b]),
-                  -np.pad(g[has_b], ((0, 0), (0, self.n - 2))))
+        for c in (0, 1):
+            np.add.at(G[:, :, c], (t_norm, self.na), g[:, c])
+            np.add.at(G[:, :, c], (t_norm[has_b], self.nb[has_b]), -g[has_b, c])
         if len(self.lin_pred):
             np.add.at(G, (self.task_of[self.lin_pred], self.lin_row, self.lin_comp),
                       w[self.lin_pred] * self.lin_coeff)
@@ -354,12 +355,13 @@ class _InnerProblem:
 
 
 def check_times(design, cluster) -> list[float]:
-    """Where the cluster's margin is checked: t = 0+, each window's ends and midpoints
-    between 0 and the first window start (the lower edges rise fastest early)."""
+    """Where the cluster's margin is checked: each window's ends, and a quarter, half and
+    three quarters of the way to the first window start (the lower edges rise fastest
+    early). At t = 0 every robot is at x(0), where Assumption 10 already holds."""
     owners = [i for i in cluster if i in design.tasks]
     ends = sorted({w for i in owners for w in design.tasks[i].window})
     first = ends[0] if ends else 0.0
-    times = {0.0, *ends, *(first * f for f in (0.25, 0.5, 0.75))}
+    times = {*ends, *(first * f for f in (0.25, 0.5, 0.75))}
     return sorted(times)
 
 

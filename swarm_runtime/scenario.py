@@ -111,7 +111,11 @@ class DesignSpec:
     delta0: float = 2.0           # initial bound on every estimation error component [m]
     delta_inf: float = 0.5        # final bound for estimates no task uses [m]
     estimation_share: float = 0.5  # share of rho_max a task may spend on rho^t in its window
-    rho_max_position: float = 0.5  # rho_max = rho0 + this * (rho_opt - rho0), rho0 = max(rho(0), 0)
+    # rho_max = rho0 + this * (rho_opt - rho0), rho0 = max(rho(0), 0). Near 1: the funnel's
+    # upper edge rho < rho_max is a fence the law pushes robots away from (for a distance
+    # task, a disk around the partner); halfway (0.5) it stood 2 m from partners in the
+    # case study, and the coupling's attraction drove five tasks of one cluster onto it.
+    rho_max_position: float = 0.9
     gamma_window: float = 0.9     # gamma(window start) <= this * rho_max (equal when gamma decays onto it)
     init_fraction: float = 0.5    # |xi(0)| <= this * rho(0) when drawing initial estimates
     speed: float = 3.5            # [m/s] the top robot speed the certificate assumes (a run checks it)

@@ -140,7 +140,8 @@ def test_the_faulted_distributed_run_equals_the_faulted_reference(faulted_run):
     assert np.array_equal(arrays["X"], reference.X)
     assert np.array_equal(arrays["X_hat"], reference.X_hat)
     assert np.array_equal(arrays["xi"], reference.xi)
-    assert reference.counters["link_drops"] == 200  # 100 ticks, both directions
+    # The link is down from 2 s to 3 s: one second of ticks, both directions.
+    assert reference.counters["link_drops"] == 2 * round(1.0 / s.tick)
 
 
 def test_the_analysis_shows_the_fault_what_it_broke_and_the_recovery(faulted_run, tmp_path):
@@ -149,8 +150,9 @@ def test_the_analysis_shows_the_fault_what_it_broke_and_the_recovery(faulted_run
     (fault,) = report["faults"]
     assert fault["start_s"] == pytest.approx(2.0) and fault["heal_s"] == pytest.approx(3.0)
     held = {(l["from"], l["to"]): l["held_ticks"] for l in report["links"]}
-    assert held[(5, 9)] == held[(9, 5)] == 100
-    assert sum(held.values()) == 200
+    down = round(1.0 / s.tick)  # ticks of the one second the link is down
+    assert held[(5, 9)] == held[(9, 5)] == down
+    assert sum(held.values()) == 2 * down
     assert fault["broken_bounds"], "dropping 5-9 starves the estimates relayed over it"
     for b in fault["broken_bounds"]:
         assert b["first_s"] >= 2.0 and b["max_error_over_delta"] >= 1.0 and b["recovered"]

@@ -16,7 +16,7 @@ import pytest
 import rtamt
 
 from helpers import running_swarm
-from swarm_runtime import stl
+from swarm_runtime import scenario, stl
 from tools.analyze import analyze, build_trace, load_scenario
 from tools.recording import RecordingError, read_recording
 
@@ -189,7 +189,8 @@ def test_a_recorder_killed_mid_run_leaves_a_readable_recording(tmp_path):
         stdout, _ = proc.communicate(timeout=120)
     verdict = json.loads(stdout)
     # The run goes on without its recorder, to its (shortened) horizon.
-    assert verdict["stop_reason"] == "horizon" and verdict["counters"]["ticks"] == 200
+    ticks = round(2.0 / scenario.load(PAPER16).tick)
+    assert verdict["stop_reason"] == "horizon" and verdict["counters"]["ticks"] == ticks
     report = analyze(out / "recording.mcap", out=tmp_path / "report")
     assert not report["complete"] and "breaks after" in report["end_note"]
     assert report["ticks_recorded"] >= 60, "readable up to a recent tick"
@@ -203,7 +204,8 @@ def test_replay_to_rerun_round_trips_through_an_rrd_file(recording, tmp_path):
     _, path = recording
     rrd = tmp_path / "replay.rrd"
     ticks = replay(path, "save", str(rrd))
-    assert ticks == 501
+    s = scenario.load(PAPER16)
+    assert ticks == round(s.horizon / s.tick) + 1
     rerun = Path(sys.executable).parent / "rerun"
     env = dict(os.environ, RERUN_ANALYTICS="false")
     subprocess.run([str(rerun), "rrd", "verify", str(rrd)], check=True, capture_output=True,

@@ -18,7 +18,9 @@ import pytest
 from swarm_runtime import design as designs
 from swarm_runtime import feasibility, generate, scenario, sim
 
-from conftest import PAPER16_PATH
+from conftest import PAPER16_PATH, ROOT
+
+DATA = ROOT / "tests" / "data"
 
 
 def _design(kind: str, n: int, seed: int):
@@ -73,7 +75,8 @@ def test_most_generated_scenarios_are_designed():
 def test_the_observer_floor_is_the_mechanism_the_tick_removes():
     """At 10 ms, a generated scenario's observer bound breaks where rho(t) is below
     deg * speed * tick; at the tick the design certifies, it holds."""
-    s, d = _design("paper", 6, 1)
+    s = scenario.load(DATA / "observer-floor-6.toml")
+    d = designs.design(s, verify=False)
     assert d.requested_tick == pytest.approx(0.01) and d.scenario.tick < 0.01
     coarse = sim.with_timing(d, tick=0.01, substep=0.001)
     v_coarse = sim.verdict(sim.run_lockstep(coarse, horizon=5.0), coarse)

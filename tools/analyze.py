@@ -96,12 +96,18 @@ def _nanmax(values) -> float:
 
 
 def load_scenario(rec: Recording):
+    """The run's effective scenario, from the recording's own metadata."""
     meta = rec.metadata["scenario"]
-    s = scenario.loads(meta["toml"], source=f"{rec.path} metadata")
-    overrides = json.loads(meta.get("overrides", "{}"))
-    if overrides:
-        s = s.replace(**overrides)
-        scenario.validate(s)
+    try:
+        s = scenario.loads(meta["toml"], source=f"{rec.path} metadata")
+        overrides = json.loads(meta.get("overrides", "{}"))
+        if overrides:
+            s = s.replace(**overrides)
+            scenario.validate(s)
+    except (ValueError, TypeError) as exc:  # ScenarioError is a ValueError
+        # A byte changed on disk inside the metadata is damage, not a bad scenario.
+        raise RecordingError(f"{rec.path}: the scenario in its metadata is damaged ({exc})") \
+            from None
     return s
 
 
