@@ -222,19 +222,17 @@ def cluster_margin(design, cluster, t: float, disks: dict[int, Disk]) -> Cluster
 class _InnerProblem:
     """max over the cluster's states of min_i [rho_bar_i - L_i - MARGIN Gamma_bar_i].
 
-    The cluster's predicates are laid out as arrays over a source array S: one row per
-    agent the cluster moves (the optimisation variables), then one row per estimated
-    slot (owner, agent), whose position is the candidate y.
+    The cluster's tasks are one ``laws.FunnelBank`` (one instance per owner) over a source
+    array S: one row per agent the cluster moves (the optimisation variables), then one
+    row per estimated slot (owner, agent), whose position is the candidate y.
     """
 
     def __init__(self, design, owners, free, x0, levels, widths, movable=None):
-        from .design import predicate_kind
-        self.eta = design.eta
+        from .laws import FunnelBank, TaskInstance
         self.owners = owners
         self.need = np.array([levels[i] + MARGIN * widths[i] for i in owners])
         self.n = max(v.shape[0] for v in x0.values())
         self.free = free
-        self.dims = np.array([x0[a].shape[0] for a in free])
         self.slots = [(i, m) for i in owners for m in design.tasks[i].estimated]
         row = {a: r for r, a in enumerate(free)}
         slot_row = {slot: len(free) + r for r, slot in enumerate(self.slots)}
@@ -243,46 +241,16 @@ class _InnerProblem:
             self.S0[r, : x0[a].shape[0]] = x0[a]
         for (i, m), r in slot_row.items():
             self.S0[r, : x0[m].shape[0]] = x0[m]
-        task_of, na, nb, off, bound, sign, norm_idx = [], [], [], [], [], [], []
-        lin_pred, lin_row, lin_comp, lin_coeff, const = [], [], [], [], []
-        for ti, i in enumerate(owners):
+        instances = []
+        for i in owners:
             task = design.tasks[i]
-
-            def source(a, i=i, task=task):
-                return row[a] if a in task.known else slot_row[(i, a)]
-            for c in task.conjuncts:
-                kind, base = predicate_kind(c.predicate)
-                negated = isinstance(c.predicate, stl.Not)
-                sg = -1.0 if negated else 1.0
-                p = len(task_of)
-                task_of.append(ti)
-                if isinstance(base, stl.NormPredicate):
-                    norm_idx.append(p)
-                    na.append(source(base.agents[0]))
-                    nb.append(source(base.agents[1]) if len(base.agents) > 1 else -1)
-                    off.append(base.offset)
-                    bound.append(base.bound)
-                    sign.append(sg if base.upper else -sg)
-                    const.append(0.0)
-                else:
-                    for a, comp, coeff in base.terms:
-                        lin_pred.append(p)
-                        lin_row.append(source(a))
-                        lin_comp.append(comp)
-                        lin_coeff.append(sg * coeff)
-                    const.append(sg * base.const)
-        ia = np.asarray
-        self.task_of = ia(task_of, dtype=int)
-        self.starts = np.searchsorted(self.task_of, np.arange(len(owners)))
-        self.norm_idx, self.na, self.nb = ia(norm_idx, int), ia(na, int), ia(nb, int)
-        self.off = ia(off, float).reshape(-1, 2)
-        self.bound, self.sign = ia(bound, float), ia(sign, float)
-        self.lin_pred, self.lin_row = ia(lin_pred, int), ia(lin_row, int)
-        self.lin_comp, self.lin_coeff = ia(lin_comp, int), ia(lin_coeff, float)
-        self.const = ia(const, float)
+            sources = {a: row[a] for a in task.known}
+            sources.update({a: slot_row[(i, a)] for a in task.estimated})
+            instances.append(TaskInstance(task, i, sources))
+        self.bank = FunnelBank(design, instances, self.n)
         self.mask = np.zeros(self.S0.shape, bool)
-        for r, d in enumerate(self.dims):
-            self.mask[r, :d] = True
+        for r, a in enumerate(free):
+            self.mask[r, : x0[a].shape[0]] = True
         # Slots placed by the search: y = c + R v / sqrt(1 + |v|^2), v free (inside the disk).
         movable = movable or {}
         self.movable = [(slot_row[slot], np.asarray(c, float), float(R))
@@ -301,28 +269,22 @@ class _InnerProblem:
             scale = math.sqrt(1.0 + float(v @ v))
             S[row, :2] = c + R * v / scale
             chains.append(R * (np.eye(2) / scale - np.outer(v, v) / scale ** 3))
-        P = self.const.copy()
-        v = S[self.na, :2] - self.off
-        has_b = self.nb >= 0
-        v[has_b] -= S[self.nb[has_b], :2]
-        P[self.norm_idx] = self.sign * (self.bound - np.einsum("ij,ij->i", v, v))
-        if len(self.lin_pred):
-            np.add.at(P, self.lin_pred, self.lin_coeff * S[self.lin_row, self.lin_comp])
-        low = np.minimum.reduceat(P, self.starts)
-        ex = np.exp(-self.eta * (P - low[self.task_of]))
-        total = np.add.reduceat(ex, self.starts)
-        rho_bar = low - np.log(total) / self.eta
-        w = ex / total[self.task_of]
-        # d rho_bar_i / d S: one (rows, n) block per task.
-        G = np.zeros((len(self.owners),) + S.shape)
-        g = (w[self.norm_idx] * self.sign * -2.0)[:, None] * v
-        t_norm = self.task_of[self.norm_idx]
-        for c in (0, 1):
-            np.add.at(G[:, :, c], (t_norm, self.na), g[:, c])
-            np.add.at(G[:, :, c], (t_norm[has_b], self.nb[has_b]), -g[has_b, c])
-        if len(self.lin_pred):
-            np.add.at(G, (self.task_of[self.lin_pred], self.lin_row, self.lin_comp),
-                      w[self.lin_pred] * self.lin_coeff)
+        b = self.bank
+        P, v = b.predicate_values(S)
+        rho_bar, w = b._smooth_min(P)
+        # d rho_bar_i / d S, one (rows, n) block per task: softmin weights times the
+        # predicate gradients (norm: -2 sign v at its first agent, +2 sign v at its second).
+        G = np.zeros((b.n_inst,) + S.shape)
+        if len(b.norm_pred):
+            g = (w[b.norm_pred] * b.norm_sign * -2.0)[:, None] * v
+            t_norm = b.pred_inst[b.norm_pred]
+            has_b = b.norm_has_b
+            for c in (0, 1):
+                np.add.at(G[:, :, c], (t_norm, b.norm_a), g[:, c])
+                np.add.at(G[:, :, c], (t_norm[has_b], b.norm_b[has_b]), -g[has_b, c])
+        if len(b.lin_pred):
+            np.add.at(G, (b.pred_inst[b.lin_pred], b.lin_src, b.lin_comp),
+                      w[b.lin_pred] * b.lin_coeff)
         jac = G[:, self.mask]
         if self.movable:
             extra = [G[:, row, :2] @ chain for (row, _, _), chain in zip(self.movable, chains)]
