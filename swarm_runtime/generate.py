@@ -1,8 +1,8 @@
 """Scenario generator: random and regular swarms that the loader accepts.
 
 Every scenario drawn here is valid (``scenario.loads`` accepts it): the
-communication graph is connected (Assumption 2 in the code), the task graph is
-acyclic (Assumption 5), every task pair inside a cluster of G_CT is a
+communication graph is connected (Assumption 2), the task graph is
+acyclic (Assumption 4), every task pair inside a cluster of G_CT is a
 communication link (Assumption 6), and every task pair lies within k hops
 (Corollary 1). The tasks are jointly feasible by construction: the generator
 first draws a *witness*, one planar configuration p*_i near the start, and
