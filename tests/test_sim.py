@@ -116,15 +116,19 @@ def test_lockstep_repeats_exactly(paper_design):
 
 def test_the_two_modes_agree_and_lockstep_converges_at_first_order(paper_design):
     """The sampled-data scheme is a consistent discretisation of the paper's loop:
-    its distance to the continuous ground truth halves when the tick halves."""
+    below the tick the design certifies, its distance to the continuous ground truth
+    halves when the tick halves. (At 10 ms, above the certified 7.1 ms, the distance is
+    16 times the 5 ms one: not yet the asymptotic regime.)"""
     horizon = 1.5
     truth = sim.run_continuous(paper_design, horizon=horizon)
     errors = []
-    for tick in (0.01, 0.005):
-        run = sim.run_lockstep(paper_design, horizon=horizon, tick=tick, substep=0.001)
+    tick = paper_design.scenario.tick
+    assert tick <= paper_design.tick_certified
+    for t in (tick, tick / 2):
+        run = sim.run_lockstep(paper_design, horizon=horizon, tick=t, substep=tick / 20)
         idx = np.searchsorted(run.times, truth.times - 1e-9)
         errors.append(np.abs(run.X[idx, :, :2] - truth.X[:, :, :2]).max())
-    assert errors[0] < 0.5, "positions within half a metre of the ground truth at a 10 ms tick"
+    assert errors[0] < 0.05, "positions within 5 cm of the ground truth at the design's tick"
     assert 1.6 < errors[0] / errors[1] < 2.5, errors
 
 
