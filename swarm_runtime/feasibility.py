@@ -8,8 +8,10 @@ argument of Step B). The paper's condition (iii) asks only that *some* joint sta
 satisfies every task (a sup over x of all agents). That does not suffice: an agent of
 another cluster is not moved by this cluster's law; it goes wherever its own funnel
 lets it, and a conjunction such as "stay in my goal region and near agent j" can be
-infeasible for some of those places. Measured on generated scenarios, that is how
-most designs that passed (iii) diverged.
+infeasible for some of those places. Measured on the two reproducers of the soundness
+issue (a goal-and-distance task reading a robot that wanders in its own goal region; a
+goal-and-distance task reading a robot that no law moves), that is how designs that
+passed (iii) failed, in continuous time as well as at any tick.
 
 The check here closes that gap with sets a reader can verify by hand:
 
@@ -29,9 +31,14 @@ The check here closes that gap with sets a reader can verify by hand:
   the cluster can be kept at least ``margin`` of its funnel width above its lower edge,
   wherever the agents it does not control go. The inner max is concave (Assumption 9
   (i) for "<=" and linear predicates); the value kept is the min over tasks at the
-  point found, a lower bound on it whatever the solver does. The outer min is over a concave function of the estimated positions, so it sits on the
-  disks' boundaries, and it is searched there (centre, 8 boundary points per estimate,
-  one coordinate sweep). That search is numerical, not a proof of the global minimum.
+  point found, a lower bound on it whatever the solver does. The outer min is over a
+  concave function of the estimated positions, so it sits on the disks' boundaries,
+  and it is searched there (centre, 8 boundary points per estimate, one coordinate
+  sweep). That search is numerical, not a proof of the global minimum.
+- Formation members (agents bounded only through pair conjuncts, as in the case study)
+  are not taken at their worst: their chained disks are wide, and the worst case there
+  is not what the law does. They take their best place inside their disks, and the
+  design reports that the check rests on it.
 """
 
 from __future__ import annotations
