@@ -507,7 +507,7 @@ def design(s: Scenario, verify: bool = True) -> Design:
                               float(rho_init), tuple(conjuncts), known, est)
 
     d = Design(s, k, eta, matrices, bounds, tasks, estimates0)
-    d.tick_certified = observer_tick(d)
+    d.tick_certified, d.tick_binding = observer_tick(d)
     tick, substep = certified_timing(s.tick, s.substep, d.tick_certified)
     if tick < s.tick:
         d.requested_tick = s.tick
@@ -523,8 +523,9 @@ FLOOR = 1.0        # rho >= FLOOR * degree * speed * tick keeps the sampled obse
 TICK_DIVISORS = (1, 2, 4, 5, 8, 10, 16, 20)  # the design lowers the tick to tick/n, n in these
 
 
-def observer_tick(d: "Design") -> float:
-    """The largest tick at which the sampled observer keeps |xi| < rho (eq. (13)).
+def observer_tick(d: "Design") -> tuple[float, tuple | None]:
+    """The largest tick at which the sampled observer keeps |xi| < rho (eq. (13)), and
+    the (estimator, target, rho_low, deg, speed) that sets it.
 
     ``laws.observer_step`` keeps e inside (-1, 1) with the neighbours held over the
     tick; by the next tick the relayed state x_i and each peer's estimate of it have
@@ -541,7 +542,7 @@ def observer_tick(d: "Design") -> float:
     s = d.scenario
     comm = s.comm_graph()
     driven = feasibility.driven_agents(d)
-    best = math.inf
+    best, binding = math.inf, None
     for target, mats in d.matrices.items():
         speed = feasibility.speed_bound(d, target, driven)
         for j in mats.order:
@@ -550,8 +551,8 @@ def observer_tick(d: "Design") -> float:
             rho_low = min(d.bounds[(j, target)].rho.vinf, d.bounds[(j, target)].rho.v0)
             tick = rho_low / (FLOOR * degree * speed)
             if tick < best:
-                best, d.tick_binding = tick, (j, target, rho_low, degree, speed)
-    return best
+                best, binding = tick, (j, target, rho_low, degree, speed)
+    return best, binding
 
 
 def certified_timing(tick: float, substep: float, certified: float) -> tuple[float, float]:

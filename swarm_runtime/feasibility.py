@@ -202,11 +202,7 @@ def cluster_margin(design, cluster, t: float, disks: dict[int, Disk]) -> Cluster
     formation = tuple(sorted({m for _, m in slots if not disks[m].absolute}))
     movable = {slot: (centre[slot], radius[slot]) for slot in slots
                if not disks[slot[1]].absolute}
-    inner = _InnerProblem(design, owners, free, x0, levels, widths, movable)
-
-    def value(y) -> tuple[float, int]:
-        return inner.solve(y)
-
+    value = _InnerProblem(design, owners, free, x0, levels, widths, movable).solve
     y = {slot: centre[slot] for slot in slots}
     best, binding = value(y)
     angles = np.linspace(0.0, 2 * np.pi, BOUNDARY_POINTS, endpoint=False)
