@@ -219,6 +219,8 @@ class ProcessFaults:
             return
         action = {("kill", "start"): "SIGKILL", ("kill", "heal"): "restart",
                   ("pause", "start"): "SIGSTOP", ("pause", "heal"): "SIGCONT"}[fault.kind, phase]
+        # Stamped before the signal: the world may see the loss before this process runs again.
+        sent = time.time()
         if action == "restart":
             if proc.poll() is None:
                 return  # never died: nothing to restart
@@ -233,7 +235,7 @@ class ProcessFaults:
         elif proc.poll() is None:
             proc.send_signal(getattr(signal, action))
         self.applied.append({"agent": fault.agent, "action": action, "tick": tick,
-                             "wall_time": time.time(), "fault": fault.describe()})
+                             "wall_time": sent, "fault": fault.describe()})
         print(f"swarm up: {action} {name} (tick {tick}: {fault.describe()})", file=sys.stderr,
               flush=True)
 
