@@ -259,6 +259,10 @@ def cmd_design(args) -> int:
         est = f" estimates {list(t.estimated)}" if t.estimated else ""
         print(f"phi_{t.agent:<3} rho_max {t.rho_max:<8.4g} rho_opt {t.rho_opt:<8.4g} "
               f"rho_hat(0) {t.rho_init:<9.4g} [{conj}]{est}")
+    for m, a in sorted(d.anchors.items()):
+        print(f"phi_{m} is added by the design (psi^Bound, Remark 9): agent {m} has no task, and "
+              f"{', '.join(f'phi_{i}' for i in a.readers)} read(s) it through estimates, so "
+              f"no law would bound where it drifts: {a.text}")
     ratios, initial = d.admissible_ratio, designs.admissible_ratios(d, initial=True)
     if ratios:
         print(f"\nProposition 1: eq. (14) admits {min(initial.values()):.3g}x to "
@@ -649,7 +653,9 @@ def print_verdict(v: dict, s) -> None:
     for t in v["tasks"]:
         w = f"[{t['window'][0]:g},{t['window'][1]:g}]"
         print(f"phi_{t['agent']:<3}{w:<10}{t['least_robustness']:>18.4f}  "
-              f"{'yes' if t['satisfied'] else 'NO'}")
+              f"{'yes' if t['satisfied'] else 'NO'}"
+              + ("  (added by the design: psi^Bound, Remark 9)" if t.get("added_by_design")
+                 else ""))
     print(f"{'estimate':<10}{'used by':<9}{'max|x~|/delta':>14}{'max|xi|/rho':>13}  held")
     for e in v["estimates"]:
         print(f"x^{e['estimator']}_{e['target']:<6}{'phi_' + ','.join(map(str, e['used_by'])):<9}"

@@ -30,7 +30,7 @@ from scipy import optimize
 from . import feasibility
 from . import graph as graphs
 from . import stl
-from .scenario import Scenario
+from .scenario import FunnelSpec, Scenario
 
 
 # --- performance functions -------------------------------------------------------
@@ -165,6 +165,7 @@ class Design:
     tick_certified: float = math.inf   # the largest lockstep tick the observer floor admits
     tick_binding: tuple | None = None  # (estimator, target, rho_low, deg, speed) that sets it
     requested_tick: float | None = None  # the scenario's tick, when the design lowered it
+    anchors: dict[int, "Anchor"] = field(default_factory=dict)  # tasks the design added
 
     @property
     def ok(self) -> bool:
@@ -290,52 +291,6 @@ def optimal_robustness(formula, x0: dict[int, np.ndarray], eta: float) -> float:
     return value if value < 1e12 else math.inf
 
 
-def joint_feasibility(formulas, margins, x0, agent_dims) -> tuple[float, tuple[int, int]]:
-    """Condition (iii): sup_x min_{i,j} [P_ij(x) - max_window rho^t_ij], and the binding conjunct.
-
-    Solved as the epigraph problem max s s.t. P_ij(x) - c_ij >= s (SLSQP); a global
-    optimum for concave predicates.
-    """
-    agents = sorted(x0)
-    sizes = [agent_dims[a] for a in agents]
-    offsets = dict(zip(agents, np.concatenate([[0], np.cumsum(sizes)[:-1]]).astype(int)))
-    nz = int(sum(sizes))
-    items = [(i, j, pred, margins[(i, j)])
-             for i, phi in formulas.items()
-             for j, pred in enumerate(stl.predicates_of(stl.non_temporal(phi)))]
-    if not items:
-        return math.inf, (0, 0)
-
-    def states(z):
-        return {a: z[offsets[a]: offsets[a] + agent_dims[a]] for a in agents}
-
-    def values(z):
-        st = states(z[:nz])
-        return np.array([stl.predicate_value(p, st) - c for _, _, p, c in items])
-
-    def constraint(z):
-        return values(z) - z[nz]
-
-    def constraint_jac(z):
-        st = states(z[:nz])
-        jac = np.zeros((len(items), nz + 1))
-        for row, (_, _, p, _) in enumerate(items):
-            for a, g in stl.predicate_gradient(p, st).items():
-                jac[row, offsets[a]: offsets[a] + agent_dims[a]] = g
-        jac[:, nz] = -1.0
-        return jac
-
-    z0 = np.concatenate([x0[a] for a in agents] + [[values(np.concatenate(
-        [x0[a] for a in agents] + [[0.0]])).min()]])
-    result = optimize.minimize(
-        lambda z: -z[nz], z0, jac=lambda z: np.r_[np.zeros(nz), -1.0], method="SLSQP",
-        constraints=[{"type": "ineq", "fun": constraint, "jac": constraint_jac}],
-        options={"maxiter": 500, "ftol": 1e-10})
-    v = values(result.x)
-    worst = int(np.argmin(v))
-    return float(v[worst]), (items[worst][0], items[worst][1])
-
-
 def design(s: Scenario, verify: bool = True) -> Design:
     """Design every performance function of scenario ``s`` and check the paper's conditions.
 
@@ -349,6 +304,8 @@ def design(s: Scenario, verify: bool = True) -> Design:
     formulas = s.formulas()
     x0 = initial_states(s)
     lam = spec.decay
+    anchors = feasibility.anchor_tasks(s, formulas, x0)
+    formulas = formulas | {m: a.formula for m, a in anchors.items()}
 
     matrices = {i: graphs.khop_matrices(comm, i, k, s.relay) for i in s.agent_ids}
     row_sums = {i: np.abs(m.M_inv).sum(axis=1) if m.order else np.zeros(0)
@@ -390,14 +347,14 @@ def design(s: Scenario, verify: bool = True) -> Design:
         psi = stl.non_temporal(phi)
         rho_init = stl.smooth_robustness(psi, view, eta)
         rho_opt = optimal_robustness(phi, x0, eta)
-        task_spec = next(t for t in s.tasks if t.agent == i)
-        if task_spec.funnel.rho_max is not None:
-            rho_max = task_spec.funnel.rho_max
+        funnel = next((t.funnel for t in s.tasks if t.agent == i), FunnelSpec())
+        if funnel.rho_max is not None:
+            rho_max = funnel.rho_max
         else:
             base = max(rho_init, 0.0)
             rho_max = base + spec.rho_max_position * (rho_opt - base)
-        window = stl.window(phi, task_spec.funnel.t_star)
-        task_info[i] = (known, est, rho_init, rho_opt, rho_max, window, task_spec.funnel)
+        window = stl.window(phi, funnel.t_star)
+        task_info[i] = (known, est, rho_init, rho_opt, rho_max, window, funnel)
 
     # 3. The final bound each used estimate needs: rho^t of every conjunct that reads it
     #    must stay below estimation_share * rho_max from the window's start on.
@@ -506,7 +463,7 @@ def design(s: Scenario, verify: bool = True) -> Design:
         tasks[i] = TaskFunnel(i, formulas[i], window, float(rho_max), float(rho_opt),
                               float(rho_init), tuple(conjuncts), known, est)
 
-    d = Design(s, k, eta, matrices, bounds, tasks, estimates0)
+    d = Design(s, k, eta, matrices, bounds, tasks, estimates0, anchors=anchors)
     d.tick_certified, d.tick_binding = observer_tick(d)
     tick, substep = certified_timing(s.tick, s.substep, d.tick_certified)
     if tick < s.tick:
@@ -679,8 +636,8 @@ def check_design(d: Design, robust: bool = True) -> list[Check]:
                             f"rho_hat(0)={task.rho_init:.4g}, rho_max={task.rho_max:.4g}"))
 
     dims = {a.id: a.n for a in d.scenario.agents}
-    value, (i, n) = joint_feasibility({i: t.formula for i, t in d.tasks.items()},
-                                      margins_iii, x0, dims)
+    value, (i, n), _ = feasibility.joint_feasibility(
+        {i: t.formula for i, t in d.tasks.items()}, margins_iii, x0, dims)
     checks.append(Check("(iii) sup_x min [rho_ij(x) - max rho^t_ij] > 0", "all tasks", value,
                         f"binding conjunct: phi_{i} conjunct {n + 1}"))
     checks += theorem2_preconditions(d)
@@ -789,6 +746,7 @@ def design_to_dict(d: Design) -> dict:
             {"agent": t.agent, "formula": stl.format_formula(t.formula),
              "window": list(t.window), "rho_max": t.rho_max, "rho_opt": t.rho_opt,
              "rho_init": t.rho_init, "known": list(t.known), "estimated": list(t.estimated),
+             "added_by_design": t.agent in d.anchors,
              "conjuncts": [{"predicate": stl.format_formula(c.predicate), "kind": c.kind,
                             "r": c.r, "estimated": [list(e) for e in c.estimated],
                             "gamma": c.gamma.to_dict()} for c in t.conjuncts]}

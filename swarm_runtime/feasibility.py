@@ -39,6 +39,16 @@ The check here closes that gap with sets a reader can verify by hand:
   are not taken at their worst: their chained disks are wide, and the worst case there
   is not what the law does. They take their best place inside their disks, and the
   design reports that the check rests on it.
+
+Where the check cannot hold because an agent that estimates read has no task at all
+(it drifts, and its disk grows as (sqrt(2) w_max + k (N - 1)) t), the design adds the
+paper's psi^Bound of Remark 9 as that agent's task (``anchor_tasks``). Measured on 20
+random scenarios of 5 to 16 robots in the style of the soundness issue, this took the
+designed count from 1 to 6; the rest are refused by Step C for agents that do have a
+goal and wander in it, or by the tick.
+
+Condition (iii) (``joint_feasibility``) lives here too: its maximiser is the witness
+that anchors are placed around.
 """
 
 from __future__ import annotations
@@ -319,6 +329,53 @@ class _InnerProblem:
         return float(v[worst]), self.owners[worst]
 
 
+def joint_feasibility(formulas, margins, x0, agent_dims) -> tuple[float, tuple[int, int], dict]:
+    """Condition (iii): sup_x min_{i,j} [P_ij(x) - max_window rho^t_ij], and the binding conjunct.
+
+    Solved as the epigraph problem max s s.t. P_ij(x) - c_ij >= s (SLSQP); a global
+    optimum for concave predicates. The third value is the maximiser, per agent: the
+    witness that the anchors (``anchor_tasks``) are centred on.
+    """
+    agents = sorted(x0)
+    sizes = [agent_dims[a] for a in agents]
+    offsets = dict(zip(agents, np.concatenate([[0], np.cumsum(sizes)[:-1]]).astype(int)))
+    nz = int(sum(sizes))
+    items = [(i, j, pred, margins[(i, j)])
+             for i, phi in formulas.items()
+             for j, pred in enumerate(stl.predicates_of(stl.non_temporal(phi)))]
+    if not items:
+        return math.inf, (0, 0), {a: np.asarray(x0[a], float) for a in agents}
+
+    def states(z):
+        return {a: z[offsets[a]: offsets[a] + agent_dims[a]] for a in agents}
+
+    def values(z):
+        st = states(z[:nz])
+        return np.array([stl.predicate_value(p, st) - c for _, _, p, c in items])
+
+    def constraint(z):
+        return values(z) - z[nz]
+
+    def constraint_jac(z):
+        st = states(z[:nz])
+        jac = np.zeros((len(items), nz + 1))
+        for row, (_, _, p, _) in enumerate(items):
+            for a, g in stl.predicate_gradient(p, st).items():
+                jac[row, offsets[a]: offsets[a] + agent_dims[a]] = g
+        jac[:, nz] = -1.0
+        return jac
+
+    z0 = np.concatenate([x0[a] for a in agents] + [[values(np.concatenate(
+        [x0[a] for a in agents] + [[0.0]])).min()]])
+    result = optimize.minimize(
+        lambda z: -z[nz], z0, jac=lambda z: np.r_[np.zeros(nz), -1.0], method="SLSQP",
+        constraints=[{"type": "ineq", "fun": constraint, "jac": constraint_jac}],
+        options={"maxiter": 500, "ftol": 1e-10})
+    v = values(result.x)
+    worst = int(np.argmin(v))
+    return float(v[worst]), (items[worst][0], items[worst][1]), states(result.x[:nz])
+
+
 def check_times(design, cluster) -> list[float]:
     """Where the cluster's margin is checked: each window's ends, and a quarter, half and
     three quarters of the way to the first window start (the lower edges rise fastest
@@ -363,3 +420,103 @@ def robust_checks(design) -> list:
         checks.append(Check("Theorem 2, Step C: every task of the cluster stays reachable "
                             "wherever the agents it estimates go", label, m.margin, detail))
     return checks
+
+
+# --- anchors: psi^Bound (Remark 9) for agents that only estimates read -------------
+
+# An anchor's centre: at most ANCHOR_SPEED_SHARE * speed * t_a from x(0) (the exponential
+# funnel asks for most of the way early: at 0.5, anchored robots of a 13-robot scenario
+# peaked at 3.58 m/s against the 3.5 assumed), and as near x(0) as keeps KEEP of the
+# best least value of the predicates that read it.
+ANCHOR_SPEED_SHARE = 0.35
+KEEP = 0.75
+
+
+@dataclass(frozen=True)
+class Anchor:
+    """A task the design adds: psi^Bound of Remark 9 for an agent with no task of its own
+    that other clusters read through estimates. No law would move it, so nothing would
+    bound where it drifts, and Step C could not hold for its readers. The anchor keeps
+    it within ``DesignSpec.anchor_radius`` of a centre chosen for its readers
+    (``_anchor_centre``), from the first window that reads it to the horizon. It is a
+    task like any other: designed, checked and run with the same laws."""
+
+    agent: int
+    text: str
+    formula: object
+    readers: tuple[int, ...]
+
+
+def anchor_tasks(s, formulas, x0) -> dict[int, Anchor]:
+    """The anchors scenario ``s`` needs, keyed by agent (none for the case study)."""
+    comm = s.comm_graph()
+    readers: dict[int, list[int]] = {}
+    for i, phi in formulas.items():
+        neighbours = set(comm.neighbors(i))
+        for j in sorted(stl.agents_of(phi)):
+            if j != i and j not in neighbours and j not in formulas:
+                readers.setdefault(j, []).append(i)
+    if not readers:
+        return {}
+    margins = {(i, n): 0.0 for i, phi in formulas.items()
+               for n, _ in enumerate(stl.predicates_of(stl.non_temporal(phi)))}
+    dims = {a.id: a.n for a in s.agents}
+    _, _, witness = joint_feasibility(formulas, margins, x0, dims)
+    funnels = {t.agent: t.funnel for t in s.tasks}
+    radius = s.design.anchor_radius
+    out = {}
+    for m, who in sorted(readers.items()):
+        start = min(stl.window(formulas[i], funnels[i].t_star)[0] for i in who)
+        start_at = np.asarray(x0[m][:2], float)
+        centre = _anchor_centre(m, [formulas[i] for i in who], witness, start_at,
+                                ANCHOR_SPEED_SHARE * s.design.speed * start)
+        # rho(0) < rho_max < rho_opt = r^2 (Assumption 10) needs the start off the
+        # centre: at least half the radius away, towards where the readers are.
+        if np.linalg.norm(centre - start_at) < 0.5 * radius:
+            towards = np.mean([witness[i][:2] for i in who], axis=0) - start_at
+            norm = float(np.linalg.norm(towards))
+            u = towards / norm if norm > 1e-9 else np.array([1.0, 0.0])
+            centre = start_at + 0.5 * radius * u
+        cx, cy = (float(v) for v in centre)
+        text = (f"G[{start:.6g},{max(s.horizon, start):.6g}]"
+                f"(|p{m} - [{cx:.4f}, {cy:.4f}]|^2 <= {radius ** 2:.6g})")
+        out[m] = Anchor(m, text, stl.parse(text), tuple(who))
+    return out
+
+
+def _anchor_centre(m, readers, witness, start_at, reach):
+    """Where agent m serves the tasks that read it: the largest least value P* of their
+    predicates that involve m (the other agents at the witness), within ``reach`` of its
+    start, then the point nearest the start that keeps P >= KEEP P* (SLSQP in the plane)."""
+    preds = [p for phi in readers for p in stl.predicates_of(stl.non_temporal(phi))
+             if m in stl.agents_of(p)]
+    base = {a: np.array(v, float) for a, v in witness.items()}
+
+    def values(y):
+        states = dict(base)
+        states[m] = base[m].copy()
+        states[m][:2] = y[:2]
+        return np.array([stl.predicate_value(p, states) for p in preds]) - y[2]
+
+    y0 = np.asarray(witness[m][:2], float)
+    if np.linalg.norm(y0 - start_at) > reach:
+        y0 = start_at + reach * (y0 - start_at) / np.linalg.norm(y0 - start_at)
+    z0 = np.r_[y0, values(np.r_[y0, 0.0]).min()]
+    result = optimize.minimize(
+        lambda z: -z[2], z0, method="SLSQP",
+        constraints=[{"type": "ineq", "fun": values},
+                     {"type": "ineq", "fun": lambda z: reach ** 2 - float(
+                         np.sum((z[:2] - start_at) ** 2))}],
+        options={"maxiter": 200, "ftol": 1e-9})
+    z = result.x if np.all(np.isfinite(result.x)) and result.x[2] >= z0[2] else z0
+    if z[2] <= 0:
+        return np.asarray(z[:2], float)
+    # Then the nearest point to the start that keeps half of that least value.
+    keep = KEEP * float(z[2])
+    near = optimize.minimize(
+        lambda y: float(np.sum((y - start_at) ** 2)), z[:2], method="SLSQP",
+        constraints=[{"type": "ineq", "fun": lambda y: values(np.r_[y, keep])}],
+        options={"maxiter": 200, "ftol": 1e-9})
+    y = near.x if np.all(np.isfinite(near.x)) and values(np.r_[near.x, keep]).min() >= -1e-6 \
+        else z[:2]
+    return np.asarray(y, float)

@@ -119,6 +119,7 @@ class DesignSpec:
     gamma_window: float = 0.9     # gamma(window start) <= this * rho_max (equal when gamma decays onto it)
     init_fraction: float = 0.5    # |xi(0)| <= this * rho(0) when drawing initial estimates
     speed: float = 3.5            # [m/s] the top robot speed the certificate assumes (a run checks it)
+    anchor_radius: float = 0.75   # [m] psi^Bound radius for a taskless agent that estimates read
     observers: tuple[ObserverBoundSpec, ...] = ()
 
 
@@ -448,6 +449,9 @@ def validate(s: Scenario) -> None:
     need = graphs.minimal_k(comm, tasks)
     if k < need:
         raise ScenarioError(f"k={k} is too small: Corollary 1 needs k >= {need}", "k")
+    if not (math.isfinite(s.design.anchor_radius) and s.design.anchor_radius > 0):
+        raise ScenarioError(f"must be a finite number > 0 [m], got {s.design.anchor_radius}",
+                            "design.anchor_radius")
     if not s.design.speed > 0:
         raise ScenarioError(f"must be > 0 [m/s], got {s.design.speed}", "design.speed")
     if s.u_max is not None and not (math.isfinite(s.u_max) and s.u_max > 0):

@@ -9,7 +9,7 @@ import networkx as nx
 import numpy as np
 import pytest
 
-from swarm_runtime import cli, design, generate, scenario, stl
+from swarm_runtime import cli, design, feasibility, generate, scenario, stl
 from swarm_runtime.errors import ScenarioError
 
 SIZES = (2, 4, 7, 16, 33, 64)
@@ -90,7 +90,7 @@ def test_the_tasks_have_a_joint_solution():
         margins = {(i, n): 0.0 for i, phi in formulas.items()
                    for n in range(len(stl.predicates_of(phi)))}
         x0 = {a.id: np.asarray(a.x0) for a in loaded.agents}
-        value, _ = design.joint_feasibility(formulas, margins, x0, {a.id: 3 for a in loaded.agents})
+        value, _, _ = feasibility.joint_feasibility(formulas, margins, x0, {a.id: 3 for a in loaded.agents})
         assert value > 0, (layout, kind, seed)
 
 

@@ -184,6 +184,8 @@ BAD_FILES = [
     ("non-temporal task",
      edit(r'"G\[4,5\]\(\|p4 - p3\|\^2 <= 26.75\)"', '"|p4 - p3|^2 <= 26.75"'),
      "tasks[3].formula", ["temporal"]),
+    ("anchor radius zero",
+     PAPER16_TEXT + "\n[design]\nanchor_radius = 0.0\n", "design.anchor_radius", ["0.0", "> 0"]),
     ("observer bound for an estimate nobody runs",
      PAPER16_TEXT + "\n[design]\n[[design.observers]]\nestimator = 1\ntarget = 2\n",
      "design.observers[0]", ["1", "2"]),

@@ -201,3 +201,43 @@ def test_sweep_designs_that_pass_hold(kind, n, seed, mode):
     run = sim.run_lockstep(d) if mode == "lockstep" else sim.run_continuous(d)
     v = sim.verdict(run, d)
     assert v["ok"], f"{mode} {kind} n={n} seed={seed}: {_what_broke(v)}"
+
+
+DRIFT = STEP_C.replace('[[tasks]]\nagent = 4\nformula = "G[4,5](|p4 - [5, 0]|^2 <= 4)"\n\n', "")
+
+
+def test_a_taskless_agent_that_an_estimate_reads_is_anchored():
+    """Agent 4 has no task, and phi_1 reads it through an estimate: no law would move it,
+    so it would drift. The design adds psi^Bound (Remark 9) as its task: it starts with
+    the window that reads it, keeps the anchor radius, and its centre is off the start
+    (Assumption 10) and within the reach the speed assumption allows."""
+    assert DRIFT != STEP_C
+    d = designs.design(scenario.loads(DRIFT))
+    (anchor,) = d.anchors.values()
+    assert anchor.agent == 4 and anchor.readers == (1,)
+    task = d.tasks[4]
+    assert task.window == (4.0, d.scenario.horizon)
+    (c,) = task.conjuncts
+    radius = d.scenario.design.anchor_radius
+    assert c.r == pytest.approx(radius)
+    gap = np.linalg.norm(np.array(c.predicate.offset) - np.array(d.scenario.agent(4).x0[:2]))
+    assert 0.5 * radius - 1e-9 <= gap <= feasibility.ANCHOR_SPEED_SHARE * d.scenario.design.speed * 4.0 + 1e-6
+    assert 4 in feasibility.driven_agents(d)
+    # Its disk is the anchor's now, not the drift's, and Step C holds for phi_1.
+    L, _ = feasibility.lower_edge(d, 4, 4.5)
+    assert feasibility.agent_disks(d, 4.5)[4].radius == pytest.approx(np.sqrt(radius ** 2 - L))
+    assert d.ok, d.failures()
+    # The user's tasks are untouched; the case study needs no anchor.
+    assert d.tasks[1].formula == scenario.loads(DRIFT).formulas()[1]
+    assert not designs.design(scenario.load(PAPER16_PATH), verify=False).anchors
+
+
+def test_an_anchored_run_keeps_the_anchor_and_the_task_that_reads_it():
+    """Measured: the lockstep run at the certified tick keeps every task, the anchor too
+    (agent 4 inside its disk over [4, 5]), and the estimate phi_1 reads."""
+    d = designs.design(scenario.loads(DRIFT))
+    v = sim.verdict(sim.run_lockstep(d), d)
+    assert v["ok"], _what_broke(v)
+    added = {t["agent"]: t["added_by_design"] for t in v["tasks"]}
+    assert added == {1: False, 4: True}
+    assert all(t["least_robustness"] > 0 for t in v["tasks"])
