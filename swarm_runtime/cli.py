@@ -263,6 +263,10 @@ def cmd_design(args) -> int:
         print(f"phi_{m} is added by the design (psi^Bound, Remark 9): agent {m} has no task, and "
               f"{', '.join(f'phi_{i}' for i in a.readers)} read(s) it through estimates, so "
               f"no law would bound where it drifts: {a.text}")
+    for m, n in sorted(d.tightened.items()):
+        print(f"phi_{m}'s goal region is narrowed by the design, so that "
+              f"{', '.join(f'phi_{i}' for i in n.readers)} can keep up wherever agent {m} is "
+              f"inside it (the new task implies the old): {n.before}  ->  {n.after}")
     ratios, initial = d.admissible_ratio, designs.admissible_ratios(d, initial=True)
     if ratios:
         print(f"\nProposition 1: eq. (14) admits {min(initial.values()):.3g}x to "
@@ -655,7 +659,9 @@ def print_verdict(v: dict, s) -> None:
         print(f"phi_{t['agent']:<3}{w:<10}{t['least_robustness']:>18.4f}  "
               f"{'yes' if t['satisfied'] else 'NO'}"
               + ("  (added by the design: psi^Bound, Remark 9)" if t.get("added_by_design")
-                 else ""))
+                 else "")
+              + ("  (goal narrowed by the design; it implies the task as written)"
+                 if t.get("narrowed_from") else ""))
     print(f"{'estimate':<10}{'used by':<9}{'max|x~|/delta':>14}{'max|xi|/rho':>13}  held")
     for e in v["estimates"]:
         print(f"x^{e['estimator']}_{e['target']:<6}{'phi_' + ','.join(map(str, e['used_by'])):<9}"

@@ -166,6 +166,7 @@ class Design:
     tick_binding: tuple | None = None  # (estimator, target, rho_low, deg, speed) that sets it
     requested_tick: float | None = None  # the scenario's tick, when the design lowered it
     anchors: dict[int, "Anchor"] = field(default_factory=dict)  # tasks the design added
+    tightened: dict[int, "Tightening"] = field(default_factory=dict)  # goals it narrowed
 
     @property
     def ok(self) -> bool:
@@ -306,6 +307,7 @@ def design(s: Scenario, verify: bool = True) -> Design:
     lam = spec.decay
     anchors = feasibility.anchor_tasks(s, formulas, x0)
     formulas = formulas | {m: a.formula for m, a in anchors.items()}
+    formulas, tightened = feasibility.tighten_read_goals(s, formulas)
 
     matrices = {i: graphs.khop_matrices(comm, i, k, s.relay) for i in s.agent_ids}
     row_sums = {i: np.abs(m.M_inv).sum(axis=1) if m.order else np.zeros(0)
@@ -463,7 +465,8 @@ def design(s: Scenario, verify: bool = True) -> Design:
         tasks[i] = TaskFunnel(i, formulas[i], window, float(rho_max), float(rho_opt),
                               float(rho_init), tuple(conjuncts), known, est)
 
-    d = Design(s, k, eta, matrices, bounds, tasks, estimates0, anchors=anchors)
+    d = Design(s, k, eta, matrices, bounds, tasks, estimates0, anchors=anchors,
+               tightened=tightened)
     d.tick_certified, d.tick_binding = observer_tick(d)
     tick, substep = certified_timing(s.tick, s.substep, d.tick_certified)
     if tick < s.tick:
@@ -747,6 +750,8 @@ def design_to_dict(d: Design) -> dict:
              "window": list(t.window), "rho_max": t.rho_max, "rho_opt": t.rho_opt,
              "rho_init": t.rho_init, "known": list(t.known), "estimated": list(t.estimated),
              "added_by_design": t.agent in d.anchors,
+             "narrowed_from": (d.tightened[t.agent].before if t.agent in d.tightened
+                               else None),
              "conjuncts": [{"predicate": stl.format_formula(c.predicate), "kind": c.kind,
                             "r": c.r, "estimated": [list(e) for e in c.estimated],
                             "gamma": c.gamma.to_dict()} for c in t.conjuncts]}

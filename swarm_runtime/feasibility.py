@@ -42,10 +42,12 @@ The check here closes that gap with sets a reader can verify by hand:
 
 Where the check cannot hold because an agent that estimates read has no task at all
 (it drifts, and its disk grows as (sqrt(2) w_max + k (N - 1)) t), the design adds the
-paper's psi^Bound of Remark 9 as that agent's task (``anchor_tasks``). Measured on 20
-random scenarios of 5 to 16 robots in the style of the soundness issue, this took the
-designed count from 1 to 6; the rest are refused by Step C for agents that do have a
-goal and wander in it, or by the tick.
+paper's psi^Bound of Remark 9 as that agent's task (``anchor_tasks``). Where a read
+agent does have a goal region that its reader cannot cover from every place in it, the
+design narrows that region towards the reader (``tighten_read_goals``). Measured on two
+sets of 20 random scenarios of 4 to 16 robots in the style of the soundness issue, the
+two took the designed count from 1 to 7 and from 4 to 8; the rest are refused by Step C
+or by the tick.
 
 Condition (iii) (``joint_feasibility``) lives here too: its maximiser is the witness
 that anchors are placed around.
@@ -520,3 +522,96 @@ def _anchor_centre(m, readers, witness, start_at, reach):
     y = near.x if np.all(np.isfinite(near.x)) and values(np.r_[near.x, keep]).min() >= -1e-6 \
         else z[:2]
     return np.asarray(y, float)
+
+
+# --- tightened goals: a read agent's goal region, narrowed for its readers ---------
+
+READER_SHARE = 0.8  # of a reader's radii (goal + pair) that the worst case may use
+GOAL_FLOOR = 0.5    # [m] the least radius a narrowed goal region keeps
+# ... and r^2 >= this * ln(z) / eta: the smooth minimum of z conjuncts sits up to
+# ln(z)/eta below the least one, and Gamma_bar (eq. (31)) must stay positive.
+SMOOTH_MIN_FLOOR = 6.5
+
+
+@dataclass(frozen=True)
+class Tightening:
+    """A goal region the design narrowed: agent ``agent``'s conjunct ``|p - c|^2 <= r^2``
+    becomes ``|p - c'|^2 <= r'^2`` with the disk (c', r') inside (c, r), so the new task
+    implies the user's (it is psi ∧ psi^Bound of Remark 9 with the bound inside psi)."""
+
+    agent: int
+    before: str
+    after: str
+    readers: tuple[int, ...]
+
+
+def _own_goal(phi, agent: int):
+    """(index, predicate) of the first goal conjunct ``|p_agent - c|^2 <= r^2`` of phi."""
+    for n, p in enumerate(stl.predicates_of(stl.non_temporal(phi))):
+        if isinstance(p, stl.NormPredicate) and p.upper and p.agents == (agent,):
+            return n, p
+    return None
+
+
+def _with_predicate(phi, n: int, predicate):
+    """phi with its n-th conjunct replaced."""
+    import dataclasses
+    preds = list(stl.predicates_of(stl.non_temporal(phi)))
+    preds[n] = predicate
+    psi = preds[0] if len(preds) == 1 else stl.conjunction(*preds)
+    return dataclasses.replace(phi, psi=psi)
+
+
+def tighten_read_goals(s, formulas) -> tuple[dict, dict[int, Tightening]]:
+    """Narrow the goal region of an agent that a task with a goal of its own reads
+    through an estimate, where the worst case cannot be met.
+
+    Step C takes the read agent m anywhere in its goal disk (c_m, r_m). The reader i,
+    held in its own goal disk (c_i, r_i), must reach p_m + d within sqrt(b). For every
+    place of m that needs D + r_m <= reach, with D = |c_i - (c_m + d)| and reach =
+    READER_SHARE (r_i + sqrt(b)) (the funnels keep the predicates above their lower
+    edges, not at 0). When it fails, m's disk shrinks towards the reader, touching the
+    original from inside: r' = (reach - D + r_m) / 2, c' = c_m + (r_m - r') u, the
+    largest disk that meets the inequality, but no smaller than the floor (then it only
+    helps, and Step C decides).
+    """
+    comm = s.comm_graph()
+    new = dict(formulas)
+    done: dict[int, Tightening] = {}
+    for i, phi in sorted(formulas.items()):
+        own = _own_goal(phi, i)
+        if own is None:
+            continue
+        ci, ri = np.asarray(own[1].offset), math.sqrt(own[1].bound)
+        neighbours = set(comm.neighbors(i))
+        for p in stl.predicates_of(stl.non_temporal(phi)):
+            if not (isinstance(p, stl.NormPredicate) and p.upper and len(p.agents) == 2
+                    and i in p.agents):
+                continue
+            m = p.agents[1] if p.agents[0] == i else p.agents[0]
+            goal = _own_goal(new[m], m) if m in new and m not in neighbours else None
+            if goal is None:
+                continue
+            n, g = goal
+            cm, rm = np.asarray(g.offset), math.sqrt(g.bound)
+            d = np.asarray(p.offset)
+            target = cm + d if p.agents[0] == i else cm - d  # where p_i is needed
+            gap = float(np.linalg.norm(ci - target))
+            reach = READER_SHARE * (ri + math.sqrt(p.bound))
+            if gap + rm <= reach:
+                continue
+            z = len(stl.predicates_of(stl.non_temporal(new[m])))
+            floor = math.sqrt(max(GOAL_FLOOR ** 2, SMOOTH_MIN_FLOOR * math.log(z) / s.eta))
+            r_new = max(0.5 * (reach - gap + rm), floor)
+            if r_new >= rm:
+                continue
+            u = (ci - target) / gap if gap > 1e-9 else np.zeros(2)
+            c_new = cm + (rm - r_new) * u
+            before = done[m].before if m in done else stl.format_formula(formulas[m])
+            narrowed = stl.NormPredicate((m,), (round(float(c_new[0]), 4),
+                                                round(float(c_new[1]), 4)),
+                                         round(r_new * r_new, 6), True)
+            new[m] = _with_predicate(new[m], n, narrowed)
+            readers = (done[m].readers if m in done else ()) + (i,)
+            done[m] = Tightening(m, before, stl.format_formula(new[m]), readers)
+    return new, done

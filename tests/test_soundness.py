@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from swarm_runtime import design as designs
-from swarm_runtime import feasibility, generate, scenario, sim
+from swarm_runtime import feasibility, generate, scenario, sim, stl
 
 from conftest import PAPER16_PATH, ROOT
 
@@ -144,8 +144,10 @@ def test_agent_disks_follow_the_funnels():
     t = 4.5
     disks = feasibility.agent_disks(d, t)
     L, _ = feasibility.lower_edge(d, 4, t)
-    assert disks[4].centre == (5.0, 0.0)
-    assert disks[4].radius == pytest.approx(min(np.sqrt(4 - L), d.scenario.design.speed * t))
+    (goal,) = d.tasks[4].conjuncts  # narrowed for phi_1 (next test)
+    assert disks[4].centre == goal.predicate.offset
+    assert disks[4].radius == pytest.approx(min(np.sqrt(goal.predicate.bound - L),
+                                                d.scenario.design.speed * t))
     assert disks[4].absolute
     # Agents 2 and 3 have no task and no law moves them (phi_1 reads 4 by estimate).
     speed = min(feasibility.free_speed(d, 2), d.scenario.design.speed)
@@ -244,3 +246,25 @@ def test_an_anchored_run_keeps_the_anchor_and_the_task_that_reads_it():
     added = {t["agent"]: t["added_by_design"] for t in v["tasks"]}
     assert added == {1: False, 4: True}
     assert all(t["least_robustness"] > 0 for t in v["tasks"])
+
+
+def test_a_goal_that_a_reader_cannot_cover_is_narrowed_towards_it():
+    """phi_1 (goal radius 2 at the origin, within 2 m of p4) reads agent 4 by estimate,
+    and 4's goal region has radius 2 around (5, 0). The reader covers D + r_m <= 0.8 *
+    (2 + 2) = 3.2, but D + r_m = 7: the design narrows 4's region towards the reader to
+    the largest disk inside it that would fit, r' = (3.2 - 5 + 2) / 2 = 0.1, held at
+    the floor 0.5 m, touching the original from inside. The new task implies the user's."""
+    d = designs.design(scenario.loads(STEP_C), verify=False)
+    t = d.tightened[4]
+    assert t.readers == (1,) and t.before == "G[4, 5](|p4 - [5, 0]|^2 <= 4)"
+    (goal,) = d.tasks[4].conjuncts
+    assert goal.predicate.offset == pytest.approx((3.5, 0.0))
+    assert goal.predicate.bound == pytest.approx(feasibility.GOAL_FLOOR ** 2)
+    assert t.after == stl.format_formula(d.tasks[4].formula)
+    # Inside the user's disk: every place the new task allows, the user's allows.
+    inside = np.linalg.norm(np.array(goal.predicate.offset) - [5.0, 0.0]) + goal.r
+    assert inside <= 2.0 + 1e-9
+    # A reader that covers the worst case leaves the goal alone; so does the case study.
+    wide = STEP_C.replace("|p1 - p4|^2 <= 4)", "|p1 - p4|^2 <= 144)")
+    assert not designs.design(scenario.loads(wide), verify=False).tightened
+    assert not designs.design(scenario.load(PAPER16_PATH), verify=False).tightened
