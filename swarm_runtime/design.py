@@ -307,7 +307,7 @@ def design(s: Scenario, verify: bool = True) -> Design:
     lam = spec.decay
     anchors = feasibility.anchor_tasks(s, formulas, x0)
     formulas = formulas | {m: a.formula for m, a in anchors.items()}
-    formulas, tightened = feasibility.tighten_read_goals(s, formulas)
+    formulas, tightened = feasibility.tighten_read_goals(s, formulas, keep=set(anchors))
 
     matrices = {i: graphs.khop_matrices(comm, i, k, s.relay) for i in s.agent_ids}
     row_sums = {i: np.abs(m.M_inv).sum(axis=1) if m.order else np.zeros(0)
@@ -440,6 +440,11 @@ def design(s: Scenario, verify: bool = True) -> Design:
         z = len(preds)
         t_a = window[0]
         head = 1.25 * (rho_max - rho_init) + math.log(max(z, 1)) / eta + 0.05 * abs(rho_max)
+        if est:
+            # Step C: until the agents it estimates have contracted into their own
+            # funnels, they may be anywhere their speed allows; a task that reads them
+            # starts wide, so its lower edge rises late (``DesignSpec.reader_head``).
+            head = max(head, spec.reader_head * rho_max)
         conjuncts = []
         for n, pred in enumerate(preds):
             kind, base = predicate_kind(pred)

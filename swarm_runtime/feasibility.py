@@ -562,7 +562,7 @@ def _with_predicate(phi, n: int, predicate):
     return dataclasses.replace(phi, psi=psi)
 
 
-def tighten_read_goals(s, formulas) -> tuple[dict, dict[int, Tightening]]:
+def tighten_read_goals(s, formulas, keep=()) -> tuple[dict, dict[int, Tightening]]:
     """Narrow the goal region of an agent that a task with a goal of its own reads
     through an estimate, where the worst case cannot be met.
 
@@ -573,7 +573,8 @@ def tighten_read_goals(s, formulas) -> tuple[dict, dict[int, Tightening]]:
     edges, not at 0). When it fails, m's disk shrinks towards the reader, touching the
     original from inside: r' = (reach - D + r_m) / 2, c' = c_m + (r_m - r') u, the
     largest disk that meets the inequality, but no smaller than the floor (then it only
-    helps, and Step C decides).
+    helps, and Step C decides). Tasks of agents in ``keep`` (the anchors, already placed
+    for their readers) are left as they are.
     """
     comm = s.comm_graph()
     new = dict(formulas)
@@ -589,7 +590,8 @@ def tighten_read_goals(s, formulas) -> tuple[dict, dict[int, Tightening]]:
                     and i in p.agents):
                 continue
             m = p.agents[1] if p.agents[0] == i else p.agents[0]
-            goal = _own_goal(new[m], m) if m in new and m not in neighbours else None
+            goal = (_own_goal(new[m], m) if m in new and m not in neighbours and m not in keep
+                    else None)
             if goal is None:
                 continue
             n, g = goal

@@ -120,6 +120,8 @@ class DesignSpec:
     init_fraction: float = 0.5    # |xi(0)| <= this * rho(0) when drawing initial estimates
     speed: float = 3.5            # [m/s] the top robot speed the certificate assumes (a run checks it)
     anchor_radius: float = 0.75   # [m] psi^Bound radius for a taskless agent that estimates read
+    # A task that reads estimates starts its funnel at least this * rho_max above rho^t(0).
+    reader_head: float = 3.0
     observers: tuple[ObserverBoundSpec, ...] = ()
 
 
@@ -449,6 +451,9 @@ def validate(s: Scenario) -> None:
     need = graphs.minimal_k(comm, tasks)
     if k < need:
         raise ScenarioError(f"k={k} is too small: Corollary 1 needs k >= {need}", "k")
+    if not (math.isfinite(s.design.reader_head) and s.design.reader_head >= 0):
+        raise ScenarioError(f"must be a finite number >= 0, got {s.design.reader_head}",
+                            "design.reader_head")
     if not (math.isfinite(s.design.anchor_radius) and s.design.anchor_radius > 0):
         raise ScenarioError(f"must be a finite number > 0 [m], got {s.design.anchor_radius}",
                             "design.anchor_radius")

@@ -184,6 +184,8 @@ BAD_FILES = [
     ("non-temporal task",
      edit(r'"G\[4,5\]\(\|p4 - p3\|\^2 <= 26.75\)"', '"|p4 - p3|^2 <= 26.75"'),
      "tasks[3].formula", ["temporal"]),
+    ("negative reader head",
+     PAPER16_TEXT + "\n[design]\nreader_head = -1.0\n", "design.reader_head", ["-1.0", ">= 0"]),
     ("anchor radius zero",
      PAPER16_TEXT + "\n[design]\nanchor_radius = 0.0\n", "design.anchor_radius", ["0.0", "> 0"]),
     ("observer bound for an estimate nobody runs",
