@@ -649,11 +649,21 @@ def check_design(d: Design, robust: bool = True) -> list[Check]:
     checks.append(Check("(iii) sup_x min [rho_ij(x) - max rho^t_ij] > 0", "all tasks", value,
                         f"binding conjunct: phi_{i} conjunct {n + 1}"))
     checks += theorem2_preconditions(d)
+    tick_ok = d.tick_certified - d.scenario.tick + 1e-12
+    detail = (f"largest certified tick {d.tick_certified * 1e3:.3g} ms at "
+              f"{d.scenario.design.speed:g} m/s")
+    if tick_ok <= 0 and d.tick_binding:
+        j, target, rho_low, deg, _ = d.tick_binding
+        # rho is common to the estimators of one target, so every reader of x_target counts.
+        readers = sorted({i for b in d.bounds.values() if b.target == target for i in b.used_by})
+        detail += (f", below the least tick the design runs ({d.scenario.tick * 1e3:g} ms): "
+                   f"the estimates of x_{target} need rho(inf) {rho_low:.3g}, because "
+                   f"{', '.join(f'phi_{i}' for i in readers)} read(s) them with little "
+                   "room (a distance bound much looser than the task's other conjuncts); "
+                   "loosen those conjuncts, or set [design] speed to your robots' real "
+                   "top speed if it is lower")
     checks.append(Check("tick: rho >= deg * speed * tick (sampled observer)",
-                        f"tick {d.scenario.tick * 1e3:g} ms",
-                        d.tick_certified - d.scenario.tick + 1e-12,
-                        f"largest certified tick {d.tick_certified * 1e3:.3g} ms at "
-                        f"{d.scenario.design.speed:g} m/s"))
+                        f"tick {d.scenario.tick * 1e3:g} ms", tick_ok, detail))
     if robust and all(c.ok for c in checks):
         # The robust check is the costly one; it only matters once the rest holds.
         checks += feasibility.robust_checks(d)
