@@ -46,8 +46,8 @@ paper's psi^Bound of Remark 9 as that agent's task (``anchor_tasks``). Where a r
 agent does have a goal region that its reader cannot cover from every place in it, the
 design narrows that region towards the reader (``tighten_read_goals``). Measured on two
 sets of 20 random scenarios of 4 to 16 robots in the style of the soundness issue, the
-two took the designed count from 1 to 7 and from 4 to 8; the rest are refused by Step C
-or by the tick.
+two (with ``DesignSpec.reader_head``) took the designed count from 1 to 9 and from 4 to
+11, and every designed run held; the rest are refused by Step C or by the tick.
 
 Condition (iii) (``joint_feasibility``) lives here too: its maximiser is the witness
 that anchors are placed around.
