@@ -190,6 +190,12 @@ class Design:
         """Smooth minimum of the Gamma_{i,j} (eq. 31)."""
         return stl.smooth_min(self.Gamma(agent, t), self.eta)
 
+    def task_origin(self, agent: int) -> dict:
+        """Whether the design added ``agent``'s task (an anchor) or narrowed its goal."""
+        narrowed = self.tightened.get(agent)
+        return {"added_by_design": agent in self.anchors,
+                "narrowed_from": narrowed.before if narrowed else None}
+
     def to_dict(self) -> dict:
         return design_to_dict(self)
 
@@ -764,9 +770,7 @@ def design_to_dict(d: Design) -> dict:
             {"agent": t.agent, "formula": stl.format_formula(t.formula),
              "window": list(t.window), "rho_max": t.rho_max, "rho_opt": t.rho_opt,
              "rho_init": t.rho_init, "known": list(t.known), "estimated": list(t.estimated),
-             "added_by_design": t.agent in d.anchors,
-             "narrowed_from": (d.tightened[t.agent].before if t.agent in d.tightened
-                               else None),
+             **d.task_origin(t.agent),
              "conjuncts": [{"predicate": stl.format_formula(c.predicate), "kind": c.kind,
                             "r": c.r, "estimated": [list(e) for e in c.estimated],
                             "gamma": c.gamma.to_dict()} for c in t.conjuncts]}

@@ -470,9 +470,7 @@ def verdict(result: RunResult, design: Design) -> dict:
             if fine.any():
                 least = min(least, float(np.min(result.fine_rho_true[fine, c])))
         tasks.append({"agent": a, "formula": stl.format_formula(task.formula),
-                      "added_by_design": a in design.anchors,
-                      "narrowed_from": (design.tightened[a].before if a in design.tightened
-                                        else None),
+                      **design.task_origin(a),
                       "window": [a0, b0], "least_robustness": least,
                       "satisfied": bool(mask.any() and least > 0),
                       "evaluated": bool(mask.any())})

@@ -216,8 +216,7 @@ def analyze(path: str | Path, out: str | Path | None = None, agent: int = 2,
         reached = bool(times[-1] >= hi - 1e-9)
         least = float(true_rho[a][mask].min()) if mask.any() else float("nan")
         tasks.append({"agent": a, "formula": stl.format_formula(task.formula),
-                      "added_by_design": a in d.anchors,
-                      "narrowed_from": d.tightened[a].before if a in d.tightened else None,
+                      **d.task_origin(a),
                       "window": [lo, hi], "window_recorded": reached,
                       "least_robustness": least, "margin": least,
                       "satisfied": bool(reached and mask.any() and least > 0)})
