@@ -6,12 +6,12 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test test-ci test-slow bench clean
+.PHONY: demo test test-ci test-containers test-slow bench clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -e '.[test]'
+	$(BIN)/python -m pip install --quiet -e '.[test,viz,analysis]'
 	touch $(STAMP)
 
 demo: $(STAMP)
@@ -26,6 +26,11 @@ test: $(STAMP)
 # The longer property tests (generated scenarios run to the horizon); .ci/run runs them.
 test-ci: $(STAMP)
 	$(BIN)/python -m pytest -q -m ci
+
+# docker-compose.yml and the secure stack in podman (Debian's), on a base image made with
+# debootstrap: as root on Debian 12; about 5 minutes from nothing. .ci/run runs it.
+test-containers: $(STAMP)
+	.ci/containers
 
 # The 200-scenario sweep and the case study over 50 seeds: hours on 2 cores.
 test-slow: $(STAMP)

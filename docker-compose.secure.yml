@@ -1,177 +1,182 @@
-# Secure mode for the compose swarm: mutual TLS between every service and the router,
-# and access control written from the scenario's communication graph (see README,
-# "Secure mode"). It overrides the commands of docker-compose.yml:
+# Secure mode for the compose swarm: mutual TLS between every service and the router, and
+# access control written from the scenario's communication graph (see README, "Secure
+# mode"). A compose file of its own, not an override: podman-compose 1.0.3 appends an
+# override's command to the base one instead of replacing it. Make the certificates first
+# (a throwaway CA, one directory per identity under ./runs/certs), then run the stack:
 #
-#   docker compose -f docker-compose.yml -f docker-compose.secure.yml up --abort-on-container-exit
+#   docker compose run --rm --no-deps world swarm certs runs/certs scenarios/paper16.toml
+#   docker compose -f docker-compose.secure.yml up --exit-code-from world
 #
-# The certs service makes a throwaway CA and one directory per identity in the certs
-# volume (ca.pem and that identity's certificate and key), then exits. Every other
-# service starts after it and mounts only its own directory at /certs (a volume subpath,
-# Docker Compose 2.23 or later), so no container holds another one's key. The router
-# listens on TLS only, and the run id is compose-secure.
-x-after-certs: &after-certs
-  depends_on:
-    certs:
-      condition: service_completed_successfully
+# (podman-compose takes the same commands.) Each service mounts only its own directory at
+# /certs, read-only, so no container holds another one's key. Plain bind mounts: no volume
+# subpaths, and no one-shot service whose exit would end the stack. The router listens on
+# TLS only, and the run id is compose-secure; the verdict and the recording land in
+# ./runs/compose-secure. Otherwise as docker-compose.yml.
+x-image: &image
+  build:
+    context: .
+    target: runtime
+    args:
+      BASE: ${SWARM_BASE_IMAGE:-python:3.11-slim}
+  image: swarm-runtime:latest
+  init: true
+  environment:
+    PYTHONUNBUFFERED: "1"
+
+x-swarm: &swarm
+  <<: *image
+  depends_on: [router]
 
 services:
-  certs:
-    image: swarm-runtime:latest
-    build: .
-    command: ["swarm", "certs", "/certs", "scenarios/paper16.toml"]
-    volumes:
-      - certs:/certs
-
   router:
-    <<: *after-certs
+    <<: *image
     volumes:
-      - {type: volume, source: certs, target: /certs, read_only: true, volume: {subpath: router}}
+      - ./runs/certs/router:/certs:ro
     command: ["swarm", "router", "--listen", "tls/0.0.0.0:7447", "--secure", "/certs",
               "--scenario", "scenarios/paper16.toml", "--run", "compose-secure"]
 
   world:
-    <<: *after-certs
+    <<: *swarm
     volumes:
-      - {type: volume, source: certs, target: /certs, read_only: true, volume: {subpath: world}}
+      - ./runs:/app/runs
+      - ./runs/certs/world:/certs:ro
     command: ["python", "-m", "world", "--scenario", "scenarios/paper16.toml", "--run",
               "compose-secure", "--mode", "client", "--connect", "tls/router:7447", "--out",
               "runs/compose-secure", "--recorder", "--secure", "/certs"]
 
   recorder:
-    <<: *after-certs
+    <<: *swarm
     volumes:
-      - {type: volume, source: certs, target: /certs, read_only: true, volume: {subpath: recorder}}
+      - ./runs:/app/runs
+      - ./runs/certs/recorder:/certs:ro
     command: ["python", "-m", "tools.recorder", "--scenario", "scenarios/paper16.toml",
               "--run", "compose-secure", "--mode", "client", "--connect", "tls/router:7447",
               "--out", "runs/compose-secure/recording.mcap", "--secure", "/certs"]
 
   agent-1:
-    <<: *after-certs
+    <<: *swarm
     volumes:
-      - {type: volume, source: certs, target: /certs, read_only: true, volume: {subpath: agent-1}}
+      - ./runs/certs/agent-1:/certs:ro
     command: ["python", "-m", "agent", "--scenario", "scenarios/paper16.toml", "--id", "1",
               "--run", "compose-secure", "--mode", "client", "--connect", "tls/router:7447",
               "--secure", "/certs"]
 
   agent-2:
-    <<: *after-certs
+    <<: *swarm
     volumes:
-      - {type: volume, source: certs, target: /certs, read_only: true, volume: {subpath: agent-2}}
+      - ./runs/certs/agent-2:/certs:ro
     command: ["python", "-m", "agent", "--scenario", "scenarios/paper16.toml", "--id", "2",
               "--run", "compose-secure", "--mode", "client", "--connect", "tls/router:7447",
               "--secure", "/certs"]
 
   agent-3:
-    <<: *after-certs
+    <<: *swarm
     volumes:
-      - {type: volume, source: certs, target: /certs, read_only: true, volume: {subpath: agent-3}}
+      - ./runs/certs/agent-3:/certs:ro
     command: ["python", "-m", "agent", "--scenario", "scenarios/paper16.toml", "--id", "3",
               "--run", "compose-secure", "--mode", "client", "--connect", "tls/router:7447",
               "--secure", "/certs"]
 
   agent-4:
-    <<: *after-certs
+    <<: *swarm
     volumes:
-      - {type: volume, source: certs, target: /certs, read_only: true, volume: {subpath: agent-4}}
+      - ./runs/certs/agent-4:/certs:ro
     command: ["python", "-m", "agent", "--scenario", "scenarios/paper16.toml", "--id", "4",
               "--run", "compose-secure", "--mode", "client", "--connect", "tls/router:7447",
               "--secure", "/certs"]
 
   agent-5:
-    <<: *after-certs
+    <<: *swarm
     volumes:
-      - {type: volume, source: certs, target: /certs, read_only: true, volume: {subpath: agent-5}}
+      - ./runs/certs/agent-5:/certs:ro
     command: ["python", "-m", "agent", "--scenario", "scenarios/paper16.toml", "--id", "5",
               "--run", "compose-secure", "--mode", "client", "--connect", "tls/router:7447",
               "--secure", "/certs"]
 
   agent-6:
-    <<: *after-certs
+    <<: *swarm
     volumes:
-      - {type: volume, source: certs, target: /certs, read_only: true, volume: {subpath: agent-6}}
+      - ./runs/certs/agent-6:/certs:ro
     command: ["python", "-m", "agent", "--scenario", "scenarios/paper16.toml", "--id", "6",
               "--run", "compose-secure", "--mode", "client", "--connect", "tls/router:7447",
               "--secure", "/certs"]
 
   agent-7:
-    <<: *after-certs
+    <<: *swarm
     volumes:
-      - {type: volume, source: certs, target: /certs, read_only: true, volume: {subpath: agent-7}}
+      - ./runs/certs/agent-7:/certs:ro
     command: ["python", "-m", "agent", "--scenario", "scenarios/paper16.toml", "--id", "7",
               "--run", "compose-secure", "--mode", "client", "--connect", "tls/router:7447",
               "--secure", "/certs"]
 
   agent-8:
-    <<: *after-certs
+    <<: *swarm
     volumes:
-      - {type: volume, source: certs, target: /certs, read_only: true, volume: {subpath: agent-8}}
+      - ./runs/certs/agent-8:/certs:ro
     command: ["python", "-m", "agent", "--scenario", "scenarios/paper16.toml", "--id", "8",
               "--run", "compose-secure", "--mode", "client", "--connect", "tls/router:7447",
               "--secure", "/certs"]
 
   agent-9:
-    <<: *after-certs
+    <<: *swarm
     volumes:
-      - {type: volume, source: certs, target: /certs, read_only: true, volume: {subpath: agent-9}}
+      - ./runs/certs/agent-9:/certs:ro
     command: ["python", "-m", "agent", "--scenario", "scenarios/paper16.toml", "--id", "9",
               "--run", "compose-secure", "--mode", "client", "--connect", "tls/router:7447",
               "--secure", "/certs"]
 
   agent-10:
-    <<: *after-certs
+    <<: *swarm
     volumes:
-      - {type: volume, source: certs, target: /certs, read_only: true, volume: {subpath: agent-10}}
+      - ./runs/certs/agent-10:/certs:ro
     command: ["python", "-m", "agent", "--scenario", "scenarios/paper16.toml", "--id", "10",
               "--run", "compose-secure", "--mode", "client", "--connect", "tls/router:7447",
               "--secure", "/certs"]
 
   agent-11:
-    <<: *after-certs
+    <<: *swarm
     volumes:
-      - {type: volume, source: certs, target: /certs, read_only: true, volume: {subpath: agent-11}}
+      - ./runs/certs/agent-11:/certs:ro
     command: ["python", "-m", "agent", "--scenario", "scenarios/paper16.toml", "--id", "11",
               "--run", "compose-secure", "--mode", "client", "--connect", "tls/router:7447",
               "--secure", "/certs"]
 
   agent-12:
-    <<: *after-certs
+    <<: *swarm
     volumes:
-      - {type: volume, source: certs, target: /certs, read_only: true, volume: {subpath: agent-12}}
+      - ./runs/certs/agent-12:/certs:ro
     command: ["python", "-m", "agent", "--scenario", "scenarios/paper16.toml", "--id", "12",
               "--run", "compose-secure", "--mode", "client", "--connect", "tls/router:7447",
               "--secure", "/certs"]
 
   agent-13:
-    <<: *after-certs
+    <<: *swarm
     volumes:
-      - {type: volume, source: certs, target: /certs, read_only: true, volume: {subpath: agent-13}}
+      - ./runs/certs/agent-13:/certs:ro
     command: ["python", "-m", "agent", "--scenario", "scenarios/paper16.toml", "--id", "13",
               "--run", "compose-secure", "--mode", "client", "--connect", "tls/router:7447",
               "--secure", "/certs"]
 
   agent-14:
-    <<: *after-certs
+    <<: *swarm
     volumes:
-      - {type: volume, source: certs, target: /certs, read_only: true, volume: {subpath: agent-14}}
+      - ./runs/certs/agent-14:/certs:ro
     command: ["python", "-m", "agent", "--scenario", "scenarios/paper16.toml", "--id", "14",
               "--run", "compose-secure", "--mode", "client", "--connect", "tls/router:7447",
               "--secure", "/certs"]
 
   agent-15:
-    <<: *after-certs
+    <<: *swarm
     volumes:
-      - {type: volume, source: certs, target: /certs, read_only: true, volume: {subpath: agent-15}}
+      - ./runs/certs/agent-15:/certs:ro
     command: ["python", "-m", "agent", "--scenario", "scenarios/paper16.toml", "--id", "15",
               "--run", "compose-secure", "--mode", "client", "--connect", "tls/router:7447",
               "--secure", "/certs"]
 
   agent-16:
-    <<: *after-certs
+    <<: *swarm
     volumes:
-      - {type: volume, source: certs, target: /certs, read_only: true, volume: {subpath: agent-16}}
+      - ./runs/certs/agent-16:/certs:ro
     command: ["python", "-m", "agent", "--scenario", "scenarios/paper16.toml", "--id", "16",
               "--run", "compose-secure", "--mode", "client", "--connect", "tls/router:7447",
               "--secure", "/certs"]
-
-volumes:
-  certs:

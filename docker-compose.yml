@@ -1,21 +1,36 @@
 # The 16-robot case study as containers: a Zenoh router, the world, the recorder and one
 # service per agent.
 #
-#   docker compose up --abort-on-container-exit
+#   docker compose up --exit-code-from world        (or podman-compose, the same flags)
 #
-# Every process connects to the router; the run id keeps this run's keys apart.
-# The world writes its verdict, and the recorder its recording, to ./runs/compose (mounted).
-x-swarm: &swarm
-  build: .
+# The exit code is then the world's: 0 when every task and observer bound held, 1 when one
+# failed, 3 when the run was aborted or stopped early (see world/main.py). Without
+# --exit-code-from, compose exits with the code of the first container to stop, an agent.
+#
+# Every process connects to the router; the run id keeps this run's keys apart. The world
+# writes its verdict, and the recorder its recording, to ./runs/compose (mounted; created
+# if missing). Each service runs under an init (init: true), which passes `docker stop`'s
+# SIGTERM on: the world then ends its tick and writes the verdict, the recorder closes its
+# file with its summary. SWARM_BASE_IMAGE picks the base image (python:3.11-slim unless
+# set; see Dockerfile).
+x-image: &image
+  build:
+    context: .
+    target: runtime
+    args:
+      BASE: ${SWARM_BASE_IMAGE:-python:3.11-slim}
   image: swarm-runtime:latest
+  init: true
   environment:
     PYTHONUNBUFFERED: "1"
+
+x-swarm: &swarm
+  <<: *image
   depends_on: [router]
 
 services:
   router:
-    build: .
-    image: swarm-runtime:latest
+    <<: *image
     command: ["swarm", "router", "--listen", "tcp/0.0.0.0:7447"]
 
   world:

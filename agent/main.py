@@ -22,16 +22,17 @@ import sys
 import time
 from collections import Counter, defaultdict
 
-from swarm_runtime import design as designs
+from swarm_runtime import design_file, kernels
 from swarm_runtime import protocol, scenario
 from swarm_runtime.dynamics import SwarmModel
-from swarm_runtime.errors import SwarmError
+from swarm_runtime.errors import (EXIT_BAD_INPUT, EXIT_CUT_SHORT, EXIT_INTERRUPTED, EXIT_OK,
+                                   SwarmError)
 from swarm_runtime.faults import fault_from_json, schedule_for
 from swarm_runtime.node import AgentLaws, initial_agent_state
 from swarm_runtime.sim import LinkLayer
 from swarm_runtime.certs import agent_name
-from swarm_runtime.transport import (Deadline, Inbox, add_timing_flags, add_zenoh_flags,
-                                     close_quietly, default_endpoint, lockstep_publisher,
+from swarm_runtime.transport import (Deadline, Inbox, ThrottledLog, add_timing_flags,
+                                     add_zenoh_flags, close_quietly, default_endpoint, lockstep_publisher,
                                      not_connected, open_for, timing_overrides)
 
 
@@ -57,15 +58,16 @@ def main(argv: list[str] | None = None) -> int:
             raise SwarmError(f"--id {args.id}: the scenario has agents {list(s.agent_ids)}")
         keys = protocol.Keys(args.run)
         connect = args.connect or ([] if args.mode == "router" else [default_endpoint(args)])
-        d = designs.design(s, verify=False)
+        d = design_file.design_for(s, args.design, verify=False)
+        kernels.warm("agent")  # before the liveliness token: tick 0 must not pay for it
         session = open_for(args, agent_name(args.id), s, connect, args.listen)
     except (SwarmError, ValueError) as exc:
         print(f"agent {args.id}: error: {exc}", file=sys.stderr)
-        return 2
+        return EXIT_BAD_INPUT
     try:
         return AgentProcess(d, args.id, keys, session, args.silence, args.rejoin).run()
     except KeyboardInterrupt:
-        return 130
+        return EXIT_INTERRUPTED
     finally:
         close_quietly(session)
 
@@ -107,9 +109,15 @@ class AgentProcess:
         self.messages: dict[int, dict[int, protocol.NeighbourMessage]] = defaultdict(dict)
         self.stop: protocol.Stop | None = None
         self.timing = dict.fromkeys(protocol.AgentReport.PHASES, 0.0)
+        self.cpu_start: tuple[float, float] | None = None  # (process, main thread) at tick 0
 
     def log(self, text: str) -> None:
         print(f"agent {self.agent}: {text}", file=sys.stderr, flush=True)
+
+    def log_dropped(self, text: str) -> None:
+        if getattr(self, "_dropped", None) is None:
+            self._dropped = ThrottledLog(self.log)
+        self._dropped(text)
 
     def run(self) -> int:
         tick = self.tick = 0
@@ -136,9 +144,17 @@ class AgentProcess:
                     if self.stop is None:
                         continue
                     return self.finish(tick)
-                self.state, report = self.laws.rejoin_state(obs, complete)
-                self.log(f"rejoined at tick {tick}: Assumption 10 "
-                         f"{'holds again' if report['holds'] else 'does NOT hold'}: {report}")
+                state, report = self.laws.rejoin_state(obs, complete)
+                if not report["holds"]:
+                    # The observer's precondition cannot be restored (Assumption 10): an
+                    # estimate outside its funnel would drive the robot on nothing the
+                    # paper covers. Stay out, silent; the world keeps holding this robot.
+                    self.log(f"cannot rejoin soundly at tick {tick}: Assumption 10 does not "
+                             f"hold ({report.get('why', report)}); staying out of the loop")
+                    self.lost, self.resume_at = True, None
+                    continue
+                self.state = state
+                self.log(f"rejoined at tick {tick}: Assumption 10 holds again: {report}")
             self.pub_neighbour.put(self.laws.publish(self.state, obs).encode())
             t2 = clock()
             complete = self.wait(lambda: self._complete(tick))
@@ -154,6 +170,8 @@ class AgentProcess:
             t4 = clock()
             if tick > 0:  # tick 0 waits for the start barrier, not for the network
                 self.timing["wait_world"] += t1 - t0
+            else:
+                self.cpu_start = (time.process_time(), time.thread_time())
             self.timing["wait_neighbours"] += t3 - t2
             self.timing["compute"] += (t2 - t1) + (t4 - t3)
             del self.observations[tick]
@@ -222,12 +240,12 @@ class AgentProcess:
             message = protocol.decode(payload)
         except protocol.ProtocolError as exc:
             self.rejected += 1
-            self.log(f"dropped a malformed message on {key}: {exc}")
+            self.log_dropped(f"dropped a malformed message on {key}: {exc}")
             return
         expected_sender = self.keys.agent_of_key(key) if "/agent/" in key else protocol.WORLD
         if message.sender != expected_sender:
             self.rejected += 1
-            self.log(f"dropped a message on {key} claiming sender {message.sender}")
+            self.log_dropped(f"dropped a message on {key} claiming sender {message.sender}")
             return
         self.received[message.sender] += 1
         if isinstance(message, protocol.Observation) and message.agent == self.agent:
@@ -243,17 +261,23 @@ class AgentProcess:
                 self.links.schedule.add(fault_from_json(message.record))
             except ValueError as exc:
                 self.rejected += 1
-                self.log(f"dropped a fault command: {exc}")
+                self.log_dropped(f"dropped a fault command: {exc}")
         else:
             self.rejected += 1
             self.received[message.sender] -= 1
-            self.log(f"dropped an unexpected {type(message).__name__} on {key}")
+            self.log_dropped(f"dropped an unexpected {type(message).__name__} on {key}")
 
     def finish(self, tick: int) -> int:
+        if getattr(self, "_dropped", None) is not None:
+            self._dropped.flush()
+        tick = max(tick, 0)  # lost before its first tick: the header's tick is unsigned
+        if self.cpu_start is not None:
+            self.timing["cpu_process"] = time.process_time() - self.cpu_start[0]
+            self.timing["cpu_main_thread"] = time.thread_time() - self.cpu_start[1]
         report = protocol.AgentReport(self.agent, tick, dict(self.received), self.rejected,
                                       self.timing)
         self.pub_control.put(report.encode())
         time.sleep(0.05)  # let the report leave before the session closes
         if self.stop is not None and self.stop.tick >= 0:
-            return 0
-        return 3
+            return EXIT_OK
+        return EXIT_CUT_SHORT  # it ended without the world's Stop

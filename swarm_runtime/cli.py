@@ -9,15 +9,18 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import signal
 import sys
+import time
 from pathlib import Path
+
+STARTED_UNIX = time.time()  # the command's start, from which `up` counts the start-up
 
 import numpy as np
 
-from . import __version__
-from .errors import SwarmError
-
-EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
+from . import __version__, jsonio
+from .errors import (EXIT_BAD_INPUT, EXIT_BROKEN_PIPE, EXIT_CUT_SHORT, EXIT_FAILED,
+                     EXIT_INTERRUPTED, EXIT_OK, StopNow, SwarmError)
 
 
 def _positive_float(text: str) -> float:
@@ -105,7 +108,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("analyze", help="analyse a recording: tasks, bounds, links, figures")
     p.add_argument("recording", help="a recording (.mcap) written by the recorder")
     p.add_argument("--out", metavar="DIR", help="write report.md and the figures here")
-    p.add_argument("--agent", type=int, default=2, help="the agent of the figures (default 2)")
+    p.add_argument("--agent", type=int, default=None,
+                   help="the agent of the figures (default 2, as in the paper's Fig. 4, or "
+                        "the lowest id if there is no agent 2)")
     p.add_argument("--json", action="store_true", help="print the analysis as JSON")
 
     p = sub.add_parser("replay", help="stream a recording to Rerun, as the live view does")
@@ -178,6 +183,20 @@ def main(argv: list[str] | None = None) -> int:
     except SwarmError as exc:
         print(f"swarm {args.command}: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    except BrokenPipeError:
+        # The reader of our output went away (`swarm design FILE | head`). Exit as a Unix
+        # tool killed by SIGPIPE would (128 + 13), with no traceback; stdout goes to
+        # /dev/null so that the interpreter's flush at exit is quiet too.
+        import os
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return EXIT_BROKEN_PIPE
+    except (FileExistsError, IsADirectoryError, NotADirectoryError, PermissionError,
+            FileNotFoundError) as exc:  # a path given on the command line
+        print(f"swarm {args.command}: error: {exc.filename}: {exc.strerror}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except (KeyboardInterrupt, StopNow):  # a second Ctrl-C (swarm up), or one anywhere else
+        print(f"\nswarm {args.command}: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
 
 
 # --- graph ---------------------------------------------------------------------------
@@ -212,7 +231,7 @@ def cmd_graph(args) -> int:
     from . import scenario
     report = graph_report(scenario.load(args.scenario))
     if args.json:
-        print(json.dumps(report, indent=2))
+        print(jsonio.dumps(report))
         return EXIT_OK
     print(f"{report['scenario']}: k = {report['k']} (Corollary 1 needs k >= {report['k_minimal']}), "
           f"{'relay of true states (Assumption 3)' if report['relay'] else 'no relay (Remark 3)'}")
@@ -237,7 +256,7 @@ def cmd_design(args) -> int:
     from . import scenario
     d = designs.design(scenario.load(args.scenario))
     if args.json:
-        print(json.dumps(d.to_dict(), indent=2))
+        print(jsonio.dumps(d.to_dict()))
         return EXIT_OK if d.ok else EXIT_FAILED
     print(f"{d.scenario.name}: k = {d.k}, eta = {d.eta}")
     print("\nobserver bounds of the estimates that tasks read "
@@ -285,6 +304,10 @@ def cmd_design(args) -> int:
     print(f"\ntick: largest certified {d.tick_certified * 1e3:.3g} ms (the observer floor "
           f"rho >= deg * speed * tick{binding}); runs at {tick * 1e3:g} ms, substep "
           f"{d.scenario.substep * 1e3:g} ms{lowered}")
+    if d.start_speed:
+        robot, v0 = d.start_speed
+        print(f"speed: the certificates assume {d.speed:.3g} m/s{designs.speed_reason(d)}; "
+              f"the loop's fastest robot at t = 0 is robot {robot} at {v0:.3g} m/s")
     failures = d.failures()
     print(f"\n{len(d.checks)} conditions checked: eqs. (13)-(14), Lemma 5, Assumptions 9 "
           "and 10, (i)-(iii), Theorem 2's rank and Step C, the tick")
@@ -292,14 +315,16 @@ def cmd_design(args) -> int:
         print(f"FAILED {c.condition} for {c.subject}: margin {c.margin:.4g} ({c.detail})")
     iii = next(c for c in d.checks if c.condition.startswith("(iii)"))
     print(f"(iii) margin {iii.margin:.4g} ({iii.detail})")
-    caveats = [c for c in d.checks if c.ok and "formation" in c.detail]
+    caveats = d.caveats()
     for c in caveats:
-        print(f"caveat: {c.subject}: {c.detail.split('; ', 1)[-1]}")
+        print(f"caveat: {c.subject}: {c.caveat}")
     if failures:
         print(f"verdict: {len(failures)} failed")
+    elif caveats:
+        print(f"verdict: every condition holds, {len(caveats)} of them on a caveat (above): "
+              "designed, but not certified where a caveat applies")
     else:
-        print("verdict: every condition holds" +
-              (f" ({len(caveats)} caveat(s) above)" if caveats else ""))
+        print("verdict: every condition holds: certified")
     return EXIT_OK if not failures else EXIT_FAILED
 
 
@@ -325,7 +350,7 @@ def cmd_sim(args) -> int:
     v["design_ok"] = d.ok
     ok = v["ok"] and d.ok
     if args.json:
-        print(json.dumps(v, indent=2))
+        print(jsonio.dumps(v))
     else:
         print_verdict(v, s)
     return EXIT_OK if ok else EXIT_FAILED
@@ -337,6 +362,15 @@ def cmd_up(args) -> int:
     if args.port is not None and not 0 < args.port < 65536:
         from .errors import ScenarioError
         raise ScenarioError(f"expected a port in 1..65535, got {args.port}", "--port")
+    if args.port is not None:
+        import socket
+        with socket.socket() as probe:
+            try:
+                probe.bind(("127.0.0.1", args.port))
+            except OSError as exc:
+                from .errors import ScenarioError
+                raise ScenarioError(f"port {args.port} on 127.0.0.1 is not free "
+                                    f"({exc.strerror}): the world listens there", "--port")
     rerun = None
     if args.rerun:
         from tools.live import parse_rerun_flag
@@ -355,30 +389,45 @@ def cmd_up(args) -> int:
             where = args.secure or "a throwaway CA in OUT/certs"
             print(f"swarm up: secure mode: mutual TLS and access control from the graph; "
                   f"certificates: {where}", file=sys.stderr)
+    signals = []
+
+    def interrupted(signum, frame):
+        # The first Ctrl-C or SIGTERM: the launcher stops the run through the world. The
+        # next one: at once, wherever it lands (even inside that stop).
+        signals.append(signum)
+        raise KeyboardInterrupt if len(signals) == 1 else StopNow
+
+    signal.signal(signal.SIGINT, interrupted)
+    signal.signal(signal.SIGTERM, interrupted)
     launch = launcher.up(args.scenario, s.agent_ids, out=args.out, port=args.port,
                          deadline=args.deadline, progress=not args.quiet,
                          overrides=_overrides(args), record=not args.no_record,
                          rerun=rerun, world_flags=["--on-loss", args.on_loss,
                                                    "--missing-input", args.missing_input],
-                         secure=args.secure)
+                         secure=args.secure, started_unix=STARTED_UNIX)
     v = launch.verdict
     ok = bool(v and v["ok"] and v.get("design_ok", True) and launch.world_status == 0)
+    code = EXIT_CUT_SHORT if launch.cut_short or launch.interrupted else (
+        EXIT_OK if ok else EXIT_FAILED)
     if args.json:
-        print(json.dumps(v if v is not None else {"ok": False, "message": launch.message},
-                         indent=2))
+        out = dict(v) if v is not None else {"ok": False}
+        out["supervisor"] = {"message": launch.message, "exit_status": code,
+                             "died": launch.died, "recording_gap": launch.recording_gap}
+        print(jsonio.dumps(out))
     elif v is not None and v["counters"]["ticks"] > 0:
         print_verdict(v, s)
         c = v["counters"]
         print(f"distributed: run {launch.run}, {c['messages_sent']} messages sent by the world, "
               f"{c['messages_received']} received, {c['deadline_misses']} deadline misses, "
               f"{c['rejected']} rejected; {c.get('run_seconds', 0):.2f} s of lockstep")
+    if launch.startup_s is not None and not args.json:
+        print(f"start-up: {launch.startup_s:.1f} s from the command to tick 0")
     print(f"swarm up: {launch.message}; files in {launch.out}", file=sys.stderr)
-    return EXIT_OK if ok else EXIT_FAILED
+    return code
 
 
 def cmd_bench(args) -> int:
     import tempfile
-    import time
 
     from . import design as designs
     from . import launcher, scenario, sim
@@ -390,16 +439,18 @@ def cmd_bench(args) -> int:
     K = len(ref.times) - 1
 
     def distributed(secure) -> tuple[dict, dict]:
-        """One run as processes: its verdict, and ok, ticks/s, lockstep and wall seconds."""
+        """One run as processes: its verdict, and ok, ticks/s, lockstep, wall and start-up
+        seconds (start-up: from the launch, design included, to tick 0)."""
         with tempfile.TemporaryDirectory() as tmp:
             launch = launcher.up(args.scenario, s.agent_ids, out=tmp, progress=False,
-                                 overrides=_overrides(args), record=False, secure=secure)
+                                 overrides=_overrides(args), record=False, secure=secure,
+                                 started_unix=time.time())
         v = launch.verdict or {}
         c = v.get("counters", {})
         run_s, ticks = c.get("run_seconds", float("nan")), c.get("ticks", 0)
         return v, {"ok": bool(v.get("ok")), "ticks": ticks,
                    "ticks_per_s": ticks / run_s if ticks else 0.0, "lockstep_s": run_s,
-                   "wall_s": launch.wall_time}
+                   "wall_s": launch.wall_time, "startup_s": launch.startup_s}
 
     v, plain = distributed(None)
     if args.secure:  # measured in the same invocation, so that the ratio means something
@@ -415,6 +466,7 @@ def cmd_bench(args) -> int:
         "distributed_ok": plain["ok"], "distributed_ticks": ticks,
         "distributed_ticks_per_s": plain["ticks_per_s"],
         "distributed_lockstep_s": run_s, "distributed_wall_s": plain["wall_s"],
+        "distributed_startup_s": plain["startup_s"],
         "messages_per_tick": {"observations": len(s.agents), "neighbour_deliveries": degree,
                               "inputs": len(s.agents)},
         "world_ms_per_tick": {k: per_tick(x) for k, x in c.get("timing_s", {}).items()},
@@ -422,13 +474,14 @@ def cmd_bench(args) -> int:
             phase: float(np.mean([per_tick(t[phase]) for t in agent_timing.values()]))
             for phase in ("wait_world", "wait_neighbours", "compute")} if agent_timing else {},
         "real_time_factor": (K * s.tick) / run_s if ticks else 0.0,
+        "cpu_ms_per_tick": _cpu_per_tick(c, agent_timing, ticks),
     }
     if args.secure:
         figures["secure"] = {k: secure[k] for k in ("ok", "ticks_per_s", "lockstep_s", "wall_s")}
         figures["secure_to_plain_ticks_per_s"] = (secure["ticks_per_s"]
                                                   / max(plain["ticks_per_s"], 1e-9))
     if args.json:
-        print(json.dumps(figures, indent=2))
+        print(jsonio.dumps(figures))
     else:
         f = figures
         print(f"{f['scenario']}: {f['agents']} agents, {f['ticks']} ticks of {s.tick * 1e3:g} ms")
@@ -437,6 +490,9 @@ def cmd_bench(args) -> int:
         print(f"distributed: {f['distributed_ticks_per_s']:.0f} ticks/s "
               f"({f['distributed_lockstep_s']:.2f} s of lockstep, {f['distributed_wall_s']:.2f} s "
               f"with start-up), verdict {'held' if f['distributed_ok'] else 'FAILED'}")
+        if f["distributed_startup_s"] is not None:
+            print(f"start-up: {f['distributed_startup_s']:.1f} s from the launch to tick 0 "
+                  f"(one design, {f['agents'] + 1} processes)")
         m = f["messages_per_tick"]
         print(f"messages per tick: {m['observations']} observations, "
               f"{m['neighbour_deliveries']} neighbour deliveries, {m['inputs']} inputs")
@@ -444,6 +500,12 @@ def cmd_bench(args) -> int:
         print("world, ms per tick: " + ", ".join(f"{k} {x:.2f}" for k, x in w.items()))
         a = f["agent_ms_per_tick_mean"]
         print("agent (mean), ms per tick: " + ", ".join(f"{k} {x:.2f}" for k, x in a.items()))
+        cpu = f["cpu_ms_per_tick"]
+        if cpu:
+            print(f"CPU, ms per tick: world {cpu['world']:.2f} (of it Zenoh's threads "
+                  f"{cpu['world_zenoh_threads']:.2f}), agents in all {cpu['agents']:.2f} (Zenoh's "
+                  f"threads {cpu['agents_zenoh_threads']:.2f}); Zenoh's threads take "
+                  f"{100 * cpu['zenoh_share']:.0f}% of the run's CPU")
         print(f"real-time factor: {f['real_time_factor']:.2f} (simulated s per wall s)")
         if args.secure:
             sec = f["secure"]
@@ -453,6 +515,21 @@ def cmd_bench(args) -> int:
                   f"{f['secure_to_plain_ticks_per_s']:.2f} x the plain run's ticks/s")
     ok = figures["distributed_ok"] and (not args.secure or figures["secure"]["ok"])
     return EXIT_OK if ok else EXIT_FAILED
+
+
+def _cpu_per_tick(world: dict, agent_timing: dict, ticks: int) -> dict:
+    """CPU milliseconds per tick of the lockstep loop: the world's and all agents', each
+    split into the main thread (decode, laws, physics) and the rest (Zenoh's threads and
+    the subscription callbacks they run)."""
+    if not ticks or "cpu_process_s" not in world or not agent_timing:
+        return {}
+    per = 1e3 / ticks
+    w, w_main = world["cpu_process_s"], world["cpu_main_thread_s"]
+    a = sum(t.get("cpu_process", 0.0) for t in agent_timing.values())
+    a_main = sum(t.get("cpu_main_thread", 0.0) for t in agent_timing.values())
+    return {"world": w * per, "world_zenoh_threads": (w - w_main) * per,
+            "agents": a * per, "agents_zenoh_threads": (a - a_main) * per,
+            "zenoh_share": ((w - w_main) + (a - a_main)) / max(w + a, 1e-12)}
 
 
 def cmd_analyze(args) -> int:
@@ -467,7 +544,7 @@ def cmd_analyze(args) -> int:
     if not args.json:
         print(file=sys.stderr)
     if args.json:
-        print(json.dumps(report, indent=2))
+        print(jsonio.dumps(report))
         return EXIT_OK if report["ok"] else EXIT_FAILED
     print(f"{report['scenario']} (run {report['run']}): {report['ticks_recorded']} ticks, "
           f"up to t = {report['ends_at_s']:.3f} s"
@@ -481,8 +558,9 @@ def cmd_analyze(args) -> int:
             brk = f", first broken at {e['first_break_s']} s" if e["first_break_s"] is not None else ""
             print(f"x^{e['estimator']}_{e['target']:<4} max |x~|/delta {e['max_error_over_delta']:.4f}, "
                   f"max |xi|/rho {e['max_xi_over_rho']:.4f}{brk}")
-    worst = max(e["max_error_over_delta"] for e in report["estimates"])
-    print(f"all {len(report['estimates'])} estimates: max |x~|/delta {worst:.4f}; "
+    worst = max((e["max_error_over_delta"] for e in report["estimates"]), default=None)
+    worst = "none to check" if worst is None else f"max |x~|/delta {worst:.4f}"
+    print(f"all {len(report['estimates'])} estimates: {worst}; "
           f"{sum(l['gaps'] for l in report['links'])} gaps and "
           f"{sum(l['held_ticks'] for l in report['links'])} held messages over "
           f"{len(report['links'])} links")
@@ -649,14 +727,19 @@ def cmd_router(args) -> int:
 
 def print_verdict(v: dict, s) -> None:
     c = v["counters"]
-    timing = (f"tick {s.tick * 1e3:g} ms, substep {s.substep * 1e3:g} ms, hold {s.hold}"
+    # The design may have lowered the scenario's tick: the verdict says what ran.
+    run = v.get("timing") or {"tick": s.tick, "substep": s.substep, "hold": s.hold}
+    timing = (f"tick {run['tick'] * 1e3:g} ms, substep {run['substep'] * 1e3:g} ms, "
+              f"hold {run['hold']}"
               if v["mode"] != "continuous" else f"BDF, {c.get('nfev', 0)} rhs evaluations")
     print(f"{v['scenario']}: {v['mode']} ({timing}), {c['ticks']} samples, "
           f"wall {v['wall_time_s']:.2f} s")
     print(f"{'task':<7}{'window':<10}{'least robustness':>18}  held")
     for t in v["tasks"]:
         w = f"[{t['window'][0]:g},{t['window'][1]:g}]"
-        print(f"phi_{t['agent']:<3}{w:<10}{t['least_robustness']:>18.4f}  "
+        least = t["least_robustness"]
+        least = "not reached" if least is None else f"{least:.4f}"
+        print(f"phi_{t['agent']:<3}{w:<10}{least:>18}  "
               f"{'yes' if t['satisfied'] else 'NO'}"
               + ("  (added by the design: psi^Bound, Remark 9)" if t.get("added_by_design")
                  else "")

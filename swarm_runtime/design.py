@@ -25,7 +25,6 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy import optimize
 
 from . import feasibility
 from . import graph as graphs
@@ -143,6 +142,10 @@ class Check:
     subject: str
     margin: float
     detail: str = ""
+    # What the check takes for granted beyond the paper's conditions (e.g. Step C with
+    # formation members at their best place): a check that holds with a caveat holds,
+    # and the design is then not certified.
+    caveat: str = ""
 
     @property
     def ok(self) -> bool:
@@ -167,6 +170,8 @@ class Design:
     requested_tick: float | None = None  # the scenario's tick, when the design lowered it
     anchors: dict[int, "Anchor"] = field(default_factory=dict)  # tasks the design added
     tightened: dict[int, "Tightening"] = field(default_factory=dict)  # goals it narrowed
+    speed: float = math.nan      # [m/s] the top speed the certificates assume (start_speed)
+    start_speed: tuple = ()      # (robot, |p'(0)|): the fastest robot of the loop at t = 0
 
     @property
     def ok(self) -> bool:
@@ -174,6 +179,15 @@ class Design:
 
     def failures(self) -> list[Check]:
         return [c for c in self.checks if not c.ok]
+
+    def caveats(self) -> list[Check]:
+        """Checks that hold only on an assumption of their own (``Check.caveat``)."""
+        return [c for c in self.checks if c.ok and c.caveat]
+
+    @property
+    def certified(self) -> bool:
+        """Every condition holds, and none rests on a caveat."""
+        return self.ok and not self.caveats()
 
     def rho_t(self, agent: int, t) -> np.ndarray:
         """rho^t_{i,j}(t) of every conjunct of ``agent``'s task, shape (z,) or (z, len(t))."""
@@ -292,6 +306,7 @@ def optimal_robustness(formula, x0: dict[int, np.ndarray], eta: float) -> float:
         return -value, -np.concatenate([grad[a] for a in agents])
 
     z0 = np.concatenate([x0[a] for a in agents])
+    from scipy import optimize  # deferred: a process that loads a design needs no scipy
     result = optimize.minimize(objective, z0, jac=True, method="BFGS",
                                options={"gtol": 1e-10, "maxiter": 2000})
     value = -float(result.fun)
@@ -478,6 +493,8 @@ def design(s: Scenario, verify: bool = True) -> Design:
 
     d = Design(s, k, eta, matrices, bounds, tasks, estimates0, anchors=anchors,
                tightened=tightened)
+    d.start_speed = start_speed(d)
+    d.speed = max(spec.speed, START_SPEED_MARGIN * d.start_speed[1] if d.start_speed else 0.0)
     d.tick_certified, d.tick_binding = observer_tick(d)
     tick, substep = certified_timing(s.tick, s.substep, d.tick_certified)
     if tick < s.tick:
@@ -490,8 +507,52 @@ def design(s: Scenario, verify: bool = True) -> Design:
 
 # --- the tick -----------------------------------------------------------------------
 
+START_SPEED_MARGIN = 1.25  # the assumed top speed is at least this times the speed at t = 0
+
+
+def start_speed(d: "Design") -> tuple[int, float]:
+    """The fastest robot of the closed loop at t = 0, and its speed |p_i'(0)|.
+
+    The designed law at x(0) and the initial estimates, with the coupling and the
+    disturbance at t = 0 (``sim.ContinuousLoop``, the same terms as the runtime's).
+    The tick certificate and Step C's reach assume a top speed; the funnels ask for the
+    most travel at the start (they contract exponentially from t = 0), and a chain of
+    pair tasks adds its members' terms, so a swarm can start far faster than
+    ``DesignSpec.speed``. Measured: on ``swarm scenario grid --agents 64 --seed 1``,
+    6.2 m/s at t = 0 and a peak of 6.37 m/s at 0.16 s, against 3.5 m/s assumed; its
+    observer bound broke (|xi|/rho 1.02) at the 10 ms tick certified for 3.5 m/s. The
+    certificates therefore assume max(DesignSpec.speed, START_SPEED_MARGIN * that speed).
+    That the loop never goes faster later is not proved; the run reports its top speed
+    against the assumed one.
+    """
+    from .sim import ContinuousLoop
+    if any((i, m) not in d.bounds for i, t in d.tasks.items() for m in t.estimated) or \
+            any(i not in t.known for i, t in d.tasks.items()):
+        return ()  # outside Theorem 2 (an unestimated agent, or no owner): refused anyway
+    loop = ContinuousLoop(d)
+    X0 = np.zeros((loop.N, loop.n))
+    for r, a in enumerate(d.scenario.agents):
+        X0[r, : a.n] = a.x0
+    E0 = np.zeros((len(loop.pairs), loop.n))
+    for r, p in enumerate(loop.pairs):
+        E0[r, : len(d.initial_estimates[p])] = d.initial_estimates[p]
+    rates = loop.rhs(0.0, np.concatenate([X0.ravel(), E0.ravel()]))[: loop.N * loop.n]
+    speeds = np.linalg.norm(rates.reshape(loop.N, loop.n)[:, :2], axis=1)
+    fastest = int(np.argmax(speeds))
+    return loop.model.ids[fastest], float(speeds[fastest])
+
+
 FLOOR = 1.0        # rho >= FLOOR * degree * speed * tick keeps the sampled observer inside
 TICK_DIVISORS = (1, 2, 4, 5, 8, 10, 16, 20)  # the design lowers the tick to tick/n, n in these
+
+
+def speed_reason(d: "Design") -> str:
+    """Why the certificates assume ``d.speed``, when it is not the scenario's."""
+    if not d.start_speed or d.speed <= d.scenario.design.speed:
+        return ""
+    robot, v0 = d.start_speed
+    return (f" ({START_SPEED_MARGIN:g} x robot {robot}'s {v0:.3g} m/s at t = 0, above "
+            f"[design] speed {d.scenario.design.speed:g})")
 
 
 def observer_tick(d: "Design") -> tuple[float, tuple | None]:
@@ -657,7 +718,7 @@ def check_design(d: Design, robust: bool = True) -> list[Check]:
     checks += theorem2_preconditions(d)
     tick_ok = d.tick_certified - d.scenario.tick + 1e-12
     detail = (f"largest certified tick {d.tick_certified * 1e3:.3g} ms at "
-              f"{d.scenario.design.speed:g} m/s")
+              f"{d.speed:.3g} m/s{speed_reason(d)}")
     if tick_ok <= 0 and d.tick_binding:
         j, target, rho_low, deg, _ = d.tick_binding
         # rho is common to the estimators of one target, so every reader of x_target counts.
@@ -762,6 +823,7 @@ def design_to_dict(d: Design) -> dict:
         "k": d.k,
         "eta": d.eta,
         "ok": d.ok,
+        "certified": d.certified,
         "observer": [
             {"estimator": b.estimator, "target": b.target, "delta": b.delta.to_dict(),
              "rho": b.rho.to_dict(), "used_by": list(b.used_by)}
@@ -780,8 +842,11 @@ def design_to_dict(d: Design) -> dict:
             str(k): v for k, v in sorted(admissible_ratios(d, initial=True).items())},
         "tick": {"certified": d.tick_certified if math.isfinite(d.tick_certified) else None,
                  "used": d.scenario.tick, "substep": d.scenario.substep,
-                 "requested": d.requested_tick, "speed": d.scenario.design.speed,
+                 "requested": d.requested_tick, "speed": d.speed,
+                 "speed_requested": d.scenario.design.speed,
+                 "start_speed": {"robot": d.start_speed[0], "speed": d.start_speed[1]}
+                 if d.start_speed else None,
                  "binding": list(d.tick_binding[:2]) if d.tick_binding else None},
         "checks": [{"condition": c.condition, "subject": c.subject, "margin": c.margin,
-                    "ok": c.ok, "detail": c.detail} for c in d.checks],
+                    "ok": c.ok, "detail": c.detail, "caveat": c.caveat} for c in d.checks],
     }

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import kernels
 from .scenario import AgentSpec, CouplingSpec, DisturbanceSpec
 
 
@@ -84,41 +85,35 @@ class SwarmModel:
 
     def input_matrix(self, X: np.ndarray) -> np.ndarray:
         """g_i(x_i) for every agent, shape (N, n, n): the rows of C rotated by A_i(theta_i)."""
-        G = self.C.copy()
-        if self.omni.any():
-            theta = X[self.omni, 2]
-            c, s = np.cos(theta)[:, None], np.sin(theta)[:, None]
-            C0, C1 = self.C[self.omni, 0, :], self.C[self.omni, 1, :]
-            G[self.omni, 0, :] = c * C0 - s * C1
-            G[self.omni, 1, :] = s * C0 + c * C1
+        G = np.empty_like(self.C)
+        kernels.input_matrices(self.C, self.omni, np.ascontiguousarray(X, dtype=float), G)
         return G
 
     def input_matrix_of(self, row: int, x: np.ndarray) -> np.ndarray:
         """g_i(x_i) of one agent, shape (n, n)."""
-        if self.omni[row]:
-            g = self.C[row].copy()
-            g[:3, :] = rotation(x[2]) @ self.C[row, :3, :]
-            return g
-        return self.C[row]
+        G = np.empty((1,) + self.C.shape[1:])
+        kernels.input_matrices(self.C[row: row + 1], self.omni[row: row + 1],
+                               np.ascontiguousarray(x, dtype=float)[None], G)
+        return G[0]
 
     def coupling(self, X: np.ndarray) -> np.ndarray:
         """sign * f_i(x) for every agent, shape (N, n); only position rows are non-zero.
 
         f_i = sum_{j != i} k_i (p_i - p_j) / (||p_i - p_j|| + eps), as printed.
         """
-        P = X[:, :2]
-        diff = P[:, None, :] - P[None, :, :]
-        dist = np.sqrt(np.einsum("ijk,ijk->ij", diff, diff))
-        f = np.einsum("ijk,ij->ik", diff, 1.0 / (dist + self.coupling_epsilon))
-        out = np.zeros_like(X)
-        out[:, :2] = self.coupling_sign * self.gains[:, None] * f
+        X = np.ascontiguousarray(X, dtype=float)
+        out = np.empty_like(X)
+        kernels.coupling(X, self.gains, self.coupling_sign, self.coupling_epsilon, out)
         return out
 
-    def drift_and_input(self, X: np.ndarray, U: np.ndarray, G: np.ndarray | None = None
-                        ) -> np.ndarray:
-        """x' without the disturbance: sign f(x) + g(x) u (``G`` = g(x) if already known)."""
+    def rates(self, X: np.ndarray, U: np.ndarray, w: np.ndarray, G: np.ndarray | None = None
+              ) -> np.ndarray:
+        """x' = sign f(x) + g(x) u + w of eq. (3), shape (N, n)."""
+        X = np.ascontiguousarray(X, dtype=float)
         G = self.input_matrix(X) if G is None else G
-        return self.coupling(X) + np.einsum("kab,kb->ka", G, U)
+        out = np.empty_like(X)
+        kernels.rates(X, np.ascontiguousarray(U, dtype=float), G, self.coupling(X), w, out)
+        return out
 
 
 class Disturbance:
@@ -143,4 +138,6 @@ class Disturbance:
 
     def __call__(self, t: float) -> np.ndarray:
         """w(t), shape (N, n)."""
-        return np.einsum("knm->kn", self.amp * np.sin(2 * np.pi * self.freq * t + self.phase))
+        out = np.empty(self.amp.shape[:2])
+        kernels.disturbance(self.amp, self.freq, self.phase, float(t), out)
+        return out

@@ -8,6 +8,19 @@ what was expected.
 from __future__ import annotations
 
 
+# Exit statuses of every command and process of the project.
+EXIT_OK = 0          # every task and bound held (or the command did what it was asked)
+EXIT_FAILED = 1      # a task, an observer bound or a design condition failed
+EXIT_BAD_INPUT = 2   # a scenario file, flag, path or message that is not what it must be
+EXIT_CUT_SHORT = 3   # the run was aborted, stopped early, or lost data
+EXIT_INTERRUPTED = 130  # what a shell reports for a tool stopped by SIGINT
+EXIT_BROKEN_PIPE = 141  # what a shell reports for a tool killed by SIGPIPE
+
+
+class StopNow(BaseException):
+    """A second Ctrl-C: stop every process at once (not caught where the first one is)."""
+
+
 class SwarmError(Exception):
     """Base of every error raised on purpose by swarm_runtime."""
 
@@ -40,3 +53,18 @@ class StlSyntaxError(ScenarioError):
 
 class DesignError(SwarmError, ValueError):
     """A funnel or observer design that breaks a condition of the paper."""
+
+
+class MissingExtraError(SwarmError, ImportError):
+    """A feature whose optional dependencies are not installed."""
+
+
+def require(module: str, extra: str, feature: str):
+    """Import ``module`` for ``feature``, or say which extra of the package brings it."""
+    import importlib
+    try:
+        return importlib.import_module(module)
+    except ImportError as exc:
+        raise MissingExtraError(
+            f"{feature} needs {module.split('.')[0]}, which is not installed: "
+            f"pip install 'swarm-runtime[{extra}]'") from exc

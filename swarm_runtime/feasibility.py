@@ -59,10 +59,16 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import optimize
 
 from . import graph as graphs
 from . import stl
+
+
+def _optimize():
+    """scipy.optimize, imported on first use: a process that loads a design needs no scipy."""
+    from scipy import optimize
+    return optimize
+
 
 MARGIN = 0.1          # share of Gamma_bar(t) kept between the reachable level and L(t)
 BOUNDARY_POINTS = 8   # candidates per estimate on its disk's boundary
@@ -116,7 +122,7 @@ def speed_bound(design, agent: int, driven: set[int] | None = None) -> float:
     robot some law drives, the (sound) drift bound ``free_speed`` for one no law moves."""
     driven = driven_agents(design) if driven is None else driven
     if agent in driven:
-        return design.scenario.design.speed
+        return design.speed
     return free_speed(design, agent)
 
 
@@ -319,7 +325,7 @@ class _InnerProblem:
 
         z0 = self.start if self.start is not None else np.concatenate(
             [self.S0[self.mask], np.zeros(2 * len(self.movable))])
-        result = optimize.minimize(objective, z0, jac=True, method="BFGS",
+        result = _optimize().minimize(objective, z0, jac=True, method="BFGS",
                                    options={"maxiter": 60, "gtol": 1e-6})
         z = result.x if np.all(np.isfinite(result.x)) else z0
         v, _ = self._values_and_jac(z, y)
@@ -369,7 +375,7 @@ def joint_feasibility(formulas, margins, x0, agent_dims) -> tuple[float, tuple[i
 
     z0 = np.concatenate([x0[a] for a in agents] + [[values(np.concatenate(
         [x0[a] for a in agents] + [[0.0]])).min()]])
-    result = optimize.minimize(
+    result = _optimize().minimize(
         lambda z: -z[nz], z0, jac=lambda z: np.r_[np.zeros(nz), -1.0], method="SLSQP",
         constraints=[{"type": "ineq", "fun": constraint, "jac": constraint_jac}],
         options={"maxiter": 500, "ftol": 1e-10})
@@ -415,12 +421,14 @@ def robust_checks(design) -> list:
                       f"phi_{m.binding} cannot be lifted to rho_max - {1 - MARGIN:g} Gamma_bar: "
                       "relax its bounds, tighten the tasks of the agents it estimates, or "
                       "start it later")
+        caveat = ""
         if m.formation and m.margin > 0:
-            detail += (f"; agent(s) {list(m.formation)} are bounded only by formation tasks "
-                       "and were taken at their best place inside their disks, not at their worst")
+            caveat = (f"agent(s) {list(m.formation)} are bounded only by formation tasks and "
+                      "were taken at their best place inside their disks, not at their worst")
         label = "cluster {" + ", ".join(map(str, cluster)) + "}"
         checks.append(Check("Theorem 2, Step C: every task of the cluster stays reachable "
-                            "wherever the agents it estimates go", label, m.margin, detail))
+                            "wherever the agents it estimates go", label, m.margin, detail,
+                            caveat))
     return checks
 
 
@@ -504,7 +512,7 @@ def _anchor_centre(m, readers, witness, start_at, reach):
     if np.linalg.norm(y0 - start_at) > reach:
         y0 = start_at + reach * (y0 - start_at) / np.linalg.norm(y0 - start_at)
     z0 = np.r_[y0, values(np.r_[y0, 0.0]).min()]
-    result = optimize.minimize(
+    result = _optimize().minimize(
         lambda z: -z[2], z0, method="SLSQP",
         constraints=[{"type": "ineq", "fun": values},
                      {"type": "ineq", "fun": lambda z: reach ** 2 - float(
@@ -515,7 +523,7 @@ def _anchor_centre(m, readers, witness, start_at, reach):
         return np.asarray(z[:2], float)
     # Then the nearest point to the start that keeps half of that least value.
     keep = KEEP * float(z[2])
-    near = optimize.minimize(
+    near = _optimize().minimize(
         lambda y: float(np.sum((y - start_at) ** 2)), z[:2], method="SLSQP",
         constraints=[{"type": "ineq", "fun": lambda y: values(np.r_[y, keep])}],
         options={"maxiter": 200, "ftol": 1e-9})

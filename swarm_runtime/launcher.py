@@ -1,8 +1,10 @@
 """``swarm up``: the world and every agent as separate OS processes, supervised.
 
-The launcher picks a free loopback port and a fresh run id, starts ``python -m world``
-(a Zenoh router listening on that port) and one ``python -m agent`` per agent (clients
-connecting to it), passes the world's progress through, and reads the world's verdict.
+The launcher picks a free loopback port and a fresh run id, designs the scenario once
+and writes the design to the run directory (``design_file``), starts ``python -m world``
+(a Zenoh router listening on that port), waits until it listens, then starts the recorder
+and one ``python -m agent`` per agent (clients connecting to it), passes the world's
+progress through, and reads the world's verdict. Every process loads the one design.
 It never leaves a process behind: children get SIGTERM if the launcher dies
 (PR_SET_PDEATHSIG), and on Ctrl-C, on the world's exit or on an error every child is
 terminated, then killed.
@@ -45,20 +47,40 @@ class Launch:
     message: str = ""
     wall_time: float = 0.0
     process_faults: list = field(default_factory=list)
+    startup_s: float | None = None  # from the command's start to tick 0
+    interrupted: bool = False  # stopped by Ctrl-C or SIGTERM
+    recording_gap: str = ""  # why the recording does not cover the whole run ("" if it does)
+    recorder_status: int | None = None
+
+    @property
+    def died(self) -> dict[str, int]:
+        """Processes (agents, recorder) that ended badly, by name: exit status or -signal."""
+        return {n: c for n, c in sorted(self.agent_status.items()) if c not in (0, None)}
+
+    @property
+    def cut_short(self) -> bool:
+        """The run did not reach its horizon whole: an abort, a dead process, or a
+        recording that ends early. Its verdict then covers less than the scenario asks."""
+        v = self.verdict
+        return (v is None or v.get("stop_reason") != "horizon" or bool(self.died)
+                or bool(self.recording_gap))
 
 
 def process_commands(scenario_path: str, agent_ids, run: str, port: int, out: Path,
                      deadline: float, overrides: dict | None = None, record: bool = True,
                      rerun: tuple | None = None, world_flags: list[str] | None = None,
                      python: str = sys.executable,
-                     secure: Path | None = None) -> dict[str, list[str]]:
+                     secure: Path | None = None,
+                     design: Path | None = None) -> dict[str, list[str]]:
     """The command line of every process of a run on one machine (also used by tests).
 
     ``secure``: the certificate directory; every process then speaks TLS with its own
-    certificate, under the access rules of the scenario's graph.
+    certificate, under the access rules of the scenario's graph. ``design``: the run's
+    design file, which every process then loads instead of designing.
     """
     endpoint = f"{'tls' if secure else 'tcp'}/127.0.0.1:{port}"
     shared = [arg for k, v in sorted((overrides or {}).items()) for arg in (f"--{k}", str(v))]
+    shared += ["--design", str(design)] if design else []
 
     def own(name: str) -> list[str]:  # each process is given only its own certificate
         return ["--secure", str(own_directory(secure, name))] if secure else []
@@ -85,13 +107,16 @@ def up(scenario_path: str, agent_ids, out: Path | None = None, port: int | None 
        deadline: float = 10.0, progress: bool = True, run: str | None = None,
        commands: dict[str, list[str]] | None = None, overrides: dict | None = None,
        record: bool = True, rerun: tuple | None = None,
-       world_flags: list[str] | None = None, secure: Path | str | None = None) -> Launch:
+       world_flags: list[str] | None = None, secure: Path | str | None = None,
+       started_unix: float | None = None) -> Launch:
     """Run a scenario as processes and wait for the world's verdict.
 
     ``secure``: a certificate directory, or "" for a throwaway authority made for this
-    run in ``out/certs``.
+    run in ``out/certs``. ``started_unix``: when the command started (time.time()), from
+    which the start-up is counted; by default, now.
     """
     from .transport import free_port
+    started_unix = started_unix or time.time()
 
     run = run or f"run-{secrets.token_hex(4)}"
     out = Path(out or Path("runs") / run)
@@ -106,23 +131,32 @@ def up(scenario_path: str, agent_ids, out: Path | None = None, port: int | None 
             identity_files(secure, name)
     endpoint = f"{'tls' if secure else 'tcp'}/127.0.0.1:{port}"
     own = commands is None  # our own commands: we know the world's endpoint
-    commands = commands or process_commands(scenario_path, agent_ids, run, port,
-                                            out, deadline, overrides, record, rerun,
-                                            world_flags, secure=secure)
+    if own:
+        design_path = _design_once(scenario_path, overrides, out, progress)
+        commands = process_commands(scenario_path, agent_ids, run, port, out, deadline,
+                                    overrides, record, rerun, world_flags, secure=secure,
+                                    design=design_path)
     (out / "run.json").write_text(json.dumps({"run": run, "endpoint": endpoint,
                                               "secure": str(secure) if secure else None}))
     launch = Launch(run, out)
     started = time.perf_counter()
     procs: dict[str, subprocess.Popen] = {}
     logs = []
+    echo = None
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     try:
         for name, cmd in commands.items():
             if name == "world":
-                stderr = None if progress else subprocess.DEVNULL
-                procs[name] = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=stderr,
+                # Its own log, like every child: a reader of our stderr that goes away
+                # (`swarm up ... | head -1`) must not take the world with it. We echo it.
+                log = open(out / "world.log", "wb")
+                logs.append(log)
+                echo = _Echo(out / "world.log") if progress else None
+                procs[name] = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT,
                                                env=env, preexec_fn=_die_with_parent,
                                                start_new_session=True)
+                if own and not _wait_listening(port, procs[name], progress):
+                    break  # the world ended before it listened: its status says why
             else:
                 log = open(out / f"{name}.log", "wb")
                 logs.append(log)
@@ -133,12 +167,21 @@ def up(scenario_path: str, agent_ids, out: Path | None = None, port: int | None 
         chaos = ProcessFaults(run, endpoint if own else None, procs, commands, out, env, logs,
                               secure)
         try:
-            launch.world_status = _supervise(procs, chaos)
+            launch.world_status = _supervise(procs, chaos, echo)
         finally:
             launch.process_faults = chaos.close()
+        _wait_for_recorder(procs, out / "recording.mcap", progress)
         _stop_all(procs, grace=5.0)  # the recorder closes its file at the world's Stop
-    except KeyboardInterrupt:
-        launch.message = "interrupted (Ctrl-C): every process stopped"
+    except KeyboardInterrupt:  # Ctrl-C, or SIGTERM (cli.cmd_up): stop the run, not the tools
+        launch.interrupted = True
+        if progress:
+            _say("swarm up: stopping: the world ends its tick and writes the verdict "
+                  "(Ctrl-C again to stop at once)")
+        world = procs.get("world")
+        if world is not None and world.poll() is None:
+            world.send_signal(signal.SIGTERM)
+            _wait(world, STOP_GRACE)
+        _wait_for_recorder(procs, out / "recording.mcap", progress)
         _stop_all(procs, grace=2.0)
     finally:
         _stop_all(procs, grace=0.0)
@@ -148,18 +191,104 @@ def up(scenario_path: str, agent_ids, out: Path | None = None, port: int | None 
     verdict_file = out / "verdict.json"
     if verdict_file.exists():
         launch.verdict = json.loads(verdict_file.read_text())
+    if "recorder" in procs:
+        launch.recording_gap = recording_gap(out / "recording.mcap", launch.verdict)
     if not launch.message:
-        launch.message = _explain(launch)
+        launch.message = ("interrupted; " if launch.interrupted else "") + _explain(launch)
     launch.wall_time = time.perf_counter() - started
+    tick0 = (launch.verdict or {}).get("counters", {}).get("tick0_unix")
+    launch.startup_s = tick0 - started_unix if tick0 else None
     return launch
 
 
-def _supervise(procs: dict[str, subprocess.Popen], chaos: "ProcessFaults") -> int:
+def _design_once(scenario_path: str, overrides: dict | None, out: Path, progress: bool) -> Path:
+    """Design the scenario here, once, and write the run's design file."""
+    from . import design_file, kernels, scenario
+    from .design import design
+    began = time.perf_counter()
+    kernels.warm()  # compiled here once, so that the processes load it from the cache
+    s = scenario.load(scenario_path, **(overrides or {}))
+    path = design_file.save(design(s), s, out / design_file.NAME)
+    if progress:
+        _say(f"swarm up: designed in {time.perf_counter() - began:.1f} s; every process "
+              f"loads {path.name}")
+    return path
+
+
+WORLD_LISTEN_REPORT = 5.0  # [s] between "waiting for the world" lines
+
+
+def _wait_listening(port: int, world: subprocess.Popen, progress: bool) -> bool:
+    """Wait until the world accepts connections on ``port``, for as long as it runs.
+
+    Starting the agents only then keeps the world from competing with 64 importing
+    processes for two cores before it listens (they would give up connecting).
+    """
+    import socket
+    began = last = time.monotonic()
+    while world.poll() is None:
+        with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as probe:
+            probe.settimeout(0.2)
+            if probe.connect_ex(("127.0.0.1", port)) == 0:
+                return True
+        if progress and time.monotonic() - last >= WORLD_LISTEN_REPORT:
+            last = time.monotonic()
+            _say(f"swarm up: waiting for the world to listen ({last - began:.0f} s)")
+        time.sleep(0.05)
+    return False
+
+
+def _say(text: str) -> None:
+    """A line of the supervisor on stderr; a closed pipe there stops nothing."""
+    try:
+        sys.stderr.write(text + "\n")
+        sys.stderr.flush()
+    except (OSError, ValueError):
+        pass
+
+
+ECHO_EVERY = 0.2  # [s] between two looks at the world's log
+
+
+class _Echo:
+    """Copies the new lines of a child's log file to our stderr, while anyone reads it."""
+
+    def __init__(self, path: Path):
+        self.path, self.offset, self.on, self.last = path, 0, True, 0.0
+
+    def poll(self, force: bool = False) -> None:
+        now = time.monotonic()
+        if not self.on or (not force and now - self.last < ECHO_EVERY):
+            return
+        self.last = now
+        try:
+            with open(self.path, "rb") as f:
+                f.seek(self.offset)
+                data = f.read()
+        except OSError:
+            return
+        end = data.rfind(b"\n") + 1
+        if not end:
+            return
+        self.offset += end
+        try:
+            sys.stderr.write(data[:end].decode("utf-8", "replace"))
+            sys.stderr.flush()
+        except (OSError, ValueError):  # the reader went away: the run goes on, unechoed
+            self.on = False
+
+
+def _supervise(procs: dict[str, subprocess.Popen], chaos: "ProcessFaults",
+               echo: _Echo | None = None) -> int:
     """Wait for the world, which ends the run; apply process faults as they fall due."""
     world = procs["world"]
     while world.poll() is None:
         chaos.poll()
+        if echo is not None:
+            echo.poll()
         time.sleep(0.02)
+    if echo is not None:
+        echo.poll(force=True)
     return world.returncode
 
 
@@ -207,7 +336,7 @@ class ProcessFaults:
                 fault = fault_from_json(event.record) if isinstance(event, protocol.FaultEvent) \
                     else None
             except ValueError as exc:
-                print(f"swarm up: ignored a fault event: {exc}", file=sys.stderr)
+                _say(f"swarm up: ignored a fault event: {exc}")
                 continue
             if fault is not None and fault.kind in PROCESS_KINDS:
                 self.apply(fault, event.phase, event.tick)
@@ -236,14 +365,13 @@ class ProcessFaults:
             proc.send_signal(getattr(signal, action))
         self.applied.append({"agent": fault.agent, "action": action, "tick": tick,
                              "wall_time": sent, "fault": fault.describe()})
-        print(f"swarm up: {action} {name} (tick {tick}: {fault.describe()})", file=sys.stderr,
-              flush=True)
+        _say(f"swarm up: {action} {name} (tick {tick}: {fault.describe()})")
 
     def close(self) -> list[dict]:
         from .transport import close_quietly
         if self.session is not None and not self.connected:
-            print("swarm up: the supervisor never saw the world's liveliness token, so it was "
-                  "not connected to the run and could apply no process fault", file=sys.stderr)
+            _say("swarm up: the supervisor never saw the world's liveliness token, so it was "
+                  "not connected to the run and could apply no process fault")
         for proc in self.procs.values():  # nobody stays stopped
             if proc.poll() is None:
                 proc.send_signal(signal.SIGCONT)
@@ -251,6 +379,34 @@ class ProcessFaults:
             close_quietly(self.session)
         (self.out / "process_faults.json").write_text(json.dumps(self.applied, indent=2))
         return self.applied
+
+
+RECORDER_STALL = 10.0  # [s] a recorder whose file stops growing this long is stopped
+
+
+def _wait_for_recorder(procs: dict[str, subprocess.Popen], path: Path, progress: bool) -> None:
+    """After the world's end, let the recorder write what it still holds.
+
+    The recorder is the slowest reader of the run (it writes every message); when the
+    lockstep runs faster than it records, it is still working through its queue at the
+    Stop. It ends by itself once it has recorded the Stop and drained; it is waited for
+    while its file grows.
+    """
+    recorder = procs.get("recorder")
+    if recorder is None:
+        return
+    size, grew, last_report = -1, time.monotonic(), time.monotonic()
+    while recorder.poll() is None:
+        now = time.monotonic()
+        current = path.stat().st_size if path.exists() else 0
+        if current != size:
+            size, grew = current, now
+        elif now - grew > RECORDER_STALL:
+            return
+        if progress and now - last_report >= WORLD_LISTEN_REPORT:
+            last_report = now
+            _say(f"swarm up: the recorder is writing its backlog ({size / 1e6:.0f} MB so far)")
+        time.sleep(0.1)
 
 
 def _stop_all(procs: dict[str, subprocess.Popen], grace: float) -> None:
@@ -271,6 +427,15 @@ def _stop_all(procs: dict[str, subprocess.Popen], grace: float) -> None:
             p.wait()
 
 
+STOP_GRACE = 15.0  # [s] for the world to end its tick and write the verdict when stopped
+
+
+def _wait(proc: subprocess.Popen, seconds: float) -> None:
+    limit = time.monotonic() + seconds
+    while proc.poll() is None and time.monotonic() < limit:
+        time.sleep(0.02)
+
+
 def _describe_status(code: int | None) -> str:
     if code is None:
         return "still running"
@@ -279,15 +444,56 @@ def _describe_status(code: int | None) -> str:
     return f"exit status {code}"
 
 
+def recording_gap(path: Path, verdict: dict | None) -> str:
+    """Why the recording at ``path`` does not cover the run the verdict describes ("" if
+    it does): missing, unreadable, broken off, or ending before the world's last tick."""
+    from tools.recording import RecordingError, recorded_until
+    if not path.exists():
+        return "recording missing: the recorder wrote no file"
+    try:
+        last, unfinished = recorded_until(path)
+    except RecordingError as exc:
+        return f"recording unreadable: {exc}"
+    if verdict is None:
+        return ""  # nothing to compare with: the world's own failure says it
+    tick = verdict.get("timing", {}).get("tick")
+    end = verdict["counters"]["ticks"] * tick if tick else None
+    ends = f"ends at t = {last:.3f} s" if last is not None else "holds no message"
+    of = f" of {end:.3f} s" if end is not None else ""
+    if unfinished:
+        return f"recording incomplete: {ends}{of} ({unfinished})"
+    if end is not None and (last is None or last < end - tick / 2):
+        return f"recording incomplete: {ends}{of}"
+    return ""
+
+
+def _process_order(name: str) -> tuple:
+    head, _, number = name.partition("-")
+    return (head, int(number) if number.isdigit() else 0)
+
+
 def _explain(launch: Launch) -> str:
+    """The supervisor's last word: what happened, from the verdict, the exit status of
+    every process and the recording."""
     v = launch.verdict
-    died = {n: c for n, c in launch.agent_status.items() if c not in (0, None)}
+    groups: dict[str, list[str]] = {}
+    for n, c in launch.died.items():
+        how = ("ended without the world's Stop (exit status 3)" if c == 3
+               else _describe_status(c))
+        groups.setdefault(how, []).append(n)
+    died = "; ".join(f"{', '.join(sorted(names, key=_process_order))} {how}"
+                     for how, names in groups.items())
+    parts = []
     if v is None:
-        return (f"the world ended with {_describe_status(launch.world_status)} and wrote no "
-                f"verdict" + (f"; agents that failed: {died}" if died else ""))
-    if v.get("stop_reason") not in (None, "horizon"):
-        extra = ""
-        if died:
-            extra = "; " + ", ".join(f"{n}: {_describe_status(c)}" for n, c in sorted(died.items()))
-        return f"run aborted: {v['stop_reason']}{extra}"
-    return "run completed"
+        parts.append(f"the world ended with {_describe_status(launch.world_status)} and "
+                     "wrote no verdict")
+    elif v.get("stop_reason") not in (None, "horizon"):
+        parts.append(f"run cut short: {v['stop_reason']}")
+    else:
+        parts.append("run completed to the horizon: " + ("every task and bound held" if v["ok"]
+                                                         else "FAILED (see the verdict)"))
+    if died:
+        parts.append(f"processes that died: {died}")
+    if launch.recording_gap:
+        parts.append(launch.recording_gap)
+    return "; ".join(parts)

@@ -25,7 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import stl
+from . import kernels, stl
 from .design import Design, TaskFunnel, predicate_kind
 
 KIND_CODE = {"upper": 0, "lower": 1, "linear": 2}
@@ -46,7 +46,7 @@ def disagreement(own: np.ndarray, peer_estimates, relayed_states) -> np.ndarray:
         x_i as relayed by each neighbour of j that senses i (|N_j cap N_i| copies); in
         Remark 3's mode, the one value x_i heard from i itself when j is its neighbour.
     """
-    xi = np.zeros_like(own)
+    xi = np.zeros(own.shape)
     for other in peer_estimates:
         xi += own - other
     for state in relayed_states:
@@ -97,44 +97,16 @@ def observer_step(own: np.ndarray, xi: np.ndarray, degree, rho_next, dt: float
         The normalized disagreement this step predicts with the neighbours held; it is
         always inside (-1, 1). The actual e at tick k+1 also moves with the neighbours.
     """
-    rho_next = np.asarray(rho_next, dtype=float)
-    degree = np.asarray(degree, dtype=float)
-    if np.ndim(own) == 2:
-        rho_next, degree = rho_next[:, None], degree[:, None]
-    eps = _solve_observer_root(xi / rho_next, dt * degree / (rho_next * rho_next))
-    step = (1.0 + np.cosh(eps)) * eps
-    return own - (dt / rho_next) * step, np.tanh(0.5 * eps)
-
-
-def _solve_observer_root(target: np.ndarray, c) -> np.ndarray:
-    """Root of tanh(eps/2) + c (1 + cosh eps) eps = target, vectorised, safeguarded Newton.
-
-    The left side is odd and strictly increasing, so we solve for |eps| on a bracket
-    [0, hi] and restore the sign. Upper brackets: 2 c |eps| >= |target|; cosh|eps| >=
-    |target| / c once |eps| >= 1; and T(|target|) when |target| < 1.
-    """
-    mag = np.abs(np.asarray(target, dtype=float))
-    c = np.broadcast_to(np.asarray(c, dtype=float), mag.shape)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        b1 = np.where(c > 0, mag / (2.0 * c), np.inf)
-        b2 = np.where(c > 0, np.maximum(1.0, np.arccosh(np.maximum(mag / c, 1.0))), np.inf)
-    b3 = np.where(mag < 1.0, transform(np.minimum(mag, 1 - 1e-16)), np.inf)
-    hi = np.minimum(np.minimum(b1, b2), b3)
-    lo = np.zeros_like(hi)
-    x = np.minimum(hi, transform(np.minimum(mag, 0.999999)))  # the c -> 0 root
-    for _ in range(100):
-        ch = np.cosh(x)
-        f = np.tanh(0.5 * x) + c * (1.0 + ch) * x - mag
-        np.copyto(lo, x, where=f < 0)
-        np.copyto(hi, x, where=f > 0)
-        fp = 0.5 / np.cosh(0.5 * x) ** 2 + c * (1.0 + ch + x * np.sinh(x))
-        newton = x - f / fp
-        x_new = np.where((newton > lo) & (newton < hi), newton, 0.5 * (lo + hi))
-        done = np.max(np.abs(x_new - x) - 4e-16 * np.maximum(1.0, np.abs(x))) <= 0
-        x = x_new
-        if done:
-            break
-    return np.copysign(x, target)
+    own = np.asarray(own, dtype=float)
+    rows = own.reshape(-1, own.shape[-1])
+    m = rows.shape[0]
+    new, e_next = np.empty(rows.shape), np.empty(rows.shape)
+    kernels.observer_step(np.ascontiguousarray(rows),
+                          np.ascontiguousarray(xi, dtype=float).reshape(rows.shape),
+                          np.broadcast_to(np.asarray(degree, dtype=float), (m,)).copy(),
+                          np.broadcast_to(np.asarray(rho_next, dtype=float), (m,)).copy(),
+                          float(dt), new, e_next)
+    return new.reshape(own.shape), e_next.reshape(own.shape)
 
 
 # --- controller ----------------------------------------------------------------------
@@ -244,22 +216,36 @@ class FunnelBank:
             if p else np.zeros(0, bool)
         self.lin_is_target = self.lin_src == self.target_row[self.pred_inst[self.lin_pred]] \
             if len(lin_pred) else np.zeros(0, bool)
-        self._gamma_cache: tuple[float, np.ndarray] | None = None
+        self.kernel_args = self._pack()
 
-    def Gamma(self, t: float) -> np.ndarray:
-        """Gamma_{i,j}(t) = gamma - rho^t of every predicate (defined before eq. 28)."""
-        if self._gamma_cache is not None and self._gamma_cache[0] == t:
-            return self._gamma_cache[1]
-        v0, vinf, lg = self.gam
-        gamma = (v0 - vinf) * np.exp(-lg * t) + vinf
-        pred, w, d0, dinf, dl = self.dl
-        delta = np.bincount(pred, w * ((d0 - dinf) * np.exp(-dl * t) + dinf),
-                            minlength=self.n_pred)
-        rho_t = np.where(self.kind == 0, self.r ** 2 - np.maximum(self.r - delta, 0.0) ** 2,
-                         np.where(self.kind == 1, 2 * self.r * delta + delta ** 2, delta))
-        G = gamma - rho_t
-        self._gamma_cache = (t, G)
-        return G
+    def _pack(self) -> tuple:
+        """The bank as per-predicate arrays, segmented, for ``kernels.funnel_evaluate``."""
+        p = self.n_pred
+        is_norm = np.zeros(p, np.bool_)
+        is_norm[self.norm_pred] = True
+        pa = np.zeros(p, np.int64)
+        pb = np.full(p, -1, np.int64)
+        off = np.zeros((p, 2))
+        bound = np.zeros(p)
+        psign = np.zeros(p)
+        a_tgt = np.zeros(p, np.bool_)
+        b_tgt = np.zeros(p, np.bool_)
+        pa[self.norm_pred], pb[self.norm_pred] = self.norm_a, self.norm_b
+        off[self.norm_pred], bound[self.norm_pred] = self.norm_off, self.norm_bound
+        psign[self.norm_pred] = self.norm_sign
+        a_tgt[self.norm_pred], b_tgt[self.norm_pred] = self.norm_a_is_target, self.norm_b_is_target
+
+        def segments(owner):  # entries are laid out predicate by predicate
+            return np.concatenate([[0], np.cumsum(np.bincount(owner, minlength=p))]).astype(np.int64)
+
+        dl_pred, dl_w, dl0, dlinf, dll = self.dl
+        f = np.ascontiguousarray
+        return (f(np.append(self.starts, p), np.int64), f(self.rho_max), f(self.kind, np.int64),
+                f(self.r), *(f(a) for a in self.gam),
+                segments(dl_pred), f(dl_w), f(dl0), f(dlinf), f(dll),
+                is_norm, pa, pb, off, bound, psign, a_tgt, b_tgt,
+                segments(self.lin_pred), f(self.lin_src, np.int64), f(self.lin_comp, np.int64),
+                f(self.lin_coeff), f(self.lin_is_target, np.bool_), f(self.lin_const))
 
     def _smooth_min(self, values: np.ndarray):
         """Segment-wise smooth min and its weights: of the robustness (eq. 32) or of Gamma (eq. 31)."""
@@ -284,11 +270,17 @@ class FunnelBank:
 
     def exact_robustness(self, S: np.ndarray) -> np.ndarray:
         """rho^psi of each instance in the exact (min) semantics, shape (n_inst,)."""
-        P, _ = self.predicate_values(S)
-        return np.minimum.reduceat(P, self.starts)
+        out = np.empty(self.n_inst)
+        kernels.exact_robustness(np.ascontiguousarray(S, dtype=float), *self.kernel_args, out)
+        return out
 
     def evaluate(self, S: np.ndarray, t: float):
         """Evaluate every instance at sources ``S`` (shape (R, n)) and time ``t``.
+
+        The loops are ``kernels.funnel_evaluate`` (the tests hold it to ``stl``'s smooth
+        robustness, to ``Design.Gamma_bar`` and to finite differences);
+        ``predicate_values`` and ``_smooth_min`` are its first two steps as array
+        expressions, for the design's searches.
 
         Returns
         -------
@@ -296,51 +288,30 @@ class FunnelBank:
             d rho_bar / d x_target * Gamma_bar^-1 J_psi eps per instance.
         rho_bar, Gamma_bar, e : ndarray, shape (n_inst,)
             Smooth robustness, smooth funnel and normalized error (before clipping).
+            Outside (-1, 0) the funnel is broken and T_psi undefined: the law saturates
+            there, and callers count e (returned unclipped) as a violation.
         """
-        P, v = self.predicate_values(S)
-        rho_bar, weight = self._smooth_min(P)
-        Gamma_bar, _ = self._smooth_min(self.Gamma(t))
-        e = (rho_bar - self.rho_max) / Gamma_bar
-        # Outside (-1, 0) the funnel is broken and T_psi undefined: the law saturates there,
-        # and callers count e (returned unclipped) as a violation.
-        ec = np.clip(e, -1.0 + 1e-12, -1e-12)
-        eps = np.log(-(ec + 1.0) / ec)
-        J = -1.0 / (ec * (ec + 1.0))
-        coeff = J * eps / Gamma_bar
-        # d rho_bar / d x_target: softmin weight times each predicate's gradient there.
-        terms = np.zeros((self.n_inst, self.n))
-        if len(self.norm_pred):
-            scale = (weight[self.norm_pred] * self.norm_sign * -2.0)[:, None] * v
-            inst = self.pred_inst[self.norm_pred]
-            for comp in (0, 1):
-                terms[:, comp] += np.bincount(inst, scale[:, comp] * self.norm_a_is_target,
-                                              minlength=self.n_inst)
-                terms[:, comp] -= np.bincount(inst, scale[:, comp] * self.norm_b_is_target,
-                                              minlength=self.n_inst)
-        if len(self.lin_pred):
-            inst = self.pred_inst[self.lin_pred]
-            contrib = weight[self.lin_pred] * self.lin_coeff * self.lin_is_target
-            for comp in range(self.n):
-                mask = self.lin_comp == comp
-                terms[:, comp] += np.bincount(inst[mask], contrib[mask], minlength=self.n_inst)
-        return terms * coeff[:, None], rho_bar, Gamma_bar, e
+        terms = np.empty((self.n_inst, self.n))
+        rho_bar, Gamma_bar, e = np.empty(self.n_inst), np.empty(self.n_inst), np.empty(self.n_inst)
+        if self.n_inst:
+            kernels.funnel_evaluate(np.ascontiguousarray(S, dtype=float), float(t),
+                                    float(self.eta), *self.kernel_args,
+                                    terms, rho_bar, Gamma_bar, e)
+        return terms, rho_bar, Gamma_bar, e
 
 
 def control_input(g: np.ndarray, terms_sum: np.ndarray, u_max: float | None = None
                   ) -> np.ndarray:
-    """u_{l_i} = -g^T(x_{l_i}) sum_{l_j} (d rho_bar_{l_j} / d x_{l_i}) Gamma^-1 J eps, eq. (34),
-    saturated to |u| <= u_max when the scenario bounds the actuators."""
-    return saturate(-g.T @ terms_sum, u_max)
+    """u_{l_i} = -g^T(x_{l_i}) sum_{l_j} (d rho_bar_{l_j} / d x_{l_i}) Gamma^-1 J eps, eq. (34).
 
-
-def saturate(u: np.ndarray, u_max: float | None) -> np.ndarray:
-    """Scale each input (last axis) down to Euclidean norm u_max; None leaves it unbounded.
-
-    Not part of the paper's law, which is unbounded and, near a funnel's boundary, huge
-    (J = -1/(e(e+1)) grows without limit). With a fault that breaks a funnel, a bound
-    keeps the robots physical while the violation is recorded.
+    With an actuator bound (``u_max``), u is scaled down to |u| <= u_max, keeping its
+    direction. That is not part of the paper's law, which is unbounded and, near a
+    funnel's boundary, huge (J = -1/(e(e+1)) grows without limit); with a fault that
+    breaks a funnel, the bound keeps the robots physical while the violation is
+    recorded. The world's onboard loop computes the same kernel for every robot at once.
     """
-    if u_max is None:
-        return u
-    norm = np.linalg.norm(u, axis=-1, keepdims=True)
-    return u * np.minimum(1.0, u_max / np.maximum(norm, 1e-300))
+    g = np.ascontiguousarray(g, dtype=float)
+    u = np.empty((1, g.shape[1]))
+    kernels.inputs_from_terms(g[None], np.ascontiguousarray(terms_sum, dtype=float)[None],
+                              np.zeros(1, np.int64), u_max or 0.0, u)
+    return u[0]

@@ -73,8 +73,11 @@ class AgentLaws:
                 relays = (target,) if h else ()
             plans.append(_TargetPlan(target, peers, relays, len(peers) + len(relays)))
         self.targets = tuple(plans)
-        self._degree = np.array([p.degree for p in plans], dtype=float)
         self._rho = {p.target: design.bounds[(agent, p.target)].rho for p in plans}
+        # rho_j(t) of every target, eq. (8), as stacked parameters (v0, vinf, l).
+        self._rho_params = np.array([[r.v0, r.vinf, r.l] for r in self._rho.values()],
+                                    dtype=float).reshape(-1, 3).T
+        self._own_memo = None
         self.task = design.tasks.get(agent)
         # The own task's instances, one per known agent: their terms go to those agents.
         if self.task is not None:
@@ -95,12 +98,22 @@ class AgentLaws:
     def publish(self, state: AgentState, obs: Observation) -> NeighbourMessage:
         terms = {}
         if self.own_bank is not None:
-            S = self._own_sources(state, obs, state.estimates)
-            values, *_ = self.own_bank.evaluate(S, obs.t)
+            values, *_ = self._own_evaluation(state, obs)
             terms = {inst.target: values[n] for n, inst in enumerate(self.own_bank.instances)
                      if inst.target != self.agent}
         relayed = dict(obs.sensed) if self.relay else {}
         return NeighbourMessage(self.agent, obs.tick, dict(state.estimates), relayed, terms)
+
+    def _own_evaluation(self, state, obs):
+        """The own task's bank at tick-k data; publish and update ask for the same one,
+        so the last evaluation is kept and reused when its inputs are equal."""
+        S = self._own_sources(state, obs, state.estimates)
+        memo = self._own_memo
+        if memo is not None and memo[0] == obs.t and np.array_equal(memo[1], S):
+            return memo[2]
+        result = self.own_bank.evaluate(S, obs.t)
+        self._own_memo = (obs.t, S, result)
+        return result
 
     def _own_sources(self, state, obs, estimates) -> np.ndarray:
         S = np.zeros((len(self.own_rows), self.n))
@@ -133,9 +146,10 @@ class AgentLaws:
             for p in self.targets:
                 peers, relayed = self._sources(p, obs, inbox)
                 xi.append(disagreement(state.estimates[p.target], peers, relayed))
-                degree.append(len(peers) + len(relayed))
+                degree.append(len(peers) + len(relayed))  # M_jj of what was heard
             xi = np.array(xi)
-            rho_next = np.array([float(self._rho[p.target](t_next)) for p in self.targets])
+            v0, vinf, l = self._rho_params
+            rho_next = (v0 - vinf) * np.exp(-l * t_next) + vinf
             stepped, _ = observer_step(own, xi, np.array(degree, float), rho_next, self.dt)
             new_estimates = {p.target: stepped[r] for r, p in enumerate(self.targets)}
             xis = {p.target: xi[r] for r, p in enumerate(self.targets)}
@@ -145,15 +159,13 @@ class AgentLaws:
         total = np.zeros(self.n)
         rho_bar = Gamma_bar = e_task = float("nan")
         if self.own_bank is not None and self.agent in self.task.known:
-            S = self._own_sources(state, obs, state.estimates)
-            values, rb, gb, et = self.own_bank.evaluate(S, obs.t)
+            values, rb, gb, et = self._own_evaluation(state, obs)
             n_self = next(n for n, inst in enumerate(self.own_bank.instances)
                           if inst.target == self.agent)
             total += values[n_self]
             rho_bar, Gamma_bar, e_task = float(rb[0]), float(gb[0]), float(et[0])
         elif self.own_bank is not None:
-            S = self._own_sources(state, obs, state.estimates)
-            _, rb, gb, et = self.own_bank.evaluate(S, obs.t)
+            _, rb, gb, et = self._own_evaluation(state, obs)
             rho_bar, Gamma_bar, e_task = float(rb[0]), float(gb[0]), float(et[0])
         for mate in self.mates:
             if mate in inbox:

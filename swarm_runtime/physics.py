@@ -17,7 +17,8 @@ How an input is held over a tick (``Scenario.hold``):
   own estimate of it (``node.AgentLaws._hold``), so the onboard term differs from
   the mate's by that estimation error, bounded by delta (eq. (12)).
 
-The integrator is classical RK4 at ``Scenario.substep``.
+The integrator is adaptive Dormand-Prince 5(4) with error control, its step at most
+``Scenario.substep`` (``kernels.advance``, which says why a fixed step is not enough).
 """
 
 from __future__ import annotations
@@ -28,7 +29,8 @@ import numpy as np
 
 from .design import Design
 from .dynamics import Disturbance, SwarmModel
-from .laws import FunnelBank, TaskInstance, saturate
+from . import kernels
+from .laws import FunnelBank, TaskInstance
 from .node import ControlMessage
 
 
@@ -41,6 +43,7 @@ class SubstepStats:
     e_max: np.ndarray
     times: np.ndarray
     rho_true: np.ndarray  # (substeps, tasks)
+    steps: np.ndarray     # integrator steps: accepted, rejected, failed (0 or 1)
 
 
 class WorldPhysics:
@@ -90,26 +93,25 @@ class WorldPhysics:
             TaskInstance(self.design.tasks[o], o,
                          {a: self.model.row(a) for a in self.design.tasks[o].known
                           + self.design.tasks[o].estimated})
-            for o in self.task_agents], self.n) if self.task_agents else None
-        self.evaluator = np.asarray(evaluator, dtype=int)
-        self.ramp_rows = np.array([r for k, r in rows.items() if k[0] == "ramp"], dtype=int)
+            for o in self.task_agents], self.n)
+        self.evaluator = np.asarray(evaluator, dtype=np.int64)
+        self.ramp_rows = np.array([r for k, r in rows.items() if k[0] == "ramp"], dtype=np.int64)
         self.ramp_keys = [k for k in rows if k[0] == "ramp"]
 
     # --- the right-hand side -------------------------------------------------------
     def rates(self, t: float, X: np.ndarray, U: np.ndarray, G: np.ndarray | None = None
               ) -> np.ndarray:
         """x' = sign f(x) + g(x) u + w(t), shape (N, n)."""
-        return self.model.drift_and_input(X, U, G) + self.disturbance(t)
+        return self.model.rates(X, U, self.disturbance(t), G)
 
     def onboard_inputs(self, t: float, X: np.ndarray, S: np.ndarray):
         """Every robot's input from its onboard loop at time t; also the instances' e and g(x)."""
         S[: self.N] = X
         terms, _, _, e = self.bank.evaluate(S, t)
-        total = np.zeros((self.N, self.n))
-        for comp in range(self.n):
-            total[:, comp] = np.bincount(self.evaluator, terms[:, comp], minlength=self.N)
         G = self.model.input_matrix(X)
-        return saturate(-np.einsum("kba,kb->ka", G, total), self.u_max), e, G
+        U = np.empty((self.N, self.n))
+        kernels.inputs_from_terms(G, terms, self.evaluator, self.u_max or 0.0, U)
+        return U, e, G
 
     # --- one tick --------------------------------------------------------------------
     def advance(self, X: np.ndarray, t_k: float, controls: dict[int, ControlMessage],
@@ -117,42 +119,34 @@ class WorldPhysics:
         """Integrate from t_k to t_k + tick with the tick-k inputs; return x(k+1).
 
         ``silent``: robots whose input is zero over this tick (an agent lost, with the
-        world's "zero" policy for a missing input).
+        world's "zero" policy for a missing input). The integration runs in
+        ``kernels.advance`` (adaptive, at most one substep per step); in ZOH mode the law
+        is still evaluated after every substep, with the tick-k view held, to monitor the
+        funnels between ticks (it does not act). ``stats.steps[2]`` is 1 when the
+        integrator could not follow the loop (its step underflowed): x(k+1) is then the
+        last state it reached, and the run must end there.
         """
         h = self.tick / self.substeps
-        mute = [self.model.row(a) for a in silent]
+        mute = np.zeros(self.N, np.bool_)
+        mute[[self.model.row(a) for a in silent]] = True
         S, start, slope = self._load_holds(t_k, controls)
+        U = np.zeros((self.N, self.n))
+        if self.hold_mode == "zoh":
+            for agent, msg in controls.items():
+                U[self.model.row(agent)] = msg.u
         e_min = np.full(self.bank.n_inst, np.inf)
         e_max = np.full(self.bank.n_inst, -np.inf)
         truth = np.zeros((self.substeps, len(self.task_agents)))
-        if self.hold_mode == "zoh":
-            # u_i(k) held; the law is still evaluated at the substeps, with the tick-k
-            # view held, to monitor the funnels between ticks (it does not act).
-            U = np.zeros((self.N, self.n))
-            for agent, msg in controls.items():
-                U[self.model.row(agent)] = msg.u
-            U[mute] = 0.0
-            S[self.ramp_rows] = start
-
-            def rhs(tt, xx):
-                return self.rates(tt, xx, U)
-        else:
-            def rhs(tt, xx):
-                S[self.ramp_rows] = start + slope * (tt - t_k)
-                U, e, G = self.onboard_inputs(tt, xx, S)
-                U[mute] = 0.0
-                np.minimum(e_min, e, out=e_min)
-                np.maximum(e_max, e, out=e_max)
-                return self.rates(tt, xx, U, G)
-
-        for m in range(self.substeps):
-            X = _rk4(rhs, t_k + m * h, X, h)
-            truth[m] = self.true_robustness(X)
-            if self.hold_mode == "zoh":
-                _, e, _ = self.onboard_inputs(t_k + (m + 1) * h, X, S)
-                np.minimum(e_min, e, out=e_min)
-                np.maximum(e_max, e, out=e_max)
-        return X, SubstepStats(e_min, e_max, t_k + h * np.arange(1, self.substeps + 1), truth)
+        steps = np.zeros(3, np.int64)
+        m, w = self.model, self.disturbance
+        X = kernels.advance(np.ascontiguousarray(X, dtype=float), float(t_k), h, self.substeps,
+                            self.hold_mode == "zoh", U, S, self.ramp_rows, start, slope, mute,
+                            float(self.bank.eta), self.bank.kernel_args, self.evaluator,
+                            self.u_max or 0.0, m.C, m.omni, m.gains, m.coupling_sign,
+                            m.coupling_epsilon, w.amp, w.freq, w.phase,
+                            self.truth.kernel_args, e_min, e_max, truth, steps)
+        return X, SubstepStats(e_min, e_max, t_k + h * np.arange(1, self.substeps + 1), truth,
+                               steps)
 
     def _load_holds(self, t_k: float, controls: dict[int, ControlMessage]):
         """The source array of the onboard law, filled from every robot's tick-k hold."""
@@ -174,14 +168,4 @@ class WorldPhysics:
 
     def true_robustness(self, X: np.ndarray) -> np.ndarray:
         """Exact robustness of every task's psi at the true states X, in ``task_agents`` order."""
-        if self.truth is None:
-            return np.zeros(0)
         return self.truth.exact_robustness(X)
-
-
-def _rk4(f, t: float, x: np.ndarray, h: float) -> np.ndarray:
-    k1 = f(t, x)
-    k2 = f(t + 0.5 * h, x + 0.5 * h * k1)
-    k3 = f(t + 0.5 * h, x + 0.5 * h * k2)
-    k4 = f(t + h, x + h * k3)
-    return x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)

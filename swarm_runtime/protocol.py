@@ -14,6 +14,7 @@ Keys (one run prefix ``swarm/<run>``, so that two runs never hear each other)::
     swarm/<run>/world/faults      world -> recorder    FaultEvent (a fault starts or heals)
     swarm/<run>/control/faults    swarm fault -> world FaultCommand (a fault for a running swarm);
                                                        the world re-publishes it on world/ctl
+    swarm/<run>/recorder/progress recorder -> world  Recorded (every tick up to k is on disk)
     swarm/<run>/alive/world       liveliness token of the world
     swarm/<run>/alive/agent/<i>   liveliness token of agent i (declared after its subscriptions)
     swarm/<run>/alive/recorder    liveliness token of the recorder (it subscribes to every key above)
@@ -43,12 +44,14 @@ from .errors import SwarmError
 VERSION = 2
 MAGIC = b"SW"
 WORLD = 0  # sender id of the world
+RECORDER = -1  # sender id of the recorder
 HEADER = struct.Struct("<2sBBiI")
 MAX_ENTRIES = 4096
 MAX_DIM = 64
 MAX_TEXT = 4096
 
-OBSERVATION, NEIGHBOUR, CONTROL, STOP, REPORT, FAULT, COMMAND, MEMBERSHIP = 1, 2, 3, 4, 5, 6, 7, 8
+(OBSERVATION, NEIGHBOUR, CONTROL, STOP, REPORT, FAULT, COMMAND, MEMBERSHIP,
+ RECORDED) = 1, 2, 3, 4, 5, 6, 7, 8, 9
 
 
 class ProtocolError(SwarmError, ValueError):
@@ -108,6 +111,10 @@ class Keys:
     def recorder_alive(self) -> str:
         return f"{self.prefix}/alive/recorder"
 
+    @property
+    def recorder_progress(self) -> str:
+        return f"{self.prefix}/recorder/progress"
+
     def recorded(self, ids) -> tuple[str, ...]:
         """Every data key of a run of agents ``ids``, one exact key each (the recorder's
         subscriptions): no wildcard, since access control denies a declaration wider than
@@ -145,7 +152,7 @@ class _Writer:
 
     def pack(self, fmt: str, *values):
         try:
-            self.parts.append(struct.pack(fmt, *values))
+            self.parts.append(_struct(fmt).pack(*values))
         except struct.error as exc:
             raise ValueError(f"cannot encode {values} as {fmt!r}: {exc}") from None
 
@@ -198,12 +205,23 @@ class _Writer:
         return b"".join(self.parts)
 
 
+_STRUCTS: dict[str, struct.Struct] = {}
+
+
+def _struct(fmt: str) -> struct.Struct:
+    """The compiled struct of ``fmt`` (compiled once: decoding is on every message's path)."""
+    compiled = _STRUCTS.get(fmt)
+    if compiled is None:
+        compiled = _STRUCTS[fmt] = struct.Struct(fmt)
+    return compiled
+
+
 class _Reader:
     def __init__(self, data: bytes):
-        self.data = memoryview(data)
+        self.data = data
         self.pos = 0
 
-    def take(self, n: int) -> memoryview:
+    def take(self, n: int) -> bytes:
         if self.pos + n > len(self.data):
             raise ProtocolError(f"truncated message: needs {self.pos + n} bytes, has {len(self.data)}")
         out = self.data[self.pos: self.pos + n]
@@ -211,8 +229,13 @@ class _Reader:
         return out
 
     def unpack(self, fmt: str):
-        s = struct.Struct(fmt)
-        return s.unpack(self.take(s.size))
+        s = _struct(fmt)
+        end = self.pos + s.size
+        if end > len(self.data):
+            raise ProtocolError(f"truncated message: needs {end} bytes, has {len(self.data)}")
+        values = s.unpack_from(self.data, self.pos)
+        self.pos = end
+        return values
 
     def f64(self) -> float:
         return self.unpack("<d")[0]
@@ -224,7 +247,12 @@ class _Reader:
         (n,) = self.unpack("<B")
         if n > MAX_DIM:
             raise ProtocolError(f"vector length {n} exceeds {MAX_DIM}")
-        return np.frombuffer(self.take(8 * n), dtype="<f8").astype(float)
+        end = self.pos + 8 * n
+        if end > len(self.data):
+            raise ProtocolError(f"truncated message: needs {end} bytes, has {len(self.data)}")
+        out = np.frombuffer(self.data, dtype="<f8", count=n, offset=self.pos).astype(float)
+        self.pos = end
+        return out
 
     def count(self) -> int:
         (n,) = self.unpack("<H")
@@ -239,17 +267,33 @@ class _Reader:
         out[key] = value
 
     def vec_map(self) -> dict:
-        out: dict = {}
-        for _ in range(self.count()):
-            key = self.i32()
-            self._put(out, key, self.vec())
-        return out
+        return self._keyed_vectors(_struct("<iB"), 1)
 
     def pair_map(self) -> dict:
+        return self._keyed_vectors(_struct("<iiB"), 2)
+
+    def _keyed_vectors(self, head: struct.Struct, key_size: int) -> dict:
+        """A map of key -> vector, read in one loop (the hot path of every agent's tick)."""
         out: dict = {}
-        for _ in range(self.count()):
-            a, b = self.unpack("<ii")
-            self._put(out, (a, b), self.vec())
+        entries = self.count()
+        data, pos, size = self.data, self.pos, len(self.data)
+        for _ in range(entries):
+            if pos + head.size > size:
+                raise ProtocolError(f"truncated message: needs {pos + head.size} bytes, "
+                                    f"has {size}")
+            *key, n = head.unpack_from(data, pos)
+            pos += head.size
+            if n > MAX_DIM:
+                raise ProtocolError(f"vector length {n} exceeds {MAX_DIM}")
+            end = pos + 8 * n
+            if end > size:
+                raise ProtocolError(f"truncated message: needs {end} bytes, has {size}")
+            key = key[0] if key_size == 1 else tuple(key)
+            if key in out:
+                raise ProtocolError(f"map repeats key {key}")
+            out[key] = np.frombuffer(data, dtype="<f8", count=n, offset=pos).astype(float)
+            pos = end
+        self.pos = pos
         return out
 
     def count_map(self) -> dict:
@@ -264,7 +308,7 @@ class _Reader:
         if n > MAX_TEXT:
             raise ProtocolError(f"text of {n} bytes exceeds {MAX_TEXT}")
         try:
-            return bytes(self.take(n)).decode("utf-8")
+            return self.take(n).decode("utf-8")
         except UnicodeDecodeError as exc:
             raise ProtocolError(f"text is not UTF-8: {exc}") from None
 
@@ -447,7 +491,9 @@ class AgentReport:
     rejected: int = 0                             # undecodable or foreign messages dropped
     timing: dict = field(default_factory=dict)    # phase -> seconds spent in it
     KIND = REPORT
-    PHASES = ("wait_world", "wait_neighbours", "compute")
+    # Wall seconds per phase of the lockstep loop, then CPU seconds over it: the whole
+    # process's, and its main thread's (the rest is Zenoh's threads and its callbacks).
+    PHASES = ("wait_world", "wait_neighbours", "compute", "cpu_process", "cpu_main_thread")
 
     def encode(self) -> bytes:
         w = _Writer()
@@ -537,8 +583,35 @@ class Membership(_FromWorld):
         return cls(tick, r.count_map(), r.count_map(), r.text())
 
 
+@dataclass(frozen=True)
+class Recorded:
+    """The recorder has written (and flushed) every tick up to ``tick``.
+
+    The world reads it to stay at most ``world.main.RECORDER_WINDOW`` ticks ahead of the
+    recording, so that a recorder that crashes loses at most that many ticks.
+    """
+
+    tick: int
+    KIND = RECORDED
+
+    @property
+    def sender(self) -> int:
+        return RECORDER
+
+    def encode(self) -> bytes:
+        w = _Writer()
+        w.header(self.KIND, RECORDER, self.tick)
+        return w.bytes()
+
+    @classmethod
+    def _decode(cls, r: _Reader, sender: int, tick: int):
+        if sender != RECORDER:
+            raise ProtocolError(f"Recorded must come from the recorder, header says {sender}")
+        return cls(tick)
+
+
 _KINDS = {c.KIND: c for c in (Observation, NeighbourMessage, ControlMessage, Stop, AgentReport,
-                              FaultEvent, FaultCommand, Membership)}
+                              FaultEvent, FaultCommand, Membership, Recorded)}
 
 
 def decode(data: bytes):

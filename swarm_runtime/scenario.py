@@ -27,6 +27,12 @@ from .faults import PROCESS_KINDS, Fault
 
 # --- schema -------------------------------------------------------------------
 
+# Sanity bounds on physical values: beyond them the arithmetic of the design overflows
+# (g g^T grows like R^2) long before anything is certified.
+MAX_ROBOT_SIZE = 10.0   # [m] wheel radius R and body radius L of an omni robot
+MAX_COORDINATE = 1e6    # [m] (and rad) a component of x0
+
+
 @dataclass(frozen=True)
 class AgentSpec:
     """One robot. ``model`` is "omni" (state x, y, theta; 3 wheel speeds) or
@@ -49,6 +55,9 @@ class AgentSpec:
         if self.model == "omni":
             if not (self.R > 0 and self.L > 0):
                 raise ScenarioError(f"R and L must be > 0, got R={self.R}, L={self.L}", "R")
+            if not (self.R <= MAX_ROBOT_SIZE and self.L <= MAX_ROBOT_SIZE):
+                raise ScenarioError(f"R and L are at most {MAX_ROBOT_SIZE:g} m (a robot, not a "
+                                    f"planet), got R={self.R}, L={self.L}", "R")
             if len(self.x0) != 3:
                 raise ScenarioError(
                     f"an omni robot's x0 has 3 components (x, y, theta), got {len(self.x0)}", "x0")
@@ -57,8 +66,9 @@ class AgentSpec:
                 raise ScenarioError(f"dim must be >= 2 (positions are x[:2]), got {self.dim}", "dim")
             if len(self.x0) != self.dim:
                 raise ScenarioError(f"x0 has {len(self.x0)} components, dim is {self.dim}", "x0")
-        if not all(math.isfinite(v) for v in self.x0):
-            raise ScenarioError(f"x0 must be finite, got {list(self.x0)}", "x0")
+        if not all(math.isfinite(v) and abs(v) <= MAX_COORDINATE for v in self.x0):
+            raise ScenarioError(f"x0 must be finite and within +-{MAX_COORDINATE:g}, got "
+                                f"{list(self.x0)}", "x0")
 
     @property
     def n(self) -> int:
@@ -146,8 +156,9 @@ class DisturbanceSpec:
     def __post_init__(self):
         if self.amplitude < 0:
             raise ScenarioError(f"must be >= 0, got {self.amplitude}", "amplitude")
-        if self.components < 1:
-            raise ScenarioError(f"must be >= 1, got {self.components}", "components")
+        if not 1 <= self.components <= MAX_COMPONENTS:
+            raise ScenarioError(f"must be in 1..{MAX_COMPONENTS}, got {self.components}",
+                                "disturbance.components")
         if not 0 <= self.min_frequency <= self.max_frequency:
             raise ScenarioError(
                 f"need 0 <= min_frequency <= max_frequency, got "
@@ -243,6 +254,9 @@ def load(path: str | Path, **overrides) -> Scenario:
         text = path.read_text(encoding="utf-8")
     except OSError as exc:
         raise ScenarioError(f"cannot read scenario file: {exc.strerror}", str(path)) from None
+    except UnicodeDecodeError as exc:
+        raise ScenarioError(f"not UTF-8 text (byte {exc.start} is {exc.object[exc.start]:#04x}); "
+                            "a scenario is a TOML file", str(path)) from None
     return loads(text, source=str(path))
 
 
@@ -386,6 +400,10 @@ def _name(hint) -> str:
     return getattr(hint, "__name__", str(hint))
 
 
+MAX_TICKS = 1_000_000     # a run keeps every tick's states, estimates and bounds
+MAX_COMPONENTS = 64       # sines per disturbance component
+
+
 def validate(s: Scenario) -> None:
     """Check a Scenario built in code (or changed with ``replace``) as ``load`` would."""
     ids = s.agent_ids
@@ -410,10 +428,26 @@ def validate(s: Scenario) -> None:
     elif s.k < 1:
         raise ScenarioError(f"expected an integer >= 1 or \"auto\", got {s.k}", "k")
     for name in ("horizon", "tick", "substep", "eta"):
-        if not getattr(s, name) > 0:
-            raise ScenarioError(f"must be > 0, got {getattr(s, name)}", name)
+        value = getattr(s, name)
+        if not (value > 0 and math.isfinite(value)):
+            raise ScenarioError(f"must be a finite number > 0, got {value}", name)
     if s.substep > s.tick:
         raise ScenarioError(f"must not exceed tick={s.tick}, got {s.substep}", "substep")
+    per_tick = s.tick / s.substep
+    if abs(per_tick - round(per_tick)) > 1e-9 * per_tick:
+        raise ScenarioError(f"must divide the tick ({s.tick:g} s) into a whole number of "
+                            f"steps, got {s.substep:g} s ({per_tick:.4g} per tick)", "substep")
+    if s.horizon / s.tick > MAX_TICKS:
+        raise ScenarioError(f"horizon {s.horizon:g} s at a {s.tick:g} s tick is "
+                            f"{s.horizon / s.tick:.3g} ticks; at most {MAX_TICKS:,} are run "
+                            "(every tick of a run is kept in memory)", "horizon")
+    if not 0 <= s.seed < 2 ** 63:
+        raise ScenarioError(f"must be an integer in 0..2^63-1, got {s.seed}", "seed")
+    links = [tuple(sorted(e)) for e in s.edges]
+    for n, edge in enumerate(links):
+        if edge in links[:n]:
+            raise ScenarioError(f"link {tuple(s.edges[n])} is listed twice",
+                                f"graph.edges[{n}]")
     if s.hold not in ("onboard", "zoh"):
         raise ScenarioError(f"expected 'onboard' or 'zoh', got {s.hold!r}", "hold")
     owners = set()
@@ -435,8 +469,16 @@ def validate(s: Scenario) -> None:
                 raise ScenarioError(f"formula names agent {j}, which does not exist",
                                     f"{where}.formula")
         dims = {j: s.agent(j).n for j in stl.agents_of(phi)}
+        if not stl.predicates_of(phi):
+            raise ScenarioError("a task needs at least one predicate (a formula of 'true' "
+                                "alone asks nothing)", f"{where}.formula")
         for pred in stl.predicates_of(phi):
             base = pred.predicate if isinstance(pred, stl.Not) else pred
+            if isinstance(base, stl.NormPredicate) and not base.bound > 0:
+                what = ("is never true" if base.upper != isinstance(pred, stl.Not)
+                        else "is always true")
+                raise ScenarioError(f"a squared distance compared with {base.bound:g} {what}: "
+                                    "the bound must be positive", f"{where}.formula")
             if isinstance(base, stl.LinearPredicate):
                 for agent, comp, _ in base.terms:
                     if comp >= dims[agent]:

@@ -8,9 +8,9 @@ process is known by the common name of its certificate (``certs.py``):
 
     identity    puts on                          subscribes to
     agent-i     agent/i/nbr, agent/i/ctrl        world/obs/i, world/ctl, agent/j/nbr (j in N_i)
-    world       world/obs/*, world/ctl,          agent/*/ctrl, control/faults
-                world/faults
-    recorder    nothing                          every data key of the run, one narrow key each
+    world       world/obs/*, world/ctl,          agent/*/ctrl, control/faults,
+                world/faults                     recorder/progress
+    recorder    recorder/progress                every data key of the run, one narrow key each
     operator    control/faults                   world/faults, world/ctl
     router      relays; puts and hears nothing itself
 
@@ -64,10 +64,11 @@ def grants(neighbours: dict[int, tuple[int, ...]], keys: Keys) -> dict[str, Gran
     out = {
         "world": Grant(publish=(*(keys.observation(i) for i in ids), keys.world_control,
                                 keys.faults),
-                       subscribe=(*(keys.control(i) for i in ids), keys.fault_commands),
+                       subscribe=(*(keys.control(i) for i in ids), keys.fault_commands,
+                                  keys.recorder_progress),
                        tokens=(keys.world_alive,),
                        watch=(keys.all_agents_alive, keys.recorder_alive)),
-        "recorder": Grant(subscribe=keys.recorded(ids),
+        "recorder": Grant(publish=(keys.recorder_progress,), subscribe=keys.recorded(ids),
                           tokens=(keys.recorder_alive,), watch=(keys.world_alive,)),
         "operator": Grant(publish=(keys.fault_commands,),
                           subscribe=(keys.faults, keys.world_control),

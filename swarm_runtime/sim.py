@@ -16,7 +16,6 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy import integrate, sparse
 
 from . import graph as graphs
 from . import stl
@@ -26,6 +25,7 @@ from .faults import schedule_for
 from .laws import FunnelBank, TaskInstance, transform, transform_jacobian
 from .node import AgentLaws, AgentState, initial_agent_state
 from .protocol import Observation
+from . import kernels
 from .physics import WorldPhysics
 
 
@@ -165,6 +165,7 @@ class LockstepWorld:
         self.rec.X[0] = self.X
         self.fine_times, self.fine_rho = [], []
         self.e_min = np.full(self.physics.bank.n_inst, np.inf)
+        self.steps = np.zeros(2, np.int64)  # the world integrator's accepted, rejected steps
         self.e_max = np.full(self.physics.bank.n_inst, -np.inf)
         self.k = 0
         self.status, self.message = 0, ""
@@ -202,6 +203,12 @@ class LockstepWorld:
         self.fine_rho.append(stats.rho_true)
         np.minimum(self.e_min, stats.e_min, out=self.e_min)
         np.maximum(self.e_max, stats.e_max, out=self.e_max)
+        self.steps += stats.steps[:2]
+        if stats.steps[2]:
+            self.stop(3, f"the world's integrator could not follow the loop in the tick from "
+                         f"t={self.t:.4f} s (its step fell below {kernels.MIN_STEP:g} s): the "
+                         "closed loop blew up")
+            return False
         self.k = k + 1
         rec.X[self.k] = self.X
         if not (np.all(np.isfinite(self.X)) and np.abs(self.X[:, :2]).max() < DIVERGED):
@@ -224,6 +231,8 @@ class LockstepWorld:
             result.fine_times = np.concatenate(self.fine_times)
             result.fine_rho_true = np.vstack(self.fine_rho)
         result.wall_time = time.perf_counter() - self.started
+        result.counters["integrator_steps"] = int(self.steps[0])
+        result.counters["integrator_rejected"] = int(self.steps[1])
         _count(result, self.design)
         return result
 
@@ -241,7 +250,8 @@ class _Recorder:
     def truncate(self, last: int) -> None:
         """Keep samples 0..last-1, and the inputs of ticks 0..last-2 (a run that stopped early)."""
         for name, value in vars(self).items():
-            setattr(self, name, value[: last if name != "U" else max(last - 1, 0)])
+            if isinstance(value, np.ndarray) and not name.startswith("_"):
+                setattr(self, name, value[: last if name != "U" else max(last - 1, 0)])
 
     def record_diagnostics(self, k, agent, diag, pair_index, task_agents) -> None:
         """What agent ``agent`` reported for tick k (its xi, from eq. 10, and its funnel)."""
@@ -254,10 +264,14 @@ class _Recorder:
             self.e_task[k, c] = diag.e_task
 
     def record_bounds(self, k, t, design, pairs) -> None:
-        for p, pair in enumerate(pairs):
-            b = design.bounds[pair]
-            self.rho[k, p] = float(b.rho(t))
-            self.delta[k, p] = float(b.delta(t))
+        """rho(t) and delta(t) of every pair (eq. (8)), from parameters stacked once."""
+        if self._bounds is None:
+            stack = [(b.rho.v0, b.rho.vinf, b.rho.l, b.delta.v0, b.delta.vinf, b.delta.l)
+                     for b in (design.bounds[pair] for pair in pairs)]
+            self._bounds = np.array(stack, dtype=float).reshape(-1, 6).T
+        r0, rinf, rl, d0, dinf, dl = self._bounds
+        self.rho[k] = (r0 - rinf) * np.exp(-rl * t) + rinf
+        self.delta[k] = (d0 - dinf) * np.exp(-dl * t) + dinf
 
     def __init__(self, K, N, P, n, T):
         self.X = np.zeros((K + 1, N, n))
@@ -270,6 +284,7 @@ class _Recorder:
         self.rho_true = np.zeros((K + 1, T))
         self.Gamma_bar = np.full((K + 1, T), np.nan)
         self.e_task = np.full((K + 1, T), np.nan)
+        self._bounds = None
 
     def result(self, mode, times, ids, pairs, task_agents, design) -> RunResult:
         return RunResult(mode, times, ids, self.X, pairs, self.X_hat, self.xi, self.rho,
@@ -310,6 +325,7 @@ class ContinuousLoop:
             self.degree[n] = len(peers) + h
             self.h[n] = h
             self.target_row[n] = self.model.row(target)
+        from scipy import sparse
         self.peer_sum = sparse.csr_matrix((np.ones(len(rows)), (rows, cols)), shape=(P, P))
         self.rho_fns = [design.bounds[p].rho for p in self.pairs]
         self.rho_v0 = np.array([f.v0 for f in self.rho_fns])
@@ -363,9 +379,10 @@ class ContinuousLoop:
         X_dot = self.world.rates(t, X, U)
         return np.concatenate([X_dot.ravel(), E_dot.ravel()])
 
-    def sparsity(self) -> sparse.csr_matrix:
+    def sparsity(self):
         """Jacobian pattern: physics is dense (all-to-all coupling); observers are local."""
         Nn, n, P = self.N * self.n, self.n, len(self.pairs)
+        from scipy import sparse
         pattern = sparse.lil_matrix((self.size, self.size), dtype=bool)
         pattern[:Nn, :Nn] = True
         for r in self.est_rows:  # tasks read these estimates
@@ -393,11 +410,14 @@ def run_continuous(design: Design, horizon: float | None = None, rtol: float = 1
     X0 = np.zeros((loop.N, loop.n))
     for r, a in enumerate(s.agents):
         X0[r, : a.n] = a.x0
-    E0 = np.array([design.initial_estimates[p] for p in loop.pairs])
+    E0 = np.zeros((len(loop.pairs), loop.n))  # padded: agents of smaller state dimension
+    for r, p in enumerate(loop.pairs):
+        E0[r, : len(design.initial_estimates[p])] = design.initial_estimates[p]
     y0 = np.concatenate([X0.ravel(), E0.ravel()])
     K = int(round(s.horizon / s.tick))
     times = np.arange(K + 1) * s.tick
     options = {"jac_sparsity": loop.sparsity()} if method in ("BDF", "Radau") else {}
+    from scipy import integrate  # deferred: the lockstep runtime never needs it
     sol = integrate.solve_ivp(loop.rhs, (0.0, s.horizon), y0, method=method, t_eval=times,
                               rtol=rtol, atol=atol, **options)
     pairs = loop.pairs
@@ -471,7 +491,8 @@ def verdict(result: RunResult, design: Design) -> dict:
                 least = min(least, float(np.min(result.fine_rho_true[fine, c])))
         tasks.append({"agent": a, "formula": stl.format_formula(task.formula),
                       **design.task_origin(a),
-                      "window": [a0, b0], "least_robustness": least,
+                      # None (null in JSON) while the window has not been reached
+                      "window": [a0, b0], "least_robustness": least if mask.any() else None,
                       "satisfied": bool(mask.any() and least > 0),
                       "evaluated": bool(mask.any())})
     ratio = np.abs(result.x_tilde) / result.delta[:, :, None]
@@ -505,7 +526,9 @@ def verdict(result: RunResult, design: Design) -> dict:
         "scenario": design.scenario.name,
         "ok": bool(held),
         "max_speed": top if np.isfinite(top) else None,
-        "speed_assumed": design.scenario.design.speed,
+        "speed_assumed": design.speed,
+        "timing": {"tick": design.scenario.tick, "substep": design.scenario.substep,
+                   "hold": design.scenario.hold},
         "tasks": tasks,
         "estimates": estimates,
         "all_pairs_max_error_over_delta": all_ratio,

@@ -18,6 +18,8 @@ import time
 
 import zenoh
 
+from .errors import SwarmError
+
 DEFAULT_PORT = 7447
 LEASE_MS = 1000  # a frozen (SIGSTOPped) peer is declared gone after about this long
 
@@ -76,6 +78,9 @@ def add_timing_flags(parser: argparse.ArgumentParser) -> None:
         group.add_argument(f"--{name}", type=float, metavar="S",
                            help=f"override the scenario's {what} [s]")
     group.add_argument("--hold", choices=("onboard", "zoh"), help="override the input hold")
+    parser.add_argument("--design", metavar="FILE",
+                        help="the run's design file (swarm up writes it); without it the "
+                             "process designs the scenario itself")
 
 
 def timing_overrides(args) -> dict:
@@ -95,7 +100,7 @@ def check_endpoint(text: str) -> str:
     return text
 
 
-class ConnectError(ValueError):
+class ConnectError(SwarmError, ValueError):
     """A session could not reach any of its endpoints in time."""
 
 
@@ -254,6 +259,36 @@ class Inbox:
             return self.queue.get(timeout=max(timeout, 0.0))
         except queue.Empty:
             return None
+
+
+class ThrottledLog:
+    """Lines about dropped messages, at most ``burst`` per ``interval`` seconds.
+
+    A flood of rogue messages must not become a flood of log lines (300k messages once
+    wrote 148 MB): past the burst, lines are counted, and the next line after the
+    interval says how many were left out.
+    """
+
+    def __init__(self, emit, interval: float = 5.0, burst: int = 5):
+        self.emit, self.interval, self.burst = emit, interval, burst
+        self.start, self.count, self.left_out = time.monotonic(), 0, 0
+
+    def __call__(self, text: str) -> None:
+        now = time.monotonic()
+        if now - self.start >= self.interval:
+            self.flush()
+            self.start, self.count = now, 0
+        if self.count < self.burst:
+            self.emit(text)
+            self.count += 1
+        else:
+            self.left_out += 1
+
+    def flush(self) -> None:
+        if self.left_out:
+            self.emit(f"... and {self.left_out} more dropped message(s) not shown "
+                      f"(at most {self.burst} lines per {self.interval:g} s)")
+            self.left_out = 0
 
 
 class Deadline:

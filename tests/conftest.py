@@ -14,6 +14,13 @@ ROOT = Path(__file__).resolve().parents[1]
 PAPER16_PATH = str(ROOT / "scenarios" / "paper16.toml")
 
 
+def pytest_sessionstart(session):
+    """Compile the kernels once (a fresh clone has no cache), before any test starts
+    processes that would otherwise all compile them at once."""
+    from swarm_runtime import kernels
+    kernels.warm()
+
+
 @pytest.fixture(scope="session")
 def paper():
     s = scenario.load(PAPER16_PATH)

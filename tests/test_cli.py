@@ -101,3 +101,76 @@ def test_bad_flag_value_exits_2():
                            "--tick", "-1"], capture_output=True, text=True)
     assert proc.returncode == 2
     assert "--tick" in proc.stderr and "expected a positive number" in proc.stderr
+
+
+def test_output_piped_into_a_reader_that_stops_early_is_no_traceback():
+    """`swarm design FILE --json | head -1`: the pipe closes while we print (the JSON is
+    100 kB, more than a pipe holds, so the write after the close must fail)."""
+    cmd = [sys.executable, "-m", "swarm_runtime.cli", "design", PAPER16, "--json"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    proc.stdout.readline()
+    proc.stdout.close()  # the reader is gone
+    err = proc.stderr.read().decode()
+    assert proc.wait(timeout=120) == 141, err
+    assert "Traceback" not in err and "BrokenPipe" not in err
+
+
+def test_an_out_path_that_is_a_file_is_named(capsys, tmp_path):
+    taken = tmp_path / "taken"
+    taken.write_text("")
+    code, _, err = run(capsys, "certs", str(taken), PAPER16)
+    assert code == 2 and f"swarm certs: error: {taken}" in err and "exists" in err.lower()
+
+
+def test_a_port_in_use_is_refused_before_anything_starts(capsys, tmp_path):
+    import socket
+    with socket.socket() as busy:
+        busy.bind(("127.0.0.1", 0))
+        busy.listen()
+        port = busy.getsockname()[1]
+        code, _, err = run(capsys, "up", PAPER16, "--port", str(port), "--out",
+                           str(tmp_path / "run"))
+    assert code == 2 and f"--port: port {port} on 127.0.0.1 is not free" in err
+    assert not (tmp_path / "run").exists()
+
+
+def strict_json(text: str):
+    """json.loads that refuses NaN and Infinity, as RFC 8259 and most parsers do."""
+    def refuse(constant):
+        raise ValueError(f"not JSON: {constant}")
+    return json.loads(text, parse_constant=refuse)
+
+
+@pytest.mark.parametrize("argv", [
+    ["sim", PAPER16, "--horizon", "0.2", "--json"],  # no task window reached yet
+    ["design", PAPER16, "--json"],
+    ["graph", PAPER16, "--json"],
+], ids=["sim-short", "design", "graph"])
+def test_every_json_output_is_strict_json(capsys, argv):
+    code, out, _ = run(capsys, *argv)
+    assert code in (0, 1)
+    report = strict_json(out)
+    if argv[0] == "sim":
+        assert all(t["least_robustness"] is None and not t["evaluated"]
+                   for t in report["tasks"])
+
+
+def test_verdict_and_analysis_files_are_strict_json(distributed, tmp_path):
+    from tools.analyze import analyze
+    launch, _ = distributed
+    strict_json((launch.out / "verdict.json").read_text())
+    analyze(launch.out / "recording.mcap", out=tmp_path / "report")
+    strict_json((tmp_path / "report" / "analysis.json").read_text())
+
+
+def test_a_one_robot_run_is_analysed(capsys, tmp_path):
+    """No links and no estimates: the analysis says so instead of failing on max([])."""
+    from swarm_runtime import launcher, scenario
+    path = str(Path(__file__).parent / "data" / "one_robot.toml")
+    launch = launcher.up(path, scenario.load(path).agent_ids, out=tmp_path / "run",
+                         progress=False)
+    assert launch.world_status == 0, launch.message
+    code, out, err = run(capsys, "analyze", str(tmp_path / "run" / "recording.mcap"),
+                         "--out", str(tmp_path / "report"))
+    assert code == 0 and "0 estimates: none to check" in out
+    assert (tmp_path / "report" / "fig2d_estimated_robustness.png").exists()  # of agent 1

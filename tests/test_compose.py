@@ -45,7 +45,12 @@ def test_compose_has_the_router_the_world_and_every_agent(compose):
         assert "router" in service.get("depends_on", []), name
         if name.startswith("agent-"):
             assert int(flag(cmd, "--id")) == int(name.split("-")[1])
-    assert (ROOT / "Dockerfile").exists()
+    # An init passes docker stop's SIGTERM on (the world then writes its verdict); the
+    # runtime image carries no viewers; the documented command exits with the world's code.
+    assert all(svc["init"] is True for svc in services.values())
+    assert {svc["build"]["target"] for svc in services.values()} == {"runtime"}
+    assert "AS runtime" in (ROOT / "Dockerfile").read_text()
+    assert "up --exit-code-from world" in (ROOT / "docker-compose.yml").read_text()
 
 
 def localise(command: list[str], port: int, out: Path, certs: Path | None = None) -> list[str]:
@@ -69,16 +74,20 @@ def localise(command: list[str], port: int, out: Path, certs: Path | None = None
 
 def run_as_processes(services: dict, out: Path, certs: Path | None = None,
                      horizon: float | None = None) -> None:
-    """Run compose services as local processes, in compose's order (a one-shot certs
-    service to completion, then the router, the world supervised last), and check that
-    the run is the reference, bit for bit, and was recorded. ``horizon`` shortens the run
-    (every process of the run gets the same --horizon)."""
+    """Run compose services as local processes, in compose's order (the router, the world
+    supervised last), and check that the run is the reference, bit for bit, and was
+    recorded. With ``certs``, the certificates are made there first, as the secure
+    compose file's header says. ``horizon`` shortens the run (every process of the run gets
+    the same --horizon)."""
     port = free_port()
     commands = {name: localise(svc["command"], port, out,
-                               certs and certs / mounted_subpath(svc))
+                               certs and certs / cert_directory(svc))
                 for name, svc in services.items()}
-    if "certs" in commands:
-        assert subprocess.run(commands.pop("certs"), cwd=ROOT).returncode == 0
+    if certs is not None:
+        scenario_file = flag(commands["world"], "--scenario")
+        made = subprocess.run([sys.executable, "-m", "swarm_runtime.cli", "certs", str(certs),
+                               scenario_file], cwd=ROOT, capture_output=True, text=True)
+        assert made.returncode == 0, made.stderr
     ordered = {"router": commands.pop("router"), **commands}
     if horizon is not None:
         ordered = {name: cmd + (["--horizon", str(horizon)] if name != "router" else [])
@@ -102,13 +111,16 @@ def run_as_processes(services: dict, out: Path, certs: Path | None = None,
             assert a["least_robustness"] == b["least_robustness"]
 
 
-def mounted_subpath(service: dict) -> str:
-    """The part of the certs volume a service mounts at /certs ("" for all of it)."""
+CERTS = "./runs/certs/"  # where the secure compose file's header makes the certificates
+
+
+def cert_directory(service: dict) -> str:
+    """The directory under CERTS that a service mounts at /certs ("" if none)."""
     for v in service.get("volumes", []):
-        if isinstance(v, dict) and v.get("target") == "/certs":
-            return v.get("volume", {}).get("subpath", "")
-        if isinstance(v, str) and v.split(":")[1:2] == ["/certs"]:
-            return ""
+        source, target, *mode = v.split(":")
+        if target == "/certs":
+            assert source.startswith(CERTS) and mode == ["ro"], v
+            return source[len(CERTS):]
     return ""
 
 
@@ -117,45 +129,36 @@ def test_compose_services_run_as_processes_and_reach_the_reference_verdict(compo
     run_as_processes(compose["services"], tmp_path / "compose", horizon=1.0)
 
 
-# --- the secure override -------------------------------------------------------------------
+# --- the secure compose file -------------------------------------------------------------------
 
 @pytest.fixture(scope="module")
-def secure_compose(compose):
-    """docker-compose.yml with docker-compose.secure.yml over it, merged as compose does
-    for these keys: a command is replaced, volumes and depends_on are added to."""
-    override = yaml.safe_load((ROOT / "docker-compose.secure.yml").read_text())
-    merged = {name: dict(svc) for name, svc in compose["services"].items()}
-    for name, svc in override["services"].items():
-        base = merged.setdefault(name, {})
-        base["command"] = svc["command"]
-        base["volumes"] = list(base.get("volumes", [])) + list(svc.get("volumes", []))
-        deps = base.get("depends_on", [])
-        deps = dict.fromkeys(deps, {"condition": "service_started"}) if isinstance(
-            deps, list) else dict(deps)
-        base["depends_on"] = deps | dict(svc.get("depends_on", {}))
-    return merged, override
+def secure_compose():
+    return yaml.safe_load((ROOT / "docker-compose.secure.yml").read_text())
 
 
-def test_the_secure_override_puts_every_service_on_tls_with_its_certificate(secure_compose):
-    merged, override = secure_compose
-    assert set(override["services"]) == set(merged)  # nothing left on the plain commands
-    assert "certs" in override["volumes"]
-    merged = dict(merged)
-    certs = merged.pop("certs")
-    assert certs["command"][:3] == ["swarm", "certs", "/certs"]
-    for name, svc in merged.items():
+def test_the_secure_compose_file_puts_every_service_on_tls_with_its_certificate(
+        compose, secure_compose):
+    services = secure_compose["services"]
+    # The same services as the plain file, built alike; none left on the plain commands.
+    assert set(services) == set(compose["services"])
+    for name, svc in services.items():
+        plain = compose["services"][name]
+        assert {k: v for k, v in svc.items() if k not in ("command", "volumes")} == {
+            k: v for k, v in plain.items() if k not in ("command", "volumes")}, name
+    # No one-shot service: its exit would end a stack run with --exit-code-from world.
+    header = (ROOT / "docker-compose.secure.yml").read_text()
+    assert "run --rm --no-deps world swarm certs runs/certs scenarios/paper16.toml" in header
+    assert "up --exit-code-from world" in header
+    for name, svc in services.items():
         cmd = svc["command"]
         assert flag(cmd, "--secure") == "/certs", name
         assert not any(c.startswith("tcp/") for c in cmd), name
-        assert svc["depends_on"]["certs"] == {"condition": "service_completed_successfully"}
         # Each service mounts, read-only, only its own identity's directory.
-        (mount,) = [v for v in svc["volumes"] if isinstance(v, dict)]
-        assert mount["source"] == "certs" and mount["read_only"], name
-        assert mounted_subpath(svc) == name, name
-        assert flag(cmd, "--run") == flag(merged["world"]["command"], "--run"), name
-    assert flag(merged["router"]["command"], "--listen").startswith("tls/")
+        assert cert_directory(svc) == name, name
+        assert flag(cmd, "--run") == flag(services["world"]["command"], "--run"), name
+    assert flag(services["router"]["command"], "--listen").startswith("tls/")
 
 
 def test_the_secure_services_run_as_processes_and_reach_the_reference_verdict(
         secure_compose, tmp_path):
-    run_as_processes(secure_compose[0], tmp_path / "compose-secure", tmp_path / "certs")
+    run_as_processes(secure_compose["services"], tmp_path / "compose-secure", tmp_path / "certs")

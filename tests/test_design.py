@@ -83,6 +83,24 @@ def test_paper16_design_is_feasible(paper):
         assert needed in conditions
 
 
+def test_a_step_c_check_on_formation_members_is_a_caveat_not_a_certificate(paper):
+    """Step C takes formation members (bounded only relative to partners) at their best
+    place: the case study's design holds, but is not certified where that applies."""
+    from swarm_runtime import generate
+    _, d = paper
+    caveats = d.caveats()
+    assert d.ok and caveats and not d.certified
+    for c in caveats:
+        assert c.ok and c.condition.startswith("Theorem 2, Step C") and "formation" in c.caveat
+        members = {int(a) for a in c.caveat.split("[")[1].split("]")[0].split(",")}
+        assert members and members <= set(d.scenario.agent_ids)
+    assert designs.design_to_dict(d)["certified"] is False
+    # Goal regions everywhere: nothing rests on a caveat.
+    s = scenarios.loads(generate.random_scenario(4, seed=7, tasks="goals"))
+    g = designs.design(s)
+    assert g.ok and g.certified and not g.caveats()
+
+
 def test_paper16_eq10_holds_at_every_time(paper):
     """sum_r |(M_i^-1)_jr| rho_r(t) <= delta_j(t) for every target and estimator, eq. (14)."""
     _, d = paper

@@ -166,11 +166,11 @@ def test_paper16_coupling_is_as_printed(paper):
     F = model.coupling(X)
     assert _pairwise_spread_rate(X[:, :2], F[:, :2]) < 0
     assert np.all(np.linalg.norm(F[:, :2], axis=1) <= 0.1 * 15)
-    # drift_and_input with u = 0 is the coupling alone; with u it adds g u.
-    np.testing.assert_array_equal(model.drift_and_input(X, np.zeros_like(X)), F)
+    # The rates with u = 0 and w = 0 are the coupling alone; with u they add g u.
+    np.testing.assert_array_equal(model.rates(X, np.zeros_like(X), np.zeros_like(X)), F)
     U = np.random.default_rng(1).normal(size=X.shape)
     G = model.input_matrix(X)
-    np.testing.assert_allclose(model.drift_and_input(X, U),
+    np.testing.assert_allclose(model.rates(X, U, np.zeros_like(X)),
                                F + np.einsum("kab,kb->ka", G, U), rtol=1e-14)
 
 

@@ -186,9 +186,9 @@ def test_a_fault_sent_to_a_running_swarm_acts_and_the_run_still_equals_the_refer
                 if isinstance(m, dict) and m.get("type") == "FaultCommand"]
     # The operator's request and the world's answer are both on the record; the answer
     # (on world/ctl) is what every agent applied.
-    assert sorted(topic.split("/")[2] for topic, _ in commands) == ["control", "world"]
+    assert sorted(topic for topic, _ in commands) == ["/control/faults", "/world/ctl"]
     records = [fault_from_json(m["record"]) for topic, m in commands
-               if topic.endswith("/world/ctl")]
+               if topic == "/world/ctl"]
     tick = scenario.load(PAPER16).tick
     assert len(records) == 1 and records[0].start == pytest.approx(injected["tick"] * tick)
     s = scenario.load(PAPER16, horizon=2.0).replace(faults=tuple(records))

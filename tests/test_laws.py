@@ -613,12 +613,12 @@ def test_control_input_ascends_the_robustness_of_a_point_task():
 
 
 def test_saturation_scales_each_input_to_the_bound_and_keeps_its_direction():
-    from swarm_runtime.laws import saturate
+    # With g = I the law gives u = -terms; the bound scales it down and keeps its direction.
     u = np.array([[3.0, 4.0, 0.0], [0.3, 0.4, 0.0], [0.0, 0.0, 0.0]])
-    out = saturate(u, 1.0)
+    out = np.array([control_input(np.eye(3), -row, 1.0) for row in u])
     assert np.allclose(np.linalg.norm(out, axis=1), [1.0, 0.5, 0.0])
     assert np.allclose(out[0], u[0] / 5.0) and np.array_equal(out[1], u[1])
-    assert saturate(u, None) is u
+    assert np.array_equal(control_input(np.eye(3), -u[0], None), u[0])
 
 
 def test_a_bad_actuator_bound_fails_at_load():

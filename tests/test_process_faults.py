@@ -21,6 +21,7 @@ from swarm_runtime import launcher, protocol, scenario, sim
 from swarm_runtime.faults import event_order, fault_events
 from swarm_runtime.transport import LEASE_MS, lockstep_publisher, open_session
 from tools.analyze import analyze
+from world.main import RECORDER_WINDOW
 from tools.recording import read_recording
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -91,10 +92,9 @@ def test_the_lost_agents_rejoin_with_assumption_7_restored(process_run):
     assert back[7]["at"] > heal[7]
     K = round(s.horizon / s.tick)
     rec = read_recording(out / "recording.mcap")
-    prefix = f"swarm/{launch.run}"
     for agent, d in back.items():
         ticks = sorted(m["tick"] for topic, _, m in rec.messages
-                       if topic == f"{prefix}/agent/{agent}/ctrl" and m["type"] == "ControlMessage")
+                       if topic == f"/agent/{agent}/ctrl" and m["type"] == "ControlMessage")
         # It spoke until it was lost, then not, then from its rejoin tick to the end.
         assert ticks[-1] == K and d["at"] in ticks
         gap = set(range(ticks[0], K + 1)) - set(ticks)
@@ -155,7 +155,28 @@ def test_a_killed_world_leaves_a_readable_recording_and_no_process(tmp_path):
     assert not any(_alive(p) for p in pids.values()), "a process was left behind"
     rec = read_recording(out / "recording.mcap")
     ticks = {m["tick"] for topic, _, m in rec.messages if topic.startswith("/derived/task/")}
-    assert len(ticks) >= 60 and ticks == set(range(len(ticks)))
+    assert len(ticks) >= 60 - RECORDER_WINDOW and ticks == set(range(len(ticks)))
+    # A whole file, but of a run that never ended: not complete, and it says why.
+    report = analyze(out / "recording.mcap")
+    assert not report["complete"] and "Stop is not in the recording" in report["end_note"]
+
+
+def test_a_world_stopped_by_sigterm_ends_its_tick_and_writes_an_honest_verdict(tmp_path):
+    out = tmp_path / "run"
+    with running_swarm(PAPER16, out, "--json", until_tick=60) as proc:
+        pids = json.loads((out / "pids.json").read_text())
+        os.kill(pids["world"], signal.SIGTERM)
+        stdout, _ = proc.communicate(timeout=60)
+    verdict = json.loads((out / "verdict.json").read_text())
+    full = round(scenario.load(PAPER16).horizon / scenario.load(PAPER16).tick)
+    assert verdict["stop_reason"] == "stopped early by SIGTERM"
+    assert 60 <= verdict["counters"]["ticks"] < full and not verdict["ok"]
+    assert proc.returncode != 0 and json.loads(stdout)["stop_reason"] == verdict["stop_reason"]
+    assert not any(_alive(p) for p in pids.values()), "a process was left behind"
+    # The recorder saw the Stop, recorded to the last tick and closed the file.
+    report = analyze(out / "recording.mcap")
+    assert report["ticks_recorded"] >= verdict["counters"]["ticks"] - 1
+    assert "stopped early by SIGTERM" in report["stop_reason"] and not report["ok"]
 
 
 def test_a_rogue_process_on_the_run_keys_is_counted_and_dropped(tmp_path, paper):
@@ -220,3 +241,58 @@ def test_an_agent_counts_and_drops_whatever_a_rogue_sends(offline_agent, data):
     except protocol.ProtocolError:
         assert agent.rejected == before + 1
     assert agent.stop is stop  # garbage never ends the run
+
+
+@pytest.mark.ci
+def test_a_frozen_world_ends_the_run_with_the_reason_and_no_traceback(tmp_path):
+    """SIGSTOP of the world for 3 s freezes the embedded router too: every link times out
+    (1 s lease). Before, every agent was 'lost' on the deadline, rejoined without
+    Assumption 10 and crashed; now the world names its own freeze and ends the run."""
+    out = tmp_path / "run"
+    with running_swarm(PAPER16, out, "--json", until_tick=100) as proc:
+        pids = json.loads((out / "pids.json").read_text())
+        os.kill(pids["world"], signal.SIGSTOP)
+        time.sleep(3.0)
+        os.kill(pids["world"], signal.SIGCONT)
+        stdout, _ = proc.communicate(timeout=120)
+    v = json.loads(stdout)
+    assert proc.returncode == 3 and not v["ok"]
+    assert "the world itself was frozen for 3." in v["stop_reason"]
+    assert v["supervisor"]["exit_status"] == 3
+    assert not [d for d in v["counters"]["decisions"] if d["decision"].startswith("continue")]
+    logs = {f.name: f.read_text() for f in out.glob("*.log")}
+    assert not [name for name, text in logs.items() if "Traceback" in text]
+    assert not any(_alive(p) for p in pids.values()), "a process was left behind"
+
+
+@pytest.mark.ci
+def test_a_rogue_token_then_a_killed_agent_gives_no_unsound_rejoin(tmp_path):
+    """A second liveliness token on alive/agent/7 hides agent 7's death: the world waits
+    out the input deadline and loses 7 and the neighbours that waited for it. Before, 6
+    and 8 came back without Assumption 10 ('does NOT hold') and the swarm diverged to
+    1e6 m. Now an agent whose estimates cannot be restored stays out of the loop."""
+    out = tmp_path / "run"
+    with running_swarm(str(PAPER16), out, "--json", "--deadline", "2", until_tick=40) as proc:
+        where = json.loads((out / "run.json").read_text())
+        pids = json.loads((out / "pids.json").read_text())
+        session = open_session("client", [where["endpoint"]], [], patience=10)
+        try:
+            token = session.liveliness().declare_token(protocol.Keys(where["run"]).agent_alive(7))
+            time.sleep(0.5)
+            os.kill(pids["agent-7"], signal.SIGKILL)
+            stdout, _ = proc.communicate(timeout=180)
+            token.undeclare()
+        finally:
+            session.close()
+    v = json.loads(stdout)
+    logs = {f.stem: f.read_text() for f in out.glob("agent-*.log")}
+    assert not [a for a, text in logs.items() if "does NOT hold" in text or "Traceback" in text]
+    lost = {a for d in v["counters"]["decisions"] if d["decision"].startswith("continue")
+            for a in d["missing"]}
+    assert 7 in lost and v["counters"]["deadline_misses"] >= 1
+    for name, text in logs.items():
+        for line in text.splitlines():
+            if "rejoined at tick" in line:  # whoever went back in did so soundly
+                assert "Assumption 10 holds again" in line, (name, line)
+    # The robots stay where the funnels put them: no divergence to 1e6 m.
+    assert np.max(np.abs(np.load(out / "result.npz")["X"][:, :, :2])) < 100

@@ -24,7 +24,7 @@ from hypothesis import strategies as st
 
 from swarm_runtime import protocol
 from swarm_runtime.protocol import (
-    FaultCommand, FaultEvent, Membership,
+    FaultCommand, FaultEvent, Membership, Recorded,
     HEADER, MAGIC, MAX_DIM, MAX_ENTRIES, MAX_TEXT, VERSION, WORLD,
     AgentReport, ControlMessage, Diagnostics, Hold, Keys, NeighbourMessage, Observation,
     ProtocolError, Stop, decode,
@@ -107,7 +107,7 @@ STRATEGIES = {
 }
 any_message = st.one_of(*STRATEGIES.values())
 KNOWN_TYPES = (Observation, NeighbourMessage, ControlMessage, Stop, AgentReport, FaultEvent,
-               FaultCommand, Membership)
+               FaultCommand, Membership, Recorded)
 
 
 def vec(*values) -> np.ndarray:
@@ -126,10 +126,12 @@ EXAMPLES = {
         Diagnostics({1: vec(1.1)}, {1: vec(-0.3)}, 0.5, 1.25, -2.0, {3: 0, 4: -1})),
     "Stop": Stop(120, "horizon — done ✓", True),
     "AgentReport": AgentReport(8, 120, {0: 121, 3: 120}, 2,
-                               {"wait_world": 0.5, "wait_neighbours": 0.25, "compute": 1e-3}),
+                               {"wait_world": 0.5, "wait_neighbours": 0.25, "compute": 1e-3,
+                                "cpu_process": 2.5, "cpu_main_thread": 1.5}),
     "FaultEvent": FaultEvent(250, "start", "drop on 5<->9 from 2.5 s to 3.5 s", '{"kind": "drop"}'),
     "Membership": Membership(230, {7: 229}, {12: 232}, "agent 12 rejoins at tick 232"),
     "FaultCommand": FaultCommand(62, '{"kind": "drop", "source": 5, "target": 9}'),
+    "Recorded": Recorded(415),
 }
 EXAMPLE_IDS = list(EXAMPLES)
 
@@ -236,7 +238,8 @@ def test_control_message_diagnostic_scalars_of_none_travel_as_nan():
 def test_agent_report_timing_defaults_to_zero_for_missing_phases():
     m = AgentReport(4, 10, {}, 0, {"compute": 1.5})
     assert decode(m.encode()).timing == {"wait_world": 0.0, "wait_neighbours": 0.0,
-                                         "compute": 1.5}
+                                         "compute": 1.5, "cpu_process": 0.0,
+                                         "cpu_main_thread": 0.0}
 
 
 def test_vectors_and_maps_at_the_caps_round_trip():
@@ -350,7 +353,7 @@ def test_trailing_bytes_are_rejected(kind):
             decode(encoded + extra)
 
 
-@pytest.mark.parametrize("kind", [0, 9, 128, 255])
+@pytest.mark.parametrize("kind", [0, 10, 128, 255])
 def test_unknown_message_type_is_rejected(kind):
     body = EXAMPLES["Stop"].encode()[HEADER.size:]
     with pytest.raises(ProtocolError, match="unknown message type"):
@@ -374,9 +377,13 @@ def test_wrong_magic_is_rejected(magic):
 def test_header_alone_and_empty_input_are_rejected():
     with pytest.raises(ProtocolError):
         decode(b"")
-    for kind in (c.KIND for c in KNOWN_TYPES):
+    for kind in (c.KIND for c in KNOWN_TYPES if c is not Recorded):
         with pytest.raises(ProtocolError, match="truncated"):
             decode(header(kind))
+    # Recorded is a header alone, and only the recorder sends it.
+    assert decode(header(protocol.RECORDED, protocol.RECORDER, 7)) == Recorded(7)
+    with pytest.raises(ProtocolError, match="must come from the recorder"):
+        decode(header(protocol.RECORDED, WORLD, 7))
 
 
 # Messages that declare far more than they hold. Each is built with struct by hand.

@@ -15,8 +15,8 @@ import numpy as np
 import pytest
 import rtamt
 
-from helpers import running_swarm
-from swarm_runtime import scenario, stl
+from helpers import FakeSession, running_swarm
+from swarm_runtime import protocol, scenario, stl
 from tools.analyze import analyze, build_trace, load_scenario
 from tools.recording import RecordingError, read_recording
 
@@ -60,7 +60,9 @@ def test_every_message_sent_is_in_the_recording(recording, paper):
     controls = Counter(topic for topic, _, m in rec.messages
                        if isinstance(m, dict) and m.get("type") == "ControlMessage")
     K1 = launch.verdict["counters"]["ticks"] + 1
-    prefix = f"swarm/{launch.run}"
+    prefix = ""  # topics are keys without swarm/<run>: the same in every run
+    assert not [topic for topic in counts if launch.run in topic]
+    assert rec.metadata["scenario"]["run"] == launch.run
     for i in s.agent_ids:
         assert counts[f"{prefix}/world/obs/{i}"] == K1
         assert counts[f"{prefix}/agent/{i}/nbr"] == K1
@@ -74,7 +76,8 @@ def test_every_message_sent_is_in_the_recording(recording, paper):
     assert all(counts[f"/derived/task/{i}"] == K1 for i in s.agent_ids)
     (status,) = [m for topic, _, m in rec.messages if topic == "/recorder/status"]
     assert status["rejected"] == 0 and status["last_tick"] == K1 - 1
-    assert status["received"] == {k: v for k, v in counts.items() if k.startswith(prefix)}
+    assert status["received"] == {k: v for k, v in counts.items()
+                                  if k.startswith(("/world/obs", "/world/ctl", "/agent/"))}
 
 
 def test_the_recording_describes_itself(recording):
@@ -144,6 +147,25 @@ def test_truncated_recordings_are_read_up_to_the_break(recording, tmp_path):
     assert previous >= 495  # 99.9% of the file keeps all but the last few ticks
 
 
+def test_a_byte_changed_in_a_finished_recording_is_damage_not_a_new_verdict(recording,
+                                                                          tmp_path):
+    """One digit of one recorded state changed: still valid JSON, still valid MCAP
+    framing. The data section's CRC catches it: complete false, 'damaged', not ok."""
+    _, path = recording
+    data = bytearray(path.read_bytes())
+    at = data.index(b'"own":[', len(data) // 2) + len(b'"own":[')
+    while not chr(data[at]).isdigit():
+        at += 1
+    data[at] = ord("7") if data[at] != ord("7") else ord("3")
+    bad = tmp_path / "one-byte.mcap"
+    bad.write_bytes(bytes(data))
+    report = analyze(bad, out=tmp_path / "report")
+    assert not report["complete"] and not report["ok"]
+    assert "damaged" in report["end_note"] and "CRC" in report["end_note"]
+    assert "The recording is damaged" in (tmp_path / "report" / "report.md").read_text()
+    assert analyze(path)["complete"]  # the original checks out
+
+
 @pytest.mark.parametrize("content", [b"", b"not an mcap file at all", b"\x89MCAP0\r\n" + b"\0" * 9,
                                      PNG + b"\0" * 100])
 def test_files_that_are_not_recordings_give_a_clear_error(tmp_path, content):
@@ -182,20 +204,61 @@ def test_corrupted_recordings_never_raise_anything_but_a_recording_error(recordi
 
 
 def test_a_recorder_killed_mid_run_leaves_a_readable_recording(tmp_path):
+    from world.main import RECORDER_WINDOW
     out = tmp_path / "run"
-    with running_swarm(PAPER16, out, "--horizon", "2", "--json", until_tick=60) as proc:
+    until = 100
+    with running_swarm(PAPER16, out, "--horizon", "2", "--json", until_tick=until) as proc:
         pids = json.loads((out / "pids.json").read_text())
         os.kill(pids["recorder"], signal.SIGKILL)
-        stdout, _ = proc.communicate(timeout=120)
+        stdout, stderr = proc.communicate(timeout=120)
     verdict = json.loads(stdout)
     # The run goes on without its recorder, to its (shortened) horizon.
     ticks = round(2.0 / scenario.load(PAPER16).tick)
     assert verdict["stop_reason"] == "horizon" and verdict["counters"]["ticks"] == ticks
+    assert "the recorder is gone" in stderr
+    # ... and swarm up says the recording does not cover it, and exits "cut short".
+    assert proc.returncode == 3 and "recording incomplete: ends at t = " in stderr
+    assert verdict["supervisor"]["died"] == {"recorder": -signal.SIGKILL}
     report = analyze(out / "recording.mcap", out=tmp_path / "report")
     assert not report["complete"] and "breaks after" in report["end_note"]
-    assert report["ticks_recorded"] >= 60, "readable up to a recent tick"
+    # The world ran at most RECORDER_WINDOW ticks ahead of what was on disk.
+    assert report["ticks_recorded"] >= until - RECORDER_WINDOW, "readable up to a recent tick"
     assert all(not t["window_recorded"] for t in report["tasks"])
     assert "truncated" in (tmp_path / "report" / "report.md").read_text()
+
+
+def paced_world(paper, *flags):
+    from world.main import WorldProcess, build_parser
+    _, d = paper
+    args = build_parser().parse_args(["--scenario", str(PAPER16), "--recorder", *flags])
+    return WorldProcess(d, protocol.Keys("r"), FakeSession(), args)
+
+
+def test_the_world_waits_for_a_recorder_that_falls_behind(paper):
+    from world.main import RECORDER_WINDOW
+    world = paced_world(paper, "--deadline", "0.5")
+    keys = world.keys
+    k = 3 * RECORDER_WINDOW
+    for tick in (RECORDER_WINDOW - 5, 2 * RECORDER_WINDOW, 2 * RECORDER_WINDOW + 5):
+        world.inbox.queue.put(("data", keys.recorder_progress, protocol.Recorded(tick).encode()))
+    world.inbox.queue.put(("data", keys.recorder_progress, b"not a message"))
+    world.pace(k)
+    # It read up to the first report that lets tick k go, and no further.
+    assert world.recorded == 2 * RECORDER_WINDOW and world.paced
+    assert world.counters["rejected"] == 0 and not world.inbox.queue.empty()
+    world.pace(k + 5)
+    assert world.recorded == 2 * RECORDER_WINDOW + 5
+    assert world.counters["rejected"] == 0
+    world.pace(k + 6)  # the malformed report is dropped, then nothing comes: it gives up
+    assert world.counters["rejected"] == 1 and not world.paced
+
+
+def test_the_world_stops_waiting_for_a_recorder_that_is_gone(paper):
+    world = paced_world(paper)
+    world.inbox.queue.put(("gone", world.keys.recorder_alive, b""))
+    started = time.monotonic()
+    world.pace(1000)
+    assert not world.paced and time.monotonic() - started < 1.0
 
 
 def test_replay_to_rerun_round_trips_through_an_rrd_file(recording, tmp_path):

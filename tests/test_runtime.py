@@ -85,9 +85,11 @@ def test_a_killed_agent_ends_the_run_with_a_clear_message_under_abort(tmp_path):
         killed_at, killed_wall = time.monotonic(), time.time()
         stdout, _ = proc.communicate(timeout=30)
         took = time.monotonic() - killed_at
-    assert proc.returncode == 1
+    assert proc.returncode == 3  # cut short: not a verdict on the whole run
     v = json.loads(stdout)
     assert not v["ok"]
+    assert v["supervisor"]["died"].get("agent-7") == -signal.SIGKILL
+    assert "agent-7 killed by SIGKILL" in v["supervisor"]["message"]
     assert "agent(s) [7] lost at tick" in v["stop_reason"]
     assert "liveliness lost" in v["stop_reason"] and "decision: abort" in v["stop_reason"]
     (decision,) = v["counters"]["decisions"]
@@ -105,3 +107,71 @@ def test_the_maths_imports_no_transport():
             "bad = [m for m in ('zenoh', 'mcap', 'rerun') if m in sys.modules]; "
             "assert not bad, bad")
     subprocess.run([sys.executable, "-c", code], check=True, cwd=ROOT)
+
+
+def test_a_reader_that_goes_away_stops_nothing(tmp_path):
+    """`swarm up ... 2>&1 | head -1`: the run goes on to its horizon, and the world's log
+    holds what it printed."""
+    out = tmp_path / "run"
+    proc = subprocess.Popen([sys.executable, "-m", "swarm_runtime.cli", "up", PAPER16,
+                             "--out", str(out), "--horizon", "0.5"],
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, cwd=ROOT)
+    try:
+        assert proc.stdout.readline().startswith(b"swarm up: ")
+        proc.stdout.close()  # head -1 has what it wanted
+        proc.wait(timeout=180)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    verdict = json.loads((out / "verdict.json").read_text())
+    assert verdict["stop_reason"] == "horizon"
+    assert verdict["counters"]["ticks"] == round(0.5 / verdict["timing"]["tick"])
+    assert "all 16 agents ready" in (out / "world.log").read_text()
+
+
+def test_a_flood_of_dropped_messages_is_logged_in_a_few_lines(monkeypatch):
+    from swarm_runtime import transport
+    now = [0.0]
+    monkeypatch.setattr(transport.time, "monotonic", lambda: now[0])
+    lines = []
+    log = transport.ThrottledLog(lines.append, interval=5.0, burst=5)
+    for second in range(60):           # 1000 rogue messages a second for a minute
+        now[0] = float(second)
+        for n in range(1000):
+            log(f"dropped message {second}.{n}")
+    log.flush()
+    assert len(lines) == 12 * 5 + 12  # per 5 s: 5 lines, then one count
+    counts = [int(line.split()[2]) for line in lines if line.startswith("... and")]
+    assert sum(counts) + 12 * 5 == 60_000  # every message is either shown or counted
+
+
+def test_sigterm_to_swarm_up_stops_the_run_cleanly(tmp_path):
+    """The supervisor passes it to the world, which ends its tick and writes its verdict;
+    the recorder closes its file with its summary; no process is left."""
+    out = tmp_path / "run"
+    with running_swarm(PAPER16, out, "--json", until_tick=100) as proc:
+        proc.send_signal(signal.SIGTERM)
+        stdout, stderr = proc.communicate(timeout=60)
+    pids = json.loads((out / "pids.json").read_text())
+    v = json.loads(stdout)
+    assert proc.returncode == 3 and v["stop_reason"] == "stopped early by SIGTERM"
+    assert v["counters"]["ticks"] >= 100 and not v["ok"]
+    assert v["supervisor"]["message"].startswith("interrupted; run cut short")
+    assert "Traceback" not in stderr
+    assert not any(_alive(p) for p in pids.values()), "a process was left behind"
+    from tools.analyze import analyze
+    report = analyze(out / "recording.mcap")
+    assert report["complete"] and report["stop_reason"] == "stopped early by SIGTERM"
+
+
+def test_a_second_ctrl_c_stops_at_once_without_a_traceback(tmp_path):
+    out = tmp_path / "run"
+    with running_swarm(PAPER16, out, until_tick=50) as proc:
+        proc.send_signal(signal.SIGINT)
+        time.sleep(0.3)
+        proc.send_signal(signal.SIGINT)
+        _, stderr = proc.communicate(timeout=30)
+    pids = json.loads((out / "pids.json").read_text())
+    assert proc.returncode == 130 and "swarm up: interrupted" in stderr
+    assert "Traceback" not in stderr
+    assert not any(_alive(p) for p in pids.values()), "a process was left behind"

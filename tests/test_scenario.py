@@ -188,6 +188,33 @@ BAD_FILES = [
      PAPER16_TEXT + "\n[design]\nreader_head = -1.0\n", "design.reader_head", ["-1.0", ">= 0"]),
     ("anchor radius zero",
      PAPER16_TEXT + "\n[design]\nanchor_radius = 0.0\n", "design.anchor_radius", ["0.0", "> 0"]),
+    ("negative seed",
+     edit(r"^seed = 1$", "seed = -1"), "seed", ["-1", "0..2^63-1"]),
+    ("a horizon of more ticks than a run keeps",
+     edit(r"^horizon = 5.0", "horizon = 1e6"), "horizon", ["ticks", "1,000,000"]),
+    ("an overflowing horizon",
+     edit(r"^horizon = 5.0", "horizon = 1e308"), "horizon", ["ticks"]),
+    ("a million disturbance components",
+     edit(r"^components = 4$", "components = 1000000"), "disturbance.components",
+     ["1000000", "1..64"]),
+    ("a substep that does not divide the tick",
+     edit(r"^substep = 0.0005", "substep = 0.0003"), "substep", ["whole number"]),
+    ("a link listed twice",
+     edit(r"\[15, 16\],\n\]", "[15, 16], [16, 15],\n]"), "graph.edges[20]", ["twice"]),
+    ("a wheel radius of 1e300 m",
+     edit(r"^R = 0.094$", "R = 1e300"), "agents[2].R", ["1e+300", "at most 10 m"]),
+    ("a start at 1e308 m",
+     edit(r"^x0 = \[1.35, 4.86, -2.86\]$", "x0 = [1e308, 4.86, -2.86]"), "agents[2].x0",
+     ["1e+308", "1e+06"]),
+    ("a task of 'true' alone",
+     edit(r'"G\[4,5\]\(\|p4 - p3\|\^2 <= 26.75\)"', '"G[4,5](true)"'),
+     "tasks[3].formula", ["at least one predicate"]),
+    ("a squared distance below a negative bound",
+     edit(r'"G\[4,5\]\(\|p4 - p3\|\^2 <= 26.75\)"', '"G[4,5](|p4 - [0, 0]|^2 <= -1)"'),
+     "tasks[3].formula", ["-1", "never true", "positive"]),
+    ("a squared distance above a negative bound",
+     edit(r'"G\[4,5\]\(\|p4 - p3\|\^2 <= 26.75\)"', '"G[4,5](|p4 - p3|^2 >= -2)"'),
+     "tasks[3].formula", ["-2", "always true"]),
     ("observer bound for an estimate nobody runs",
      PAPER16_TEXT + "\n[design]\n[[design.observers]]\nestimator = 1\ntarget = 2\n",
      "design.observers[0]", ["1", "2"]),
@@ -203,6 +230,13 @@ def test_bad_file_fails_at_load_naming_the_field(text, field, words):
         assert str(error).startswith(f"{field}: ")
     for word in words:
         assert word in str(error)
+
+
+def test_a_file_that_is_not_utf8_is_named(tmp_path):
+    bad = tmp_path / "latin1.toml"
+    bad.write_bytes(PAPER16_TEXT.replace("paper16", "caf\u00e9").encode("latin-1"))
+    with pytest.raises(ScenarioError, match="latin1.toml: not UTF-8 text"):
+        scenario.load(bad)
 
 
 def test_disconnected_graph_fails_naming_the_components():

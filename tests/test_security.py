@@ -44,7 +44,9 @@ def test_each_agent_may_put_on_its_own_keys_and_hear_only_its_world_key_and_neig
         assert set(g.subscribe) == ({keys.observation(i), keys.world_control}
                                     | {keys.neighbour(j) for j in comm.neighbors(i)})
         assert g.tokens == (keys.agent_alive(i),)
-    assert grants["recorder"].publish == ()
+    # The recorder says only how far it has written (the world paces itself on it).
+    assert grants["recorder"].publish == (keys.recorder_progress,)
+    assert keys.recorder_progress in grants["world"].subscribe
     assert set(grants["recorder"].subscribe) == set(keys.recorded(s.agent_ids))
     assert set(grants["world"].publish) >= {keys.observation(i) for i in s.agent_ids}
     # Whatever anyone may hear, somebody may say (the operator says control/faults).
@@ -70,7 +72,7 @@ def test_every_process_declares_exactly_keys_its_grant_names(paper, tmp_path):
     WorldProcess(d, keys, sessions["world"],
                  build_parser().parse_args(["--scenario", str(PAPER16), "--recorder"]))
     sessions["recorder"] = FakeSession()
-    Recorder(s, PAPER16.read_text(), keys, sessions["recorder"], tmp_path / "r.mcap", 1.0)
+    Recorder(d, PAPER16.read_text(), keys, sessions["recorder"], tmp_path / "r.mcap", 1.0)
     for name, session in sessions.items():
         g = grants[name]
         assert set(session.declared["subscriber"]) == set(g.subscribe), name

@@ -29,7 +29,7 @@ def _design(kind: str, n: int, seed: int):
 
 
 def _what_broke(v: dict) -> str:
-    bad = [f"phi_{t['agent']} least {t['least_robustness']:.3g}"
+    bad = [f"phi_{t['agent']} least {t['least_robustness']}"
            for t in v["tasks"] if not t["satisfied"]]
     return (f"{v['message'] or 'ran to the horizon'}; unsatisfied {bad}; "
             f"max |x~|/delta {v['all_pairs_max_error_over_delta']:.3g}, "
@@ -59,6 +59,59 @@ def test_a_design_that_passes_holds_at_its_tick(kind, n, seed):
     v = sim.verdict(sim.run_lockstep(d), d)
     _OUTCOMES[(kind, n, seed)] = "held" if v["ok"] else "failed"
     assert v["ok"], f"{kind} n={n} seed={seed}: {_what_broke(v)}"
+
+
+# Regular swarms (`swarm scenario grid|ring|line`): chains of pair tasks pulling against a
+# few goals, where the onboard law sits near a funnel's lower edge for seconds.
+LAYOUT_CASES = [("grid", 25, 0), ("ring", 25, 1), ("line", 25, 0)]
+LAYOUTS = {"grid": generate.grid_scenario, "ring": generate.ring_scenario,
+           "line": generate.line_scenario}
+
+
+@pytest.mark.ci
+@pytest.mark.parametrize("layout,n,seed", LAYOUT_CASES)
+def test_a_regular_swarm_that_is_designed_holds_as_in_continuous_time(layout, n, seed):
+    """The mechanism the adaptive world integrator removes. Near e = -1 the onboard law's
+    gain grows like 1/(1 + e)^2; a fixed 1 ms RK4 step blew these runs up at 2-4 s, where
+    the continuous loop (BDF) keeps every e inside. The lockstep run must hold and reach
+    the same least e as the continuous one."""
+    s = scenario.loads(LAYOUTS[layout](n, seed=seed))
+    d = designs.design(s)
+    assert d.ok, [c.condition for c in d.failures()]
+    lockstep = sim.run_lockstep(d)
+    v = sim.verdict(lockstep, d)
+    assert v["ok"], f"{layout} n={n} seed={seed}: {_what_broke(v)}"
+    continuous = sim.run_continuous(d)
+    assert continuous.status == 0, continuous.message
+    least = np.nanmin(lockstep.e_task), np.nanmin(continuous.e_task)
+    assert least[1] < -0.9  # the loop does go near the edge: the case tests what it says
+    assert least[0] == pytest.approx(least[1], abs=0.01)
+
+
+def test_the_assumed_speed_covers_the_loop_at_its_start():
+    """The certificates assume at least START_SPEED_MARGIN x the loop's speed at t = 0,
+    and that speed is what a run does over its first tick (measured, not recomputed)."""
+    s = scenario.loads(generate.grid_scenario(16, seed=0))
+    d = designs.design(s)
+    robot, v0 = d.start_speed
+    assert d.speed >= max(s.design.speed, designs.START_SPEED_MARGIN * v0)
+    run = sim.run_lockstep(d, horizon=4 * d.scenario.tick)
+    first = np.linalg.norm(run.X[1, :, :2] - run.X[0, :, :2], axis=1) / d.scenario.tick
+    assert first.max() == pytest.approx(v0, rel=0.15)
+    assert robot in run.ids and first.max() <= d.speed
+
+
+@pytest.mark.slow
+def test_a_swarm_that_starts_fast_gets_a_tick_for_its_speed():
+    """grid 64 seed 1 starts at 6.2 m/s; at the 10 ms certified for 3.5 m/s its observer
+    bound broke (|xi|/rho 1.02). With the speed at the start assumed, the design lowers
+    the tick and the run holds."""
+    s = scenario.loads(generate.grid_scenario(64, seed=1))
+    d = designs.design(s)
+    assert d.ok and d.speed > s.design.speed and d.scenario.tick < s.tick
+    v = sim.verdict(sim.run_lockstep(d), d)
+    assert v["ok"], _what_broke(v)
+    assert v["max_speed"] <= d.speed
 
 
 @pytest.mark.ci

@@ -19,7 +19,8 @@ from pathlib import Path
 import numpy as np
 
 from swarm_runtime import design as designs
-from swarm_runtime import scenario, stl
+from swarm_runtime import jsonio, scenario, stl
+from swarm_runtime.errors import require
 from tools.recording import Recording, RecordingError, read_recording
 
 
@@ -191,17 +192,23 @@ def build_trace(rec: Recording, s) -> Trace:
                  held, sorted(fault_events), stop, notes)
 
 
-def analyze(path: str | Path, out: str | Path | None = None, agent: int = 2,
+def analyze(path: str | Path, out: str | Path | None = None, agent: int | None = None,
             progress=None) -> dict:
     """Analyse a recording; write report.md and figures to ``out`` when given."""
     rec = read_recording(path, progress=progress)
     s = load_scenario(rec)
     d = designs.design(s)
     trace = build_trace(rec, s)
+    if agent is None:  # the paper's Fig. 4 shows agent 2
+        agent = 2 if 2 in s.agent_ids else min(s.agent_ids)
     if agent not in s.agent_ids:
         raise RecordingError(f"--agent {agent}: the recording has agents {list(s.agent_ids)}")
     times = trace.times
     K = len(times)
+    if rec.complete and trace.stop_reason is None:  # a whole file of a run that never ended
+        rec.complete = False
+        rec.end_note = ("the world's Stop is not in the recording: the run did not end "
+                        f"(the world was killed?); it is recorded to t = {float(times[-1]):.3f} s")
     report = {"recording": str(path), "scenario": s.name, "run": rec.metadata["scenario"].get("run"),
               "complete": rec.complete, "ticks_recorded": K, "ends_at_s": float(times[-1]),
               "end_note": rec.end_note, "stop_reason": trace.stop_reason, "notes": trace.notes}
@@ -271,7 +278,7 @@ def analyze(path: str | Path, out: str | Path | None = None, agent: int = 2,
         figures = draw_figures(trace, d, s, agent, out, true_rho)
         report["figures"] = figures
         (out / "report.md").write_text(markdown(report, agent, figures))
-        (out / "analysis.json").write_text(json.dumps(report, indent=2))
+        (out / "analysis.json").write_text(jsonio.dumps(report))
     return report
 
 
@@ -284,8 +291,16 @@ def _used_estimates(d, agent: int) -> list[int]:
     return sorted(t for (j, t) in d.bounds if j == agent)[:3]
 
 
+def _legend_or_none(ax, targets, agent: int) -> None:
+    if targets:
+        ax.legend(fontsize=7)
+    else:  # a robot alone, or one whose task reads no estimate
+        ax.text(0.5, 0.5, f"agent {agent} estimates no other agent", ha="center",
+                va="center", transform=ax.transAxes)
+
+
 def draw_figures(trace: Trace, d, s, agent: int, out: Path, true_rho) -> list[str]:
-    import matplotlib
+    matplotlib = require("matplotlib", "analysis", "the analysis report's figures")
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
@@ -339,7 +354,7 @@ def draw_figures(trace: Trace, d, s, agent: int, out: Path, true_rho) -> list[st
         ax.plot(times, -rho, "--", color=col, lw=1)
     ax.set_xlabel("t [s]")
     ax.set_title(f"(b) disagreement on agent {agent}'s estimates; dashed: +-rho")
-    ax.legend(fontsize=7)
+    _legend_or_none(ax, targets, agent)
     files.append(_save(fig, out, "fig2b_disagreement.png"))
 
     # (c) estimation error norm against its bound
@@ -353,7 +368,7 @@ def draw_figures(trace: Trace, d, s, agent: int, out: Path, true_rho) -> list[st
     ax.set_xlabel("t [s]")
     ax.set_ylabel("[m]")
     ax.set_title(f"(c) norm of agent {agent}'s position estimation errors and their bound")
-    ax.legend(fontsize=7)
+    _legend_or_none(ax, targets, agent)
     files.append(_save(fig, out, "fig2c_error_norm.png"))
 
     # (d) estimated robustness inside its funnel
@@ -400,7 +415,9 @@ def markdown(report: dict, agent: int, figures: list[str]) -> str:
              f"Scenario `{report['scenario']}`, run `{report['run']}`: "
              f"{report['ticks_recorded']} ticks recorded, up to t = {report['ends_at_s']:.3f} s."]
     if not report["complete"]:
-        lines += ["", f"**The recording is truncated:** {report['end_note']}. "
+        what = ("damaged" if "damaged" in report["end_note"] else
+                "incomplete" if "Stop is not" in report["end_note"] else "truncated")
+        lines += ["", f"**The recording is {what}:** {report['end_note']}. "
                       "Everything below is computed from what is there."]
     if report["stop_reason"] and report["stop_reason"] != "horizon":
         lines += ["", f"**The run was stopped:** {report['stop_reason']}"]

@@ -18,6 +18,7 @@ import math
 import numpy as np
 
 from swarm_runtime import stl
+from swarm_runtime.errors import require
 
 TRAIL_EVERY = 10  # ticks between trail updates (a trail is re-sent whole)
 
@@ -26,6 +27,7 @@ def parse_rerun_flag(values: list[str] | None) -> tuple[str, str | None] | None:
     """``--rerun spawn | connect URL | save FILE.rrd`` -> (mode, argument); ValueError if bad."""
     if not values:
         return None
+    require("rerun", "viz", "--rerun")  # before any process starts, not in the recorder
     mode, rest = values[0], values[1:]
     if mode == "spawn" and not rest:
         return mode, None
@@ -41,8 +43,7 @@ class RerunSink:
     """Streams ticks of a run to Rerun."""
 
     def __init__(self, design, mode: str, target: str | None, run: str = "run"):
-        import rerun as rr
-
+        rr = require("rerun", "viz", "the Rerun view")
         self.rr = rr
         self.design = design
         self.rec = rr.RecordingStream("swarm-runtime", recording_id=run)

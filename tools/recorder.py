@@ -4,7 +4,9 @@ It subscribes to every key of the run (one exact subscription per key), writes e
 and derives per tick, per agent, the funnels, the bounds delta and rho and the
 estimated and true robustness (see ``tools/recording.py`` for the layout). It
 declares itself with a liveliness token; the world waits for it when told to
-(``--recorder``), so that no tick goes unrecorded. It stops at the world's Stop, or
+(``--recorder``), so that no tick goes unrecorded, and it reports every few ticks what
+is on disk (``Recorded``): the world keeps at most ``world.main.RECORDER_WINDOW`` ticks
+ahead of the recording, so a recorder killed mid-run loses no more. It stops at the world's Stop, or
 when the world's token vanishes, and writes what it counted.
 """
 
@@ -13,18 +15,21 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import signal
 import sys
 from collections import Counter, defaultdict
 from pathlib import Path
 
 import numpy as np
 
-from swarm_runtime import design as designs
+from swarm_runtime import design_file, jsonio
 from swarm_runtime import protocol, scenario, stl
-from swarm_runtime.errors import SwarmError
+from swarm_runtime.errors import (EXIT_BAD_INPUT, EXIT_CUT_SHORT, EXIT_INTERRUPTED, EXIT_OK,
+                                   SwarmError)
 from swarm_runtime.transport import (Deadline, Inbox, add_timing_flags, add_zenoh_flags,
-                                     close_quietly, default_endpoint, not_connected,
-                                     open_for, timing_overrides)
+                                     ThrottledLog, close_quietly, default_endpoint,
+                                     lockstep_publisher,
+                                     not_connected, open_for, timing_overrides)
 from tools.recording import RecordingWriter
 
 
@@ -61,14 +66,16 @@ def message_json(message) -> dict:
     return out
 
 
+SIGNAL_CHECK = 0.2  # [s] the longest the loop waits before it looks at a SIGTERM
+ACK_EVERY = 5      # [ticks] between the Recorded messages that pace the world
 DRAIN_QUIET = 0.5  # [s] after the Stop: quiet this long means nothing is in flight
 DRAIN_MAX = 5.0    # [s] after the Stop: record late messages for at most this long
 
 
 class Recorder:
-    def __init__(self, s, text: str, keys: protocol.Keys, session, out: Path, silence: float,
+    def __init__(self, d, text: str, keys: protocol.Keys, session, out: Path, silence: float,
                  rerun: tuple | None = None):
-        self.design = designs.design(s, verify=False)
+        self.design = d
         # The design may lower the tick (design.certified_timing): use its scenario.
         s = self.design.scenario
         self.s, self.keys, self.silence = s, keys, silence
@@ -81,12 +88,16 @@ class Recorder:
                                           "overrides": json.dumps({
                                               "tick": s.tick, "substep": s.substep,
                                               "horizon": s.horizon, "hold": s.hold})})
-        self.writer.metadata("design", {"json": json.dumps(self.design.to_dict())})
+        self.writer.metadata("design", {"json": jsonio.dumps(self.design.to_dict(),
+                                                             indent=None)})
         self.writer.flush()
         self.inbox = Inbox(session)
         for key in keys.recorded(s.agent_ids):  # exact keys: see swarm_runtime/security.py
             self.inbox.subscribe(key)
         self.inbox.watch_liveliness(keys.world_alive)
+        self.terminated = False  # set by SIGTERM (main)
+        self.progress = lockstep_publisher(session, keys.recorder_progress)
+        self.acked = -1
         self.token = session.liveliness().declare_token(keys.recorder_alive)
         self.ids = s.agent_ids
         self.states: dict[int, dict[int, np.ndarray]] = defaultdict(dict)   # tick -> agent -> x
@@ -98,12 +109,35 @@ class Recorder:
         self.back: dict[int, int] = {}    # agent -> tick from which it is waited for again
         self.last_diagnostics: dict[int, protocol.Diagnostics] = {}
         self.dims = {a.id: a.n for a in s.agents}
+        self.log_dropped = ThrottledLog(lambda text: print(text, file=sys.stderr, flush=True))
 
     def run(self) -> int:
+        """Record until the world's Stop (then drain), its loss, or silence. The file is
+        closed with its summary whatever ends the loop, a SIGTERM included."""
+        self.connected = False
+        try:
+            self._loop()
+        finally:
+            self.log_dropped.flush()
+            self.writer.write("/recorder/status", "swarm.RecorderStatus",
+                              {"received": dict(self.received), "rejected": self.rejected,
+                               "last_tick": self.last_tick},
+                              int(max(self.last_tick, 0) * self.s.tick * 1e9))
+            self.writer.close()
+            if self.live is not None:
+                self.live.close()
+        return EXIT_OK if self.connected else EXIT_CUT_SHORT
+
+    def _loop(self) -> None:
         deadline = Deadline(self.silence)
         stopped = connected = False
         while not stopped:
-            item = self.inbox.get(deadline.left())
+            item = self.inbox.get(min(deadline.left(), SIGNAL_CHECK))
+            if self.terminated:
+                print("recorder: stopped by SIGTERM; closing the recording", file=sys.stderr)
+                break
+            if item is None and not deadline.passed():
+                continue
             if item is None:
                 print(f"recorder: {not_connected(self.silence)}" if not connected else
                       f"recorder: nothing arrived for {self.silence:g} s", file=sys.stderr)
@@ -111,23 +145,19 @@ class Recorder:
                 break
             kind, key, payload = item
             if kind == "gone":
-                print("recorder: the world is gone; closing the recording", file=sys.stderr)
+                # Its token and its last messages take different paths: the Stop may
+                # still be on its way. Record what comes until the run is quiet.
+                print("recorder: the world is gone; recording what is still in flight, then "
+                      "closing the recording", file=sys.stderr)
+                self.drain()
                 break
-            connected = connected or kind == "alive"
+            connected = self.connected = connected or kind == "alive"
             if kind != "data":
                 continue
             deadline = Deadline(self.silence)
             stopped = self.record(key, payload)
         if stopped:
             self.drain()
-        self.writer.write("/recorder/status", "swarm.RecorderStatus",
-                          {"received": dict(self.received), "rejected": self.rejected,
-                           "last_tick": self.last_tick},
-                          int(max(self.last_tick, 0) * self.s.tick * 1e9))
-        self.writer.close()
-        if self.live is not None:
-            self.live.close()
-        return 0 if connected else 3
 
     def drain(self) -> None:
         """Record what was still in flight when the Stop came.
@@ -139,23 +169,30 @@ class Recorder:
         The agents' final reports arrive here too.
         """
         cap = Deadline(DRAIN_MAX)
-        while not cap.passed():
+        while not cap.passed() and not self.terminated:
             item = self.inbox.get(min(DRAIN_QUIET, cap.left()))
             if item is None or item[0] == "gone":
                 return
             if item[0] == "data":
                 self.record(item[1], item[2])
 
+    def topic(self, key: str) -> str:
+        """A key's topic in the recording: the key without ``swarm/<run>`` ("/world/obs/3"),
+        the same in every run, so that a viewer's layout carries over (the run id is in the
+        ``scenario`` metadata)."""
+        return key[len(self.keys.prefix):]
+
     def record(self, key: str, payload: bytes) -> bool:
         try:
             message = protocol.decode(payload)
         except protocol.ProtocolError as exc:
             self.rejected += 1
-            print(f"recorder: dropped a malformed message on {key}: {exc}", file=sys.stderr)
+            self.log_dropped(f"recorder: dropped a malformed message on {key}: {exc}")
             return False
-        self.received[key] += 1
+        topic = self.topic(key)
+        self.received[topic] += 1
         t = message.t if isinstance(message, protocol.Observation) else message.tick * self.s.tick
-        self.writer.write(key, "swarm.Message", message_json(message), int(round(t * 1e9)))
+        self.writer.write(topic, "swarm.Message", message_json(message), int(round(t * 1e9)))
         if isinstance(message, protocol.Observation):
             self.states[message.tick][message.agent] = message.own
         elif isinstance(message, protocol.ControlMessage):
@@ -214,6 +251,9 @@ class Recorder:
                     "max_error_over_delta": float(np.max(np.abs(err)) / delta)}, ns)
         self.last_tick = tick
         self.writer.flush()
+        if tick - self.acked >= ACK_EVERY:  # on disk: the world may run further ahead
+            self.progress.put(protocol.Recorded(tick).encode())
+            self.acked = tick
         if self.live is not None:
             self.live.tick(tick, t, x, {a: {"estimates": dg.estimates, "xi": dg.xi,
                                             "rho_bar": dg.rho_bar, "Gamma_bar": dg.Gamma_bar}
@@ -227,18 +267,32 @@ def main(argv: list[str] | None = None) -> int:
         if args.rerun:
             from tools.live import parse_rerun_flag
             rerun = parse_rerun_flag(args.rerun)
+        s = scenario.load(args.scenario, **timing_overrides(args))  # names a bad file
         text = Path(args.scenario).read_text(encoding="utf-8")
-        s = scenario.load(args.scenario, **timing_overrides(args))
         keys = protocol.Keys(args.run)
         connect = args.connect or [default_endpoint(args)]
+        d = design_file.design_for(s, args.design, verify=False)
         session = open_for(args, "recorder", s, connect, args.listen)
     except (SwarmError, ValueError, OSError) as exc:
         print(f"recorder: error: {exc}", file=sys.stderr)
-        return 2
+        return EXIT_BAD_INPUT
     try:
-        return Recorder(s, text, keys, session, Path(args.out), args.silence, rerun).run()
+        recorder = Recorder(d, text, keys, session, Path(args.out), args.silence, rerun)
+    except OSError as exc:
+        print(f"recorder: error: cannot write {args.out}: {exc}", file=sys.stderr)
+        close_quietly(session)
+        return EXIT_BAD_INPUT
+    def terminated(signum, frame):
+        # Not an exception: one raised inside the MCAP writer would leave half a record
+        # in the file (its data CRC then says so). The loop ends at the next message.
+        recorder.terminated = True
+
+    signal.signal(signal.SIGTERM, terminated)
+    try:
+        return recorder.run()
     except KeyboardInterrupt:
-        return 130
+        print("recorder: stopped by a signal; the recording is closed", file=sys.stderr)
+        return EXIT_INTERRUPTED
     finally:
         close_quietly(session)
 

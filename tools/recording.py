@@ -23,18 +23,24 @@ from __future__ import annotations
 
 import json
 import math
-import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import orjson
 from mcap.exceptions import McapError
 from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 
+from swarm_runtime.errors import SwarmError
+
+# The recorder writes every message of the run, so its JSON encoder sets how fast a run
+# can go with a recording: orjson writes arrays directly and, as ``plain`` does, writes
+# non-finite floats as null (JSON has no NaN), about 10 times faster than json + plain.
+ORJSON_OPTIONS = orjson.OPT_SERIALIZE_NUMPY | orjson.OPT_NON_STR_KEYS
 RECORD_SIZE_LIMIT = 64 * 1024 * 1024  # no message of ours comes near; a corrupt length would
 
 
-class RecordingError(ValueError):
+class RecordingError(SwarmError, ValueError):
     """A file that is not a readable swarm recording."""
 
 
@@ -85,8 +91,12 @@ class RecordingWriter:
     """An unchunked MCAP writer that flushes to disk on ``flush()``; channels on first use."""
 
     def __init__(self, path: str | Path):
+        Path(path).parent.mkdir(parents=True, exist_ok=True)  # e.g. a fresh compose mount
         self.file = open(path, "wb")
-        self.writer = Writer(self.file, use_chunking=False, compression=CompressionType.NONE)
+        # The data section's CRC goes in the file's end: a reader then knows whether any
+        # byte changed after it was written (a killed writer leaves none to check).
+        self.writer = Writer(self.file, use_chunking=False, compression=CompressionType.NONE,
+                             enable_data_crcs=True)
         self.writer.start(profile="", library="swarm-runtime")
         self.schemas = {name: self.writer.register_schema(name, "jsonschema", data)
                         for name, data in SCHEMAS.items()}
@@ -102,8 +112,8 @@ class RecordingWriter:
             channel = self.writer.register_channel(topic, "json", self.schemas[schema])
             self.channels[topic] = channel
         self.writer.add_message(channel, log_time=max(int(log_time_ns), 0),
-                                data=json.dumps(plain(message)).encode(),
-                                publish_time=time.time_ns(), sequence=self.count)
+                                data=orjson.dumps(message, option=ORJSON_OPTIONS),
+                                publish_time=max(int(log_time_ns), 0), sequence=self.count)
         self.count += 1
 
     def flush(self) -> None:
@@ -166,13 +176,57 @@ def read_recording(path: str | Path, progress=None) -> Recording:
                                      f"({type(exc).__name__}: {exc})") from None
             rec.complete = False
             last = rec.messages[-1][1] / 1e9 if rec.messages else 0.0
+            if type(exc).__name__ == "CRCValidationError":
+                rec.end_note = (f"the recording is damaged: the CRC of its data section "
+                                f"does not match ({exc}): bytes changed after they were "
+                                f"written, so none of its {len(rec.messages)} messages can "
+                                "be trusted")
+                return _checked(rec, path)
             rec.end_note = (f"the recording breaks after {len(rec.messages)} messages "
                             f"(at t = {last:.3f} s): {type(exc).__name__}"
                             + (f": {exc}" if str(exc) else ""))
+    return _checked(rec, path)
+
+
+def _checked(rec: Recording, path: Path) -> Recording:
     if "scenario" not in rec.metadata:
         raise RecordingError(f"{path}: no 'scenario' metadata: not a swarm recording")
     return rec
 
 
-__all__ = ["RecordingWriter", "read_recording", "Recording", "RecordingError", "plain",
+def recorded_until(path: str | Path) -> tuple[float | None, str]:
+    """(the log time of the last message [s], why the file is unfinished, or "").
+
+    Fast for a finished file: the summary's statistics, read from the footer. A file
+    whose writer died has none; it is then scanned to its break (without decoding any
+    message). Raises RecordingError if it is not an MCAP file at all.
+    """
+    from mcap.reader import make_reader
+    path = Path(path)
+    try:
+        with open(path, "rb") as stream:
+            try:
+                summary = make_reader(stream).get_summary()
+            except Exception:  # noqa: BLE001 - no footer: the writer did not finish
+                summary = None
+            if summary is not None and summary.statistics is not None:
+                return summary.statistics.message_end_time / 1e9, ""
+            stream.seek(0)
+            last, note = None, ""
+            try:
+                for record in StreamReader(stream, record_size_limit=RECORD_SIZE_LIMIT,
+                                           validate_crcs=True).records:
+                    if type(record).__name__ == "Message":
+                        last = max(last or 0, record.log_time)
+            except Exception as exc:  # noqa: BLE001 - as in read_recording
+                if last is None:
+                    raise RecordingError(f"{path}: not a readable MCAP recording "
+                                         f"({type(exc).__name__}: {exc})") from None
+                note = f"the file breaks at byte {stream.tell()}: {type(exc).__name__}"
+            return (last / 1e9 if last is not None else None), note or "no summary"
+    except OSError as exc:
+        raise RecordingError(f"{path}: cannot open: {exc.strerror}") from None
+
+
+__all__ = ["RecordingWriter", "read_recording", "recorded_until", "Recording", "RecordingError", "plain",
            "McapError"]

@@ -13,25 +13,32 @@ onboard loop running on frozen estimates) or ``zero`` (no input). When its token
 back, or a late input shows it working, the world names a tick ``REJOIN_AHEAD`` ticks
 ahead from which everyone waits for it again (repeating it every tick until then); the agent re-initialises its estimates there
 (``agent/main.py``). With ``--on-loss abort`` the world ends the run at the first loss.
-Exit status: 0 when every task and bound held, 1 when one failed, 2 for bad input,
-3 when the run was aborted.
+SIGTERM, or a first SIGINT, stops the run early: the world ends the tick it is in (an input
+it is waiting for included), publishes its Stop and writes the verdict, marked "stopped
+early by SIGTERM". It ignores further SIGTERMs while it writes (so that a container stack
+that stops everyone at the first exit still gets the verdict); a second SIGINT stops it at
+once. Exit status: 0 when every task and bound held, 1 when one failed, 2 for bad input,
+3 when the run was aborted or stopped early.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import signal
 import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
-from swarm_runtime import design as designs
+from swarm_runtime import design_file, jsonio, kernels
 from swarm_runtime import protocol, scenario, sim
-from swarm_runtime.errors import SwarmError
+from swarm_runtime.errors import (EXIT_BAD_INPUT, EXIT_CUT_SHORT, EXIT_FAILED, EXIT_INTERRUPTED,
+                                   EXIT_OK, SwarmError)
 from swarm_runtime.faults import event_order, fault_events, fault_from_json, fault_to_json
-from swarm_runtime.transport import (Deadline, Inbox, add_timing_flags, add_zenoh_flags,
+from swarm_runtime.transport import (LEASE_MS, Deadline, Inbox, ThrottledLog, add_timing_flags,
+                                     add_zenoh_flags,
                                      close_quietly, default_endpoint, lockstep_publisher,
                                      open_for, timing_overrides)
 
@@ -42,7 +49,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--deadline", type=float, default=10.0, metavar="S",
                    help="seconds to wait for every input of a tick (default 10)")
     p.add_argument("--barrier", type=float, default=60.0, metavar="S",
-                   help="seconds to wait for every agent to declare itself (default 60)")
+                   help="seconds to wait for the next agent to declare itself, while not "
+                        "all have (default 60)")
     p.add_argument("--out", metavar="DIR", help="write verdict.json and result.npz here")
     p.add_argument("--recorder", action="store_true",
                    help="wait for the recorder to declare itself before tick 0")
@@ -64,21 +72,65 @@ def main(argv: list[str] | None = None) -> int:
         keys = protocol.Keys(args.run)
         listen = args.listen or ([default_endpoint(args)]
                                  if args.mode == "router" and not args.connect else [])
-        d = designs.design(s)
+        d = design_file.design_for(s, args.design)
+        kernels.warm("world")  # before the start barrier: tick 0 must not pay for it
         session = open_for(args, "world", s, args.connect, listen)
     except (SwarmError, ValueError) as exc:
         print(f"world: error: {exc}", file=sys.stderr)
-        return 2
+        return EXIT_BAD_INPUT
     try:
         world = WorldProcess(d, keys, session, args)
+        signal.signal(signal.SIGTERM, world.request_stop)
+        signal.signal(signal.SIGINT, world.request_stop)
         return world.run()
     except KeyboardInterrupt:
-        return 130
+        print("world: stopped at once by a second SIGINT; no verdict", file=sys.stderr)
+        return EXIT_INTERRUPTED
     finally:
         close_quietly(session)
 
 
+BARRIER_REPORT = 5.0  # [s] between the start barrier's progress lines
 REJOIN_AHEAD = 5  # ticks between "agent i is back" and the tick everyone waits for it
+# The world publishes tick k only once the recorder has written tick k - RECORDER_WINDOW:
+# a recorder that crashes (SIGKILL, out of memory) loses at most this many ticks.
+RECORDER_WINDOW = 20
+
+
+# [s] a gap this long in the world's heartbeat: the process was not running for as long
+# as a link's lease, so links through it may have timed out (a busy machine delays a
+# thread by tens of milliseconds, not by a lease)
+FROZEN = LEASE_MS / 1000
+
+
+class Heartbeat:
+    """A thread that beats every 50 ms; a long gap between two beats means the whole
+    process was frozen (SIGSTOP, a suspended container or VM), not just waiting.
+
+    A frozen world freezes the embedded router too: every agent's link times out after
+    the lease, and the losses that follow are the world's, not the agents'.
+    """
+
+    BEAT = 0.05
+
+    def __init__(self):
+        import threading
+        self.last = time.monotonic()
+        self.longest = 0.0
+        self.thread = threading.Thread(target=self._beat, name="heartbeat", daemon=True)
+        self.thread.start()
+
+    def _beat(self) -> None:
+        while True:
+            time.sleep(self.BEAT)
+            now = time.monotonic()
+            self.longest = max(self.longest, now - self.last)
+            self.last = now
+
+    def frozen_for(self) -> float:
+        """The longest gap so far, this one included (0 if none was as long as FROZEN)."""
+        gap = max(self.longest, time.monotonic() - self.last)
+        return gap if gap >= FROZEN else 0.0
 
 
 class WorldProcess:
@@ -93,7 +145,10 @@ class WorldProcess:
         self.inbox.watch_liveliness(keys.all_agents_alive)
         if args.recorder:
             self.inbox.watch_liveliness(keys.recorder_alive)
+            self.inbox.subscribe(keys.recorder_progress)
         self.recorder_seen = not args.recorder
+        self.paced = args.recorder  # waits for the recorder (see RECORDER_WINDOW)
+        self.recorded = -1          # the last tick the recorder has written
         self.pub_obs = {i: lockstep_publisher(session, keys.observation(i)) for i in self.ids}
         self.pub_ctl = lockstep_publisher(session, keys.world_control)
         self.pub_faults = lockstep_publisher(session, keys.faults)
@@ -110,14 +165,31 @@ class WorldProcess:
         self.counters = {"messages_sent": 0, "messages_received": 0, "rejected": 0,
                          "late": 0, "deadline_misses": 0, "decisions": []}
         self.started = time.perf_counter()
-        self.timing = {"publish": 0.0, "collect": 0.0, "physics": 0.0}
+        self._dropped = ThrottledLog(self.log)
+        self.heartbeat = Heartbeat()
+        self.stop_requested = ""  # set by SIGTERM or a first SIGINT (request_stop)
+        self.timing = {"publish": 0.0, "collect": 0.0, "physics": 0.0, "recorder": 0.0}
 
     def log(self, text: str) -> None:
         print(f"world: {text}", file=sys.stderr, flush=True)
 
+    def log_dropped(self, text: str) -> None:
+        self._dropped(text)
+
+    def request_stop(self, signum, frame) -> None:
+        """A signal handler: stop after this tick; a second SIGINT stops at once."""
+        if self.stop_requested and signum == signal.SIGINT:
+            raise KeyboardInterrupt
+        if not self.stop_requested:
+            self.stop_requested = f"stopped early by {signal.Signals(signum).name}"
+            self.log(f"{self.stop_requested}: ending the run after this tick")
+
     # --- the run ---
     def run(self) -> int:
-        if not self.barrier():
+        ready = self.barrier()
+        if self.stop_requested:
+            return self.abort(self.stop_requested + " before tick 0", started=False)
+        if not ready:
             missing = [f"agent {i}" for i in sorted(set(self.ids) - self.alive)]
             missing += [] if self.recorder_seen else ["the recorder"]
             # Nobody at all: most likely this world is the one not connected.
@@ -126,13 +198,21 @@ class WorldProcess:
                      if not self.alive and not (self.args.recorder and self.recorder_seen)
                      else "")
             return self.abort(f"{', '.join(missing)} did not declare themselves within "
-                              f"{self.args.barrier:g} s{alone}", started=False)
+                              f"{self.args.barrier:g} s of the last that did{alone}",
+                              started=False)
         self.log(f"all {len(self.ids)} agents ready; running {self.world.K} ticks of "
                  f"{self.design.scenario.tick * 1e3:g} ms")
         started = self.started = time.perf_counter()
+        self.counters["tick0_unix"] = time.time()  # start-up ends here (swarm up reports it)
+        self.heartbeat.longest = 0.0  # a start-up on a crowded machine is not a freeze
+        cpu_start = (time.process_time(), time.thread_time())
         last_progress = started
         while True:
             k = self.world.k
+            if self.stop_requested:
+                return self.abort(self.stop_requested)
+            if self.heartbeat.frozen_for():
+                return self.abort(self.frozen())
             t0 = time.perf_counter()
             while self.fault_events and self.fault_events[0][0] <= k:
                 tick, phase, fault = self.fault_events.pop(0)
@@ -141,6 +221,8 @@ class WorldProcess:
                 self.log(f"fault {phase}: {fault.describe()}")
             for i in [i for i, r in self.rejoin.items() if r <= k]:
                 del self.rejoin[i], self.down[i]
+            self.pace(k)
+            t0r = time.perf_counter()
             if self.rejoin:  # a message lost on a reconnecting link must not strand anyone
                 self.announce(k, self.last_reason)
             for i, obs in self.world.observations().items():
@@ -160,7 +242,8 @@ class WorldProcess:
                     silent.append(i)
             more = self.world.step(controls, silent)
             t3 = time.perf_counter()
-            self.timing["publish"] += t1 - t0
+            self.timing["recorder"] += t0r - t0
+            self.timing["publish"] += t1 - t0r
             self.timing["collect"] += t2 - t1
             self.timing["physics"] += t3 - t2
             if self.args.progress and t3 - last_progress >= self.args.progress:
@@ -170,17 +253,51 @@ class WorldProcess:
                 last_progress = t3
             if not more:
                 break
+        self.counters["cpu_process_s"] = time.process_time() - cpu_start[0]
+        self.counters["cpu_main_thread_s"] = time.thread_time() - cpu_start[1]
         reason = "horizon" if self.world.status == 0 else self.world.message
         return self.end(reason, ok=self.world.status == 0)
 
     def barrier(self) -> bool:
+        """Wait for every agent (and the recorder) to declare itself.
+
+        Patient while the run makes progress: the ``--barrier`` limit runs from the last
+        process that declared itself, not from the start (64 processes importing at once
+        on two cores take a while). Reports who is still missing every few seconds.
+        """
         deadline = Deadline(self.args.barrier)
+        seen, last_report = len(self.alive), time.perf_counter()
         while self.alive != set(self.ids) or not self.recorder_seen:
+            if self.stop_requested:
+                return False
+            item = self.inbox.get(min(deadline.left(), BARRIER_REPORT))
+            if item is not None:
+                self.handle(*item, tick=0)
+            if len(self.alive) > seen:
+                seen, deadline = len(self.alive), Deadline(self.args.barrier)
+            elif item is None and deadline.passed():
+                return False
+            if self.args.progress and time.perf_counter() - last_report >= BARRIER_REPORT:
+                self.log(f"{len(self.alive)} of {len(self.ids)} agents declared"
+                         + ("" if self.recorder_seen else "; waiting for the recorder"))
+                last_report = time.perf_counter()
+        return True
+
+    def pace(self, k: int) -> None:
+        """Before tick k: wait until the recorder has written tick k - RECORDER_WINDOW.
+
+        A recorder that is gone, or that makes no progress within the input deadline,
+        is no longer waited for: the run goes on, and says so.
+        """
+        deadline = Deadline(self.args.deadline)
+        while self.paced and k - self.recorded > RECORDER_WINDOW:
             item = self.inbox.get(deadline.left())
             if item is None:
-                return False
-            self.handle(*item, tick=0)
-        return True
+                self.paced = False
+                self.log(f"the recorder has written nothing past tick {self.recorded} in "
+                         f"{self.args.deadline:g} s; the run goes on without waiting for it")
+            else:
+                self.handle(*item, tick=k)
 
     def collect(self, k: int) -> str | None:
         """Wait for every tick-k input of the agents not down; return why the run ends, or None."""
@@ -196,6 +313,8 @@ class WorldProcess:
             if not waiting:
                 return None
             item = self.inbox.get(deadline.left())
+            if self.stop_requested:
+                return self.stop_requested
             if item is None:
                 self.counters["deadline_misses"] += 1
                 failure = self.lose(sorted(waiting), k,
@@ -205,8 +324,16 @@ class WorldProcess:
                 continue
             self.handle(*item, tick=k)
 
+    def frozen(self) -> str:
+        return (f"the world itself was frozen for {self.heartbeat.frozen_for():.1f} s "
+                f"(longer than the {LEASE_MS / 1000:g} s link lease): every link through it "
+                "may have timed out and the inputs of that time are lost, so the run ends "
+                "here rather than go on with agents that were never lost")
+
     def lose(self, agents: list[int], k: int, why: str) -> str | None:
         """Agents lost at tick k: end the run (abort), or carry on without them (continue)."""
+        if self.heartbeat.frozen_for():
+            return self.frozen()
         policy = self.args.on_loss
         missing_input = self.args.missing_input
         if policy == "continue" and any(i not in self.last for i in agents):
@@ -252,6 +379,23 @@ class WorldProcess:
         agent = self.keys.agent_of_key(key)
         if key == self.keys.recorder_alive:
             self.recorder_seen = self.recorder_seen or kind == "alive"
+            if kind == "gone" and self.paced:
+                self.paced = False
+                self.log(f"the recorder is gone after tick {self.recorded}; "
+                         "the run goes on unrecorded")
+            return
+        if key == self.keys.recorder_progress:
+            try:
+                message = protocol.decode(payload)
+            except protocol.ProtocolError as exc:
+                message, why = None, str(exc)
+            else:
+                why = f"a {type(message).__name__}"
+            if not isinstance(message, protocol.Recorded):
+                self.counters["rejected"] += 1
+                self.log_dropped(f"dropped {why} on {key}")
+                return
+            self.recorded = max(self.recorded, message.tick)
             return
         if key == self.keys.fault_commands:
             self.inject(payload, tick)
@@ -269,11 +413,11 @@ class WorldProcess:
             message = protocol.decode(payload)
         except protocol.ProtocolError as exc:
             self.counters["rejected"] += 1
-            self.log(f"dropped a malformed message on {key}: {exc}")
+            self.log_dropped(f"dropped a malformed message on {key}: {exc}")
             return
         if message.sender != agent or agent not in self.ids:
             self.counters["rejected"] += 1
-            self.log(f"dropped a message on {key} claiming sender {message.sender}")
+            self.log_dropped(f"dropped a message on {key} claiming sender {message.sender}")
             return
         self.counters["messages_received"] += 1
         if isinstance(message, protocol.ControlMessage) and message.tick == tick:
@@ -289,7 +433,7 @@ class WorldProcess:
                 self.welcome_back(agent, tick, "a late input shows it working")
         else:
             self.counters["rejected"] += 1
-            self.log(f"dropped a {type(message).__name__} of tick {message.tick} on {key} "
+            self.log_dropped(f"dropped a {type(message).__name__} of tick {message.tick} on {key} "
                      f"(expected tick {tick})")
 
     def inject(self, payload: bytes, tick: int) -> None:
@@ -326,9 +470,10 @@ class WorldProcess:
         if started:
             self.world.stop(4, f"aborted: {reason}")
         self.end(reason, ok=False)
-        return 3
+        return EXIT_CUT_SHORT
 
     def end(self, reason: str, ok: bool) -> int:
+        self._dropped.flush()
         self.counters["run_seconds"] = time.perf_counter() - self.started
         self.pub_ctl.put(protocol.Stop(self.world.k, reason[:1000], ok).encode())
         deadline = Deadline(2.0)
@@ -350,11 +495,11 @@ class WorldProcess:
         if self.args.out:
             out = Path(self.args.out)
             out.mkdir(parents=True, exist_ok=True)
-            (out / "verdict.json").write_text(json.dumps(verdict, indent=2))
+            (out / "verdict.json").write_text(jsonio.dumps(verdict))
             np.savez(out / "result.npz", times=result.times, X=result.X, X_hat=result.X_hat,
                      xi=result.xi, U=result.U, rho_true=result.rho_true,
                      rho_hat=result.rho_hat, e_task=result.e_task,
                      pairs=np.array(result.pairs), ids=np.array(result.ids))
         if result.status == 4:
-            return 3
-        return 0 if verdict["ok"] and self.design.ok else 1
+            return EXIT_CUT_SHORT
+        return EXIT_OK if verdict["ok"] and self.design.ok else EXIT_FAILED

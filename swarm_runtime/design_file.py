@@ -1,0 +1,110 @@
+"""One design per run: the designed laws as a file that every process of the run loads.
+
+``swarm up`` designs the scenario once and writes ``design.bin`` into the run directory;
+the world and every agent load it instead of designing again (which cost each of them
+1-4 s of CPU at start-up, all at once, on two cores). The file is:
+
+    one line of JSON: {"format", "version", "scenario_sha256", "code_sha256"}
+    the pickled ``Design``
+
+A process refuses a file whose format or version it does not know, whose scenario digest
+is not that of the scenario it was given (after its command-line overrides), or whose
+code digest is not that of its own design code: a design made by other code, or for
+another scenario, is not the design of this run. The file is written by the run's own
+supervisor into the run directory and is trusted like the code is (it is a pickle).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import pickle
+from pathlib import Path
+
+from .errors import SwarmError
+
+FORMAT = "swarm-runtime design"
+VERSION = 1
+NAME = "design.bin"
+MAX_HEADER = 4096
+
+# The modules whose code decides a design: a change in any of them makes old files stale.
+_DESIGN_CODE = ("design.py", "feasibility.py", "stl.py", "graph.py", "scenario.py")
+
+
+class DesignFileError(SwarmError):
+    """A design file that this process cannot take as the design of its run."""
+
+
+def scenario_digest(s) -> str:
+    """SHA-256 of the effective scenario (the loader's canonical dictionary)."""
+    text = json.dumps(s.to_dict(), sort_keys=True, default=repr)
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def code_digest() -> str:
+    """SHA-256 of the design code of this installation."""
+    h = hashlib.sha256()
+    here = Path(__file__).resolve().parent
+    for name in _DESIGN_CODE:
+        h.update(name.encode())
+        h.update((here / name).read_bytes())
+    return h.hexdigest()
+
+
+def save(d, s, path: str | Path) -> Path:
+    """Write design ``d`` of scenario ``s`` (as loaded, before the design changed its tick)
+    to ``path``, atomically: a reader sees the whole file or none."""
+    path = Path(path)
+    header = {"format": FORMAT, "version": VERSION,
+              "scenario_sha256": scenario_digest(s), "code_sha256": code_digest()}
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "wb") as f:
+        f.write(json.dumps(header).encode() + b"\n")
+        pickle.dump(d, f, protocol=pickle.HIGHEST_PROTOCOL)
+    os.replace(tmp, path)
+    return path
+
+
+def load(path: str | Path, s):
+    """The design stored at ``path``, if it was made for scenario ``s`` by this code."""
+    path = Path(path)
+    try:
+        with open(path, "rb") as f:
+            line = f.readline(MAX_HEADER)
+            try:
+                header = json.loads(line)
+            except ValueError:
+                header = None
+            if not isinstance(header, dict) or header.get("format") != FORMAT:
+                raise DesignFileError(f"--design {path}: not a swarm-runtime design file")
+            if header.get("version") != VERSION:
+                raise DesignFileError(f"--design {path}: design file version "
+                                      f"{header.get('version')!r}, this code reads {VERSION}")
+            if header.get("scenario_sha256") != scenario_digest(s):
+                raise DesignFileError(f"--design {path}: the design is for another scenario "
+                                      f"than {s.name!r} as given here (its digest differs); "
+                                      "design this scenario again")
+            if header.get("code_sha256") != code_digest():
+                raise DesignFileError(f"--design {path}: the design was made by other design "
+                                      "code than this installation's; design it again")
+            try:
+                d = pickle.load(f)
+            except Exception as exc:  # a damaged pickle raises almost anything
+                raise DesignFileError(f"--design {path}: damaged design file "
+                                      f"({type(exc).__name__})") from None
+    except OSError as exc:
+        raise DesignFileError(f"--design {path}: cannot read it: {exc.strerror}") from None
+    from .design import Design
+    if not isinstance(d, Design):
+        raise DesignFileError(f"--design {path}: the file holds no design")
+    return d
+
+
+def design_for(s, path: str | Path | None, verify: bool = True):
+    """The run's design: loaded from ``path`` when given, else designed here."""
+    if path:
+        return load(path, s)
+    from .design import design
+    return design(s, verify=verify)

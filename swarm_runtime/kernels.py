@@ -1,0 +1,497 @@
+"""Compiled kernels of the laws' hot loops: the observer root, the funnel bank, the physics.
+
+Each kernel is the loop form of a formula that ``laws.py`` and ``dynamics.py`` state and
+cite; the reference simulator and every process call the same kernels, so the two stay
+bit-equal. They are compiled with numba, and the machine code is cached on disk
+(``cache=True``), so a process that starts after the first one loads it instead of
+compiling. ``warm()`` compiles all of them once, before a launcher starts its processes.
+
+Why numba and not more numpy: a tick of the 16-robot case study evaluates about 40 task
+instances 40 times and solves 90 observer roots; as numpy, each of those is a few dozen
+calls on arrays of tens of entries, and the per-call overhead (1-3 us) was the whole cost.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+
+# --- observer (eq. (18), backward Euler; see laws.observer_step) -----------------------
+
+@njit(cache=True)
+def _T(m):
+    """T(m) = ln((1 + m) / (1 - m)), eq. (16)."""
+    return math.log1p(m) - math.log1p(-m)
+
+
+@njit(cache=True)
+def observer_root(target, c, out):
+    """Root eps of tanh(eps/2) + c (1 + cosh eps) eps = target, element by element.
+
+    The left side is odd and strictly increasing, so the root of |target| is bracketed
+    on [0, hi] and the sign restored. Upper brackets: 2 c |eps| >= |target|;
+    cosh |eps| >= |target| / c once |eps| >= 1; T(|target|) when |target| < 1. Newton,
+    falling back to bisection whenever Newton leaves the bracket.
+
+    Parameters
+    ----------
+    target, c, out : ndarray, shape (m,)
+    """
+    for i in range(target.size):
+        mag = abs(target[i])
+        ci = c[i]
+        hi = math.inf
+        if ci > 0.0:
+            hi = min(mag / (2.0 * ci), max(1.0, math.acosh(max(mag / ci, 1.0))))
+        if mag < 1.0:
+            hi = min(hi, _T(min(mag, 1.0 - 1e-16)))
+        lo = 0.0
+        x = min(hi, _T(min(mag, 0.999999)))  # the c -> 0 root
+        for _ in range(100):
+            ch = math.cosh(x)
+            f = math.tanh(0.5 * x) + ci * (1.0 + ch) * x - mag
+            if f < 0.0:
+                lo = x
+            elif f > 0.0:
+                hi = x
+            ch2 = math.cosh(0.5 * x)
+            fp = 0.5 / (ch2 * ch2) + ci * (1.0 + ch + x * math.sinh(x))
+            newton = x - f / fp
+            x_new = newton if lo < newton < hi else 0.5 * (lo + hi)
+            done = abs(x_new - x) <= 4e-16 * max(1.0, abs(x))
+            x = x_new
+            if done:
+                break
+        out[i] = math.copysign(x, target[i])
+
+
+@njit(cache=True)
+def observer_step(own, xi, degree, rho_next, dt, new, e_next):
+    """Backward Euler of eq. (18) per row (target) and component (``laws.observer_step``).
+
+    eps solves tanh(eps/2) + c (1 + cosh eps) eps = xi / rho+ with c = dt M_jj / rho+^2;
+    then x_hat+ = x_hat - (dt / rho+) (1 + cosh eps) eps and e+ = tanh(eps / 2).
+    ``own``, ``xi``, ``new``, ``e_next``: shape (m, n); ``degree``, ``rho_next``: (m,).
+    """
+    m, n = own.shape
+    target = np.empty(1)
+    c = np.empty(1)
+    eps = np.empty(1)
+    for r in range(m):
+        for a in range(n):
+            target[0] = xi[r, a] / rho_next[r]
+            c[0] = dt * degree[r] / (rho_next[r] * rho_next[r])
+            observer_root(target, c, eps)
+            new[r, a] = own[r, a] - (dt / rho_next[r]) * ((1.0 + math.cosh(eps[0])) * eps[0])
+            e_next[r, a] = math.tanh(0.5 * eps[0])
+
+
+# --- the funnel bank (Theorem 2, eqs. (31)-(34); see laws.FunnelBank) ------------------
+
+@njit(cache=True)
+def _predicates(S, is_norm, pa, pb, off, bound, psign, lin_seg, lin_src, lin_comp, lin_coeff,
+                lin_const, P, vx, vy):
+    """P_p of every predicate at sources S: a norm predicate sign (bound - |v|^2) with
+    v = p_a - p_b - off (kept in vx, vy), or a linear one sum coeff x[src, comp] + const."""
+    for p in range(is_norm.size):
+        if is_norm[p]:
+            x = S[pa[p], 0] - off[p, 0]
+            y = S[pa[p], 1] - off[p, 1]
+            if pb[p] >= 0:
+                x -= S[pb[p], 0]
+                y -= S[pb[p], 1]
+            vx[p] = x
+            vy[p] = y
+            P[p] = psign[p] * (bound[p] - (x * x + y * y))
+        else:
+            acc = 0.0
+            for m in range(lin_seg[p], lin_seg[p + 1]):
+                acc += lin_coeff[m] * S[lin_src[m], lin_comp[m]]
+            P[p] = acc + lin_const[p]
+
+
+@njit(cache=True)
+def funnel_evaluate(S, t, eta, seg, rho_max, kind, r, g0, ginf, gl,
+                    dl_seg, dl_w, dl0, dlinf, dll,
+                    is_norm, pa, pb, off, bound, psign, a_tgt, b_tgt,
+                    lin_seg, lin_src, lin_comp, lin_coeff, lin_tgt, lin_const,
+                    terms, rho_bar, Gamma_bar, e):
+    """Every instance's summand of eq. (34) at sources ``S`` and time ``t``.
+
+    Instance q owns predicates seg[q]..seg[q+1]-1. Per predicate p, P_p (``_predicates``)
+    and Gamma_p(t) = gamma_p(t) - rho^t_p(t), gamma_p = (g0 - ginf) e^{-gl t} + ginf, with
+    rho^t from delta_p = sum_m w_m delta_m(t) by the predicate's kind (before eq. 28).
+    Then rho_bar and Gamma_bar are the smooth minima (eqs. (32), (31)), e = (rho_bar -
+    rho_max) / Gamma_bar, eps = ln(-(e+1)/e), J = -1/(e(e+1)) (eq. 33), and
+    terms[q] = d rho_bar / d x_target * J eps / Gamma_bar. e is returned unclipped; the law
+    is evaluated at e clipped into (-1, 0), where it saturates.
+
+    Outputs ``terms`` (shape (n_inst, n)), ``rho_bar``, ``Gamma_bar``, ``e`` (n_inst,).
+    """
+    n_inst = seg.size - 1
+    n = terms.shape[1]
+    n_pred = is_norm.size
+    P = np.empty(n_pred)
+    G = np.empty(n_pred)
+    vx = np.zeros(n_pred)
+    vy = np.zeros(n_pred)
+    _predicates(S, is_norm, pa, pb, off, bound, psign, lin_seg, lin_src, lin_comp, lin_coeff,
+                lin_const, P, vx, vy)
+    for p in range(n_pred):
+        delta = 0.0
+        for m in range(dl_seg[p], dl_seg[p + 1]):
+            delta += dl_w[m] * ((dl0[m] - dlinf[m]) * math.exp(-dll[m] * t) + dlinf[m])
+        if kind[p] == 0:
+            slack = max(r[p] - delta, 0.0)
+            rho_t = r[p] * r[p] - slack * slack
+        elif kind[p] == 1:
+            rho_t = 2.0 * r[p] * delta + delta * delta
+        else:
+            rho_t = delta
+        G[p] = (g0[p] - ginf[p]) * math.exp(-gl[p] * t) + ginf[p] - rho_t
+    for q in range(n_inst):
+        lo, hi = seg[q], seg[q + 1]
+        pmin = P[lo]
+        gmin = G[lo]
+        for p in range(lo + 1, hi):
+            pmin = min(pmin, P[p])
+            gmin = min(gmin, G[p])
+        ptot = 0.0
+        gtot = 0.0
+        for p in range(lo, hi):
+            ptot += math.exp(-eta * (P[p] - pmin))
+            gtot += math.exp(-eta * (G[p] - gmin))
+        rb = pmin - math.log(ptot) / eta
+        gb = gmin - math.log(gtot) / eta
+        eq = (rb - rho_max[q]) / gb
+        ec = min(max(eq, -1.0 + 1e-12), -1e-12)
+        coeff = (-1.0 / (ec * (ec + 1.0))) * math.log(-(ec + 1.0) / ec) / gb
+        for c in range(n):
+            terms[q, c] = 0.0
+        for p in range(lo, hi):
+            weight = math.exp(-eta * (P[p] - pmin)) / ptot
+            if is_norm[p]:
+                scale = weight * psign[p] * -2.0
+                side = (1.0 if a_tgt[p] else 0.0) - (1.0 if b_tgt[p] else 0.0)
+                terms[q, 0] += scale * vx[p] * side
+                terms[q, 1] += scale * vy[p] * side
+            else:
+                for m in range(lin_seg[p], lin_seg[p + 1]):
+                    if lin_tgt[m]:
+                        terms[q, lin_comp[m]] += weight * lin_coeff[m]
+        for c in range(n):
+            terms[q, c] *= coeff
+        rho_bar[q] = rb
+        Gamma_bar[q] = gb
+        e[q] = eq
+
+
+@njit(cache=True)
+def exact_robustness(S, seg, rho_max, kind, r, g0, ginf, gl, dl_seg, dl_w, dl0, dlinf, dll,
+                     is_norm, pa, pb, off, bound, psign, a_tgt, b_tgt,
+                     lin_seg, lin_src, lin_comp, lin_coeff, lin_tgt, lin_const, out):
+    """rho^psi of each instance in the exact semantics: the least predicate value."""
+    n_pred = is_norm.size
+    P = np.empty(n_pred)
+    vx = np.empty(n_pred)
+    vy = np.empty(n_pred)
+    _predicates(S, is_norm, pa, pb, off, bound, psign, lin_seg, lin_src, lin_comp, lin_coeff,
+                lin_const, P, vx, vy)
+    for q in range(seg.size - 1):
+        least = P[seg[q]]
+        for p in range(seg[q] + 1, seg[q + 1]):
+            least = min(least, P[p])
+        out[q] = least
+
+
+# --- physics (eq. (3) and the case study's model; see dynamics.SwarmModel) -------------
+
+@njit(cache=True)
+def input_matrices(C, omni, X, G):
+    """g_i(x_i) of every agent: C_i with its first two rows rotated by A_i(theta_i)."""
+    N, n = C.shape[0], C.shape[1]
+    for i in range(N):
+        for a in range(n):
+            for b in range(n):
+                G[i, a, b] = C[i, a, b]
+        if omni[i]:
+            c = math.cos(X[i, 2])
+            s = math.sin(X[i, 2])
+            for b in range(n):
+                G[i, 0, b] = c * C[i, 0, b] - s * C[i, 1, b]
+                G[i, 1, b] = s * C[i, 0, b] + c * C[i, 1, b]
+
+
+@njit(cache=True)
+def coupling(X, gains, sign, eps, out):
+    """sign k_i sum_{j != i} (p_i - p_j) / (|p_i - p_j| + eps) in the position rows."""
+    N = X.shape[0]
+    out[:] = 0.0
+    for i in range(N):
+        fx = 0.0
+        fy = 0.0
+        for j in range(N):
+            dx = X[i, 0] - X[j, 0]
+            dy = X[i, 1] - X[j, 1]
+            w = 1.0 / (math.sqrt(dx * dx + dy * dy) + eps)
+            fx += dx * w
+            fy += dy * w
+        out[i, 0] = sign * gains[i] * fx
+        out[i, 1] = sign * gains[i] * fy
+
+
+@njit(cache=True)
+def disturbance(amp, freq, phase, t, out):
+    """w_i(t) = sum_m a_m sin(2 pi f_m t + phi_m) per component."""
+    N, n, M = amp.shape
+    for i in range(N):
+        for a in range(n):
+            acc = 0.0
+            for m in range(M):
+                acc += amp[i, a, m] * math.sin(2.0 * math.pi * freq[i, a, m] * t + phase[i, a, m])
+            out[i, a] = acc
+
+
+@njit(cache=True)
+def inputs_from_terms(G, terms, evaluator, u_max, U):
+    """u_i = -g_i^T sum_q terms[q] over the instances q that robot i evaluates (eq. 34),
+    scaled to |u_i| <= u_max when u_max > 0."""
+    N, n = U.shape
+    total = np.zeros((N, n))
+    for q in range(terms.shape[0]):
+        for c in range(n):
+            total[evaluator[q], c] += terms[q, c]
+    for i in range(N):
+        sq = 0.0
+        for b in range(n):
+            acc = 0.0
+            for a in range(n):
+                acc += G[i, a, b] * total[i, a]
+            U[i, b] = -acc
+            sq += acc * acc
+        if u_max > 0.0:
+            norm = math.sqrt(sq)
+            if norm > u_max:
+                scale = u_max / norm
+                for b in range(n):
+                    U[i, b] *= scale
+
+
+@njit(cache=True)
+def rates(X, U, G, drift, w, out):
+    """x' = sign f(x) + g(x) u + w(t), from the coupling ``drift`` and disturbance ``w``."""
+    N, n = X.shape
+    for i in range(N):
+        for a in range(n):
+            acc = drift[i, a] + w[i, a]
+            for b in range(n):
+                acc += G[i, a, b] * U[i, b]
+            out[i, a] = acc
+
+
+# --- one tick of the world (physics.WorldPhysics.advance) -------------------------------
+
+@njit(cache=True)
+def _onboard_inputs(tt, xx, t_k, S, ramp_rows, start, slope, mute, eta, bank, evaluator, u_max,
+                    C, omni, terms, rb, gb, e, G, U):
+    """Every robot's onboard law at time tt (``physics.py``): own state and sensed
+    neighbours at tt, own estimates ramped, the rest held; inputs of ``mute`` robots 0.
+    Leaves the instances' normalized errors in ``e``."""
+    N = xx.shape[0]
+    S[:N] = xx
+    for q in range(ramp_rows.size):
+        for c in range(S.shape[1]):
+            S[ramp_rows[q], c] = start[q, c] + slope[q, c] * (tt - t_k)
+    funnel_evaluate(S, tt, eta, *bank, terms, rb, gb, e)
+    input_matrices(C, omni, xx, G)
+    inputs_from_terms(G, terms, evaluator, u_max, U)
+    for i in range(N):
+        if mute[i]:
+            U[i] = 0.0
+
+
+# Dormand-Prince 5(4): nodes, stages, the 5th-order weights (= the last stage row, so
+# the last stage is the next step's first) and the error weights (5th minus 4th order).
+_DP_C = np.array([0.0, 1 / 5, 3 / 10, 4 / 5, 8 / 9, 1.0, 1.0])
+_DP_A = np.array([
+    [0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    [1 / 5, 0.0, 0.0, 0.0, 0.0, 0.0],
+    [3 / 40, 9 / 40, 0.0, 0.0, 0.0, 0.0],
+    [44 / 45, -56 / 15, 32 / 9, 0.0, 0.0, 0.0],
+    [19372 / 6561, -25360 / 2187, 64448 / 6561, -212 / 729, 0.0, 0.0],
+    [9017 / 3168, -355 / 33, 46732 / 5247, 49 / 176, -5103 / 18656, 0.0],
+    [35 / 384, 0.0, 500 / 1113, 125 / 192, -2187 / 6784, 11 / 84]])
+_DP_E = np.array([71 / 57600, 0.0, -71 / 16695, 71 / 1920, -17253 / 339200, 22 / 525, -1 / 40])
+RTOL, ATOL = 1e-6, 1e-8     # the world's local error tolerance per step, relative / [m, rad]
+MIN_STEP = 1e-9             # [s] below this the step is taken as failed (the law blew up)
+
+
+@njit(cache=True)
+def advance(X, t_k, h_max, substeps, zoh, U_zoh, S, ramp_rows, start, slope, mute, eta, bank,
+            evaluator, u_max, C, omni, gains, sign, eps, amp, freq, phase, truth_bank,
+            e_min, e_max, truth, steps):
+    """Integrate one tick, [t_k, t_k + substeps h_max), and return x(t_k + tick).
+
+    Adaptive Dormand-Prince 5(4) with error control (RTOL, ATOL), the step at most
+    ``h_max`` (the scenario's substep), each substep interval ending on its grid point.
+    A fixed-step method is not enough for the onboard law: near a funnel's edge its gain
+    grows as 1/(1 + e)^2 (J_psi eps of eq. (33)), and a 1 ms RK4 step, stable elsewhere,
+    overshoots the edge there and blows up where the continuous loop stays inside.
+
+    Onboard hold (``zoh`` False): every stage re-evaluates the onboard law; e_min / e_max
+    take the normalized errors at the stages of accepted steps. Zero-order hold: the
+    inputs ``U_zoh`` are held, and the law is evaluated at each substep's end only to
+    monitor the funnels. ``truth[m]``: every task's exact robustness at the true states
+    at the end of substep m. ``steps``: [accepted, rejected, failed (1 if the step fell
+    below MIN_STEP: x is then not finite or the law too stiff to follow)].
+    """
+    N, n = X.shape
+    n_inst = evaluator.size
+    terms = np.empty((n_inst, n))
+    rb = np.empty(n_inst)
+    gb = np.empty(n_inst)
+    e = np.empty(n_inst)
+    stage_e = np.empty((7, n_inst))
+    G = np.empty_like(C)
+    U = np.empty((N, n))
+    drift = np.empty((N, n))
+    w = np.empty((N, n))
+    k = np.empty((7, N, n))
+    xx = np.empty((N, n))
+    x = X.copy()
+    if zoh:
+        for i in range(N):
+            for c in range(n):
+                U[i, c] = 0.0 if mute[i] else U_zoh[i, c]
+        for q in range(ramp_rows.size):
+            S[ramp_rows[q]] = start[q]
+    h = h_max
+    have_first = False  # k[0] holds f(t, x) (the last stage of the previous step)
+    t = t_k
+    for m in range(substeps):
+        t_end = t_k + (m + 1) * h_max
+        while t < t_end and steps[2] == 0:
+            h = min(h, t_end - t)
+            last = t + h >= t_end - 1e-15
+            for stage in range(7):
+                if stage == 0 and have_first:
+                    continue
+                tt = t + _DP_C[stage] * h
+                for i in range(N):
+                    for c in range(n):
+                        acc = x[i, c]
+                        for j in range(stage):
+                            acc += h * _DP_A[stage, j] * k[j, i, c]
+                        xx[i, c] = acc
+                if zoh:
+                    input_matrices(C, omni, xx, G)
+                else:
+                    _onboard_inputs(tt, xx, t_k, S, ramp_rows, start, slope, mute, eta, bank,
+                                    evaluator, u_max, C, omni, terms, rb, gb, e, G, U)
+                    stage_e[stage] = e
+                coupling(xx, gains, sign, eps, drift)
+                disturbance(amp, freq, phase, tt, w)
+                rates(xx, U, G, drift, w, k[stage])
+            # xx is the 5th-order solution (the last stage is evaluated there).
+            err = 0.0
+            for i in range(N):
+                for c in range(n):
+                    local = 0.0
+                    for j in range(7):
+                        local += _DP_E[j] * k[j, i, c]
+                    scale = ATOL + RTOL * max(abs(x[i, c]), abs(xx[i, c]))
+                    err += (h * local / scale) ** 2
+            err = math.sqrt(err / (N * n))
+            if err <= 1.0:  # accepted
+                t = t_end if last else t + h
+                x[:] = xx
+                k[0] = k[6]
+                have_first = True
+                if not zoh:
+                    for j in range(7):
+                        for q in range(n_inst):
+                            e_min[q] = min(e_min[q], stage_e[j, q])
+                            e_max[q] = max(e_max[q], stage_e[j, q])
+                    stage_e[0] = stage_e[6]
+                steps[0] += 1
+                grow = 5.0 if err == 0.0 else min(5.0, 0.9 * err ** -0.2)
+                h = min(h_max, h * grow)
+            else:  # rejected (a non-finite err rejects too)
+                steps[1] += 1
+                shrink = 0.2 if not err < math.inf else max(0.2, 0.9 * err ** -0.2)
+                h = h * shrink
+                if h < MIN_STEP:
+                    steps[2] = 1
+        if steps[2] != 0:
+            break
+        if truth.shape[1] > 0:
+            exact_robustness(x, *truth_bank, truth[m])
+        if zoh:
+            U_save = U.copy()
+            _onboard_inputs(t_end, x, t_k, S, ramp_rows[:0], start, slope, mute, eta, bank,
+                            evaluator, u_max, C, omni, terms, rb, gb, e, G, U)
+            for q in range(n_inst):
+                e_min[q] = min(e_min[q], e[q])
+                e_max[q] = max(e_max[q], e[q])
+            U[:] = U_save
+    return x
+
+
+def _tiny_bank() -> tuple:
+    """A one-instance, one-predicate bank with the argument types ``FunnelBank`` passes."""
+    one, i1, b1 = np.ones(1), np.zeros(1, np.int64), np.ones(1, np.bool_)
+    seg, empty_seg = np.array([0, 1], np.int64), np.array([0, 0], np.int64)
+    return (seg, one, i1, one, one, one, one, empty_seg, one, one, one, one,
+            b1, i1, i1 - 1, np.zeros((1, 2)), one, one, b1, ~b1,
+            empty_seg, i1, i1, one, b1, one)
+
+
+WARM = {
+    "agent": ("observer_step", "funnel_evaluate", "input_matrices", "inputs_from_terms"),
+    "world": ("advance", "exact_robustness", "funnel_evaluate", "input_matrices",
+              "inputs_from_terms"),
+}
+
+
+def warm(role: str | None = None) -> None:
+    """Load (or, the first time, compile) the kernels a process of ``role`` calls
+    ("agent", "world"; None: every kernel), on tiny inputs of the types the laws pass.
+
+    A cached kernel is loaded on its first call, at 0.1-0.3 s of CPU each. A process does
+    it before it declares itself ready, so that the first tick does not pay for it: 64
+    agents loading at their first tick on two cores missed the world's deadline.
+    """
+    names = WARM[role] if role else tuple(n for group in WARM.values() for n in group) \
+        + ("coupling", "disturbance", "rates", "observer_root")
+    one = np.ones(1)
+    bank = _tiny_bank()
+    X = np.zeros((1, 3))
+    G = np.zeros((1, 3, 3))
+    b1, i1 = np.ones(1, np.bool_), np.zeros(1, np.int64)
+    calls = {
+        "observer_root": lambda: observer_root(one * 0.5, one * 0.1, np.empty(1)),
+        "observer_step": lambda: observer_step(np.zeros((1, 3)), np.zeros((1, 3)), one, one,
+                                               0.01, np.empty((1, 3)), np.empty((1, 3))),
+        "funnel_evaluate": lambda: funnel_evaluate(np.zeros((2, 3)), 0.0, 1.0, *bank,
+                                                   np.zeros((1, 3)), np.empty(1), np.empty(1),
+                                                   np.empty(1)),
+        "exact_robustness": lambda: exact_robustness(np.zeros((2, 3)), *bank, np.empty(1)),
+        "input_matrices": lambda: input_matrices(G, b1, X, G.copy()),
+        "inputs_from_terms": lambda: inputs_from_terms(G, X, i1, 0.0, X.copy()),
+        "coupling": lambda: coupling(X, one, 1.0, 0.1, X.copy()),
+        "disturbance": lambda: disturbance(np.zeros((1, 3, 1)), np.zeros((1, 3, 1)),
+                                           np.zeros((1, 3, 1)), 0.0, X.copy()),
+        "rates": lambda: rates(X, X, G, X, X, X.copy()),
+        "advance": lambda: advance(X, 0.0, 1e-3, 1, False, X.copy(), np.zeros((2, 3)),
+                                   np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros((0, 3)),
+                                   ~b1, 1.0, bank, i1, 0.0, np.eye(3)[None].copy(), ~b1, one,
+                                   -1.0, 1e-4, np.zeros((1, 3, 1)), np.zeros((1, 3, 1)),
+                                   np.zeros((1, 3, 1)), bank, np.full(1, np.inf),
+                                   np.full(1, -np.inf), np.zeros((1, 1)),
+                                   np.zeros(3, np.int64)),
+    }
+    for name in names:
+        calls[name]()

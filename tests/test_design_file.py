@@ -1,0 +1,86 @@
+"""One design per run: the design file that ``swarm up`` writes and every process loads."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from swarm_runtime import design_file, scenario
+from swarm_runtime.design_file import DesignFileError
+
+from helpers import ROOT
+
+PAPER16 = ROOT / "scenarios" / "paper16.toml"
+
+
+@pytest.fixture(scope="module")
+def saved(tmp_path_factory, paper):
+    s, d = paper
+    path = design_file.save(d, s, tmp_path_factory.mktemp("design") / design_file.NAME)
+    return s, d, path
+
+
+def test_a_loaded_design_is_the_saved_one(saved):
+    s, d, path = saved
+    back = design_file.load(path, s)
+    assert back.scenario == d.scenario and back.ok == d.ok
+    assert sorted(back.tasks) == sorted(d.tasks)
+    for i, task in d.tasks.items():
+        assert back.tasks[i].rho_max == task.rho_max
+        assert [c.gamma for c in back.tasks[i].conjuncts] == [c.gamma for c in task.conjuncts]
+    for pair, est in d.initial_estimates.items():
+        assert np.array_equal(back.initial_estimates[pair], est)
+    assert {p: b.rho for p, b in back.bounds.items()} == {p: b.rho for p, b in d.bounds.items()}
+
+
+def test_a_design_for_another_scenario_is_refused(saved):
+    s, _, path = saved
+    other = scenario.load(PAPER16, horizon=4.0)  # the same file with another horizon
+    with pytest.raises(DesignFileError, match="another scenario"):
+        design_file.load(path, other)
+
+
+@pytest.mark.parametrize("damage, message", [
+    (lambda b: b"not a design\n" + b, "not a swarm-runtime design file"),
+    (lambda b: b.replace(b'"version": 1', b'"version": 99', 1), "version 99"),
+    (lambda b: b.replace(b'"code_sha256": "', b'"code_sha256": "0', 1), "other design code"),
+    (lambda b: b[: len(b) // 2], "damaged design file"),
+    (lambda b: b"", "not a swarm-runtime design file"),
+])
+def test_a_damaged_or_foreign_file_is_refused_by_name(saved, tmp_path, damage, message):
+    s, _, path = saved
+    bad = tmp_path / "bad.bin"
+    bad.write_bytes(damage(path.read_bytes()))
+    with pytest.raises(DesignFileError, match=message):
+        design_file.load(bad, s)
+
+
+def test_a_missing_file_is_an_error_that_names_it(tmp_path, paper):
+    s, _ = paper
+    with pytest.raises(DesignFileError, match="cannot read it"):
+        design_file.load(tmp_path / "absent.bin", s)
+
+
+@pytest.mark.parametrize("module", ["world", "agent"])
+def test_a_process_given_another_scenarios_design_exits_2_with_the_reason(saved, module):
+    _, _, path = saved
+    cmd = [sys.executable, "-m", module, "--scenario", str(PAPER16), "--horizon", "4",
+           "--design", str(path), "--run", "r", "--connect", "tcp/127.0.0.1:9"]
+    cmd += ["--id", "1"] if module == "agent" else []
+    done = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+    assert done.returncode == 2, done.stderr
+    assert "another scenario" in done.stderr and "Traceback" not in done.stderr
+
+
+def test_every_process_of_a_launch_gets_the_one_design(tmp_path, paper):
+    from swarm_runtime import launcher
+    s, _ = paper
+    path = tmp_path / design_file.NAME
+    commands = launcher.process_commands(str(PAPER16), s.agent_ids, "r", 7447, tmp_path, 10.0,
+                                         design=path)
+    assert len(commands) == len(s.agent_ids) + 2  # the world, the recorder, the agents
+    for name, cmd in commands.items():
+        assert cmd[cmd.index("--design") + 1] == str(path), name
