@@ -23,6 +23,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from . import forking
 from .certs import agent_name, create_authority, identities, identity_files, own_directory
 
 PR_SET_PDEATHSIG = 1
@@ -144,25 +145,20 @@ def up(scenario_path: str, agent_ids, out: Path | None = None, port: int | None 
     logs = []
     echo = None
     env = dict(os.environ, PYTHONUNBUFFERED="1")
+    fork = own and forking.safe()
+    if fork:  # imported once here, and every process forked from here (forking.py)
+        forking.preload({forking.entry_point(c)[0] for c in commands.values()})
     try:
         for name, cmd in commands.items():
+            # Each child has its own log: a reader of our stderr that goes away
+            # (`swarm up ... | head -1`) must not take the world with it. We echo the world's.
+            log = open(out / f"{name}.log", "wb")
+            logs.append(log)
+            procs[name] = _start(cmd, log, env, name, fork=fork)
             if name == "world":
-                # Its own log, like every child: a reader of our stderr that goes away
-                # (`swarm up ... | head -1`) must not take the world with it. We echo it.
-                log = open(out / "world.log", "wb")
-                logs.append(log)
                 echo = _Echo(out / "world.log") if progress else None
-                procs[name] = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT,
-                                               env=env, preexec_fn=_die_with_parent,
-                                               start_new_session=True)
                 if own and not _wait_listening(port, procs[name], progress):
                     break  # the world ended before it listened: its status says why
-            else:
-                log = open(out / f"{name}.log", "wb")
-                logs.append(log)
-                procs[name] = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=env,
-                                               preexec_fn=_die_with_parent,
-                                               start_new_session=True)
         (out / "pids.json").write_text(json.dumps({n: p.pid for n, p in procs.items()}))
         chaos = ProcessFaults(run, endpoint if own else None, procs, commands, out, env, logs,
                               secure)
@@ -199,6 +195,16 @@ def up(scenario_path: str, agent_ids, out: Path | None = None, port: int | None 
     tick0 = (launch.verdict or {}).get("counters", {}).get("tick0_unix")
     launch.startup_s = tick0 - started_unix if tick0 else None
     return launch
+
+
+def _start(cmd: list[str], log, env: dict, name: str, fork: bool):
+    """One child of the run: forked from this process when ``fork`` and the command is one
+    of ours (``python -m world|agent|tools.recorder``), else started with exec."""
+    entry = forking.entry_point(cmd) if fork else None
+    if entry is not None:
+        return forking.Forked(*entry, log, name)
+    return subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=env,
+                            preexec_fn=_die_with_parent, start_new_session=True)
 
 
 def _design_once(scenario_path: str, overrides: dict | None, out: Path, progress: bool) -> Path:

@@ -100,6 +100,15 @@ def check_endpoint(text: str) -> str:
     return text
 
 
+_sessions_opened = False
+
+
+def sessions_opened() -> bool:
+    """Whether this process has opened a Zenoh session (its runtime threads then live on,
+    even after the session closes, and a forked child would not have them)."""
+    return _sessions_opened
+
+
 class ConnectError(SwarmError, ValueError):
     """A session could not reach any of its endpoints in time."""
 
@@ -113,6 +122,8 @@ def open_session(mode: str, connect: list[str], listen: list[str],
     ``settings`` (config path -> value) are the secure mode's TLS and access control; a
     TLS handshake that is refused is not retried: ConnectError says which side refused.
     """
+    global _sessions_opened
+    _sessions_opened = True  # from now on this process has Zenoh's threads (see forking.py)
     conf = zenoh.Config()
     conf.insert_json5("mode", json.dumps(mode))
     conf.insert_json5("scouting/multicast/enabled", "false")
@@ -222,6 +233,16 @@ def lockstep_publisher(session: zenoh.Session, key: str):
                                      reliability=zenoh.Reliability.RELIABLE, express=False)
 
 
+def direct(callback):
+    """``callback`` run on Zenoh's own receiving thread, not on a Python thread of its own.
+
+    zenoh-python's default (``indirect``) hands every sample to a Python thread per
+    subscriber, which then wakes the main thread: two thread switches per message. Our
+    callbacks only enqueue bytes, so they may run where the sample arrives.
+    """
+    return zenoh.handlers.Callback(callback, indirect=False)
+
+
 class Inbox:
     """Every subscription of a process feeds one queue, read by the main thread.
 
@@ -240,7 +261,7 @@ class Inbox:
         def on_sample(sample):
             q.put(("data", str(sample.key_expr), sample.payload.to_bytes()))
 
-        self.subscribers.append(self.session.declare_subscriber(key, on_sample))
+        self.subscribers.append(self.session.declare_subscriber(key, direct(on_sample)))
 
     def watch_liveliness(self, key: str) -> None:
         """Liveliness changes of tokens under ``key`` arrive as ("alive"|"gone", key, b"")."""
@@ -251,7 +272,7 @@ class Inbox:
             q.put((kind, str(sample.key_expr), b""))
 
         self.subscribers.append(
-            self.session.liveliness().declare_subscriber(key, on_change, history=True))
+            self.session.liveliness().declare_subscriber(key, direct(on_change), history=True))
 
     def get(self, timeout: float):
         """The next (kind, key, payload), or None after ``timeout`` seconds."""

@@ -168,7 +168,11 @@ def test_a_second_ctrl_c_stops_at_once_without_a_traceback(tmp_path):
     out = tmp_path / "run"
     with running_swarm(PAPER16, out, until_tick=50) as proc:
         proc.send_signal(signal.SIGINT)
-        time.sleep(0.3)
+        # The second one lands while the first one's stop is under way (the recorder
+        # alone drains for tools.recorder.DRAIN_QUIET after the world's Stop).
+        for line in proc.stderr:
+            if line.startswith("swarm up: stopping"):
+                break
         proc.send_signal(signal.SIGINT)
         _, stderr = proc.communicate(timeout=30)
     pids = json.loads((out / "pids.json").read_text())
