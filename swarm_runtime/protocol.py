@@ -610,8 +610,9 @@ class Recorded:
         return cls(tick)
 
 
-_KINDS = {c.KIND: c for c in (Observation, NeighbourMessage, ControlMessage, Stop, AgentReport,
-                              FaultEvent, FaultCommand, Membership, Recorded)}
+MESSAGE_TYPES = (Observation, NeighbourMessage, ControlMessage, Stop, AgentReport, FaultEvent,
+                 FaultCommand, Membership, Recorded)
+_KINDS = {c.KIND: c for c in MESSAGE_TYPES}
 
 
 def decode(data: bytes):

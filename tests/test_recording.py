@@ -89,6 +89,75 @@ def test_the_recording_describes_itself(recording):
     assert design["ok"] and len(design["observer"]) == 90
 
 
+def test_the_recording_is_chunked_compressed_indexed_and_typed(recording):
+    """Foxglove seeks in it: chunks, zstd, message indexes and a summary; every message has
+    the schema of its type, validates against it, and is published no later than logged."""
+    import jsonschema
+    from mcap.reader import make_reader
+    _, path = recording
+    with open(path, "rb") as f:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        chunks = summary.chunk_indexes
+        assert len(chunks) > 10 and {c.compression for c in chunks} == {"zstd"}
+        compressed = sum(c.compressed_size for c in chunks)
+        uncompressed = sum(c.uncompressed_size for c in chunks)
+        assert uncompressed >= 3 * compressed, (compressed, uncompressed)
+        validators = {sid: jsonschema.Draft202012Validator(json.loads(sc.data))
+                      for sid, sc in summary.schemas.items()}
+        seen_types, count = set(), 0
+        for schema, channel, message in reader.iter_messages():
+            data = json.loads(message.data)
+            validators[schema.id].validate(data)
+            assert message.publish_time <= message.log_time
+            if "type" in data and not channel.topic.startswith(("/derived", "/recorder")):
+                assert schema.name == f"swarm.{data['type']}", channel.topic
+                seen_types.add(data["type"])
+            count += 1
+        assert count == summary.statistics.message_count
+        poses = list(reader.iter_messages(topics=["/world/poses"]))
+    assert {"Observation", "NeighbourMessage", "ControlMessage", "Stop",
+            "AgentReport"} <= seen_types
+    s = scenario.load(PAPER16)
+    assert len(poses) == round(s.horizon / s.tick) + 1
+
+
+def test_every_pose_message_is_a_foxglove_poses_in_frame(recording):
+    """Each /world/poses message, built as the Foxglove SDK's own PosesInFrame (which
+    refuses unknown fields and wrong types), encodes with Foxglove's schema."""
+    import foxglove.messages as fox
+    _, path = recording
+    rec = read_recording(path)
+    n = 0
+    for topic, log_time, m in rec.messages:
+        if topic != "/world/poses":
+            continue
+        assert m["timestamp"]["sec"] * 10**9 + m["timestamp"]["nsec"] == log_time
+        poses = [fox.Pose(position=fox.Vector3(**p["position"]),
+                          orientation=fox.Quaternion(**p["orientation"])) for p in m["poses"]]
+        message = fox.PosesInFrame(timestamp=fox.Timestamp(**m["timestamp"]),
+                                   frame_id=m["frame_id"], poses=poses)
+        assert len(poses) == 16 and message.encode()
+        n += 1
+    assert n == round(scenario.load(PAPER16).horizon / scenario.load(PAPER16).tick) + 1
+
+
+def test_rerun_imports_the_messages_of_the_recording(recording, tmp_path):
+    """Rerun's MCAP importer (``rerun mcap convert``) reads every /world/poses message."""
+    _, path = recording
+    rerun = Path(sys.executable).parent / "rerun"
+    rrd = tmp_path / "imported.rrd"
+    env = dict(os.environ, RERUN_ANALYTICS="0")
+    subprocess.run([str(rerun), "mcap", "convert", str(path), "-o", str(rrd)], check=True,
+                   capture_output=True, env=env, timeout=300)
+    printed = subprocess.run([str(rerun), "rrd", "print", str(rrd)], check=True,
+                             capture_output=True, text=True, env=env, timeout=300).stdout
+    rows = sum(int(line.split(" with ")[1].split()[0]) for line in printed.splitlines()
+               if " - /world/poses - " in line and "McapMessage:data" in line)
+    s = scenario.load(PAPER16)
+    assert rows == round(s.horizon / s.tick) + 1
+
+
 def rtamt_text(psi) -> tuple[str, set[str]]:
     """psi in rtamt's syntax, built from our predicate objects, and its variables."""
     parts, names = [], set()
@@ -149,14 +218,16 @@ def test_truncated_recordings_are_read_up_to_the_break(recording, tmp_path):
 
 def test_a_byte_changed_in_a_finished_recording_is_damage_not_a_new_verdict(recording,
                                                                           tmp_path):
-    """One digit of one recorded state changed: still valid JSON, still valid MCAP
-    framing. The data section's CRC catches it: complete false, 'damaged', not ok."""
+    """One byte inside one compressed chunk changed: still valid MCAP framing. The chunk's
+    CRC (or its decompression) catches it: complete false, 'damaged', not ok."""
+    from mcap.reader import make_reader
     _, path = recording
+    with open(path, "rb") as f:
+        chunks = make_reader(f).get_summary().chunk_indexes
+    middle = chunks[len(chunks) // 2]
     data = bytearray(path.read_bytes())
-    at = data.index(b'"own":[', len(data) // 2) + len(b'"own":[')
-    while not chr(data[at]).isdigit():
-        at += 1
-    data[at] = ord("7") if data[at] != ord("7") else ord("3")
+    at = middle.chunk_start_offset + middle.chunk_length // 2
+    data[at] ^= 0x10
     bad = tmp_path / "one-byte.mcap"
     bad.write_bytes(bytes(data))
     report = analyze(bad, out=tmp_path / "report")

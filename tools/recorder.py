@@ -30,7 +30,7 @@ from swarm_runtime.transport import (Deadline, Inbox, add_timing_flags, add_zeno
                                      ThrottledLog, close_quietly, default_endpoint,
                                      lockstep_publisher,
                                      not_connected, open_for, timing_overrides)
-from tools.recording import RecordingWriter
+from tools.recording import RecordingWriter, message_schema_name
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -192,7 +192,8 @@ class Recorder:
         topic = self.topic(key)
         self.received[topic] += 1
         t = message.t if isinstance(message, protocol.Observation) else message.tick * self.s.tick
-        self.writer.write(topic, "swarm.Message", message_json(message), int(round(t * 1e9)))
+        self.writer.write(topic, message_schema_name(message), message_json(message),
+                          int(round(t * 1e9)))
         if isinstance(message, protocol.Observation):
             self.states[message.tick][message.agent] = message.own
         elif isinstance(message, protocol.ControlMessage):
@@ -250,8 +251,8 @@ class Recorder:
                     "max_xi_over_rho": float(np.max(np.abs(xi)) / rho),
                     "max_error_over_delta": float(np.max(np.abs(err)) / delta)}, ns)
         self.last_tick = tick
-        self.writer.flush()
         if tick - self.acked >= ACK_EVERY:  # on disk: the world may run further ahead
+            self.writer.flush()  # a chunk of ACK_EVERY ticks, compressed together
             self.progress.put(protocol.Recorded(tick).encode())
             self.acked = tick
         if self.live is not None:

@@ -3,7 +3,8 @@
 Layout of a recording (all channels JSON-encoded with a JSON schema, so that Foxglove's
 Plot, Raw Messages and 3D panels open it):
 
-- ``<key>`` for every protocol key (``swarm/<run>/world/obs/3`` ...): the decoded message;
+- ``<key>`` for every protocol key, without ``swarm/<run>`` (``/world/obs/3`` ...): the
+  decoded message, with the schema of its type (``swarm.Observation`` ...);
 - ``/world/poses`` (``foxglove.PosesInFrame``): every agent's pose at each tick;
 - ``/derived/task/<i>``: per tick, agent i's estimated robustness rho_hat, its funnel
   (rho_max, rho_max - Gamma_bar), e, and the true robustness;
@@ -14,9 +15,13 @@ Plot, Raw Messages and 3D panels open it):
 Metadata ``scenario`` (the TOML text, run id) and ``design`` (the full design as JSON)
 make a recording describe itself. Log times are simulation time in nanoseconds.
 
-Crash safety: the writer is unchunked and flushes after every tick, so a recorder
-killed with SIGKILL leaves a file readable up to its last tick (``read_records``
-reads up to the break and says where it ended).
+The file is chunked and zstd-compressed, with message indexes and a summary, so that
+Foxglove seeks in it and indexed readers (``mcap.reader.make_reader``) read it.
+
+Crash safety: the recorder ends a chunk (``RecordingWriter.flush``) every few ticks,
+before it tells the world what is on disk (``tools.recorder.ACK_EVERY``), so a recorder
+killed with SIGKILL loses at most the chunk in progress; ``read_recording`` reads up to
+the break and says where it ended.
 """
 
 from __future__ import annotations
@@ -31,6 +36,7 @@ from mcap.exceptions import McapError
 from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 
+from swarm_runtime import protocol
 from swarm_runtime.errors import SwarmError
 
 # The recorder writes every message of the run, so its JSON encoder sets how fast a run
@@ -50,9 +56,36 @@ def _object_schema(title: str, properties: dict) -> bytes:
 
 NUMBER = {"type": "number"}
 VECTOR = {"type": "array", "items": {"type": ["number", "null"]}}
+# A field's annotation in swarm_runtime.protocol -> its JSON schema (as message_json writes it).
+_FIELD_TYPES = {"int": {"type": "integer"}, "float": {"type": ["number", "null"]},
+                "str": {"type": "string"}, "bool": {"type": "boolean"}, "np.ndarray": VECTOR,
+                "dict": {"type": "object"}}
+
+
+def _message_properties(cls) -> dict:
+    """The JSON schema properties of a protocol message class, from its fields."""
+    properties = {"type": {"type": "string", "const": cls.__name__},
+                  "sender": {"type": "integer"}}
+    for name, f in cls.__dataclass_fields__.items():
+        annotation = str(f.type).replace(" | None", "")
+        nested = getattr(protocol, annotation, None)
+        if hasattr(nested, "__dataclass_fields__"):
+            properties[name] = {"type": ["object", "null"],
+                                "properties": _message_properties(nested)}
+            del properties[name]["properties"]["type"], properties[name]["properties"]["sender"]
+        else:
+            properties[name] = _FIELD_TYPES[annotation]
+    return properties
+
+
+def message_schema_name(message) -> str:
+    """The schema of a protocol message's channel: one per message type."""
+    return f"swarm.{type(message).__name__}"
+
+
 SCHEMAS = {
-    "swarm.Message": _object_schema("swarm.Message", {
-        "type": {"type": "string"}, "sender": {"type": "integer"}, "tick": {"type": "integer"}}),
+    **{f"swarm.{cls.__name__}": _object_schema(f"swarm.{cls.__name__}", _message_properties(cls))
+       for cls in protocol.MESSAGE_TYPES},
     "foxglove.PosesInFrame": _object_schema("foxglove.PosesInFrame", {
         "timestamp": {"type": "object", "properties": {"sec": {"type": "integer"},
                                                        "nsec": {"type": "integer"}}},
@@ -87,37 +120,45 @@ def plain(value):
     return value
 
 
+CHUNK_LIMIT = 8 * 1024 * 1024  # [bytes] a chunk ends here at the latest (flush ends it sooner)
+
+
 class RecordingWriter:
-    """An unchunked MCAP writer that flushes to disk on ``flush()``; channels on first use."""
+    """A chunked, zstd-compressed MCAP writer; ``flush()`` ends the chunk in progress and
+    puts it on disk. Channels are registered on first use."""
 
     def __init__(self, path: str | Path):
         Path(path).parent.mkdir(parents=True, exist_ok=True)  # e.g. a fresh compose mount
         self.file = open(path, "wb")
         # The data section's CRC goes in the file's end: a reader then knows whether any
         # byte changed after it was written (a killed writer leaves none to check).
-        self.writer = Writer(self.file, use_chunking=False, compression=CompressionType.NONE,
-                             enable_data_crcs=True)
+        self.writer = Writer(self.file, use_chunking=True, chunk_size=CHUNK_LIMIT,
+                             compression=CompressionType.ZSTD, enable_data_crcs=True)
         self.writer.start(profile="", library="swarm-runtime")
         self.schemas = {name: self.writer.register_schema(name, "jsonschema", data)
                         for name, data in SCHEMAS.items()}
-        self.channels: dict[str, int] = {}
+        self.channels: dict[tuple[str, str], int] = {}
         self.count = 0
 
     def metadata(self, name: str, data: dict[str, str]) -> None:
         self.writer.add_metadata(name, data)
 
     def write(self, topic: str, schema: str, message: dict, log_time_ns: int) -> None:
-        channel = self.channels.get(topic)
+        # A channel per topic and schema: a key that carries two message types (the world's
+        # control key: Stop and Membership; an agent's: its inputs and its final report)
+        # has a channel for each, under the key's one topic.
+        channel = self.channels.get((topic, schema))
         if channel is None:
             channel = self.writer.register_channel(topic, "json", self.schemas[schema])
-            self.channels[topic] = channel
+            self.channels[(topic, schema)] = channel
         self.writer.add_message(channel, log_time=max(int(log_time_ns), 0),
                                 data=orjson.dumps(message, option=ORJSON_OPTIONS),
                                 publish_time=max(int(log_time_ns), 0), sequence=self.count)
         self.count += 1
 
     def flush(self) -> None:
-        self.file.flush()
+        """End the chunk in progress (compressed, with its message indexes) and write it."""
+        self.writer.flush()
 
     def close(self) -> None:
         self.writer.finish()
@@ -134,6 +175,12 @@ class Recording:
     messages: list[tuple[str, int, dict]] = field(default_factory=list)  # (topic, log_time, msg)
     complete: bool = True
     end_note: str = ""
+
+
+# Errors that only a byte changed inside a record whole on disk raises (a file cut short
+# ends in an incomplete record instead): the recording is then damaged, not broken off.
+DAMAGE = {"CRCValidationError": "a CRC (of a chunk or of the data section) does not match",
+          "ZstdError": "a compressed chunk does not decompress"}
 
 
 def read_recording(path: str | Path, progress=None) -> Recording:
@@ -176,11 +223,10 @@ def read_recording(path: str | Path, progress=None) -> Recording:
                                      f"({type(exc).__name__}: {exc})") from None
             rec.complete = False
             last = rec.messages[-1][1] / 1e9 if rec.messages else 0.0
-            if type(exc).__name__ == "CRCValidationError":
-                rec.end_note = (f"the recording is damaged: the CRC of its data section "
-                                f"does not match ({exc}): bytes changed after they were "
-                                f"written, so none of its {len(rec.messages)} messages can "
-                                "be trusted")
+            if type(exc).__name__ in DAMAGE:
+                rec.end_note = (f"the recording is damaged: {DAMAGE[type(exc).__name__]} "
+                                f"({exc}): bytes changed after they were written, so none "
+                                f"of its {len(rec.messages)} messages can be trusted")
                 return _checked(rec, path)
             rec.end_note = (f"the recording breaks after {len(rec.messages)} messages "
                             f"(at t = {last:.3f} s): {type(exc).__name__}"
@@ -213,10 +259,13 @@ def recorded_until(path: str | Path) -> tuple[float | None, str]:
                 return summary.statistics.message_end_time / 1e9, ""
             stream.seek(0)
             last, note = None, ""
-            try:
+            try:  # chunks as they are (their end times), not decompressed
                 for record in StreamReader(stream, record_size_limit=RECORD_SIZE_LIMIT,
-                                           validate_crcs=True).records:
-                    if type(record).__name__ == "Message":
+                                           emit_chunks=True, validate_crcs=True).records:
+                    kind = type(record).__name__
+                    if kind == "Chunk":
+                        last = max(last or 0, record.message_end_time)
+                    elif kind == "Message":  # an unchunked file
                         last = max(last or 0, record.log_time)
             except Exception as exc:  # noqa: BLE001 - as in read_recording
                 if last is None:
