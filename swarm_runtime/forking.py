@@ -106,10 +106,11 @@ def _run_child(main, argv: list[str], log_fd: int, name: str) -> None:
         os.dup2(log_fd, 2)
         devnull = os.open(os.devnull, os.O_RDONLY)
         os.dup2(devnull, 0)
-        try:
-            sys.stdout.reconfigure(line_buffering=True)
-        except (AttributeError, ValueError):  # a replaced or closed stream: left as it is
-            pass
+        # Fresh streams on the log, as a new interpreter would have (the supervisor's may
+        # be replaced, e.g. by a test's capture, or closed).
+        sys.stdout = open(1, "w", buffering=1, encoding="utf-8", closefd=False)
+        sys.stderr = open(2, "w", buffering=1, encoding="utf-8", errors="backslashreplace",
+                          closefd=False)
         # The supervisor's own handlers (Ctrl-C stops the run) are not the child's.
         signal.signal(signal.SIGINT, signal.default_int_handler)
         signal.signal(signal.SIGTERM, signal.SIG_DFL)
