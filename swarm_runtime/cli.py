@@ -33,6 +33,16 @@ def _positive_float(text: str) -> float:
     return value
 
 
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive whole number, got {text!r}")
+    return value
+
+
 def _timing_flags(p) -> None:
     p.add_argument("--tick", type=_positive_float, help="override the scenario's tick [s]")
     p.add_argument("--substep", type=_positive_float, help="override the world's substep [s]")
@@ -99,7 +109,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("bench", help="ticks per second: distributed run against the in-process "
                                      "reference, with the time per phase")
-    p.add_argument("scenario", help="scenario TOML file")
+    p.add_argument("scenario", nargs="?", help="scenario TOML file (or --agents N)")
+    p.add_argument("--agents", type=_positive_int, metavar="N",
+                   help="bench a generated grid swarm of N robots (swarm scenario grid) "
+                        "instead of a scenario file")
     p.add_argument("--json", action="store_true", help="print the figures as JSON")
     p.add_argument("--secure", action="store_true",
                    help="also run it in secure mode (TLS, access control) and compare the two")
@@ -430,7 +443,15 @@ def cmd_bench(args) -> int:
     import tempfile
 
     from . import design as designs
-    from . import launcher, scenario, sim
+    from . import generate, launcher, scenario, sim
+    if (args.scenario is None) == (args.agents is None):
+        raise SwarmError("give a scenario file or --agents N (a generated grid swarm), "
+                         "not both and not neither")
+    generated = None
+    if args.agents is not None:
+        generated = tempfile.TemporaryDirectory()
+        args.scenario = str(Path(generated.name) / f"grid{args.agents}.toml")
+        Path(args.scenario).write_text(generate.grid_scenario(args.agents), encoding="utf-8")
     s = scenario.load(args.scenario, **_overrides(args))
     d = designs.design(s)
     t0 = time.perf_counter()
@@ -448,9 +469,12 @@ def cmd_bench(args) -> int:
         v = launch.verdict or {}
         c = v.get("counters", {})
         run_s, ticks = c.get("run_seconds", float("nan")), c.get("ticks", 0)
+        memory = launch.memory
         return v, {"ok": bool(v.get("ok")), "ticks": ticks,
                    "ticks_per_s": ticks / run_s if ticks else 0.0, "lockstep_s": run_s,
-                   "wall_s": launch.wall_time, "startup_s": launch.startup_s}
+                   "wall_s": launch.wall_time, "startup_s": launch.startup_s,
+                   "memory": {"pss_total_mb": memory.pss_mb,
+                              "peak_rss_mb": dict(memory.peak_mb)} if memory else {}}
 
     v, plain = distributed(None)
     if args.secure:  # measured in the same invocation, so that the ratio means something
@@ -475,7 +499,10 @@ def cmd_bench(args) -> int:
             for phase in ("wait_world", "wait_neighbours", "compute")} if agent_timing else {},
         "real_time_factor": (K * s.tick) / run_s if ticks else 0.0,
         "cpu_ms_per_tick": _cpu_per_tick(c, agent_timing, ticks),
+        "memory": plain["memory"],
     }
+    if generated is not None:
+        generated.cleanup()
     if args.secure:
         figures["secure"] = {k: secure[k] for k in ("ok", "ticks_per_s", "lockstep_s", "wall_s")}
         figures["secure_to_plain_ticks_per_s"] = (secure["ticks_per_s"]
@@ -507,6 +534,13 @@ def cmd_bench(args) -> int:
                   f"threads {cpu['agents_zenoh_threads']:.2f}); Zenoh's threads take "
                   f"{100 * cpu['zenoh_share']:.0f}% of the run's CPU")
         print(f"real-time factor: {f['real_time_factor']:.2f} (simulated s per wall s)")
+        mem = f["memory"]
+        if mem.get("peak_rss_mb"):
+            peaks = mem["peak_rss_mb"]
+            agents = [x for n, x in peaks.items() if n.startswith("agent")]
+            print(f"memory: {mem['pss_total_mb']:.0f} MB in all (proportional set of every "
+                  f"process); peak resident set: world {peaks.get('world', 0):.0f} MB, an agent "
+                  f"at most {max(agents, default=0):.0f} MB (shared pages counted in each)")
         if args.secure:
             sec = f["secure"]
             print(f"secure (TLS, access control): {sec['ticks_per_s']:.0f} ticks/s "

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import ctypes
 import json
+import math
 import os
 import secrets
 import signal
@@ -52,6 +53,7 @@ class Launch:
     interrupted: bool = False  # stopped by Ctrl-C or SIGTERM
     recording_gap: str = ""  # why the recording does not cover the whole run ("" if it does)
     recorder_status: int | None = None
+    memory: "MemorySampler | None" = None  # the children's memory, sampled while they run
 
     @property
     def died(self) -> dict[str, int]:
@@ -163,7 +165,8 @@ def up(scenario_path: str, agent_ids, out: Path | None = None, port: int | None 
         chaos = ProcessFaults(run, endpoint if own else None, procs, commands, out, env, logs,
                               secure)
         try:
-            launch.world_status = _supervise(procs, chaos, echo)
+            launch.memory = MemorySampler(procs)
+            launch.world_status = _supervise(procs, chaos, echo, launch.memory)
         finally:
             launch.process_faults = chaos.close()
         _wait_for_recorder(procs, out / "recording.mcap", progress)
@@ -284,14 +287,58 @@ class _Echo:
             self.on = False
 
 
+class MemorySampler:
+    """The children's memory, read from /proc every SAMPLE_EVERY seconds while they run.
+
+    ``peak_mb``: each process's peak resident set (VmHWM), which counts the pages it
+    shares (a forked child shares the supervisor's code and data) in full. ``pss_mb``: the
+    largest total proportional set (Pss, shared pages divided among their sharers) seen
+    in one sample: what the run as a whole holds.
+    """
+
+    SAMPLE_EVERY = 1.0  # [s]
+
+    def __init__(self, procs: dict):
+        self.procs, self.last = procs, -math.inf
+        self.peak_mb: dict[str, float] = {}
+        self.pss_mb = 0.0
+
+    def poll(self) -> None:
+        if time.monotonic() - self.last < self.SAMPLE_EVERY:
+            return
+        self.last = time.monotonic()
+        total = 0.0
+        for name, proc in self.procs.items():
+            hwm, pss = _proc_kb(proc.pid, "status", "VmHWM:"), _proc_kb(
+                proc.pid, "smaps_rollup", "Pss:")
+            if hwm is not None:
+                self.peak_mb[name] = max(self.peak_mb.get(name, 0.0), hwm / 1024)
+            total += (pss or 0) / 1024
+        self.pss_mb = max(self.pss_mb, total)
+
+
+def _proc_kb(pid: int, name: str, field: str) -> int | None:
+    """A ``field: N kB`` line of /proc/PID/NAME; None if the process or the line is gone."""
+    try:
+        with open(f"/proc/{pid}/{name}") as f:
+            for line in f:
+                if line.startswith(field):
+                    return int(line.split()[1])
+    except (OSError, ValueError, IndexError):
+        pass
+    return None
+
+
 def _supervise(procs: dict[str, subprocess.Popen], chaos: "ProcessFaults",
-               echo: _Echo | None = None) -> int:
+               echo: _Echo | None = None, memory: MemorySampler | None = None) -> int:
     """Wait for the world, which ends the run; apply process faults as they fall due."""
     world = procs["world"]
     while world.poll() is None:
         chaos.poll()
         if echo is not None:
             echo.poll()
+        if memory is not None:
+            memory.poll()
         time.sleep(0.02)
     if echo is not None:
         echo.poll(force=True)

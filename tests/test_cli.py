@@ -174,3 +174,36 @@ def test_a_one_robot_run_is_analysed(capsys, tmp_path):
                          "--out", str(tmp_path / "report"))
     assert code == 0 and "0 estimates: none to check" in out
     assert (tmp_path / "report" / "fig2d_estimated_robustness.png").exists()  # of agent 1
+
+
+def test_bench_of_a_generated_swarm_prints_its_figures_memory_included(tmp_path):
+    """`swarm bench --agents N --json`: the reference and the distributed run of the same
+    generated grid, the start-up, the CPU split and every process's memory."""
+    root = Path(__file__).resolve().parents[1]
+    done = subprocess.run([sys.executable, "-m", "swarm_runtime.cli", "bench", "--agents", "4",
+                           "--horizon", "0.5", "--json"], capture_output=True, text=True,
+                          cwd=root, timeout=300)
+    f = json.loads(done.stdout)
+    ticks = round(0.5 / f["tick_s"])
+    assert f["agents"] == 4 and f["ticks"] == ticks and f["distributed_ticks"] == ticks
+    assert f["reference_ticks_per_s"] > 0 and f["distributed_ticks_per_s"] > 0
+    assert 0 < f["distributed_startup_s"] < f["distributed_wall_s"]
+    cpu = f["cpu_ms_per_tick"]
+    assert 0 < cpu["world_zenoh_threads"] < cpu["world"] and 0 < cpu["zenoh_share"] < 1
+    peaks = f["memory"]["peak_rss_mb"]
+    assert set(peaks) == {"world", "agent-1", "agent-2", "agent-3", "agent-4"}
+    # Shared pages are split among their sharers in a proportional set: never more than
+    # the processes' resident sets added up.
+    assert 0 < f["memory"]["pss_total_mb"] <= sum(peaks.values())
+
+
+@pytest.mark.parametrize("argv,says", [
+    (["bench"], "give a scenario file or --agents N"),
+    (["bench", PAPER16, "--agents", "4"], "give a scenario file or --agents N"),
+    (["bench", "--agents", "0"], "expected a positive whole number"),
+])
+def test_bench_refuses_what_it_cannot_run(argv, says):
+    root = Path(__file__).resolve().parents[1]
+    done = subprocess.run([sys.executable, "-m", "swarm_runtime.cli", *argv],
+                          capture_output=True, text=True, cwd=root, timeout=60)
+    assert done.returncode == 2 and says in done.stderr and "Traceback" not in done.stderr
