@@ -90,6 +90,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="do not start the recorder (default: DIR/recording.mcap)")
     p.add_argument("--rerun", nargs="+", metavar="MODE",
                    help="stream live to Rerun: spawn | connect [URL] | save FILE.rrd")
+    p.add_argument("--foxglove", type=int, nargs="?", const=8765, metavar="PORT",
+                   help="serve the run live to Foxglove over WebSocket (default port 8765)")
     p.add_argument("--on-loss", choices=("continue", "abort"), default="continue",
                    help="a lost agent (killed, paused, past its deadline): carry on without "
                         "it until it rejoins, or end the run (default continue)")
@@ -369,21 +371,26 @@ def cmd_sim(args) -> int:
     return EXIT_OK if ok else EXIT_FAILED
 
 
+def _check_port_free(port: int, flag: str, why: str) -> None:
+    """A loopback port for ``flag`` that nobody listens on; else a ScenarioError naming it."""
+    import socket
+
+    from .errors import ScenarioError
+    if not 0 < port < 65536:
+        raise ScenarioError(f"expected a port in 1..65535, got {port}", flag)
+    with socket.socket() as probe:
+        try:
+            probe.bind(("127.0.0.1", port))
+        except OSError as exc:
+            raise ScenarioError(f"port {port} on 127.0.0.1 is not free ({exc.strerror}): "
+                                f"{why}", flag) from None
+
+
 def cmd_up(args) -> int:
     from . import launcher, scenario
     s = scenario.load(args.scenario, **_overrides(args))
-    if args.port is not None and not 0 < args.port < 65536:
-        from .errors import ScenarioError
-        raise ScenarioError(f"expected a port in 1..65535, got {args.port}", "--port")
     if args.port is not None:
-        import socket
-        with socket.socket() as probe:
-            try:
-                probe.bind(("127.0.0.1", args.port))
-            except OSError as exc:
-                from .errors import ScenarioError
-                raise ScenarioError(f"port {args.port} on 127.0.0.1 is not free "
-                                    f"({exc.strerror}): the world listens there", "--port")
+        _check_port_free(args.port, "--port", "the world listens there")
     rerun = None
     if args.rerun:
         from tools.live import parse_rerun_flag
@@ -396,6 +403,13 @@ def cmd_up(args) -> int:
             from .errors import ScenarioError
             raise ScenarioError("the live view comes from the recorder: drop --no-record",
                                 "--rerun")
+    if args.foxglove is not None:
+        from .errors import ScenarioError, require
+        require("foxglove", "viz", "--foxglove")  # here, before any process starts
+        if args.no_record:
+            raise ScenarioError("the live view comes from the recorder: drop --no-record",
+                                "--foxglove")
+        _check_port_free(args.foxglove, "--foxglove", "the recorder serves Foxglove there")
     if not args.quiet:
         print(f"swarm up: {s.name}: a world and {len(s.agents)} agent processes", file=sys.stderr)
         if args.secure is not None:
@@ -415,7 +429,8 @@ def cmd_up(args) -> int:
     launch = launcher.up(args.scenario, s.agent_ids, out=args.out, port=args.port,
                          deadline=args.deadline, progress=not args.quiet,
                          overrides=_overrides(args), record=not args.no_record,
-                         rerun=rerun, world_flags=["--on-loss", args.on_loss,
+                         rerun=rerun, foxglove=args.foxglove,
+                         world_flags=["--on-loss", args.on_loss,
                                                    "--missing-input", args.missing_input],
                          secure=args.secure, started_unix=STARTED_UNIX)
     v = launch.verdict

@@ -72,7 +72,7 @@ class Launch:
 def process_commands(scenario_path: str, agent_ids, run: str, port: int, out: Path,
                      deadline: float, overrides: dict | None = None, record: bool = True,
                      rerun: tuple | None = None, world_flags: list[str] | None = None,
-                     python: str = sys.executable,
+                     python: str = sys.executable, foxglove: int | None = None,
                      secure: Path | None = None,
                      design: Path | None = None) -> dict[str, list[str]]:
     """The command line of every process of a run on one machine (also used by tests).
@@ -99,6 +99,8 @@ def process_commands(scenario_path: str, agent_ids, run: str, port: int, out: Pa
                                 *own("recorder")]
         if rerun:
             commands["recorder"] += ["--rerun", *[v for v in rerun if v]]
+        if foxglove is not None:
+            commands["recorder"] += ["--foxglove", str(foxglove)]
     for i in agent_ids:
         name = agent_name(i)
         commands[name] = [python, "-m", "agent", "--scenario", scenario_path, "--id", str(i),
@@ -111,7 +113,7 @@ def up(scenario_path: str, agent_ids, out: Path | None = None, port: int | None 
        commands: dict[str, list[str]] | None = None, overrides: dict | None = None,
        record: bool = True, rerun: tuple | None = None,
        world_flags: list[str] | None = None, secure: Path | str | None = None,
-       started_unix: float | None = None) -> Launch:
+       started_unix: float | None = None, foxglove: int | None = None) -> Launch:
     """Run a scenario as processes and wait for the world's verdict.
 
     ``secure``: a certificate directory, or "" for a throwaway authority made for this
@@ -138,6 +140,7 @@ def up(scenario_path: str, agent_ids, out: Path | None = None, port: int | None 
         design_path = _design_once(scenario_path, overrides, out, progress)
         commands = process_commands(scenario_path, agent_ids, run, port, out, deadline,
                                     overrides, record, rerun, world_flags, secure=secure,
+                                    foxglove=foxglove,
                                     design=design_path)
     (out / "run.json").write_text(json.dumps({"run": run, "endpoint": endpoint,
                                               "secure": str(secure) if secure else None}))

@@ -42,6 +42,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="stop when nothing arrives for this long (default 60 s)")
     p.add_argument("--rerun", nargs="+", metavar="MODE",
                    help="also stream to Rerun: spawn | connect [URL] | save FILE.rrd")
+    p.add_argument("--foxglove", type=int, metavar="PORT",
+                   help="also serve the run live to Foxglove (WebSocket) on this port")
     add_timing_flags(p)
     add_zenoh_flags(p, default_mode="client")
     return p
@@ -74,7 +76,7 @@ DRAIN_MAX = 5.0    # [s] after the Stop: record late messages for at most this l
 
 class Recorder:
     def __init__(self, d, text: str, keys: protocol.Keys, session, out: Path, silence: float,
-                 rerun: tuple | None = None):
+                 rerun: tuple | None = None, foxglove: int | None = None):
         self.design = d
         # The design may lower the tick (design.certified_timing): use its scenario.
         s = self.design.scenario
@@ -84,6 +86,12 @@ class Recorder:
             from tools.live import RerunSink
             self.live = RerunSink(self.design, rerun[0], rerun[1], run=keys.run)
         self.writer = RecordingWriter(out)
+        if foxglove is not None:  # every message it writes, served live too
+            from tools.foxglove_live import FoxgloveSink, Tee
+            sink = FoxgloveSink(foxglove, keys.run)
+            print(f"recorder: serving the run to Foxglove on ws://127.0.0.1:{sink.port}",
+                  file=sys.stderr, flush=True)
+            self.writer = Tee(self.writer, sink)
         self.writer.metadata("scenario", {"toml": text, "name": s.name, "run": keys.run,
                                           "overrides": json.dumps({
                                               "tick": s.tick, "substep": s.substep,
@@ -278,7 +286,12 @@ def main(argv: list[str] | None = None) -> int:
         print(f"recorder: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
     try:
-        recorder = Recorder(d, text, keys, session, Path(args.out), args.silence, rerun)
+        recorder = Recorder(d, text, keys, session, Path(args.out), args.silence, rerun,
+                            args.foxglove)
+    except SwarmError as exc:  # a missing extra
+        print(f"recorder: error: {exc}", file=sys.stderr)
+        close_quietly(session)
+        return EXIT_BAD_INPUT
     except OSError as exc:
         print(f"recorder: error: cannot write {args.out}: {exc}", file=sys.stderr)
         close_quietly(session)

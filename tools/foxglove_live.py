@@ -1,0 +1,68 @@
+"""A live Foxglove view of a run: the recorder serves what it records over the Foxglove
+WebSocket protocol (foxglove-sdk), while it records.
+
+``swarm up FILE --foxglove [PORT]`` (default 8765), then in Foxglove: Open connection,
+Foxglove WebSocket, ``ws://localhost:PORT``. The channels are the recording's own, with the
+same topics, schemas and simulation-time log times (``tools/recording.py``): ``/world/poses``
+(``foxglove.PosesInFrame``, the 3D panel), ``/derived/task/<i>`` and
+``/derived/estimate/<i>/<j>`` (the funnels and the observer bounds, for the Plot panel), and
+every protocol message on its key. So a layout made on a recording works live, and back.
+"""
+
+from __future__ import annotations
+
+import orjson
+
+from swarm_runtime.errors import require
+from tools.recording import ORJSON_OPTIONS, SCHEMAS
+
+DEFAULT_PORT = 8765
+
+
+class FoxgloveSink:
+    """A Foxglove WebSocket server on ``host:port`` and a channel per (topic, schema)."""
+
+    def __init__(self, port: int, run: str, host: str = "127.0.0.1"):
+        self.fox = require("foxglove", "viz", "--foxglove")
+        self.context = self.fox.Context()
+        self.server = self.fox.start_server(name=f"swarm-runtime {run}", host=host, port=port,
+                                            context=self.context)
+        self.port = self.server.port
+        self.channels: dict[tuple[str, str], object] = {}
+
+    def log(self, topic: str, schema: str, message: dict, log_time_ns: int) -> None:
+        channel = self.channels.get((topic, schema))
+        if channel is None:
+            channel = self.fox.Channel(
+                topic, schema=self.fox.Schema(name=schema, encoding="jsonschema",
+                                              data=SCHEMAS[schema]),
+                message_encoding="json", context=self.context)
+            self.channels[(topic, schema)] = channel
+        if channel.has_sinks():  # a client is connected: only then is it encoded
+            channel.log(orjson.dumps(message, option=ORJSON_OPTIONS), log_time=log_time_ns)
+
+    def close(self) -> None:
+        self.server.stop()
+
+
+class Tee:
+    """A recording writer that also serves every message it writes to a FoxgloveSink."""
+
+    def __init__(self, writer, sink: FoxgloveSink):
+        self.writer, self.sink = writer, sink
+
+    def write(self, topic: str, schema: str, message: dict, log_time_ns: int) -> None:
+        self.writer.write(topic, schema, message, log_time_ns)
+        self.sink.log(topic, schema, message, max(int(log_time_ns), 0))
+
+    def metadata(self, name: str, data: dict[str, str]) -> None:
+        self.writer.metadata(name, data)
+
+    def flush(self) -> None:
+        self.writer.flush()
+
+    def close(self) -> None:
+        try:
+            self.writer.close()
+        finally:
+            self.sink.close()
