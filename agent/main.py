@@ -27,9 +27,8 @@ from swarm_runtime import protocol, scenario
 from swarm_runtime.dynamics import SwarmModel
 from swarm_runtime.errors import (EXIT_BAD_INPUT, EXIT_CUT_SHORT, EXIT_INTERRUPTED, EXIT_OK,
                                    SwarmError)
-from swarm_runtime.faults import fault_from_json, schedule_for
+from swarm_runtime.faults import LinkLayer, fault_from_json, schedule_for
 from swarm_runtime.node import AgentLaws, initial_agent_state
-from swarm_runtime.sim import LinkLayer
 from swarm_runtime.certs import agent_name
 from swarm_runtime.transport import (Deadline, Inbox, ThrottledLog, add_timing_flags,
                                      add_zenoh_flags, close_quietly, default_endpoint, lockstep_publisher,

@@ -244,3 +244,32 @@ def schedule_for(s) -> LinkSchedule:
 
 def process_faults(faults) -> list[Fault]:
     return [f for f in faults if f.kind in PROCESS_KINDS]
+
+
+class LinkLayer:
+    """The receiving side's link layer: which neighbour messages an agent gets at tick k.
+
+    The same decisions in the reference and in every agent process (the schedule above);
+    keeps the last ``max_delay`` ticks of messages for delayed links.
+    """
+
+    def __init__(self, schedule):
+        self.schedule = schedule
+        self.history: dict[int, dict[int, object]] = {}  # tick -> sender -> message
+        self.drops = 0
+
+    def sent(self, messages: dict, k: int) -> None:
+        self.history.setdefault(k, {}).update(messages)
+        for old in [t for t in self.history if t < k - self.schedule.max_delay]:
+            del self.history[old]
+
+    def inbox(self, receiver: int, neighbours, k: int) -> dict:
+        out = {}
+        for j in neighbours:
+            tick = self.schedule.delivery(j, receiver, k)
+            message = self.history.get(tick, {}).get(j) if tick is not None else None
+            if message is None:
+                self.drops += 1
+            else:
+                out[j] = message
+        return out

@@ -21,7 +21,7 @@ from . import graph as graphs
 from . import stl
 from .design import Design, task_view
 from .dynamics import SwarmModel
-from .faults import schedule_for
+from .faults import LinkLayer, schedule_for
 from .laws import FunnelBank, TaskInstance, transform, transform_jacobian
 from .node import AgentLaws, AgentState, initial_agent_state
 from .protocol import Observation
@@ -96,35 +96,6 @@ def run_lockstep(design: Design, horizon: float | None = None, tick: float | Non
     result = world.finish()
     result.counters["link_drops"] = links.drops
     return result
-
-
-class LinkLayer:
-    """The receiving side's link layer: which neighbour messages an agent gets at tick k.
-
-    The same decisions in the reference and in every agent process (``faults.py``);
-    keeps the last ``max_delay`` ticks of messages for delayed links.
-    """
-
-    def __init__(self, schedule):
-        self.schedule = schedule
-        self.history: dict[int, dict[int, object]] = {}  # tick -> sender -> message
-        self.drops = 0
-
-    def sent(self, messages: dict, k: int) -> None:
-        self.history.setdefault(k, {}).update(messages)
-        for old in [t for t in self.history if t < k - self.schedule.max_delay]:
-            del self.history[old]
-
-    def inbox(self, receiver: int, neighbours, k: int) -> dict:
-        out = {}
-        for j in neighbours:
-            tick = self.schedule.delivery(j, receiver, k)
-            message = self.history.get(tick, {}).get(j) if tick is not None else None
-            if message is None:
-                self.drops += 1
-            else:
-                out[j] = message
-        return out
 
 
 def with_timing(design: Design, **changes) -> Design:
