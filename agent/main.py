@@ -30,9 +30,10 @@ from swarm_runtime.errors import (EXIT_BAD_INPUT, EXIT_CUT_SHORT, EXIT_INTERRUPT
 from swarm_runtime.faults import LinkLayer, fault_from_json, schedule_for
 from swarm_runtime.node import AgentLaws, initial_agent_state
 from swarm_runtime.certs import agent_name
-from swarm_runtime.transport import (Deadline, Inbox, ThrottledLog, add_timing_flags,
-                                     add_zenoh_flags, close_quietly, default_endpoint, lockstep_publisher,
-                                     not_connected, open_for, timing_overrides)
+from swarm_runtime.transport import (add_timing_flags, add_zenoh_flags, close_quietly,
+                                     connect_endpoints, Deadline, default_endpoint, Inbox,
+                                     lockstep_publisher, not_connected, open_for,
+                                     ThrottledLog, timing_overrides)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -56,7 +57,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.id not in s.agent_ids:
             raise SwarmError(f"--id {args.id}: the scenario has agents {list(s.agent_ids)}")
         keys = protocol.Keys(args.run)
-        connect = args.connect or ([] if args.mode == "router" else [default_endpoint(args)])
+        connect = connect_endpoints(args) or ([] if args.mode == "router" else [default_endpoint(args)])
         d = design_file.design_for(s, args.design, verify=False)
         kernels.warm("agent")  # before the liveliness token: tick 0 must not pay for it
         session = open_for(args, agent_name(args.id), s, connect, args.listen)

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import queue
 import socket
 import ssl
@@ -24,17 +25,40 @@ DEFAULT_PORT = 7447
 LEASE_MS = 1000  # a frozen (SIGSTOPped) peer is declared gone after about this long
 
 
+# Environment variables that stand in for the connection flags (a flag given wins), so that
+# a compose file or a shell sets them once for every process.
+ENV_MODE, ENV_CONNECT, ENV_RUN, ENV_CONFIG = ("SWARM_MODE", "SWARM_CONNECT", "SWARM_RUN",
+                                              "SWARM_ZENOH_CONFIG")
+MODES = ("peer", "client", "router")
+
+
 def add_zenoh_flags(parser: argparse.ArgumentParser, default_mode: str) -> None:
-    """The connection flags every process shares (as in zenoh-python's examples)."""
+    """The connection flags every process shares (as in zenoh-python's examples); each
+    defaults to its environment variable (SWARM_MODE, SWARM_CONNECT as a comma-separated
+    list, SWARM_RUN, SWARM_ZENOH_CONFIG), then to the built-in default."""
+    mode = os.environ.get(ENV_MODE) or default_mode  # checked where it is used (open_for)
     group = parser.add_argument_group("zenoh")
-    group.add_argument("--mode", choices=("peer", "client", "router"), default=default_mode,
-                       help=f"zenoh session mode (default: {default_mode})")
-    group.add_argument("--connect", action="append", default=[], metavar="ENDPOINT",
-                       help="endpoint to connect to, e.g. tcp/127.0.0.1:7447 (repeatable)")
+    group.add_argument("--mode", choices=MODES, default=mode,
+                       help=f"zenoh session mode (default: ${ENV_MODE}, else {default_mode})")
+    group.add_argument("--connect", action="append", default=None, metavar="ENDPOINT",
+                       help=f"endpoint to connect to, e.g. tcp/127.0.0.1:7447 (repeatable; "
+                            f"default: ${ENV_CONNECT}, comma-separated)")
     group.add_argument("--listen", action="append", default=[], metavar="ENDPOINT",
                        help="endpoint to listen on, e.g. tcp/127.0.0.1:7447 (repeatable)")
-    group.add_argument("--run", default="default", metavar="ID",
-                       help="run id: the key prefix swarm/<ID>, so that runs never mix")
+    group.add_argument("--run", default=os.environ.get(ENV_RUN) or "default", metavar="ID",
+                       help=f"run id: the key prefix swarm/<ID>, so that runs never mix "
+                            f"(default: ${ENV_RUN}, else 'default')")
+    group.add_argument("--zenoh-config", default=os.environ.get(ENV_CONFIG) or None,
+                       metavar="FILE",
+                       help="a Zenoh configuration file (JSON5) to start from; the run's own "
+                            f"settings go on top (default: ${ENV_CONFIG})")
+    parser.set_defaults(_env_connect=[e.strip() for e in
+                                      os.environ.get(ENV_CONNECT, "").split(",") if e.strip()])
+
+
+def connect_endpoints(args) -> list[str]:
+    """The endpoints to connect to: the --connect flags, else $SWARM_CONNECT, else none."""
+    return args.connect if args.connect is not None else list(getattr(args, "_env_connect", []))
     group.add_argument("--secure", metavar="DIR",
                        help="secure mode: mutual TLS with the certificates in DIR (swarm certs "
                             "DIR) and access control from the scenario's graph; tls/ endpoints")
@@ -53,6 +77,8 @@ def open_for(args, identity: str, s, connect: list[str], listen: list[str],
     rules come from the scenario ``s`` and the run id (``security.py``). A process whose
     grant does not depend on the graph (the operator) may pass ``s=None``.
     """
+    if args.mode not in MODES:  # only an environment variable can get past argparse's choices
+        raise SwarmError(f"${ENV_MODE}={args.mode!r}: expected one of {', '.join(MODES)}")
     settings = None
     if getattr(args, "secure", None):
         from . import security
@@ -67,7 +93,8 @@ def open_for(args, identity: str, s, connect: list[str], listen: list[str],
         listen = [security.require_tls(e) for e in listen]
         settings = security.run_settings(args.secure, identity, args.mode == "router",
                                          args.run, s)
-    return open_session(args.mode, connect, listen, patience, settings)
+    return open_session(args.mode, connect, listen, patience, settings,
+                        getattr(args, "zenoh_config", None))
 
 
 def add_timing_flags(parser: argparse.ArgumentParser) -> None:
@@ -100,6 +127,19 @@ def check_endpoint(text: str) -> str:
     return text
 
 
+def config_from_file(path: str) -> zenoh.Config:
+    """A user's Zenoh configuration file, or a SwarmError that names it and what is wrong."""
+    try:
+        with open(path, encoding="utf-8") as f:
+            f.read(1)
+    except OSError as exc:
+        raise SwarmError(f"--zenoh-config {path}: cannot read it: {exc.strerror}") from None
+    try:
+        return zenoh.Config.from_file(path)
+    except zenoh.ZError as exc:
+        raise SwarmError(f"--zenoh-config {path}: not a Zenoh configuration: {exc}") from None
+
+
 _sessions_opened = False
 
 
@@ -114,7 +154,8 @@ class ConnectError(SwarmError, ValueError):
 
 
 def open_session(mode: str, connect: list[str], listen: list[str],
-                 patience: float = 30.0, settings: dict | None = None) -> zenoh.Session:
+                 patience: float = 30.0, settings: dict | None = None,
+                 config_file: str | None = None) -> zenoh.Session:
     """Open a session; multicast scouting is off, so only the given endpoints are used.
 
     A process may start before the one it connects to listens (compose starts services
@@ -124,7 +165,7 @@ def open_session(mode: str, connect: list[str], listen: list[str],
     """
     global _sessions_opened
     _sessions_opened = True  # from now on this process has Zenoh's threads (see forking.py)
-    conf = zenoh.Config()
+    conf = zenoh.Config() if config_file is None else config_from_file(config_file)
     conf.insert_json5("mode", json.dumps(mode))
     conf.insert_json5("scouting/multicast/enabled", "false")
     conf.insert_json5("transport/link/tx/lease", str(LEASE_MS))

@@ -26,10 +26,10 @@ from swarm_runtime import design_file, jsonio
 from swarm_runtime import protocol, scenario, stl
 from swarm_runtime.errors import (EXIT_BAD_INPUT, EXIT_CUT_SHORT, EXIT_INTERRUPTED, EXIT_OK,
                                    SwarmError)
-from swarm_runtime.transport import (Deadline, Inbox, add_timing_flags, add_zenoh_flags,
-                                     ThrottledLog, close_quietly, default_endpoint,
-                                     lockstep_publisher,
-                                     not_connected, open_for, timing_overrides)
+from swarm_runtime.transport import (add_timing_flags, add_zenoh_flags, close_quietly,
+                                     connect_endpoints, Deadline, default_endpoint, Inbox,
+                                     lockstep_publisher, not_connected, open_for,
+                                     ThrottledLog, timing_overrides)
 from tools.recording import RecordingWriter, message_schema_name
 
 
@@ -279,7 +279,7 @@ def main(argv: list[str] | None = None) -> int:
         s = scenario.load(args.scenario, **timing_overrides(args))  # names a bad file
         text = Path(args.scenario).read_text(encoding="utf-8")
         keys = protocol.Keys(args.run)
-        connect = args.connect or [default_endpoint(args)]
+        connect = connect_endpoints(args) or [default_endpoint(args)]
         d = design_file.design_for(s, args.design, verify=False)
         session = open_for(args, "recorder", s, connect, args.listen)
     except (SwarmError, ValueError, OSError) as exc:

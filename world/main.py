@@ -38,7 +38,7 @@ from swarm_runtime.errors import (EXIT_BAD_INPUT, EXIT_CUT_SHORT, EXIT_FAILED, E
                                    EXIT_OK, SwarmError)
 from swarm_runtime.faults import event_order, fault_events, fault_from_json, fault_to_json
 from swarm_runtime.transport import (LEASE_MS, Deadline, Inbox, ThrottledLog, add_timing_flags,
-                                     add_zenoh_flags,
+                                     add_zenoh_flags, connect_endpoints,
                                      close_quietly, default_endpoint, lockstep_publisher,
                                      open_for, timing_overrides)
 
@@ -70,11 +70,12 @@ def main(argv: list[str] | None = None) -> int:
     try:
         s = scenario.load(args.scenario, **timing_overrides(args))
         keys = protocol.Keys(args.run)
+        connect = connect_endpoints(args)
         listen = args.listen or ([default_endpoint(args)]
-                                 if args.mode == "router" and not args.connect else [])
+                                 if args.mode == "router" and not connect else [])
         d = design_file.design_for(s, args.design)
         kernels.warm("world")  # before the start barrier: tick 0 must not pay for it
-        session = open_for(args, "world", s, args.connect, listen)
+        session = open_for(args, "world", s, connect, listen)
     except (SwarmError, ValueError) as exc:
         print(f"world: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT

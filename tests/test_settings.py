@@ -1,0 +1,84 @@
+"""The connection settings every process shares: flags, else environment variables
+(SWARM_MODE, SWARM_CONNECT, SWARM_RUN, SWARM_ZENOH_CONFIG), else the defaults; a user's
+Zenoh configuration file underneath the run's own settings."""
+
+from __future__ import annotations
+
+import os
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from swarm_runtime.errors import SwarmError
+from swarm_runtime.transport import (close_quietly, config_from_file, connect_endpoints,
+                                     free_port, open_session)
+
+ROOT = Path(__file__).resolve().parents[1]
+PAPER16 = str(ROOT / "scenarios" / "paper16.toml")
+
+
+def parsed(monkeypatch, env: dict, *argv):
+    from agent.main import build_parser
+    for name in ("SWARM_MODE", "SWARM_CONNECT", "SWARM_RUN", "SWARM_ZENOH_CONFIG"):
+        monkeypatch.delenv(name, raising=False)
+    for name, value in env.items():
+        monkeypatch.setenv(name, value)
+    return build_parser().parse_args(["--scenario", PAPER16, "--id", "3", *argv])
+
+
+def test_the_environment_stands_in_for_missing_flags(monkeypatch):
+    args = parsed(monkeypatch, {"SWARM_RUN": "r7", "SWARM_MODE": "peer",
+                                "SWARM_CONNECT": "tcp/router:7447, tcp/10.0.0.2:7447",
+                                "SWARM_ZENOH_CONFIG": "z.json5"})
+    assert (args.run, args.mode, args.zenoh_config) == ("r7", "peer", "z.json5")
+    assert connect_endpoints(args) == ["tcp/router:7447", "tcp/10.0.0.2:7447"]
+
+
+def test_a_flag_wins_over_the_environment(monkeypatch):
+    args = parsed(monkeypatch, {"SWARM_RUN": "r7", "SWARM_CONNECT": "tcp/router:7447"},
+                  "--run", "mine", "--connect", "tcp/127.0.0.1:9", "--mode", "client")
+    assert (args.run, args.mode) == ("mine", "client")
+    assert connect_endpoints(args) == ["tcp/127.0.0.1:9"]
+    args = parsed(monkeypatch, {})
+    assert (args.run, args.mode, args.zenoh_config) == ("default", "client", None)
+    assert connect_endpoints(args) == []
+
+
+@pytest.mark.parametrize("env,says", [
+    ({"SWARM_MODE": "bridge"}, "$SWARM_MODE='bridge': expected one of peer, client, router"),
+    ({"SWARM_ZENOH_CONFIG": "/nonexistent/z.json5"}, "cannot read it"),
+])
+def test_a_bad_setting_from_the_environment_is_named(env, says, tmp_path):
+    done = subprocess.run([sys.executable, "-m", "agent", "--scenario", PAPER16, "--id", "3"],
+                          capture_output=True, text=True, cwd=ROOT, timeout=120,
+                          env=dict(os.environ, **env))
+    assert done.returncode == 2 and says in done.stderr and "Traceback" not in done.stderr
+
+
+def test_a_file_that_is_not_a_zenoh_configuration_is_named(tmp_path):
+    bad = tmp_path / "z.json5"
+    bad.write_text("{ mode: ")
+    with pytest.raises(SwarmError, match="not a Zenoh configuration"):
+        config_from_file(str(bad))
+
+
+def test_the_configuration_file_is_the_base_of_the_session(tmp_path):
+    """A listen endpoint set only in the file is where the session listens."""
+    port = free_port()
+    conf = tmp_path / "z.json5"
+    conf.write_text('{ listen: { endpoints: ["tcp/127.0.0.1:%d"] } }' % port)
+    session = open_session("router", [], [], patience=5.0, config_file=str(conf))
+    try:
+        for _ in range(50):
+            with socket.socket() as probe:
+                if probe.connect_ex(("127.0.0.1", port)) == 0:
+                    break
+            time.sleep(0.05)
+        else:
+            pytest.fail(f"nothing listens on {port}")
+    finally:
+        close_quietly(session)
