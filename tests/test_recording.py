@@ -232,7 +232,9 @@ def test_a_byte_changed_in_a_finished_recording_is_damage_not_a_new_verdict(reco
     bad.write_bytes(bytes(data))
     report = analyze(bad, out=tmp_path / "report")
     assert not report["complete"] and not report["ok"]
-    assert "damaged" in report["end_note"] and "CRC" in report["end_note"]
+    # The chunk either decompresses to bytes whose CRC differs, or does not decompress.
+    assert "damaged" in report["end_note"]
+    assert "CRC" in report["end_note"] or "does not decompress" in report["end_note"]
     assert "The recording is damaged" in (tmp_path / "report" / "report.md").read_text()
     assert analyze(path)["complete"]  # the original checks out
 
