@@ -52,6 +52,9 @@ def add_zenoh_flags(parser: argparse.ArgumentParser, default_mode: str) -> None:
                        metavar="FILE",
                        help="a Zenoh configuration file (JSON5) to start from; the run's own "
                             f"settings go on top (default: ${ENV_CONFIG})")
+    group.add_argument("--secure", metavar="DIR",
+                       help="secure mode: mutual TLS with the certificates in DIR (swarm certs "
+                            "DIR) and access control from the scenario's graph; tls/ endpoints")
     parser.set_defaults(_env_connect=[e.strip() for e in
                                       os.environ.get(ENV_CONNECT, "").split(",") if e.strip()])
 
@@ -59,9 +62,6 @@ def add_zenoh_flags(parser: argparse.ArgumentParser, default_mode: str) -> None:
 def connect_endpoints(args) -> list[str]:
     """The endpoints to connect to: the --connect flags, else $SWARM_CONNECT, else none."""
     return args.connect if args.connect is not None else list(getattr(args, "_env_connect", []))
-    group.add_argument("--secure", metavar="DIR",
-                       help="secure mode: mutual TLS with the certificates in DIR (swarm certs "
-                            "DIR) and access control from the scenario's graph; tls/ endpoints")
 
 
 def default_endpoint(args) -> str:
