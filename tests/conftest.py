@@ -11,7 +11,9 @@ from swarm_runtime import design as designs
 from swarm_runtime import launcher, scenario, sim
 
 ROOT = Path(__file__).resolve().parents[1]
-PAPER16_PATH = str(ROOT / "scenarios" / "paper16.toml")
+# The case study's scenario, for every test module: as a Path, and as a str for argv lists.
+PAPER16 = ROOT / "scenarios" / "paper16.toml"
+PAPER16_PATH = str(PAPER16)
 
 
 def pytest_sessionstart(session):

@@ -11,7 +11,7 @@ import pytest
 
 from swarm_runtime import cli
 
-PAPER16 = "scenarios/paper16.toml"
+from conftest import PAPER16_PATH as PAPER16  # noqa: E402 - the shared path
 
 
 def run(capsys, *argv):

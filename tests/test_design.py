@@ -35,7 +35,7 @@ from swarm_runtime.design import (
     rho_t_value,
 )
 
-PAPER16 = Path(__file__).resolve().parents[1] / "scenarios" / "paper16.toml"
+from conftest import PAPER16  # noqa: E402 - the shared path
 FAST = settings(max_examples=80, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
 
@@ -353,7 +353,13 @@ def test_paper16_admissible_ratios(paper):
     _, d = paper
     assert set(d.admissible_ratio) == set(d.scenario.agent_ids)
     assert all(r >= 1 for r in d.admissible_ratio.values())
-    assert d.admissible_ratio == admissible_ratios(d)
+    # Each ratio is the componentwise bound's uniform rho over eq. (15)'s, from the
+    # design's own M_j and delta(0), computed here from their definitions.
+    for target, mats in d.matrices.items():
+        delta = np.array([d.bounds[(j, target)].delta.v0 for j in mats.order])
+        comp = np.min(delta / np.abs(mats.M_inv).sum(axis=1))
+        norm = mats.min_eigenvalue() * delta.min() / math.sqrt(len(mats.order))
+        assert d.admissible_ratio[target] == pytest.approx(comp / norm, rel=1e-9), target
 
 
 # --------------------------------------------------------------------------------------

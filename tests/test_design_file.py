@@ -13,7 +13,7 @@ from swarm_runtime.design_file import DesignFileError
 
 from helpers import ROOT
 
-PAPER16 = ROOT / "scenarios" / "paper16.toml"
+from conftest import PAPER16  # noqa: E402 - the shared path
 
 
 @pytest.fixture(scope="module")

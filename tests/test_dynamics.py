@@ -19,7 +19,7 @@ from swarm_runtime import scenario as scenarios
 from swarm_runtime.dynamics import Disturbance, SwarmModel, omni_B, rotation
 from swarm_runtime.scenario import AgentSpec, CouplingSpec, DisturbanceSpec
 
-PAPER16 = Path(__file__).resolve().parents[1] / "scenarios" / "paper16.toml"
+from conftest import PAPER16  # noqa: E402 - the shared path
 FAST = settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
 

@@ -14,7 +14,7 @@ from swarm_runtime.errors import ScenarioError
 from tools.analyze import analyze
 
 ROOT = Path(__file__).resolve().parents[1]
-PAPER16 = ROOT / "scenarios" / "paper16.toml"
+from conftest import PAPER16  # noqa: E402 - the shared path
 FAULTS = ROOT / "scenarios" / "paper16-faults.toml"
 EDGES = ((1, 2), (2, 3), (3, 4))
 

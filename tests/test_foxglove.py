@@ -16,7 +16,7 @@ from swarm_runtime.transport import free_port
 from tools.recording import read_recording
 
 ROOT = Path(__file__).resolve().parents[1]
-PAPER16 = str(ROOT / "scenarios" / "paper16.toml")
+from conftest import PAPER16_PATH as PAPER16  # noqa: E402 - the shared path
 WANTED = ("/world/poses", "/derived/task/2")
 
 

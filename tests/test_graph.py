@@ -24,7 +24,7 @@ from swarm_runtime import scenario
 from swarm_runtime.cli import graph_report
 from swarm_runtime.errors import ScenarioError
 
-PAPER16 = Path(__file__).resolve().parents[1] / "scenarios" / "paper16.toml"
+from conftest import PAPER16  # noqa: E402 - the shared path
 
 FAST = settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 

@@ -35,7 +35,7 @@ from swarm_runtime.laws import (
 from swarm_runtime.node import AgentLaws, initial_agent_state
 from swarm_runtime.protocol import Observation
 
-PAPER16 = Path(__file__).resolve().parents[1] / "scenarios" / "paper16.toml"
+from conftest import PAPER16  # noqa: E402 - the shared path
 FAST = settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 FEW = settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 

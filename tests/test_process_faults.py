@@ -25,7 +25,7 @@ from world.main import RECORDER_WINDOW
 from tools.recording import read_recording
 
 ROOT = Path(__file__).resolve().parents[1]
-PAPER16 = ROOT / "scenarios" / "paper16.toml"
+from conftest import PAPER16  # noqa: E402 - the shared path
 PROCESS = ROOT / "scenarios" / "paper16-process.toml"
 
 

@@ -21,7 +21,7 @@ from tools.analyze import analyze, build_trace, load_scenario
 from tools.recording import RecordingError, read_recording
 
 ROOT = Path(__file__).resolve().parents[1]
-PAPER16 = str(ROOT / "scenarios" / "paper16.toml")
+from conftest import PAPER16_PATH as PAPER16  # noqa: E402 - the shared path
 PNG = b"\x89PNG\r\n\x1a\n"
 
 

@@ -18,7 +18,7 @@ from swarm_runtime import design as designs
 from swarm_runtime import launcher, scenario, sim
 
 ROOT = Path(__file__).resolve().parents[1]
-PAPER16 = str(ROOT / "scenarios" / "paper16.toml")
+from conftest import PAPER16_PATH as PAPER16  # noqa: E402 - the shared path
 
 
 def test_distributed_case_study_holds(distributed):

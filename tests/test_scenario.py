@@ -19,7 +19,7 @@ from swarm_runtime import scenario
 from swarm_runtime import stl
 from swarm_runtime.errors import ScenarioError, StlSyntaxError
 
-PAPER16 = Path(__file__).resolve().parents[1] / "scenarios" / "paper16.toml"
+from conftest import PAPER16  # noqa: E402 - the shared path
 PAPER16_TEXT = PAPER16.read_text(encoding="utf-8")
 
 # The sparsest graph consistent with the paper's published sets (CASE_STUDY.md).

@@ -27,7 +27,7 @@ from swarm_runtime.transport import (ConnectError, Inbox, free_port, lockstep_pu
                                      open_session)
 
 ROOT = Path(__file__).resolve().parents[1]
-PAPER16 = ROOT / "scenarios" / "paper16.toml"
+from conftest import PAPER16  # noqa: E402 - the shared path
 HORIZON = 2.5  # long enough for every attack to happen while the swarm runs
 
 

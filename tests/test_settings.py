@@ -18,7 +18,7 @@ from swarm_runtime.transport import (close_quietly, config_from_file, connect_en
                                      free_port, open_session)
 
 ROOT = Path(__file__).resolve().parents[1]
-PAPER16 = str(ROOT / "scenarios" / "paper16.toml")
+from conftest import PAPER16_PATH as PAPER16  # noqa: E402 - the shared path
 
 
 def parsed(monkeypatch, env: dict, *argv):

@@ -14,7 +14,7 @@ import pytest
 from swarm_runtime import design as designs
 from swarm_runtime import scenario, sim, stl
 
-PAPER16 = "scenarios/paper16.toml"
+from conftest import PAPER16_PATH as PAPER16  # noqa: E402 - the shared path
 
 
 @pytest.fixture(scope="module")
