@@ -221,6 +221,15 @@ class AgentProcess:
                     self.log(not_connected(self.silence))
                     self.stop = protocol.Stop(-1, "not connected", False)
                     return None
+                if not self.observations and self.tick == 0:
+                    # The world is up (its token is here) and gathers the others at its
+                    # start barrier, which is patient while processes keep declaring
+                    # themselves (17 containers each designing on two cores take minutes).
+                    # The barrier's limit is the world's to apply; it then sends its Stop.
+                    self.log(f"the world is up; waiting for its start ({self.silence:g} s "
+                             "more)")
+                    deadline = Deadline(self.silence)
+                    continue
                 self.log(f"the world has been silent for {self.silence:g} s; giving up")
                 self.stop = protocol.Stop(-1, "world silent", False)
                 return None

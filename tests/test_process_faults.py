@@ -296,3 +296,32 @@ def test_a_rogue_token_then_a_killed_agent_gives_no_unsound_rejoin(tmp_path):
                 assert "Assumption 10 holds again" in line, (name, line)
     # The robots stay where the funnels put them: no divergence to 1e6 m.
     assert np.max(np.abs(np.load(out / "result.npz")["X"][:, :, :2])) < 100
+
+
+def test_an_agent_waits_for_a_live_world_that_is_still_gathering_the_others(paper):
+    """Before tick 0, a world whose token is up is not 'silent': its start barrier waits
+    while the others start (in compose, 17 containers each design first). The agent waits
+    past its own silence limit, and ends with the world's Stop when it comes."""
+    import threading
+
+    from agent.main import AgentProcess
+    _, d = paper
+    keys = protocol.Keys("gather")
+    agent = AgentProcess(d, 5, keys, FakeSession(), silence=0.2)
+    agent.inbox.queue.put(("alive", keys.world_alive, b""))
+    stop = protocol.Stop(0, "agent 9 did not declare itself", False)
+    late = threading.Timer(1.0, agent.inbox.queue.put,
+                           [("data", keys.world_control, stop.encode())])
+    late.start()
+    began = time.monotonic()
+    try:
+        assert agent.wait(lambda: agent.observations.get(0)) is None
+    finally:
+        late.cancel()
+    assert time.monotonic() - began >= 0.9  # five times its silence limit, still waiting
+    assert agent.stop == stop
+    # After tick 0, silence is silence: the agent gives up after its limit.
+    agent.stop, agent.tick = None, 3
+    began = time.monotonic()
+    assert agent.wait(lambda: agent.observations.get(3)) is None
+    assert agent.stop.reason == "world silent" and time.monotonic() - began < 0.9
