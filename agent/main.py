@@ -41,7 +41,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--scenario", required=True, help="scenario TOML file")
     p.add_argument("--id", type=int, required=True, help="this agent's id in the scenario")
     p.add_argument("--silence", type=float, default=30.0, metavar="S",
-                   help="give up when the world is silent this long (default 30 s)")
+                   help="give up when the world is silent this long once the run is under "
+                        "way (default 30 s); before tick 0 a world whose token is up is "
+                        "waited for: its start barrier has a limit of its own")
     p.add_argument("--rejoin", action="store_true",
                    help="join a run under way (a restarted agent): wait for the world's "
                         "rejoin tick and re-initialise the estimates there")
