@@ -124,6 +124,9 @@ def cert_directory(service: dict) -> str:
     return ""
 
 
+# In the ci tier: every service designs for itself, a slow start (the container tier
+# runs the same commands in podman).
+@pytest.mark.ci
 def test_compose_services_run_as_processes_and_reach_the_reference_verdict(compose, tmp_path):
     # Shortened: the whole plain case study over processes is tests/test_runtime.py's.
     run_as_processes(compose["services"], tmp_path / "compose", horizon=1.0)
@@ -159,6 +162,9 @@ def test_the_secure_compose_file_puts_every_service_on_tls_with_its_certificate(
     assert flag(services["router"]["command"], "--listen").startswith("tls/")
 
 
+# In the ci tier: every service designs for itself, a slow start (the container tier
+# runs the same commands in podman).
+@pytest.mark.ci
 def test_the_secure_services_run_as_processes_and_reach_the_reference_verdict(
         secure_compose, tmp_path):
     run_as_processes(secure_compose["services"], tmp_path / "compose-secure", tmp_path / "certs")
