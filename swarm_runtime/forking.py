@@ -27,7 +27,19 @@ import traceback
 
 # The modules that ``python -m NAME`` runs, and where their ``main(argv)`` lives.
 ENTRY_POINTS = {"world": "world.main", "agent": "agent.main", "tools.recorder": "tools.recorder"}
+PR_SET_PDEATHSIG = 1  # prctl: the signal a child gets when its parent dies
 PR_SET_NAME = 15  # prctl: the thread's name, which ps and top show (15 bytes)
+
+
+def die_with_parent(name: str | None = None) -> None:
+    """In a child: SIGTERM when the supervisor dies (and, given, the name ps shows)."""
+    try:
+        libc = ctypes.CDLL("libc.so.6", use_errno=True)
+        libc.prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
+        if name:
+            libc.prctl(PR_SET_NAME, name.encode()[:15])
+    except OSError:
+        pass
 
 
 def entry_point(command: list[str]) -> tuple[str, list[str]] | None:
@@ -99,9 +111,7 @@ def _run_child(main, argv: list[str], log_fd: int, name: str) -> None:
     code = 1
     try:
         os.setsid()
-        libc = ctypes.CDLL("libc.so.6", use_errno=True)
-        libc.prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG: go when the supervisor goes
-        libc.prctl(PR_SET_NAME, f"swarm-{name}".encode()[:15])
+        die_with_parent(f"swarm-{name}")
         os.dup2(log_fd, 1)
         os.dup2(log_fd, 2)
         devnull = os.open(os.devnull, os.O_RDONLY)

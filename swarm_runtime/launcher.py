@@ -12,7 +12,6 @@ terminated, then killed.
 
 from __future__ import annotations
 
-import ctypes
 import json
 import math
 import os
@@ -27,14 +26,6 @@ from pathlib import Path
 from . import forking
 from .certs import agent_name, create_authority, identities, identity_files, own_directory
 
-PR_SET_PDEATHSIG = 1
-
-
-def _die_with_parent() -> None:  # runs in the child between fork and exec
-    try:
-        ctypes.CDLL("libc.so.6", use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
-    except OSError:
-        pass
 
 
 @dataclass
@@ -210,7 +201,7 @@ def _start(cmd: list[str], log, env: dict, name: str, fork: bool):
     if entry is not None:
         return forking.Forked(*entry, log, name)
     return subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=env,
-                            preexec_fn=_die_with_parent, start_new_session=True)
+                            preexec_fn=forking.die_with_parent, start_new_session=True)
 
 
 def _design_once(scenario_path: str, overrides: dict | None, out: Path, progress: bool) -> Path:
@@ -413,7 +404,7 @@ class ProcessFaults:
             self.logs.append(log)
             self.procs[name] = subprocess.Popen(
                 self.commands[name] + ["--rejoin"], stdout=log, stderr=subprocess.STDOUT,
-                env=self.env, preexec_fn=_die_with_parent, start_new_session=True)
+                env=self.env, preexec_fn=forking.die_with_parent, start_new_session=True)
             self.restarted.append(self.procs[name].pid)
             (self.out / "pids.json").write_text(json.dumps(
                 {n: p.pid for n, p in self.procs.items()} | {"restarted": self.restarted}))
