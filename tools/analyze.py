@@ -195,6 +195,8 @@ def build_trace(rec: Recording, s) -> Trace:
 def analyze(path: str | Path, out: str | Path | None = None, agent: int | None = None,
             progress=None) -> dict:
     """Analyse a recording; write report.md and figures to ``out`` when given."""
+    if out is not None:  # before the reading, which takes a while on a long run
+        Path(out).mkdir(parents=True, exist_ok=True)
     rec = read_recording(path, progress=progress)
     s = load_scenario(rec)
     d = designs.design(s)
