@@ -30,7 +30,7 @@ from swarm_runtime.errors import (EXIT_BAD_INPUT, EXIT_CUT_SHORT, EXIT_INTERRUPT
 from swarm_runtime.faults import LinkLayer, fault_from_json, schedule_for
 from swarm_runtime.node import AgentLaws, initial_agent_state
 from swarm_runtime.certs import agent_name
-from swarm_runtime.transport import (add_timing_flags, add_zenoh_flags, close_quietly,
+from swarm_runtime.transport import (add_process_flags, add_zenoh_flags, close_quietly,
                                      connect_endpoints, Deadline, default_endpoint, Inbox,
                                      lockstep_publisher, not_connected, open_for,
                                      ThrottledLog, timing_overrides)
@@ -47,7 +47,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--rejoin", action="store_true",
                    help="join a run under way (a restarted agent): wait for the world's "
                         "rejoin tick and re-initialise the estimates there")
-    add_timing_flags(p)
+    add_process_flags(p)
     add_zenoh_flags(p, default_mode="client")
     return p
 

@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import signal
 import sys
 import time
@@ -19,40 +18,10 @@ STARTED_UNIX = time.time()  # the command's start, from which `up` counts the st
 import numpy as np
 
 from . import __version__, jsonio
+from .flags import (add_timing_flags, positive_float, positive_int,
+                    timing_overrides)
 from .errors import (EXIT_BAD_INPUT, EXIT_BROKEN_PIPE, EXIT_CUT_SHORT, EXIT_FAILED,
                      EXIT_INTERRUPTED, EXIT_OK, StopNow, SwarmError)
-
-
-def _positive_float(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not (value > 0 and math.isfinite(value)):
-        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}")
-    return value
-
-
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive whole number, got {text!r}")
-    return value
-
-
-def _timing_flags(p) -> None:
-    p.add_argument("--tick", type=_positive_float, help="override the scenario's tick [s]")
-    p.add_argument("--substep", type=_positive_float, help="override the world's substep [s]")
-    p.add_argument("--horizon", type=_positive_float, help="override the horizon [s]")
-    p.add_argument("--hold", choices=("onboard", "zoh"), help="override the input hold")
-
-
-def _overrides(args) -> dict:
-    return {k: getattr(args, k) for k in ("tick", "substep", "horizon", "hold")
-            if getattr(args, k, None) is not None}
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -75,13 +44,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--mode", choices=("lockstep", "continuous"), default="lockstep",
                    help="lockstep: the sampled-data scheme of the runtime (default); "
                         "continuous: the stiff-solver ground truth")
-    _timing_flags(p)
+    add_timing_flags(p)
     p.add_argument("--json", action="store_true", help="print the verdict as JSON")
 
     p = sub.add_parser("up", help="run the swarm as processes: a world and one per agent")
     p.add_argument("scenario", help="scenario TOML file")
     p.add_argument("--out", metavar="DIR", help="where the run writes (default runs/<run id>)")
-    p.add_argument("--deadline", type=_positive_float, default=10.0, metavar="S",
+    p.add_argument("--deadline", type=positive_float, default=10.0, metavar="S",
                    help="per-tick deadline of the world for every input (default 10 s)")
     p.add_argument("--port", type=int, help="loopback port of the world (default: a free one)")
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
@@ -100,7 +69,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--secure", nargs="?", const="", metavar="DIR",
                    help="secure mode: mutual TLS and access control from the graph; with "
                         "the certificates in DIR, or a throwaway authority in OUT/certs")
-    _timing_flags(p)
+    add_timing_flags(p)
 
     p = sub.add_parser("certs", help="create a throwaway certificate authority and one "
                                      "certificate per process, for secure mode")
@@ -112,13 +81,13 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("bench", help="ticks per second: distributed run against the in-process "
                                      "reference, with the time per phase")
     p.add_argument("scenario", nargs="?", help="scenario TOML file (or --agents N)")
-    p.add_argument("--agents", type=_positive_int, metavar="N",
+    p.add_argument("--agents", type=positive_int, metavar="N",
                    help="bench a generated grid swarm of N robots (swarm scenario grid) "
                         "instead of a scenario file")
     p.add_argument("--json", action="store_true", help="print the figures as JSON")
     p.add_argument("--secure", action="store_true",
                    help="also run it in secure mode (TLS, access control) and compare the two")
-    _timing_flags(p)
+    add_timing_flags(p)
 
     p = sub.add_parser("analyze", help="analyse a recording: tasks, bounds, links, figures")
     p.add_argument("recording", help="a recording (.mcap) written by the recorder")
@@ -147,9 +116,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--delay", type=int, default=0, help="ticks (kind delay)")
     p.add_argument("--groups", help='partition groups, e.g. "1,2,3|4,5,6"')
     p.add_argument("--agent", type=int, help="kill, pause: the agent (swarm up applies it)")
-    p.add_argument("--duration", type=_positive_float, required=True, metavar="S",
+    p.add_argument("--duration", type=positive_float, required=True, metavar="S",
                    help="seconds until the heal")
-    p.add_argument("--wait", type=_positive_float, default=10.0, metavar="S",
+    p.add_argument("--wait", type=positive_float, default=10.0, metavar="S",
                    help="seconds to wait for the world to confirm (default 10)")
     p.add_argument("--secure", metavar="DIR",
                    help="a secure run: the certificates (operator.pem) in DIR; connect to tls/")
@@ -348,7 +317,7 @@ def cmd_design(args) -> int:
 def cmd_sim(args) -> int:
     from . import design as designs
     from . import scenario, sim
-    s = scenario.load(args.scenario, **_overrides(args))
+    s = scenario.load(args.scenario, **timing_overrides(args))
     d = designs.design(s)
     from .faults import process_faults
     if process_faults(s.faults):
@@ -388,7 +357,7 @@ def _check_port_free(port: int, flag: str, why: str) -> None:
 
 def cmd_up(args) -> int:
     from . import launcher, scenario
-    s = scenario.load(args.scenario, **_overrides(args))
+    s = scenario.load(args.scenario, **timing_overrides(args))
     if args.port is not None:
         _check_port_free(args.port, "--port", "the world listens there")
     rerun = None
@@ -428,7 +397,7 @@ def cmd_up(args) -> int:
     signal.signal(signal.SIGTERM, interrupted)
     launch = launcher.up(args.scenario, s.agent_ids, out=args.out, port=args.port,
                          deadline=args.deadline, progress=not args.quiet,
-                         overrides=_overrides(args), record=not args.no_record,
+                         overrides=timing_overrides(args), record=not args.no_record,
                          rerun=rerun, foxglove=args.foxglove,
                          world_flags=["--on-loss", args.on_loss,
                                                    "--missing-input", args.missing_input],
@@ -467,7 +436,7 @@ def cmd_bench(args) -> int:
         generated = tempfile.TemporaryDirectory()
         args.scenario = str(Path(generated.name) / f"grid{args.agents}.toml")
         Path(args.scenario).write_text(generate.grid_scenario(args.agents), encoding="utf-8")
-    s = scenario.load(args.scenario, **_overrides(args))
+    s = scenario.load(args.scenario, **timing_overrides(args))
     d = designs.design(s)
     t0 = time.perf_counter()
     ref = sim.run_lockstep(d)
@@ -479,7 +448,7 @@ def cmd_bench(args) -> int:
         seconds (start-up: from the launch, design included, to tick 0)."""
         with tempfile.TemporaryDirectory() as tmp:
             launch = launcher.up(args.scenario, s.agent_ids, out=tmp, progress=False,
-                                 overrides=_overrides(args), record=False, secure=secure,
+                                 overrides=timing_overrides(args), record=False, secure=secure,
                                  started_unix=time.time())
         v = launch.verdict or {}
         c = v.get("counters", {})

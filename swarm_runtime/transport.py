@@ -20,6 +20,7 @@ import time
 import zenoh
 
 from .errors import SwarmError
+from .flags import add_timing_flags, timing_overrides  # noqa: F401 - for the processes
 
 DEFAULT_PORT = 7447
 LEASE_MS = 1000  # a frozen (SIGSTOPped) peer is declared gone after about this long
@@ -97,22 +98,13 @@ def open_for(args, identity: str, s, connect: list[str], listen: list[str],
                         getattr(args, "zenoh_config", None))
 
 
-def add_timing_flags(parser: argparse.ArgumentParser) -> None:
-    """Overrides of the scenario's timing, given alike to every process of a run."""
-    group = parser.add_argument_group("timing overrides")
-    for name, what in (("tick", "lockstep tick"), ("substep", "world integration step"),
-                       ("horizon", "horizon")):
-        group.add_argument(f"--{name}", type=float, metavar="S",
-                           help=f"override the scenario's {what} [s]")
-    group.add_argument("--hold", choices=("onboard", "zoh"), help="override the input hold")
+def add_process_flags(parser: argparse.ArgumentParser) -> None:
+    """The flags of every process of a run besides the connection: the timing overrides
+    (``flags.py``, shared with the swarm commands) and the run's design file."""
+    add_timing_flags(parser)
     parser.add_argument("--design", metavar="FILE",
                         help="the run's design file (swarm up writes it); without it the "
                              "process designs the scenario itself")
-
-
-def timing_overrides(args) -> dict:
-    return {k: getattr(args, k) for k in ("tick", "substep", "horizon", "hold")
-            if getattr(args, k, None) is not None}
 
 
 def check_endpoint(text: str) -> str:

@@ -26,7 +26,7 @@ from swarm_runtime import design_file, jsonio
 from swarm_runtime import protocol, scenario, stl
 from swarm_runtime.errors import (EXIT_BAD_INPUT, EXIT_CUT_SHORT, EXIT_INTERRUPTED, EXIT_OK,
                                    SwarmError)
-from swarm_runtime.transport import (add_timing_flags, add_zenoh_flags, close_quietly,
+from swarm_runtime.transport import (add_process_flags, add_zenoh_flags, close_quietly,
                                      connect_endpoints, Deadline, default_endpoint, Inbox,
                                      lockstep_publisher, not_connected, open_for,
                                      ThrottledLog, timing_overrides)
@@ -44,7 +44,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="also stream to Rerun: spawn | connect [URL] | save FILE.rrd")
     p.add_argument("--foxglove", type=int, metavar="PORT",
                    help="also serve the run live to Foxglove (WebSocket) on this port")
-    add_timing_flags(p)
+    add_process_flags(p)
     add_zenoh_flags(p, default_mode="client")
     return p
 

@@ -37,7 +37,7 @@ from swarm_runtime import protocol, scenario, sim
 from swarm_runtime.errors import (EXIT_BAD_INPUT, EXIT_CUT_SHORT, EXIT_FAILED, EXIT_INTERRUPTED,
                                    EXIT_OK, SwarmError)
 from swarm_runtime.faults import event_order, fault_events, fault_from_json, fault_to_json
-from swarm_runtime.transport import (LEASE_MS, Deadline, Inbox, ThrottledLog, add_timing_flags,
+from swarm_runtime.transport import (LEASE_MS, Deadline, Inbox, ThrottledLog, add_process_flags,
                                      add_zenoh_flags, connect_endpoints,
                                      close_quietly, default_endpoint, lockstep_publisher,
                                      open_for, timing_overrides)
@@ -60,7 +60,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="a lost agent's robot: its last hold, or zero input (default hold)")
     p.add_argument("--progress", type=float, default=1.0, metavar="S",
                    help="print progress every S seconds on stderr (0: never)")
-    add_timing_flags(p)
+    add_process_flags(p)
     add_zenoh_flags(p, default_mode="router")
     return p
 

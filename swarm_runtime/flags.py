@@ -1,0 +1,51 @@
+"""Command-line flags that more than one command or process takes, defined once.
+
+The ``swarm`` commands (``cli.py``) and the processes of a run (``python -m agent``,
+``world``, ``tools.recorder``) share the timing overrides and their checks; the connection
+flags are in ``transport.add_zenoh_flags``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+
+
+def positive_float(text: str) -> float:
+    """An argparse type: a finite number > 0."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not (value > 0 and math.isfinite(value)):
+        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}")
+    return value
+
+
+def positive_int(text: str) -> int:
+    """An argparse type: a whole number >= 1."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive whole number, got {text!r}")
+    return value
+
+
+TIMING = ("tick", "substep", "horizon", "hold")
+
+
+def add_timing_flags(parser: argparse.ArgumentParser) -> None:
+    """Overrides of the scenario's timing, given alike to every process of a run."""
+    group = parser.add_argument_group("timing overrides")
+    for name, what in (("tick", "lockstep tick"), ("substep", "world integration step"),
+                       ("horizon", "horizon")):
+        group.add_argument(f"--{name}", type=positive_float, metavar="S",
+                           help=f"override the scenario's {what} [s]")
+    group.add_argument("--hold", choices=("onboard", "zoh"), help="override the input hold")
+
+
+def timing_overrides(args) -> dict:
+    """The timing overrides given on the command line, as scenario field -> value."""
+    return {k: getattr(args, k) for k in TIMING if getattr(args, k, None) is not None}
