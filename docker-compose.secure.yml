@@ -22,6 +22,10 @@ x-image: &image
   init: true
   environment:
     PYTHONUNBUFFERED: "1"
+    # The connection settings every process of the run reads (a flag would win):
+    SWARM_RUN: compose-secure
+    SWARM_MODE: client
+    SWARM_CONNECT: tls/router:7447
 
 x-swarm: &swarm
   <<: *image
@@ -40,8 +44,7 @@ services:
     volumes:
       - ./runs:/app/runs
       - ./runs/certs/world:/certs:ro
-    command: ["python", "-m", "world", "--scenario", "scenarios/paper16.toml", "--run",
-              "compose-secure", "--mode", "client", "--connect", "tls/router:7447", "--out",
+    command: ["python", "-m", "world", "--scenario", "scenarios/paper16.toml", "--out",
               "runs/compose-secure", "--recorder", "--secure", "/certs"]
 
   recorder:
@@ -50,7 +53,6 @@ services:
       - ./runs:/app/runs
       - ./runs/certs/recorder:/certs:ro
     command: ["python", "-m", "tools.recorder", "--scenario", "scenarios/paper16.toml",
-              "--run", "compose-secure", "--mode", "client", "--connect", "tls/router:7447",
               "--out", "runs/compose-secure/recording.mcap", "--secure", "/certs"]
 
   agent-1:
@@ -58,7 +60,6 @@ services:
     volumes:
       - ./runs/certs/agent-1:/certs:ro
     command: ["python", "-m", "agent", "--scenario", "scenarios/paper16.toml", "--id", "1",
-              "--run", "compose-secure", "--mode", "client", "--connect", "tls/router:7447",
               "--secure", "/certs"]
 
   agent-2:
@@ -66,7 +67,6 @@ services:
     volumes:
       - ./runs/certs/agent-2:/certs:ro
     command: ["python", "-m", "agent", "--scenario", "scenarios/paper16.toml", "--id", "2",
-              "--run", "compose-secure", "--mode", "client", "--connect", "tls/router:7447",
               "--secure", "/certs"]
 
   agent-3:
@@ -74,7 +74,6 @@ services:
     volumes:
       - ./runs/certs/agent-3:/certs:ro
     command: ["python", "-m", "agent", "--scenario", "scenarios/paper16.toml", "--id", "3",
-              "--run", "compose-secure", "--mode", "client", "--connect", "tls/router:7447",
               "--secure", "/certs"]
 
   agent-4:
@@ -82,7 +81,6 @@ services:
     volumes:
       - ./runs/certs/agent-4:/certs:ro
     command: ["python", "-m", "agent", "--scenario", "scenarios/paper16.toml", "--id", "4",
-              "--run", "compose-secure", "--mode", "client", "--connect", "tls/router:7447",
               "--secure", "/certs"]
 
   agent-5:
@@ -90,7 +88,6 @@ services:
     volumes:
       - ./runs/certs/agent-5:/certs:ro
     command: ["python", "-m", "agent", "--scenario", "scenarios/paper16.toml", "--id", "5",
-              "--run", "compose-secure", "--mode", "client", "--connect", "tls/router:7447",
               "--secure", "/certs"]
 
   agent-6:
@@ -98,7 +95,6 @@ services:
     volumes:
       - ./runs/certs/agent-6:/certs:ro
     command: ["python", "-m", "agent", "--scenario", "scenarios/paper16.toml", "--id", "6",
-              "--run", "compose-secure", "--mode", "client", "--connect", "tls/router:7447",
               "--secure", "/certs"]
 
   agent-7:
@@ -106,7 +102,6 @@ services:
     volumes:
       - ./runs/certs/agent-7:/certs:ro
     command: ["python", "-m", "agent", "--scenario", "scenarios/paper16.toml", "--id", "7",
-              "--run", "compose-secure", "--mode", "client", "--connect", "tls/router:7447",
               "--secure", "/certs"]
 
   agent-8:
@@ -114,7 +109,6 @@ services:
     volumes:
       - ./runs/certs/agent-8:/certs:ro
     command: ["python", "-m", "agent", "--scenario", "scenarios/paper16.toml", "--id", "8",
-              "--run", "compose-secure", "--mode", "client", "--connect", "tls/router:7447",
               "--secure", "/certs"]
 
   agent-9:
@@ -122,7 +116,6 @@ services:
     volumes:
       - ./runs/certs/agent-9:/certs:ro
     command: ["python", "-m", "agent", "--scenario", "scenarios/paper16.toml", "--id", "9",
-              "--run", "compose-secure", "--mode", "client", "--connect", "tls/router:7447",
               "--secure", "/certs"]
 
   agent-10:
@@ -130,7 +123,6 @@ services:
     volumes:
       - ./runs/certs/agent-10:/certs:ro
     command: ["python", "-m", "agent", "--scenario", "scenarios/paper16.toml", "--id", "10",
-              "--run", "compose-secure", "--mode", "client", "--connect", "tls/router:7447",
               "--secure", "/certs"]
 
   agent-11:
@@ -138,7 +130,6 @@ services:
     volumes:
       - ./runs/certs/agent-11:/certs:ro
     command: ["python", "-m", "agent", "--scenario", "scenarios/paper16.toml", "--id", "11",
-              "--run", "compose-secure", "--mode", "client", "--connect", "tls/router:7447",
               "--secure", "/certs"]
 
   agent-12:
@@ -146,7 +137,6 @@ services:
     volumes:
       - ./runs/certs/agent-12:/certs:ro
     command: ["python", "-m", "agent", "--scenario", "scenarios/paper16.toml", "--id", "12",
-              "--run", "compose-secure", "--mode", "client", "--connect", "tls/router:7447",
               "--secure", "/certs"]
 
   agent-13:
@@ -154,7 +144,6 @@ services:
     volumes:
       - ./runs/certs/agent-13:/certs:ro
     command: ["python", "-m", "agent", "--scenario", "scenarios/paper16.toml", "--id", "13",
-              "--run", "compose-secure", "--mode", "client", "--connect", "tls/router:7447",
               "--secure", "/certs"]
 
   agent-14:
@@ -162,7 +151,6 @@ services:
     volumes:
       - ./runs/certs/agent-14:/certs:ro
     command: ["python", "-m", "agent", "--scenario", "scenarios/paper16.toml", "--id", "14",
-              "--run", "compose-secure", "--mode", "client", "--connect", "tls/router:7447",
               "--secure", "/certs"]
 
   agent-15:
@@ -170,7 +158,6 @@ services:
     volumes:
       - ./runs/certs/agent-15:/certs:ro
     command: ["python", "-m", "agent", "--scenario", "scenarios/paper16.toml", "--id", "15",
-              "--run", "compose-secure", "--mode", "client", "--connect", "tls/router:7447",
               "--secure", "/certs"]
 
   agent-16:
@@ -178,5 +165,4 @@ services:
     volumes:
       - ./runs/certs/agent-16:/certs:ro
     command: ["python", "-m", "agent", "--scenario", "scenarios/paper16.toml", "--id", "16",
-              "--run", "compose-secure", "--mode", "client", "--connect", "tls/router:7447",
               "--secure", "/certs"]

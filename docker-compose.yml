@@ -7,12 +7,12 @@
 # failed, 3 when the run was aborted or stopped early (see world/main.py). Without
 # --exit-code-from, compose exits with the code of the first container to stop, an agent.
 #
-# Every process connects to the router; the run id keeps this run's keys apart. The world
-# writes its verdict, and the recorder its recording, to ./runs/compose (mounted; created
-# if missing). Each service runs under an init (init: true), which passes `docker stop`'s
-# SIGTERM on: the world then ends its tick and writes the verdict, the recorder closes its
-# file with its summary. SWARM_BASE_IMAGE picks the base image (python:3.11-slim unless
-# set; see Dockerfile).
+# Every process connects to the router (SWARM_CONNECT, as a client: SWARM_MODE); the run
+# id (SWARM_RUN) keeps this run's keys apart. The world writes its verdict, and the
+# recorder its recording, to ./runs/compose (mounted; created if missing). Each service
+# runs under an init (init: true), which passes `docker stop`'s SIGTERM on: the world then
+# ends its tick and writes the verdict, the recorder closes its file with its summary.
+# SWARM_BASE_IMAGE picks the base image (python:3.11-slim unless set; see Dockerfile).
 x-image: &image
   build:
     context: .
@@ -23,6 +23,10 @@ x-image: &image
   init: true
   environment:
     PYTHONUNBUFFERED: "1"
+    # The connection settings every process of the run reads (a flag would win):
+    SWARM_RUN: compose
+    SWARM_MODE: client
+    SWARM_CONNECT: tcp/router:7447
 
 x-swarm: &swarm
   <<: *image
@@ -35,96 +39,78 @@ services:
 
   world:
     <<: *swarm
-    command: ["python", "-m", "world", "--scenario", "scenarios/paper16.toml", "--run", "compose",
-              "--mode", "client", "--connect", "tcp/router:7447", "--out", "runs/compose",
-              "--recorder"]
+    command: ["python", "-m", "world", "--scenario", "scenarios/paper16.toml",
+              "--out", "runs/compose", "--recorder"]
     volumes:
       - ./runs:/app/runs
 
   recorder:
     <<: *swarm
     command: ["python", "-m", "tools.recorder", "--scenario", "scenarios/paper16.toml",
-              "--run", "compose", "--mode", "client", "--connect", "tcp/router:7447",
               "--out", "runs/compose/recording.mcap"]
     volumes:
       - ./runs:/app/runs
 
   agent-1:
     <<: *swarm
-    command: ["python", "-m", "agent", "--scenario", "scenarios/paper16.toml", "--id", "1",
-              "--run", "compose", "--mode", "client", "--connect", "tcp/router:7447"]
+    command: ["python", "-m", "agent", "--scenario", "scenarios/paper16.toml", "--id", "1"]
 
   agent-2:
     <<: *swarm
-    command: ["python", "-m", "agent", "--scenario", "scenarios/paper16.toml", "--id", "2",
-              "--run", "compose", "--mode", "client", "--connect", "tcp/router:7447"]
+    command: ["python", "-m", "agent", "--scenario", "scenarios/paper16.toml", "--id", "2"]
 
   agent-3:
     <<: *swarm
-    command: ["python", "-m", "agent", "--scenario", "scenarios/paper16.toml", "--id", "3",
-              "--run", "compose", "--mode", "client", "--connect", "tcp/router:7447"]
+    command: ["python", "-m", "agent", "--scenario", "scenarios/paper16.toml", "--id", "3"]
 
   agent-4:
     <<: *swarm
-    command: ["python", "-m", "agent", "--scenario", "scenarios/paper16.toml", "--id", "4",
-              "--run", "compose", "--mode", "client", "--connect", "tcp/router:7447"]
+    command: ["python", "-m", "agent", "--scenario", "scenarios/paper16.toml", "--id", "4"]
 
   agent-5:
     <<: *swarm
-    command: ["python", "-m", "agent", "--scenario", "scenarios/paper16.toml", "--id", "5",
-              "--run", "compose", "--mode", "client", "--connect", "tcp/router:7447"]
+    command: ["python", "-m", "agent", "--scenario", "scenarios/paper16.toml", "--id", "5"]
 
   agent-6:
     <<: *swarm
-    command: ["python", "-m", "agent", "--scenario", "scenarios/paper16.toml", "--id", "6",
-              "--run", "compose", "--mode", "client", "--connect", "tcp/router:7447"]
+    command: ["python", "-m", "agent", "--scenario", "scenarios/paper16.toml", "--id", "6"]
 
   agent-7:
     <<: *swarm
-    command: ["python", "-m", "agent", "--scenario", "scenarios/paper16.toml", "--id", "7",
-              "--run", "compose", "--mode", "client", "--connect", "tcp/router:7447"]
+    command: ["python", "-m", "agent", "--scenario", "scenarios/paper16.toml", "--id", "7"]
 
   agent-8:
     <<: *swarm
-    command: ["python", "-m", "agent", "--scenario", "scenarios/paper16.toml", "--id", "8",
-              "--run", "compose", "--mode", "client", "--connect", "tcp/router:7447"]
+    command: ["python", "-m", "agent", "--scenario", "scenarios/paper16.toml", "--id", "8"]
 
   agent-9:
     <<: *swarm
-    command: ["python", "-m", "agent", "--scenario", "scenarios/paper16.toml", "--id", "9",
-              "--run", "compose", "--mode", "client", "--connect", "tcp/router:7447"]
+    command: ["python", "-m", "agent", "--scenario", "scenarios/paper16.toml", "--id", "9"]
 
   agent-10:
     <<: *swarm
-    command: ["python", "-m", "agent", "--scenario", "scenarios/paper16.toml", "--id", "10",
-              "--run", "compose", "--mode", "client", "--connect", "tcp/router:7447"]
+    command: ["python", "-m", "agent", "--scenario", "scenarios/paper16.toml", "--id", "10"]
 
   agent-11:
     <<: *swarm
-    command: ["python", "-m", "agent", "--scenario", "scenarios/paper16.toml", "--id", "11",
-              "--run", "compose", "--mode", "client", "--connect", "tcp/router:7447"]
+    command: ["python", "-m", "agent", "--scenario", "scenarios/paper16.toml", "--id", "11"]
 
   agent-12:
     <<: *swarm
-    command: ["python", "-m", "agent", "--scenario", "scenarios/paper16.toml", "--id", "12",
-              "--run", "compose", "--mode", "client", "--connect", "tcp/router:7447"]
+    command: ["python", "-m", "agent", "--scenario", "scenarios/paper16.toml", "--id", "12"]
 
   agent-13:
     <<: *swarm
-    command: ["python", "-m", "agent", "--scenario", "scenarios/paper16.toml", "--id", "13",
-              "--run", "compose", "--mode", "client", "--connect", "tcp/router:7447"]
+    command: ["python", "-m", "agent", "--scenario", "scenarios/paper16.toml", "--id", "13"]
 
   agent-14:
     <<: *swarm
-    command: ["python", "-m", "agent", "--scenario", "scenarios/paper16.toml", "--id", "14",
-              "--run", "compose", "--mode", "client", "--connect", "tcp/router:7447"]
+    command: ["python", "-m", "agent", "--scenario", "scenarios/paper16.toml", "--id", "14"]
 
   agent-15:
     <<: *swarm
-    command: ["python", "-m", "agent", "--scenario", "scenarios/paper16.toml", "--id", "15",
-              "--run", "compose", "--mode", "client", "--connect", "tcp/router:7447"]
+    command: ["python", "-m", "agent", "--scenario", "scenarios/paper16.toml", "--id", "15"]
 
   agent-16:
     <<: *swarm
-    command: ["python", "-m", "agent", "--scenario", "scenarios/paper16.toml", "--id", "16",
-              "--run", "compose", "--mode", "client", "--connect", "tcp/router:7447"]
+    command: ["python", "-m", "agent", "--scenario", "scenarios/paper16.toml", "--id", "16"]

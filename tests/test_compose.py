@@ -26,6 +26,17 @@ def flag(command: list[str], name: str) -> str:
     return command[command.index(name) + 1]
 
 
+# A process's connection flags and the environment variables that stand in for them.
+SETTINGS = {"--run": "SWARM_RUN", "--mode": "SWARM_MODE", "--connect": "SWARM_CONNECT"}
+
+
+def setting(service: dict, name: str) -> str | None:
+    """A connection setting of a service: its flag, else its environment's variable."""
+    if name in service["command"]:
+        return flag(service["command"], name)
+    return service.get("environment", {}).get(SETTINGS[name])
+
+
 def test_compose_has_the_router_the_world_and_every_agent(compose):
     services = compose["services"]
     s = scenario.load(ROOT / flag(services["world"]["command"], "--scenario"))
@@ -35,13 +46,16 @@ def test_compose_has_the_router_the_world_and_every_agent(compose):
     listen = flag(router, "--listen")
     port = listen.rsplit(":", 1)[1]
     world = services["world"]["command"]
+    run = setting(services["world"], "--run")
+    assert run == "compose"
     for name, service in services.items():
         if name == "router":
             continue
         cmd = service["command"]
         assert flag(cmd, "--scenario") == flag(world, "--scenario"), name
-        assert flag(cmd, "--run") == flag(world, "--run"), name
-        assert flag(cmd, "--connect") == f"tcp/router:{port}", name
+        assert setting(service, "--run") == run, name
+        assert setting(service, "--mode") == "client", name
+        assert setting(service, "--connect") == f"tcp/router:{port}", name
         assert "router" in service.get("depends_on", []), name
         if name.startswith("agent-"):
             assert int(flag(cmd, "--id")) == int(name.split("-")[1])
@@ -53,9 +67,14 @@ def test_compose_has_the_router_the_world_and_every_agent(compose):
     assert "up --exit-code-from world" in (ROOT / "docker-compose.yml").read_text()
 
 
-def localise(command: list[str], port: int, out: Path, certs: Path | None = None) -> list[str]:
-    """A service's command line as a local process: loopback instead of the router's name,
-    and the certificate volume ``/certs`` at ``certs``."""
+def localise(service: dict, port: int, out: Path, certs: Path | None = None) -> list[str]:
+    """A service's command line as a local process: its environment's connection settings
+    as flags, loopback instead of the router's name, and the volume ``/certs`` at ``certs``."""
+    command = list(service["command"])
+    if command[0] == "python":  # a process of the run (the router takes its own flags)
+        for name in SETTINGS:
+            if name not in command and setting(service, name) is not None:
+                command += [name, setting(service, name)]
     head = {"swarm": [sys.executable, "-m", "swarm_runtime.cli"], "python": [sys.executable]}
     cmd = head.get(command[0], [command[0]]) + list(command[1:])
     for proto in ("tcp", "tls"):
@@ -80,7 +99,7 @@ def run_as_processes(services: dict, out: Path, certs: Path | None = None,
     compose file's header says. ``horizon`` shortens the run (every process of the run gets
     the same --horizon)."""
     port = free_port()
-    commands = {name: localise(svc["command"], port, out,
+    commands = {name: localise(svc, port, out,
                                certs and certs / cert_directory(svc))
                 for name, svc in services.items()}
     if certs is not None:
@@ -144,10 +163,11 @@ def test_the_secure_compose_file_puts_every_service_on_tls_with_its_certificate(
     services = secure_compose["services"]
     # The same services as the plain file, built alike; none left on the plain commands.
     assert set(services) == set(compose["services"])
+    differ = ("command", "volumes", "environment")
     for name, svc in services.items():
         plain = compose["services"][name]
-        assert {k: v for k, v in svc.items() if k not in ("command", "volumes")} == {
-            k: v for k, v in plain.items() if k not in ("command", "volumes")}, name
+        assert {k: v for k, v in svc.items() if k not in differ} == {
+            k: v for k, v in plain.items() if k not in differ}, name
     # No one-shot service: its exit would end a stack run with --exit-code-from world.
     header = (ROOT / "docker-compose.secure.yml").read_text()
     assert "run --rm --no-deps world swarm certs runs/certs scenarios/paper16.toml" in header
@@ -158,8 +178,11 @@ def test_the_secure_compose_file_puts_every_service_on_tls_with_its_certificate(
         assert not any(c.startswith("tcp/") for c in cmd), name
         # Each service mounts, read-only, only its own identity's directory.
         assert cert_directory(svc) == name, name
-        assert flag(cmd, "--run") == flag(services["world"]["command"], "--run"), name
+        if name != "router":
+            assert setting(svc, "--run") == flag(services["router"]["command"], "--run"), name
+            assert setting(svc, "--connect").startswith("tls/"), name
     assert flag(services["router"]["command"], "--listen").startswith("tls/")
+    assert flag(services["router"]["command"], "--run") == "compose-secure"
 
 
 # In the ci tier: every service designs for itself, a slow start (the container tier
