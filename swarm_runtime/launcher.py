@@ -27,7 +27,6 @@ from . import forking
 from .certs import agent_name, create_authority, identities, identity_files, own_directory
 
 
-
 @dataclass
 class Launch:
     """What ``up`` started and how it ended."""
