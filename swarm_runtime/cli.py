@@ -449,7 +449,7 @@ def cmd_bench(args) -> int:
         with tempfile.TemporaryDirectory() as tmp:
             launch = launcher.up(args.scenario, s.agent_ids, out=tmp, progress=False,
                                  overrides=timing_overrides(args), record=False, secure=secure,
-                                 started_unix=time.time())
+                                 started_unix=time.time(), sample_memory=True)
         v = launch.verdict or {}
         c = v.get("counters", {})
         run_s, ticks = c.get("run_seconds", float("nan")), c.get("ticks", 0)

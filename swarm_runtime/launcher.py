@@ -103,12 +103,14 @@ def up(scenario_path: str, agent_ids, out: Path | None = None, port: int | None 
        commands: dict[str, list[str]] | None = None, overrides: dict | None = None,
        record: bool = True, rerun: tuple | None = None,
        world_flags: list[str] | None = None, secure: Path | str | None = None,
-       started_unix: float | None = None, foxglove: int | None = None) -> Launch:
+       started_unix: float | None = None, foxglove: int | None = None,
+       sample_memory: bool = False) -> Launch:
     """Run a scenario as processes and wait for the world's verdict.
 
     ``secure``: a certificate directory, or "" for a throwaway authority made for this
     run in ``out/certs``. ``started_unix``: when the command started (time.time()), from
-    which the start-up is counted; by default, now.
+    which the start-up is counted; by default, now. ``sample_memory``: read every child's
+    memory from /proc while it runs (``Launch.memory``; swarm bench asks for it).
     """
     from .transport import free_port
     started_unix = started_unix or time.time()
@@ -158,7 +160,7 @@ def up(scenario_path: str, agent_ids, out: Path | None = None, port: int | None 
         chaos = ProcessFaults(run, endpoint if own else None, procs, commands, out, env, logs,
                               secure)
         try:
-            launch.memory = MemorySampler(procs)
+            launch.memory = MemorySampler(procs) if sample_memory else None
             launch.world_status = _supervise(procs, chaos, echo, launch.memory)
         finally:
             launch.process_faults = chaos.close()

@@ -11,10 +11,8 @@ every protocol message on its key. So a layout made on a recording works live, a
 
 from __future__ import annotations
 
-import orjson
-
 from swarm_runtime.errors import require
-from tools.recording import ORJSON_OPTIONS, SCHEMAS
+from tools.recording import SCHEMAS
 
 DEFAULT_PORT = 8765
 
@@ -30,7 +28,8 @@ class FoxgloveSink:
         self.port = self.server.port
         self.channels: dict[tuple[str, str], object] = {}
 
-    def log(self, topic: str, schema: str, message: dict, log_time_ns: int) -> None:
+    def log(self, topic: str, schema: str, data: bytes, log_time_ns: int) -> None:
+        """Send one message, already encoded as the recording's JSON (``data``)."""
         channel = self.channels.get((topic, schema))
         if channel is None:
             channel = self.fox.Channel(
@@ -38,8 +37,7 @@ class FoxgloveSink:
                                               data=SCHEMAS[schema]),
                 message_encoding="json", context=self.context)
             self.channels[(topic, schema)] = channel
-        if channel.has_sinks():  # a client is connected: only then is it encoded
-            channel.log(orjson.dumps(message, option=ORJSON_OPTIONS), log_time=log_time_ns)
+        channel.log(data, log_time=log_time_ns)
 
     def close(self) -> None:
         self.server.stop()
@@ -51,9 +49,10 @@ class Tee:
     def __init__(self, writer, sink: FoxgloveSink):
         self.writer, self.sink = writer, sink
 
-    def write(self, topic: str, schema: str, message: dict, log_time_ns: int) -> None:
-        self.writer.write(topic, schema, message, log_time_ns)
-        self.sink.log(topic, schema, message, max(int(log_time_ns), 0))
+    def write(self, topic: str, schema: str, message: dict, log_time_ns: int) -> bytes:
+        data = self.writer.write(topic, schema, message, log_time_ns)
+        self.sink.log(topic, schema, data, max(int(log_time_ns), 0))
+        return data
 
     def metadata(self, name: str, data: dict[str, str]) -> None:
         self.writer.metadata(name, data)

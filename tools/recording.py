@@ -143,18 +143,22 @@ class RecordingWriter:
     def metadata(self, name: str, data: dict[str, str]) -> None:
         self.writer.add_metadata(name, data)
 
-    def write(self, topic: str, schema: str, message: dict, log_time_ns: int) -> None:
-        # A channel per topic and schema: a key that carries two message types (the world's
-        # control key: Stop and Membership; an agent's: its inputs and its final report)
-        # has a channel for each, under the key's one topic.
+    def write(self, topic: str, schema: str, message: dict, log_time_ns: int) -> bytes:
+        """Write one message; return its JSON bytes (a live view sends the same bytes).
+
+        A channel per topic and schema: a key that carries two message types (the world's
+        control key: Stop and Membership; an agent's: its inputs and its final report)
+        has a channel for each, under the key's one topic.
+        """
         channel = self.channels.get((topic, schema))
         if channel is None:
             channel = self.writer.register_channel(topic, "json", self.schemas[schema])
             self.channels[(topic, schema)] = channel
-        self.writer.add_message(channel, log_time=max(int(log_time_ns), 0),
-                                data=orjson.dumps(message, option=ORJSON_OPTIONS),
+        data = orjson.dumps(message, option=ORJSON_OPTIONS)
+        self.writer.add_message(channel, log_time=max(int(log_time_ns), 0), data=data,
                                 publish_time=max(int(log_time_ns), 0), sequence=self.count)
         self.count += 1
+        return data
 
     def flush(self) -> None:
         """End the chunk in progress (compressed, with its message indexes) and write it."""
