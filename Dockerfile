@@ -1,16 +1,29 @@
 # One image for every process of a run: router, world, agents, recorder.
 #
-#   docker build -t swarm-runtime .                       # on python:3.11-slim
-#   docker build --build-arg BASE=IMAGE -t swarm-runtime .  # on any Debian-like image with
-#                                                         # python3 and python3-venv
+#   docker build -t swarm-runtime .                          # on python:3.11-slim
+#   docker build --build-arg BASE=IMAGE -t swarm-runtime .   # on any Debian-like image with
+#                                                            # python3 and python3-venv
+#   docker build --build-arg SCENARIOS="scenarios/a.toml scenarios/b.toml" ...
+#   docker build --build-arg BASE=IMAGE --build-arg RUNTIME_BASE=SMALLER-IMAGE ...
 #
-# Target "runtime" (the default the compose file builds) has no viewers; target "full" adds
-# Rerun and matplotlib, for `swarm analyze` and `swarm replay` inside a container.
+# The image designs its scenarios (SCENARIOS, the case study by default) when it is built,
+# into a design cache (SWARM_DESIGNS; docs/runtime.md): its processes load the design instead
+# of each designing it again at start-up, and so they need no scipy, the design's optimiser.
+# A process given a scenario that the cache does not hold says so and names this argument.
+#
+# Target "runtime" (the default the compose file builds) has no viewers, no scipy, no pip,
+# no test suites and no debug symbols. Target "full" adds scipy, Rerun and matplotlib, for
+# `swarm design`, `swarm analyze` and `swarm replay` inside a container.
 ARG BASE=python:3.11-slim
-FROM ${BASE} AS runtime
+# The runtime stage's base: BASE itself, or BASE without its package manager (CI's; see
+# .ci/containers). It must carry the same python3 as BASE, at the same path.
+ARG RUNTIME_BASE=${BASE}
+
+# --- build: the package, its scenarios' designs and the compiled kernels -------------------
+FROM ${BASE} AS build
 WORKDIR /app
-ENV PATH=/opt/swarm/bin:$PATH PYTHONUNBUFFERED=1
-COPY pyproject.toml README.md ./
+ENV PATH=/opt/swarm/bin:$PATH PYTHONUNBUFFERED=1 SWARM_DESIGNS=/app/designs
+COPY pyproject.toml README.md LICENSE ./
 COPY swarm_runtime ./swarm_runtime
 COPY agent ./agent
 COPY world ./world
@@ -19,7 +32,31 @@ COPY scenarios ./scenarios
 RUN python3 -m venv /opt/swarm \
  && pip install --no-cache-dir . \
  && python -c "from swarm_runtime import kernels; kernels.warm()"
+ARG SCENARIOS=scenarios/paper16.toml
+RUN for f in $SCENARIOS; do swarm design "$f" --save "$SWARM_DESIGNS" >/dev/null || exit 1; done
+
+# --- slim: what the processes of a run do not need, taken out ------------------------------
+FROM build AS slim
+# strip(1) comes with binutils; the wheels' vendored libraries (*.libs) are left as they are,
+# since strip breaks the alignment that auditwheel's patchelf gave them.
+RUN pip uninstall --quiet -y scipy \
+ && SP=$(python -c "import sysconfig; print(sysconfig.get_paths()['purelib'])") \
+ && rm -rf "$SP"/pip "$SP"/pip-* "$SP"/setuptools "$SP"/setuptools-* "$SP"/pkg_resources \
+           "$SP"/_distutils_hack "$SP"/distutils-precedence.pth /opt/swarm/bin/pip* \
+ && find "$SP" -depth -type d \( -name tests -o -name testing_data \) -exec rm -rf {} + \
+ && if ! command -v strip >/dev/null; then \
+      apt-get update -q && DEBIAN_FRONTEND=noninteractive \
+      apt-get install -y -q --no-install-recommends binutils >/dev/null; fi \
+ && find "$SP" -name '*.so*' -not -path '*.libs/*' -exec strip --strip-unneeded {} +
+
+# --- runtime: the base image, the slim environment and the project -------------------------
+FROM ${RUNTIME_BASE} AS runtime
+WORKDIR /app
+ENV PATH=/opt/swarm/bin:$PATH PYTHONUNBUFFERED=1 SWARM_DESIGNS=/app/designs
+COPY --from=slim /opt/swarm /opt/swarm
+COPY --from=build /app /app
 CMD ["swarm", "--help"]
 
-FROM runtime AS full
+# --- full: the runtime with the design's optimiser and the viewers -------------------------
+FROM build AS full
 RUN pip install --no-cache-dir '.[viz,analysis]'

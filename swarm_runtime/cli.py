@@ -38,6 +38,10 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("design", help="the full funnel and observer design and its verdict")
     p.add_argument("scenario", help="scenario TOML file")
     p.add_argument("--json", action="store_true", help="print the design as JSON")
+    p.add_argument("--save", metavar="DIR",
+                   help="also write the design into the design cache DIR, where a process "
+                        "that SWARM_DESIGNS points to DIR finds it (the container image's "
+                        "designs are made so)")
 
     p = sub.add_parser("sim", help="run the in-process reference simulation and print a verdict")
     p.add_argument("scenario", help="scenario TOML file")
@@ -238,7 +242,13 @@ def cmd_graph(args) -> int:
 def cmd_design(args) -> int:
     from . import design as designs
     from . import scenario
-    d = designs.design(scenario.load(args.scenario))
+    s = scenario.load(args.scenario)
+    d = designs.design(s)
+    if args.save:
+        from . import design_file
+        Path(args.save).mkdir(parents=True, exist_ok=True)
+        saved = design_file.save(d, s, design_file.cached_path(s, args.save))
+        print(f"saved to {saved}", file=sys.stderr)
     if args.json:
         print(jsonio.dumps(d.to_dict()))
         return EXIT_OK if d.ok else EXIT_FAILED

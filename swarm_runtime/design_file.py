@@ -12,6 +12,12 @@ is not that of the scenario it was given (after its command-line overrides), or 
 code digest is not that of its own design code: a design made by other code, or for
 another scenario, is not the design of this run. The file is written by the run's own
 supervisor into the run directory and is trusted like the code is (it is a pickle).
+
+A design cache serves processes that are not started by ``swarm up``, such as the compose
+services: ``swarm design FILE --save DIR`` writes the design as ``DIR/<scenario digest>.bin``,
+and a process given no ``--design`` looks there first when ``SWARM_DESIGNS`` names DIR. The
+container image designs its scenarios when it is built, so its processes need neither the
+design's optimiser (scipy) nor the seconds of CPU that each design costs at start-up.
 """
 
 from __future__ import annotations
@@ -28,6 +34,7 @@ FORMAT = "swarm-runtime design"
 VERSION = 1
 NAME = "design.bin"
 MAX_HEADER = 4096
+CACHE_ENV = "SWARM_DESIGNS"  # a design cache directory (``swarm design FILE --save DIR``)
 
 # The modules whose code decides a design: a change in any of them makes old files stale.
 _DESIGN_CODE = ("design.py", "feasibility.py", "stl.py", "graph.py", "scenario.py")
@@ -102,9 +109,29 @@ def load(path: str | Path, s):
     return d
 
 
+def cached_path(s, cache: str | Path) -> Path:
+    """Where the design cache ``cache`` keeps the design of scenario ``s``."""
+    return Path(cache) / f"{scenario_digest(s)}.bin"
+
+
 def design_for(s, path: str | Path | None, verify: bool = True):
-    """The run's design: loaded from ``path`` when given, else designed here."""
+    """The run's design: loaded from ``path`` when given, else from the design cache that
+    ``SWARM_DESIGNS`` names when it holds this scenario's design, else designed here."""
     if path:
         return load(path, s)
+    cache = os.environ.get(CACHE_ENV)
+    if cache and cached_path(s, cache).is_file():
+        return load(cached_path(s, cache), s)
     from .design import design
-    return design(s, verify=verify)
+    try:
+        return design(s, verify=verify)
+    except ModuleNotFoundError as exc:
+        where = (f"the design cache {cache} holds no design of it" if cache
+                 else "no --design file was given")
+        raise DesignFileError(
+            f"cannot design scenario {s.name!r} (as given, with any command-line overrides) "
+            f"here: {where}, and designing needs "
+            f"{exc.name}, which this installation leaves out. Design it where the full "
+            f"package is installed (swarm design FILE --save DIR) and give this process the "
+            f"cache (SWARM_DESIGNS=DIR), or, in the container image, add the scenario to "
+            f"the build argument SCENARIOS") from None

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 
@@ -84,3 +85,41 @@ def test_every_process_of_a_launch_gets_the_one_design(tmp_path, paper):
     assert len(commands) == len(s.agent_ids) + 2  # the world, the recorder, the agents
     for name, cmd in commands.items():
         assert cmd[cmd.index("--design") + 1] == str(path), name
+
+
+def test_a_saved_cache_serves_a_process_that_is_given_no_design_file(tmp_path, monkeypatch, paper):
+    from swarm_runtime import cli
+    from swarm_runtime import design as designs
+    s, d = paper
+    cache = tmp_path / "cache"
+    assert cli.main(["design", str(PAPER16), "--save", str(cache)]) == 0
+    assert [p.name for p in cache.iterdir()] == [design_file.cached_path(s, cache).name]
+
+    def no_design(*_, **__):
+        raise AssertionError("designed again, with the design in the cache")
+    monkeypatch.setattr(designs, "design", no_design)
+    monkeypatch.setenv(design_file.CACHE_ENV, str(cache))
+    back = design_file.design_for(s, None)
+    assert {i: t.rho_max for i, t in back.tasks.items()} == \
+           {i: t.rho_max for i, t in d.tasks.items()}
+    # The cache is keyed by the scenario as given: another horizon is another scenario.
+    other = scenario.load(PAPER16, horizon=6.0)
+    with pytest.raises(AssertionError, match="designed again"):
+        design_file.design_for(other, None)
+
+
+@pytest.mark.parametrize("module", ["world", "agent"])
+def test_a_process_that_cannot_design_names_what_is_missing(tmp_path, module):
+    # An installation without scipy (the container image's): a stand-in package that is
+    # not there, ahead of the real one on the path.
+    fake = tmp_path / "no-scipy" / "scipy"
+    fake.mkdir(parents=True)
+    (fake / "__init__.py").write_text(
+        "raise ModuleNotFoundError(\"No module named 'scipy'\", name='scipy')\n")
+    env = dict(os.environ, PYTHONPATH=str(fake.parent), SWARM_DESIGNS=str(tmp_path / "empty"))
+    cmd = [sys.executable, "-m", module, "--scenario", str(PAPER16), "--run", "r",
+           "--connect", "tcp/127.0.0.1:9"] + (["--id", "1"] if module == "agent" else [])
+    done = subprocess.run(cmd, capture_output=True, text=True, timeout=120, env=env, cwd=ROOT)
+    assert done.returncode == 2, done.stderr
+    assert "designing needs scipy" in done.stderr and "SWARM_DESIGNS" in done.stderr
+    assert "Traceback" not in done.stderr
