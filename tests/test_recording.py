@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import os
 import signal
 import subprocess
@@ -363,3 +364,57 @@ def test_bad_rerun_flags_are_named():
             parse_rerun_flag(bad)
     assert parse_rerun_flag(["save", "a.rrd"]) == ("save", "a.rrd")
     assert parse_rerun_flag(["connect"]) == ("connect", None)
+
+
+def _foxglove(name: str, value):
+    """A /world/scene JSON value as the Foxglove SDK's own message (whose constructors refuse
+    unknown fields and wrong types), by the field's name in Foxglove's schemas."""
+    import foxglove.messages as fox
+    types = {"timestamp": fox.Timestamp, "lifetime": fox.Duration, "pose": fox.Pose,
+             "position": fox.Vector3, "orientation": fox.Quaternion, "size": fox.Vector3,
+             "color": fox.Color, "points": fox.Point3, "spheres": fox.SpherePrimitive,
+             "cylinders": fox.CylinderPrimitive, "lines": fox.LinePrimitive,
+             "texts": fox.TextPrimitive, "entities": fox.SceneEntity}
+    if isinstance(value, list):
+        return [_foxglove(name, v) for v in value]
+    if name == "type":  # LinePrimitive.type, an enum of Foxglove's schema
+        kinds = {0: fox.LinePrimitiveLineType.LineStrip, 1: fox.LinePrimitiveLineType.LineLoop,
+                 2: fox.LinePrimitiveLineType.LineList}
+        return kinds[value]
+    if not isinstance(value, dict):
+        return value
+    return types[name](**{k: _foxglove(k, v) for k, v in value.items()})
+
+
+def test_every_scene_message_is_a_foxglove_scene_update_that_shows_the_run(recording, paper):
+    """Each /world/scene message builds as the Foxglove SDK's SceneUpdate and encodes; its
+    robots stand where the poses put them, and every uncertainty disc holds the robot it
+    bounds (the observer's bound held in this run)."""
+    import foxglove.messages as fox
+    _, path = recording
+    rec = read_recording(path)
+    _, d = paper
+    read = {f"x^{i}_{j}": (i, j) for (i, j), b in d.bounds.items() if b.used_by}
+    poses = {log_time: m for topic, log_time, m in rec.messages if topic == "/world/poses"}
+    n = discs = 0
+    for topic, log_time, m in rec.messages:
+        if topic != "/world/scene":
+            continue
+        message = fox.SceneUpdate(deletions=[], entities=_foxglove("entities", m["entities"]))
+        assert message.encode()
+        entities = {e["id"]: e for e in m["entities"]}
+        assert set(entities) == {"robots", "links", "targets"} | set(read)
+        pose = poses[log_time]["poses"]
+        spheres = entities["robots"]["spheres"]
+        assert [(s["pose"]["position"]["x"], s["pose"]["position"]["y"]) for s in spheres] == \
+               [(p["position"]["x"], p["position"]["y"]) for p in pose]
+        where = {a: pose[k]["position"] for k, a in enumerate(d.scenario.agent_ids)}
+        for name, (i, j) in read.items():
+            disc = entities[name]["cylinders"][0]
+            c, r = disc["pose"]["position"], disc["size"]["x"] / 2
+            assert math.hypot(c["x"] - where[j]["x"], c["y"] - where[j]["y"]) <= r, (name, log_time)
+            discs += 1
+        assert len(entities["targets"]["cylinders"]) >= 1
+        n += 1
+    s = scenario.load(PAPER16)
+    assert n == round(s.horizon / s.tick) + 1 and discs == n * len(read)

@@ -17,8 +17,8 @@ import math
 
 import numpy as np
 
-from swarm_runtime import stl
 from swarm_runtime.errors import require
+from tools.scene import goal_regions
 
 TRAIL_EVERY = 10  # ticks between trail updates (a trail is re-sent whole)
 
@@ -61,13 +61,9 @@ class RerunSink:
 
     def _static(self) -> None:
         rr = self.rr
-        centers, radii = [], []
-        for task in self.design.tasks.values():
-            for c in task.conjuncts:
-                base = c.predicate.predicate if isinstance(c.predicate, stl.Not) else c.predicate
-                if isinstance(base, stl.NormPredicate) and len(base.agents) == 1 and c.kind == "upper":
-                    centers.append(base.offset)
-                    radii.append(math.sqrt(base.bound))
+        regions = goal_regions(self.design)
+        centers = [c for c, _ in regions]
+        radii = [r for _, r in regions]
         if centers:
             self.rec.log("world/targets", rr.Ellipses2D(centers=centers,
                                                         half_sizes=[[r, r] for r in radii],

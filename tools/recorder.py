@@ -31,6 +31,7 @@ from swarm_runtime.transport import (add_process_flags, add_zenoh_flags, close_q
                                      lockstep_publisher, not_connected, open_for,
                                      ThrottledLog, timing_overrides)
 from tools.recording import RecordingWriter, message_schema_name
+from tools.scene import Scene
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -82,6 +83,7 @@ class Recorder:
         s = self.design.scenario
         self.s, self.keys, self.silence = s, keys, silence
         self.live = None
+        self.scene = Scene(d)
         if rerun:
             from tools.live import RerunSink
             self.live = RerunSink(self.design, rerun[0], rerun[1], run=keys.run)
@@ -242,6 +244,8 @@ class Recorder:
         self.writer.write("/world/poses", "foxglove.PosesInFrame",
                           {"timestamp": {"sec": ns // 10**9, "nsec": ns % 10**9},
                            "frame_id": "world", "poses": poses}, ns)
+        self.writer.write("/world/scene", "foxglove.SceneUpdate", self.scene.update(
+            ns, t, x, {a: dg.estimates for a, dg in diags.items()}), ns)
         for agent, task in self.design.tasks.items():
             d = diags[agent]
             true = stl.robustness(stl.non_temporal(task.formula), x)

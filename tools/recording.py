@@ -6,6 +6,8 @@ Plot, Raw Messages and 3D panels open it):
 - ``<key>`` for every protocol key, without ``swarm/<run>`` (``/world/obs/3`` ...): the
   decoded message, with the schema of its type (``swarm.Observation`` ...);
 - ``/world/poses`` (``foxglove.PosesInFrame``): every agent's pose at each tick;
+- ``/world/scene`` (``foxglove.SceneUpdate``): per tick, the robots, the communication and
+  task links, the target regions and the observers' uncertainty regions (``tools.scene``);
 - ``/derived/task/<i>``: per tick, agent i's estimated robustness rho_hat, its funnel
   (rho_max, rho_max - Gamma_bar), e, and the true robustness;
 - ``/derived/estimate/<i>/<j>``: per tick, agent i's disagreement on agent j against
@@ -83,6 +85,33 @@ def message_schema_name(message) -> str:
     return f"swarm.{type(message).__name__}"
 
 
+def _obj(**properties) -> dict:
+    return {"type": "object", "properties": properties, "required": sorted(properties),
+            "additionalProperties": False}
+
+
+# Foxglove's SceneUpdate, for the primitives that tools/scene.py draws (the field names of
+# Foxglove's message schemas; tests/test_recording.py builds each message with foxglove-sdk).
+_XYZ = _obj(x=NUMBER, y=NUMBER, z=NUMBER)
+_POSE = _obj(position=_XYZ, orientation=_obj(x=NUMBER, y=NUMBER, z=NUMBER, w=NUMBER))
+_COLOR = _obj(r=NUMBER, g=NUMBER, b=NUMBER, a=NUMBER)
+_TIME = _obj(sec={"type": "integer"}, nsec={"type": "integer"})
+_NONE = {"type": "array", "maxItems": 0}
+_SCENE_ENTITY = _obj(
+    timestamp=_TIME, frame_id={"type": "string"}, id={"type": "string"}, lifetime=_TIME,
+    frame_locked={"type": "boolean"}, metadata=_NONE, arrows=_NONE, cubes=_NONE,
+    triangles=_NONE, models=_NONE,
+    spheres={"type": "array", "items": _obj(pose=_POSE, size=_XYZ, color=_COLOR)},
+    cylinders={"type": "array", "items": _obj(pose=_POSE, size=_XYZ, bottom_scale=NUMBER,
+                                              top_scale=NUMBER, color=_COLOR)},
+    lines={"type": "array", "items": _obj(
+        type={"enum": [0, 1, 2]}, pose=_POSE, thickness=NUMBER,
+        scale_invariant={"type": "boolean"}, points={"type": "array", "items": _XYZ},
+        color=_COLOR, colors=_NONE, indices=_NONE)},
+    texts={"type": "array", "items": _obj(
+        pose=_POSE, billboard={"type": "boolean"}, font_size=NUMBER,
+        scale_invariant={"type": "boolean"}, color=_COLOR, text={"type": "string"})})
+
 SCHEMAS = {
     **{f"swarm.{cls.__name__}": _object_schema(f"swarm.{cls.__name__}", _message_properties(cls))
        for cls in protocol.MESSAGE_TYPES},
@@ -94,6 +123,9 @@ SCHEMAS = {
             "position": {"type": "object", "properties": {"x": NUMBER, "y": NUMBER, "z": NUMBER}},
             "orientation": {"type": "object", "properties": {
                 "x": NUMBER, "y": NUMBER, "z": NUMBER, "w": NUMBER}}}}}}),
+    "foxglove.SceneUpdate": _object_schema("foxglove.SceneUpdate", {
+        "deletions": {"type": "array", "maxItems": 0},
+        "entities": {"type": "array", "items": _SCENE_ENTITY}}),
     "swarm.TaskFunnel": _object_schema("swarm.TaskFunnel", {
         "t": NUMBER, "tick": {"type": "integer"}, "rho_hat": NUMBER, "rho_true": NUMBER,
         "rho_max": NUMBER, "funnel_lower": NUMBER, "Gamma_bar": NUMBER, "e": NUMBER}),
