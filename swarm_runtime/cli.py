@@ -43,6 +43,11 @@ def build_parser() -> argparse.ArgumentParser:
                         "that SWARM_DESIGNS points to DIR finds it (the container image's "
                         "designs are made so)")
 
+    p = sub.add_parser("layout", help="a Foxglove layout for the scenario's runs: the swarm, "
+                                      "the funnels and the observer errors")
+    p.add_argument("scenario", help="scenario TOML file")
+    p.add_argument("--out", metavar="FILE", help="write the layout here (default: stdout)")
+
     p = sub.add_parser("sim", help="run the in-process reference simulation and print a verdict")
     p.add_argument("scenario", help="scenario TOML file")
     p.add_argument("--mode", choices=("lockstep", "continuous"), default="lockstep",
@@ -62,7 +67,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-record", action="store_true",
                    help="do not start the recorder (default: DIR/recording.mcap)")
     p.add_argument("--rerun", nargs="+", metavar="MODE",
-                   help="stream live to Rerun: spawn | connect [URL] | save FILE.rrd")
+                   help="stream live to Rerun: spawn | connect [URL] | save FILE.rrd | "
+                        "serve [PORT] (gRPC, for a viewer elsewhere; default 9876)")
     p.add_argument("--foxglove", type=int, nargs="?", const=8765, metavar="PORT",
                    help="serve the run live to Foxglove over WebSocket (default port 8765)")
     p.add_argument("--on-loss", choices=("continue", "abort"), default="continue",
@@ -104,7 +110,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("replay", help="stream a recording to Rerun, as the live view does")
     p.add_argument("recording", help="a recording (.mcap) written by the recorder")
     p.add_argument("--rerun", nargs="+", required=True, metavar="MODE",
-                   help="spawn | connect [URL] | save FILE.rrd")
+                   help="spawn | connect [URL] | save FILE.rrd | serve [PORT] (until Ctrl-C)")
 
     p = sub.add_parser("fault", help="send a link fault to a running swarm")
     p.add_argument("kind", choices=("drop", "loss", "delay", "partition", "kill", "pause"))
@@ -167,7 +173,7 @@ def main(argv: list[str] | None = None) -> int:
         return {"graph": cmd_graph, "design": cmd_design, "sim": cmd_sim, "up": cmd_up,
                 "bench": cmd_bench, "router": cmd_router, "analyze": cmd_analyze,
                 "replay": cmd_replay, "fault": cmd_fault, "certs": cmd_certs,
-                "scenario": cmd_scenario}[args.command](args)
+                "scenario": cmd_scenario, "layout": cmd_layout}[args.command](args)
     except SwarmError as exc:
         print(f"swarm {args.command}: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
@@ -238,6 +244,20 @@ def cmd_graph(args) -> int:
 
 
 # --- design --------------------------------------------------------------------------
+
+def cmd_layout(args) -> int:
+    from . import design as designs
+    from . import scenario
+    from tools.foxglove_layout import layout_json
+    text = layout_json(designs.design(scenario.load(args.scenario)))
+    if not args.out:
+        sys.stdout.write(text)
+        return EXIT_OK
+    Path(args.out).write_text(text)
+    print(f"swarm layout: wrote {args.out} (Foxglove: Layouts, Import from file)",
+          file=sys.stderr)
+    return EXIT_OK
+
 
 def cmd_design(args) -> int:
     from . import design as designs
@@ -382,6 +402,8 @@ def cmd_up(args) -> int:
             from .errors import ScenarioError
             raise ScenarioError("the live view comes from the recorder: drop --no-record",
                                 "--rerun")
+        if rerun[0] == "serve":
+            _check_port_free(int(rerun[1]), "--rerun serve", "the recorder serves Rerun there")
     if args.foxglove is not None:
         from .errors import ScenarioError, require
         require("foxglove", "viz", "--foxglove")  # here, before any process starts
@@ -612,13 +634,28 @@ def cmd_replay(args) -> int:
     from tools.recording import RecordingError
     try:
         mode, target = parse_rerun_flag(args.rerun)
-        ticks = replay(args.recording, mode, target, progress=print_progress)
+        if mode == "serve":
+            _check_port_free(int(target), "--rerun serve", "swarm replay serves Rerun there")
+        ticks = replay(args.recording, mode, target, progress=print_progress,
+                       serving=_serve_until_stopped)
     except (RecordingError, ValueError) as exc:
         print(f"\nswarm replay: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
     print(f"\nswarm replay: {ticks} ticks streamed to Rerun ({mode}"
           + (f" {target}" if target else "") + ")", file=sys.stderr)
     return EXIT_OK
+
+
+def _serve_until_stopped(url: str) -> None:
+    """Keep the Rerun server of ``swarm replay --rerun serve`` up until Ctrl-C or SIGTERM."""
+    import threading
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    print(f"\nswarm replay: serving at {url}; open it with `rerun --connect {url}`; "
+          "Ctrl-C stops", file=sys.stderr, flush=True)
+    while not stop.wait(0.5):
+        pass
 
 
 def cmd_fault(args) -> int:

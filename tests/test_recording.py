@@ -335,6 +335,11 @@ def test_the_world_stops_waiting_for_a_recorder_that_is_gone(paper):
     assert not world.paced and time.monotonic() - started < 1.0
 
 
+def design_of(s):
+    from swarm_runtime import design as designs
+    return s, designs.design(s)
+
+
 def test_replay_to_rerun_round_trips_through_an_rrd_file(recording, tmp_path):
     """Headless: stream a recording to an .rrd, then read it back with the rerun CLI."""
     from tools.live import replay
@@ -355,6 +360,17 @@ def test_replay_to_rerun_round_trips_through_an_rrd_file(recording, tmp_path):
                    "/plots/error/10_14/norm", "/plots/task/2/rho_hat",
                    "/plots/task/2/funnel_lower"):
         assert entity in printed, entity
+    # Sent as columns: each time series is one chunk of every tick, not a chunk per tick.
+    for entity in ("/world/agents", "/world/comm_graph", "/plots/task/2/rho_hat",
+                   "/plots/observer/2_6/xi_x", "/world/estimates/2_5"):
+        chunks = [line for line in printed.splitlines()
+                  if line.startswith("Chunk(") and f" - {entity} - " in line]
+        assert len(chunks) == 1 and f" with {ticks} rows " in chunks[0], (entity, chunks)
+    # The blueprint travels with the data: a view per task, two per estimate, the swarm.
+    _, d = design_of(s)
+    views = printed.count("ViewBlueprint:space_origin")
+    read = sum(1 for b in d.bounds.values() if b.used_by)
+    assert views == 1 + len(d.tasks) + 2 * read, views
 
 
 def test_bad_rerun_flags_are_named():
@@ -362,8 +378,102 @@ def test_bad_rerun_flags_are_named():
     for bad in (["show"], ["save"], ["save", "x.txt"], ["spawn", "now"], ["connect", "a", "b"]):
         with pytest.raises(ValueError, match="--rerun"):
             parse_rerun_flag(bad)
+    for bad in (["serve", "x"], ["serve", "0"], ["serve", "70000"], ["serve", "1", "2"]):
+        with pytest.raises(ValueError, match="serve"):
+            parse_rerun_flag(bad)
     assert parse_rerun_flag(["save", "a.rrd"]) == ("save", "a.rrd")
     assert parse_rerun_flag(["connect"]) == ("connect", None)
+    assert parse_rerun_flag(["serve"]) == ("serve", "9876")
+    assert parse_rerun_flag(["serve", "9000"]) == ("serve", "9000")
+
+
+def _free_port() -> int:
+    import socket
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        return probe.getsockname()[1]
+
+
+def test_replay_serves_a_recording_to_a_viewer_that_connects(recording, tmp_path):
+    """Headless: `swarm replay --rerun serve PORT`, and a Rerun viewer process elsewhere that
+    connects and saves what it receives; SIGTERM then ends the server cleanly."""
+    _, path = recording
+    port = _free_port()
+    swarm = Path(sys.executable).parent / "swarm"
+    env = dict(os.environ, RERUN_ANALYTICS="false")
+    server = subprocess.Popen([str(swarm), "replay", str(path), "--rerun", "serve", str(port)],
+                              stderr=subprocess.PIPE, text=True, env=env)
+    try:
+        line = ""
+        while "serving at" not in line:
+            line = server.stderr.readline()
+            assert line or server.poll() is None, "swarm replay ended before serving"
+        url = line.split("serving at ")[1].split(";")[0]
+        assert url == f"rerun+http://127.0.0.1:{port}/proxy"
+        saved = tmp_path / "served.rrd"
+        viewer = subprocess.Popen([str(Path(sys.executable).parent / "rerun"), url, "--save",
+                                   str(saved), "--port", str(_free_port())],
+                                  stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)
+        rerun = Path(sys.executable).parent / "rerun"
+        s = scenario.load(PAPER16)
+        ticks, rows = round(s.horizon / s.tick) + 1, None
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline:  # until the last column has arrived
+            time.sleep(1)
+            printed = subprocess.run([str(rerun), "rrd", "print", str(saved)], capture_output=True,
+                                     text=True, env=env).stdout
+            rows = [line for line in printed.splitlines() if " - /plots/task/16/funnel_lower - " in line]
+            if rows:
+                break
+        viewer.terminate()
+        viewer.wait(timeout=30)
+        assert rows and f" with {ticks} rows " in rows[0], rows
+        server.send_signal(signal.SIGTERM)
+        assert server.wait(timeout=30) == 0
+        assert f"{ticks} ticks streamed to Rerun (serve {port})" in server.stderr.read()
+    finally:
+        if server.poll() is None:
+            server.kill()
+
+
+def test_the_foxglove_layout_in_the_docs_is_the_one_the_code_builds(paper):
+    from tools.foxglove_layout import layout_json
+    _, d = paper
+    committed = (Path(PAPER16).resolve().parents[1] / "docs" / "foxglove" / "paper16.json")
+    assert committed.read_text() == layout_json(d), \
+        "regenerate it: swarm layout scenarios/paper16.toml --out docs/foxglove/paper16.json"
+
+
+def test_every_topic_and_field_of_the_foxglove_layout_is_in_the_recording(recording, paper):
+    from tools.foxglove_layout import layout_json
+    _, path = recording
+    _, d = paper
+    text = layout_json(d)
+    panels = json.loads(text)
+    values, topics = [], set()
+
+    def walk(node):
+        if isinstance(node, dict):
+            if node.get("panelType") == "ThreeDee":
+                topics.update(node["config"]["topics"])
+            if isinstance(node.get("value"), str):
+                values.append(node["value"])
+            for v in node.values():
+                walk(v)
+        elif isinstance(node, list):
+            for v in node:
+                walk(v)
+    walk(panels)
+    last = {}
+    for topic, _, m in read_recording(path).messages:
+        last[topic] = m
+    assert topics == {"/world/scene", "/world/poses"} and topics <= set(last)
+    read = sum(1 for b in d.bounds.values() if b.used_by)
+    assert len(values) == len(d.tasks) * 5 + 2 * read  # e, and four per task; two per estimate
+    for value in values:
+        topic, field = value.rsplit(".", 1)
+        assert topic in last and field in last[topic], value
+        assert isinstance(last[topic][field], (int, float)), value
 
 
 def _foxglove(name: str, value):

@@ -6,21 +6,50 @@ What is streamed, with simulation time as the timeline ``sim_time``:
 - ``world/comm_graph``: the communication links between the current positions;
 - ``world/targets``: the target regions of the tasks' point predicates;
 - ``world/estimates/<i>_<j>``: each estimate a task reads, at x_hat with its uncertainty
-  region of radius ||delta(t)|| (the paper's Fig. 4a);
+  region of radius sqrt(2) delta(t) (the paper's Fig. 4a);
 - ``plots/observer/<i>_<j>/{xi_x,xi_y,rho_upper,rho_lower}``, ``plots/error/<i>_<j>/{norm,bound}``
   and ``plots/task/<i>/{rho_hat,rho_max,funnel_lower}``: the time series.
+
+Every stream carries a blueprint (``blueprint``): the swarm on the left; on the right, tabs of
+per-task funnel plots, per-estimate disagreement plots and per-estimate error plots.
+``--rerun serve [PORT]`` serves the stream over gRPC (default port 9876) for a viewer
+started elsewhere (``rerun --connect rerun+http://HOST:PORT/proxy``): headless machines and
+containers. ``replay`` sends a recording as columns (``send_columns``), one call per
+entity and time series, instead of tick by tick.
 """
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from swarm_runtime.errors import require
-from tools.scene import goal_regions
+from tools.scene import goal_regions, uncertainty_radius
 
 TRAIL_EVERY = 10  # ticks between trail updates (a trail is re-sent whole)
+SERVE_PORT = 9876  # Rerun's own default gRPC port
+AGENT_RADIUS, LINK_RADIUS, TRAIL_RADIUS = 0.08, 0.01, 0.02  # [m]
+LINK_COLOR = [150, 150, 150]
+
+
+def blueprint(design):
+    """The Rerun blueprint a stream opens on: the swarm, the funnels, the observer errors."""
+    rrb = require("rerun.blueprint", "viz", "the Rerun view")
+    read = sorted(p for p, b in design.bounds.items() if b.used_by)
+    tasks = sorted(design.tasks)
+    return rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Spatial2DView(origin="world", name="swarm"),
+            rrb.Tabs(
+                rrb.Grid(*[rrb.TimeSeriesView(origin=f"plots/task/{i}", name=f"phi_{i}")
+                           for i in tasks], name="task funnels"),
+                rrb.Grid(*[rrb.TimeSeriesView(origin=f"plots/observer/{i}_{j}",
+                                              name=f"xi^{i}_{j} in +-rho") for i, j in read],
+                         name="observer disagreements"),
+                rrb.Grid(*[rrb.TimeSeriesView(origin=f"plots/error/{i}_{j}",
+                                              name=f"|x^{i}_{j} - x_{j}| and its bound")
+                           for i, j in read], name="estimation errors")),
+            column_shares=[2, 3]),
+        collapse_panels=True)
 
 
 def parse_rerun_flag(values: list[str] | None) -> tuple[str, str | None] | None:
@@ -35,8 +64,13 @@ def parse_rerun_flag(values: list[str] | None) -> tuple[str, str | None] | None:
         return mode, rest[0] if rest else None
     if mode == "save" and len(rest) == 1 and rest[0].endswith(".rrd"):
         return mode, rest[0]
-    raise ValueError(f"--rerun {' '.join(values)}: expected 'spawn', 'connect [URL]' or "
-                     "'save FILE.rrd'")
+    if mode == "serve" and len(rest) <= 1:
+        if not rest:
+            return mode, str(SERVE_PORT)
+        if rest[0].isdigit() and 1 <= int(rest[0]) <= 65535:
+            return mode, rest[0]
+    raise ValueError(f"--rerun {' '.join(values)}: expected 'spawn', 'connect [URL]', "
+                     "'save FILE.rrd' or 'serve [PORT]' (a port from 1 to 65535)")
 
 
 class RerunSink:
@@ -47,12 +81,16 @@ class RerunSink:
         self.rr = rr
         self.design = design
         self.rec = rr.RecordingStream("swarm-runtime", recording_id=run)
+        view = blueprint(design)
+        self.url = None
         if mode == "spawn":
-            self.rec.spawn()
+            self.rec.spawn(default_blueprint=view)
         elif mode == "connect":
-            self.rec.connect_grpc(target) if target else self.rec.connect_grpc()
+            self.rec.connect_grpc(target, default_blueprint=view)
+        elif mode == "serve":
+            self.url = self.rec.serve_grpc(grpc_port=int(target), default_blueprint=view)
         else:
-            self.rec.save(target)
+            self.rec.save(target, default_blueprint=view)
         self.comm = design.scenario.comm_graph()
         self.ids = design.scenario.agent_ids
         self.trails: dict[int, list] = {a: [] for a in self.ids}
@@ -75,16 +113,17 @@ class RerunSink:
         rr, rec = self.rr, self.rec
         rec.set_time("sim_time", duration=t)
         pos = np.array([x[a][:2] for a in self.ids])
-        rec.log("world/agents", rr.Points2D(pos, labels=[str(a) for a in self.ids], radii=0.08))
+        rec.log("world/agents", rr.Points2D(pos, labels=[str(a) for a in self.ids],
+                                            radii=AGENT_RADIUS))
         rec.log("world/comm_graph", rr.LineStrips2D(
-            [[x[i][:2], x[j][:2]] for i, j in self.comm.edges], colors=[[150, 150, 150]],
-            radii=0.01))
+            [[x[i][:2], x[j][:2]] for i, j in self.comm.edges], colors=[LINK_COLOR],
+            radii=LINK_RADIUS))
         for a in self.ids:
             self.trails[a].append(x[a][:2].copy())
         if k % TRAIL_EVERY == 0:
             for a in self.ids:
                 rec.log(f"world/trails/{a}", rr.LineStrips2D([np.array(self.trails[a])],
-                                                             radii=0.02))
+                                                             radii=TRAIL_RADIUS))
         for (i, j) in self.used:
             d = diagnostics.get(i)
             if d is None:
@@ -93,7 +132,7 @@ class RerunSink:
             xi = np.asarray(d["xi"][j] if j in d["xi"] else d["xi"][str(j)])
             b = self.design.bounds[(i, j)]
             delta, rho = float(b.delta(t)), float(b.rho(t))
-            radius = math.sqrt(2) * delta
+            radius = float(uncertainty_radius(delta))
             rec.log(f"world/estimates/{i}_{j}", rr.Ellipses2D(
                 centers=[est[:2]], half_sizes=[[radius, radius]], labels=[f"x^{i}_{j}"]))
             base = f"plots/observer/{i}_{j}"
@@ -113,13 +152,74 @@ class RerunSink:
             rec.log(f"{base}/rho_max", rr.Scalars(task.rho_max))
             rec.log(f"{base}/funnel_lower", rr.Scalars(task.rho_max - float(d["Gamma_bar"])))
 
+    def send_trace(self, trace) -> None:
+        """A whole recorded run (``tools.analyze.Trace``), one ``send_columns`` per entity
+        and time series: what ``tick`` logs at each tick, in one go."""
+        rr, rec = self.rr, self.rec
+        times = np.asarray(trace.times, dtype=float)
+        n_ticks, ids = len(times), self.ids
+
+        def send(entity: str, ticks, columns) -> None:
+            rec.send_columns(entity, indexes=[rr.TimeColumn("sim_time", duration=times[ticks])],
+                             columns=columns)
+
+        def scalars(entity: str, values) -> None:
+            values = np.asarray(values, dtype=float)
+            ok = np.flatnonzero(np.isfinite(values))  # a tick without the value: a gap
+            send(entity, ok, rr.Scalars.columns(scalars=values[ok]))
+
+        every = np.arange(n_ticks)
+        pos = np.stack([trace.X[a][:, :2] for a in ids], axis=1)  # (ticks, agents, 2)
+        n = len(ids)
+        send("world/agents", every, rr.Points2D.columns(
+            positions=pos.reshape(-1, 2), labels=[str(a) for a in ids] * n_ticks,
+            radii=np.full(n * n_ticks, AGENT_RADIUS)).partition([n] * n_ticks))
+        edges = list(self.comm.edges)
+        index = {a: k for k, a in enumerate(ids)}
+        strips = [pos[k, [index[i], index[j]]] for k in range(n_ticks) for i, j in edges]
+        send("world/comm_graph", every, rr.LineStrips2D.columns(
+            strips=strips, colors=[LINK_COLOR] * len(strips),
+            radii=np.full(len(strips), LINK_RADIUS)).partition([len(edges)] * n_ticks))
+        trail_ticks = every[::TRAIL_EVERY]
+        for k, a in enumerate(ids):
+            send(f"world/trails/{a}", trail_ticks, rr.LineStrips2D.columns(
+                strips=[pos[: t + 1, k] for t in trail_ticks],
+                radii=np.full(len(trail_ticks), TRAIL_RADIUS)))
+        for (i, j) in self.used:
+            est = trace.X_hat[(i, j)][:, :2]
+            ok = np.flatnonzero(np.all(np.isfinite(est), axis=1))
+            b = self.design.bounds[(i, j)]
+            delta = np.array([float(b.delta(t)) for t in times])
+            rho = np.array([float(b.rho(t)) for t in times])
+            radius = uncertainty_radius(delta)
+            send(f"world/estimates/{i}_{j}", ok, rr.Ellipses2D.columns(
+                centers=est[ok], half_sizes=np.repeat(radius[ok, None], 2, axis=1),
+                labels=[f"x^{i}_{j}"] * len(ok)))
+            xi = trace.xi[(i, j)]
+            base = f"plots/observer/{i}_{j}"
+            scalars(f"{base}/xi_x", xi[:, 0])
+            scalars(f"{base}/xi_y", xi[:, 1])
+            scalars(f"{base}/rho_upper", rho)
+            scalars(f"{base}/rho_lower", -rho)
+            scalars(f"plots/error/{i}_{j}/norm",
+                    np.linalg.norm(est - trace.X[j][:, :2], axis=1))
+            scalars(f"plots/error/{i}_{j}/bound", radius)
+        for a, task in self.design.tasks.items():
+            if a not in trace.rho_hat:
+                continue
+            base = f"plots/task/{a}"
+            scalars(f"{base}/rho_hat", trace.rho_hat[a])
+            scalars(f"{base}/rho_max", np.full(n_ticks, task.rho_max))
+            scalars(f"{base}/funnel_lower", task.rho_max - trace.Gamma_bar[a])
+
     def close(self) -> None:
         self.rec.flush()
         self.rr.disconnect(recording=self.rec)
 
 
-def replay(path, mode: str, target: str | None, progress=None) -> int:
-    """Stream a recording to Rerun the same way the recorder streams a live run."""
+def replay(path, mode: str, target: str | None, progress=None, serving=None) -> int:
+    """Send a recording to Rerun as columns, with the view a live run gets. In serve mode,
+    ``serving(url)`` is called once the recording is sent (it returns when the user is done)."""
     from swarm_runtime import design as designs
     from tools.analyze import build_trace, load_scenario
     from tools.recording import read_recording
@@ -129,17 +229,8 @@ def replay(path, mode: str, target: str | None, progress=None) -> int:
     d = designs.design(s)
     trace = build_trace(rec, s)
     sink = RerunSink(d, mode, target, run=rec.metadata["scenario"].get("run", "replay"))
-    for k, t in enumerate(trace.times):
-        x = {a: trace.X[a][k] for a in trace.ids}
-        diags = {}
-        for (i, j), values in trace.X_hat.items():
-            entry = diags.setdefault(i, {"estimates": {}, "xi": {}})
-            entry["estimates"][j] = values[k]
-            entry["xi"][j] = trace.xi[(i, j)][k]
-        for a in trace.rho_hat:
-            diags.setdefault(a, {"estimates": {}, "xi": {}})
-            diags[a]["rho_bar"] = trace.rho_hat[a][k]
-            diags[a]["Gamma_bar"] = trace.Gamma_bar[a][k]
-        sink.tick(k, float(t), x, diags)
+    sink.send_trace(trace)
+    if sink.url and serving is not None:
+        serving(sink.url)
     sink.close()
     return len(trace.times)

@@ -87,6 +87,9 @@ class Recorder:
         if rerun:
             from tools.live import RerunSink
             self.live = RerunSink(self.design, rerun[0], rerun[1], run=keys.run)
+            if self.live.url:
+                print(f"recorder: Rerun serves the run at {self.live.url} (open it with "
+                      f"`rerun --connect {self.live.url}`)", file=sys.stderr, flush=True)
         self.writer = RecordingWriter(out)
         if foxglove is not None:  # every message it writes, served live too
             from tools.foxglove_live import FoxgloveSink, Tee

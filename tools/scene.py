@@ -12,7 +12,7 @@ Foxglove view serves what the recorder writes. Its entities, each replaced at ev
   of radius sqrt(2) delta(t), where agent j is while the observer's bound |x~| <= delta
   holds (per coordinate; the paper's Fig. 4a; orange).
 
-``goal_regions`` is shared with the Rerun view.
+``goal_regions`` and ``uncertainty_radius`` are shared with the Rerun view.
 """
 
 from __future__ import annotations
@@ -40,6 +40,11 @@ def goal_regions(design) -> list[tuple[tuple[float, float], float]]:
                 regions.append(((float(base.offset[0]), float(base.offset[1])),
                                 math.sqrt(base.bound)))
     return regions
+
+
+def uncertainty_radius(delta):
+    """Where agent j is around x^i_j while |x~| <= delta holds per coordinate (Fig. 4a)."""
+    return math.sqrt(2) * np.asarray(delta)
 
 
 def _color(rgba) -> dict:
@@ -111,7 +116,7 @@ class Scene:
         for (i, j) in self.read:
             est = estimates.get(i, {}).get(j)
             if est is not None:
-                radius = math.sqrt(2) * float(self.design.bounds[(i, j)].delta(t))
+                radius = float(uncertainty_radius(self.design.bounds[(i, j)].delta(t)))
                 entities.append(_entity(f"x^{i}_{j}", stamp, cylinders=[
                     _disc(np.asarray(est)[:2], radius, ORANGE)]))
         return {"deletions": [], "entities": entities}
