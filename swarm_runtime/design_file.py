@@ -37,7 +37,7 @@ MAX_HEADER = 4096
 CACHE_ENV = "SWARM_DESIGNS"  # a design cache directory (``swarm design FILE --save DIR``)
 
 # The modules whose code decides a design: a change in any of them makes old files stale.
-_DESIGN_CODE = ("design.py", "feasibility.py", "stl.py", "graph.py", "scenario.py")
+_DESIGN_CODE = ("design.py", "feasibility.py", "stl", "graph.py", "scenario.py")
 
 
 class DesignFileError(SwarmError):
@@ -55,8 +55,10 @@ def code_digest() -> str:
     h = hashlib.sha256()
     here = Path(__file__).resolve().parent
     for name in _DESIGN_CODE:
-        h.update(name.encode())
-        h.update((here / name).read_bytes())
+        files = sorted((here / name).glob("*.py")) if (here / name).is_dir() else [here / name]
+        for path in files:  # a package: each of its modules, in name order
+            h.update(path.relative_to(here).as_posix().encode())
+            h.update(path.read_bytes())
     return h.hexdigest()
 
 

@@ -39,14 +39,23 @@ def forbidden(name: str) -> bool:
     return name in FORBIDDEN or name.split(".")[0] in FORBIDDEN - {"swarm_runtime"}
 
 
+def files_of(module: str) -> list[Path]:
+    """The source files of a module of the package: one file, or a subpackage's files."""
+    package = ROOT / "swarm_runtime" / module
+    return sorted(package.glob("*.py")) if package.is_dir() else [package.with_suffix(".py")]
+
+
 @pytest.mark.parametrize("module", CORE)
 def test_the_core_imports_no_transport_process_viewer_or_runtime(module):
-    bad = sorted(n for n in imports_of(ROOT / "swarm_runtime" / f"{module}.py") if forbidden(n))
-    assert not bad, f"swarm_runtime/{module}.py imports {bad}"
+    for path in files_of(module):
+        bad = sorted(n for n in imports_of(path) if forbidden(n))
+        assert not bad, f"{path.relative_to(ROOT)} imports {bad}"
 
 
 def test_every_module_of_the_package_is_in_one_layer():
-    modules = {p.stem for p in (ROOT / "swarm_runtime").glob("*.py")} - {"__init__"}
+    here = ROOT / "swarm_runtime"
+    modules = ({p.stem for p in here.glob("*.py")} - {"__init__"}) | {
+        p.parent.name for p in here.glob("*/__init__.py")}
     assert modules == set(CORE) | set(RUNTIME), modules ^ (set(CORE) | set(RUNTIME))
 
 
