@@ -59,7 +59,8 @@ def main(argv: list[str] | None = None) -> int:
         if args.id not in s.agent_ids:
             raise SwarmError(f"--id {args.id}: the scenario has agents {list(s.agent_ids)}")
         keys = protocol.Keys(args.run)
-        connect = connect_endpoints(args) or ([] if args.mode == "router" else [default_endpoint(args)])
+        connect = connect_endpoints(args) or ([] if args.mode == "router"
+                                              else [default_endpoint(args)])
         d = design_file.design_for(s, args.design, verify=False)
         kernels.warm("agent")  # before the liveliness token: tick 0 must not pay for it
         session = open_for(args, agent_name(args.id), s, connect, args.listen)
@@ -134,14 +135,14 @@ class AgentProcess:
                 for old in [k for k in self.observations if k < tick]:
                     del self.observations[old]
             t0 = clock()
-            obs = self.wait(lambda: self.observations.get(tick))
+            obs = self.wait(lambda tick=tick: self.observations.get(tick))
             if obs is None:
                 if self.stop is None:
                     continue  # lost: wait for the world's rejoin tick
                 return self.finish(tick)
             t1 = clock()
             if rejoining:
-                complete = self.wait(lambda: self._complete(tick))
+                complete = self.wait(lambda tick=tick: self._complete(tick))
                 if complete is None:
                     if self.stop is None:
                         continue
@@ -159,7 +160,7 @@ class AgentProcess:
                 self.log(f"rejoined at tick {tick}: Assumption 10 holds again: {report}")
             self.pub_neighbour.put(self.laws.publish(self.state, obs).encode())
             t2 = clock()
-            complete = self.wait(lambda: self._complete(tick))
+            complete = self.wait(lambda tick=tick: self._complete(tick))
             if complete is None:
                 if self.stop is None:
                     continue

@@ -69,7 +69,7 @@ def create_authority(directory: str | os.PathLike, names: list[str],
     with ``split``, into one subdirectory per name, each with its own copy of ca.pem."""
     out = Path(directory)
     out.mkdir(parents=True, exist_ok=True)
-    now = datetime.datetime.now(datetime.timezone.utc)
+    now = datetime.datetime.now(datetime.UTC)
     start, end = now - datetime.timedelta(minutes=5), now + datetime.timedelta(days=days)
     ca_key = ec.generate_private_key(ec.SECP256R1())
     ca_name = _name("swarm-runtime throwaway CA")

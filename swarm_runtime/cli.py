@@ -7,7 +7,6 @@ failed, 2 for bad input (a scenario file, a flag).
 from __future__ import annotations
 
 import argparse
-import json
 import signal
 import sys
 import time
@@ -15,13 +14,14 @@ from pathlib import Path
 
 STARTED_UNIX = time.time()  # the command's start, from which `up` counts the start-up
 
-import numpy as np
+# The imports below come after STARTED_UNIX on purpose: the start-up it marks counts them.
+import numpy as np  # noqa: E402 - after STARTED_UNIX
 
-from . import __version__, jsonio
-from .flags import (add_timing_flags, positive_float, positive_int,
+from . import __version__, jsonio  # noqa: E402 - after STARTED_UNIX
+from .flags import (add_timing_flags, positive_float, positive_int,  # noqa: E402 - as above
                     timing_overrides)
-from .errors import (EXIT_BAD_INPUT, EXIT_BROKEN_PIPE, EXIT_CUT_SHORT, EXIT_FAILED,
-                     EXIT_INTERRUPTED, EXIT_OK, StopNow, SwarmError)
+from .errors import (EXIT_BAD_INPUT, EXIT_BROKEN_PIPE, EXIT_CUT_SHORT,  # noqa: E402 - as above
+                     EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, StopNow, SwarmError)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -114,7 +114,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("fault", help="send a link fault to a running swarm")
     p.add_argument("kind", choices=("drop", "loss", "delay", "partition", "kill", "pause"))
-    p.add_argument("--run", required=True, help="the run id (swarm up prints it; runs/<id>/run.json)")
+    p.add_argument("--run", required=True,
+                   help="the run id (swarm up prints it; runs/<id>/run.json)")
     p.add_argument("--connect", metavar="ENDPOINT",
                    help="the world's endpoint (default tcp/127.0.0.1:7447, tls/ with --secure)")
     p.add_argument("--source", type=int, help="link faults: the sender")
@@ -227,7 +228,8 @@ def cmd_graph(args) -> int:
     if args.json:
         print(jsonio.dumps(report))
         return EXIT_OK
-    print(f"{report['scenario']}: k = {report['k']} (Corollary 1 needs k >= {report['k_minimal']}), "
+    print(f"{report['scenario']}: k = {report['k']} "
+          f"(Corollary 1 needs k >= {report['k_minimal']}), "
           f"{'relay of true states (Assumption 3)' if report['relay'] else 'no relay (Remark 3)'}")
     print("agent  k-hop neighbours                 lambda_min(M_i)")
     for i, hop in report["khop"].items():
@@ -600,13 +602,16 @@ def cmd_analyze(args) -> int:
           f"up to t = {report['ends_at_s']:.3f} s"
           + ("" if report["complete"] else f"; TRUNCATED: {report['end_note']}"))
     for t in report["tasks"]:
-        least = "window not recorded" if not t["window_recorded"] else f"{t['least_robustness']:.4f}"
+        least = ("window not recorded" if not t["window_recorded"]
+                 else f"{t['least_robustness']:.4f}")
         print(f"phi_{t['agent']:<3} least robustness {least:<20} "
               f"{'satisfied' if t['satisfied'] else 'NOT satisfied'}")
     for e in report["estimates"]:
         if e["used_by"]:
-            brk = f", first broken at {e['first_break_s']} s" if e["first_break_s"] is not None else ""
-            print(f"x^{e['estimator']}_{e['target']:<4} max |x~|/delta {e['max_error_over_delta']:.4f}, "
+            brk = (f", first broken at {e['first_break_s']} s"
+                   if e["first_break_s"] is not None else "")
+            print(f"x^{e['estimator']}_{e['target']:<4} "
+                  f"max |x~|/delta {e['max_error_over_delta']:.4f}, "
                   f"max |xi|/rho {e['max_xi_over_rho']:.4f}{brk}")
     worst = max((e["max_error_over_delta"] for e in report["estimates"]), default=None)
     worst = "none to check" if worst is None else f"max |x~|/delta {worst:.4f}"
@@ -623,7 +628,8 @@ def cmd_analyze(args) -> int:
     if report["stop_reason"] and report["stop_reason"] != "horizon":
         print(f"stopped: {report['stop_reason']}")
     if args.out:
-        print(f"report: {Path(args.out) / 'report.md'} with {len(report.get('figures', []))} figures")
+        print(f"report: {Path(args.out) / 'report.md'} "
+              f"with {len(report.get('figures', []))} figures")
     print("verdict:", "every task satisfied and every bound held" if report["ok"] else "FAILED")
     return EXIT_OK if report["ok"] else EXIT_FAILED
 
@@ -818,13 +824,15 @@ def print_verdict(v: dict, s) -> None:
     lo, hi = v["task_e_range"]
     print(f"all {len(v['tasks'])} tasks, all estimate pairs: max |x~|/delta "
           f"{v['all_pairs_max_error_over_delta']:.4f}, max |xi|/rho "
-          f"{v['all_pairs_max_xi_over_rho']:.4f}; task e in [{lo:.4f}, {hi:.4f}] (must be in (-1, 0))")
+          f"{v['all_pairs_max_xi_over_rho']:.4f}; "
+          f"task e in [{lo:.4f}, {hi:.4f}] (must be in (-1, 0))")
     if v["message"]:
         print("note:", v["message"])
     top, assumed = v.get("max_speed"), v.get("speed_assumed")
     if top is not None and assumed is not None:
         print(f"top robot speed {top:.2f} m/s (the tick certificate assumes at most "
-              f"{assumed:g} m/s{'' if top <= assumed else ': EXCEEDED, the certificate does not apply'})")
+              f"{assumed:g} m/s"
+              f"{'' if top <= assumed else ': EXCEEDED, the certificate does not apply'})")
     bad = [k for k in ("observer_bound_violations", "estimate_bound_violations",
                        "funnel_violations", "onboard_funnel_violations") if c.get(k)]
     for k in bad:

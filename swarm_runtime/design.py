@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -30,6 +31,9 @@ from . import feasibility
 from . import graph as graphs
 from . import stl
 from .scenario import FunnelSpec, Scenario
+
+if TYPE_CHECKING:
+    from .feasibility import Anchor, Tightening
 
 
 # --- performance functions -------------------------------------------------------
@@ -48,7 +52,7 @@ class Exponential:
     def derivative(self, t):
         return -self.l * (self.v0 - self.vinf) * np.exp(-self.l * np.asarray(t, dtype=float))
 
-    def scaled(self, c: float) -> "Exponential":
+    def scaled(self, c: float) -> Exponential:
         return Exponential(c * self.v0, c * self.vinf, self.l)
 
     def to_dict(self) -> dict:
@@ -106,7 +110,7 @@ class ConjunctFunnel:
     estimated: tuple[tuple[int, float], ...]  # (estimated agent, weight on its delta)
     gamma: Exponential
 
-    def delta_pred(self, bounds: "dict[tuple[int, int], EstimateBound]", owner: int, t):
+    def delta_pred(self, bounds: dict[tuple[int, int], EstimateBound], owner: int, t):
         total = np.zeros_like(np.asarray(t, dtype=float))
         for agent, weight in self.estimated:
             total = total + weight * bounds[(owner, agent)].delta(t)
@@ -168,8 +172,8 @@ class Design:
     tick_certified: float = math.inf   # the largest lockstep tick the observer floor admits
     tick_binding: tuple | None = None  # (estimator, target, rho_low, deg, speed) that sets it
     requested_tick: float | None = None  # the scenario's tick, when the design lowered it
-    anchors: dict[int, "Anchor"] = field(default_factory=dict)  # tasks the design added
-    tightened: dict[int, "Tightening"] = field(default_factory=dict)  # goals it narrowed
+    anchors: dict[int, Anchor] = field(default_factory=dict)  # tasks the design added
+    tightened: dict[int, Tightening] = field(default_factory=dict)  # goals it narrowed
     speed: float = math.nan      # [m/s] the top speed the certificates assume (start_speed)
     start_speed: tuple = ()      # (robot, |p'(0)|): the fastest robot of the loop at t = 0
 
@@ -196,7 +200,8 @@ class Design:
                          for c in task.conjuncts])
 
     def Gamma(self, agent: int, t) -> np.ndarray:
-        """Gamma_{i,j}(t) = gamma_{i,j}(t) - rho^t_{i,j}(t) (defined before eq. 28) of every conjunct."""
+        """Gamma_{i,j}(t) = gamma_{i,j}(t) - rho^t_{i,j}(t) (defined before eq. 28) of every
+        conjunct."""
         task = self.tasks[agent]
         return np.array([c.gamma(t) for c in task.conjuncts]) - self.rho_t(agent, t)
 
@@ -382,7 +387,7 @@ def design(s: Scenario, verify: bool = True) -> Design:
     # 3. The final bound each used estimate needs: rho^t of every conjunct that reads it
     #    must stay below estimation_share * rho_max from the window's start on.
     need_at_window: dict[tuple[int, int], tuple[float, float]] = {}
-    for i, (known, est, _, _, rho_max, window, _) in task_info.items():
+    for i, (_, est, _, _, rho_max, window, _) in task_info.items():
         budget = spec.estimation_share * rho_max
         for pred in stl.predicates_of(stl.non_temporal(formulas[i])):
             kind, base = predicate_kind(pred)
@@ -448,9 +453,10 @@ def design(s: Scenario, verify: bool = True) -> Design:
             else:
                 # eq. (14) with equality; exact when the rho share one rate.
                 A = np.abs(mats.M_inv[r])
-                delta = Exponential(float(sum(A[c] * rho[q].v0 for c, q in enumerate(mats.order))),
-                                    float(sum(A[c] * rho[q].vinf for c, q in enumerate(mats.order))),
-                                    max(rho[q].l for q in mats.order))
+                delta = Exponential(
+                    float(sum(A[c] * rho[q].v0 for c, q in enumerate(mats.order))),
+                    float(sum(A[c] * rho[q].vinf for c, q in enumerate(mats.order))),
+                    max(rho[q].l for q in mats.order))
             bounds[(j, target)] = EstimateBound(j, target, delta, rho[j],
                                                 tuple(used.get((j, target), ())))
 
@@ -472,7 +478,10 @@ def design(s: Scenario, verify: bool = True) -> Design:
             weights = _estimated_weights(kind, base, set(est))
             r = math.sqrt(base.bound) if kind != "linear" else 0.0
             probe = ConjunctFunnel(pred, kind, r, weights, Exponential(0, 0, 0))
-            rt = lambda t, p=probe: rho_t_value(p.kind, p.r, p.delta_pred(bounds, i, t))
+
+            def rt(t, p=probe, i=i):
+                return rho_t_value(p.kind, p.r, p.delta_pred(bounds, i, t))
+
             # gamma is non-increasing (the proof of Theorem 2 needs it): it starts wide
             # enough for Assumption 10, at least as wide as in the window, and is at most
             # gamma_window * rho_max at the window's start: equal when it starts above
@@ -485,7 +494,8 @@ def design(s: Scenario, verify: bool = True) -> Design:
                 g0 = max(float(rt(0.0)) + max(head, 0.0), g_win)
                 gl = math.log((g0 - ginf) / (g_win - ginf)) / t_a if g0 > g_win else lam
             gamma = Exponential(g0, ginf, gl)
-            gamma = Exponential(_pick(funnel.gamma0, n, gamma.v0), _pick(funnel.gamma_inf, n, gamma.vinf),
+            gamma = Exponential(_pick(funnel.gamma0, n, gamma.v0),
+                                _pick(funnel.gamma_inf, n, gamma.vinf),
                                 _pick(funnel.l, n, gamma.l))
             conjuncts.append(ConjunctFunnel(pred, kind, r, weights, gamma))
         tasks[i] = TaskFunnel(i, formulas[i], window, float(rho_max), float(rho_opt),
@@ -510,7 +520,7 @@ def design(s: Scenario, verify: bool = True) -> Design:
 START_SPEED_MARGIN = 1.25  # the assumed top speed is at least this times the speed at t = 0
 
 
-def start_speed(d: "Design") -> tuple[int, float]:
+def start_speed(d: Design) -> tuple[int, float]:
     """The fastest robot of the closed loop at t = 0, and its speed |p_i'(0)|.
 
     The designed law at x(0) and the initial estimates, with the coupling and the
@@ -546,7 +556,7 @@ FLOOR = 1.0        # rho >= FLOOR * degree * speed * tick keeps the sampled obse
 TICK_DIVISORS = (1, 2, 4, 5, 8, 10, 16, 20)  # the design lowers the tick to tick/n, n in these
 
 
-def speed_reason(d: "Design") -> str:
+def speed_reason(d: Design) -> str:
     """Why the certificates assume ``d.speed``, when it is not the scenario's."""
     if not d.start_speed or d.speed <= d.scenario.design.speed:
         return ""
@@ -555,7 +565,7 @@ def speed_reason(d: "Design") -> str:
             f"[design] speed {d.scenario.design.speed:g})")
 
 
-def observer_tick(d: "Design") -> tuple[float, tuple | None]:
+def observer_tick(d: Design) -> tuple[float, tuple | None]:
     """The largest tick at which the sampled observer keeps |xi| < rho (eq. (13)), and
     the (estimator, target, rho_low, deg, speed) that sets it.
 
@@ -654,7 +664,8 @@ def check_design(d: Design, robust: bool = True) -> list[Check]:
         # Relative margin: an equality design sits at rounding error from zero.
         rel = slack / np.maximum(delta, 1e-300)
         worst = np.unravel_index(np.argmin(rel), rel.shape)
-        checks.append(Check("eq. (14): sum_r |M_i^-1|_jr rho_r <= delta_j", f"estimates of {target}",
+        checks.append(Check("eq. (14): sum_r |M_i^-1|_jr rho_r <= delta_j",
+                            f"estimates of {target}",
                             float(rel[worst]) + 1e-9,
                             f"worst at estimator {mats.order[worst[0]]}, t={grid[worst[1]]:.3f}: "
                             f"slack {slack[worst]:.3e}"))

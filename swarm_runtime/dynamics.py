@@ -65,7 +65,7 @@ class SwarmModel:
     coupling_epsilon: float
 
     @classmethod
-    def build(cls, agents: tuple[AgentSpec, ...], coupling: CouplingSpec) -> "SwarmModel":
+    def build(cls, agents: tuple[AgentSpec, ...], coupling: CouplingSpec) -> SwarmModel:
         dims = np.array([a.n for a in agents])
         n = int(dims.max())
         C = np.zeros((len(agents), n, n))

@@ -93,7 +93,7 @@ class Disk:
     def bounded(self) -> bool:
         return math.isfinite(self.radius)
 
-    def moved(self, offset, widen: float) -> "Disk":
+    def moved(self, offset, widen: float) -> Disk:
         return Disk((self.centre[0] + offset[0], self.centre[1] + offset[1]),
                     self.radius + widen, absolute=False)
 
@@ -260,7 +260,7 @@ class _InnerProblem:
         self.S0 = np.zeros((len(free) + len(self.slots), self.n))
         for a, r in row.items():
             self.S0[r, : x0[a].shape[0]] = x0[a]
-        for (i, m), r in slot_row.items():
+        for (_, m), r in slot_row.items():
             self.S0[r, : x0[m].shape[0]] = x0[m]
         instances = []
         for i in owners:
@@ -417,7 +417,8 @@ def robust_checks(design) -> list:
         elif m.margin > 0:
             detail = f"least margin at t={t:.3f} (phi_{m.binding})"
         else:
-            detail = (f"at t={t:.3f}, for some place of agent(s) {others} inside their own funnels, "
+            detail = (f"at t={t:.3f}, for some place of agent(s) {others} "
+                      "inside their own funnels, "
                       f"phi_{m.binding} cannot be lifted to rho_max - {1 - MARGIN:g} Gamma_bar: "
                       "relax its bounds, tighten the tasks of the agents it estimates, or "
                       "start it later")

@@ -57,7 +57,8 @@ BODY_RADIUS = (0.15, 0.25)      # L [m]
 GRID_SPACING = (2.5, 3.5)       # random swarms: spacing of the jittered grid [m]
 GRID_JITTER = 0.25              # of the spacing, per coordinate
 REGULAR_SPACING = 3.0           # grid, ring and line swarms [m]
-EXTRA_LINKS = (0.15, 0.45)      # extra links per robot over the spanning tree (mean degree ~2.3-2.9)
+EXTRA_LINKS = (0.15, 0.45)      # extra links per robot over the spanning tree
+                                # (mean degree ~2.3-2.9)
 LINK_REACH = 1.5                # an extra link joins robots at most this many spacings apart
 TASK_SHARE = 0.8                # share of robots with a task (random swarms)
 GOAL_DISTANCE = (1.5, 3.5)      # how far a goal-seeking robot's witness lies from its start [m]

@@ -43,7 +43,7 @@ class Launch:
     interrupted: bool = False  # stopped by Ctrl-C or SIGTERM
     recording_gap: str = ""  # why the recording does not cover the whole run ("" if it does)
     recorder_status: int | None = None
-    memory: "MemorySampler | None" = None  # the children's memory, sampled while they run
+    memory: MemorySampler | None = None  # the children's memory, sampled while they run
 
     @property
     def died(self) -> dict[str, int]:
@@ -324,7 +324,7 @@ def _proc_kb(pid: int, name: str, field: str) -> int | None:
     return None
 
 
-def _supervise(procs: dict[str, subprocess.Popen], chaos: "ProcessFaults",
+def _supervise(procs: dict[str, subprocess.Popen], chaos: ProcessFaults,
                echo: _Echo | None = None, memory: MemorySampler | None = None) -> int:
     """Wait for the world, which ends the run; apply process faults as they fall due."""
     world = procs["world"]

@@ -20,7 +20,6 @@ Controller (Sec. "Distributed Controller Design", Theorem 2):
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -236,7 +235,8 @@ class FunnelBank:
         a_tgt[self.norm_pred], b_tgt[self.norm_pred] = self.norm_a_is_target, self.norm_b_is_target
 
         def segments(owner):  # entries are laid out predicate by predicate
-            return np.concatenate([[0], np.cumsum(np.bincount(owner, minlength=p))]).astype(np.int64)
+            return np.concatenate(
+                [[0], np.cumsum(np.bincount(owner, minlength=p))]).astype(np.int64)
 
         dl_pred, dl_w, dl0, dlinf, dll = self.dl
         f = np.ascontiguousarray
@@ -248,7 +248,8 @@ class FunnelBank:
                 f(self.lin_coeff), f(self.lin_is_target, np.bool_), f(self.lin_const))
 
     def _smooth_min(self, values: np.ndarray):
-        """Segment-wise smooth min and its weights: of the robustness (eq. 32) or of Gamma (eq. 31)."""
+        """Segment-wise smooth min and its weights: of the robustness (eq. 32) or of Gamma
+        (eq. 31)."""
         m = np.minimum.reduceat(values, self.starts)
         ex = np.exp(-self.eta * (values - m[self.pred_inst]))
         total = np.add.reduceat(ex, self.starts)

@@ -17,7 +17,8 @@ Keys (one run prefix ``swarm/<run>``, so that two runs never hear each other)::
     swarm/<run>/recorder/progress recorder -> world  Recorded (every tick up to k is on disk)
     swarm/<run>/alive/world       liveliness token of the world
     swarm/<run>/alive/agent/<i>   liveliness token of agent i (declared after its subscriptions)
-    swarm/<run>/alive/recorder    liveliness token of the recorder (it subscribes to every key above)
+    swarm/<run>/alive/recorder    liveliness token of the recorder (it subscribes to every key
+                                  above)
 
 An agent subscribes only to ``world/obs/<i>``, ``world/ctl`` and ``agent/<j>/nbr`` of its
 direct neighbours j. Every lockstep publisher is RELIABLE with congestion control BLOCK:
@@ -223,7 +224,8 @@ class _Reader:
 
     def take(self, n: int) -> bytes:
         if self.pos + n > len(self.data):
-            raise ProtocolError(f"truncated message: needs {self.pos + n} bytes, has {len(self.data)}")
+            raise ProtocolError(f"truncated message: needs {self.pos + n} bytes, "
+                                f"has {len(self.data)}")
         out = self.data[self.pos: self.pos + n]
         self.pos += n
         return out

@@ -63,7 +63,8 @@ class AgentSpec:
                     f"an omni robot's x0 has 3 components (x, y, theta), got {len(self.x0)}", "x0")
         else:
             if self.dim < 2:
-                raise ScenarioError(f"dim must be >= 2 (positions are x[:2]), got {self.dim}", "dim")
+                raise ScenarioError(f"dim must be >= 2 (positions are x[:2]), got {self.dim}",
+                                    "dim")
             if len(self.x0) != self.dim:
                 raise ScenarioError(f"x0 has {len(self.x0)} components, dim is {self.dim}", "x0")
         if not all(math.isfinite(v) and abs(v) <= MAX_COORDINATE for v in self.x0):
@@ -126,9 +127,11 @@ class DesignSpec:
     # task, a disk around the partner); halfway (0.5) it stood 2 m from partners in the
     # case study, and the coupling's attraction drove five tasks of one cluster onto it.
     rho_max_position: float = 0.9
-    gamma_window: float = 0.9     # gamma(window start) <= this * rho_max (equal when gamma decays onto it)
+    gamma_window: float = 0.9     # gamma(window start) <= this * rho_max (equal when gamma
+                                  # decays onto it)
     init_fraction: float = 0.5    # |xi(0)| <= this * rho(0) when drawing initial estimates
-    speed: float = 3.5            # [m/s] the top robot speed the certificate assumes (a run checks it)
+    speed: float = 3.5            # [m/s] the top robot speed the certificate assumes (a run
+                                  # checks it)
     anchor_radius: float = 0.75   # [m] psi^Bound radius for a taskless agent that estimates read
     # A task that reads estimates starts its funnel at least this * rho_max above rho^t(0).
     reader_head: float = 3.0
@@ -223,7 +226,7 @@ class Scenario:
         """Plain data (JSON/TOML-able) of the effective scenario."""
         return _plain(self)
 
-    def replace(self, **changes) -> "Scenario":
+    def replace(self, **changes) -> Scenario:
         return dataclasses.replace(self, **changes)
 
 
@@ -538,4 +541,5 @@ def _check_funnel(f: FunnelSpec, conjuncts: int, where: str) -> None:
         values = getattr(f, name)
         if values is not None and len(values) not in (1, conjuncts):
             raise ScenarioError(
-                f"has {len(values)} values; the formula has {conjuncts} conjuncts", f"{where}.{name}")
+                f"has {len(values)} values; the formula has {conjuncts} conjuncts",
+                f"{where}.{name}")

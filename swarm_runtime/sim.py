@@ -360,7 +360,6 @@ class ContinuousLoop:
             pattern[:Nn, Nn + r * n: Nn + (r + 1) * n] = True
         A = self.peer_sum.tolil()
         for p in range(P):
-            block = slice(Nn + p * n, Nn + (p + 1) * n)
             for c in range(n):
                 row = Nn + p * n + c
                 pattern[row, Nn + p * n + c] = True

@@ -1,4 +1,5 @@
-"""Tests of swarm_runtime.design: observer bounds (eq. 14/15, Prop. 1), funnels, conditions (i)-(iii).
+"""Tests of swarm_runtime.design: observer bounds (eq. 14/15, Prop. 1), funnels, conditions
+(i)-(iii).
 
 The paper's case study (scenarios/paper16.toml) must be designed feasibly, every condition
 re-checked here from its definition; Proposition 1 and Assumption 8 are checked as
@@ -10,9 +11,7 @@ from __future__ import annotations
 
 import math
 import types
-from pathlib import Path
 
-import networkx as nx
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, assume, given, settings

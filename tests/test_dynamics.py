@@ -8,7 +8,6 @@ derivative bounded by 2 pi f_max amplitude, a pure function of the seed).
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest

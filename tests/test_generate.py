@@ -1,4 +1,5 @@
-"""The scenario generator: valid, deterministic, jointly feasible scenarios, and `swarm scenario`."""
+"""The scenario generator: valid, deterministic, jointly feasible scenarios, and
+`swarm scenario`."""
 
 from __future__ import annotations
 
@@ -90,7 +91,8 @@ def test_the_tasks_have_a_joint_solution():
         margins = {(i, n): 0.0 for i, phi in formulas.items()
                    for n in range(len(stl.predicates_of(phi)))}
         x0 = {a.id: np.asarray(a.x0) for a in loaded.agents}
-        value, _, _ = feasibility.joint_feasibility(formulas, margins, x0, {a.id: 3 for a in loaded.agents})
+        value, _, _ = feasibility.joint_feasibility(formulas, margins, x0,
+                                                    {a.id: 3 for a in loaded.agents})
         assert value > 0, (layout, kind, seed)
 
 

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import networkx as nx
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, assume, given, settings
@@ -81,7 +80,8 @@ def test_disagreement_equals_M_times_error_for_every_target_of_paper16(paper):
 
 
 def test_disagreement_degree_is_the_diagonal_of_M(paper):
-    """xi is affine in the own estimate with slope |peers| + h = (M_i)_jj (what observer_step uses)."""
+    """xi is affine in the own estimate with slope |peers| + h = (M_i)_jj (what observer_step
+    uses)."""
     s, d = paper
     comm = s.comm_graph()
     for target in s.agent_ids:
@@ -151,10 +151,14 @@ observer_cases = dict(
 
 
 def _independent_root(target: float, c: float) -> float:
-    """eps with tanh(eps/2) + c (1 + cosh eps) eps = target, by brentq (not the library's Newton)."""
+    """eps with tanh(eps/2) + c (1 + cosh eps) eps = target, by brentq (not the library's
+    Newton)."""
     if target == 0.0:
         return 0.0
-    f = lambda x: np.tanh(0.5 * x) + c * (1.0 + np.cosh(x)) * x - abs(target)
+
+    def f(x):
+        return np.tanh(0.5 * x) + c * (1.0 + np.cosh(x)) * x - abs(target)
+
     hi = 1.0
     while f(hi) < 0:
         hi *= 2.0
@@ -295,7 +299,10 @@ def test_sampled_observer_keeps_the_disagreement_inside_its_funnel(
     omega = rng.uniform(0.3, 1.5, size=2)
     phase = rng.uniform(0, 2 * np.pi, size=2)
     x0 = rng.normal(size=2)
-    true_state = lambda t: x0 + speed / omega * np.sin(omega * t + phase)
+
+    def true_state(t):
+        return x0 + speed / omega * np.sin(omega * t + phase)
+
     # Assumption 10 as the design draws it: xi(0) = f rho(0) U(-1, 1), x_hat(0) = x(0) + M^-1 xi(0),
     # f = init_fraction = 0.5. (Every estimator steps at once with its neighbours held, so
     # the tick-1 xi is not the predicted one: from |xi(0)| near rho(0) and a stiff tick,
@@ -372,7 +379,7 @@ id = 4
 model = "single_integrator"
 dim = 3
 x0 = [3.0, 1.0, -0.2]
-"""
+"""  # noqa: E501 - agent 1's formula: a TOML string is one line
 
 
 @pytest.fixture(scope="module")
@@ -467,7 +474,7 @@ def test_funnel_bank_gradient_matches_finite_differences(which, request):
     n = max(dims.values())
     rng = np.random.default_rng(11)
     h = 1e-5
-    for i, task in d.tasks.items():
+    for task in d.tasks.values():
         bank, rows = _task_bank(d, task, n)
         psi = stl.non_temporal(task.formula)
         S = _near_initial(d, task, rows, n, rng, 0.3)

@@ -41,7 +41,8 @@ def test_the_recording_of_the_case_study_agrees_with_the_run(recording, tmp_path
         assert mine["agent"] == run["agent"] and mine["satisfied"] == run["satisfied"]
         # The run also checked every substep; the recording has the ticks.
         assert mine["least_robustness"] >= run["least_robustness"] - 1e-9
-        assert mine["least_robustness"] - run["least_robustness"] < 0.05 * max(1, abs(run["least_robustness"]))
+        assert (mine["least_robustness"] - run["least_robustness"]
+                < 0.05 * max(1, abs(run["least_robustness"])))
     used = {(e["estimator"], e["target"]): e for e in report["estimates"] if e["used_by"]}
     for e in launch.verdict["estimates"]:
         assert used[(e["estimator"], e["target"])]["max_error_over_delta"] == \
@@ -422,7 +423,8 @@ def test_replay_serves_a_recording_to_a_viewer_that_connects(recording, tmp_path
             time.sleep(1)
             printed = subprocess.run([str(rerun), "rrd", "print", str(saved)], capture_output=True,
                                      text=True, env=env).stdout
-            rows = [line for line in printed.splitlines() if " - /plots/task/16/funnel_lower - " in line]
+            rows = [line for line in printed.splitlines()
+                    if " - /plots/task/16/funnel_lower - " in line]
             if rows:
                 break
         viewer.terminate()
@@ -519,7 +521,7 @@ def test_every_scene_message_is_a_foxglove_scene_update_that_shows_the_run(recor
         assert [(s["pose"]["position"]["x"], s["pose"]["position"]["y"]) for s in spheres] == \
                [(p["position"]["x"], p["position"]["y"]) for p in pose]
         where = {a: pose[k]["position"] for k, a in enumerate(d.scenario.agent_ids)}
-        for name, (i, j) in read.items():
+        for name, (_, j) in read.items():
             disc = entities[name]["cylinders"][0]
             c, r = disc["pose"]["position"], disc["size"]["x"] / 2
             assert math.hypot(c["x"] - where[j]["x"], c["y"] - where[j]["y"]) <= r, (name, log_time)

@@ -11,11 +11,9 @@ import time
 from pathlib import Path
 
 import numpy as np
-import pytest
 
 from helpers import running_swarm
-from swarm_runtime import design as designs
-from swarm_runtime import launcher, scenario, sim
+from swarm_runtime import scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 from conftest import PAPER16_PATH as PAPER16  # noqa: E402 - the shared path

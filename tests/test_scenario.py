@@ -9,7 +9,6 @@ and 6, Corollary 1). The bad files are built by editing the text of paper16.toml
 from __future__ import annotations
 
 import re
-from pathlib import Path
 
 import pytest
 from hypothesis import given, settings

@@ -70,7 +70,7 @@ def test_the_configuration_file_is_the_base_of_the_session(tmp_path):
     """A listen endpoint set only in the file is where the session listens."""
     port = free_port()
     conf = tmp_path / "z.json5"
-    conf.write_text('{ listen: { endpoints: ["tcp/127.0.0.1:%d"] } }' % port)
+    conf.write_text(f'{{ listen: {{ endpoints: ["tcp/127.0.0.1:{port}"] }} }}')
     session = open_session("router", [], [], patience=5.0, config_file=str(conf))
     try:
         for _ in range(50):

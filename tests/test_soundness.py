@@ -246,7 +246,8 @@ def test_paper16_holds_for_disturbance_seeds(seed):
 
 
 SWEEP = [(kind, n, seed) for seed in range(200)
-         for kind, n in [(("paper", "goals", "mix")[seed % 3], (4, 8, 16, 24, 32, 48, 64)[seed % 7])]]
+         for kind, n in [(("paper", "goals", "mix")[seed % 3],
+                          (4, 8, 16, 24, 32, 48, 64)[seed % 7])]]
 
 
 @pytest.mark.slow
@@ -279,7 +280,8 @@ def test_a_taskless_agent_that_an_estimate_reads_is_anchored():
     radius = d.scenario.design.anchor_radius
     assert c.r == pytest.approx(radius)
     gap = np.linalg.norm(np.array(c.predicate.offset) - np.array(d.scenario.agent(4).x0[:2]))
-    assert 0.5 * radius - 1e-9 <= gap <= feasibility.ANCHOR_SPEED_SHARE * d.scenario.design.speed * 4.0 + 1e-6
+    assert 0.5 * radius - 1e-9 <= gap <= (feasibility.ANCHOR_SPEED_SHARE * d.scenario.design.speed
+                                          * 4.0 + 1e-6)
     assert 4 in feasibility.driven_agents(d)
     # Its disk is the anchor's now, not the drift's, and Step C holds for phi_1.
     L, _ = feasibility.lower_edge(d, 4, 4.5)

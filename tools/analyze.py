@@ -121,7 +121,7 @@ def build_trace(rec: Recording, s) -> Trace:
     stop = None
     unreadable = 0
     fault_events = []
-    for topic, _, msg in rec.messages:
+    for _, _, msg in rec.messages:
         kind = msg.get("type") if isinstance(msg, dict) else None
         try:
             if kind == "Observation":
@@ -211,7 +211,8 @@ def analyze(path: str | Path, out: str | Path | None = None, agent: int | None =
         rec.complete = False
         rec.end_note = ("the world's Stop is not in the recording: the run did not end "
                         f"(the world was killed?); it is recorded to t = {float(times[-1]):.3f} s")
-    report = {"recording": str(path), "scenario": s.name, "run": rec.metadata["scenario"].get("run"),
+    report = {"recording": str(path), "scenario": s.name,
+              "run": rec.metadata["scenario"].get("run"),
               "complete": rec.complete, "ticks_recorded": K, "ends_at_s": float(times[-1]),
               "end_note": rec.end_note, "stop_reason": trace.stop_reason, "notes": trace.notes}
 
@@ -339,7 +340,8 @@ def draw_figures(trace: Trace, d, s, agent: int, out: Path, true_rho) -> list[st
     ax.set_aspect("equal")
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
-    ax.set_title(f"(a) trajectories; estimates by agent {agent} with regions of radius ||delta(t)||")
+    ax.set_title(f"(a) trajectories; estimates by agent {agent} "
+                 "with regions of radius ||delta(t)||")
     ax.legend(fontsize=7, loc="best")
     files.append(_save(fig, out, "fig2a_trajectories.png"))
 
@@ -423,7 +425,8 @@ def markdown(report: dict, agent: int, figures: list[str]) -> str:
                       "Everything below is computed from what is there."]
     if report["stop_reason"] and report["stop_reason"] != "horizon":
         lines += ["", f"**The run was stopped:** {report['stop_reason']}"]
-    lines += ["", f"Verdict: {'every task satisfied and every bound held' if report['ok'] else 'FAILED'}",
+    verdict = "every task satisfied and every bound held" if report["ok"] else "FAILED"
+    lines += ["", f"Verdict: {verdict}",
               "", "## Tasks (robustness recomputed from the recorded true states)", "",
               "| task | window | least robustness in the window | satisfied |", "|---|---|---|---|"]
     for t in report["tasks"]:
@@ -431,18 +434,21 @@ def markdown(report: dict, agent: int, figures: list[str]) -> str:
         lines.append(f"| phi_{t['agent']} | [{t['window'][0]:g}, {t['window'][1]:g}] | {least} | "
                      f"{'yes' if t['satisfied'] else 'NO'} |")
     lines += ["", "## Estimates read by tasks", "",
-              "| estimate | used by | max abs(x~)/delta | first break | max abs(xi)/rho | first break |",
+              "| estimate | used by | max abs(x~)/delta | first break "
+              "| max abs(xi)/rho | first break |",
               "|---|---|---|---|---|---|"]
     for e in report["estimates"]:
         if e["used_by"]:
-            lines.append(f"| x^{e['estimator']}_{e['target']} | phi_{','.join(map(str, e['used_by']))} | "
+            lines.append(f"| x^{e['estimator']}_{e['target']} "
+                         f"| phi_{','.join(map(str, e['used_by']))} | "
                          f"{e['max_error_over_delta']:.4f} | {e['first_break_s'] or '-'} | "
                          f"{e['max_xi_over_rho']:.4f} | {e['first_xi_break_s'] or '-'} |")
     others = [e for e in report["estimates"] if not e["used_by"]]
     if others:
         worst = max(others, key=lambda e: e["max_error_over_delta"])
         lines += ["", f"The other {len(others)} estimates: largest abs(x~)/delta "
-                      f"{worst['max_error_over_delta']:.4f} (x^{worst['estimator']}_{worst['target']})."]
+                      f"{worst['max_error_over_delta']:.4f} "
+                      f"(x^{worst['estimator']}_{worst['target']})."]
     gaps = [l for l in report["links"] if l["gaps"]]
     lines += ["", "## Links", "", f"{len(report['links'])} directed links; "
               + (f"{len(gaps)} with gaps." if gaps else "no gaps, largest data age 0 ticks.")]
@@ -458,14 +464,18 @@ def markdown(report: dict, agent: int, figures: list[str]) -> str:
         heal = f"healed at {f['heal_s']:g} s" if f["heal_s"] is not None else "not healed"
         lines.append(f"- {f['fault']} ({heal}): "
                      + (f"{len(f['broken_bounds'])} estimation bounds broken; "
-                        + ("all held again after the heal" if f["recovered"] else "NOT all recovered")
+                        + ("all held again after the heal" if f["recovered"]
+                           else "NOT all recovered")
                         if f["broken_bounds"] else "no bound broken")
                      + (f"; tasks broken: {f['tasks_broken']}" if f["tasks_broken"] else
                         "; every task still satisfied"))
         for b in f["broken_bounds"]:
-            lines.append(f"  - {b['estimate']}{' (read by phi_' + ','.join(map(str, b['used_by'])) + ')' if b['used_by'] else ''}: "
-                         f"abs(x~)/delta up to {b['max_error_over_delta']:.3f} between {b['first_s']:.2f} s "
-                         f"and {b['last_s']:.2f} s; {'recovered' if b['recovered'] else 'not recovered'}")
+            readers = (" (read by phi_" + ",".join(map(str, b["used_by"])) + ")"
+                       if b["used_by"] else "")
+            lines.append(f"  - {b['estimate']}{readers}: "
+                         f"abs(x~)/delta up to {b['max_error_over_delta']:.3f} "
+                         f"between {b['first_s']:.2f} s and {b['last_s']:.2f} s; "
+                         f"{'recovered' if b['recovered'] else 'not recovered'}")
     lines += ["", f"## Figures for agent {agent} (the panels of the paper's Fig. 4)", ""]
     lines += [f"![{f}]({f})" for f in figures]
     return "\n".join(lines) + "\n"

@@ -59,7 +59,8 @@ def layout(design):
     extent = round(float(np.max(np.ptp(start, axis=0))), 2) if len(start) > 1 else 1.0
     scene = fl.ThreeDeePanel(title="swarm", config=fl.ThreeDeeConfig(
         fixed_frame="world",
-        camera_state=fl.ThreeDeeCameraState(perspective=False, phi=0.0, distance=round(2.5 * extent + 5, 2),
+        camera_state=fl.ThreeDeeCameraState(perspective=False, phi=0.0,
+                                            distance=round(2.5 * extent + 5, 2),
                                             target=(float(centre[0]), float(centre[1]), 0.0)),
         topics={"/world/scene": fl.BaseRendererSceneUpdateTopicSettings(visible=True),
                 "/world/poses": fl.BaseRendererPosesTopicSettings(visible=True, type="arrow")}))

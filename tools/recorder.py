@@ -1,13 +1,13 @@
 """``python -m tools.recorder --scenario FILE --run ID --out FILE.mcap``: record a run.
 
-It subscribes to every key of the run (one exact subscription per key), writes every message to MCAP as it arrives,
-and derives per tick, per agent, the funnels, the bounds delta and rho and the
-estimated and true robustness (see ``tools/recording.py`` for the layout). It
-declares itself with a liveliness token; the world waits for it when told to
+It subscribes to every key of the run (one exact subscription per key), writes every
+message to MCAP as it arrives, and derives per tick, per agent, the funnels, the bounds
+delta and rho and the estimated and true robustness (see ``tools/recording.py`` for the
+layout). It declares itself with a liveliness token; the world waits for it when told to
 (``--recorder``), so that no tick goes unrecorded, and it reports every few ticks what
 is on disk (``Recorded``): the world keeps at most ``world.main.RECORDER_WINDOW`` ticks
-ahead of the recording, so a recorder killed mid-run loses no more. It stops at the world's Stop, or
-when the world's token vanishes, and writes what it counted.
+ahead of the recording, so a recorder killed mid-run loses no more. It stops at the
+world's Stop, or when the world's token vanishes, and writes what it counted.
 """
 
 from __future__ import annotations

@@ -313,5 +313,5 @@ def recorded_until(path: str | Path) -> tuple[float | None, str]:
         raise RecordingError(f"{path}: cannot open: {exc.strerror}") from None
 
 
-__all__ = ["RecordingWriter", "read_recording", "recorded_until", "Recording", "RecordingError", "plain",
-           "McapError"]
+__all__ = ["RecordingWriter", "read_recording", "recorded_until", "Recording", "RecordingError",
+           "plain", "McapError"]

@@ -11,8 +11,9 @@ it, tells everyone with a ``Membership`` on world/ctl (its neighbours then hold 
 message), and drives its robot with ``--missing-input``: ``hold`` (its last hold, the
 onboard loop running on frozen estimates) or ``zero`` (no input). When its token comes
 back, or a late input shows it working, the world names a tick ``REJOIN_AHEAD`` ticks
-ahead from which everyone waits for it again (repeating it every tick until then); the agent re-initialises its estimates there
-(``agent/main.py``). With ``--on-loss abort`` the world ends the run at the first loss.
+ahead from which everyone waits for it again (repeating it every tick until then); the
+agent re-initialises its estimates there (``agent/main.py``). With ``--on-loss abort`` the
+world ends the run at the first loss.
 SIGTERM, or a first SIGINT, stops the run early: the world ends the tick it is in (an input
 it is waiting for included), publishes its Stop and writes the verdict, marked "stopped
 early by SIGTERM". It ignores further SIGTERMs while it writes (so that a container stack
@@ -24,7 +25,6 @@ once. Exit status: 0 when every task and bound held, 1 when one failed, 2 for ba
 from __future__ import annotations
 
 import argparse
-import json
 import signal
 import sys
 import time
