@@ -404,8 +404,11 @@ def cmd_up(args) -> int:
             from .errors import ScenarioError
             raise ScenarioError("the live view comes from the recorder: drop --no-record",
                                 "--rerun")
-        if rerun[0] == "serve":
-            _check_port_free(int(rerun[1]), "--rerun serve", "the recorder serves Rerun there")
+        assert rerun is not None  # None only when the flag is not given
+        mode, target = rerun
+        if mode == "serve":
+            assert target is not None  # serve comes with its port
+            _check_port_free(int(target), "--rerun serve", "the recorder serves Rerun there")
     if args.foxglove is not None:
         from .errors import ScenarioError, require
         require("foxglove", "viz", "--foxglove")  # here, before any process starts
@@ -639,8 +642,11 @@ def cmd_replay(args) -> int:
     from tools.live import parse_rerun_flag, replay
     from tools.recording import RecordingError
     try:
-        mode, target = parse_rerun_flag(args.rerun)
+        flag = parse_rerun_flag(args.rerun)
+        assert flag is not None  # --rerun is required, with a mode at least
+        mode, target = flag
         if mode == "serve":
+            assert target is not None  # serve comes with its port
             _check_port_free(int(target), "--rerun serve", "swarm replay serves Rerun there")
         ticks = replay(args.recording, mode, target, progress=print_progress,
                        serving=_serve_until_stopped)
@@ -671,7 +677,7 @@ def cmd_fault(args) -> int:
     from .transport import (ConnectError, Deadline, Inbox, default_endpoint, lockstep_publisher,
                             not_connected, open_for)
     try:
-        groups = ()
+        groups: tuple[tuple[int, ...], ...] = ()
         if args.groups:
             try:
                 groups = tuple(tuple(int(a) for a in g.split(",")) for g in args.groups.split("|"))

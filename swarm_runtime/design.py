@@ -224,13 +224,14 @@ class Design:
 def task_slots(comm, agent: int, formula) -> tuple[tuple[int, ...], tuple[int, ...]]:
     """Split the agents of ``agent``'s task into known (itself, neighbours) and estimated."""
     neighbours = set(comm.neighbors(agent))
-    known, estimated = [], []
+    known: list[int] = []
+    estimated: list[int] = []
     for j in sorted(stl.agents_of(formula)):
         (known if j == agent or j in neighbours else estimated).append(j)
     return tuple(known), tuple(estimated)
 
 
-def predicate_kind(pred) -> tuple[str, object]:
+def predicate_kind(pred) -> tuple[str, stl.Predicate]:
     """("upper" | "lower" | "linear", base predicate) after folding a negation."""
     negated = isinstance(pred, stl.Not)
     base = pred.predicate if negated else pred
@@ -379,8 +380,8 @@ def design(s: Scenario, verify: bool = True) -> Design:
         if funnel.rho_max is not None:
             rho_max = funnel.rho_max
         else:
-            base = max(rho_init, 0.0)
-            rho_max = base + spec.rho_max_position * (rho_opt - base)
+            floor = max(rho_init, 0.0)
+            rho_max = floor + spec.rho_max_position * (rho_opt - floor)
         window = stl.window(phi, funnel.t_star)
         task_info[i] = (known, est, rho_init, rho_opt, rho_max, window, funnel)
 
@@ -394,7 +395,7 @@ def design(s: Scenario, verify: bool = True) -> Design:
             weights = _estimated_weights(kind, base, set(est))
             if not weights:
                 continue
-            r = math.sqrt(base.bound) if kind != "linear" else 0.0
+            r = math.sqrt(base.bound) if isinstance(base, stl.NormPredicate) else 0.0
             if kind == "upper":
                 d_pred = r - math.sqrt(max(r * r - budget, 0.0))
             elif kind == "lower":
@@ -476,7 +477,7 @@ def design(s: Scenario, verify: bool = True) -> Design:
         for n, pred in enumerate(preds):
             kind, base = predicate_kind(pred)
             weights = _estimated_weights(kind, base, set(est))
-            r = math.sqrt(base.bound) if kind != "linear" else 0.0
+            r = math.sqrt(base.bound) if isinstance(base, stl.NormPredicate) else 0.0
             probe = ConjunctFunnel(pred, kind, r, weights, Exponential(0, 0, 0))
 
             def rt(t, p=probe, i=i):
@@ -520,7 +521,7 @@ def design(s: Scenario, verify: bool = True) -> Design:
 START_SPEED_MARGIN = 1.25  # the assumed top speed is at least this times the speed at t = 0
 
 
-def start_speed(d: Design) -> tuple[int, float]:
+def start_speed(d: Design) -> tuple[int, float] | tuple[()]:
     """The fastest robot of the closed loop at t = 0, and its speed |p_i'(0)|.
 
     The designed law at x(0) and the initial estimates, with the coupling and the
@@ -663,12 +664,12 @@ def check_design(d: Design, robust: bool = True) -> list[Check]:
         slack = delta - A @ rho
         # Relative margin: an equality design sits at rounding error from zero.
         rel = slack / np.maximum(delta, 1e-300)
-        worst = np.unravel_index(np.argmin(rel), rel.shape)
+        cell = np.unravel_index(np.argmin(rel), rel.shape)  # (estimator row, time)
         checks.append(Check("eq. (14): sum_r |M_i^-1|_jr rho_r <= delta_j",
                             f"estimates of {target}",
-                            float(rel[worst]) + 1e-9,
-                            f"worst at estimator {mats.order[worst[0]]}, t={grid[worst[1]]:.3f}: "
-                            f"slack {slack[worst]:.3e}"))
+                            float(rel[cell]) + 1e-9,
+                            f"worst at estimator {mats.order[cell[0]]}, t={grid[cell[1]]:.3f}: "
+                            f"slack {slack[cell]:.3e}"))
         for j in mats.order:
             b = d.bounds[(j, target)]
             if b.rho.vinf <= 0 or b.rho.v0 < b.rho.vinf:

@@ -253,7 +253,7 @@ class LinkLayer:
     keeps the last ``max_delay`` ticks of messages for delayed links.
     """
 
-    def __init__(self, schedule):
+    def __init__(self, schedule) -> None:
         self.schedule = schedule
         self.history: dict[int, dict[int, object]] = {}  # tick -> sender -> message
         self.drops = 0

@@ -168,9 +168,9 @@ def agent_disks(design, t: float) -> dict[int, Disk]:
                         math.inf if j in driven else free_speed(design, j) * t)
         # The speed the certificate assumes bounds every robot from its start; a
         # formation member stays one (its place is still taken relative to partners).
-        reach = Disk((x0[j][0], x0[j][1]), speed_bound(design, j, driven) * t, best.absolute)
-        if reach.radius < best.radius:
-            best = reach
+        reachable = Disk((x0[j][0], x0[j][1]), speed_bound(design, j, driven) * t, best.absolute)
+        if reachable.radius < best.radius:
+            best = reachable
         out[j] = best
         return best
 
@@ -408,6 +408,7 @@ def robust_checks(design) -> list:
             m = cluster_margin(design, cluster, t, cache[t])
             if worst is None or m.margin < worst[1].margin:
                 worst = (t, m)
+        assert worst is not None  # check_times gives three times at least
         t, m = worst
         others = sorted({a for _, a in m.worst})
         if m.unbounded:

@@ -87,12 +87,12 @@ class Forked:
         return self.returncode
 
     def wait(self, timeout: float | None = None) -> int:
-        limit = None if timeout is None else time.monotonic() + timeout
-        while self.poll() is None:
-            if limit is not None and time.monotonic() >= limit:
+        start = time.monotonic()
+        while (code := self.poll()) is None:
+            if timeout is not None and time.monotonic() >= start + timeout:
                 raise subprocess.TimeoutExpired(f"pid {self.pid}", timeout)
             time.sleep(0.01)
-        return self.returncode
+        return code
 
     def send_signal(self, signum: int) -> None:
         if self.poll() is None:  # never signal a pid that may since belong to another

@@ -388,6 +388,7 @@ def _random_witness(rng, positions, ids, seekers) -> dict[int, tuple[float, floa
                 best = (clear, p)
             if clear >= 1.0:
                 break
+        assert best is not None  # the loop ran
         witness[i] = (float(best[1][0]), float(best[1][1]))
     return witness
 

@@ -95,6 +95,7 @@ def khop_matrices(graph: nx.Graph, i: int, k: int, relay: bool = True) -> KhopMa
     else:
         L = np.zeros((0, 0))
     neighbours_i = set(graph.neighbors(i))
+    h: list[float]
     if relay:
         h = [len(set(graph.neighbors(j)) & neighbours_i) for j in order]
     else:

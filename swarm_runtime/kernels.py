@@ -471,14 +471,16 @@ def warm(role: str | None = None) -> None:
     X = np.zeros((1, 3))
     G = np.zeros((1, 3, 3))
     b1, i1 = np.ones(1, np.bool_), np.zeros(1, np.int64)
+    # The ignores: mypy gives a *-spread of unknown length (the bank) every parameter left.
     calls = {
         "observer_root": lambda: observer_root(one * 0.5, one * 0.1, np.empty(1)),
         "observer_step": lambda: observer_step(np.zeros((1, 3)), np.zeros((1, 3)), one, one,
                                                0.01, np.empty((1, 3)), np.empty((1, 3))),
-        "funnel_evaluate": lambda: funnel_evaluate(np.zeros((2, 3)), 0.0, 1.0, *bank,
-                                                   np.zeros((1, 3)), np.empty(1), np.empty(1),
-                                                   np.empty(1)),
-        "exact_robustness": lambda: exact_robustness(np.zeros((2, 3)), *bank, np.empty(1)),
+        "funnel_evaluate": lambda: funnel_evaluate(  # type: ignore[call-arg]
+            np.zeros((2, 3)), 0.0, 1.0, *bank, np.zeros((1, 3)), np.empty(1), np.empty(1),
+            np.empty(1)),
+        "exact_robustness": lambda: exact_robustness(  # type: ignore[call-arg]
+            np.zeros((2, 3)), *bank, np.empty(1)),
         "input_matrices": lambda: input_matrices(G, b1, X, G.copy()),
         "inputs_from_terms": lambda: inputs_from_terms(G, X, i1, 0.0, X.copy()),
         "coupling": lambda: coupling(X, one, 1.0, 0.1, X.copy()),

@@ -98,7 +98,7 @@ def process_commands(scenario_path: str, agent_ids, run: str, port: int, out: Pa
     return commands
 
 
-def up(scenario_path: str, agent_ids, out: Path | None = None, port: int | None = None,
+def up(scenario_path: str, agent_ids, out: Path | str | None = None, port: int | None = None,
        deadline: float = 10.0, progress: bool = True, run: str | None = None,
        commands: dict[str, list[str]] | None = None, overrides: dict | None = None,
        record: bool = True, rerun: tuple | None = None,
@@ -128,7 +128,7 @@ def up(scenario_path: str, agent_ids, out: Path | None = None, port: int | None 
             identity_files(secure, name)
     endpoint = f"{'tls' if secure else 'tcp'}/127.0.0.1:{port}"
     own = commands is None  # our own commands: we know the world's endpoint
-    if own:
+    if commands is None:
         design_path = _design_once(scenario_path, overrides, out, progress)
         commands = process_commands(scenario_path, agent_ids, run, port, out, deadline,
                                     overrides, record, rerun, world_flags, secure=secure,
@@ -144,7 +144,8 @@ def up(scenario_path: str, agent_ids, out: Path | None = None, port: int | None 
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     fork = own and forking.safe()
     if fork:  # imported once here, and every process forked from here (forking.py)
-        forking.preload({forking.entry_point(c)[0] for c in commands.values()})
+        forking.preload({entry[0] for entry in map(forking.entry_point, commands.values())
+                         if entry is not None})
     try:
         for name, cmd in commands.items():
             # Each child has its own log: a reader of our stderr that goes away

@@ -272,7 +272,9 @@ class FunnelBank:
     def exact_robustness(self, S: np.ndarray) -> np.ndarray:
         """rho^psi of each instance in the exact (min) semantics, shape (n_inst,)."""
         out = np.empty(self.n_inst)
-        kernels.exact_robustness(np.ascontiguousarray(S, dtype=float), *self.kernel_args, out)
+        # The ignore: mypy gives a *-spread of unknown length every parameter left.
+        kernels.exact_robustness(  # type: ignore[call-arg]
+            np.ascontiguousarray(S, dtype=float), *self.kernel_args, out)
         return out
 
     def evaluate(self, S: np.ndarray, t: float):
@@ -295,9 +297,10 @@ class FunnelBank:
         terms = np.empty((self.n_inst, self.n))
         rho_bar, Gamma_bar, e = np.empty(self.n_inst), np.empty(self.n_inst), np.empty(self.n_inst)
         if self.n_inst:
-            kernels.funnel_evaluate(np.ascontiguousarray(S, dtype=float), float(t),
-                                    float(self.eta), *self.kernel_args,
-                                    terms, rho_bar, Gamma_bar, e)
+            # The ignore: as in exact_robustness.
+            kernels.funnel_evaluate(  # type: ignore[call-arg]
+                np.ascontiguousarray(S, dtype=float), float(t), float(self.eta),
+                *self.kernel_args, terms, rho_bar, Gamma_bar, e)
         return terms, rho_bar, Gamma_bar, e
 
 

@@ -82,8 +82,8 @@ class AgentLaws:
         # The own task's instances, one per known agent: their terms go to those agents.
         if self.task is not None:
             rows = {a: r for r, a in enumerate(self.task.known + self.task.estimated)}
-            self.own_bank = FunnelBank(design, [TaskInstance(self.task, a, rows)
-                                                for a in self.task.known], self.n)
+            self.own_bank: FunnelBank | None = FunnelBank(
+                design, [TaskInstance(self.task, a, rows) for a in self.task.known], self.n)
             self.own_rows = rows
         else:
             self.own_bank = None
@@ -116,6 +116,7 @@ class AgentLaws:
         return result
 
     def _own_sources(self, state, obs, estimates) -> np.ndarray:
+        assert self.task is not None  # only an agent with a task has an own bank
         S = np.zeros((len(self.own_rows), self.n))
         for a, r in self.own_rows.items():
             if a == self.agent:
@@ -142,12 +143,12 @@ class AgentLaws:
         xis = {}
         if self.targets:
             own = np.array([state.estimates[p.target] for p in self.targets])
-            xi, degree = [], []
+            xi_rows, degree = [], []
             for p in self.targets:
                 peers, relayed = self._sources(p, obs, inbox)
-                xi.append(disagreement(state.estimates[p.target], peers, relayed))
+                xi_rows.append(disagreement(state.estimates[p.target], peers, relayed))
                 degree.append(len(peers) + len(relayed))  # M_jj of what was heard
-            xi = np.array(xi)
+            xi = np.array(xi_rows)
             v0, vinf, l = self._rho_params
             rho_next = (v0 - vinf) * np.exp(-l * t_next) + vinf
             stepped, _ = observer_step(own, xi, np.array(degree, float), rho_next, self.dt)
@@ -158,7 +159,7 @@ class AgentLaws:
 
         total = np.zeros(self.n)
         rho_bar = Gamma_bar = e_task = float("nan")
-        if self.own_bank is not None and self.agent in self.task.known:
+        if self.own_bank is not None and self.task is not None and self.agent in self.task.known:
             values, rb, gb, et = self._own_evaluation(state, obs)
             n_self = next(n for n, inst in enumerate(self.own_bank.instances)
                           if inst.target == self.agent)

@@ -62,7 +62,7 @@ class WorldPhysics:
         self.u_max = s.u_max
         self._build_onboard_bank()
 
-    def _build_onboard_bank(self):
+    def _build_onboard_bank(self) -> None:
         """One task instance per (robot e, task reading x_e), with its source rows."""
         comm = self.design.scenario.comm_graph()
         rows: dict = {}
@@ -115,7 +115,7 @@ class WorldPhysics:
 
     # --- one tick --------------------------------------------------------------------
     def advance(self, X: np.ndarray, t_k: float, controls: dict[int, ControlMessage],
-                silent=()) -> tuple[np.ndarray, SubstepStats | None]:
+                silent=()) -> tuple[np.ndarray, SubstepStats]:
         """Integrate from t_k to t_k + tick with the tick-k inputs; return x(k+1).
 
         ``silent``: robots whose input is zero over this tick (an agent lost, with the

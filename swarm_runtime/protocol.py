@@ -37,6 +37,7 @@ from __future__ import annotations
 import math
 import struct
 from dataclasses import dataclass, field, fields
+from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 
@@ -148,7 +149,7 @@ class Keys:
 class _Writer:
     """Encodes; refuses (ValueError) anything the decoder would reject."""
 
-    def __init__(self):
+    def __init__(self) -> None:
         self.parts: list[bytes] = []
 
     def pack(self, fmt: str, *values):
@@ -283,14 +284,14 @@ class _Reader:
             if pos + head.size > size:
                 raise ProtocolError(f"truncated message: needs {pos + head.size} bytes, "
                                     f"has {size}")
-            *key, n = head.unpack_from(data, pos)
+            *parts, n = head.unpack_from(data, pos)
             pos += head.size
             if n > MAX_DIM:
                 raise ProtocolError(f"vector length {n} exceeds {MAX_DIM}")
             end = pos + 8 * n
             if end > size:
                 raise ProtocolError(f"truncated message: needs {end} bytes, has {size}")
-            key = key[0] if key_size == 1 else tuple(key)
+            key = parts[0] if key_size == 1 else tuple(parts)
             if key in out:
                 raise ProtocolError(f"map repeats key {key}")
             out[key] = np.frombuffer(data, dtype="<f8", count=n, offset=pos).astype(float)
@@ -330,6 +331,12 @@ def _finite(name: str, value: float) -> float:
 class _FromWorld:
     """A message only the world sends: its sender is WORLD, and ``encode`` writes the
     header, then the body (``_body``)."""
+
+    if TYPE_CHECKING:  # what the messages that mix it in provide
+        KIND: ClassVar[int]
+        tick: int
+
+        def _body(self, w: _Writer) -> None: ...
 
     @property
     def sender(self) -> int:
@@ -516,6 +523,9 @@ class AgentReport:
 
 class _WorldText(_FromWorld):
     """A message from the world whose body is its text fields, in order."""
+
+    if TYPE_CHECKING:  # its subclasses are dataclasses
+        __dataclass_fields__: ClassVar[dict[str, Any]]
 
     def _body(self, w: _Writer) -> None:
         for f in fields(self)[1:]:

@@ -532,8 +532,10 @@ def check_fault(s: Scenario, f: Fault, where: str = "fault") -> None:
     elif f.kind in PROCESS_KINDS:
         if f.agent not in ids:
             raise ScenarioError(f"agent {f.agent} does not exist", f"{where}.agent")
-    elif tuple(sorted((f.source, f.target))) not in {tuple(sorted(e)) for e in s.edges}:
-        raise ScenarioError(f"({f.source}, {f.target}) is not a communication link", where)
+    else:  # drop, loss or delay: Fault has checked that it names both ends
+        assert f.source is not None and f.target is not None
+        if tuple(sorted((f.source, f.target))) not in {tuple(sorted(e)) for e in s.edges}:
+            raise ScenarioError(f"({f.source}, {f.target}) is not a communication link", where)
 
 
 def _check_funnel(f: FunnelSpec, conjuncts: int, where: str) -> None:

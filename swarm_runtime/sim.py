@@ -134,7 +134,8 @@ class LockstepWorld:
         self.rec = _Recorder(self.K, len(self.model.ids), len(self.pairs), self.model.n,
                              len(self.task_agents))
         self.rec.X[0] = self.X
-        self.fine_times, self.fine_rho = [], []
+        self.fine_times: list[np.ndarray] = []
+        self.fine_rho: list[np.ndarray] = []
         self.e_min = np.full(self.physics.bank.n_inst, np.inf)
         self.steps = np.zeros(2, np.int64)  # the world integrator's accepted, rejected steps
         self.e_max = np.full(self.physics.bank.n_inst, -np.inf)
@@ -218,6 +219,8 @@ DIVERGED = 1e6  # [m]: a position this far out means the closed loop has blown u
 
 
 class _Recorder:
+    _bounds: np.ndarray | None  # rho and delta parameters of every pair, stacked once
+
     def truncate(self, last: int) -> None:
         """Keep samples 0..last-1, and the inputs of ticks 0..last-2 (a run that stopped early)."""
         for name, value in vars(self).items():
@@ -244,7 +247,7 @@ class _Recorder:
         self.rho[k] = (r0 - rinf) * np.exp(-rl * t) + rinf
         self.delta[k] = (d0 - dinf) * np.exp(-dl * t) + dinf
 
-    def __init__(self, K, N, P, n, T):
+    def __init__(self, K: int, N: int, P: int, n: int, T: int) -> None:
         self.X = np.zeros((K + 1, N, n))
         self.X_hat = np.zeros((K + 1, P, n))
         self.xi = np.zeros((K + 1, P, n))
@@ -305,15 +308,15 @@ class ContinuousLoop:
         # Controller: every task, one instance per known agent, reading true states and
         # the owner's current estimates.
         instances = []
-        self.est_rows = []
+        est_rows: list[int] = []
         for o, task in sorted(design.tasks.items()):
             sources = {a: self.model.row(a) for a in task.known}
             for a in task.estimated:
-                sources[a] = self.N + len(self.est_rows)
-                self.est_rows.append(index[(o, a)])
+                sources[a] = self.N + len(est_rows)
+                est_rows.append(index[(o, a)])
             for a in task.known:
                 instances.append(TaskInstance(task, a, sources))
-        self.est_rows = np.asarray(self.est_rows, dtype=int)
+        self.est_rows = np.asarray(est_rows, dtype=int)
         self.bank = FunnelBank(design, instances, self.n)
         self.inst_target = np.array([self.model.row(inst.target) for inst in instances], dtype=int)
         self.size = self.N * self.n + P * self.n
@@ -378,8 +381,8 @@ def run_continuous(design: Design, horizon: float | None = None, rtol: float = 1
     loop = ContinuousLoop(design)
     model = loop.model
     X0 = np.zeros((loop.N, loop.n))
-    for r, a in enumerate(s.agents):
-        X0[r, : a.n] = a.x0
+    for r, agent in enumerate(s.agents):
+        X0[r, : agent.n] = agent.x0
     E0 = np.zeros((len(loop.pairs), loop.n))  # padded: agents of smaller state dimension
     for r, p in enumerate(loop.pairs):
         E0[r, : len(design.initial_estimates[p])] = design.initial_estimates[p]

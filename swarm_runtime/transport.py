@@ -286,7 +286,7 @@ class Inbox:
     def __init__(self, session: zenoh.Session):
         self.session = session
         self.queue: queue.SimpleQueue = queue.SimpleQueue()
-        self.subscribers = []
+        self.subscribers: list[zenoh.Subscriber] = []
 
     def subscribe(self, key: str) -> None:
         q = self.queue
@@ -307,7 +307,7 @@ class Inbox:
         self.subscribers.append(
             self.session.liveliness().declare_subscriber(key, direct(on_change), history=True))
 
-    def get(self, timeout: float):
+    def get(self, timeout: float) -> tuple[str, str, bytes] | None:
         """The next (kind, key, payload), or None after ``timeout`` seconds."""
         try:
             return self.queue.get(timeout=max(timeout, 0.0))

@@ -39,6 +39,7 @@ def running_swarm(scenario, out, *flags, until_tick: int):
     proc = subprocess.Popen([sys.executable, "-m", "swarm_runtime.cli", "up", str(scenario),
                              "--out", str(out), *flags], stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, cwd=ROOT)
+    assert proc.stderr is not None  # stderr=PIPE
     try:
         for line in proc.stderr:
             if line.startswith("world: tick") and int(line.split()[2].split("/")[0]) >= until_tick:

@@ -115,6 +115,7 @@ def run_as_processes(services: dict, out: Path, certs: Path | None = None,
     launch = launcher.up("", s.agent_ids, out=out, progress=False, commands=ordered)
     assert launch.world_status in (0, 1), launch.message  # 1: tasks not yet due
     v = launch.verdict
+    assert v is not None
     assert v["stop_reason"] == "horizon" and v["counters"]["deadline_misses"] == 0
     d = designs.design(s)
     reference = sim.run_lockstep(d, horizon=horizon)

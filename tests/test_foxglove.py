@@ -22,9 +22,10 @@ WANTED = ("/world/poses", "/derived/task/2")
 
 def _connect(port: int, proc):
     from websockets.sync.client import connect
+    from websockets.typing import Subprotocol
     while proc.poll() is None:
         try:
-            return connect(f"ws://127.0.0.1:{port}", subprotocols=["foxglove.sdk.v1"],
+            return connect(f"ws://127.0.0.1:{port}", subprotocols=[Subprotocol("foxglove.sdk.v1")],
                            open_timeout=2)
         except OSError:
             time.sleep(0.1)

@@ -496,7 +496,7 @@ def test_world_message_claiming_another_sender_is_rejected(kind):
 # --- 4. keys ---------------------------------------------------------------------------
 
 run_ids = st.text(
-    alphabet=st.characters(blacklist_characters="/*$#?", blacklist_categories=("Cs",)),
+    alphabet=st.characters(blacklist_characters="/*$#?", blacklist_categories=["Cs"]),
     min_size=1, max_size=12,
 ).filter(lambda s: s == s.strip() and s != "agent")  # "agent": see the test below
 

@@ -233,7 +233,7 @@ def _malformed(payload: bytes) -> bool:
 
 
 def _listen(inbox: Inbox, seconds: float) -> Counter:
-    got = Counter()
+    got: Counter[tuple] = Counter()
     end = time.monotonic() + seconds
     while (left := end - time.monotonic()) > 0:
         item = inbox.get(left)

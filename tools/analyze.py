@@ -115,7 +115,7 @@ def load_scenario(rec: Recording):
 def build_trace(rec: Recording, s) -> Trace:
     ids = s.agent_ids
     dims = {a.id: a.n for a in s.agents}
-    states: dict[int, dict[int, list]] = defaultdict(dict)
+    states: dict[int, dict[int, np.ndarray]] = defaultdict(dict)
     diags: dict[int, dict[int, dict]] = defaultdict(dict)
     neighbour_ticks: dict[int, set] = defaultdict(set)
     stop = None
@@ -319,7 +319,9 @@ def draw_figures(trace: Trace, d, s, agent: int, out: Path, true_rho) -> list[st
         ax.plot(p[:, 0], p[:, 1], color="0.6", lw=0.8)
         ax.plot(p[0, 0], p[0, 1], "x", color="0.3", ms=5)
         ax.plot(p[-1, 0], p[-1, 1], "o", color="0.3", ms=3)
-        ax.annotate(str(a), p[-1, :2], fontsize=7, xytext=(3, 3), textcoords="offset points")
+        # The ignore: matplotlib's stubs take a point as a tuple only; it takes any pair.
+        ax.annotate(str(a), p[-1, :2], fontsize=7, xytext=(3, 3),  # type: ignore[arg-type]
+                    textcoords="offset points")
     for task in d.tasks.values():
         for c in task.conjuncts:
             base = c.predicate.predicate if isinstance(c.predicate, stl.Not) else c.predicate
@@ -334,8 +336,9 @@ def draw_figures(trace: Trace, d, s, agent: int, out: Path, true_rho) -> list[st
                 label=f"x_hat^{agent}_{target} (estimate of {target} by {agent})")
         delta = d.bounds[(agent, target)].delta
         for k in marks:
-            if np.isfinite(est[k, 0]):
-                ax.add_patch(plt.Circle(est[k, :2], math.sqrt(2) * float(delta(times[k])),
+            if np.isfinite(est[k, 0]):  # the ignore: as for annotate above
+                ax.add_patch(plt.Circle(est[k, :2],  # type: ignore[arg-type]
+                                        math.sqrt(2) * float(delta(times[k])),
                                         color=col, alpha=0.15))
     ax.set_aspect("equal")
     ax.set_xlabel("x [m]")

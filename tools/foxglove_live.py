@@ -11,8 +11,13 @@ every protocol message on its key. So a layout made on a recording works live, a
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 from swarm_runtime.errors import require
 from tools.recording import SCHEMAS
+
+if TYPE_CHECKING:
+    import foxglove
 
 DEFAULT_PORT = 8765
 
@@ -26,7 +31,7 @@ class FoxgloveSink:
         self.server = self.fox.start_server(name=f"swarm-runtime {run}", host=host, port=port,
                                             context=self.context)
         self.port = self.server.port
-        self.channels: dict[tuple[str, str], object] = {}
+        self.channels: dict[tuple[str, str], foxglove.Channel] = {}
 
     def log(self, topic: str, schema: str, data: bytes, log_time_ns: int) -> None:
         """Send one message, already encoded as the recording's JSON (``data``)."""

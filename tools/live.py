@@ -88,6 +88,7 @@ class RerunSink:
         elif mode == "connect":
             self.rec.connect_grpc(target, default_blueprint=view)
         elif mode == "serve":
+            assert target is not None  # parse_rerun_flag gives serve its port
             self.url = self.rec.serve_grpc(grpc_port=int(target), default_blueprint=view)
         else:
             self.rec.save(target, default_blueprint=view)

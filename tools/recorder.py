@@ -19,6 +19,7 @@ import signal
 import sys
 from collections import Counter, defaultdict
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -32,6 +33,9 @@ from swarm_runtime.transport import (add_process_flags, add_zenoh_flags, close_q
                                      ThrottledLog, timing_overrides)
 from tools.recording import RecordingWriter, message_schema_name
 from tools.scene import Scene
+
+if TYPE_CHECKING:
+    from tools.foxglove_live import Tee
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -90,7 +94,7 @@ class Recorder:
             if self.live.url:
                 print(f"recorder: Rerun serves the run at {self.live.url} (open it with "
                       f"`rerun --connect {self.live.url}`)", file=sys.stderr, flush=True)
-        self.writer = RecordingWriter(out)
+        self.writer: RecordingWriter | Tee = RecordingWriter(out)
         if foxglove is not None:  # every message it writes, served live too
             from tools.foxglove_live import FoxgloveSink, Tee
             sink = FoxgloveSink(foxglove, keys.run)
@@ -210,6 +214,7 @@ class Recorder:
         if isinstance(message, protocol.Observation):
             self.states[message.tick][message.agent] = message.own
         elif isinstance(message, protocol.ControlMessage):
+            assert message.diagnostics is not None  # a decoded message always carries them
             self.diagnostics[message.tick][message.sender] = message.diagnostics
             self.last_diagnostics[message.sender] = message.diagnostics
         elif isinstance(message, protocol.Membership):

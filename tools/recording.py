@@ -35,6 +35,7 @@ from pathlib import Path
 
 import orjson
 from mcap.exceptions import McapError
+from mcap.records import Channel, Chunk, Message, Metadata
 from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 
@@ -59,9 +60,10 @@ def _object_schema(title: str, properties: dict) -> bytes:
 NUMBER = {"type": "number"}
 VECTOR = {"type": "array", "items": {"type": ["number", "null"]}}
 # A field's annotation in swarm_runtime.protocol -> its JSON schema (as message_json writes it).
-_FIELD_TYPES = {"int": {"type": "integer"}, "float": {"type": ["number", "null"]},
-                "str": {"type": "string"}, "bool": {"type": "boolean"}, "np.ndarray": VECTOR,
-                "dict": {"type": "object"}}
+_FIELD_TYPES: dict[str, dict] = {"int": {"type": "integer"},
+                                 "float": {"type": ["number", "null"]},
+                                 "str": {"type": "string"}, "bool": {"type": "boolean"},
+                                 "np.ndarray": VECTOR, "dict": {"type": "object"}}
 
 
 def _message_properties(cls) -> dict:
@@ -237,15 +239,14 @@ def read_recording(path: str | Path, progress=None) -> Recording:
                                   validate_crcs=True)
             records = reader.records
             for n, record in enumerate(records):
-                kind = type(record).__name__
-                if kind == "Channel":
+                if isinstance(record, Channel):
                     rec.topics[record.id] = record.topic
-                elif kind == "Message":
+                elif isinstance(record, Message):
                     topic = rec.topics.get(record.channel_id)
                     if topic is None:
                         raise RecordingError(f"message on unknown channel {record.channel_id}")
                     rec.messages.append((topic, record.log_time, json.loads(record.data)))
-                elif kind == "Metadata":
+                elif isinstance(record, Metadata):
                     rec.metadata[record.name] = dict(record.metadata)
                 if progress is not None and n % 20000 == 0:
                     progress(stream.tell() / max(size, 1))
@@ -298,10 +299,9 @@ def recorded_until(path: str | Path) -> tuple[float | None, str]:
             try:  # chunks as they are (their end times), not decompressed
                 for record in StreamReader(stream, record_size_limit=RECORD_SIZE_LIMIT,
                                            emit_chunks=True, validate_crcs=True).records:
-                    kind = type(record).__name__
-                    if kind == "Chunk":
+                    if isinstance(record, Chunk):
                         last = max(last or 0, record.message_end_time)
-                    elif kind == "Message":  # an unchunked file
+                    elif isinstance(record, Message):  # an unchunked file
                         last = max(last or 0, record.log_time)
             except Exception as exc:  # noqa: BLE001 - as in read_recording
                 if last is None:

@@ -29,6 +29,7 @@ import signal
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -163,8 +164,9 @@ class WorldProcess:
         self.last: dict[int, protocol.ControlMessage] = {}
         self.controls: dict[int, protocol.ControlMessage] = {}
         self.reports: dict[int, protocol.AgentReport] = {}
-        self.counters = {"messages_sent": 0, "messages_received": 0, "rejected": 0,
-                         "late": 0, "deadline_misses": 0, "decisions": []}
+        self.counters: dict[str, Any] = {"messages_sent": 0, "messages_received": 0,
+                                         "rejected": 0, "late": 0, "deadline_misses": 0,
+                                         "decisions": []}
         self.started = time.perf_counter()
         self._dropped = ThrottledLog(self.log)
         self.heartbeat = Heartbeat()
