@@ -6,7 +6,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test test-ci test-containers test-slow bench clean
+.PHONY: demo test lint test-ci test-containers test-slow bench clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -22,6 +22,11 @@ bench: $(STAMP)
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q
+
+# The static checks, configured in pyproject.toml: ruff (style, bugs) and mypy (types).
+lint: $(STAMP)
+	$(BIN)/ruff check .
+	$(BIN)/mypy
 
 # The longer property tests (generated scenarios run to the horizon); .ci/run runs them.
 test-ci: $(STAMP)
