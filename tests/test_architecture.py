@@ -30,7 +30,7 @@ def imports_of(path: Path) -> set[str]:
             if node.level:  # from . import x, from .x import y
                 base = "swarm_runtime" + (f".{node.module}" if node.module else "")
                 found |= {base} if node.module else {f"{base}.{a.name}" for a in node.names}
-            else:
+            elif node.module:  # (an absolute import always names its module)
                 found.add(node.module)
     return found
 

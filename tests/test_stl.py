@@ -797,7 +797,7 @@ def _rtamt_atom(pred) -> str:
         q = f"(({dx})*({dx}) + ({dy})*({dy}))"
         body = f"({pred.bound!r} - {q})" if pred.upper else f"({q} - {pred.bound!r})"
     else:
-        terms = " + ".join(f"({c!r})*({'p%dx' % a if k == 0 else 'p%dy' % a})"
+        terms = " + ".join(f"({c!r})*({f'p{a}x' if k == 0 else f'p{a}y'})"
                            for a, k, c in pred.terms)
         body = f"({terms} + {pred.const!r})"
     return f"(({sign!r})*{body} >= 0)"

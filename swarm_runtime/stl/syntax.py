@@ -265,7 +265,7 @@ def conjunction(*children) -> NonTemporal:
     formula
         ``TrueFormula()`` for no child, the child itself for one, an ``And`` otherwise.
     """
-    flat = []
+    flat: list = []
     for child in children:
         _require_psi(child, "conjunction")
         if isinstance(child, And):

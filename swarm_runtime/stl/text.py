@@ -80,6 +80,7 @@ class _Parser:
                 continue
             if ch in "0123456789" or (ch == "." and i + 1 < n and text[i + 1] in "0123456789"):
                 match = _NUMBER.match(text, i)
+                assert match is not None  # a digit, or '.' and a digit, starts a number
                 j = match.end()
                 if j < n and (text[j].isalnum() or text[j] in "._"):
                     if text[j] in "eE":
@@ -98,7 +99,9 @@ class _Parser:
                 i = j
                 continue
             if ch.isascii() and (ch.isalpha() or ch == "_"):
-                word = _IDENTIFIER.match(text, i).group()
+                found = _IDENTIFIER.match(text, i)
+                assert found is not None  # a letter or '_' starts an identifier
+                word = found.group()
                 tokens.append(_Token("&" if word == "and" else "ident", word, i))
                 i += len(word)
                 continue
@@ -418,7 +421,8 @@ class _Parser:
     def norm(self) -> _Norm:
         self.advance()  # "|"
         first = self.position()
-        agents, offset = (first,), (0.0, 0.0)
+        agents: tuple[int, ...] = (first,)
+        offset = (0.0, 0.0)
         sign = self.peek()
         if sign.kind in ("+", "-"):
             self.advance()
@@ -510,7 +514,7 @@ def _format_psi(psi) -> str:
             inside += f" - [{_number(psi.offset[0])}, {_number(psi.offset[1])}]"
         return f"|{inside}|^2 {'<=' if psi.upper else '>='} {_number(psi.bound)}"
     if isinstance(psi, LinearPredicate):
-        parts = []
+        parts: list[str] = []
         for agent, k, coeff in psi.terms:
             magnitude = abs(coeff)
             term = f"x{agent}[{k}]" if magnitude == 1.0 else f"{_number(magnitude)}*x{agent}[{k}]"
