@@ -55,6 +55,13 @@ def test_a_design_that_passes_holds_at_its_tick(kind, n, seed):
         # A refusal names the condition, the subject and what to change.
         assert all(c.condition and c.subject and c.detail for c in failed)
         return
+    if not d.certified:
+        # Designed on a caveat (formation members at their best place in Step C): not a
+        # certificate, and the design says so; the property is about certificates.
+        _OUTCOMES[(kind, n, seed)] = "caveat"
+        assert d.caveats() and not designs.design_to_dict(d)["certified"]
+        assert all("best place" in c.caveat for c in d.caveats())
+        return
     assert d.scenario.tick <= d.tick_certified
     v = sim.verdict(sim.run_lockstep(d), d)
     _OUTCOMES[(kind, n, seed)] = "held" if v["ok"] else "failed"
@@ -119,9 +126,10 @@ def test_most_generated_scenarios_are_designed():
     """Refusing everything would make the property hold vacuously."""
     missing = [c for c in PROPERTY_CASES if c not in _OUTCOMES]
     for case in missing:
-        _OUTCOMES[case] = "refused" if not _design(*case)[1].ok else "designed"
-    designed = sum(o != "refused" for o in _OUTCOMES.values())
-    assert designed >= 6, _OUTCOMES
+        d = _design(*case)[1]
+        _OUTCOMES[case] = "refused" if not d.ok else "designed" if d.certified else "caveat"
+    certified = sum(o not in ("refused", "caveat") for o in _OUTCOMES.values())
+    assert certified >= 6, _OUTCOMES
 
 
 @pytest.mark.ci
@@ -257,6 +265,8 @@ def test_sweep_designs_that_pass_hold(kind, n, seed, mode):
     s, d = _design(kind, n, seed)
     if not d.ok:
         pytest.skip("refused: " + "; ".join(sorted({c.condition for c in d.failures()})))
+    if not d.certified:
+        pytest.skip("designed on a caveat, not certified: " + d.caveats()[0].caveat)
     run = sim.run_lockstep(d) if mode == "lockstep" else sim.run_continuous(d)
     v = sim.verdict(run, d)
     assert v["ok"], f"{mode} {kind} n={n} seed={seed}: {_what_broke(v)}"
@@ -323,3 +333,22 @@ def test_a_goal_that_a_reader_cannot_cover_is_narrowed_towards_it():
     wide = STEP_C.replace("|p1 - p4|^2 <= 4)", "|p1 - p4|^2 <= 144)")
     assert not designs.design(scenario.loads(wide), verify=False).tightened
     assert not designs.design(scenario.load(PAPER16_PATH), verify=False).tightened
+
+
+@pytest.mark.ci
+def test_a_caveat_is_not_a_certificate():
+    """Why a design on a caveat is not called certified. 24 robots, seed 59: phi_20 =
+    G[3,6](|p20 - c|^2 <= 5.54 & x23[1] - x20[1] >= 2.76) reads agent 23, whose own task
+    bounds it only relative to agents 16 and 21 (distances of 12 m). Step C takes 23 at its
+    best place for phi_20 and holds; in the run, 23's own law takes it 4 m south, phi_20 has
+    to follow it out of its goal region, rho_hat sits on the funnel's lower edge from 1.5 s,
+    robot 20's input grows past 290, and the closed loop blows up at 2.83 s."""
+    s, d = _design("mix", 24, 59)
+    assert d.ok and not d.certified
+    assert any(c.subject == "cluster {20}" and "[23]" in c.caveat for c in d.caveats())
+    run = sim.run_lockstep(d)
+    v = sim.verdict(run, d)
+    assert not v["ok"] and "blew up" in v["message"]
+    k = list(run.task_agents).index(20)
+    e = np.asarray(run.e_task)[:, k]
+    assert np.nanmin(e) < -0.999  # on the lower edge of its funnel, not above it
