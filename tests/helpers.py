@@ -12,8 +12,11 @@ from types import SimpleNamespace
 import networkx as nx
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, settings
+from hypothesis import strategies as st
 
 from swarm_runtime import protocol
+from swarm_runtime.stl import LinearPredicate, NormPredicate, Not
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -96,3 +99,60 @@ class FakeSession:
             self.declared["watch"].append(key)
             return key
         return SimpleNamespace(declare_token=token, declare_subscriber=watch)
+
+
+# --- stl: what several of the test_stl*.py modules share -----------------------------
+
+FAST = settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+
+# The paper's case study (section "Case Study"): phi_1 .. phi_16
+CASE_STUDY = {
+    1: "G[4,5](|p1 - [0,2]|^2 <= 7.05 & |p1 - p2|^2 <= 26.75 & |p1 - p3|^2 <= 70.05)",
+    2: "G[4,5](|p2 - p3|^2 <= 70.05 & |p2 - p5|^2 <= 70.05 & |p2 - p6|^2 <= 70.05)",
+    3: "G[4,5](|p3 - [-1.175, -1.618]|^2 <= 7.05)",
+    4: "G[4,5](|p4 - p3|^2 <= 26.75)",
+    5: "G[4,5](|p5 - p9|^2 <= 70.04)",
+    6: "G[4,5](|p6 - p10|^2 <= 70.04)",
+    7: "G[4,5](|p7 - p8|^2 <= 70.04)",
+    8: "G[4,5](|p8 - p6|^2 <= 70.04)",
+    9: "G[4,5](|p9 - p10|^2 <= 70.04)",
+    10: "G[4,5](|p10 - p11|^2 <= 70.04 & |p10 - p14|^2 <= 70.04)",
+    11: "G[4,5](|p11 - p13|^2 <= 70.04)",
+    12: "G[4,5](|p12 - p11|^2 <= 70.04 & |p12 - p13|^2 <= 70.04)",
+    13: "G[4,5](|p13 - p16|^2 <= 70.04)",
+    14: "G[4,5](|p14 - p15|^2 <= 70.04)",
+    15: "G[4,5](|p15 - p16|^2 <= 70.04)",
+    16: "G[4,5](|p16 - [-1.175, -1.618]|^2 <= 7.05)",
+}
+
+# Local predicates (on heterogeneous states) for the gradient and trace tests.
+STATE_SIZES = {1: 2, 2: 3, 3: 3}  # heterogeneous: a 2-D point robot and two omni-robots
+small = st.floats(min_value=-3.0, max_value=3.0)
+
+
+@st.composite
+def local_predicates(draw):
+    kind = draw(st.sampled_from(["point", "pair", "pair-offset", "linear"]))
+    if kind == "linear":
+        terms = draw(
+            st.lists(
+                st.sampled_from([(a, k) for a, n in STATE_SIZES.items() for k in range(n)]).flatmap(
+                    lambda key: small.map(lambda c: (key[0], key[1], c))
+                ),
+                min_size=1,
+                max_size=4,
+            )
+        )
+        pred = LinearPredicate(tuple(terms), draw(small))
+    elif kind == "point":
+        pred = NormPredicate(
+            (draw(st.sampled_from(list(STATE_SIZES))),),
+            (draw(small), draw(small)),
+            draw(st.floats(min_value=0.0, max_value=10.0)),
+            draw(st.booleans()),
+        )
+    else:
+        agents = tuple(draw(st.permutations(list(STATE_SIZES)))[:2])
+        offset = (draw(small), draw(small)) if kind == "pair-offset" else (0.0, 0.0)
+        pred = NormPredicate(agents, offset, draw(st.floats(0.0, 10.0)), draw(st.booleans()))
+    return Not(pred) if draw(st.booleans()) else pred
