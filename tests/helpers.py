@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+import struct
 import subprocess
 import sys
 from contextlib import contextmanager
@@ -16,6 +18,10 @@ from hypothesis import HealthCheck, settings
 from hypothesis import strategies as st
 
 from swarm_runtime import protocol
+from swarm_runtime.protocol import (
+    AgentReport, ControlMessage, Diagnostics, FaultCommand, FaultEvent, Hold, Membership,
+    NeighbourMessage, Observation, Recorded, Stop,
+)
 from swarm_runtime.stl import LinearPredicate, NormPredicate, Not
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -156,3 +162,111 @@ def local_predicates(draw):
         offset = (draw(small), draw(small)) if kind == "pair-offset" else (0.0, 0.0)
         pred = NormPredicate(agents, offset, draw(st.floats(0.0, 10.0)), draw(st.booleans()))
     return Not(pred) if draw(st.booleans()) else pred
+
+
+# --- protocol: what several of the test_protocol*.py modules share ------------------
+
+INT32_MIN, INT32_MAX = -2**31, 2**31 - 1
+UINT32_MAX = 2**32 - 1
+UINT64_MAX = 2**64 - 1
+
+
+def bits_of(x: float) -> int:
+    return struct.unpack("<Q", struct.pack("<d", x))[0]
+
+
+def float_of(bits: int) -> float:
+    return struct.unpack("<d", struct.pack("<Q", bits))[0]
+
+
+# --- strategies --------------------------------------------------------------------
+
+SPECIAL_BITS = [
+    bits_of(0.0), bits_of(-0.0), bits_of(math.inf), bits_of(-math.inf),
+    0x7FF8000000000000,        # the quiet NaN
+    0xFFF8000000000000,        # negative quiet NaN
+    0x7FF8000000000123,        # quiet NaN with a payload
+    0x7FF0000000000001,        # signalling NaN
+    0x0000000000000001,        # smallest subnormal
+    0x800FFFFFFFFFFFFF,        # largest negative subnormal
+    bits_of(2.2250738585072014e-308),  # smallest normal
+    bits_of(1.7976931348623157e308),
+]
+float_bits = st.one_of(
+    st.sampled_from(SPECIAL_BITS),
+    st.integers(0, UINT64_MAX),
+    st.floats(width=64).map(bits_of),
+)
+# Arrays are built from raw bits so that NaN payloads are exactly what we chose.
+vectors = st.lists(float_bits, max_size=8).map(
+    lambda bits: np.array(bits, dtype=np.uint64).view(np.float64))
+scalars = float_bits.map(float_of)
+finite = st.floats(allow_nan=False, allow_infinity=False, width=64)
+ids = st.integers(INT32_MIN, INT32_MAX)
+ticks = st.integers(0, UINT32_MAX)
+u64 = st.integers(0, UINT64_MAX)
+vec_maps = st.dictionaries(ids, vectors, max_size=6)
+pair_maps = st.dictionaries(st.tuples(ids, ids), vectors, max_size=6)
+# Unicode text (hypothesis never draws lone surrogates, which UTF-8 cannot carry);
+# 64 code points are at most 256 bytes, well under MAX_TEXT.
+reasons = st.text(max_size=64)
+
+observations = st.builds(Observation, agent=ids, tick=ticks, t=finite, own=vectors,
+                         sensed=vec_maps)
+neighbour_messages = st.builds(NeighbourMessage, sender=ids, tick=ticks, estimates=vec_maps,
+                               relayed=vec_maps, terms=vec_maps)
+holds = st.builds(Hold, own_start=vec_maps, own_end=vec_maps, mate_estimates=pair_maps,
+                  sampled=vec_maps)
+diagnostics = st.builds(Diagnostics, estimates=vec_maps, xi=vec_maps, rho_bar=scalars,
+                        Gamma_bar=scalars, e_task=scalars,
+                        ages=st.dictionaries(ids, st.integers(-2**31, 2**31 - 1), max_size=4))
+control_messages = st.builds(ControlMessage, sender=ids, tick=ticks, u=vectors, hold=holds,
+                             diagnostics=diagnostics)
+stops = st.builds(Stop, tick=ticks, reason=reasons, ok=st.booleans())
+reports = st.builds(AgentReport, sender=ids, tick=ticks,
+                    received=st.dictionaries(ids, u64, max_size=6), rejected=u64,
+                    timing=st.fixed_dictionaries({p: scalars for p in AgentReport.PHASES}))
+
+STRATEGIES = {
+    "Observation": observations,
+    "NeighbourMessage": neighbour_messages,
+    "ControlMessage": control_messages,
+    "Stop": stops,
+    "AgentReport": reports,
+    "FaultEvent": st.builds(FaultEvent, tick=ticks, phase=st.sampled_from(["start", "heal"]),
+                            description=reasons, record=reasons),
+    "Membership": st.builds(Membership, tick=ticks,
+                            down=st.dictionaries(ids, st.integers(0, 2**64 - 1), max_size=16),
+                            back=st.dictionaries(ids, st.integers(0, 2**64 - 1), max_size=16),
+                            reason=reasons),
+    "FaultCommand": st.builds(FaultCommand, tick=ticks, record=reasons),
+}
+any_message = st.one_of(*STRATEGIES.values())
+KNOWN_TYPES = (Observation, NeighbourMessage, ControlMessage, Stop, AgentReport, FaultEvent,
+               FaultCommand, Membership, Recorded)
+
+
+def vec(*values) -> np.ndarray:
+    return np.array(values, dtype=np.float64)
+
+
+# One hand-written message of each type, small enough to flip every bit of.
+EXAMPLES = {
+    "Observation": Observation(3, 17, 0.25, vec(1.0, -0.0), {2: vec(0.5, 1.5), 7: vec()}),
+    "NeighbourMessage": NeighbourMessage(
+        -5, 4_000_000_000, {1: vec(1.0), 9: vec(math.nan, math.inf)}, {2: vec(2.0)},
+        {4: vec(-1.0, 5e-324)}),
+    "ControlMessage": ControlMessage(
+        2, 9, vec(0.1, -0.2),
+        Hold({1: vec(1.0)}, {1: vec(2.0)}, {(3, 1): vec(0.5), (2, 1): vec()}, {6: vec(3.0)}),
+        Diagnostics({1: vec(1.1)}, {1: vec(-0.3)}, 0.5, 1.25, -2.0, {3: 0, 4: -1})),
+    "Stop": Stop(120, "horizon — done ✓", True),
+    "AgentReport": AgentReport(8, 120, {0: 121, 3: 120}, 2,
+                               {"wait_world": 0.5, "wait_neighbours": 0.25, "compute": 1e-3,
+                                "cpu_process": 2.5, "cpu_main_thread": 1.5}),
+    "FaultEvent": FaultEvent(250, "start", "drop on 5<->9 from 2.5 s to 3.5 s", '{"kind": "drop"}'),
+    "Membership": Membership(230, {7: 229}, {12: 232}, "agent 12 rejoins at tick 232"),
+    "FaultCommand": FaultCommand(62, '{"kind": "drop", "source": 5, "target": 9}'),
+    "Recorded": Recorded(415),
+}
+EXAMPLE_IDS = list(EXAMPLES)

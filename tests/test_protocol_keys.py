@@ -1,0 +1,92 @@
+"""Tests of swarm_runtime.protocol's key layout of a run: prefixes, wildcards, run ids."""
+
+from __future__ import annotations
+
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from helpers import ids
+from swarm_runtime.protocol import Keys
+
+
+# --- 4. keys ---------------------------------------------------------------------------
+
+run_ids = st.text(
+    alphabet=st.characters(blacklist_characters="/*$#?", blacklist_categories=["Cs"]),
+    min_size=1, max_size=12,
+).filter(lambda s: s == s.strip() and s != "agent")  # "agent": see the test below
+
+
+def all_keys(keys: Keys, agents) -> list[str]:
+    out = [keys.all_controls, keys.world_control, keys.world_alive, keys.all_agents_alive]
+    for i in agents:
+        out += [keys.observation(i), keys.neighbour(i), keys.control(i), keys.agent_alive(i)]
+    return out
+
+
+def key_matches(pattern: str, key: str) -> bool:
+    """Zenoh matching for the single-chunk wildcard ``*``, the only one these keys use."""
+    p, k = pattern.split("/"), key.split("/")
+    return len(p) == len(k) and all(a == "*" or a == b for a, b in zip(p, k))
+
+
+@given(run=run_ids, agents=st.lists(ids, min_size=1, max_size=5))
+def test_every_key_of_a_run_is_under_its_prefix(run, agents):
+    keys = Keys(run)
+    assert keys.prefix == f"swarm/{run}"
+    for key in all_keys(keys, agents):
+        assert key.startswith(f"swarm/{run}/"), key
+        assert "" not in key.split("/"), key
+
+
+@given(a=run_ids, b=run_ids, agents=st.lists(ids, min_size=1, max_size=5))
+def test_two_runs_share_no_key(a, b, agents):
+    if a == b:
+        return
+    ka, kb = all_keys(Keys(a), agents), all_keys(Keys(b), agents)
+    assert not set(ka) & set(kb)
+    for pattern in ka:
+        assert not any(key_matches(pattern, key) for key in kb), pattern
+
+
+@given(run=run_ids, i=st.integers(1, 2**31 - 1))  # agent ids are positive (scenario.py)
+def test_agent_of_key_inverts_the_agent_keys(run, i):
+    keys = Keys(run)
+    for key in (keys.neighbour(i), keys.control(i), keys.agent_alive(i)):
+        assert keys.agent_of_key(key) == i, key
+    # world/obs/<i> is the world's key, spoken by the world (WORLD), not by agent i:
+    # agent_of_key documents ".../agent/<i>/..." and ".../alive/agent/<i>" only.
+    for key in (keys.observation(i), keys.world_control, keys.world_alive,
+                keys.all_controls, keys.all_agents_alive):
+        assert keys.agent_of_key(key) is None, key
+
+
+def test_wildcards_match_the_keys_they_name():
+    keys = Keys("r1")
+    assert key_matches(keys.all_controls, keys.control(5))
+    assert not key_matches(keys.all_controls, keys.neighbour(5))
+    assert key_matches(keys.all_agents_alive, keys.agent_alive(-3))
+    assert not key_matches(keys.all_agents_alive, keys.world_alive)
+
+
+@pytest.mark.parametrize("run", ["agent"])
+def test_agent_of_key_works_for_a_run_named_like_a_key_chunk(run):
+    # Keys accepts this run id, but agent_of_key finds the first "agent" chunk (the run
+    # id) and returns None for every agent key: the world would ignore every input and
+    # liveliness token, and an agent would drop every message of its neighbours.
+    keys = Keys(run)
+    for key in (keys.neighbour(4), keys.control(4), keys.agent_alive(4)):
+        assert keys.agent_of_key(key) == 4, key
+
+
+@pytest.mark.parametrize("run", ["", "a/b", "a*", " x", "x ", "a$b", "a#", "a?", "/"])
+def test_invalid_run_id_raises_naming_it(run):
+    with pytest.raises(ValueError) as info:
+        Keys(run)
+    assert repr(run) in str(info.value)
+
+
+@pytest.mark.parametrize("run", ["r1", "run-2024-01-01_12.00", "ünïcode", "a b"])
+def test_valid_run_ids_are_accepted(run):
+    assert Keys(run).prefix == f"swarm/{run}"
