@@ -2,6 +2,9 @@
 
 Exit status: 0 when everything held, 1 when a task, bound or design condition
 failed, 2 for bad input (a scenario file, a flag).
+
+This module parses and dispatches; what a command prints as text (a design, a verdict,
+the bench figures, a graph or analysis report) is in ``report.py``.
 """
 
 from __future__ import annotations
@@ -15,13 +18,13 @@ from pathlib import Path
 STARTED_UNIX = time.time()  # the command's start, from which `up` counts the start-up
 
 # The imports below come after STARTED_UNIX on purpose: the start-up it marks counts them.
-import numpy as np  # noqa: E402 - after STARTED_UNIX
-
 from . import __version__, jsonio  # noqa: E402 - after STARTED_UNIX
 from .flags import (add_timing_flags, positive_float, positive_int,  # noqa: E402 - as above
                     timing_overrides)
 from .errors import (EXIT_BAD_INPUT, EXIT_BROKEN_PIPE, EXIT_CUT_SHORT,  # noqa: E402 - as above
                      EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, StopNow, SwarmError)
+from .report import (bench_figures, graph_report, print_analysis,  # noqa: E402 - as above
+                     print_bench, print_design, print_graph, print_run, print_verdict)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -196,52 +199,13 @@ def main(argv: list[str] | None = None) -> int:
 
 # --- graph ---------------------------------------------------------------------------
 
-def graph_report(s) -> dict:
-    from . import graph as graphs
-    comm, tasks = s.comm_graph(), s.task_graph()
-    k = s.k_value
-    parts = graphs.clusters(comm, tasks)
-    cg = graphs.cluster_graph(parts, tasks)
-    mats = {i: graphs.khop_matrices(comm, i, k, s.relay) for i in s.agent_ids}
-    return {
-        "scenario": s.name,
-        "k": k,
-        "k_minimal": graphs.minimal_k(comm, tasks),
-        "relay": s.relay,
-        "khop": {str(i): sorted(graphs.khop_neighbours(comm, i, k)) for i in s.agent_ids},
-        "estimators": {str(i): list(m.order) for i, m in mats.items()},
-        "task_edges": [list(e) for e in sorted(tasks.edges)],
-        "estimated_task_pairs": [list(p) for p in graphs.estimated_task_pairs(comm, tasks)],
-        "clusters": [list(c) for c in parts],
-        "cluster_edges": [list(e) for e in sorted(cg.edges)],
-        "leaf_clusters": graphs.leaf_clusters(cg),
-        "root_clusters": graphs.root_clusters(cg),
-        # An agent with no k-hop neighbour has an empty M_i: null, not Infinity (not JSON).
-        "m_min_eigenvalue": {str(i): (m.min_eigenvalue() if m.order else None)
-                             for i, m in mats.items()},
-    }
-
-
 def cmd_graph(args) -> int:
     from . import scenario
     report = graph_report(scenario.load(args.scenario))
     if args.json:
         print(jsonio.dumps(report))
         return EXIT_OK
-    print(f"{report['scenario']}: k = {report['k']} "
-          f"(Corollary 1 needs k >= {report['k_minimal']}), "
-          f"{'relay of true states (Assumption 3)' if report['relay'] else 'no relay (Remark 3)'}")
-    print("agent  k-hop neighbours                 lambda_min(M_i)")
-    for i, hop in report["khop"].items():
-        lam = report["m_min_eigenvalue"][i]
-        print(f"{i:>5}  {str(hop):<32} {'-' if lam is None else f'{lam:.4f}'}")
-    names = [f"C{n + 1}={{{', '.join(map(str, c))}}}" for n, c in enumerate(report["clusters"])]
-    print("clusters:", " ".join(names))
-    print("cluster edges:", " ".join(f"(C{a + 1},C{b + 1})" for a, b in report["cluster_edges"]))
-    print("leaf clusters:", " ".join(f"C{c + 1}" for c in report["leaf_clusters"]),
-          " root clusters:", " ".join(f"C{c + 1}" for c in report["root_clusters"]))
-    print("estimated task pairs (i estimates j):",
-          " ".join(f"{i}->{j}" for i, j in report["estimated_task_pairs"]))
+    print_graph(report)
     return EXIT_OK
 
 
@@ -274,74 +238,8 @@ def cmd_design(args) -> int:
     if args.json:
         print(jsonio.dumps(d.to_dict()))
         return EXIT_OK if d.ok else EXIT_FAILED
-    print(f"{d.scenario.name}: k = {d.k}, eta = {d.eta}")
-    print("\nobserver bounds of the estimates that tasks read "
-          "(delta bounds |x~|, rho bounds |xi|; v(t) = (v0 - vinf) e^-lt + vinf)")
-    print("estimate   used by   delta(0)  delta(inf)  rho(0)   rho(inf)  l")
-    for b in sorted(d.bounds.values(), key=lambda b: (b.estimator, b.target)):
-        if b.used_by:
-            print(f"x^{b.estimator}_{b.target:<6} {'phi_' + ','.join(map(str, b.used_by)):<9} "
-                  f"{b.delta.v0:<9.4g} {b.delta.vinf:<11.4g} {b.rho.v0:<8.4g} {b.rho.vinf:<9.4g} "
-                  f"{b.rho.l:.3g}")
-    unused = [b for b in d.bounds.values() if not b.used_by]
-    if unused:
-        print(f"({len(unused)} more estimates run for the relay of the observer; "
-              f"least rho(inf) {min(b.rho.vinf for b in unused):.4g})")
-    print("\ntask funnels (per conjunct: gamma0, gamma_inf, l)")
-    for t in sorted(d.tasks.values(), key=lambda t: t.agent):
-        conj = "; ".join(f"{c.gamma.v0:.4g}, {c.gamma.vinf:.4g}, {c.gamma.l:.3g}"
-                         for c in t.conjuncts)
-        est = f" estimates {list(t.estimated)}" if t.estimated else ""
-        print(f"phi_{t.agent:<3} rho_max {t.rho_max:<8.4g} rho_opt {t.rho_opt:<8.4g} "
-              f"rho_hat(0) {t.rho_init:<9.4g} [{conj}]{est}")
-    for m, a in sorted(d.anchors.items()):
-        print(f"phi_{m} is added by the design (psi^Bound, Remark 9): agent {m} has no task, and "
-              f"{', '.join(f'phi_{i}' for i in a.readers)} read(s) it through estimates, so "
-              f"no law would bound where it drifts: {a.text}")
-    for m, n in sorted(d.tightened.items()):
-        print(f"phi_{m}'s goal region is narrowed by the design, so that "
-              f"{', '.join(f'phi_{i}' for i in n.readers)} can keep up wherever agent {m} is "
-              f"inside it (the new task implies the old): {n.before}  ->  {n.after}")
-    ratios, initial = d.admissible_ratio, designs.admissible_ratios(d, initial=True)
-    if ratios:
-        print(f"\nProposition 1: eq. (14) admits {min(initial.values()):.3g}x to "
-              f"{max(initial.values()):.3g}x the rho that eq. (15) admits on the uniform "
-              f"delta(0) = {d.scenario.design.delta0:g}, and {min(ratios.values()):.3g}x to "
-              f"{max(ratios.values()):.3g}x on the designed delta(0), which is already fitted "
-              "to eq. (14) with equality")
-    tick = d.scenario.tick
-    lowered = (f" (the scenario asks {d.requested_tick * 1e3:g} ms; lowered)"
-               if d.requested_tick else "")
-    binding = ""
-    if d.tick_binding:
-        j, target, rho_low, deg, speed = d.tick_binding
-        binding = (f", set by x^{j}_{target}: rho(inf) {rho_low:.3g} over deg {deg} at "
-                   f"{speed:.3g} m/s")
-    print(f"\ntick: largest certified {d.tick_certified * 1e3:.3g} ms (the observer floor "
-          f"rho >= deg * speed * tick{binding}); runs at {tick * 1e3:g} ms, substep "
-          f"{d.scenario.substep * 1e3:g} ms{lowered}")
-    if d.start_speed:
-        robot, v0 = d.start_speed
-        print(f"speed: the certificates assume {d.speed:.3g} m/s{designs.speed_reason(d)}; "
-              f"the loop's fastest robot at t = 0 is robot {robot} at {v0:.3g} m/s")
-    failures = d.failures()
-    print(f"\n{len(d.checks)} conditions checked: eqs. (13)-(14), Lemma 5, Assumptions 9 "
-          "and 10, (i)-(iii), Theorem 2's rank and Step C, the tick")
-    for c in failures:
-        print(f"FAILED {c.condition} for {c.subject}: margin {c.margin:.4g} ({c.detail})")
-    iii = next(c for c in d.checks if c.condition.startswith("(iii)"))
-    print(f"(iii) margin {iii.margin:.4g} ({iii.detail})")
-    caveats = d.caveats()
-    for c in caveats:
-        print(f"caveat: {c.subject}: {c.caveat}")
-    if failures:
-        print(f"verdict: {len(failures)} failed")
-    elif caveats:
-        print(f"verdict: every condition holds, {len(caveats)} of them on a caveat (above): "
-              "designed, but not certified where a caveat applies")
-    else:
-        print("verdict: every condition holds: certified")
-    return EXIT_OK if not failures else EXIT_FAILED
+    print_design(d)
+    return EXIT_OK if d.ok else EXIT_FAILED
 
 
 # --- sim -----------------------------------------------------------------------------
@@ -449,11 +347,7 @@ def cmd_up(args) -> int:
                              "died": launch.died, "recording_gap": launch.recording_gap}
         print(jsonio.dumps(out))
     elif v is not None and v["counters"]["ticks"] > 0:
-        print_verdict(v, s)
-        c = v["counters"]
-        print(f"distributed: run {launch.run}, {c['messages_sent']} messages sent by the world, "
-              f"{c['messages_received']} received, {c['deadline_misses']} deadline misses, "
-              f"{c['rejected']} rejected; {c.get('run_seconds', 0):.2f} s of lockstep")
+        print_run(v, s, launch.run)
     if launch.startup_s is not None and not args.json:
         print(f"start-up: {launch.startup_s:.1f} s from the command to tick 0")
     print(f"swarm up: {launch.message}; files in {launch.out}", file=sys.stderr)
@@ -498,93 +392,17 @@ def cmd_bench(args) -> int:
                               "peak_rss_mb": dict(memory.peak_mb)} if memory else {}}
 
     v, plain = distributed(None)
-    if args.secure:  # measured in the same invocation, so that the ratio means something
-        _, secure = distributed("")
-    c = v.get("counters", {})
-    ticks, run_s = plain["ticks"], plain["lockstep_s"]
-    degree = sum(len(list(s.comm_graph().neighbors(i))) for i in s.agent_ids)
-    agent_timing = v.get("agent_timing_s", {})
-    per_tick = lambda x: 1e3 * x / max(ticks, 1)  # noqa: E731
-    figures = {
-        "scenario": s.name, "tick_s": s.tick, "ticks": K, "agents": len(s.agents),
-        "reference_ticks_per_s": K / ref_wall, "reference_wall_s": ref_wall,
-        "distributed_ok": plain["ok"], "distributed_ticks": ticks,
-        "distributed_ticks_per_s": plain["ticks_per_s"],
-        "distributed_lockstep_s": run_s, "distributed_wall_s": plain["wall_s"],
-        "distributed_startup_s": plain["startup_s"],
-        "messages_per_tick": {"observations": len(s.agents), "neighbour_deliveries": degree,
-                              "inputs": len(s.agents)},
-        "world_ms_per_tick": {k: per_tick(x) for k, x in c.get("timing_s", {}).items()},
-        "agent_ms_per_tick_mean": {
-            phase: float(np.mean([per_tick(t[phase]) for t in agent_timing.values()]))
-            for phase in ("wait_world", "wait_neighbours", "compute")} if agent_timing else {},
-        "real_time_factor": (K * s.tick) / run_s if ticks else 0.0,
-        "cpu_ms_per_tick": _cpu_per_tick(c, agent_timing, ticks),
-        "memory": plain["memory"],
-    }
+    # The secure run in the same invocation, so that the ratio means something.
+    secure = distributed("")[1] if args.secure else None
+    figures = bench_figures(s, K, ref_wall, v, plain, secure)
     if generated is not None:
         generated.cleanup()
-    if args.secure:
-        figures["secure"] = {k: secure[k] for k in ("ok", "ticks_per_s", "lockstep_s", "wall_s")}
-        figures["secure_to_plain_ticks_per_s"] = (secure["ticks_per_s"]
-                                                  / max(plain["ticks_per_s"], 1e-9))
     if args.json:
         print(jsonio.dumps(figures))
     else:
-        f = figures
-        print(f"{f['scenario']}: {f['agents']} agents, {f['ticks']} ticks of {s.tick * 1e3:g} ms")
-        print(f"in-process reference: {f['reference_ticks_per_s']:.0f} ticks/s "
-              f"({f['reference_wall_s']:.2f} s)")
-        print(f"distributed: {f['distributed_ticks_per_s']:.0f} ticks/s "
-              f"({f['distributed_lockstep_s']:.2f} s of lockstep, {f['distributed_wall_s']:.2f} s "
-              f"with start-up), verdict {'held' if f['distributed_ok'] else 'FAILED'}")
-        if f["distributed_startup_s"] is not None:
-            print(f"start-up: {f['distributed_startup_s']:.1f} s from the launch to tick 0 "
-                  f"(one design, {f['agents'] + 1} processes)")
-        m = f["messages_per_tick"]
-        print(f"messages per tick: {m['observations']} observations, "
-              f"{m['neighbour_deliveries']} neighbour deliveries, {m['inputs']} inputs")
-        w = f["world_ms_per_tick"]
-        print("world, ms per tick: " + ", ".join(f"{k} {x:.2f}" for k, x in w.items()))
-        a = f["agent_ms_per_tick_mean"]
-        print("agent (mean), ms per tick: " + ", ".join(f"{k} {x:.2f}" for k, x in a.items()))
-        cpu = f["cpu_ms_per_tick"]
-        if cpu:
-            print(f"CPU, ms per tick: world {cpu['world']:.2f} (of it Zenoh's threads "
-                  f"{cpu['world_zenoh_threads']:.2f}), agents in all {cpu['agents']:.2f} (Zenoh's "
-                  f"threads {cpu['agents_zenoh_threads']:.2f}); Zenoh's threads take "
-                  f"{100 * cpu['zenoh_share']:.0f}% of the run's CPU")
-        print(f"real-time factor: {f['real_time_factor']:.2f} (simulated s per wall s)")
-        mem = f["memory"]
-        if mem.get("peak_rss_mb"):
-            peaks = mem["peak_rss_mb"]
-            agents = [x for n, x in peaks.items() if n.startswith("agent")]
-            print(f"memory: {mem['pss_total_mb']:.0f} MB in all (proportional set of every "
-                  f"process); peak resident set: world {peaks.get('world', 0):.0f} MB, an agent "
-                  f"at most {max(agents, default=0):.0f} MB (shared pages counted in each)")
-        if args.secure:
-            sec = f["secure"]
-            print(f"secure (TLS, access control): {sec['ticks_per_s']:.0f} ticks/s "
-                  f"({sec['lockstep_s']:.2f} s of lockstep, {sec['wall_s']:.2f} s with start-up), "
-                  f"verdict {'held' if sec['ok'] else 'FAILED'}; "
-                  f"{f['secure_to_plain_ticks_per_s']:.2f} x the plain run's ticks/s")
+        print_bench(figures)
     ok = figures["distributed_ok"] and (not args.secure or figures["secure"]["ok"])
     return EXIT_OK if ok else EXIT_FAILED
-
-
-def _cpu_per_tick(world: dict, agent_timing: dict, ticks: int) -> dict:
-    """CPU milliseconds per tick of the lockstep loop: the world's and all agents', each
-    split into the main thread (decode, laws, physics) and the rest (Zenoh's threads and
-    the subscription callbacks they run)."""
-    if not ticks or "cpu_process_s" not in world or not agent_timing:
-        return {}
-    per = 1e3 / ticks
-    w, w_main = world["cpu_process_s"], world["cpu_main_thread_s"]
-    a = sum(t.get("cpu_process", 0.0) for t in agent_timing.values())
-    a_main = sum(t.get("cpu_main_thread", 0.0) for t in agent_timing.values())
-    return {"world": w * per, "world_zenoh_threads": (w - w_main) * per,
-            "agents": a * per, "agents_zenoh_threads": (a - a_main) * per,
-            "zenoh_share": ((w - w_main) + (a - a_main)) / max(w + a, 1e-12)}
 
 
 def cmd_analyze(args) -> int:
@@ -601,39 +419,7 @@ def cmd_analyze(args) -> int:
     if args.json:
         print(jsonio.dumps(report))
         return EXIT_OK if report["ok"] else EXIT_FAILED
-    print(f"{report['scenario']} (run {report['run']}): {report['ticks_recorded']} ticks, "
-          f"up to t = {report['ends_at_s']:.3f} s"
-          + ("" if report["complete"] else f"; TRUNCATED: {report['end_note']}"))
-    for t in report["tasks"]:
-        least = ("window not recorded" if not t["window_recorded"]
-                 else f"{t['least_robustness']:.4f}")
-        print(f"phi_{t['agent']:<3} least robustness {least:<20} "
-              f"{'satisfied' if t['satisfied'] else 'NOT satisfied'}")
-    for e in report["estimates"]:
-        if e["used_by"]:
-            brk = (f", first broken at {e['first_break_s']} s"
-                   if e["first_break_s"] is not None else "")
-            print(f"x^{e['estimator']}_{e['target']:<4} "
-                  f"max |x~|/delta {e['max_error_over_delta']:.4f}, "
-                  f"max |xi|/rho {e['max_xi_over_rho']:.4f}{brk}")
-    worst = max((e["max_error_over_delta"] for e in report["estimates"]), default=None)
-    worst = "none to check" if worst is None else f"max |x~|/delta {worst:.4f}"
-    print(f"all {len(report['estimates'])} estimates: {worst}; "
-          f"{sum(l['gaps'] for l in report['links'])} gaps and "
-          f"{sum(l['held_ticks'] for l in report['links'])} held messages over "
-          f"{len(report['links'])} links")
-    for f in report["faults"]:
-        broken = f["broken_bounds"]
-        print(f"fault: {f['fault']}: {len(broken)} bounds broken"
-              + (f" (largest |x~|/delta {max(b['max_error_over_delta'] for b in broken):.3f}), "
-                 + ("all recovered" if f["recovered"] else "NOT all recovered") if broken else "")
-              + (f"; tasks broken {f['tasks_broken']}" if f["tasks_broken"] else "; tasks held"))
-    if report["stop_reason"] and report["stop_reason"] != "horizon":
-        print(f"stopped: {report['stop_reason']}")
-    if args.out:
-        print(f"report: {Path(args.out) / 'report.md'} "
-              f"with {len(report.get('figures', []))} figures")
-    print("verdict:", "every task satisfied and every bound held" if report["ok"] else "FAILED")
+    print_analysis(report, args.out)
     return EXIT_OK if report["ok"] else EXIT_FAILED
 
 
@@ -800,53 +586,6 @@ def cmd_router(args) -> int:
         pass
     session.close()
     return EXIT_OK
-
-
-def print_verdict(v: dict, s) -> None:
-    c = v["counters"]
-    # The design may have lowered the scenario's tick: the verdict says what ran.
-    run = v.get("timing") or {"tick": s.tick, "substep": s.substep, "hold": s.hold}
-    timing = (f"tick {run['tick'] * 1e3:g} ms, substep {run['substep'] * 1e3:g} ms, "
-              f"hold {run['hold']}"
-              if v["mode"] != "continuous" else f"BDF, {c.get('nfev', 0)} rhs evaluations")
-    print(f"{v['scenario']}: {v['mode']} ({timing}), {c['ticks']} samples, "
-          f"wall {v['wall_time_s']:.2f} s")
-    print(f"{'task':<7}{'window':<10}{'least robustness':>18}  held")
-    for t in v["tasks"]:
-        w = f"[{t['window'][0]:g},{t['window'][1]:g}]"
-        least = t["least_robustness"]
-        least = "not reached" if least is None else f"{least:.4f}"
-        print(f"phi_{t['agent']:<3}{w:<10}{least:>18}  "
-              f"{'yes' if t['satisfied'] else 'NO'}"
-              + ("  (added by the design: psi^Bound, Remark 9)" if t.get("added_by_design")
-                 else "")
-              + ("  (goal narrowed by the design; it implies the task as written)"
-                 if t.get("narrowed_from") else ""))
-    print(f"{'estimate':<10}{'used by':<9}{'max|x~|/delta':>14}{'max|xi|/rho':>13}  held")
-    for e in v["estimates"]:
-        print(f"x^{e['estimator']}_{e['target']:<6}{'phi_' + ','.join(map(str, e['used_by'])):<9}"
-              f"{e['max_error_over_delta']:>14.4f}{e['max_xi_over_rho']:>13.4f}  "
-              f"{'yes' if e['held'] else 'NO'}")
-    lo, hi = v["task_e_range"]
-    print(f"all {len(v['tasks'])} tasks, all estimate pairs: max |x~|/delta "
-          f"{v['all_pairs_max_error_over_delta']:.4f}, max |xi|/rho "
-          f"{v['all_pairs_max_xi_over_rho']:.4f}; "
-          f"task e in [{lo:.4f}, {hi:.4f}] (must be in (-1, 0))")
-    if v["message"]:
-        print("note:", v["message"])
-    top, assumed = v.get("max_speed"), v.get("speed_assumed")
-    if top is not None and assumed is not None:
-        print(f"top robot speed {top:.2f} m/s (the tick certificate assumes at most "
-              f"{assumed:g} m/s"
-              f"{'' if top <= assumed else ': EXCEEDED, the certificate does not apply'})")
-    bad = [k for k in ("observer_bound_violations", "estimate_bound_violations",
-                       "funnel_violations", "onboard_funnel_violations") if c.get(k)]
-    for k in bad:
-        print(f"{k.replace('_', ' ')}: {c[k]}")
-    if v["ok"] and v.get("design_ok", True):
-        print("verdict: every task satisfied and every observer bound held")
-    else:
-        print("verdict: FAILED")
 
 
 if __name__ == "__main__":

@@ -12,7 +12,8 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 CORE = ("stl", "graph", "design", "feasibility", "laws", "kernels", "dynamics", "node",
         "physics", "faults", "protocol", "scenario", "generate", "sim", "jsonio", "errors")
-RUNTIME = ("transport", "launcher", "forking", "certs", "security", "design_file", "flags", "cli")
+RUNTIME = ("transport", "launcher", "forking", "certs", "security", "design_file", "flags", "cli",
+           "report")
 # What the core must never import: the network, processes, signals, the OS, the viewers,
 # the recording format, and the runtime's own modules and the entry points.
 FORBIDDEN = {"zenoh", "subprocess", "socket", "ssl", "threading", "signal", "ctypes", "os",
