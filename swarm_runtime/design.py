@@ -27,13 +27,13 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from . import feasibility
+from . import augment, feasibility
 from . import graph as graphs
 from . import stl
 from .scenario import FunnelSpec, Scenario
 
 if TYPE_CHECKING:
-    from .feasibility import Anchor, Tightening
+    from .augment import Anchor, Tightening
 
 
 # --- performance functions -------------------------------------------------------
@@ -332,9 +332,9 @@ def design(s: Scenario, verify: bool = True) -> Design:
     formulas = s.formulas()
     x0 = initial_states(s)
     lam = spec.decay
-    anchors = feasibility.anchor_tasks(s, formulas, x0)
+    anchors = augment.anchor_tasks(s, formulas, x0)
     formulas = formulas | {m: a.formula for m, a in anchors.items()}
-    formulas, tightened = feasibility.tighten_read_goals(s, formulas, keep=set(anchors))
+    formulas, tightened = augment.tighten_read_goals(s, formulas, keep=set(anchors))
 
     matrices = {i: graphs.khop_matrices(comm, i, k, s.relay) for i in s.agent_ids}
     row_sums = {i: np.abs(m.M_inv).sum(axis=1) if m.order else np.zeros(0)
