@@ -30,6 +30,8 @@ import numpy as np
 from . import augment, feasibility
 from . import graph as graphs
 from . import stl
+from .design_tick import (START_SPEED_MARGIN, certified_timing, observer_tick, speed_reason,
+                          start_speed)
 from .scenario import FunnelSpec, Scenario
 
 if TYPE_CHECKING:
@@ -514,100 +516,6 @@ def design(s: Scenario, verify: bool = True) -> Design:
     d.checks = check_design(d, robust=verify)
     d.admissible_ratio = admissible_ratios(d)
     return d
-
-
-# --- the tick -----------------------------------------------------------------------
-
-START_SPEED_MARGIN = 1.25  # the assumed top speed is at least this times the speed at t = 0
-
-
-def start_speed(d: Design) -> tuple[int, float] | tuple[()]:
-    """The fastest robot of the closed loop at t = 0, and its speed |p_i'(0)|.
-
-    The designed law at x(0) and the initial estimates, with the coupling and the
-    disturbance at t = 0 (``sim.ContinuousLoop``, the same terms as the runtime's).
-    The tick certificate and Step C's reach assume a top speed; the funnels ask for the
-    most travel at the start (they contract exponentially from t = 0), and a chain of
-    pair tasks adds its members' terms, so a swarm can start far faster than
-    ``DesignSpec.speed``. Measured: on ``swarm scenario grid --agents 64 --seed 1``,
-    6.2 m/s at t = 0 and a peak of 6.37 m/s at 0.16 s, against 3.5 m/s assumed; its
-    observer bound broke (|xi|/rho 1.02) at the 10 ms tick certified for 3.5 m/s. The
-    certificates therefore assume max(DesignSpec.speed, START_SPEED_MARGIN * that speed).
-    That the loop never goes faster later is not proved; the run reports its top speed
-    against the assumed one.
-    """
-    from .sim import ContinuousLoop
-    if any((i, m) not in d.bounds for i, t in d.tasks.items() for m in t.estimated) or \
-            any(i not in t.known for i, t in d.tasks.items()):
-        return ()  # outside Theorem 2 (an unestimated agent, or no owner): refused anyway
-    loop = ContinuousLoop(d)
-    X0 = np.zeros((loop.N, loop.n))
-    for r, a in enumerate(d.scenario.agents):
-        X0[r, : a.n] = a.x0
-    E0 = np.zeros((len(loop.pairs), loop.n))
-    for r, p in enumerate(loop.pairs):
-        E0[r, : len(d.initial_estimates[p])] = d.initial_estimates[p]
-    rates = loop.rhs(0.0, np.concatenate([X0.ravel(), E0.ravel()]))[: loop.N * loop.n]
-    speeds = np.linalg.norm(rates.reshape(loop.N, loop.n)[:, :2], axis=1)
-    fastest = int(np.argmax(speeds))
-    return loop.model.ids[fastest], float(speeds[fastest])
-
-
-FLOOR = 1.0        # rho >= FLOOR * degree * speed * tick keeps the sampled observer inside
-TICK_DIVISORS = (1, 2, 4, 5, 8, 10, 16, 20)  # the design lowers the tick to tick/n, n in these
-
-
-def speed_reason(d: Design) -> str:
-    """Why the certificates assume ``d.speed``, when it is not the scenario's."""
-    if not d.start_speed or d.speed <= d.scenario.design.speed:
-        return ""
-    robot, v0 = d.start_speed
-    return (f" ({START_SPEED_MARGIN:g} x robot {robot}'s {v0:.3g} m/s at t = 0, above "
-            f"[design] speed {d.scenario.design.speed:g})")
-
-
-def observer_tick(d: Design) -> tuple[float, tuple | None]:
-    """The largest tick at which the sampled observer keeps |xi| < rho (eq. (13)), and
-    the (estimator, target, rho_low, deg, speed) that sets it.
-
-    ``laws.observer_step`` keeps e inside (-1, 1) with the neighbours held over the
-    tick; by the next tick the relayed state x_i and each peer's estimate of it have
-    moved by up to ``speed * tick`` per component, so xi_i^j (eq. (10)) moves by up to
-    deg_j * speed * tick with deg_j = |peers| + h (the row of M_i). The step absorbs
-    that when rho(t) >= FLOOR * deg_j * speed * tick for all t, i.e. at rho(inf).
-    FLOOR = 1 is the edge (a steady lag of e ~ 1); the margin is in the speed, a bound
-    on the target's speed (``feasibility.speed_bound``: the assumed ``DesignSpec.speed``
-    for a driven robot, which the run checks, typical peaks being 1.5-3 m/s; the sound
-    drift bound for a robot no law moves). Measured:
-    a generated scenario whose observer bound broke at 10 ms had rho(t) = 0.024 where
-    deg * speed * tick = 2 * 1.42 m/s * 10 ms = 0.028.
-    """
-    s = d.scenario
-    comm = s.comm_graph()
-    driven = feasibility.driven_agents(d)
-    best, binding = math.inf, None
-    for target, mats in d.matrices.items():
-        speed = feasibility.speed_bound(d, target, driven)
-        for j in mats.order:
-            peers, h = graphs.disagreement_sources(comm, target, j, d.k, s.relay)
-            degree = len(peers) + h
-            rho_low = min(d.bounds[(j, target)].rho.vinf, d.bounds[(j, target)].rho.v0)
-            tick = rho_low / (FLOOR * degree * speed)
-            if tick < best:
-                best, binding = tick, (j, target, rho_low, degree, speed)
-    return best, binding
-
-
-def certified_timing(tick: float, substep: float, certified: float) -> tuple[float, float]:
-    """The scenario's tick if certified, else the largest tick/n (n in TICK_DIVISORS)
-    that is; the substep keeps its count per tick (at least one)."""
-    per_tick = max(1, int(round(tick / substep)))
-    chosen = tick
-    for n in TICK_DIVISORS:
-        chosen = tick / n
-        if chosen <= certified:
-            break
-    return chosen, chosen / per_tick
 
 
 def _pick(values, n, default):

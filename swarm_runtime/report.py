@@ -65,6 +65,7 @@ def print_design(d) -> None:
     """``swarm design`` as text: the bounds, the funnels, what the design added, the tick,
     and every failed condition."""
     from . import design as designs
+    from .design_tick import speed_reason
     print(f"{d.scenario.name}: k = {d.k}, eta = {d.eta}")
     print("\nobserver bounds of the estimates that tasks read "
           "(delta bounds |x~|, rho bounds |xi|; v(t) = (v0 - vinf) e^-lt + vinf)")
@@ -113,7 +114,7 @@ def print_design(d) -> None:
           f"{d.scenario.substep * 1e3:g} ms{lowered}")
     if d.start_speed:
         robot, v0 = d.start_speed
-        print(f"speed: the certificates assume {d.speed:.3g} m/s{designs.speed_reason(d)}; "
+        print(f"speed: the certificates assume {d.speed:.3g} m/s{speed_reason(d)}; "
               f"the loop's fastest robot at t = 0 is robot {robot} at {v0:.3g} m/s")
     failures = d.failures()
     print(f"\n{len(d.checks)} conditions checked: eqs. (13)-(14), Lemma 5, Assumptions 9 "
