@@ -37,8 +37,8 @@ MAX_HEADER = 4096
 CACHE_ENV = "SWARM_DESIGNS"  # a design cache directory (``swarm design FILE --save DIR``)
 
 # The modules whose code decides a design: a change in any of them makes old files stale.
-_DESIGN_CODE = ("design.py", "design_tick.py", "feasibility.py", "augment.py", "stl",
-                "graph.py", "scenario.py")
+_DESIGN_CODE = ("design.py", "design_tick.py", "design_checks.py", "feasibility.py",
+                "augment.py", "stl", "graph.py", "scenario.py")
 
 
 class DesignFileError(SwarmError):

@@ -392,8 +392,8 @@ def check_times(design, cluster) -> list[float]:
 
 
 def robust_checks(design) -> list:
-    """Per cluster: the worst margin over ``check_times`` (a ``design.Check`` each)."""
-    from .design import Check
+    """Per cluster: the worst margin over ``check_times`` (a ``design_checks.Check`` each)."""
+    from .design_checks import Check
     checks = []
     cache: dict[float, dict[int, Disk]] = {}
     for cluster in clusters_with_tasks(design):

@@ -1,0 +1,235 @@
+"""The conditions of the paper, evaluated on a design: eq. (14), Lemma 5, Assumptions 9
+and 10, conditions (i)-(iii), Theorem 2's rank and Step C (``feasibility``), the tick; and
+the comparison of eqs. (14) and (15) of Proposition 1.
+
+Each condition is a ``Check`` with its margin; ``design.design`` attaches them to the
+design, and never raises for a failed one.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from . import feasibility
+from . import graph as graphs
+from . import stl
+from .design_tick import speed_reason
+
+if TYPE_CHECKING:
+    from .design import Design
+
+
+@dataclass(frozen=True)
+class Check:
+    """One condition of the paper, evaluated: ``margin > 0`` means it holds."""
+
+    condition: str
+    subject: str
+    margin: float
+    detail: str = ""
+    # What the check takes for granted beyond the paper's conditions (e.g. Step C with
+    # formation members at their best place): a check that holds with a caveat holds,
+    # and the design is then not certified.
+    caveat: str = ""
+
+    @property
+    def ok(self) -> bool:
+        return bool(self.margin > 0)
+
+
+def _time_grid(d: Design) -> np.ndarray:
+    """Times where the conditions are evaluated: dense to the horizon, then a tail to
+    where every exponential has settled (40 / slowest rate), so that condition (i),
+    which the paper asks for all t >= 0, is not only checked on the horizon."""
+    end = max([d.scenario.horizon] + [t.window[1] for t in d.tasks.values()])
+    rates = [c.gamma.l for t in d.tasks.values() for c in t.conjuncts if c.gamma.l > 0]
+    rates += [b.delta.l for b in d.bounds.values() if b.delta.l > 0]
+    settle = end + 40.0 / min(rates) if rates else end
+    return np.unique(np.concatenate([np.linspace(0.0, end, 4001),
+                                     np.geomspace(max(end, 1e-3), max(settle, end + 1), 200),
+                                     [w for t in d.tasks.values() for w in t.window]]))
+
+
+def check_design(d: Design, robust: bool = True) -> list[Check]:
+    """Evaluate eq. (14), Lemma 5, Assumption 10 and conditions (i)-(iii)."""
+    from .design import initial_states  # deferred: design imports this module
+    checks: list[Check] = []
+    grid = _time_grid(d)
+    x0 = initial_states(d.scenario)
+
+    for target, mats in d.matrices.items():
+        if not mats.order:
+            continue
+        checks.append(Check("Lemma 5: M_i positive definite", f"M_{target}",
+                            mats.min_eigenvalue(), "lambda_min(M_i)"))
+        A = np.abs(mats.M_inv)
+        rho = np.array([d.bounds[(j, target)].rho(grid) for j in mats.order])
+        delta = np.array([d.bounds[(j, target)].delta(grid) for j in mats.order])
+        slack = delta - A @ rho
+        # Relative margin: an equality design sits at rounding error from zero.
+        rel = slack / np.maximum(delta, 1e-300)
+        cell = np.unravel_index(np.argmin(rel), rel.shape)  # (estimator row, time)
+        checks.append(Check("eq. (14): sum_r |M_i^-1|_jr rho_r <= delta_j",
+                            f"estimates of {target}",
+                            float(rel[cell]) + 1e-9,
+                            f"worst at estimator {mats.order[cell[0]]}, t={grid[cell[1]]:.3f}: "
+                            f"slack {slack[cell]:.3e}"))
+        for j in mats.order:
+            b = d.bounds[(j, target)]
+            if b.rho.vinf <= 0 or b.rho.v0 < b.rho.vinf:
+                checks.append(Check("rho(0) >= rho(inf) > 0", f"rho_{target}^{j}",
+                                    min(b.rho.vinf, b.rho.v0 - b.rho.vinf),
+                                    f"rho(0)={b.rho.v0}, rho(inf)={b.rho.vinf}"))
+
+        # Assumption 10, from the definition of xi at the initial estimates.
+        xi0 = initial_disagreement(d, target, x0)
+        for r, j in enumerate(mats.order):
+            rho0 = d.bounds[(j, target)].rho.v0
+            margin = rho0 - float(np.max(np.abs(xi0[r])))
+            checks.append(Check("Assumption 10: |xi(0)| < rho(0)", f"xi_{target}^{j}", margin,
+                                f"max|xi(0)|={np.max(np.abs(xi0[r])):.4g}, rho(0)={rho0:.4g}"))
+
+    margins_iii = {}
+    for i, task in d.tasks.items():
+        window_mask = (grid >= task.window[0] - 1e-12) & (grid <= task.window[1] + 1e-12)
+        checks.append(Check("0 < rho_max < rho_opt", f"phi_{i}",
+                            min(task.rho_max, task.rho_opt - task.rho_max),
+                            f"rho_max={task.rho_max:.4g}, rho_opt={task.rho_opt:.4g}"))
+        G = d.Gamma(i, grid)
+        rt = d.rho_t(i, grid)
+        for n, c in enumerate(task.conjuncts):
+            label = f"phi_{i} conjunct {n + 1}"
+            worst = int(np.argmin(G[n]))
+            checks.append(Check("(i) Gamma > 0", label, float(G[n, worst]),
+                                f"least Gamma={G[n, worst]:.4g} at t={grid[worst]:.3f}"))
+            max_rt = float(rt[n, window_mask].max())
+            checks.append(Check("(ii) rho_max - max_window rho^t > 0", label,
+                                task.rho_max - max_rt,
+                                f"rho_max={task.rho_max:.4g}, max rho^t={max_rt:.4g}"))
+            g_win = float(c.gamma(task.window[0]))
+            checks.append(Check("gamma <= rho_max in the window", label,
+                                task.rho_max - g_win + 1e-9,
+                                f"gamma({task.window[0]})={g_win:.4g}, rho_max={task.rho_max:.4g}"))
+            margins_iii[(i, n)] = max_rt
+        # The funnel the law divides by is the smooth minimum Gamma_bar (eq. 31), lower
+        # than min_j Gamma_j by up to ln(z)/eta: it must stay positive too.
+        G_bar = stl._smooth_min_axis0(G, d.eta) if G.shape[0] > 1 else G[0]
+        worst = int(np.argmin(G_bar))
+        checks.append(Check("(i) Gamma_bar > 0 (eq. 31)", f"phi_{i}", float(G_bar[worst]),
+                            f"least Gamma_bar={G_bar[worst]:.4g} at t={grid[worst]:.3f}"))
+        G0 = float(G_bar[0])
+        checks.append(Check("Assumption 10: -Gamma(0) < rho_hat(0) - rho_max", f"phi_{i}",
+                            task.rho_init - task.rho_max + G0,
+                            f"rho_hat(0)={task.rho_init:.4g}, rho_max={task.rho_max:.4g}, "
+                            f"Gamma_bar(0)={G0:.4g}"))
+        checks.append(Check("Assumption 10: rho_hat(0) < rho_max", f"phi_{i}",
+                            task.rho_max - task.rho_init,
+                            f"rho_hat(0)={task.rho_init:.4g}, rho_max={task.rho_max:.4g}"))
+
+    dims = {a.id: a.n for a in d.scenario.agents}
+    value, (i, n), _ = feasibility.joint_feasibility(
+        {i: t.formula for i, t in d.tasks.items()}, margins_iii, x0, dims)
+    checks.append(Check("(iii) sup_x min [rho_ij(x) - max rho^t_ij] > 0", "all tasks", value,
+                        f"binding conjunct: phi_{i} conjunct {n + 1}"))
+    checks += theorem2_preconditions(d)
+    tick_ok = d.tick_certified - d.scenario.tick + 1e-12
+    detail = (f"largest certified tick {d.tick_certified * 1e3:.3g} ms at "
+              f"{d.speed:.3g} m/s{speed_reason(d)}")
+    if tick_ok <= 0 and d.tick_binding:
+        j, target, rho_low, deg, _ = d.tick_binding
+        # rho is common to the estimators of one target, so every reader of x_target counts.
+        readers = sorted({i for b in d.bounds.values() if b.target == target for i in b.used_by})
+        detail += (f", below the least tick the design runs ({d.scenario.tick * 1e3:g} ms): "
+                   f"the estimates of x_{target} need rho(inf) {rho_low:.3g}, because "
+                   f"{', '.join(f'phi_{i}' for i in readers)} read(s) them with little "
+                   "room (a distance bound much looser than the task's other conjuncts); "
+                   "loosen those conjuncts, or set [design] speed to your robots' real "
+                   "top speed if it is lower")
+    checks.append(Check("tick: rho >= deg * speed * tick (sampled observer)",
+                        f"tick {d.scenario.tick * 1e3:g} ms", tick_ok, detail))
+    if robust and all(c.ok for c in checks):
+        # The robust check is the costly one; it only matters once the rest holds.
+        checks += feasibility.robust_checks(d)
+    return checks
+
+
+def theorem2_preconditions(d: Design) -> list[Check]:
+    """Assumption 9 (i) and (iii) and the rank condition of Theorem 2, per task.
+
+    - (i) concavity: "<=" norm predicates and linear ones are concave; a ">=" norm
+      predicate (avoidance) is convex, so the theorem says nothing about the task.
+    - rank: the diagonal of Lambda (Step B) is d rho_i / d x_i, so the task must read
+      its owner's own state.
+    - (iii) well-posedness: the owner's place must be bounded while its funnel holds:
+      a "<=" conjunct on its own position, or on the distance to an agent that is
+      bounded in turn (Remark 9: psi^Bound, or the hierarchy of Theorem 2's Step C).
+    """
+    checks = []
+    for i, task in sorted(d.tasks.items()):
+        convex = [n + 1 for n, c in enumerate(task.conjuncts) if c.kind == "lower"]
+        checks.append(Check("Assumption 9 (i): every predicate concave", f"phi_{i}",
+                            -1.0 if convex else 1.0,
+                            f"conjunct(s) {convex} are '>=' (avoidance): convex, outside "
+                            "Theorem 2" if convex else ""))
+        reads_owner = any(i in stl.agents_of(c.predicate) for c in task.conjuncts)
+        checks.append(Check("Theorem 2 rank: the task reads its owner's state", f"phi_{i}",
+                            1.0 if reads_owner else -1.0,
+                            "" if reads_owner else f"no predicate of phi_{i} reads x_{i}"))
+    disks = feasibility.agent_disks(d, max([t.window[1] for t in d.tasks.values()] + [0.0]))
+    for i in sorted(d.tasks):
+        bounded = disks[i].bounded
+        checks.append(Check("Assumption 9 (iii): well-posed (bounded in the hierarchy)",
+                            f"phi_{i}", 1.0 if bounded else -1.0,
+                            "" if bounded else f"nothing bounds x_{i}: add a goal region "
+                            f"|p{i} - c|^2 <= C^2 (Remark 9's psi^Bound)"))
+    return checks
+
+
+def initial_disagreement(d: Design, target: int, x0) -> np.ndarray:
+    """xi_target^j(0) for every estimator j, from the definition eq. (10)."""
+    mats = d.matrices[target]
+    comm = d.scenario.comm_graph()
+    out = []
+    for j in mats.order:
+        peers, h = graphs.disagreement_sources(comm, target, j, d.k, d.scenario.relay)
+        own = d.initial_estimates[(j, target)]
+        xi = sum((own - d.initial_estimates[(l, target)] for l in peers), np.zeros_like(own))
+        out.append(xi + h * (own - x0[target]))
+    return np.array(out)
+
+
+def admissible_ratios(d: Design, initial: bool = False) -> dict[int, float]:
+    """Per target: the uniform rho eq. (14) admits over the one eq. (15) admits (Prop. 1: >= 1).
+
+    Both at t = 0: eq. (14) admits min_j delta_j / rowsum_j, eq. (15) admits
+    lambda_min(M) min_j delta_j / sqrt(eta_i) per component. With the designed delta(0)
+    (the default), delta is already fitted to eq. (14) with equality, which favours it;
+    ``initial=True`` takes the undesigned uniform delta(0) = DesignSpec.delta0 instead.
+    """
+    out = {}
+    for target, mats in d.matrices.items():
+        if not mats.order:
+            continue
+        if initial:
+            delta = np.full(len(mats.order), d.scenario.design.delta0)
+        else:
+            delta = np.array([d.bounds[(j, target)].delta.v0 for j in mats.order])
+        comp = float(np.min(delta / np.abs(mats.M_inv).sum(axis=1)))
+        norm = mats.min_eigenvalue() * float(delta.min()) / math.sqrt(len(mats.order))
+        out[target] = comp / norm
+    return out
+
+
+def norm_constraint_holds(mats: graphs.KhopMatrices, rho: np.ndarray, delta: np.ndarray) -> bool:
+    """eq. (15): ||rho|| <= lambda_min(M_i) min_j delta_j."""
+    return bool(np.linalg.norm(rho) <= mats.min_eigenvalue() * float(np.min(delta)))
+
+
+def componentwise_constraint_holds(mats: graphs.KhopMatrices, rho: np.ndarray,
+                                   delta: np.ndarray) -> bool:
+    """eq. (14): sum_r |(M_i^-1)_{j,r}| rho_r <= delta_j for every j."""
+    return bool(np.all(np.abs(mats.M_inv) @ rho <= delta * (1 + 1e-12)))
