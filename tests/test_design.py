@@ -120,7 +120,7 @@ def test_paper16_eq10_holds_at_every_time(paper):
             assert np.all(np.diff(b.delta(grid)) <= 1e-15)
 
 
-def test_paper16_initial_estimates_satisfy_assumption_7(paper):
+def test_paper16_initial_estimates_satisfy_assumption_10(paper):
     s, d = paper
     x0 = initial_states(s)
     comm = s.comm_graph()
@@ -438,7 +438,7 @@ def test_paper_published_bounds_for_agent_2_estimating_5_hold_eq10_with_slack(pa
     assert eq10.ok
 
 
-def test_hand_set_bounds_leave_the_designed_estimates_satisfying_assumption_7(paper_bounds):
+def test_hand_set_bounds_leave_the_designed_estimates_satisfying_assumption_10(paper_bounds):
     """Only (2, 5) is hand-set; every other estimate of 5 is designed and drawn by the library,
     so Assumption 10 (|xi(0)| < rho(0)) must hold for them (the paper initialises every
     estimate so that it does)."""

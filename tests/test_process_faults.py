@@ -82,7 +82,7 @@ def test_a_killed_or_paused_agent_is_detected_within_about_a_second(process_run)
     assert launch.verdict["counters"]["deadline_misses"] == 0
 
 
-def test_the_lost_agents_rejoin_with_assumption_7_restored(process_run):
+def test_the_lost_agents_rejoin_with_assumption_10_restored(process_run):
     s, launch, out = process_run
     back = {d["agent"]: d for d in _decisions(launch, "rejoin")}
     lost = {d["missing"][0]: d["tick"] for d in _decisions(launch, "continue")}
