@@ -133,6 +133,7 @@ def faulted_run(tmp_path_factory):
     return s, launch, np.load(out / "result.npz")
 
 
+@pytest.mark.ci
 def test_the_faulted_distributed_run_equals_the_faulted_reference(faulted_run):
     s, launch, arrays = faulted_run
     reference = sim.run_lockstep(designs.design(s), horizon=3.5)
@@ -144,6 +145,7 @@ def test_the_faulted_distributed_run_equals_the_faulted_reference(faulted_run):
     assert reference.counters["link_drops"] == 2 * round(1.0 / s.tick)
 
 
+@pytest.mark.ci
 def test_the_analysis_shows_the_fault_what_it_broke_and_the_recovery(faulted_run, tmp_path):
     s, launch, _ = faulted_run
     report = analyze(launch.out / "recording.mcap", out=tmp_path)
@@ -161,6 +163,7 @@ def test_the_analysis_shows_the_fault_what_it_broke_and_the_recovery(faulted_run
     assert "drop on 5<->9 from 2 s to 3 s" in text
 
 
+@pytest.mark.ci
 def test_a_fault_sent_to_a_running_swarm_acts_and_the_run_still_equals_the_reference(tmp_path):
     import json
     import subprocess

@@ -56,6 +56,7 @@ def _decisions(launch, kind):
     return [d for d in launch.verdict["counters"]["decisions"] if d["decision"].startswith(kind)]
 
 
+@pytest.mark.ci
 def test_kill_and_pause_are_applied_at_their_ticks_and_healed(process_run):
     s, launch, out = process_run
     applied = [(a["agent"], a["action"], a["tick"]) for a in launch.process_faults]
@@ -67,6 +68,7 @@ def test_kill_and_pause_are_applied_at_their_ticks_and_healed(process_run):
     assert json.loads((out / "process_faults.json").read_text()) == launch.process_faults
 
 
+@pytest.mark.ci
 def test_a_killed_or_paused_agent_is_detected_within_about_a_second(process_run):
     s, launch, out = process_run
     lost = {d["missing"][0]: d for d in _decisions(launch, "continue")}
@@ -82,6 +84,7 @@ def test_a_killed_or_paused_agent_is_detected_within_about_a_second(process_run)
     assert launch.verdict["counters"]["deadline_misses"] == 0
 
 
+@pytest.mark.ci
 def test_the_lost_agents_rejoin_with_assumption_10_restored(process_run):
     s, launch, out = process_run
     back = {d["agent"]: d for d in _decisions(launch, "rejoin")}
@@ -108,6 +111,7 @@ def test_the_lost_agents_rejoin_with_assumption_10_restored(process_run):
         assert f"rejoined at tick {back[agent]['at']}: Assumption 10 holds again" in log
 
 
+@pytest.mark.ci
 def test_the_process_faulted_run_ends_at_the_horizon_recorded_and_with_no_process_left(
         process_run, tmp_path):
     s, launch, out = process_run
@@ -128,6 +132,7 @@ def test_the_process_faulted_run_ends_at_the_horizon_recorded_and_with_no_proces
     assert all(t["satisfied"] for t in launch.verdict["tasks"])
 
 
+@pytest.mark.ci
 def test_a_lost_agent_gets_zero_input_when_asked(tmp_path):
     """--missing-input zero: the robot of a killed agent gets u = 0 until the run ends."""
     s = scenario.load(PROCESS)
@@ -142,6 +147,7 @@ def test_a_lost_agent_gets_zero_input_when_asked(tmp_path):
     assert np.all(U[lost["tick"]:, row] == 0) and np.any(U[: lost["tick"], row] != 0)
 
 
+@pytest.mark.ci
 def test_a_killed_world_leaves_a_readable_recording_and_no_process(tmp_path):
     out = tmp_path / "run"
     with running_swarm(PAPER16, out, until_tick=60) as proc:
@@ -179,6 +185,7 @@ def test_a_world_stopped_by_sigterm_ends_its_tick_and_writes_an_honest_verdict(t
     assert "stopped early by SIGTERM" in report["stop_reason"] and not report["ok"]
 
 
+@pytest.mark.ci
 def test_a_rogue_process_on_the_run_keys_is_counted_and_dropped(tmp_path, paper):
     s, d = paper
     out = tmp_path / "run"

@@ -203,6 +203,7 @@ def test_task_robustness_agrees_with_an_independent_monitor(recording, tmp_path)
         assert value == pytest.approx(row["least_robustness"], rel=1e-9, abs=1e-9), row["agent"]
 
 
+@pytest.mark.ci
 def test_truncated_recordings_are_read_up_to_the_break(recording, tmp_path):
     _, path = recording
     data = path.read_bytes()
