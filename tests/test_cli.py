@@ -207,3 +207,54 @@ def test_bench_refuses_what_it_cannot_run(argv, says):
     done = subprocess.run([sys.executable, "-m", "swarm_runtime.cli", *argv],
                           capture_output=True, text=True, cwd=root, timeout=60)
     assert done.returncode == 2 and says in done.stderr and "Traceback" not in done.stderr
+
+
+# Every command that writes a file, given a path it cannot write: exit 2, the path named.
+UNWRITABLE = [
+    ("design", PAPER16, "--save", "/proc/none/cache"),
+    ("layout", PAPER16, "--out", "/proc/none/layout.json"),
+    ("scenario", "random", "--agents", "6", "--out", "/proc/none/s.toml"),
+    ("certs", "/proc/none/certs", PAPER16),
+    ("up", PAPER16, "--out", "/proc/none/run"),
+    ("up", PAPER16, "--rerun", "save", "/proc/none/run.rrd"),
+    ("analyze", "{recording}", "--out", "/proc/none/report"),
+    ("replay", "{recording}", "--rerun", "save", "/proc/none/replay.rrd"),
+]
+
+
+@pytest.fixture(scope="module")
+def recorded(distributed):
+    launch, _ = distributed
+    return str(launch.out / "recording.mcap")
+
+
+@pytest.mark.parametrize("argv", UNWRITABLE, ids=lambda a: " ".join(a[:1] + a[2:3]))
+def test_every_command_names_a_path_it_cannot_write(argv, recorded):
+    argv = [a.replace("{recording}", recorded) for a in argv]
+    proc = subprocess.run([sys.executable, "-m", "swarm_runtime.cli", *argv],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 2, proc.stderr
+    assert "/proc/none" in proc.stderr and "Traceback" not in proc.stderr
+
+
+# Every command that prints, with its reader gone before the first line (`| head -0`).
+PRINTING = [
+    ("graph", PAPER16), ("design", PAPER16), ("layout", PAPER16),
+    ("scenario", "random", "--agents", "6"), ("sim", PAPER16, "--horizon", "0.1"),
+    ("analyze", "{recording}"), ("analyze", "{recording}", "--json"), ("--help",),
+]
+
+
+@pytest.mark.parametrize("argv", PRINTING, ids=lambda a: " ".join(a[:1] + a[2:3]))
+def test_every_command_survives_a_reader_that_is_gone(argv, recorded):
+    import os
+    argv = [a.replace("{recording}", recorded) for a in argv]
+    read, write = os.pipe()
+    os.close(read)  # the reader went away before anything was printed
+    try:
+        proc = subprocess.run([sys.executable, "-m", "swarm_runtime.cli", *argv],
+                              stdout=write, stderr=subprocess.PIPE, text=True, timeout=300)
+    finally:
+        os.close(write)
+    assert proc.returncode in (0, 141), proc.stderr  # 141: as a tool killed by SIGPIPE
+    assert "Traceback" not in proc.stderr and "BrokenPipe" not in proc.stderr

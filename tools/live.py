@@ -20,6 +20,9 @@ entity and time series, instead of tick by tick.
 
 from __future__ import annotations
 
+import os
+from pathlib import Path
+
 import numpy as np
 
 from swarm_runtime.errors import require
@@ -63,6 +66,10 @@ def parse_rerun_flag(values: list[str] | None) -> tuple[str, str | None] | None:
     if mode == "connect" and len(rest) <= 1:
         return mode, rest[0] if rest else None
     if mode == "save" and len(rest) == 1 and rest[0].endswith(".rrd"):
+        folder = Path(rest[0]).resolve().parent
+        if not folder.is_dir() or not os.access(folder, os.W_OK):
+            raise ValueError(f"--rerun save {rest[0]}: cannot write there ({folder} is not a "
+                             "writable directory)")
         return mode, rest[0]
     if mode == "serve" and len(rest) <= 1:
         if not rest:
