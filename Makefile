@@ -37,7 +37,8 @@ test-ci: $(STAMP)
 test-containers: $(STAMP)
 	.ci/containers
 
-# The 200-scenario sweep and the case study over 50 seeds: hours on 2 cores.
+# The 200-scenario sweep in both modes and the case study over 50 seeds: under an hour
+# on 2 cores (about 30 min lockstep, 15 min continuous, 3 min the seeds).
 test-slow: $(STAMP)
 	$(BIN)/python -m pytest -q -m slow
 
