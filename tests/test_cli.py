@@ -229,12 +229,11 @@ def recorded(distributed):
 
 
 @pytest.mark.parametrize("argv", UNWRITABLE, ids=lambda a: " ".join(a[:1] + a[2:3]))
-def test_every_command_names_a_path_it_cannot_write(argv, recorded):
+def test_every_command_names_a_path_it_cannot_write(argv, recorded, capsys):
     argv = [a.replace("{recording}", recorded) for a in argv]
-    proc = subprocess.run([sys.executable, "-m", "swarm_runtime.cli", *argv],
-                          capture_output=True, text=True, timeout=300)
-    assert proc.returncode == 2, proc.stderr
-    assert "/proc/none" in proc.stderr and "Traceback" not in proc.stderr
+    code, _, err = run(capsys, *argv)  # main() itself: an exception would fail the test
+    assert code == 2, err
+    assert "/proc/none" in err
 
 
 # Every command that prints, with its reader gone before the first line (`| head -0`).
@@ -245,6 +244,7 @@ PRINTING = [
 ]
 
 
+@pytest.mark.ci
 @pytest.mark.parametrize("argv", PRINTING, ids=lambda a: " ".join(a[:1] + a[2:3]))
 def test_every_command_survives_a_reader_that_is_gone(argv, recorded):
     import os

@@ -94,7 +94,7 @@ def test_the_recording_describes_itself(recording):
 def test_the_recording_is_chunked_compressed_indexed_and_typed(recording):
     """Foxglove seeks in it: chunks, zstd, message indexes and a summary; every message has
     the schema of its type, validates against it, and is published no later than logged."""
-    import jsonschema
+    import fastjsonschema
     from mcap.reader import make_reader
     _, path = recording
     with open(path, "rb") as f:
@@ -105,12 +105,13 @@ def test_the_recording_is_chunked_compressed_indexed_and_typed(recording):
         compressed = sum(c.compressed_size for c in chunks)
         uncompressed = sum(c.uncompressed_size for c in chunks)
         assert uncompressed >= 3 * compressed, (compressed, uncompressed)
-        validators = {sid: jsonschema.Draft202012Validator(json.loads(sc.data))
+        # Compiled validators: the 100 000 messages in a few seconds (jsonschema took 20 s).
+        validators = {sid: fastjsonschema.compile(json.loads(sc.data))
                       for sid, sc in summary.schemas.items()}
         seen_types, count = set(), 0
         for schema, channel, message in reader.iter_messages():
             data = json.loads(message.data)
-            validators[schema.id].validate(data)
+            validators[schema.id](data)  # raises JsonSchemaValueException
             assert message.publish_time <= message.log_time
             if "type" in data and not channel.topic.startswith(("/derived", "/recorder")):
                 assert schema.name == f"swarm.{data['type']}", channel.topic
@@ -178,6 +179,7 @@ def rtamt_text(psi) -> tuple[str, set[str]]:
     return " and ".join(parts), names
 
 
+@pytest.mark.ci
 def test_task_robustness_agrees_with_an_independent_monitor(recording, tmp_path):
     """rtamt evaluates G[4,5](...) over the recorded true trace: the same least robustness."""
     _, path = recording
@@ -342,6 +344,7 @@ def design_of(s):
     return s, designs.design(s)
 
 
+@pytest.mark.ci
 def test_replay_to_rerun_round_trips_through_an_rrd_file(recording, tmp_path):
     """Headless: stream a recording to an .rrd, then read it back with the rerun CLI."""
     from tools.live import replay
@@ -396,6 +399,7 @@ def _free_port() -> int:
         return probe.getsockname()[1]
 
 
+@pytest.mark.ci
 def test_replay_serves_a_recording_to_a_viewer_that_connects(recording, tmp_path):
     """Headless: `swarm replay --rerun serve PORT`, and a Rerun viewer process elsewhere that
     connects and saves what it receives; SIGTERM then ends the server cleanly."""
