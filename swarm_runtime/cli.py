@@ -192,6 +192,10 @@ def main(argv: list[str] | None = None) -> int:
             FileNotFoundError) as exc:  # a path given on the command line
         print(f"swarm {args.command}: error: {exc.filename}: {exc.strerror}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    except ModuleNotFoundError as exc:  # e.g. scipy in the container's runtime image
+        print(f"swarm {args.command}: error: this needs {exc.name}, which this installation "
+              "leaves out (in a container, use the image target 'full')", file=sys.stderr)
+        return EXIT_BAD_INPUT
     except (KeyboardInterrupt, StopNow):  # a second Ctrl-C (swarm up), or one anywhere else
         print(f"\nswarm {args.command}: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
@@ -306,6 +310,11 @@ def cmd_up(args) -> int:
         mode, target = rerun
         if mode == "serve":
             assert target is not None  # serve comes with its port
+            if args.secure is not None:
+                from .errors import ScenarioError
+                raise ScenarioError("Rerun's server listens on every interface with no "
+                                    "authentication: a secure run cannot serve it; use "
+                                    "--rerun save FILE.rrd", "--rerun serve")
             _check_port_free(int(target), "--rerun serve", "the recorder serves Rerun there")
     if args.foxglove is not None:
         from .errors import ScenarioError, require
@@ -448,12 +457,16 @@ def _serve_until_stopped(url: str) -> None:
     """Keep the Rerun server of ``swarm replay --rerun serve`` up until Ctrl-C or SIGTERM."""
     import threading
     stop = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
+    previous = {sig: signal.signal(sig, lambda *_: stop.set())
+                for sig in (signal.SIGINT, signal.SIGTERM)}
     print(f"\nswarm replay: serving at {url}; open it with `rerun --connect {url}`; "
           "Ctrl-C stops", file=sys.stderr, flush=True)
-    while not stop.wait(0.5):
-        pass
+    try:
+        while not stop.wait(0.5):
+            pass
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
 
 
 def cmd_fault(args) -> int:

@@ -41,7 +41,7 @@ _DESIGN_CODE = ("design.py", "design_tick.py", "design_checks.py", "feasibility.
                 "augment.py", "stl", "graph.py", "scenario.py",
                 # the start speed runs the loop (sim), Step C evaluates the funnel bank
                 # (laws) through the compiled kernels
-                "sim.py", "laws.py", "kernels.py", "dynamics.py")
+                "sim.py", "physics.py", "laws.py", "kernels.py", "dynamics.py")
 
 
 class DesignFileError(SwarmError):
@@ -126,13 +126,17 @@ def design_for(s, path: str | Path | None, verify: bool = True):
     if path:
         return load(path, s)
     cache = os.environ.get(CACHE_ENV)
+    stale = ""
     if cache and cached_path(s, cache).is_file():
-        return load(cached_path(s, cache), s)
+        try:
+            return load(cached_path(s, cache), s)
+        except DesignFileError as exc:  # made by other code, or damaged: design it again
+            stale = f" (its entry cannot serve: {str(exc).split(': ', 1)[-1]})"
     from .design import design
     try:
         return design(s, verify=verify)
     except ModuleNotFoundError as exc:
-        where = (f"the design cache {cache} holds no design of it" if cache
+        where = (f"the design cache {cache} holds no design of it{stale}" if cache
                  else "no --design file was given")
         raise DesignFileError(
             f"cannot design scenario {s.name!r} (as given, with any command-line overrides) "

@@ -258,3 +258,22 @@ def test_every_command_survives_a_reader_that_is_gone(argv, recorded):
         os.close(write)
     assert proc.returncode in (0, 141), proc.stderr  # 141: as a tool killed by SIGPIPE
     assert "Traceback" not in proc.stderr and "BrokenPipe" not in proc.stderr
+
+
+def test_a_secure_run_does_not_serve_rerun_to_every_interface(capsys):
+    code, _, err = run(capsys, "up", PAPER16, "--secure", "--rerun", "serve")
+    assert code == 2 and "--rerun serve" in err and "secure run cannot serve" in err
+
+
+def test_a_command_that_needs_a_left_out_module_says_which(tmp_path):
+    """The container's runtime image has no scipy: `swarm graph` names it, no traceback."""
+    fake = tmp_path / "scipy"
+    fake.mkdir()
+    (fake / "__init__.py").write_text(
+        "raise ModuleNotFoundError(\"No module named 'scipy'\", name='scipy')\n")
+    import os
+    proc = subprocess.run([sys.executable, "-m", "swarm_runtime.cli", "graph", PAPER16],
+                          capture_output=True, text=True, timeout=120,
+                          env=dict(os.environ, PYTHONPATH=str(tmp_path)))
+    assert proc.returncode == 2, proc.stderr
+    assert "this needs scipy" in proc.stderr and "Traceback" not in proc.stderr

@@ -123,3 +123,17 @@ def test_a_process_that_cannot_design_names_what_is_missing(tmp_path, module):
     assert done.returncode == 2, done.stderr
     assert "designing needs scipy" in done.stderr and "SWARM_DESIGNS" in done.stderr
     assert "Traceback" not in done.stderr
+
+
+def test_a_stale_cache_entry_is_designed_again(tmp_path, monkeypatch, paper):
+    """An entry made by other design code (its digest differs) is not this code's design:
+    the process designs the scenario again instead of refusing to start."""
+    s, d = paper
+    entry = design_file.save(d, s, design_file.cached_path(s, tmp_path))
+    header, rest = entry.read_bytes().split(b"\n", 1)
+    entry.write_bytes(header.replace(b'"code_sha256": "', b'"code_sha256": "0') + b"\n" + rest)
+    with pytest.raises(DesignFileError, match="other design code"):
+        design_file.load(entry, s)
+    monkeypatch.setenv(design_file.CACHE_ENV, str(tmp_path))
+    again = design_file.design_for(s, None, verify=False)
+    assert again.tasks.keys() == d.tasks.keys() and again.ok == d.ok

@@ -392,33 +392,31 @@ def test_bad_rerun_flags_are_named():
     assert parse_rerun_flag(["serve", "9000"]) == ("serve", "9000")
 
 
-def _free_port() -> int:
-    import socket
-    with socket.socket() as probe:
-        probe.bind(("127.0.0.1", 0))
-        return probe.getsockname()[1]
-
-
 @pytest.mark.ci
 def test_replay_serves_a_recording_to_a_viewer_that_connects(recording, tmp_path):
     """Headless: `swarm replay --rerun serve PORT`, and a Rerun viewer process elsewhere that
     connects and saves what it receives; SIGTERM then ends the server cleanly."""
     _, path = recording
-    port = _free_port()
+    from swarm_runtime.transport import free_port
+    port = free_port()
     swarm = Path(sys.executable).parent / "swarm"
     env = dict(os.environ, RERUN_ANALYTICS="false")
     server = subprocess.Popen([str(swarm), "replay", str(path), "--rerun", "serve", str(port)],
                               stderr=subprocess.PIPE, text=True, env=env)
     try:
-        line = ""
-        while "serving at" not in line:
-            line = server.stderr.readline()
-            assert line or server.poll() is None, "swarm replay ended before serving"
-        url = line.split("serving at ")[1].split(";")[0]
+        import select
+        said, ready_by = b"", time.monotonic() + 120
+        while b"Ctrl-C stops" not in said:  # the end of the line that gives the URL
+            assert time.monotonic() < ready_by, "swarm replay did not serve within 120 s"
+            if select.select([server.stderr], [], [], 5)[0]:
+                chunk = os.read(server.stderr.fileno(), 65536)
+                assert chunk, f"swarm replay ended before serving: {said.decode()}"
+                said += chunk
+        url = said.decode().split("serving at ")[1].split(";")[0]
         assert url == f"rerun+http://127.0.0.1:{port}/proxy"
         saved = tmp_path / "served.rrd"
         viewer = subprocess.Popen([str(Path(sys.executable).parent / "rerun"), url, "--save",
-                                   str(saved), "--port", str(_free_port())],
+                                   str(saved), "--port", str(free_port())],
                                   stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)
         rerun = Path(sys.executable).parent / "rerun"
         s = scenario.load(PAPER16)

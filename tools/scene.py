@@ -1,6 +1,6 @@
 """What a viewer draws of a tick: robots, links, target regions and uncertainty regions.
 
-``scene_update`` builds the tick's ``foxglove.SceneUpdate`` (Foxglove's 3D panel), as JSON
+``Scene.update`` builds the tick's ``foxglove.SceneUpdate`` (Foxglove's 3D panel), as JSON
 with Foxglove's field names; the recorder writes it on ``/world/scene``, and the live
 Foxglove view serves what the recorder writes. Its entities, each replaced at every tick:
 
