@@ -10,7 +10,6 @@ recording is analysed up to its last complete tick, and the report says where it
 from __future__ import annotations
 
 import json
-import math
 import sys
 from collections import defaultdict
 from dataclasses import dataclass, field
@@ -22,6 +21,7 @@ from swarm_runtime import design as designs
 from swarm_runtime import jsonio, scenario, stl
 from swarm_runtime.errors import require
 from tools.recording import Recording, RecordingError, read_recording
+from tools.scene import goal_regions, uncertainty_radius
 
 
 @dataclass
@@ -322,12 +322,8 @@ def draw_figures(trace: Trace, d, s, agent: int, out: Path, true_rho) -> list[st
         # The ignore: matplotlib's stubs take a point as a tuple only; it takes any pair.
         ax.annotate(str(a), p[-1, :2], fontsize=7, xytext=(3, 3),  # type: ignore[arg-type]
                     textcoords="offset points")
-    for task in d.tasks.values():
-        for c in task.conjuncts:
-            base = c.predicate.predicate if isinstance(c.predicate, stl.Not) else c.predicate
-            if isinstance(base, stl.NormPredicate) and len(base.agents) == 1 and c.kind == "upper":
-                ax.add_patch(plt.Circle(base.offset, math.sqrt(base.bound), color="red",
-                                        fill=False, lw=1.2))
+    for centre, radius in goal_regions(d):
+        ax.add_patch(plt.Circle(centre, radius, color="red", fill=False, lw=1.2))
     marks = np.linspace(0, len(times) - 1, 6).astype(int)
     for n, target in enumerate(targets):
         est = trace.X_hat[(agent, target)]
@@ -338,7 +334,7 @@ def draw_figures(trace: Trace, d, s, agent: int, out: Path, true_rho) -> list[st
         for k in marks:
             if np.isfinite(est[k, 0]):  # the ignore: as for annotate above
                 ax.add_patch(plt.Circle(est[k, :2],  # type: ignore[arg-type]
-                                        math.sqrt(2) * float(delta(times[k])),
+                                        float(uncertainty_radius(delta(times[k]))),
                                         color=col, alpha=0.15))
     ax.set_aspect("equal")
     ax.set_xlabel("x [m]")
@@ -370,7 +366,7 @@ def draw_figures(trace: Trace, d, s, agent: int, out: Path, true_rho) -> list[st
         col = colors[(n + 1) % len(colors)]
         err = trace.X_hat[(agent, target)][:, :2] - trace.X[target][:, :2]
         ax.plot(times, np.linalg.norm(err, axis=1), color=col, label=f"||p~^{agent}_{target}||")
-        ax.plot(times, math.sqrt(2) * d.bounds[(agent, target)].delta(times), "--", color=col,
+        ax.plot(times, uncertainty_radius(d.bounds[(agent, target)].delta(times)), "--", color=col,
                 label=f"sqrt(2) delta^{agent}_{target}")
     ax.set_xlabel("t [s]")
     ax.set_ylabel("[m]")
