@@ -180,11 +180,16 @@ def test_observer_step_is_consistent_with_the_held_neighbour_disagreement(
     xi = rho * np.array([ratio, -0.5 * ratio, rng.uniform(-0.99, 0.99)])
     x_new, e_next = observer_step(own, xi, degree, rho, dt)
     e_plus = (xi - degree * (own - x_new)) / rho
-    # The actual held-neighbour disagreement after the step lies inside (-1, 1) ...
-    assert np.all(np.abs(e_plus) < 1.0)
-    # ... and is the predicted one, up to the rounding of own - x_new.
+    # The actual held-neighbour disagreement after the step is the predicted one, up to
+    # the rounding of own - x_new ...
     scale = 1e-12 * np.maximum(1.0, np.abs(xi / rho)) + 4e-16 * degree * np.abs(own) / rho
     assert np.all(np.abs(e_plus - e_next) <= scale)
+    # ... which lies inside (-1, 1); so does the actual one wherever that rounding cannot
+    # carry it across +-1 (xi / rho = 7289 with dt = 1e-6 puts e+ 5e-11 from 1, and the
+    # rounding of a 6e4 step is 2e-11 there).
+    assert np.all(np.abs(e_next) < 1.0)
+    clear = 1.0 - np.abs(e_next) > scale
+    assert np.all(np.abs(e_plus[clear]) < 1.0)
     # J(e)T(e) at e = e+ is the step taken. The rounding of e+ (at most ``scale``) enters
     # through d(JT)/de = J'T + J^2, large near |e| = 1: the tolerance follows it.
     jt_taken = (own - x_new) * rho / dt
