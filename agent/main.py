@@ -93,14 +93,17 @@ class AgentProcess:
         self.laws = AgentLaws(d, agent, SwarmModel.build(d.scenario.agents, d.scenario.coupling))
         self.state = initial_agent_state(d, agent)
         self.neighbours = set(self.laws.neighbours)
+        self.own_key = keys.observation(agent)
         # Link faults act here, on the receiving side, as in the reference (faults.py).
         self.links = LinkLayer(schedule_for(d.scenario))
         self.inbox = Inbox(session)
         # Narrow subscriptions only: my world key, the world's control key, my neighbours.
-        self.inbox.subscribe(keys.observation(agent))
+        # The lockstep traffic is hot (read from its channel by this thread); the world's
+        # control key and its token are rare, so they come by callback (transport.Inbox).
+        self.inbox.subscribe(keys.observation(agent), hot=True)
         self.inbox.subscribe(keys.world_control)
         for j in sorted(self.neighbours):
-            self.inbox.subscribe(keys.neighbour(j))
+            self.inbox.subscribe(keys.neighbour(j), hot=True)
         self.inbox.watch_liveliness(keys.world_alive)
         self.pub_neighbour = lockstep_publisher(session, keys.neighbour(agent))
         self.pub_control = lockstep_publisher(session, keys.control(agent))
@@ -135,14 +138,15 @@ class AgentProcess:
                 for old in [k for k in self.observations if k < tick]:
                     del self.observations[old]
             t0 = clock()
-            obs = self.wait(lambda tick=tick: self.observations.get(tick))
+            obs = self.wait(lambda tick=tick: self.observations.get(tick), self.own_key)
             if obs is None:
                 if self.stop is None:
                     continue  # lost: wait for the world's rejoin tick
                 return self.finish(tick)
             t1 = clock()
             if rejoining:
-                complete = self.wait(lambda tick=tick: self._complete(tick))
+                complete = self.wait(lambda tick=tick: self._complete(tick),
+                                     lambda tick=tick: self._missing(tick))
                 if complete is None:
                     if self.stop is None:
                         continue
@@ -160,7 +164,8 @@ class AgentProcess:
                 self.log(f"rejoined at tick {tick}: Assumption 10 holds again: {report}")
             self.pub_neighbour.put(self.laws.publish(self.state, obs).encode())
             t2 = clock()
-            complete = self.wait(lambda tick=tick: self._complete(tick))
+            complete = self.wait(lambda tick=tick: self._complete(tick),
+                                 lambda tick=tick: self._missing(tick))
             if complete is None:
                 if self.stop is None:
                     continue
@@ -184,11 +189,15 @@ class AgentProcess:
 
     def _complete(self, tick: int):
         """The tick's messages once every neighbour the world waits for has sent one."""
+        return None if self._missing(tick) is not None else self.messages.get(tick, {})
+
+    def _missing(self, tick: int) -> str | None:
+        """The key of a neighbour whose tick message is still awaited, if any."""
         got = self.messages.get(tick, {})
         for j in self.neighbours:
             if j not in got and j not in self.down and tick >= self.back_at.get(j, 0):
-                return None
-        return got
+                return self.keys.neighbour(j)
+        return None
 
     def on_membership(self, m: protocol.Membership) -> None:
         """Who the world waits for; whether it lost this agent, and when to come back."""
@@ -201,9 +210,12 @@ class AgentProcess:
         elif self.agent in m.back and m.back[self.agent] > self.tick:
             self.lost, self.resume_at = True, m.back[self.agent]
 
-    def wait(self, ready, while_lost: bool = False):
+    def wait(self, ready, expect=None, while_lost: bool = False):
         """Handle incoming messages until ``ready()`` gives a value; None when the run
-        ends (``self.stop`` is set) or, unless ``while_lost``, when the world lost us."""
+        ends (``self.stop`` is set) or, unless ``while_lost``, when the world lost us.
+
+        ``expect``: the hot key (or a function giving it) whose message ``ready`` needs
+        next; the inbox blocks on that key's channel."""
         deadline = Deadline(self.silence)
         gone: Deadline | None = None  # the world's token vanished: is it back within grace?
         while True:
@@ -212,7 +224,8 @@ class AgentProcess:
                 return value
             if self.stop is not None or (self.lost and not while_lost):
                 return None
-            item = self.inbox.get(min(deadline.left(), gone.left() if gone else math.inf))
+            key = expect() if callable(expect) else expect
+            item = self.inbox.get(min(deadline.left(), gone.left() if gone else math.inf), key)
             if gone is not None and gone.passed():
                 self.log("the world is gone; stopping")
                 self.stop = protocol.Stop(-1, "world gone", False)

@@ -16,6 +16,8 @@ import socket
 import ssl
 import threading
 import time
+from collections import deque
+from typing import Any
 
 import zenoh
 
@@ -277,22 +279,58 @@ def direct(callback):
 
 
 class Inbox:
-    """Every subscription of a process feeds one queue, read by the main thread.
+    """Every subscription of a process, read by its main thread.
 
-    Zenoh runs the callback on its own thread; it only enqueues the raw bytes. The
-    main thread decodes, so a malformed message is counted where it is handled.
+    Two kinds of subscription:
+
+    - **hot** (``subscribe(key, hot=True)``): the lockstep traffic. Each is a Zenoh FIFO
+      channel that the main thread reads itself, blocking in ``recv()`` with the GIL
+      released, so no Python runs on Zenoh's threads for these messages. A callback would
+      take the GIL on Zenoh's receiving thread for every sample, and hand over to the
+      main thread through a queue: measured on a 16-agent lockstep harness, 273-310
+      ticks/s with callbacks against 421-444 with channels.
+    - **cold** (the default, and liveliness): rare messages (control, faults, tokens). A
+      callback on Zenoh's thread queues the raw bytes, then wakes the main thread.
+
+    The main thread says which hot key it waits for (``get(timeout, expect=KEY)``) and
+    blocks on that channel. Whatever else must wake it puts a *poke* on that key, local
+    to the session (``Locality.SESSION_LOCAL``, so it never leaves the process): a cold
+    message, and the watchdog thread once a wait has lasted ``PERIOD`` (the timeout, and
+    draining the other channels, so that a flood on a key nobody waits for cannot fill
+    its channel and stall Zenoh's receiving thread). A poke carries a random token of
+    this process, so a remote message never passes for one.
     """
+
+    PERIOD = 0.1      # [s] how often the watchdog looks at a blocked main thread
+    CAPACITY = 4096   # samples a hot channel holds before Zenoh's thread waits for it
 
     def __init__(self, session: zenoh.Session):
         self.session = session
         self.queue: queue.SimpleQueue = queue.SimpleQueue()
         self.subscribers: list[zenoh.Subscriber] = []
+        self.hot: dict[str, Any] = {}          # key -> subscriber with a FIFO channel
+        self.pending: deque[tuple[str, str, bytes]] = deque()  # drained, not yet returned
+        self.poke = os.urandom(16)
+        self.expect: str | None = None         # the hot key the main thread is blocked on
+        self.blocked_since = 0.0
+        self.closed = False
+        self.watchdog: threading.Thread | None = None
 
-    def subscribe(self, key: str) -> None:
+    def subscribe(self, key: str, hot: bool = False) -> None:
+        if hot:
+            channel = zenoh.handlers.FifoChannel(self.CAPACITY)
+            self.hot[key] = self.session.declare_subscriber(key, channel)
+            self.subscribers.append(self.hot[key])
+            if self.watchdog is None:
+                self.watchdog = threading.Thread(target=self._watch, name="inbox-watchdog",
+                                                 daemon=True)
+                self.watchdog.start()
+            return
         q = self.queue
 
         def on_sample(sample):
             q.put(("data", str(sample.key_expr), sample.payload.to_bytes()))
+            self._wake()
 
         self.subscribers.append(self.session.declare_subscriber(key, direct(on_sample)))
 
@@ -303,16 +341,83 @@ class Inbox:
         def on_change(sample):
             kind = "alive" if sample.kind == zenoh.SampleKind.PUT else "gone"
             q.put((kind, str(sample.key_expr), b""))
+            self._wake()
 
         self.subscribers.append(
             self.session.liveliness().declare_subscriber(key, direct(on_change), history=True))
 
-    def get(self, timeout: float) -> tuple[str, str, bytes] | None:
-        """The next (kind, key, payload), or None after ``timeout`` seconds."""
-        try:
-            return self.queue.get(timeout=max(timeout, 0.0))
-        except queue.Empty:
-            return None
+    def get(self, timeout: float, expect: str | None = None) -> tuple[str, str, bytes] | None:
+        """The next (kind, key, payload), or None after ``timeout`` seconds.
+
+        ``expect``: the hot key whose message the caller needs next; the wait blocks on
+        its channel. Messages of other keys are not lost: they come first in later calls.
+        """
+        deadline = time.monotonic() + max(timeout, 0.0)
+        channel: Any = None if expect is None else self.hot.get(expect)
+        key = expect or ""
+        while True:
+            if channel is None:
+                self._drain()  # first: a process's data comes before its token's end
+            if self.pending:
+                return self.pending.popleft()
+            try:
+                return self.queue.get_nowait()
+            except queue.Empty:
+                pass
+            if channel is not None:
+                sample = channel.try_recv()
+                if sample is not None:
+                    payload = sample.payload.to_bytes()
+                    if payload != self.poke:
+                        return ("data", key, payload)
+                    continue
+            left = deadline - time.monotonic()
+            if left <= 0:
+                return None
+            if channel is None:
+                try:
+                    return self.queue.get(timeout=min(left, self.PERIOD))
+                except queue.Empty:
+                    continue
+            # Published before the queue is looked at again: a cold message queued after
+            # that look reads this key and pokes it (see _wake).
+            self.blocked_since = time.monotonic()
+            self.expect = expect
+            if not self.queue.empty():
+                self.expect = None
+                continue
+            sample = channel.recv()
+            self.expect = None
+            payload = sample.payload.to_bytes()
+            if payload != self.poke:
+                return ("data", key, payload)
+            self._drain(skip=expect)
+
+    def _drain(self, skip: str | None = None) -> None:
+        """Move what the channels not waited on hold into ``pending``."""
+        for key, channel in self.hot.items():
+            if key == skip:
+                continue
+            while (sample := channel.try_recv()) is not None:
+                payload = sample.payload.to_bytes()
+                if payload != self.poke:
+                    self.pending.append(("data", key, payload))
+
+    def _wake(self) -> None:
+        """Wake the main thread if it is blocked on a hot channel (Zenoh's or the
+        watchdog's thread)."""
+        key = self.expect
+        if key is not None:
+            self.session.put(key, self.poke, allowed_destination=zenoh.Locality.SESSION_LOCAL)
+
+    def _watch(self) -> None:
+        while not self.closed:
+            time.sleep(self.PERIOD)
+            if self.expect is not None and time.monotonic() - self.blocked_since >= self.PERIOD:
+                try:
+                    self._wake()
+                except zenoh.ZError:  # the session is closing
+                    return
 
 
 class ThrottledLog:

@@ -88,9 +88,10 @@ class FakeSession:
     def __init__(self):
         self.declared = {"subscriber": [], "publisher": [], "token": [], "watch": []}
 
-    def declare_subscriber(self, key, callback):
+    def declare_subscriber(self, key, handler):
+        """A subscriber whose channel (for a hot key) never holds anything."""
         self.declared["subscriber"].append(key)
-        return key
+        return SimpleNamespace(key=key, try_recv=lambda: None)
 
     def declare_publisher(self, key, **options):
         self.declared["publisher"].append(key)

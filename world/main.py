@@ -141,8 +141,8 @@ class WorldProcess:
         self.world = sim.LockstepWorld(d)
         self.ids = self.world.model.ids
         self.inbox = Inbox(session)
-        for i in self.ids:  # one exact key per agent: see security.py
-            self.inbox.subscribe(keys.control(i))
+        for i in self.ids:  # one exact key per agent (see security.py), read hot
+            self.inbox.subscribe(keys.control(i), hot=True)
         self.inbox.subscribe(keys.fault_commands)
         self.inbox.watch_liveliness(keys.all_agents_alive)
         if args.recorder:
@@ -315,7 +315,7 @@ class WorldProcess:
                 continue
             if not waiting:
                 return None
-            item = self.inbox.get(deadline.left())
+            item = self.inbox.get(deadline.left(), self.keys.control(min(waiting)))
             if self.stop_requested:
                 return self.stop_requested
             if item is None:
@@ -480,7 +480,10 @@ class WorldProcess:
         self.counters["run_seconds"] = time.perf_counter() - self.started
         self.pub_ctl.put(protocol.Stop(self.world.k, reason[:1000], ok).encode())
         deadline = Deadline(2.0)
-        while len(self.reports) < len(self.alive) and not deadline.passed():
+        # Who was alive at the Stop reports; its token may end before its report is read
+        # (they come by different ways: transport.Inbox), so the set is taken now.
+        reporting = set(self.alive)
+        while reporting - set(self.reports) and not deadline.passed():
             item = self.inbox.get(deadline.left())
             if item is not None:
                 self.handle(*item, tick=-1)
