@@ -318,7 +318,7 @@ class Inbox:
 
     def subscribe(self, key: str, hot: bool = False) -> None:
         if hot:
-            channel = zenoh.handlers.FifoChannel(self.CAPACITY)
+            channel: Any = zenoh.handlers.FifoChannel(self.CAPACITY)
             self.hot[key] = self.session.declare_subscriber(key, channel)
             self.subscribers.append(self.hot[key])
             if self.watchdog is None:
