@@ -89,6 +89,20 @@ def observer_step(own, xi, degree, rho_next, dt, new, e_next):
             e_next[r, a] = math.tanh(0.5 * eps[0])
 
 
+@njit(cache=True)
+def disagreements(own, sources, starts, xi):
+    """xi of eq. (10) for every target row r: the sum over its sources s in
+    ``starts[r]:starts[r+1]`` of (own[r] - sources[s]), added in that order (as
+    ``laws.disagreement`` adds them, so the two agree to the bit)."""
+    m, n = own.shape
+    for r in range(m):
+        for a in range(n):
+            acc = 0.0
+            for s in range(starts[r], starts[r + 1]):
+                acc += own[r, a] - sources[s, a]
+            xi[r, a] = acc
+
+
 # --- the funnel bank (Theorem 2, eqs. (31)-(34); see laws.FunnelBank) ------------------
 
 @njit(cache=True)
@@ -450,7 +464,8 @@ def _tiny_bank() -> tuple:
 
 
 WARM = {
-    "agent": ("observer_step", "funnel_evaluate", "input_matrices", "inputs_from_terms"),
+    "agent": ("observer_step", "disagreements", "funnel_evaluate", "input_matrices",
+              "inputs_from_terms"),
     "world": ("advance", "exact_robustness", "funnel_evaluate", "input_matrices",
               "inputs_from_terms"),
 }
@@ -476,6 +491,8 @@ def warm(role: str | None = None) -> None:
         "observer_root": lambda: observer_root(one * 0.5, one * 0.1, np.empty(1)),
         "observer_step": lambda: observer_step(np.zeros((1, 3)), np.zeros((1, 3)), one, one,
                                                0.01, np.empty((1, 3)), np.empty((1, 3))),
+        "disagreements": lambda: disagreements(np.zeros((1, 3)), np.zeros((1, 3)),
+                                               np.array([0, 1], np.int64), np.empty((1, 3))),
         "funnel_evaluate": lambda: funnel_evaluate(  # type: ignore[call-arg]
             np.zeros((2, 3)), 0.0, 1.0, *bank, np.zeros((1, 3)), np.empty(1), np.empty(1),
             np.empty(1)),

@@ -97,15 +97,51 @@ def observer_step(own: np.ndarray, xi: np.ndarray, degree, rho_next, dt: float
         always inside (-1, 1). The actual e at tick k+1 also moves with the neighbours.
     """
     own = np.asarray(own, dtype=float)
-    rows = own.reshape(-1, own.shape[-1])
+    rows = np.ascontiguousarray(own.reshape(-1, own.shape[-1]))
     m = rows.shape[0]
     new, e_next = np.empty(rows.shape), np.empty(rows.shape)
-    kernels.observer_step(np.ascontiguousarray(rows),
-                          np.ascontiguousarray(xi, dtype=float).reshape(rows.shape),
-                          np.broadcast_to(np.asarray(degree, dtype=float), (m,)).copy(),
-                          np.broadcast_to(np.asarray(rho_next, dtype=float), (m,)).copy(),
-                          float(dt), new, e_next)
+    kernels.observer_step(rows, np.ascontiguousarray(xi, dtype=float).reshape(rows.shape),
+                          _per_row(degree, m), _per_row(rho_next, m), float(dt), new, e_next)
     return new.reshape(own.shape), e_next.reshape(own.shape)
+
+
+def _per_row(value, m: int) -> np.ndarray:
+    """A float or an (m,) array as a contiguous float (m,) array (the kernels' layout)."""
+    a = np.asarray(value, dtype=float)
+    return np.full(m, float(a)) if a.ndim == 0 else np.ascontiguousarray(a.reshape(m))
+
+
+def observer_update(own: np.ndarray, sources: list, starts: list[int], rho_next: np.ndarray,
+                    dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """One estimator's tick for all its targets: eq. (10), then ``observer_step``.
+
+    The same as ``disagreement`` per row followed by ``observer_step``, to the bit, in two
+    compiled calls instead of a Python loop over targets (this is every agent's tick).
+
+    Parameters
+    ----------
+    own : ndarray, shape (m, n)
+        x_hat of each target, one row per target.
+    sources : list of ndarray, shape (n,)
+        For row r, ``sources[starts[r]:starts[r + 1]]``: what ``disagreement`` compares
+        it with (the peers' estimates, then the relayed states), in that order.
+    starts : list of int, length m + 1
+    rho_next : ndarray, shape (m,)
+        rho(t_{k+1}) per row.
+
+    Returns
+    -------
+    new_estimate, xi : ndarray, shape (m, n)
+    """
+    own = np.ascontiguousarray(own, dtype=float)
+    m, n = own.shape
+    degree = np.array([starts[r + 1] - starts[r] for r in range(m)], dtype=float)  # M_jj
+    xi = np.empty((m, n))
+    kernels.disagreements(own, np.array(sources, dtype=float).reshape(-1, n),
+                          np.array(starts, dtype=np.int64), xi)
+    new, e_next = np.empty((m, n)), np.empty((m, n))
+    kernels.observer_step(own, xi, degree, _per_row(rho_next, m), float(dt), new, e_next)
+    return new, xi
 
 
 # --- controller ----------------------------------------------------------------------

@@ -27,7 +27,7 @@ import numpy as np
 from . import graph as graphs
 from .design import Design
 from .dynamics import SwarmModel
-from .laws import FunnelBank, TaskInstance, control_input, disagreement, observer_step
+from .laws import FunnelBank, TaskInstance, control_input, disagreement, observer_update
 from .protocol import ControlMessage, Diagnostics, Hold, NeighbourMessage, Observation
 
 
@@ -87,6 +87,9 @@ class AgentLaws:
             self.own_rows = rows
         else:
             self.own_bank = None
+        # The own task's instance whose term enters this agent's input (if it reads x_agent).
+        self._n_self = next((n for n, inst in enumerate(self.own_bank.instances)
+                             if inst.target == agent), -1) if self.own_bank is not None else -1
         # Cluster mates whose tasks read x_agent (their terms arrive in their messages).
         # Theorem 2 sums over the agent's cluster; a task reads a true state only through a
         # link, and a task edge on a link lies inside one cluster (clusters are the
@@ -108,11 +111,11 @@ class AgentLaws:
         """The own task's bank at tick-k data; publish and update ask for the same one,
         so the last evaluation is kept and reused when its inputs are equal."""
         S = self._own_sources(state, obs, state.estimates)
-        memo = self._own_memo
-        if memo is not None and memo[0] == obs.t and np.array_equal(memo[1], S):
+        memo, key = self._own_memo, S.tobytes()  # equal bits: the same evaluation
+        if memo is not None and memo[0] == obs.t and memo[1] == key:
             return memo[2]
         result = self.own_bank.evaluate(S, obs.t)
-        self._own_memo = (obs.t, S, result)
+        self._own_memo = (obs.t, key, result)
         return result
 
     def _own_sources(self, state, obs, estimates) -> np.ndarray:
@@ -143,15 +146,17 @@ class AgentLaws:
         xis = {}
         if self.targets:
             own = np.array([state.estimates[p.target] for p in self.targets])
-            xi_rows, degree = [], []
+            # Eq. (10) for every target at once: its sources stacked in the order
+            # ``_sources`` gives them, and the rows' bounds (M_jj of what was heard).
+            sources, starts = [], [0]
             for p in self.targets:
                 peers, relayed = self._sources(p, obs, inbox)
-                xi_rows.append(disagreement(state.estimates[p.target], peers, relayed))
-                degree.append(len(peers) + len(relayed))  # M_jj of what was heard
-            xi = np.array(xi_rows)
+                sources += peers
+                sources += relayed
+                starts.append(len(sources))
             v0, vinf, l = self._rho_params
             rho_next = (v0 - vinf) * np.exp(-l * t_next) + vinf
-            stepped, _ = observer_step(own, xi, np.array(degree, float), rho_next, self.dt)
+            stepped, xi = observer_update(own, sources, starts, rho_next, self.dt)
             new_estimates = {p.target: stepped[r] for r, p in enumerate(self.targets)}
             xis = {p.target: xi[r] for r, p in enumerate(self.targets)}
         else:
@@ -161,9 +166,7 @@ class AgentLaws:
         rho_bar = Gamma_bar = e_task = float("nan")
         if self.own_bank is not None and self.task is not None and self.agent in self.task.known:
             values, rb, gb, et = self._own_evaluation(state, obs)
-            n_self = next(n for n, inst in enumerate(self.own_bank.instances)
-                          if inst.target == self.agent)
-            total += values[n_self]
+            total += values[self._n_self]
             rho_bar, Gamma_bar, e_task = float(rb[0]), float(gb[0]), float(et[0])
         elif self.own_bank is not None:
             _, rb, gb, et = self._own_evaluation(state, obs)

@@ -16,6 +16,7 @@ from swarm_runtime.laws import (
     disagreement,
     observer_rate,
     observer_step,
+    observer_update,
     transform,
     transform_jacobian,
 )
@@ -215,6 +216,26 @@ def test_observer_step_rows_are_independent_targets(seed, rows):
         x_m, e_m = observer_step(own[m], xi[m], int(degree[m]), float(rho[m]), 0.01)
         np.testing.assert_allclose(x_new[m], x_m, rtol=1e-13, atol=1e-15)
         np.testing.assert_allclose(e_next[m], e_m, rtol=1e-13, atol=1e-15)
+
+
+@FEW
+@given(seed=st.integers(0, 2**31 - 1), rows=st.integers(1, 6))
+def test_observer_update_is_disagreement_then_observer_step_to_the_bit(seed, rows):
+    """The agent's tick (one compiled pass over all targets) is eq. (10) row by row,
+    then one step of eq. (18): the same floats, not only close ones."""
+    rng = np.random.default_rng(seed)
+    own = rng.normal(size=(rows, 3))
+    counts = rng.integers(1, 5, size=rows)
+    sources = [own[r] + rng.normal(scale=0.1, size=3) for r in range(rows)
+               for _ in range(counts[r])]
+    starts = [0, *np.cumsum(counts).tolist()]
+    rho = 10 ** rng.uniform(-1, 0.5, size=rows)
+    new, xi = observer_update(own, sources, starts, rho, 0.01)
+    for r in range(rows):
+        expected = disagreement(own[r], sources[starts[r]:starts[r + 1]], [])
+        assert np.array_equal(xi[r], expected)
+        stepped, _ = observer_step(own[r], expected, float(counts[r]), float(rho[r]), 0.01)
+        assert np.array_equal(new[r], stepped)
 
 
 def test_observer_step_with_huge_disagreement_stays_inside():
