@@ -37,6 +37,15 @@ def khop_neighbours(graph: nx.Graph, i: int, k: int) -> frozenset[int]:
     By shortest-path distance D_ij, as Lemma 3's proof and Remark 3 use it, not "some
     path of length 2..k" (which, with triangles, would put direct neighbours in too).
     It gives back every 3-hop set the paper publishes for its case study.
+
+    Examples
+    --------
+    The graph of the paper's Example 1 (agent 1 talks to 2; 2 to 3 and 4; 3 to 5; 4 to
+    6): N_1^{3-hop} = {3, 4, 5, 6}.
+
+    >>> g = communication_graph(range(1, 7), [(1, 2), (2, 3), (2, 4), (3, 5), (4, 6)])
+    >>> sorted(khop_neighbours(g, 1, 3))
+    [3, 4, 5, 6]
     """
     dist = nx.single_source_shortest_path_length(graph, i, cutoff=k)
     return frozenset(j for j, d in dist.items() if 2 <= d <= k)
@@ -87,6 +96,24 @@ def khop_matrices(graph: nx.Graph, i: int, k: int, relay: bool = True) -> KhopMa
 
     With relay, H_jj = |N_j^C cap N_i^C| (the neighbours of j that sense x_i);
     without relay (Remark 3), H_jj = 1 when j is a direct neighbour of i.
+
+    Examples
+    --------
+    Example 1 of the paper: in the order (3, 4, 5, 6) the induced edges are (3, 5) and
+    (4, 6), and L, H and M are the paper's I_2 blocks (here one component per agent).
+
+    >>> g = communication_graph(range(1, 7), [(1, 2), (2, 3), (2, 4), (3, 5), (4, 6)])
+    >>> m = khop_matrices(g, 1, 3)
+    >>> m.order
+    (3, 4, 5, 6)
+    >>> m.L.astype(int).tolist()
+    [[1, 0, -1, 0], [0, 1, 0, -1], [-1, 0, 1, 0], [0, -1, 0, 1]]
+    >>> np.diag(m.H).astype(int).tolist()
+    [1, 1, 0, 0]
+    >>> m.M.astype(int).tolist()
+    [[2, 0, -1, 0], [0, 2, 0, -1], [-1, 0, 1, 0], [0, -1, 0, 1]]
+    >>> round(m.min_eigenvalue(), 6) == round((3 - 5 ** 0.5) / 2, 6)  # Lemma 5: > 0
+    True
     """
     order = estimators(graph, i, k, relay)
     induced = graph.subgraph(order)

@@ -44,6 +44,16 @@ def disagreement(own: np.ndarray, peer_estimates, relayed_states) -> np.ndarray:
     relayed_states : sequence of ndarray, shape (n,)
         x_i as relayed by each neighbour of j that senses i (|N_j cap N_i| copies); in
         Remark 3's mode, the one value x_i heard from i itself when j is its neighbour.
+
+    Examples
+    --------
+    Example 1 of the paper: agent 3 estimates agent 1; its neighbour 5 estimates 1 too,
+    and its neighbour 2 senses 1 (``graph.disagreement_sources`` gives ``((5,), 1)``), so
+    xi_1^3 = (x_hat^3_1 - x_hat^5_1) + (x_hat^3_1 - x_1).
+
+    >>> x1 = np.array([0.0, 0.0, 0.0])
+    >>> disagreement(np.array([1.0, 2.0, 0.0]), [np.array([0.5, 1.0, 0.0])], [x1])
+    array([1.5, 3. , 0. ])
     """
     xi = np.zeros(own.shape)
     for other in peer_estimates:
@@ -95,6 +105,15 @@ def observer_step(own: np.ndarray, xi: np.ndarray, degree, rho_next, dt: float
     e_next : ndarray, same shape
         The normalized disagreement this step predicts with the neighbours held; it is
         always inside (-1, 1). The actual e at tick k+1 also moves with the neighbours.
+
+    Examples
+    --------
+    Agent 3 of Example 1 (M_33 = 2): a disagreement ten times its funnel is pulled
+    back inside it in one step, and the estimate moves against the disagreement.
+
+    >>> new, e = observer_step(np.array([1.0]), np.array([1.0]), 2.0, 0.1, 0.01)
+    >>> bool(abs(e[0]) < 1.0 and new[0] < 1.0)
+    True
     """
     own = np.asarray(own, dtype=float)
     rows = np.ascontiguousarray(own.reshape(-1, own.shape[-1]))

@@ -485,6 +485,14 @@ def parse(text: str, field: str | None = None) -> Formula:
     StlSyntaxError
         For any text that does not parse, with the 1-based column of the offending
         character and what was expected there.
+
+    Examples
+    --------
+    >>> phi = parse("G[4,5](|p1 - [0,2]|^2 <= 7.05 & |p1 - p2|^2 <= 26.75)")
+    >>> phi.a, phi.b
+    (4.0, 5.0)
+    >>> format_formula(phi)
+    'G[4, 5](|p1 - [0, 2]|^2 <= 7.05 & |p1 - p2|^2 <= 26.75)'
     """
     if not isinstance(text, str):
         raise TypeError(f"parse expects a str, got {type(text).__name__}")
