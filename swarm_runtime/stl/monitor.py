@@ -4,12 +4,13 @@ temporal operators' robustness (G, F, F G) at a time."""
 from __future__ import annotations
 
 from collections.abc import Mapping
+from functools import singledispatch
 
 import numpy as np
 
 from .semantics import _eta, _evaluate, _require_non_temporal, _smooth_min_axis0, _state
-from .syntax import (agents_of, Always, Eventually, predicates_of, WINDOW_TOLERANCE, _real,
-                     _TEMPORAL)
+from .syntax import (agents_of, Always, Eventually, EventuallyAlways, predicates_of,
+                     WINDOW_TOLERANCE, _real, _TEMPORAL)
 
 # --------------------------------------------------------------------------------------
 # Monitoring a sampled trace
@@ -117,12 +118,30 @@ def temporal_robustness(
     if np.any(np.diff(times) <= 0.0):
         raise ValueError("times must be strictly increasing")
     rho = robustness_trace(phi.psi, times, trace, eta)
-    if isinstance(phi, Always):
-        lo, hi = _sample_range(times, t + phi.a, t + phi.b, f"G[{phi.a!r}, {phi.b!r}]")
-        return float(np.min(rho[lo:hi]))
-    if isinstance(phi, Eventually):
-        lo, hi = _sample_range(times, t + phi.a, t + phi.b, f"F[{phi.a!r}, {phi.b!r}]")
-        return float(np.max(rho[lo:hi]))
+    return _over_window(phi, times, rho, t)
+
+
+@singledispatch
+def _over_window(phi, times: np.ndarray, rho: np.ndarray, t: float) -> float:
+    """The temporal operator's robustness at t from psi's robustness ``rho`` at every
+    sample; one rule per operator, registered below."""
+    raise TypeError(f"temporal_robustness takes G, F or F G formulas, got {phi!r}")
+
+
+@_over_window.register
+def _(phi: Always, times, rho, t) -> float:
+    lo, hi = _sample_range(times, t + phi.a, t + phi.b, f"G[{phi.a!r}, {phi.b!r}]")
+    return float(np.min(rho[lo:hi]))
+
+
+@_over_window.register
+def _(phi: Eventually, times, rho, t) -> float:
+    lo, hi = _sample_range(times, t + phi.a, t + phi.b, f"F[{phi.a!r}, {phi.b!r}]")
+    return float(np.max(rho[lo:hi]))
+
+
+@_over_window.register
+def _(phi: EventuallyAlways, times, rho, t) -> float:
     lo, hi = _sample_range(times, t + phi.a, t + phi.b, f"F[{phi.a!r}, {phi.b!r}]")
     t1 = times[lo:hi]
     inner_lo = np.searchsorted(times, t1 + phi.c - WINDOW_TOLERANCE, side="left")

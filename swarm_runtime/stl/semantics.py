@@ -6,11 +6,12 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
+from functools import singledispatch
 
 import numpy as np
 
-from .syntax import (agents_of, NormPredicate, Not, predicates_of, _NON_TEMPORAL, _predicate_agents,
-                     _PREDICATES, _real, _TEMPORAL)
+from .syntax import (agents_of, LinearPredicate, NormPredicate, Not, predicates_of,
+                     _NON_TEMPORAL, _predicate_agents, _PREDICATES, _real, _TEMPORAL)
 
 # --------------------------------------------------------------------------------------
 # Predicate functions and their gradients
@@ -29,16 +30,30 @@ def _state(states: Mapping, agent: int, ndim: int) -> np.ndarray:
     return x
 
 
+@singledispatch
 def _evaluate(pred, states: Mapping[int, np.ndarray]):
-    """P over states of shape (n_i,) or, for a trace, (T, n_i); returns shape () or (T,)."""
-    if isinstance(pred, Not):
-        return -_evaluate(pred.predicate, states)
-    if isinstance(pred, NormPredicate):
-        e = _position(states, pred.agents[0]) - np.asarray(pred.offset)
-        if len(pred.agents) == 2:
-            e = e - _position(states, pred.agents[1])
-        q = np.sum(e * e, axis=-1)
-        return pred.bound - q if pred.upper else q - pred.bound
+    """P over states of shape (n_i,) or, for a trace, (T, n_i); returns shape () or (T,).
+
+    One rule per predicate type, registered below (dispatch on the node's type)."""
+    raise TypeError(f"not a predicate: {pred!r}")
+
+
+@_evaluate.register
+def _(pred: Not, states):
+    return -_evaluate(pred.predicate, states)
+
+
+@_evaluate.register
+def _(pred: NormPredicate, states):
+    e = _position(states, pred.agents[0]) - np.asarray(pred.offset)
+    if len(pred.agents) == 2:
+        e = e - _position(states, pred.agents[1])
+    q = np.sum(e * e, axis=-1)
+    return pred.bound - q if pred.upper else q - pred.bound
+
+
+@_evaluate.register
+def _(pred: LinearPredicate, states):
     total = pred.const
     for agent, k, coeff in pred.terms:
         total = total + coeff * _component(states, agent, k)
@@ -110,20 +125,33 @@ def predicate_gradient(pred, states: Mapping[int, np.ndarray]) -> dict[int, np.n
         sign, pred = -1.0, pred.predicate
     local = {a: _state(states, a, 1) for a in _predicate_agents(pred)}
     grads = {a: np.zeros(x.shape[0]) for a, x in local.items()}
-    if isinstance(pred, NormPredicate):
-        e = _position(local, pred.agents[0]) - np.asarray(pred.offset)
-        if len(pred.agents) == 2:
-            e = e - _position(local, pred.agents[1])
-        # dq/dp_a = 2e, dq/dp_b = -2e; P = bound - q flips the sign.
-        dq = 2.0 * e * (-sign if pred.upper else sign)
-        grads[pred.agents[0]][:2] = dq
-        if len(pred.agents) == 2:
-            grads[pred.agents[1]][:2] = -dq
-        return grads
+    _add_gradient(pred, local, sign, grads)
+    return grads
+
+
+@singledispatch
+def _add_gradient(pred, local, sign: float, grads) -> None:
+    """Add sign * dP/dx_i into ``grads[i]``; one rule per predicate type."""
+    raise TypeError(f"not a predicate: {pred!r}")
+
+
+@_add_gradient.register
+def _(pred: NormPredicate, local, sign, grads):
+    e = _position(local, pred.agents[0]) - np.asarray(pred.offset)
+    if len(pred.agents) == 2:
+        e = e - _position(local, pred.agents[1])
+    # dq/dp_a = 2e, dq/dp_b = -2e; P = bound - q flips the sign.
+    dq = 2.0 * e * (-sign if pred.upper else sign)
+    grads[pred.agents[0]][:2] = dq
+    if len(pred.agents) == 2:
+        grads[pred.agents[1]][:2] = -dq
+
+
+@_add_gradient.register
+def _(pred: LinearPredicate, local, sign, grads):
     for agent, k, coeff in pred.terms:
         _component(local, agent, k)
         grads[agent][k] += sign * coeff
-    return grads
 
 
 # --------------------------------------------------------------------------------------

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 import re
+from functools import singledispatch
 from typing import NamedTuple
 
 from swarm_runtime.errors import StlSyntaxError
@@ -509,33 +510,50 @@ def _number(value: float) -> str:
     return repr(value)
 
 
+@singledispatch
 def _format_psi(psi) -> str:
-    if isinstance(psi, TrueFormula):
-        return "true"
-    if isinstance(psi, Not):
-        return f"!({_format_psi(psi.predicate)})"
-    if isinstance(psi, NormPredicate):
-        inside = f"p{psi.agents[0]}"
-        if len(psi.agents) == 2:
-            inside += f" - p{psi.agents[1]}"
-        if len(psi.agents) == 1 or psi.offset != (0.0, 0.0):
-            inside += f" - [{_number(psi.offset[0])}, {_number(psi.offset[1])}]"
-        return f"|{inside}|^2 {'<=' if psi.upper else '>='} {_number(psi.bound)}"
-    if isinstance(psi, LinearPredicate):
-        parts: list[str] = []
-        for agent, k, coeff in psi.terms:
-            magnitude = abs(coeff)
-            term = f"x{agent}[{k}]" if magnitude == 1.0 else f"{_number(magnitude)}*x{agent}[{k}]"
-            if parts:
-                parts.append(f" - {term}" if coeff < 0 else f" + {term}")
-            else:
-                parts.append(f"-{term}" if coeff < 0 else term)
-        return f"{''.join(parts)} >= {_number(-psi.const)}"
-    if isinstance(psi, And):
-        return " & ".join(
-            f"({_format_psi(c)})" if isinstance(c, And) else _format_psi(c) for c in psi.children
-        )
+    """Text of a non-temporal formula; one rule per node type, registered below."""
     raise TypeError(f"not an STL formula: {psi!r}")
+
+
+@_format_psi.register
+def _(psi: TrueFormula) -> str:
+    return "true"
+
+
+@_format_psi.register
+def _(psi: Not) -> str:
+    return f"!({_format_psi(psi.predicate)})"
+
+
+@_format_psi.register
+def _(psi: NormPredicate) -> str:
+    inside = f"p{psi.agents[0]}"
+    if len(psi.agents) == 2:
+        inside += f" - p{psi.agents[1]}"
+    if len(psi.agents) == 1 or psi.offset != (0.0, 0.0):
+        inside += f" - [{_number(psi.offset[0])}, {_number(psi.offset[1])}]"
+    return f"|{inside}|^2 {'<=' if psi.upper else '>='} {_number(psi.bound)}"
+
+
+@_format_psi.register
+def _(psi: LinearPredicate) -> str:
+    parts: list[str] = []
+    for agent, k, coeff in psi.terms:
+        magnitude = abs(coeff)
+        term = f"x{agent}[{k}]" if magnitude == 1.0 else f"{_number(magnitude)}*x{agent}[{k}]"
+        if parts:
+            parts.append(f" - {term}" if coeff < 0 else f" + {term}")
+        else:
+            parts.append(f"-{term}" if coeff < 0 else term)
+    return f"{''.join(parts)} >= {_number(-psi.const)}"
+
+
+@_format_psi.register
+def _(psi: And) -> str:
+    return " & ".join(
+        f"({_format_psi(c)})" if isinstance(c, And) else _format_psi(c) for c in psi.children
+    )
 
 
 def format_formula(formula) -> str:
@@ -550,13 +568,25 @@ def format_formula(formula) -> str:
     -------
     str
     """
-    if isinstance(formula, Always):
-        return f"G[{_number(formula.a)}, {_number(formula.b)}]({_format_psi(formula.psi)})"
-    if isinstance(formula, Eventually):
-        return f"F[{_number(formula.a)}, {_number(formula.b)}]({_format_psi(formula.psi)})"
-    if isinstance(formula, EventuallyAlways):
-        return (
-            f"F[{_number(formula.a)}, {_number(formula.b)}] "
-            f"G[{_number(formula.c)}, {_number(formula.d)}]({_format_psi(formula.psi)})"
-        )
-    return _format_psi(formula)
+    return _format_formula(formula)
+
+
+@singledispatch
+def _format_formula(formula) -> str:
+    return _format_psi(formula)  # a non-temporal psi
+
+
+@_format_formula.register
+def _(formula: Always) -> str:
+    return f"G[{_number(formula.a)}, {_number(formula.b)}]({_format_psi(formula.psi)})"
+
+
+@_format_formula.register
+def _(formula: Eventually) -> str:
+    return f"F[{_number(formula.a)}, {_number(formula.b)}]({_format_psi(formula.psi)})"
+
+
+@_format_formula.register
+def _(formula: EventuallyAlways) -> str:
+    return (f"F[{_number(formula.a)}, {_number(formula.b)}] "
+            f"G[{_number(formula.c)}, {_number(formula.d)}]({_format_psi(formula.psi)})")
