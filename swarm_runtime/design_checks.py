@@ -31,9 +31,9 @@ class Check:
     subject: str
     margin: float
     detail: str = ""
-    # What the check takes for granted beyond the paper's conditions (e.g. Step C with
-    # formation members at their best place): a check that holds with a caveat holds,
-    # and the design is then not certified.
+    # What the check takes for granted beyond the paper's conditions (e.g. Step C holding
+    # only with formation members at their best place, not at their worst): a check that
+    # holds with a caveat holds, and the design is then not certified.
     caveat: str = ""
 
     @property

@@ -32,13 +32,23 @@ The check here closes that gap with sets a reader can verify by hand:
   wherever the agents it does not control go. The inner max is concave (Assumption 9
   (i) for "<=" and linear predicates); the value kept is the min over tasks at the
   point found, a lower bound on it whatever the solver does. The outer min is over a
-  concave function of the estimated positions, so it sits on the disks' boundaries,
-  and it is searched there (centre, 8 boundary points per estimate, one coordinate
-  sweep). That search is numerical, not a proof of the global minimum.
+  concave function of the estimated positions (the sup over the cluster's states of a
+  jointly concave function), so it sits at an extreme point of the set searched. Each
+  disk is replaced by the 16-gon circumscribed about it, which holds it: for one
+  estimate the least value over the polygon's vertices bounds the disk's minimum from
+  below. For several, the search visits the vertices of the product by coordinate
+  sweeps (up to three, until one finds nothing lower): numerical, not a proof of the
+  global minimum. On the 200-scenario sweep, the 8 points on the circle and one sweep
+  that stood here before missed a worst case by 0.52 to 1.03 (16 robots, seed 30: 8
+  points -1.03, 16 points -0.73, 32 points -0.52 below zero; the design had been
+  certified).
 - Formation members (agents bounded only through pair conjuncts, as in the case study)
-  are not taken at their worst: their chained disks are wide, and the worst case there
-  is not what the law does. They take their best place inside their disks, and the
-  design reports that the check rests on it.
+  are searched like every other estimated agent: their disks (through their partners')
+  are wide, and that is where their own funnels let them go. Where the check fails
+  only at their worst place, ``robust_checks`` runs it again with them at their best
+  place inside their disks (the inner problem moves them, as condition (iii) lets every
+  agent do); if that holds, the design holds on a caveat that gives the worst case's
+  shortfall, and it is not certified.
 
 Where the check cannot hold because of a read agent's task (it has none, or a goal
 region wider than its reader can follow), the design changes the tasks before it checks
@@ -51,7 +61,7 @@ that anchors are placed around.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -67,9 +77,9 @@ def _optimize():
 
 
 MARGIN = 0.1          # share of Gamma_bar(t) kept between the reachable level and L(t)
-BOUNDARY_POINTS = 8   # candidates per estimate on its disk's boundary
+BOUNDARY_POINTS = 16  # vertices per estimate of the polygon circumscribed about its disk
 SHARP = 20.0          # smooth-min sharpness of the inner search
-SWEEPS = 1            # coordinate sweeps of the outer search
+SWEEPS = 3            # coordinate sweeps of the outer search (it stops when one finds nothing)
 
 
 @dataclass(frozen=True)
@@ -188,11 +198,31 @@ class ClusterMargin:
     binding: int                  # the task whose level is hardest to reach
     worst: dict                   # (owner, estimated agent) -> worst estimated position
     unbounded: tuple[int, ...]    # estimated agents with no disk (margin -inf)
-    formation: tuple[int, ...] = ()  # estimated agents held at their formation place
+    formation: tuple[int, ...] = ()  # estimated agents bounded only through pair conjuncts
+    at_best: bool = False         # formation members were placed at their best, not searched
+    radius: dict = field(default_factory=dict)  # (owner, estimated agent) -> searched radius
 
 
-def cluster_margin(design, cluster, t: float, disks: dict[int, Disk]) -> ClusterMargin:
-    """Worst case over estimated positions of the cluster's best joint funnel margin."""
+def _polygon(sides: int) -> np.ndarray:
+    """Vertices of the regular polygon circumscribed about the unit circle, shape (sides, 2).
+
+    A concave function's minimum over a convex polygon sits at a vertex, and the polygon
+    holds the disk: the least value over its vertices bounds the disk's from below."""
+    angles = np.linspace(0.0, 2 * np.pi, sides, endpoint=False)
+    return np.stack([np.cos(angles), np.sin(angles)], axis=1) / math.cos(math.pi / sides)
+
+
+def cluster_margin(design, cluster, t: float, disks: dict[int, Disk],
+                   formation_at_best: bool = False) -> ClusterMargin:
+    """Worst case over estimated positions of the cluster's best joint funnel margin.
+
+    Every estimated agent is searched over its disk, formation members too (their disks
+    come through their partners' and are wide: that is where their own funnels let them
+    go). ``formation_at_best`` instead lets the inner problem place formation members
+    anywhere inside their disks (the best place, as condition (iii) lets every agent do):
+    not a proof, only what ``robust_checks`` falls back on to tell a design it cannot
+    certify from one it must refuse.
+    """
     owners = [i for i in cluster if i in design.tasks]
     levels, widths = {}, {}
     for i in owners:
@@ -208,19 +238,17 @@ def cluster_margin(design, cluster, t: float, disks: dict[int, Disk]) -> Cluster
     radius = {(i, m): disks[m].radius + math.sqrt(2.0) * float(design.bounds[(i, m)].delta(t))
               for i, m in slots}
     centre = {(i, m): np.asarray(disks[m].centre) for i, m in slots}
-    # Formation members are bounded only relative to partners; the worst case over
-    # their (chained, wide) disks is not what the law does, and is left out: they take
-    # the best place inside their disks (as condition (iii) lets every agent do), and
-    # the verdict says the check rests on that.
-    searched = [slot for slot in slots if disks[slot[1]].absolute]
     formation = tuple(sorted({m for _, m in slots if not disks[m].absolute}))
-    movable = {slot: (centre[slot], radius[slot]) for slot in slots
-               if not disks[slot[1]].absolute}
+    if formation_at_best:
+        searched = [slot for slot in slots if disks[slot[1]].absolute]
+        movable = {slot: (centre[slot], radius[slot]) for slot in slots
+                   if not disks[slot[1]].absolute}
+    else:
+        searched, movable = slots, {}
     value = _InnerProblem(design, owners, free, x0, levels, widths, movable).solve
     y = {slot: centre[slot] for slot in slots}
     best, binding = value(y)
-    angles = np.linspace(0.0, 2 * np.pi, BOUNDARY_POINTS, endpoint=False)
-    ring = np.stack([np.cos(angles), np.sin(angles)], axis=1)
+    ring = _polygon(BOUNDARY_POINTS)
     for _ in range(SWEEPS if searched else 0):
         improved = False
         for slot in searched:
@@ -233,7 +261,7 @@ def cluster_margin(design, cluster, t: float, disks: dict[int, Disk]) -> Cluster
         if not improved:
             break
     return ClusterMargin(best, binding, {k: tuple(map(float, v)) for k, v in y.items()}, (),
-                         formation)
+                         formation, formation_at_best, radius)
 
 
 class _InnerProblem:
@@ -391,38 +419,61 @@ def check_times(design, cluster) -> list[float]:
     return sorted(times)
 
 
+def _worst_over_times(design, cluster, cache, formation_at_best=False):
+    """(t, ClusterMargin) at the check time where the cluster's margin is least."""
+    worst = None
+    for t in check_times(design, cluster):
+        if t not in cache:
+            cache[t] = agent_disks(design, t)
+        m = cluster_margin(design, cluster, t, cache[t], formation_at_best)
+        if worst is None or m.margin < worst[1].margin:
+            worst = (t, m)
+    assert worst is not None  # check_times gives three times at least
+    return worst
+
+
 def robust_checks(design) -> list:
-    """Per cluster: the worst margin over ``check_times`` (a ``design_checks.Check`` each)."""
+    """Per cluster: the worst margin over ``check_times`` (a ``design_checks.Check`` each).
+
+    The check is the worst case over every estimated agent's disk. Where it fails only
+    because of formation members (agents bounded only through pair conjuncts), the
+    check is run again with them at their best place inside their disks: if that holds,
+    the check holds on a caveat that gives the worst case's shortfall (the design is
+    then not certified); if it fails too, the design is refused.
+    """
     from .design_checks import Check
     checks = []
     cache: dict[float, dict[int, Disk]] = {}
     for cluster in clusters_with_tasks(design):
-        worst = None
-        for t in check_times(design, cluster):
-            if t not in cache:
-                cache[t] = agent_disks(design, t)
-            m = cluster_margin(design, cluster, t, cache[t])
-            if worst is None or m.margin < worst[1].margin:
-                worst = (t, m)
-        assert worst is not None  # check_times gives three times at least
-        t, m = worst
+        t, m = _worst_over_times(design, cluster, cache)
+        caveat = ""
+        if m.margin <= 0 and not m.unbounded and m.formation:
+            t_best, best = _worst_over_times(design, cluster, cache, formation_at_best=True)
+            if best.margin > 0:
+                members = sorted({a for (_, a) in m.worst if a in m.formation})
+                wide = max(r for (_, a), r in m.radius.items() if a in m.formation)
+                caveat = (f"agent(s) {members} are bounded only by formation tasks, in disks of "
+                          f"radius up to {wide:.3g} m at t={t:.3f}; at their worst place there "
+                          f"phi_{m.binding} falls {-m.margin:.3g} short of rho_max - "
+                          f"{1 - MARGIN:g} Gamma_bar, and the check holds only with them at their "
+                          "best place inside their disks, not at their worst: tighten their pair "
+                          f"bounds or give them goal regions, or relax phi_{m.binding}, to "
+                          "certify it")
+                t, m = t_best, best
         others = sorted({a for _, a in m.worst})
         if m.unbounded:
             detail = (f"phi_{m.binding} reads agent(s) {list(m.unbounded)} through estimates, and "
                       "no funnel bounds where they go: give them a goal region, or drop them "
                       "from the conjunction")
         elif m.margin > 0:
-            detail = f"least margin at t={t:.3f} (phi_{m.binding})"
+            where = " (formation members at their best place)" if m.at_best else ""
+            detail = f"least margin at t={t:.3f} (phi_{m.binding}){where}"
         else:
             detail = (f"at t={t:.3f}, for some place of agent(s) {others} "
                       "inside their own funnels, "
                       f"phi_{m.binding} cannot be lifted to rho_max - {1 - MARGIN:g} Gamma_bar: "
                       "relax its bounds, tighten the tasks of the agents it estimates, or "
                       "start it later")
-        caveat = ""
-        if m.formation and m.margin > 0:
-            caveat = (f"agent(s) {list(m.formation)} are bounded only by formation tasks and "
-                      "were taken at their best place inside their disks, not at their worst")
         label = "cluster {" + ", ".join(map(str, cluster)) + "}"
         checks.append(Check("Theorem 2, Step C: every task of the cluster stays reachable "
                             "wherever the agents it estimates go", label, m.margin, detail,

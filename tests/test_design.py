@@ -83,16 +83,24 @@ def test_paper16_design_is_feasible(paper):
 
 
 def test_a_step_c_check_on_formation_members_is_a_caveat_not_a_certificate(paper):
-    """Step C takes formation members (bounded only relative to partners) at their best
-    place: the case study's design holds, but is not certified where that applies."""
+    """Step C searches formation members (bounded only relative to partners) over their
+    disks. In the case study, phi_2 must stay within 8.4 m of agents 5 and 6, which are
+    bounded only through chains of 8.4 m pair tasks (disks of 18 m at t = 5): at their
+    worst place it cannot, at their best place it can. The design holds on a caveat for
+    cluster {1, 2, 3, 4} and is not certified; its other reader clusters hold at the
+    worst case."""
     from swarm_runtime import generate
     _, d = paper
     caveats = d.caveats()
     assert d.ok and caveats and not d.certified
+    assert [c.subject for c in caveats] == ["cluster {1, 2, 3, 4}"]
     for c in caveats:
         assert c.ok and c.condition.startswith("Theorem 2, Step C") and "formation" in c.caveat
         members = {int(a) for a in c.caveat.split("[")[1].split("]")[0].split(",")}
-        assert members and members <= set(d.scenario.agent_ids)
+        assert members == {5, 6} and "short" in c.caveat
+    step_c = [c for c in d.checks if c.condition.startswith("Theorem 2, Step C")]
+    assert {c.subject for c in step_c if c.ok and not c.caveat} >= {
+        "cluster {5, 9, 10, 11, 12, 13}", "cluster {6}", "cluster {7, 8}"}
     assert designs.design_to_dict(d)["certified"] is False
     # Goal regions everywhere: nothing rests on a caveat.
     s = scenarios.loads(generate.random_scenario(4, seed=7, tasks="goals"))

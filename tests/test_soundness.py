@@ -56,8 +56,9 @@ def test_a_design_that_passes_holds_at_its_tick(kind, n, seed):
         assert all(c.condition and c.subject and c.detail for c in failed)
         return
     if not d.certified:
-        # Designed on a caveat (formation members at their best place in Step C): not a
-        # certificate, and the design says so; the property is about certificates.
+        # Designed on a caveat (Step C fails at formation members' worst place and holds
+        # only at their best): not a certificate, and the design says so; the property
+        # is about certificates.
         _OUTCOMES[(kind, n, seed)] = "caveat"
         assert d.caveats() and not designs.design_to_dict(d)["certified"]
         assert all("best place" in c.caveat for c in d.caveats())
@@ -215,6 +216,56 @@ def test_agent_disks_follow_the_funnels():
     assert disks[2].radius == pytest.approx(speed * t)
 
 
+def test_the_outer_search_bounds_a_disk_from_below():
+    """Step C's worst case over a disk is searched at the vertices of the polygon
+    circumscribed about it: a concave function's minimum over the disk is at least its
+    least value there. A linear function is concave, and its minimum over the unit disk
+    is -|a|; points on the circle miss it, the polygon's vertices do not."""
+    rng = np.random.default_rng(3)
+    ring = feasibility._polygon(feasibility.BOUNDARY_POINTS)
+    assert np.allclose(np.linalg.norm(ring, axis=1),
+                       1 / np.cos(np.pi / feasibility.BOUNDARY_POINTS))
+    circle = ring / np.linalg.norm(ring, axis=1, keepdims=True)
+    missed = 0
+    for a in rng.normal(size=(50, 2)):
+        assert (ring @ a).min() <= -np.linalg.norm(a) + 1e-12
+        missed += (circle @ a).min() > -np.linalg.norm(a) + 1e-9
+    assert missed > 40
+
+
+def test_a_worst_case_between_the_points_on_the_circle_is_found():
+    """paper 16 robots, seed 30: phi_11 reads agents 8 and 14 (goal regions, disks of
+    0.67 m and 1.44 m at t = 5). At 8 points on each circle and one sweep, the search
+    that stood before found +0.096 at t = 5, and the design was certified; over the
+    16-gons' vertices the worst case is -0.73, and the design is refused by Step C."""
+    s = scenario.loads(generate.random_scenario(16, seed=30, tasks="paper"))
+    d = designs.design(s, verify=False)
+    disks = feasibility.agent_disks(d, 5.0)
+    assert disks[8].absolute and disks[14].absolute
+    m = feasibility.cluster_margin(d, (7, 11), 5.0, disks)
+    assert m.margin < -0.5 and m.binding == 11
+    step_c = [c for c in feasibility.robust_checks(d) if c.subject == "cluster {7, 11}"]
+    assert not step_c[0].ok and "[8, 14]" in step_c[0].detail
+
+
+def test_step_c_searches_formation_members_over_their_disks():
+    """paper 4 robots, seed 84: phi_2 = G[4,5](|p2 - p3|^2 <= 53.5) reads agent 3 by
+    estimate, and 3 is bounded only through its pair task with agent 4 (a 6.9 m disk at
+    t = 5, not absolute). Step C searches 3 over that disk like any estimated agent;
+    phi_2 can follow it anywhere there, so the worst case holds and the design is
+    certified (when formation members were taken at their best place, it was on a
+    caveat). Where the worst case fails and only the best place holds, the design is
+    on a caveat that gives the shortfall (``test_a_caveat_is_not_a_certificate``)."""
+    s, d = _design("paper", 4, 84)
+    disk = feasibility.agent_disks(d, 5.0)[3]
+    assert not disk.absolute and disk.radius > 5
+    (c,) = [c for c in d.checks if c.subject == "cluster {2}"]
+    assert c.ok and not c.caveat
+    assert d.certified and designs.design_to_dict(d)["certified"]
+    m = feasibility.cluster_margin(d, (2,), 5.0, feasibility.agent_disks(d, 5.0))
+    assert m.formation == (3,) and not m.at_best
+
+
 def test_avoidance_and_ownerless_tasks_are_outside_theorem_2():
     avoid = STEP_C.replace("|p4 - [5, 0]|^2 <= 4)", "|p4 - [5, 0]|^2 <= 4 & |p4 - p3|^2 >= 0.25)")
     d = designs.design(scenario.loads(avoid))
@@ -339,13 +390,16 @@ def test_a_goal_that_a_reader_cannot_cover_is_narrowed_towards_it():
 def test_a_caveat_is_not_a_certificate():
     """Why a design on a caveat is not called certified. 24 robots, seed 59: phi_20 =
     G[3,6](|p20 - c|^2 <= 5.54 & x23[1] - x20[1] >= 2.76) reads agent 23, whose own task
-    bounds it only relative to agents 16 and 21 (distances of 12 m). Step C takes 23 at its
-    best place for phi_20 and holds; in the run, 23's own law takes it 4 m south, phi_20 has
+    bounds it only relative to agents 16 and 21 (distances of 12 m). Step C searches 23
+    over its disk (12 m at t = 6): at its worst place phi_20 falls 10.8 short, and the
+    caveat says so; with 23 at its best place the check holds, so the design is not
+    refused, only not certified. In the run, 23's own law takes it 4 m south, phi_20 has
     to follow it out of its goal region, rho_hat sits on the funnel's lower edge from 1.5 s,
     robot 20's input grows past 290, and the closed loop blows up at 2.83 s."""
     s, d = _design("mix", 24, 59)
     assert d.ok and not d.certified
-    assert any(c.subject == "cluster {20}" and "[23]" in c.caveat for c in d.caveats())
+    (c,) = [c for c in d.caveats() if c.subject == "cluster {20}"]
+    assert "[23]" in c.caveat and "short" in c.caveat and "best place" in c.caveat
     run = sim.run_lockstep(d)
     v = sim.verdict(run, d)
     assert not v["ok"] and "blew up" in v["message"]
