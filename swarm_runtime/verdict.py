@@ -1,0 +1,394 @@
+"""The verdict of a run, typed: what ``sim.verdict`` returns, what the world writes to
+``verdict.json`` and what ``swarm sim --json`` and ``swarm up --json`` print.
+
+``Verdict.to_json()`` gives the dict of that file, key for key and in the same order, and
+``Verdict.from_json`` reads one back, checking every field: a file that is damaged, or
+that is not a verdict, raises ``VerdictError`` naming the field, never a ``KeyError``
+somewhere later. Every field, its type and its meaning: docs/runtime.md, "The verdict
+(verdict.json)".
+
+A non-finite measurement (a NaN ratio of a run that ended before its first sample, a
+robustness of ``true``) is written as ``null`` (``jsonio``): ``from_json`` reads a
+``null`` measurement back as NaN, and a ``null`` where the field is optional as None.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+from dataclasses import dataclass
+from typing import Any
+
+from .errors import SwarmError
+
+__all__ = ["VerdictError", "TaskVerdict", "EstimateVerdict", "RunTiming", "DistributedReport",
+           "Verdict", "COUNTERS"]
+
+
+class VerdictError(SwarmError, ValueError):
+    """A verdict (verdict.json, a ``--json`` output) that is not the shape of docs/runtime.md.
+
+    Parameters
+    ----------
+    message : str
+        What is wrong, naming the value and what was expected.
+    field : str
+        Dotted path of the offending field, e.g. ``"tasks[3].satisfied"``.
+    """
+
+    def __init__(self, message: str, field: str):
+        self.field = field
+        super().__init__(f"verdict: {field}: {message}")
+
+
+# The counters a verdict may hold, and the type each must have when present: the reference
+# simulator's (sim.py), then the world's (world/main.py). The dict is open (a counter is
+# added without a new version); the first four are always there. docs/runtime.md says what
+# each counts.
+COUNTERS: dict[str, str] = {
+    "ticks": "int", "observer_bound_violations": "int", "estimate_bound_violations": "int",
+    "funnel_violations": "int", "onboard_funnel_violations": "int", "link_drops": "int",
+    "integrator_steps": "int", "integrator_rejected": "int", "nfev": "int", "njev": "int",
+    "solver_observer_clipped": "int", "solver_funnel_clipped": "int",
+    "messages_sent": "int", "messages_received": "int", "rejected": "int", "late": "int",
+    "deadline_misses": "int", "decisions": "list", "faults_injected": "list",
+    "tick0_unix": "number", "cpu_process_s": "number", "cpu_main_thread_s": "number",
+    "run_seconds": "number", "timing_s": "object",
+}
+_ALWAYS_COUNTED = ("ticks", "observer_bound_violations", "estimate_bound_violations",
+                   "funnel_violations")
+
+
+@dataclass(frozen=True)
+class TaskVerdict:
+    """One task phi_i over its window: its least true robustness, and whether it held."""
+
+    agent: int
+    formula: str                      # stl.format_formula of the task the design ran
+    added_by_design: bool             # an anchor task psi^Bound (Remark 9)
+    narrowed_from: str | None         # the goal as written, when the design narrowed it
+    window: tuple[float, float]       # [a, b] of the task's temporal operator [s]
+    least_robustness: float | None    # None while the window has not been reached
+    satisfied: bool
+    evaluated: bool                   # the run reached the window
+
+    def to_json(self) -> dict:
+        return {"agent": self.agent, "formula": self.formula,
+                "added_by_design": self.added_by_design, "narrowed_from": self.narrowed_from,
+                "window": list(self.window), "least_robustness": self.least_robustness,
+                "satisfied": self.satisfied, "evaluated": self.evaluated}
+
+    @classmethod
+    def from_json(cls, data: Any, where: str = "task") -> TaskVerdict:
+        r = _Fields(data, where, ("agent", "formula", "added_by_design", "narrowed_from",
+                                  "window", "least_robustness", "satisfied", "evaluated"))
+        return cls(agent=r.integer("agent"), formula=r.text("formula"),
+                   added_by_design=r.flag("added_by_design"),
+                   narrowed_from=r.optional_str("narrowed_from"), window=r.pair("window"),
+                   least_robustness=r.optional_number("least_robustness"),
+                   satisfied=r.flag("satisfied"), evaluated=r.flag("evaluated"))
+
+
+@dataclass(frozen=True)
+class EstimateVerdict:
+    """One estimate x^j_target that a task reads: the worst of its bounds over the run."""
+
+    estimator: int                    # j, the agent that holds the estimate
+    target: int
+    used_by: tuple[int, ...]          # the agents whose tasks read it
+    max_error_over_delta: float       # max over the run of |x~| / delta (held below 1)
+    max_xi_over_rho: float            # max over the run of |xi| / rho, eq. (10)
+    held: bool                        # max_error_over_delta < 1
+
+    def to_json(self) -> dict:
+        return {"estimator": self.estimator, "target": self.target,
+                "used_by": list(self.used_by), "max_error_over_delta": self.max_error_over_delta,
+                "max_xi_over_rho": self.max_xi_over_rho, "held": self.held}
+
+    @classmethod
+    def from_json(cls, data: Any, where: str = "estimate") -> EstimateVerdict:
+        r = _Fields(data, where, ("estimator", "target", "used_by", "max_error_over_delta",
+                                  "max_xi_over_rho", "held"))
+        return cls(estimator=r.integer("estimator"), target=r.integer("target"),
+                   used_by=r.integers("used_by"),
+                   max_error_over_delta=r.measure("max_error_over_delta"),
+                   max_xi_over_rho=r.measure("max_xi_over_rho"), held=r.flag("held"))
+
+
+@dataclass(frozen=True)
+class RunTiming:
+    """The timing that ran (the design may have lowered the scenario's tick)."""
+
+    tick: float                       # lockstep tick [s]
+    substep: float                    # the world's integration step inside a tick [s]
+    hold: str                         # "onboard" or "zoh"
+
+    def to_json(self) -> dict:
+        return {"tick": self.tick, "substep": self.substep, "hold": self.hold}
+
+    @classmethod
+    def from_json(cls, data: Any, where: str = "timing") -> RunTiming:
+        r = _Fields(data, where, ("tick", "substep", "hold"))
+        return cls(tick=r.number("tick"), substep=r.number("substep"), hold=r.text("hold"))
+
+
+@dataclass(frozen=True)
+class DistributedReport:
+    """What only a distributed run (``swarm up``) has: why it stopped and what each agent
+    reported at the Stop. The dicts are keyed by agent id (strings in the JSON)."""
+
+    stop_reason: str                               # "horizon" when it ran to its end
+    received_by: dict[int, dict[int, int]]         # agent -> sender -> messages it used
+    agents_rejected: dict[int, int]                # agent -> messages it rejected
+    agent_timing_s: dict[int, dict[str, float]]    # agent -> phase -> seconds (AgentReport)
+
+    def to_json(self) -> dict:
+        """The four keys as verdict.json holds them (after the Verdict's own)."""
+        return {"stop_reason": self.stop_reason,
+                "received_by": {str(a): {str(s): n for s, n in heard.items()}
+                                for a, heard in self.received_by.items()},
+                "agents_rejected": {str(a): n for a, n in self.agents_rejected.items()},
+                "agent_timing_s": {str(a): dict(t) for a, t in self.agent_timing_s.items()}}
+
+    @classmethod
+    def from_json(cls, data: dict) -> DistributedReport:
+        """From the verdict's own dict (these keys sit beside the others)."""
+        r = _Fields(data, "", None)
+        heard = _by_agent(r.mapping("received_by"), "received_by")
+        rejected = _by_agent(r.mapping("agents_rejected"), "agents_rejected")
+        timing = _by_agent(r.mapping("agent_timing_s"), "agent_timing_s")
+        return cls(
+            stop_reason=r.text("stop_reason"),
+            received_by={a: {s: _int(n, f"received_by.{a}.{s}")
+                             for s, n in _by_agent(h, f"received_by.{a}").items()}
+                         for a, h in heard.items()},
+            agents_rejected={a: _int(n, f"agents_rejected.{a}") for a, n in rejected.items()},
+            agent_timing_s={a: {phase: _number(x, f"agent_timing_s.{a}.{phase}")
+                                for phase, x in _object(t, f"agent_timing_s.{a}").items()}
+                            for a, t in timing.items()})
+
+
+_DISTRIBUTED = ("stop_reason", "received_by", "agents_rejected", "agent_timing_s")
+
+
+@dataclass(frozen=True)
+class Verdict:
+    """The verdict of one run: every task, every estimate a task reads, and the counters.
+
+    ``to_json()`` is verdict.json (and the ``--json`` output of ``swarm sim`` and ``swarm
+    up``); docs/runtime.md, "The verdict (verdict.json)", gives every field, its type and
+    its meaning.
+    ``counters`` is open-ended; ``COUNTERS`` lists the known ones.
+    """
+
+    mode: str                          # "lockstep", "continuous" or "distributed"
+    scenario: str                      # the scenario's name
+    ok: bool                           # every task, bound and funnel held, status 0
+    max_speed: float | None            # fastest robot [m/s]; None if not finite
+    speed_assumed: float | None        # the speed the tick certificate assumes [m/s]
+    timing: RunTiming
+    tasks: tuple[TaskVerdict, ...]
+    estimates: tuple[EstimateVerdict, ...]
+    all_pairs_max_error_over_delta: float   # over every (estimator, target) pair
+    all_pairs_max_xi_over_rho: float
+    task_e_range: tuple[float, float]       # least and largest e_i over the run, in (-1, 0)
+    counters: dict[str, Any]
+    wall_time_s: float
+    status: int                        # 0 ran to the horizon, 2 solver stopped, 4 aborted
+    message: str                       # why, when status is not 0 ("" otherwise)
+    design_ok: bool                    # every condition of the design held
+    distributed: DistributedReport | None = None  # a distributed run's extras
+    _FIELDS = ("mode", "scenario", "ok", "max_speed", "speed_assumed", "timing", "tasks",
+               "estimates", "all_pairs_max_error_over_delta", "all_pairs_max_xi_over_rho",
+               "task_e_range", "counters", "wall_time_s", "status", "message", "design_ok")
+
+    @property
+    def held(self) -> bool:
+        """The run held and its design did: what the exit status 0 says."""
+        return self.ok and self.design_ok
+
+    @property
+    def ticks(self) -> int:
+        """The ticks run (samples 0..ticks)."""
+        return int(self.counters["ticks"])
+
+    @property
+    def stop_reason(self) -> str | None:
+        """Why a distributed run stopped ("horizon" at its end); None for the reference."""
+        return self.distributed.stop_reason if self.distributed is not None else None
+
+    def to_json(self) -> dict:
+        """The verdict as a dict of JSON values (before ``jsonio.dumps``): verdict.json."""
+        out = {"mode": self.mode, "scenario": self.scenario, "ok": self.ok,
+               "max_speed": self.max_speed, "speed_assumed": self.speed_assumed,
+               "timing": self.timing.to_json(), "tasks": [t.to_json() for t in self.tasks],
+               "estimates": [e.to_json() for e in self.estimates],
+               "all_pairs_max_error_over_delta": self.all_pairs_max_error_over_delta,
+               "all_pairs_max_xi_over_rho": self.all_pairs_max_xi_over_rho,
+               "task_e_range": list(self.task_e_range),
+               "counters": copy.deepcopy(self.counters), "wall_time_s": self.wall_time_s,
+               "status": self.status, "message": self.message, "design_ok": self.design_ok}
+        if self.distributed is not None:
+            out.update(self.distributed.to_json())
+        return out
+
+    def __getitem__(self, key: str) -> Any:
+        """``to_json()[key]``: for code that still reads the verdict as a dict (the design
+        engineer's tests/test_soundness.py); new code reads the fields."""
+        return self.to_json()[key]
+
+    @classmethod
+    def from_json(cls, data: Any) -> Verdict:
+        """A verdict from its JSON (``json.loads`` of verdict.json); ``VerdictError``
+        names the first field that is missing, unknown or of the wrong type."""
+        distributed = isinstance(data, dict) and any(k in data for k in _DISTRIBUTED)
+        r = _Fields(data, "", cls._FIELDS + (_DISTRIBUTED if distributed else ()))
+        tasks = r.sequence("tasks")
+        estimates = r.sequence("estimates")
+        return cls(mode=r.text("mode"), scenario=r.text("scenario"), ok=r.flag("ok"),
+                   max_speed=r.optional_number("max_speed"),
+                   speed_assumed=r.optional_number("speed_assumed"),
+                   timing=RunTiming.from_json(r.get("timing"), "timing"),
+                   tasks=tuple(TaskVerdict.from_json(t, f"tasks[{i}]")
+                               for i, t in enumerate(tasks)),
+                   estimates=tuple(EstimateVerdict.from_json(e, f"estimates[{i}]")
+                                   for i, e in enumerate(estimates)),
+                   all_pairs_max_error_over_delta=r.measure("all_pairs_max_error_over_delta"),
+                   all_pairs_max_xi_over_rho=r.measure("all_pairs_max_xi_over_rho"),
+                   task_e_range=r.pair("task_e_range", measured=True),
+                   counters=_counters(r.mapping("counters")),
+                   wall_time_s=r.number("wall_time_s"), status=r.integer("status"),
+                   message=r.text("message"), design_ok=r.flag("design_ok"),
+                   distributed=DistributedReport.from_json(data) if distributed else None)
+
+
+# --- reading -------------------------------------------------------------------------
+
+def _kind(value: Any) -> str:
+    return "null" if value is None else type(value).__name__
+
+
+def _is_number(value: Any) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
+def _int(value: Any, where: str) -> int:
+    if not isinstance(value, int) or isinstance(value, bool):
+        raise VerdictError(f"expected an integer, got {_kind(value)} {value!r}", where)
+    return value
+
+
+def _number(value: Any, where: str) -> float:
+    if not _is_number(value):
+        raise VerdictError(f"expected a number, got {_kind(value)} {value!r}", where)
+    return value
+
+
+def _object(value: Any, where: str) -> dict:
+    if not isinstance(value, dict):
+        raise VerdictError(f"expected an object, got {_kind(value)}", where)
+    return value
+
+
+def _by_agent(value: Any, where: str) -> dict[int, Any]:
+    """An object keyed by agent ids ("3"), with the keys as ints, in the file's order."""
+    out = {}
+    for key, item in _object(value, where).items():
+        if not (isinstance(key, str) and key.isdigit()):
+            raise VerdictError(f"expected agent ids as keys, got {key!r}", where)
+        out[int(key)] = item
+    return out
+
+
+def _counters(value: dict) -> dict[str, Any]:
+    for name in _ALWAYS_COUNTED:
+        if name not in value:
+            raise VerdictError("missing", f"counters.{name}")
+    check = {"int": _int, "number": _number, "object": _object}
+    for name, kind in COUNTERS.items():
+        if name not in value:
+            continue
+        if kind == "list":
+            if not isinstance(value[name], list):
+                raise VerdictError(f"expected a list, got {_kind(value[name])}",
+                                   f"counters.{name}")
+        else:
+            check[kind](value[name], f"counters.{name}")
+    return value
+
+
+class _Fields:
+    """The fields of one JSON object, read by name with the path of each in its errors;
+    ``names``: every field it must hold and no other (None: do not check the set)."""
+
+    def __init__(self, data: Any, where: str, names: tuple[str, ...] | None):
+        self.where = where
+        self.data = _object(data, where or "the verdict")
+        if names is not None:
+            missing = [n for n in names if n not in self.data]
+            if missing:
+                raise VerdictError("missing", self.path(missing[0]))
+            unknown = sorted(set(self.data) - set(names))
+            if unknown:
+                raise VerdictError(f"not a field of the verdict (docs/runtime.md); the fields "
+                                   f"here are {', '.join(names)}", self.path(unknown[0]))
+
+    def path(self, name: str) -> str:
+        return f"{self.where}.{name}" if self.where else name
+
+    def get(self, name: str) -> Any:
+        if name not in self.data:
+            raise VerdictError("missing", self.path(name))
+        return self.data[name]
+
+    def integer(self, name: str) -> int:
+        return _int(self.get(name), self.path(name))
+
+    def number(self, name: str) -> float:
+        return _number(self.get(name), self.path(name))
+
+    def measure(self, name: str) -> float:
+        """A measured number; null (a non-finite one, as jsonio writes it) reads as NaN."""
+        value = self.get(name)
+        return math.nan if value is None else _number(value, self.path(name))
+
+    def optional_number(self, name: str) -> float | None:
+        value = self.get(name)
+        return None if value is None else _number(value, self.path(name))
+
+    def flag(self, name: str) -> bool:
+        value = self.get(name)
+        if not isinstance(value, bool):
+            raise VerdictError(f"expected true or false, got {_kind(value)} {value!r}",
+                               self.path(name))
+        return value
+
+    def text(self, name: str) -> str:
+        value = self.get(name)
+        if not isinstance(value, str):
+            raise VerdictError(f"expected a string, got {_kind(value)} {value!r}", self.path(name))
+        return value
+
+    def optional_str(self, name: str) -> str | None:
+        return None if self.get(name) is None else self.text(name)
+
+    def mapping(self, name: str) -> dict:
+        return _object(self.get(name), self.path(name))
+
+    def sequence(self, name: str) -> list:
+        value = self.get(name)
+        if not isinstance(value, list):
+            raise VerdictError(f"expected a list, got {_kind(value)}", self.path(name))
+        return value
+
+    def integers(self, name: str) -> tuple[int, ...]:
+        return tuple(_int(x, f"{self.path(name)}[{i}]") for i, x in enumerate(self.sequence(name)))
+
+    def pair(self, name: str, measured: bool = False) -> tuple[float, float]:
+        value = self.sequence(name)
+        if len(value) != 2:
+            raise VerdictError(f"expected two numbers, got {len(value)} values", self.path(name))
+        read = [math.nan if measured and x is None else _number(x, f"{self.path(name)}[{i}]")
+                for i, x in enumerate(value)]
+        return read[0], read[1]
+
