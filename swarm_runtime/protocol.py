@@ -35,6 +35,7 @@ reference bit for bit. Every length read from the wire is capped.
 
 from __future__ import annotations
 
+import functools
 import math
 import struct
 from dataclasses import dataclass, field, fields
@@ -99,15 +100,36 @@ class _Writer:
 
     def vec_map(self, m: dict):
         self.count(m)
-        for key in sorted(m):
-            self.i32(key)
-            self.vec(m[key])
+        if not self._entries_at_once(m, 1):
+            for key in sorted(m):
+                self.i32(key)
+                self.vec(m[key])
 
     def pair_map(self, m: dict):
         self.count(m)
-        for a, b in sorted(m):
-            self.pack("<ii", a, b)
-            self.vec(m[(a, b)])
+        if not self._entries_at_once(m, 2):
+            for a, b in sorted(m):
+                self.pack("<ii", a, b)
+                self.vec(m[(a, b)])
+
+    def _entries_at_once(self, m: dict, key_size: int) -> bool:
+        """Write a map whose vectors all have one length as one packed record array
+        (the bytes the loop would write); False, writing nothing, when it does not fit."""
+        if len(m) < BATCH:
+            return False
+        keys = sorted(m)
+        try:
+            values = np.array([m[k] for k in keys], dtype="<f8")
+            table = np.array(keys, dtype="<i4").reshape(len(keys), key_size)
+        except (ValueError, TypeError, OverflowError):
+            return False
+        flat = keys if key_size == 1 else [x for key in keys for x in key]
+        if values.ndim != 2 or not 0 < values.shape[1] <= MAX_DIM or table.ravel().tolist() != flat:
+            return False  # ragged, empty or too long vectors, or keys that are not int32
+        rec = np.empty(len(keys), dtype=_entry_dtype(key_size, values.shape[1]))
+        rec["k"], rec["n"], rec["v"] = table, values.shape[1], values
+        self.parts.append(rec.tobytes())
+        return True
 
     def count_map(self, m: dict):
         self.count(m)
@@ -126,6 +148,16 @@ class _Writer:
 
 
 _STRUCTS: dict[str, struct.Struct] = {}
+
+# A map of at least this many vectors is read and written as one record array (the case
+# study's messages carry 2 to 6, a 64-robot grid's 20); fewer cost less one by one.
+BATCH = 8
+
+
+@functools.cache
+def _entry_dtype(key_size: int, n: int) -> np.dtype:
+    """One map entry as the wire has it: key (int32, or two), length (uint8), n float64."""
+    return np.dtype([("k", "<i4", (key_size,)), ("n", "u1"), ("v", "<f8", (n,))])
 
 
 def _struct(fmt: str) -> struct.Struct:
@@ -194,9 +226,45 @@ class _Reader:
         return self._keyed_vectors(_struct("<iiB"), 2)
 
     def _keyed_vectors(self, head: struct.Struct, key_size: int) -> dict:
-        """A map of key -> vector, read in one loop (the hot path of every agent's tick)."""
-        out: dict = {}
+        """A map of key -> vector (the hot path of every agent's tick and of the world's)."""
         entries = self.count()
+        if entries >= BATCH:
+            out = self._entries_at_once(head, key_size, entries)
+            if out is not None:
+                return out
+        return self._entries_one_by_one(head, key_size, entries)
+
+    def _entries_at_once(self, head: struct.Struct, key_size: int, entries: int) -> dict | None:
+        """The map as one packed record array when every vector has the first one's
+        length (what the writer sends); None to leave a map that is not so, or is cut
+        short, to the loop, which names what is wrong."""
+        data, pos = self.data, self.pos
+        if pos + head.size > len(data):
+            return None
+        n = data[pos + head.size - 1]
+        if not 0 < n <= MAX_DIM:
+            return None
+        dtype = _entry_dtype(key_size, n)
+        end = pos + entries * dtype.itemsize
+        if end > len(data):
+            return None
+        rec = np.frombuffer(data, dtype=dtype, count=entries, offset=pos)
+        if not np.all(rec["n"] == n):
+            return None
+        table = rec["k"].reshape(entries, key_size).tolist()
+        keys = [row[0] for row in table] if key_size == 1 else [tuple(row) for row in table]
+        out = dict(zip(keys, rec["v"].astype(float)))  # rows of one fresh array
+        if len(out) != entries:
+            seen: set = set()
+            for key in keys:
+                if key in seen:
+                    raise ProtocolError(f"map repeats key {key}")
+                seen.add(key)
+        self.pos = end
+        return out
+
+    def _entries_one_by_one(self, head: struct.Struct, key_size: int, entries: int) -> dict:
+        out: dict = {}
         data, pos, size = self.data, self.pos, len(self.data)
         for _ in range(entries):
             if pos + head.size > size:

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import struct
 
 import numpy as np
 import pytest
@@ -18,9 +19,11 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from helpers import EXAMPLE_IDS, EXAMPLES, INT32_MIN, STRATEGIES, any_message, bits_of, vec
+from swarm_runtime import protocol
 from swarm_runtime.protocol import (
-    HEADER, MAX_DIM, MAX_ENTRIES, MAX_TEXT, WORLD,
-    AgentReport, Diagnostics, Hold, NeighbourMessage, Observation, Stop, decode,
+    BATCH, HEADER, MAX_DIM, MAX_ENTRIES, MAX_TEXT, WORLD,
+    AgentReport, ControlMessage, Diagnostics, Hold, NeighbourMessage, Observation,
+    ProtocolError, Stop, decode,
 )
 
 
@@ -234,3 +237,52 @@ def test_encoding_refuses_an_integer_out_of_range_with_value_error(message):
     # ValueError (the one family of exceptions) would not catch it.
     with pytest.raises(ValueError):
         message.encode()
+
+
+# --- long maps: one record array, the loop's bytes -------------------------------------
+
+def _long_maps(rng, entries: int, n: int):
+    keys = rng.choice(np.arange(-1000, 1000), size=entries, replace=False).tolist()
+    vectors = {k: rng.normal(size=n) for k in keys}
+    pairs = {(k, k + 1): rng.normal(size=n) for k in keys}
+    return vectors, pairs
+
+
+@pytest.mark.parametrize("entries", [BATCH - 1, BATCH, BATCH + 13])
+@pytest.mark.parametrize("n", [1, 3, MAX_DIM])
+def test_a_long_map_travels_as_one_record_array_with_the_loops_bytes(monkeypatch, entries, n):
+    """Maps of BATCH or more equal-length vectors are written and read at once: the
+    bytes are the ones the entry-by-entry loop writes, and they read back bit for bit."""
+    rng = np.random.default_rng(entries * 100 + n)
+    vectors, pairs = _long_maps(rng, entries, n)
+    hold = Hold(vectors, vectors, pairs, {})
+    messages = [NeighbourMessage(4, 9, vectors, vectors, vectors),
+                ControlMessage(4, 9, vec(1.0, 2.0), hold, Diagnostics(vectors, vectors))]
+    fast = [m.encode() for m in messages]
+    monkeypatch.setattr(protocol, "BATCH", 10**9)
+    assert [m.encode() for m in messages] == fast
+    slow = [decode(data) for data in fast]
+    monkeypatch.undo()
+    for m, data, loop in zip(messages, fast, slow):
+        assert_same(m, decode(data))
+        assert_same(loop, decode(data))
+
+
+def test_a_long_map_of_mixed_lengths_is_read_entry_by_entry():
+    rng = np.random.default_rng(5)
+    mixed = {k: rng.normal(size=1 + k % 3) for k in range(BATCH + 4)}
+    assert_round_trip(NeighbourMessage(2, 1, mixed, {}, {}))
+
+
+def test_a_long_map_that_repeats_a_key_or_is_cut_short_is_refused():
+    rng = np.random.default_rng(6)
+    vectors, _ = _long_maps(rng, BATCH + 2, 3)
+    data = NeighbourMessage(2, 1, vectors, {}, {}).encode()
+    keys = sorted(vectors)
+    first, second = (struct.pack("<i", k) for k in keys[:2])
+    repeated = data.replace(second, first, 1)
+    with pytest.raises(ProtocolError, match=f"map repeats key {keys[0]}"):
+        decode(repeated)
+    for cut in (HEADER.size + 40, len(data) // 2, len(data) - 1):
+        with pytest.raises(ProtocolError, match="truncated"):
+            decode(data[:cut])
