@@ -78,6 +78,7 @@ class AgentLaws:
         self._rho_params = np.array([[r.v0, r.vinf, r.l] for r in self._rho.values()],
                                     dtype=float).reshape(-1, 3).T
         self._own_memo = None
+        self._plans: dict[frozenset, tuple[list, list]] = {}
         self.task = design.tasks.get(agent)
         # The own task's instances, one per known agent: their terms go to those agents.
         if self.task is not None:
@@ -148,12 +149,10 @@ class AgentLaws:
             own = np.array([state.estimates[p.target] for p in self.targets])
             # Eq. (10) for every target at once: its sources stacked in the order
             # ``_sources`` gives them, and the rows' bounds (M_jj of what was heard).
-            sources, starts = [], [0]
-            for p in self.targets:
-                peers, relayed = self._sources(p, obs, inbox)
-                sources += peers
-                sources += relayed
-                starts.append(len(sources))
+            plan, starts = self._gather_plan(frozenset(inbox))
+            sources = [inbox[j].estimates[t] if kind == 0 else
+                       inbox[j].relayed[t] if kind == 1 else obs.sensed[t]
+                       for kind, j, t in plan]
             v0, vinf, l = self._rho_params
             rho_next = (v0 - vinf) * np.exp(-l * t_next) + vinf
             stepped, xi = observer_update(own, sources, starts, rho_next, self.dt)
@@ -212,6 +211,23 @@ class AgentLaws:
             report["e_task"] = float(e[0])
             report["holds"] = report["holds"] and -1.0 < float(e[0]) < 0.0
         return state, report
+
+    def _gather_plan(self, heard: frozenset) -> tuple[list, list]:
+        """What ``_sources`` reads for every target, in its order, when the neighbours in
+        ``heard`` have delivered: (kind, sender, target) with kind 0 a peer's estimate,
+        1 a relayed state, 2 the target's own state sensed (Remark 3); and the rows'
+        bounds. It changes only when a link fault changes who was heard, so it is kept."""
+        cached = self._plans.get(heard)
+        if cached is None:
+            plan: list = []
+            starts = [0]
+            for p in self.targets:
+                plan += [(0, j, p.target) for j in p.peers if j in heard]
+                plan += [(1 if self.relay else 2, j, p.target) for j in p.relays
+                         if j in heard or not self.relay]
+                starts.append(len(plan))
+            cached = self._plans[heard] = (plan, starts)
+        return cached
 
     def _sources(self, p: _TargetPlan, obs: Observation, inbox) -> tuple[list, list]:
         """What eq. (10) compares x_hat_target with: the neighbours' estimates of the target
