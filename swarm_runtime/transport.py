@@ -292,8 +292,9 @@ class Inbox:
     - **cold** (the default, and liveliness): rare messages (control, faults, tokens). A
       callback on Zenoh's thread queues the raw bytes, then wakes the main thread.
 
-    The main thread says which hot key it waits for (``get(timeout, expect=KEY)``) and
-    blocks on that channel. Whatever else must wake it puts a *poke* on that key, local
+    The main thread says which hot key it waits for (``get(timeout, expect=KEY)``) and,
+    once the other channels are empty, blocks on that one. Whatever else must wake it
+    puts a *poke* on that key, local
     to the session (``Locality.SESSION_LOCAL``, so it never leaves the process): a cold
     message, and the watchdog thread once a wait has lasted ``PERIOD`` (the timeout, and
     draining the other channels, so that a flood on a key nobody waits for cannot fill
@@ -379,6 +380,11 @@ class Inbox:
                     return self.queue.get(timeout=min(left, self.PERIOD))
                 except queue.Empty:
                     continue
+            # Before blocking, what the other channels hold (a lost agent's late input,
+            # a message of the next tick) is taken, so it is handled about when it came.
+            self._drain(skip=expect)
+            if self.pending:
+                continue
             # Published before the queue is looked at again: a cold message queued after
             # that look reads this key and pokes it (see _wake).
             self.blocked_since = time.monotonic()
