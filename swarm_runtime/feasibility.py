@@ -24,6 +24,8 @@ The check here closes that gap with sets a reader can verify by hand:
   drifts at most (sqrt(2) w_max + k (N - 1)) t from x(0) (Assumption 1 (iii) and the
   coupling bound). Every robot is also within ``speed * t`` of x(0), the speed the
   certificate assumes (``DesignSpec.speed``; the run reports the top speed it saw).
+  The agent is in every one of those disks at once: its disk is the least of them and
+  of the disks that hold each pair's intersection (``lens_disk``).
 - ``cluster_margin``: for one cluster at time t, the worst case over the estimated
   agents' positions (each estimate anywhere in its disk, widened by its delta) of the
   best the cluster can do jointly: max over the cluster's own states of
@@ -132,6 +134,42 @@ def speed_bound(design, agent: int, driven: set[int] | None = None) -> float:
     return free_speed(design, agent)
 
 
+def lens_disk(a: Disk, b: Disk) -> Disk:
+    """The smallest disk that holds the intersection of disks ``a`` and ``b``.
+
+    Where the chord between the two circles has each centre on its own side, that is
+    the disk on the chord as diameter; otherwise the smaller disk (or the one whose arc
+    inside the other spans more than a half circle). Absolute if either disk is."""
+    absolute = a.absolute or b.absolute
+    small = a if a.radius <= b.radius else b
+    if not (a.bounded and b.bounded):
+        return Disk(small.centre, small.radius, absolute)
+    ca, cb = np.asarray(a.centre, float), np.asarray(b.centre, float)
+    gap = float(np.linalg.norm(cb - ca))
+    if gap >= a.radius + b.radius or gap <= abs(a.radius - b.radius):
+        return Disk(small.centre, small.radius, absolute)  # empty, a point, or nested
+    along = (gap * gap + a.radius ** 2 - b.radius ** 2) / (2.0 * gap)  # from a's centre
+    if along < 0:
+        return Disk(a.centre, a.radius, absolute)
+    if gap - along < 0:
+        return Disk(b.centre, b.radius, absolute)
+    mid = ca + along * (cb - ca) / gap
+    half = math.sqrt(max(a.radius ** 2 - along ** 2, 0.0))
+    return Disk((float(mid[0]), float(mid[1])), half, absolute)
+
+
+def tightest_disk(disks: list[Disk]) -> Disk:
+    """The least of the disks, and of the disks holding each pair's intersection: the
+    agent is in every one of them, so it is in each of those."""
+    best = min(disks, key=lambda k: k.radius)
+    for n, a in enumerate(disks):
+        for b in disks[n + 1:]:
+            lens = lens_disk(a, b)
+            if lens.radius < best.radius:
+                best = lens
+    return best
+
+
 def agent_disks(design, t: float) -> dict[int, Disk]:
     """A disk holding each agent's position at time t while every funnel is kept."""
     x0 = {a.id: a.x0 for a in design.scenario.agents}
@@ -142,7 +180,7 @@ def agent_disks(design, t: float) -> dict[int, Disk]:
         if j in out:
             return out[j]
         out[j] = Disk((x0[j][0], x0[j][1]), math.inf)  # guards a (non-existent) cycle
-        best = None
+        found: list[Disk] = []
         task = design.tasks.get(j)
         if task is not None:
             L, _ = lower_edge(design, j, t)
@@ -155,7 +193,7 @@ def agent_disks(design, t: float) -> dict[int, Disk]:
                 else:
                     reach = math.sqrt(pred.bound - L)
                 if len(pred.agents) == 1:
-                    cand = Disk(pred.offset, reach)
+                    found.append(Disk(pred.offset, reach))
                 else:
                     # v = p_a - d - p_b: p_a = p_b + d + v, p_b = p_a - d - v.
                     a, b = pred.agents
@@ -165,20 +203,17 @@ def agent_disks(design, t: float) -> dict[int, Disk]:
                     if other in task.estimated:
                         widen += math.sqrt(2.0) * float(design.bounds[(j, other)].delta(t))
                     base = disk(other)
-                    cand = base.moved((sign * pred.offset[0], sign * pred.offset[1]), widen)
-                if best is None or cand.radius < best.radius or (
-                        cand.absolute and not best.absolute and cand.radius <= 2 * best.radius):
-                    best = cand
-        if best is None:
-            best = Disk((x0[j][0], x0[j][1]),
-                        math.inf if j in driven else free_speed(design, j) * t)
+                    found.append(base.moved((sign * pred.offset[0], sign * pred.offset[1]),
+                                            widen))
+        if not found:
+            found.append(Disk((x0[j][0], x0[j][1]),
+                              math.inf if j in driven else free_speed(design, j) * t))
         # The speed the certificate assumes bounds every robot from its start; a
         # formation member stays one (its place is still taken relative to partners).
-        reachable = Disk((x0[j][0], x0[j][1]), speed_bound(design, j, driven) * t, best.absolute)
-        if reachable.radius < best.radius:
-            best = reachable
-        out[j] = best
-        return best
+        found.append(Disk((x0[j][0], x0[j][1]), speed_bound(design, j, driven) * t,
+                          any(k.absolute for k in found)))
+        out[j] = tightest_disk(found)
+        return out[j]
 
     for a in design.scenario.agent_ids:
         disk(a)

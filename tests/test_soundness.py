@@ -233,6 +233,26 @@ def test_the_outer_search_bounds_a_disk_from_below():
     assert missed > 40
 
 
+def test_the_disk_of_two_disks_holds_their_intersection():
+    """An agent in two disks at once is in the disk ``lens_disk`` gives: sampled points
+    of the intersection all lie in it, and it is no larger than either disk. Two unit
+    disks 1.2 apart meet in a lens whose chord is 1.6 long: the disk on it has radius 0.8."""
+    Disk = feasibility.Disk
+    lens = feasibility.lens_disk(Disk((0.0, 0.0), 1.0, False), Disk((1.2, 0.0), 1.0, True))
+    assert lens.centre == pytest.approx((0.6, 0.0)) and lens.radius == pytest.approx(0.8)
+    assert lens.absolute
+    rng = np.random.default_rng(5)
+    for _ in range(300):
+        a = Disk(tuple(rng.normal(size=2)), float(rng.uniform(0.1, 2.0)))
+        b = Disk(tuple(rng.normal(size=2)), float(rng.uniform(0.1, 2.0)))
+        lens = feasibility.lens_disk(a, b)
+        assert lens.radius <= min(a.radius, b.radius) + 1e-12
+        points = rng.uniform(-4.0, 4.0, size=(4000, 2))
+        both = ((np.linalg.norm(points - a.centre, axis=1) <= a.radius)
+                & (np.linalg.norm(points - b.centre, axis=1) <= b.radius))
+        assert np.all(np.linalg.norm(points[both] - lens.centre, axis=1) <= lens.radius + 1e-9)
+
+
 def test_a_worst_case_between_the_points_on_the_circle_is_found():
     """paper 16 robots, seed 30: phi_11 reads agents 8 and 14 (goal regions, disks of
     0.67 m and 1.44 m at t = 5). At 8 points on each circle and one sweep, the search
