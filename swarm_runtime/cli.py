@@ -25,6 +25,7 @@ from .errors import (EXIT_BAD_INPUT, EXIT_BROKEN_PIPE, EXIT_CUT_SHORT,  # noqa: 
                      EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, StopNow, SwarmError)
 from .report import (bench_figures, graph_report, print_analysis,  # noqa: E402 - as above
                      print_bench, print_design, print_graph, print_run, print_verdict)
+from .verdict import Verdict  # noqa: E402 - as above
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -265,13 +266,11 @@ def cmd_sim(args) -> int:
     else:
         result = sim.run_lockstep(d)
     v = sim.verdict(result, d)
-    v["design_ok"] = d.ok
-    ok = v["ok"] and d.ok
     if args.json:
-        print(jsonio.dumps(v))
+        print(jsonio.dumps(v.to_json()))
     else:
-        print_verdict(v, s)
-    return EXIT_OK if ok else EXIT_FAILED
+        print_verdict(v)
+    return EXIT_OK if v.held else EXIT_FAILED
 
 
 def _check_port_free(port: int, flag: str, why: str) -> None:
@@ -347,16 +346,16 @@ def cmd_up(args) -> int:
                                                    "--missing-input", args.missing_input],
                          secure=args.secure, started_unix=STARTED_UNIX)
     v = launch.verdict
-    ok = bool(v and v["ok"] and v.get("design_ok", True) and launch.world_status == 0)
+    ok = bool(v is not None and v.held and launch.world_status == 0)
     code = EXIT_CUT_SHORT if launch.cut_short or launch.interrupted else (
         EXIT_OK if ok else EXIT_FAILED)
     if args.json:
-        out = dict(v) if v is not None else {"ok": False}
+        out = v.to_json() if v is not None else {"ok": False}
         out["supervisor"] = {"message": launch.message, "exit_status": code,
                              "died": launch.died, "recording_gap": launch.recording_gap}
         print(jsonio.dumps(out))
-    elif v is not None and v["counters"]["ticks"] > 0:
-        print_run(v, s, launch.run)
+    elif v is not None and v.ticks > 0:
+        print_run(v, launch.run)
     if launch.startup_s is not None and not args.json:
         print(f"start-up: {launch.startup_s:.1f} s from the command to tick 0")
     print(f"swarm up: {launch.message}; files in {launch.out}", file=sys.stderr)
@@ -383,18 +382,18 @@ def cmd_bench(args) -> int:
     ref_wall = time.perf_counter() - t0
     K = len(ref.times) - 1
 
-    def distributed(secure) -> tuple[dict, dict]:
+    def distributed(secure) -> tuple[Verdict | None, dict]:
         """One run as processes: its verdict, and ok, ticks/s, lockstep, wall and start-up
         seconds (start-up: from the launch, design included, to tick 0)."""
         with tempfile.TemporaryDirectory() as tmp:
             launch = launcher.up(args.scenario, s.agent_ids, out=tmp, progress=False,
                                  overrides=timing_overrides(args), record=False, secure=secure,
                                  started_unix=time.time(), sample_memory=True)
-        v = launch.verdict or {}
-        c = v.get("counters", {})
+        v = launch.verdict
+        c = v.counters if v is not None else {}
         run_s, ticks = c.get("run_seconds", float("nan")), c.get("ticks", 0)
         memory = launch.memory
-        return v, {"ok": bool(v.get("ok")), "ticks": ticks,
+        return v, {"ok": v is not None and v.ok, "ticks": ticks,
                    "ticks_per_s": ticks / run_s if ticks else 0.0, "lockstep_s": run_s,
                    "wall_s": launch.wall_time, "startup_s": launch.startup_s,
                    "memory": {"pss_total_mb": memory.pss_mb,

@@ -25,6 +25,7 @@ from pathlib import Path
 
 from . import forking
 from .certs import agent_name, create_authority, identities, identity_files, own_directory
+from .verdict import Verdict, VerdictError
 
 
 @dataclass
@@ -35,7 +36,8 @@ class Launch:
     out: Path
     world_status: int | None = None
     agent_status: dict = field(default_factory=dict)
-    verdict: dict | None = None
+    verdict: Verdict | None = None
+    verdict_error: str = ""  # why the world's verdict.json could not be read ("" if it was)
     message: str = ""
     wall_time: float = 0.0
     process_faults: list = field(default_factory=list)
@@ -55,7 +57,7 @@ class Launch:
         """The run did not reach its horizon whole: an abort, a dead process, or a
         recording that ends early. Its verdict then covers less than the scenario asks."""
         v = self.verdict
-        return (v is None or v.get("stop_reason") != "horizon" or bool(self.died)
+        return (v is None or v.stop_reason != "horizon" or bool(self.died)
                 or bool(self.recording_gap))
 
 
@@ -185,13 +187,13 @@ def up(scenario_path: str, agent_ids, out: Path | str | None = None, port: int |
     launch.agent_status = {n: p.returncode for n, p in procs.items() if n != "world"}
     verdict_file = out / "verdict.json"
     if verdict_file.exists():
-        launch.verdict = json.loads(verdict_file.read_text())
+        launch.verdict, launch.verdict_error = read_verdict(verdict_file)
     if "recorder" in procs:
         launch.recording_gap = recording_gap(out / "recording.mcap", launch.verdict)
     if not launch.message:
         launch.message = ("interrupted; " if launch.interrupted else "") + _explain(launch)
     launch.wall_time = time.perf_counter() - started
-    tick0 = (launch.verdict or {}).get("counters", {}).get("tick0_unix")
+    tick0 = launch.verdict.counters.get("tick0_unix") if launch.verdict else None
     launch.startup_s = tick0 - started_unix if tick0 else None
     return launch
 
@@ -493,7 +495,15 @@ def _describe_status(code: int | None) -> str:
     return f"exit status {code}"
 
 
-def recording_gap(path: Path, verdict: dict | None) -> str:
+def read_verdict(path: Path) -> tuple[Verdict | None, str]:
+    """The verdict the world wrote at ``path``, or None and why it cannot be read."""
+    try:
+        return Verdict.from_json(json.loads(path.read_text())), ""
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError, VerdictError) as exc:
+        return None, f"{path.name} unreadable: {exc}"
+
+
+def recording_gap(path: Path, verdict: Verdict | None) -> str:
     """Why the recording at ``path`` does not cover the run the verdict describes ("" if
     it does): missing, unreadable, broken off, or ending before the world's last tick."""
     from tools.recording import RecordingError, recorded_until
@@ -505,8 +515,8 @@ def recording_gap(path: Path, verdict: dict | None) -> str:
         return f"recording unreadable: {exc}"
     if verdict is None:
         return ""  # nothing to compare with: the world's own failure says it
-    tick = verdict.get("timing", {}).get("tick")
-    end = verdict["counters"]["ticks"] * tick if tick else None
+    tick = verdict.timing.tick
+    end = verdict.ticks * tick if tick else None
     ends = f"ends at t = {last:.3f} s" if last is not None else "holds no message"
     of = f" of {end:.3f} s" if end is not None else ""
     if unfinished:
@@ -535,11 +545,12 @@ def _explain(launch: Launch) -> str:
     parts = []
     if v is None:
         parts.append(f"the world ended with {_describe_status(launch.world_status)} and "
-                     "wrote no verdict")
-    elif v.get("stop_reason") not in (None, "horizon"):
-        parts.append(f"run cut short: {v['stop_reason']}")
+                     + (f"its {launch.verdict_error}" if launch.verdict_error
+                        else "wrote no verdict"))
+    elif v.stop_reason not in (None, "horizon"):
+        parts.append(f"run cut short: {v.stop_reason}")
     else:
-        parts.append("run completed to the horizon: " + ("every task and bound held" if v["ok"]
+        parts.append("run completed to the horizon: " + ("every task and bound held" if v.ok
                                                          else "FAILED (see the verdict)"))
     if died:
         parts.append(f"processes that died: {died}")

@@ -11,6 +11,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .verdict import Verdict
+
 
 # --- graph ---------------------------------------------------------------------------
 
@@ -137,40 +139,36 @@ def print_design(d) -> None:
 
 # --- runs ----------------------------------------------------------------------------
 
-def print_verdict(v: dict, s) -> None:
-    """The verdict of a run (``swarm sim``, ``swarm up``) of scenario ``s`` as text."""
-    c = v["counters"]
+def print_verdict(v: Verdict) -> None:
+    """The verdict of a run (``swarm sim``, ``swarm up``) as text."""
+    c = v.counters
     # The design may have lowered the scenario's tick: the verdict says what ran.
-    run = v.get("timing") or {"tick": s.tick, "substep": s.substep, "hold": s.hold}
-    timing = (f"tick {run['tick'] * 1e3:g} ms, substep {run['substep'] * 1e3:g} ms, "
-              f"hold {run['hold']}"
-              if v["mode"] != "continuous" else f"BDF, {c.get('nfev', 0)} rhs evaluations")
-    print(f"{v['scenario']}: {v['mode']} ({timing}), {c['ticks']} samples, "
-          f"wall {v['wall_time_s']:.2f} s")
+    run = v.timing
+    timing = (f"tick {run.tick * 1e3:g} ms, substep {run.substep * 1e3:g} ms, hold {run.hold}"
+              if v.mode != "continuous" else f"BDF, {c.get('nfev', 0)} rhs evaluations")
+    print(f"{v.scenario}: {v.mode} ({timing}), {v.ticks} samples, wall {v.wall_time_s:.2f} s")
     print(f"{'task':<7}{'window':<10}{'least robustness':>18}  held")
-    for t in v["tasks"]:
-        w = f"[{t['window'][0]:g},{t['window'][1]:g}]"
-        least = t["least_robustness"]
-        least = "not reached" if least is None else f"{least:.4f}"
-        print(f"phi_{t['agent']:<3}{w:<10}{least:>18}  "
-              f"{'yes' if t['satisfied'] else 'NO'}"
-              + ("  (added by the design: psi^Bound, Remark 9)" if t.get("added_by_design")
-                 else "")
+    for t in v.tasks:
+        w = f"[{t.window[0]:g},{t.window[1]:g}]"
+        least = "not reached" if t.least_robustness is None else f"{t.least_robustness:.4f}"
+        print(f"phi_{t.agent:<3}{w:<10}{least:>18}  "
+              f"{'yes' if t.satisfied else 'NO'}"
+              + ("  (added by the design: psi^Bound, Remark 9)" if t.added_by_design else "")
               + ("  (goal narrowed by the design; it implies the task as written)"
-                 if t.get("narrowed_from") else ""))
+                 if t.narrowed_from else ""))
     print(f"{'estimate':<10}{'used by':<9}{'max|x~|/delta':>14}{'max|xi|/rho':>13}  held")
-    for e in v["estimates"]:
-        print(f"x^{e['estimator']}_{e['target']:<6}{'phi_' + ','.join(map(str, e['used_by'])):<9}"
-              f"{e['max_error_over_delta']:>14.4f}{e['max_xi_over_rho']:>13.4f}  "
-              f"{'yes' if e['held'] else 'NO'}")
-    lo, hi = v["task_e_range"]
-    print(f"all {len(v['tasks'])} tasks, all estimate pairs: max |x~|/delta "
-          f"{v['all_pairs_max_error_over_delta']:.4f}, max |xi|/rho "
-          f"{v['all_pairs_max_xi_over_rho']:.4f}; "
+    for e in v.estimates:
+        print(f"x^{e.estimator}_{e.target:<6}{'phi_' + ','.join(map(str, e.used_by)):<9}"
+              f"{e.max_error_over_delta:>14.4f}{e.max_xi_over_rho:>13.4f}  "
+              f"{'yes' if e.held else 'NO'}")
+    lo, hi = v.task_e_range
+    print(f"all {len(v.tasks)} tasks, all estimate pairs: max |x~|/delta "
+          f"{v.all_pairs_max_error_over_delta:.4f}, max |xi|/rho "
+          f"{v.all_pairs_max_xi_over_rho:.4f}; "
           f"task e in [{lo:.4f}, {hi:.4f}] (must be in (-1, 0))")
-    if v["message"]:
-        print("note:", v["message"])
-    top, assumed = v.get("max_speed"), v.get("speed_assumed")
+    if v.message:
+        print("note:", v.message)
+    top, assumed = v.max_speed, v.speed_assumed
     if top is not None and assumed is not None:
         print(f"top robot speed {top:.2f} m/s (the tick certificate assumes at most "
               f"{assumed:g} m/s"
@@ -179,16 +177,16 @@ def print_verdict(v: dict, s) -> None:
                        "funnel_violations", "onboard_funnel_violations") if c.get(k)]
     for k in bad:
         print(f"{k.replace('_', ' ')}: {c[k]}")
-    if v["ok"] and v.get("design_ok", True):
+    if v.held:
         print("verdict: every task satisfied and every observer bound held")
     else:
         print("verdict: FAILED")
 
 
-def print_run(v: dict, s, run: str) -> None:
+def print_run(v: Verdict, run: str) -> None:
     """The verdict of a distributed run (``swarm up``), and what its world counted."""
-    print_verdict(v, s)
-    c = v["counters"]
+    print_verdict(v)
+    c = v.counters
     print(f"distributed: run {run}, {c['messages_sent']} messages sent by the world, "
           f"{c['messages_received']} received, {c['deadline_misses']} deadline misses, "
           f"{c['rejected']} rejected; {c.get('run_seconds', 0):.2f} s of lockstep")
@@ -196,15 +194,15 @@ def print_run(v: dict, s, run: str) -> None:
 
 # --- bench ---------------------------------------------------------------------------
 
-def bench_figures(s, K: int, ref_wall: float, v: dict, plain: dict,
+def bench_figures(s, K: int, ref_wall: float, v: Verdict | None, plain: dict,
                   secure: dict | None = None) -> dict:
     """The figures of ``swarm bench``: ``K`` ticks of the in-process reference in
     ``ref_wall`` seconds, and the distributed runs as ``cmd_bench`` measured them
-    (``plain``, ``secure``), with ``v`` the plain run's verdict."""
-    c = v.get("counters", {})
+    (``plain``, ``secure``), with ``v`` the plain run's verdict (None if it wrote none)."""
+    c = v.counters if v is not None else {}
     ticks, run_s = plain["ticks"], plain["lockstep_s"]
     degree = sum(len(list(s.comm_graph().neighbors(i))) for i in s.agent_ids)
-    agent_timing = v.get("agent_timing_s", {})
+    agent_timing = v.distributed.agent_timing_s if v is not None and v.distributed else {}
     per_tick = lambda x: 1e3 * x / max(ticks, 1)  # noqa: E731
     figures = {
         "scenario": s.name, "tick_s": s.tick, "ticks": K, "agents": len(s.agents),

@@ -7,7 +7,7 @@
   pattern): the ground truth.
 
 Both return a ``RunResult`` with the time series and counters; ``verdict`` turns one
-into the per-task and per-estimate table.
+into the per-task and per-estimate table, a ``verdict.Verdict``.
 """
 
 from __future__ import annotations
@@ -25,6 +25,7 @@ from .faults import LinkLayer, schedule_for
 from .laws import FunnelBank, TaskInstance, transform, transform_jacobian
 from .node import AgentLaws, AgentState, initial_agent_state
 from .protocol import Observation
+from .verdict import EstimateVerdict, RunTiming, TaskVerdict, Verdict
 from . import kernels
 from .physics import WorldPhysics
 
@@ -450,7 +451,7 @@ def _count(result: RunResult, design: Design) -> None:
                                              + np.sum(result.fine_e_max >= 0.0))
 
 
-def verdict(result: RunResult, design: Design) -> dict:
+def verdict(result: RunResult, design: Design) -> Verdict:
     """Per task: least true robustness over its window; per used estimate: max |x~|/delta."""
     tasks = []
     for c, a in enumerate(result.task_agents):
@@ -462,12 +463,13 @@ def verdict(result: RunResult, design: Design) -> dict:
             fine = (result.fine_times >= a0 - 1e-9) & (result.fine_times <= b0 + 1e-9)
             if fine.any():
                 least = min(least, float(np.min(result.fine_rho_true[fine, c])))
-        tasks.append({"agent": a, "formula": stl.format_formula(task.formula),
-                      **design.task_origin(a),
-                      # None (null in JSON) while the window has not been reached
-                      "window": [a0, b0], "least_robustness": least if mask.any() else None,
-                      "satisfied": bool(mask.any() and least > 0),
-                      "evaluated": bool(mask.any())})
+        origin = design.task_origin(a)
+        tasks.append(TaskVerdict(
+            agent=a, formula=stl.format_formula(task.formula),
+            added_by_design=origin["added_by_design"], narrowed_from=origin["narrowed_from"],
+            # None (null in JSON) while the window has not been reached
+            window=(a0, b0), least_robustness=least if mask.any() else None,
+            satisfied=bool(mask.any() and least > 0), evaluated=bool(mask.any())))
     ratio = np.abs(result.x_tilde) / result.delta[:, :, None]
     e_obs = np.abs(result.xi) / result.rho[:, :, None]
     estimates = []
@@ -477,15 +479,14 @@ def verdict(result: RunResult, design: Design) -> dict:
             continue
         # A run that ended before its first sample (an abort at tick 0) has nothing to bound.
         worst = float(ratio[:, p].max()) if ratio.size else float("nan")
-        estimates.append({"estimator": j, "target": target, "used_by": list(b.used_by),
-                          "max_error_over_delta": worst,
-                          "max_xi_over_rho": float(e_obs[:, p].max()) if e_obs.size
-                          else float("nan"),
-                          "held": bool(ratio.size) and worst < 1.0})
+        estimates.append(EstimateVerdict(
+            estimator=j, target=target, used_by=tuple(b.used_by), max_error_over_delta=worst,
+            max_xi_over_rho=float(e_obs[:, p].max()) if e_obs.size else float("nan"),
+            held=bool(ratio.size) and worst < 1.0))
     all_ratio = float(ratio.max()) if ratio.size else 0.0
     all_e = float(e_obs.max()) if e_obs.size else 0.0
     e = result.e_task
-    held = (all(t["satisfied"] for t in tasks) and all_ratio < 1.0 and all_e < 1.0
+    held = (all(t.satisfied for t in tasks) and all_ratio < 1.0 and all_e < 1.0
             and result.counters.get("funnel_violations", 0) == 0
             and result.counters.get("onboard_funnel_violations", 0) == 0
             and result.status == 0)
@@ -494,21 +495,14 @@ def verdict(result: RunResult, design: Design) -> dict:
     with np.errstate(invalid="ignore"):
         top = float(np.nanmax(np.linalg.norm(steps, axis=2))) / design.scenario.tick \
             if steps.size else 0.0
-    return {
-        "mode": result.mode,
-        "scenario": design.scenario.name,
-        "ok": bool(held),
-        "max_speed": top if np.isfinite(top) else None,
-        "speed_assumed": design.speed,
-        "timing": {"tick": design.scenario.tick, "substep": design.scenario.substep,
-                   "hold": design.scenario.hold},
-        "tasks": tasks,
-        "estimates": estimates,
-        "all_pairs_max_error_over_delta": all_ratio,
-        "all_pairs_max_xi_over_rho": all_e,
-        "task_e_range": [float(np.nanmin(e)), float(np.nanmax(e))] if e.size else [0, 0],
-        "counters": dict(result.counters),
-        "wall_time_s": result.wall_time,
-        "status": result.status,
-        "message": result.message,
-    }
+    return Verdict(
+        mode=result.mode, scenario=design.scenario.name, ok=bool(held),
+        max_speed=top if np.isfinite(top) else None, speed_assumed=design.speed,
+        timing=RunTiming(tick=design.scenario.tick, substep=design.scenario.substep,
+                         hold=design.scenario.hold),
+        tasks=tuple(tasks), estimates=tuple(estimates),
+        all_pairs_max_error_over_delta=all_ratio, all_pairs_max_xi_over_rho=all_e,
+        # (ints when there is no sample: the JSON has always said [0, 0] then)
+        task_e_range=(float(np.nanmin(e)), float(np.nanmax(e))) if e.size else (0, 0),
+        counters=dict(result.counters), wall_time_s=result.wall_time,
+        status=result.status, message=result.message, design_ok=design.ok)

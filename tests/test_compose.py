@@ -116,19 +116,18 @@ def run_as_processes(services: dict, out: Path, certs: Path | None = None,
     assert launch.world_status in (0, 1), launch.message  # 1: tasks not yet due
     v = launch.verdict
     assert v is not None
-    assert v["stop_reason"] == "horizon" and v["counters"]["deadline_misses"] == 0
+    assert v.stop_reason == "horizon" and v.counters["deadline_misses"] == 0
     d = designs.design(s)
     reference = sim.run_lockstep(d, horizon=horizon)
-    assert v["counters"]["ticks"] == len(reference.times) - 1
+    assert v.ticks == len(reference.times) - 1
     arrays = np.load(out / "result.npz")
     assert np.array_equal(arrays["X"], reference.X)
     assert np.array_equal(arrays["X_hat"], reference.X_hat)
     assert (out / "recording.mcap").stat().st_size > 100_000  # the recorder service recorded
     if horizon is None:  # the whole case study: the reference's verdict, task for task
-        assert v["ok"] and launch.world_status == 0
+        assert v.ok and launch.world_status == 0
         ref_verdict = sim.verdict(reference, d)
-        for a, b in zip(v["tasks"], ref_verdict["tasks"]):
-            assert a["least_robustness"] == b["least_robustness"]
+        assert v.tasks == ref_verdict.tasks  # every field of every task, least robustness too
 
 
 CERTS = "./runs/certs/"  # where the secure compose file's header makes the certificates

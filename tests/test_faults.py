@@ -137,7 +137,7 @@ def faulted_run(tmp_path_factory):
 def test_the_faulted_distributed_run_equals_the_faulted_reference(faulted_run):
     s, launch, arrays = faulted_run
     reference = sim.run_lockstep(designs.design(s), horizon=3.5)
-    assert launch.verdict["stop_reason"] == "horizon"
+    assert launch.verdict is not None and launch.verdict.stop_reason == "horizon"
     assert np.array_equal(arrays["X"], reference.X)
     assert np.array_equal(arrays["X_hat"], reference.X_hat)
     assert np.array_equal(arrays["xi"], reference.xi)

@@ -20,6 +20,7 @@ from swarm_runtime import design as designs
 from swarm_runtime import launcher, protocol, scenario, sim
 from swarm_runtime.faults import event_order, fault_events
 from swarm_runtime.transport import LEASE_MS, lockstep_publisher, open_session
+from swarm_runtime.verdict import Verdict
 from tools.analyze import analyze
 from world.main import RECORDER_WINDOW
 from tools.recording import read_recording
@@ -53,7 +54,7 @@ def process_run(tmp_path_factory):
 
 
 def _decisions(launch, kind):
-    return [d for d in launch.verdict["counters"]["decisions"] if d["decision"].startswith(kind)]
+    return [d for d in launch.verdict.counters["decisions"] if d["decision"].startswith(kind)]
 
 
 @pytest.mark.ci
@@ -81,7 +82,7 @@ def test_a_killed_or_paused_agent_is_detected_within_about_a_second(process_run)
     assert 0.5 * lease < pause_seen < 2.5 * lease, pause_seen
     assert lost[7]["why"] == lost[12]["why"] == "liveliness lost"
     assert lost[7]["decision"] == "continue, hold input"
-    assert launch.verdict["counters"]["deadline_misses"] == 0
+    assert launch.verdict.counters["deadline_misses"] == 0
 
 
 @pytest.mark.ci
@@ -115,7 +116,7 @@ def test_the_lost_agents_rejoin_with_assumption_10_restored(process_run):
 def test_the_process_faulted_run_ends_at_the_horizon_recorded_and_with_no_process_left(
         process_run, tmp_path):
     s, launch, out = process_run
-    assert launch.verdict["stop_reason"] == "horizon"
+    assert launch.verdict.stop_reason == "horizon"
     assert not any(_alive(p) for p in _all_pids(out)), "a process was left behind"
     K = round(s.horizon / s.tick)
     report = analyze(out / "recording.mcap", out=tmp_path)
@@ -128,8 +129,8 @@ def test_the_process_faulted_run_ends_at_the_horizon_recorded_and_with_no_proces
     kinds = Counter(m["type"] for _, _, m in rec.messages if isinstance(m, dict) and "type" in m)
     assert kinds["Membership"] >= 4 and kinds["FaultEvent"] == 2 * len(s.faults)
     # What the faults broke, measured: stale relays of a lost agent break estimate bounds.
-    assert launch.verdict["counters"]["estimate_bound_violations"] > 0
-    assert all(t["satisfied"] for t in launch.verdict["tasks"])
+    assert launch.verdict.counters["estimate_bound_violations"] > 0
+    assert all(t.satisfied for t in launch.verdict.tasks)
 
 
 @pytest.mark.ci
@@ -142,7 +143,7 @@ def test_a_lost_agent_gets_zero_input_when_asked(tmp_path):
                          world_flags=["--missing-input", "zero"])
     U = np.load(out / "result.npz")["U"]
     row = s.agent_ids.index(7)
-    (lost,) = [d for d in launch.verdict["counters"]["decisions"] if d["missing"] == [7]]
+    (lost,) = [d for d in launch.verdict.counters["decisions"] if d["missing"] == [7]]
     assert lost["decision"] == "continue, zero input"
     assert np.all(U[lost["tick"]:, row] == 0) and np.any(U[: lost["tick"], row] != 0)
 
@@ -173,15 +174,15 @@ def test_a_world_stopped_by_sigterm_ends_its_tick_and_writes_an_honest_verdict(t
         pids = json.loads((out / "pids.json").read_text())
         os.kill(pids["world"], signal.SIGTERM)
         stdout, _ = proc.communicate(timeout=60)
-    verdict = json.loads((out / "verdict.json").read_text())
+    verdict = Verdict.from_json(json.loads((out / "verdict.json").read_text()))
     full = round(scenario.load(PAPER16).horizon / scenario.load(PAPER16).tick)
-    assert verdict["stop_reason"] == "stopped early by SIGTERM"
-    assert 60 <= verdict["counters"]["ticks"] < full and not verdict["ok"]
-    assert proc.returncode != 0 and json.loads(stdout)["stop_reason"] == verdict["stop_reason"]
+    assert verdict.stop_reason == "stopped early by SIGTERM"
+    assert 60 <= verdict.ticks < full and not verdict.ok
+    assert proc.returncode != 0 and json.loads(stdout)["stop_reason"] == verdict.stop_reason
     assert not any(_alive(p) for p in pids.values()), "a process was left behind"
     # The recorder saw the Stop, recorded to the last tick and closed the file.
     report = analyze(out / "recording.mcap")
-    assert report["ticks_recorded"] >= verdict["counters"]["ticks"] - 1
+    assert report["ticks_recorded"] >= verdict.ticks - 1
     assert "stopped early by SIGTERM" in report["stop_reason"] and not report["ok"]
 
 

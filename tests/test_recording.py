@@ -36,17 +36,17 @@ def test_the_recording_of_the_case_study_agrees_with_the_run(recording, tmp_path
     launch, path = recording
     report = analyze(path, out=tmp_path)
     assert report["complete"] and report["ok"], report.get("end_note")
-    assert report["ticks_recorded"] == launch.verdict["counters"]["ticks"] + 1
-    for mine, run in zip(report["tasks"], launch.verdict["tasks"]):
-        assert mine["agent"] == run["agent"] and mine["satisfied"] == run["satisfied"]
+    assert report["ticks_recorded"] == launch.verdict.ticks + 1
+    for mine, run in zip(report["tasks"], launch.verdict.tasks):
+        assert mine["agent"] == run.agent and mine["satisfied"] == run.satisfied
         # The run also checked every substep; the recording has the ticks.
-        assert mine["least_robustness"] >= run["least_robustness"] - 1e-9
-        assert (mine["least_robustness"] - run["least_robustness"]
-                < 0.05 * max(1, abs(run["least_robustness"])))
+        assert mine["least_robustness"] >= run.least_robustness - 1e-9
+        assert (mine["least_robustness"] - run.least_robustness
+                < 0.05 * max(1, abs(run.least_robustness)))
     used = {(e["estimator"], e["target"]): e for e in report["estimates"] if e["used_by"]}
-    for e in launch.verdict["estimates"]:
-        assert used[(e["estimator"], e["target"])]["max_error_over_delta"] == \
-            pytest.approx(e["max_error_over_delta"], rel=1e-12)
+    for e in launch.verdict.estimates:
+        assert used[(e.estimator, e.target)]["max_error_over_delta"] == \
+            pytest.approx(e.max_error_over_delta, rel=1e-12)
     assert len(report["figures"]) == 5
     for name in report["figures"]:
         data = (tmp_path / name).read_bytes()
@@ -61,7 +61,7 @@ def test_every_message_sent_is_in_the_recording(recording, paper):
     counts = Counter(topic for topic, _, _ in rec.messages)
     controls = Counter(topic for topic, _, m in rec.messages
                        if isinstance(m, dict) and m.get("type") == "ControlMessage")
-    K1 = launch.verdict["counters"]["ticks"] + 1
+    K1 = launch.verdict.ticks + 1
     prefix = ""  # topics are keys without swarm/<run>: the same in every run
     assert not [topic for topic in counts if launch.run in topic]
     assert rec.metadata["scenario"]["run"] == launch.run
@@ -73,7 +73,7 @@ def test_every_message_sent_is_in_the_recording(recording, paper):
         # until the run is quiet, and a report later than that is not waited for.
         assert counts[f"{prefix}/agent/{i}/ctrl"] - K1 in (0, 1)
     assert counts[f"{prefix}/world/ctl"] == 1  # the Stop
-    assert K1 * len(s.agent_ids) == launch.verdict["counters"]["messages_sent"]
+    assert K1 * len(s.agent_ids) == launch.verdict.counters["messages_sent"]
     assert counts["/world/poses"] == K1
     assert all(counts[f"/derived/task/{i}"] == K1 for i in s.agent_ids)
     (status,) = [m for topic, _, m in rec.messages if topic == "/recorder/status"]

@@ -14,6 +14,7 @@ import numpy as np
 
 from helpers import running_swarm
 from swarm_runtime import scenario
+from swarm_runtime.verdict import Verdict
 
 ROOT = Path(__file__).resolve().parents[1]
 from conftest import PAPER16_PATH as PAPER16  # noqa: E402 - the shared path
@@ -23,11 +24,11 @@ def test_distributed_case_study_holds(distributed):
     launch, _ = distributed
     v = launch.verdict
     assert launch.world_status == 0, launch.message
-    assert v["ok"] and v["stop_reason"] == "horizon"
+    assert v is not None and v.ok and v.stop_reason == "horizon"
     s = scenario.load(PAPER16)
-    assert v["counters"]["ticks"] == round(s.horizon / s.tick)
-    assert v["counters"]["deadline_misses"] == 0 and v["counters"]["rejected"] == 0
-    assert all(t["satisfied"] for t in v["tasks"])
+    assert v.ticks == round(s.horizon / s.tick)
+    assert v.counters["deadline_misses"] == 0 and v.counters["rejected"] == 0
+    assert all(t.satisfied for t in v.tasks)
     assert all(code == 0 for code in launch.agent_status.values()), launch.agent_status
 
 
@@ -51,16 +52,17 @@ def test_agents_hear_only_their_neighbours_and_the_world(distributed, paper):
     s, _ = paper
     launch, _ = distributed
     comm = s.comm_graph()
-    heard = launch.verdict["received_by"]
-    assert set(heard) == {str(i) for i in s.agent_ids}
-    K = launch.verdict["counters"]["ticks"]
+    assert launch.verdict is not None and launch.verdict.distributed is not None
+    heard = launch.verdict.distributed.received_by
+    assert set(heard) == set(s.agent_ids)
+    K = launch.verdict.ticks
     for agent, senders in heard.items():
-        allowed = {str(j) for j in comm.neighbors(int(agent))} | {"0"}
+        allowed = set(comm.neighbors(agent)) | {0}
         assert set(senders) <= allowed, f"agent {agent} heard from {set(senders) - allowed}"
         # Every neighbour's message of every tick arrived, and the world's K+1 plus its Stop.
         assert set(senders) == allowed
-        assert senders["0"] == K + 2
-        assert all(n == K + 1 for j, n in senders.items() if j != "0")
+        assert senders[0] == K + 2
+        assert all(n == K + 1 for j, n in senders.items() if j != 0)
 
 
 def _alive(pid: int) -> bool:
@@ -121,9 +123,9 @@ def test_a_reader_that_goes_away_stops_nothing(tmp_path):
     finally:
         if proc.poll() is None:
             proc.kill()
-    verdict = json.loads((out / "verdict.json").read_text())
-    assert verdict["stop_reason"] == "horizon"
-    assert verdict["counters"]["ticks"] == round(0.5 / verdict["timing"]["tick"])
+    verdict = Verdict.from_json(json.loads((out / "verdict.json").read_text()))
+    assert verdict.stop_reason == "horizon"
+    assert verdict.ticks == round(0.5 / verdict.timing.tick)
     assert "all 16 agents ready" in (out / "world.log").read_text()
 
 

@@ -99,11 +99,11 @@ def test_disagreement_recorded_from_definition_matches_M_x_tilde(lockstep, paper
 
 def test_verdict_agrees_with_the_arrays(lockstep, paper_design):
     v = sim.verdict(lockstep, paper_design)
-    assert v["ok"]
-    for row, (c, agent, mask) in zip(v["tasks"], window_masks(lockstep, paper_design)):
-        assert row["agent"] == agent
-        assert row["least_robustness"] <= lockstep.rho_true[mask, c].min() + 1e-12
-    used = {(e["estimator"], e["target"]) for e in v["estimates"]}
+    assert v.ok
+    for row, (c, agent, mask) in zip(v.tasks, window_masks(lockstep, paper_design)):
+        assert row.agent == agent
+        assert row.least_robustness <= lockstep.rho_true[mask, c].min() + 1e-12
+    used = {(e.estimator, e.target) for e in v.estimates}
     assert used == {(2, 5), (2, 6), (6, 10), (8, 6), (10, 14), (13, 16)}
 
 
@@ -135,10 +135,10 @@ def test_the_two_modes_agree_and_lockstep_converges_at_first_order(paper_design)
 def test_modes_agree_on_the_verdict(lockstep, continuous, paper_design):
     a = sim.verdict(lockstep, paper_design)
     b = sim.verdict(continuous, paper_design)
-    assert a["ok"] and b["ok"]
-    for ta, tb in zip(a["tasks"], b["tasks"]):
-        scale = max(1.0, abs(tb["least_robustness"]))
-        assert abs(ta["least_robustness"] - tb["least_robustness"]) < 0.1 * scale
+    assert a.ok and b.ok
+    for ta, tb in zip(a.tasks, b.tasks):
+        scale = max(1.0, abs(tb.least_robustness))
+        assert abs(ta.least_robustness - tb.least_robustness) < 0.1 * scale
 
 
 def test_onboard_law_at_the_tick_is_the_input_the_agents_sent(paper_design):

@@ -42,6 +42,7 @@ from swarm_runtime.transport import (LEASE_MS, Deadline, Inbox, ThrottledLog, ad
                                      add_zenoh_flags, connect_endpoints,
                                      close_quietly, default_endpoint, lockstep_publisher,
                                      open_for, timing_overrides)
+from swarm_runtime.verdict import DistributedReport
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -487,25 +488,27 @@ class WorldProcess:
             item = self.inbox.get(deadline.left())
             if item is not None:
                 self.handle(*item, tick=-1)
+        from dataclasses import replace
+
         result = self.world.finish()
-        verdict = sim.verdict(result, self.design)
-        verdict["mode"] = "distributed"
-        verdict["design_ok"] = self.design.ok
-        verdict["stop_reason"] = reason
-        verdict["counters"].update(self.counters)
-        verdict["counters"]["timing_s"] = self.timing
-        verdict["received_by"] = {str(a): {str(s): n for s, n in sorted(r.received.items())}
-                                  for a, r in sorted(self.reports.items())}
-        verdict["agents_rejected"] = {str(a): r.rejected for a, r in sorted(self.reports.items())}
-        verdict["agent_timing_s"] = {str(a): r.timing for a, r in sorted(self.reports.items())}
+        reference = sim.verdict(result, self.design)
+        verdict = replace(
+            reference, mode="distributed",
+            counters={**reference.counters, **self.counters, "timing_s": self.timing},
+            distributed=DistributedReport(
+                stop_reason=reason,
+                received_by={a: dict(sorted(r.received.items()))
+                             for a, r in sorted(self.reports.items())},
+                agents_rejected={a: r.rejected for a, r in sorted(self.reports.items())},
+                agent_timing_s={a: r.timing for a, r in sorted(self.reports.items())}))
         if self.args.out:
             out = Path(self.args.out)
             out.mkdir(parents=True, exist_ok=True)
-            (out / "verdict.json").write_text(jsonio.dumps(verdict))
+            (out / "verdict.json").write_text(jsonio.dumps(verdict.to_json()))
             np.savez(out / "result.npz", times=result.times, X=result.X, X_hat=result.X_hat,
                      xi=result.xi, U=result.U, rho_true=result.rho_true,
                      rho_hat=result.rho_hat, e_task=result.e_task,
                      pairs=np.array(result.pairs), ids=np.array(result.ids))
         if result.status == 4:
             return EXIT_CUT_SHORT
-        return EXIT_OK if verdict["ok"] and self.design.ok else EXIT_FAILED
+        return EXIT_OK if verdict.held else EXIT_FAILED

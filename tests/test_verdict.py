@@ -1,0 +1,182 @@
+"""The typed verdict (swarm_runtime/verdict.py): its JSON is verdict.json, key for key; it
+reads back to the same verdict; and a damaged one is an error that names the field."""
+
+from __future__ import annotations
+
+import copy
+import json
+import math
+import re
+from dataclasses import replace
+from pathlib import Path
+
+import pytest
+
+from swarm_runtime import jsonio, launcher, sim
+from swarm_runtime.errors import SwarmError
+from swarm_runtime.verdict import COUNTERS, DistributedReport, Verdict, VerdictError
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def reference_verdict(reference, paper):
+    return sim.verdict(reference, paper[1])
+
+
+def through_the_file(v: Verdict) -> Verdict:
+    """What a reader of verdict.json gets back."""
+    return Verdict.from_json(json.loads(jsonio.dumps(v.to_json())))
+
+
+def test_a_run_s_verdict_reads_back_as_itself(reference_verdict):
+    v = reference_verdict
+    assert v.ok and v.design_ok and v.ticks == 1000 and len(v.tasks) == 16
+    assert Verdict.from_json(v.to_json()) == v
+    assert through_the_file(v) == v
+    assert jsonio.dumps(through_the_file(v).to_json()) == jsonio.dumps(v.to_json())
+
+
+def test_a_run_that_has_not_reached_a_window_reads_back_too(paper):
+    v = sim.verdict(sim.run_lockstep(paper[1], horizon=0.2), paper[1])
+    assert all(t.least_robustness is None and not t.evaluated for t in v.tasks)
+    assert not v.ok and through_the_file(v) == v
+
+
+def test_a_non_finite_measurement_is_null_in_the_file_and_nan_back(reference_verdict):
+    """jsonio writes NaN as null; the reader makes a measurement NaN again, not None."""
+    e = replace(reference_verdict.estimates[0], max_error_over_delta=math.nan)
+    v = replace(reference_verdict, estimates=(e,) + reference_verdict.estimates[1:],
+                all_pairs_max_xi_over_rho=math.inf)
+    text = jsonio.dumps(v.to_json())
+    assert json.loads(text)["estimates"][0]["max_error_over_delta"] is None
+    back = Verdict.from_json(json.loads(text))
+    assert math.isnan(back.estimates[0].max_error_over_delta)
+    assert math.isnan(back.all_pairs_max_xi_over_rho)
+    assert jsonio.dumps(back.to_json()) == text
+
+
+def test_the_distributed_verdict_file_reads_back_byte_for_byte(distributed):
+    launch, _ = distributed
+    text = (launch.out / "verdict.json").read_text()
+    v = Verdict.from_json(json.loads(text))
+    assert v == launch.verdict and v.mode == "distributed"
+    assert isinstance(v.distributed, DistributedReport) and v.stop_reason == "horizon"
+    assert jsonio.dumps(v.to_json()) == text
+
+
+def test_the_distributed_verdict_is_the_reference_s_plus_the_world_s_extras(
+        distributed, reference_verdict):
+    launch, _ = distributed
+    v = launch.verdict
+    assert v.tasks == reference_verdict.tasks and v.estimates == reference_verdict.estimates
+    world = reference_verdict.to_json()
+    mine = v.to_json()
+    assert list(mine)[:len(world)] == list(world)
+    assert list(mine)[len(world):] == ["stop_reason", "received_by", "agents_rejected",
+                                       "agent_timing_s"]
+    for name in ("ticks", "observer_bound_violations", "estimate_bound_violations",
+                 "funnel_violations", "onboard_funnel_violations"):
+        assert v.counters[name] == reference_verdict.counters[name], name
+    assert {"messages_sent", "deadline_misses", "run_seconds", "timing_s"} <= set(v.counters)
+
+
+def _fields_of(value, prefix: str = "") -> set[str]:
+    """The dotted field names of a verdict's JSON, lists as ``name[]``; the dicts keyed by
+    agent id and the open counters stop at their own name."""
+    names = set()
+    for key, item in value.items():
+        name = f"{prefix}{key}"
+        names.add(name)
+        if key in ("counters", "received_by", "agents_rejected", "agent_timing_s"):
+            continue
+        if isinstance(item, dict):
+            names |= _fields_of(item, f"{name}.")
+        elif isinstance(item, list) and item and isinstance(item[0], dict):
+            names |= _fields_of(item[0], f"{name}[].")
+    return names
+
+
+def test_docs_name_every_field_of_verdict_json_and_every_known_counter(distributed):
+    launch, _ = distributed
+    text = (ROOT / "docs" / "runtime.md").read_text()
+    section = text[text.index("## The verdict"):]
+    section = section[:section.index("\n## ", 1)] if "\n## " in section[1:] else section
+    documented = set(re.findall(r"^\| `([^`]+)` \|", section, flags=re.M))
+    assert _fields_of(launch.verdict.to_json()) <= documented
+    assert {f"counters.{c}" for c in COUNTERS} <= documented
+
+
+# --- damaged verdicts ------------------------------------------------------------------
+
+def _delete(key):
+    def change(d):
+        del d[key]
+    return change
+
+
+def _set(path, value):
+    def change(d):
+        *head, last = path
+        for k in head:
+            d = d[k]
+        d[last] = value
+    return change
+
+
+DAMAGE = [
+    ("missing ok", _delete("ok"), "ok", "missing"),
+    ("missing counters", _delete("counters"), "counters", "missing"),
+    ("ticks not counted", _set(("counters",), {"messages_sent": 3}), "counters.ticks", "missing"),
+    ("ticks a string", _set(("counters", "ticks"), "1000"), "counters.ticks", "integer"),
+    ("satisfied a string", _set(("tasks", 3, "satisfied"), "yes"), "tasks[3].satisfied",
+     "true or false"),
+    ("a task missing its window", lambda d: d["tasks"][0].pop("window"), "tasks[0].window",
+     "missing"),
+    ("a window of three", _set(("tasks", 1, "window"), [4, 5, 6]), "tasks[1].window",
+     "two numbers"),
+    ("a used_by of strings", _set(("estimates", 0, "used_by"), [2, "3"]),
+     "estimates[0].used_by[1]", "integer"),
+    ("a tick of text", _set(("timing", "tick"), "5 ms"), "timing.tick", "number"),
+    ("tasks not a list", _set(("tasks",), {"1": {}}), "tasks", "list"),
+    ("a bool for a count", _set(("status",), True), "status", "integer"),
+    ("an unknown field", _set(("verdict",), "ok"), "verdict", "not a field"),
+    ("received_by keyed by name", _set(("received_by",), {"agent-1": {}}), "received_by",
+     "agent ids"),
+    ("a rejected count of null", _set(("agents_rejected", "3"), None), "agents_rejected.3",
+     "integer"),
+    ("a distributed run without its stop reason", _delete("stop_reason"), "stop_reason",
+     "missing"),
+]
+
+
+@pytest.mark.parametrize("change, field, says", [d[1:] for d in DAMAGE],
+                         ids=[d[0] for d in DAMAGE])
+def test_a_damaged_verdict_is_an_error_naming_its_field(distributed, change, field, says):
+    launch, _ = distributed
+    data = copy.deepcopy(json.loads((launch.out / "verdict.json").read_text()))
+    Verdict.from_json(copy.deepcopy(data))  # undamaged, it reads
+    change(data)
+    with pytest.raises(VerdictError) as caught:
+        Verdict.from_json(data)
+    assert caught.value.field == field
+    assert f"verdict: {field}: " in str(caught.value) and says in str(caught.value)
+    assert isinstance(caught.value, SwarmError) and isinstance(caught.value, ValueError)
+
+
+@pytest.mark.parametrize("not_a_verdict", [[], "verdict", None, 3])
+def test_what_is_not_an_object_is_not_a_verdict(not_a_verdict):
+    with pytest.raises(VerdictError, match="expected an object"):
+        Verdict.from_json(not_a_verdict)
+
+
+@pytest.mark.parametrize("content", ['{"ok": tr', '{"ok": true}', b"\xff\xfe"],
+                         ids=["cut-off", "not-a-verdict", "not-text"])
+def test_swarm_up_says_why_a_damaged_verdict_file_cannot_be_read(tmp_path, content):
+    path = tmp_path / "verdict.json"
+    path.write_bytes(content if isinstance(content, bytes) else content.encode())
+    verdict, why = launcher.read_verdict(path)
+    assert verdict is None and why.startswith("verdict.json unreadable: ")
+    launch = launcher.Launch(run="run-x", out=tmp_path, world_status=0, verdict_error=why)
+    assert launch.cut_short
+    assert launcher._explain(launch) == f"the world ended with exit status 0 and its {why}"
