@@ -13,11 +13,16 @@ code digest is not that of its own design code: a design made by other code, or 
 another scenario, is not the design of this run. The file is written by the run's own
 supervisor into the run directory and is trusted like the code is (it is a pickle).
 
-A design cache serves processes that are not started by ``swarm up``, such as the compose
-services: ``swarm design FILE --save DIR`` writes the design as ``DIR/<scenario digest>.bin``,
-and a process given no ``--design`` looks there first when ``SWARM_DESIGNS`` names DIR. The
-container image designs its scenarios when it is built, so its processes need neither the
-design's optimiser (scipy) nor the seconds of CPU that each design costs at start-up.
+A design cache keeps the designs already made: ``DIR/<scenario digest>.bin``, in the same
+format. ``SWARM_DESIGNS`` names DIR; unset, it is the user's cache directory
+(``$XDG_CACHE_HOME`` or ``~/.cache``, then ``swarm-runtime/designs``); set to the empty
+string, there is none. The swarm commands and a process given no ``--design`` look there
+first, and a design made here is written there (when it can be), so a scenario is designed
+once, not at every ``swarm up`` or ``swarm sim``: Theorem 2's Step C alone takes seconds.
+An entry made by other design code is stale (its code digest differs) and is designed
+again. ``swarm design FILE --save DIR`` fills a cache on purpose: the container image
+designs its scenarios when it is built, so its processes need neither the design's
+optimiser (scipy) nor the seconds of CPU that each design costs at start-up.
 """
 
 from __future__ import annotations
@@ -72,7 +77,7 @@ def save(d, s, path: str | Path) -> Path:
     path = Path(path)
     header = {"format": FORMAT, "version": VERSION,
               "scenario_sha256": scenario_digest(s), "code_sha256": code_digest()}
-    tmp = path.with_name(path.name + ".tmp")
+    tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")  # writers never share one
     with open(tmp, "wb") as f:
         f.write(json.dumps(header).encode() + b"\n")
         pickle.dump(d, f, protocol=pickle.HIGHEST_PROTOCOL)
@@ -120,21 +125,32 @@ def cached_path(s, cache: str | Path) -> Path:
     return Path(cache) / f"{scenario_digest(s)}.bin"
 
 
+def cache_dir() -> Path | None:
+    """The design cache: ``SWARM_DESIGNS``, else the user's cache directory; None when
+    ``SWARM_DESIGNS`` is set to the empty string."""
+    named = os.environ.get(CACHE_ENV)
+    if named is not None:
+        return Path(named) if named else None
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return Path(base) / "swarm-runtime" / "designs"
+
+
 def design_for(s, path: str | Path | None, verify: bool = True):
-    """The run's design: loaded from ``path`` when given, else from the design cache that
-    ``SWARM_DESIGNS`` names when it holds this scenario's design, else designed here."""
+    """The run's design: loaded from ``path`` when given, else from the design cache
+    (``cache_dir``) when it holds this scenario's design, else designed here and, when
+    ``verify`` (a full design), written to the cache."""
     if path:
         return load(path, s)
-    cache = os.environ.get(CACHE_ENV)
+    cache = cache_dir()
     stale = ""
-    if cache and cached_path(s, cache).is_file():
+    if cache is not None and cached_path(s, cache).is_file():
         try:
             return load(cached_path(s, cache), s)
         except DesignFileError as exc:  # made by other code, or damaged: design it again
             stale = f" (its entry cannot serve: {str(exc).split(': ', 1)[-1]})"
     from .design import design
     try:
-        return design(s, verify=verify)
+        d = design(s, verify=verify)
     except ModuleNotFoundError as exc:
         where = (f"the design cache {cache} holds no design of it{stale}" if cache
                  else "no --design file was given")
@@ -145,3 +161,10 @@ def design_for(s, path: str | Path | None, verify: bool = True):
             f"package is installed (swarm design FILE --save DIR) and give this process the "
             f"cache (SWARM_DESIGNS=DIR), or, in the container image, add the scenario to "
             f"the build argument SCENARIOS") from None
+    if verify and cache is not None:
+        try:
+            cache.mkdir(parents=True, exist_ok=True)
+            save(d, s, cached_path(s, cache))
+        except OSError:
+            pass  # a cache that cannot be written (read-only image, full disk) only costs time
+    return d

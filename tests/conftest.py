@@ -18,9 +18,23 @@ PAPER16_PATH = str(PAPER16)
 
 def pytest_sessionstart(session):
     """Compile the kernels once (a fresh clone has no cache), before any test starts
-    processes that would otherwise all compile them at once."""
-    from swarm_runtime import kernels
+    processes that would otherwise all compile them at once. The designs the commands
+    make go to a design cache of this session's own, not the user's."""
+    import os
+    import tempfile
+
+    from swarm_runtime import design_file, kernels
     kernels.warm()
+    if design_file.CACHE_ENV not in os.environ:
+        session.config._design_cache = tempfile.mkdtemp(prefix="swarm-test-designs-")
+        os.environ[design_file.CACHE_ENV] = session.config._design_cache
+
+
+def pytest_sessionfinish(session, exitstatus):
+    import shutil
+    cache = getattr(session.config, "_design_cache", None)
+    if cache:
+        shutil.rmtree(cache, ignore_errors=True)
 
 
 @pytest.fixture(scope="session")

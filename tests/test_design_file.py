@@ -137,3 +137,44 @@ def test_a_stale_cache_entry_is_designed_again(tmp_path, monkeypatch, paper):
     monkeypatch.setenv(design_file.CACHE_ENV, str(tmp_path))
     again = design_file.design_for(s, None, verify=False)
     assert again.tasks.keys() == d.tasks.keys() and again.ok == d.ok
+
+
+ONE_ROBOT = ROOT / "tests" / "data" / "one_robot.toml"
+
+
+def test_a_design_made_once_is_kept_in_the_cache_and_not_made_again(tmp_path, monkeypatch):
+    """The swarm commands design through the cache: the first call designs and writes the
+    entry, the next loads it; a design without Step C (verify=False) is never kept."""
+    from swarm_runtime import design as designs
+    s = scenario.load(ONE_ROBOT)
+    cache = tmp_path / "cache"
+    monkeypatch.setenv(design_file.CACHE_ENV, str(cache))
+    quick = design_file.design_for(s, None, verify=False)
+    assert not cache.exists() or not any(cache.iterdir())
+    first = design_file.design_for(s, None)
+    assert design_file.cached_path(s, cache).is_file()
+
+    def no_design(*_, **__):
+        raise AssertionError("designed again, with the design in the cache")
+    monkeypatch.setattr(designs, "design", no_design)
+    again = design_file.design_for(s, None)
+    assert again.checks == first.checks and again.tasks.keys() == quick.tasks.keys()
+
+
+def test_the_cache_is_the_users_unless_named_or_turned_off(tmp_path, monkeypatch):
+    monkeypatch.delenv(design_file.CACHE_ENV, raising=False)
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
+    assert design_file.cache_dir() == tmp_path / "swarm-runtime" / "designs"
+    monkeypatch.setenv(design_file.CACHE_ENV, "")
+    assert design_file.cache_dir() is None
+    s = scenario.load(ONE_ROBOT)
+    design_file.design_for(s, None)
+    assert not (tmp_path / "swarm-runtime").exists()
+
+
+def test_a_cache_that_cannot_be_written_costs_time_not_the_design(tmp_path, monkeypatch):
+    blocker = tmp_path / "file"
+    blocker.write_text("not a directory")
+    monkeypatch.setenv(design_file.CACHE_ENV, str(blocker / "designs"))
+    d = design_file.design_for(scenario.load(ONE_ROBOT), None)
+    assert d.ok
