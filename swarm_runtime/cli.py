@@ -61,7 +61,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print the verdict as JSON")
 
     p = sub.add_parser("up", help="run the swarm as processes: a world and one per agent")
-    p.add_argument("scenario", help="scenario TOML file")
+    # Optional to argparse only: --secure [DIR] and --rerun MODE... take a scenario written
+    # after them as their own value; _reclaim_scenario gives it back, or says it is missing.
+    p.add_argument("scenario", nargs="?", help="scenario TOML file")
     p.add_argument("--out", metavar="DIR", help="where the run writes (default runs/<run id>)")
     p.add_argument("--deadline", type=positive_float, default=10.0, metavar="S",
                    help="per-tick deadline of the world for every input (default 10 s)")
@@ -172,9 +174,24 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _reclaim_scenario(args) -> None:
+    """``swarm up --secure paper16.toml`` and ``swarm up --rerun save x.rrd paper16.toml``:
+    argparse hands the scenario to the flag before it. A TOML file there is the scenario."""
+    if args.command != "up" or args.scenario is not None:
+        return
+    if args.secure and args.secure.endswith(".toml"):
+        args.scenario, args.secure = args.secure, ""
+    elif args.rerun and len(args.rerun) > 1 and args.rerun[-1].endswith(".toml"):
+        args.scenario = args.rerun.pop()
+    if args.scenario is None:
+        raise SwarmError("no scenario file: swarm up FILE.toml [flags] (a value written right "
+                         "after --secure or --rerun is taken as theirs)")
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
+        _reclaim_scenario(args)
         return {"graph": cmd_graph, "design": cmd_design, "sim": cmd_sim, "up": cmd_up,
                 "bench": cmd_bench, "router": cmd_router, "analyze": cmd_analyze,
                 "replay": cmd_replay, "fault": cmd_fault, "certs": cmd_certs,
@@ -217,10 +234,9 @@ def cmd_graph(args) -> int:
 # --- design --------------------------------------------------------------------------
 
 def cmd_layout(args) -> int:
-    from . import design as designs
-    from . import scenario
+    from . import design_file, scenario
     from tools.foxglove_layout import layout_json
-    text = layout_json(designs.design(scenario.load(args.scenario)))
+    text = layout_json(design_file.design_for(scenario.load(args.scenario), None))
     if not args.out:
         sys.stdout.write(text)
         return EXIT_OK
@@ -231,12 +247,10 @@ def cmd_layout(args) -> int:
 
 
 def cmd_design(args) -> int:
-    from . import design as designs
-    from . import scenario
+    from . import design_file, scenario
     s = scenario.load(args.scenario)
-    d = designs.design(s)
+    d = design_file.design_for(s, None)  # from the design cache when it holds it
     if args.save:
-        from . import design_file
         Path(args.save).mkdir(parents=True, exist_ok=True)
         saved = design_file.save(d, s, design_file.cached_path(s, args.save))
         print(f"saved to {saved}", file=sys.stderr)
@@ -250,10 +264,9 @@ def cmd_design(args) -> int:
 # --- sim -----------------------------------------------------------------------------
 
 def cmd_sim(args) -> int:
-    from . import design as designs
-    from . import scenario, sim
+    from . import design_file, scenario, sim
     s = scenario.load(args.scenario, **timing_overrides(args))
-    d = designs.design(s)
+    d = design_file.design_for(s, None)
     from .faults import process_faults
     if process_faults(s.faults):
         print("swarm sim: note: kill and pause faults act on processes, under swarm up; "
@@ -365,8 +378,7 @@ def cmd_up(args) -> int:
 def cmd_bench(args) -> int:
     import tempfile
 
-    from . import design as designs
-    from . import generate, launcher, scenario, sim
+    from . import design_file, generate, launcher, scenario, sim
     if (args.scenario is None) == (args.agents is None):
         raise SwarmError("give a scenario file or --agents N (a generated grid swarm), "
                          "not both and not neither")
@@ -376,7 +388,7 @@ def cmd_bench(args) -> int:
         args.scenario = str(Path(generated.name) / f"grid{args.agents}.toml")
         Path(args.scenario).write_text(generate.grid_scenario(args.agents), encoding="utf-8")
     s = scenario.load(args.scenario, **timing_overrides(args))
-    d = designs.design(s)
+    d = design_file.design_for(s, None)
     t0 = time.perf_counter()
     ref = sim.run_lockstep(d)
     ref_wall = time.perf_counter() - t0

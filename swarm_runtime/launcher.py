@@ -211,14 +211,13 @@ def _start(cmd: list[str], log, env: dict, name: str, fork: bool):
 def _design_once(scenario_path: str, overrides: dict | None, out: Path, progress: bool) -> Path:
     """Design the scenario here, once, and write the run's design file."""
     from . import design_file, kernels, scenario
-    from .design import design
     began = time.perf_counter()
     kernels.warm()  # compiled here once, so that the processes load it from the cache
     s = scenario.load(scenario_path, **(overrides or {}))
-    path = design_file.save(design(s), s, out / design_file.NAME)
+    path = design_file.save(design_file.design_for(s, None), s, out / design_file.NAME)
     if progress:
-        _say(f"swarm up: designed in {time.perf_counter() - began:.1f} s; every process "
-              f"loads {path.name}")
+        _say(f"swarm up: designed (or taken from the design cache) in "
+             f"{time.perf_counter() - began:.1f} s; every process loads {path.name}")
     return path
 
 

@@ -232,11 +232,6 @@ class Verdict:
             out.update(self.distributed.to_json())
         return out
 
-    def __getitem__(self, key: str) -> Any:
-        """``to_json()[key]``: for code that still reads the verdict as a dict (the design
-        engineer's tests/test_soundness.py); new code reads the fields."""
-        return self.to_json()[key]
-
     @classmethod
     def from_json(cls, data: Any) -> Verdict:
         """A verdict from its JSON (``json.loads`` of verdict.json); ``VerdictError``

@@ -277,3 +277,23 @@ def test_a_command_that_needs_a_left_out_module_says_which(tmp_path):
                           env=dict(os.environ, PYTHONPATH=str(tmp_path)))
     assert proc.returncode == 2, proc.stderr
     assert "this needs scipy" in proc.stderr and "Traceback" not in proc.stderr
+
+
+@pytest.mark.parametrize("argv,scenario,secure,rerun", [
+    (["up", "--secure", PAPER16], PAPER16, "", None),
+    (["up", "--secure", "certs", PAPER16], PAPER16, "certs", None),
+    (["up", "--rerun", "save", "x.rrd", PAPER16], PAPER16, None, ["save", "x.rrd"]),
+    (["up", "--rerun", "spawn", PAPER16], PAPER16, None, ["spawn"]),
+    (["up", PAPER16, "--rerun", "serve", "9000"], PAPER16, None, ["serve", "9000"]),
+])
+def test_a_scenario_written_after_secure_or_rerun_is_the_scenario(argv, scenario, secure,
+                                                                   rerun):
+    args = cli.build_parser().parse_args(argv)
+    cli._reclaim_scenario(args)
+    assert (args.scenario, args.secure, args.rerun) == (scenario, secure, rerun)
+
+
+@pytest.mark.parametrize("argv", [["up"], ["up", "--secure"], ["up", "--rerun", "spawn"]])
+def test_swarm_up_without_a_scenario_says_so(argv, capsys):
+    assert cli.main(argv) == 2
+    assert "no scenario file: swarm up FILE.toml" in capsys.readouterr().err

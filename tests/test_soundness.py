@@ -28,14 +28,13 @@ def _design(kind: str, n: int, seed: int):
     return s, designs.design(s)
 
 
-def _what_broke(v: dict) -> str:
-    bad = [f"phi_{t['agent']} least {t['least_robustness']}"
-           for t in v["tasks"] if not t["satisfied"]]
-    return (f"{v['message'] or 'ran to the horizon'}; unsatisfied {bad}; "
-            f"max |x~|/delta {v['all_pairs_max_error_over_delta']:.3g}, "
-            f"max |xi|/rho {v['all_pairs_max_xi_over_rho']:.3g}, "
-            f"funnel violations {v['counters'].get('funnel_violations')}, "
-            f"onboard {v['counters'].get('onboard_funnel_violations')}")
+def _what_broke(v) -> str:
+    bad = [f"phi_{t.agent} least {t.least_robustness}" for t in v.tasks if not t.satisfied]
+    return (f"{v.message or 'ran to the horizon'}; unsatisfied {bad}; "
+            f"max |x~|/delta {v.all_pairs_max_error_over_delta:.3g}, "
+            f"max |xi|/rho {v.all_pairs_max_xi_over_rho:.3g}, "
+            f"funnel violations {v.counters.get('funnel_violations')}, "
+            f"onboard {v.counters.get('onboard_funnel_violations')}")
 
 
 # 10 scenarios of 6 to 16 robots, both task mixes the generator draws.
@@ -65,8 +64,8 @@ def test_a_design_that_passes_holds_at_its_tick(kind, n, seed):
         return
     assert d.scenario.tick <= d.tick_certified
     v = sim.verdict(sim.run_lockstep(d), d)
-    _OUTCOMES[(kind, n, seed)] = "held" if v["ok"] else "failed"
-    assert v["ok"], f"{kind} n={n} seed={seed}: {_what_broke(v)}"
+    _OUTCOMES[(kind, n, seed)] = "held" if v.ok else "failed"
+    assert v.ok, f"{kind} n={n} seed={seed}: {_what_broke(v)}"
 
 
 # Regular swarms (`swarm scenario grid|ring|line`): chains of pair tasks pulling against a
@@ -88,7 +87,7 @@ def test_a_regular_swarm_that_is_designed_holds_as_in_continuous_time(layout, n,
     assert d.ok, [c.condition for c in d.failures()]
     lockstep = sim.run_lockstep(d)
     v = sim.verdict(lockstep, d)
-    assert v["ok"], f"{layout} n={n} seed={seed}: {_what_broke(v)}"
+    assert v.ok, f"{layout} n={n} seed={seed}: {_what_broke(v)}"
     continuous = sim.run_continuous(d)
     assert continuous.status == 0, continuous.message
     least = np.nanmin(lockstep.e_task), np.nanmin(continuous.e_task)
@@ -118,8 +117,8 @@ def test_a_swarm_that_starts_fast_gets_a_tick_for_its_speed():
     d = designs.design(s)
     assert d.ok and d.speed > s.design.speed and d.scenario.tick < s.tick
     v = sim.verdict(sim.run_lockstep(d), d)
-    assert v["ok"], _what_broke(v)
-    assert v["max_speed"] <= d.speed
+    assert v.ok, _what_broke(v)
+    assert v.max_speed <= d.speed
 
 
 @pytest.mark.ci
@@ -146,8 +145,8 @@ def test_the_observer_floor_is_the_mechanism_the_tick_removes():
     coarse = sim.with_timing(d, tick=0.02, substep=0.001)
     v_coarse = sim.verdict(sim.run_lockstep(coarse, horizon=5.0), coarse)
     v_fine = sim.verdict(sim.run_lockstep(d, horizon=5.0), d)
-    assert v_coarse["all_pairs_max_xi_over_rho"] > 1.0
-    assert v_fine["all_pairs_max_xi_over_rho"] < 1.0
+    assert v_coarse.all_pairs_max_xi_over_rho > 1.0
+    assert v_fine.all_pairs_max_xi_over_rho < 1.0
 
 
 STEP_C = """
@@ -321,7 +320,7 @@ def test_paper16_holds_for_disturbance_seeds(seed):
     d = designs.design(s)
     assert d.ok
     v = sim.verdict(sim.run_lockstep(d), d)
-    assert v["ok"], f"seed {seed}: {_what_broke(v)}"
+    assert v.ok, f"seed {seed}: {_what_broke(v)}"
 
 
 SWEEP = [(kind, n, seed) for seed in range(200)
@@ -340,7 +339,7 @@ def test_sweep_designs_that_pass_hold(kind, n, seed, mode):
         pytest.skip("designed on a caveat, not certified: " + d.caveats()[0].caveat)
     run = sim.run_lockstep(d) if mode == "lockstep" else sim.run_continuous(d)
     v = sim.verdict(run, d)
-    assert v["ok"], f"{mode} {kind} n={n} seed={seed}: {_what_broke(v)}"
+    assert v.ok, f"{mode} {kind} n={n} seed={seed}: {_what_broke(v)}"
 
 
 DRIFT = STEP_C.replace('[[tasks]]\nagent = 4\nformula = "G[4,5](|p4 - [5, 0]|^2 <= 4)"\n\n', "")
@@ -378,10 +377,10 @@ def test_an_anchored_run_keeps_the_anchor_and_the_task_that_reads_it():
     (agent 4 inside its disk over [4, 5]), and the estimate phi_1 reads."""
     d = designs.design(scenario.loads(DRIFT))
     v = sim.verdict(sim.run_lockstep(d), d)
-    assert v["ok"], _what_broke(v)
-    added = {t["agent"]: t["added_by_design"] for t in v["tasks"]}
+    assert v.ok, _what_broke(v)
+    added = {t.agent: t.added_by_design for t in v.tasks}
     assert added == {1: False, 4: True}
-    assert all(t["least_robustness"] > 0 for t in v["tasks"])
+    assert all(t.least_robustness > 0 for t in v.tasks)
 
 
 def test_a_goal_that_a_reader_cannot_cover_is_narrowed_towards_it():
@@ -422,7 +421,7 @@ def test_a_caveat_is_not_a_certificate():
     assert "[23]" in c.caveat and "short" in c.caveat and "best place" in c.caveat
     run = sim.run_lockstep(d)
     v = sim.verdict(run, d)
-    assert not v["ok"] and "blew up" in v["message"]
+    assert not v.ok and "blew up" in v.message
     k = list(run.task_agents).index(20)
     e = np.asarray(run.e_task)[:, k]
     assert np.nanmin(e) < -0.999  # on the lower edge of its funnel, not above it

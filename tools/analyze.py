@@ -341,7 +341,8 @@ def draw_figures(trace: Trace, d, s, agent: int, out: Path, true_rho) -> list[st
     ax.set_ylabel("y [m]")
     ax.set_title(f"(a) trajectories; estimates by agent {agent} "
                  "with regions of radius ||delta(t)||")
-    ax.legend(fontsize=7, loc="best")
+    if ax.get_legend_handles_labels()[0]:  # one robot with no estimates draws none
+        ax.legend(fontsize=7, loc="best")
     files.append(_save(fig, out, "fig2a_trajectories.png"))
 
     # (b) disagreement components against +-rho
