@@ -31,9 +31,8 @@ from swarm_runtime.faults import LinkLayer, fault_from_json, schedule_for
 from swarm_runtime.node import AgentLaws, initial_agent_state
 from swarm_runtime.certs import agent_name
 from swarm_runtime.transport import (add_process_flags, add_zenoh_flags, close_quietly,
-                                     connect_endpoints, Deadline, default_endpoint, Inbox,
-                                     lockstep_publisher, not_connected, open_for,
-                                     ThrottledLog, timing_overrides)
+                                     Connection, Deadline, Inbox, lockstep_publisher,
+                                     not_connected, ThrottledLog, timing_overrides)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -59,11 +58,10 @@ def main(argv: list[str] | None = None) -> int:
         if args.id not in s.agent_ids:
             raise SwarmError(f"--id {args.id}: the scenario has agents {list(s.agent_ids)}")
         keys = protocol.Keys(args.run)
-        connect = connect_endpoints(args) or ([] if args.mode == "router"
-                                              else [default_endpoint(args)])
+        connection = Connection.from_args(args)
         d = design_file.design_for(s, args.design, verify=False)
         kernels.warm("agent")  # before the liveliness token: tick 0 must not pay for it
-        session = open_for(args, agent_name(args.id), s, connect, args.listen)
+        session = connection.open(agent_name(args.id), s)
     except (SwarmError, ValueError) as exc:
         print(f"agent {args.id}: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT

@@ -484,8 +484,8 @@ def cmd_fault(args) -> int:
     from . import protocol
     from .errors import ScenarioError
     from .faults import Fault, fault_from_json, fault_to_json
-    from .transport import (ConnectError, Deadline, Inbox, default_endpoint, lockstep_publisher,
-                            not_connected, open_for)
+    from .transport import (ConnectError, Connection, Deadline, Inbox, default_endpoint,
+                            lockstep_publisher, not_connected)
     try:
         groups: tuple[tuple[int, ...], ...] = ()
         if args.groups:
@@ -499,9 +499,9 @@ def cmd_fault(args) -> int:
                       loss=args.loss, correlation=args.correlation, delay=args.delay,
                       groups=groups, agent=args.agent)
         keys = protocol.Keys(args.run)
-        args.mode = "client"
-        session = open_for(args, "operator", None, [args.connect or default_endpoint(args)], [],
-                           patience=5.0)
+        connection = Connection("client", (args.connect or default_endpoint(args),),
+                                run=args.run, secure=args.secure)
+        session = connection.open("operator", None, patience=5.0)
     except (ScenarioError, ConnectError, ValueError) as exc:
         print(f"swarm fault: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
@@ -588,15 +588,17 @@ def cmd_router(args) -> int:
     import threading
 
     from . import scenario
-    from .transport import open_for
+    from .transport import Connection
     listen = args.listen or [f"{'tls' if args.secure else 'tcp'}/0.0.0.0:7447"]
-    args.mode = "router"
     try:
         if args.secure and not args.scenario:
             raise ValueError("--secure needs --scenario (and --run): the access rules come "
                              "from the scenario's graph and the run id")
         s = scenario.load(args.scenario) if args.secure else None
-        session = open_for(args, "router", s, args.connect, listen)
+        connection = Connection("router", tuple(args.connect or ()), tuple(listen),
+                                run=args.run, secure=args.secure,
+                                zenoh_config=getattr(args, "zenoh_config", None))
+        session = connection.open("router", s)
     except ValueError as exc:
         print(f"swarm router: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT

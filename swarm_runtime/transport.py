@@ -17,6 +17,7 @@ import ssl
 import threading
 import time
 from collections import deque
+from dataclasses import dataclass
 from typing import Any
 
 import zenoh
@@ -39,7 +40,7 @@ def add_zenoh_flags(parser: argparse.ArgumentParser, default_mode: str) -> None:
     """The connection flags every process shares (as in zenoh-python's examples); each
     defaults to its environment variable (SWARM_MODE, SWARM_CONNECT as a comma-separated
     list, SWARM_RUN, SWARM_ZENOH_CONFIG), then to the built-in default."""
-    mode = os.environ.get(ENV_MODE) or default_mode  # checked where it is used (open_for)
+    mode = os.environ.get(ENV_MODE) or default_mode  # checked in Connection.from_args
     group = parser.add_argument_group("zenoh")
     group.add_argument("--mode", choices=MODES, default=mode,
                        help=f"zenoh session mode (default: ${ENV_MODE}, else {default_mode})")
@@ -72,32 +73,59 @@ def default_endpoint(args) -> str:
     return f"{'tls' if getattr(args, 'secure', None) else 'tcp'}/127.0.0.1:{DEFAULT_PORT}"
 
 
-def open_for(args, identity: str, s, connect: list[str], listen: list[str],
-             patience: float = 30.0) -> zenoh.Session:
-    """The session of one process of a run, secure when ``--secure`` is given.
+@dataclass(frozen=True)
+class Connection:
+    """How one process joins a run, as one value: built once from its flags and their
+    environment variables (``from_args``), then passed down; nothing below reads argparse.
 
-    ``identity`` is the common name of the process's certificate; the access-control
-    rules come from the scenario ``s`` and the run id (``security.py``). A process whose
-    grant does not depend on the graph (the operator) may pass ``s=None``.
+    ``secure`` is the certificate directory of secure mode (``swarm certs``), or None.
     """
-    if args.mode not in MODES:  # only an environment variable can get past argparse's choices
-        raise SwarmError(f"${ENV_MODE}={args.mode!r}: expected one of {', '.join(MODES)}")
-    settings = None
-    if getattr(args, "secure", None):
-        from . import security
-        if args.mode == "peer":
-            raise ValueError("--secure needs --mode client or router: the access rules are "
-                             "enforced where every link ends, at a router")
-        if args.mode == "router" and connect:
-            raise ValueError("--secure with --mode router and --connect: a secure run has "
-                             "one router, where every link ends; connect to it with "
-                             "--mode client")
-        connect = [security.require_tls(e) for e in connect]
-        listen = [security.require_tls(e) for e in listen]
-        settings = security.run_settings(args.secure, identity, args.mode == "router",
-                                         args.run, s)
-    return open_session(args.mode, connect, listen, patience, settings,
-                        getattr(args, "zenoh_config", None))
+
+    mode: str
+    connect: tuple[str, ...] = ()
+    listen: tuple[str, ...] = ()
+    run: str = "default"
+    secure: str | None = None
+    zenoh_config: str | None = None
+
+    @classmethod
+    def from_args(cls, args, role: str = "client") -> Connection:
+        """The settings of a process parsed with ``add_zenoh_flags``, with its role's
+        default endpoints: a ``"client"`` connects to the embedded default unless it is
+        itself a router; the ``"world"`` listens there unless it connects elsewhere."""
+        if args.mode not in MODES:  # only an environment variable can get past argparse
+            raise SwarmError(f"${ENV_MODE}={args.mode!r}: expected one of {', '.join(MODES)}")
+        connect, listen = connect_endpoints(args), list(args.listen)
+        if role == "world":
+            if not listen and args.mode == "router" and not connect:
+                listen = [default_endpoint(args)]
+        elif not connect and args.mode != "router":
+            connect = [default_endpoint(args)]
+        return cls(args.mode, tuple(connect), tuple(listen), args.run,
+                   getattr(args, "secure", None) or None, getattr(args, "zenoh_config", None))
+
+    def open(self, identity: str, s, patience: float = 30.0) -> zenoh.Session:
+        """The session of one process of a run, secure when ``secure`` is set.
+
+        ``identity`` is the common name of the process's certificate; the access-control
+        rules come from the scenario ``s`` and the run id (``security.py``). A process
+        whose grant does not depend on the graph (the operator) may pass ``s=None``.
+        """
+        connect, listen, settings = list(self.connect), list(self.listen), None
+        if self.secure:
+            from . import security
+            if self.mode == "peer":
+                raise ValueError("--secure needs --mode client or router: the access rules "
+                                 "are enforced where every link ends, at a router")
+            if self.mode == "router" and connect:
+                raise ValueError("--secure with --mode router and --connect: a secure run has "
+                                 "one router, where every link ends; connect to it with "
+                                 "--mode client")
+            connect = [security.require_tls(e) for e in connect]
+            listen = [security.require_tls(e) for e in listen]
+            settings = security.run_settings(self.secure, identity, self.mode == "router",
+                                             self.run, s)
+        return open_session(self.mode, connect, listen, patience, settings, self.zenoh_config)
 
 
 def add_process_flags(parser: argparse.ArgumentParser) -> None:

@@ -82,3 +82,24 @@ def test_the_configuration_file_is_the_base_of_the_session(tmp_path):
             pytest.fail(f"nothing listens on {port}")
     finally:
         close_quietly(session)
+
+
+def test_connection_settings_are_built_once_with_each_roles_default_endpoints(monkeypatch):
+    from swarm_runtime.transport import Connection
+    agent = Connection.from_args(parsed(monkeypatch, {}))
+    assert agent == Connection("client", ("tcp/127.0.0.1:7447",), (), "default", None, None)
+    mine = Connection.from_args(parsed(monkeypatch, {"SWARM_RUN": "r7"}, "--mode", "router",
+                                       "--listen", "tcp/0.0.0.0:9000", "--secure", "certs"))
+    assert mine == Connection("router", (), ("tcp/0.0.0.0:9000",), "r7", "certs", None)
+    from world.main import build_parser
+    world = Connection.from_args(build_parser().parse_args(["--scenario", PAPER16]), "world")
+    assert (world.mode, world.connect, world.listen) == ("router", (), ("tcp/127.0.0.1:7447",))
+    world = Connection.from_args(build_parser().parse_args(
+        ["--scenario", PAPER16, "--mode", "client", "--connect", "tcp/r:7447"]), "world")
+    assert (world.connect, world.listen) == (("tcp/r:7447",), ())
+
+
+def test_a_mode_from_the_environment_is_checked_when_the_settings_are_built(monkeypatch):
+    from swarm_runtime.transport import Connection
+    with pytest.raises(SwarmError, match="SWARM_MODE='bridge'"):
+        Connection.from_args(parsed(monkeypatch, {"SWARM_MODE": "bridge"}))

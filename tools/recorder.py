@@ -28,9 +28,8 @@ from swarm_runtime import protocol, scenario, stl
 from swarm_runtime.errors import (EXIT_BAD_INPUT, EXIT_CUT_SHORT, EXIT_INTERRUPTED, EXIT_OK,
                                    SwarmError)
 from swarm_runtime.transport import (add_process_flags, add_zenoh_flags, close_quietly,
-                                     connect_endpoints, Deadline, default_endpoint, Inbox,
-                                     lockstep_publisher, not_connected, open_for,
-                                     ThrottledLog, timing_overrides)
+                                     Connection, Deadline, Inbox, lockstep_publisher,
+                                     not_connected, ThrottledLog, timing_overrides)
 from tools.recording import RecordingWriter, message_schema_name
 from tools.scene import Scene
 
@@ -291,9 +290,9 @@ def main(argv: list[str] | None = None) -> int:
         s = scenario.load(args.scenario, **timing_overrides(args))  # names a bad file
         text = Path(args.scenario).read_text(encoding="utf-8")
         keys = protocol.Keys(args.run)
-        connect = connect_endpoints(args) or [default_endpoint(args)]
+        connection = Connection.from_args(args)
         d = design_file.design_for(s, args.design, verify=False)
-        session = open_for(args, "recorder", s, connect, args.listen)
+        session = connection.open("recorder", s)
     except (SwarmError, ValueError, OSError) as exc:
         print(f"recorder: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT

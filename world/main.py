@@ -38,10 +38,9 @@ from swarm_runtime import protocol, scenario, sim
 from swarm_runtime.errors import (EXIT_BAD_INPUT, EXIT_CUT_SHORT, EXIT_FAILED, EXIT_INTERRUPTED,
                                    EXIT_OK, SwarmError)
 from swarm_runtime.faults import event_order, fault_events, fault_from_json, fault_to_json
-from swarm_runtime.transport import (LEASE_MS, Deadline, Inbox, ThrottledLog, add_process_flags,
-                                     add_zenoh_flags, connect_endpoints,
-                                     close_quietly, default_endpoint, lockstep_publisher,
-                                     open_for, timing_overrides)
+from swarm_runtime.transport import (LEASE_MS, Connection, Deadline, Inbox, ThrottledLog,
+                                     add_process_flags, add_zenoh_flags, close_quietly,
+                                     lockstep_publisher, timing_overrides)
 from swarm_runtime.verdict import DistributedReport
 
 
@@ -72,12 +71,10 @@ def main(argv: list[str] | None = None) -> int:
     try:
         s = scenario.load(args.scenario, **timing_overrides(args))
         keys = protocol.Keys(args.run)
-        connect = connect_endpoints(args)
-        listen = args.listen or ([default_endpoint(args)]
-                                 if args.mode == "router" and not connect else [])
+        connection = Connection.from_args(args, role="world")
         d = design_file.design_for(s, args.design)
         kernels.warm("world")  # before the start barrier: tick 0 must not pay for it
-        session = open_for(args, "world", s, connect, listen)
+        session = connection.open("world", s)
     except (SwarmError, ValueError) as exc:
         print(f"world: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
