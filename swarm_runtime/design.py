@@ -34,6 +34,7 @@ from . import augment
 from . import graph as graphs
 from . import stl
 from .design_checks import Check, admissible_ratios, check_design
+from .design_start import draw_initial_estimates, initial_states, optimal_robustness
 from .design_checks import (componentwise_constraint_holds,  # noqa: F401 - importable from here too
                             initial_disagreement, norm_constraint_holds)
 from .design_tick import START_SPEED_MARGIN, certified_timing, observer_tick, start_speed
@@ -245,31 +246,6 @@ def _estimated_weights(kind: str, base, estimated: set[int]) -> tuple[tuple[int,
     return tuple((a, math.sqrt(2.0)) for a in sorted(set(base.agents) & estimated))
 
 
-def initial_states(s: Scenario) -> dict[int, np.ndarray]:
-    return {a.id: np.asarray(a.x0, dtype=float) for a in s.agents}
-
-
-def draw_initial_estimates(matrices, rho0: dict[tuple[int, int], float], x0, seed: int,
-                           fraction: float) -> dict[tuple[int, int], np.ndarray]:
-    """x_hat(0) = x(0) + M_i^-1 xi(0), xi(0) = fraction * rho(0) * U(-1, 1) (Assumption 10).
-
-    Drawn per target from a seed of its own, so that the draw does not depend on
-    the order in which targets are visited.
-    """
-    out = {}
-    for target, mats in matrices.items():
-        if not mats.order:
-            continue
-        rng = np.random.default_rng([seed, 7919, target])
-        n = x0[target].shape[0]
-        scale = np.array([rho0[(j, target)] for j in mats.order])[:, None]
-        xi0 = fraction * scale * rng.uniform(-1.0, 1.0, size=(len(mats.order), n))
-        err = np.linalg.solve(mats.M, xi0)
-        for row, j in enumerate(mats.order):
-            out[(j, target)] = x0[target] + err[row]
-    return out
-
-
 def task_view(task: TaskFunnel, x: dict[int, np.ndarray], estimates) -> dict[int, np.ndarray]:
     """The states a task's robustness reads: true for known agents, the owner's estimates else."""
     view = {j: x[j] for j in task.known}
@@ -278,49 +254,44 @@ def task_view(task: TaskFunnel, x: dict[int, np.ndarray], estimates) -> dict[int
     return view
 
 
-def optimal_robustness(formula, x0: dict[int, np.ndarray], eta: float) -> float:
-    """rho^opt_psi = sup of the smooth robustness over the task's agents (local ascent).
+@dataclass(frozen=True)
+class _ObserverStart:
+    """Step 1: rho(0) of every estimate, the common rho(0) of each target's estimators,
+    and the initial estimates drawn inside them (Assumption 10)."""
 
-    Exact for concave predicates (the paper's Assumption 9); for others it is the
-    local optimum reached from x(0).
-    """
-    psi = stl.non_temporal(formula)
-    agents = sorted(stl.agents_of(psi))
-    if not agents:
-        return math.inf
-    sizes = [x0[a].shape[0] for a in agents]
-    cuts = np.cumsum(sizes)[:-1]
+    rho0: dict
+    common0: dict
+    estimates0: dict
 
-    def unpack(z):
-        return dict(zip(agents, np.split(z, cuts)))
 
-    def objective(z):
-        states = unpack(z)
-        value = stl.smooth_robustness(psi, states, eta)
-        grad = stl.robustness_gradient(psi, states, eta)
-        return -value, -np.concatenate([grad[a] for a in agents])
+@dataclass(frozen=True)
+class _TaskLevel:
+    """Step 2: where a task's funnel tops out (rho_max), from where it starts."""
 
-    z0 = np.concatenate([x0[a] for a in agents])
-    from scipy import optimize  # deferred: a process that loads a design needs no scipy
-    result = optimize.minimize(objective, z0, jac=True, method="BFGS",
-                               options={"gtol": 1e-10, "maxiter": 2000})
-    value = -float(result.fun)
-    return value if value < 1e12 else math.inf
+    known: tuple
+    est: tuple
+    rho_init: float
+    rho_opt: float
+    rho_max: float
+    window: tuple
+    funnel: FunnelSpec
 
 
 def design(s: Scenario, verify: bool = True) -> Design:
     """Design every performance function of scenario ``s`` and check the paper's conditions.
 
+    The steps, each a function of what the ones before it give: the tasks as the design
+    runs them (Remark 9's anchors and narrowed goals, ``augment``), the observer's start
+    (1), the tasks' levels (2), what each read estimate must reach by its window (3), the
+    observer bounds delta and rho (4), the task funnels (5), then the tick and the checks.
+
     ``verify=False`` skips the costly robust-feasibility check (``feasibility``): a
     process that only runs the laws needs the numbers, not the verdict on them.
     """
-    spec = s.design
     comm = s.comm_graph()
     k = s.k_value
-    eta = s.eta
-    formulas = s.formulas()
     x0 = initial_states(s)
-    lam = spec.decay
+    formulas = s.formulas()
     anchors = augment.anchor_tasks(s, formulas, x0)
     formulas = formulas | {m: a.formula for m, a in anchors.items()}
     formulas, tightened = augment.tighten_read_goals(s, formulas, keep=set(anchors))
@@ -328,8 +299,6 @@ def design(s: Scenario, verify: bool = True) -> Design:
     matrices = {i: graphs.khop_matrices(comm, i, k, s.relay) for i in s.agent_ids}
     row_sums = {i: np.abs(m.M_inv).sum(axis=1) if m.order else np.zeros(0)
                 for i, m in matrices.items()}
-    overrides = {(o.estimator, o.target): o for o in spec.observers}
-
     # Which estimates do tasks read? (estimator, target) -> [task agents]
     slots = {i: task_slots(comm, i, phi) for i, phi in formulas.items()}
     used: dict[tuple[int, int], list[int]] = {}
@@ -337,48 +306,72 @@ def design(s: Scenario, verify: bool = True) -> Design:
         for j in est:
             used.setdefault((i, j), []).append(i)
 
-    # 1. Initial bounds: delta(0) -> rho(0) from eq. (14) with equality and a rho(0)
-    #    common to all estimators of one target (the largest admitted, see below).
-    def delta0_of(pair):
-        o = overrides.get(pair)
-        return o.delta0 if o is not None and o.delta0 is not None else spec.delta0
+    start = _observer_start(s, matrices, row_sums, x0)
+    levels = _task_levels(s, formulas, slots, x0, start.estimates0)
+    need = _needs_at_window(s, formulas, levels)
+    bounds = _observer_bounds(s, matrices, row_sums, start.common0, need, used)
+    tasks = _task_funnels(s, formulas, levels, bounds)
+    d = Design(s, k, s.eta, matrices, bounds, tasks, start.estimates0, anchors=anchors,
+               tightened=tightened)
+    return _timed_and_checked(d, verify)
 
+
+def _delta0_of(s: Scenario, pair) -> float:
+    o = _overrides(s).get(pair)
+    return o.delta0 if o is not None and o.delta0 is not None else s.design.delta0
+
+
+def _overrides(s: Scenario) -> dict:
+    return {(o.estimator, o.target): o for o in s.design.observers}
+
+
+def _observer_start(s: Scenario, matrices, row_sums, x0) -> _ObserverStart:
+    """1. Initial bounds: delta(0) -> rho(0) from eq. (14) with equality and a rho(0)
+    common to all estimators of one target (the largest admitted)."""
+    overrides = _overrides(s)
     rho0: dict[tuple[int, int], float] = {}
     common0: dict[int, float] = {}
     for target, mats in matrices.items():
         if not mats.order:
             continue
-        common = min(delta0_of((j, target)) / row_sums[target][r]
+        common = min(_delta0_of(s, (j, target)) / row_sums[target][r]
                      for r, j in enumerate(mats.order))
         common0[target] = common
         for j in mats.order:
             o = overrides.get((j, target))
             rho0[(j, target)] = o.rho0 if o is not None and o.rho0 is not None else common
+    estimates0 = draw_initial_estimates(matrices, rho0, x0, s.seed, s.design.init_fraction)
+    return _ObserverStart(rho0, common0, estimates0)
 
-    estimates0 = draw_initial_estimates(matrices, rho0, x0, s.seed, spec.init_fraction)
 
-    # 2. rho_max of each task, from its initial estimated robustness and its optimum.
-    task_info = {}
+def _task_levels(s: Scenario, formulas, slots, x0, estimates0) -> dict[int, _TaskLevel]:
+    """2. rho_max of each task, from its initial estimated robustness and its optimum."""
+    levels = {}
     for i, phi in formulas.items():
         known, est = slots[i]
         view = {j: x0[j] for j in known} | {j: estimates0[(i, j)] for j in est}
         psi = stl.non_temporal(phi)
-        rho_init = stl.smooth_robustness(psi, view, eta)
-        rho_opt = optimal_robustness(phi, x0, eta)
+        rho_init = stl.smooth_robustness(psi, view, s.eta)
+        rho_opt = optimal_robustness(phi, x0, s.eta)
         funnel = next((t.funnel for t in s.tasks if t.agent == i), FunnelSpec())
         if funnel.rho_max is not None:
             rho_max = funnel.rho_max
         else:
             floor = max(rho_init, 0.0)
-            rho_max = floor + spec.rho_max_position * (rho_opt - floor)
+            rho_max = floor + s.design.rho_max_position * (rho_opt - floor)
         window = stl.window(phi, funnel.t_star)
-        task_info[i] = (known, est, rho_init, rho_opt, rho_max, window, funnel)
+        levels[i] = _TaskLevel(known, est, rho_init, rho_opt, rho_max, window, funnel)
+    return levels
 
-    # 3. The final bound each used estimate needs: rho^t of every conjunct that reads it
-    #    must stay below estimation_share * rho_max from the window's start on.
+
+def _needs_at_window(s: Scenario, formulas, levels) -> dict[tuple[int, int], tuple]:
+    """3. The final bound each used estimate needs: rho^t of every conjunct that reads it
+    must stay below estimation_share * rho_max from the window's start on. Per
+    (estimator, target): (the delta it needs, the earliest window start that needs it)."""
     need_at_window: dict[tuple[int, int], tuple[float, float]] = {}
-    for i, (_, est, _, _, rho_max, window, _) in task_info.items():
-        budget = spec.estimation_share * rho_max
+    for i, level in levels.items():
+        est, rho_max, window = level.est, level.rho_max, level.window
+        budget = s.design.estimation_share * rho_max
         for pred in stl.predicates_of(stl.non_temporal(formulas[i])):
             kind, base = predicate_kind(pred)
             weights = _estimated_weights(kind, base, set(est))
@@ -399,14 +392,19 @@ def design(s: Scenario, verify: bool = True) -> Design:
                 if old is None or share < old[0] or t_a < old[1]:
                     need_at_window[pair] = (min(share, old[0]) if old else share,
                                             min(t_a, old[1]) if old else t_a)
+    return need_at_window
 
-    # 4. delta(t) per estimate as an exponential with rate l (faster if the window needs),
-    #    then the common rho of each target from eq. (14), and delta back with equality.
+
+def _observer_bounds(s: Scenario, matrices, row_sums, common0, need_at_window,
+                     used) -> dict[tuple[int, int], EstimateBound]:
+    """4. delta(t) per estimate as an exponential with rate l (faster if the window needs),
+    then the common rho of each target from eq. (14), and delta back with equality."""
+    overrides, lam = _overrides(s), s.design.decay
     delta_req: dict[tuple[int, int], Exponential] = {}
     for target, mats in matrices.items():
         for j in mats.order:
             pair = (j, target)
-            d0 = delta0_of(pair)
+            d0 = _delta0_of(s, pair)
             o = overrides.get(pair)
             if o is not None and o.delta_inf is not None:
                 delta_req[pair] = Exponential(d0, o.delta_inf, o.l if o.l is not None else lam)
@@ -415,7 +413,7 @@ def design(s: Scenario, verify: bool = True) -> Design:
                 d_a, t_a = need_at_window[pair]
                 delta_req[pair] = _exponential_through(d0, d_a, t_a, lam)
             else:
-                delta_req[pair] = Exponential(d0, min(spec.delta_inf, d0), lam)
+                delta_req[pair] = Exponential(d0, min(s.design.delta_inf, d0), lam)
 
     bounds: dict[tuple[int, int], EstimateBound] = {}
     for target, mats in matrices.items():
@@ -449,10 +447,16 @@ def design(s: Scenario, verify: bool = True) -> Design:
                     max(rho[q].l for q in mats.order))
             bounds[(j, target)] = EstimateBound(j, target, delta, rho[j],
                                                 tuple(used.get((j, target), ())))
+    return bounds
 
-    # 5. Task funnels, conjunct by conjunct (Remark 8).
+
+def _task_funnels(s: Scenario, formulas, levels, bounds) -> dict[int, TaskFunnel]:
+    """5. Task funnels, conjunct by conjunct (Remark 8)."""
+    spec, lam, eta = s.design, s.design.decay, s.eta
     tasks: dict[int, TaskFunnel] = {}
-    for i, (known, est, rho_init, rho_opt, rho_max, window, funnel) in task_info.items():
+    for i, level in levels.items():
+        known, est, rho_init, rho_max = level.known, level.est, level.rho_init, level.rho_max
+        window, funnel = level.window, level.funnel
         preds = stl.predicates_of(stl.non_temporal(formulas[i]))
         z = len(preds)
         t_a = window[0]
@@ -488,21 +492,26 @@ def design(s: Scenario, verify: bool = True) -> Design:
                                 _pick(funnel.gamma_inf, n, gamma.vinf),
                                 _pick(funnel.l, n, gamma.l))
             conjuncts.append(ConjunctFunnel(pred, kind, r, weights, gamma))
-        tasks[i] = TaskFunnel(i, formulas[i], window, float(rho_max), float(rho_opt),
+        tasks[i] = TaskFunnel(i, formulas[i], window, float(rho_max), float(level.rho_opt),
                               float(rho_init), tuple(conjuncts), known, est)
+    return tasks
 
-    d = Design(s, k, eta, matrices, bounds, tasks, estimates0, anchors=anchors,
-               tightened=tightened)
-    d.start_speed = start_speed(d)
-    d.speed = max(spec.speed, START_SPEED_MARGIN * d.start_speed[1] if d.start_speed else 0.0)
-    d.tick_certified, d.tick_binding = observer_tick(d)
-    tick, substep = certified_timing(s.tick, s.substep, d.tick_certified)
+
+def _timed_and_checked(d: Design, verify: bool) -> Design:
+    """The speed the certificates assume, the tick (lowered to a certified one where the
+    scenario's is too large), then every check: each a new Design, none changed after."""
+    from dataclasses import replace
+    s = d.scenario
+    top = start_speed(d)
+    d = replace(d, start_speed=top,
+                speed=max(s.design.speed, START_SPEED_MARGIN * top[1] if top else 0.0))
+    certified, binding = observer_tick(d)
+    d = replace(d, tick_certified=certified, tick_binding=binding)
+    tick, substep = certified_timing(s.tick, s.substep, certified)
     if tick < s.tick:
-        d.requested_tick = s.tick
-        d.scenario = s.replace(tick=tick, substep=substep)
-    d.checks = check_design(d, robust=verify)
-    d.admissible_ratio = admissible_ratios(d)
-    return d
+        d = replace(d, requested_tick=s.tick, scenario=s.replace(tick=tick, substep=substep))
+    d = replace(d, checks=check_design(d, robust=verify))
+    return replace(d, admissible_ratio=admissible_ratios(d))
 
 
 def _pick(values, n, default):

@@ -12,7 +12,8 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 CORE = ("stl", "graph", "design", "feasibility", "laws", "kernels", "dynamics", "node",
         "physics", "faults", "protocol", "scenario", "generate", "sim", "jsonio", "errors",
-        "augment", "design_tick", "design_checks", "keys", "generate_toml", "verdict")
+        "augment", "design_tick", "design_checks", "design_start", "keys", "generate_toml",
+        "verdict")
 RUNTIME = ("transport", "launcher", "forking", "certs", "security", "design_file", "flags", "cli",
            "report")
 # What the core must never import: the network, processes, signals, the OS, the viewers,
