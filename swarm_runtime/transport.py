@@ -91,15 +91,16 @@ class Connection:
     @classmethod
     def from_args(cls, args, role: str = "client") -> Connection:
         """The settings of a process parsed with ``add_zenoh_flags``, with its role's
-        default endpoints: a ``"client"`` connects to the embedded default unless it is
-        itself a router; the ``"world"`` listens there unless it connects elsewhere."""
+        default endpoints: a ``"client"`` (an agent) connects to the embedded default
+        unless it is itself a router, the ``"recorder"`` connects there in any mode, and
+        the ``"world"`` listens there unless it connects elsewhere."""
         if args.mode not in MODES:  # only an environment variable can get past argparse
             raise SwarmError(f"${ENV_MODE}={args.mode!r}: expected one of {', '.join(MODES)}")
         connect, listen = connect_endpoints(args), list(args.listen)
         if role == "world":
             if not listen and args.mode == "router" and not connect:
                 listen = [default_endpoint(args)]
-        elif not connect and args.mode != "router":
+        elif not connect and (args.mode != "router" or role == "recorder"):
             connect = [default_endpoint(args)]
         return cls(args.mode, tuple(connect), tuple(listen), args.run,
                    getattr(args, "secure", None) or None, getattr(args, "zenoh_config", None))
@@ -331,7 +332,7 @@ class Inbox:
     """
 
     PERIOD = 0.1      # [s] how often the watchdog looks at a blocked main thread
-    CAPACITY = 4096   # samples a hot channel holds before Zenoh's thread waits for it
+    CAPACITY = 65536  # samples a hot channel holds before Zenoh's thread waits for it
 
     def __init__(self, session: zenoh.Session):
         self.session = session
@@ -385,10 +386,13 @@ class Inbox:
         channel: Any = None if expect is None else self.hot.get(expect)
         key = expect or ""
         while True:
-            if channel is None:
-                self._drain()  # first: a process's data comes before its token's end
             if self.pending:
                 return self.pending.popleft()
+            if channel is None or not self.queue.empty():
+                # Data first: a process's last input comes before its token's end.
+                self._drain()
+                if self.pending:
+                    return self.pending.popleft()
             try:
                 return self.queue.get_nowait()
             except queue.Empty:
@@ -405,9 +409,14 @@ class Inbox:
                 return None
             if channel is None:
                 try:
-                    return self.queue.get(timeout=min(left, self.PERIOD))
+                    item = self.queue.get(timeout=min(left, self.PERIOD))
                 except queue.Empty:
                     continue
+                self._drain()  # data that came with it goes first
+                if not self.pending:
+                    return item
+                self.pending.append(item)
+                continue
             # Before blocking, what the other channels hold (a lost agent's late input,
             # a message of the next tick) is taken, so it is handled about when it came.
             self._drain(skip=expect)
@@ -420,12 +429,14 @@ class Inbox:
             if not self.queue.empty():
                 self.expect = None
                 continue
-            sample = channel.recv()
-            self.expect = None
+            try:
+                sample = channel.recv()
+            finally:
+                self.expect = None
             payload = sample.payload.to_bytes()
+            self._drain(skip=expect)  # what came meanwhile on other keys, next in line
             if payload != self.poke:
                 return ("data", key, payload)
-            self._drain(skip=expect)
 
     def _drain(self, skip: str | None = None) -> None:
         """Move what the channels not waited on hold into ``pending``."""

@@ -103,3 +103,13 @@ def test_a_mode_from_the_environment_is_checked_when_the_settings_are_built(monk
     from swarm_runtime.transport import Connection
     with pytest.raises(SwarmError, match="SWARM_MODE='bridge'"):
         Connection.from_args(parsed(monkeypatch, {"SWARM_MODE": "bridge"}))
+
+
+def test_the_recorder_connects_to_the_embedded_default_in_any_mode(monkeypatch):
+    from swarm_runtime.transport import Connection
+    from tools.recorder import build_parser
+    for name in ("SWARM_MODE", "SWARM_CONNECT", "SWARM_RUN", "SWARM_ZENOH_CONFIG"):
+        monkeypatch.delenv(name, raising=False)
+    args = build_parser().parse_args(["--scenario", PAPER16, "--out", "x.mcap",
+                                      "--mode", "router"])
+    assert Connection.from_args(args, "recorder").connect == ("tcp/127.0.0.1:7447",)

@@ -290,7 +290,7 @@ def main(argv: list[str] | None = None) -> int:
         s = scenario.load(args.scenario, **timing_overrides(args))  # names a bad file
         text = Path(args.scenario).read_text(encoding="utf-8")
         keys = protocol.Keys(args.run)
-        connection = Connection.from_args(args)
+        connection = Connection.from_args(args, "recorder")
         d = design_file.design_for(s, args.design, verify=False)
         session = connection.open("recorder", s)
     except (SwarmError, ValueError, OSError) as exc:

@@ -312,6 +312,13 @@ class WorldProcess:
                     return failure
                 continue
             if not waiting:
+                # What came besides (a down agent's input, a token's change) is this
+                # tick's too; at most a bounded batch, so that a flood cannot hold the tick.
+                for _ in range(4 * len(self.ids) + 16):
+                    item = self.inbox.get(0.0)
+                    if item is None:
+                        break
+                    self.handle(*item, tick=k)
                 return None
             item = self.inbox.get(deadline.left(), self.keys.control(min(waiting)))
             if self.stop_requested:

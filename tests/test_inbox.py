@@ -1,0 +1,73 @@
+"""transport.Inbox on real Zenoh sessions: the order a process sees its messages in, and the
+ways a main thread blocked on a hot channel is woken (a cold message, its timeout)."""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import pytest
+
+from swarm_runtime.transport import Inbox, close_quietly, free_port, open_session
+
+
+@pytest.fixture
+def pair():
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    router = open_session("router", [], [endpoint], patience=10.0)
+    client = open_session("client", [endpoint], [], patience=10.0)
+    yield router, client
+    close_quietly(client)
+    close_quietly(router)
+
+
+def wait_for(predicate, seconds=5.0):
+    end = time.monotonic() + seconds
+    while not predicate() and time.monotonic() < end:
+        time.sleep(0.01)
+    return predicate()
+
+
+def test_a_process_s_last_input_comes_before_its_token_s_end(pair):
+    """The world waits on agent 1's key; agent 2 sends its input and is gone at once. The
+    input must be seen before the end of the token, or the world would call agent 2 lost
+    with its input of the tick in hand."""
+    router, client = pair
+    inbox = Inbox(router)
+    inbox.subscribe("t/ctl/1", hot=True)
+    inbox.subscribe("t/ctl/2", hot=True)
+    inbox.watch_liveliness("t/alive/*")
+    token = client.liveliness().declare_token("t/alive/2")
+    assert inbox.get(5.0, "t/ctl/1")[0] == "alive"
+    time.sleep(0.2)  # the subscriptions have reached the client
+    client.put("t/ctl/2", b"input of tick k")
+    token.undeclare()
+    assert wait_for(lambda: not inbox.queue.empty())  # the token's end has come
+    first, second = inbox.get(1.0, "t/ctl/1"), inbox.get(1.0, "t/ctl/1")
+    assert first == ("data", "t/ctl/2", b"input of tick k")
+    assert second == ("gone", "t/alive/2", b"")
+
+
+def test_a_cold_message_wakes_a_thread_blocked_on_a_hot_channel(pair):
+    router, client = pair
+    inbox = Inbox(router)
+    inbox.subscribe("t/nbr/5", hot=True)
+    inbox.subscribe("t/world/ctl")
+    time.sleep(0.2)
+    threading.Timer(0.3, client.put, ["t/world/ctl", b"stop"]).start()
+    began = time.monotonic()
+    item = inbox.get(10.0, "t/nbr/5")
+    assert item == ("data", "t/world/ctl", b"stop")
+    assert 0.25 < time.monotonic() - began < 2.0
+
+
+@pytest.mark.parametrize("timeout", [0.05, 0.5])
+def test_a_blocked_wait_ends_at_its_timeout_with_nothing(pair, timeout):
+    router, _ = pair
+    inbox = Inbox(router)
+    inbox.subscribe("t/obs/3", hot=True)
+    began = time.monotonic()
+    assert inbox.get(timeout, "t/obs/3") is None
+    took = time.monotonic() - began
+    assert timeout <= took < timeout + 2 * Inbox.PERIOD + 0.5
+    assert inbox.expect is None  # nobody pokes a key that is no longer waited on
