@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from swarm_runtime import design as designs
+from swarm_runtime import design_file
 from swarm_runtime import jsonio, scenario, stl
 from swarm_runtime.errors import require
 from tools.recording import Recording, RecordingError, read_recording
@@ -152,7 +152,7 @@ def build_trace(rec: Recording, s) -> Trace:
         raise RecordingError(f"{rec.path}: no complete tick (every agent's state) recorded")
     times = np.arange(K) * s.tick
     X = {a: np.array([np.asarray(states[k][a], float)[: dims[a]] for k in range(K)]) for a in ids}
-    d = designs.design(s)
+    d = design_file.design_for(s, None)  # the design cache: designed once per scenario
     pairs = sorted(d.bounds)
     X_hat = {p: np.full((K, dims[p[1]]), np.nan) for p in pairs}
     xi = {p: np.full((K, dims[p[1]]), np.nan) for p in pairs}
@@ -199,7 +199,7 @@ def analyze(path: str | Path, out: str | Path | None = None, agent: int | None =
         Path(out).mkdir(parents=True, exist_ok=True)
     rec = read_recording(path, progress=progress)
     s = load_scenario(rec)
-    d = designs.design(s)
+    d = design_file.design_for(s, None)  # the design cache: designed once per scenario
     trace = build_trace(rec, s)
     if agent is None:  # the paper's Fig. 4 shows agent 2
         agent = 2 if 2 in s.agent_ids else min(s.agent_ids)

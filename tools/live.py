@@ -228,13 +228,13 @@ class RerunSink:
 def replay(path, mode: str, target: str | None, progress=None, serving=None) -> int:
     """Send a recording to Rerun as columns, with the view a live run gets. In serve mode,
     ``serving(url)`` is called once the recording is sent (it returns when the user is done)."""
-    from swarm_runtime import design as designs
+    from swarm_runtime import design_file
     from tools.analyze import build_trace, load_scenario
     from tools.recording import read_recording
 
     rec = read_recording(path, progress=progress)
     s = load_scenario(rec)
-    d = designs.design(s)
+    d = design_file.design_for(s, None)
     trace = build_trace(rec, s)
     sink = RerunSink(d, mode, target, run=rec.metadata["scenario"].get("run", "replay"))
     sink.send_trace(trace)
