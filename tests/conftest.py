@@ -7,7 +7,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from swarm_runtime import design as designs
 from swarm_runtime import launcher, scenario, sim
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -40,7 +39,8 @@ def pytest_sessionfinish(session, exitstatus):
 @pytest.fixture(scope="session")
 def paper():
     s = scenario.load(PAPER16_PATH)
-    return s, designs.design(s)
+    from swarm_runtime import design_file
+    return s, design_file.design_for(s, None)  # the session's design cache: designed once
 
 
 @pytest.fixture(scope="session")

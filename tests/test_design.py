@@ -40,8 +40,9 @@ FAST = settings(max_examples=80, deadline=None, suppress_health_check=[HealthChe
 
 @pytest.fixture(scope="module")
 def paper():
+    from swarm_runtime import design_file
     s = scenarios.load(PAPER16)
-    return s, designs.design(s)
+    return s, design_file.design_for(s, None)  # the session's design cache (conftest)
 
 
 def paper_text() -> str:
