@@ -81,8 +81,10 @@ def test_a_killed_agent_ends_the_run_with_a_clear_message_under_abort(tmp_path):
     out = tmp_path / "run"
     with running_swarm(PAPER16, out, "--json", "--on-loss", "abort", until_tick=50) as proc:
         pids = json.loads((out / "pids.json").read_text())
-        os.kill(pids["agent-7"], signal.SIGKILL)
+        # The clock is read before the kill: the world can see a SIGKILLed token end
+        # (2-4 ms) before this process is scheduled again after os.kill.
         killed_at, killed_wall = time.monotonic(), time.time()
+        os.kill(pids["agent-7"], signal.SIGKILL)
         stdout, _ = proc.communicate(timeout=30)
         took = time.monotonic() - killed_at
     assert proc.returncode == 3  # cut short: not a verdict on the whole run
