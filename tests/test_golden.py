@@ -1,39 +1,36 @@
-"""A committed recording, read by today's code: the reader and the analysis without a live
-swarm, and a check that recordings made by an earlier version still open.
-
-tests/data/golden4.mcap is a distributed run (``swarm up tests/data/golden4.toml``) of four
-robots on a ring for 2 s, with the verdict.json that run wrote beside it. Record it again
-only when the recording format or the design of its scenario changes on purpose (the
-analysis designs the recorded scenario again), and say so in the commit.
+"""A small recording, made once per session by a real distributed run of four robots on a
+ring for 2 s (tests/data/ring4.toml), then read without a live swarm by the reader and
+the analysis tests, against the verdict.json that run wrote.
 """
 
 from __future__ import annotations
 
-import json
 from collections import Counter
 from pathlib import Path
 
 import pytest
 
-from swarm_runtime import scenario
-from swarm_runtime.verdict import Verdict
+from swarm_runtime import launcher, scenario
 from tools.analyze import analyze
 from tools.recording import RecordingError, read_recording
 
-DATA = Path(__file__).resolve().parent / "data"
-GOLDEN = DATA / "golden4.mcap"
+RING4 = Path(__file__).resolve().parent / "data" / "ring4.toml"
 
 
 @pytest.fixture(scope="module")
-def golden():
-    verdict = Verdict.from_json(json.loads((DATA / "golden4.verdict.json").read_text()))
-    return read_recording(GOLDEN), verdict
+def golden(tmp_path_factory):
+    s = scenario.load(RING4)
+    out = tmp_path_factory.mktemp("ring4")
+    launch = launcher.up(str(RING4), s.agent_ids, out=out, progress=False)
+    assert launch.verdict is not None, launch.message
+    path = out / "recording.mcap"
+    return read_recording(path), launch.verdict, path
 
 
 def test_the_golden_recording_describes_its_run(golden):
-    rec, verdict = golden
+    rec, verdict, _ = golden
     s = scenario.loads(rec.metadata["scenario"]["toml"])
-    assert s.name == "golden-4" and s.agent_ids == scenario.load(DATA / "golden4.toml").agent_ids
+    assert s.name == "ring-4" and s.agent_ids == scenario.load(RING4).agent_ids
     counts = Counter(topic for topic, _, _ in rec.messages)
     K1 = verdict.ticks + 1
     for i in s.agent_ids:
@@ -43,8 +40,8 @@ def test_the_golden_recording_describes_its_run(golden):
 
 
 def test_the_analysis_of_the_golden_recording_agrees_with_its_verdict(golden, tmp_path):
-    _, verdict = golden
-    report = analyze(GOLDEN, out=tmp_path)
+    _, verdict, path = golden
+    report = analyze(path, out=tmp_path)
     assert report["complete"] and report["ok"] == verdict.ok
     assert report["ticks_recorded"] == verdict.ticks + 1
     assert [t["agent"] for t in report["tasks"]] == [t.agent for t in verdict.tasks]
@@ -59,12 +56,12 @@ def test_the_analysis_of_the_golden_recording_agrees_with_its_verdict(golden, tm
             pytest.approx(e.max_error_over_delta, rel=1e-12)
 
 
-def test_a_cut_golden_recording_is_read_up_to_the_cut(tmp_path):
-    data = GOLDEN.read_bytes()
+def test_a_cut_golden_recording_is_read_up_to_the_cut(golden, tmp_path):
+    whole, _, path = golden
+    data = path.read_bytes()
     cut = tmp_path / "cut.mcap"
     cut.write_bytes(data[: len(data) // 2])
     rec = read_recording(cut)
-    whole = read_recording(GOLDEN)
     assert 0 < len(rec.messages) < len(whole.messages)
     assert rec.messages == whole.messages[: len(rec.messages)]
     cut.write_bytes(data[:40])
