@@ -1,1 +1,2 @@
-"""The agent process: one robot's observer and controller, on the network."""
+"""``python -m agent``: one agent process, run from the project's directory (the compose
+file's agent services). The process itself is ``swarm_runtime.runtime.agent``."""

@@ -1,5 +1,5 @@
 import sys
 
-from agent.main import main
+from swarm_runtime.runtime.agent import main
 
 sys.exit(main())

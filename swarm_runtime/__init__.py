@@ -1,9 +1,15 @@
 """swarm-runtime: multi-agent STL control with k-hop prescribed-performance observers.
 
-The maths lives here, pure (numpy, networkx, scipy): ``stl``, ``graph``, ``design``,
-``laws``, ``dynamics``, ``node`` (one agent's tick), ``world`` (the physics of a tick)
-and ``sim`` (the in-process reference simulator). Processes, networking and files
-live in ``agent/``, ``world/`` and ``tools/``.
+Three layers, imports going down only (``docs/architecture.md``):
+
+- ``swarm_runtime.core``: the paper's maths, pure (numpy, networkx, scipy for the design):
+  STL, graphs, the design, the laws, one agent's tick, the world's tick, the wire protocol
+  and the in-process reference simulator.
+- ``swarm_runtime.runtime``: the processes' edges: Zenoh, the agent and world processes,
+  the supervisor, secure mode and the run's design file.
+- ``swarm_runtime.tools``: the recorder, recordings, their analysis and the live views.
+
+``swarm_runtime.cli`` is the ``swarm`` command over all three.
 """
 
 __version__ = "0.1.0"

@@ -7,7 +7,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from swarm_runtime import launcher, scenario, sim
+from swarm_runtime.runtime import launcher
+from swarm_runtime.core import scenario, sim
 
 ROOT = Path(__file__).resolve().parents[1]
 # The case study's scenario, for every test module: as a Path, and as a str for argv lists.
@@ -22,7 +23,8 @@ def pytest_sessionstart(session):
     import os
     import tempfile
 
-    from swarm_runtime import design_file, kernels
+    from swarm_runtime.runtime import design_file
+    from swarm_runtime.core import kernels
     kernels.warm()
     if design_file.CACHE_ENV not in os.environ:
         session.config._design_cache = tempfile.mkdtemp(prefix="swarm-test-designs-")
@@ -39,7 +41,7 @@ def pytest_sessionfinish(session, exitstatus):
 @pytest.fixture(scope="session")
 def paper():
     s = scenario.load(PAPER16_PATH)
-    from swarm_runtime import design_file
+    from swarm_runtime.runtime import design_file
     return s, design_file.design_for(s, None)  # the session's design cache: designed once
 
 

@@ -1,5 +1,5 @@
 """A module with a ``main(argv)``, forked by tests/test_forking.py as the launcher forks
-``agent.main`` (tests/ is on sys.path)."""
+``swarm_runtime.runtime.agent`` (tests/ is on sys.path)."""
 
 import signal
 import sys

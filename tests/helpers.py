@@ -17,12 +17,11 @@ import pytest
 from hypothesis import HealthCheck, settings
 from hypothesis import strategies as st
 
-from swarm_runtime import protocol
-from swarm_runtime.protocol import (
-    AgentReport, ControlMessage, Diagnostics, FaultCommand, FaultEvent, Hold, Membership,
-    NeighbourMessage, Observation, Recorded, Stop,
-)
-from swarm_runtime.stl import LinearPredicate, NormPredicate, Not
+from swarm_runtime.core import protocol
+from swarm_runtime.core.protocol import (AgentReport, ControlMessage, Diagnostics, FaultCommand,
+                                         FaultEvent, Hold, Membership, NeighbourMessage,
+                                         Observation, Recorded, Stop)
+from swarm_runtime.core.stl import LinearPredicate, NormPredicate, Not
 
 ROOT = Path(__file__).resolve().parents[1]
 

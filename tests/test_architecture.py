@@ -1,6 +1,10 @@
-"""The layers of docs/architecture.md, as the imports have them: the core (the paper's
-maths, the protocol, the reference simulator) imports no transport, no process control,
-no viewer and nothing of the runtime or the tools."""
+"""The layers of docs/architecture.md, as the imports have them.
+
+``swarm_runtime.core`` (the paper's maths, the protocol, the reference simulator) imports
+no transport, no process control, no OS module, no viewer and nothing above it. Above it,
+``runtime``, then ``tools``, then ``cli``: each imports only from its own layer and the
+ones below. The repository's shells (``agent/``, ``world/``, ``tools/``) only call into
+the package."""
 
 from __future__ import annotations
 
@@ -10,61 +14,90 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-CORE = ("stl", "graph", "design", "feasibility", "laws", "kernels", "dynamics", "node",
-        "physics", "faults", "protocol", "scenario", "generate", "sim", "jsonio", "errors",
-        "augment", "design_tick", "design_checks", "design_start", "keys", "generate_toml",
-        "verdict")
-RUNTIME = ("transport", "launcher", "forking", "certs", "security", "design_file", "flags", "cli",
-           "report")
-# What the core must never import: the network, processes, signals, the OS, the viewers,
-# the recording format, and the runtime's own modules and the entry points.
-FORBIDDEN = {"zenoh", "subprocess", "socket", "ssl", "threading", "signal", "ctypes", "os",
-             "multiprocessing", "cryptography", "rerun", "matplotlib", "mcap", "foxglove",
-             "tools", "agent", "world"} | {f"swarm_runtime.{m}" for m in RUNTIME}
+PACKAGE = ROOT / "swarm_runtime"
+LAYERS = ("core", "runtime", "tools", "cli")  # bottom to top
+# What the core must never import: the network, processes, signals, the OS, the viewers
+# and the recording format.
+CORE_FORBIDDEN = {"zenoh", "subprocess", "socket", "ssl", "threading", "signal", "ctypes", "os",
+                  "multiprocessing", "cryptography", "rerun", "matplotlib", "mcap", "foxglove",
+                  "tools", "agent", "world"}
+
+
+def module_of(path: Path) -> str:
+    parts = list(path.relative_to(ROOT).with_suffix("").parts)
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
 
 
 def imports_of(path: Path) -> set[str]:
-    """Every module a file imports (relative imports of the package made absolute)."""
+    """Every module a file imports, relative imports made absolute."""
+    package = module_of(path).split(".")
+    if path.name != "__init__.py":
+        package = package[:-1]
     found = set()
     for node in ast.walk(ast.parse(path.read_text())):
         if isinstance(node, ast.Import):
             found |= {alias.name for alias in node.names}
         elif isinstance(node, ast.ImportFrom):
-            if node.level:  # from . import x, from .x import y
-                base = "swarm_runtime" + (f".{node.module}" if node.module else "")
+            if node.level:  # from . import x, from ..core.x import y
+                base = ".".join(package[:len(package) - node.level + 1]
+                                + ([node.module] if node.module else []))
                 found |= {base} if node.module else {f"{base}.{a.name}" for a in node.names}
             elif node.module:  # (an absolute import always names its module)
                 found.add(node.module)
+                if node.module == "swarm_runtime":  # from swarm_runtime import cli
+                    found |= {f"swarm_runtime.{a.name}" for a in node.names}
     return found
 
 
-def forbidden(name: str) -> bool:
-    return name in FORBIDDEN or name.split(".")[0] in FORBIDDEN - {"swarm_runtime"}
+def layer_of(module: str) -> str | None:
+    """The layer of a module of the package (None for the package's own __init__)."""
+    parts = module.split(".")
+    return parts[1] if parts[0] == "swarm_runtime" and len(parts) > 1 else None
 
 
-def files_of(module: str) -> list[Path]:
-    """The source files of a module of the package: one file, or a subpackage's files."""
-    package = ROOT / "swarm_runtime" / module
-    return sorted(package.glob("*.py")) if package.is_dir() else [package.with_suffix(".py")]
+def violations(path: Path) -> list[str]:
+    """The imports of a file of the package that break the layering."""
+    own = layer_of(module_of(path))
+    allowed = set(LAYERS[:LAYERS.index(own) + 1]) if own else set()
+    bad = []
+    for name in sorted(imports_of(path)):
+        if name.startswith("swarm_runtime."):
+            if layer_of(name) not in allowed and name != "swarm_runtime.__version__":
+                bad.append(name)
+        elif own == "core" and name.split(".")[0] in CORE_FORBIDDEN:
+            bad.append(name)
+    return bad
 
 
-@pytest.mark.parametrize("module", CORE)
-def test_the_core_imports_no_transport_process_viewer_or_runtime(module):
-    for path in files_of(module):
-        bad = sorted(n for n in imports_of(path) if forbidden(n))
-        assert not bad, f"{path.relative_to(ROOT)} imports {bad}"
+def package_files() -> list[Path]:
+    return sorted(PACKAGE.rglob("*.py"))
+
+
+@pytest.mark.parametrize("path", package_files(), ids=lambda p: str(p.relative_to(ROOT)))
+def test_every_module_imports_only_its_layer_and_below(path):
+    assert not violations(path), f"{path.relative_to(ROOT)} imports {violations(path)}"
 
 
 def test_every_module_of_the_package_is_in_one_layer():
-    here = ROOT / "swarm_runtime"
-    modules = ({p.stem for p in here.glob("*.py")} - {"__init__"}) | {
-        p.parent.name for p in here.glob("*/__init__.py")}
-    assert modules == set(CORE) | set(RUNTIME), modules ^ (set(CORE) | set(RUNTIME))
+    loose = [p.name for p in PACKAGE.glob("*.py") if p.name != "__init__.py"]
+    layers = sorted(p.name for p in PACKAGE.iterdir() if (p / "__init__.py").exists())
+    assert not loose and layers == sorted(LAYERS), (loose, layers)
 
 
-def test_the_check_sees_a_forbidden_import(tmp_path):
-    """The test above can fail: a relative import of the runtime is caught."""
-    bad = tmp_path / "bad.py"
-    bad.write_text("from . import transport\nfrom .launcher import up\nimport zenoh.ext\n")
-    assert sorted(n for n in imports_of(bad) if forbidden(n)) == [
-        "swarm_runtime.launcher", "swarm_runtime.transport", "zenoh.ext"]
+@pytest.mark.parametrize("shell", ["agent", "world", "tools"])
+def test_the_shells_only_call_into_the_package(shell):
+    for path in sorted((ROOT / shell).glob("*.py")):
+        names = imports_of(path) - {"sys"}
+        assert all(n.startswith("swarm_runtime.") for n in names), (path.name, names)
+        assert len(path.read_text().splitlines()) <= 10, f"{path.name} is not a thin shell"
+
+
+def test_the_check_sees_a_forbidden_import(tmp_path, monkeypatch):
+    """The test above can fail: a relative import upwards, and zenoh in the core."""
+    core = tmp_path / "swarm_runtime" / "core"
+    core.mkdir(parents=True)
+    bad = core / "bad.py"
+    bad.write_text("from ..runtime import transport\nfrom .laws import x\nimport zenoh.ext\n"
+                   "from ..cli.report import print_run\n")
+    monkeypatch.setitem(globals(), "ROOT", tmp_path)
+    assert violations(bad) == ["swarm_runtime.cli.report", "swarm_runtime.runtime", "zenoh.ext"]

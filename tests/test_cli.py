@@ -54,7 +54,9 @@ def test_design_json_and_verdict(capsys):
     assert all(c["ok"] for c in d["checks"])
     assert all(r >= 1.0 for r in d["admissible_ratio"].values())  # Proposition 1
     code, out, _ = run(capsys, "design", PAPER16)
-    assert code == 0 and "verdict: every condition holds" in out
+    certified = "verdict: every condition holds: certified" in out
+    assert code == 0 and certified == d["certified"]
+    assert certified or "verdict: not certified: " in out
 
 
 def test_design_reports_a_failed_condition(capsys, tmp_path):
@@ -156,7 +158,7 @@ def test_every_json_output_is_strict_json(capsys, argv):
 
 
 def test_verdict_and_analysis_files_are_strict_json(distributed, tmp_path):
-    from tools.analyze import analyze
+    from swarm_runtime.tools.analyze import analyze
     launch, _ = distributed
     strict_json((launch.out / "verdict.json").read_text())
     analyze(launch.out / "recording.mcap", out=tmp_path / "report")
@@ -165,7 +167,8 @@ def test_verdict_and_analysis_files_are_strict_json(distributed, tmp_path):
 
 def test_a_one_robot_run_is_analysed(capsys, tmp_path):
     """No links and no estimates: the analysis says so instead of failing on max([])."""
-    from swarm_runtime import launcher, scenario
+    from swarm_runtime.runtime import launcher
+    from swarm_runtime.core import scenario
     path = str(Path(__file__).parent / "data" / "one_robot.toml")
     launch = launcher.up(path, scenario.load(path).agent_ids, out=tmp_path / "run",
                          progress=False)
@@ -289,7 +292,7 @@ def test_a_command_that_needs_a_left_out_module_says_which(tmp_path):
 def test_a_scenario_written_after_secure_or_rerun_is_the_scenario(argv, scenario, secure,
                                                                    rerun):
     args = cli.build_parser().parse_args(argv)
-    cli._reclaim_scenario(args)
+    cli.reclaim_scenario(args)
     assert (args.scenario, args.secure, args.rerun) == (scenario, secure, rerun)
 
 

@@ -10,9 +10,10 @@ import numpy as np
 import pytest
 import yaml
 
-from swarm_runtime import launcher, scenario, sim
-from swarm_runtime import design as designs
-from swarm_runtime.transport import free_port
+from swarm_runtime.runtime import launcher
+from swarm_runtime.core import scenario, sim
+from swarm_runtime.core import design as designs
+from swarm_runtime.runtime.transport import free_port
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -1,4 +1,4 @@
-"""Tests of swarm_runtime.design: observer bounds (eq. 14/15, Prop. 1), funnels, conditions
+"""Tests of core.design: observer bounds (eq. 14/15, Prop. 1), funnels, conditions
 (i)-(iii).
 
 The paper's case study (scenarios/paper16.toml) must be designed feasibly, every condition
@@ -18,21 +18,14 @@ from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
 from helpers import random_connected_graph
-from swarm_runtime import design as designs
-from swarm_runtime import graph as graphs
-from swarm_runtime import scenario as scenarios
-from swarm_runtime import stl
-from swarm_runtime.design import (
-    EstimateBound,
-    Exponential,
-    admissible_ratios,
-    componentwise_constraint_holds,
-    draw_initial_estimates,
-    initial_disagreement,
-    initial_states,
-    norm_constraint_holds,
-    rho_t_value,
-)
+from swarm_runtime.core import design as designs
+from swarm_runtime.core import graph as graphs
+from swarm_runtime.core import scenario as scenarios
+from swarm_runtime.core import stl
+from swarm_runtime.core.design import (EstimateBound, Exponential, admissible_ratios,
+                                       componentwise_constraint_holds, draw_initial_estimates,
+                                       initial_disagreement, initial_states,
+                                       norm_constraint_holds, rho_t_value)
 
 from conftest import PAPER16  # noqa: E402 - the shared path
 FAST = settings(max_examples=80, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -40,7 +33,7 @@ FAST = settings(max_examples=80, deadline=None, suppress_health_check=[HealthChe
 
 @pytest.fixture(scope="module")
 def paper():
-    from swarm_runtime import design_file
+    from swarm_runtime.runtime import design_file
     s = scenarios.load(PAPER16)
     return s, design_file.design_for(s, None)  # the session's design cache (conftest)
 
@@ -90,7 +83,7 @@ def test_a_step_c_check_on_formation_members_is_a_caveat_not_a_certificate(paper
     worst place it cannot, at their best place it can. The design holds on a caveat for
     cluster {1, 2, 3, 4} and is not certified; its other reader clusters hold at the
     worst case."""
-    from swarm_runtime import generate
+    from swarm_runtime.core import generate
     _, d = paper
     caveats = d.caveats()
     assert d.ok and caveats and not d.certified

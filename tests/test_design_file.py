@@ -9,8 +9,9 @@ import sys
 import numpy as np
 import pytest
 
-from swarm_runtime import design_file, scenario
-from swarm_runtime.design_file import DesignFileError
+from swarm_runtime.runtime import design_file
+from swarm_runtime.core import scenario
+from swarm_runtime.runtime.design_file import DesignFileError
 
 from helpers import ROOT
 
@@ -77,7 +78,7 @@ def test_a_process_given_another_scenarios_design_exits_2_with_the_reason(saved,
 
 
 def test_every_process_of_a_launch_gets_the_one_design(tmp_path, paper):
-    from swarm_runtime import launcher
+    from swarm_runtime.runtime import launcher
     s, _ = paper
     path = tmp_path / design_file.NAME
     commands = launcher.process_commands(str(PAPER16), s.agent_ids, "r", 7447, tmp_path, 10.0,
@@ -89,7 +90,7 @@ def test_every_process_of_a_launch_gets_the_one_design(tmp_path, paper):
 
 def test_a_saved_cache_serves_a_process_that_is_given_no_design_file(tmp_path, monkeypatch, paper):
     from swarm_runtime import cli
-    from swarm_runtime import design as designs
+    from swarm_runtime.core import design as designs
     s, d = paper
     cache = tmp_path / "cache"
     assert cli.main(["design", str(PAPER16), "--save", str(cache)]) == 0
@@ -145,7 +146,7 @@ ONE_ROBOT = ROOT / "tests" / "data" / "one_robot.toml"
 def test_a_design_made_once_is_kept_in_the_cache_and_not_made_again(tmp_path, monkeypatch):
     """The swarm commands design through the cache: the first call designs and writes the
     entry, the next loads it; a design without Step C (verify=False) is never kept."""
-    from swarm_runtime import design as designs
+    from swarm_runtime.core import design as designs
     s = scenario.load(ONE_ROBOT)
     cache = tmp_path / "cache"
     monkeypatch.setenv(design_file.CACHE_ENV, str(cache))

@@ -1,4 +1,4 @@
-"""Tests of swarm_runtime.dynamics: the omni robot's g_i, the printed coupling f_i, the disturbance.
+"""Tests of core.dynamics: the omni robot's g_i, the printed coupling f_i, the disturbance.
 
 Known answers: g g^T of the case-study robot in closed form, the sign of the coupling as
 printed in the paper, and the bounds the disturbance promises (|w| <= amplitude, a
@@ -14,9 +14,9 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from swarm_runtime import scenario as scenarios
-from swarm_runtime.dynamics import Disturbance, SwarmModel, omni_B, rotation
-from swarm_runtime.scenario import AgentSpec, CouplingSpec, DisturbanceSpec
+from swarm_runtime.core import scenario as scenarios
+from swarm_runtime.core.dynamics import Disturbance, SwarmModel, omni_B, rotation
+from swarm_runtime.core.scenario import AgentSpec, CouplingSpec, DisturbanceSpec
 
 from conftest import PAPER16  # noqa: E402 - the shared path
 FAST = settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])

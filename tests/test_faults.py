@@ -8,10 +8,11 @@ import numpy as np
 import pytest
 
 from helpers import running_swarm
-from swarm_runtime import design as designs
-from swarm_runtime import faults, launcher, scenario, sim
-from swarm_runtime.errors import ScenarioError
-from tools.analyze import analyze
+from swarm_runtime.core import design as designs
+from swarm_runtime.core import faults, scenario, sim
+from swarm_runtime.runtime import launcher
+from swarm_runtime.core.errors import ScenarioError
+from swarm_runtime.tools.analyze import analyze
 
 ROOT = Path(__file__).resolve().parents[1]
 from conftest import PAPER16  # noqa: E402 - the shared path
@@ -169,8 +170,8 @@ def test_a_fault_sent_to_a_running_swarm_acts_and_the_run_still_equals_the_refer
     import subprocess
     import sys
 
-    from swarm_runtime.faults import fault_from_json
-    from tools.recording import read_recording
+    from swarm_runtime.core.faults import fault_from_json
+    from swarm_runtime.tools.recording import read_recording
 
     out = tmp_path / "run"
     with running_swarm(str(PAPER16), out, "--horizon", "2", "--json", until_tick=30) as proc:

@@ -9,7 +9,7 @@ import threading
 
 import pytest
 
-from swarm_runtime import forking, transport
+from swarm_runtime.runtime import forking, transport
 
 
 def fork(tmp_path, *argv):
@@ -52,9 +52,11 @@ def test_a_child_that_raises_exits_1_with_its_traceback_in_its_log(tmp_path):
 
 
 def test_only_our_entry_points_are_forked():
-    assert forking.entry_point(["py", "-m", "agent", "--id", "3"]) == ("agent.main",
-                                                                     ["--id", "3"])
-    assert forking.entry_point(["py", "-m", "tools.recorder"]) == ("tools.recorder", [])
+    agent = "swarm_runtime.runtime.agent"
+    assert forking.entry_point(["py", "-m", agent, "--id", "3"]) == (agent, ["--id", "3"])
+    assert forking.entry_point(["py", "-m", "agent", "--id", "3"]) == (agent, ["--id", "3"])
+    assert forking.entry_point(["py", "-m", "tools.recorder"]) == (
+        "swarm_runtime.tools.recorder", [])
     assert forking.entry_point(["py", "-m", "http.server"]) is None
     assert forking.entry_point(["swarm", "router"]) is None
 

@@ -12,8 +12,8 @@ from pathlib import Path
 
 import pytest
 
-from swarm_runtime.transport import free_port
-from tools.recording import read_recording
+from swarm_runtime.runtime.transport import free_port
+from swarm_runtime.tools.recording import read_recording
 
 ROOT = Path(__file__).resolve().parents[1]
 from conftest import PAPER16_PATH as PAPER16  # noqa: E402 - the shared path

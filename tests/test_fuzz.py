@@ -12,9 +12,9 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from swarm_runtime import design as designs
-from swarm_runtime import generate, scenario
-from swarm_runtime.errors import SwarmError
+from swarm_runtime.core import design as designs
+from swarm_runtime.core import generate, scenario
+from swarm_runtime.core.errors import SwarmError
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -10,8 +10,9 @@ import networkx as nx
 import numpy as np
 import pytest
 
-from swarm_runtime import cli, design, feasibility, generate, scenario, stl
-from swarm_runtime.errors import ScenarioError
+from swarm_runtime import cli
+from swarm_runtime.core import design, feasibility, generate, scenario, stl
+from swarm_runtime.core.errors import ScenarioError
 
 SIZES = (2, 4, 7, 16, 33, 64)
 CASES = ([("random", n, kind) for n in SIZES for kind in generate.TASK_KINDS]

@@ -10,9 +10,10 @@ from pathlib import Path
 
 import pytest
 
-from swarm_runtime import launcher, scenario
-from tools.analyze import analyze
-from tools.recording import RecordingError, read_recording
+from swarm_runtime.runtime import launcher
+from swarm_runtime.core import scenario
+from swarm_runtime.tools.analyze import analyze
+from swarm_runtime.tools.recording import RecordingError, read_recording
 
 RING4 = Path(__file__).resolve().parent / "data" / "ring4.toml"
 

@@ -1,4 +1,4 @@
-"""Tests of swarm_runtime.graph: k-hop sets, M_i^kc, clusters and the paper's assumptions.
+"""Tests of core.graph: k-hop sets, M_i^kc, clusters and the paper's assumptions.
 
 Known answers come from the paper (Example 1, the Case Study's published 3-hop sets,
 clusters and cluster edges) and from the case-study notes that complete it; the lemmas (Lemma 3,
@@ -18,10 +18,10 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from swarm_runtime import graph as graphs
-from swarm_runtime import scenario
-from swarm_runtime.cli import graph_report
-from swarm_runtime.errors import ScenarioError
+from swarm_runtime.core import graph as graphs
+from swarm_runtime.core import scenario
+from swarm_runtime.cli.report import graph_report
+from swarm_runtime.core.errors import ScenarioError
 
 from conftest import PAPER16  # noqa: E402 - the shared path
 

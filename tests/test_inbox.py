@@ -8,7 +8,7 @@ import time
 
 import pytest
 
-from swarm_runtime.transport import Inbox, close_quietly, free_port, open_session
+from swarm_runtime.runtime.transport import Inbox, close_quietly, free_port, open_session
 
 
 @pytest.fixture

@@ -12,17 +12,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from swarm_runtime import design as designs
-from swarm_runtime import scenario as scenarios
-from swarm_runtime import stl
-from swarm_runtime.dynamics import SwarmModel
-from swarm_runtime.laws import (
-    FunnelBank,
-    TaskInstance,
-    control_input,
-)
-from swarm_runtime.node import AgentLaws, initial_agent_state
-from swarm_runtime.protocol import Observation
+from swarm_runtime.core import design as designs
+from swarm_runtime.core import scenario as scenarios
+from swarm_runtime.core import stl
+from swarm_runtime.core.dynamics import SwarmModel
+from swarm_runtime.core.laws import FunnelBank, TaskInstance, control_input
+from swarm_runtime.core.node import AgentLaws, initial_agent_state
+from swarm_runtime.core.protocol import Observation
 
 # `paper` (the case study and its design) is the session fixture of conftest.py.
 
@@ -329,8 +325,8 @@ def test_saturation_scales_each_input_to_the_bound_and_keeps_its_direction():
 
 
 def test_a_bad_actuator_bound_fails_at_load():
-    from swarm_runtime import scenario
-    from swarm_runtime.errors import ScenarioError
+    from swarm_runtime.core import scenario
+    from swarm_runtime.core.errors import ScenarioError
     text = (Path(__file__).resolve().parents[1] / "scenarios" / "paper16.toml").read_text()
     with pytest.raises(ScenarioError) as info:
         scenario.loads(text.replace("seed = 1\n", "seed = 1\nu_max = -2.0\n", 1))

@@ -1,4 +1,4 @@
-"""Tests of swarm_runtime.laws: the observer of eqs. (10)-(18), its sampled step and closed loop."""
+"""Tests of core.laws: the observer of eqs. (10)-(18), its sampled step and closed loop."""
 
 from __future__ import annotations
 
@@ -9,17 +9,11 @@ from hypothesis import strategies as st
 from scipy import optimize
 
 from helpers import random_connected_graph
-from swarm_runtime import design as designs
-from swarm_runtime import graph as graphs
-from swarm_runtime import scenario as scenarios
-from swarm_runtime.laws import (
-    disagreement,
-    observer_rate,
-    observer_step,
-    observer_update,
-    transform,
-    transform_jacobian,
-)
+from swarm_runtime.core import design as designs
+from swarm_runtime.core import graph as graphs
+from swarm_runtime.core import scenario as scenarios
+from swarm_runtime.core.laws import (disagreement, observer_rate, observer_step, observer_update,
+                                     transform, transform_jacobian)
 
 FAST = settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 FEW = settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow])

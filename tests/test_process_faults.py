@@ -16,14 +16,15 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from helpers import FakeSession, rogue_payloads, running_swarm
-from swarm_runtime import design as designs
-from swarm_runtime import launcher, protocol, scenario, sim
-from swarm_runtime.faults import event_order, fault_events
-from swarm_runtime.transport import LEASE_MS, lockstep_publisher, open_session
-from swarm_runtime.verdict import Verdict
-from tools.analyze import analyze
-from world.main import RECORDER_WINDOW
-from tools.recording import read_recording
+from swarm_runtime.core import design as designs
+from swarm_runtime.runtime import launcher
+from swarm_runtime.core import protocol, scenario, sim
+from swarm_runtime.core.faults import event_order, fault_events
+from swarm_runtime.runtime.transport import LEASE_MS, lockstep_publisher, open_session
+from swarm_runtime.core.verdict import Verdict
+from swarm_runtime.tools.analyze import analyze
+from swarm_runtime.runtime.world import RECORDER_WINDOW
+from swarm_runtime.tools.recording import read_recording
 
 ROOT = Path(__file__).resolve().parents[1]
 from conftest import PAPER16  # noqa: E402 - the shared path
@@ -224,7 +225,7 @@ def test_a_rogue_process_on_the_run_keys_is_counted_and_dropped(tmp_path, paper)
 
 @pytest.fixture(scope="module")
 def offline_agent(paper):
-    from agent.main import AgentProcess
+    from swarm_runtime.runtime.agent import AgentProcess
     s, d = paper
     return AgentProcess(d, 5, protocol.Keys("rogue"), FakeSession(), silence=1.0)
 
@@ -312,7 +313,7 @@ def test_an_agent_waits_for_a_live_world_that_is_still_gathering_the_others(pape
     past its own silence limit, and ends with the world's Stop when it comes."""
     import threading
 
-    from agent.main import AgentProcess
+    from swarm_runtime.runtime.agent import AgentProcess
     _, d = paper
     keys = protocol.Keys("gather")
     agent = AgentProcess(d, 5, keys, FakeSession(), silence=0.2)

@@ -1,4 +1,4 @@
-"""Tests of swarm_runtime.protocol's decoder on garbage, truncations, bit flips, foreign headers."""
+"""Tests of core.protocol's decoder on garbage, truncations, bit flips, foreign headers."""
 
 from __future__ import annotations
 
@@ -12,11 +12,9 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from helpers import EXAMPLE_IDS, EXAMPLES, KNOWN_TYPES, any_message, ids, ticks
-from swarm_runtime import protocol
-from swarm_runtime.protocol import (
-    HEADER, MAGIC, MAX_DIM, MAX_ENTRIES, MAX_TEXT, VERSION, WORLD,
-    ProtocolError, Recorded, decode,
-)
+from swarm_runtime.core import protocol
+from swarm_runtime.core.protocol import (HEADER, MAGIC, MAX_DIM, MAX_ENTRIES, MAX_TEXT, VERSION,
+                                         WORLD, ProtocolError, Recorded, decode)
 
 # decode must raise ProtocolError, and nothing else, on anything that is not a message
 # of the protocol: arbitrary bytes, truncations, bit flips, foreign headers, trailing

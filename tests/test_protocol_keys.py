@@ -1,4 +1,4 @@
-"""Tests of swarm_runtime.protocol's key layout of a run: prefixes, wildcards, run ids."""
+"""Tests of core.protocol's key layout of a run: prefixes, wildcards, run ids."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from helpers import ids
-from swarm_runtime.protocol import Keys
+from swarm_runtime.core.protocol import Keys
 
 
 # --- 4. keys ---------------------------------------------------------------------------

@@ -17,9 +17,9 @@ import pytest
 import rtamt
 
 from helpers import FakeSession, running_swarm
-from swarm_runtime import protocol, scenario, stl
-from tools.analyze import analyze, build_trace, load_scenario
-from tools.recording import RecordingError, read_recording
+from swarm_runtime.core import protocol, scenario, stl
+from swarm_runtime.tools.analyze import analyze, build_trace, load_scenario
+from swarm_runtime.tools.recording import RecordingError, read_recording
 
 ROOT = Path(__file__).resolve().parents[1]
 from conftest import PAPER16_PATH as PAPER16  # noqa: E402 - the shared path
@@ -282,7 +282,7 @@ def test_corrupted_recordings_never_raise_anything_but_a_recording_error(recordi
 
 
 def test_a_recorder_killed_mid_run_leaves_a_readable_recording(tmp_path):
-    from world.main import RECORDER_WINDOW
+    from swarm_runtime.runtime.world import RECORDER_WINDOW
     out = tmp_path / "run"
     until = 100
     with running_swarm(PAPER16, out, "--horizon", "2", "--json", until_tick=until) as proc:
@@ -306,14 +306,14 @@ def test_a_recorder_killed_mid_run_leaves_a_readable_recording(tmp_path):
 
 
 def paced_world(paper, *flags):
-    from world.main import WorldProcess, build_parser
+    from swarm_runtime.runtime.world import WorldProcess, build_parser
     _, d = paper
     args = build_parser().parse_args(["--scenario", str(PAPER16), "--recorder", *flags])
     return WorldProcess(d, protocol.Keys("r"), FakeSession(), args)
 
 
 def test_the_world_waits_for_a_recorder_that_falls_behind(paper):
-    from world.main import RECORDER_WINDOW
+    from swarm_runtime.runtime.world import RECORDER_WINDOW
     world = paced_world(paper, "--deadline", "0.5")
     keys = world.keys
     k = 3 * RECORDER_WINDOW
@@ -340,14 +340,14 @@ def test_the_world_stops_waiting_for_a_recorder_that_is_gone(paper):
 
 
 def design_of(s):
-    from swarm_runtime import design as designs
+    from swarm_runtime.core import design as designs
     return s, designs.design(s)
 
 
 @pytest.mark.ci
 def test_replay_to_rerun_round_trips_through_an_rrd_file(recording, tmp_path):
     """Headless: stream a recording to an .rrd, then read it back with the rerun CLI."""
-    from tools.live import replay
+    from swarm_runtime.tools.live import replay
     _, path = recording
     rrd = tmp_path / "replay.rrd"
     ticks = replay(path, "save", str(rrd))
@@ -379,7 +379,7 @@ def test_replay_to_rerun_round_trips_through_an_rrd_file(recording, tmp_path):
 
 
 def test_bad_rerun_flags_are_named():
-    from tools.live import parse_rerun_flag
+    from swarm_runtime.tools.live import parse_rerun_flag
     for bad in (["show"], ["save"], ["save", "x.txt"], ["spawn", "now"], ["connect", "a", "b"]):
         with pytest.raises(ValueError, match="--rerun"):
             parse_rerun_flag(bad)
@@ -397,7 +397,7 @@ def test_replay_serves_a_recording_to_a_viewer_that_connects(recording, tmp_path
     """Headless: `swarm replay --rerun serve PORT`, and a Rerun viewer process elsewhere that
     connects and saves what it receives; SIGTERM then ends the server cleanly."""
     _, path = recording
-    from swarm_runtime.transport import free_port
+    from swarm_runtime.runtime.transport import free_port
     port = free_port()
     swarm = Path(sys.executable).parent / "swarm"
     env = dict(os.environ, RERUN_ANALYTICS="false")
@@ -442,7 +442,7 @@ def test_replay_serves_a_recording_to_a_viewer_that_connects(recording, tmp_path
 
 
 def test_the_foxglove_layout_in_the_docs_is_the_one_the_code_builds(paper):
-    from tools.foxglove_layout import layout_json
+    from swarm_runtime.tools.foxglove_layout import layout_json
     _, d = paper
     committed = (Path(PAPER16).resolve().parents[1] / "docs" / "foxglove" / "paper16.json")
     assert committed.read_text() == layout_json(d), \
@@ -450,7 +450,7 @@ def test_the_foxglove_layout_in_the_docs_is_the_one_the_code_builds(paper):
 
 
 def test_every_topic_and_field_of_the_foxglove_layout_is_in_the_recording(recording, paper):
-    from tools.foxglove_layout import layout_json
+    from swarm_runtime.tools.foxglove_layout import layout_json
     _, path = recording
     _, d = paper
     text = layout_json(d)

@@ -13,8 +13,8 @@ from pathlib import Path
 import numpy as np
 
 from helpers import running_swarm
-from swarm_runtime import scenario
-from swarm_runtime.verdict import Verdict
+from swarm_runtime.core import scenario
+from swarm_runtime.core.verdict import Verdict
 
 ROOT = Path(__file__).resolve().parents[1]
 from conftest import PAPER16_PATH as PAPER16  # noqa: E402 - the shared path
@@ -103,9 +103,10 @@ def test_a_killed_agent_ends_the_run_with_a_clear_message_under_abort(tmp_path):
 
 
 def test_the_maths_imports_no_transport():
-    code = ("import sys; import swarm_runtime.sim, swarm_runtime.design, swarm_runtime.laws, "
-            "swarm_runtime.node, swarm_runtime.physics, swarm_runtime.protocol, "
-            "swarm_runtime.stl, swarm_runtime.graph, swarm_runtime.cli; "
+    code = ("import sys; import swarm_runtime.core.sim, swarm_runtime.core.design, "
+            "swarm_runtime.core.laws, swarm_runtime.core.node, swarm_runtime.core.physics, "
+            "swarm_runtime.core.protocol, swarm_runtime.core.stl, swarm_runtime.core.graph, "
+            "swarm_runtime.cli; "
             "bad = [m for m in ('zenoh', 'mcap', 'rerun') if m in sys.modules]; "
             "assert not bad, bad")
     subprocess.run([sys.executable, "-c", code], check=True, cwd=ROOT)
@@ -132,7 +133,7 @@ def test_a_reader_that_goes_away_stops_nothing(tmp_path):
 
 
 def test_a_flood_of_dropped_messages_is_logged_in_a_few_lines(monkeypatch):
-    from swarm_runtime import transport
+    from swarm_runtime.runtime import transport
     now = [0.0]
     monkeypatch.setattr(transport.time, "monotonic", lambda: now[0])
     lines = []
@@ -161,7 +162,7 @@ def test_sigterm_to_swarm_up_stops_the_run_cleanly(tmp_path):
     assert v["supervisor"]["message"].startswith("interrupted; run cut short")
     assert "Traceback" not in stderr
     assert not any(_alive(p) for p in pids.values()), "a process was left behind"
-    from tools.analyze import analyze
+    from swarm_runtime.tools.analyze import analyze
     report = analyze(out / "recording.mcap")
     assert report["complete"] and report["stop_reason"] == "stopped early by SIGTERM"
 

@@ -1,4 +1,4 @@
-"""Tests of swarm_runtime.scenario: the case-study file, and strict loading.
+"""Tests of core.scenario: the case-study file, and strict loading.
 
 Every malformed scenario must fail at load with a ScenarioError whose message (and
 ``.field``) names what is wrong: an unknown key, a wrong type, a missing field, an agent
@@ -14,9 +14,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from swarm_runtime import scenario
-from swarm_runtime import stl
-from swarm_runtime.errors import ScenarioError, StlSyntaxError
+from swarm_runtime.core import scenario
+from swarm_runtime.core import stl
+from swarm_runtime.core.errors import ScenarioError, StlSyntaxError
 
 from conftest import PAPER16  # noqa: E402 - the shared path
 PAPER16_TEXT = PAPER16.read_text(encoding="utf-8")

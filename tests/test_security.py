@@ -17,14 +17,15 @@ from cryptography import x509
 from cryptography.x509.oid import NameOID
 
 from helpers import FakeSession, rogue_payloads, running_swarm
-from swarm_runtime import design as designs
-from swarm_runtime import protocol, security, sim
-from swarm_runtime.certs import (CertificateError, create_authority, identities,
-                                 identity_files)
+from swarm_runtime.core import design as designs
+from swarm_runtime.core import protocol, sim
+from swarm_runtime.runtime import security
+from swarm_runtime.runtime.certs import (CertificateError, create_authority, identities,
+                                         identity_files)
 from swarm_runtime.cli import main as swarm
-from swarm_runtime.faults import Fault, fault_to_json
-from swarm_runtime.transport import (ConnectError, Inbox, free_port, lockstep_publisher,
-                                     open_session)
+from swarm_runtime.core.faults import Fault, fault_to_json
+from swarm_runtime.runtime.transport import (ConnectError, Inbox, free_port, lockstep_publisher,
+                                             open_session)
 
 ROOT = Path(__file__).resolve().parents[1]
 from conftest import PAPER16  # noqa: E402 - the shared path
@@ -58,9 +59,9 @@ def test_each_agent_may_put_on_its_own_keys_and_hear_only_its_world_key_and_neig
 def test_every_process_declares_exactly_keys_its_grant_names(paper, tmp_path):
     """The processes' own subscriptions, publishers and tokens are in their grants, key
     for key: no wildcard wider than the rules (the rules would deny it)."""
-    from agent.main import AgentProcess
-    from tools.recorder import Recorder
-    from world.main import WorldProcess, build_parser
+    from swarm_runtime.runtime.agent import AgentProcess
+    from swarm_runtime.tools.recorder import Recorder
+    from swarm_runtime.runtime.world import WorldProcess, build_parser
     s, d = paper
     keys = protocol.Keys("r")
     grants = security.run_grants(s, keys)
@@ -133,7 +134,7 @@ def test_certificates_name_their_identity_and_a_missing_or_wrong_one_is_named(tm
     (["--connect", "tcp/127.0.0.1:7447"], "speaks only TLS; use tls/127.0.0.1:7447"),
 ])
 def test_an_agent_refuses_a_secure_setting_it_cannot_honour(tmp_path, argv, message, capsys):
-    from agent.main import main
+    from swarm_runtime.runtime.agent import main
     certs = create_authority(tmp_path / "c", identities([3]))
     code = main(["--scenario", str(PAPER16), "--id", "3", "--secure", str(certs), *argv])
     assert code == 2

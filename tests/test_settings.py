@@ -13,16 +13,16 @@ from pathlib import Path
 
 import pytest
 
-from swarm_runtime.errors import SwarmError
-from swarm_runtime.transport import (close_quietly, config_from_file, connect_endpoints,
-                                     free_port, open_session)
+from swarm_runtime.core.errors import SwarmError
+from swarm_runtime.runtime.transport import (close_quietly, config_from_file, connect_endpoints,
+                                             free_port, open_session)
 
 ROOT = Path(__file__).resolve().parents[1]
 from conftest import PAPER16_PATH as PAPER16  # noqa: E402 - the shared path
 
 
 def parsed(monkeypatch, env: dict, *argv):
-    from agent.main import build_parser
+    from swarm_runtime.runtime.agent import build_parser
     for name in ("SWARM_MODE", "SWARM_CONNECT", "SWARM_RUN", "SWARM_ZENOH_CONFIG"):
         monkeypatch.delenv(name, raising=False)
     for name, value in env.items():
@@ -85,13 +85,13 @@ def test_the_configuration_file_is_the_base_of_the_session(tmp_path):
 
 
 def test_connection_settings_are_built_once_with_each_roles_default_endpoints(monkeypatch):
-    from swarm_runtime.transport import Connection
+    from swarm_runtime.runtime.transport import Connection
     agent = Connection.from_args(parsed(monkeypatch, {}))
     assert agent == Connection("client", ("tcp/127.0.0.1:7447",), (), "default", None, None)
     mine = Connection.from_args(parsed(monkeypatch, {"SWARM_RUN": "r7"}, "--mode", "router",
                                        "--listen", "tcp/0.0.0.0:9000", "--secure", "certs"))
     assert mine == Connection("router", (), ("tcp/0.0.0.0:9000",), "r7", "certs", None)
-    from world.main import build_parser
+    from swarm_runtime.runtime.world import build_parser
     world = Connection.from_args(build_parser().parse_args(["--scenario", PAPER16]), "world")
     assert (world.mode, world.connect, world.listen) == ("router", (), ("tcp/127.0.0.1:7447",))
     world = Connection.from_args(build_parser().parse_args(
@@ -100,14 +100,14 @@ def test_connection_settings_are_built_once_with_each_roles_default_endpoints(mo
 
 
 def test_a_mode_from_the_environment_is_checked_when_the_settings_are_built(monkeypatch):
-    from swarm_runtime.transport import Connection
+    from swarm_runtime.runtime.transport import Connection
     with pytest.raises(SwarmError, match="SWARM_MODE='bridge'"):
         Connection.from_args(parsed(monkeypatch, {"SWARM_MODE": "bridge"}))
 
 
 def test_the_recorder_connects_to_the_embedded_default_in_any_mode(monkeypatch):
-    from swarm_runtime.transport import Connection
-    from tools.recorder import build_parser
+    from swarm_runtime.runtime.transport import Connection
+    from swarm_runtime.tools.recorder import build_parser
     for name in ("SWARM_MODE", "SWARM_CONNECT", "SWARM_RUN", "SWARM_ZENOH_CONFIG"):
         monkeypatch.delenv(name, raising=False)
     args = build_parser().parse_args(["--scenario", PAPER16, "--out", "x.mcap",

@@ -11,8 +11,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from swarm_runtime import design as designs
-from swarm_runtime import scenario, sim, stl
+from swarm_runtime.core import design as designs
+from swarm_runtime.core import scenario, sim, stl
 
 from conftest import PAPER16_PATH as PAPER16  # noqa: E402 - the shared path
 
@@ -143,10 +143,10 @@ def test_modes_agree_on_the_verdict(lockstep, continuous, paper_design):
 
 def test_onboard_law_at_the_tick_is_the_input_the_agents_sent(paper_design):
     """The two-rate hold re-evaluates the same law: at t_k it gives u_i(k) back."""
-    from swarm_runtime.dynamics import SwarmModel
-    from swarm_runtime.node import AgentLaws, initial_agent_state
-    from swarm_runtime.protocol import Observation
-    from swarm_runtime.physics import WorldPhysics
+    from swarm_runtime.core.dynamics import SwarmModel
+    from swarm_runtime.core.node import AgentLaws, initial_agent_state
+    from swarm_runtime.core.protocol import Observation
+    from swarm_runtime.core.physics import WorldPhysics
 
     s = paper_design.scenario
     model = SwarmModel.build(s.agents, s.coupling)

@@ -15,8 +15,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from swarm_runtime import design as designs
-from swarm_runtime import feasibility, generate, scenario, sim, stl
+from swarm_runtime.core import design as designs
+from swarm_runtime.core import feasibility, generate, scenario, sim, stl
 
 from conftest import PAPER16_PATH, ROOT
 

@@ -8,29 +8,12 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from helpers import CASE_STUDY, FAST, STATE_SIZES, local_predicates
-from swarm_runtime import stl
-from swarm_runtime.stl import (
-    Always,
-    And,
-    Eventually,
-    EventuallyAlways,
-    LinearPredicate,
-    NormPredicate,
-    Not,
-    TrueFormula,
-    agents_of,
-    conjunction,
-    format_formula,
-    non_temporal,
-    parse,
-    predicate_value,
-    predicates_of,
-    robustness,
-    robustness_trace,
-    smooth_robustness,
-    temporal_robustness,
-    window,
-)
+from swarm_runtime.core import stl
+from swarm_runtime.core.stl import (Always, And, Eventually, EventuallyAlways, LinearPredicate,
+                                    NormPredicate, Not, TrueFormula, agents_of, conjunction,
+                                    format_formula, non_temporal, parse, predicate_value,
+                                    predicates_of, robustness, robustness_trace,
+                                    smooth_robustness, temporal_robustness, window)
 
 # --------------------------------------------------------------------------------------
 # The paper's case study (section "Case Study"): phi_1 .. phi_16

@@ -10,23 +10,10 @@ from hypothesis import assume, given
 from hypothesis import strategies as st
 
 from helpers import CASE_STUDY, FAST, STATE_SIZES, local_predicates, small
-from swarm_runtime.stl import (
-    NormPredicate,
-    Not,
-    TrueFormula,
-    agents_of,
-    conjunction,
-    non_temporal,
-    parse,
-    predicate_gradient,
-    predicate_value,
-    predicates_of,
-    robustness,
-    robustness_gradient,
-    smooth_min,
-    smooth_robustness,
-    softmin_weights,
-)
+from swarm_runtime.core.stl import (NormPredicate, Not, TrueFormula, agents_of, conjunction,
+                                    non_temporal, parse, predicate_gradient, predicate_value,
+                                    predicates_of, robustness, robustness_gradient, smooth_min,
+                                    smooth_robustness, softmin_weights)
 
 # --------------------------------------------------------------------------------------
 # Robustness values

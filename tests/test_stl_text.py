@@ -1,4 +1,4 @@
-"""Tests of swarm_runtime.stl's text form: parsing, formatting, round trips and syntax errors."""
+"""Tests of core.stl's text form: parsing, formatting, round trips and syntax errors."""
 
 from __future__ import annotations
 
@@ -7,19 +7,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from helpers import CASE_STUDY
-from swarm_runtime.errors import StlSyntaxError
-from swarm_runtime.stl import (
-    Always,
-    And,
-    Eventually,
-    EventuallyAlways,
-    LinearPredicate,
-    NormPredicate,
-    Not,
-    TrueFormula,
-    format_formula,
-    parse,
-)
+from swarm_runtime.core.errors import StlSyntaxError
+from swarm_runtime.core.stl import (Always, And, Eventually, EventuallyAlways, LinearPredicate,
+                                    NormPredicate, Not, TrueFormula, format_formula, parse)
 
 # --------------------------------------------------------------------------------------
 # Parsing: accepted forms

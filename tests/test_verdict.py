@@ -1,4 +1,4 @@
-"""The typed verdict (swarm_runtime/verdict.py): its JSON is verdict.json, key for key; it
+"""The typed verdict (swarm_runtime/core/verdict.py): its JSON is verdict.json, key for key; it
 reads back to the same verdict; and a damaged one is an error that names the field."""
 
 from __future__ import annotations
@@ -12,9 +12,10 @@ from pathlib import Path
 
 import pytest
 
-from swarm_runtime import jsonio, launcher, sim
-from swarm_runtime.errors import SwarmError
-from swarm_runtime.verdict import COUNTERS, DistributedReport, Verdict, VerdictError
+from swarm_runtime.core import jsonio, sim
+from swarm_runtime.runtime import launcher
+from swarm_runtime.core.errors import SwarmError
+from swarm_runtime.core.verdict import COUNTERS, DistributedReport, Verdict, VerdictError
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -1,1 +1,2 @@
-"""The world process: the physics of the swarm, in lockstep with the agents."""
+"""``python -m world``: the world process, run from the project's directory (the compose
+file's world service). The process itself is ``swarm_runtime.runtime.world``."""

@@ -1,5 +1,5 @@
 import sys
 
-from world.main import main
+from swarm_runtime.runtime.world import main
 
 sys.exit(main())

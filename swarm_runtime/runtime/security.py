@@ -42,7 +42,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from .certs import agent_name, identity_files
-from .protocol import Keys
+from ..core.protocol import Keys
 
 HUBS = ("world", "router")  # the identities a spoke may find at the other end of its link
 LIVELINESS_WATCH = ("declare_liveliness_subscriber", "liveliness_query")

@@ -25,8 +25,8 @@ from pathlib import Path
 
 import numpy as np
 
-from swarm_runtime.errors import require
-from tools.scene import goal_regions, uncertainty_radius
+from ..core.errors import require
+from .scene import goal_regions, uncertainty_radius
 
 TRAIL_EVERY = 10  # ticks between trail updates (a trail is re-sent whole)
 SERVE_PORT = 9876  # Rerun's own default gRPC port
@@ -161,7 +161,7 @@ class RerunSink:
             rec.log(f"{base}/funnel_lower", rr.Scalars(task.rho_max - float(d["Gamma_bar"])))
 
     def send_trace(self, trace) -> None:
-        """A whole recorded run (``tools.analyze.Trace``), one ``send_columns`` per entity
+        """A whole recorded run (``analyze.Trace``), one ``send_columns`` per entity
         and time series: what ``tick`` logs at each tick, in one go."""
         rr, rec = self.rr, self.rec
         times = np.asarray(trace.times, dtype=float)
@@ -228,9 +228,9 @@ class RerunSink:
 def replay(path, mode: str, target: str | None, progress=None, serving=None) -> int:
     """Send a recording to Rerun as columns, with the view a live run gets. In serve mode,
     ``serving(url)`` is called once the recording is sent (it returns when the user is done)."""
-    from swarm_runtime import design_file
-    from tools.analyze import build_trace, load_scenario
-    from tools.recording import read_recording
+    from ..runtime import design_file
+    from .analyze import build_trace, load_scenario
+    from .recording import read_recording
 
     rec = read_recording(path, progress=progress)
     s = load_scenario(rec)

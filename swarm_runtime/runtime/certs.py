@@ -32,7 +32,7 @@ from cryptography.hazmat.primitives import hashes, serialization
 from cryptography.hazmat.primitives.asymmetric import ec
 from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
 
-from .errors import SwarmError
+from ..core.errors import SwarmError
 
 CA_FILE = "ca.pem"
 VALID_DAYS = 30

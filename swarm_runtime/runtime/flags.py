@@ -1,6 +1,6 @@
 """Command-line flags that more than one command or process takes, defined once.
 
-The ``swarm`` commands (``cli.py``) and the processes of a run (``python -m agent``,
+The ``swarm`` commands (``cli``) and the processes of a run (``python -m agent``,
 ``world``, ``tools.recorder``) share the timing overrides and their checks; the connection
 flags are in ``transport.add_zenoh_flags``.
 """

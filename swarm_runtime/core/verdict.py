@@ -42,7 +42,7 @@ class VerdictError(SwarmError, ValueError):
 
 
 # The counters a verdict may hold, and the type each must have when present: the reference
-# simulator's (sim.py), then the world's (world/main.py). The dict is open (a counter is
+# simulator's (sim.py), then the world's (runtime/world.py). The dict is open (a counter is
 # added without a new version); the first four are always there. docs/runtime.md says what
 # each counts.
 COUNTERS: dict[str, str] = {

@@ -5,7 +5,8 @@ kernels: about 1 s of CPU each. Seventeen of them (or 65) starting at once on tw
 spent most of the start-up doing that, each for itself. ``swarm up`` does it once, in
 the supervisor (``preload``), and forks every child from there (``Forked``): each child
 is still its own OS process, with its own pid, log, session and exit status, running
-the same ``main(argv)`` as ``python -m agent`` (or ``world``, ``tools.recorder``).
+the same ``main(argv)`` as ``python -m swarm_runtime.runtime.agent`` (or ``.world``,
+``swarm_runtime.tools.recorder``).
 
 Fork is safe only while the forking process has opened no Zenoh session and runs no
 thread but its main one (``safe``): ``swarm up`` forks before it opens its own session.
@@ -25,8 +26,12 @@ import threading
 import time
 import traceback
 
-# The modules that ``python -m NAME`` runs, and where their ``main(argv)`` lives.
-ENTRY_POINTS = {"world": "world.main", "agent": "agent.main", "tools.recorder": "tools.recorder"}
+# The modules that ``python -m NAME`` runs (the package's, and the repository's shells
+# ``agent``, ``world`` and ``tools.recorder`` over them), and where their ``main(argv)`` lives.
+MAINS = {"world": "swarm_runtime.runtime.world", "agent": "swarm_runtime.runtime.agent",
+         "recorder": "swarm_runtime.tools.recorder"}
+ENTRY_POINTS = {"world": MAINS["world"], "agent": MAINS["agent"],
+                "tools.recorder": MAINS["recorder"]} | {m: m for m in MAINS.values()}
 PR_SET_PDEATHSIG = 1  # prctl: the signal a child gets when its parent dies
 PR_SET_NAME = 15  # prctl: the thread's name, which ps and top show (15 bytes)
 

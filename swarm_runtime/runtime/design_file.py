@@ -33,7 +33,7 @@ import os
 import pickle
 from pathlib import Path
 
-from .errors import SwarmError
+from ..core.errors import SwarmError
 
 FORMAT = "swarm-runtime design"
 VERSION = 1
@@ -63,7 +63,7 @@ def scenario_digest(s) -> str:
 def code_digest() -> str:
     """SHA-256 of the design code of this installation."""
     h = hashlib.sha256()
-    here = Path(__file__).resolve().parent
+    here = Path(__file__).resolve().parents[1] / "core"
     for name in _DESIGN_CODE:
         files = sorted((here / name).glob("*.py")) if (here / name).is_dir() else [here / name]
         for path in files:  # a package: each of its modules, in name order
@@ -115,7 +115,7 @@ def load(path: str | Path, s):
                                       f"({type(exc).__name__})") from None
     except OSError as exc:
         raise DesignFileError(f"--design {path}: cannot read it: {exc.strerror}") from None
-    from .design import Design
+    from ..core.design import Design
     if not isinstance(d, Design):
         raise DesignFileError(f"--design {path}: the file holds no design")
     return d
@@ -149,7 +149,7 @@ def design_for(s, path: str | Path | None, verify: bool = True):
             return load(cached_path(s, cache), s)
         except DesignFileError as exc:  # made by other code, or damaged: design it again
             stale = f" (its entry cannot serve: {str(exc).split(': ', 1)[-1]})"
-    from .design import design
+    from ..core.design import design
     try:
         d = design(s, verify=verify)
     except ModuleNotFoundError as exc:

@@ -1,7 +1,7 @@
 """A Foxglove layout for a scenario's recordings and live runs (``swarm layout FILE``).
 
 Built with the Foxglove SDK's layout types (``foxglove.layouts``), on the recording's
-topics (``tools/recording.py``), which carry no run id, so one layout serves every run of
+topics (``recording.py``), which carry no run id, so one layout serves every run of
 the scenario. On the left, the 3D panel: ``/world/scene`` (robots, links, target regions,
 uncertainty discs) and ``/world/poses``, from above. On the right, two tabs:
 
@@ -22,7 +22,7 @@ import json
 
 import numpy as np
 
-from swarm_runtime.errors import require
+from ..core.errors import require
 
 GRID_COLUMNS = 4  # task plots per row
 

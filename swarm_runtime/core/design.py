@@ -35,8 +35,8 @@ from . import graph as graphs
 from . import stl
 from .design_checks import Check, admissible_ratios, check_design
 from .design_start import draw_initial_estimates, initial_states, optimal_robustness
-from .design_checks import (componentwise_constraint_holds,  # noqa: F401 - importable from here too
-                            initial_disagreement, norm_constraint_holds)
+from .design_checks import (componentwise_constraint_holds, initial_disagreement,  # noqa: F401 - importable from here too
+                            norm_constraint_holds)
 from .design_tick import START_SPEED_MARGIN, certified_timing, observer_tick, start_speed
 from .scenario import FunnelSpec, Scenario
 

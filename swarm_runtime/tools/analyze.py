@@ -17,11 +17,11 @@ from pathlib import Path
 
 import numpy as np
 
-from swarm_runtime import design_file
-from swarm_runtime import jsonio, scenario, stl
-from swarm_runtime.errors import require
-from tools.recording import Recording, RecordingError, read_recording
-from tools.scene import goal_regions, uncertainty_radius
+from ..runtime import design_file
+from ..core import jsonio, scenario, stl
+from ..core.errors import require
+from .recording import Recording, RecordingError, read_recording
+from .scene import goal_regions, uncertainty_radius
 
 
 @dataclass

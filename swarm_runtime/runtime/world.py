@@ -12,7 +12,7 @@ message), and drives its robot with ``--missing-input``: ``hold`` (its last hold
 onboard loop running on frozen estimates) or ``zero`` (no input). When its token comes
 back, or a late input shows it working, the world names a tick ``REJOIN_AHEAD`` ticks
 ahead from which everyone waits for it again (repeating it every tick until then); the
-agent re-initialises its estimates there (``agent/main.py``). With ``--on-loss abort`` the
+agent re-initialises its estimates there (``runtime/agent.py``). With ``--on-loss abort`` the
 world ends the run at the first loss.
 SIGTERM, or a first SIGINT, stops the run early: the world ends the tick it is in (an input
 it is waiting for included), publishes its Stop and writes the verdict, marked "stopped
@@ -33,15 +33,15 @@ from typing import Any
 
 import numpy as np
 
-from swarm_runtime import design_file, jsonio, kernels
-from swarm_runtime import protocol, scenario, sim
-from swarm_runtime.errors import (EXIT_BAD_INPUT, EXIT_CUT_SHORT, EXIT_FAILED, EXIT_INTERRUPTED,
-                                   EXIT_OK, SwarmError)
-from swarm_runtime.faults import event_order, fault_events, fault_from_json, fault_to_json
-from swarm_runtime.transport import (LEASE_MS, Connection, Deadline, Inbox, ThrottledLog,
-                                     add_process_flags, add_zenoh_flags, close_quietly,
-                                     lockstep_publisher, timing_overrides)
-from swarm_runtime.verdict import DistributedReport
+from . import design_file
+from ..core import jsonio, kernels
+from ..core import protocol, scenario, sim
+from ..core.errors import (EXIT_BAD_INPUT, EXIT_CUT_SHORT, EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK,
+                           SwarmError)
+from ..core.faults import event_order, fault_events, fault_from_json, fault_to_json
+from .transport import (LEASE_MS, Connection, Deadline, Inbox, ThrottledLog, add_process_flags,
+                        add_zenoh_flags, close_quietly, lockstep_publisher, timing_overrides)
+from ..core.verdict import DistributedReport
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -152,7 +152,7 @@ class WorldProcess:
         self.pub_obs = {i: lockstep_publisher(session, keys.observation(i)) for i in self.ids}
         self.pub_ctl = lockstep_publisher(session, keys.world_control)
         self.pub_faults = lockstep_publisher(session, keys.faults)
-        from swarm_runtime.faults import schedule_for
+        from ..core.faults import schedule_for
         self.fault_events = schedule_for(d.scenario).events()
         self.token = session.liveliness().declare_token(keys.world_alive)
         self.alive: set[int] = set()
@@ -452,7 +452,7 @@ class WorldProcess:
         """
         from dataclasses import replace
 
-        from swarm_runtime.errors import ScenarioError
+        from ..core.errors import ScenarioError
         try:
             command = protocol.decode(payload)
             if not isinstance(command, protocol.FaultCommand):
@@ -516,3 +516,7 @@ class WorldProcess:
         if result.status == 4:
             return EXIT_CUT_SHORT
         return EXIT_OK if verdict.held else EXIT_FAILED
+
+
+if __name__ == "__main__":
+    sys.exit(main())

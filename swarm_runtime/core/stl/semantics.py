@@ -257,7 +257,7 @@ def robustness(psi, states: Mapping[int, np.ndarray]) -> float:
     The case study's phi_1 asks robot 1 to be within sqrt(7.05) m of (0, 2); at (0, 1)
     it is 1 m away, so rho = 7.05 - 1 = 6.05:
 
-    >>> from swarm_runtime import stl
+    >>> from swarm_runtime.core import stl
     >>> phi = stl.parse("G[4,5](|p1 - [0, 2]|^2 <= 7.05)")
     >>> round(robustness(phi.psi, {1: np.array([0.0, 1.0, 0.0])}), 6)
     6.05

@@ -585,7 +585,7 @@ class Membership(_FromWorld):
 class Recorded:
     """The recorder has written (and flushed) every tick up to ``tick``.
 
-    The world reads it to stay at most ``world.main.RECORDER_WINDOW`` ticks ahead of the
+    The world reads it to stay at most ``runtime.world.RECORDER_WINDOW`` ticks ahead of the
     recording, so that a recorder that crashes loses at most that many ticks.
     """
 

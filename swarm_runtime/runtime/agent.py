@@ -1,7 +1,7 @@
 """``python -m agent --scenario FILE --id I``: one agent as its own process.
 
 It hears only its own world key, the world's control key and its direct neighbours'
-keys, and runs ``swarm_runtime.node.AgentLaws`` unchanged (see ``node.py`` for the
+keys, and runs ``swarm_runtime.core.node.AgentLaws`` unchanged (see ``node.py`` for the
 tick semantics). Exit status: 0 when the world ended the run, 2 for bad input,
 3 when the world is gone or silent.
 
@@ -22,17 +22,16 @@ import sys
 import time
 from collections import Counter, defaultdict
 
-from swarm_runtime import design_file, kernels
-from swarm_runtime import protocol, scenario
-from swarm_runtime.dynamics import SwarmModel
-from swarm_runtime.errors import (EXIT_BAD_INPUT, EXIT_CUT_SHORT, EXIT_INTERRUPTED, EXIT_OK,
-                                   SwarmError)
-from swarm_runtime.faults import LinkLayer, fault_from_json, schedule_for
-from swarm_runtime.node import AgentLaws, initial_agent_state
-from swarm_runtime.certs import agent_name
-from swarm_runtime.transport import (add_process_flags, add_zenoh_flags, close_quietly,
-                                     Connection, Deadline, Inbox, lockstep_publisher,
-                                     not_connected, ThrottledLog, timing_overrides)
+from . import design_file
+from ..core import kernels
+from ..core import protocol, scenario
+from ..core.dynamics import SwarmModel
+from ..core.errors import EXIT_BAD_INPUT, EXIT_CUT_SHORT, EXIT_INTERRUPTED, EXIT_OK, SwarmError
+from ..core.faults import LinkLayer, fault_from_json, schedule_for
+from ..core.node import AgentLaws, initial_agent_state
+from .certs import agent_name
+from .transport import (add_process_flags, add_zenoh_flags, close_quietly, Connection, Deadline,
+                        Inbox, lockstep_publisher, not_connected, ThrottledLog, timing_overrides)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -304,3 +303,7 @@ class AgentProcess:
         if self.stop is not None and self.stop.tick >= 0:
             return EXIT_OK
         return EXIT_CUT_SHORT  # it ended without the world's Stop
+
+
+if __name__ == "__main__":
+    sys.exit(main())

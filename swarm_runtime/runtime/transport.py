@@ -22,7 +22,7 @@ from typing import Any
 
 import zenoh
 
-from .errors import SwarmError
+from ..core.errors import SwarmError
 from .flags import add_timing_flags, timing_overrides  # noqa: F401 - for the processes
 
 DEFAULT_PORT = 7447

@@ -7,7 +7,7 @@ Plot, Raw Messages and 3D panels open it):
   decoded message, with the schema of its type (``swarm.Observation`` ...);
 - ``/world/poses`` (``foxglove.PosesInFrame``): every agent's pose at each tick;
 - ``/world/scene`` (``foxglove.SceneUpdate``): per tick, the robots, the communication and
-  task links, the target regions and the observers' uncertainty regions (``tools.scene``);
+  task links, the target regions and the observers' uncertainty regions (``scene.py``);
 - ``/derived/task/<i>``: per tick, agent i's estimated robustness rho_hat, its funnel
   (rho_max, rho_max - Gamma_bar), e, and the true robustness;
 - ``/derived/estimate/<i>/<j>``: per tick, agent i's disagreement on agent j against
@@ -21,7 +21,7 @@ The file is chunked and zstd-compressed, with message indexes and a summary, so 
 Foxglove seeks in it and indexed readers (``mcap.reader.make_reader``) read it.
 
 Crash safety: the recorder ends a chunk (``RecordingWriter.flush``) every few ticks,
-before it tells the world what is on disk (``tools.recorder.ACK_EVERY``), so a recorder
+before it tells the world what is on disk (``recorder.ACK_EVERY``), so a recorder
 killed with SIGKILL loses at most the chunk in progress; ``read_recording`` reads up to
 the break and says where it ended.
 """
@@ -39,8 +39,9 @@ from mcap.records import Channel, Chunk, Message, Metadata
 from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 
-from swarm_runtime import protocol
-from swarm_runtime.errors import SwarmError
+from ..core import protocol
+from ..core.errors import SwarmError
+from ..core.verdict import Verdict
 
 # The recorder writes every message of the run, so its JSON encoder sets how fast a run
 # can go with a recording: orjson writes arrays directly and, as ``plain`` does, writes
@@ -59,7 +60,7 @@ def _object_schema(title: str, properties: dict) -> bytes:
 
 NUMBER = {"type": "number"}
 VECTOR = {"type": "array", "items": {"type": ["number", "null"]}}
-# A field's annotation in swarm_runtime.protocol -> its JSON schema (as message_json writes it).
+# A field's annotation in core.protocol -> its JSON schema (as message_json writes it).
 _FIELD_TYPES: dict[str, dict] = {"int": {"type": "integer"},
                                  "float": {"type": ["number", "null"]},
                                  "str": {"type": "string"}, "bool": {"type": "boolean"},
@@ -92,7 +93,7 @@ def _obj(**properties) -> dict:
             "additionalProperties": False}
 
 
-# Foxglove's SceneUpdate, for the primitives that tools/scene.py draws (the field names of
+# Foxglove's SceneUpdate, for the primitives that scene.py draws (the field names of
 # Foxglove's message schemas; tests/test_recording.py builds each message with foxglove-sdk).
 _XYZ = _obj(x=NUMBER, y=NUMBER, z=NUMBER)
 _POSE = _obj(position=_XYZ, orientation=_obj(x=NUMBER, y=NUMBER, z=NUMBER, w=NUMBER))
@@ -315,3 +316,25 @@ def recorded_until(path: str | Path) -> tuple[float | None, str]:
 
 __all__ = ["RecordingWriter", "read_recording", "recorded_until", "Recording", "RecordingError",
            "plain", "McapError"]
+
+
+def coverage_gap(path: Path, verdict: Verdict | None) -> str:
+    """Why the recording at ``path`` does not cover the run the verdict describes ("" if
+    it does): missing, unreadable, broken off, or ending before the world's last tick."""
+    if not path.exists():
+        return "recording missing: the recorder wrote no file"
+    try:
+        last, unfinished = recorded_until(path)
+    except RecordingError as exc:
+        return f"recording unreadable: {exc}"
+    if verdict is None:
+        return ""  # nothing to compare with: the world's own failure says it
+    tick = verdict.timing.tick
+    end = verdict.ticks * tick if tick else None
+    ends = f"ends at t = {last:.3f} s" if last is not None else "holds no message"
+    of = f" of {end:.3f} s" if end is not None else ""
+    if unfinished:
+        return f"recording incomplete: {ends}{of} ({unfinished})"
+    if end is not None and (last is None or last < end - tick / 2):
+        return f"recording incomplete: {ends}{of}"
+    return ""

@@ -1,7 +1,7 @@
 """What the ``swarm`` command prints: the graph report, the design, a run's verdict, the
 bench figures and a recording's analysis, as text (``--json`` prints the dicts as they are).
 
-The commands (``cli.py``) parse, compute and dispatch; the functions here only shape a
+The commands (``commands.py``) parse, compute and dispatch; the functions here only shape a
 report and print it to stdout.
 """
 
@@ -11,14 +11,14 @@ from pathlib import Path
 
 import numpy as np
 
-from .verdict import Verdict
+from ..core.verdict import Verdict
 
 
 # --- graph ---------------------------------------------------------------------------
 
 def graph_report(s) -> dict:
     """``swarm graph``: k-hop sets, M_i, clusters and the cluster graph of scenario ``s``."""
-    from . import graph as graphs
+    from ..core import graph as graphs
     comm, tasks = s.comm_graph(), s.task_graph()
     k = s.k_value
     parts = graphs.clusters(comm, tasks)
@@ -66,8 +66,8 @@ def print_graph(report: dict) -> None:
 def print_design(d) -> None:
     """``swarm design`` as text: the bounds, the funnels, what the design added, the tick,
     and every failed condition."""
-    from . import design as designs
-    from .design_tick import speed_reason
+    from ..core import design as designs
+    from ..core.design_tick import speed_reason
     print(f"{d.scenario.name}: k = {d.k}, eta = {d.eta}")
     print("\nobserver bounds of the estimates that tasks read "
           "(delta bounds |x~|, rho bounds |xi|; v(t) = (v0 - vinf) e^-lt + vinf)")
@@ -131,8 +131,9 @@ def print_design(d) -> None:
     if failures:
         print(f"verdict: {len(failures)} failed")
     elif caveats:
-        print(f"verdict: every condition holds, {len(caveats)} of them on a caveat (above): "
-              "designed, but not certified where a caveat applies")
+        print(f"verdict: not certified: {len(caveats)} condition(s) hold only on a caveat "
+              "(above), every other condition holds; the swarm can run, but Theorem 2's "
+              "guarantee is not shown for it")
     else:
         print("verdict: every condition holds: certified")
 

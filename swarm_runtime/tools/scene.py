@@ -21,7 +21,7 @@ import math
 
 import numpy as np
 
-from swarm_runtime import stl
+from ..core import stl
 
 ROBOT_SIZE = 0.16    # [m] sphere diameter
 FLAT = 0.01          # [m] the height of a disc

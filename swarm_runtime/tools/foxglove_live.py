@@ -3,7 +3,7 @@ WebSocket protocol (foxglove-sdk), while it records.
 
 ``swarm up FILE --foxglove [PORT]`` (default 8765), then in Foxglove: Open connection,
 Foxglove WebSocket, ``ws://localhost:PORT``. The channels are the recording's own, with the
-same topics, schemas and simulation-time log times (``tools/recording.py``): ``/world/poses``
+same topics, schemas and simulation-time log times (``recording.py``): ``/world/poses``
 (``foxglove.PosesInFrame``, the 3D panel), ``/derived/task/<i>`` and
 ``/derived/estimate/<i>/<j>`` (the funnels and the observer bounds, for the Plot panel), and
 every protocol message on its key. So a layout made on a recording works live, and back.
@@ -13,8 +13,8 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
-from swarm_runtime.errors import require
-from tools.recording import SCHEMAS
+from ..core.errors import require
+from .recording import SCHEMAS
 
 if TYPE_CHECKING:
     import foxglove

@@ -8,7 +8,7 @@ import re
 from functools import singledispatch
 from typing import NamedTuple
 
-from swarm_runtime.errors import StlSyntaxError
+from ..errors import StlSyntaxError
 
 from .syntax import (Always, And, Eventually, EventuallyAlways, Formula, LinearPredicate,
                      NormPredicate, Not, TrueFormula)

@@ -1,9 +1,9 @@
 """``swarm up``: the world and every agent as separate OS processes, supervised.
 
 The launcher picks a free loopback port and a fresh run id, designs the scenario once
-and writes the design to the run directory (``design_file``), starts ``python -m world``
+and writes the design to the run directory (``design_file``), starts the world process
 (a Zenoh router listening on that port), waits until it listens, then starts the recorder
-and one ``python -m agent`` per agent (clients connecting to it), passes the world's
+and one agent process per agent (clients connecting to it), passes the world's
 progress through, and reads the world's verdict. Every process loads the one design.
 It never leaves a process behind: children get SIGTERM if the launcher dies
 (PR_SET_PDEATHSIG), and on Ctrl-C, on the world's exit or on an error every child is
@@ -20,12 +20,13 @@ import signal
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from . import forking
 from .certs import agent_name, create_authority, identities, identity_files, own_directory
-from .verdict import Verdict, VerdictError
+from ..core.verdict import Verdict, VerdictError
 
 
 @dataclass
@@ -80,12 +81,13 @@ def process_commands(scenario_path: str, agent_ids, run: str, port: int, out: Pa
     def own(name: str) -> list[str]:  # each process is given only its own certificate
         return ["--secure", str(own_directory(secure, name))] if secure else []
 
-    commands = {"world": [python, "-m", "world", "--scenario", scenario_path, "--run", run,
+    world, agent, recorder = (forking.MAINS[n] for n in ("world", "agent", "recorder"))
+    commands = {"world": [python, "-m", world, "--scenario", scenario_path, "--run", run,
                           "--listen", endpoint, "--out", str(out), "--deadline", str(deadline),
                           *shared, *own("world"), *(world_flags or []),
                           *(["--recorder"] if record else [])]}
     if record:
-        commands["recorder"] = [python, "-m", "tools.recorder", "--scenario", scenario_path,
+        commands["recorder"] = [python, "-m", recorder, "--scenario", scenario_path,
                                 "--run", run, "--connect", endpoint,
                                 "--out", str(Path(out) / "recording.mcap"), *shared,
                                 *own("recorder")]
@@ -95,7 +97,7 @@ def process_commands(scenario_path: str, agent_ids, run: str, port: int, out: Pa
             commands["recorder"] += ["--foxglove", str(foxglove)]
     for i in agent_ids:
         name = agent_name(i)
-        commands[name] = [python, "-m", "agent", "--scenario", scenario_path, "--id", str(i),
+        commands[name] = [python, "-m", agent, "--scenario", scenario_path, "--id", str(i),
                           "--run", run, "--connect", endpoint, *shared, *own(name)]
     return commands
 
@@ -106,13 +108,17 @@ def up(scenario_path: str, agent_ids, out: Path | str | None = None, port: int |
        record: bool = True, rerun: tuple | None = None,
        world_flags: list[str] | None = None, secure: Path | str | None = None,
        started_unix: float | None = None, foxglove: int | None = None,
-       sample_memory: bool = False) -> Launch:
+       sample_memory: bool = False,
+       recording_check: Callable[[Path, Verdict | None], str] | None = None) -> Launch:
     """Run a scenario as processes and wait for the world's verdict.
 
     ``secure``: a certificate directory, or "" for a throwaway authority made for this
     run in ``out/certs``. ``started_unix``: when the command started (time.time()), from
     which the start-up is counted; by default, now. ``sample_memory``: read every child's
     memory from /proc while it runs (``Launch.memory``; swarm bench asks for it).
+    ``recording_check(path, verdict)``: why the recording does not cover the run, "" if
+    it does (``tools.recording.coverage_gap``; the supervisor does not read recordings
+    itself, so that the runtime imports no tool).
     """
     from .transport import free_port
     started_unix = started_unix or time.time()
@@ -188,8 +194,8 @@ def up(scenario_path: str, agent_ids, out: Path | str | None = None, port: int |
     verdict_file = out / "verdict.json"
     if verdict_file.exists():
         launch.verdict, launch.verdict_error = read_verdict(verdict_file)
-    if "recorder" in procs:
-        launch.recording_gap = recording_gap(out / "recording.mcap", launch.verdict)
+    if "recorder" in procs and recording_check is not None:
+        launch.recording_gap = recording_check(out / "recording.mcap", launch.verdict)
     if not launch.message:
         launch.message = ("interrupted; " if launch.interrupted else "") + _explain(launch)
     launch.wall_time = time.perf_counter() - started
@@ -200,7 +206,7 @@ def up(scenario_path: str, agent_ids, out: Path | str | None = None, port: int |
 
 def _start(cmd: list[str], log, env: dict, name: str, fork: bool):
     """One child of the run: forked from this process when ``fork`` and the command is one
-    of ours (``python -m world|agent|tools.recorder``), else started with exec."""
+    of ours (``ENTRY_POINTS``), else started with exec."""
     entry = forking.entry_point(cmd) if fork else None
     if entry is not None:
         return forking.Forked(*entry, log, name)
@@ -210,7 +216,8 @@ def _start(cmd: list[str], log, env: dict, name: str, fork: bool):
 
 def _design_once(scenario_path: str, overrides: dict | None, out: Path, progress: bool) -> Path:
     """Design the scenario here, once, and write the run's design file."""
-    from . import design_file, kernels, scenario
+    from . import design_file
+    from ..core import kernels, scenario
     began = time.perf_counter()
     kernels.warm()  # compiled here once, so that the processes load it from the cache
     s = scenario.load(scenario_path, **(overrides or {}))
@@ -354,7 +361,7 @@ class ProcessFaults:
 
     def __init__(self, run: str, endpoint: str | None, procs, commands, out: Path, env,
                  logs, secure: Path | None = None):
-        from .protocol import Keys
+        from ..core.protocol import Keys
         from .transport import Inbox, open_session
         self.procs, self.commands, self.out, self.env, self.logs = procs, commands, out, env, logs
         self.applied: list[dict] = []
@@ -375,8 +382,8 @@ class ProcessFaults:
         self.inbox.watch_liveliness(Keys(run).world_alive)
 
     def poll(self) -> None:
-        from . import protocol
-        from .faults import PROCESS_KINDS, fault_from_json
+        from ..core import protocol
+        from ..core.faults import PROCESS_KINDS, fault_from_json
         while self.inbox is not None and (item := self.inbox.get(0.0)) is not None:
             if item[0] != "data":
                 self.connected = self.connected or item[0] == "alive"
@@ -500,29 +507,6 @@ def read_verdict(path: Path) -> tuple[Verdict | None, str]:
         return Verdict.from_json(json.loads(path.read_text())), ""
     except (OSError, UnicodeDecodeError, json.JSONDecodeError, VerdictError) as exc:
         return None, f"{path.name} unreadable: {exc}"
-
-
-def recording_gap(path: Path, verdict: Verdict | None) -> str:
-    """Why the recording at ``path`` does not cover the run the verdict describes ("" if
-    it does): missing, unreadable, broken off, or ending before the world's last tick."""
-    from tools.recording import RecordingError, recorded_until
-    if not path.exists():
-        return "recording missing: the recorder wrote no file"
-    try:
-        last, unfinished = recorded_until(path)
-    except RecordingError as exc:
-        return f"recording unreadable: {exc}"
-    if verdict is None:
-        return ""  # nothing to compare with: the world's own failure says it
-    tick = verdict.timing.tick
-    end = verdict.ticks * tick if tick else None
-    ends = f"ends at t = {last:.3f} s" if last is not None else "holds no message"
-    of = f" of {end:.3f} s" if end is not None else ""
-    if unfinished:
-        return f"recording incomplete: {ends}{of} ({unfinished})"
-    if end is not None and (last is None or last < end - tick / 2):
-        return f"recording incomplete: {ends}{of}"
-    return ""
 
 
 def _process_order(name: str) -> tuple:

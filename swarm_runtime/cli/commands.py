@@ -1,228 +1,26 @@
-"""The ``swarm`` command: one entry point, a subcommand per job, ``--help`` on each.
-
-Exit status: 0 when everything held, 1 when a task, bound or design condition
-failed, 2 for bad input (a scenario file, a flag).
-
-This module parses and dispatches; what a command prints as text (a design, a verdict,
-the bench figures, a graph or analysis report) is in ``report.py``.
-"""
+"""What each ``swarm`` command does: ``cmd_NAME(args)`` returns the exit status, and the
+text it prints is shaped in ``report.py``."""
 
 from __future__ import annotations
 
-import argparse
 import signal
 import sys
 import time
 from pathlib import Path
 
-STARTED_UNIX = time.time()  # the command's start, from which `up` counts the start-up
-
-# The imports below come after STARTED_UNIX on purpose: the start-up it marks counts them.
-from . import __version__, jsonio  # noqa: E402 - after STARTED_UNIX
-from .flags import (add_timing_flags, positive_float, positive_int,  # noqa: E402 - as above
-                    timing_overrides)
-from .errors import (EXIT_BAD_INPUT, EXIT_BROKEN_PIPE, EXIT_CUT_SHORT,  # noqa: E402 - as above
-                     EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, StopNow, SwarmError)
-from .report import (bench_figures, graph_report, print_analysis,  # noqa: E402 - as above
-                     print_bench, print_design, print_graph, print_run, print_verdict)
-from .verdict import Verdict  # noqa: E402 - as above
-
-
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
-        prog="swarm", description="Multi-agent STL control with k-hop prescribed-performance "
-                                  "observers (Zaccherini, Liu, Dimarogonas).")
-    parser.add_argument("--version", action="version", version=f"swarm-runtime {__version__}")
-    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-
-    p = sub.add_parser("graph", help="graph analysis: k-hop sets, M_i, clusters, cluster graph")
-    p.add_argument("scenario", help="scenario TOML file")
-    p.add_argument("--json", action="store_true", help="print one JSON object")
-
-    p = sub.add_parser("design", help="the full funnel and observer design and its verdict")
-    p.add_argument("scenario", help="scenario TOML file")
-    p.add_argument("--json", action="store_true", help="print the design as JSON")
-    p.add_argument("--save", metavar="DIR",
-                   help="also write the design into the design cache DIR, where a process "
-                        "that SWARM_DESIGNS points to DIR finds it (the container image's "
-                        "designs are made so)")
-
-    p = sub.add_parser("layout", help="a Foxglove layout for the scenario's runs: the swarm, "
-                                      "the funnels and the observer errors")
-    p.add_argument("scenario", help="scenario TOML file")
-    p.add_argument("--out", metavar="FILE", help="write the layout here (default: stdout)")
-
-    p = sub.add_parser("sim", help="run the in-process reference simulation and print a verdict")
-    p.add_argument("scenario", help="scenario TOML file")
-    p.add_argument("--mode", choices=("lockstep", "continuous"), default="lockstep",
-                   help="lockstep: the sampled-data scheme of the runtime (default); "
-                        "continuous: the stiff-solver ground truth")
-    add_timing_flags(p)
-    p.add_argument("--json", action="store_true", help="print the verdict as JSON")
-
-    p = sub.add_parser("up", help="run the swarm as processes: a world and one per agent")
-    # Optional to argparse only: --secure [DIR] and --rerun MODE... take a scenario written
-    # after them as their own value; _reclaim_scenario gives it back, or says it is missing.
-    p.add_argument("scenario", nargs="?", help="scenario TOML file")
-    p.add_argument("--out", metavar="DIR", help="where the run writes (default runs/<run id>)")
-    p.add_argument("--deadline", type=positive_float, default=10.0, metavar="S",
-                   help="per-tick deadline of the world for every input (default 10 s)")
-    p.add_argument("--port", type=int, help="loopback port of the world (default: a free one)")
-    p.add_argument("--quiet", action="store_true", help="no progress on stderr")
-    p.add_argument("--json", action="store_true", help="print the verdict as JSON")
-    p.add_argument("--no-record", action="store_true",
-                   help="do not start the recorder (default: DIR/recording.mcap)")
-    p.add_argument("--rerun", nargs="+", metavar="MODE",
-                   help="stream live to Rerun: spawn | connect [URL] | save FILE.rrd | "
-                        "serve [PORT] (gRPC, for a viewer elsewhere; default 9876)")
-    p.add_argument("--foxglove", type=int, nargs="?", const=8765, metavar="PORT",
-                   help="serve the run live to Foxglove over WebSocket (default port 8765)")
-    p.add_argument("--on-loss", choices=("continue", "abort"), default="continue",
-                   help="a lost agent (killed, paused, past its deadline): carry on without "
-                        "it until it rejoins, or end the run (default continue)")
-    p.add_argument("--missing-input", choices=("hold", "zero"), default="hold",
-                   help="a lost agent's robot: its last hold, or zero input (default hold)")
-    p.add_argument("--secure", nargs="?", const="", metavar="DIR",
-                   help="secure mode: mutual TLS and access control from the graph; with "
-                        "the certificates in DIR, or a throwaway authority in OUT/certs")
-    add_timing_flags(p)
-
-    p = sub.add_parser("certs", help="create a throwaway certificate authority and one "
-                                     "certificate per process, for secure mode")
-    p.add_argument("dir", help="directory to write ca.pem and NAME.pem/NAME.key into")
-    p.add_argument("scenario", nargs="?", default="scenarios/paper16.toml",
-                   help="scenario whose agents get certificates (default scenarios/paper16.toml)")
-    p.add_argument("--days", type=int, default=30, help="validity in days (default 30)")
-
-    p = sub.add_parser("bench", help="ticks per second: distributed run against the in-process "
-                                     "reference, with the time per phase")
-    p.add_argument("scenario", nargs="?", help="scenario TOML file (or --agents N)")
-    p.add_argument("--agents", type=positive_int, metavar="N",
-                   help="bench a generated grid swarm of N robots (swarm scenario grid) "
-                        "instead of a scenario file")
-    p.add_argument("--json", action="store_true", help="print the figures as JSON")
-    p.add_argument("--secure", action="store_true",
-                   help="also run it in secure mode (TLS, access control) and compare the two")
-    add_timing_flags(p)
-
-    p = sub.add_parser("analyze", help="analyse a recording: tasks, bounds, links, figures")
-    p.add_argument("recording", help="a recording (.mcap) written by the recorder")
-    p.add_argument("--out", metavar="DIR", help="write report.md and the figures here")
-    p.add_argument("--agent", type=int, default=None,
-                   help="the agent of the figures (default 2, as in the paper's Fig. 4, or "
-                        "the lowest id if there is no agent 2)")
-    p.add_argument("--json", action="store_true", help="print the analysis as JSON")
-
-    p = sub.add_parser("replay", help="stream a recording to Rerun, as the live view does")
-    p.add_argument("recording", help="a recording (.mcap) written by the recorder")
-    p.add_argument("--rerun", nargs="+", required=True, metavar="MODE",
-                   help="spawn | connect [URL] | save FILE.rrd | serve [PORT] (until Ctrl-C)")
-
-    p = sub.add_parser("fault", help="send a link fault to a running swarm")
-    p.add_argument("kind", choices=("drop", "loss", "delay", "partition", "kill", "pause"))
-    p.add_argument("--run", required=True,
-                   help="the run id (swarm up prints it; runs/<id>/run.json)")
-    p.add_argument("--connect", metavar="ENDPOINT",
-                   help="the world's endpoint (default tcp/127.0.0.1:7447, tls/ with --secure)")
-    p.add_argument("--source", type=int, help="link faults: the sender")
-    p.add_argument("--target", type=int, help="link faults: the receiver")
-    p.add_argument("--both", action="store_true", help="both directions of the link")
-    p.add_argument("--loss", type=float, default=0.0, help="loss probability (kind loss)")
-    p.add_argument("--correlation", type=float, default=0.0,
-                   help="Gilbert-Elliott stickiness of the bad state (kind loss)")
-    p.add_argument("--delay", type=int, default=0, help="ticks (kind delay)")
-    p.add_argument("--groups", help='partition groups, e.g. "1,2,3|4,5,6"')
-    p.add_argument("--agent", type=int, help="kill, pause: the agent (swarm up applies it)")
-    p.add_argument("--duration", type=positive_float, required=True, metavar="S",
-                   help="seconds until the heal")
-    p.add_argument("--wait", type=positive_float, default=10.0, metavar="S",
-                   help="seconds to wait for the world to confirm (default 10)")
-    p.add_argument("--secure", metavar="DIR",
-                   help="a secure run: the certificates (operator.pem) in DIR; connect to tls/")
-
-    p = sub.add_parser("scenario", help="generate a valid scenario file: a random swarm, or "
-                                        "robots on a grid, a ring or a line")
-    layouts = p.add_subparsers(dest="layout", required=True, metavar="LAYOUT")
-    for layout, text in (("random", "omni robots on a jittered grid with a sparse random graph"),
-                         ("grid", "robots on a square grid, linked to their grid neighbours"),
-                         ("ring", "robots on a circle, each linked to the next"),
-                         ("line", "robots on a line, each linked to the next")):
-        q = layouts.add_parser(layout, help=text, description=text + "; prints the TOML, or "
-                               "writes it with --out")
-        q.add_argument("--agents", type=int, required=True, metavar="N", help="number of robots")
-        q.add_argument("--k", type=int, default=3, help="hops of the observer (default 3)")
-        q.add_argument("--seed", type=int, default=0,
-                       help="seed of the draw and of the disturbance (default 0)")
-        if layout == "random":
-            q.add_argument("--tasks", choices=("mix", "paper", "goals"), default="mix",
-                           help="mix: goals, distances, avoidance and linear predicates under "
-                                "G, F and F G (default); paper: G[4,5] goals and distances as "
-                                "the case study; goals: goal regions only")
-        q.add_argument("--out", metavar="FILE", help="write the scenario here (default: stdout)")
-        q.add_argument("--force", action="store_true", help="overwrite FILE if it exists")
-
-    p = sub.add_parser("router", help="run a Zenoh router for runs across machines")
-    p.add_argument("--listen", action="append", default=[], metavar="ENDPOINT",
-                   help="endpoint to listen on (default tcp/0.0.0.0:7447; repeatable)")
-    p.add_argument("--connect", action="append", default=[], metavar="ENDPOINT",
-                   help="another router to connect to (repeatable)")
-    p.add_argument("--secure", metavar="DIR",
-                   help="secure mode: router.pem from DIR, tls/ only, the access rules of "
-                        "--scenario and --run")
-    p.add_argument("--scenario", help="secure mode: the scenario whose graph gives the rules")
-    p.add_argument("--run", default="default", help="secure mode: the run id the rules cover")
-    return parser
-
-
-def _reclaim_scenario(args) -> None:
-    """``swarm up --secure paper16.toml`` and ``swarm up --rerun save x.rrd paper16.toml``:
-    argparse hands the scenario to the flag before it. A TOML file there is the scenario."""
-    if args.command != "up" or args.scenario is not None:
-        return
-    if args.secure and args.secure.endswith(".toml"):
-        args.scenario, args.secure = args.secure, ""
-    elif args.rerun and len(args.rerun) > 1 and args.rerun[-1].endswith(".toml"):
-        args.scenario = args.rerun.pop()
-    if args.scenario is None:
-        raise SwarmError("no scenario file: swarm up FILE.toml [flags] (a value written right "
-                         "after --secure or --rerun is taken as theirs)")
-
-
-def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
-    try:
-        _reclaim_scenario(args)
-        return {"graph": cmd_graph, "design": cmd_design, "sim": cmd_sim, "up": cmd_up,
-                "bench": cmd_bench, "router": cmd_router, "analyze": cmd_analyze,
-                "replay": cmd_replay, "fault": cmd_fault, "certs": cmd_certs,
-                "scenario": cmd_scenario, "layout": cmd_layout}[args.command](args)
-    except SwarmError as exc:
-        print(f"swarm {args.command}: error: {exc}", file=sys.stderr)
-        return EXIT_BAD_INPUT
-    except BrokenPipeError:
-        # The reader of our output went away (`swarm design FILE | head`). Exit as a Unix
-        # tool killed by SIGPIPE would (128 + 13), with no traceback; stdout goes to
-        # /dev/null so that the interpreter's flush at exit is quiet too.
-        import os
-        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
-        return EXIT_BROKEN_PIPE
-    except (FileExistsError, IsADirectoryError, NotADirectoryError, PermissionError,
-            FileNotFoundError) as exc:  # a path given on the command line
-        print(f"swarm {args.command}: error: {exc.filename}: {exc.strerror}", file=sys.stderr)
-        return EXIT_BAD_INPUT
-    except ModuleNotFoundError as exc:  # e.g. scipy in the container's runtime image
-        print(f"swarm {args.command}: error: this needs {exc.name}, which this installation "
-              "leaves out (in a container, use the image target 'full')", file=sys.stderr)
-        return EXIT_BAD_INPUT
-    except (KeyboardInterrupt, StopNow):  # a second Ctrl-C (swarm up), or one anywhere else
-        print(f"\nswarm {args.command}: interrupted", file=sys.stderr)
-        return EXIT_INTERRUPTED
+from .. import cli
+from ..core import jsonio
+from ..core.errors import EXIT_BAD_INPUT, EXIT_CUT_SHORT, EXIT_FAILED, EXIT_OK, StopNow, SwarmError
+from ..core.verdict import Verdict
+from ..runtime.flags import timing_overrides
+from .report import (bench_figures, graph_report, print_analysis, print_bench, print_design,
+                     print_graph, print_run, print_verdict)
 
 
 # --- graph ---------------------------------------------------------------------------
 
 def cmd_graph(args) -> int:
-    from . import scenario
+    from ..core import scenario
     report = graph_report(scenario.load(args.scenario))
     if args.json:
         print(jsonio.dumps(report))
@@ -234,8 +32,9 @@ def cmd_graph(args) -> int:
 # --- design --------------------------------------------------------------------------
 
 def cmd_layout(args) -> int:
-    from . import design_file, scenario
-    from tools.foxglove_layout import layout_json
+    from ..runtime import design_file
+    from ..core import scenario
+    from ..tools.foxglove_layout import layout_json
     text = layout_json(design_file.design_for(scenario.load(args.scenario), None))
     if not args.out:
         sys.stdout.write(text)
@@ -247,7 +46,8 @@ def cmd_layout(args) -> int:
 
 
 def cmd_design(args) -> int:
-    from . import design_file, scenario
+    from ..runtime import design_file
+    from ..core import scenario
     s = scenario.load(args.scenario)
     d = design_file.design_for(s, None)  # from the design cache when it holds it
     if args.save:
@@ -264,10 +64,11 @@ def cmd_design(args) -> int:
 # --- sim -----------------------------------------------------------------------------
 
 def cmd_sim(args) -> int:
-    from . import design_file, scenario, sim
+    from ..runtime import design_file
+    from ..core import scenario, sim
     s = scenario.load(args.scenario, **timing_overrides(args))
     d = design_file.design_for(s, None)
-    from .faults import process_faults
+    from ..core.faults import process_faults
     if process_faults(s.faults):
         print("swarm sim: note: kill and pause faults act on processes, under swarm up; "
               "the reference runs without them", file=sys.stderr)
@@ -290,7 +91,7 @@ def _check_port_free(port: int, flag: str, why: str) -> None:
     """A loopback port for ``flag`` that nobody listens on; else a ScenarioError naming it."""
     import socket
 
-    from .errors import ScenarioError
+    from ..core.errors import ScenarioError
     if not 0 < port < 65536:
         raise ScenarioError(f"expected a port in 1..65535, got {port}", flag)
     with socket.socket() as probe:
@@ -302,20 +103,22 @@ def _check_port_free(port: int, flag: str, why: str) -> None:
 
 
 def cmd_up(args) -> int:
-    from . import launcher, scenario
+    from ..runtime import launcher
+    from ..tools.recording import coverage_gap
+    from ..core import scenario
     s = scenario.load(args.scenario, **timing_overrides(args))
     if args.port is not None:
         _check_port_free(args.port, "--port", "the world listens there")
     rerun = None
     if args.rerun:
-        from tools.live import parse_rerun_flag
+        from ..tools.live import parse_rerun_flag
         try:
             rerun = parse_rerun_flag(args.rerun)
         except ValueError as exc:
-            from .errors import ScenarioError
+            from ..core.errors import ScenarioError
             raise ScenarioError(str(exc), "--rerun") from None
         if args.no_record:
-            from .errors import ScenarioError
+            from ..core.errors import ScenarioError
             raise ScenarioError("the live view comes from the recorder: drop --no-record",
                                 "--rerun")
         assert rerun is not None  # None only when the flag is not given
@@ -323,13 +126,13 @@ def cmd_up(args) -> int:
         if mode == "serve":
             assert target is not None  # serve comes with its port
             if args.secure is not None:
-                from .errors import ScenarioError
+                from ..core.errors import ScenarioError
                 raise ScenarioError("Rerun's server listens on every interface with no "
                                     "authentication: a secure run cannot serve it; use "
                                     "--rerun save FILE.rrd", "--rerun serve")
             _check_port_free(int(target), "--rerun serve", "the recorder serves Rerun there")
     if args.foxglove is not None:
-        from .errors import ScenarioError, require
+        from ..core.errors import ScenarioError, require
         require("foxglove", "viz", "--foxglove")  # here, before any process starts
         if args.no_record:
             raise ScenarioError("the live view comes from the recorder: drop --no-record",
@@ -356,8 +159,9 @@ def cmd_up(args) -> int:
                          overrides=timing_overrides(args), record=not args.no_record,
                          rerun=rerun, foxglove=args.foxglove,
                          world_flags=["--on-loss", args.on_loss,
-                                                   "--missing-input", args.missing_input],
-                         secure=args.secure, started_unix=STARTED_UNIX)
+                                      "--missing-input", args.missing_input],
+                         secure=args.secure, started_unix=cli.STARTED_UNIX,
+                         recording_check=coverage_gap)
     v = launch.verdict
     ok = bool(v is not None and v.held and launch.world_status == 0)
     code = EXIT_CUT_SHORT if launch.cut_short or launch.interrupted else (
@@ -378,7 +182,8 @@ def cmd_up(args) -> int:
 def cmd_bench(args) -> int:
     import tempfile
 
-    from . import design_file, generate, launcher, scenario, sim
+    from ..runtime import design_file, launcher
+    from ..core import generate, scenario, sim
     if (args.scenario is None) == (args.agents is None):
         raise SwarmError("give a scenario file or --agents N (a generated grid swarm), "
                          "not both and not neither")
@@ -426,8 +231,8 @@ def cmd_bench(args) -> int:
 
 
 def cmd_analyze(args) -> int:
-    from tools.analyze import analyze, print_progress
-    from tools.recording import RecordingError
+    from ..tools.analyze import analyze, print_progress
+    from ..tools.recording import RecordingError
     try:
         report = analyze(args.recording, out=args.out, agent=args.agent,
                          progress=None if args.json else print_progress)
@@ -444,9 +249,9 @@ def cmd_analyze(args) -> int:
 
 
 def cmd_replay(args) -> int:
-    from tools.analyze import print_progress
-    from tools.live import parse_rerun_flag, replay
-    from tools.recording import RecordingError
+    from ..tools.analyze import print_progress
+    from ..tools.live import parse_rerun_flag, replay
+    from ..tools.recording import RecordingError
     try:
         flag = parse_rerun_flag(args.rerun)
         assert flag is not None  # --rerun is required, with a mode at least
@@ -481,11 +286,11 @@ def _serve_until_stopped(url: str) -> None:
 
 
 def cmd_fault(args) -> int:
-    from . import protocol
-    from .errors import ScenarioError
-    from .faults import Fault, fault_from_json, fault_to_json
-    from .transport import (ConnectError, Connection, Deadline, Inbox, default_endpoint,
-                            lockstep_publisher, not_connected)
+    from ..core import protocol
+    from ..core.errors import ScenarioError
+    from ..core.faults import Fault, fault_from_json, fault_to_json
+    from ..runtime.transport import (ConnectError, Connection, Deadline, Inbox, default_endpoint,
+                                     lockstep_publisher, not_connected)
     try:
         groups: tuple[tuple[int, ...], ...] = ()
         if args.groups:
@@ -538,10 +343,10 @@ def cmd_fault(args) -> int:
 
 
 def cmd_certs(args) -> int:
-    from . import scenario
-    from .certs import create_authority, identities
+    from ..core import scenario
+    from ..runtime.certs import create_authority, identities
     if args.days < 1:
-        from .errors import ScenarioError
+        from ..core.errors import ScenarioError
         raise ScenarioError(f"expected at least 1 day, got {args.days}", "--days")
     s = scenario.load(args.scenario)
     names = identities(s.agent_ids)
@@ -554,8 +359,8 @@ def cmd_certs(args) -> int:
 
 
 def cmd_scenario(args) -> int:
-    from . import generate
-    from .errors import ScenarioError
+    from ..core import generate
+    from ..core.errors import ScenarioError
     try:
         made = generate.generate(args.layout, args.agents, args.k, args.seed,
                                  getattr(args, "tasks", "mix"))
@@ -587,8 +392,8 @@ def cmd_router(args) -> int:
     import signal
     import threading
 
-    from . import scenario
-    from .transport import Connection
+    from ..core import scenario
+    from ..runtime.transport import Connection
     listen = args.listen or [f"{'tls' if args.secure else 'tcp'}/0.0.0.0:7447"]
     try:
         if args.secure and not args.scenario:
@@ -614,5 +419,7 @@ def cmd_router(args) -> int:
     return EXIT_OK
 
 
-if __name__ == "__main__":
-    sys.exit(main())
+COMMANDS = {"graph": cmd_graph, "design": cmd_design, "sim": cmd_sim, "up": cmd_up,
+            "bench": cmd_bench, "router": cmd_router, "analyze": cmd_analyze,
+            "replay": cmd_replay, "fault": cmd_fault, "certs": cmd_certs,
+            "scenario": cmd_scenario, "layout": cmd_layout}

@@ -1,0 +1,51 @@
+"""The ``swarm`` command: one entry point, a subcommand per job, ``--help`` on each.
+
+Exit status: 0 when everything held, 1 when a task, bound or design condition
+failed, 2 for bad input (a scenario file, a flag); ``core/errors.py`` names them all.
+
+``parser.py`` defines the flags, ``commands.py`` computes and dispatches, and what a
+command prints as text (a design, a verdict, the bench figures, a graph or analysis
+report) is in ``report.py``. Here: ``main``, which turns every error into a message and
+an exit status, never a traceback.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+
+STARTED_UNIX = time.time()  # the command's start, from which `up` counts the start-up
+
+# The imports below come after STARTED_UNIX on purpose: the start-up it marks counts them.
+from ..core.errors import (EXIT_BAD_INPUT, EXIT_BROKEN_PIPE,  # noqa: E402 - after STARTED_UNIX
+                           EXIT_INTERRUPTED, StopNow, SwarmError)
+from .commands import COMMANDS  # noqa: E402 - as above
+from .parser import build_parser, reclaim_scenario  # noqa: E402 - as above
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        reclaim_scenario(args)
+        return COMMANDS[args.command](args)
+    except SwarmError as exc:
+        print(f"swarm {args.command}: error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except BrokenPipeError:
+        # The reader of our output went away (`swarm design FILE | head`). Exit as a Unix
+        # tool killed by SIGPIPE would (128 + 13), with no traceback; stdout goes to
+        # /dev/null so that the interpreter's flush at exit is quiet too.
+        import os
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return EXIT_BROKEN_PIPE
+    except (FileExistsError, IsADirectoryError, NotADirectoryError, PermissionError,
+            FileNotFoundError) as exc:  # a path given on the command line
+        print(f"swarm {args.command}: error: {exc.filename}: {exc.strerror}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except ModuleNotFoundError as exc:  # e.g. scipy in the container's runtime image
+        print(f"swarm {args.command}: error: this needs {exc.name}, which this installation "
+              "leaves out (in a container, use the image target 'full')", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except (KeyboardInterrupt, StopNow):  # a second Ctrl-C (swarm up), or one anywhere else
+        print(f"\nswarm {args.command}: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED

@@ -1,0 +1,169 @@
+"""The ``swarm`` command's flags: one parser, a subparser per command."""
+
+from __future__ import annotations
+
+import argparse
+
+from .. import __version__
+from ..core.errors import SwarmError
+from ..runtime.flags import add_timing_flags, positive_float, positive_int
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="swarm", description="Multi-agent STL control with k-hop prescribed-performance "
+                                  "observers (Zaccherini, Liu, Dimarogonas).")
+    parser.add_argument("--version", action="version", version=f"swarm-runtime {__version__}")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    p = sub.add_parser("graph", help="graph analysis: k-hop sets, M_i, clusters, cluster graph")
+    p.add_argument("scenario", help="scenario TOML file")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+
+    p = sub.add_parser("design", help="the full funnel and observer design and its verdict")
+    p.add_argument("scenario", help="scenario TOML file")
+    p.add_argument("--json", action="store_true", help="print the design as JSON")
+    p.add_argument("--save", metavar="DIR",
+                   help="also write the design into the design cache DIR, where a process "
+                        "that SWARM_DESIGNS points to DIR finds it (the container image's "
+                        "designs are made so)")
+
+    p = sub.add_parser("layout", help="a Foxglove layout for the scenario's runs: the swarm, "
+                                      "the funnels and the observer errors")
+    p.add_argument("scenario", help="scenario TOML file")
+    p.add_argument("--out", metavar="FILE", help="write the layout here (default: stdout)")
+
+    p = sub.add_parser("sim", help="run the in-process reference simulation and print a verdict")
+    p.add_argument("scenario", help="scenario TOML file")
+    p.add_argument("--mode", choices=("lockstep", "continuous"), default="lockstep",
+                   help="lockstep: the sampled-data scheme of the runtime (default); "
+                        "continuous: the stiff-solver ground truth")
+    add_timing_flags(p)
+    p.add_argument("--json", action="store_true", help="print the verdict as JSON")
+
+    p = sub.add_parser("up", help="run the swarm as processes: a world and one per agent")
+    # Optional to argparse only: --secure [DIR] and --rerun MODE... take a scenario written
+    # after them as their own value; _reclaim_scenario gives it back, or says it is missing.
+    p.add_argument("scenario", nargs="?", help="scenario TOML file")
+    p.add_argument("--out", metavar="DIR", help="where the run writes (default runs/<run id>)")
+    p.add_argument("--deadline", type=positive_float, default=10.0, metavar="S",
+                   help="per-tick deadline of the world for every input (default 10 s)")
+    p.add_argument("--port", type=int, help="loopback port of the world (default: a free one)")
+    p.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    p.add_argument("--json", action="store_true", help="print the verdict as JSON")
+    p.add_argument("--no-record", action="store_true",
+                   help="do not start the recorder (default: DIR/recording.mcap)")
+    p.add_argument("--rerun", nargs="+", metavar="MODE",
+                   help="stream live to Rerun: spawn | connect [URL] | save FILE.rrd | "
+                        "serve [PORT] (gRPC, for a viewer elsewhere; default 9876)")
+    p.add_argument("--foxglove", type=int, nargs="?", const=8765, metavar="PORT",
+                   help="serve the run live to Foxglove over WebSocket (default port 8765)")
+    p.add_argument("--on-loss", choices=("continue", "abort"), default="continue",
+                   help="a lost agent (killed, paused, past its deadline): carry on without "
+                        "it until it rejoins, or end the run (default continue)")
+    p.add_argument("--missing-input", choices=("hold", "zero"), default="hold",
+                   help="a lost agent's robot: its last hold, or zero input (default hold)")
+    p.add_argument("--secure", nargs="?", const="", metavar="DIR",
+                   help="secure mode: mutual TLS and access control from the graph; with "
+                        "the certificates in DIR, or a throwaway authority in OUT/certs")
+    add_timing_flags(p)
+
+    p = sub.add_parser("certs", help="create a throwaway certificate authority and one "
+                                     "certificate per process, for secure mode")
+    p.add_argument("dir", help="directory to write ca.pem and NAME.pem/NAME.key into")
+    p.add_argument("scenario", nargs="?", default="scenarios/paper16.toml",
+                   help="scenario whose agents get certificates (default scenarios/paper16.toml)")
+    p.add_argument("--days", type=int, default=30, help="validity in days (default 30)")
+
+    p = sub.add_parser("bench", help="ticks per second: distributed run against the in-process "
+                                     "reference, with the time per phase")
+    p.add_argument("scenario", nargs="?", help="scenario TOML file (or --agents N)")
+    p.add_argument("--agents", type=positive_int, metavar="N",
+                   help="bench a generated grid swarm of N robots (swarm scenario grid) "
+                        "instead of a scenario file")
+    p.add_argument("--json", action="store_true", help="print the figures as JSON")
+    p.add_argument("--secure", action="store_true",
+                   help="also run it in secure mode (TLS, access control) and compare the two")
+    add_timing_flags(p)
+
+    p = sub.add_parser("analyze", help="analyse a recording: tasks, bounds, links, figures")
+    p.add_argument("recording", help="a recording (.mcap) written by the recorder")
+    p.add_argument("--out", metavar="DIR", help="write report.md and the figures here")
+    p.add_argument("--agent", type=int, default=None,
+                   help="the agent of the figures (default 2, as in the paper's Fig. 4, or "
+                        "the lowest id if there is no agent 2)")
+    p.add_argument("--json", action="store_true", help="print the analysis as JSON")
+
+    p = sub.add_parser("replay", help="stream a recording to Rerun, as the live view does")
+    p.add_argument("recording", help="a recording (.mcap) written by the recorder")
+    p.add_argument("--rerun", nargs="+", required=True, metavar="MODE",
+                   help="spawn | connect [URL] | save FILE.rrd | serve [PORT] (until Ctrl-C)")
+
+    p = sub.add_parser("fault", help="send a link fault to a running swarm")
+    p.add_argument("kind", choices=("drop", "loss", "delay", "partition", "kill", "pause"))
+    p.add_argument("--run", required=True,
+                   help="the run id (swarm up prints it; runs/<id>/run.json)")
+    p.add_argument("--connect", metavar="ENDPOINT",
+                   help="the world's endpoint (default tcp/127.0.0.1:7447, tls/ with --secure)")
+    p.add_argument("--source", type=int, help="link faults: the sender")
+    p.add_argument("--target", type=int, help="link faults: the receiver")
+    p.add_argument("--both", action="store_true", help="both directions of the link")
+    p.add_argument("--loss", type=float, default=0.0, help="loss probability (kind loss)")
+    p.add_argument("--correlation", type=float, default=0.0,
+                   help="Gilbert-Elliott stickiness of the bad state (kind loss)")
+    p.add_argument("--delay", type=int, default=0, help="ticks (kind delay)")
+    p.add_argument("--groups", help='partition groups, e.g. "1,2,3|4,5,6"')
+    p.add_argument("--agent", type=int, help="kill, pause: the agent (swarm up applies it)")
+    p.add_argument("--duration", type=positive_float, required=True, metavar="S",
+                   help="seconds until the heal")
+    p.add_argument("--wait", type=positive_float, default=10.0, metavar="S",
+                   help="seconds to wait for the world to confirm (default 10)")
+    p.add_argument("--secure", metavar="DIR",
+                   help="a secure run: the certificates (operator.pem) in DIR; connect to tls/")
+
+    p = sub.add_parser("scenario", help="generate a valid scenario file: a random swarm, or "
+                                        "robots on a grid, a ring or a line")
+    layouts = p.add_subparsers(dest="layout", required=True, metavar="LAYOUT")
+    for layout, text in (("random", "omni robots on a jittered grid with a sparse random graph"),
+                         ("grid", "robots on a square grid, linked to their grid neighbours"),
+                         ("ring", "robots on a circle, each linked to the next"),
+                         ("line", "robots on a line, each linked to the next")):
+        q = layouts.add_parser(layout, help=text, description=text + "; prints the TOML, or "
+                               "writes it with --out")
+        q.add_argument("--agents", type=int, required=True, metavar="N", help="number of robots")
+        q.add_argument("--k", type=int, default=3, help="hops of the observer (default 3)")
+        q.add_argument("--seed", type=int, default=0,
+                       help="seed of the draw and of the disturbance (default 0)")
+        if layout == "random":
+            q.add_argument("--tasks", choices=("mix", "paper", "goals"), default="mix",
+                           help="mix: goals, distances, avoidance and linear predicates under "
+                                "G, F and F G (default); paper: G[4,5] goals and distances as "
+                                "the case study; goals: goal regions only")
+        q.add_argument("--out", metavar="FILE", help="write the scenario here (default: stdout)")
+        q.add_argument("--force", action="store_true", help="overwrite FILE if it exists")
+
+    p = sub.add_parser("router", help="run a Zenoh router for runs across machines")
+    p.add_argument("--listen", action="append", default=[], metavar="ENDPOINT",
+                   help="endpoint to listen on (default tcp/0.0.0.0:7447; repeatable)")
+    p.add_argument("--connect", action="append", default=[], metavar="ENDPOINT",
+                   help="another router to connect to (repeatable)")
+    p.add_argument("--secure", metavar="DIR",
+                   help="secure mode: router.pem from DIR, tls/ only, the access rules of "
+                        "--scenario and --run")
+    p.add_argument("--scenario", help="secure mode: the scenario whose graph gives the rules")
+    p.add_argument("--run", default="default", help="secure mode: the run id the rules cover")
+    return parser
+
+
+def reclaim_scenario(args) -> None:
+    """``swarm up --secure paper16.toml`` and ``swarm up --rerun save x.rrd paper16.toml``:
+    argparse hands the scenario to the flag before it. A TOML file there is the scenario."""
+    if args.command != "up" or args.scenario is not None:
+        return
+    if args.secure and args.secure.endswith(".toml"):
+        args.scenario, args.secure = args.secure, ""
+    elif args.rerun and len(args.rerun) > 1 and args.rerun[-1].endswith(".toml"):
+        args.scenario = args.rerun.pop()
+    if args.scenario is None:
+        raise SwarmError("no scenario file: swarm up FILE.toml [flags] (a value written right "
+                         "after --secure or --rerun is taken as theirs)")

@@ -1,0 +1,326 @@
+"""``python -m tools.recorder --scenario FILE --run ID --out FILE.mcap``: record a run.
+
+It subscribes to every key of the run (one exact subscription per key), writes every
+message to MCAP as it arrives, and derives per tick, per agent, the funnels, the bounds
+delta and rho and the estimated and true robustness (see ``recording.py`` for the
+layout). It declares itself with a liveliness token; the world waits for it when told to
+(``--recorder``), so that no tick goes unrecorded, and it reports every few ticks what
+is on disk (``Recorded``): the world keeps at most ``runtime.world.RECORDER_WINDOW`` ticks
+ahead of the recording, so a recorder killed mid-run loses no more. It stops at the
+world's Stop, or when the world's token vanishes, and writes what it counted.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import signal
+import sys
+from collections import Counter, defaultdict
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from ..runtime import design_file
+from ..core import jsonio
+from ..core import protocol, scenario, stl
+from ..core.errors import EXIT_BAD_INPUT, EXIT_CUT_SHORT, EXIT_INTERRUPTED, EXIT_OK, SwarmError
+from ..runtime.transport import (add_process_flags, add_zenoh_flags, close_quietly, Connection,
+                                 Deadline, Inbox, lockstep_publisher, not_connected, ThrottledLog,
+                                 timing_overrides)
+from .recording import RecordingWriter, message_schema_name
+from .scene import Scene
+
+if TYPE_CHECKING:
+    from .foxglove_live import Tee
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m tools.recorder",
+                                description=__doc__.splitlines()[0])
+    p.add_argument("--scenario", required=True, help="scenario TOML file")
+    p.add_argument("--out", required=True, metavar="FILE.mcap", help="the recording to write")
+    p.add_argument("--silence", type=float, default=60.0, metavar="S",
+                   help="stop when nothing arrives for this long (default 60 s)")
+    p.add_argument("--rerun", nargs="+", metavar="MODE",
+                   help="also stream to Rerun: spawn | connect [URL] | save FILE.rrd")
+    p.add_argument("--foxglove", type=int, metavar="PORT",
+                   help="also serve the run live to Foxglove (WebSocket) on this port")
+    add_process_flags(p)
+    add_zenoh_flags(p, default_mode="client")
+    return p
+
+
+def message_json(message) -> dict:
+    """A decoded protocol message as plain data, with its type."""
+    out = {"type": type(message).__name__}
+    for name in message.__dataclass_fields__:
+        value = getattr(message, name)
+        if hasattr(value, "__dataclass_fields__"):
+            value = {n: getattr(value, n) for n in value.__dataclass_fields__}
+        if isinstance(value, dict):
+            value = {(f"{k[0]},{k[1]}" if isinstance(k, tuple) else str(k)):
+                     (v if not isinstance(v, dict) else
+                      {(f"{a[0]},{a[1]}" if isinstance(a, tuple) else str(a)): b
+                       for a, b in v.items()})
+                     for k, v in value.items()}
+        out[name] = value
+    if hasattr(message, "sender") and "sender" not in out:
+        out["sender"] = message.sender
+    return out
+
+
+SIGNAL_CHECK = 0.2  # [s] the longest the loop waits before it looks at a SIGTERM
+ACK_EVERY = 5      # [ticks] between the Recorded messages that pace the world
+DRAIN_QUIET = 0.5  # [s] after the Stop: quiet this long means nothing is in flight
+DRAIN_MAX = 5.0    # [s] after the Stop: record late messages for at most this long
+
+
+class Recorder:
+    def __init__(self, d, text: str, keys: protocol.Keys, session, out: Path, silence: float,
+                 rerun: tuple | None = None, foxglove: int | None = None):
+        self.design = d
+        # The design may lower the tick (design.certified_timing): use its scenario.
+        s = self.design.scenario
+        self.s, self.keys, self.silence = s, keys, silence
+        self.live = None
+        self.scene = Scene(d)
+        if rerun:
+            from .live import RerunSink
+            self.live = RerunSink(self.design, rerun[0], rerun[1], run=keys.run)
+            if self.live.url:
+                print(f"recorder: Rerun serves the run at {self.live.url} (open it with "
+                      f"`rerun --connect {self.live.url}`)", file=sys.stderr, flush=True)
+        self.writer: RecordingWriter | Tee = RecordingWriter(out)
+        if foxglove is not None:  # every message it writes, served live too
+            from .foxglove_live import FoxgloveSink, Tee
+            sink = FoxgloveSink(foxglove, keys.run)
+            print(f"recorder: serving the run to Foxglove on ws://127.0.0.1:{sink.port}",
+                  file=sys.stderr, flush=True)
+            self.writer = Tee(self.writer, sink)
+        self.writer.metadata("scenario", {"toml": text, "name": s.name, "run": keys.run,
+                                          "overrides": json.dumps({
+                                              "tick": s.tick, "substep": s.substep,
+                                              "horizon": s.horizon, "hold": s.hold})})
+        self.writer.metadata("design", {"json": jsonio.dumps(self.design.to_dict(),
+                                                             indent=None)})
+        self.writer.flush()
+        self.inbox = Inbox(session)
+        for key in keys.recorded(s.agent_ids):  # exact keys: see runtime/security.py
+            self.inbox.subscribe(key)
+        self.inbox.watch_liveliness(keys.world_alive)
+        self.terminated = False  # set by SIGTERM (main)
+        self.progress = lockstep_publisher(session, keys.recorder_progress)
+        self.acked = -1
+        self.token = session.liveliness().declare_token(keys.recorder_alive)
+        self.ids = s.agent_ids
+        self.states: dict[int, dict[int, np.ndarray]] = defaultdict(dict)   # tick -> agent -> x
+        self.diagnostics: dict[int, dict[int, protocol.Diagnostics]] = defaultdict(dict)
+        self.received: Counter = Counter()
+        self.rejected = 0
+        self.last_tick = -1
+        self.down: set[int] = set()       # agents the world does not wait for (Membership)
+        self.back: dict[int, int] = {}    # agent -> tick from which it is waited for again
+        self.last_diagnostics: dict[int, protocol.Diagnostics] = {}
+        self.dims = {a.id: a.n for a in s.agents}
+        self.log_dropped = ThrottledLog(lambda text: print(text, file=sys.stderr, flush=True))
+
+    def run(self) -> int:
+        """Record until the world's Stop (then drain), its loss, or silence. The file is
+        closed with its summary whatever ends the loop, a SIGTERM included."""
+        self.connected = False
+        try:
+            self._loop()
+        finally:
+            self.log_dropped.flush()
+            self.writer.write("/recorder/status", "swarm.RecorderStatus",
+                              {"received": dict(self.received), "rejected": self.rejected,
+                               "last_tick": self.last_tick},
+                              int(max(self.last_tick, 0) * self.s.tick * 1e9))
+            self.writer.close()
+            if self.live is not None:
+                self.live.close()
+        return EXIT_OK if self.connected else EXIT_CUT_SHORT
+
+    def _loop(self) -> None:
+        deadline = Deadline(self.silence)
+        stopped = connected = False
+        while not stopped:
+            item = self.inbox.get(min(deadline.left(), SIGNAL_CHECK))
+            if self.terminated:
+                print("recorder: stopped by SIGTERM; closing the recording", file=sys.stderr)
+                break
+            if item is None and not deadline.passed():
+                continue
+            if item is None:
+                print(f"recorder: {not_connected(self.silence)}" if not connected else
+                      f"recorder: nothing arrived for {self.silence:g} s", file=sys.stderr)
+                print("recorder: closing the recording", file=sys.stderr)
+                break
+            kind, key, payload = item
+            if kind == "gone":
+                # Its token and its last messages take different paths: the Stop may
+                # still be on its way. Record what comes until the run is quiet.
+                print("recorder: the world is gone; recording what is still in flight, then "
+                      "closing the recording", file=sys.stderr)
+                self.drain()
+                break
+            connected = self.connected = connected or kind == "alive"
+            if kind != "data":
+                continue
+            deadline = Deadline(self.silence)
+            stopped = self.record(key, payload)
+        if stopped:
+            self.drain()
+
+    def drain(self) -> None:
+        """Record what was still in flight when the Stop came.
+
+        The Stop can overtake messages: an agent's last input reaches the world (the
+        router) and, on another path through the same router, the recorder. The world
+        may publish its Stop before the router has forwarded that input, so the recorder
+        keeps recording until the run has been quiet for DRAIN_QUIET (at most DRAIN_MAX).
+        The agents' final reports arrive here too.
+        """
+        cap = Deadline(DRAIN_MAX)
+        while not cap.passed() and not self.terminated:
+            item = self.inbox.get(min(DRAIN_QUIET, cap.left()))
+            if item is None or item[0] == "gone":
+                return
+            if item[0] == "data":
+                self.record(item[1], item[2])
+
+    def topic(self, key: str) -> str:
+        """A key's topic in the recording: the key without ``swarm/<run>`` ("/world/obs/3"),
+        the same in every run, so that a viewer's layout carries over (the run id is in the
+        ``scenario`` metadata)."""
+        return key[len(self.keys.prefix):]
+
+    def record(self, key: str, payload: bytes) -> bool:
+        try:
+            message = protocol.decode(payload)
+        except protocol.ProtocolError as exc:
+            self.rejected += 1
+            self.log_dropped(f"recorder: dropped a malformed message on {key}: {exc}")
+            return False
+        topic = self.topic(key)
+        self.received[topic] += 1
+        t = message.t if isinstance(message, protocol.Observation) else message.tick * self.s.tick
+        self.writer.write(topic, message_schema_name(message), message_json(message),
+                          int(round(t * 1e9)))
+        if isinstance(message, protocol.Observation):
+            self.states[message.tick][message.agent] = message.own
+        elif isinstance(message, protocol.ControlMessage):
+            assert message.diagnostics is not None  # a decoded message always carries them
+            self.diagnostics[message.tick][message.sender] = message.diagnostics
+            self.last_diagnostics[message.sender] = message.diagnostics
+        elif isinstance(message, protocol.Membership):
+            # Lost agents send nothing: their derived channels hold their last diagnostics,
+            # until the tick from which the world waits for them again.
+            self.down, self.back = set(message.down), dict(message.back)
+            for tick in sorted(self.states):
+                self._derive(tick)
+        if isinstance(message, (protocol.Observation, protocol.ControlMessage)):
+            self._derive(message.tick)
+        if isinstance(message, protocol.Stop):
+            self.writer.flush()
+            return True
+        return False
+
+    def _derive(self, tick: int) -> None:
+        """Once tick k's states and diagnostics are all in, write the derived channels."""
+        diags = self.diagnostics[tick]
+        silent = self.down | {a for a, r in self.back.items() if tick < r}
+        if len(self.states[tick]) < len(self.ids) or any(
+                a not in diags and (a not in silent or a not in self.last_diagnostics)
+                for a in self.ids):
+            return
+        x = {a: v[: self.dims[a]] for a, v in self.states.pop(tick).items()}
+        diags = {a: diags.get(a) or self.last_diagnostics[a] for a in self.ids}
+        del self.diagnostics[tick]
+        t = tick * self.s.tick
+        ns = int(round(t * 1e9))
+        poses = []
+        for a in self.ids:
+            theta = float(x[a][2]) if self.dims[a] > 2 else 0.0
+            poses.append({"position": {"x": float(x[a][0]), "y": float(x[a][1]), "z": 0.0},
+                          "orientation": {"x": 0.0, "y": 0.0, "z": math.sin(theta / 2),
+                                          "w": math.cos(theta / 2)}})
+        self.writer.write("/world/poses", "foxglove.PosesInFrame",
+                          {"timestamp": {"sec": ns // 10**9, "nsec": ns % 10**9},
+                           "frame_id": "world", "poses": poses}, ns)
+        self.writer.write("/world/scene", "foxglove.SceneUpdate", self.scene.update(
+            ns, t, x, {a: dg.estimates for a, dg in diags.items()}), ns)
+        for agent, task in self.design.tasks.items():
+            d = diags[agent]
+            true = stl.robustness(stl.non_temporal(task.formula), x)
+            self.writer.write(f"/derived/task/{agent}", "swarm.TaskFunnel", {
+                "t": t, "tick": tick, "rho_hat": d.rho_bar, "rho_true": true,
+                "rho_max": task.rho_max, "funnel_lower": task.rho_max - d.Gamma_bar,
+                "Gamma_bar": d.Gamma_bar, "e": d.e_task}, ns)
+        for agent, d in diags.items():
+            for target, xi in d.xi.items():
+                b = self.design.bounds[(agent, target)]
+                rho, delta = float(b.rho(t)), float(b.delta(t))
+                err = d.estimates[target] - x[target]
+                self.writer.write(f"/derived/estimate/{agent}/{target}", "swarm.EstimateBound", {
+                    "t": t, "tick": tick, "xi": xi, "rho": rho, "error": err, "delta": delta,
+                    "max_xi_over_rho": float(np.max(np.abs(xi)) / rho),
+                    "max_error_over_delta": float(np.max(np.abs(err)) / delta)}, ns)
+        self.last_tick = tick
+        if tick - self.acked >= ACK_EVERY:  # on disk: the world may run further ahead
+            self.writer.flush()  # a chunk of ACK_EVERY ticks, compressed together
+            self.progress.put(protocol.Recorded(tick).encode())
+            self.acked = tick
+        if self.live is not None:
+            self.live.tick(tick, t, x, {a: {"estimates": dg.estimates, "xi": dg.xi,
+                                            "rho_bar": dg.rho_bar, "Gamma_bar": dg.Gamma_bar}
+                                        for a, dg in diags.items()})
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        rerun = None
+        if args.rerun:
+            from .live import parse_rerun_flag
+            rerun = parse_rerun_flag(args.rerun)
+        s = scenario.load(args.scenario, **timing_overrides(args))  # names a bad file
+        text = Path(args.scenario).read_text(encoding="utf-8")
+        keys = protocol.Keys(args.run)
+        connection = Connection.from_args(args, "recorder")
+        d = design_file.design_for(s, args.design, verify=False)
+        session = connection.open("recorder", s)
+    except (SwarmError, ValueError, OSError) as exc:
+        print(f"recorder: error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    try:
+        recorder = Recorder(d, text, keys, session, Path(args.out), args.silence, rerun,
+                            args.foxglove)
+    except SwarmError as exc:  # a missing extra
+        print(f"recorder: error: {exc}", file=sys.stderr)
+        close_quietly(session)
+        return EXIT_BAD_INPUT
+    except OSError as exc:
+        print(f"recorder: error: cannot write {args.out}: {exc}", file=sys.stderr)
+        close_quietly(session)
+        return EXIT_BAD_INPUT
+    def terminated(signum, frame):
+        # Not an exception: one raised inside the MCAP writer would leave half a record
+        # in the file (its data CRC then says so). The loop ends at the next message.
+        recorder.terminated = True
+
+    signal.signal(signal.SIGTERM, terminated)
+    try:
+        return recorder.run()
+    except KeyboardInterrupt:
+        print("recorder: stopped by a signal; the recording is closed", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    finally:
+        close_quietly(session)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
