@@ -118,7 +118,7 @@ def run_as_processes(services: dict, out: Path, certs: Path | None = None,
     v = launch.verdict
     assert v is not None
     assert v.stop_reason == "horizon" and v.counters["deadline_misses"] == 0
-    d = designs.design(s)
+    d = designs.design(s, verify=False)  # the numbers, not the verdict on them
     reference = sim.run_lockstep(d, horizon=horizon)
     assert v.ticks == len(reference.times) - 1
     arrays = np.load(out / "result.npz")

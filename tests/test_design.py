@@ -486,11 +486,12 @@ def test_hand_set_observer_bounds_for_every_estimator_are_used_and_checked():
 
 def test_design_is_deterministic_and_seeded(paper):
     s, d = paper
-    again = designs.design(scenarios.load(PAPER16))
+    # verify=False: the robust check (Step C) decides no number of the design
+    again = designs.design(scenarios.load(PAPER16), verify=False)
     assert again.initial_estimates.keys() == d.initial_estimates.keys()
     for key, value in d.initial_estimates.items():
         np.testing.assert_array_equal(again.initial_estimates[key], value)
-    other = designs.design(s.replace(seed=s.seed + 1))
+    other = designs.design(s.replace(seed=s.seed + 1), verify=False)
     differs = [key for key, value in d.initial_estimates.items()
                if not np.array_equal(other.initial_estimates[key], value)]
     assert len(differs) == len(d.initial_estimates)

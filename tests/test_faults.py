@@ -110,7 +110,7 @@ start = 0.1
 duration = 0.5
 """
     s = scenario.loads(text)
-    d = designs.design(s)
+    d = designs.design(s, verify=False)  # the numbers, not the verdict on them
     result = sim.run_lockstep(d, horizon=0.8)
     sched = faults.schedule_for(s.replace(horizon=0.8))
     K = len(result.times) - 1
@@ -137,7 +137,7 @@ def faulted_run(tmp_path_factory):
 @pytest.mark.ci
 def test_the_faulted_distributed_run_equals_the_faulted_reference(faulted_run):
     s, launch, arrays = faulted_run
-    reference = sim.run_lockstep(designs.design(s), horizon=3.5)
+    reference = sim.run_lockstep(designs.design(s, verify=False), horizon=3.5)
     assert launch.verdict is not None and launch.verdict.stop_reason == "horizon"
     assert np.array_equal(arrays["X"], reference.X)
     assert np.array_equal(arrays["X_hat"], reference.X_hat)
@@ -150,16 +150,16 @@ def test_the_faulted_distributed_run_equals_the_faulted_reference(faulted_run):
 def test_the_analysis_shows_the_fault_what_it_broke_and_the_recovery(faulted_run, tmp_path):
     s, launch, _ = faulted_run
     report = analyze(launch.out / "recording.mcap", out=tmp_path)
-    (fault,) = report["faults"]
-    assert fault["start_s"] == pytest.approx(2.0) and fault["heal_s"] == pytest.approx(3.0)
-    held = {(l["from"], l["to"]): l["held_ticks"] for l in report["links"]}
+    (fault,) = report.faults
+    assert fault.start_s == pytest.approx(2.0) and fault.heal_s == pytest.approx(3.0)
+    held = {(l.sender, l.receiver): l.held_ticks for l in report.links}
     down = round(1.0 / s.tick)  # ticks of the one second the link is down
     assert held[(5, 9)] == held[(9, 5)] == down
     assert sum(held.values()) == 2 * down
-    assert fault["broken_bounds"], "dropping 5-9 starves the estimates relayed over it"
-    for b in fault["broken_bounds"]:
-        assert b["first_s"] >= 2.0 and b["max_error_over_delta"] >= 1.0 and b["recovered"]
-    assert not fault["tasks_broken"]
+    assert fault.broken_bounds, "dropping 5-9 starves the estimates relayed over it"
+    for b in fault.broken_bounds:
+        assert b.first_s >= 2.0 and b.max_error_over_delta >= 1.0 and b.recovered
+    assert not fault.tasks_broken
     text = (tmp_path / "report.md").read_text()
     assert "drop on 5<->9 from 2 s to 3 s" in text
 
@@ -197,7 +197,7 @@ def test_a_fault_sent_to_a_running_swarm_acts_and_the_run_still_equals_the_refer
     assert len(records) == 1 and records[0].start == pytest.approx(injected["tick"] * tick)
     s = scenario.load(PAPER16, horizon=2.0).replace(faults=tuple(records))
     scenario.validate(s)
-    reference = sim.run_lockstep(designs.design(s))
+    reference = sim.run_lockstep(designs.design(s, verify=False))
     arrays = np.load(out / "result.npz")
     assert np.array_equal(arrays["X"], reference.X)
     assert np.array_equal(arrays["X_hat"], reference.X_hat)

@@ -32,6 +32,7 @@ def _connect(port: int, proc):
     pytest.fail(f"swarm up ended before the Foxglove server listened: {proc.stderr.read()}")
 
 
+@pytest.mark.ci  # a live run of its own: the ci tier
 def test_a_foxglove_client_gets_the_recorded_channels_and_messages_live(tmp_path):
     port, out = free_port(), tmp_path / "run"
     proc = subprocess.Popen([sys.executable, "-m", "swarm_runtime.cli", "up", PAPER16,

@@ -5,6 +5,7 @@ the analysis tests, against the verdict.json that run wrote.
 
 from __future__ import annotations
 
+import json
 from collections import Counter
 from pathlib import Path
 
@@ -43,17 +44,17 @@ def test_the_golden_recording_describes_its_run(golden):
 def test_the_analysis_of_the_golden_recording_agrees_with_its_verdict(golden, tmp_path):
     _, verdict, path = golden
     report = analyze(path, out=tmp_path)
-    assert report["complete"] and report["ok"] == verdict.ok
-    assert report["ticks_recorded"] == verdict.ticks + 1
-    assert [t["agent"] for t in report["tasks"]] == [t.agent for t in verdict.tasks]
-    for mine, run in zip(report["tasks"], verdict.tasks):
-        assert mine["satisfied"] == run.satisfied
+    assert report.complete and report.ok == verdict.ok
+    assert report.ticks_recorded == verdict.ticks + 1
+    assert [t.agent for t in report.tasks] == [t.agent for t in verdict.tasks]
+    for mine, run in zip(report.tasks, verdict.tasks):
+        assert mine.satisfied == run.satisfied
         # The run also checked every substep; the recording has the ticks.
-        assert mine["least_robustness"] >= run.least_robustness - 1e-9
-        assert mine["least_robustness"] - run.least_robustness < 0.05 * abs(run.least_robustness)
-    by_pair = {(e["estimator"], e["target"]): e for e in report["estimates"]}
+        assert mine.least_robustness >= run.least_robustness - 1e-9
+        assert mine.least_robustness - run.least_robustness < 0.05 * abs(run.least_robustness)
+    by_pair = {(e.estimator, e.target): e for e in report.estimates}
     for e in verdict.estimates:
-        assert by_pair[(e.estimator, e.target)]["max_error_over_delta"] == \
+        assert by_pair[(e.estimator, e.target)].max_error_over_delta == \
             pytest.approx(e.max_error_over_delta, rel=1e-12)
 
 
@@ -68,3 +69,37 @@ def test_a_cut_golden_recording_is_read_up_to_the_cut(golden, tmp_path):
     cut.write_bytes(data[:40])
     with pytest.raises(RecordingError):
         read_recording(cut)
+
+
+def test_the_analysis_file_is_the_typed_analysis_and_the_docs_name_every_field(golden, tmp_path):
+    """analysis.json is ``Analysis.to_json()``, key for key, and docs/recordings.md has a
+    row for every field it holds."""
+    import re
+
+    from swarm_runtime.core import jsonio
+    _, _, path = golden
+    report = analyze(path, out=tmp_path)
+    written = json.loads((tmp_path / "analysis.json").read_text())
+    assert written == json.loads(jsonio.dumps(report.to_json()))
+    assert written["ok"] == report.ok and len(written["figures"]) == len(report.figures) == 5
+    doc = (Path(__file__).resolve().parents[1] / "docs" / "recordings.md").read_text()
+    section = doc[doc.index("## The analysis (analysis.json)"):]
+    documented = {name.removesuffix("[]")
+                  for row in re.findall(r"^\| (`[^|]+) \|", section, flags=re.M)
+                  for name in re.findall(r"`([^`]+)`", row)}
+
+    def names(obj, prefix=""):
+        """Every field's path, a list of records by its records' fields (a[].b)."""
+        out = set()
+        for key, value in obj.items():
+            if isinstance(value, list) and value and isinstance(value[0], dict):
+                out |= names(value[0], f"{prefix}{key}[].")
+            else:
+                out.add(prefix + key)
+        return out
+
+    def is_documented(name):  # an empty list of records: documented by its records' fields
+        return name in documented or any(d.startswith(name + "[].") for d in documented)
+    found = names(written)
+    assert {"tasks[].least_robustness", "estimates[].used_by", "links[].from"} <= found
+    assert all(map(is_documented, found)), sorted(n for n in found if not is_documented(n))

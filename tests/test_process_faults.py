@@ -121,7 +121,7 @@ def test_the_process_faulted_run_ends_at_the_horizon_recorded_and_with_no_proces
     assert not any(_alive(p) for p in _all_pids(out)), "a process was left behind"
     K = round(s.horizon / s.tick)
     report = analyze(out / "recording.mcap", out=tmp_path)
-    assert report["complete"] and report["ticks_recorded"] == K + 1
+    assert report.complete and report.ticks_recorded == K + 1
     rec = read_recording(out / "recording.mcap")
     # Derived channels for every tick, those while an agent was lost or coming back included.
     for agent in (7, 12):
@@ -166,7 +166,7 @@ def test_a_killed_world_leaves_a_readable_recording_and_no_process(tmp_path):
     assert len(ticks) >= 60 - RECORDER_WINDOW and ticks == set(range(len(ticks)))
     # A whole file, but of a run that never ended: not complete, and it says why.
     report = analyze(out / "recording.mcap")
-    assert not report["complete"] and "Stop is not in the recording" in report["end_note"]
+    assert not report.complete and "Stop is not in the recording" in report.end_note
 
 
 def test_a_world_stopped_by_sigterm_ends_its_tick_and_writes_an_honest_verdict(tmp_path):
@@ -183,8 +183,8 @@ def test_a_world_stopped_by_sigterm_ends_its_tick_and_writes_an_honest_verdict(t
     assert not any(_alive(p) for p in pids.values()), "a process was left behind"
     # The recorder saw the Stop, recorded to the last tick and closed the file.
     report = analyze(out / "recording.mcap")
-    assert report["ticks_recorded"] >= verdict.ticks - 1
-    assert "stopped early by SIGTERM" in report["stop_reason"] and not report["ok"]
+    assert report.ticks_recorded >= verdict.ticks - 1
+    assert "stopped early by SIGTERM" in report.stop_reason and not report.ok
 
 
 @pytest.mark.ci
@@ -217,7 +217,7 @@ def test_a_rogue_process_on_the_run_keys_is_counted_and_dropped(tmp_path, paper)
     untouched = set(s.agent_ids) - set(s.comm_graph().neighbors(5)) - {2}
     assert all(v["agents_rejected"][str(i)] == 0 for i in untouched)
     # And nothing else changed: the run is still the reference, bit for bit.
-    reference = sim.run_lockstep(designs.design(s), horizon=1.5)
+    reference = sim.run_lockstep(designs.design(s, verify=False), horizon=1.5)
     arrays = np.load(out / "result.npz")
     assert np.array_equal(arrays["X"], reference.X)
     assert np.array_equal(arrays["X_hat"], reference.X_hat)

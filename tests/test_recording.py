@@ -32,32 +32,45 @@ def recording(distributed):
     return launch, launch.out / "recording.mcap"
 
 
-def test_the_recording_of_the_case_study_agrees_with_the_run(recording, tmp_path):
-    launch, path = recording
-    report = analyze(path, out=tmp_path)
-    assert report["complete"] and report["ok"], report.get("end_note")
-    assert report["ticks_recorded"] == launch.verdict.ticks + 1
-    for mine, run in zip(report["tasks"], launch.verdict.tasks):
-        assert mine["agent"] == run.agent and mine["satisfied"] == run.satisfied
+@pytest.fixture(scope="module")
+def recorded(recording):
+    """The case study's recording, read once for the tests that only look at it."""
+    return read_recording(recording[1])
+
+
+@pytest.fixture(scope="module")
+def analysed(recording, tmp_path_factory):
+    """``swarm analyze`` of the case study's recording, once: (report, its directory)."""
+    out = tmp_path_factory.mktemp("analysis")
+    return analyze(recording[1], out=out), out
+
+
+def test_the_recording_of_the_case_study_agrees_with_the_run(recording, analysed):
+    launch, _ = recording
+    report, tmp_path = analysed
+    assert report.complete and report.ok, report.end_note
+    assert report.ticks_recorded == launch.verdict.ticks + 1
+    for mine, run in zip(report.tasks, launch.verdict.tasks):
+        assert mine.agent == run.agent and mine.satisfied == run.satisfied
         # The run also checked every substep; the recording has the ticks.
-        assert mine["least_robustness"] >= run.least_robustness - 1e-9
-        assert (mine["least_robustness"] - run.least_robustness
+        assert mine.least_robustness >= run.least_robustness - 1e-9
+        assert (mine.least_robustness - run.least_robustness
                 < 0.05 * max(1, abs(run.least_robustness)))
-    used = {(e["estimator"], e["target"]): e for e in report["estimates"] if e["used_by"]}
+    used = {(e.estimator, e.target): e for e in report.estimates if e.used_by}
     for e in launch.verdict.estimates:
-        assert used[(e.estimator, e.target)]["max_error_over_delta"] == \
+        assert used[(e.estimator, e.target)].max_error_over_delta == \
             pytest.approx(e.max_error_over_delta, rel=1e-12)
-    assert len(report["figures"]) == 5
-    for name in report["figures"]:
+    assert len(report.figures) == 5
+    for name in report.figures:
         data = (tmp_path / name).read_bytes()
         assert data.startswith(PNG) and len(data) > 10_000
         assert f"({name})" in (tmp_path / "report.md").read_text()
 
 
-def test_every_message_sent_is_in_the_recording(recording, paper):
-    launch, path = recording
+def test_every_message_sent_is_in_the_recording(recording, recorded, paper):
+    launch, _ = recording
     s, _ = paper
-    rec = read_recording(path)
+    rec = recorded
     counts = Counter(topic for topic, _, _ in rec.messages)
     controls = Counter(topic for topic, _, m in rec.messages
                        if isinstance(m, dict) and m.get("type") == "ControlMessage")
@@ -82,9 +95,8 @@ def test_every_message_sent_is_in_the_recording(recording, paper):
                                   if k.startswith(("/world/obs", "/world/ctl", "/agent/"))}
 
 
-def test_the_recording_describes_itself(recording):
-    _, path = recording
-    rec = read_recording(path)
+def test_the_recording_describes_itself(recorded):
+    rec = recorded
     s = load_scenario(rec)
     assert s.name == "paper16" and len(s.agents) == 16
     design = json.loads(rec.metadata["design"]["json"])
@@ -125,12 +137,11 @@ def test_the_recording_is_chunked_compressed_indexed_and_typed(recording):
     assert len(poses) == round(s.horizon / s.tick) + 1
 
 
-def test_every_pose_message_is_a_foxglove_poses_in_frame(recording):
+def test_every_pose_message_is_a_foxglove_poses_in_frame(recorded):
     """Each /world/poses message, built as the Foxglove SDK's own PosesInFrame (which
     refuses unknown fields and wrong types), encodes with Foxglove's schema."""
     import foxglove.messages as fox
-    _, path = recording
-    rec = read_recording(path)
+    rec = recorded
     n = 0
     for topic, log_time, m in rec.messages:
         if topic != "/world/poses":
@@ -187,13 +198,13 @@ def test_task_robustness_agrees_with_an_independent_monitor(recording, tmp_path)
     rec = read_recording(path)
     s = load_scenario(rec)
     trace = build_trace(rec, s)
-    for row in report["tasks"]:
-        phi = stl.parse(row["formula"])
+    for row in report.tasks:
+        phi = stl.parse(row.formula)
         body, names = rtamt_text(stl.non_temporal(phi))
         spec = rtamt.StlDiscreteTimeOfflineSpecification()  # a fresh one per evaluation
         for name in sorted(names):
             spec.declare_var(name, "float")
-        a, b = row["window"]
+        a, b = row.window
         spec.spec = f"always[{a:g},{b:g}]({body})"
         spec.set_sampling_period(int(round(s.tick * 1000)), "ms", 0.1)
         spec.parse()
@@ -202,7 +213,7 @@ def test_task_robustness_agrees_with_an_independent_monitor(recording, tmp_path)
             agent, comp = int(name[1:-1]), 0 if name[-1] == "x" else 1
             data[name] = list(trace.X[agent][:, comp])
         value = spec.evaluate(data)[0][1]
-        assert value == pytest.approx(row["least_robustness"], rel=1e-9, abs=1e-9), row["agent"]
+        assert value == pytest.approx(row.least_robustness, rel=1e-9, abs=1e-9), row.agent
 
 
 @pytest.mark.ci
@@ -214,15 +225,15 @@ def test_truncated_recordings_are_read_up_to_the_break(recording, tmp_path):
         cut = tmp_path / f"cut-{fraction}.mcap"
         cut.write_bytes(data[: int(len(data) * fraction)])
         report = analyze(cut)
-        assert not report["complete"]
-        assert "breaks after" in report["end_note"]
-        assert report["ticks_recorded"] >= previous
-        previous = report["ticks_recorded"]
+        assert not report.complete
+        assert "breaks after" in report.end_note
+        assert report.ticks_recorded >= previous
+        previous = report.ticks_recorded
     assert previous >= 495  # 99.9% of the file keeps all but the last few ticks
 
 
 def test_a_byte_changed_in_a_finished_recording_is_damage_not_a_new_verdict(recording,
-                                                                          tmp_path):
+                                                                          analysed, tmp_path):
     """One byte inside one compressed chunk changed: still valid MCAP framing. The chunk's
     CRC (or its decompression) catches it: complete false, 'damaged', not ok."""
     from mcap.reader import make_reader
@@ -236,12 +247,12 @@ def test_a_byte_changed_in_a_finished_recording_is_damage_not_a_new_verdict(reco
     bad = tmp_path / "one-byte.mcap"
     bad.write_bytes(bytes(data))
     report = analyze(bad, out=tmp_path / "report")
-    assert not report["complete"] and not report["ok"]
+    assert not report.complete and not report.ok
     # The chunk either decompresses to bytes whose CRC differs, or does not decompress.
-    assert "damaged" in report["end_note"]
-    assert "CRC" in report["end_note"] or "does not decompress" in report["end_note"]
+    assert "damaged" in report.end_note
+    assert "CRC" in report.end_note or "does not decompress" in report.end_note
     assert "The recording is damaged" in (tmp_path / "report" / "report.md").read_text()
-    assert analyze(path)["complete"]  # the original checks out
+    assert analysed[0].complete  # the original checks out
 
 
 @pytest.mark.parametrize("content", [b"", b"not an mcap file at all", b"\x89MCAP0\r\n" + b"\0" * 9,
@@ -277,10 +288,11 @@ def test_corrupted_recordings_never_raise_anything_but_a_recording_error(recordi
         except RecordingError:
             pass
         else:
-            assert isinstance(report["ticks_recorded"], int)
+            assert isinstance(report.ticks_recorded, int)
         assert time.monotonic() - started < 30
 
 
+@pytest.mark.ci  # a live run of its own: the ci tier
 def test_a_recorder_killed_mid_run_leaves_a_readable_recording(tmp_path):
     from swarm_runtime.runtime.world import RECORDER_WINDOW
     out = tmp_path / "run"
@@ -298,10 +310,10 @@ def test_a_recorder_killed_mid_run_leaves_a_readable_recording(tmp_path):
     assert proc.returncode == 3 and "recording incomplete: ends at t = " in stderr
     assert verdict["supervisor"]["died"] == {"recorder": -signal.SIGKILL}
     report = analyze(out / "recording.mcap", out=tmp_path / "report")
-    assert not report["complete"] and "breaks after" in report["end_note"]
+    assert not report.complete and "breaks after" in report.end_note
     # The world ran at most RECORDER_WINDOW ticks ahead of what was on disk.
-    assert report["ticks_recorded"] >= until - RECORDER_WINDOW, "readable up to a recent tick"
-    assert all(not t["window_recorded"] for t in report["tasks"])
+    assert report.ticks_recorded >= until - RECORDER_WINDOW, "readable up to a recent tick"
+    assert all(not t.window_recorded for t in report.tasks)
     assert "truncated" in (tmp_path / "report" / "report.md").read_text()
 
 
@@ -341,7 +353,7 @@ def test_the_world_stops_waiting_for_a_recorder_that_is_gone(paper):
 
 def design_of(s):
     from swarm_runtime.core import design as designs
-    return s, designs.design(s)
+    return s, designs.design(s, verify=False)  # the numbers, not the verdict on them
 
 
 @pytest.mark.ci
@@ -449,9 +461,8 @@ def test_the_foxglove_layout_in_the_docs_is_the_one_the_code_builds(paper):
         "regenerate it: swarm layout scenarios/paper16.toml --out docs/foxglove/paper16.json"
 
 
-def test_every_topic_and_field_of_the_foxglove_layout_is_in_the_recording(recording, paper):
+def test_every_topic_and_field_of_the_foxglove_layout_is_in_the_recording(recorded, paper):
     from swarm_runtime.tools.foxglove_layout import layout_json
-    _, path = recording
     _, d = paper
     text = layout_json(d)
     panels = json.loads(text)
@@ -470,7 +481,7 @@ def test_every_topic_and_field_of_the_foxglove_layout_is_in_the_recording(record
                 walk(v)
     walk(panels)
     last = {}
-    for topic, _, m in read_recording(path).messages:
+    for topic, _, m in recorded.messages:
         last[topic] = m
     assert topics == {"/world/scene", "/world/poses"} and topics <= set(last)
     read = sum(1 for b in d.bounds.values() if b.used_by)
@@ -501,13 +512,12 @@ def _foxglove(name: str, value):
     return types[name](**{k: _foxglove(k, v) for k, v in value.items()})
 
 
-def test_every_scene_message_is_a_foxglove_scene_update_that_shows_the_run(recording, paper):
+def test_every_scene_message_is_a_foxglove_scene_update_that_shows_the_run(recorded, paper):
     """Each /world/scene message builds as the Foxglove SDK's SceneUpdate and encodes; its
     robots stand where the poses put them, and every uncertainty disc holds the robot it
     bounds (the observer's bound held in this run)."""
     import foxglove.messages as fox
-    _, path = recording
-    rec = read_recording(path)
+    rec = recorded
     _, d = paper
     read = {f"x^{i}_{j}": (i, j) for (i, j), b in d.bounds.items() if b.used_by}
     poses = {log_time: m for topic, log_time, m in rec.messages if topic == "/world/poses"}

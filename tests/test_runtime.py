@@ -164,7 +164,7 @@ def test_sigterm_to_swarm_up_stops_the_run_cleanly(tmp_path):
     assert not any(_alive(p) for p in pids.values()), "a process was left behind"
     from swarm_runtime.tools.analyze import analyze
     report = analyze(out / "recording.mcap")
-    assert report["complete"] and report["stop_reason"] == "stopped early by SIGTERM"
+    assert report.complete and report.stop_reason == "stopped early by SIGTERM"
 
 
 def test_a_second_ctrl_c_stops_at_once_without_a_traceback(tmp_path):

@@ -17,7 +17,6 @@ from cryptography import x509
 from cryptography.x509.oid import NameOID
 
 from helpers import FakeSession, rogue_payloads, running_swarm
-from swarm_runtime.core import design as designs
 from swarm_runtime.core import protocol, sim
 from swarm_runtime.runtime import security
 from swarm_runtime.runtime.certs import (CertificateError, create_authority, identities,
@@ -331,7 +330,7 @@ def test_the_secure_case_study_is_the_reference_bit_for_bit(attacked, paper):
     c = v["counters"]
     assert c["deadline_misses"] == 0 and c["observer_bound_violations"] == 0
     assert c["estimate_bound_violations"] == 0 and c["funnel_violations"] == 0
-    reference = sim.run_lockstep(designs.design(paper[0]), horizon=HORIZON)
+    reference = sim.run_lockstep(paper[1], horizon=HORIZON)
     arrays = np.load(attacked["out"] / "result.npz")
     assert np.array_equal(arrays["X"], reference.X)
     assert np.array_equal(arrays["X_hat"], reference.X_hat)

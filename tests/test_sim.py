@@ -11,15 +11,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from swarm_runtime.core import design as designs
-from swarm_runtime.core import scenario, sim, stl
+from swarm_runtime.core import sim, stl
 
-from conftest import PAPER16_PATH as PAPER16  # noqa: E402 - the shared path
 
 
 @pytest.fixture(scope="module")
-def paper_design():
-    return designs.design(scenario.load(PAPER16))
+def paper_design(paper):
+    return paper[1]  # the session's design cache (conftest)
 
 
 @pytest.fixture(scope="module")

@@ -242,10 +242,10 @@ def cmd_analyze(args) -> int:
     if not args.json:
         print(file=sys.stderr)
     if args.json:
-        print(jsonio.dumps(report))
-        return EXIT_OK if report["ok"] else EXIT_FAILED
+        print(jsonio.dumps(report.to_json()))
+        return EXIT_OK if report.ok else EXIT_FAILED
     print_analysis(report, args.out)
-    return EXIT_OK if report["ok"] else EXIT_FAILED
+    return EXIT_OK if report.ok else EXIT_FAILED
 
 
 def cmd_replay(args) -> int:

@@ -8,10 +8,14 @@ report and print it to stdout.
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from ..core.verdict import Verdict
+
+if TYPE_CHECKING:
+    from ..tools.analysis import Analysis
 
 
 # --- graph ---------------------------------------------------------------------------
@@ -286,38 +290,38 @@ def _cpu_per_tick(world: dict, agent_timing: dict, ticks: int) -> dict:
 
 # --- analyze -------------------------------------------------------------------------
 
-def print_analysis(report: dict, out: str | None) -> None:
+def print_analysis(report: Analysis, out: str | None) -> None:
     """``swarm analyze`` as text; ``out``: where report.md and the figures were written."""
-    print(f"{report['scenario']} (run {report['run']}): {report['ticks_recorded']} ticks, "
-          f"up to t = {report['ends_at_s']:.3f} s"
-          + ("" if report["complete"] else f"; TRUNCATED: {report['end_note']}"))
-    for t in report["tasks"]:
-        least = ("window not recorded" if not t["window_recorded"]
-                 else f"{t['least_robustness']:.4f}")
-        print(f"phi_{t['agent']:<3} least robustness {least:<20} "
-              f"{'satisfied' if t['satisfied'] else 'NOT satisfied'}")
-    for e in report["estimates"]:
-        if e["used_by"]:
-            brk = (f", first broken at {e['first_break_s']} s"
-                   if e["first_break_s"] is not None else "")
-            print(f"x^{e['estimator']}_{e['target']:<4} "
-                  f"max |x~|/delta {e['max_error_over_delta']:.4f}, "
-                  f"max |xi|/rho {e['max_xi_over_rho']:.4f}{brk}")
-    worst = max((e["max_error_over_delta"] for e in report["estimates"]), default=None)
-    worst = "none to check" if worst is None else f"max |x~|/delta {worst:.4f}"
-    print(f"all {len(report['estimates'])} estimates: {worst}; "
-          f"{sum(l['gaps'] for l in report['links'])} gaps and "
-          f"{sum(l['held_ticks'] for l in report['links'])} held messages over "
-          f"{len(report['links'])} links")
-    for f in report["faults"]:
-        broken = f["broken_bounds"]
-        print(f"fault: {f['fault']}: {len(broken)} bounds broken"
-              + (f" (largest |x~|/delta {max(b['max_error_over_delta'] for b in broken):.3f}), "
-                 + ("all recovered" if f["recovered"] else "NOT all recovered") if broken else "")
-              + (f"; tasks broken {f['tasks_broken']}" if f["tasks_broken"] else "; tasks held"))
-    if report["stop_reason"] and report["stop_reason"] != "horizon":
-        print(f"stopped: {report['stop_reason']}")
+    print(f"{report.scenario} (run {report.run}): {report.ticks_recorded} ticks, "
+          f"up to t = {report.ends_at_s:.3f} s"
+          + ("" if report.complete else f"; TRUNCATED: {report.end_note}"))
+    for t in report.tasks:
+        least = ("window not recorded" if not t.window_recorded
+                 else f"{t.least_robustness:.4f}")
+        print(f"phi_{t.agent:<3} least robustness {least:<20} "
+              f"{'satisfied' if t.satisfied else 'NOT satisfied'}")
+    for e in report.estimates:
+        if e.used_by:
+            brk = (f", first broken at {e.first_break_s} s"
+                   if e.first_break_s is not None else "")
+            print(f"x^{e.estimator}_{e.target:<4} "
+                  f"max |x~|/delta {e.max_error_over_delta:.4f}, "
+                  f"max |xi|/rho {e.max_xi_over_rho:.4f}{brk}")
+    worst = max((e.max_error_over_delta for e in report.estimates), default=None)
+    largest = "none to check" if worst is None else f"max |x~|/delta {worst:.4f}"
+    print(f"all {len(report.estimates)} estimates: {largest}; "
+          f"{sum(l.gaps for l in report.links)} gaps and "
+          f"{sum(l.held_ticks for l in report.links)} held messages over "
+          f"{len(report.links)} links")
+    for f in report.faults:
+        broken = f.broken_bounds
+        print(f"fault: {f.fault}: {len(broken)} bounds broken"
+              + (f" (largest |x~|/delta {max(b.max_error_over_delta for b in broken):.3f}), "
+                 + ("all recovered" if f.recovered else "NOT all recovered") if broken else "")
+              + (f"; tasks broken {list(f.tasks_broken)}" if f.tasks_broken else "; tasks held"))
+    if report.stop_reason and report.stop_reason != "horizon":
+        print(f"stopped: {report.stop_reason}")
     if out:
         print(f"report: {Path(out) / 'report.md'} "
-              f"with {len(report.get('figures', []))} figures")
-    print("verdict:", "every task satisfied and every bound held" if report["ok"] else "FAILED")
+              f"with {len(report.figures)} figures")
+    print("verdict:", "every task satisfied and every bound held" if report.ok else "FAILED")

@@ -12,7 +12,7 @@ from __future__ import annotations
 import json
 import sys
 from collections import defaultdict
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -20,6 +20,8 @@ import numpy as np
 from ..runtime import design_file
 from ..core import jsonio, scenario, stl
 from ..core.errors import require
+from .analysis import (Analysis, BrokenBound, Decision, EstimateAnalysis, FaultAnalysis,
+                       LinkAnalysis, TaskAnalysis)
 from .recording import Recording, RecordingError, read_recording
 from .scene import goal_regions, uncertainty_radius
 
@@ -54,7 +56,7 @@ def _longest_run(ticks) -> int:
     return best
 
 
-def fault_report(trace: Trace, estimates, tasks, true_rho, d) -> list[dict]:
+def fault_report(trace: Trace, estimates, tasks, d) -> tuple[FaultAnalysis, ...]:
     """Per fault: what broke while it lasted or after, and whether it recovered."""
     times = trace.times
     starts = {}
@@ -70,24 +72,25 @@ def fault_report(trace: Trace, estimates, tasks, true_rho, d) -> list[dict]:
         broken = []
         for e in estimates:
             err = np.array([_nanmax(r) for r in np.abs(
-                trace.X_hat[(e["estimator"], e["target"])] - trace.X[e["target"]])])
-            ratio = err / d.bounds[(e["estimator"], e["target"])].delta(times)
+                trace.X_hat[(e.estimator, e.target)] - trace.X[e.target])])
+            ratio = err / d.bounds[(e.estimator, e.target)].delta(times)
             bad = np.nonzero((ratio >= 1.0) & (times >= t0 - 1e-9))[0]
             if bad.size:
                 last = float(times[bad[-1]])
-                broken.append({"estimate": f"x^{e['estimator']}_{e['target']}",
-                               "used_by": e["used_by"], "first_s": float(times[bad[0]]),
-                               "last_s": last, "recovered": bool(last < times[-1] - 1e-9),
-                               "max_error_over_delta": float(np.nanmax(ratio[bad]))})
-        out.append({"fault": text, "start_s": t0, "heal_s": t1, "broken_bounds": broken,
-                    "tasks_broken": [t["agent"] for t in tasks
-                                     if t["window_recorded"] and not t["satisfied"]],
-                    "recovered": all(b["recovered"] for b in broken)})
+                broken.append(BrokenBound(
+                    estimate=f"x^{e.estimator}_{e.target}", used_by=e.used_by,
+                    first_s=float(times[bad[0]]), last_s=last,
+                    recovered=bool(last < times[-1] - 1e-9),
+                    max_error_over_delta=float(np.nanmax(ratio[bad]))))
+        out.append(FaultAnalysis(
+            fault=text, start_s=t0, heal_s=t1, broken_bounds=tuple(broken),
+            tasks_broken=tuple(t.agent for t in tasks if t.window_recorded and not t.satisfied),
+            recovered=all(b.recovered for b in broken)))
     for text, start in starts.items():
-        out.append({"fault": text, "start_s": start * d.scenario.tick, "heal_s": None,
-                    "broken_bounds": [], "tasks_broken": [], "recovered": False,
-                    "note": "the recording ends before the heal"})
-    return out
+        out.append(FaultAnalysis(fault=text, start_s=start * d.scenario.tick, heal_s=None,
+                                 broken_bounds=(), tasks_broken=(), recovered=False,
+                                 note="the recording ends before the heal"))
+    return tuple(out)
 
 
 def _nanmax(values) -> float:
@@ -193,8 +196,9 @@ def build_trace(rec: Recording, s) -> Trace:
 
 
 def analyze(path: str | Path, out: str | Path | None = None, agent: int | None = None,
-            progress=None) -> dict:
-    """Analyse a recording; write report.md and figures to ``out`` when given."""
+            progress=None) -> Analysis:
+    """Analyse a recording (``analysis.Analysis``); write report.md, analysis.json and the
+    figures to ``out`` when given."""
     if out is not None:  # before the reading, which takes a while on a long run
         Path(out).mkdir(parents=True, exist_ok=True)
     rec = read_recording(path, progress=progress)
@@ -211,11 +215,6 @@ def analyze(path: str | Path, out: str | Path | None = None, agent: int | None =
         rec.complete = False
         rec.end_note = ("the world's Stop is not in the recording: the run did not end "
                         f"(the world was killed?); it is recorded to t = {float(times[-1]):.3f} s")
-    report = {"recording": str(path), "scenario": s.name,
-              "run": rec.metadata["scenario"].get("run"),
-              "complete": rec.complete, "ticks_recorded": K, "ends_at_s": float(times[-1]),
-              "end_note": rec.end_note, "stop_reason": trace.stop_reason, "notes": trace.notes}
-
     tasks = []
     states_at = lambda k: {a: trace.X[a][k] for a in trace.ids}  # noqa: E731
     true_rho = {a: np.array([stl.robustness(stl.non_temporal(t.formula), states_at(k))
@@ -225,12 +224,10 @@ def analyze(path: str | Path, out: str | Path | None = None, agent: int | None =
         mask = (times >= lo - 1e-9) & (times <= hi + 1e-9)
         reached = bool(times[-1] >= hi - 1e-9)
         least = float(true_rho[a][mask].min()) if mask.any() else float("nan")
-        tasks.append({"agent": a, "formula": stl.format_formula(task.formula),
-                      **d.task_origin(a),
-                      "window": [lo, hi], "window_recorded": reached,
-                      "least_robustness": least, "margin": least,
-                      "satisfied": bool(reached and mask.any() and least > 0)})
-    report["tasks"] = tasks
+        tasks.append(TaskAnalysis(agent=a, formula=stl.format_formula(task.formula),
+                                  **d.task_origin(a), window=(lo, hi), window_recorded=reached,
+                                  least_robustness=least,
+                                  satisfied=bool(reached and mask.any() and least > 0)))
 
     estimates = []
     for (j, target), b in sorted(d.bounds.items()):
@@ -239,12 +236,12 @@ def analyze(path: str | Path, out: str | Path | None = None, agent: int | None =
         xi_ratio = np.array([_nanmax(row) for row in np.abs(trace.xi[(j, target)])]) / b.rho(times)
         broke = np.nonzero(ratio >= 1.0)[0]
         broke_xi = np.nonzero(xi_ratio >= 1.0)[0]
-        estimates.append({"estimator": j, "target": target, "used_by": list(b.used_by),
-                          "max_error_over_delta": _nanmax(ratio),
-                          "first_break_s": float(times[broke[0]]) if broke.size else None,
-                          "max_xi_over_rho": _nanmax(xi_ratio),
-                          "first_xi_break_s": float(times[broke_xi[0]]) if broke_xi.size else None})
-    report["estimates"] = estimates
+        estimates.append(EstimateAnalysis(
+            estimator=j, target=target, used_by=tuple(b.used_by),
+            max_error_over_delta=_nanmax(ratio),
+            first_break_s=float(times[broke[0]]) if broke.size else None,
+            max_xi_over_rho=_nanmax(xi_ratio),
+            first_xi_break_s=float(times[broke_xi[0]]) if broke_xi.size else None))
 
     comm = s.comm_graph()
     links = []
@@ -258,30 +255,25 @@ def analyze(path: str | Path, out: str | Path | None = None, agent: int | None =
             age = max(age, k - last)
         for i in sorted(comm.neighbors(j)):
             held_ticks = trace.held.get((j, i), [])
-            longest = _longest_run(held_ticks)
-            links.append({"from": j, "to": i, "messages": len([k for k in got if k < K]),
-                          "gaps": K - len([k for k in got if k < K]),
-                          "held_ticks": len(held_ticks),
-                          "largest_data_age_ticks": max(age, longest)})
-    report["links"] = links
-    decisions = []
+            delivered = len([k for k in got if k < K])
+            links.append(LinkAnalysis(sender=j, receiver=i, messages=delivered,
+                                      gaps=K - delivered, held_ticks=len(held_ticks),
+                                      largest_data_age_ticks=max(age, _longest_run(held_ticks))))
+    decisions: tuple[Decision, ...] = ()
     if trace.stop_reason and trace.stop_reason != "horizon":
-        decisions.append({"decision": "stop", "reason": trace.stop_reason})
-    report["decisions"] = decisions
-    report["faults"] = fault_report(trace, estimates, tasks, true_rho, d)
-    held_tasks = all(t["satisfied"] for t in tasks)
-    held_bounds = all(e["first_break_s"] is None and e["first_xi_break_s"] is None
-                      for e in estimates)
-    report["ok"] = bool(held_tasks and held_bounds and rec.complete)
-    report["all_bounds_held"] = bool(held_bounds)
-
+        decisions = (Decision("stop", trace.stop_reason),)
+    report = Analysis(recording=str(path), scenario=s.name,
+                      run=rec.metadata["scenario"].get("run"), complete=rec.complete,
+                      ticks_recorded=K, ends_at_s=float(times[-1]), end_note=rec.end_note,
+                      stop_reason=trace.stop_reason, notes=tuple(trace.notes),
+                      tasks=tuple(tasks), estimates=tuple(estimates), links=tuple(links),
+                      decisions=decisions, faults=fault_report(trace, estimates, tasks, d))
     if out is not None:
         out = Path(out)
         out.mkdir(parents=True, exist_ok=True)
-        figures = draw_figures(trace, d, s, agent, out, true_rho)
-        report["figures"] = figures
-        (out / "report.md").write_text(markdown(report, agent, figures))
-        (out / "analysis.json").write_text(jsonio.dumps(report))
+        report = replace(report, figures=tuple(draw_figures(trace, d, s, agent, out, true_rho)))
+        (out / "report.md").write_text(markdown(report, agent))
+        (out / "analysis.json").write_text(jsonio.dumps(report.to_json()))
     return report
 
 
@@ -414,70 +406,70 @@ def _save(fig, out: Path, name: str) -> str:
     return name
 
 
-def markdown(report: dict, agent: int, figures: list[str]) -> str:
-    lines = [f"# Analysis of {Path(report['recording']).name}", "",
-             f"Scenario `{report['scenario']}`, run `{report['run']}`: "
-             f"{report['ticks_recorded']} ticks recorded, up to t = {report['ends_at_s']:.3f} s."]
-    if not report["complete"]:
-        what = ("damaged" if "damaged" in report["end_note"] else
-                "incomplete" if "Stop is not" in report["end_note"] else "truncated")
-        lines += ["", f"**The recording is {what}:** {report['end_note']}. "
+def markdown(report: Analysis, agent: int) -> str:
+    lines = [f"# Analysis of {Path(report.recording).name}", "",
+             f"Scenario `{report.scenario}`, run `{report.run}`: "
+             f"{report.ticks_recorded} ticks recorded, up to t = {report.ends_at_s:.3f} s."]
+    if not report.complete:
+        what = ("damaged" if "damaged" in report.end_note else
+                "incomplete" if "Stop is not" in report.end_note else "truncated")
+        lines += ["", f"**The recording is {what}:** {report.end_note}. "
                       "Everything below is computed from what is there."]
-    if report["stop_reason"] and report["stop_reason"] != "horizon":
-        lines += ["", f"**The run was stopped:** {report['stop_reason']}"]
-    verdict = "every task satisfied and every bound held" if report["ok"] else "FAILED"
+    if report.stop_reason and report.stop_reason != "horizon":
+        lines += ["", f"**The run was stopped:** {report.stop_reason}"]
+    verdict = "every task satisfied and every bound held" if report.ok else "FAILED"
     lines += ["", f"Verdict: {verdict}",
               "", "## Tasks (robustness recomputed from the recorded true states)", "",
               "| task | window | least robustness in the window | satisfied |", "|---|---|---|---|"]
-    for t in report["tasks"]:
-        least = "not reached" if not t["window_recorded"] else f"{t['least_robustness']:.4f}"
-        lines.append(f"| phi_{t['agent']} | [{t['window'][0]:g}, {t['window'][1]:g}] | {least} | "
-                     f"{'yes' if t['satisfied'] else 'NO'} |")
+    for t in report.tasks:
+        least = "not reached" if not t.window_recorded else f"{t.least_robustness:.4f}"
+        lines.append(f"| phi_{t.agent} | [{t.window[0]:g}, {t.window[1]:g}] | {least} | "
+                     f"{'yes' if t.satisfied else 'NO'} |")
     lines += ["", "## Estimates read by tasks", "",
               "| estimate | used by | max abs(x~)/delta | first break "
               "| max abs(xi)/rho | first break |",
               "|---|---|---|---|---|---|"]
-    for e in report["estimates"]:
-        if e["used_by"]:
-            lines.append(f"| x^{e['estimator']}_{e['target']} "
-                         f"| phi_{','.join(map(str, e['used_by']))} | "
-                         f"{e['max_error_over_delta']:.4f} | {e['first_break_s'] or '-'} | "
-                         f"{e['max_xi_over_rho']:.4f} | {e['first_xi_break_s'] or '-'} |")
-    others = [e for e in report["estimates"] if not e["used_by"]]
+    for e in report.estimates:
+        if e.used_by:
+            lines.append(f"| x^{e.estimator}_{e.target} "
+                         f"| phi_{','.join(map(str, e.used_by))} | "
+                         f"{e.max_error_over_delta:.4f} | {e.first_break_s or '-'} | "
+                         f"{e.max_xi_over_rho:.4f} | {e.first_xi_break_s or '-'} |")
+    others = [e for e in report.estimates if not e.used_by]
     if others:
-        worst = max(others, key=lambda e: e["max_error_over_delta"])
+        worst = max(others, key=lambda e: e.max_error_over_delta)
         lines += ["", f"The other {len(others)} estimates: largest abs(x~)/delta "
-                      f"{worst['max_error_over_delta']:.4f} "
-                      f"(x^{worst['estimator']}_{worst['target']})."]
-    gaps = [l for l in report["links"] if l["gaps"]]
-    lines += ["", "## Links", "", f"{len(report['links'])} directed links; "
+                      f"{worst.max_error_over_delta:.4f} "
+                      f"(x^{worst.estimator}_{worst.target})."]
+    gaps = [l for l in report.links if l.gaps]
+    lines += ["", "## Links", "", f"{len(report.links)} directed links; "
               + (f"{len(gaps)} with gaps." if gaps else "no gaps, largest data age 0 ticks.")]
     for l in gaps:
-        lines.append(f"- {l['from']} -> {l['to']}: {l['messages']} messages, {l['gaps']} gaps, "
-                     f"largest data age {l['largest_data_age_ticks']} ticks")
+        lines.append(f"- {l.sender} -> {l.receiver}: {l.messages} messages, {l.gaps} gaps, "
+                     f"largest data age {l.largest_data_age_ticks} ticks")
     lines += ["", "## Decisions", ""]
-    lines += [f"- {d['decision']}: {d['reason']}" for d in report["decisions"]] or ["- none"]
+    lines += [f"- {d.decision}: {d.reason}" for d in report.decisions] or ["- none"]
     lines += ["", "## Faults", ""]
-    if not report["faults"]:
+    if not report.faults:
         lines.append("- none")
-    for f in report["faults"]:
-        heal = f"healed at {f['heal_s']:g} s" if f["heal_s"] is not None else "not healed"
-        lines.append(f"- {f['fault']} ({heal}): "
-                     + (f"{len(f['broken_bounds'])} estimation bounds broken; "
-                        + ("all held again after the heal" if f["recovered"]
+    for f in report.faults:
+        heal = f"healed at {f.heal_s:g} s" if f.heal_s is not None else "not healed"
+        lines.append(f"- {f.fault} ({heal}): "
+                     + (f"{len(f.broken_bounds)} estimation bounds broken; "
+                        + ("all held again after the heal" if f.recovered
                            else "NOT all recovered")
-                        if f["broken_bounds"] else "no bound broken")
-                     + (f"; tasks broken: {f['tasks_broken']}" if f["tasks_broken"] else
+                        if f.broken_bounds else "no bound broken")
+                     + (f"; tasks broken: {list(f.tasks_broken)}" if f.tasks_broken else
                         "; every task still satisfied"))
-        for b in f["broken_bounds"]:
-            readers = (" (read by phi_" + ",".join(map(str, b["used_by"])) + ")"
-                       if b["used_by"] else "")
-            lines.append(f"  - {b['estimate']}{readers}: "
-                         f"abs(x~)/delta up to {b['max_error_over_delta']:.3f} "
-                         f"between {b['first_s']:.2f} s and {b['last_s']:.2f} s; "
-                         f"{'recovered' if b['recovered'] else 'not recovered'}")
+        for b in f.broken_bounds:
+            readers = (" (read by phi_" + ",".join(map(str, b.used_by)) + ")"
+                       if b.used_by else "")
+            lines.append(f"  - {b.estimate}{readers}: "
+                         f"abs(x~)/delta up to {b.max_error_over_delta:.3f} "
+                         f"between {b.first_s:.2f} s and {b.last_s:.2f} s; "
+                         f"{'recovered' if b.recovered else 'not recovered'}")
     lines += ["", f"## Figures for agent {agent} (the panels of the paper's Fig. 4)", ""]
-    lines += [f"![{f}]({f})" for f in figures]
+    lines += [f"![{f}]({f})" for f in report.figures]
     return "\n".join(lines) + "\n"
 
 
