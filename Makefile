@@ -6,7 +6,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test lint test-ci test-containers test-slow bench clean
+.PHONY: demo test lint test-ci test-containers test-all test-slow bench clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -36,6 +36,9 @@ test-ci: $(STAMP)
 # debootstrap: as root on Debian 12; about 5 minutes from nothing. .ci/run runs it.
 test-containers: $(STAMP)
 	.ci/containers
+
+# Everything CI runs after make test: the static checks, the ci tier and the containers.
+test-all: lint test-ci test-containers
 
 # The 200-scenario sweep in both modes and the case study over 50 seeds: under an hour
 # on 2 cores (about 30 min lockstep, 15 min continuous, 3 min the seeds).
