@@ -296,6 +296,20 @@ def test_a_scenario_written_after_secure_or_rerun_is_the_scenario(argv, scenario
     assert (args.scenario, args.secure, args.rerun) == (scenario, secure, rerun)
 
 
+@pytest.mark.parametrize("argv,scenario,secure", [
+    (["bench", "--secure", PAPER16], PAPER16, ""),
+    (["bench", PAPER16, "--secure"], PAPER16, ""),
+    (["bench", "--secure", "certs", PAPER16], PAPER16, "certs"),
+    (["bench", PAPER16], PAPER16, None),
+])
+def test_bench_takes_secure_as_up_does(argv, scenario, secure):
+    """--secure [DIR] on both commands that start a run: the certificates in DIR, or ("")
+    a throwaway authority."""
+    args = cli.build_parser().parse_args(argv)
+    cli.reclaim_scenario(args)
+    assert (args.scenario, args.secure) == (scenario, secure)
+
+
 @pytest.mark.parametrize("argv", [["up"], ["up", "--secure"], ["up", "--rerun", "spawn"]])
 def test_swarm_up_without_a_scenario_says_so(argv, capsys):
     assert cli.main(argv) == 2

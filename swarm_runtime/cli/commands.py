@@ -218,7 +218,7 @@ def cmd_bench(args) -> int:
 
     v, plain = distributed(None)
     # The secure run in the same invocation, so that the ratio means something.
-    secure = distributed("")[1] if args.secure else None
+    secure = distributed(args.secure)[1] if args.secure is not None else None
     figures = bench_figures(s, K, ref_wall, v, plain, secure)
     if generated is not None:
         generated.cleanup()
@@ -226,7 +226,7 @@ def cmd_bench(args) -> int:
         print(jsonio.dumps(figures))
     else:
         print_bench(figures)
-    ok = figures["distributed_ok"] and (not args.secure or figures["secure"]["ok"])
+    ok = figures["distributed_ok"] and (args.secure is None or figures["secure"]["ok"])
     return EXIT_OK if ok else EXIT_FAILED
 
 

@@ -9,6 +9,17 @@ from ..core.errors import SwarmError
 from ..runtime.flags import add_timing_flags, positive_float, positive_int
 
 
+def add_run_secure_flag(p, what: str = "") -> None:
+    """``--secure [DIR]`` of the commands that start a run (``up``, ``bench``): the
+    certificates in DIR, or a throwaway authority made for the run. The commands and
+    processes that join a run (``fault``, ``router``, the processes) take ``--secure DIR``:
+    they need certificates of the run's authority."""
+    p.add_argument("--secure", nargs="?", const="", metavar="DIR",
+                   help=(what + ": " if what else "") + "secure mode: mutual TLS and access "
+                        "control from the graph; with the certificates in DIR, or a "
+                        "throwaway authority made for the run")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="swarm", description="Multi-agent STL control with k-hop prescribed-performance "
@@ -63,9 +74,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "it until it rejoins, or end the run (default continue)")
     p.add_argument("--missing-input", choices=("hold", "zero"), default="hold",
                    help="a lost agent's robot: its last hold, or zero input (default hold)")
-    p.add_argument("--secure", nargs="?", const="", metavar="DIR",
-                   help="secure mode: mutual TLS and access control from the graph; with "
-                        "the certificates in DIR, or a throwaway authority in OUT/certs")
+    add_run_secure_flag(p)
     add_timing_flags(p)
 
     p = sub.add_parser("certs", help="create a throwaway certificate authority and one "
@@ -82,8 +91,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="bench a generated grid swarm of N robots (swarm scenario grid) "
                         "instead of a scenario file")
     p.add_argument("--json", action="store_true", help="print the figures as JSON")
-    p.add_argument("--secure", action="store_true",
-                   help="also run it in secure mode (TLS, access control) and compare the two")
+    add_run_secure_flag(p, "also run it in secure mode and compare the two")
     add_timing_flags(p)
 
     p = sub.add_parser("analyze", help="analyse a recording: tasks, bounds, links, figures")
@@ -156,14 +164,16 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def reclaim_scenario(args) -> None:
-    """``swarm up --secure paper16.toml`` and ``swarm up --rerun save x.rrd paper16.toml``:
-    argparse hands the scenario to the flag before it. A TOML file there is the scenario."""
-    if args.command != "up" or args.scenario is not None:
+    """``swarm up --secure paper16.toml`` and ``swarm up --rerun save x.rrd paper16.toml``
+    (and ``swarm bench --secure FILE``): argparse hands the scenario to the flag before it.
+    A TOML file there is the scenario."""
+    if args.command not in ("up", "bench") or args.scenario is not None:
         return
     if args.secure and args.secure.endswith(".toml"):
         args.scenario, args.secure = args.secure, ""
-    elif args.rerun and len(args.rerun) > 1 and args.rerun[-1].endswith(".toml"):
+    elif args.command == "up" and args.rerun and len(args.rerun) > 1 \
+            and args.rerun[-1].endswith(".toml"):
         args.scenario = args.rerun.pop()
-    if args.scenario is None:
+    if args.scenario is None and args.command == "up":
         raise SwarmError("no scenario file: swarm up FILE.toml [flags] (a value written right "
                          "after --secure or --rerun is taken as theirs)")
