@@ -31,7 +31,7 @@ COPY tools ./tools
 COPY scenarios ./scenarios
 RUN python3 -m venv /opt/swarm \
  && pip install --no-cache-dir . \
- && python -c "from swarm_runtime import kernels; kernels.warm()"
+ && python -c "from swarm_runtime.core import kernels; kernels.warm()"
 ARG SCENARIOS=scenarios/paper16.toml
 RUN for f in $SCENARIOS; do swarm design "$f" --save "$SWARM_DESIGNS" >/dev/null || exit 1; done
 
