@@ -7,7 +7,6 @@ loop. The observer of eqs. (10)-(18) is in test_laws_observer.py.
 
 from __future__ import annotations
 
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -327,7 +326,8 @@ def test_saturation_scales_each_input_to_the_bound_and_keeps_its_direction():
 def test_a_bad_actuator_bound_fails_at_load():
     from swarm_runtime.core import scenario
     from swarm_runtime.core.errors import ScenarioError
-    text = (Path(__file__).resolve().parents[1] / "scenarios" / "paper16.toml").read_text()
+    from conftest import PAPER16  # the shared path
+    text = PAPER16.read_text()
     with pytest.raises(ScenarioError) as info:
         scenario.loads(text.replace("seed = 1\n", "seed = 1\nu_max = -2.0\n", 1))
     assert info.value.field == "scenario.u_max" and "u_max must be" in str(info.value)
