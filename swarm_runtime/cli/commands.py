@@ -46,8 +46,9 @@ def cmd_layout(args) -> int:
 
 
 def cmd_design(args) -> int:
-    from ..runtime import design_file
     from ..core import scenario
+    from ..core.design import design_to_dict
+    from ..runtime import design_file
     s = scenario.load(args.scenario)
     d = design_file.design_for(s, None)  # from the design cache when it holds it
     if args.save:
@@ -55,7 +56,7 @@ def cmd_design(args) -> int:
         saved = design_file.save(d, s, design_file.cached_path(s, args.save))
         print(f"saved to {saved}", file=sys.stderr)
     if args.json:
-        print(jsonio.dumps(d.to_dict()))
+        print(jsonio.dumps(design_to_dict(d)))
         return EXIT_OK if d.ok else EXIT_FAILED
     print_design(d)
     return EXIT_OK if d.ok else EXIT_FAILED

@@ -14,11 +14,11 @@ to 11, and every designed run held; the rest are refused by Step C or by the tic
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
 
 from . import stl
+from .design_records import Anchor, Tightening
 
 
 def _optimize():
@@ -35,21 +35,6 @@ def _optimize():
 # best least value of the predicates that read it.
 ANCHOR_SPEED_SHARE = 0.35
 KEEP = 0.75
-
-
-@dataclass(frozen=True)
-class Anchor:
-    """A task the design adds: psi^Bound of Remark 9 for an agent with no task of its own
-    that other clusters read through estimates. No law would move it, so nothing would
-    bound where it drifts, and Step C could not hold for its readers. The anchor keeps
-    it within ``DesignSpec.anchor_radius`` of a centre chosen for its readers
-    (``_anchor_centre``), from the first window that reads it to the horizon. It is a
-    task like any other: designed, checked and run with the same laws."""
-
-    agent: int
-    text: str
-    formula: object
-    readers: tuple[int, ...]
 
 
 def anchor_tasks(s, formulas, x0) -> dict[int, Anchor]:
@@ -135,18 +120,6 @@ GOAL_FLOOR = 0.5    # [m] the least radius a narrowed goal region keeps
 # ... and r^2 >= this * ln(z) / eta: the smooth minimum of z conjuncts sits up to
 # ln(z)/eta below the least one, and Gamma_bar (eq. (31)) must stay positive.
 SMOOTH_MIN_FLOOR = 6.5
-
-
-@dataclass(frozen=True)
-class Tightening:
-    """A goal region the design narrowed: agent ``agent``'s conjunct ``|p - c|^2 <= r^2``
-    becomes ``|p - c'|^2 <= r'^2`` with the disk (c', r') inside (c, r), so the new task
-    implies the user's (it is psi ∧ psi^Bound of Remark 9 with the bound inside psi)."""
-
-    agent: int
-    before: str
-    after: str
-    readers: tuple[int, ...]
 
 
 def _own_goal(phi, agent: int):

@@ -9,8 +9,6 @@ design, and never raises for a failed one.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -19,26 +17,7 @@ from . import graph as graphs
 from . import stl
 from .design_tick import speed_reason
 
-if TYPE_CHECKING:
-    from .design import Design
-
-
-@dataclass(frozen=True)
-class Check:
-    """One condition of the paper, evaluated: ``margin > 0`` means it holds."""
-
-    condition: str
-    subject: str
-    margin: float
-    detail: str = ""
-    # What the check takes for granted beyond the paper's conditions (e.g. Step C holding
-    # only with formation members at their best place, not at their worst): a check that
-    # holds with a caveat holds, and the design is then not certified.
-    caveat: str = ""
-
-    @property
-    def ok(self) -> bool:
-        return bool(self.margin > 0)
+from .design_records import Check, Design  # noqa: F401 - Check: named here too
 
 
 def _time_grid(d: Design) -> np.ndarray:
@@ -56,7 +35,7 @@ def _time_grid(d: Design) -> np.ndarray:
 
 def check_design(d: Design, robust: bool = True) -> list[Check]:
     """Evaluate eq. (14), Lemma 5, Assumption 10 and conditions (i)-(iii)."""
-    from .design import initial_states  # deferred: design imports this module
+    from .design_start import initial_states
     checks: list[Check] = []
     grid = _time_grid(d)
     x0 = initial_states(d.scenario)

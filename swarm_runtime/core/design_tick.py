@@ -14,7 +14,7 @@ from . import feasibility
 from . import graph as graphs
 
 if TYPE_CHECKING:
-    from .design import Design
+    from .design_records import Design
 
 
 START_SPEED_MARGIN = 1.25  # the assumed top speed is at least this times the speed at t = 0

@@ -476,7 +476,7 @@ def robust_checks(design) -> list:
     the check holds on a caveat that gives the worst case's shortfall (the design is
     then not certified); if it fails too, the design is refused.
     """
-    from .design_checks import Check
+    from .design_records import Check
     checks = []
     cache: dict[float, dict[int, Disk]] = {}
     for cluster in clusters_with_tasks(design):

@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import kernels, stl
-from .design import Design, TaskFunnel, predicate_kind
+from .design_records import Design, TaskFunnel, predicate_kind
 
 KIND_CODE = {"upper": 0, "lower": 1, "linear": 2}
 

@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import graph as graphs
-from .design import Design
+from .design_records import Design
 from .dynamics import SwarmModel
 from .laws import FunnelBank, TaskInstance, control_input, disagreement, observer_update
 from .protocol import ControlMessage, Diagnostics, Hold, NeighbourMessage, Observation

@@ -27,7 +27,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .design import Design
+from .design_records import Design
 from .dynamics import Disturbance, SwarmModel
 from . import kernels
 from .laws import FunnelBank, TaskInstance

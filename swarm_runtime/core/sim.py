@@ -19,7 +19,7 @@ import numpy as np
 
 from . import graph as graphs
 from . import stl
-from .design import Design, task_view
+from .design_records import Design, task_view
 from .dynamics import SwarmModel
 from .faults import LinkLayer, schedule_for
 from .laws import FunnelBank, TaskInstance, transform, transform_jacobian

@@ -42,9 +42,9 @@ MAX_HEADER = 4096
 CACHE_ENV = "SWARM_DESIGNS"  # a design cache directory (``swarm design FILE --save DIR``)
 
 # The modules whose code decides a design: a change in any of them makes old files stale.
-_DESIGN_CODE = ("design.py", "design_start.py", "design_tick.py", "design_checks.py",
-                "feasibility.py",
-                "augment.py", "stl", "graph.py", "scenario.py",
+_DESIGN_CODE = ("design.py", "design_records.py", "design_start.py", "design_tick.py",
+                "design_checks.py", "feasibility.py", "augment.py", "stl", "graph.py",
+                "scenario.py",
                 # the start speed runs the loop (sim), Step C evaluates the funnel bank
                 # (laws) through the compiled kernels
                 "sim.py", "physics.py", "laws.py", "kernels.py", "dynamics.py")

@@ -104,7 +104,8 @@ class Recorder:
                                           "overrides": json.dumps({
                                               "tick": s.tick, "substep": s.substep,
                                               "horizon": s.horizon, "hold": s.hold})})
-        self.writer.metadata("design", {"json": jsonio.dumps(self.design.to_dict(),
+        from ..core.design import design_to_dict
+        self.writer.metadata("design", {"json": jsonio.dumps(design_to_dict(self.design),
                                                              indent=None)})
         self.writer.flush()
         self.inbox = Inbox(session)
