@@ -162,6 +162,17 @@ def test_the_analysis_shows_the_fault_what_it_broke_and_the_recovery(faulted_run
     assert not fault.tasks_broken
     text = (tmp_path / "report.md").read_text()
     assert "drop on 5<->9 from 2 s to 3 s" in text
+    # The recorded scene draws the link red exactly while the agents drop it.
+    from swarm_runtime.tools.recording import read_recording
+    from swarm_runtime.tools.scene import CUT
+    red = {}
+    for topic, log_time, m in read_recording(launch.out / "recording.mcap").messages:
+        if topic == "/world/scene":
+            (links,) = [e for e in m["entities"] if e["id"] == "links"]
+            red[round(log_time / 1e9 / s.tick)] = any(
+                line["color"] == dict(zip("rgba", CUT)) for line in links["lines"])
+    down = {k for k in red if 2.0 <= k * s.tick < 3.0 - 1e-9}
+    assert down and all(red[k] for k in down) and not any(red[k] for k in set(red) - down)
 
 
 @pytest.mark.ci

@@ -31,6 +31,7 @@ from ..runtime.transport import (add_process_flags, add_zenoh_flags, close_quiet
                                  Deadline, Inbox, lockstep_publisher, not_connected, ThrottledLog,
                                  timing_overrides)
 from .recording import RecordingWriter, message_schema_name
+from ..core.faults import fault_from_json
 from .scene import Scene
 
 if TYPE_CHECKING:
@@ -223,6 +224,11 @@ class Recorder:
             self.down, self.back = set(message.down), dict(message.back)
             for tick in sorted(self.states):
                 self._derive(tick)
+        elif isinstance(message, protocol.FaultCommand) and key == self.keys.world_control:
+            try:  # the scene draws the links the way the agents' link layers decide them
+                self.scene.add_fault(fault_from_json(message.record))
+            except ValueError as exc:
+                self.log_dropped(f"recorder: a fault command the scene cannot draw: {exc}")
         if isinstance(message, (protocol.Observation, protocol.ControlMessage)):
             self._derive(message.tick)
         if isinstance(message, protocol.Stop):
@@ -253,7 +259,8 @@ class Recorder:
                           {"timestamp": {"sec": ns // 10**9, "nsec": ns % 10**9},
                            "frame_id": "world", "poses": poses}, ns)
         self.writer.write("/world/scene", "foxglove.SceneUpdate", self.scene.update(
-            ns, t, x, {a: dg.estimates for a, dg in diags.items()}), ns)
+            ns, t, x, {a: dg.estimates for a, dg in diags.items()}, tick=tick,
+            down=silent), ns)
         for agent, task in self.design.tasks.items():
             d = diags[agent]
             true = stl.robustness(stl.non_temporal(task.formula), x)

@@ -1,0 +1,77 @@
+"""The scene a viewer draws of a tick (tools/scene.py) shows the faults: a link is red at
+the ticks at which the agents' link layers drop its messages, amber while they are
+delayed, and a lost agent's robot is pale. The schedule is the agents' own, with the
+scenario's faults and those injected into a running swarm."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from swarm_runtime.core import design as designs
+from swarm_runtime.core import scenario
+from swarm_runtime.core.faults import Fault, fault_from_json, fault_to_json
+from swarm_runtime.tools import scene as scenes
+
+from conftest import ROOT  # noqa: E402 - the shared paths
+
+FAULTS = ROOT / "scenarios" / "paper16-faults.toml"  # link (5, 9) dropped from 2 s to 3 s
+
+
+@pytest.fixture(scope="module")
+def faulted():
+    s = scenario.load(FAULTS)
+    d = designs.design(s, verify=False)  # the numbers, not the verdict on them
+    x = {a.id: np.array([float(a.id), 0.5 * a.id, 0.0]) for a in s.agents}
+    return s, d, x
+
+
+def lines_of(update, rgba):
+    (links,) = [e for e in update["entities"] if e["id"] == "links"]
+    colour = dict(zip("rgba", rgba))
+    return [line for line in links["lines"] if line["color"] == colour]
+
+
+def drawn_edges(line, x):
+    """The (a, b) pairs a LineList draws, read back from its points."""
+    where = {(float(v[0]), float(v[1])): a for a, v in x.items()}
+    ends = [where[(p["x"], p["y"])] for p in line["points"]]
+    return {tuple(sorted(ends[n:n + 2])) for n in range(0, len(ends), 2)}
+
+
+def test_a_dropped_link_is_red_while_the_schedule_drops_it(faulted):
+    s, d, x = faulted
+    view = scenes.Scene(d)
+    edges = set(view.comm_edges)
+    for t, cut in ((1.0, set()), (2.0, {(5, 9)}), (2.995, {(5, 9)}), (3.0, set())):
+        tick = round(t / s.tick)
+        states = view.link_states(tick)
+        assert set(states["cut"]) == cut and set(states["up"]) == edges - cut, t
+        update = view.update(int(t * 1e9), t, x, {}, tick=tick)
+        red = lines_of(update, scenes.CUT)
+        assert {e for line in red for e in drawn_edges(line, x)} == cut, t
+        (grey,) = lines_of(update, scenes.GREY)
+        assert drawn_edges(grey, x) == edges - cut, t
+
+
+def test_an_injected_fault_is_drawn_from_its_tick(faulted):
+    """What ``swarm fault delay`` sends: the FaultCommand's record, as the recorder reads it."""
+    s, d, x = faulted
+    view = scenes.Scene(d)
+    injected = Fault(kind="delay", source=1, target=2, direction="both", delay=3,
+                     start=1.0, duration=0.5)
+    view.add_fault(fault_from_json(fault_to_json(injected)))
+    assert view.link_states(round(0.9 / s.tick))["delayed"] == []
+    assert view.link_states(round(1.2 / s.tick))["delayed"] == [(1, 2)]
+    update = view.update(int(1.2e9), 1.2, x, {}, tick=round(1.2 / s.tick))
+    (amber,) = lines_of(update, scenes.DELAYED)
+    assert drawn_edges(amber, x) == {(1, 2)}
+
+
+def test_a_lost_agent_is_drawn_pale(faulted):
+    _, d, x = faulted
+    update = scenes.Scene(d).update(0, 0.0, x, {}, tick=0, down={7})
+    (robots,) = [e for e in update["entities"] if e["id"] == "robots"]
+    colours = [tuple(sp["color"][c] for c in "rgba") for sp in robots["spheres"]]
+    assert colours[d.scenario.agent_ids.index(7)] == scenes.LOST
+    assert colours.count(scenes.ROBOT) == len(colours) - 1
