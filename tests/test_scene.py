@@ -75,3 +75,33 @@ def test_a_lost_agent_is_drawn_pale(faulted):
     colours = [tuple(sp["color"][c] for c in "rgba") for sp in robots["spheres"]]
     assert colours[d.scenario.agent_ids.index(7)] == scenes.LOST
     assert colours.count(scenes.ROBOT) == len(colours) - 1
+
+
+def test_the_live_rerun_view_colours_the_links_as_the_scene_does(faulted, tmp_path):
+    """What the recorder logs to Rerun at a tick inside the fault: (5, 9) red, the rest grey."""
+    pytest.importorskip("rerun")
+    from swarm_runtime.tools.live import LINK_STATE_COLOR, RerunSink
+    s, d, x = faulted
+    sink = RerunSink(d, "save", str(tmp_path / "live.rrd"), run="test")
+    logged = {}
+
+    class Capture:  # stands in for the recording stream: what is logged, by entity
+        def log(self, entity, archetype, static=False):
+            logged[entity] = archetype
+
+        def set_time(self, *args, **kwargs):
+            pass
+    sink.rec = Capture()
+    view = scenes.Scene(d)
+    for t, red_edges in ((1.0, set()), (2.5, {(5, 9)})):
+        k = round(t / s.tick)
+        sink.tick(k, t, x, {}, links=view.link_states(k))
+        strips = logged["world/comm_graph"]
+        colours = strips.colors.as_arrow_array().to_pylist()
+        points = [np.asarray(p) for p in strips.strips.as_arrow_array().to_pylist()]
+        packed = {state: (r << 24) | (g << 16) | (b << 8) | 255
+                  for state, (r, g, b) in LINK_STATE_COLOR.items()}
+        where = {(float(v[0]), float(v[1])): a for a, v in x.items()}
+        red = {tuple(sorted(where[tuple(map(float, q))] for q in strip))
+               for strip, c in zip(points, colours) if c == packed["cut"]}
+        assert red == red_edges and len(colours) == len(view.comm_edges), t

@@ -3,7 +3,8 @@
 What is streamed, with simulation time as the timeline ``sim_time``:
 
 - ``world/agents``: positions, labelled; ``world/trails/<i>``: each agent's path so far;
-- ``world/comm_graph``: the communication links between the current positions;
+- ``world/comm_graph``: the communication links between the current positions (live: red
+  while a fault drops their messages, amber while it delays them, as in ``scene.py``);
 - ``world/targets``: the target regions of the tasks' point predicates;
 - ``world/estimates/<i>_<j>``: each estimate a task reads, at x_hat with its uncertainty
   region of radius sqrt(2) delta(t) (the paper's Fig. 4a);
@@ -32,6 +33,8 @@ TRAIL_EVERY = 10  # ticks between trail updates (a trail is re-sent whole)
 SERVE_PORT = 9876  # Rerun's own default gRPC port
 AGENT_RADIUS, LINK_RADIUS, TRAIL_RADIUS = 0.08, 0.01, 0.02  # [m]
 LINK_COLOR = [150, 150, 150]
+# A link at a tick at which a fault drops its messages, or delays them (as in scene.py).
+LINK_STATE_COLOR = {"up": LINK_COLOR, "cut": [230, 25, 25], "delayed": [240, 165, 0]}
 
 
 def blueprint(design):
@@ -115,16 +118,20 @@ class RerunSink:
                                                         half_sizes=[[r, r] for r in radii],
                                                         colors=[[220, 40, 40]]), static=True)
 
-    def tick(self, k: int, t: float, x: dict, diagnostics: dict) -> None:
+    def tick(self, k: int, t: float, x: dict, diagnostics: dict,
+             links: dict | None = None) -> None:
         """Log tick k: true states ``x`` (agent -> state), agents' diagnostics (agent -> dict
-        with "estimates", "xi", "rho_bar", "Gamma_bar")."""
+        with "estimates", "xi", "rho_bar", "Gamma_bar") and, given, the links' states at
+        the tick (``scene.Scene.link_states``: "up", "cut", "delayed" -> edges)."""
         rr, rec = self.rr, self.rec
         rec.set_time("sim_time", duration=t)
         pos = np.array([x[a][:2] for a in self.ids])
         rec.log("world/agents", rr.Points2D(pos, labels=[str(a) for a in self.ids],
                                             radii=AGENT_RADIUS))
+        links = links or {"up": list(self.comm.edges)}
+        edges = [(e, LINK_STATE_COLOR[state]) for state, es in links.items() for e in es]
         rec.log("world/comm_graph", rr.LineStrips2D(
-            [[x[i][:2], x[j][:2]] for i, j in self.comm.edges], colors=[LINK_COLOR],
+            [[x[i][:2], x[j][:2]] for (i, j), _ in edges], colors=[c for _, c in edges],
             radii=LINK_RADIUS))
         for a in self.ids:
             self.trails[a].append(x[a][:2].copy())

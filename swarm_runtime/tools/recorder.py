@@ -285,7 +285,8 @@ class Recorder:
         if self.live is not None:
             self.live.tick(tick, t, x, {a: {"estimates": dg.estimates, "xi": dg.xi,
                                             "rho_bar": dg.rho_bar, "Gamma_bar": dg.Gamma_bar}
-                                        for a, dg in diags.items()})
+                                        for a, dg in diags.items()},
+                           links=self.scene.link_states(tick))
 
 
 def main(argv: list[str] | None = None) -> int:
