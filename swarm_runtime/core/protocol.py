@@ -100,7 +100,7 @@ class _Writer:
             raise ValueError(f"map of {len(m)} entries exceeds {MAX_ENTRIES}")
         self.pack("<H", len(m))
 
-    def _keyed_vectors(self, key_size: int, m: dict):
+    def vec_map(self, m: dict, key_size: int = 1):
         self.count(m)
         head, parts = _KEY_HEADS[key_size], self.parts
         for key in sorted(m):
@@ -112,8 +112,8 @@ class _Writer:
                 raise ValueError(f"cannot encode map key {key!r}: {exc}") from None
             parts.append(a.tobytes())
 
-    vec_map = functools.partialmethod(_keyed_vectors, 1)
-    pair_map = functools.partialmethod(_keyed_vectors, 2)
+    def pair_map(self, m: dict):
+        self.vec_map(m, 2)
 
     def count_map(self, m: dict):
         self.count(m)
@@ -190,7 +190,7 @@ class _Reader:
             raise ProtocolError(f"map repeats key {key}")
         out[key] = value
 
-    def _keyed_vectors(self, key_size: int) -> dict:
+    def vec_map(self, key_size: int = 1) -> dict:
         """A map of key -> vector (the hot path of every agent's tick and of the world's)."""
         entries = self.count()
         if entries >= BATCH:
@@ -199,8 +199,8 @@ class _Reader:
                 return out
         return self._entries_one_by_one(_KEY_HEADS[key_size], key_size, entries)
 
-    vec_map = functools.partialmethod(_keyed_vectors, 1)
-    pair_map = functools.partialmethod(_keyed_vectors, 2)
+    def pair_map(self) -> dict:
+        return self.vec_map(2)
 
     def _entries_at_once(self, key_size: int, entries: int) -> dict | None:
         """The map as one packed record array when every vector has the first one's
