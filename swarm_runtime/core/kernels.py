@@ -103,6 +103,18 @@ def disagreements(own, sources, starts, xi):
             xi[r, a] = acc
 
 
+@njit(cache=True)
+def observer_tick(own, sources, starts, rho_next, dt, new, xi):
+    """One estimator's tick (``laws.observer_update``): ``disagreements``, then
+    ``observer_step`` with M_jj of row r the number of its sources, in one call."""
+    m, n = own.shape
+    disagreements(own, sources, starts, xi)
+    degree = np.empty(m)
+    for r in range(m):
+        degree[r] = starts[r + 1] - starts[r]
+    observer_step(own, xi, degree, rho_next, dt, new, np.empty((m, n)))
+
+
 # --- the funnel bank (Theorem 2, eqs. (31)-(34); see laws.FunnelBank) ------------------
 
 @njit(cache=True)
@@ -464,7 +476,7 @@ def _tiny_bank() -> tuple:
 
 
 WARM = {
-    "agent": ("observer_step", "disagreements", "funnel_evaluate", "input_matrices",
+    "agent": ("observer_tick", "funnel_evaluate", "input_matrices",
               "inputs_from_terms"),
     "world": ("advance", "exact_robustness", "funnel_evaluate", "input_matrices",
               "inputs_from_terms"),
@@ -480,7 +492,7 @@ def warm(role: str | None = None) -> None:
     agents loading at their first tick on two cores missed the world's deadline.
     """
     names = WARM[role] if role else tuple(n for group in WARM.values() for n in group) \
-        + ("coupling", "disturbance", "rates", "observer_root")
+        + ("coupling", "disturbance", "rates", "observer_root", "observer_step", "disagreements")
     one = np.ones(1)
     bank = _tiny_bank()
     X = np.zeros((1, 3))
@@ -491,6 +503,9 @@ def warm(role: str | None = None) -> None:
         "observer_root": lambda: observer_root(one * 0.5, one * 0.1, np.empty(1)),
         "observer_step": lambda: observer_step(np.zeros((1, 3)), np.zeros((1, 3)), one, one,
                                                0.01, np.empty((1, 3)), np.empty((1, 3))),
+        "observer_tick": lambda: observer_tick(np.zeros((1, 3)), np.zeros((1, 3)),
+                                               np.array([0, 1], np.int64), one, 0.01,
+                                               np.empty((1, 3)), np.empty((1, 3))),
         "disagreements": lambda: disagreements(np.zeros((1, 3)), np.zeros((1, 3)),
                                                np.array([0, 1], np.int64), np.empty((1, 3))),
         "funnel_evaluate": lambda: funnel_evaluate(  # type: ignore[call-arg]

@@ -130,12 +130,12 @@ def _per_row(value, m: int) -> np.ndarray:
     return np.full(m, float(a)) if a.ndim == 0 else np.ascontiguousarray(a.reshape(m))
 
 
-def observer_update(own: np.ndarray, sources: list, starts: list[int], rho_next: np.ndarray,
+def observer_update(own: np.ndarray, sources: list, starts, rho_next: np.ndarray,
                     dt: float) -> tuple[np.ndarray, np.ndarray]:
     """One estimator's tick for all its targets: eq. (10), then ``observer_step``.
 
-    The same as ``disagreement`` per row followed by ``observer_step``, to the bit, in two
-    compiled calls instead of a Python loop over targets (this is every agent's tick).
+    The same as ``disagreement`` per row followed by ``observer_step``, to the bit, in one
+    compiled call instead of a Python loop over targets (this is every agent's tick).
 
     Parameters
     ----------
@@ -144,7 +144,7 @@ def observer_update(own: np.ndarray, sources: list, starts: list[int], rho_next:
     sources : list of ndarray, shape (n,)
         For row r, ``sources[starts[r]:starts[r + 1]]``: what ``disagreement`` compares
         it with (the peers' estimates, then the relayed states), in that order.
-    starts : list of int, length m + 1
+    starts : list of int or int64 ndarray, length m + 1
     rho_next : ndarray, shape (m,)
         rho(t_{k+1}) per row.
 
@@ -154,12 +154,10 @@ def observer_update(own: np.ndarray, sources: list, starts: list[int], rho_next:
     """
     own = np.ascontiguousarray(own, dtype=float)
     m, n = own.shape
-    degree = np.array([starts[r + 1] - starts[r] for r in range(m)], dtype=float)  # M_jj
-    xi = np.empty((m, n))
-    kernels.disagreements(own, np.array(sources, dtype=float).reshape(-1, n),
-                          np.array(starts, dtype=np.int64), xi)
-    new, e_next = np.empty((m, n)), np.empty((m, n))
-    kernels.observer_step(own, xi, degree, _per_row(rho_next, m), float(dt), new, e_next)
+    new, xi = np.empty((m, n)), np.empty((m, n))
+    kernels.observer_tick(own, np.array(sources, dtype=float).reshape(-1, n),
+                          np.asarray(starts, dtype=np.int64), _per_row(rho_next, m), float(dt),
+                          new, xi)
     return new, xi
 
 

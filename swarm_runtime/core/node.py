@@ -78,7 +78,7 @@ class AgentLaws:
         self._rho_params = np.array([[r.v0, r.vinf, r.l] for r in self._rho.values()],
                                     dtype=float).reshape(-1, 3).T
         self._own_memo = None
-        self._plans: dict[frozenset, tuple[list, list]] = {}
+        self._plans: dict[frozenset, tuple[list, np.ndarray]] = {}
         self.task = design.tasks.get(agent)
         # The own task's instances, one per known agent: their terms go to those agents.
         if self.task is not None:
@@ -212,7 +212,7 @@ class AgentLaws:
             report["holds"] = report["holds"] and -1.0 < float(e[0]) < 0.0
         return state, report
 
-    def _gather_plan(self, heard: frozenset) -> tuple[list, list]:
+    def _gather_plan(self, heard: frozenset) -> tuple[list, np.ndarray]:
         """What ``_sources`` reads for every target, in its order, when the neighbours in
         ``heard`` have delivered: (kind, sender, target) with kind 0 a peer's estimate,
         1 a relayed state, 2 the target's own state sensed (Remark 3); and the rows'
@@ -226,7 +226,7 @@ class AgentLaws:
                 plan += [(1 if self.relay else 2, j, p.target) for j in p.relays
                          if j in heard or not self.relay]
                 starts.append(len(plan))
-            cached = self._plans[heard] = (plan, starts)
+            cached = self._plans[heard] = (plan, np.array(starts, dtype=np.int64))
         return cached
 
     def _sources(self, p: _TargetPlan, obs: Observation, inbox) -> tuple[list, list]:
