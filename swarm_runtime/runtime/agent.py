@@ -91,6 +91,10 @@ class AgentProcess:
         self.state = initial_agent_state(d, agent)
         self.neighbours = set(self.laws.neighbours)
         self.own_key = keys.observation(agent)
+        self.neighbour_keys = {j: keys.neighbour(j) for j in self.neighbours}
+        # Who may speak on each key this agent hears (handle checks every message's sender).
+        self.sender_of = {self.own_key: protocol.WORLD, keys.world_control: protocol.WORLD,
+                          **{key: j for j, key in self.neighbour_keys.items()}}
         # Link faults act here, on the receiving side, as in the reference (faults.py).
         self.links = LinkLayer(schedule_for(d.scenario))
         self.inbox = Inbox(session)
@@ -191,9 +195,9 @@ class AgentProcess:
     def _missing(self, tick: int) -> str | None:
         """The key of a neighbour whose tick message is still awaited, if any."""
         got = self.messages.get(tick, {})
-        for j in self.neighbours:
+        for j, key in self.neighbour_keys.items():
             if j not in got and j not in self.down and tick >= self.back_at.get(j, 0):
-                return self.keys.neighbour(j)
+                return key
         return None
 
     def on_membership(self, m: protocol.Membership) -> None:
@@ -264,7 +268,9 @@ class AgentProcess:
             self.rejected += 1
             self.log_dropped(f"dropped a malformed message on {key}: {exc}")
             return
-        expected_sender = self.keys.agent_of_key(key) if "/agent/" in key else protocol.WORLD
+        expected_sender = self.sender_of.get(key)
+        if expected_sender is None:  # a key this agent does not subscribe to
+            expected_sender = self.keys.agent_of_key(key) if "/agent/" in key else protocol.WORLD
         if message.sender != expected_sender:
             self.rejected += 1
             self.log_dropped(f"dropped a message on {key} claiming sender {message.sender}")

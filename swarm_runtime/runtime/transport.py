@@ -393,10 +393,8 @@ class Inbox:
                 self._drain()
                 if self.pending:
                     return self.pending.popleft()
-            try:
+            if not self.queue.empty():  # only this thread takes from it: still there
                 return self.queue.get_nowait()
-            except queue.Empty:
-                pass
             if channel is not None:
                 sample = channel.try_recv()
                 if sample is not None:

@@ -139,8 +139,10 @@ class WorldProcess:
         self.world = sim.LockstepWorld(d)
         self.ids = self.world.model.ids
         self.inbox = Inbox(session)
-        for i in self.ids:  # one exact key per agent (see security.py), read hot
-            self.inbox.subscribe(keys.control(i), hot=True)
+        self.control_keys = {i: keys.control(i) for i in self.ids}
+        self.agent_of = {key: i for i, key in self.control_keys.items()}
+        for key in self.control_keys.values():  # one exact key per agent (security.py), hot
+            self.inbox.subscribe(key, hot=True)
         self.inbox.subscribe(keys.fault_commands)
         self.inbox.watch_liveliness(keys.all_agents_alive)
         if args.recorder:
@@ -320,7 +322,7 @@ class WorldProcess:
                         break
                     self.handle(*item, tick=k)
                 return None
-            item = self.inbox.get(deadline.left(), self.keys.control(min(waiting)))
+            item = self.inbox.get(deadline.left(), self.control_keys[min(waiting)])
             if self.stop_requested:
                 return self.stop_requested
             if item is None:
@@ -384,6 +386,10 @@ class WorldProcess:
         return replace(last, tick=k, hold=replace(last.hold, own_start=last.hold.own_end))
 
     def handle(self, kind: str, key: str, payload: bytes, tick: int) -> None:
+        agent = self.agent_of.get(key)
+        if agent is not None and kind == "data":  # the lockstep inputs: straight to decoding
+            self.handle_input(agent, key, payload, tick)
+            return
         agent = self.keys.agent_of_key(key)
         if key == self.keys.recorder_alive:
             self.recorder_seen = self.recorder_seen or kind == "alive"
@@ -417,6 +423,10 @@ class WorldProcess:
         if kind == "gone":
             self.alive.discard(agent)
             return
+        self.handle_input(agent, key, payload, tick)
+
+    def handle_input(self, agent: int | None, key: str, payload: bytes, tick: int) -> None:
+        """A message on an agent's control key: its tick-k input, or its last report."""
         try:
             message = protocol.decode(payload)
         except protocol.ProtocolError as exc:
