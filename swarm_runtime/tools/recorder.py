@@ -54,6 +54,29 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+class _BoundTable:
+    """Every estimate's rho(t) and delta(t) (eq. (8)) at one time, in one array operation
+    each: the recorder writes one record per estimate per tick."""
+
+    def __init__(self, bounds: dict) -> None:
+        self.index = {pair: n for n, pair in enumerate(bounds)}
+        params = lambda f: np.array([[f(b).v0, f(b).vinf, f(b).l]  # noqa: E731
+                                     for b in bounds.values()]).reshape(-1, 3).T
+        self.rho, self.delta = params(lambda b: b.rho), params(lambda b: b.delta)
+
+    def at(self, t: float) -> tuple[list[float], list[float]]:
+        def value(p):
+            v0, vinf, l = p
+            return ((v0 - vinf) * np.exp(-l * t) + vinf).tolist()
+        return value(self.rho), value(self.delta)
+
+
+def _max_abs(v: np.ndarray) -> float:
+    """max |v_k| of a short vector (a state's 2 to 6 components), without numpy's
+    reduction machinery, which costs more than the arithmetic at this size."""
+    return max(map(abs, v.tolist()))
+
+
 def message_json(message) -> dict:
     """A decoded protocol message as plain data, with its type."""
     out = {"type": type(message).__name__}
@@ -127,6 +150,7 @@ class Recorder:
         self.back: dict[int, int] = {}    # agent -> tick from which it is waited for again
         self.last_diagnostics: dict[int, protocol.Diagnostics] = {}
         self.dims = {a.id: a.n for a in s.agents}
+        self.bounds = _BoundTable(d.bounds)
         self.log_dropped = ThrottledLog(lambda text: print(text, file=sys.stderr, flush=True))
 
     def run(self) -> int:
@@ -268,15 +292,16 @@ class Recorder:
                 "t": t, "tick": tick, "rho_hat": d.rho_bar, "rho_true": true,
                 "rho_max": task.rho_max, "funnel_lower": task.rho_max - d.Gamma_bar,
                 "Gamma_bar": d.Gamma_bar, "e": d.e_task}, ns)
+        rho, delta = self.bounds.at(t)
+        at = self.bounds.index
         for agent, d in diags.items():
             for target, xi in d.xi.items():
-                b = self.design.bounds[(agent, target)]
-                rho, delta = float(b.rho(t)), float(b.delta(t))
+                n = at[(agent, target)]
                 err = d.estimates[target] - x[target]
                 self.writer.write(f"/derived/estimate/{agent}/{target}", "swarm.EstimateBound", {
-                    "t": t, "tick": tick, "xi": xi, "rho": rho, "error": err, "delta": delta,
-                    "max_xi_over_rho": float(np.max(np.abs(xi)) / rho),
-                    "max_error_over_delta": float(np.max(np.abs(err)) / delta)}, ns)
+                    "t": t, "tick": tick, "xi": xi, "rho": rho[n], "error": err,
+                    "delta": delta[n], "max_xi_over_rho": _max_abs(xi) / rho[n],
+                    "max_error_over_delta": _max_abs(err) / delta[n]}, ns)
         self.last_tick = tick
         if tick - self.acked >= ACK_EVERY:  # on disk: the world may run further ahead
             self.writer.flush()  # a chunk of ACK_EVERY ticks, compressed together
