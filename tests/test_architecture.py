@@ -101,3 +101,35 @@ def test_the_check_sees_a_forbidden_import(tmp_path, monkeypatch):
                    "from ..cli.report import print_run\n")
     monkeypatch.setitem(globals(), "ROOT", tmp_path)
     assert violations(bad) == ["swarm_runtime.cli.report", "swarm_runtime.runtime", "zenoh.ext"]
+
+
+def import_graph() -> dict[str, set[str]]:
+    """Module -> the package's modules it imports (deferred imports in functions too)."""
+    modules = {module_of(p): p for p in package_files()}
+    graph: dict[str, set[str]] = {}
+    for module, path in modules.items():
+        edges = set()
+        for name in imports_of(path):
+            while name not in modules and "." in name:  # swarm_runtime.core.stl.parse_formula
+                name = name.rsplit(".", 1)[0]
+            if name in modules and name != module:
+                edges.add(name)
+        graph[module] = edges
+    return graph
+
+
+def test_no_module_imports_itself_through_others():
+    """No import circle, not even one closed by an import deferred into a function: each
+    module can be read after the ones it imports."""
+    import networkx as nx
+    graph = nx.DiGraph([(a, b) for a, targets in import_graph().items() for b in targets])
+    circles = sorted(nx.simple_cycles(graph), key=len)
+    assert not circles, f"import circles: {circles[:3]}"
+
+
+def test_the_import_graph_sees_a_deferred_import():
+    """The graph above reads imports inside functions: laws' FunnelBank, which
+    feasibility imports, and a deferred one of the cli."""
+    graph = import_graph()
+    assert "swarm_runtime.core.laws" in graph["swarm_runtime.core.feasibility"]
+    assert "swarm_runtime.runtime.certs" in graph["swarm_runtime.cli.commands"]

@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from swarm_runtime.core import design as designs
-from swarm_runtime.core import feasibility, generate, scenario, sim, stl
+from swarm_runtime.core import augment, feasibility, generate, scenario, sim, stl
 
 from conftest import PAPER16_PATH, ROOT
 
@@ -360,7 +360,7 @@ def test_a_taskless_agent_that_an_estimate_reads_is_anchored():
     radius = d.scenario.design.anchor_radius
     assert c.r == pytest.approx(radius)
     gap = np.linalg.norm(np.array(c.predicate.offset) - np.array(d.scenario.agent(4).x0[:2]))
-    assert 0.5 * radius - 1e-9 <= gap <= (feasibility.ANCHOR_SPEED_SHARE * d.scenario.design.speed
+    assert 0.5 * radius - 1e-9 <= gap <= (augment.ANCHOR_SPEED_SHARE * d.scenario.design.speed
                                           * 4.0 + 1e-6)
     assert 4 in feasibility.driven_agents(d)
     # Its disk is the anchor's now, not the drift's, and Step C holds for phi_1.
@@ -394,7 +394,7 @@ def test_a_goal_that_a_reader_cannot_cover_is_narrowed_towards_it():
     assert t.readers == (1,) and t.before == "G[4, 5](|p4 - [5, 0]|^2 <= 4)"
     (goal,) = d.tasks[4].conjuncts
     assert goal.predicate.offset == pytest.approx((3.5, 0.0))
-    assert goal.predicate.bound == pytest.approx(feasibility.GOAL_FLOOR ** 2)
+    assert goal.predicate.bound == pytest.approx(augment.GOAL_FLOOR ** 2)
     assert t.after == stl.format_formula(d.tasks[4].formula)
     # Inside the user's disk: every place the new task allows, the user's allows.
     inside = np.linalg.norm(np.array(goal.predicate.offset) - [5.0, 0.0]) + goal.r

@@ -11,17 +11,16 @@ an exit status, never a traceback.
 
 from __future__ import annotations
 
+from .started import STARTED_UNIX  # isort: skip - first: the start-up counts what follows
+
 import sys
-import time
 
-STARTED_UNIX = time.time()  # the command's start, from which `up` counts the start-up
+from ..core.errors import (EXIT_BAD_INPUT, EXIT_BROKEN_PIPE, EXIT_INTERRUPTED, StopNow,
+                           SwarmError)
+from .commands import COMMANDS
+from .parser import build_parser, reclaim_scenario
 
-# The imports below come after STARTED_UNIX on purpose: the start-up it marks counts them.
-from ..core.errors import (EXIT_BAD_INPUT, EXIT_BROKEN_PIPE,  # noqa: E402 - after STARTED_UNIX
-                           EXIT_INTERRUPTED, StopNow, SwarmError)
-from .commands import COMMANDS  # noqa: E402 - as above
-from .parser import build_parser, reclaim_scenario  # noqa: E402 - as above
-
+__all__ = ["STARTED_UNIX", "main"]
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)

@@ -8,7 +8,7 @@ import sys
 import time
 from pathlib import Path
 
-from .. import cli
+from .started import STARTED_UNIX
 from ..core import jsonio
 from ..core.errors import EXIT_BAD_INPUT, EXIT_CUT_SHORT, EXIT_FAILED, EXIT_OK, StopNow, SwarmError
 from ..core.verdict import Verdict
@@ -161,7 +161,7 @@ def cmd_up(args) -> int:
                          rerun=rerun, foxglove=args.foxglove,
                          world_flags=["--on-loss", args.on_loss,
                                       "--missing-input", args.missing_input],
-                         secure=args.secure, started_unix=cli.STARTED_UNIX,
+                         secure=args.secure, started_unix=STARTED_UNIX,
                          recording_check=coverage_gap)
     v = launch.verdict
     ok = bool(v is not None and v.held and launch.world_status == 0)

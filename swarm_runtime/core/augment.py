@@ -19,6 +19,7 @@ import numpy as np
 
 from . import stl
 from .design_records import Anchor, Tightening
+from .feasibility import joint_feasibility
 
 
 def _optimize():
@@ -51,7 +52,6 @@ def anchor_tasks(s, formulas, x0) -> dict[int, Anchor]:
     margins = {(i, n): 0.0 for i, phi in formulas.items()
                for n, _ in enumerate(stl.predicates_of(stl.non_temporal(phi)))}
     dims = {a.id: a.n for a in s.agents}
-    from .feasibility import joint_feasibility  # deferred: feasibility imports this module
     _, _, witness = joint_feasibility(formulas, margins, x0, dims)
     funnels = {t.agent: t.funnel for t in s.tasks}
     radius = s.design.anchor_radius

@@ -69,7 +69,8 @@ import numpy as np
 
 from . import graph as graphs
 from . import stl
-from .augment import ANCHOR_SPEED_SHARE, GOAL_FLOOR  # noqa: F401 - moved there; named here too
+from .design_records import Check
+from .laws import FunnelBank, TaskInstance
 
 
 def _optimize():
@@ -308,7 +309,6 @@ class _InnerProblem:
     """
 
     def __init__(self, design, owners, free, x0, levels, widths, movable=None):
-        from .laws import FunnelBank, TaskInstance
         self.owners = owners
         self.need = np.array([levels[i] + MARGIN * widths[i] for i in owners])
         self.n = max(v.shape[0] for v in x0.values())
@@ -476,7 +476,6 @@ def robust_checks(design) -> list:
     the check holds on a caveat that gives the worst case's shortfall (the design is
     then not certified); if it fails too, the design is refused.
     """
-    from .design_records import Check
     checks = []
     cache: dict[float, dict[int, Disk]] = {}
     for cluster in clusters_with_tasks(design):
