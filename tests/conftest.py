@@ -14,6 +14,9 @@ ROOT = Path(__file__).resolve().parents[1]
 # The case study's scenario, for every test module: as a Path, and as a str for argv lists.
 PAPER16 = ROOT / "scenarios" / "paper16.toml"
 PAPER16_PATH = str(PAPER16)
+# The small swarm of the reader tests (windows [1.5, 2] s): for what the case study's
+# 16 robots would only make slower.
+RING4_PATH = str(ROOT / "tests" / "data" / "ring4.toml")
 
 
 def pytest_sessionstart(session):

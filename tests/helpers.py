@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 import struct
 import subprocess
@@ -270,3 +271,10 @@ EXAMPLES = {
     "Recorded": Recorded(415),
 }
 EXAMPLE_IDS = list(EXAMPLES)
+
+
+def strict_json(text: str):
+    """json.loads that refuses NaN and Infinity, as RFC 8259 and most parsers do."""
+    def refuse(constant):
+        raise ValueError(f"not JSON: {constant}")
+    return json.loads(text, parse_constant=refuse)

@@ -11,7 +11,9 @@ import pytest
 
 from swarm_runtime import cli
 
-from conftest import PAPER16_PATH as PAPER16  # noqa: E402 - the shared path
+from conftest import PAPER16_PATH as PAPER16  # noqa: E402 - the shared paths
+from conftest import RING4_PATH as RING4  # noqa: E402
+from helpers import strict_json  # noqa: E402
 
 
 def run(capsys, *argv):
@@ -82,7 +84,7 @@ def test_sim_continuous_verdict_and_exit_status(capsys):
 
 
 def test_sim_fails_when_the_window_is_never_reached(capsys):
-    code, out, _ = run(capsys, "sim", PAPER16, "--horizon", "0.5")
+    code, out, _ = run(capsys, "sim", RING4, "--horizon", "0.5")  # its windows: [1.5, 2]
     assert code == 1
     assert "verdict: FAILED" in out
 
@@ -136,15 +138,8 @@ def test_a_port_in_use_is_refused_before_anything_starts(capsys, tmp_path):
     assert not (tmp_path / "run").exists()
 
 
-def strict_json(text: str):
-    """json.loads that refuses NaN and Infinity, as RFC 8259 and most parsers do."""
-    def refuse(constant):
-        raise ValueError(f"not JSON: {constant}")
-    return json.loads(text, parse_constant=refuse)
-
-
 @pytest.mark.parametrize("argv", [
-    ["sim", PAPER16, "--horizon", "0.2", "--json"],  # no task window reached yet
+    ["sim", RING4, "--horizon", "0.2", "--json"],  # no task window reached yet
     ["design", PAPER16, "--json"],
     ["graph", PAPER16, "--json"],
 ], ids=["sim-short", "design", "graph"])
@@ -157,12 +152,9 @@ def test_every_json_output_is_strict_json(capsys, argv):
                    for t in report["tasks"])
 
 
-def test_verdict_and_analysis_files_are_strict_json(distributed, tmp_path):
-    from swarm_runtime.tools.analyze import analyze
+def test_the_verdict_file_is_strict_json(distributed):
     launch, _ = distributed
-    strict_json((launch.out / "verdict.json").read_text())
-    analyze(launch.out / "recording.mcap", out=tmp_path / "report")
-    strict_json((tmp_path / "report" / "analysis.json").read_text())
+    strict_json((launch.out / "verdict.json").read_text())  # analysis.json: test_recording
 
 
 def test_a_one_robot_run_is_analysed(capsys, tmp_path):

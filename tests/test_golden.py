@@ -6,9 +6,11 @@ the analysis tests, against the verdict.json that run wrote.
 from __future__ import annotations
 
 import json
+import time
 from collections import Counter
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from swarm_runtime.runtime import launcher
@@ -103,3 +105,48 @@ def test_the_analysis_file_is_the_typed_analysis_and_the_docs_name_every_field(g
     found = names(written)
     assert {"tasks[].least_robustness", "estimates[].used_by", "links[].from"} <= found
     assert all(map(is_documented, found)), sorted(n for n in found if not is_documented(n))
+
+
+def test_a_byte_changed_in_a_finished_recording_is_damage_not_a_new_verdict(golden, tmp_path):
+    """One byte inside one compressed chunk changed: still valid MCAP framing. The chunk's
+    CRC (or its decompression) catches it: complete false, 'damaged', not ok."""
+    from mcap.reader import make_reader
+    _, _, path = golden
+    with open(path, "rb") as f:
+        chunks = make_reader(f).get_summary().chunk_indexes
+    middle = chunks[len(chunks) // 2]
+    data = bytearray(path.read_bytes())
+    at = middle.chunk_start_offset + middle.chunk_length // 2
+    data[at] ^= 0x10
+    bad = tmp_path / "one-byte.mcap"
+    bad.write_bytes(bytes(data))
+    report = analyze(bad, out=tmp_path / "report")
+    assert not report.complete and not report.ok
+    # The chunk either decompresses to bytes whose CRC differs, or does not decompress.
+    assert "damaged" in report.end_note
+    assert "CRC" in report.end_note or "does not decompress" in report.end_note
+    assert "The recording is damaged" in (tmp_path / "report" / "report.md").read_text()
+    assert analyze(path).complete  # the original checks out
+
+
+def test_corrupted_recordings_never_raise_anything_but_a_recording_error(golden, tmp_path):
+    _, _, path = golden
+    data = bytearray(path.read_bytes()[:400_000])  # the head: metadata, channels, ticks
+    rng = np.random.default_rng(4)
+    for n in range(25):
+        corrupt = bytearray(data)
+        for offset in rng.integers(0, len(corrupt), size=int(rng.integers(1, 8))):
+            corrupt[offset] ^= 1 << int(rng.integers(0, 8))
+        if n % 5 == 0:  # a record length made huge: must not allocate it
+            at = int(rng.integers(16, 2000))
+            corrupt[at: at + 8] = (2**62).to_bytes(8, "little")
+        bad = tmp_path / f"corrupt-{n}.mcap"
+        bad.write_bytes(bytes(corrupt))
+        started = time.monotonic()
+        try:
+            report = analyze(bad)
+        except RecordingError:
+            pass
+        else:
+            assert isinstance(report.ticks_recorded, int)
+        assert time.monotonic() - started < 30

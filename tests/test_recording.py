@@ -12,7 +12,6 @@ import time
 from collections import Counter
 from pathlib import Path
 
-import numpy as np
 import pytest
 import rtamt
 
@@ -23,6 +22,7 @@ from swarm_runtime.tools.recording import RecordingError, read_recording
 
 ROOT = Path(__file__).resolve().parents[1]
 from conftest import PAPER16_PATH as PAPER16  # noqa: E402 - the shared path
+from helpers import strict_json  # noqa: E402
 PNG = b"\x89PNG\r\n\x1a\n"
 
 
@@ -43,6 +43,12 @@ def analysed(recording, tmp_path_factory):
     """``swarm analyze`` of the case study's recording, once: (report, its directory)."""
     out = tmp_path_factory.mktemp("analysis")
     return analyze(recording[1], out=out), out
+
+
+def test_the_analysis_file_is_strict_json(analysed):
+    _, out = analysed
+    report = strict_json((out / "analysis.json").read_text())
+    assert report["ticks_recorded"] > 0
 
 
 def test_the_recording_of_the_case_study_agrees_with_the_run(recording, analysed):
@@ -232,29 +238,6 @@ def test_truncated_recordings_are_read_up_to_the_break(recording, tmp_path):
     assert previous >= 495  # 99.9% of the file keeps all but the last few ticks
 
 
-def test_a_byte_changed_in_a_finished_recording_is_damage_not_a_new_verdict(recording,
-                                                                          analysed, tmp_path):
-    """One byte inside one compressed chunk changed: still valid MCAP framing. The chunk's
-    CRC (or its decompression) catches it: complete false, 'damaged', not ok."""
-    from mcap.reader import make_reader
-    _, path = recording
-    with open(path, "rb") as f:
-        chunks = make_reader(f).get_summary().chunk_indexes
-    middle = chunks[len(chunks) // 2]
-    data = bytearray(path.read_bytes())
-    at = middle.chunk_start_offset + middle.chunk_length // 2
-    data[at] ^= 0x10
-    bad = tmp_path / "one-byte.mcap"
-    bad.write_bytes(bytes(data))
-    report = analyze(bad, out=tmp_path / "report")
-    assert not report.complete and not report.ok
-    # The chunk either decompresses to bytes whose CRC differs, or does not decompress.
-    assert "damaged" in report.end_note
-    assert "CRC" in report.end_note or "does not decompress" in report.end_note
-    assert "The recording is damaged" in (tmp_path / "report" / "report.md").read_text()
-    assert analysed[0].complete  # the original checks out
-
-
 @pytest.mark.parametrize("content", [b"", b"not an mcap file at all", b"\x89MCAP0\r\n" + b"\0" * 9,
                                      PNG + b"\0" * 100])
 def test_files_that_are_not_recordings_give_a_clear_error(tmp_path, content):
@@ -267,29 +250,6 @@ def test_files_that_are_not_recordings_give_a_clear_error(tmp_path, content):
 def test_a_missing_file_gives_a_clear_error(tmp_path):
     with pytest.raises(RecordingError, match="cannot open"):
         analyze(tmp_path / "missing.mcap")
-
-
-def test_corrupted_recordings_never_raise_anything_but_a_recording_error(recording, tmp_path):
-    _, path = recording
-    data = bytearray(path.read_bytes()[:400_000])  # the head: metadata, channels, ticks
-    rng = np.random.default_rng(4)
-    for n in range(25):
-        corrupt = bytearray(data)
-        for offset in rng.integers(0, len(corrupt), size=int(rng.integers(1, 8))):
-            corrupt[offset] ^= 1 << int(rng.integers(0, 8))
-        if n % 5 == 0:  # a record length made huge: must not allocate it
-            at = int(rng.integers(16, 2000))
-            corrupt[at: at + 8] = (2**62).to_bytes(8, "little")
-        bad = tmp_path / f"corrupt-{n}.mcap"
-        bad.write_bytes(bytes(corrupt))
-        started = time.monotonic()
-        try:
-            report = analyze(bad)
-        except RecordingError:
-            pass
-        else:
-            assert isinstance(report.ticks_recorded, int)
-        assert time.monotonic() - started < 30
 
 
 @pytest.mark.ci  # a live run of its own: the ci tier
