@@ -264,7 +264,7 @@ EXAMPLES = {
     "Stop": Stop(120, "horizon — done ✓", True),
     "AgentReport": AgentReport(8, 120, {0: 121, 3: 120}, 2,
                                {"wait_world": 0.5, "wait_neighbours": 0.25, "compute": 1e-3,
-                                "cpu_process": 2.5, "cpu_main_thread": 1.5}),
+                                "cpu_process": 2.5, "cpu_main_thread": 1.5, "cpu_laws": 0.75}),
     "FaultEvent": FaultEvent(250, "start", "drop on 5<->9 from 2.5 s to 3.5 s", '{"kind": "drop"}'),
     "Membership": Membership(230, {7: 229}, {12: 232}, "agent 12 rejoins at tick 232"),
     "FaultCommand": FaultCommand(62, '{"kind": "drop", "source": 5, "target": 9}'),

@@ -185,6 +185,12 @@ def test_bench_of_a_generated_swarm_prints_its_figures_memory_included(tmp_path)
     assert 0 < f["distributed_startup_s"] < f["distributed_wall_s"]
     cpu = f["cpu_ms_per_tick"]
     assert 0 < cpu["world_zenoh_threads"] < cpu["world"] and 0 < cpu["zenoh_share"] < 1
+    # Of the main threads: the laws (agents), the physics (world) and the bus's Python side,
+    # which add up, with Zenoh's threads, to the run's CPU.
+    assert 0 < cpu["laws"] < cpu["agents"] and 0 < cpu["physics"] < cpu["world"]
+    assert cpu["bus_python"] > 0
+    assert cpu["laws"] + cpu["physics"] + cpu["bus_python"] + cpu["zenoh_threads"] == \
+        pytest.approx(cpu["world"] + cpu["agents"])
     peaks = f["memory"]["peak_rss_mb"]
     assert set(peaks) == {"world", "agent-1", "agent-2", "agent-3", "agent-4"}
     # Shared pages are split among their sharers in a proportional set: never more than

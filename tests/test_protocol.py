@@ -114,7 +114,7 @@ def test_agent_report_timing_defaults_to_zero_for_missing_phases():
     m = AgentReport(4, 10, {}, 0, {"compute": 1.5})
     assert decode(m.encode()).timing == {"wait_world": 0.0, "wait_neighbours": 0.0,
                                          "compute": 1.5, "cpu_process": 0.0,
-                                         "cpu_main_thread": 0.0}
+                                         "cpu_main_thread": 0.0, "cpu_laws": 0.0}
 
 
 def test_vectors_and_maps_at_the_caps_round_trip():

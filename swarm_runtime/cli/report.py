@@ -257,6 +257,11 @@ def print_bench(f: dict) -> None:
               f"{cpu['world_zenoh_threads']:.2f}), agents in all {cpu['agents']:.2f} (Zenoh's "
               f"threads {cpu['agents_zenoh_threads']:.2f}); Zenoh's threads take "
               f"{100 * cpu['zenoh_share']:.0f}% of the run's CPU")
+        print(f"CPU, ms per tick, by what it does: laws {cpu['laws']:.2f} (the agents' "
+              f"observers and controllers), physics {cpu['physics']:.2f} (the world's "
+              f"integration), bus {cpu['bus_python'] + cpu['zenoh_threads']:.2f} (Python's "
+              f"side: waking, decoding, encoding, putting {cpu['bus_python']:.2f}; Zenoh's "
+              f"threads {cpu['zenoh_threads']:.2f})")
     print(f"real-time factor: {f['real_time_factor']:.2f} (simulated s per wall s)")
     mem = f["memory"]
     if mem.get("peak_rss_mb"):
@@ -275,17 +280,24 @@ def print_bench(f: dict) -> None:
 
 def _cpu_per_tick(world: dict, agent_timing: dict, ticks: int) -> dict:
     """CPU milliseconds per tick of the lockstep loop: the world's and all agents', each
-    split into the main thread (decode, laws, physics) and the rest (Zenoh's threads and
-    the subscription callbacks they run)."""
+    split into the main thread and the rest (Zenoh's threads and the subscription
+    callbacks they run); of the main threads, the laws' (the agents' AgentLaws.publish
+    and .update) and the physics' (the world's step), and what is left: the bus's Python
+    side (waking, decoding, encoding, putting) and the loops around it."""
     if not ticks or "cpu_process_s" not in world or not agent_timing:
         return {}
     per = 1e3 / ticks
     w, w_main = world["cpu_process_s"], world["cpu_main_thread_s"]
     a = sum(t.get("cpu_process", 0.0) for t in agent_timing.values())
     a_main = sum(t.get("cpu_main_thread", 0.0) for t in agent_timing.values())
+    laws = sum(t.get("cpu_laws", 0.0) for t in agent_timing.values())
+    physics = world.get("cpu_physics_s", 0.0)
     return {"world": w * per, "world_zenoh_threads": (w - w_main) * per,
             "agents": a * per, "agents_zenoh_threads": (a - a_main) * per,
-            "zenoh_share": ((w - w_main) + (a - a_main)) / max(w + a, 1e-12)}
+            "zenoh_share": ((w - w_main) + (a - a_main)) / max(w + a, 1e-12),
+            "laws": laws * per, "physics": physics * per,
+            "bus_python": (w_main + a_main - laws - physics) * per,
+            "zenoh_threads": ((w - w_main) + (a - a_main)) * per}
 
 
 # --- analyze -------------------------------------------------------------------------

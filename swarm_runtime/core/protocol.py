@@ -46,7 +46,7 @@ import numpy as np
 from .errors import SwarmError
 from .keys import Keys  # noqa: F401 - protocol.Keys: the keys of the table above
 
-VERSION = 2
+VERSION = 3  # 3: AgentReport carries cpu_laws
 MAGIC = b"SW"
 WORLD = 0  # sender id of the world
 RECORDER = -1  # sender id of the recorder
@@ -453,8 +453,11 @@ class AgentReport:
     timing: dict = field(default_factory=dict)    # phase -> seconds spent in it
     KIND = REPORT
     # Wall seconds per phase of the lockstep loop, then CPU seconds over it: the whole
-    # process's, and its main thread's (the rest is Zenoh's threads and its callbacks).
-    PHASES = ("wait_world", "wait_neighbours", "compute", "cpu_process", "cpu_main_thread")
+    # process's, its main thread's (the rest is Zenoh's threads and its callbacks), and of
+    # the main thread's, the laws' (AgentLaws.publish and .update; the rest is waking,
+    # decoding, encoding and putting).
+    PHASES = ("wait_world", "wait_neighbours", "compute", "cpu_process", "cpu_main_thread",
+              "cpu_laws")
 
     def encode(self) -> bytes:
         w = _Writer()

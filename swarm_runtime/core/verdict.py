@@ -53,6 +53,7 @@ COUNTERS: dict[str, str] = {
     "messages_sent": "int", "messages_received": "int", "rejected": "int", "late": "int",
     "deadline_misses": "int", "decisions": "list", "faults_injected": "list",
     "tick0_unix": "number", "cpu_process_s": "number", "cpu_main_thread_s": "number",
+    "cpu_physics_s": "number",
     "run_seconds": "number", "timing_s": "object",
 }
 _ALWAYS_COUNTED = ("ticks", "observer_bound_violations", "estimate_bound_violations",

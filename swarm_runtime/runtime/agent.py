@@ -128,7 +128,8 @@ class AgentProcess:
 
     def run(self) -> int:
         tick = self.tick = 0
-        clock = time.perf_counter
+        clock, cpu = time.perf_counter, time.thread_time
+        laws_cpu = 0.0  # main-thread CPU seconds in the laws, from tick 1 (as the phases)
         while True:
             rejoining = False
             if self.lost:
@@ -163,7 +164,10 @@ class AgentProcess:
                     continue
                 self.state = state
                 self.log(f"rejoined at tick {tick}: Assumption 10 holds again: {report}")
-            self.pub_neighbour.put(self.laws.publish(self.state, obs).encode())
+            c0 = cpu()
+            message = self.laws.publish(self.state, obs)
+            c1 = cpu()
+            self.pub_neighbour.put(message.encode())
             t2 = clock()
             complete = self.wait(lambda tick=tick: self._complete(tick),
                                  lambda tick=tick: self._missing(tick))
@@ -174,11 +178,15 @@ class AgentProcess:
             self.links.sent(complete, tick)
             inbox = self.links.inbox(self.agent, self.laws.neighbours, tick)
             t3 = clock()
+            c2 = cpu()
             self.state, control = self.laws.update(self.state, obs, inbox)
+            c3 = cpu()
             self.pub_control.put(control.encode())
             t4 = clock()
             if tick > 0:  # tick 0 waits for the start barrier, not for the network
                 self.timing["wait_world"] += t1 - t0
+                laws_cpu += (c1 - c0) + (c3 - c2)
+                self.timing["cpu_laws"] = laws_cpu
             else:
                 self.cpu_start = (time.process_time(), time.thread_time())
             self.timing["wait_neighbours"] += t3 - t2

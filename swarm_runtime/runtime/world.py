@@ -210,6 +210,7 @@ class WorldProcess:
         self.heartbeat.longest = 0.0  # a start-up on a crowded machine is not a freeze
         cpu_start = (time.process_time(), time.thread_time())
         last_progress = started
+        physics_cpu = 0.0  # main-thread CPU seconds in LockstepWorld.step
         while True:
             k = self.world.k
             if self.stop_requested:
@@ -243,7 +244,9 @@ class WorldProcess:
                 controls[i] = self.substitute(i, k)
                 if self.args.missing_input == "zero":
                     silent.append(i)
+            c0 = time.thread_time()
             more = self.world.step(controls, silent)
+            physics_cpu += time.thread_time() - c0
             t3 = time.perf_counter()
             self.timing["recorder"] += t0r - t0
             self.timing["publish"] += t1 - t0r
@@ -258,6 +261,7 @@ class WorldProcess:
                 break
         self.counters["cpu_process_s"] = time.process_time() - cpu_start[0]
         self.counters["cpu_main_thread_s"] = time.thread_time() - cpu_start[1]
+        self.counters["cpu_physics_s"] = physics_cpu
         reason = "horizon" if self.world.status == 0 else self.world.message
         return self.end(reason, ok=self.world.status == 0)
 
