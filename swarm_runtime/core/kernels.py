@@ -353,12 +353,21 @@ _DP_A = np.array([
 _DP_E = np.array([71 / 57600, 0.0, -71 / 16695, 71 / 1920, -17253 / 339200, 22 / 525, -1 / 40])
 RTOL, ATOL = 1e-6, 1e-8     # the world's local error tolerance per step, relative / [m, rad]
 MIN_STEP = 1e-9             # [s] below this the step is taken as failed (the law blew up)
+# The step size controller: Gustafsson's PI control as in Hairer and Wanner's DOPRI5
+# (Solving ODEs I, II.4; beta 0.04, exponent 1/5 - 0.75 beta), with no growth on the step
+# after a rejection. Where the loop is stiff (a funnel error near its edge: gain
+# 1/(1 + e)^2) the step is set by the method's stability, not its accuracy, and a plain
+# err^(-1/5) controller then grows the step past that limit after every acceptance and is
+# rejected on the next one: about half the steps of a 64-robot run were rejected.
+PI_BETA = 0.04
+PI_EXPONENT = 0.2 - 0.75 * PI_BETA
+SAFETY = 0.9
 
 
 @njit(cache=True)
 def advance(X, t_k, h_max, substeps, zoh, U_zoh, S, ramp_rows, start, slope, mute, eta, bank,
             evaluator, u_max, C, omni, gains, sign, eps, amp, freq, phase, truth_bank,
-            e_min, e_max, truth, steps):
+            e_min, e_max, truth, steps, control):
     """Integrate one tick, [t_k, t_k + substeps h_max), and return x(t_k + tick).
 
     Adaptive Dormand-Prince 5(4) with error control (RTOL, ATOL), the step at most
@@ -373,6 +382,9 @@ def advance(X, t_k, h_max, substeps, zoh, U_zoh, S, ramp_rows, start, slope, mut
     monitor the funnels. ``truth[m]``: every task's exact robustness at the true states
     at the end of substep m. ``steps``: [accepted, rejected, failed (1 if the step fell
     below MIN_STEP: x is then not finite or the law too stiff to follow)].
+    ``control``: the step size controller's state, carried from tick to tick and updated
+    in place: [the next step, the last accepted error (PI control), 1 if the last step was
+    rejected]; [h_max, 1e-4, 0] before the first tick.
     """
     N, n = X.shape
     n_inst = evaluator.size
@@ -394,7 +406,9 @@ def advance(X, t_k, h_max, substeps, zoh, U_zoh, S, ramp_rows, start, slope, mut
                 U[i, c] = 0.0 if mute[i] else U_zoh[i, c]
         for q in range(ramp_rows.size):
             S[ramp_rows[q]] = start[q]
-    h = h_max
+    h = min(h_max, control[0])
+    err_old = control[1]
+    rejected_last = control[2] != 0.0
     have_first = False  # k[0] holds f(t, x) (the last stage of the previous step)
     t = t_k
     for m in range(substeps):
@@ -443,11 +457,17 @@ def advance(X, t_k, h_max, substeps, zoh, U_zoh, S, ramp_rows, start, slope, mut
                             e_max[q] = max(e_max[q], stage_e[j, q])
                     stage_e[0] = stage_e[6]
                 steps[0] += 1
-                grow = 5.0 if err == 0.0 else min(5.0, 0.9 * err ** -0.2)
+                grow = 5.0 if err == 0.0 else min(
+                    5.0, SAFETY * err_old ** PI_BETA / err ** PI_EXPONENT)
+                if rejected_last:
+                    grow = min(grow, 1.0)
+                err_old = max(err, 1e-4)
+                rejected_last = False
                 h = min(h_max, h * grow)
             else:  # rejected (a non-finite err rejects too)
                 steps[1] += 1
-                shrink = 0.2 if not err < math.inf else max(0.2, 0.9 * err ** -0.2)
+                shrink = 0.2 if not err < math.inf else max(0.2, SAFETY * err ** -0.2)
+                rejected_last = True
                 h = h * shrink
                 if h < MIN_STEP:
                     steps[2] = 1
@@ -463,6 +483,7 @@ def advance(X, t_k, h_max, substeps, zoh, U_zoh, S, ramp_rows, start, slope, mut
                 e_min[q] = min(e_min[q], e[q])
                 e_max[q] = max(e_max[q], e[q])
             U[:] = U_save
+    control[0], control[1], control[2] = h, err_old, 1.0 if rejected_last else 0.0
     return x
 
 
@@ -525,7 +546,7 @@ def warm(role: str | None = None) -> None:
                                    -1.0, 1e-4, np.zeros((1, 3, 1)), np.zeros((1, 3, 1)),
                                    np.zeros((1, 3, 1)), bank, np.full(1, np.inf),
                                    np.full(1, -np.inf), np.zeros((1, 1)),
-                                   np.zeros(3, np.int64)),
+                                   np.zeros(3, np.int64), np.array([1e-3, 1e-4, 0.0])),
     }
     for name in names:
         calls[name]()

@@ -59,6 +59,8 @@ class WorldPhysics:
         self.tick = s.tick
         self.substeps = max(1, int(round(s.tick / s.substep)))
         self.hold_mode = s.hold
+        # The integrator's step size controller, carried from tick to tick (kernels.advance).
+        self.step_control = np.array([s.tick / self.substeps, 1e-4, 0.0])
         self.u_max = s.u_max
         self._build_onboard_bank()
 
@@ -144,7 +146,8 @@ class WorldPhysics:
                             float(self.bank.eta), self.bank.kernel_args, self.evaluator,
                             self.u_max or 0.0, m.C, m.omni, m.gains, m.coupling_sign,
                             m.coupling_epsilon, w.amp, w.freq, w.phase,
-                            self.truth.kernel_args, e_min, e_max, truth, steps)
+                            self.truth.kernel_args, e_min, e_max, truth, steps,
+                            self.step_control)
         return X, SubstepStats(e_min, e_max, t_k + h * np.arange(1, self.substeps + 1), truth,
                                steps)
 
