@@ -171,6 +171,19 @@ def test_a_one_robot_run_is_analysed(capsys, tmp_path):
     assert (tmp_path / "report" / "fig2d_estimated_robustness.png").exists()  # of agent 1
 
 
+def test_bench_counts_the_tick_the_design_runs_not_the_one_the_file_asks():
+    """observer-floor-6 asks 10 ms; its design certifies 2.4 ms and runs at 2 ms. The
+    real-time factor is simulated time over wall time at the tick that ran."""
+    root = Path(__file__).resolve().parents[1]
+    done = subprocess.run([sys.executable, "-m", "swarm_runtime.cli", "bench",
+                           str(root / "tests" / "data" / "observer-floor-6.toml"), "--horizon",
+                           "0.1", "--json"], capture_output=True, text=True, cwd=root,
+                          timeout=300)
+    f = json.loads(done.stdout)
+    assert f["tick_s"] == pytest.approx(0.002) and f["ticks"] == 50
+    assert f["real_time_factor"] == pytest.approx(0.1 / f["distributed_lockstep_s"])
+
+
 def test_bench_of_a_generated_swarm_prints_its_figures_memory_included(tmp_path):
     """`swarm bench --agents N --json`: the reference and the distributed run of the same
     generated grid, the start-up, the CPU split and every process's memory."""

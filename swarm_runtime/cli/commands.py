@@ -220,7 +220,7 @@ def cmd_bench(args) -> int:
     v, plain = distributed(None)
     # The secure run in the same invocation, so that the ratio means something.
     secure = distributed(args.secure)[1] if args.secure is not None else None
-    figures = bench_figures(s, K, ref_wall, v, plain, secure)
+    figures = bench_figures(d.scenario, K, ref_wall, v, plain, secure)  # the tick it ran
     if generated is not None:
         generated.cleanup()
     if args.json:
