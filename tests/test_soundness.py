@@ -60,7 +60,9 @@ def test_a_design_that_passes_holds_at_its_tick(kind, n, seed):
         # is about certificates.
         _OUTCOMES[(kind, n, seed)] = "caveat"
         assert d.caveats() and not designs.design_to_dict(d)["certified"]
-        assert all("best place" in c.caveat for c in d.caveats())
+        # Formation members taken at their best place, or an avoidance task (convex).
+        assert all("best place" in c.caveat or c.condition.startswith("Assumption 9 (i)")
+                   for c in d.caveats())
         return
     assert d.scenario.tick <= d.tick_certified
     v = sim.verdict(sim.run_lockstep(d), d)
@@ -286,10 +288,21 @@ def test_step_c_searches_formation_members_over_their_disks():
 
 
 def test_avoidance_and_ownerless_tasks_are_outside_theorem_2():
+    """A '>=' conjunct (avoidance) is convex: Theorem 2 says nothing of its task. The
+    design runs it on a caveat that says so, and is not certified; a task that does not
+    read its owner's state fails the rank condition and is refused."""
     avoid = STEP_C.replace("|p4 - [5, 0]|^2 <= 4)", "|p4 - [5, 0]|^2 <= 4 & |p4 - p3|^2 >= 0.25)")
     d = designs.design(scenario.loads(avoid))
-    (c,) = [c for c in d.checks if c.condition.startswith("Assumption 9 (i)") and not c.ok]
-    assert c.subject == "phi_4" and "outside Theorem 2" in c.detail
+    (c,) = [c for c in d.caveats() if c.condition.startswith("Assumption 9 (i)")]
+    assert c.subject == "phi_4" and "conjunct(s) [2]" in c.caveat
+    assert "Theorem 2 says nothing of phi_4" in c.caveat
+    assert not d.certified and not designs.design_to_dict(d)["certified"]
+    # A generated 8-robot mix: designed, on that caveat alone, and so not certified.
+    _, mix = _design("mix", 8, 71)
+    assert mix.ok and not mix.certified
+    assert {c.condition for c in mix.caveats()} == {c.condition}
+    plain = designs.design(scenario.loads(STEP_C))
+    assert not [c for c in plain.caveats() if c.condition.startswith("Assumption 9 (i)")]
     ownerless = STEP_C.replace('formula = "G[4,5](|p4 - [5, 0]|^2 <= 4)"',
                                'formula = "G[4,5](|p3 - [7, 0]|^2 <= 4)"')
     d = designs.design(scenario.loads(ownerless))

@@ -150,10 +150,10 @@ def theorem2_preconditions(d: Design) -> list[Check]:
     checks = []
     for i, task in sorted(d.tasks.items()):
         convex = [n + 1 for n, c in enumerate(task.conjuncts) if c.kind == "lower"]
-        checks.append(Check("Assumption 9 (i): every predicate concave", f"phi_{i}",
-                            -1.0 if convex else 1.0,
-                            f"conjunct(s) {convex} are '>=' (avoidance): convex, outside "
-                            "Theorem 2" if convex else ""))
+        checks.append(Check("Assumption 9 (i): every predicate concave", f"phi_{i}", 1.0,
+                            caveat=f"conjunct(s) {convex} are '>=' (avoidance): convex, so "
+                            f"Theorem 2 says nothing of phi_{i}; the laws run it, and no "
+                            "guarantee is shown for it" if convex else ""))
         reads_owner = any(i in stl.agents_of(c.predicate) for c in task.conjuncts)
         checks.append(Check("Theorem 2 rank: the task reads its owner's state", f"phi_{i}",
                             1.0 if reads_owner else -1.0,
