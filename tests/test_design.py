@@ -486,7 +486,8 @@ def test_hand_set_observer_bounds_for_every_estimator_are_used_and_checked():
 
 def test_design_is_deterministic_and_seeded(paper):
     s, d = paper
-    # verify=False: the robust check (Step C) decides no number of the design
+    # verify=False: the initial estimates are drawn before any check (Step C lowers
+    # no rho_max of the case study, and would not change them if it did)
     again = designs.design(scenarios.load(PAPER16), verify=False)
     assert again.initial_estimates.keys() == d.initial_estimates.keys()
     for key, value in d.initial_estimates.items():

@@ -258,15 +258,56 @@ def test_a_worst_case_between_the_points_on_the_circle_is_found():
     """paper 16 robots, seed 30: phi_11 reads agents 8 and 14 (goal regions, disks of
     0.67 m and 1.44 m at t = 5). At 8 points on each circle and one sweep, the search
     that stood before found +0.096 at t = 5, and the design was certified; over the
-    16-gons' vertices the worst case is -0.73, and the design is refused by Step C."""
+    16-gons' vertices the worst case is -0.73, and Step C refuses the design with rho_max
+    at 0.9 of the way to rho_opt (``verify=False`` gives those numbers; the full design
+    then lowers it: ``test_where_step_c_alone_refuses_the_design_lowers_rho_max``)."""
     s = scenario.loads(generate.random_scenario(16, seed=30, tasks="paper"))
     d = designs.design(s, verify=False)
+    assert not d.lowered
     disks = feasibility.agent_disks(d, 5.0)
     assert disks[8].absolute and disks[14].absolute
     m = feasibility.cluster_margin(d, (7, 11), 5.0, disks)
     assert m.margin < -0.5 and m.binding == 11
     step_c = [c for c in feasibility.robust_checks(d) if c.subject == "cluster {7, 11}"]
     assert not step_c[0].ok and "[8, 14]" in step_c[0].detail
+
+
+@pytest.mark.ci
+def test_where_step_c_alone_refuses_the_design_lowers_rho_max():
+    """The same scenario, designed in full: Step C asks phi_7 and phi_11 for rho_max - 0.9
+    Gamma_bar at the worst place of agents 8 and 14, a level that falls with rho_max. At
+    0.6 of the way to rho_opt their cluster holds at the worst case, every other condition
+    still holds, the design is certified, and the lockstep run at its tick keeps every
+    task and every observer bound."""
+    s = scenario.loads(generate.random_scenario(16, seed=30, tasks="paper"))
+    d = designs.design(s)
+    assert d.lowered == {7: 0.6, 11: 0.6} and d.certified
+    (c,) = [c for c in d.checks if c.subject == "cluster {7, 11}"]
+    assert c.ok and not c.caveat
+    base = designs.design(s, verify=False)
+    for i in (7, 11):
+        t, b = d.tasks[i], base.tasks[i]
+        floor = max(t.rho_init, 0.0)
+        assert t.rho_max == pytest.approx(floor + 0.6 * (t.rho_opt - floor))
+        assert t.rho_max < b.rho_max
+    assert all(d.tasks[i].rho_max == base.tasks[i].rho_max for i in d.tasks if i not in (7, 11))
+    assert designs.design_to_dict(d)["tasks"][0]["rho_max_lowered_to"] is None
+    v = sim.verdict(sim.run_lockstep(d), d)
+    assert v.ok, _what_broke(v)
+
+
+def test_a_refusal_says_how_low_the_design_tried_rho_max():
+    """mix 4 robots, seed 98: phi_2 needs x2[1] - x3[1] >= -6.15 to rise as far as its goal
+    conjunct, and agent 3 may sit at the top of its goal region; Step C refuses. A lower
+    rho_max lowers the level Step C asks, but at 0.15 of the way Gamma_bar (eq. (31)) is
+    no longer positive: the design goes no lower, and the refusal says so."""
+    s = scenario.loads(generate.random_scenario(4, seed=98, tasks="mix"))
+    d = designs.design(s)
+    assert not d.ok and not d.lowered
+    (c,) = d.failures()
+    assert c.condition == feasibility.STEP_C and c.subject == "cluster {2}"
+    assert "rho_max lowered to 0.15 of the way to rho_opt (phi_2)" in c.detail
+    assert "(i) Gamma_bar > 0 (eq. 31) for phi_2" in c.detail
 
 
 def test_step_c_searches_formation_members_over_their_disks():

@@ -100,6 +100,13 @@ def print_design(d) -> None:
         print(f"phi_{m}'s goal region is narrowed by the design, so that "
               f"{', '.join(f'phi_{i}' for i in n.readers)} can keep up wherever agent {m} is "
               f"inside it (the new task implies the old): {n.before}  ->  {n.after}")
+    if d.lowered:
+        print(f"rho_max lowered by the design to {min(d.lowered.values()):g} of the way from "
+              f"max(rho_hat(0), 0) to rho_opt (not {d.scenario.design.rho_max_position:g}) for "
+              f"{', '.join(f'phi_{i}' for i in sorted(d.lowered))}: at "
+              f"{d.scenario.design.rho_max_position:g}, Theorem 2's Step C refused their "
+              "cluster(s), since wherever the agents they estimate may be they must reach "
+              "rho_max - 0.9 Gamma_bar, a level that falls with rho_max")
     ratios, initial = d.admissible_ratio, designs.admissible_ratios(d, initial=True)
     if ratios:
         print(f"\nProposition 1: eq. (14) admits {min(initial.values()):.3g}x to "

@@ -25,12 +25,12 @@ The checks are in ``design_checks.py``, the tick and the speed the certificates 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING
 
 import numpy as np
 
-from . import augment
+from . import augment, feasibility
 from . import graph as graphs
 from . import stl
 from .design_checks import admissible_ratios, check_design
@@ -95,8 +95,12 @@ def design(s: Scenario, verify: bool = True) -> Design:
     (1), the tasks' levels (2), what each read estimate must reach by its window (3), the
     observer bounds delta and rho (4), the task funnels (5), then the tick and the checks.
 
-    ``verify=False`` skips the costly robust-feasibility check (``feasibility``): a
-    process that only runs the laws needs the numbers, not the verdict on them.
+    Where Theorem 2's Step C alone refuses, the design lowers the refused clusters'
+    rho_max (6., ``_lowered_for_step_c``) and checks again.
+
+    ``verify=False`` skips the costly robust-feasibility check (``feasibility``), and with
+    it step 6: the numbers before any rho_max is lowered. The processes of a run load the
+    run's design file, or design with ``verify=True``, so that they all run one design.
     """
     comm = s.comm_graph()
     k = s.k_value
@@ -117,13 +121,18 @@ def design(s: Scenario, verify: bool = True) -> Design:
             used.setdefault((i, j), []).append(i)
 
     start = _observer_start(s, matrices, row_sums, x0)
-    levels = _task_levels(s, formulas, slots, x0, start.estimates0)
-    need = _needs_at_window(s, formulas, levels)
-    bounds = _observer_bounds(s, matrices, row_sums, start.common0, need, used)
-    tasks = _task_funnels(s, formulas, levels, bounds)
-    d = Design(s, k, s.eta, matrices, bounds, tasks, start.estimates0, anchors=anchors,
-               tightened=tightened)
-    return _timed_and_checked(d, verify)
+
+    def build(lowered: dict[int, float]) -> Design:
+        levels = _task_levels(s, formulas, slots, x0, start.estimates0, lowered)
+        need = _needs_at_window(s, formulas, levels)
+        bounds = _observer_bounds(s, matrices, row_sums, start.common0, need, used)
+        tasks = _task_funnels(s, formulas, levels, bounds)
+        d = Design(s, k, s.eta, matrices, bounds, tasks, start.estimates0, anchors=anchors,
+                   tightened=tightened, lowered=lowered)
+        return _timed_and_checked(d, verify)
+
+    d = build({})
+    return _lowered_for_step_c(s, d, build) if verify else d
 
 
 def _delta0_of(s: Scenario, pair) -> float:
@@ -154,8 +163,10 @@ def _observer_start(s: Scenario, matrices, row_sums, x0) -> _ObserverStart:
     return _ObserverStart(rho0, common0, estimates0)
 
 
-def _task_levels(s: Scenario, formulas, slots, x0, estimates0) -> dict[int, _TaskLevel]:
-    """2. rho_max of each task, from its initial estimated robustness and its optimum."""
+def _task_levels(s: Scenario, formulas, slots, x0, estimates0,
+                 lowered: dict[int, float]) -> dict[int, _TaskLevel]:
+    """2. rho_max of each task, from its initial estimated robustness and its optimum:
+    at ``rho_max_position`` of the way, or at ``lowered[i]`` of it (step 6)."""
     levels = {}
     for i, phi in formulas.items():
         known, est = slots[i]
@@ -168,7 +179,7 @@ def _task_levels(s: Scenario, formulas, slots, x0, estimates0) -> dict[int, _Tas
             rho_max = funnel.rho_max
         else:
             floor = max(rho_init, 0.0)
-            rho_max = floor + s.design.rho_max_position * (rho_opt - floor)
+            rho_max = floor + lowered.get(i, s.design.rho_max_position) * (rho_opt - floor)
         window = stl.window(phi, funnel.t_star)
         levels[i] = _TaskLevel(known, est, rho_init, rho_opt, rho_max, window, funnel)
     return levels
@@ -310,7 +321,6 @@ def _task_funnels(s: Scenario, formulas, levels, bounds) -> dict[int, TaskFunnel
 def _timed_and_checked(d: Design, verify: bool) -> Design:
     """The speed the certificates assume, the tick (lowered to a certified one where the
     scenario's is too large), then every check: each a new Design, none changed after."""
-    from dataclasses import replace
     s = d.scenario
     top = start_speed(d)
     d = replace(d, start_speed=top,
@@ -322,6 +332,50 @@ def _timed_and_checked(d: Design, verify: bool) -> Design:
         d = replace(d, requested_tick=s.tick, scenario=s.replace(tick=tick, substep=substep))
     d = replace(d, checks=check_design(d, robust=verify))
     return replace(d, admissible_ratio=admissible_ratios(d))
+
+
+# Step 6 tries the refused clusters' rho_max at these fractions of the way from
+# max(rho(0), 0) to rho_opt, in turn, below the scenario's rho_max_position.
+LOWER_POSITIONS = (0.6, 0.4, 0.25, 0.15)
+
+
+def _lowered_for_step_c(s: Scenario, d: Design, build) -> Design:
+    """6. Where Step C alone refuses a cluster, lower its tasks' rho_max.
+
+    Step C asks a reader to lift its task to rho_max - 0.9 Gamma_bar wherever the agents
+    it estimates may be; that level scales with rho_max, and at 0.9 of the way to rho_opt
+    it can ask more than the reader reaches from the read agents' worst place (a goal
+    region at its far edge) while a lower one is within reach. rho_max is the design's
+    choice, not the task's (any 0 < rho_max < rho_opt serves Theorem 2), so the design
+    tries the refused clusters' tasks at each of ``LOWER_POSITIONS`` and keeps the first
+    design that every condition holds on. Clusters that a lowered task refuses in turn
+    (a lower edge widens the disk its readers search) join the lowered ones. A task with
+    a hand-set rho_max keeps it. If none serves, or a lower rho_max fails another
+    condition (Gamma_bar > 0, eq. (31), the tick), the first refusal stands, and says so.
+    """
+    owners = feasibility.refused_owners(d)
+    if not owners or any(c.condition != feasibility.STEP_C for c in d.failures()):
+        return d
+    hand_set = {t.agent for t in s.tasks if t.funnel.rho_max is not None}
+    lowered: set[int] = set()
+    last = d
+    for position in LOWER_POSITIONS:
+        lowered |= owners - hand_set
+        if position >= s.design.rho_max_position or not lowered:
+            continue
+        last = build({i: position for i in sorted(lowered)})
+        if last.ok:
+            return last
+        owners = feasibility.refused_owners(last)
+        if not owners:  # a lower rho_max fails another condition: go no lower
+            break
+    tried = ", ".join(f"phi_{i}" for i in sorted(last.lowered)) or "none (hand-set)"
+    why = "; ".join(sorted({f"{c.condition} for {c.subject}" for c in last.failures()}))
+    note = (f"; with rho_max lowered to {min(last.lowered.values(), default=1):g} of the way "
+            f"to rho_opt ({tried}) the design still fails: {why}") if last is not d else ""
+    return replace(d, checks=[replace(c, detail=c.detail + note)
+                              if c.condition == feasibility.STEP_C and not c.ok else c
+                              for c in d.checks])
 
 
 def _pick(values, n, default):
@@ -363,7 +417,7 @@ def design_to_dict(d: Design) -> dict:
             {"agent": t.agent, "formula": stl.format_formula(t.formula),
              "window": list(t.window), "rho_max": t.rho_max, "rho_opt": t.rho_opt,
              "rho_init": t.rho_init, "known": list(t.known), "estimated": list(t.estimated),
-             **d.task_origin(t.agent),
+             **d.task_origin(t.agent), "rho_max_lowered_to": d.lowered.get(t.agent),
              "conjuncts": [{"predicate": stl.format_formula(c.predicate), "kind": c.kind,
                             "r": c.r, "estimated": [list(e) for e in c.estimated],
                             "gamma": c.gamma.to_dict()} for c in t.conjuncts]}

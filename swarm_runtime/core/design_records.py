@@ -161,6 +161,8 @@ class Design:
     tightened: dict[int, Tightening] = field(default_factory=dict)  # goals it narrowed
     speed: float = math.nan      # [m/s] the top speed the certificates assume (start_speed)
     start_speed: tuple = ()      # (robot, |p'(0)|): the fastest robot of the loop at t = 0
+    # agent -> rho_max_position its task's rho_max was lowered to, so that Step C holds
+    lowered: dict[int, float] = field(default_factory=dict)
 
     @property
     def ok(self) -> bool:

@@ -467,6 +467,24 @@ def _worst_over_times(design, cluster, cache, formation_at_best=False):
     return worst
 
 
+STEP_C = ("Theorem 2, Step C: every task of the cluster stays reachable wherever the agents "
+          "it estimates go")
+
+
+def cluster_label(cluster) -> str:
+    """The subject of a cluster's Step C check: ``cluster {7, 11}``."""
+    return "cluster {" + ", ".join(map(str, cluster)) + "}"
+
+
+def refused_owners(design) -> set[int]:
+    """The task owners of every cluster whose Step C check fails."""
+    out: set[int] = set()
+    for c in design.checks:
+        if c.condition == STEP_C and not c.ok:
+            out |= {int(a) for a in c.subject.split("{", 1)[1].rstrip("}").split(",")}
+    return out & set(design.tasks)
+
+
 def robust_checks(design) -> list:
     """Per cluster: the worst margin over ``check_times`` (a ``design_checks.Check`` each).
 
@@ -508,8 +526,6 @@ def robust_checks(design) -> list:
                       f"phi_{m.binding} cannot be lifted to rho_max - {1 - MARGIN:g} Gamma_bar: "
                       "relax its bounds, tighten the tasks of the agents it estimates, or "
                       "start it later")
-        label = "cluster {" + ", ".join(map(str, cluster)) + "}"
-        checks.append(Check("Theorem 2, Step C: every task of the cluster stays reachable "
-                            "wherever the agents it estimates go", label, m.margin, detail,
-                            caveat))
+        label = cluster_label(cluster)
+        checks.append(Check(STEP_C, label, m.margin, detail, caveat))
     return checks

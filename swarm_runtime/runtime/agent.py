@@ -58,7 +58,7 @@ def main(argv: list[str] | None = None) -> int:
             raise SwarmError(f"--id {args.id}: the scenario has agents {list(s.agent_ids)}")
         keys = protocol.Keys(args.run)
         connection = Connection.from_args(args)
-        d = design_file.design_for(s, args.design, verify=False)
+        d = design_file.design_for(s, args.design)
         kernels.warm("agent")  # before the liveliness token: tick 0 must not pay for it
         session = connection.open(agent_name(args.id), s)
     except (SwarmError, ValueError) as exc:

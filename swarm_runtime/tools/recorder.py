@@ -325,7 +325,7 @@ def main(argv: list[str] | None = None) -> int:
         text = Path(args.scenario).read_text(encoding="utf-8")
         keys = protocol.Keys(args.run)
         connection = Connection.from_args(args, "recorder")
-        d = design_file.design_for(s, args.design, verify=False)
+        d = design_file.design_for(s, args.design)
         session = connection.open("recorder", s)
     except (SwarmError, ValueError, OSError) as exc:
         print(f"recorder: error: {exc}", file=sys.stderr)
