@@ -15,6 +15,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from swarm_runtime import cli
 from swarm_runtime.core import design as designs
 from swarm_runtime.core import augment, feasibility, generate, scenario, sim, stl
 
@@ -273,7 +274,7 @@ def test_a_worst_case_between_the_points_on_the_circle_is_found():
 
 
 @pytest.mark.ci
-def test_where_step_c_alone_refuses_the_design_lowers_rho_max():
+def test_where_step_c_alone_refuses_the_design_lowers_rho_max(tmp_path, capsys):
     """The same scenario, designed in full: Step C asks phi_7 and phi_11 for rho_max - 0.9
     Gamma_bar at the worst place of agents 8 and 14, a level that falls with rho_max. At
     0.6 of the way to rho_opt their cluster holds at the worst case, every other condition
@@ -291,7 +292,16 @@ def test_where_step_c_alone_refuses_the_design_lowers_rho_max():
         assert t.rho_max == pytest.approx(floor + 0.6 * (t.rho_opt - floor))
         assert t.rho_max < b.rho_max
     assert all(d.tasks[i].rho_max == base.tasks[i].rho_max for i in d.tasks if i not in (7, 11))
-    assert designs.design_to_dict(d)["tasks"][0]["rho_max_lowered_to"] is None
+    tasks = {t["agent"]: t for t in designs.design_to_dict(d)["tasks"]}
+    assert tasks[7]["rho_max_lowered_to"] == 0.6 and tasks[2]["rho_max_lowered_to"] is None
+    # swarm design says which tasks, how far, and why.
+    path = tmp_path / "paper16-seed30.toml"
+    path.write_text(generate.random_scenario(16, seed=30, tasks="paper"))
+    assert cli.main(["design", str(path)]) == 0
+    out = capsys.readouterr().out
+    assert "rho_max lowered by the design to 0.6 of the way" in out
+    assert "for phi_7, phi_11: at 0.9, Theorem 2's Step C refused" in out
+    assert "verdict: every condition holds: certified" in out
     v = sim.verdict(sim.run_lockstep(d), d)
     assert v.ok, _what_broke(v)
 

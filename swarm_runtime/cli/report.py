@@ -131,11 +131,16 @@ def print_design(d) -> None:
               f"the loop's fastest robot at t = 0 is robot {robot} at {v0:.3g} m/s")
     failures = d.failures()
     print(f"\n{len(d.checks)} conditions checked: eqs. (13)-(14), Lemma 5, Assumptions 9 "
-          "and 10, (i)-(iii), Theorem 2's rank and Step C, the tick")
+          "and 10, (i)-(iii), Theorem 2's rank and Step C, the tick"
+          + (", the input authority" if d.scenario.u_max is not None else ""))
     for c in failures:
         print(f"FAILED {c.condition} for {c.subject}: margin {c.margin:.4g} ({c.detail})")
     iii = next(c for c in d.checks if c.condition.startswith("(iii)"))
     print(f"(iii) margin {iii.margin:.4g} ({iii.detail})")
+    for c in d.checks:
+        if c.condition == designs.AUTHORITY and c.ok and not c.caveat:
+            print(f"input authority (u_max = {d.scenario.u_max:g}) for {c.subject}: margin "
+                  f"{c.margin:.4g}/s ({c.detail})")
     caveats = d.caveats()
     for c in caveats:
         print(f"caveat: {c.subject}: {c.caveat}")

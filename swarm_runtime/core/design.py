@@ -33,7 +33,7 @@ import numpy as np
 from . import augment, feasibility
 from . import graph as graphs
 from . import stl
-from .design_checks import admissible_ratios, check_design
+from .design_checks import AUTHORITY, admissible_ratios, check_design  # noqa: F401 - AUTHORITY: named here too
 from .design_records import (Check, ConjunctFunnel, Design, EstimateBound,  # noqa: F401 - the design's face
                              Exponential, TaskFunnel, predicate_kind, rho_t_derivative,
                              rho_t_value, task_slots, task_view)

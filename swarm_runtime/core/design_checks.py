@@ -12,7 +12,7 @@ import math
 
 import numpy as np
 
-from . import feasibility
+from . import dynamics, feasibility
 from . import graph as graphs
 from . import stl
 from .design_tick import speed_reason
@@ -115,6 +115,8 @@ def check_design(d: Design, robust: bool = True) -> list[Check]:
     checks.append(Check("(iii) sup_x min [rho_ij(x) - max rho^t_ij] > 0", "all tasks", value,
                         f"binding conjunct: phi_{i} conjunct {n + 1}"))
     checks += theorem2_preconditions(d)
+    if d.scenario.u_max is not None:
+        checks += input_authority_checks(d, grid)
     tick_ok = d.tick_certified - d.scenario.tick + 1e-12
     detail = (f"largest certified tick {d.tick_certified * 1e3:.3g} ms at "
               f"{d.speed:.3g} m/s{speed_reason(d)}")
@@ -165,6 +167,74 @@ def theorem2_preconditions(d: Design) -> list[Check]:
                             f"phi_{i}", 1.0 if bounded else -1.0,
                             "" if bounded else f"nothing bounds x_{i}: add a goal region "
                             f"|p{i} - c|^2 <= C^2 (Remark 9's psi^Bound)"))
+    return checks
+
+
+AUTHORITY = "input authority: |u| <= u_max lifts rho as fast as the lower edge rises"
+
+
+def input_authority_checks(d: Design, grid: np.ndarray) -> list[Check]:
+    """Beyond the paper: with an actuator bound ``u_max``, can the saturated law keep each
+    task above its funnel's lower edge L(t) = rho_max - Gamma_bar(t) against the drift?
+
+    Theorem 2's law is unbounded; saturated, it keeps its direction g^T grad rho, so at the
+    edge (where it saturates) rho rises at least |grad_p rho| (s u_max - w), with s the
+    least singular value of g's position rows and w the drift bound (disturbance and
+    coupling, ``feasibility.free_speed``). rho (the smooth conjunction) is concave, so
+    |grad rho(p)| >= (rho_opt - rho(p)) / |p - p*|, and p, p* lie in {rho >= L}, inside
+    every own goal disk |p - c|^2 <= r^2 - L: |p - p*| <= 2 min sqrt(r^2 - L) (for one
+    goal disk alone, |grad rho| = 2 sqrt(r^2 - L) at the edge, exactly). The task holds
+    its edge if that slope times (s u_max - w) is at least L'(t) for all t: a sufficient
+    condition, in continuous time, conservative where the edge is still far below rho.
+    It is shown for a task that moves its owner alone (no cluster mates, no estimates,
+    concave predicates on positions, one own goal region at least); for any other, with
+    u_max set, it is not shown: a caveat.
+    """
+    s = d.scenario
+    u_max = s.u_max
+    assert u_max is not None  # check_design asks only then
+    model = dynamics.SwarmModel.build(s.agents, s.coupling)
+    checks = []
+    for i, task in sorted(d.tasks.items()):
+        mates = [o for o, other in d.tasks.items() if o != i and i in other.known]
+        goals = [c for c in task.conjuncts if c.kind == "upper"
+                 and isinstance(c.predicate, stl.NormPredicate) and c.predicate.agents == (i,)]
+        positions_only = all(not isinstance(c.predicate, stl.LinearPredicate)
+                             or all(k in (0, 1) for _, k, _ in c.predicate.terms)
+                             for c in task.conjuncts)
+        why = ("it reads other agents" if task.known != (i,) or task.estimated else
+               f"agent(s) {mates} move it too" if mates else
+               "it has a '>=' (avoidance) predicate" if any(c.kind == "lower"
+                                                           for c in task.conjuncts) else
+               "a predicate reads a state other than the position" if not positions_only else
+               "no goal region of its own bounds where it goes" if not goals else "")
+        label = f"phi_{i}"
+        if why:
+            checks.append(Check(AUTHORITY, label, 1.0, caveat=(
+                f"input authority not shown: {why}; with u_max = {u_max:g}, Theorem 2's "
+                "unbounded law is saturated, and the design shows the funnel reachable only "
+                "for a task that moves its owner alone toward a goal region")))
+            continue
+        row = model.row(i)
+        C = model.C[row][:2, : s.agent(i).n]
+        authority = float(np.sqrt(max(np.linalg.eigvalsh(C @ C.T)[0], 0.0))) * u_max
+        drift = feasibility.free_speed(d, i)
+        G = d.Gamma(i, grid)
+        L = task.rho_max - (stl._smooth_min_axis0(G, d.eta) if G.shape[0] > 1 else G[0])
+        rise = np.gradient(L, grid)
+        room = np.sqrt(np.maximum(np.min([c.r ** 2 - L for c in goals], axis=0), 1e-300))
+        if len(task.conjuncts) == 1:
+            slope = 2.0 * room  # one goal disk: |grad rho| = 2 |p - c| exactly, at the edge
+        else:
+            slope = (task.rho_opt - L) / (2.0 * room)  # the concavity bound above
+        rise = np.maximum(rise, 0.0)
+        slack = slope * (authority - drift) - rise
+        worst = int(np.argmin(slack))
+        needed = (drift + float(np.max(rise / slope))) / (authority / u_max)
+        checks.append(Check(AUTHORITY, label, float(slack[worst]), (
+            f"worst at t={grid[worst]:.3f}: rho can rise {slope[worst] * (authority - drift):.4g}"
+            f"/s at the edge, which rises {rise[worst]:.4g}/s; s u_max = {authority:.3g} m/s "
+            f"against a drift of {drift:.3g} m/s; holds for u_max >= {needed:.3g}")))
     return checks
 
 
