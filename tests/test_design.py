@@ -14,7 +14,7 @@ import types
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, assume, given, settings
+from hypothesis import HealthCheck, assume, example, given, settings
 from hypothesis import strategies as st
 
 from helpers import random_connected_graph
@@ -235,6 +235,7 @@ def test_paper16_condition_iii_has_a_witness(paper):
 
 @FAST
 @given(r=st.floats(0.01, 20.0), delta=st.floats(0.0, 40.0))
+@example(r=16.855771449993885, delta=0.0)  # r**2 - r**2 by pow once gave -5.7e-14
 def test_rho_t_upper_is_example_3_saturated(r, delta):
     value = float(rho_t_value("upper", r, delta))
     if delta <= r:

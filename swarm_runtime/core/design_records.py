@@ -71,7 +71,8 @@ def rho_t_value(kind: str, r: float, delta_pred):
     """
     d = np.asarray(delta_pred, dtype=float)
     if kind == "upper":
-        return r * r - np.maximum(r - d, 0.0) ** 2
+        m = np.maximum(r - d, 0.0)
+        return r * r - m * m  # m * m, not m ** 2: exactly 0 at delta = 0 (pow may round apart)
     if kind == "lower":
         return 2.0 * r * d + d * d
     return d
