@@ -282,24 +282,25 @@ def test_where_step_c_alone_refuses_the_design_lowers_rho_max(tmp_path, capsys):
     task and every observer bound."""
     s = scenario.loads(generate.random_scenario(16, seed=30, tasks="paper"))
     d = designs.design(s)
-    assert d.lowered == {7: 0.6, 11: 0.6} and d.certified
+    first = designs.LOWER_POSITIONS[0]
+    assert d.lowered == {7: first, 11: first} and d.certified
     (c,) = [c for c in d.checks if c.subject == "cluster {7, 11}"]
     assert c.ok and not c.caveat
     base = designs.design(s, verify=False)
     for i in (7, 11):
         t, b = d.tasks[i], base.tasks[i]
         floor = max(t.rho_init, 0.0)
-        assert t.rho_max == pytest.approx(floor + 0.6 * (t.rho_opt - floor))
+        assert t.rho_max == pytest.approx(floor + first * (t.rho_opt - floor))
         assert t.rho_max < b.rho_max
     assert all(d.tasks[i].rho_max == base.tasks[i].rho_max for i in d.tasks if i not in (7, 11))
     tasks = {t["agent"]: t for t in designs.design_to_dict(d)["tasks"]}
-    assert tasks[7]["rho_max_lowered_to"] == 0.6 and tasks[2]["rho_max_lowered_to"] is None
+    assert tasks[7]["rho_max_lowered_to"] == first and tasks[2]["rho_max_lowered_to"] is None
     # swarm design says which tasks, how far, and why.
     path = tmp_path / "paper16-seed30.toml"
     path.write_text(generate.random_scenario(16, seed=30, tasks="paper"))
     assert cli.main(["design", str(path)]) == 0
     out = capsys.readouterr().out
-    assert "rho_max lowered by the design to 0.6 of the way" in out
+    assert f"rho_max lowered by the design to {first:g} of the way" in out
     assert "for phi_7, phi_11: at 0.9, Theorem 2's Step C refused" in out
     assert "verdict: every condition holds: certified" in out
     v = sim.verdict(sim.run_lockstep(d), d)
@@ -316,7 +317,8 @@ def test_a_refusal_says_how_low_the_design_tried_rho_max():
     assert not d.ok and not d.lowered
     (c,) = d.failures()
     assert c.condition == feasibility.STEP_C and c.subject == "cluster {2}"
-    assert "rho_max lowered to 0.15 of the way to rho_opt (phi_2)" in c.detail
+    assert (f"rho_max lowered to {designs.LOWER_POSITIONS[-1]:g} of the way to rho_opt (phi_2)"
+            in c.detail)
     assert "(i) Gamma_bar > 0 (eq. 31) for phi_2" in c.detail
 
 

@@ -369,10 +369,12 @@ def _lowered_for_step_c(s: Scenario, d: Design, build) -> Design:
         owners = feasibility.refused_owners(last)
         if not owners:  # a lower rho_max fails another condition: go no lower
             break
-    tried = ", ".join(f"phi_{i}" for i in sorted(last.lowered)) or "none (hand-set)"
-    why = "; ".join(sorted({f"{c.condition} for {c.subject}" for c in last.failures()}))
-    note = (f"; with rho_max lowered to {min(last.lowered.values(), default=1):g} of the way "
-            f"to rho_opt ({tried}) the design still fails: {why}") if last is not d else ""
+    note = ""
+    if last is not d:  # last.lowered holds one position: the lowest tried
+        tried = ", ".join(f"phi_{i}" for i in sorted(last.lowered))
+        why = "; ".join(sorted({f"{c.condition} for {c.subject}" for c in last.failures()}))
+        note = (f"; with rho_max lowered to {min(last.lowered.values()):g} of the way to "
+                f"rho_opt ({tried}) the design still fails: {why}")
     return replace(d, checks=[replace(c, detail=c.detail + note)
                               if c.condition == feasibility.STEP_C and not c.ok else c
                               for c in d.checks])

@@ -33,6 +33,11 @@ def _time_grid(d: Design) -> np.ndarray:
                                      [w for t in d.tasks.values() for w in t.window]]))
 
 
+def _gamma_bar(G: np.ndarray, eta: float) -> np.ndarray:
+    """Gamma_bar (eq. 31) over time from the conjuncts' Gamma, shape (z, T) -> (T,)."""
+    return stl._smooth_min_axis0(G, eta) if G.shape[0] > 1 else G[0]
+
+
 def check_design(d: Design, robust: bool = True) -> list[Check]:
     """Evaluate eq. (14), Lemma 5, Assumption 10 and conditions (i)-(iii)."""
     from .design_start import initial_states
@@ -96,7 +101,7 @@ def check_design(d: Design, robust: bool = True) -> list[Check]:
             margins_iii[(i, n)] = max_rt
         # The funnel the law divides by is the smooth minimum Gamma_bar (eq. 31), lower
         # than min_j Gamma_j by up to ln(z)/eta: it must stay positive too.
-        G_bar = stl._smooth_min_axis0(G, d.eta) if G.shape[0] > 1 else G[0]
+        G_bar = _gamma_bar(G, d.eta)
         worst = int(np.argmin(G_bar))
         checks.append(Check("(i) Gamma_bar > 0 (eq. 31)", f"phi_{i}", float(G_bar[worst]),
                             f"least Gamma_bar={G_bar[worst]:.4g} at t={grid[worst]:.3f}"))
@@ -219,8 +224,7 @@ def input_authority_checks(d: Design, grid: np.ndarray) -> list[Check]:
         C = model.C[row][:2, : s.agent(i).n]
         authority = float(np.sqrt(max(np.linalg.eigvalsh(C @ C.T)[0], 0.0))) * u_max
         drift = feasibility.free_speed(d, i)
-        G = d.Gamma(i, grid)
-        L = task.rho_max - (stl._smooth_min_axis0(G, d.eta) if G.shape[0] > 1 else G[0])
+        L = task.rho_max - _gamma_bar(d.Gamma(i, grid), d.eta)
         rise = np.gradient(L, grid)
         room = np.sqrt(np.maximum(np.min([c.r ** 2 - L for c in goals], axis=0), 1e-300))
         if len(task.conjuncts) == 1:

@@ -478,11 +478,9 @@ def cluster_label(cluster) -> str:
 
 def refused_owners(design) -> set[int]:
     """The task owners of every cluster whose Step C check fails."""
-    out: set[int] = set()
-    for c in design.checks:
-        if c.condition == STEP_C and not c.ok:
-            out |= {int(a) for a in c.subject.split("{", 1)[1].rstrip("}").split(",")}
-    return out & set(design.tasks)
+    refused = {c.subject for c in design.checks if c.condition == STEP_C and not c.ok}
+    return {a for cluster in clusters_with_tasks(design) if cluster_label(cluster) in refused
+            for a in cluster if a in design.tasks}
 
 
 def robust_checks(design) -> list:
