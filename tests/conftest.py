@@ -41,6 +41,13 @@ def pytest_sessionfinish(session, exitstatus):
         shutil.rmtree(cache, ignore_errors=True)
 
 
+def as_run(path):
+    """The scenario of ``path`` at the timing its design runs (the design lowers a tick
+    it does not certify); designed once per session, in the session's design cache."""
+    from swarm_runtime.runtime import design_file
+    return design_file.design_for(scenario.load(str(path)), None).scenario
+
+
 @pytest.fixture(scope="session")
 def paper():
     s = scenario.load(PAPER16_PATH)

@@ -10,6 +10,7 @@ from pathlib import Path
 import pytest
 
 from swarm_runtime import cli
+from swarm_runtime.core import design as designs, scenario
 
 from conftest import PAPER16_PATH as PAPER16  # noqa: E402 - the shared paths
 from conftest import RING4_PATH as RING4  # noqa: E402
@@ -93,7 +94,7 @@ def test_bad_inputs_are_named(capsys, tmp_path):
     code, _, err = run(capsys, "graph", str(tmp_path / "missing.toml"))
     assert code == 2 and "cannot read scenario file" in err
     bad = tmp_path / "bad.toml"
-    bad.write_text(Path(PAPER16).read_text().replace("tick = 0.005", "tick = \"fast\""))
+    bad.write_text(Path(PAPER16).read_text().replace("tick = 0.01 ", "tick = \"fast\" "))
     code, _, err = run(capsys, "design", str(bad))
     assert code == 2 and "tick" in err and "expected a number" in err
     code, _, err = run(capsys, "sim", PAPER16, "--substep", "0.5")
@@ -172,16 +173,22 @@ def test_a_one_robot_run_is_analysed(capsys, tmp_path):
 
 
 def test_bench_counts_the_tick_the_design_runs_not_the_one_the_file_asks():
-    """observer-floor-6 asks 10 ms; its design certifies 2.4 ms and runs at 2 ms. The
-    real-time factor is simulated time over wall time at the tick that ran."""
+    """observer-floor-6 asks 10 ms; its design certifies 2.4 ms and runs at the largest
+    tick under it that puts the 0.1 s horizon on a tick (1/420 s). The real-time factor is
+    simulated time over wall time at the tick that ran."""
     root = Path(__file__).resolve().parents[1]
     done = subprocess.run([sys.executable, "-m", "swarm_runtime.cli", "bench",
                            str(root / "tests" / "data" / "observer-floor-6.toml"), "--horizon",
                            "0.1", "--json"], capture_output=True, text=True, cwd=root,
                           timeout=300)
     f = json.loads(done.stdout)
-    assert f["tick_s"] == pytest.approx(0.002) and f["ticks"] == 50
-    assert f["real_time_factor"] == pytest.approx(0.1 / f["distributed_lockstep_s"])
+    ran = designs.design(scenario.load(str(root / "tests" / "data" / "observer-floor-6.toml"),
+                                       horizon=0.1))  # as the bench ran it
+    assert ran.requested_tick == pytest.approx(0.01) and ran.scenario.tick < ran.tick_certified
+    assert f["tick_s"] == pytest.approx(ran.scenario.tick)
+    assert f["ticks"] == round(0.1 / f["tick_s"])
+    simulated = f["ticks"] * f["tick_s"]  # [s]: the horizon on whole ticks
+    assert f["real_time_factor"] == pytest.approx(simulated / f["distributed_lockstep_s"])
 
 
 def test_bench_of_a_generated_swarm_prints_its_figures_memory_included(tmp_path):
@@ -325,3 +332,24 @@ def test_bench_takes_secure_as_up_does(argv, scenario, secure):
 def test_swarm_up_without_a_scenario_says_so(argv, capsys):
     assert cli.main(argv) == 2
     assert "no scenario file: swarm up FILE.toml" in capsys.readouterr().err
+
+
+def test_pace_holds_the_run_to_real_time_and_a_bad_pace_is_named(tmp_path):
+    """`swarm up --pace X`: the world sends tick k no sooner than k * tick / X after tick
+    0, so the lockstep lasts at least (K - 1) ticks of wall time at X = 1, however fast
+    the machine; the wait is reported as its own phase."""
+    root = Path(__file__).resolve().parents[1]
+    done = subprocess.run([sys.executable, "-m", "swarm_runtime.cli", "up", RING4,
+                           "--horizon", "0.3", "--pace", "1", "--no-record", "--quiet",
+                           "--json", "--out", str(tmp_path / "run")],
+                          capture_output=True, text=True, cwd=root, timeout=300)
+    v = json.loads(done.stdout)
+    ticks, tick = v["counters"]["ticks"], v["timing"]["tick"]
+    assert v["stop_reason"] == "horizon" and ticks == round(0.3 / tick)
+    assert v["counters"]["run_seconds"] >= (ticks - 1) * tick
+    assert v["counters"]["timing_s"]["realtime_wait"] > 0
+    bad = subprocess.run([sys.executable, "-m", "swarm_runtime.runtime.world", "--scenario",
+                          RING4, "--pace", "-1"], capture_output=True, text=True, cwd=root,
+                         timeout=60)
+    assert bad.returncode == 2 and "--pace -1: must be a positive number" in bad.stderr
+    assert "Traceback" not in bad.stderr

@@ -512,3 +512,28 @@ def test_initial_draw_does_not_depend_on_target_order(paper):
         np.testing.assert_array_equal(forward[key], backward[key])
     for key in forward:
         np.testing.assert_array_equal(forward[key], d.initial_estimates[key])
+
+
+@pytest.mark.parametrize("source", ["paper16", "goals-8-12"])
+def test_a_lowered_tick_samples_every_time_of_record_and_is_the_largest_certified(source,
+                                                                                 paper):
+    """Where the scenario's tick is not certified, the run's tick is the largest certified
+    one that puts the horizon, every window's ends and every fault's on a tick: the case
+    study at 1/140 s; a generated scenario whose design narrows F[4.5, 6.5] to the instant
+    6.5 s, at 1/114 s (a tick of 1/113 s would sample no instant of that window)."""
+    from swarm_runtime.core import generate, scenario, sim
+    from swarm_runtime.core.design_tick import times_of_record
+    if source == "paper16":
+        d = paper[1]
+    else:
+        d = designs.design(scenario.loads(generate.random_scenario(8, seed=12, tasks="goals")))
+    tick, asked = d.scenario.tick, d.requested_tick
+    assert asked == pytest.approx(0.01) and tick <= d.tick_certified < asked
+    counts = [x / tick for x in times_of_record(d)]
+    assert all(abs(c - round(c)) < 1e-6 for c in counts), counts
+    grid = tick * math.gcd(*[round(c) for c in counts if round(c) > 0])
+    assert grid / (round(grid / tick) - 1) > d.tick_certified  # one fewer: not certified
+    if source != "paper16":
+        assert any(t.window[0] == t.window[1] for t in d.tasks.values())
+        v = sim.verdict(sim.run_lockstep(d), d)
+        assert all(t.evaluated for t in v.tasks) and v.ok

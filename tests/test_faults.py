@@ -112,6 +112,7 @@ duration = 0.5
     s = scenario.loads(text)
     d = designs.design(s, verify=False)  # the numbers, not the verdict on them
     result = sim.run_lockstep(d, horizon=0.8)
+    s = d.scenario  # at the tick the design runs
     sched = faults.schedule_for(s.replace(horizon=0.8))
     K = len(result.times) - 1
     expected = sum(sched.delivery(j, i, k) is None
@@ -127,7 +128,8 @@ duration = 0.5
 @pytest.fixture(scope="module")
 def faulted_run(tmp_path_factory):
     """paper16 with link (5,9) dropped both ways from 2 s to 3 s, shortened to 3.5 s."""
-    s = scenario.load(FAULTS)
+    d = designs.design(scenario.load(FAULTS, horizon=3.5), verify=False)
+    s = d.scenario  # at the tick the design runs (it lowers the file's)
     out = tmp_path_factory.mktemp("faults")
     launch = launcher.up(str(FAULTS), s.agent_ids, out=out, progress=False,
                          overrides={"horizon": 3.5})
@@ -137,7 +139,8 @@ def faulted_run(tmp_path_factory):
 @pytest.mark.ci
 def test_the_faulted_distributed_run_equals_the_faulted_reference(faulted_run):
     s, launch, arrays = faulted_run
-    reference = sim.run_lockstep(designs.design(s, verify=False), horizon=3.5)
+    reference = sim.run_lockstep(designs.design(scenario.load(FAULTS, horizon=3.5),
+                                                verify=False))
     assert launch.verdict is not None and launch.verdict.stop_reason == "horizon"
     assert np.array_equal(arrays["X"], reference.X)
     assert np.array_equal(arrays["X_hat"], reference.X_hat)
@@ -204,7 +207,7 @@ def test_a_fault_sent_to_a_running_swarm_acts_and_the_run_still_equals_the_refer
     assert sorted(topic for topic, _ in commands) == ["/control/faults", "/world/ctl"]
     records = [fault_from_json(m["record"]) for topic, m in commands
                if topic == "/world/ctl"]
-    tick = scenario.load(PAPER16).tick
+    tick = designs.design(scenario.load(PAPER16, horizon=2.0), verify=False).scenario.tick
     assert len(records) == 1 and records[0].start == pytest.approx(injected["tick"] * tick)
     s = scenario.load(PAPER16, horizon=2.0).replace(faults=tuple(records))
     scenario.validate(s)

@@ -18,7 +18,7 @@ from hypothesis import strategies as st
 from helpers import FakeSession, rogue_payloads, running_swarm
 from swarm_runtime.core import design as designs
 from swarm_runtime.runtime import launcher
-from swarm_runtime.core import protocol, scenario, sim
+from swarm_runtime.core import protocol, sim
 from swarm_runtime.core.faults import event_order, fault_events
 from swarm_runtime.runtime.transport import LEASE_MS, lockstep_publisher, open_session
 from swarm_runtime.core.verdict import Verdict
@@ -27,7 +27,7 @@ from swarm_runtime.runtime.world import RECORDER_WINDOW
 from swarm_runtime.tools.recording import read_recording
 
 ROOT = Path(__file__).resolve().parents[1]
-from conftest import PAPER16  # noqa: E402 - the shared path
+from conftest import PAPER16, as_run  # noqa: E402 - the shared path
 PROCESS = ROOT / "scenarios" / "paper16-process.toml"
 
 
@@ -48,7 +48,7 @@ def _all_pids(out: Path) -> list[int]:
 @pytest.fixture(scope="module")
 def process_run(tmp_path_factory):
     """paper16 with agent 7 killed at 1.5 s (restarted at 2.5 s) and 12 paused 2 s to 3 s."""
-    s = scenario.load(PROCESS)
+    s = as_run(PROCESS)  # at the tick the design runs
     out = tmp_path_factory.mktemp("process")
     launch = launcher.up(str(PROCESS), s.agent_ids, out=out, progress=False)
     return s, launch, out
@@ -137,7 +137,7 @@ def test_the_process_faulted_run_ends_at_the_horizon_recorded_and_with_no_proces
 @pytest.mark.ci
 def test_a_lost_agent_gets_zero_input_when_asked(tmp_path):
     """--missing-input zero: the robot of a killed agent gets u = 0 until the run ends."""
-    s = scenario.load(PROCESS)
+    s = as_run(PROCESS)  # at the tick the design runs
     out = tmp_path / "run"
     launch = launcher.up(str(PROCESS), s.agent_ids, out=out, progress=False,
                          overrides={"horizon": 2.0},
@@ -176,7 +176,7 @@ def test_a_world_stopped_by_sigterm_ends_its_tick_and_writes_an_honest_verdict(t
         os.kill(pids["world"], signal.SIGTERM)
         stdout, _ = proc.communicate(timeout=60)
     verdict = Verdict.from_json(json.loads((out / "verdict.json").read_text()))
-    full = round(scenario.load(PAPER16).horizon / scenario.load(PAPER16).tick)
+    full = round(as_run(PAPER16).horizon / as_run(PAPER16).tick)
     assert verdict.stop_reason == "stopped early by SIGTERM"
     assert 60 <= verdict.ticks < full and not verdict.ok
     assert proc.returncode != 0 and json.loads(stdout)["stop_reason"] == verdict.stop_reason

@@ -16,12 +16,12 @@ import pytest
 import rtamt
 
 from helpers import FakeSession, running_swarm
-from swarm_runtime.core import protocol, scenario, stl
+from swarm_runtime.core import protocol, stl
 from swarm_runtime.tools.analyze import analyze, build_trace, load_scenario
 from swarm_runtime.tools.recording import RecordingError, read_recording
 
 ROOT = Path(__file__).resolve().parents[1]
-from conftest import PAPER16_PATH as PAPER16  # noqa: E402 - the shared path
+from conftest import PAPER16_PATH as PAPER16, as_run  # noqa: E402 - the shared path
 from helpers import strict_json  # noqa: E402
 PNG = b"\x89PNG\r\n\x1a\n"
 
@@ -139,7 +139,7 @@ def test_the_recording_is_chunked_compressed_indexed_and_typed(recording):
         poses = list(reader.iter_messages(topics=["/world/poses"]))
     assert {"Observation", "NeighbourMessage", "ControlMessage", "Stop",
             "AgentReport"} <= seen_types
-    s = scenario.load(PAPER16)
+    s = as_run(PAPER16)
     assert len(poses) == round(s.horizon / s.tick) + 1
 
 
@@ -159,7 +159,7 @@ def test_every_pose_message_is_a_foxglove_poses_in_frame(recorded):
                                    frame_id=m["frame_id"], poses=poses)
         assert len(poses) == 16 and message.encode()
         n += 1
-    assert n == round(scenario.load(PAPER16).horizon / scenario.load(PAPER16).tick) + 1
+    assert n == round(as_run(PAPER16).horizon / as_run(PAPER16).tick) + 1
 
 
 def test_rerun_imports_the_messages_of_the_recording(recording, tmp_path):
@@ -174,7 +174,7 @@ def test_rerun_imports_the_messages_of_the_recording(recording, tmp_path):
                              capture_output=True, text=True, env=env, timeout=300).stdout
     rows = sum(int(line.split(" with ")[1].split()[0]) for line in printed.splitlines()
                if " - /world/poses - " in line and "McapMessage:data" in line)
-    s = scenario.load(PAPER16)
+    s = as_run(PAPER16)
     assert rows == round(s.horizon / s.tick) + 1
 
 
@@ -210,11 +210,13 @@ def test_task_robustness_agrees_with_an_independent_monitor(recording, tmp_path)
         spec = rtamt.StlDiscreteTimeOfflineSpecification()  # a fresh one per evaluation
         for name in sorted(names):
             spec.declare_var(name, "float")
-        a, b = row.window
-        spec.spec = f"always[{a:g},{b:g}]({body})"
-        spec.set_sampling_period(int(round(s.tick * 1000)), "ms", 0.1)
+        # rtamt wants the window's bounds in whole sampling periods: the time is counted
+        # in ticks (the design's tick, 1/140 s, is no whole number of ms).
+        a, b = (round(x / s.tick) for x in row.window)
+        spec.spec = f"always[{a},{b}]({body})"
+        spec.set_sampling_period(1, "s", 0.1)
         spec.parse()
-        data = {"time": list(trace.times)}
+        data = {"time": [round(x / s.tick) for x in trace.times]}
         for name in names:
             agent, comp = int(name[1:-1]), 0 if name[-1] == "x" else 1
             data[name] = list(trace.X[agent][:, comp])
@@ -263,7 +265,7 @@ def test_a_recorder_killed_mid_run_leaves_a_readable_recording(tmp_path):
         stdout, stderr = proc.communicate(timeout=120)
     verdict = json.loads(stdout)
     # The run goes on without its recorder, to its (shortened) horizon.
-    ticks = round(2.0 / scenario.load(PAPER16).tick)
+    ticks = round(2.0 / as_run(PAPER16).tick)
     assert verdict["stop_reason"] == "horizon" and verdict["counters"]["ticks"] == ticks
     assert "the recorder is gone" in stderr
     # ... and swarm up says the recording does not cover it, and exits "cut short".
@@ -323,7 +325,7 @@ def test_replay_to_rerun_round_trips_through_an_rrd_file(recording, tmp_path):
     _, path = recording
     rrd = tmp_path / "replay.rrd"
     ticks = replay(path, "save", str(rrd))
-    s = scenario.load(PAPER16)
+    s = as_run(PAPER16)
     assert ticks == round(s.horizon / s.tick) + 1
     rerun = Path(sys.executable).parent / "rerun"
     env = dict(os.environ, RERUN_ANALYTICS="false")
@@ -391,7 +393,7 @@ def test_replay_serves_a_recording_to_a_viewer_that_connects(recording, tmp_path
                                    str(saved), "--port", str(free_port())],
                                   stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)
         rerun = Path(sys.executable).parent / "rerun"
-        s = scenario.load(PAPER16)
+        s = as_run(PAPER16)
         ticks, rows = round(s.horizon / s.tick) + 1, None
         deadline = time.monotonic() + 60
         while time.monotonic() < deadline:  # until the last column has arrived
@@ -501,5 +503,5 @@ def test_every_scene_message_is_a_foxglove_scene_update_that_shows_the_run(recor
             discs += 1
         assert len(entities["targets"]["cylinders"]) >= 1
         n += 1
-    s = scenario.load(PAPER16)
+    s = as_run(PAPER16)
     assert n == round(s.horizon / s.tick) + 1 and discs == n * len(read)

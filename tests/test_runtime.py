@@ -13,19 +13,18 @@ from pathlib import Path
 import numpy as np
 
 from helpers import running_swarm
-from swarm_runtime.core import scenario
 from swarm_runtime.core.verdict import Verdict
 
 ROOT = Path(__file__).resolve().parents[1]
 from conftest import PAPER16_PATH as PAPER16  # noqa: E402 - the shared path
 
 
-def test_distributed_case_study_holds(distributed):
+def test_distributed_case_study_holds(distributed, paper):
     launch, _ = distributed
     v = launch.verdict
     assert launch.world_status == 0, launch.message
     assert v is not None and v.ok and v.stop_reason == "horizon"
-    s = scenario.load(PAPER16)
+    s = paper[1].scenario  # at the tick the design runs (it lowers the file's)
     assert v.ticks == round(s.horizon / s.tick)
     assert v.counters["deadline_misses"] == 0 and v.counters["rejected"] == 0
     assert all(t.satisfied for t in v.tasks)

@@ -20,8 +20,8 @@ FAULTS = ROOT / "scenarios" / "paper16-faults.toml"  # link (5, 9) dropped from 
 
 @pytest.fixture(scope="module")
 def faulted():
-    s = scenario.load(FAULTS)
-    d = designs.design(s, verify=False)  # the numbers, not the verdict on them
+    d = designs.design(scenario.load(FAULTS), verify=False)  # the numbers, not the verdict
+    s = d.scenario  # at the tick the design runs (it lowers the file's)
     x = {a.id: np.array([float(a.id), 0.5 * a.id, 0.0]) for a in s.agents}
     return s, d, x
 

@@ -28,7 +28,8 @@ from swarm_runtime.runtime.transport import (ConnectError, Inbox, free_port, loc
 
 ROOT = Path(__file__).resolve().parents[1]
 from conftest import PAPER16  # noqa: E402 - the shared path
-HORIZON = 2.5  # long enough for every attack to happen while the swarm runs
+HORIZON = 2.5  # [s] of the run, at PACE times real time: 10 s, long enough for every
+PACE = 0.25    # attack to happen while the swarm runs
 
 
 # --- the rules, without a network -----------------------------------------------------
@@ -251,8 +252,10 @@ def attacked(tmp_path_factory, paper):
     other = create_authority(tmp / "other", ["agent-3"])
     out = tmp / "run"
     found = {}
+    # Paced (--pace): the run lasts HORIZON / PACE seconds however fast the machine is,
+    # so every attack lands while it runs.
     with running_swarm(str(PAPER16), out, "--secure", str(certs), "--horizon", str(HORIZON),
-                       "--json", until_tick=20) as proc:
+                       "--pace", str(PACE), "--json", until_tick=20) as proc:
         where = json.loads((out / "run.json").read_text())
         keys = protocol.Keys(where["run"])
         endpoint = where["endpoint"]

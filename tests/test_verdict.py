@@ -32,7 +32,7 @@ def through_the_file(v: Verdict) -> Verdict:
 
 def test_a_run_s_verdict_reads_back_as_itself(reference_verdict):
     v = reference_verdict
-    assert v.ok and v.design_ok and v.ticks == 1000 and len(v.tasks) == 16
+    assert v.ok and v.design_ok and v.ticks == 700 and len(v.tasks) == 16  # 5 s of 1/140 s
     assert Verdict.from_json(v.to_json()) == v
     assert through_the_file(v) == v
     assert jsonio.dumps(through_the_file(v).to_json()) == jsonio.dumps(v.to_json())

@@ -160,7 +160,8 @@ def cmd_up(args) -> int:
                          overrides=timing_overrides(args), record=not args.no_record,
                          rerun=rerun, foxglove=args.foxglove,
                          world_flags=["--on-loss", args.on_loss,
-                                      "--missing-input", args.missing_input],
+                                      "--missing-input", args.missing_input,
+                                      *(["--pace", repr(args.pace)] if args.pace else [])],
                          secure=args.secure, started_unix=STARTED_UNIX,
                          recording_check=coverage_gap)
     v = launch.verdict

@@ -74,6 +74,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "it until it rejoins, or end the run (default continue)")
     p.add_argument("--missing-input", choices=("hold", "zero"), default="hold",
                    help="a lost agent's robot: its last hold, or zero input (default hold)")
+    p.add_argument("--pace", type=positive_float, metavar="X",
+                   help="run at most X times real time (1: real time, for hardware in the "
+                        "loop or to watch it live; default: as fast as it goes)")
     add_run_secure_flag(p)
     add_timing_flags(p)
 

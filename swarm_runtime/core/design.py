@@ -40,7 +40,8 @@ from .design_records import (Check, ConjunctFunnel, Design, EstimateBound,  # no
 from .design_start import draw_initial_estimates, initial_states, optimal_robustness
 from .design_checks import (componentwise_constraint_holds, initial_disagreement,  # noqa: F401 - importable from here too
                             norm_constraint_holds)
-from .design_tick import START_SPEED_MARGIN, certified_timing, observer_tick, start_speed
+from .design_tick import (START_SPEED_MARGIN, certified_timing, observer_tick, start_speed,
+                          times_of_record)
 from .scenario import FunnelSpec, Scenario
 
 if TYPE_CHECKING:
@@ -327,7 +328,7 @@ def _timed_and_checked(d: Design, verify: bool) -> Design:
                 speed=max(s.design.speed, START_SPEED_MARGIN * top[1] if top else 0.0))
     certified, binding = observer_tick(d)
     d = replace(d, tick_certified=certified, tick_binding=binding)
-    tick, substep = certified_timing(s.tick, s.substep, certified)
+    tick, substep = certified_timing(s.tick, s.substep, certified, times_of_record(d))
     if tick < s.tick:
         d = replace(d, requested_tick=s.tick, scenario=s.replace(tick=tick, substep=substep))
     d = replace(d, checks=check_design(d, robust=verify))

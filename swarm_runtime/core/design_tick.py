@@ -53,7 +53,6 @@ def start_speed(d: Design) -> tuple[int, float] | tuple[()]:
 
 
 FLOOR = 1.0        # rho >= FLOOR * degree * speed * tick keeps the sampled observer inside
-TICK_DIVISORS = (1, 2, 4, 5, 8, 10, 16, 20)  # the design lowers the tick to tick/n, n in these
 
 
 def speed_reason(d: Design) -> str:
@@ -97,13 +96,40 @@ def observer_tick(d: Design) -> tuple[float, tuple | None]:
     return best, binding
 
 
-def certified_timing(tick: float, substep: float, certified: float) -> tuple[float, float]:
-    """The scenario's tick if certified, else the largest tick/n (n in TICK_DIVISORS)
-    that is; the substep keeps its count per tick (at least one)."""
+def times_of_record(d: Design) -> list[float]:
+    """The times a run must sample exactly: the horizon, every task window's ends (a
+    narrowed window can be a single instant) and every fault's start and end."""
+    s = d.scenario
+    times = [s.horizon]
+    for task in d.tasks.values():
+        times += list(task.window)
+    for f in s.faults:
+        times += [f.start, f.start + f.duration]
+    return times
+
+
+def certified_timing(tick: float, substep: float, certified: float,
+                     times: list[float]) -> tuple[float, float]:
+    """The scenario's tick if certified, else the largest certified tick that puts every
+    time of ``times`` (``times_of_record``) on a tick; the substep keeps its count per
+    tick (at least one).
+
+    The times on the scenario's tick grid, in ticks, have a greatest common divisor G:
+    every tick g / n with g = G * tick samples them all, and the largest certified one
+    is taken. A tick nearer the certificate is fewer ticks per simulated second, so
+    faster than real time at the same cost per tick: the case study asks 10 ms, its
+    times (windows [4, 5], the 5 s horizon) are whole seconds, it certifies 1/140 s and
+    runs 140 ticks a second, where the earlier rule (tick / n for a few n) ran 200.
+    """
     per_tick = max(1, int(round(tick / substep)))
-    chosen = tick
-    for n in TICK_DIVISORS:
-        chosen = tick / n
-        if chosen <= certified:
-            break
+    if tick <= certified:
+        return tick, tick / per_tick
+    counts = [round(x / tick) for x in times if x > 0]
+    on_grid = [c for c, x in zip(counts, [x for x in times if x > 0])
+               if c > 0 and abs(x - c * tick) <= 1e-9 * max(1.0, x)]
+    grid = tick * (math.gcd(*on_grid) if on_grid else 1)
+    n = max(1, math.ceil(grid / certified))
+    while grid / n > certified:  # the division may round up past the certificate
+        n += 1
+    chosen = grid / n
     return chosen, chosen / per_tick

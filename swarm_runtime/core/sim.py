@@ -392,7 +392,9 @@ def run_continuous(design: Design, horizon: float | None = None, rtol: float = 1
     times = np.arange(K + 1) * s.tick
     options = {"jac_sparsity": loop.sparsity()} if method in ("BDF", "Radau") else {}
     from scipy import integrate  # deferred: the lockstep runtime never needs it
-    sol = integrate.solve_ivp(loop.rhs, (0.0, s.horizon), y0, method=method, t_eval=times,
+    # To the last sample: K * tick can round a hair past the horizon (a tick of 1/140 s).
+    sol = integrate.solve_ivp(loop.rhs, (0.0, max(s.horizon, times[-1])), y0, method=method,
+                              t_eval=times,
                               rtol=rtol, atol=atol, **options)
     pairs = loop.pairs
     task_agents = sorted(design.tasks)

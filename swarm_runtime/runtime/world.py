@@ -25,6 +25,7 @@ once. Exit status: 0 when every task and bound held, 1 when one failed, 2 for ba
 from __future__ import annotations
 
 import argparse
+import math
 import signal
 import sys
 import time
@@ -59,6 +60,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="what a lost agent does to the run (default continue)")
     p.add_argument("--missing-input", choices=("hold", "zero"), default="hold",
                    help="a lost agent's robot: its last hold, or zero input (default hold)")
+    p.add_argument("--pace", type=float, default=None, metavar="X",
+                   help="run at most X times real time: tick k goes out no sooner than "
+                        "k * tick / X after tick 0 (1: real time; default: as fast as it "
+                        "goes)")
     p.add_argument("--progress", type=float, default=1.0, metavar="S",
                    help="print progress every S seconds on stderr (0: never)")
     add_process_flags(p)
@@ -70,6 +75,8 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         s = scenario.load(args.scenario, **timing_overrides(args))
+        if args.pace is not None and not (math.isfinite(args.pace) and args.pace > 0):
+            raise SwarmError(f"--pace {args.pace:g}: must be a positive number (1 is real time)")
         keys = protocol.Keys(args.run)
         connection = Connection.from_args(args, role="world")
         d = design_file.design_for(s, args.design)
@@ -171,7 +178,8 @@ class WorldProcess:
         self._dropped = ThrottledLog(self.log)
         self.heartbeat = Heartbeat()
         self.stop_requested = ""  # set by SIGTERM or a first SIGINT (request_stop)
-        self.timing = {"publish": 0.0, "collect": 0.0, "physics": 0.0, "recorder": 0.0}
+        self.timing = {"publish": 0.0, "collect": 0.0, "physics": 0.0, "recorder": 0.0,
+                       "realtime_wait": 0.0}
 
     def log(self, text: str) -> None:
         print(f"world: {text}", file=sys.stderr, flush=True)
@@ -226,6 +234,10 @@ class WorldProcess:
             for i in [i for i, r in self.rejoin.items() if r <= k]:
                 del self.rejoin[i], self.down[i]
             self.pace(k)
+            t0p = time.perf_counter()
+            if self.args.pace:  # --pace: tick k no sooner than k * tick / pace after tick 0
+                time.sleep(max(0.0, started + k * self.design.scenario.tick / self.args.pace
+                               - t0p))
             t0r = time.perf_counter()
             if self.rejoin:  # a message lost on a reconnecting link must not strand anyone
                 self.announce(k, self.last_reason)
@@ -248,7 +260,8 @@ class WorldProcess:
             more = self.world.step(controls, silent)
             physics_cpu += time.thread_time() - c0
             t3 = time.perf_counter()
-            self.timing["recorder"] += t0r - t0
+            self.timing["recorder"] += t0p - t0
+            self.timing["realtime_wait"] += t0r - t0p
             self.timing["publish"] += t1 - t0r
             self.timing["collect"] += t2 - t1
             self.timing["physics"] += t3 - t2
