@@ -250,3 +250,19 @@ def test_paper16_disturbance_spec(paper):
     w = Disturbance(spec, s.seed, model.ids, model.dims, model.n)
     W = _trace(w, np.linspace(0.0, s.horizon, 2001))
     assert np.max(np.abs(W)) <= 1.5
+
+
+def test_one_robots_input_in_one_call_is_the_two_step_input_to_the_bit():
+    """``SwarmModel.input_of`` (an agent's tick) against g_i(x_i) then eq. (34)'s
+    ``control_input``, with and without the actuator bound, omni and single integrator."""
+    from swarm_runtime.core.laws import control_input
+    rng = np.random.default_rng(3)
+    agents = (AgentSpec(1, (0.0, 0.0, 0.3), model="omni", R=0.07, L=0.2),
+              AgentSpec(2, (1.0, 0.0), model="single_integrator", dim=2))
+    model = SwarmModel.build(agents, CouplingSpec())
+    for row in (0, 1):
+        for u_max in (None, 0.5):
+            x = rng.normal(size=model.n)
+            terms = rng.normal(size=model.n) * 10
+            want = control_input(model.input_matrix_of(row, x), terms, u_max)
+            assert np.array_equal(model.input_of(row, x, terms, u_max), want)

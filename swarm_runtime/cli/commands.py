@@ -185,7 +185,7 @@ def cmd_bench(args) -> int:
     import tempfile
 
     from ..runtime import design_file, launcher
-    from ..core import generate, scenario, sim
+    from ..core import generate, kernels, scenario, sim
     if (args.scenario is None) == (args.agents is None):
         raise SwarmError("give a scenario file or --agents N (a generated grid swarm), "
                          "not both and not neither")
@@ -196,6 +196,9 @@ def cmd_bench(args) -> int:
         Path(args.scenario).write_text(generate.grid_scenario(args.agents), encoding="utf-8")
     s = scenario.load(args.scenario, **timing_overrides(args))
     d = design_file.design_for(s, None)
+    # Compiled kernels loaded first: the distributed run's processes load theirs before
+    # tick 0 too (kernels.warm), and 0.1-0.3 s each is start-up, not ticks.
+    kernels.warm()
     t0 = time.perf_counter()
     ref = sim.run_lockstep(d)
     ref_wall = time.perf_counter() - t0

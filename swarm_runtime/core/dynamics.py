@@ -81,7 +81,19 @@ class SwarmModel:
                    float(coupling.sign), float(coupling.epsilon))
 
     def row(self, agent_id: int) -> int:
-        return self.ids.index(agent_id)
+        rows = self.__dict__.get("_rows")
+        if rows is None:  # built once (the dataclass is frozen: set through __dict__)
+            rows = self.__dict__["_rows"] = {a: r for r, a in enumerate(self.ids)}
+        return rows[agent_id]
+
+    def input_of(self, row: int, x: np.ndarray, terms_sum: np.ndarray,
+                 u_max: float | None = None) -> np.ndarray:
+        """u = -g_i^T(x_i) terms_sum of the robot in ``row`` (eq. (34)), scaled to
+        |u| <= u_max: ``laws.control_input(input_matrix_of(row, x), ...)`` in one call."""
+        u = np.empty(self.n)
+        kernels.robot_input(self.C, self.omni, row, np.ascontiguousarray(x, dtype=float),
+                            np.ascontiguousarray(terms_sum, dtype=float), u_max or 0.0, u)
+        return u
 
     def input_matrix(self, X: np.ndarray) -> np.ndarray:
         """g_i(x_i) for every agent, shape (N, n, n): the rows of C rotated by A_i(theta_i)."""

@@ -307,6 +307,19 @@ def inputs_from_terms(G, terms, evaluator, u_max, U):
 
 
 @njit(cache=True)
+def robot_input(C, omni, row, x, terms_sum, u_max, u):
+    """One robot's u = -g^T(x) terms_sum (eq. (34)), |u| <= u_max when u_max > 0: row
+    ``row`` of ``input_matrices`` then ``inputs_from_terms``, the same arithmetic, in
+    one call (an agent's tick)."""
+    n = C.shape[1]
+    G = np.empty((1, n, n))
+    input_matrices(C[row: row + 1], omni[row: row + 1], x.reshape(1, n), G)
+    U = np.empty((1, n))
+    inputs_from_terms(G, terms_sum.reshape(1, n), np.zeros(1, np.int64), u_max, U)
+    u[:] = U[0]
+
+
+@njit(cache=True)
 def rates(X, U, G, drift, w, out):
     """x' = sign f(x) + g(x) u + w(t), from the coupling ``drift`` and disturbance ``w``."""
     N, n = X.shape
@@ -497,8 +510,7 @@ def _tiny_bank() -> tuple:
 
 
 WARM = {
-    "agent": ("observer_tick", "funnel_evaluate", "input_matrices",
-              "inputs_from_terms"),
+    "agent": ("observer_tick", "funnel_evaluate", "robot_input"),
     "world": ("advance", "exact_robustness", "funnel_evaluate", "input_matrices",
               "inputs_from_terms"),
 }
@@ -536,6 +548,8 @@ def warm(role: str | None = None) -> None:
             np.zeros((2, 3)), *bank, np.empty(1)),
         "input_matrices": lambda: input_matrices(G, b1, X, G.copy()),
         "inputs_from_terms": lambda: inputs_from_terms(G, X, i1, 0.0, X.copy()),
+        "robot_input": lambda: robot_input(G, b1, 0, np.zeros(3), np.zeros(3), 0.0,
+                                           np.empty(3)),
         "coupling": lambda: coupling(X, one, 1.0, 0.1, X.copy()),
         "disturbance": lambda: disturbance(np.zeros((1, 3, 1)), np.zeros((1, 3, 1)),
                                            np.zeros((1, 3, 1)), 0.0, X.copy()),

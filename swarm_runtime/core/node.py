@@ -27,7 +27,7 @@ import numpy as np
 from . import graph as graphs
 from .design_records import Design
 from .dynamics import SwarmModel
-from .laws import FunnelBank, TaskInstance, control_input, disagreement, observer_update
+from .laws import FunnelBank, TaskInstance, disagreement, observer_update
 from .protocol import ControlMessage, Diagnostics, Hold, NeighbourMessage, Observation
 
 
@@ -110,13 +110,15 @@ class AgentLaws:
 
     def _own_evaluation(self, state, obs):
         """The own task's bank at tick-k data; publish and update ask for the same one,
-        so the last evaluation is kept and reused when its inputs are equal."""
-        S = self._own_sources(state, obs, state.estimates)
-        memo, key = self._own_memo, S.tobytes()  # equal bits: the same evaluation
-        if memo is not None and memo[0] == obs.t and memo[1] == key:
+        so the last evaluation is kept and reused for the same state and observation.
+
+        The memo holds both objects, so neither id can be reused while it is kept, and
+        neither is changed once made (an update makes a new state)."""
+        memo = self._own_memo
+        if memo is not None and memo[0] is state and memo[1] is obs:
             return memo[2]
-        result = self.own_bank.evaluate(S, obs.t)
-        self._own_memo = (obs.t, key, result)
+        result = self.own_bank.evaluate(self._own_sources(state, obs, state.estimates), obs.t)
+        self._own_memo = (state, obs, result)
         return result
 
     def _own_sources(self, state, obs, estimates) -> np.ndarray:
@@ -173,8 +175,7 @@ class AgentLaws:
         for mate in self.mates:
             if mate in inbox:
                 total += inbox[mate].terms[self.agent]
-        g = self.model.input_matrix_of(self.row, obs.own)
-        u = control_input(g, total, self.design.scenario.u_max)
+        u = self.model.input_of(self.row, obs.own, total, self.design.scenario.u_max)
 
         hold = self._hold(state, new_estimates, obs, inbox)
         new_state = AgentState(self.agent, obs.tick + 1, new_estimates, heard)

@@ -148,10 +148,13 @@ class LockstepWorld:
         return float(self.times[self.k])
 
     def observations(self) -> dict:
-        """Tick k's Observation for every agent: its state and its neighbours' (sensing)."""
-        row, X = self.model.row, self.X
-        return {i: Observation(i, self.k, self.t, X[row(i)].copy(),
-                               {j: X[row(j)].copy() for j in self.neighbours[i]})
+        """Tick k's Observation for every agent: its state and its neighbours' (sensing).
+
+        Rows of one copy of x(t_k), taken for this tick: nobody writes to it (the physics
+        makes a new state), so each row is as good as a copy of its own."""
+        row, X = self.model.row, self.X.copy()
+        k, t = self.k, self.t
+        return {i: Observation(i, k, t, X[row(i)], {j: X[row(j)] for j in self.neighbours[i]})
                 for i in self.model.ids}
 
     def step(self, controls: dict, silent=()) -> bool:
@@ -233,7 +236,7 @@ class _Recorder:
         for target, xi in diag.xi.items():
             self.xi[k, pair_index[(agent, target)]] = xi
         if agent in task_agents:
-            c = task_agents.index(agent)
+            c = task_agents.index(agent)  # a short list (one entry per task)
             self.rho_hat[k, c] = diag.rho_bar
             self.Gamma_bar[k, c] = diag.Gamma_bar
             self.e_task[k, c] = diag.e_task
