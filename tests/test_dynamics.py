@@ -266,3 +266,26 @@ def test_one_robots_input_in_one_call_is_the_two_step_input_to_the_bit():
             terms = rng.normal(size=model.n) * 10
             want = control_input(model.input_matrix_of(row, x), terms, u_max)
             assert np.array_equal(model.input_of(row, x, terms, u_max), want)
+
+
+def test_the_coupling_over_each_pair_once_is_the_all_pairs_sum_to_the_bit():
+    """kernels.coupling visits each pair once and gives j minus i's term; a plain loop
+    over every (i, j), in the order j = 0, 1, ..., must give the same bits."""
+    from swarm_runtime.core import kernels
+    rng = np.random.default_rng(5)
+    for N in (1, 2, 9, 23):
+        for _ in range(20):
+            X = rng.normal(size=(N, 3)) * rng.uniform(1e-3, 1e3)
+            gains = rng.uniform(0.0, 1.0, N)
+            want = np.zeros((N, 3))
+            for i in range(N):
+                fx = fy = 0.0
+                for j in range(N):
+                    dx, dy = X[i, 0] - X[j, 0], X[i, 1] - X[j, 1]
+                    w = 1.0 / (math.sqrt(dx * dx + dy * dy) + 1e-4)
+                    fx += dx * w
+                    fy += dy * w
+                want[i, :2] = -1.0 * gains[i] * fx, -1.0 * gains[i] * fy
+            got = np.empty((N, 3))
+            kernels.coupling(X, gains, -1.0, 1e-4, got)
+            assert np.array_equal(got, want), (N, got - want)

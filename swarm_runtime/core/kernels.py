@@ -253,20 +253,27 @@ def input_matrices(C, omni, X, G):
 
 @njit(cache=True)
 def coupling(X, gains, sign, eps, out):
-    """sign k_i sum_{j != i} (p_i - p_j) / (|p_i - p_j| + eps) in the position rows."""
+    """sign k_i sum_{j != i} (p_i - p_j) / (|p_i - p_j| + eps) in the position rows.
+
+    Each pair once: its term for j is minus its term for i, exactly (p_j - p_i is
+    -(p_i - p_j) in floating point), and every sum still adds its terms in the order
+    j = 0, 1, ..., so the result is the all-pairs loop's to the bit, at half the roots."""
     N = X.shape[0]
     out[:] = 0.0
+    fx = np.zeros(N)
+    fy = np.zeros(N)
     for i in range(N):
-        fx = 0.0
-        fy = 0.0
-        for j in range(N):
+        for j in range(i + 1, N):
             dx = X[i, 0] - X[j, 0]
             dy = X[i, 1] - X[j, 1]
             w = 1.0 / (math.sqrt(dx * dx + dy * dy) + eps)
-            fx += dx * w
-            fy += dy * w
-        out[i, 0] = sign * gains[i] * fx
-        out[i, 1] = sign * gains[i] * fy
+            fx[i] += dx * w
+            fy[i] += dy * w
+            fx[j] -= dx * w
+            fy[j] -= dy * w
+    for i in range(N):
+        out[i, 0] = sign * gains[i] * fx[i]
+        out[i, 1] = sign * gains[i] * fy[i]
 
 
 @njit(cache=True)
