@@ -27,6 +27,8 @@ x-image: &image
     SWARM_RUN: compose
     SWARM_MODE: client
     SWARM_CONNECT: tcp/router:7447
+    # At most this many times real time (the world's --pace; max: as fast as it goes).
+    SWARM_PACE: ${SWARM_PACE:-max}
 
 x-swarm: &swarm
   <<: *image

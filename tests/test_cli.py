@@ -351,5 +351,18 @@ def test_pace_holds_the_run_to_real_time_and_a_bad_pace_is_named(tmp_path):
     bad = subprocess.run([sys.executable, "-m", "swarm_runtime.runtime.world", "--scenario",
                           RING4, "--pace", "-1"], capture_output=True, text=True, cwd=root,
                          timeout=60)
-    assert bad.returncode == 2 and "--pace -1: must be a positive number" in bad.stderr
+    assert bad.returncode == 2 and "--pace -1 (or $SWARM_PACE): must be a positive" in bad.stderr
     assert "Traceback" not in bad.stderr
+    # $SWARM_PACE (the compose file's): "max" is as fast as it goes, a word is an error.
+    from swarm_runtime.runtime.world import build_parser, pace_from
+    import os
+    for value, want in (("max", None), ("0.5", 0.5)):
+        os.environ["SWARM_PACE"] = value
+        try:
+            assert pace_from(build_parser().parse_args(["--scenario", RING4]).pace) == want
+        finally:
+            del os.environ["SWARM_PACE"]
+    env = dict(os.environ, SWARM_PACE="fast")
+    bad = subprocess.run([sys.executable, "-m", "swarm_runtime.runtime.world", "--scenario",
+                          RING4], capture_output=True, text=True, cwd=root, timeout=60, env=env)
+    assert bad.returncode == 2 and "--pace fast (or $SWARM_PACE)" in bad.stderr

@@ -443,8 +443,9 @@ def run_continuous(design: Design, horizon: float | None = None, rtol: float = 1
 # --- verdict -----------------------------------------------------------------------
 
 def _count(result: RunResult, design: Design) -> None:
-    e_obs = np.abs(result.xi) / result.rho[:, :, None]
-    ratio = np.abs(result.x_tilde) / result.delta[:, :, None]
+    with np.errstate(invalid="ignore", divide="ignore"):  # a run aborted before tick 0
+        e_obs = np.abs(result.xi) / result.rho[:, :, None]
+        ratio = np.abs(result.x_tilde) / result.delta[:, :, None]
     c = result.counters
     c["ticks"] = len(result.times) - 1
     c["observer_bound_violations"] = int(np.sum(e_obs >= 1.0))
@@ -475,8 +476,9 @@ def verdict(result: RunResult, design: Design) -> Verdict:
             # None (null in JSON) while the window has not been reached
             window=(a0, b0), least_robustness=least if mask.any() else None,
             satisfied=bool(mask.any() and least > 0), evaluated=bool(mask.any())))
-    ratio = np.abs(result.x_tilde) / result.delta[:, :, None]
-    e_obs = np.abs(result.xi) / result.rho[:, :, None]
+    with np.errstate(invalid="ignore", divide="ignore"):  # a run aborted before tick 0
+        ratio = np.abs(result.x_tilde) / result.delta[:, :, None]
+        e_obs = np.abs(result.xi) / result.rho[:, :, None]
     estimates = []
     for p, (j, target) in enumerate(result.pairs):
         b = design.bounds[(j, target)]
@@ -508,6 +510,7 @@ def verdict(result: RunResult, design: Design) -> Verdict:
         tasks=tuple(tasks), estimates=tuple(estimates),
         all_pairs_max_error_over_delta=all_ratio, all_pairs_max_xi_over_rho=all_e,
         # (ints when there is no sample: the JSON has always said [0, 0] then)
-        task_e_range=(float(np.nanmin(e)), float(np.nanmax(e))) if e.size else (0, 0),
+        task_e_range=(float(np.nanmin(e)), float(np.nanmax(e)))
+        if e.size and not np.all(np.isnan(e)) else (0, 0),  # no sample, or none reported
         counters=dict(result.counters), wall_time_s=result.wall_time,
         status=result.status, message=result.message, design_ok=design.ok)

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import signal
 import sys
 import time
@@ -60,10 +61,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="what a lost agent does to the run (default continue)")
     p.add_argument("--missing-input", choices=("hold", "zero"), default="hold",
                    help="a lost agent's robot: its last hold, or zero input (default hold)")
-    p.add_argument("--pace", type=float, default=None, metavar="X",
+    p.add_argument("--pace", default=os.environ.get(ENV_PACE) or None, metavar="X",
                    help="run at most X times real time: tick k goes out no sooner than "
-                        "k * tick / X after tick 0 (1: real time; default: as fast as it "
-                        "goes)")
+                        f"k * tick / X after tick 0 (1: real time; max: as fast as it "
+                        f"goes; default: ${ENV_PACE}, else max)")
     p.add_argument("--progress", type=float, default=1.0, metavar="S",
                    help="print progress every S seconds on stderr (0: never)")
     add_process_flags(p)
@@ -75,8 +76,7 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         s = scenario.load(args.scenario, **timing_overrides(args))
-        if args.pace is not None and not (math.isfinite(args.pace) and args.pace > 0):
-            raise SwarmError(f"--pace {args.pace:g}: must be a positive number (1 is real time)")
+        args.pace = pace_from(args.pace)
         keys = protocol.Keys(args.run)
         connection = Connection.from_args(args, role="world")
         d = design_file.design_for(s, args.design)
@@ -95,6 +95,24 @@ def main(argv: list[str] | None = None) -> int:
         return EXIT_INTERRUPTED
     finally:
         close_quietly(session)
+
+
+ENV_PACE = "SWARM_PACE"  # the default of --pace (a compose file passes it on)
+
+
+def pace_from(text: str | None) -> float | None:
+    """--pace's value (or $SWARM_PACE's), or None for as fast as it goes ("max", the
+    compose file's default: a compose file cannot default a variable to nothing)."""
+    if text is None or text == "max":
+        return None
+    try:
+        pace = float(text)
+    except ValueError:
+        pace = math.nan
+    if not (math.isfinite(pace) and pace > 0):
+        raise SwarmError(f"--pace {text} (or ${ENV_PACE}): must be a positive number "
+                         "(1 is real time) or max (as fast as it goes)")
+    return pace
 
 
 BARRIER_REPORT = 5.0  # [s] between the start barrier's progress lines
