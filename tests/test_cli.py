@@ -351,8 +351,19 @@ def test_pace_holds_the_run_to_real_time_and_a_bad_pace_is_named(tmp_path):
     bad = subprocess.run([sys.executable, "-m", "swarm_runtime.runtime.world", "--scenario",
                           RING4, "--pace", "-1"], capture_output=True, text=True, cwd=root,
                          timeout=60)
-    assert bad.returncode == 2 and "--pace -1 (or $SWARM_PACE): must be a positive" in bad.stderr
+    assert bad.returncode == 2 and "--pace (or $SWARM_PACE): expected a number of at least" \
+        in bad.stderr and "got '-1'" in bad.stderr
     assert "Traceback" not in bad.stderr
+    # swarm up refuses a pace whose sleep would overflow, and always tells its world the
+    # pace it was given, so a $SWARM_PACE meant for a compose run never paces it (or a
+    # bench).
+    too_slow = subprocess.run([sys.executable, "-m", "swarm_runtime.cli", "up", RING4,
+                               "--pace", "1e-12"], capture_output=True, text=True, cwd=root,
+                              timeout=60)
+    assert too_slow.returncode == 2 and "at least 0.001" in too_slow.stderr
+    from swarm_runtime.runtime.launcher import process_commands
+    world = process_commands(RING4, (1, 2), "r", 7447, tmp_path, 10.0)["world"]
+    assert world[world.index("--pace") + 1] == "max"
     # $SWARM_PACE (the compose file's): "max" is as fast as it goes, a word is an error.
     from swarm_runtime.runtime.world import build_parser, pace_from
     import os
@@ -365,4 +376,5 @@ def test_pace_holds_the_run_to_real_time_and_a_bad_pace_is_named(tmp_path):
     env = dict(os.environ, SWARM_PACE="fast")
     bad = subprocess.run([sys.executable, "-m", "swarm_runtime.runtime.world", "--scenario",
                           RING4], capture_output=True, text=True, cwd=root, timeout=60, env=env)
-    assert bad.returncode == 2 and "--pace fast (or $SWARM_PACE)" in bad.stderr
+    assert bad.returncode == 2 and "--pace (or $SWARM_PACE)" in bad.stderr and "'fast'" \
+        in bad.stderr

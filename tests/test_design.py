@@ -537,3 +537,20 @@ def test_a_lowered_tick_samples_every_time_of_record_and_is_the_largest_certifie
         assert any(t.window[0] == t.window[1] for t in d.tasks.values())
         v = sim.verdict(sim.run_lockstep(d), d)
         assert all(t.evaluated for t in v.tasks) and v.ok
+
+
+def test_the_tick_rule_at_its_edges():
+    """certified_timing: a certificate that is an exact divisor of the grid is itself the
+    tick; one that is not a positive number lowers nothing (the tick check then refuses);
+    no tick needs more than MAX_TICKS over the horizon; times past the horizon, or off
+    the scenario's grid, set no grid."""
+    from swarm_runtime.core.design_tick import certified_timing
+    from swarm_runtime.core.scenario import MAX_TICKS
+    assert certified_timing(0.01, 0.001, 1 / 196, [5.0], 5.0)[0] == 5.0 / 980
+    for bad in (0.0, -1e-3, math.nan):
+        assert certified_timing(0.01, 0.001, bad, [5.0], 5.0) == (0.01, 0.001)
+    tick, substep = certified_timing(0.01, 0.001, 1e-9, [5.0], 5.0)
+    assert 5.0 / tick == pytest.approx(MAX_TICKS) and substep == pytest.approx(tick / 10)
+    # 5.37 (a window's end past the 5 s horizon) and 2.0031 (off the 10 ms grid) ignored:
+    assert certified_timing(0.01, 0.001, 1 / 140, [5.0, 4.0, 5.37, 2.0031, 1e300],
+                            5.0)[0] == 1 / 140

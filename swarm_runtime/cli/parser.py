@@ -6,7 +6,7 @@ import argparse
 
 from .. import __version__
 from ..core.errors import SwarmError
-from ..runtime.flags import add_timing_flags, positive_float, positive_int
+from ..runtime.flags import add_timing_flags, pace, positive_float, positive_int
 
 
 def add_run_secure_flag(p, what: str = "") -> None:
@@ -74,9 +74,10 @@ def build_parser() -> argparse.ArgumentParser:
                         "it until it rejoins, or end the run (default continue)")
     p.add_argument("--missing-input", choices=("hold", "zero"), default="hold",
                    help="a lost agent's robot: its last hold, or zero input (default hold)")
-    p.add_argument("--pace", type=positive_float, metavar="X",
+    p.add_argument("--pace", type=pace, metavar="X",
                    help="run at most X times real time (1: real time, for hardware in the "
-                        "loop or to watch it live; default: as fast as it goes)")
+                        "loop or to watch it live; default: max, as fast as it goes, "
+                        "whatever $SWARM_PACE says)")
     add_run_secure_flag(p)
     add_timing_flags(p)
 

@@ -328,7 +328,8 @@ def _timed_and_checked(d: Design, verify: bool) -> Design:
                 speed=max(s.design.speed, START_SPEED_MARGIN * top[1] if top else 0.0))
     certified, binding = observer_tick(d)
     d = replace(d, tick_certified=certified, tick_binding=binding)
-    tick, substep = certified_timing(s.tick, s.substep, certified, times_of_record(d))
+    tick, substep = certified_timing(s.tick, s.substep, certified, times_of_record(d),
+                                     s.horizon)
     if tick < s.tick:
         d = replace(d, requested_tick=s.tick, scenario=s.replace(tick=tick, substep=substep))
     d = replace(d, checks=check_design(d, robust=verify))

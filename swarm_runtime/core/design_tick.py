@@ -12,6 +12,7 @@ import numpy as np
 
 from . import feasibility
 from . import graph as graphs
+from .scenario import MAX_TICKS
 
 if TYPE_CHECKING:
     from .design_records import Design
@@ -108,11 +109,11 @@ def times_of_record(d: Design) -> list[float]:
     return times
 
 
-def certified_timing(tick: float, substep: float, certified: float,
-                     times: list[float]) -> tuple[float, float]:
+def certified_timing(tick: float, substep: float, certified: float, times: list[float],
+                     horizon: float) -> tuple[float, float]:
     """The scenario's tick if certified, else the largest certified tick that puts every
-    time of ``times`` (``times_of_record``) on a tick; the substep keeps its count per
-    tick (at least one).
+    time of ``times`` (``times_of_record``) up to the horizon on a tick; the substep keeps
+    its count per tick (at least one).
 
     The times on the scenario's tick grid, in ticks, have a greatest common divisor G:
     every tick g / n with g = G * tick samples them all, and the largest certified one
@@ -120,16 +121,22 @@ def certified_timing(tick: float, substep: float, certified: float,
     faster than real time at the same cost per tick: the case study asks 10 ms, its
     times (windows [4, 5], the 5 s horizon) are whole seconds, it certifies 1/140 s and
     runs 140 ticks a second, where the earlier rule (tick / n for a few n) ran 200.
+
+    No tick below horizon / MAX_TICKS is chosen, and a certificate that is not a
+    positive number (a hand-set rho of 0) lowers nothing: the tick check then refuses
+    the design, naming the certified tick.
     """
     per_tick = max(1, int(round(tick / substep)))
-    if tick <= certified:
+    if tick <= certified or not (math.isfinite(certified) and certified > 0):
         return tick, tick / per_tick
-    counts = [round(x / tick) for x in times if x > 0]
-    on_grid = [c for c, x in zip(counts, [x for x in times if x > 0])
-               if c > 0 and abs(x - c * tick) <= 1e-9 * max(1.0, x)]
-    grid = tick * (math.gcd(*on_grid) if on_grid else 1)
-    n = max(1, math.ceil(grid / certified))
-    while grid / n > certified:  # the division may round up past the certificate
+    # Times up to the horizon that lie on the scenario's grid, in its ticks (the verdict
+    # finds a window's instant within 1e-9 s, so that is the grid's tolerance too).
+    counts = [c for x in times if 0 < x <= horizon + 1e-9
+              if (c := round(x / tick)) > 0 and abs(x - c * tick) <= 1e-9]
+    grid = tick * (math.gcd(*counts) if counts else 1)
+    n = max(1, math.floor(grid / certified))
+    while grid / n > certified:  # the division may round either way
         n += 1
+    n = min(n, max(1, math.floor(grid * MAX_TICKS / horizon)))
     chosen = grid / n
     return chosen, chosen / per_tick

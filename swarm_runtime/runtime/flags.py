@@ -33,6 +33,25 @@ def positive_int(text: str) -> int:
     return value
 
 
+MIN_PACE = 1e-3  # a thousand times slower than real time, at the slowest
+
+
+def pace(text: str) -> float | None:
+    """An argparse type for --pace: a number in [MIN_PACE, inf), or "max" (None: as fast
+    as it goes; a compose file cannot default a variable to nothing, so it says max)."""
+    if text == "max":
+        return None
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not (math.isfinite(value) and value >= MIN_PACE):
+        raise argparse.ArgumentTypeError(
+            f"expected a number of at least {MIN_PACE:g} (1 is real time) or max (as fast "
+            f"as it goes), got {text!r}")
+    return value
+
+
 TIMING = ("tick", "substep", "horizon", "hold")
 
 

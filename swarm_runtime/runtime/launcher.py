@@ -75,6 +75,9 @@ def process_commands(scenario_path: str, agent_ids, run: str, port: int, out: Pa
     design file, which every process then loads instead of designing.
     """
     endpoint = f"{'tls' if secure else 'tcp'}/127.0.0.1:{port}"
+    world_flags = list(world_flags or [])
+    if "--pace" not in world_flags:  # a run of its own: never paced by a $SWARM_PACE
+        world_flags += ["--pace", "max"]
     shared = [arg for k, v in sorted((overrides or {}).items()) for arg in (f"--{k}", str(v))]
     shared += ["--design", str(design)] if design else []
 

@@ -25,7 +25,6 @@ once. Exit status: 0 when every task and bound held, 1 when one failed, 2 for ba
 from __future__ import annotations
 
 import argparse
-import math
 import os
 import signal
 import sys
@@ -35,7 +34,7 @@ from typing import Any
 
 import numpy as np
 
-from . import design_file
+from . import design_file, flags
 from ..core import jsonio, kernels
 from ..core import protocol, scenario, sim
 from ..core.errors import (EXIT_BAD_INPUT, EXIT_CUT_SHORT, EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK,
@@ -80,6 +79,10 @@ def main(argv: list[str] | None = None) -> int:
         keys = protocol.Keys(args.run)
         connection = Connection.from_args(args, role="world")
         d = design_file.design_for(s, args.design)
+        if args.pace and d.scenario.tick / args.pace > SLOWEST_TICK:
+            raise SwarmError(f"--pace {args.pace:g}: a tick of {d.scenario.tick * 1e3:g} ms "
+                             f"would take {d.scenario.tick / args.pace:.3g} s, more than "
+                             f"{SLOWEST_TICK:g} s (the agents give up on a silent world)")
         kernels.warm("world")  # before the start barrier: tick 0 must not pay for it
         session = connection.open("world", s)
     except (SwarmError, ValueError) as exc:
@@ -98,21 +101,17 @@ def main(argv: list[str] | None = None) -> int:
 
 
 ENV_PACE = "SWARM_PACE"  # the default of --pace (a compose file passes it on)
+SLOWEST_TICK = 10.0  # [s] of wall time a paced tick may take (the agents' silence is 30 s)
 
 
 def pace_from(text: str | None) -> float | None:
-    """--pace's value (or $SWARM_PACE's), or None for as fast as it goes ("max", the
-    compose file's default: a compose file cannot default a variable to nothing)."""
-    if text is None or text == "max":
+    """--pace's value (or $SWARM_PACE's), or None for as fast as it goes."""
+    if text is None:
         return None
     try:
-        pace = float(text)
-    except ValueError:
-        pace = math.nan
-    if not (math.isfinite(pace) and pace > 0):
-        raise SwarmError(f"--pace {text} (or ${ENV_PACE}): must be a positive number "
-                         "(1 is real time) or max (as fast as it goes)")
-    return pace
+        return flags.pace(text)
+    except argparse.ArgumentTypeError as exc:
+        raise SwarmError(f"--pace (or ${ENV_PACE}): {exc}") from None
 
 
 BARRIER_REPORT = 5.0  # [s] between the start barrier's progress lines
@@ -231,7 +230,7 @@ class WorldProcess:
                               started=False)
         self.log(f"all {len(self.ids)} agents ready; running {self.world.K} ticks of "
                  f"{self.design.scenario.tick * 1e3:g} ms")
-        started = self.started = time.perf_counter()
+        started = paced_from = self.started = time.perf_counter()
         self.counters["tick0_unix"] = time.time()  # start-up ends here (swarm up reports it)
         self.heartbeat.longest = 0.0  # a start-up on a crowded machine is not a freeze
         cpu_start = (time.process_time(), time.thread_time())
@@ -253,9 +252,11 @@ class WorldProcess:
                 del self.rejoin[i], self.down[i]
             self.pace(k)
             t0p = time.perf_counter()
-            if self.args.pace:  # --pace: tick k no sooner than k * tick / pace after tick 0
-                time.sleep(max(0.0, started + k * self.design.scenario.tick / self.args.pace
-                               - t0p))
+            if self.args.pace:  # --pace: tick k no sooner than k ticks of 1/pace after 0;
+                due = paced_from + k * self.design.scenario.tick / self.args.pace
+                if due < t0p:  # late (a stall): from here on, no burst to catch up
+                    paced_from, due = paced_from + t0p - due, t0p
+                time.sleep(due - t0p)
             t0r = time.perf_counter()
             if self.rejoin:  # a message lost on a reconnecting link must not strand anyone
                 self.announce(k, self.last_reason)
