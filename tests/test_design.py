@@ -554,3 +554,6 @@ def test_the_tick_rule_at_its_edges():
     # 5.37 (a window's end past the 5 s horizon) and 2.0031 (off the 10 ms grid) ignored:
     assert certified_timing(0.01, 0.001, 1 / 140, [5.0, 4.0, 5.37, 2.0031, 1e300],
                             5.0)[0] == 1 / 140
+    # A fault on the grid (0.35 s to 0.85 s) makes the grid 0.05 s, not 2 s: the same
+    # tick to the bit (a live-injected fault, replayed into the reference, relied on it).
+    assert certified_timing(0.01, 0.001, 1 / 140, [2.0, 0.35, 0.85], 2.0)[0] == 1 / 140

@@ -207,9 +207,11 @@ def test_a_fault_sent_to_a_running_swarm_acts_and_the_run_still_equals_the_refer
     assert sorted(topic for topic, _ in commands) == ["/control/faults", "/world/ctl"]
     records = [fault_from_json(m["record"]) for topic, m in commands
                if topic == "/world/ctl"]
-    tick = designs.design(scenario.load(PAPER16, horizon=2.0), verify=False).scenario.tick
-    assert len(records) == 1 and records[0].start == pytest.approx(injected["tick"] * tick)
-    s = scenario.load(PAPER16, horizon=2.0).replace(faults=tuple(records))
+    ran = designs.design(scenario.load(PAPER16, horizon=2.0), verify=False).scenario
+    assert len(records) == 1 and records[0].start == pytest.approx(injected["tick"] * ran.tick)
+    # The run's scenario, at its tick, with the fault it had (designed again with the fault
+    # as a time of record, the scenario's own 10 ms could be lowered to another tick).
+    s = ran.replace(faults=tuple(records))
     scenario.validate(s)
     reference = sim.run_lockstep(designs.design(s, verify=False))
     arrays = np.load(out / "result.npz")

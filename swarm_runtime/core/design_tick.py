@@ -6,6 +6,7 @@ to it). Both are set once the funnels and bounds are designed (``design.design``
 from __future__ import annotations
 
 import math
+from fractions import Fraction
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -133,10 +134,13 @@ def certified_timing(tick: float, substep: float, certified: float, times: list[
     # finds a window's instant within 1e-9 s, so that is the grid's tolerance too).
     counts = [c for x in times if 0 < x <= horizon + 1e-9
               if (c := round(x / tick)) > 0 and abs(x - c * tick) <= 1e-9]
-    grid = tick * (math.gcd(*counts) if counts else 1)
-    n = max(1, math.floor(grid / certified))
-    while grid / n > certified:  # the division may round either way
+    # In exact arithmetic, from the tick as written (0.01 is 1/100, not its binary
+    # value) times G / n, rounded once: grids of one ratio give one tick to the bit,
+    # 1 s / 140 and 0.05 s / 7 alike, so adding a fault on the grid changes nothing.
+    grid = Fraction(tick).limit_denominator(10**9) * (math.gcd(*counts) if counts else 1)
+    n = max(1, math.floor(float(grid) / certified))
+    while float(grid / n) > certified:
         n += 1
-    n = min(n, max(1, math.floor(grid * MAX_TICKS / horizon)))
-    chosen = grid / n
+    n = min(n, max(1, math.floor(float(grid) * MAX_TICKS / horizon)))
+    chosen = float(grid / n)
     return chosen, chosen / per_tick
