@@ -334,7 +334,7 @@ def test_swarm_up_without_a_scenario_says_so(argv, capsys):
     assert "no scenario file: swarm up FILE.toml" in capsys.readouterr().err
 
 
-def test_pace_holds_the_run_to_real_time_and_a_bad_pace_is_named(tmp_path):
+def test_pace_holds_the_run_to_real_time_and_a_bad_pace_is_named(tmp_path, monkeypatch):
     """`swarm up --pace X`: the world sends tick k no sooner than k * tick / X after tick
     0, so the lockstep lasts at least (K - 1) ticks of wall time at X = 1, however fast
     the machine; the wait is reported as its own phase."""
@@ -366,15 +366,11 @@ def test_pace_holds_the_run_to_real_time_and_a_bad_pace_is_named(tmp_path):
     assert world[world.index("--pace") + 1] == "max"
     # $SWARM_PACE (the compose file's): "max" is as fast as it goes, a word is an error.
     from swarm_runtime.runtime.world import build_parser, pace_from
-    import os
     for value, want in (("max", None), ("0.5", 0.5)):
-        os.environ["SWARM_PACE"] = value
-        try:
-            assert pace_from(build_parser().parse_args(["--scenario", RING4]).pace) == want
-        finally:
-            del os.environ["SWARM_PACE"]
-    env = dict(os.environ, SWARM_PACE="fast")
+        monkeypatch.setenv("SWARM_PACE", value)
+        assert pace_from(build_parser().parse_args(["--scenario", RING4]).pace) == want
+    monkeypatch.setenv("SWARM_PACE", "fast")
     bad = subprocess.run([sys.executable, "-m", "swarm_runtime.runtime.world", "--scenario",
-                          RING4], capture_output=True, text=True, cwd=root, timeout=60, env=env)
+                          RING4], capture_output=True, text=True, cwd=root, timeout=60)
     assert bad.returncode == 2 and "--pace (or $SWARM_PACE)" in bad.stderr and "'fast'" \
         in bad.stderr

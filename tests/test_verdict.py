@@ -30,9 +30,11 @@ def through_the_file(v: Verdict) -> Verdict:
     return Verdict.from_json(json.loads(jsonio.dumps(v.to_json())))
 
 
-def test_a_run_s_verdict_reads_back_as_itself(reference_verdict):
+def test_a_run_s_verdict_reads_back_as_itself(reference_verdict, paper):
     v = reference_verdict
-    assert v.ok and v.design_ok and v.ticks == 700 and len(v.tasks) == 16  # 5 s of 1/140 s
+    ran = paper[1].scenario  # at the tick the design runs
+    assert v.ok and v.design_ok and v.ticks == round(ran.horizon / ran.tick)
+    assert len(v.tasks) == 16
     assert Verdict.from_json(v.to_json()) == v
     assert through_the_file(v) == v
     assert jsonio.dumps(through_the_file(v).to_json()) == jsonio.dumps(v.to_json())

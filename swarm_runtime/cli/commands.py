@@ -161,7 +161,7 @@ def cmd_up(args) -> int:
                          rerun=rerun, foxglove=args.foxglove,
                          world_flags=["--on-loss", args.on_loss,
                                       "--missing-input", args.missing_input,
-                                      "--pace", repr(args.pace) if args.pace else "max"],
+                                      *(["--pace", repr(args.pace)] if args.pace else [])],
                          secure=args.secure, started_unix=STARTED_UNIX,
                          recording_check=coverage_gap)
     v = launch.verdict

@@ -11,6 +11,7 @@ with the sign and gain of the coupling f_i kept as parameters.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -80,11 +81,12 @@ class SwarmModel:
                    np.array([a.model == "omni" for a in agents]), gains,
                    float(coupling.sign), float(coupling.epsilon))
 
+    @cached_property
+    def _rows(self) -> dict[int, int]:
+        return {a: r for r, a in enumerate(self.ids)}
+
     def row(self, agent_id: int) -> int:
-        rows = self.__dict__.get("_rows")
-        if rows is None:  # built once (the dataclass is frozen: set through __dict__)
-            rows = self.__dict__["_rows"] = {a: r for r, a in enumerate(self.ids)}
-        return rows[agent_id]
+        return self._rows[agent_id]
 
     def input_of(self, row: int, x: np.ndarray, terms_sum: np.ndarray,
                  u_max: float | None = None) -> np.ndarray:

@@ -236,7 +236,7 @@ class _Recorder:
         for target, xi in diag.xi.items():
             self.xi[k, pair_index[(agent, target)]] = xi
         if agent in task_agents:
-            c = task_agents.index(agent)  # a short list (one entry per task)
+            c = task_agents.index(agent)
             self.rho_hat[k, c] = diag.rho_bar
             self.Gamma_bar[k, c] = diag.Gamma_bar
             self.e_task[k, c] = diag.e_task
@@ -442,10 +442,16 @@ def run_continuous(design: Design, horizon: float | None = None, rtol: float = 1
 
 # --- verdict -----------------------------------------------------------------------
 
+def _bound_ratios(result: RunResult) -> tuple[np.ndarray, np.ndarray]:
+    """|x~| / delta and |xi| / rho per tick, pair and component (NaN where a run aborted
+    before tick 0 left a bound unrecorded)."""
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return (np.abs(result.x_tilde) / result.delta[:, :, None],
+                np.abs(result.xi) / result.rho[:, :, None])
+
+
 def _count(result: RunResult, design: Design) -> None:
-    with np.errstate(invalid="ignore", divide="ignore"):  # a run aborted before tick 0
-        e_obs = np.abs(result.xi) / result.rho[:, :, None]
-        ratio = np.abs(result.x_tilde) / result.delta[:, :, None]
+    ratio, e_obs = _bound_ratios(result)
     c = result.counters
     c["ticks"] = len(result.times) - 1
     c["observer_bound_violations"] = int(np.sum(e_obs >= 1.0))
@@ -476,9 +482,7 @@ def verdict(result: RunResult, design: Design) -> Verdict:
             # None (null in JSON) while the window has not been reached
             window=(a0, b0), least_robustness=least if mask.any() else None,
             satisfied=bool(mask.any() and least > 0), evaluated=bool(mask.any())))
-    with np.errstate(invalid="ignore", divide="ignore"):  # a run aborted before tick 0
-        ratio = np.abs(result.x_tilde) / result.delta[:, :, None]
-        e_obs = np.abs(result.xi) / result.rho[:, :, None]
+    ratio, e_obs = _bound_ratios(result)
     estimates = []
     for p, (j, target) in enumerate(result.pairs):
         b = design.bounds[(j, target)]
