@@ -42,9 +42,16 @@ def random_connected_graph(rng: np.random.Generator, n: int, extra: float) -> nx
 
 
 @contextmanager
-def running_swarm(scenario, out, *flags, until_tick: int):
+def running_swarm(scenario, out, *flags, until_tick: int, pace: float = 0.5):
     """``swarm up SCENARIO --out OUT FLAGS`` as a subprocess, handed over once the world
-    reports tick ``until_tick``; killed on the way out if it is still running."""
+    reports tick ``until_tick``; killed on the way out if it is still running.
+
+    The run is held to at most ``pace`` times real time (``--pace``, unless FLAGS give
+    their own), so what a test does after tick ``until_tick`` (a kill, a rogue session, a
+    fault) lands while the run still goes, however fast the machine is.
+    """
+    if "--pace" not in flags:
+        flags = (*flags, "--pace", str(pace))
     proc = subprocess.Popen([sys.executable, "-m", "swarm_runtime.cli", "up", str(scenario),
                              "--out", str(out), *flags], stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, cwd=ROOT)

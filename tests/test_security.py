@@ -252,10 +252,10 @@ def attacked(tmp_path_factory, paper):
     other = create_authority(tmp / "other", ["agent-3"])
     out = tmp / "run"
     found = {}
-    # Paced (--pace): the run lasts HORIZON / PACE seconds however fast the machine is,
-    # so every attack lands while it runs.
+    # Paced: the run lasts HORIZON / PACE seconds however fast the machine is, so every
+    # attack lands while it runs.
     with running_swarm(str(PAPER16), out, "--secure", str(certs), "--horizon", str(HORIZON),
-                       "--pace", str(PACE), "--json", until_tick=20) as proc:
+                       "--json", until_tick=20, pace=PACE) as proc:
         where = json.loads((out / "run.json").read_text())
         keys = protocol.Keys(where["run"])
         endpoint = where["endpoint"]
