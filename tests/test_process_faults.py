@@ -169,10 +169,26 @@ def test_a_killed_world_leaves_a_readable_recording_and_no_process(tmp_path):
     assert not report.complete and "Stop is not in the recording" in report.end_note
 
 
+def _policies(pid: int) -> set[str]:
+    """The scheduling policies of a process's threads (those still running)."""
+    names = {os.SCHED_OTHER: "normal", os.SCHED_BATCH: "batch"}
+    found = set()
+    for tid in os.listdir(f"/proc/{pid}/task"):
+        try:
+            policy = os.sched_getscheduler(int(tid))
+        except ProcessLookupError:
+            continue  # the thread ended meanwhile
+        found.add(names.get(policy, str(policy)))
+    return found
+
+
 def test_a_world_stopped_by_sigterm_ends_its_tick_and_writes_an_honest_verdict(tmp_path):
     out = tmp_path / "run"
     with running_swarm(PAPER16, out, "--json", until_tick=60) as proc:
         pids = json.loads((out / "pids.json").read_text())
+        # Every process of the run (and each of its threads) shares the cores under
+        # SCHED_BATCH, the default of --scheduling (transport.share_the_cores).
+        policies = {name: _policies(pid) for name, pid in pids.items()}
         os.kill(pids["world"], signal.SIGTERM)
         stdout, _ = proc.communicate(timeout=60)
     verdict = Verdict.from_json(json.loads((out / "verdict.json").read_text()))
@@ -181,6 +197,7 @@ def test_a_world_stopped_by_sigterm_ends_its_tick_and_writes_an_honest_verdict(t
     assert 60 <= verdict.ticks < full and not verdict.ok
     assert proc.returncode != 0 and json.loads(stdout)["stop_reason"] == verdict.stop_reason
     assert not any(_alive(p) for p in pids.values()), "a process was left behind"
+    assert policies == {name: {"batch"} for name in pids}
     # The recorder saw the Stop, recorded to the last tick and closed the file.
     report = analyze(out / "recording.mcap")
     assert report.ticks_recorded >= verdict.ticks - 1

@@ -51,6 +51,8 @@ def test_a_flag_wins_over_the_environment(monkeypatch):
 @pytest.mark.parametrize("env,says", [
     ({"SWARM_MODE": "bridge"}, "$SWARM_MODE='bridge': expected one of peer, client, router"),
     ({"SWARM_ZENOH_CONFIG": "/nonexistent/z.json5"}, "cannot read it"),
+    ({"SWARM_SCHEDULING": "fifo"}, "--scheduling (or $SWARM_SCHEDULING): expected batch or "
+                                   "inherit, got 'fifo'"),
 ])
 def test_a_bad_setting_from_the_environment_is_named(env, says, tmp_path):
     done = subprocess.run([sys.executable, "-m", "agent", "--scenario", PAPER16, "--id", "3"],
@@ -113,3 +115,31 @@ def test_the_recorder_connects_to_the_embedded_default_in_any_mode(monkeypatch):
     args = build_parser().parse_args(["--scenario", PAPER16, "--out", "x.mcap",
                                       "--mode", "router"])
     assert Connection.from_args(args, "recorder").connect == ("tcp/127.0.0.1:7447",)
+
+
+BATCH_CHECK = """
+import os, sys, threading
+from swarm_runtime.runtime.transport import share_the_cores
+os.sched_setscheduler(0, getattr(os, sys.argv[2]), os.sched_param(0))  # as started
+started = threading.Event()
+before = threading.Thread(target=started.wait, daemon=True)
+before.start()
+share_the_cores(sys.argv[1])
+after = threading.Thread(target=lambda: print(os.sched_getscheduler(0)), daemon=True)
+after.start(); after.join()
+print(os.sched_getscheduler(before.native_id), os.sched_getscheduler(0))
+"""
+
+
+@pytest.mark.skipif(not hasattr(os, "SCHED_BATCH"), reason="Linux's SCHED_BATCH")
+@pytest.mark.parametrize("policy,started,want", [
+    ("batch", "SCHED_OTHER", "SCHED_BATCH"), ("inherit", "SCHED_OTHER", "SCHED_OTHER"),
+    ("batch", "SCHED_IDLE", "SCHED_IDLE"), ("inherit", "SCHED_BATCH", "SCHED_BATCH")])
+def test_a_process_of_the_run_shares_the_cores_as_told(policy, started, want):
+    """--scheduling batch: the threads running before (numpy's, Zenoh's) and those started
+    after (an inbox's watchdog) all move from the default policy to SCHED_BATCH, and a
+    policy given on purpose stays; inherit leaves them as started."""
+    done = subprocess.run([sys.executable, "-c", BATCH_CHECK, policy, started],
+                          capture_output=True, text=True, cwd=ROOT, timeout=60)
+    assert done.returncode == 0, done.stderr
+    assert [int(x) for x in done.stdout.split()] == [getattr(os, want)] * 3

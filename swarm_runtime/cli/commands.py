@@ -398,9 +398,11 @@ def cmd_router(args) -> int:
     import threading
 
     from ..core import scenario
-    from ..runtime.transport import Connection
+    from ..core.errors import SwarmError
+    from ..runtime.transport import Connection, share_the_cores
     listen = args.listen or [f"{'tls' if args.secure else 'tcp'}/0.0.0.0:7447"]
     try:
+        share_the_cores(args.scheduling)  # it carries every message of the run
         if args.secure and not args.scenario:
             raise ValueError("--secure needs --scenario (and --run): the access rules come "
                              "from the scenario's graph and the run id")
@@ -409,7 +411,7 @@ def cmd_router(args) -> int:
                                 run=args.run, secure=args.secure,
                                 zenoh_config=getattr(args, "zenoh_config", None))
         session = connection.open("router", s)
-    except ValueError as exc:
+    except (SwarmError, ValueError) as exc:
         print(f"swarm router: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
     print(f"swarm router: routing on {', '.join(listen)} (Ctrl-C to stop)", file=sys.stderr,

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 
 from .. import __version__
 from ..core.errors import SwarmError
@@ -164,6 +165,10 @@ def build_parser() -> argparse.ArgumentParser:
                         "--scenario and --run")
     p.add_argument("--scenario", help="secure mode: the scenario whose graph gives the rules")
     p.add_argument("--run", default="default", help="secure mode: the run id the rules cover")
+    p.add_argument("--scheduling", default=os.environ.get("SWARM_SCHEDULING") or "batch",
+                   metavar="POLICY",
+                   help="CPU scheduling, as every process of a run: batch or inherit "
+                        "(default: $SWARM_SCHEDULING, else batch)")
     return parser
 
 

@@ -31,7 +31,8 @@ from ..core.faults import LinkLayer, fault_from_json, schedule_for
 from ..core.node import AgentLaws, initial_agent_state
 from .certs import agent_name
 from .transport import (add_process_flags, add_zenoh_flags, close_quietly, Connection, Deadline,
-                        Inbox, lockstep_publisher, not_connected, ThrottledLog, timing_overrides)
+                        Inbox, lockstep_publisher, not_connected, share_the_cores, ThrottledLog,
+                        timing_overrides)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -53,6 +54,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
+        share_the_cores(args.scheduling)
         s = scenario.load(args.scenario, **timing_overrides(args))
         if args.id not in s.agent_ids:
             raise SwarmError(f"--id {args.id}: the scenario has agents {list(s.agent_ids)}")

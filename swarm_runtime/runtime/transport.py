@@ -14,6 +14,7 @@ import os
 import queue
 import socket
 import ssl
+import sys
 import threading
 import time
 from collections import deque
@@ -131,11 +132,58 @@ class Connection:
 
 def add_process_flags(parser: argparse.ArgumentParser) -> None:
     """The flags of every process of a run besides the connection: the timing overrides
-    (``flags.py``, shared with the swarm commands) and the run's design file."""
+    (``flags.py``, shared with the swarm commands), the run's design file and how the
+    process shares the cores (``share_the_cores``)."""
     add_timing_flags(parser)
     parser.add_argument("--design", metavar="FILE",
                         help="the run's design file (swarm up writes it); without it the "
                              "process designs the scenario itself")
+    parser.add_argument("--scheduling", default=os.environ.get(ENV_SCHEDULING) or "batch",
+                        metavar="POLICY",
+                        help="the process's CPU scheduling: batch (Linux SCHED_BATCH: a "
+                             "woken process does not preempt the running one) or inherit "
+                             "(the policy it was started with; default: "
+                             f"${ENV_SCHEDULING}, else batch)")
+
+
+ENV_SCHEDULING = "SWARM_SCHEDULING"  # the default of --scheduling, for every process
+
+
+def share_the_cores(policy: str) -> None:
+    """Run this process, and every thread it starts, under ``policy``.
+
+    The processes of a run outnumber the cores, and each message wakes someone: under
+    Linux's default policy a woken thread preempts the running one, so the sender of a
+    message is switched out mid-tick for a receiver that soon blocks again. Under
+    SCHED_BATCH a woken thread waits for the running one to block or use up its slice.
+    Measured on two cores (the case study, ``perf stat`` of ``swarm up``): 226,000 context
+    switches against 140,000, 17% less CPU, 11% more ticks a second; the lockstep is the
+    same. Applied to the threads already running (numpy's, Zenoh's if opened) by their
+    ids; threads started later inherit it. Only threads under the default policy change:
+    a real-time policy given with ``chrt`` stays. ``inherit`` changes nothing. Where the
+    platform has no such policy (not Linux), or refuses it, the process runs as it is and
+    says so.
+    """
+    if policy not in ("batch", "inherit"):
+        raise SwarmError(f"--scheduling (or ${ENV_SCHEDULING}): expected batch or inherit, "
+                         f"got {policy!r}")
+    batch = getattr(os, "SCHED_BATCH", None)
+    if policy == "inherit" or batch is None:
+        return
+    try:
+        threads = [int(t) for t in os.listdir("/proc/self/task")]
+    except OSError:
+        threads = [0]  # the calling thread
+    for tid in threads:
+        try:
+            if os.sched_getscheduler(tid) == os.SCHED_OTHER:
+                os.sched_setscheduler(tid, batch, os.sched_param(0))
+        except ProcessLookupError:
+            continue  # a thread that ended meanwhile
+        except OSError as exc:
+            print(f"note: --scheduling batch refused ({exc.strerror}); running under the "
+                  "default policy", file=sys.stderr)
+            return
 
 
 def check_endpoint(text: str) -> str:

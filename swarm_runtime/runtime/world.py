@@ -41,7 +41,8 @@ from ..core.errors import (EXIT_BAD_INPUT, EXIT_CUT_SHORT, EXIT_FAILED, EXIT_INT
                            SwarmError)
 from ..core.faults import event_order, fault_events, fault_from_json, fault_to_json
 from .transport import (LEASE_MS, Connection, Deadline, Inbox, ThrottledLog, add_process_flags,
-                        add_zenoh_flags, close_quietly, lockstep_publisher, timing_overrides)
+                        add_zenoh_flags, close_quietly, lockstep_publisher, share_the_cores,
+                        timing_overrides)
 from ..core.verdict import DistributedReport
 
 
@@ -74,6 +75,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
+        share_the_cores(args.scheduling)
         s = scenario.load(args.scenario, **timing_overrides(args))
         args.pace = pace_from(args.pace)
         keys = protocol.Keys(args.run)

@@ -28,8 +28,8 @@ from ..core import jsonio
 from ..core import protocol, scenario, stl
 from ..core.errors import EXIT_BAD_INPUT, EXIT_CUT_SHORT, EXIT_INTERRUPTED, EXIT_OK, SwarmError
 from ..runtime.transport import (add_process_flags, add_zenoh_flags, close_quietly, Connection,
-                                 Deadline, Inbox, lockstep_publisher, not_connected, ThrottledLog,
-                                 timing_overrides)
+                                 Deadline, Inbox, lockstep_publisher, not_connected,
+                                 share_the_cores, ThrottledLog, timing_overrides)
 from .recording import RecordingWriter, message_schema_name
 from ..core.faults import fault_from_json
 from .scene import Scene
@@ -317,6 +317,7 @@ class Recorder:
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
+        share_the_cores(args.scheduling)
         rerun = None
         if args.rerun:
             from .live import parse_rerun_flag
