@@ -186,7 +186,7 @@ def test_the_file_says_how_it_was_generated():
     data = tomllib.loads(text)
     assert data["scenario"]["name"] == "random-10-paper-seed7"
     assert data["scenario"]["seed"] == 7 and data["scenario"]["k"] == 4
-    assert {"tick", "substep", "hold"}.isdisjoint(data["scenario"])
+    assert {"tick", "substep", "hold", "integrator"}.isdisjoint(data["scenario"])
     assert data["coupling"] == {"gain": 0.1, "sign": -1.0, "epsilon": 1e-4}
     assert data["disturbance"] == {"amplitude": 1.5, "components": 4, "min_frequency": 0.05,
                                    "max_frequency": 1.0}

@@ -171,3 +171,43 @@ def test_onboard_law_at_the_tick_is_the_input_the_agents_sent(paper_design):
         sent = np.array([controls[i].u for i in model.ids])
         assert np.allclose(U, sent, rtol=1e-12, atol=1e-12 * np.abs(sent).max())
         X, _ = world.advance(X, t, controls)
+
+
+# --- the world's two integrators ---------------------------------------------------------
+
+AGREE = 1e-4  # [m] a tenth of a millimetre: 500 times below the lockstep's 5 cm to the
+              # continuous loop (test_the_two_modes_agree...), so the choice is not the model
+
+
+def test_the_two_integrators_agree_on_the_case_study(paper_design):
+    """Runge-Kutta-Chebyshev (the default) and Dormand-Prince follow the same loop: both
+    hold, their states a tenth of a millimetre apart at most over the whole run, and so
+    their least robustness (quadratic in the positions: about 2 |p - c| times that, a few
+    metres) within 1e-3."""
+    designs = {m: sim.with_timing(paper_design, integrator=m) for m in ("rkc", "dopri5")}
+    runs = {m: sim.run_lockstep(d) for m, d in designs.items()}
+    verdicts = {m: sim.verdict(r, designs[m]) for m, r in runs.items()}
+    assert all(v.ok for v in verdicts.values())
+    assert {v.timing.integrator for v in verdicts.values()} == {"rkc", "dopri5"}
+    for a, b in zip(verdicts["rkc"].tasks, verdicts["dopri5"].tasks):
+        assert abs(a.least_robustness - b.least_robustness) < 10 * AGREE
+    assert np.abs(runs["rkc"].X - runs["dopri5"].X).max() < AGREE
+
+
+@pytest.mark.ci  # 64 robots to their horizon, twice
+def test_on_a_stiff_swarm_rkc_holds_with_a_fraction_of_the_evaluations():
+    """The generated 64-robot grid sits near its funnels' edges for seconds: the onboard
+    loop's Jacobian has real eigenvalues down to about -1e5 1/s, where Dormand-Prince is
+    held by its stability. Both integrators hold the verdict and agree on the states;
+    RKC needs at most a fifth of the right-hand sides (measured: 71,761 against 692,450)."""
+    from swarm_runtime.core import design as designs, generate, scenario
+    d = designs.design(scenario.loads(generate.grid_scenario(64)))
+    assert d.ok
+    runs = {m: sim.run_lockstep(d, integrator=m) for m in ("rkc", "dopri5")}
+    for m, r in runs.items():
+        v = sim.verdict(r, d)
+        assert v.ok, (m, v.message)
+        assert r.counters["onboard_funnel_violations"] == 0
+    assert np.abs(runs["rkc"].X - runs["dopri5"].X).max() < 10 * AGREE
+    rhs = {m: r.counters["integrator_rhs"] for m, r in runs.items()}
+    assert 5 * rhs["rkc"] < rhs["dopri5"], rhs

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from swarm_runtime.core import jsonio, sim
+from swarm_runtime.core import jsonio, scenario, sim
 from swarm_runtime.runtime import launcher
 from swarm_runtime.core.errors import SwarmError
 from swarm_runtime.core.verdict import COUNTERS, DistributedReport, Verdict, VerdictError
@@ -141,6 +141,8 @@ DAMAGE = [
     ("a used_by of strings", _set(("estimates", 0, "used_by"), [2, "3"]),
      "estimates[0].used_by[1]", "integer"),
     ("a tick of text", _set(("timing", "tick"), "5 ms"), "timing.tick", "number"),
+    ("an integrator of a number", _set(("timing", "integrator"), 5), "timing.integrator",
+     "string"),
     ("tasks not a list", _set(("tasks",), {"1": {}}), "tasks", "list"),
     ("a bool for a count", _set(("status",), True), "status", "integer"),
     ("an unknown field", _set(("verdict",), "ok"), "verdict", "not a field"),
@@ -165,6 +167,17 @@ def test_a_damaged_verdict_is_an_error_naming_its_field(distributed, change, fie
     assert caught.value.field == field
     assert f"verdict: {field}: " in str(caught.value) and says in str(caught.value)
     assert isinstance(caught.value, SwarmError) and isinstance(caught.value, ValueError)
+
+
+def test_a_verdict_of_an_older_version_without_its_integrator_reads_as_dopri5(distributed):
+    """Verdicts written before the world had a choice of integrator ran Dormand-Prince."""
+    launch, _ = distributed
+    data = json.loads((launch.out / "verdict.json").read_text())
+    from conftest import PAPER16_PATH
+    assert Verdict.from_json(copy.deepcopy(data)).timing.integrator == \
+        scenario.load(PAPER16_PATH).integrator
+    del data["timing"]["integrator"]
+    assert Verdict.from_json(data).timing.integrator == "dopri5"
 
 
 @pytest.mark.parametrize("not_a_verdict", [[], "verdict", None, 3])

@@ -161,8 +161,9 @@ def print_verdict(v: Verdict) -> None:
     c = v.counters
     # The design may have lowered the scenario's tick: the verdict says what ran.
     run = v.timing
-    timing = (f"tick {run.tick * 1e3:g} ms, substep {run.substep * 1e3:g} ms, hold {run.hold}"
-              if v.mode != "continuous" else f"BDF, {c.get('nfev', 0)} rhs evaluations")
+    timing = (f"tick {run.tick * 1e3:g} ms, substep {run.substep * 1e3:g} ms, hold {run.hold}, "
+              f"{run.integrator}" if v.mode != "continuous"
+              else f"BDF, {c.get('nfev', 0)} rhs evaluations")
     print(f"{v.scenario}: {v.mode} ({timing}), {v.ticks} samples, wall {v.wall_time_s:.2f} s")
     print(f"{'task':<7}{'window':<10}{'least robustness':>18}  held")
     for t in v.tasks:

@@ -359,6 +359,24 @@ def _onboard_inputs(tt, xx, t_k, S, ramp_rows, start, slope, mute, eta, bank, ev
             U[i] = 0.0
 
 
+@njit(cache=True)
+def _monitor_substep(m, t_end, x, zoh, t_k, S, ramp_rows, start, slope, mute, eta, bank,
+                     evaluator, u_max, C, omni, terms, rb, gb, e, G, U, truth_bank, truth,
+                     e_min, e_max):
+    """At the end of substep m: every task's exact robustness at x, and in ZOH mode the
+    onboard law's funnels (evaluated with the tick-k view held, to monitor; U is kept)."""
+    if truth.shape[1] > 0:
+        exact_robustness(x, *truth_bank, truth[m])
+    if zoh:
+        U_save = U.copy()
+        _onboard_inputs(t_end, x, t_k, S, ramp_rows[:0], start, slope, mute, eta, bank,
+                        evaluator, u_max, C, omni, terms, rb, gb, e, G, U)
+        for q in range(e.size):
+            e_min[q] = min(e_min[q], e[q])
+            e_max[q] = max(e_max[q], e[q])
+        U[:] = U_save
+
+
 # Dormand-Prince 5(4): nodes, stages, the 5th-order weights (= the last stage row, so
 # the last stage is the next step's first) and the error weights (5th minus 4th order).
 _DP_C = np.array([0.0, 1 / 5, 3 / 10, 4 / 5, 8 / 9, 1.0, 1.0])
@@ -401,7 +419,8 @@ def advance(X, t_k, h_max, substeps, zoh, U_zoh, S, ramp_rows, start, slope, mut
     inputs ``U_zoh`` are held, and the law is evaluated at each substep's end only to
     monitor the funnels. ``truth[m]``: every task's exact robustness at the true states
     at the end of substep m. ``steps``: [accepted, rejected, failed (1 if the step fell
-    below MIN_STEP: x is then not finite or the law too stiff to follow)].
+    below MIN_STEP: x is then not finite or the law too stiff to follow), right-hand
+    sides evaluated].
     ``control``: the step size controller's state, carried from tick to tick and updated
     in place: [the next step, the last accepted error (PI control), 1 if the last step was
     rejected]; [h_max, 1e-4, 0] before the first tick.
@@ -455,6 +474,7 @@ def advance(X, t_k, h_max, substeps, zoh, U_zoh, S, ramp_rows, start, slope, mut
                 coupling(xx, gains, sign, eps, drift)
                 disturbance(amp, freq, phase, tt, w)
                 rates(xx, U, G, drift, w, k[stage])
+                steps[3] += 1
             # xx is the 5th-order solution (the last stage is evaluated there).
             err = 0.0
             for i in range(N):
@@ -493,18 +513,302 @@ def advance(X, t_k, h_max, substeps, zoh, U_zoh, S, ramp_rows, start, slope, mut
                     steps[2] = 1
         if steps[2] != 0:
             break
-        if truth.shape[1] > 0:
-            exact_robustness(x, *truth_bank, truth[m])
-        if zoh:
-            U_save = U.copy()
-            _onboard_inputs(t_end, x, t_k, S, ramp_rows[:0], start, slope, mute, eta, bank,
-                            evaluator, u_max, C, omni, terms, rb, gb, e, G, U)
-            for q in range(n_inst):
-                e_min[q] = min(e_min[q], e[q])
-                e_max[q] = max(e_max[q], e[q])
-            U[:] = U_save
+        _monitor_substep(m, t_end, x, zoh, t_k, S, ramp_rows, start, slope, mute, eta, bank,
+                         evaluator, u_max, C, omni, terms, rb, gb, e, G, U, truth_bank, truth,
+                         e_min, e_max)
     control[0], control[1], control[2] = h, err_old, 1.0 if rejected_last else 0.0
     return x
+
+
+# --- the world's integrator for stiff ticks: Runge-Kutta-Chebyshev (integrator = "rkc") ---
+#
+# Where a task's funnel error nears its edge, the onboard law's gain grows as 1/(1 + e)^2
+# and the loop gets stiff: on the generated 64-robot grid, the Jacobian of the onboard
+# right-hand side has eigenvalues down to -1.07e5 1/s, all of them real (a finite-difference
+# Jacobian at the costliest ticks: no imaginary part on any |lambda| > 1000). Dormand-Prince
+# (``advance``) is then held by its stability, about 50 us a step, 700 right-hand
+# sides a tick. A Chebyshev method's stability interval on the negative real axis grows as
+# the square of its stage count s (about 0.65 s^2), so it steps at the substep with s near
+# 10 there, and at s = 2 where the loop is not stiff.
+#
+# The method is RKC, second order, damping 2/13, with its embedded error estimate and
+# step-size rule, after B. P. Sommeijer, L. F. Shampine and J. G. Verwer, "RKC: an explicit
+# solver for parabolic PDEs", J. Comput. Appl. Math. 88 (1998) 315-326 (their RKC.f). The
+# spectral radius that sets s is estimated by their nonlinear power method, warm-started
+# from the last tick's vector, again after a rejected step and every ``REESTIMATE`` steps.
+#
+# Same contract as ``advance``: one tick in one call, steps ending on the substep grid, the
+# funnels monitored at every right-hand side of an accepted step (onboard hold) and the
+# exact robustness after every substep. It lives in this file because numba's on-disk cache
+# sees a change to its own file only, not to a kernel it calls from another one.
+
+DAMPING = 2.0 / 13.0   # w0 = 1 + DAMPING / s^2 (RKC.f)
+MAX_STAGES = 200       # above this the step is shortened instead
+REESTIMATE = 25        # accepted steps between two spectral radius estimates (RKC.f)
+POWER_ITERATIONS = 50  # of the nonlinear power method, at most
+# control: [next step, last accepted error, 1 if the last step was rejected, spectral
+# radius (0: none yet), accepted steps since it was estimated, last accepted step]
+RKC_CONTROL_SIZE = 6
+
+
+@njit(cache=True)
+def _rhs(tt, xx, out, zoh, t_k, U, G, S, ramp_rows, start, slope, mute, eta, bank,
+         evaluator, u_max, C, omni, gains, sign, eps, amp, freq, phase, terms, rb, gb, e,
+         drift, w):
+    """x' at (tt, xx) into ``out``: the same terms as ``kernels.advance``'s stages."""
+    if zoh:
+        input_matrices(C, omni, xx, G)
+    else:
+        _onboard_inputs(tt, xx, t_k, S, ramp_rows, start, slope, mute, eta, bank, evaluator,
+                        u_max, C, omni, terms, rb, gb, e, G, U)
+    coupling(xx, gains, sign, eps, drift)
+    disturbance(amp, freq, phase, tt, w)
+    rates(xx, U, G, drift, w, out)
+
+
+@njit(cache=True)
+def _norm(a):
+    acc = 0.0
+    for i in range(a.shape[0]):
+        for c in range(a.shape[1]):
+            acc += a[i, c] * a[i, c]
+    return math.sqrt(acc)
+
+
+@njit(cache=True)
+def advance_rkc(X, t_k, h_max, substeps, zoh, U_zoh, S, ramp_rows, start, slope, mute, eta,
+                bank, evaluator, u_max, C, omni, gains, sign, eps, amp, freq, phase,
+                truth_bank, e_min, e_max, truth, steps, control, vector):
+    """Integrate one tick, [t_k, t_k + substeps h_max), and return x(t_k + tick).
+
+    ``control`` (RKC_CONTROL_SIZE) and ``vector`` (the power method's last direction, shape
+    of X) carry from tick to tick and are updated in place; zeros before the first tick.
+    The other arguments are ``advance``'s.
+    """
+    N, n = X.shape
+    n_inst = evaluator.size
+    terms = np.empty((n_inst, n))
+    rb = np.empty(n_inst)
+    gb = np.empty(n_inst)
+    e = np.empty(n_inst)
+    G = np.empty_like(C)
+    U = np.empty((N, n))
+    drift = np.empty((N, n))
+    w = np.empty((N, n))
+    fn = np.empty((N, n))
+    fn1 = np.empty((N, n))
+    F = np.empty((N, n))
+    y = np.empty((N, n))
+    yjm1 = np.empty((N, n))
+    yjm2 = np.empty((N, n))
+    v = np.empty((N, n))
+    step_min = np.empty(n_inst)
+    step_max = np.empty(n_inst)
+    x = X.copy()
+    if zoh:
+        for i in range(N):
+            for c in range(n):
+                U[i, c] = 0.0 if mute[i] else U_zoh[i, c]
+        for q in range(ramp_rows.size):
+            S[ramp_rows[q]] = start[q]
+    h = min(h_max, control[0]) if control[0] > 0.0 else h_max
+    err_old = control[1]
+    rejected_last = control[2] != 0.0
+    sprad = control[3]
+    since = int(control[4])
+    h_old = control[5]
+    t = t_k
+    # f at the step's start, and the funnels there (an accepted state: the tick's start)
+    _rhs(t, x, fn, zoh, t_k, U, G, S, ramp_rows, start, slope, mute, eta, bank, evaluator,
+         u_max, C, omni, gains, sign, eps, amp, freq, phase, terms, rb, gb, e, drift, w)
+    steps[3] += 1
+    if not zoh:
+        for q in range(n_inst):
+            e_min[q] = min(e_min[q], e[q])
+            e_max[q] = max(e_max[q], e[q])
+    estimate = sprad <= 0.0  # then after a rejection, and every REESTIMATE steps
+    for m in range(substeps):
+        t_end = t_k + (m + 1) * h_max
+        while t < t_end and steps[2] == 0:
+            if estimate or since >= REESTIMATE:
+                sprad = _spectral_radius(t, x, fn, v, vector, y, sprad, zoh, t_k, U, G, S,
+                                         ramp_rows, start, slope, mute, eta, bank, evaluator,
+                                         u_max, C, omni, gains, sign, eps, amp, freq, phase,
+                                         terms, rb, gb, e, drift, w, steps)
+                estimate, since = False, 0
+            h = min(h, h_max, t_end - t)
+            last = t + h >= t_end - 1e-15
+            s = 1 + int(math.sqrt(1.0 + 1.54 * h * sprad))
+            if s > MAX_STAGES:
+                s = MAX_STAGES
+                h = (s * s - 1.0) / (1.54 * sprad)
+                last = False
+                if h < MIN_STEP:  # too stiff to follow (as a step that underflows)
+                    steps[2] = 1
+                    break
+            s = max(s, 2)
+            # One RKC step of s stages (RKC.f, subroutine step).
+            w0 = 1.0 + DAMPING / (s * s)
+            temp1 = w0 * w0 - 1.0
+            temp2 = math.sqrt(temp1)
+            arg = s * math.log(w0 + temp2)
+            w1 = math.sinh(arg) * temp1 / (math.cosh(arg) * s * temp2 - w0 * math.sinh(arg))
+            bjm1 = 1.0 / (2.0 * w0) ** 2
+            bjm2 = bjm1
+            mus = w1 * bjm1
+            for i in range(N):
+                for c in range(n):
+                    yjm2[i, c] = x[i, c]
+                    yjm1[i, c] = x[i, c] + h * mus * fn[i, c]
+            thjm2, thjm1 = 0.0, mus
+            zjm1, zjm2, dzjm1, dzjm2, d2zjm1, d2zjm2 = w0, 1.0, 1.0, 0.0, 0.0, 0.0
+            for q in range(n_inst):
+                step_min[q] = np.inf
+                step_max[q] = -np.inf
+            for _j in range(2, s + 1):  # stages 2..s (stage 1 is above)
+                zj = 2.0 * w0 * zjm1 - zjm2
+                dzj = 2.0 * w0 * dzjm1 - dzjm2 + 2.0 * zjm1
+                d2zj = 2.0 * w0 * d2zjm1 - d2zjm2 + 4.0 * dzjm1
+                bj = d2zj / (dzj * dzj)
+                ajm1 = 1.0 - zjm1 * bjm1
+                mu = 2.0 * w0 * bj / bjm1
+                nu = -bj / bjm2
+                mus = mu * w1 / w0
+                _rhs(t + h * thjm1, yjm1, F, zoh, t_k, U, G, S, ramp_rows, start, slope,
+                     mute, eta, bank, evaluator, u_max, C, omni, gains, sign, eps, amp, freq,
+                     phase, terms, rb, gb, e, drift, w)
+                steps[3] += 1
+                if not zoh:
+                    for q in range(n_inst):
+                        step_min[q] = min(step_min[q], e[q])
+                        step_max[q] = max(step_max[q], e[q])
+                for i in range(N):
+                    for c in range(n):
+                        y[i, c] = (mu * yjm1[i, c] + nu * yjm2[i, c] + (1.0 - mu - nu) * x[i, c]
+                                   + h * mus * (F[i, c] - ajm1 * fn[i, c]))
+                thj = mu * thjm1 + nu * thjm2 + mus * (1.0 - ajm1)
+                yjm2[:] = yjm1
+                yjm1[:] = y
+                thjm2, thjm1 = thjm1, thj
+                bjm2, bjm1 = bjm1, bj
+                zjm2, zjm1 = zjm1, zj
+                dzjm2, dzjm1 = dzjm1, dzj
+                d2zjm2, d2zjm1 = d2zjm1, d2zj
+            # The embedded error estimate (RKC.f): 0.8 (y_n - y_{n+1}) + 0.4 h (f_n + f_{n+1}).
+            _rhs(t + h, y, fn1, zoh, t_k, U, G, S, ramp_rows, start, slope, mute, eta, bank,
+                 evaluator, u_max, C, omni, gains, sign, eps, amp, freq, phase, terms, rb, gb,
+                 e, drift, w)
+            steps[3] += 1
+            err = 0.0
+            for i in range(N):
+                for c in range(n):
+                    est = 0.8 * (x[i, c] - y[i, c]) + 0.4 * h * (fn[i, c] + fn1[i, c])
+                    scale = ATOL + RTOL * max(abs(x[i, c]), abs(y[i, c]))
+                    err += (est / scale) ** 2
+            err = math.sqrt(err / (N * n))
+            if err <= 1.0:  # accepted
+                if not zoh:
+                    for q in range(n_inst):
+                        e_min[q] = min(e_min[q], step_min[q], e[q])
+                        e_max[q] = max(e_max[q], step_max[q], e[q])
+                t = t_end if last else t + h
+                x[:] = y
+                fn[:] = fn1
+                steps[0] += 1
+                since += 1
+                # RKC.f's step-size rule (its error-per-step control with the last error).
+                fac = 10.0
+                if err_old <= 0.0 or h_old <= 0.0:
+                    e3 = err ** (1.0 / 3.0)
+                    if 0.8 < fac * e3:
+                        fac = 0.8 / e3
+                else:
+                    a = 0.8 * h * err_old ** (1.0 / 3.0)
+                    b = h_old * err ** (2.0 / 3.0)
+                    if a < fac * b:
+                        fac = a / b
+                grow = max(0.1, fac)
+                if rejected_last:
+                    grow = min(grow, 1.0)
+                err_old, h_old = err, h
+                rejected_last = False
+                h = min(h_max, h * grow)
+            else:  # rejected (a non-finite err rejects too)
+                steps[1] += 1
+                shrink = 0.1 if not err < math.inf else max(0.1, 0.8 / err ** (1.0 / 3.0))
+                rejected_last = True
+                estimate = True
+                h = h * shrink
+                if h < MIN_STEP:
+                    steps[2] = 1
+        if steps[2] != 0:
+            break
+        _monitor_substep(m, t_end, x, zoh, t_k, S, ramp_rows, start, slope, mute, eta, bank,
+                         evaluator, u_max, C, omni, terms, rb, gb, e, G, U, truth_bank, truth,
+                         e_min, e_max)
+    control[0], control[1], control[2] = h, err_old, 1.0 if rejected_last else 0.0
+    control[3], control[4], control[5] = sprad, since, h_old
+    return x
+
+
+@njit(cache=True)
+def _spectral_radius(t, x, fn, v, vector, fv, previous, zoh, t_k, U, G, S, ramp_rows, start,
+                     slope, mute, eta, bank, evaluator, u_max, C, omni, gains, sign, eps, amp,
+                     freq, phase, terms, rb, gb, e, drift, w, steps):
+    """1.2 times the spectral radius of df/dx at (t, x), by the nonlinear power method
+    (RKC.f, subroutine rkcrho), from the direction ``vector`` (updated in place).
+
+    A right-hand side that is not finite at the probe (a state outside a funnel) keeps
+    the ``previous`` estimate; the step's error control rejects what that gets wrong.
+    Each evaluation is counted in ``steps[3]``.
+    """
+    uround = 2.2e-16
+    sqrt_u = math.sqrt(uround)
+    ynrm = _norm(x)
+    vnrm = _norm(vector)
+    if ynrm != 0.0 and vnrm != 0.0:
+        dynrm = ynrm * sqrt_u
+        for i in range(x.shape[0]):
+            for c in range(x.shape[1]):
+                v[i, c] = x[i, c] + vector[i, c] * (dynrm / vnrm)
+    elif ynrm != 0.0:
+        dynrm = ynrm * sqrt_u
+        for i in range(x.shape[0]):
+            for c in range(x.shape[1]):
+                v[i, c] = x[i, c] * (1.0 + sqrt_u)
+    else:
+        dynrm = uround
+        for i in range(x.shape[0]):
+            for c in range(x.shape[1]):
+                v[i, c] = x[i, c] + (fn[i, c] * (dynrm / vnrm) if vnrm != 0.0 else dynrm)
+    sigma = 0.0
+    for it in range(POWER_ITERATIONS):
+        _rhs(t, v, fv, zoh, t_k, U, G, S, ramp_rows, start, slope, mute, eta, bank,
+             evaluator, u_max, C, omni, gains, sign, eps, amp, freq, phase, terms, rb, gb, e,
+             drift, w)
+        steps[3] += 1
+        dfnrm = 0.0
+        for i in range(x.shape[0]):
+            for c in range(x.shape[1]):
+                dfnrm += (fv[i, c] - fn[i, c]) ** 2
+        dfnrm = math.sqrt(dfnrm)
+        if not dfnrm < math.inf:
+            return previous if previous > 0.0 else 1.0 / MIN_STEP
+        sigma_last = sigma
+        sigma = dfnrm / dynrm
+        if it >= 1 and abs(sigma - sigma_last) <= max(sigma, 1e-10) * 0.01:
+            break
+        if dfnrm != 0.0:
+            for i in range(x.shape[0]):
+                for c in range(x.shape[1]):
+                    v[i, c] = x[i, c] + (fv[i, c] - fn[i, c]) * (dynrm / dfnrm)
+        else:  # no response along v: perturb one component and go on
+            i, c = divmod(it % x.size, x.shape[1])
+            v[i, c] = x[i, c] + dynrm
+    for i in range(x.shape[0]):
+        for c in range(x.shape[1]):
+            vector[i, c] = v[i, c] - x[i, c]
+    return 1.2 * sigma
 
 
 def _tiny_bank() -> tuple:
@@ -518,7 +822,7 @@ def _tiny_bank() -> tuple:
 
 WARM = {
     "agent": ("observer_tick", "funnel_evaluate", "robot_input"),
-    "world": ("advance", "exact_robustness", "funnel_evaluate", "input_matrices",
+    "world": ("advance", "advance_rkc", "exact_robustness", "funnel_evaluate", "input_matrices",
               "inputs_from_terms"),
 }
 
@@ -567,7 +871,16 @@ def warm(role: str | None = None) -> None:
                                    -1.0, 1e-4, np.zeros((1, 3, 1)), np.zeros((1, 3, 1)),
                                    np.zeros((1, 3, 1)), bank, np.full(1, np.inf),
                                    np.full(1, -np.inf), np.zeros((1, 1)),
-                                   np.zeros(3, np.int64), np.array([1e-3, 1e-4, 0.0])),
+                                   np.zeros(4, np.int64), np.array([1e-3, 1e-4, 0.0])),
+        "advance_rkc": lambda: advance_rkc(X, 0.0, 1e-3, 1, False, X.copy(), np.zeros((2, 3)),
+                                           np.zeros(0, np.int64), np.zeros((0, 3)),
+                                           np.zeros((0, 3)), ~b1, 1.0, bank, i1, 0.0,
+                                           np.eye(3)[None].copy(), ~b1, one, -1.0, 1e-4,
+                                           np.zeros((1, 3, 1)), np.zeros((1, 3, 1)),
+                                           np.zeros((1, 3, 1)), bank, np.full(1, np.inf),
+                                           np.full(1, -np.inf), np.zeros((1, 1)),
+                                           np.zeros(4, np.int64), np.zeros(RKC_CONTROL_SIZE),
+                                           np.zeros((1, 3))),
     }
     for name in names:
         calls[name]()

@@ -17,8 +17,10 @@ How an input is held over a tick (``Scenario.hold``):
   own estimate of it (``node.AgentLaws._hold``), so the onboard term differs from
   the mate's by that estimation error, bounded by delta (eq. (12)).
 
-The integrator is adaptive Dormand-Prince 5(4) with error control, its step at most
-``Scenario.substep`` (``kernels.advance``, which says why a fixed step is not enough).
+The integrator (``Scenario.integrator``) is adaptive, with error control, its step at most
+``Scenario.substep``: Dormand-Prince 5(4) by default (``kernels.advance``, which says why a
+fixed step is not enough), or Runge-Kutta-Chebyshev (``kernels.advance_rkc``) for loops that are
+stiff (a funnel error near its edge), whose eigenvalues are real and negative there.
 """
 
 from __future__ import annotations
@@ -43,7 +45,8 @@ class SubstepStats:
     e_max: np.ndarray
     times: np.ndarray
     rho_true: np.ndarray  # (substeps, tasks)
-    steps: np.ndarray     # integrator steps: accepted, rejected, failed (0 or 1)
+    steps: np.ndarray     # integrator steps: accepted, rejected, failed (0 or 1), and
+                          # right-hand sides evaluated
 
 
 class WorldPhysics:
@@ -59,8 +62,14 @@ class WorldPhysics:
         self.tick = s.tick
         self.substeps = max(1, int(round(s.tick / s.substep)))
         self.hold_mode = s.hold
-        # The integrator's step size controller, carried from tick to tick (kernels.advance).
-        self.step_control = np.array([s.tick / self.substeps, 1e-4, 0.0])
+        # The integrator's step size controller, carried from tick to tick (kernels.advance,
+        # kernels.advance_rkc; RKC also carries its power method's last direction).
+        self.integrator = s.integrator
+        if self.integrator == "rkc":
+            self.step_control = np.zeros(kernels.RKC_CONTROL_SIZE)
+            self.direction = np.zeros((self.N, self.n))
+        else:
+            self.step_control = np.array([s.tick / self.substeps, 1e-4, 0.0])
         self.u_max = s.u_max
         self._build_onboard_bank()
 
@@ -139,15 +148,17 @@ class WorldPhysics:
         e_min = np.full(self.bank.n_inst, np.inf)
         e_max = np.full(self.bank.n_inst, -np.inf)
         truth = np.zeros((self.substeps, len(self.task_agents)))
-        steps = np.zeros(3, np.int64)
+        steps = np.zeros(4, np.int64)  # accepted, rejected, failed, right-hand sides
         m, w = self.model, self.disturbance
-        X = kernels.advance(np.ascontiguousarray(X, dtype=float), float(t_k), h, self.substeps,
-                            self.hold_mode == "zoh", U, S, self.ramp_rows, start, slope, mute,
-                            float(self.bank.eta), self.bank.kernel_args, self.evaluator,
-                            self.u_max or 0.0, m.C, m.omni, m.gains, m.coupling_sign,
-                            m.coupling_epsilon, w.amp, w.freq, w.phase,
-                            self.truth.kernel_args, e_min, e_max, truth, steps,
-                            self.step_control)
+        args = (np.ascontiguousarray(X, dtype=float), float(t_k), h, self.substeps,
+                self.hold_mode == "zoh", U, S, self.ramp_rows, start, slope, mute,
+                float(self.bank.eta), self.bank.kernel_args, self.evaluator, self.u_max or 0.0,
+                m.C, m.omni, m.gains, m.coupling_sign, m.coupling_epsilon, w.amp, w.freq,
+                w.phase, self.truth.kernel_args, e_min, e_max, truth, steps, self.step_control)
+        if self.integrator == "rkc":
+            X = kernels.advance_rkc(*args, self.direction)
+        else:
+            X = kernels.advance(*args)
         return X, SubstepStats(e_min, e_max, t_k + h * np.arange(1, self.substeps + 1), truth,
                                steps)
 

@@ -168,6 +168,9 @@ class DisturbanceSpec:
                 f"{self.min_frequency}, {self.max_frequency}", "min_frequency")
 
 
+INTEGRATORS = ("dopri5", "rkc")  # the world's integrators (physics.WorldPhysics)
+
+
 @dataclass(frozen=True)
 class Scenario:
     name: str
@@ -181,6 +184,7 @@ class Scenario:
     tick: float = 0.01          # lockstep network tick [s]
     substep: float = 0.001      # the world's integration step inside a tick [s]
     hold: str = "onboard"       # how an input is held over a tick: "onboard" or "zoh"
+    integrator: str = "rkc"     # the world's: "rkc" (stiff-stable) or "dopri5" (physics.py)
     seed: int = 0
     u_max: float | None = None  # actuator bound |u_i| <= u_max; None: the paper's unbounded law
     description: str = ""
@@ -453,6 +457,8 @@ def validate(s: Scenario) -> None:
                                 f"graph.edges[{n}]")
     if s.hold not in ("onboard", "zoh"):
         raise ScenarioError(f"expected 'onboard' or 'zoh', got {s.hold!r}", "hold")
+    if s.integrator not in INTEGRATORS:
+        raise ScenarioError(f"expected 'dopri5' or 'rkc', got {s.integrator!r}", "integrator")
     owners = set()
     for n, t in enumerate(s.tasks):
         where = f"tasks[{n}]"

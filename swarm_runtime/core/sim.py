@@ -73,13 +73,15 @@ class RunResult:
 # --- lockstep ----------------------------------------------------------------------
 
 def run_lockstep(design: Design, horizon: float | None = None, tick: float | None = None,
-                 substep: float | None = None, hold: str | None = None) -> RunResult:
+                 substep: float | None = None, hold: str | None = None,
+                 integrator: str | None = None) -> RunResult:
     """Run the sampled-data lockstep scheme in one process; optional timing overrides.
 
     The world side is ``LockstepWorld`` and the agents are ``node.AgentLaws``: the same
     objects the world and agent processes run, with the network replaced by dicts.
     """
-    design = with_timing(design, horizon=horizon, tick=tick, substep=substep, hold=hold)
+    design = with_timing(design, horizon=horizon, tick=tick, substep=substep, hold=hold,
+                         integrator=integrator)
     world = LockstepWorld(design)
     ids = world.model.ids
     laws = {i: AgentLaws(design, i, world.model) for i in ids}
@@ -100,7 +102,8 @@ def run_lockstep(design: Design, horizon: float | None = None, tick: float | Non
 
 
 def with_timing(design: Design, **changes) -> Design:
-    """The design with some of the scenario's timing (horizon, tick, substep, hold) changed."""
+    """The design with some of the scenario's timing (horizon, tick, substep, hold,
+    integrator) changed."""
     changes = {k: v for k, v in changes.items() if v is not None}
     if not changes:
         return design
@@ -138,7 +141,8 @@ class LockstepWorld:
         self.fine_times: list[np.ndarray] = []
         self.fine_rho: list[np.ndarray] = []
         self.e_min = np.full(self.physics.bank.n_inst, np.inf)
-        self.steps = np.zeros(2, np.int64)  # the world integrator's accepted, rejected steps
+        # the world integrator's accepted and rejected steps, and its right-hand sides
+        self.steps = np.zeros(3, np.int64)
         self.e_max = np.full(self.physics.bank.n_inst, -np.inf)
         self.k = 0
         self.status, self.message = 0, ""
@@ -179,7 +183,7 @@ class LockstepWorld:
         self.fine_rho.append(stats.rho_true)
         np.minimum(self.e_min, stats.e_min, out=self.e_min)
         np.maximum(self.e_max, stats.e_max, out=self.e_max)
-        self.steps += stats.steps[:2]
+        self.steps += stats.steps[[0, 1, 3]]
         if stats.steps[2]:
             self.stop(3, f"the world's integrator could not follow the loop in the tick from "
                          f"t={self.t:.4f} s (its step fell below {kernels.MIN_STEP:g} s): the "
@@ -209,6 +213,7 @@ class LockstepWorld:
         result.wall_time = time.perf_counter() - self.started
         result.counters["integrator_steps"] = int(self.steps[0])
         result.counters["integrator_rejected"] = int(self.steps[1])
+        result.counters["integrator_rhs"] = int(self.steps[2])
         _count(result, self.design)
         return result
 
@@ -510,7 +515,7 @@ def verdict(result: RunResult, design: Design) -> Verdict:
         mode=result.mode, scenario=design.scenario.name, ok=bool(held),
         max_speed=top if np.isfinite(top) else None, speed_assumed=design.speed,
         timing=RunTiming(tick=design.scenario.tick, substep=design.scenario.substep,
-                         hold=design.scenario.hold),
+                         hold=design.scenario.hold, integrator=design.scenario.integrator),
         tasks=tuple(tasks), estimates=tuple(estimates),
         all_pairs_max_error_over_delta=all_ratio, all_pairs_max_xi_over_rho=all_e,
         # (ints when there is no sample: the JSON has always said [0, 0] then)

@@ -48,7 +48,8 @@ class VerdictError(SwarmError, ValueError):
 COUNTERS: dict[str, str] = {
     "ticks": "int", "observer_bound_violations": "int", "estimate_bound_violations": "int",
     "funnel_violations": "int", "onboard_funnel_violations": "int", "link_drops": "int",
-    "integrator_steps": "int", "integrator_rejected": "int", "nfev": "int", "njev": "int",
+    "integrator_steps": "int", "integrator_rejected": "int", "integrator_rhs": "int",
+    "nfev": "int", "njev": "int",
     "solver_observer_clipped": "int", "solver_funnel_clipped": "int",
     "messages_sent": "int", "messages_received": "int", "rejected": "int", "late": "int",
     "deadline_misses": "int", "decisions": "list", "faults_injected": "list",
@@ -123,14 +124,17 @@ class RunTiming:
     tick: float                       # lockstep tick [s]
     substep: float                    # the world's integration step inside a tick [s]
     hold: str                         # "onboard" or "zoh"
+    integrator: str = "dopri5"        # the world's: "dopri5" or "rkc"
 
     def to_json(self) -> dict:
-        return {"tick": self.tick, "substep": self.substep, "hold": self.hold}
+        return {"tick": self.tick, "substep": self.substep, "hold": self.hold,
+                "integrator": self.integrator}
 
     @classmethod
     def from_json(cls, data: Any, where: str = "timing") -> RunTiming:
-        r = _Fields(data, where, ("tick", "substep", "hold"))
-        return cls(tick=r.number("tick"), substep=r.number("substep"), hold=r.text("hold"))
+        r = _Fields(data, where, ("tick", "substep", "hold"), optional=("integrator",))
+        return cls(tick=r.number("tick"), substep=r.number("substep"), hold=r.text("hold"),
+                   integrator=r.text("integrator") if "integrator" in r.data else "dopri5")
 
 
 @dataclass(frozen=True)
@@ -315,19 +319,22 @@ def _counters(value: dict) -> dict[str, Any]:
 
 class _Fields:
     """The fields of one JSON object, read by name with the path of each in its errors;
-    ``names``: every field it must hold and no other (None: do not check the set)."""
+    ``names``: every field it must hold and no other (None: do not check the set) but
+    the ``optional`` ones (fields that verdicts of older versions lack)."""
 
-    def __init__(self, data: Any, where: str, names: tuple[str, ...] | None):
+    def __init__(self, data: Any, where: str, names: tuple[str, ...] | None,
+                 optional: tuple[str, ...] = ()):
         self.where = where
         self.data = _object(data, where or "the verdict")
         if names is not None:
             missing = [n for n in names if n not in self.data]
             if missing:
                 raise VerdictError("missing", self.path(missing[0]))
-            unknown = sorted(set(self.data) - set(names))
+            unknown = sorted(set(self.data) - set(names) - set(optional))
             if unknown:
                 raise VerdictError(f"not a field of the verdict (docs/runtime.md); the fields "
-                                   f"here are {', '.join(names)}", self.path(unknown[0]))
+                                   f"here are {', '.join(names + optional)}",
+                                   self.path(unknown[0]))
 
     def path(self, name: str) -> str:
         return f"{self.where}.{name}" if self.where else name

@@ -52,7 +52,7 @@ def pace(text: str) -> float | None:
     return value
 
 
-TIMING = ("tick", "substep", "horizon", "hold")
+TIMING = ("tick", "substep", "horizon", "hold", "integrator")
 
 
 def add_timing_flags(parser: argparse.ArgumentParser) -> None:
@@ -63,6 +63,8 @@ def add_timing_flags(parser: argparse.ArgumentParser) -> None:
         group.add_argument(f"--{name}", type=positive_float, metavar="S",
                            help=f"override the scenario's {what} [s]")
     group.add_argument("--hold", choices=("onboard", "zoh"), help="override the input hold")
+    group.add_argument("--integrator", choices=("dopri5", "rkc"),
+                       help="override the world's integrator (rkc: for stiff loops)")
 
 
 def timing_overrides(args) -> dict:

@@ -127,7 +127,8 @@ class Recorder:
         self.writer.metadata("scenario", {"toml": text, "name": s.name, "run": keys.run,
                                           "overrides": json.dumps({
                                               "tick": s.tick, "substep": s.substep,
-                                              "horizon": s.horizon, "hold": s.hold})})
+                                              "horizon": s.horizon, "hold": s.hold,
+                                              "integrator": s.integrator})})
         from ..core.design import design_to_dict
         self.writer.metadata("design", {"json": jsonio.dumps(design_to_dict(self.design),
                                                              indent=None)})
