@@ -18,9 +18,9 @@ How an input is held over a tick (``Scenario.hold``):
   the mate's by that estimation error, bounded by delta (eq. (12)).
 
 The integrator (``Scenario.integrator``) is adaptive, with error control, its step at most
-``Scenario.substep``: Dormand-Prince 5(4) by default (``kernels.advance``, which says why a
-fixed step is not enough), or Runge-Kutta-Chebyshev (``kernels.advance_rkc``) for loops that are
-stiff (a funnel error near its edge), whose eigenvalues are real and negative there.
+``Scenario.substep``: Runge-Kutta-Chebyshev by default (``kernels.advance_rkc``), stable
+where the loop is stiff (a funnel error near its edge, with real negative eigenvalues), or
+Dormand-Prince 5(4) (``kernels.advance``, which says why a fixed step is not enough).
 """
 
 from __future__ import annotations
