@@ -211,3 +211,54 @@ def test_on_a_stiff_swarm_rkc_holds_with_a_fraction_of_the_evaluations():
     assert np.abs(runs["rkc"].X - runs["dopri5"].X).max() < 10 * AGREE
     rhs = {m: r.counters["integrator_rhs"] for m, r in runs.items()}
     assert 5 * rhs["rkc"] < rhs["dopri5"], rhs
+
+
+@pytest.mark.ci  # 64 robots for 2.6 s, and a 192-column Jacobian
+def test_rkc_estimates_the_spectral_radius_of_the_stiff_loop():
+    """The stage count comes from the spectral radius of df/dx, which RKC's power method
+    estimates. Known answer: the eigenvalues of a finite-difference Jacobian of the same
+    right-hand side (physics.py's onboard inputs and rates, in numpy), at a tick of the
+    64-robot grid where the loop is stiff (|lambda| about 6.6e4 1/s)."""
+    from swarm_runtime.core import design as designs, generate, kernels, scenario
+    from swarm_runtime.core.physics import WorldPhysics
+    d = designs.design(scenario.loads(generate.grid_scenario(64)))
+    seen = []
+    advance = WorldPhysics.advance
+
+    def keep(self, X, t_k, controls, silent=()):
+        seen[:] = [(self, X.copy(), t_k, controls)]
+        return advance(self, X, t_k, controls, silent)
+
+    WorldPhysics.advance = keep
+    try:
+        sim.run_lockstep(d, horizon=2.5)
+    finally:
+        WorldPhysics.advance = advance
+    ph, X, t_k, controls = seen[0]
+    S, start, slope = ph._load_holds(t_k, controls)
+    S[ph.ramp_rows] = start
+
+    def f(x):
+        U, _, G = ph.onboard_inputs(t_k, x.reshape(X.shape), S.copy())
+        return ph.rates(t_k, x.reshape(X.shape), U, G).ravel()
+
+    x0, f0 = X.ravel(), f(X.ravel())
+    J = np.empty((x0.size, x0.size))
+    for j in range(x0.size):
+        dx = 1e-7 * max(1.0, abs(x0[j]))
+        J[:, j] = (f(x0 + dx * np.eye(x0.size)[j]) - f0) / dx
+    radius = np.abs(np.linalg.eigvals(J)).max()
+    assert radius > 1e4, "the tick is stiff"
+    # The kernel's estimate at the same point (1.2 times the radius, RKC.f's margin).
+    m, w, bank = ph.model, ph.disturbance, ph.bank
+    N, n, q = ph.N, ph.n, bank.n_inst
+    scratch = [np.empty((N, n)) for _ in range(5)]
+    fn = f0.reshape(X.shape).copy()
+    estimate = kernels._spectral_radius(
+        t_k, X.copy(), fn, scratch[0], np.zeros((N, n)), scratch[1], 0.0, False, t_k,
+        np.empty((N, n)), np.empty_like(m.C), S.copy(), ph.ramp_rows, start, slope,
+        np.zeros(N, np.bool_), float(bank.eta), bank.kernel_args, ph.evaluator,
+        ph.u_max or 0.0, m.C, m.omni, m.gains, m.coupling_sign, m.coupling_epsilon, w.amp,
+        w.freq, w.phase, np.empty((q, n)), np.empty(q), np.empty(q), np.empty(q),
+        scratch[2], scratch[3], np.zeros(4, np.int64))
+    assert estimate == pytest.approx(1.2 * radius, rel=0.05)

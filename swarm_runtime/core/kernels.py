@@ -760,6 +760,7 @@ def _spectral_radius(t, x, fn, v, vector, fv, previous, zoh, t_k, U, G, S, ramp_
 
     A right-hand side that is not finite at the probe (a state outside a funnel) keeps
     the ``previous`` estimate; the step's error control rejects what that gets wrong.
+    Where x is 0 the probe starts from ``vector`` scaled to the perturbation, as RKC.f.
     Each evaluation is counted in ``steps[3]``.
     """
     uround = 2.2e-16
@@ -780,8 +781,9 @@ def _spectral_radius(t, x, fn, v, vector, fv, previous, zoh, t_k, U, G, S, ramp_
         dynrm = uround
         for i in range(x.shape[0]):
             for c in range(x.shape[1]):
-                v[i, c] = x[i, c] + (fn[i, c] * (dynrm / vnrm) if vnrm != 0.0 else dynrm)
-    sigma = 0.0
+                v[i, c] = x[i, c] + (vector[i, c] * (dynrm / vnrm) if vnrm != 0.0 else dynrm)
+    sigma = largest = 0.0
+    converged = False
     for it in range(POWER_ITERATIONS):
         _rhs(t, v, fv, zoh, t_k, U, G, S, ramp_rows, start, slope, mute, eta, bank,
              evaluator, u_max, C, omni, gains, sign, eps, amp, freq, phase, terms, rb, gb, e,
@@ -796,7 +798,11 @@ def _spectral_radius(t, x, fn, v, vector, fv, previous, zoh, t_k, U, G, S, ramp_
             return previous if previous > 0.0 else 1.0 / MIN_STEP
         sigma_last = sigma
         sigma = dfnrm / dynrm
+        if not sigma < math.inf:  # dynrm below the normal range
+            return previous if previous > 0.0 else 1.0 / MIN_STEP
+        largest = max(largest, sigma)
         if it >= 1 and abs(sigma - sigma_last) <= max(sigma, 1e-10) * 0.01:
+            converged = True
             break
         if dfnrm != 0.0:
             for i in range(x.shape[0]):
@@ -808,7 +814,9 @@ def _spectral_radius(t, x, fn, v, vector, fv, previous, zoh, t_k, U, G, S, ramp_
     for i in range(x.shape[0]):
         for c in range(x.shape[1]):
             vector[i, c] = v[i, c] - x[i, c]
-    return 1.2 * sigma
+    # Not converged (RKC.f gives up there): the largest estimate seen, since too few
+    # stages is what makes a step unstable.
+    return 1.2 * (sigma if converged else largest)
 
 
 def _tiny_bank() -> tuple:
