@@ -26,6 +26,10 @@ x-image: &image
     SWARM_RUN: compose-secure
     SWARM_MODE: client
     SWARM_CONNECT: tls/router:7447
+    # At most this many times real time (the world's --pace; max: as fast as it goes).
+    SWARM_PACE: ${SWARM_PACE:-max}
+    # How each process shares the cores (--scheduling): batch (SCHED_BATCH) or inherit.
+    SWARM_SCHEDULING: ${SWARM_SCHEDULING:-batch}
 
 x-swarm: &swarm
   <<: *image

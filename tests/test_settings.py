@@ -143,3 +143,14 @@ def test_a_process_of_the_run_shares_the_cores_as_told(policy, started, want):
                           capture_output=True, text=True, cwd=ROOT, timeout=60)
     assert done.returncode == 0, done.stderr
     assert [int(x) for x in done.stdout.split()] == [getattr(os, want)] * 3
+
+
+@pytest.mark.parametrize("command", ["up", "bench"])
+def test_a_bad_scheduling_variable_is_named_before_anything_starts(command):
+    """swarm up and swarm bench start processes that each read $SWARM_SCHEDULING: a bad
+    value is named at once, not after the world's log and a connect timeout."""
+    done = subprocess.run([sys.executable, "-m", "swarm_runtime.cli", command, PAPER16],
+                          capture_output=True, text=True, cwd=ROOT, timeout=60,
+                          env=dict(os.environ, SWARM_SCHEDULING="fast"))
+    assert done.returncode == 2 and "Traceback" not in done.stderr
+    assert "$SWARM_SCHEDULING): expected batch or inherit, got 'fast'" in done.stderr

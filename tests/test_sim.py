@@ -262,3 +262,8 @@ def test_rkc_estimates_the_spectral_radius_of_the_stiff_loop():
         w.freq, w.phase, np.empty((q, n)), np.empty(q), np.empty(q), np.empty(q),
         scratch[2], scratch[3], np.zeros(4, np.int64))
     assert estimate == pytest.approx(1.2 * radius, rel=0.05)
+
+
+def test_an_integrator_the_world_does_not_have_is_refused(paper_design):
+    with pytest.raises(ValueError, match="integrator 'RKC': expected one of"):
+        sim.run_lockstep(paper_design, integrator="RKC", horizon=0.1)

@@ -3,6 +3,7 @@ text it prints is shaped in ``report.py``."""
 
 from __future__ import annotations
 
+import os
 import signal
 import sys
 import time
@@ -103,10 +104,17 @@ def _check_port_free(port: int, flag: str, why: str) -> None:
                                 f"{why}", flag) from None
 
 
+def _check_scheduling_variable() -> None:
+    """$SWARM_SCHEDULING, read by every process a launch starts: named here, not in a log."""
+    from ..runtime.transport import ENV_SCHEDULING, check_scheduling
+    check_scheduling(os.environ.get(ENV_SCHEDULING) or "batch")
+
+
 def cmd_up(args) -> int:
     from ..runtime import launcher
     from ..tools.recording import coverage_gap
     from ..core import scenario
+    _check_scheduling_variable()
     s = scenario.load(args.scenario, **timing_overrides(args))
     if args.port is not None:
         _check_port_free(args.port, "--port", "the world listens there")
@@ -189,6 +197,7 @@ def cmd_bench(args) -> int:
     if (args.scenario is None) == (args.agents is None):
         raise SwarmError("give a scenario file or --agents N (a generated grid swarm), "
                          "not both and not neither")
+    _check_scheduling_variable()
     generated = None
     if args.agents is not None:
         generated = tempfile.TemporaryDirectory()

@@ -34,6 +34,7 @@ from .dynamics import Disturbance, SwarmModel
 from . import kernels
 from .laws import FunnelBank, TaskInstance
 from .node import ControlMessage
+from .scenario import INTEGRATORS
 
 
 @dataclass
@@ -65,6 +66,8 @@ class WorldPhysics:
         # The integrator's step size controller, carried from tick to tick (kernels.advance,
         # kernels.advance_rkc; RKC also carries its power method's last direction).
         self.integrator = s.integrator
+        if self.integrator not in INTEGRATORS:
+            raise ValueError(f"integrator {self.integrator!r}: expected one of {INTEGRATORS}")
         if self.integrator == "rkc":
             self.step_control = np.zeros(kernels.RKC_CONTROL_SIZE)
             self.direction = np.zeros((self.N, self.n))

@@ -149,6 +149,14 @@ def add_process_flags(parser: argparse.ArgumentParser) -> None:
 ENV_SCHEDULING = "SWARM_SCHEDULING"  # the default of --scheduling, for every process
 
 
+def check_scheduling(policy: str) -> None:
+    """A SwarmError unless ``policy`` is one --scheduling takes (``swarm up`` checks
+    $SWARM_SCHEDULING with it before it starts the processes that read it)."""
+    if policy not in ("batch", "inherit"):
+        raise SwarmError(f"--scheduling (or ${ENV_SCHEDULING}): expected batch or inherit, "
+                         f"got {policy!r}")
+
+
 def share_the_cores(policy: str) -> None:
     """Run this process, and every thread it starts, under ``policy``.
 
@@ -161,12 +169,10 @@ def share_the_cores(policy: str) -> None:
     same. Applied to the threads already running (numpy's, Zenoh's if opened) by their
     ids; threads started later inherit it. Only threads under the default policy change:
     a real-time policy given with ``chrt`` stays. ``inherit`` changes nothing. Where the
-    platform has no such policy (not Linux), or refuses it, the process runs as it is and
-    says so.
+    platform has no such policy (not Linux) the process runs as it is; where it refuses
+    it, the process runs as it is and says so.
     """
-    if policy not in ("batch", "inherit"):
-        raise SwarmError(f"--scheduling (or ${ENV_SCHEDULING}): expected batch or inherit, "
-                         f"got {policy!r}")
+    check_scheduling(policy)
     batch = getattr(os, "SCHED_BATCH", None)
     if policy == "inherit" or batch is None:
         return

@@ -106,7 +106,9 @@ def load_scenario(rec: Recording):
         s = scenario.loads(meta["toml"], source=f"{rec.path} metadata")
         overrides = json.loads(meta.get("overrides", "{}"))
         if overrides:
-            s = s.replace(**overrides)
+            # Recordings of older versions name no integrator: their world ran Dormand-Prince
+            # (as their verdicts read, verdict.RunTiming).
+            s = s.replace(**{"integrator": "dopri5", **overrides})
             scenario.validate(s)
     except (ValueError, TypeError) as exc:  # ScenarioError is a ValueError
         # A byte changed on disk inside the metadata is damage, not a bad scenario.
