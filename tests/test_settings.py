@@ -136,9 +136,9 @@ print(os.sched_getscheduler(before.native_id), os.sched_getscheduler(0))
     ("batch", "SCHED_OTHER", "SCHED_BATCH"), ("inherit", "SCHED_OTHER", "SCHED_OTHER"),
     ("batch", "SCHED_IDLE", "SCHED_IDLE"), ("inherit", "SCHED_BATCH", "SCHED_BATCH")])
 def test_a_process_of_the_run_shares_the_cores_as_told(policy, started, want):
-    """--scheduling batch: the threads running before (numpy's, Zenoh's) and those started
-    after (an inbox's watchdog) all move from the default policy to SCHED_BATCH, and a
-    policy given on purpose stays; inherit leaves them as started."""
+    """--scheduling batch: a thread running before the call (as Zenoh's are) and one
+    started after (as an inbox's watchdog is) both move from the default policy to
+    SCHED_BATCH, and a policy given on purpose stays; inherit leaves them as started."""
     done = subprocess.run([sys.executable, "-c", BATCH_CHECK, policy, started],
                           capture_output=True, text=True, cwd=ROOT, timeout=60)
     assert done.returncode == 0, done.stderr

@@ -106,7 +106,7 @@ def _check_port_free(port: int, flag: str, why: str) -> None:
 
 def _check_scheduling_variable() -> None:
     """$SWARM_SCHEDULING, read by every process a launch starts: named here, not in a log."""
-    from ..runtime.transport import ENV_SCHEDULING, check_scheduling
+    from ..runtime.flags import ENV_SCHEDULING, check_scheduling
     check_scheduling(os.environ.get(ENV_SCHEDULING) or "batch")
 
 

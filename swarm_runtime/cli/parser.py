@@ -3,11 +3,11 @@
 from __future__ import annotations
 
 import argparse
-import os
 
 from .. import __version__
 from ..core.errors import SwarmError
-from ..runtime.flags import add_timing_flags, pace, positive_float, positive_int
+from ..runtime.flags import add_scheduling_flag, add_timing_flags, pace, positive_float, \
+    positive_int
 
 
 def add_run_secure_flag(p, what: str = "") -> None:
@@ -165,10 +165,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "--scenario and --run")
     p.add_argument("--scenario", help="secure mode: the scenario whose graph gives the rules")
     p.add_argument("--run", default="default", help="secure mode: the run id the rules cover")
-    p.add_argument("--scheduling", default=os.environ.get("SWARM_SCHEDULING") or "batch",
-                   metavar="POLICY",
-                   help="CPU scheduling, as every process of a run: batch or inherit "
-                        "(default: $SWARM_SCHEDULING, else batch)")
+    add_scheduling_flag(p)  # it carries every message of the run
     return parser
 
 

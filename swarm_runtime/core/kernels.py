@@ -360,6 +360,22 @@ def _onboard_inputs(tt, xx, t_k, S, ramp_rows, start, slope, mute, eta, bank, ev
 
 
 @njit(cache=True)
+def _rhs(tt, xx, out, zoh, t_k, U, G, S, ramp_rows, start, slope, mute, eta, bank,
+         evaluator, u_max, C, omni, gains, sign, eps, amp, freq, phase, terms, rb, gb, e,
+         drift, w):
+    """x' at (tt, xx) into ``out``: the onboard law's inputs (or the held ones, ZOH, with
+    g(x) at xx), the coupling, the disturbance; the instances' e are left in ``e``."""
+    if zoh:
+        input_matrices(C, omni, xx, G)
+    else:
+        _onboard_inputs(tt, xx, t_k, S, ramp_rows, start, slope, mute, eta, bank, evaluator,
+                        u_max, C, omni, terms, rb, gb, e, G, U)
+    coupling(xx, gains, sign, eps, drift)
+    disturbance(amp, freq, phase, tt, w)
+    rates(xx, U, G, drift, w, out)
+
+
+@njit(cache=True)
 def _monitor_substep(m, t_end, x, zoh, t_k, S, ramp_rows, start, slope, mute, eta, bank,
                      evaluator, u_max, C, omni, terms, rb, gb, e, G, U, truth_bank, truth,
                      e_min, e_max):
@@ -465,16 +481,12 @@ def advance(X, t_k, h_max, substeps, zoh, U_zoh, S, ramp_rows, start, slope, mut
                         for j in range(stage):
                             acc += h * _DP_A[stage, j] * k[j, i, c]
                         xx[i, c] = acc
-                if zoh:
-                    input_matrices(C, omni, xx, G)
-                else:
-                    _onboard_inputs(tt, xx, t_k, S, ramp_rows, start, slope, mute, eta, bank,
-                                    evaluator, u_max, C, omni, terms, rb, gb, e, G, U)
-                    stage_e[stage] = e
-                coupling(xx, gains, sign, eps, drift)
-                disturbance(amp, freq, phase, tt, w)
-                rates(xx, U, G, drift, w, k[stage])
+                _rhs(tt, xx, k[stage], zoh, t_k, U, G, S, ramp_rows, start, slope, mute, eta,
+                     bank, evaluator, u_max, C, omni, gains, sign, eps, amp, freq, phase, terms,
+                     rb, gb, e, drift, w)
                 steps[3] += 1
+                if not zoh:
+                    stage_e[stage] = e
             # xx is the 5th-order solution (the last stage is evaluated there).
             err = 0.0
             for i in range(N):
@@ -549,21 +561,6 @@ POWER_ITERATIONS = 50  # of the nonlinear power method, at most
 # control: [next step, last accepted error, 1 if the last step was rejected, spectral
 # radius (0: none yet), accepted steps since it was estimated, last accepted step]
 RKC_CONTROL_SIZE = 6
-
-
-@njit(cache=True)
-def _rhs(tt, xx, out, zoh, t_k, U, G, S, ramp_rows, start, slope, mute, eta, bank,
-         evaluator, u_max, C, omni, gains, sign, eps, amp, freq, phase, terms, rb, gb, e,
-         drift, w):
-    """x' at (tt, xx) into ``out``: the same terms as ``kernels.advance``'s stages."""
-    if zoh:
-        input_matrices(C, omni, xx, G)
-    else:
-        _onboard_inputs(tt, xx, t_k, S, ramp_rows, start, slope, mute, eta, bank, evaluator,
-                        u_max, C, omni, terms, rb, gb, e, G, U)
-    coupling(xx, gains, sign, eps, drift)
-    disturbance(amp, freq, phase, tt, w)
-    rates(xx, U, G, drift, w, out)
 
 
 @njit(cache=True)

@@ -169,6 +169,7 @@ class DisturbanceSpec:
 
 
 INTEGRATORS = ("dopri5", "rkc")  # the world's integrators (physics.WorldPhysics)
+OLDER_INTEGRATOR = "dopri5"  # the one runs of older versions had (their files name none)
 
 
 @dataclass(frozen=True)
@@ -458,7 +459,8 @@ def validate(s: Scenario) -> None:
     if s.hold not in ("onboard", "zoh"):
         raise ScenarioError(f"expected 'onboard' or 'zoh', got {s.hold!r}", "hold")
     if s.integrator not in INTEGRATORS:
-        raise ScenarioError(f"expected 'dopri5' or 'rkc', got {s.integrator!r}", "integrator")
+        raise ScenarioError(f"expected one of {', '.join(map(repr, INTEGRATORS))}, got "
+                            f"{s.integrator!r}", "integrator")
     owners = set()
     for n, t in enumerate(s.tasks):
         where = f"tasks[{n}]"

@@ -20,6 +20,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from .errors import SwarmError
+from .scenario import OLDER_INTEGRATOR
 
 __all__ = ["VerdictError", "TaskVerdict", "EstimateVerdict", "RunTiming", "DistributedReport",
            "Verdict", "COUNTERS"]
@@ -124,7 +125,7 @@ class RunTiming:
     tick: float                       # lockstep tick [s]
     substep: float                    # the world's integration step inside a tick [s]
     hold: str                         # "onboard" or "zoh"
-    integrator: str = "dopri5"        # the world's: "dopri5" or "rkc"
+    integrator: str = OLDER_INTEGRATOR  # the world's: "dopri5" or "rkc"
 
     def to_json(self) -> dict:
         return {"tick": self.tick, "substep": self.substep, "hold": self.hold,
@@ -134,7 +135,8 @@ class RunTiming:
     def from_json(cls, data: Any, where: str = "timing") -> RunTiming:
         r = _Fields(data, where, ("tick", "substep", "hold"), optional=("integrator",))
         return cls(tick=r.number("tick"), substep=r.number("substep"), hold=r.text("hold"),
-                   integrator=r.text("integrator") if "integrator" in r.data else "dopri5")
+                   integrator=r.text("integrator") if "integrator" in r.data
+                   else OLDER_INTEGRATOR)
 
 
 @dataclass(frozen=True)

@@ -9,6 +9,10 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
+
+from ..core.errors import SwarmError
+from ..core.scenario import INTEGRATORS
 
 
 def positive_float(text: str) -> float:
@@ -63,8 +67,29 @@ def add_timing_flags(parser: argparse.ArgumentParser) -> None:
         group.add_argument(f"--{name}", type=positive_float, metavar="S",
                            help=f"override the scenario's {what} [s]")
     group.add_argument("--hold", choices=("onboard", "zoh"), help="override the input hold")
-    group.add_argument("--integrator", choices=("dopri5", "rkc"),
+    group.add_argument("--integrator", choices=INTEGRATORS,
                        help="override the world's integrator (rkc: for stiff loops)")
+
+
+ENV_SCHEDULING = "SWARM_SCHEDULING"  # the default of --scheduling, for every process
+
+
+def add_scheduling_flag(parser: argparse.ArgumentParser) -> None:
+    """--scheduling of every process of a run (``transport.share_the_cores``)."""
+    parser.add_argument("--scheduling", default=os.environ.get(ENV_SCHEDULING) or "batch",
+                        metavar="POLICY",
+                        help="the process's CPU scheduling: batch (Linux SCHED_BATCH: a "
+                             "woken process does not preempt the running one) or inherit "
+                             "(the policy it was started with; default: "
+                             f"${ENV_SCHEDULING}, else batch)")
+
+
+def check_scheduling(policy: str) -> None:
+    """A SwarmError unless ``policy`` is one --scheduling takes (``swarm up`` checks
+    $SWARM_SCHEDULING with it before it starts the processes that read it)."""
+    if policy not in ("batch", "inherit"):
+        raise SwarmError(f"--scheduling (or ${ENV_SCHEDULING}): expected batch or inherit, "
+                         f"got {policy!r}")
 
 
 def timing_overrides(args) -> dict:

@@ -24,7 +24,8 @@ from typing import Any
 import zenoh
 
 from ..core.errors import SwarmError
-from .flags import add_timing_flags, timing_overrides  # noqa: F401 - for the processes
+from .flags import add_scheduling_flag, add_timing_flags, check_scheduling
+from .flags import timing_overrides  # noqa: F401 - for the processes
 
 DEFAULT_PORT = 7447
 LEASE_MS = 1000  # a frozen (SIGSTOPped) peer is declared gone after about this long
@@ -138,23 +139,7 @@ def add_process_flags(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--design", metavar="FILE",
                         help="the run's design file (swarm up writes it); without it the "
                              "process designs the scenario itself")
-    parser.add_argument("--scheduling", default=os.environ.get(ENV_SCHEDULING) or "batch",
-                        metavar="POLICY",
-                        help="the process's CPU scheduling: batch (Linux SCHED_BATCH: a "
-                             "woken process does not preempt the running one) or inherit "
-                             "(the policy it was started with; default: "
-                             f"${ENV_SCHEDULING}, else batch)")
-
-
-ENV_SCHEDULING = "SWARM_SCHEDULING"  # the default of --scheduling, for every process
-
-
-def check_scheduling(policy: str) -> None:
-    """A SwarmError unless ``policy`` is one --scheduling takes (``swarm up`` checks
-    $SWARM_SCHEDULING with it before it starts the processes that read it)."""
-    if policy not in ("batch", "inherit"):
-        raise SwarmError(f"--scheduling (or ${ENV_SCHEDULING}): expected batch or inherit, "
-                         f"got {policy!r}")
+    add_scheduling_flag(parser)
 
 
 def share_the_cores(policy: str) -> None:

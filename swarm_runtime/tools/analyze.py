@@ -106,9 +106,8 @@ def load_scenario(rec: Recording):
         s = scenario.loads(meta["toml"], source=f"{rec.path} metadata")
         overrides = json.loads(meta.get("overrides", "{}"))
         if overrides:
-            # Recordings of older versions name no integrator: their world ran Dormand-Prince
-            # (as their verdicts read, verdict.RunTiming).
-            s = s.replace(**{"integrator": "dopri5", **overrides})
+            # Recordings of older versions name no integrator (as their verdicts read).
+            s = s.replace(**{"integrator": scenario.OLDER_INTEGRATOR, **overrides})
             scenario.validate(s)
     except (ValueError, TypeError) as exc:  # ScenarioError is a ValueError
         # A byte changed on disk inside the metadata is damage, not a bad scenario.
