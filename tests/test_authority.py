@@ -123,3 +123,16 @@ def test_far_below_the_bound_the_saturated_law_loses_its_funnel():
     run = sim.run_lockstep(d)
     assert float(np.min(run.e_task)) < -1.0
     assert not sim.verdict(run, d).tasks[0].satisfied
+
+
+def test_with_u_max_the_speed_is_derived_and_the_run_keeps_it():
+    """With the input saturated, the speed the certificates rest on is proven, not
+    assumed: |p'| <= R sqrt(2/3) u_max + sqrt(2) w_max + |k| (N - 1), and a run keeps it."""
+    need = _needed(_authority(designs.design(_one_robot(1000.0)))["phi_1"])
+    d = designs.design(_one_robot(1.02 * need))
+    robot = d.scenario.agents[0]
+    assert d.speed == pytest.approx(np.sqrt(2.0 / 3.0) * robot.R * d.scenario.u_max)
+    assert d.speed != d.scenario.design.speed
+    run = sim.run_lockstep(d)
+    steps = np.linalg.norm(np.diff(run.X[:, :, :2], axis=0), axis=2) / d.scenario.tick
+    assert 0.3 * d.speed < float(steps.max()) <= d.speed

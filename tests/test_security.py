@@ -17,8 +17,8 @@ from cryptography import x509
 from cryptography.x509.oid import NameOID
 
 from helpers import FakeSession, rogue_payloads, running_swarm
-from swarm_runtime.core import protocol, sim
-from swarm_runtime.runtime import security
+from swarm_runtime.core import protocol, scenario, sim
+from swarm_runtime.runtime import design_file, security
 from swarm_runtime.runtime.certs import (CertificateError, create_authority, identities,
                                          identity_files)
 from swarm_runtime.cli import main as swarm
@@ -327,13 +327,16 @@ def attacked(tmp_path_factory, paper):
     return found
 
 
-def test_the_secure_case_study_is_the_reference_bit_for_bit(attacked, paper):
+def test_the_secure_case_study_is_the_reference_bit_for_bit(attacked):
     v = attacked["verdict"]
     assert v["stop_reason"] == "horizon", v.get("message")
     c = v["counters"]
     assert c["deadline_misses"] == 0 and c["observer_bound_violations"] == 0
     assert c["estimate_bound_violations"] == 0 and c["funnel_violations"] == 0
-    reference = sim.run_lockstep(paper[1], horizon=HORIZON)
+    # The reference of the scenario the run was given: the design certifies its tick over
+    # the run's own horizon, and puts that horizon on a tick.
+    s = scenario.load(str(PAPER16), horizon=HORIZON)
+    reference = sim.run_lockstep(design_file.design_for(s, None))
     arrays = np.load(attacked["out"] / "result.npz")
     assert np.array_equal(arrays["X"], reference.X)
     assert np.array_equal(arrays["X_hat"], reference.X_hat)

@@ -137,10 +137,11 @@ def test_most_generated_scenarios_are_designed():
 
 @pytest.mark.ci
 def test_the_observer_floor_is_the_mechanism_the_tick_removes():
-    """At 20 ms, a generated scenario's observer bound breaks where rho(t) is below
-    deg * speed * tick; at the tick the design certifies (2.4 ms), it holds. (At 10 ms
-    it broke too while robot 1 had no task and drifted 1.4 cm a tick; the design now
-    anchors robot 1, and at 10 ms max |xi|/rho is 0.97.)"""
+    """At 20 ms, a generated scenario's observer bound breaks (rho(t) falls to about 0.02
+    while robot 1 moves further than that in a tick); at the tick the design's box bound
+    certifies (3.3 ms), it holds. (At 10 ms it broke too while robot 1 had no task and
+    drifted 1.4 cm a tick; the design now anchors robot 1, and at 10 ms max |xi|/rho is
+    0.97.)"""
     s = scenario.load(DATA / "observer-floor-6.toml")
     d = designs.design(s, verify=False)
     assert d.requested_tick == pytest.approx(0.01) and d.scenario.tick < 0.01

@@ -119,19 +119,19 @@ def print_design(d) -> None:
                if d.requested_tick else "")
     binding = ""
     if d.tick_binding:
-        j, target, rho_low, deg, speed = d.tick_binding
-        binding = (f", set by x^{j}_{target}: rho(inf) {rho_low:.3g} over deg {deg} at "
-                   f"{speed:.3g} m/s")
-    print(f"\ntick: largest certified {d.tick_certified * 1e3:.3g} ms (the observer floor "
-          f"rho >= deg * speed * tick{binding}); runs at {tick * 1e3:g} ms, substep "
-          f"{d.scenario.substep * 1e3:g} ms{lowered}")
+        j, target, comp, t, level = d.tick_binding
+        binding = f", tightest for x^{j}_{target}[{comp}] at t = {t:.3f} s, |xi|/rho <= {level:.4f}"
+    print(f"\ntick: largest certified {d.tick_certified * 1e3:.4g} ms (the sampled observer's "
+          f"box bound keeps |xi| < rho{binding}); runs at {tick * 1e3:.4g} ms, substep "
+          f"{d.scenario.substep * 1e3:.4g} ms{lowered}")
     if d.start_speed:
         robot, v0 = d.start_speed
         print(f"speed: the certificates assume {d.speed:.3g} m/s{speed_reason(d)}; "
               f"the loop's fastest robot at t = 0 is robot {robot} at {v0:.3g} m/s")
     failures = d.failures()
-    print(f"\n{len(d.checks)} conditions checked: eqs. (13)-(14), Lemma 5, Assumptions 9 "
-          "and 10, (i)-(iii), Theorem 2's rank and Step C, the tick"
+    print(f"\n{len(d.checks)} conditions checked: eq. (14), Lemma 5, Assumptions 9 "
+          "and 10, (i)-(iii), Theorem 2's rank and Step C, the tick (eqs. (12)-(13) for the "
+          "sampled observer)"
           + (", the input authority" if d.scenario.u_max is not None else ""))
     for c in failures:
         print(f"FAILED {c.condition} for {c.subject}: margin {c.margin:.4g} ({c.detail})")

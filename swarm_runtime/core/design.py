@@ -40,8 +40,8 @@ from .design_records import (Check, ConjunctFunnel, Design, EstimateBound,  # no
 from .design_start import draw_initial_estimates, initial_states, optimal_robustness
 from .design_checks import (componentwise_constraint_holds, initial_disagreement,  # noqa: F401 - importable from here too
                             norm_constraint_holds)
-from .design_tick import (START_SPEED_MARGIN, certified_timing, observer_tick, start_speed,
-                          times_of_record)
+from .design_tick import (START_SPEED_MARGIN, certified_timing, input_speed, observer_levels,
+                          observer_rows, observer_tick, start_speed, times_of_record)
 from .scenario import FunnelSpec, Scenario
 
 if TYPE_CHECKING:
@@ -324,12 +324,20 @@ def _timed_and_checked(d: Design, verify: bool) -> Design:
     scenario's is too large), then every check: each a new Design, none changed after."""
     s = d.scenario
     top = start_speed(d)
-    d = replace(d, start_speed=top,
-                speed=max(s.design.speed, START_SPEED_MARGIN * top[1] if top else 0.0))
+    # With u_max the speed is proven (input_speed); without, it is a premise the run checks.
+    speed = input_speed(d) if s.u_max is not None else \
+        max(s.design.speed, START_SPEED_MARGIN * top[1] if top else 0.0)
+    d = replace(d, start_speed=top, speed=speed)
     certified, binding = observer_tick(d)
     d = replace(d, tick_certified=certified, tick_binding=binding)
     tick, substep = certified_timing(s.tick, s.substep, certified, times_of_record(d),
                                      s.horizon)
+    rows = observer_rows(d)
+    for _ in range(20):  # the bound grows with the tick, but is not shown to be monotone
+        if tick >= s.tick or observer_levels(rows, tick, s.horizon).holds:
+            break
+        tick, substep = certified_timing(s.tick, s.substep, tick * (1.0 - 1e-9),
+                                         times_of_record(d), s.horizon)
     if tick < s.tick:
         d = replace(d, requested_tick=s.tick, scenario=s.replace(tick=tick, substep=substep))
     d = replace(d, checks=check_design(d, robust=verify))

@@ -15,7 +15,7 @@ import numpy as np
 from . import dynamics, feasibility
 from . import graph as graphs
 from . import stl
-from .design_tick import speed_reason
+from .design_tick import LEVEL_CAP, observer_levels, observer_rows, speed_reason
 
 from .design_records import Check, Design  # noqa: F401 - Check: named here too
 
@@ -122,25 +122,48 @@ def check_design(d: Design, robust: bool = True) -> list[Check]:
     checks += theorem2_preconditions(d)
     if d.scenario.u_max is not None:
         checks += input_authority_checks(d, grid)
-    tick_ok = d.tick_certified - d.scenario.tick + 1e-12
-    detail = (f"largest certified tick {d.tick_certified * 1e3:.3g} ms at "
-              f"{d.speed:.3g} m/s{speed_reason(d)}")
-    if tick_ok <= 0 and d.tick_binding:
-        j, target, rho_low, deg, _ = d.tick_binding
-        # rho is common to the estimators of one target, so every reader of x_target counts.
-        readers = sorted({i for b in d.bounds.values() if b.target == target for i in b.used_by})
-        detail += (f", below the least tick the design runs ({d.scenario.tick * 1e3:g} ms): "
-                   f"the estimates of x_{target} need rho(inf) {rho_low:.3g}, because "
-                   f"{', '.join(f'phi_{i}' for i in readers)} read(s) them with little "
-                   "room (a distance bound much looser than the task's other conjuncts); "
-                   "loosen those conjuncts, or set [design] speed to your robots' real "
-                   "top speed if it is lower")
-    checks.append(Check("tick: rho >= deg * speed * tick (sampled observer)",
-                        f"tick {d.scenario.tick * 1e3:g} ms", tick_ok, detail))
+    checks.append(tick_check(d))
     if robust and all(c.ok for c in checks):
         # The robust check is the costly one; it only matters once the rest holds.
         checks += feasibility.robust_checks(d)
     return checks
+
+
+TICK_CONDITION = ("tick: the sampled observer keeps |xi| < rho at every tick and between "
+                  "(box bound, a sufficient condition of this design)")
+
+
+def tick_check(d: Design) -> Check:
+    """eq. (13) for the sampled observer at the tick the design runs (docs/tick.md).
+
+    The box bound of ``design_tick.observer_levels`` over the horizon, from the initial
+    levels the design draws within (``init_fraction``), with the targets' rates bounded by
+    ``component_speeds``. The margin is how far the largest level stays below 1.
+    """
+    s = d.scenario
+    rows = observer_rows(d)
+    levels = observer_levels(rows, s.tick, s.horizon)
+    subject = f"tick {s.tick * 1e3:.4g} ms"
+    if rows.a0.size == 0:
+        return Check(TICK_CONDITION, subject, math.inf, "no estimates")
+    q = levels.row
+    where = (f"x^{rows.estimator[q]}_{rows.target[q]}[{rows.component[q]}] at "
+             f"t={levels.time:.3f}")
+    detail = (f"|xi|/rho <= {levels.level:.4f} at the ticks ({where}), "
+              f"<= {levels.between:.4f} between them; from |xi(0)| <= "
+              f"{s.design.init_fraction:g} rho(0), targets at most {d.speed:.3g} m/s"
+              f"{speed_reason(d)}; largest certified tick {d.tick_certified * 1e3:.4g} ms")
+    if not levels.holds and d.tick_binding:
+        _, target, _, _, _ = d.tick_binding
+        # rho is common to the estimators of one target, so every reader of x_target counts.
+        readers = sorted({i for b in d.bounds.values() if b.target == target for i in b.used_by})
+        detail += (f", below the least tick the design runs ({s.tick * 1e3:g} ms): the "
+                   f"estimates of x_{target} have little room in rho, because "
+                   f"{', '.join(f'phi_{i}' for i in readers) or 'no task'} read(s) them "
+                   "with little room (a distance bound much looser than the task's other "
+                   "conjuncts); loosen those conjuncts, lower [design] init_fraction, or set "
+                   "[design] speed to your robots' real top speed if it is lower")
+    return Check(TICK_CONDITION, subject, LEVEL_CAP - levels.worst, detail)
 
 
 def theorem2_preconditions(d: Design) -> list[Check]:

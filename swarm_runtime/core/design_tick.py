@@ -6,14 +6,16 @@ to it). Both are set once the funnels and bounds are designed (``design.design``
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from fractions import Fraction
 from typing import TYPE_CHECKING
 
 import numpy as np
 
-from . import feasibility
-from . import graph as graphs
+from . import feasibility, kernels
 from .scenario import MAX_TICKS
+
+from .design_records import Exponential
 
 if TYPE_CHECKING:
     from .design_records import Design
@@ -54,11 +56,11 @@ def start_speed(d: Design) -> tuple[int, float] | tuple[()]:
     return loop.model.ids[fastest], float(speeds[fastest])
 
 
-FLOOR = 1.0        # rho >= FLOOR * degree * speed * tick keeps the sampled observer inside
-
-
 def speed_reason(d: Design) -> str:
     """Why the certificates assume ``d.speed``, when it is not the scenario's."""
+    if d.scenario.u_max is not None and d.speed == input_speed(d):
+        return (f" (derived from u_max = {d.scenario.u_max:g}: the saturated law, the "
+                f"disturbance and the coupling)")
     if not d.start_speed or d.speed <= d.scenario.design.speed:
         return ""
     robot, v0 = d.start_speed
@@ -66,36 +68,259 @@ def speed_reason(d: Design) -> str:
             f"[design] speed {d.scenario.design.speed:g})")
 
 
-def observer_tick(d: Design) -> tuple[float, tuple | None]:
-    """The largest tick at which the sampled observer keeps |xi| < rho (eq. (13)), and
-    the (estimator, target, rho_low, deg, speed) that sets it.
+def input_speed(d: Design) -> float:
+    """A proven bound on every robot's |p'| when the input is saturated at ``u_max``.
 
-    ``laws.observer_step`` keeps e inside (-1, 1) with the neighbours held over the
-    tick; by the next tick the relayed state x_i and each peer's estimate of it have
-    moved by up to ``speed * tick`` per component, so xi_i^j (eq. (10)) moves by up to
-    deg_j * speed * tick with deg_j = |peers| + h (the row of M_i). The step absorbs
-    that when rho(t) >= FLOOR * deg_j * speed * tick for all t, i.e. at rho(inf).
-    FLOOR = 1 is the edge (a steady lag of e ~ 1); the margin is in the speed, a bound
-    on the target's speed (``feasibility.speed_bound``: the assumed ``DesignSpec.speed``
-    for a driven robot, which the run checks, typical peaks being 1.5-3 m/s; the sound
-    drift bound for a robot no law moves). Measured:
-    a generated scenario whose observer bound broke at 10 ms had rho(t) = 0.024 where
-    deg * speed * tick = 2 * 1.42 m/s * 10 ms = 0.028.
+    |p_i'| <= |g_i,p| |u_i| + |w_i,p| + |f_i| (eq. (3) with the case study's coupling):
+    the saturated law keeps |u_i| <= u_max (``laws.control_input``); the position rows of
+    g_i have largest singular value R sqrt(2/3) for the omni robot (g g^T's position block
+    is (2 R^2 / 3) I) and 1 for an integrator; |w_i,p| <= sqrt(2) amplitude (Assumption
+    1 (iii), per component); the coupling adds at most |k| per other robot.
     """
     s = d.scenario
-    comm = s.comm_graph()
+    if s.u_max is None:
+        return math.inf
+    gains = [math.sqrt(2.0 / 3.0) * a.R if a.model == "omni" else 1.0 for a in s.agents]
+    return max(gains) * s.u_max + max(feasibility.free_speed(d, a.id) for a in s.agents)
+
+
+# --- the tick certificate of the sampled observer --------------------------------------
+
+LEVEL_CAP = 1.0 - 1e-6  # the certified level: |xi| / rho below this at every tick
+SEARCH_TICKS = 200_000  # the least tick searched is horizon / this (refused below it)
+
+
+@dataclass(frozen=True)
+class ObserverRows:
+    """Every component of every estimate, as the rows ``kernels.observer_levels`` walks.
+
+    Row q is component ``component[q]`` of the estimate of ``target[q]`` by
+    ``estimator[q]``: its rho(t) (``v0``, ``vinf``, ``lam``) and delta(t) (``dv0``,
+    ``dvinf``, ``dlam``), M_jj (``degree``), the weight h of the relayed true state (the
+    row sum of M_i), the rows of its peers (the same component of the other estimators
+    of the target that it hears), its row of |M_i^-1| (``inv_*``, over the same rows),
+    the bound on the target's rate in that component (``speed``), its level at t = 0
+    (``a0``), and whether a task reads it (``read``: the robot's law uses it between the
+    ticks, ramped, so eq. (12) is checked there too).
+    """
+
+    estimator: np.ndarray
+    target: np.ndarray
+    component: np.ndarray
+    v0: np.ndarray
+    vinf: np.ndarray
+    lam: np.ndarray
+    degree: np.ndarray
+    h: np.ndarray
+    peer_ptr: np.ndarray
+    peer_idx: np.ndarray
+    speed: np.ndarray
+    a0: np.ndarray
+    dv0: np.ndarray
+    dvinf: np.ndarray
+    dlam: np.ndarray
+    inv_ptr: np.ndarray
+    inv_idx: np.ndarray
+    inv_abs: np.ndarray
+    read: np.ndarray          # bool: a task reads this estimate (checked between ticks)
+
+
+def component_speeds(d: Design, target: int, driven: set[int]) -> np.ndarray:
+    """Bounds on |x_target,c'| per state component c.
+
+    Positions (and every component of an integrator): ``feasibility.speed_bound``, the
+    assumed speed for a robot a law drives (a premise the run checks), the proven drift
+    bound for one no law moves. An omni robot's heading: the disturbance amplitude, since
+    the law never turns it (g g^T is block diagonal, and every task reads positions).
+    """
+    a = d.scenario.agent(target)
+    v = np.full(a.n, feasibility.speed_bound(d, target, driven))
+    if a.model == "omni":
+        v[2] = d.scenario.disturbance.amplitude
+    return v
+
+
+def observer_rows(d: Design) -> ObserverRows:
+    """The rows of the certificate: every component of every estimate of ``d``.
+
+    A row starts at the level ``init_fraction`` (the design draws |xi(0)| within it), or
+    at the drawn initial estimates' own level if that is higher.
+    """
     driven = feasibility.driven_agents(d)
-    best, binding = math.inf, None
+    fraction = d.scenario.design.init_fraction
+    groups = []
     for target, mats in d.matrices.items():
-        speed = feasibility.speed_bound(d, target, driven)
-        for j in mats.order:
-            peers, h = graphs.disagreement_sources(comm, target, j, d.k, s.relay)
-            degree = len(peers) + h
-            rho_low = min(d.bounds[(j, target)].rho.vinf, d.bounds[(j, target)].rho.v0)
-            tick = rho_low / (FLOOR * degree * speed)
-            if tick < best:
-                best, binding = tick, (j, target, rho_low, degree, speed)
-    return best, binding
+        if not mats.order:
+            continue
+        x0 = np.asarray(d.scenario.agent(target).x0, dtype=float)
+        bounds = [d.bounds[(j, target)] for j in mats.order]
+        a0 = np.full((len(mats.order), x0.size), fraction)
+        if all((j, target) in d.initial_estimates for j in mats.order):
+            # xi(0) = M_i x~(0) (eq. (11)) of the initial estimates the design drew.
+            xi0 = mats.M @ np.array([d.initial_estimates[(j, target)] - x0 for j in mats.order])
+            a0 = np.maximum(a0, np.abs(xi0) / np.array([b.rho.v0 for b in bounds])[:, None])
+        groups.append(EstimatorGroup(target, mats.order, mats.M, tuple(b.rho for b in bounds),
+                                     tuple(b.delta for b in bounds),
+                                     component_speeds(d, target, driven), a0,
+                                     tuple(bool(b.used_by) for b in bounds)))
+    return group_rows(groups)
+
+
+@dataclass(frozen=True)
+class EstimatorGroup:
+    """The estimators of one target: M_i (eq. (9)) over ``order``, each one's rho and
+    delta, the bound on the target's rate per component, and the levels at t = 0
+    (shape (len(order), n))."""
+
+    target: int
+    order: tuple[int, ...]
+    M: np.ndarray
+    rho: tuple[Exponential, ...]
+    delta: tuple[Exponential, ...]
+    speeds: np.ndarray
+    a0: np.ndarray
+    read: tuple[bool, ...] = ()
+
+
+def group_rows(groups: list[EstimatorGroup]) -> ObserverRows:
+    """``ObserverRows`` of estimator groups: one row per estimator and state component."""
+    cols: dict[str, list] = {k: [] for k in (
+        "estimator", "target", "component", "v0", "vinf", "lam", "degree", "h", "speed", "a0",
+        "dv0", "dvinf", "dlam", "read")}
+    peers: list[list[int]] = []
+    inverse: list[list[tuple[int, float]]] = []
+    for grp in groups:
+        M, m, n = grp.M, len(grp.order), grp.speeds.size
+        M_inv = np.abs(np.linalg.inv(M))
+        base = len(cols["estimator"])
+        for r, j in enumerate(grp.order):
+            rho, delta = grp.rho[r], grp.delta[r]
+            for c in range(n):
+                values = (j, grp.target, c, rho.v0, rho.vinf, rho.l, M[r, r], M[r].sum(),
+                          grp.speeds[c], grp.a0[r, c], delta.v0, delta.vinf, delta.l,
+                          grp.read[r] if grp.read else True)
+                for key, value in zip(cols, values):  # M 1 = H 1 (L 1 = 0): h is a row sum
+                    cols[key].append(value)
+                peers.append([base + s * n + c for s in range(m) if s != r and M[r, s] != 0.0])
+                inverse.append([(base + s * n + c, float(M_inv[r, s])) for s in range(m)])
+
+    def csr(lists):
+        ptr = np.zeros(len(lists) + 1, np.int64)
+        ptr[1:] = np.cumsum([len(p) for p in lists])
+        return ptr
+
+    ints = ("estimator", "target", "component")
+    arrays = {k: np.array(v, np.int64 if k in ints else bool if k == "read" else float)
+              for k, v in cols.items()}
+    return ObserverRows(peer_ptr=csr(peers), peer_idx=np.array([q for p in peers for q in p],
+                                                               np.int64),
+                        inv_ptr=csr(inverse),
+                        inv_idx=np.array([q for p in inverse for q, _ in p], np.int64),
+                        inv_abs=np.array([w for p in inverse for _, w in p], float), **arrays)
+
+
+@dataclass(frozen=True)
+class ObserverLevels:
+    """The box bound at one tick length: the largest |xi| / rho it allows at the ticks
+    (eq. (13)), and the largest |x~| / delta between them (eq. (12), ramped estimates)."""
+
+    tick: float
+    level: float          # max over ticks and rows of the bound on |xi| / rho at a tick
+    time: float           # where ``level`` is reached [s]
+    row: int              # and in which row (``ObserverRows``)
+    between: float        # max over the ticks' intervals of the bound on |x~| / delta
+    between_time: float
+    between_row: int
+
+    @property
+    def holds(self) -> bool:
+        return self.level < LEVEL_CAP and self.between < LEVEL_CAP
+
+    @property
+    def worst(self) -> float:
+        return max(self.level, self.between)
+
+
+def observer_levels(rows: ObserverRows, tick: float, horizon: float,
+                    stop: float = math.inf) -> ObserverLevels:
+    """The sampled observer's box bound over [0, horizon] at ``tick`` (docs/tick.md).
+
+    If |xi_q(0)| <= a0_q rho_q(0) for every row, ``kernels.observer_levels`` bounds
+    |xi_q(k)| / rho_q(t_k) by a_q(k) at every tick: each step of the bound is the worst
+    case of one backward-Euler step of eq. (18) with every estimator's own and peers'
+    moves exact and the target's move at most speed * tick. The step is monotone in the
+    levels, so the bound holds by induction; ``holds`` says it stays below 1 (eq. (13)),
+    and that |x~| stays below delta between the ticks too (eq. (12)). With ``stop``, the
+    walk ends at the first tick where a bound passes it (the figures are then partial).
+    """
+    if rows.a0.size == 0:
+        return ObserverLevels(tick, -math.inf, 0.0, -1, -math.inf, 0.0, -1)
+    ticks = max(1, math.ceil(horizon / tick - 1e-9))
+    out = np.empty(6)
+    kernels.observer_levels(rows.v0, rows.vinf, rows.lam, rows.degree, rows.peer_ptr,
+                            rows.peer_idx, rows.h, rows.speed, rows.a0.copy(), float(tick),
+                            ticks, rows.dv0, rows.dvinf, rows.dlam, rows.inv_ptr,
+                            rows.inv_idx, rows.inv_abs, rows.read, float(stop), out)
+    return ObserverLevels(tick, float(out[0]), float(out[1]) * tick, int(out[2]),
+                          float(out[3]), float(out[4]) * tick, int(out[5]))
+
+
+def observer_tick(d: Design) -> tuple[float, tuple | None]:
+    """The largest tick at which the sampled observer provably keeps |xi| < rho (eq. (13))
+    over the horizon, and (estimator, target, component, time, level) where the bound is
+    tightest there (``largest_tick``)."""
+    return largest_tick(observer_rows(d), d.scenario.horizon)
+
+
+def largest_tick(rows: ObserverRows, horizon: float) -> tuple[float, tuple | None]:
+    """The largest tick at which ``observer_levels`` holds over [0, horizon].
+
+    The box bound is not a closed form in the tick; it grows with it (a longer tick lets
+    the target move farther between two exchanges), so the largest certified tick is
+    found by bisection, to a relative 1e-3, from the steady-drift estimate of
+    docs/tick.md. ``design.py`` runs at a tick of the scenario's grid at or below it and
+    checks that tick itself (``design_checks.tick_check``).
+    """
+    if rows.a0.size == 0:
+        return math.inf, None
+    # Steady drift at speed v lags by about rho v / 4 and moves xi by deg v tick (docs/tick.md).
+    lag = rows.vinf * rows.speed / 4.0
+    guess = float(np.min(np.maximum(1.0 - lag, 0.05) * rows.vinf
+                         / (rows.degree * np.maximum(rows.speed, 1e-12))))
+    floor = horizon / MAX_TICKS
+    guess = max(guess, floor)
+
+    def holds(tick: float) -> bool:
+        return observer_levels(rows, tick, horizon, stop=LEVEL_CAP).holds
+
+    if float(rows.a0.max()) >= LEVEL_CAP:  # a start at the edge: no tick keeps it inside
+        return 0.0, _binding(rows, observer_levels(rows, guess, guess))
+    # A tick below horizon / SEARCH_TICKS is not searched: the walk's cost is in its ticks.
+    floor = max(floor, horizon / SEARCH_TICKS)
+    lo, hi = guess, guess
+    if holds(guess):
+        while hi < horizon and holds(hi * 2.0):
+            hi *= 2.0
+        lo, hi = hi, hi * 2.0
+    else:
+        while lo > floor and not holds(lo / 2.0):
+            lo /= 2.0
+        lo, hi = lo / 2.0, lo
+        if not holds(lo):  # where the bound first fails, at the least tick searched
+            return 0.0, _binding(rows, observer_levels(rows, lo, horizon, stop=LEVEL_CAP))
+    while hi - lo > 1e-3 * lo:
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if holds(mid) else (lo, mid)
+    return lo, _binding(rows, observer_levels(rows, lo, horizon))
+
+
+def _binding(rows: ObserverRows, levels: ObserverLevels) -> tuple | None:
+    """(estimator, target, component, time, level) of the tightest row."""
+    if levels.row < 0:
+        return None
+    q = levels.row
+    return (int(rows.estimator[q]), int(rows.target[q]), int(rows.component[q]),
+            levels.time, levels.level)
 
 
 def times_of_record(d: Design) -> list[float]:

@@ -72,7 +72,7 @@ TRANSLATION = (1.5, 3.0)        # regular swarms: the whole swarm's displacement
 PAPER_WINDOW = (4.0, 5.0)       # G[4,5], as the case study
 # The smooth minimum of z conjuncts sits up to ln(z)/eta below the least one, and the
 # designed funnel ends near 0.45 rho_max, with rho_max about half the least bound B of
-# the task: B >= BOUND_FLOOR * ln(z) / eta keeps Gamma_bar (eq. 23) positive.
+# the task: B >= BOUND_FLOOR * ln(z) / eta keeps Gamma_bar (eq. (31)) positive.
 BOUND_FLOOR = 6.5
 ETA = 2.0                       # the loader's default smooth-min sharpness
 # A conjunct that reads an estimate (a partner beyond the links) gets the budget

@@ -115,6 +115,104 @@ def observer_tick(own, sources, starts, rho_next, dt, new, xi):
     observer_step(own, xi, degree, rho_next, dt, new, np.empty((m, n)))
 
 
+@njit(cache=True)
+def _exp_value(v0, vinf, lam, t):
+    """(v0 - vinf) e^{-lam t} + vinf, eq. (8)."""
+    return (v0 - vinf) * math.exp(-lam * t) + vinf
+
+
+@njit(cache=True)
+def _error_bounds(inv_ptr, inv_idx, inv_abs, a, rho, X):
+    """X_q = sum_r |(M^-1)_{q r}| a_r rho_r >= |x~_q| when |xi_r| <= a_r rho_r (eq. (11))."""
+    for q in range(a.size):
+        acc = 0.0
+        for p in range(inv_ptr[q], inv_ptr[q + 1]):
+            acc += inv_abs[p] * a[inv_idx[p]] * rho[inv_idx[p]]
+        X[q] = acc
+
+
+@njit(cache=True)
+def observer_levels(v0, vinf, lam, degree, peer_ptr, peer_idx, h, speed, a0, dt, ticks,
+                    dv0, dvinf, dlam, inv_ptr, inv_idx, inv_abs, read, stop, out):
+    """The box bound of the sampled observer, tick by tick (``design_tick.observer_levels``).
+
+    Row q is one component of one estimate (estimator j, target i); its peers (the
+    other estimators of i that j hears, the -1 entries of row j of M_i) are rows
+    ``peer_idx[peer_ptr[q]:peer_ptr[q + 1]]``. With |xi_q(k)| <= a_q rho_q(k) for every
+    row, the backward-Euler step (``observer_step``) gives, with x = a rho(k) / rho(k+1)
+    and c = dt M_jj / rho(k+1)^2, the predicted |e+| <= g, the root of
+    g + c J_T(g) T(g) = x, and moves the estimate by exactly rho(k+1) (x - g) / M_jj at
+    most. xi_q(k+1) is the prediction minus the peers' moves and h times the target's
+    move (|.| <= speed * dt), so
+
+        a_q(k+1) = g_q + (sum_peers rho_p(k+1) (x_p - g_p) / M_pp + h_q speed_q dt) / rho_q(k+1)
+
+    bounds |xi_q(k+1)| / rho_q(k+1): eq. (13) at the ticks. Between ticks the robot uses
+    its estimate ramped from tick k to k+1 while the target moves: with
+    X_q(k) = sum_r |(M_i^-1)_{q r}| a_r(k) rho_r(k) >= |x~_q(k)| (eq. (12)'s argument),
+    |x~_q(t)| <= max(X(k), X(k+1), (X(k) + X(k+1)) / 2 + speed dt) (the target is at
+    most 2 speed dt min(s, 1 - s) off the chord), against the least delta_q on the tick.
+    The rows of |M_i^-1| are ``inv_idx``/``inv_abs`` over ``inv_ptr``; delta is
+    ``dv0``, ``dvinf``, ``dlam``; only rows with ``read`` (estimates a task reads) are
+    checked between ticks. The walk stops at the first tick where a bound exceeds ``stop``
+    (the caller asks whether the bound holds: the rest cannot change that).
+
+    ``out`` (size 6): the largest |xi|/rho bound at a tick, the tick and row where it is
+    reached, the largest |x~|/delta bound between ticks, its tick and row. ``a0`` is
+    overwritten with the levels at the last tick.
+    """
+    R = a0.size
+    a = a0
+    g = np.empty(R)
+    x = np.empty(R)
+    c = np.empty(R)
+    move = np.empty(R)
+    rho_k = np.empty(R)
+    rho_next = np.empty(R)
+    X = np.zeros(R)
+    X_next = np.zeros(R)
+    out[0] = -1.0
+    out[3] = -1.0
+    for q in range(R):
+        rho_k[q] = _exp_value(v0[q], vinf[q], lam[q], 0.0)
+        if a[q] > out[0]:
+            out[0], out[1], out[2] = a[q], 0.0, q
+    _error_bounds(inv_ptr, inv_idx, inv_abs, a, rho_k, X)
+    for k in range(ticks):
+        for q in range(R):
+            rho_k[q] = _exp_value(v0[q], vinf[q], lam[q], k * dt)
+            rho_next[q] = _exp_value(v0[q], vinf[q], lam[q], (k + 1) * dt)
+            x[q] = a[q] * rho_k[q] / rho_next[q]
+            c[q] = dt * degree[q] / (rho_next[q] * rho_next[q])
+        observer_root(x, c, g)
+        for q in range(R):
+            g[q] = math.tanh(0.5 * g[q])  # the root in e = tanh(eps / 2)
+            move[q] = rho_next[q] * (x[q] - g[q]) / degree[q]
+        for q in range(R):
+            acc = h[q] * speed[q] * dt
+            for p in range(peer_ptr[q], peer_ptr[q + 1]):
+                acc += move[peer_idx[p]]
+            level = g[q] + acc / rho_next[q]
+            if level > out[0]:
+                out[0], out[1], out[2] = level, k + 1.0, q
+            x[q] = level  # x is free until the next tick: the new levels
+        for q in range(R):
+            a[q] = x[q]
+        _error_bounds(inv_ptr, inv_idx, inv_abs, a, rho_next, X_next)
+        for q in range(R):
+            if not read[q]:
+                continue
+            reach = max(max(X[q], X_next[q]), 0.5 * (X[q] + X_next[q]) + speed[q] * dt)
+            room = min(_exp_value(dv0[q], dvinf[q], dlam[q], k * dt),
+                       _exp_value(dv0[q], dvinf[q], dlam[q], (k + 1) * dt))
+            if reach / room > out[3]:
+                out[3], out[4], out[5] = reach / room, k + 0.5, q
+        for q in range(R):
+            X[q] = X_next[q]
+        if out[0] > stop or out[3] > stop:
+            return
+
+
 # --- the funnel bank (Theorem 2, eqs. (31)-(34); see laws.FunnelBank) ------------------
 
 @njit(cache=True)
@@ -841,7 +939,8 @@ def warm(role: str | None = None) -> None:
     agents loading at their first tick on two cores missed the world's deadline.
     """
     names = WARM[role] if role else tuple(n for group in WARM.values() for n in group) \
-        + ("coupling", "disturbance", "rates", "observer_root", "observer_step", "disagreements")
+        + ("coupling", "disturbance", "rates", "observer_root", "observer_step", "disagreements",
+           "observer_levels")
     one = np.ones(1)
     bank = _tiny_bank()
     X = np.zeros((1, 3))
@@ -855,6 +954,10 @@ def warm(role: str | None = None) -> None:
         "observer_tick": lambda: observer_tick(np.zeros((1, 3)), np.zeros((1, 3)),
                                                np.array([0, 1], np.int64), one, 0.01,
                                                np.empty((1, 3)), np.empty((1, 3))),
+        "observer_levels": lambda: observer_levels(
+            one, one, one, one, np.zeros(2, np.int64), np.zeros(0, np.int64), one, one,
+            one * 0.5, 0.01, 1, one, one, one, np.array([0, 1], np.int64),
+            np.zeros(1, np.int64), one, b1, 1.0, np.empty(6)),
         "disagreements": lambda: disagreements(np.zeros((1, 3)), np.zeros((1, 3)),
                                                np.array([0, 1], np.int64), np.empty((1, 3))),
         "funnel_evaluate": lambda: funnel_evaluate(  # type: ignore[call-arg]

@@ -35,7 +35,7 @@ class TaskAnalysis:
 
 @dataclass(frozen=True)
 class EstimateAnalysis:
-    """One estimate x^j_target against its bounds: |x~| < delta and |xi| < rho, eq. (14)."""
+    """One estimate x^j_target against its bounds: |x~| < delta (eq. (12)), |xi| < rho (13)."""
 
     estimator: int
     target: int

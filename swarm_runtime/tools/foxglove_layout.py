@@ -9,8 +9,8 @@ uncertainty discs) and ``/world/poses``, from above. On the right, two tabs:
   which the controller keeps in (-1, 0) (the plot's range); below it, one plot per task of
   rho_hat in its funnel [rho_max - Gamma_bar, rho_max], with the true robustness;
 - **observers**: for each estimate a task reads, max |xi| / rho (the disagreement against
-  its bound, below 1 while Lemma 5's funnel holds) and max |x~| / delta (the estimation
-  error against its bound, below 1 while Theorem 1's bound holds).
+  its bound, below 1 while eq. (13) holds) and max |x~| / delta (the estimation
+  error against its bound, below 1 while eq. (12) holds: Theorem 1).
 
 ``docs/foxglove/paper16.json`` is the case study's layout; a test keeps it equal to what
 this module builds.

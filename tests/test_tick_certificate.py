@@ -1,0 +1,137 @@
+"""The tick certificate of the sampled observer is a theorem: the box bound of
+``design_tick.observer_levels`` dominates every run of the real observer step, and at the
+tick it certifies no run leaves |xi| < rho (eq. (13)).
+
+The observer here is the laws' own (``laws.observer_step``, backward Euler of eq. (18)),
+every estimator of a target stepping from tick-k data, as in the lockstep runtime. The
+counterexamples of the earlier certificate (rho >= deg * speed * tick) are kept: they
+break it and not the new one.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from swarm_runtime.core import design_tick as T
+from swarm_runtime.core import laws
+from swarm_runtime.core.design_records import Exponential
+
+SPEED = 3.5  # [m/s] the default assumed top speed
+
+
+def run_group(M, rho: Exponential, tick: float, ticks: int, xi0: np.ndarray,
+              velocity) -> np.ndarray:
+    """|xi| / rho at every tick of one target's estimators under the real observer step.
+
+    ``xi0`` has shape (m, n); ``velocity(k)`` is the target's displacement over tick k
+    divided by the tick, shape (n,). Returns shape (ticks + 1, m, n).
+    """
+    m, n = xi0.shape
+    x = np.zeros(n)
+    est = x + np.linalg.solve(M, xi0)            # x_hat(0) = x(0) + M^-1 xi(0)
+    degree = np.diag(M).copy()
+    ratios = np.empty((ticks + 1, m, n))
+    for k in range(ticks + 1):
+        xi = M @ (est - x)                        # eq. (11): xi = M x~
+        ratios[k] = np.abs(xi) / rho(k * tick)
+        if k == ticks:
+            break
+        est, _ = laws.observer_step(est, xi, degree, np.full(m, float(rho((k + 1) * tick))),
+                                    tick)
+        x = x + tick * np.asarray(velocity(k))
+    return ratios
+
+
+def rows_of(M, rho: Exponential, a0: float, speed: float = SPEED, n: int = 1):
+    m = M.shape[0]
+    delta = rho.scaled(float(np.abs(np.linalg.inv(M)).sum(axis=1).max()))
+    return T.group_rows([T.EstimatorGroup(0, tuple(range(1, m + 1)), np.asarray(M, float),
+                                          (rho,) * m, (delta,) * m, np.full(n, speed),
+                                          np.full((m, n), a0))])
+
+
+def steady(v):
+    return lambda k: np.array([v])
+
+
+@pytest.mark.parametrize("degree", [1, 2, 3, 4])
+def test_a_steady_drift_breaks_the_old_floor_and_not_the_certified_tick(degree):
+    # One estimator hearing the target through `degree` relays (h = deg), rho = 0.1.
+    M = np.array([[float(degree)]])
+    rho = Exponential(0.1, 0.1, 0.5)
+    old_tick = 0.1 / (degree * SPEED)              # the earlier rule, on its edge
+    ticks = 400
+    old = run_group(M, rho, old_tick, ticks, np.zeros((1, 1)), steady(SPEED))
+    assert old.max() > 1.05                        # the lag rho v / 4 on top: about 1.087
+    rows = rows_of(M, rho, 0.0)
+    tick, _ = T.largest_tick(rows, ticks * old_tick)
+    assert 0.25 * old_tick < tick < old_tick
+    new = run_group(M, rho, tick, ticks, np.zeros((1, 1)), steady(SPEED))
+    bound = T.observer_levels(rows, tick, ticks * tick)
+    assert new.max() < 1.0
+    assert new.max() <= bound.level + 1e-9          # the bound dominates the run
+    assert new.max() > 0.9 * bound.level            # and is tight on a steady drift
+
+
+def chain():
+    """Target i - n - j1 - j2 - j3 (a path), k = 4: j1 hears x_i through n (h = 1); j2 and
+    j3 only through their peers (h = 0). Degrees 2, 2, 1."""
+    return np.array([[2.0, -1.0, 0.0], [-1.0, 2.0, -1.0], [0.0, -1.0, 1.0]])
+
+
+def test_random_starts_and_motions_on_a_chain_stay_inside_at_the_certified_tick():
+    M = chain()
+    rho = Exponential(0.4, 0.1, 0.5)
+    fraction, horizon = 0.9, 0.5
+    rows = rows_of(M, rho, fraction)
+    tick, _ = T.largest_tick(rows, horizon)
+    ticks = int(horizon / tick)
+    bound = T.observer_levels(rows, tick, ticks * tick)
+    assert bound.holds
+    rng = np.random.default_rng(1)
+    worst = 0.0
+    for trial in range(1500):
+        xi0 = rho(0.0) * fraction * rng.uniform(-1.0, 1.0, size=(3, 1))
+        if trial % 3 == 0:                          # corners: every row at the edge
+            xi0 = rho(0.0) * fraction * rng.choice([-1.0, 1.0], size=(3, 1))
+        moves = SPEED * rng.choice([-1.0, 1.0], size=ticks) if trial % 2 else \
+            SPEED * rng.uniform(-1.0, 1.0, size=ticks)
+        ratios = run_group(M, rho, tick, ticks, xi0, lambda k, m=moves: np.array([m[k]]))
+        worst = max(worst, float(ratios.max()))
+    assert worst < 1.0
+    assert worst <= bound.level + 1e-9
+
+
+def test_the_full_range_of_assumption_10_is_not_certified_where_it_fails():
+    # Near the funnel's edge the law is stiff (J_T T grows like 1 / (1 - e)^2), and a row
+    # in the middle of the chain is pushed out by both peers' implicit steps more than its
+    # own step pulls it in: one step from xi(0) = 0.99 rho(0) in every row leaves the
+    # funnel at a 1 ms tick, where a start at 0.9 rho(0) holds at ten times that.
+    M = chain()
+    rho = Exponential(0.4, 0.1, 0.5)
+    ratios = run_group(M, rho, 1e-3, 1, np.full((3, 1), 0.99 * rho(0.0)), steady(0.0))
+    assert ratios[1].max() > 1.02
+    assert not T.observer_levels(rows_of(M, rho, 0.99), 1e-3, 1e-3).holds
+    tick, _ = T.largest_tick(rows_of(M, rho, 0.9), 0.5)
+    assert tick > 1e-2
+    assert T.largest_tick(rows_of(M, rho, 0.99), 0.5)[0] < 1e-4
+
+
+def test_the_designed_case_study_tick_is_certified_and_dominates_a_worst_drift(paper):
+    _, d = paper
+    rows = T.observer_rows(d)
+    tick, horizon = d.scenario.tick, d.scenario.horizon
+    bound = T.observer_levels(rows, tick, horizon)
+    assert bound.holds and tick <= d.tick_certified
+    ticks = int(round(horizon / tick))
+    worst = 0.0
+    for target, mats in d.matrices.items():
+        if not mats.order:
+            continue
+        m, rho = len(mats.order), d.bounds[(mats.order[0], target)].rho
+        assert all(d.bounds[(j, target)].rho == rho for j in mats.order)  # common rho
+        speed = T.component_speeds(d, target, T.feasibility.driven_agents(d))[0]
+        xi0 = np.full((m, 1), d.scenario.design.init_fraction * rho(0.0))
+        worst = max(worst, float(run_group(mats.M, rho, tick, ticks, xi0, steady(speed)).max()))
+    assert worst <= bound.level + 1e-9
