@@ -413,6 +413,7 @@ def design_to_dict(d: Design) -> dict:
         "eta": d.eta,
         "ok": d.ok,
         "certified": d.certified,
+        "status": d.status,  # "certified", "caveat" or "refused": the exit status 0, 4, 1
         "observer": [
             {"estimator": b.estimator, "target": b.target, "delta": b.delta.to_dict(),
              "rho": b.rho.to_dict(), "used_by": list(b.used_by)}

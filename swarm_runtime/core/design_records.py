@@ -181,6 +181,13 @@ class Design:
         """Every condition holds, and none rests on a caveat."""
         return self.ok and not self.caveats()
 
+    @property
+    def status(self) -> str:
+        """What ``swarm design`` says of it: "certified"; "caveat" when every condition
+        holds, some only on a caveat (it runs, but nothing certifies it); "refused" when a
+        condition fails."""
+        return "certified" if self.certified else "caveat" if self.ok else "refused"
+
     def rho_t(self, agent: int, t) -> np.ndarray:
         """rho^t_{i,j}(t) of every conjunct of ``agent``'s task, shape (z,) or (z, len(t))."""
         task = self.tasks[agent]

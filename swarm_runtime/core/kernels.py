@@ -338,6 +338,55 @@ def rates(X, U, G, drift, w, out):
             out[i, a] = acc
 
 
+# The speed premise (``physics.WorldPhysics.speed``): per robot, [its peak speed, when,
+# the first time it went faster than the certificate assumes for it (inf: never), its
+# speed then]. Noted at every right-hand side of the steps the integrator accepts (a
+# rejected step's stages and the power method's probes are not states of the run).
+SPEED_FIELDS = 4
+
+
+@njit(cache=True)
+def note_speeds(rates, omni, t, limit, record):
+    """Fold the robots' speeds at one right-hand side ``rates`` (N, n), time t, into
+    ``record`` (N, SPEED_FIELDS). A robot's speed is max(|p_i'|, |x_ic'| for c >= 2),
+    but an omni robot's heading: no law turns it (g g^T is block diagonal, so its rate
+    is the disturbance's third component alone)."""
+    N, n = rates.shape
+    for i in range(N):
+        v = math.sqrt(rates[i, 0] * rates[i, 0] + rates[i, 1] * rates[i, 1])
+        for c in range(2, n):
+            if not (omni[i] and c == 2):
+                v = max(v, abs(rates[i, c]))
+        if v > record[i, 0]:
+            record[i, 0] = v
+            record[i, 1] = t
+        if v > limit[i] and t < record[i, 2]:
+            record[i, 2] = t
+            record[i, 3] = v
+
+
+@njit(cache=True)
+def clear_speeds(record):
+    """A record of no right-hand side yet (``note_speeds``)."""
+    for i in range(record.shape[0]):
+        record[i, 0] = 0.0
+        record[i, 1] = math.nan
+        record[i, 2] = math.inf
+        record[i, 3] = math.nan
+
+
+@njit(cache=True)
+def _keep_speeds(step, record):
+    """Fold an accepted step's record into the run's."""
+    for i in range(record.shape[0]):
+        if step[i, 0] > record[i, 0]:
+            record[i, 0] = step[i, 0]
+            record[i, 1] = step[i, 1]
+        if step[i, 2] < record[i, 2]:
+            record[i, 2] = step[i, 2]
+            record[i, 3] = step[i, 3]
+
+
 # --- one tick of the world (physics.WorldPhysics.advance) -------------------------------
 
 @njit(cache=True)
@@ -421,7 +470,7 @@ SAFETY = 0.9
 @njit(cache=True)
 def advance(X, t_k, h_max, substeps, zoh, U_zoh, S, ramp_rows, start, slope, mute, eta, bank,
             evaluator, u_max, C, omni, gains, sign, eps, amp, freq, phase, truth_bank,
-            e_min, e_max, truth, steps, control):
+            e_min, e_max, truth, steps, control, speed_limit, speed):
     """Integrate one tick, [t_k, t_k + substeps h_max), and return x(t_k + tick).
 
     Adaptive Dormand-Prince 5(4) with error control (RTOL, ATOL), the step at most
@@ -440,6 +489,8 @@ def advance(X, t_k, h_max, substeps, zoh, U_zoh, S, ramp_rows, start, slope, mut
     ``control``: the step size controller's state, carried from tick to tick and updated
     in place: [the next step, the last accepted error (PI control), 1 if the last step was
     rejected]; [h_max, 1e-4, 0] before the first tick.
+    ``speed``: the run's speed record (``note_speeds``) against ``speed_limit`` (N,), the
+    speed the certificate assumes for each robot; updated in place.
     """
     N, n = X.shape
     n_inst = evaluator.size
@@ -454,6 +505,7 @@ def advance(X, t_k, h_max, substeps, zoh, U_zoh, S, ramp_rows, start, slope, mut
     w = np.empty((N, n))
     k = np.empty((7, N, n))
     xx = np.empty((N, n))
+    step_speed = np.empty((N, SPEED_FIELDS))
     x = X.copy()
     if zoh:
         for i in range(N):
@@ -471,6 +523,7 @@ def advance(X, t_k, h_max, substeps, zoh, U_zoh, S, ramp_rows, start, slope, mut
         while t < t_end and steps[2] == 0:
             h = min(h, t_end - t)
             last = t + h >= t_end - 1e-15
+            clear_speeds(step_speed)
             for stage in range(7):
                 if stage == 0 and have_first:
                     continue
@@ -485,6 +538,7 @@ def advance(X, t_k, h_max, substeps, zoh, U_zoh, S, ramp_rows, start, slope, mut
                      bank, evaluator, u_max, C, omni, gains, sign, eps, amp, freq, phase, terms,
                      rb, gb, e, drift, w)
                 steps[3] += 1
+                note_speeds(k[stage], omni, tt, speed_limit, step_speed)
                 if not zoh:
                     stage_e[stage] = e
             # xx is the 5th-order solution (the last stage is evaluated there).
@@ -502,6 +556,7 @@ def advance(X, t_k, h_max, substeps, zoh, U_zoh, S, ramp_rows, start, slope, mut
                 x[:] = xx
                 k[0] = k[6]
                 have_first = True
+                _keep_speeds(step_speed, speed)
                 if not zoh:
                     for j in range(7):
                         for q in range(n_inst):
@@ -575,7 +630,7 @@ def _norm(a):
 @njit(cache=True)
 def advance_rkc(X, t_k, h_max, substeps, zoh, U_zoh, S, ramp_rows, start, slope, mute, eta,
                 bank, evaluator, u_max, C, omni, gains, sign, eps, amp, freq, phase,
-                truth_bank, e_min, e_max, truth, steps, control, vector):
+                truth_bank, e_min, e_max, truth, steps, control, vector, speed_limit, speed):
     """Integrate one tick, [t_k, t_k + substeps h_max), and return x(t_k + tick).
 
     ``control`` (RKC_CONTROL_SIZE) and ``vector`` (the power method's last direction, shape
@@ -601,6 +656,7 @@ def advance_rkc(X, t_k, h_max, substeps, zoh, U_zoh, S, ramp_rows, start, slope,
     v = np.empty((N, n))
     step_min = np.empty(n_inst)
     step_max = np.empty(n_inst)
+    step_speed = np.empty((N, SPEED_FIELDS))
     x = X.copy()
     if zoh:
         for i in range(N):
@@ -619,6 +675,7 @@ def advance_rkc(X, t_k, h_max, substeps, zoh, U_zoh, S, ramp_rows, start, slope,
     _rhs(t, x, fn, zoh, t_k, U, G, S, ramp_rows, start, slope, mute, eta, bank, evaluator,
          u_max, C, omni, gains, sign, eps, amp, freq, phase, terms, rb, gb, e, drift, w)
     steps[3] += 1
+    note_speeds(fn, omni, t, speed_limit, speed)
     if not zoh:
         for q in range(n_inst):
             e_min[q] = min(e_min[q], e[q])
@@ -662,6 +719,7 @@ def advance_rkc(X, t_k, h_max, substeps, zoh, U_zoh, S, ramp_rows, start, slope,
             for q in range(n_inst):
                 step_min[q] = np.inf
                 step_max[q] = -np.inf
+            clear_speeds(step_speed)
             for _j in range(2, s + 1):  # stages 2..s (stage 1 is above)
                 zj = 2.0 * w0 * zjm1 - zjm2
                 dzj = 2.0 * w0 * dzjm1 - dzjm2 + 2.0 * zjm1
@@ -675,6 +733,7 @@ def advance_rkc(X, t_k, h_max, substeps, zoh, U_zoh, S, ramp_rows, start, slope,
                      mute, eta, bank, evaluator, u_max, C, omni, gains, sign, eps, amp, freq,
                      phase, terms, rb, gb, e, drift, w)
                 steps[3] += 1
+                note_speeds(F, omni, t + h * thjm1, speed_limit, step_speed)
                 if not zoh:
                     for q in range(n_inst):
                         step_min[q] = min(step_min[q], e[q])
@@ -696,6 +755,7 @@ def advance_rkc(X, t_k, h_max, substeps, zoh, U_zoh, S, ramp_rows, start, slope,
                  evaluator, u_max, C, omni, gains, sign, eps, amp, freq, phase, terms, rb, gb,
                  e, drift, w)
             steps[3] += 1
+            note_speeds(fn1, omni, t + h, speed_limit, step_speed)
             err = 0.0
             for i in range(N):
                 for c in range(n):
@@ -708,6 +768,7 @@ def advance_rkc(X, t_k, h_max, substeps, zoh, U_zoh, S, ramp_rows, start, slope,
                     for q in range(n_inst):
                         e_min[q] = min(e_min[q], step_min[q], e[q])
                         e_max[q] = max(e_max[q], step_max[q], e[q])
+                _keep_speeds(step_speed, speed)
                 t = t_end if last else t + h
                 x[:] = y
                 fn[:] = fn1
@@ -876,7 +937,8 @@ def warm(role: str | None = None) -> None:
                                    -1.0, 1e-4, np.zeros((1, 3, 1)), np.zeros((1, 3, 1)),
                                    np.zeros((1, 3, 1)), bank, np.full(1, np.inf),
                                    np.full(1, -np.inf), np.zeros((1, 1)),
-                                   np.zeros(4, np.int64), np.array([1e-3, 1e-4, 0.0])),
+                                   np.zeros(4, np.int64), np.array([1e-3, 1e-4, 0.0]),
+                                   one, np.zeros((1, SPEED_FIELDS))),
         "advance_rkc": lambda: advance_rkc(X, 0.0, 1e-3, 1, False, X.copy(), np.zeros((2, 3)),
                                            np.zeros(0, np.int64), np.zeros((0, 3)),
                                            np.zeros((0, 3)), ~b1, 1.0, bank, i1, 0.0,
@@ -885,7 +947,8 @@ def warm(role: str | None = None) -> None:
                                            np.zeros((1, 3, 1)), bank, np.full(1, np.inf),
                                            np.full(1, -np.inf), np.zeros((1, 1)),
                                            np.zeros(4, np.int64), np.zeros(RKC_CONTROL_SIZE),
-                                           np.zeros((1, 3))),
+                                           np.zeros((1, 3)), one,
+                                           np.zeros((1, SPEED_FIELDS))),
     }
     for name in names:
         calls[name]()

@@ -74,6 +74,12 @@ class WorldPhysics:
         else:
             self.step_control = np.array([s.tick / self.substeps, 1e-4, 0.0])
         self.u_max = s.u_max
+        # The speed premise of the design's certificates, measured at every right-hand
+        # side of the run (kernels.note_speeds): per robot, the speed they assume for it,
+        # and the run's record against it.
+        self.speed_limit = assumed_speeds(design, self.model.ids)
+        self.speed = np.zeros((self.N, kernels.SPEED_FIELDS))
+        kernels.clear_speeds(self.speed)
         self._build_onboard_bank()
 
     def _build_onboard_bank(self) -> None:
@@ -159,9 +165,9 @@ class WorldPhysics:
                 m.C, m.omni, m.gains, m.coupling_sign, m.coupling_epsilon, w.amp, w.freq,
                 w.phase, self.truth.kernel_args, e_min, e_max, truth, steps, self.step_control)
         if self.integrator == "rkc":
-            X = kernels.advance_rkc(*args, self.direction)
+            X = kernels.advance_rkc(*args, self.direction, self.speed_limit, self.speed)
         else:
-            X = kernels.advance(*args)
+            X = kernels.advance(*args, self.speed_limit, self.speed)
         return X, SubstepStats(e_min, e_max, t_k + h * np.arange(1, self.substeps + 1), truth,
                                steps)
 
@@ -186,3 +192,13 @@ class WorldPhysics:
     def true_robustness(self, X: np.ndarray) -> np.ndarray:
         """Exact robustness of every task's psi at the true states X, in ``task_agents`` order."""
         return self.truth.exact_robustness(X)
+
+
+def assumed_speeds(design: Design, ids) -> np.ndarray:
+    """The top speed the design's certificates assume for each robot (the tick
+    certificate, Step C's disks), shape (N,): ``Design.speed`` for a robot some law
+    drives, the drift bound for one no law moves (``feasibility.speed_bound``). NaN for
+    a design that assumes none (never exceeded)."""
+    from . import feasibility
+    driven = feasibility.driven_agents(design)
+    return np.array([feasibility.speed_bound(design, a, driven) for a in ids], dtype=float)

@@ -25,7 +25,7 @@ from .faults import LinkLayer, schedule_for
 from .laws import FunnelBank, TaskInstance, transform, transform_jacobian
 from .node import AgentLaws, AgentState, initial_agent_state
 from .protocol import Observation
-from .verdict import EstimateVerdict, RunTiming, TaskVerdict, Verdict
+from .verdict import Certificate, EstimateVerdict, RunTiming, TaskVerdict, Verdict
 from . import kernels
 from .physics import WorldPhysics
 
@@ -58,6 +58,10 @@ class RunResult:
     fine_rho_true: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
     fine_e_min: np.ndarray = field(default_factory=lambda: np.zeros(0))  # per onboard instance
     fine_e_max: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    # per robot: [peak speed, its time, the first time above speed_limit, the speed then]
+    # over every right-hand side of the run (kernels.note_speeds), shape (N, 4)
+    speed: np.ndarray = field(default_factory=lambda: np.zeros((0, 4)))
+    speed_limit: np.ndarray = field(default_factory=lambda: np.zeros(0))  # (N,) [m/s]
     wall_time: float = 0.0
     counters: dict = field(default_factory=dict)
     status: int = 0
@@ -210,6 +214,8 @@ class LockstepWorld:
         if self.fine_times:
             result.fine_times = np.concatenate(self.fine_times)
             result.fine_rho_true = np.vstack(self.fine_rho)
+        result.speed = self.physics.speed.copy()
+        result.speed_limit = self.physics.speed_limit
         result.wall_time = time.perf_counter() - self.started
         result.counters["integrator_steps"] = int(self.steps[0])
         result.counters["integrator_rejected"] = int(self.steps[1])
@@ -360,6 +366,9 @@ class ContinuousLoop:
             total[:, comp] = np.bincount(self.inst_target, terms[:, comp], minlength=self.N)
         U = -np.einsum("kba,kb->ka", self.model.input_matrix(X), total)
         X_dot = self.world.rates(t, X, U)
+        # Every evaluation the solver makes, its Newton iterates and Jacobian probes too.
+        kernels.note_speeds(X_dot, self.model.omni, float(t), self.world.speed_limit,
+                            self.world.speed)
         return np.concatenate([X_dot.ravel(), E_dot.ravel()])
 
     def sparsity(self):
@@ -433,6 +442,7 @@ def run_continuous(design: Design, horizon: float | None = None, rtol: float = 1
                 total[:, comp] = np.bincount(loop.inst_target, terms[:, comp], minlength=loop.N)
             rec.U[k] = -np.einsum("kba,kb->ka", model.input_matrix(X), total)
     result = rec.result("continuous", times, model.ids, pairs, task_agents, design)
+    result.speed, result.speed_limit = loop.world.speed.copy(), loop.world.speed_limit
     result.wall_time = time.perf_counter() - started
     result.counters["nfev"] = int(sol.nfev)
     result.counters["njev"] = int(sol.njev)
@@ -522,4 +532,27 @@ def verdict(result: RunResult, design: Design) -> Verdict:
         task_e_range=(float(np.nanmin(e)), float(np.nanmax(e)))
         if e.size and not np.all(np.isnan(e)) else (0, 0),  # no sample, or none reported
         counters=dict(result.counters), wall_time_s=result.wall_time,
-        status=result.status, message=result.message, design_ok=design.ok)
+        status=result.status, message=result.message, design_ok=design.ok,
+        design_status=design.status, certificate=certificate(result, design))
+
+
+def certificate(result: RunResult, design: Design) -> Certificate:
+    """The speed premise of the design's certificates, as the run kept it or broke it:
+    the fastest robot at any right-hand side, and the first time a robot went faster
+    than the certificates assume for it (``physics.assumed_speeds``)."""
+    def number(x) -> float | None:
+        return float(x) if np.isfinite(x) else None
+
+    record, ids = result.speed, result.ids
+    if not len(record):  # a result made by hand, or of an older run
+        return Certificate(speed_assumed=number(design.speed))
+    top = int(np.argmax(record[:, 0]))
+    void = int(np.argmin(record[:, 2]))
+    broken = bool(np.isfinite(record[void, 2]))
+    return Certificate(
+        speed_assumed=number(design.speed), peak_speed=number(record[top, 0]),
+        peak_robot=ids[top], peak_time_s=number(record[top, 1]),
+        void_from_s=float(record[void, 2]) if broken else None,
+        void_robot=ids[void] if broken else None,
+        void_speed=number(record[void, 3]) if broken else None,
+        void_speed_assumed=number(result.speed_limit[void]) if broken else None)

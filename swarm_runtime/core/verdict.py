@@ -19,11 +19,15 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
-from .errors import SwarmError
+from .errors import EXIT_FAILED, EXIT_NOT_CERTIFIED, EXIT_OK, SwarmError
 from .scenario import OLDER_INTEGRATOR
 
 __all__ = ["VerdictError", "TaskVerdict", "EstimateVerdict", "RunTiming", "DistributedReport",
-           "Verdict", "COUNTERS"]
+           "Certificate", "Verdict", "COUNTERS", "DESIGN_STATUSES"]
+
+# What ``Design.status`` says of the design a run ran: every condition holds and none on
+# a caveat; every condition holds, some only on a caveat; a condition fails.
+DESIGN_STATUSES = ("certified", "caveat", "refused")
 
 
 class VerdictError(SwarmError, ValueError):
@@ -179,6 +183,77 @@ _DISTRIBUTED = ("stop_reason", "received_by", "agents_rejected", "agent_timing_s
 
 
 @dataclass(frozen=True)
+class Certificate:
+    """The premise of the design's certificates that a run can break: the top robot speed
+    that the tick certificate and Step C's disks assume. The world measures every robot's
+    speed at every right-hand side of its integrator (|p_i'|, and |x_ic'| of its other
+    components but an omni robot's heading); the certificate is void from the first time
+    a robot goes faster than the speed assumed for it. Fields are None where the run did
+    not measure (a verdict of an older version has no certificate at all)."""
+
+    speed_assumed: float | None              # Design.speed [m/s]
+    peak_speed: float | None = None          # the fastest robot's peak [m/s]
+    peak_robot: int | None = None
+    peak_time_s: float | None = None
+    void_from_s: float | None = None         # None: the premise held over the whole run
+    void_robot: int | None = None            # the robot that broke it first
+    void_speed: float | None = None          # its speed then [m/s]
+    void_speed_assumed: float | None = None  # the speed assumed for it [m/s]
+    _FIELDS = ("premises_kept", "speed_assumed", "peak_speed", "peak_robot", "peak_time_s",
+               "void_from_s", "void_robot", "void_speed", "void_speed_assumed")
+
+    @property
+    def kept(self) -> bool:
+        """No robot went faster than the certificate assumes for it."""
+        return self.void_from_s is None
+
+    def describe(self) -> str:
+        """"void from t = ... s (...)", or the run's top speed against the assumed one."""
+        if not self.kept:
+            return (f"void from t = {self.void_from_s:.4g} s (robot {self.void_robot} at "
+                    f"{_or_nan(self.void_speed):.4g} m/s, above the assumed "
+                    f"{_or_nan(self.void_speed_assumed):.4g} m/s; the run's top: robot "
+                    f"{self.peak_robot} at {_or_nan(self.peak_speed):.4g} m/s, t = "
+                    f"{_or_nan(self.peak_time_s):.4g} s)")
+        if self.peak_speed is None or self.peak_time_s is None:
+            return "its speed premise was not measured"
+        return (f"its speed premise held: top speed {self.peak_speed:.3g} m/s (robot "
+                f"{self.peak_robot} at t = {self.peak_time_s:.4g} s), at most "
+                f"{_or_nan(self.speed_assumed):.3g} m/s assumed")
+
+    def to_json(self) -> dict:
+        return {"premises_kept": self.kept, "speed_assumed": self.speed_assumed,
+                "peak_speed": self.peak_speed, "peak_robot": self.peak_robot,
+                "peak_time_s": self.peak_time_s, "void_from_s": self.void_from_s,
+                "void_robot": self.void_robot, "void_speed": self.void_speed,
+                "void_speed_assumed": self.void_speed_assumed}
+
+    @classmethod
+    def from_json(cls, data: Any, where: str = "certificate") -> Certificate:
+        r = _Fields(data, where, cls._FIELDS)
+        robot = {name: None if r.get(name) is None else r.integer(name)
+                 for name in ("peak_robot", "void_robot")}
+        c = cls(speed_assumed=r.optional_number("speed_assumed"),
+                peak_speed=r.optional_number("peak_speed"), peak_robot=robot["peak_robot"],
+                peak_time_s=r.optional_number("peak_time_s"),
+                void_from_s=r.optional_number("void_from_s"), void_robot=robot["void_robot"],
+                void_speed=r.optional_number("void_speed"),
+                void_speed_assumed=r.optional_number("void_speed_assumed"))
+        if r.flag("premises_kept") != c.kept:
+            raise VerdictError("must be false exactly when void_from_s is a time",
+                               r.path("premises_kept"))
+        return c
+
+
+def _or_nan(x: float | None) -> float:
+    return math.nan if x is None else x
+
+
+# Fields that verdicts of older versions lack (they are read as unknown, not as false).
+_NEWER = ("run_held", "design_status", "certificate")
+
+
+@dataclass(frozen=True)
 class Verdict:
     """The verdict of one run: every task, every estimate a task reads, and the counters.
 
@@ -203,16 +278,36 @@ class Verdict:
     wall_time_s: float
     status: int                        # 0 ran to the horizon, 2 solver stopped, 4 aborted
     message: str                       # why, when status is not 0 ("" otherwise)
-    design_ok: bool                    # every condition of the design held
+    design_ok: bool                    # every condition of the design held (caveats too)
     distributed: DistributedReport | None = None  # a distributed run's extras
+    design_status: str | None = None   # DESIGN_STATUSES; None in an older verdict
+    certificate: Certificate | None = None  # its premise as the run kept it; None: older
     _FIELDS = ("mode", "scenario", "ok", "max_speed", "speed_assumed", "timing", "tasks",
                "estimates", "all_pairs_max_error_over_delta", "all_pairs_max_xi_over_rho",
                "task_e_range", "counters", "wall_time_s", "status", "message", "design_ok")
 
     @property
+    def certified(self) -> bool:
+        """The design is certified and the run kept every premise of its certificate (an
+        older verdict, which knows neither: its design's conditions held)."""
+        if self.design_status is None:
+            return self.design_ok
+        return self.design_status == "certified" and (self.certificate is None
+                                                      or self.certificate.kept)
+
+    @property
+    def exit_status(self) -> int:
+        """EXIT_FAILED when a task or bound failed; else EXIT_OK on a certified design
+        whose premises the run kept, EXIT_NOT_CERTIFIED otherwise (it held, but nothing
+        certifies it). A run cut short is its caller's to say (EXIT_CUT_SHORT)."""
+        if not self.ok:
+            return EXIT_FAILED
+        return EXIT_OK if self.certified else EXIT_NOT_CERTIFIED
+
+    @property
     def held(self) -> bool:
-        """The run held and its design did: what the exit status 0 says."""
-        return self.ok and self.design_ok
+        """The run held on a certified design, every premise kept: what exit status 0 says."""
+        return self.exit_status == EXIT_OK
 
     @property
     def ticks(self) -> int:
@@ -234,7 +329,9 @@ class Verdict:
                "all_pairs_max_xi_over_rho": self.all_pairs_max_xi_over_rho,
                "task_e_range": list(self.task_e_range),
                "counters": copy.deepcopy(self.counters), "wall_time_s": self.wall_time_s,
-               "status": self.status, "message": self.message, "design_ok": self.design_ok}
+               "status": self.status, "message": self.message, "design_ok": self.design_ok,
+               "run_held": self.ok, "design_status": self.design_status,
+               "certificate": self.certificate.to_json() if self.certificate else None}
         if self.distributed is not None:
             out.update(self.distributed.to_json())
         return out
@@ -244,7 +341,15 @@ class Verdict:
         """A verdict from its JSON (``json.loads`` of verdict.json); ``VerdictError``
         names the first field that is missing, unknown or of the wrong type."""
         distributed = isinstance(data, dict) and any(k in data for k in _DISTRIBUTED)
-        r = _Fields(data, "", cls._FIELDS + (_DISTRIBUTED if distributed else ()))
+        r = _Fields(data, "", cls._FIELDS + (_DISTRIBUTED if distributed else ()),
+                    optional=_NEWER)
+        if "run_held" in r.data and r.flag("run_held") != r.flag("ok"):
+            raise VerdictError("must be the same as ok (the run's outcome)", "run_held")
+        status = r.data.get("design_status")
+        if status is not None and status not in DESIGN_STATUSES:
+            raise VerdictError(f"expected one of {', '.join(DESIGN_STATUSES)}, got "
+                               f"{_kind(status)} {status!r}", "design_status")
+        certificate = r.data.get("certificate")
         tasks = r.sequence("tasks")
         estimates = r.sequence("estimates")
         return cls(mode=r.text("mode"), scenario=r.text("scenario"), ok=r.flag("ok"),
@@ -261,7 +366,10 @@ class Verdict:
                    counters=_counters(r.mapping("counters")),
                    wall_time_s=r.number("wall_time_s"), status=r.integer("status"),
                    message=r.text("message"), design_ok=r.flag("design_ok"),
-                   distributed=DistributedReport.from_json(data) if distributed else None)
+                   distributed=DistributedReport.from_json(data) if distributed else None,
+                   design_status=status,
+                   certificate=None if certificate is None
+                   else Certificate.from_json(certificate))
 
 
 # --- reading -------------------------------------------------------------------------
