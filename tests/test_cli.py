@@ -50,15 +50,15 @@ def test_graph_table(capsys):
 
 def test_design_json_and_verdict(capsys):
     code, out, _ = run(capsys, "design", PAPER16, "--json")
-    assert code == 0
     d = json.loads(out)
-    assert d["ok"] is True
+    assert code == {"certified": 0, "caveat": 4}[d["status"]]  # the case study: not refused
+    assert d["ok"] is True and d["certified"] == (d["status"] == "certified")
     assert len(d["observer"]) == 90 and len(d["tasks"]) == 16
     assert all(c["ok"] for c in d["checks"])
     assert all(r >= 1.0 for r in d["admissible_ratio"].values())  # Proposition 1
     code, out, _ = run(capsys, "design", PAPER16)
     certified = "verdict: every condition holds: certified" in out
-    assert code == 0 and certified == d["certified"]
+    assert code == (0 if certified else 4) and certified == d["certified"]
     assert certified or "verdict: not certified: " in out
 
 
@@ -77,9 +77,10 @@ def test_design_reports_a_failed_condition(capsys, tmp_path):
 
 def test_sim_continuous_verdict_and_exit_status(capsys):
     code, out, _ = run(capsys, "sim", PAPER16, "--mode", "continuous", "--json")
-    assert code == 0
     v = json.loads(out)
-    assert v["ok"] and v["mode"] == "continuous"
+    certified = v["design_status"] == "certified" and v["certificate"]["premises_kept"]
+    assert code == (0 if certified else 4)  # it held: on a certified design, or on none
+    assert v["ok"] and v["run_held"] and v["mode"] == "continuous"
     assert len(v["tasks"]) == 16 and all(t["satisfied"] for t in v["tasks"])
     assert all(e["max_error_over_delta"] < 1 for e in v["estimates"])
 
@@ -146,7 +147,7 @@ def test_a_port_in_use_is_refused_before_anything_starts(capsys, tmp_path):
 ], ids=["sim-short", "design", "graph"])
 def test_every_json_output_is_strict_json(capsys, argv):
     code, out, _ = run(capsys, *argv)
-    assert code in (0, 1)
+    assert code in (0, 1, 4)
     report = strict_json(out)
     if argv[0] == "sim":
         assert all(t["least_robustness"] is None and not t["evaluated"]

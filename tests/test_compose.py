@@ -114,7 +114,8 @@ def run_as_processes(services: dict, out: Path, certs: Path | None = None,
                    for name, cmd in ordered.items()}
     s = scenario.load(flag(ordered["world"], "--scenario"))
     launch = launcher.up("", s.agent_ids, out=out, progress=False, commands=ordered)
-    assert launch.world_status in (0, 1), launch.message  # 1: tasks not yet due
+    # 1: tasks not yet due; 4: they held, but the design is not certified
+    assert launch.world_status in (0, 1, 4), launch.message
     v = launch.verdict
     assert v is not None
     assert v.stop_reason == "horizon" and v.counters["deadline_misses"] == 0
@@ -126,7 +127,7 @@ def run_as_processes(services: dict, out: Path, certs: Path | None = None,
     assert np.array_equal(arrays["X_hat"], reference.X_hat)
     assert (out / "recording.mcap").stat().st_size > 100_000  # the recorder service recorded
     if horizon is None:  # the whole case study: the reference's verdict, task for task
-        assert v.ok and launch.world_status == 0
+        assert v.ok and launch.world_status == v.exit_status
         ref_verdict = sim.verdict(reference, d)
         assert v.tasks == ref_verdict.tasks  # every field of every task, least robustness too
 

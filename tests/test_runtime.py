@@ -22,8 +22,9 @@ from conftest import PAPER16_PATH as PAPER16  # noqa: E402 - the shared path
 def test_distributed_case_study_holds(distributed, paper):
     launch, _ = distributed
     v = launch.verdict
-    assert launch.world_status == 0, launch.message
     assert v is not None and v.ok and v.stop_reason == "horizon"
+    # 0 on a certified design, 4 on one that is not (the case study's is on a caveat)
+    assert launch.world_status == v.exit_status == (0 if v.certified else 4), launch.message
     s = paper[1].scenario  # at the tick the design runs (it lowers the file's)
     assert v.ticks == round(s.horizon / s.tick)
     assert v.counters["deadline_misses"] == 0 and v.counters["rejected"] == 0
@@ -119,7 +120,8 @@ def test_a_reader_that_goes_away_stops_nothing(tmp_path):
                              "--out", str(out), "--horizon", "0.5"],
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, cwd=ROOT)
     try:
-        assert proc.stdout.readline().startswith(b"swarm up: ")
+        # the first line: what the run can show (its design is not certified), or the launch
+        assert proc.stdout.readline().startswith((b"design: ", b"swarm up: "))
         proc.stdout.close()  # head -1 has what it wanted
         proc.wait(timeout=180)
     finally:

@@ -25,7 +25,7 @@ def test_64_robots_start_run_to_their_horizon_and_equal_the_reference(tmp_path):
     launch = launcher.up(str(GRID64), s.agent_ids, out=tmp_path, progress=False,
                          overrides={"horizon": HORIZON}, record=False)
     v = launch.verdict
-    assert v is not None and launch.world_status in (0, 1), launch.message
+    assert v is not None and launch.world_status in (0, 1, 4), launch.message
     assert v.stop_reason == "horizon" and v.counters["deadline_misses"] == 0
     assert v.ticks == round(HORIZON / d.scenario.tick)
     assert v.counters["messages_sent"] == (v.ticks + 1) * 64

@@ -11,11 +11,12 @@ from pathlib import Path
 
 from .started import STARTED_UNIX
 from ..core import jsonio
-from ..core.errors import EXIT_BAD_INPUT, EXIT_CUT_SHORT, EXIT_FAILED, EXIT_OK, StopNow, SwarmError
+from ..core.errors import (EXIT_BAD_INPUT, EXIT_CUT_SHORT, EXIT_FAILED, EXIT_NOT_CERTIFIED, EXIT_OK,
+                           StopNow, SwarmError)
 from ..core.verdict import Verdict
 from ..runtime.flags import timing_overrides
-from .report import (bench_figures, graph_report, print_analysis, print_bench, print_design,
-                     print_graph, print_run, print_verdict)
+from .report import (bench_figures, design_headline, graph_report, print_analysis, print_bench,
+                     print_design, print_graph, print_run, print_verdict)
 
 
 # --- graph ---------------------------------------------------------------------------
@@ -58,9 +59,15 @@ def cmd_design(args) -> int:
         print(f"saved to {saved}", file=sys.stderr)
     if args.json:
         print(jsonio.dumps(design_to_dict(d)))
-        return EXIT_OK if d.ok else EXIT_FAILED
-    print_design(d)
-    return EXIT_OK if d.ok else EXIT_FAILED
+    else:
+        print_design(d)
+    return design_exit_status(d)
+
+
+def design_exit_status(d) -> int:
+    """``swarm design``: 0 certified, 4 designed on a caveat (it runs, but nothing
+    certifies it), 1 refused."""
+    return {"certified": EXIT_OK, "caveat": EXIT_NOT_CERTIFIED}.get(d.status, EXIT_FAILED)
 
 
 # --- sim -----------------------------------------------------------------------------
@@ -74,7 +81,10 @@ def cmd_sim(args) -> int:
     if process_faults(s.faults):
         print("swarm sim: note: kill and pause faults act on processes, under swarm up; "
               "the reference runs without them", file=sys.stderr)
-    if not d.ok and not args.json:
+    if not args.json:
+        headline = design_headline(d)
+        if headline:  # the first line: what the run below can and cannot show
+            print(headline, flush=True)
         for c in d.failures():
             print(f"design: FAILED {c.condition} for {c.subject}: {c.detail}", file=sys.stderr)
     if args.mode == "continuous":
@@ -86,7 +96,7 @@ def cmd_sim(args) -> int:
         print(jsonio.dumps(v.to_json()))
     else:
         print_verdict(v)
-    return EXIT_OK if v.held else EXIT_FAILED
+    return v.exit_status
 
 
 def _check_port_free(port: int, flag: str, why: str) -> None:
@@ -111,7 +121,7 @@ def _check_scheduling_variable() -> None:
 
 
 def cmd_up(args) -> int:
-    from ..runtime import launcher
+    from ..runtime import design_file, launcher
     from ..tools.recording import coverage_gap
     from ..core import scenario
     _check_scheduling_variable()
@@ -147,12 +157,18 @@ def cmd_up(args) -> int:
             raise ScenarioError("the live view comes from the recorder: drop --no-record",
                                 "--foxglove")
         _check_port_free(args.foxglove, "--foxglove", "the recorder serves Foxglove there")
+    # Designed here (or taken from the design cache), once: the launch writes it for the
+    # run's processes, and the first line says what the run can show.
+    d = design_file.design_for(s, None)
+    headline = design_headline(d)
+    if headline and not args.json:
+        _tell(headline, sys.stdout)
     if not args.quiet:
-        print(f"swarm up: {s.name}: a world and {len(s.agents)} agent processes", file=sys.stderr)
+        _tell(f"swarm up: {s.name}: a world and {len(s.agents)} agent processes", sys.stderr)
         if args.secure is not None:
             where = args.secure or "a throwaway CA in OUT/certs"
-            print(f"swarm up: secure mode: mutual TLS and access control from the graph; "
-                  f"certificates: {where}", file=sys.stderr)
+            _tell(f"swarm up: secure mode: mutual TLS and access control from the graph; "
+                  f"certificates: {where}", sys.stderr)
     signals = []
 
     def interrupted(signum, frame):
@@ -171,11 +187,9 @@ def cmd_up(args) -> int:
                                       "--missing-input", args.missing_input,
                                       *(["--pace", repr(args.pace)] if args.pace else [])],
                          secure=args.secure, started_unix=STARTED_UNIX,
-                         recording_check=coverage_gap)
+                         recording_check=coverage_gap, design=d)
     v = launch.verdict
-    ok = bool(v is not None and v.held and launch.world_status == 0)
-    code = EXIT_CUT_SHORT if launch.cut_short or launch.interrupted else (
-        EXIT_OK if ok else EXIT_FAILED)
+    code = up_exit_status(launch)
     if args.json:
         out = v.to_json() if v is not None else {"ok": False}
         out["supervisor"] = {"message": launch.message, "exit_status": code,
@@ -187,6 +201,27 @@ def cmd_up(args) -> int:
         print(f"start-up: {launch.startup_s:.1f} s from the command to tick 0")
     print(f"swarm up: {launch.message}; files in {launch.out}", file=sys.stderr)
     return code
+
+
+def _tell(text: str, stream) -> None:
+    """A line before the launch: a reader that went away (`swarm up ... | head -1`) stops
+    nothing, as it stops nothing once the run is under way (``launcher._say``)."""
+    try:
+        stream.write(text + "\n")
+        stream.flush()
+    except (OSError, ValueError):
+        pass
+
+
+def up_exit_status(launch) -> int:
+    """``swarm up``: 3 cut short; else the verdict's (0, 4 or 1) when the world's exit
+    status says the same; 1 when there is no verdict, or the world says otherwise."""
+    v = launch.verdict
+    if launch.cut_short or launch.interrupted:
+        return EXIT_CUT_SHORT
+    if v is None or launch.world_status != v.exit_status:
+        return EXIT_FAILED
+    return v.exit_status
 
 
 def cmd_bench(args) -> int:

@@ -130,8 +130,10 @@ def print_design(d) -> None:
         print(f"speed: the certificates assume {d.speed:.3g} m/s{speed_reason(d)}; "
               f"the loop's fastest robot at t = 0 is robot {robot} at {v0:.3g} m/s")
     failures = d.failures()
-    print(f"\n{len(d.checks)} conditions checked: eqs. (13)-(14), Lemma 5, Assumptions 9 "
-          "and 10, (i)-(iii), Theorem 2's rank and Step C, the tick"
+    print(f"\n{len(d.checks)} conditions checked: the paper's (eqs. (13)-(14), Lemma 5, "
+          "Assumptions 9 and 10, (i)-(iii), Theorem 2's rank), and this design's own, "
+          "beyond the paper: the worst-case Step C check (a sufficient condition for the "
+          "paper's Step C), the tick certificate"
           + (", the input authority" if d.scenario.u_max is not None else ""))
     for c in failures:
         print(f"FAILED {c.condition} for {c.subject}: margin {c.margin:.4g} ({c.detail})")
@@ -145,13 +147,27 @@ def print_design(d) -> None:
     for c in caveats:
         print(f"caveat: {c.subject}: {c.caveat}")
     if failures:
-        print(f"verdict: {len(failures)} failed")
+        print(f"verdict: refused: {len(failures)} failed")
     elif caveats:
         print(f"verdict: not certified: {len(caveats)} condition(s) hold only on a caveat "
               "(above), every other condition holds; the swarm can run, but Theorem 2's "
               "guarantee is not shown for it")
     else:
         print("verdict: every condition holds: certified")
+
+
+def design_headline(d) -> str:
+    """The first line of ``swarm sim`` and ``swarm up`` on a design that is not certified
+    ("" on a certified one): what its run can and cannot show."""
+    if d.status == "certified":
+        return ""
+    if d.status == "caveat":
+        n = len(d.caveats())
+        return (f"design: not certified ({n} caveat{'s' if n != 1 else ''}): the run below "
+                "is an experiment, not a guarantee")
+    n = len(d.failures())
+    return (f"design: refused ({n} condition{'s' if n != 1 else ''} failed, below): "
+            "running it anyway; the run below is an experiment, not a guarantee")
 
 
 # --- runs ----------------------------------------------------------------------------
@@ -187,18 +203,43 @@ def print_verdict(v: Verdict) -> None:
     if v.message:
         print("note:", v.message)
     top, assumed = v.max_speed, v.speed_assumed
-    if top is not None and assumed is not None:
-        print(f"top robot speed {top:.2f} m/s (the tick certificate assumes at most "
-              f"{assumed:g} m/s"
+    if v.certificate is None and top is not None and assumed is not None:  # an older verdict
+        print(f"top robot speed {top:.2f} m/s from tick to tick (the tick certificate assumes "
+              f"at most {assumed:g} m/s"
               f"{'' if top <= assumed else ': EXCEEDED, the certificate does not apply'})")
     bad = [k for k in ("observer_bound_violations", "estimate_bound_violations",
                        "funnel_violations", "onboard_funnel_violations") if c.get(k)]
     for k in bad:
         print(f"{k.replace('_', ' ')}: {c[k]}")
-    if v.held:
-        print("verdict: every task satisfied and every observer bound held")
-    else:
+    # The run's outcome, the design's status and the certificate's premise, each apart.
+    print("run: " + ("held: every task satisfied and every observer bound held" if v.ok
+                     else "FAILED: a task or a bound did not hold, or the run stopped"))
+    print("design: " + _DESIGN_WORDS.get(v.design_status or "", "not recorded (a verdict of "
+                                          "an older version)"))
+    if v.certificate is not None:
+        print("certificate: " + v.certificate.describe())
+    if not v.ok:
         print("verdict: FAILED")
+    elif v.certified:
+        print("verdict: held, on a certified design with every premise kept")
+    else:
+        print(f"verdict: held, but nothing certifies it: {_why_not_certified(v)}")
+
+
+_DESIGN_WORDS = {"certified": "certified",
+                 "caveat": "not certified (some conditions hold only on a caveat)",
+                 "refused": "refused (a condition failed; run anyway)"}
+
+
+def _why_not_certified(v: Verdict) -> str:
+    why = []
+    if v.design_status == "caveat":
+        why.append("the design holds only on a caveat")
+    elif v.design_status == "refused":
+        why.append("the design is refused")
+    if v.certificate is not None and not v.certificate.kept:
+        why.append("the certificate is " + v.certificate.describe())
+    return "; ".join(why) or "the design's conditions did not hold"
 
 
 def print_run(v: Verdict, run: str) -> None:

@@ -112,7 +112,8 @@ def up(scenario_path: str, agent_ids, out: Path | str | None = None, port: int |
        world_flags: list[str] | None = None, secure: Path | str | None = None,
        started_unix: float | None = None, foxglove: int | None = None,
        sample_memory: bool = False,
-       recording_check: Callable[[Path, Verdict | None], str] | None = None) -> Launch:
+       recording_check: Callable[[Path, Verdict | None], str] | None = None,
+       design=None) -> Launch:
     """Run a scenario as processes and wait for the world's verdict.
 
     ``secure``: a certificate directory, or "" for a throwaway authority made for this
@@ -121,7 +122,9 @@ def up(scenario_path: str, agent_ids, out: Path | str | None = None, port: int |
     memory from /proc while it runs (``Launch.memory``; swarm bench asks for it).
     ``recording_check(path, verdict)``: why the recording does not cover the run, "" if
     it does (``tools.recording.coverage_gap``; the supervisor does not read recordings
-    itself, so that the runtime imports no tool).
+    itself, so that the runtime imports no tool). ``design``: the scenario's design, when
+    the caller has made it already (as ``design_file.design_for`` of the scenario after
+    ``overrides``); else it is made here.
     """
     from .transport import free_port
     started_unix = started_unix or time.time()
@@ -140,7 +143,7 @@ def up(scenario_path: str, agent_ids, out: Path | str | None = None, port: int |
     endpoint = f"{'tls' if secure else 'tcp'}/127.0.0.1:{port}"
     own = commands is None  # our own commands: we know the world's endpoint
     if commands is None:
-        design_path = _design_once(scenario_path, overrides, out, progress)
+        design_path = _design_once(scenario_path, overrides, out, progress, design)
         commands = process_commands(scenario_path, agent_ids, run, port, out, deadline,
                                     overrides, record, rerun, world_flags, secure=secure,
                                     foxglove=foxglove,
@@ -217,14 +220,17 @@ def _start(cmd: list[str], log, env: dict, name: str, fork: bool):
                             preexec_fn=forking.die_with_parent, start_new_session=True)
 
 
-def _design_once(scenario_path: str, overrides: dict | None, out: Path, progress: bool) -> Path:
-    """Design the scenario here, once, and write the run's design file."""
+def _design_once(scenario_path: str, overrides: dict | None, out: Path, progress: bool,
+                 design=None) -> Path:
+    """Design the scenario here, once (or take the caller's ``design``), and write the
+    run's design file."""
     from . import design_file
     from ..core import kernels, scenario
     began = time.perf_counter()
     kernels.warm()  # compiled here once, so that the processes load it from the cache
     s = scenario.load(scenario_path, **(overrides or {}))
-    path = design_file.save(design_file.design_for(s, None), s, out / design_file.NAME)
+    d = design if design is not None else design_file.design_for(s, None)
+    path = design_file.save(d, s, out / design_file.NAME)
     if progress:
         _say(f"swarm up: designed (or taken from the design cache) in "
              f"{time.perf_counter() - began:.1f} s; every process loads {path.name}")
@@ -538,6 +544,8 @@ def _explain(launch: Launch) -> str:
     else:
         parts.append("run completed to the horizon: " + ("every task and bound held" if v.ok
                                                          else "FAILED (see the verdict)"))
+        if v.ok and not v.certified:
+            parts.append("nothing certifies it (see the verdict)")
     if died:
         parts.append(f"processes that died: {died}")
     if launch.recording_gap:

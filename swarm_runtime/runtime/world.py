@@ -18,8 +18,9 @@ SIGTERM, or a first SIGINT, stops the run early: the world ends the tick it is i
 it is waiting for included), publishes its Stop and writes the verdict, marked "stopped
 early by SIGTERM". It ignores further SIGTERMs while it writes (so that a container stack
 that stops everyone at the first exit still gets the verdict); a second SIGINT stops it at
-once. Exit status: 0 when every task and bound held, 1 when one failed, 2 for bad input,
-3 when the run was aborted or stopped early.
+once. Exit status (``Verdict.exit_status``): 0 when every task and bound held on a certified
+design whose premises the run kept, 4 when they held but nothing certifies the run, 1 when
+one failed, 2 for bad input, 3 when the run was aborted or stopped early.
 """
 
 from __future__ import annotations
@@ -37,8 +38,7 @@ import numpy as np
 from . import design_file, flags
 from ..core import jsonio, kernels
 from ..core import protocol, scenario, sim
-from ..core.errors import (EXIT_BAD_INPUT, EXIT_CUT_SHORT, EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK,
-                           SwarmError)
+from ..core.errors import EXIT_BAD_INPUT, EXIT_CUT_SHORT, EXIT_INTERRUPTED, SwarmError
 from ..core.faults import event_order, fault_events, fault_from_json, fault_to_json
 from .transport import (LEASE_MS, Connection, Deadline, Inbox, ThrottledLog, add_process_flags,
                         add_zenoh_flags, close_quietly, lockstep_publisher, share_the_cores,
@@ -563,7 +563,7 @@ class WorldProcess:
                      pairs=np.array(result.pairs), ids=np.array(result.ids))
         if result.status == 4:
             return EXIT_CUT_SHORT
-        return EXIT_OK if verdict.held else EXIT_FAILED
+        return verdict.exit_status
 
 
 if __name__ == "__main__":
