@@ -19,6 +19,7 @@ from hypothesis import strategies as st
 
 from helpers import random_connected_graph
 from swarm_runtime.core import design as designs
+from swarm_runtime.core import feasibility
 from swarm_runtime.core import graph as graphs
 from swarm_runtime.core import scenario as scenarios
 from swarm_runtime.core import stl
@@ -89,10 +90,10 @@ def test_a_step_c_check_on_formation_members_is_a_caveat_not_a_certificate(paper
     assert d.ok and caveats and not d.certified
     assert [c.subject for c in caveats] == ["cluster {1, 2, 3, 4}"]
     for c in caveats:
-        assert c.ok and c.condition.startswith("Theorem 2, Step C") and "formation" in c.caveat
+        assert c.ok and c.condition == feasibility.STEP_C and "formation" in c.caveat
         members = {int(a) for a in c.caveat.split("[")[1].split("]")[0].split(",")}
         assert members == {5, 6} and "short" in c.caveat
-    step_c = [c for c in d.checks if c.condition.startswith("Theorem 2, Step C")]
+    step_c = [c for c in d.checks if c.condition == feasibility.STEP_C]
     assert {c.subject for c in step_c if c.ok and not c.caveat} >= {
         "cluster {5, 9, 10, 11, 12, 13}", "cluster {6}", "cluster {7, 8}"}
     assert designs.design_to_dict(d)["certified"] is False

@@ -194,7 +194,7 @@ def test_step_c_refuses_a_task_that_an_estimated_agent_can_break():
     d = designs.design(scenario.loads(STEP_C))
     iii = next(c for c in d.checks if c.condition.startswith("(iii)"))
     assert iii.ok
-    (step_c,) = [c for c in d.failures() if c.condition.startswith("Theorem 2, Step C")]
+    (step_c,) = [c for c in d.failures() if c.condition == feasibility.STEP_C]
     assert "[4]" in step_c.detail and "phi_1" in step_c.detail
     # The same scenario with phi_1's pair bound wide enough for every place of p4 passes.
     wide = STEP_C.replace("|p1 - p4|^2 <= 4)", "|p1 - p4|^2 <= 144)")
@@ -301,7 +301,7 @@ def test_where_step_c_alone_refuses_the_design_lowers_rho_max(tmp_path, capsys):
     assert cli.main(["design", str(path)]) == 0
     out = capsys.readouterr().out
     assert f"rho_max lowered by the design to {first:g} of the way" in out
-    assert "for phi_7, phi_11: at 0.9, Theorem 2's Step C refused" in out
+    assert "for phi_7, phi_11: at 0.9, the worst-case Step C check refused" in out
     assert "verdict: every condition holds: certified" in out
     v = sim.verdict(sim.run_lockstep(d), d)
     assert v.ok, _what_broke(v)

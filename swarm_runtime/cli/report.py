@@ -104,7 +104,7 @@ def print_design(d) -> None:
         print(f"rho_max lowered by the design to {min(d.lowered.values()):g} of the way from "
               f"max(rho_hat(0), 0) to rho_opt (not {d.scenario.design.rho_max_position:g}) for "
               f"{', '.join(f'phi_{i}' for i in sorted(d.lowered))}: at "
-              f"{d.scenario.design.rho_max_position:g}, Theorem 2's Step C refused their "
+              f"{d.scenario.design.rho_max_position:g}, the worst-case Step C check refused their "
               "cluster(s), since wherever the agents they estimate may be they must reach "
               "rho_max - 0.9 Gamma_bar, a level that falls with rho_max")
     ratios, initial = d.admissible_ratio, designs.admissible_ratios(d, initial=True)
@@ -122,12 +122,14 @@ def print_design(d) -> None:
         j, target, rho_low, deg, speed = d.tick_binding
         binding = (f", set by x^{j}_{target}: rho(inf) {rho_low:.3g} over deg {deg} at "
                    f"{speed:.3g} m/s")
-    print(f"\ntick: largest certified {d.tick_certified * 1e3:.3g} ms (the observer floor "
+    print(f"\ntick: largest certified {d.tick_certified * 1e3:.3g} ms (this design's tick "
+          f"certificate, beyond the paper: the observer floor "
           f"rho >= deg * speed * tick{binding}); runs at {tick * 1e3:g} ms, substep "
           f"{d.scenario.substep * 1e3:g} ms{lowered}")
     if d.start_speed:
         robot, v0 = d.start_speed
-        print(f"speed: the certificates assume {d.speed:.3g} m/s{speed_reason(d)}; "
+        print(f"speed: the certificates assume {d.speed:.3g} m/s{speed_reason(d)}, a premise "
+              f"that every run measures; "
               f"the loop's fastest robot at t = 0 is robot {robot} at {v0:.3g} m/s")
     failures = d.failures()
     print(f"\n{len(d.checks)} conditions checked: the paper's (eqs. (13)-(14), Lemma 5, "
@@ -136,12 +138,13 @@ def print_design(d) -> None:
           "paper's Step C), the tick certificate"
           + (", the input authority" if d.scenario.u_max is not None else ""))
     for c in failures:
-        print(f"FAILED {c.condition} for {c.subject}: margin {c.margin:.4g} ({c.detail})")
+        print(f"FAILED {c.condition}{_own(c)} for {c.subject}: margin {c.margin:.4g} "
+              f"({c.detail})")
     iii = next(c for c in d.checks if c.condition.startswith("(iii)"))
     print(f"(iii) margin {iii.margin:.4g} ({iii.detail})")
     for c in d.checks:
         if c.condition == designs.AUTHORITY and c.ok and not c.caveat:
-            print(f"input authority (u_max = {d.scenario.u_max:g}) for {c.subject}: margin "
+            print(f"input authority (u_max = {d.scenario.u_max:g}; {OWN}) for {c.subject}: margin "
                   f"{c.margin:.4g}/s ({c.detail})")
     caveats = d.caveats()
     for c in caveats:
@@ -154,6 +157,17 @@ def print_design(d) -> None:
               "guarantee is not shown for it")
     else:
         print("verdict: every condition holds: certified")
+
+
+OWN = "this design's own condition, beyond the paper"
+
+
+def _own(c) -> str:
+    """The mark of a condition of this design's own that its name does not carry (the
+    worst-case Step C's does)."""
+    from ..core import design as designs
+    own = c.condition == designs.AUTHORITY or c.condition.startswith("tick")
+    return f" ({OWN})" if own else ""
 
 
 def design_headline(d) -> str:

@@ -467,8 +467,8 @@ def _worst_over_times(design, cluster, cache, formation_at_best=False):
     return worst
 
 
-STEP_C = ("Theorem 2, Step C: every task of the cluster stays reachable wherever the agents "
-          "it estimates go")
+STEP_C = ("Step C, worst case (a sufficient condition of this design, beyond the paper's Step C): "
+          "every task of the cluster stays reachable wherever the agents it estimates go")
 
 
 def cluster_label(cluster) -> str:

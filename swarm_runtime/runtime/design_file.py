@@ -18,7 +18,7 @@ format. ``SWARM_DESIGNS`` names DIR; unset, it is the user's cache directory
 (``$XDG_CACHE_HOME`` or ``~/.cache``, then ``swarm-runtime/designs``); set to the empty
 string, there is none. The swarm commands and a process given no ``--design`` look there
 first, and a design made here is written there (when it can be), so a scenario is designed
-once, not at every ``swarm up`` or ``swarm sim``: Theorem 2's Step C alone takes seconds.
+once, not at every ``swarm up`` or ``swarm sim``: the worst-case Step C check alone takes seconds.
 An entry made by other design code is stale (its code digest differs) and is designed
 again. ``swarm design FILE --save DIR`` fills a cache on purpose: the container image
 designs its scenarios when it is built, so its processes need neither the design's
