@@ -375,3 +375,124 @@ def test_pace_holds_the_run_to_real_time_and_a_bad_pace_is_named(tmp_path, monke
                           RING4], capture_output=True, text=True, cwd=root, timeout=60)
     assert bad.returncode == 2 and "--pace (or $SWARM_PACE)" in bad.stderr and "'fast'" \
         in bad.stderr
+
+
+# --- three outcomes, three exit statuses ----------------------------------------------
+
+ONE_ROBOT = Path(__file__).parent / "data" / "one_robot.toml"
+GOAL = 'formula = "F[1, 2](|p1 - [0.5, 0.5]|^2 <= 2.43)"'
+# The one-robot scenario three ways: as it is (certified); with an avoidance conjunct far
+# from its path (a '>=' conjunct is convex: Theorem 2 says nothing of the task, which is
+# designed on a caveat); with a hand-set rho_max above rho_opt = 2.43 (refused). Each of
+# them runs, and holds.
+OUTCOMES = {
+    "certified": (GOAL, GOAL),
+    "caveat": (GOAL, GOAL.replace("<= 2.43)", "<= 2.43 & |p1 - [5, 5]|^2 >= 1)")),
+    "refused": (GOAL, GOAL + "\nfunnel = { rho_max = 3.0 }"),
+}
+
+
+def one_robot(tmp_path, outcome: str, extra: str = "") -> str:
+    old, new = OUTCOMES[outcome]
+    text = ONE_ROBOT.read_text()
+    assert old in text
+    path = tmp_path / f"one-{outcome}.toml"
+    path.write_text(text.replace(old, new) + extra)
+    return str(path)
+
+
+@pytest.mark.parametrize("outcome,code,words", [
+    ("certified", 0, "verdict: every condition holds: certified"),
+    ("caveat", 4, "verdict: not certified: 1 condition(s) hold only on a caveat"),
+    ("refused", 1, "verdict: refused: 1 failed"),
+])
+def test_swarm_design_exits_by_its_outcome(capsys, tmp_path, outcome, code, words):
+    path = one_robot(tmp_path, outcome)
+    got, out, _ = run(capsys, "design", path, "--json")
+    d = json.loads(out)
+    assert (got, d["status"]) == (code, outcome)
+    assert d["certified"] == (outcome == "certified") and d["ok"] == (outcome != "refused")
+    got, out, _ = run(capsys, "design", path)
+    assert got == code and out.rstrip().splitlines()[-1].startswith(words)
+
+
+@pytest.mark.parametrize("outcome,code,first,design", [
+    ("certified", 0, "one: lockstep", "design: certified"),
+    ("caveat", 4, "design: not certified (1 caveat): the run below is an experiment, not a "
+     "guarantee", "design: not certified (some conditions hold only on a caveat)"),
+    ("refused", 4, "design: refused (1 condition failed, below): running it anyway",
+     "design: refused (a condition failed; run anyway)"),
+])
+def test_swarm_sim_keeps_the_run_s_outcome_apart_from_the_design_s(capsys, tmp_path, outcome,
+                                                                   code, first, design):
+    """Each run holds every task and bound; it exits 0 only on the certified design, and
+    a refused design's run that held does not print the FAILED of a run that failed."""
+    path = one_robot(tmp_path, outcome)
+    got, out, err = run(capsys, "sim", path)
+    lines = out.splitlines()
+    assert got == code, out + err
+    assert lines[0].startswith(first)
+    assert "run: held: every task satisfied and every observer bound held" in lines
+    assert design in lines and "FAILED" not in out
+    assert lines[-1] == ("verdict: held, on a certified design with every premise kept"
+                         if code == 0 else
+                         "verdict: held, but nothing certifies it: the design "
+                         + ("holds only on a caveat" if outcome == "caveat" else "is refused"))
+    got, out, _ = run(capsys, "sim", path, "--json")
+    v = json.loads(out)
+    assert got == code and v["ok"] and v["run_held"] and v["design_status"] == outcome
+    assert v["design_ok"] == (outcome != "refused") and v["certificate"]["premises_kept"]
+
+
+def test_swarm_sim_exits_1_for_a_run_that_fails_on_a_certified_design(capsys):
+    code, out, _ = run(capsys, "sim", RING4, "--horizon", "0.5")  # its windows: [1.5, 2]
+    lines = out.splitlines()
+    assert code == 1 and lines[-1] == "verdict: FAILED"
+    assert "design: certified" in lines and lines[0].startswith("ring-4: lockstep")
+    assert any(line.startswith("run: FAILED") for line in lines)
+    code, out, _ = run(capsys, "sim", RING4, "--horizon", "0.5", "--json")
+    v = json.loads(out)
+    assert code == 1 and not v["run_held"] and v["design_status"] == "certified"
+
+
+@pytest.mark.parametrize("mode", ["lockstep", "continuous"])
+def test_a_run_faster_than_its_certificate_assumes_voids_it(capsys, tmp_path, mode):
+    """[design] speed 0.5 m/s: the design assumes 1.25 times the robot's 0.66 m/s at t = 0
+    (0.83 m/s), and certifies the design (one robot, no estimate: no tick to lower). The
+    law later drives it at up to 1.17 m/s: every task holds, but from about 0.44 s the
+    certificate's premise is broken, so nothing certifies the run."""
+    path = one_robot(tmp_path, "certified", "\n[design]\nspeed = 0.5\n")
+    got, out, _ = run(capsys, "design", path, "--json")
+    d = json.loads(out)
+    assumed = d["tick"]["speed"]
+    assert got == 0 and d["status"] == "certified" and 0.5 < assumed < 1.0
+    code, out, _ = run(capsys, "sim", path, "--mode", mode)
+    lines = out.splitlines()
+    assert code == 4 and lines[0].startswith("one: ")  # the design itself is certified
+    assert "run: held: every task satisfied and every observer bound held" in lines
+    assert "design: certified" in lines
+    verdict = lines[-1]
+    assert verdict.startswith("verdict: held, but nothing certifies it: the certificate is "
+                              "void from t = ")
+    assert "(robot 1 at " in verdict and f"above the assumed {assumed:.4g} m/s" in verdict
+    code, out, _ = run(capsys, "sim", path, "--mode", mode, "--json")
+    c = json.loads(out)["certificate"]
+    assert code == 4 and not c["premises_kept"] and c["void_robot"] == 1
+    assert 0.2 < c["void_from_s"] < 1.0 and c["void_speed"] > assumed == c["void_speed_assumed"]
+    assert c["peak_speed"] > assumed and c["void_from_s"] < c["peak_time_s"]
+    assert f"t = {c['void_from_s']:.4g} s" in verdict
+
+
+def test_swarm_up_on_a_design_on_a_caveat_says_so_first_and_exits_4(capsys, tmp_path):
+    path = one_robot(tmp_path, "caveat")
+    code, out, err = run(capsys, "up", path, "--out", str(tmp_path / "run"), "--no-record")
+    lines = out.splitlines()
+    assert code == 4, err
+    assert lines[0] == ("design: not certified (1 caveat): the run below is an experiment, "
+                        "not a guarantee")
+    assert "run: held: every task satisfied and every observer bound held" in lines
+    assert lines.index("verdict: held, but nothing certifies it: the design holds only on a "
+                       "caveat") > 0
+    v = json.loads((tmp_path / "run" / "verdict.json").read_text())
+    assert v["design_status"] == "caveat" and v["run_held"]
+    assert "nothing certifies it" in err.splitlines()[-1]

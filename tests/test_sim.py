@@ -267,3 +267,21 @@ def test_rkc_estimates_the_spectral_radius_of_the_stiff_loop():
 def test_an_integrator_the_world_does_not_have_is_refused(paper_design):
     with pytest.raises(ValueError, match="integrator 'RKC': expected one of"):
         sim.run_lockstep(paper_design, integrator="RKC", horizon=0.1)
+
+
+def test_a_robot_s_speed_is_its_position_rate_and_its_other_rates_but_an_omni_heading():
+    """kernels.note_speeds, which the world calls at every right-hand side: an omni
+    robot's heading rate (9 rad/s here) is not a speed (no law turns it), a third state
+    component of a single integrator is; the first time above the limit is kept."""
+    from swarm_runtime.core import kernels
+    rates = np.array([[3.0, 4.0, 9.0], [1.0, 0.0, 7.0]])  # an omni robot, a 3-d integrator
+    omni = np.array([True, False])
+    limit = np.array([6.0, 6.0])
+    record = np.empty((2, kernels.SPEED_FIELDS))
+    kernels.clear_speeds(record)
+    kernels.note_speeds(rates, omni, 0.5, limit, record)
+    assert record[:, 0].tolist() == [5.0, 7.0] and record[:, 1].tolist() == [0.5, 0.5]
+    assert record[0, 2] == np.inf and record[1, 2:].tolist() == [0.5, 7.0]
+    kernels.note_speeds(2 * rates, omni, 0.75, limit, record)
+    assert record[0].tolist() == [10.0, 0.75, 0.75, 10.0]
+    assert record[1].tolist() == [14.0, 0.75, 0.5, 7.0]  # void from the first time

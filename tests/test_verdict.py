@@ -14,8 +14,9 @@ import pytest
 
 from swarm_runtime.core import jsonio, scenario, sim
 from swarm_runtime.runtime import launcher
-from swarm_runtime.core.errors import SwarmError
-from swarm_runtime.core.verdict import COUNTERS, DistributedReport, Verdict, VerdictError
+from swarm_runtime.core.errors import EXIT_FAILED, EXIT_NOT_CERTIFIED, EXIT_OK, SwarmError
+from swarm_runtime.core.verdict import (COUNTERS, Certificate, DistributedReport, Verdict,
+                                        VerdictError)
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -152,6 +153,15 @@ DAMAGE = [
      "integer"),
     ("a distributed run without its stop reason", _delete("stop_reason"), "stop_reason",
      "missing"),
+    ("a design status it cannot have", _set(("design_status",), "maybe"), "design_status",
+     "expected one of certified, caveat, refused"),
+    ("a run held against ok", _set(("run_held",), False), "run_held", "same as ok"),
+    ("a certificate kept and void", _set(("certificate", "void_from_s"), 1.5),
+     "certificate.premises_kept", "void_from_s"),
+    ("a peak robot of text", _set(("certificate", "peak_robot"), "16"),
+     "certificate.peak_robot", "integer"),
+    ("a certificate without its void time", lambda d: d["certificate"].pop("void_from_s"),
+     "certificate.void_from_s", "missing"),
 ]
 
 
@@ -178,6 +188,65 @@ def test_a_verdict_of_an_older_version_without_its_integrator_reads_as_dopri5(di
         scenario.load(PAPER16_PATH).integrator
     del data["timing"]["integrator"]
     assert Verdict.from_json(data).timing.integrator == "dopri5"
+
+
+def test_a_verdict_of_an_older_version_without_the_design_s_status_reads_as_before(
+        distributed):
+    """Verdicts written before the three outcomes have no run_held, design_status or
+    certificate: they read, and their exit status is the one they had (0 when the run
+    and the design's conditions held)."""
+    launch, _ = distributed
+    data = json.loads((launch.out / "verdict.json").read_text())
+    for key in ("run_held", "design_status", "certificate"):
+        del data[key]
+    old = Verdict.from_json(data)
+    assert old.design_status is None and old.certificate is None
+    assert old.certified == old.design_ok
+    assert old.exit_status == (EXIT_OK if old.ok and old.design_ok else EXIT_FAILED)
+
+
+VOID = Certificate(speed_assumed=3.5, peak_speed=4.1, peak_robot=7, peak_time_s=2.5,
+                   void_from_s=1.25, void_robot=7, void_speed=3.52, void_speed_assumed=3.5)
+KEPT = Certificate(speed_assumed=3.5, peak_speed=2.6, peak_robot=16, peak_time_s=0.77)
+
+
+@pytest.mark.parametrize("ok,status,certificate,code", [
+    (True, "certified", KEPT, EXIT_OK),
+    (True, "caveat", KEPT, EXIT_NOT_CERTIFIED),
+    (True, "refused", KEPT, EXIT_NOT_CERTIFIED),   # run anyway, and it held
+    (True, "certified", VOID, EXIT_NOT_CERTIFIED),  # held, faster than assumed
+    (False, "certified", KEPT, EXIT_FAILED),
+    (False, "refused", VOID, EXIT_FAILED),
+])
+def test_a_run_s_exit_status_is_its_outcome_then_its_design_s(reference_verdict, ok, status,
+                                                              certificate, code):
+    v = replace(reference_verdict, ok=ok, design_status=status, certificate=certificate,
+                design_ok=status != "refused")
+    assert v.exit_status == code and v.held == (code == EXIT_OK)
+    back = through_the_file(v)
+    assert back == v and back.exit_status == code
+    assert back.to_json()["run_held"] is ok
+
+
+def test_a_void_certificate_says_from_when_which_robot_and_how_fast():
+    assert not VOID.kept and KEPT.kept
+    assert VOID.describe().startswith(
+        "void from t = 1.25 s (robot 7 at 3.52 m/s, above the assumed 3.5 m/s")
+    assert VOID.to_json()["premises_kept"] is False
+    assert Certificate.from_json(json.loads(jsonio.dumps(VOID.to_json()))) == VOID
+    assert "top speed 2.6 m/s (robot 16" in KEPT.describe()
+
+
+def test_the_world_measures_the_speed_premise_as_the_reference_does(distributed,
+                                                                    reference_verdict):
+    """The world's speed record comes from the same kernels on the same states: the
+    distributed run's certificate is the reference's to the bit."""
+    v = distributed[0].verdict
+    assert v.certificate == reference_verdict.certificate
+    c = v.certificate
+    assert c.peak_speed is not None and c.peak_time_s is not None and c.peak_robot in range(1, 17)
+    # The peak over every right-hand side bounds the mean over a tick from above.
+    assert c.peak_speed >= v.max_speed * (1 - 1e-3)
 
 
 @pytest.mark.parametrize("not_a_verdict", [[], "verdict", None, 3])
