@@ -33,7 +33,9 @@ RUN python3 -m venv /opt/swarm \
  && pip install --no-cache-dir . \
  && python -c "from swarm_runtime.core import kernels; kernels.warm()"
 ARG SCENARIOS=scenarios/paper16.toml
-RUN for f in $SCENARIOS; do swarm design "$f" --save "$SWARM_DESIGNS" >/dev/null || exit 1; done
+# A design that runs is saved: certified (exit status 0) or on a caveat (4); a refused one fails.
+RUN for f in $SCENARIOS; do swarm design "$f" --save "$SWARM_DESIGNS" >/dev/null \
+      || [ $? -eq 4 ] || exit 1; done
 
 # --- slim: what the processes of a run do not need, taken out ------------------------------
 FROM build AS slim

@@ -14,8 +14,10 @@ $(STAMP): pyproject.toml
 	$(BIN)/python -m pip install --quiet -e '.[test,viz,analysis]'
 	touch $(STAMP)
 
+# Exit status 4 is a run that held on a design that is not certified, as the case study's
+# is (its first line says why): the demo ran.
 demo: $(STAMP)
-	$(BIN)/swarm up scenarios/paper16.toml
+	$(BIN)/swarm up scenarios/paper16.toml || [ $$? -eq 4 ]
 
 bench: $(STAMP)
 	$(BIN)/swarm bench scenarios/paper16.toml

@@ -93,7 +93,8 @@ def test_a_saved_cache_serves_a_process_that_is_given_no_design_file(tmp_path, m
     from swarm_runtime.core import design as designs
     s, d = paper
     cache = tmp_path / "cache"
-    assert cli.main(["design", str(PAPER16), "--save", str(cache)]) == 0
+    # saved whatever its outcome: 0 certified, 4 on a caveat (the case study's)
+    assert cli.main(["design", str(PAPER16), "--save", str(cache)]) == (0 if d.certified else 4)
     assert [p.name for p in cache.iterdir()] == [design_file.cached_path(s, cache).name]
 
     def no_design(*_, **__):
