@@ -104,7 +104,7 @@ def print_design(d) -> None:
         print(f"rho_max lowered by the design to {min(d.lowered.values()):g} of the way from "
               f"max(rho_hat(0), 0) to rho_opt (not {d.scenario.design.rho_max_position:g}) for "
               f"{', '.join(f'phi_{i}' for i in sorted(d.lowered))}: at "
-              f"{d.scenario.design.rho_max_position:g}, Theorem 2's Step C refused their "
+              f"{d.scenario.design.rho_max_position:g}, the worst-case Step C check refused their "
               "cluster(s), since wherever the agents they estimate may be they must reach "
               "rho_max - 0.9 Gamma_bar, a level that falls with rho_max")
     ratios, initial = d.admissible_ratio, designs.admissible_ratios(d, initial=True)
@@ -121,37 +121,66 @@ def print_design(d) -> None:
     if d.tick_binding:
         j, target, comp, t, level = d.tick_binding
         binding = f", tightest for x^{j}_{target}[{comp}] at t = {t:.3f} s, |xi|/rho <= {level:.4f}"
-    print(f"\ntick: largest certified {d.tick_certified * 1e3:.4g} ms (the sampled observer's "
-          f"box bound keeps |xi| < rho{binding}); runs at {tick * 1e3:.4g} ms, substep "
+    print(f"\ntick: largest certified {d.tick_certified * 1e3:.4g} ms (this design's tick "
+          f"certificate, beyond the paper: the sampled observer's box bound keeps "
+          f"|xi| < rho{binding}); runs at {tick * 1e3:.4g} ms, substep "
           f"{d.scenario.substep * 1e3:.4g} ms{lowered}")
     if d.start_speed:
         robot, v0 = d.start_speed
-        print(f"speed: the certificates assume {d.speed:.3g} m/s{speed_reason(d)}; "
+        print(f"speed: the certificates assume {d.speed:.3g} m/s{speed_reason(d)}, a premise "
+              f"that every run measures; "
               f"the loop's fastest robot at t = 0 is robot {robot} at {v0:.3g} m/s")
     failures = d.failures()
-    print(f"\n{len(d.checks)} conditions checked: eq. (14), Lemma 5, Assumptions 9 "
-          "and 10, (i)-(iii), Theorem 2's rank and Step C, the tick (eqs. (12)-(13) for the "
-          "sampled observer)"
+    print(f"\n{len(d.checks)} conditions checked: the paper's (eq. (14), Lemma 5, "
+          "Assumptions 9 and 10, (i)-(iii), Theorem 2's rank), and this design's own, "
+          "beyond the paper: the worst-case Step C check (a sufficient condition for the "
+          "paper's Step C), the tick certificate (eqs. (12)-(13) for the sampled observer)"
           + (", the input authority" if d.scenario.u_max is not None else ""))
     for c in failures:
-        print(f"FAILED {c.condition} for {c.subject}: margin {c.margin:.4g} ({c.detail})")
+        print(f"FAILED {c.condition}{_own(c)} for {c.subject}: margin {c.margin:.4g} "
+              f"({c.detail})")
     iii = next(c for c in d.checks if c.condition.startswith("(iii)"))
     print(f"(iii) margin {iii.margin:.4g} ({iii.detail})")
     for c in d.checks:
         if c.condition == designs.AUTHORITY and c.ok and not c.caveat:
-            print(f"input authority (u_max = {d.scenario.u_max:g}) for {c.subject}: margin "
+            print(f"input authority (u_max = {d.scenario.u_max:g}; {OWN}) for {c.subject}: margin "
                   f"{c.margin:.4g}/s ({c.detail})")
     caveats = d.caveats()
     for c in caveats:
         print(f"caveat: {c.subject}: {c.caveat}")
     if failures:
-        print(f"verdict: {len(failures)} failed")
+        print(f"verdict: refused: {len(failures)} failed")
     elif caveats:
         print(f"verdict: not certified: {len(caveats)} condition(s) hold only on a caveat "
               "(above), every other condition holds; the swarm can run, but Theorem 2's "
               "guarantee is not shown for it")
     else:
         print("verdict: every condition holds: certified")
+
+
+OWN = "this design's own condition, beyond the paper"
+
+
+def _own(c) -> str:
+    """The mark of a condition of this design's own that its name does not carry (the
+    worst-case Step C's does)."""
+    from ..core import design as designs
+    own = c.condition == designs.AUTHORITY or c.condition.startswith("tick")
+    return f" ({OWN})" if own else ""
+
+
+def design_headline(d) -> str:
+    """The first line of ``swarm sim`` and ``swarm up`` on a design that is not certified
+    ("" on a certified one): what its run can and cannot show."""
+    if d.status == "certified":
+        return ""
+    if d.status == "caveat":
+        n = len(d.caveats())
+        return (f"design: not certified ({n} caveat{'s' if n != 1 else ''}): the run below "
+                "is an experiment, not a guarantee")
+    n = len(d.failures())
+    return (f"design: refused ({n} condition{'s' if n != 1 else ''} failed, below): "
+            "running it anyway; the run below is an experiment, not a guarantee")
 
 
 # --- runs ----------------------------------------------------------------------------
@@ -187,18 +216,43 @@ def print_verdict(v: Verdict) -> None:
     if v.message:
         print("note:", v.message)
     top, assumed = v.max_speed, v.speed_assumed
-    if top is not None and assumed is not None:
-        print(f"top robot speed {top:.2f} m/s (the tick certificate assumes at most "
-              f"{assumed:g} m/s"
+    if v.certificate is None and top is not None and assumed is not None:  # an older verdict
+        print(f"top robot speed {top:.2f} m/s from tick to tick (the tick certificate assumes "
+              f"at most {assumed:g} m/s"
               f"{'' if top <= assumed else ': EXCEEDED, the certificate does not apply'})")
     bad = [k for k in ("observer_bound_violations", "estimate_bound_violations",
                        "funnel_violations", "onboard_funnel_violations") if c.get(k)]
     for k in bad:
         print(f"{k.replace('_', ' ')}: {c[k]}")
-    if v.held:
-        print("verdict: every task satisfied and every observer bound held")
-    else:
+    # The run's outcome, the design's status and the certificate's premise, each apart.
+    print("run: " + ("held: every task satisfied and every observer bound held" if v.ok
+                     else "FAILED: a task or a bound did not hold, or the run stopped"))
+    print("design: " + _DESIGN_WORDS.get(v.design_status or "", "not recorded (a verdict of "
+                                          "an older version)"))
+    if v.certificate is not None:
+        print("certificate: " + v.certificate.describe())
+    if not v.ok:
         print("verdict: FAILED")
+    elif v.certified:
+        print("verdict: held, on a certified design with every premise kept")
+    else:
+        print(f"verdict: held, but nothing certifies it: {_why_not_certified(v)}")
+
+
+_DESIGN_WORDS = {"certified": "certified",
+                 "caveat": "not certified (some conditions hold only on a caveat)",
+                 "refused": "refused (a condition failed; run anyway)"}
+
+
+def _why_not_certified(v: Verdict) -> str:
+    why = []
+    if v.design_status == "caveat":
+        why.append("the design holds only on a caveat")
+    elif v.design_status == "refused":
+        why.append("the design is refused")
+    if v.certificate is not None and not v.certificate.kept:
+        why.append("the certificate is " + v.certificate.describe())
+    return "; ".join(why) or "the design's conditions did not hold"
 
 
 def print_run(v: Verdict, run: str) -> None:
