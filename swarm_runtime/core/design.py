@@ -37,7 +37,7 @@ from .design_checks import AUTHORITY, admissible_ratios, check_design  # noqa: F
 from .design_records import (Check, ConjunctFunnel, Design, EstimateBound,  # noqa: F401 - the design's face
                              Exponential, TaskFunnel, predicate_kind, rho_t_derivative,
                              rho_t_value, task_slots, task_view)
-from .design_start import draw_initial_estimates, initial_states, optimal_robustness
+from .design_start import draw_initial_estimates, initial_states, optimal_robustness, worst_signs
 from .design_checks import (componentwise_constraint_holds, initial_disagreement,  # noqa: F401 - importable from here too
                             norm_constraint_holds)
 from .design_tick import (START_SPEED_MARGIN, certified_timing, observer_tick, start_speed,
@@ -121,7 +121,9 @@ def design(s: Scenario, verify: bool = True) -> Design:
         for j in est:
             used.setdefault((i, j), []).append(i)
 
-    start = _observer_start(s, matrices, row_sums, x0)
+    signs = worst_signs(formulas, slots, x0, s.eta) if s.design.init_direction == "worst" \
+        else None
+    start = _observer_start(s, matrices, row_sums, x0, signs)
 
     def build(lowered: dict[int, float]) -> Design:
         levels = _task_levels(s, formulas, slots, x0, start.estimates0, lowered)
@@ -145,7 +147,7 @@ def _overrides(s: Scenario) -> dict:
     return {(o.estimator, o.target): o for o in s.design.observers}
 
 
-def _observer_start(s: Scenario, matrices, row_sums, x0) -> _ObserverStart:
+def _observer_start(s: Scenario, matrices, row_sums, x0, signs=None) -> _ObserverStart:
     """1. Initial bounds: delta(0) -> rho(0) from eq. (14) with equality and a rho(0)
     common to all estimators of one target (the largest admitted)."""
     overrides = _overrides(s)
@@ -160,7 +162,8 @@ def _observer_start(s: Scenario, matrices, row_sums, x0) -> _ObserverStart:
         for j in mats.order:
             o = overrides.get((j, target))
             rho0[(j, target)] = o.rho0 if o is not None and o.rho0 is not None else common
-    estimates0 = draw_initial_estimates(matrices, rho0, x0, s.seed, s.design.init_fraction)
+    estimates0 = draw_initial_estimates(matrices, rho0, x0, s.seed, s.design.init_fraction,
+                                        signs)
     return _ObserverStart(rho0, common0, estimates0)
 
 

@@ -50,8 +50,25 @@ def start_speed(d: Design) -> tuple[int, float] | tuple[()]:
         E0[r, : len(d.initial_estimates[p])] = d.initial_estimates[p]
     rates = loop.rhs(0.0, np.concatenate([X0.ravel(), E0.ravel()]))[: loop.N * loop.n]
     speeds = np.linalg.norm(rates.reshape(loop.N, loop.n)[:, :2], axis=1)
+    w = d.scenario.disturbance
+    if w.kind != "sines":  # known by its bound only: the fastest w(0) within it
+        speeds = _speeds_at_worst_disturbance(d, np.concatenate([X0.ravel(), E0.ravel()]))
     fastest = int(np.argmax(speeds))
     return loop.model.ids[fastest], float(speeds[fastest])
+
+
+def _speeds_at_worst_disturbance(d: Design, y0: np.ndarray) -> np.ndarray:
+    """|p_i'(0)| with |w_ic(0)| = amplitude along each component of the rest of the rates,
+    for a disturbance whose shape the design does not know (``DisturbanceSpec.kind``): the
+    design is then one for every disturbance of that bound, and the same for all of them."""
+    from dataclasses import replace
+
+    from .scenario import DisturbanceSpec
+    from .sim import ContinuousLoop
+    calm = replace(d, scenario=d.scenario.replace(disturbance=DisturbanceSpec(amplitude=0.0)))
+    loop = ContinuousLoop(calm)
+    rates = loop.rhs(0.0, y0)[: loop.N * loop.n].reshape(loop.N, loop.n)[:, :2]
+    return np.linalg.norm(np.abs(rates) + d.scenario.disturbance.amplitude, axis=1)
 
 
 FLOOR = 1.0        # rho >= FLOOR * degree * speed * tick keeps the sampled observer inside

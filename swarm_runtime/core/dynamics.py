@@ -10,6 +10,7 @@ with the sign and gain of the coupling f_i kept as parameters.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from functools import cached_property
 
@@ -131,14 +132,26 @@ class SwarmModel:
 
 
 class Disturbance:
-    """w_i(t): per component, amplitude * sum_m a_m sin(2 pi f_m t + phi_m), sum_m a_m = 1.
+    """w_i(t), bounded by ``amplitude`` in every component, of the spec's kind.
 
-    Smooth, bounded by ``amplitude`` in every component, and a pure function of
-    (seed, agent id, t): a run repeats exactly under the same seed.
+    "sines": per component, amplitude * sum_m a_m sin(2 pi f_m t + phi_m), sum_m a_m = 1;
+    smooth, and a pure function of (seed, agent id, t): a run repeats exactly under the
+    same seed. The other kinds (``DisturbanceSpec``) are laid out in the same arrays for
+    ``kernels.disturbance_field``; "adversarial" reads the robots' g(x) u, so it is a
+    function of the closed loop's state that the world computes at every right-hand side.
+    ``horizon`` sets the piecewise segments' length, and ``tick`` the tick that holds them
+    in a continuous run (both are the run's).
     """
 
-    def __init__(self, spec: DisturbanceSpec, seed: int, ids, dims, n: int):
+    def __init__(self, spec: DisturbanceSpec, seed: int, ids, dims, n: int,
+                 tick: float = 0.01, horizon: float = 5.0):
         N, m = len(ids), spec.components
+        self.kind = spec.kind
+        self.tick = tick
+        self.bound = spec.amplitude
+        if spec.kind != "sines":
+            self._lay_out(spec, seed, ids, dims, n, horizon)
+            return
         self.amp = np.zeros((N, n, m))
         self.freq = np.zeros((N, n, m))
         self.phase = np.zeros((N, n, m))
@@ -148,10 +161,48 @@ class Disturbance:
             self.amp[r, :d] = spec.amplitude * weights / weights.sum(axis=1, keepdims=True)
             self.freq[r, :d] = rng.uniform(spec.min_frequency, spec.max_frequency, size=(d, m))
             self.phase[r, :d] = rng.uniform(-np.pi, np.pi, size=(d, m))
-        self.bound = spec.amplitude
 
-    def __call__(self, t: float) -> np.ndarray:
-        """w(t), shape (N, n)."""
+    def _lay_out(self, spec: DisturbanceSpec, seed: int, ids, dims, n: int,
+                 horizon: float) -> None:
+        N = len(ids)
+        K = spec.segments if spec.kind == "piecewise" else 1
+        self.amp = np.zeros((N, n, K))
+        self.freq = np.zeros((N, n, K))
+        self.phase = np.zeros((N, n, K))
+        if spec.kind == "piecewise":
+            self.freq[0, 0, 0], self.phase[0, 0, 0] = kernels.W_PIECEWISE, horizon / K
+            rows = {a: r for r, a in enumerate(ids)}
+            for entry in spec.values:
+                r = rows[entry.agent]
+                values = np.asarray(entry.w, dtype=float).reshape(K, -1)
+                self.amp[r, : values.shape[1]] = values.T
+        elif spec.kind == "adversarial":
+            self.freq[0, 0, 0], self.phase[0, 0, 0] = kernels.W_AGAINST, spec.saturation
+            for r, d in enumerate(dims):
+                self.amp[r, :d, 0] = spec.amplitude
+        else:  # adversarial-observer: one segment, a steady drift at full amplitude
+            self.freq[0, 0, 0], self.phase[0, 0, 0] = kernels.W_PIECEWISE, horizon
+            for r, (i, d) in enumerate(zip(ids, dims)):
+                signs = np.random.default_rng([seed, 104729, i]).choice([-1.0, 1.0], size=d)
+                self.amp[r, :d, 0] = spec.amplitude * signs
+
+    @property
+    def feedback(self) -> bool:
+        """Whether w reads the robots' inputs (the kind "adversarial")."""
+        return self.kind == "adversarial"
+
+    def __call__(self, t: float, U: np.ndarray | None = None, G: np.ndarray | None = None
+                 ) -> np.ndarray:
+        """w(t), shape (N, n); the adversarial kind needs the inputs U (N, n) and g(x)
+        (N, n, n), and takes none (w = 0) without them. Outside a tick's integration (a
+        continuous run) the held kinds take the tick that contains t."""
         out = np.empty(self.amp.shape[:2])
-        kernels.disturbance(self.amp, self.freq, self.phase, float(t), out)
+        if self.kind == "sines":
+            kernels.disturbance(self.amp, self.freq, self.phase, float(t), out)
+            return out
+        N, n = out.shape
+        U = np.zeros((N, n)) if U is None else np.ascontiguousarray(U, dtype=float)
+        G = np.zeros((N, n, n)) if G is None else np.ascontiguousarray(G, dtype=float)
+        t_k = self.tick * math.floor(t / self.tick + 1e-9)
+        kernels.disturbance_field(self.amp, self.freq, self.phase, float(t), t_k, U, G, out)
         return out

@@ -288,6 +288,39 @@ def disturbance(amp, freq, phase, t, out):
             out[i, a] = acc
 
 
+# The disturbance kinds other than sines (``dynamics.Disturbance``) travel in the sines'
+# arrays, so that the integrators take every kind with the arguments they have: a negative
+# code in freq[0, 0, 0] marks them (a sine's frequency is >= 0), and phase[0, 0, 0] holds
+# the kind's one parameter.
+W_PIECEWISE = -1.0  # amp[i, c, j]: w_ic on segment j; phase[0, 0, 0]: a segment's length [s]
+W_AGAINST = -2.0    # -amp[i, c, 0] tanh((g u)_ic / s); phase[0, 0, 0]: s [m/s]
+
+
+@njit(cache=True)
+def disturbance_field(amp, freq, phase, t, t_k, U, G, w):
+    """w(t) of any kind into ``w`` (N, n): ``disturbance`` for sines; for the others, held
+    over the tick that starts at t_k (piecewise), or against the input's velocity g u
+    (smooth in the state: tanh, not sign, so that the integrator's error control holds)."""
+    code = freq[0, 0, 0]
+    if code >= 0.0:
+        disturbance(amp, freq, phase, t, w)
+        return
+    N, n, K = amp.shape
+    if code == W_PIECEWISE:
+        j = min(K - 1, int(t_k / phase[0, 0, 0] + 1e-9))
+        for i in range(N):
+            for a in range(n):
+                w[i, a] = amp[i, a, j]
+    else:
+        scale = phase[0, 0, 0]
+        for i in range(N):
+            for a in range(n):
+                acc = 0.0
+                for b in range(n):
+                    acc += G[i, a, b] * U[i, b]
+                w[i, a] = -amp[i, a, 0] * math.tanh(acc / scale)
+
+
 @njit(cache=True)
 def inputs_from_terms(G, terms, evaluator, u_max, U):
     """u_i = -g_i^T sum_q terms[q] over the instances q that robot i evaluates (eq. 34),
@@ -371,7 +404,7 @@ def _rhs(tt, xx, out, zoh, t_k, U, G, S, ramp_rows, start, slope, mute, eta, ban
         _onboard_inputs(tt, xx, t_k, S, ramp_rows, start, slope, mute, eta, bank, evaluator,
                         u_max, C, omni, terms, rb, gb, e, G, U)
     coupling(xx, gains, sign, eps, drift)
-    disturbance(amp, freq, phase, tt, w)
+    disturbance_field(amp, freq, phase, tt, t_k, U, G, w)
     rates(xx, U, G, drift, w, out)
 
 
@@ -841,7 +874,8 @@ def warm(role: str | None = None) -> None:
     agents loading at their first tick on two cores missed the world's deadline.
     """
     names = WARM[role] if role else tuple(n for group in WARM.values() for n in group) \
-        + ("coupling", "disturbance", "rates", "observer_root", "observer_step", "disagreements")
+        + ("coupling", "disturbance", "disturbance_field", "rates", "observer_root",
+           "observer_step", "disagreements")
     one = np.ones(1)
     bank = _tiny_bank()
     X = np.zeros((1, 3))
@@ -869,6 +903,9 @@ def warm(role: str | None = None) -> None:
         "coupling": lambda: coupling(X, one, 1.0, 0.1, X.copy()),
         "disturbance": lambda: disturbance(np.zeros((1, 3, 1)), np.zeros((1, 3, 1)),
                                            np.zeros((1, 3, 1)), 0.0, X.copy()),
+        "disturbance_field": lambda: disturbance_field(np.zeros((1, 3, 1)), np.zeros((1, 3, 1)),
+                                                       np.zeros((1, 3, 1)), 0.0, 0.0, X, G,
+                                                       X.copy()),
         "rates": lambda: rates(X, X, G, X, X, X.copy()),
         "advance": lambda: advance(X, 0.0, 1e-3, 1, False, X.copy(), np.zeros((2, 3)),
                                    np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros((0, 3)),

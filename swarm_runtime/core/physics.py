@@ -59,7 +59,7 @@ class WorldPhysics:
         self.model = model or SwarmModel.build(s.agents, s.coupling)
         self.N, self.n = len(self.model.ids), self.model.n
         self.disturbance = Disturbance(s.disturbance, s.seed, self.model.ids, self.model.dims,
-                                       self.n)
+                                       self.n, tick=s.tick, horizon=s.horizon)
         self.tick = s.tick
         self.substeps = max(1, int(round(s.tick / s.substep)))
         self.hold_mode = s.hold
@@ -116,6 +116,9 @@ class WorldPhysics:
     def rates(self, t: float, X: np.ndarray, U: np.ndarray, G: np.ndarray | None = None
               ) -> np.ndarray:
         """x' = sign f(x) + g(x) u + w(t), shape (N, n)."""
+        if self.disturbance.feedback:  # w reads g(x) u
+            G = self.model.input_matrix(X) if G is None else G
+            return self.model.rates(X, U, self.disturbance(t, U, G), G)
         return self.model.rates(X, U, self.disturbance(t), G)
 
     def onboard_inputs(self, t: float, X: np.ndarray, S: np.ndarray):

@@ -130,6 +130,9 @@ class DesignSpec:
     gamma_window: float = 0.9     # gamma(window start) <= this * rho_max (equal when gamma
                                   # decays onto it)
     init_fraction: float = 0.5    # |xi(0)| <= this * rho(0) when drawing initial estimates
+    # "random": xi(0) drawn uniformly within it; "worst": every component at +-init_fraction *
+    # rho(0), the sign that lowers the readers' robustness (design_start.worst_signs)
+    init_direction: str = "random"
     speed: float = 3.5            # [m/s] the top robot speed the certificate assumes (a run
                                   # checks it)
     anchor_radius: float = 0.75   # [m] psi^Bound radius for a taskless agent that estimates read
@@ -148,17 +151,67 @@ class CouplingSpec:
 
 
 @dataclass(frozen=True)
+class PiecewiseValues:
+    """One robot's piecewise-constant disturbance: ``w[j]`` is w_i on segment j, one value
+    per state component, each within the amplitude."""
+
+    agent: int
+    w: tuple[tuple[float, ...], ...]
+
+
+# What w_i(t) is (dynamics.Disturbance). Every kind keeps |w_ic| <= amplitude (Assumption 1
+# (iii)); a design reads the amplitude only (and, for "sines", w at t = 0).
+DISTURBANCE_KINDS = ("sines", "adversarial", "adversarial-observer", "piecewise")
+
+
+@dataclass(frozen=True)
 class DisturbanceSpec:
-    """Seeded sum of sines per state component, bounded by ``amplitude``."""
+    """The disturbance w_i(t), bounded by ``amplitude`` in every state component.
+
+    ``kind``: "sines" (default), a seeded sum of sines per component; "adversarial", at
+    full amplitude against each robot's funnel law (w = -amplitude tanh(g u / saturation),
+    per component); "adversarial-observer", a steady drift at full amplitude along a
+    fixed seeded sign per robot and component (the estimators lag a steady drift more
+    than a sign that flips at every tick: docs/falsify.md);
+    "piecewise", constant over ``segments`` equal parts of the horizon, ``values`` per
+    robot (a robot not listed: w = 0). A segment's value acts from the first tick that
+    starts in it, so that w is constant within every tick.
+    """
 
     amplitude: float = 1.5
     components: int = 4
     min_frequency: float = 0.05  # Hz
     max_frequency: float = 1.0   # Hz
+    kind: str = "sines"
+    saturation: float = 0.01     # [m/s] "adversarial": tanh's scale, a smooth sign of g u
+    segments: int = 1            # "piecewise"
+    values: tuple[PiecewiseValues, ...] = ()
 
     def __post_init__(self):
         if self.amplitude < 0:
             raise ScenarioError(f"must be >= 0, got {self.amplitude}", "amplitude")
+        if self.kind not in DISTURBANCE_KINDS:
+            raise ScenarioError(f"unknown kind {self.kind!r}; expected one of "
+                                f"{', '.join(map(repr, DISTURBANCE_KINDS))}", "disturbance.kind")
+        if not (math.isfinite(self.saturation) and self.saturation > 0):
+            raise ScenarioError(f"must be a finite number > 0 [m/s], got {self.saturation}",
+                                "disturbance.saturation")
+        if not 1 <= self.segments <= MAX_SEGMENTS:
+            raise ScenarioError(f"must be in 1..{MAX_SEGMENTS}, got {self.segments}",
+                                "disturbance.segments")
+        if self.values and self.kind != "piecewise":
+            raise ScenarioError(f"values are those of kind = \"piecewise\", not {self.kind!r}",
+                                "disturbance.values")
+        for n, entry in enumerate(self.values):
+            where = f"disturbance.values[{n}].w"
+            if len(entry.w) != self.segments:
+                raise ScenarioError(f"has {len(entry.w)} rows; segments = {self.segments}",
+                                    where)
+            for row in entry.w:
+                worst = max((abs(v) for v in row), default=0.0)
+                if worst > self.amplitude:
+                    raise ScenarioError(f"a value of {worst:g} is beyond the amplitude "
+                                        f"{self.amplitude:g} (|w| <= amplitude)", where)
         if not 1 <= self.components <= MAX_COMPONENTS:
             raise ScenarioError(f"must be in 1..{MAX_COMPONENTS}, got {self.components}",
                                 "disturbance.components")
@@ -410,6 +463,7 @@ def _name(hint) -> str:
 
 MAX_TICKS = 1_000_000     # a run keeps every tick's states, estimates and bounds
 MAX_COMPONENTS = 64       # sines per disturbance component
+MAX_SEGMENTS = 10_000     # of a piecewise disturbance
 
 
 def validate(s: Scenario) -> None:
@@ -512,6 +566,13 @@ def validate(s: Scenario) -> None:
                             "design.anchor_radius")
     if not s.design.speed > 0:
         raise ScenarioError(f"must be > 0 [m/s], got {s.design.speed}", "design.speed")
+    if not 0 <= s.design.init_fraction < 1:
+        raise ScenarioError(f"must be in [0, 1) (Assumption 10: |xi(0)| < rho(0)), got "
+                            f"{s.design.init_fraction}", "design.init_fraction")
+    if s.design.init_direction not in ("random", "worst"):
+        raise ScenarioError(f"expected 'random' or 'worst', got {s.design.init_direction!r}",
+                            "design.init_direction")
+    _check_piecewise(s)
     if s.u_max is not None and not (math.isfinite(s.u_max) and s.u_max > 0):
         raise ScenarioError(f"u_max must be a finite number > 0, got {s.u_max}", "scenario.u_max")
     for n, f in enumerate(s.faults):
@@ -525,6 +586,24 @@ def validate(s: Scenario) -> None:
         if o.target not in graphs.estimated_by(comm, o.estimator, k, s.relay):
             raise ScenarioError(
                 f"agent {o.estimator} does not estimate agent {o.target} with k={k}", where)
+
+
+def _check_piecewise(s: Scenario) -> None:
+    """A piecewise disturbance names agents of this scenario, once each, with one value per
+    state component."""
+    seen: set[int] = set()
+    for n, entry in enumerate(s.disturbance.values):
+        where = f"disturbance.values[{n}]"
+        if entry.agent not in s.agent_ids:
+            raise ScenarioError(f"agent {entry.agent} does not exist", f"{where}.agent")
+        if entry.agent in seen:
+            raise ScenarioError(f"agent {entry.agent} is listed twice", f"{where}.agent")
+        seen.add(entry.agent)
+        dim = s.agent(entry.agent).n
+        for j, row in enumerate(entry.w):
+            if len(row) != dim:
+                raise ScenarioError(f"has {len(row)} values; agent {entry.agent}'s state has "
+                                    f"{dim} components", f"{where}.w[{j}]")
 
 
 def check_fault(s: Scenario, f: Fault, where: str = "fault") -> None:
