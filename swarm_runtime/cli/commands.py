@@ -14,6 +14,7 @@ from ..core import jsonio
 from ..core.errors import EXIT_BAD_INPUT, EXIT_CUT_SHORT, EXIT_FAILED, EXIT_OK, StopNow, SwarmError
 from ..core.verdict import Verdict
 from ..runtime.flags import timing_overrides
+from .falsify import cmd_falsify
 from .report import (bench_figures, graph_report, print_analysis, print_bench, print_design,
                      print_graph, print_run, print_verdict)
 
@@ -438,4 +439,5 @@ def cmd_router(args) -> int:
 COMMANDS = {"graph": cmd_graph, "design": cmd_design, "sim": cmd_sim, "up": cmd_up,
             "bench": cmd_bench, "router": cmd_router, "analyze": cmd_analyze,
             "replay": cmd_replay, "fault": cmd_fault, "certs": cmd_certs,
-            "scenario": cmd_scenario, "layout": cmd_layout}
+            "scenario": cmd_scenario, "layout": cmd_layout,
+            "falsify": cmd_falsify}

@@ -53,6 +53,18 @@ def build_parser() -> argparse.ArgumentParser:
     add_timing_flags(p)
     p.add_argument("--json", action="store_true", help="print the verdict as JSON")
 
+    p = sub.add_parser("falsify", help="search the disturbance within its bound and the "
+                                       "initial errors for the least margins of the design")
+    p.add_argument("scenario", help="scenario TOML file")
+    p.add_argument("--budget", type=positive_int, default=24, metavar="N",
+                   help="lockstep runs of the search, in all (default 24)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the search (default 0)")
+    p.add_argument("--out", metavar="WORST.toml",
+                   help="write the worst case found as a scenario file (swarm sim runs it)")
+    p.add_argument("--force", action="store_true", help="overwrite the --out file")
+    p.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    p.add_argument("--json", action="store_true", help="print the result as JSON")
+
     p = sub.add_parser("up", help="run the swarm as processes: a world and one per agent")
     # Optional to argparse only: --secure [DIR] and --rerun MODE... take a scenario written
     # after them as their own value; _reclaim_scenario gives it back, or says it is missing.

@@ -138,7 +138,9 @@ class Disturbance:
     smooth, and a pure function of (seed, agent id, t): a run repeats exactly under the
     same seed. The other kinds (``DisturbanceSpec``) are laid out in the same arrays for
     ``kernels.disturbance_field``; "adversarial" reads the robots' g(x) u, so it is a
-    function of the closed loop's state that the world computes at every right-hand side.
+    function of the closed loop's state that the world computes at every right-hand side:
+    there against the gradient of the tasks that move each robot (``kernels.disturbance_field``),
+    here (the continuous loop, which has no onboard instances) against g(x) u.
     ``horizon`` sets the piecewise segments' length, and ``tick`` the tick that holds them
     in a continuous run (both are the run's).
     """
@@ -204,5 +206,7 @@ class Disturbance:
         U = np.zeros((N, n)) if U is None else np.ascontiguousarray(U, dtype=float)
         G = np.zeros((N, n, n)) if G is None else np.ascontiguousarray(G, dtype=float)
         t_k = self.tick * math.floor(t / self.tick + 1e-9)
-        kernels.disturbance_field(self.amp, self.freq, self.phase, float(t), t_k, U, G, out)
+        kernels.disturbance_field(self.amp, self.freq, self.phase, float(t), t_k, U, G, out,
+                                  False, np.zeros((0, n)), np.zeros(0), np.zeros(0),
+                                  np.zeros(0, np.int64))
         return out

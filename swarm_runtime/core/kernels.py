@@ -293,14 +293,21 @@ def disturbance(amp, freq, phase, t, out):
 # code in freq[0, 0, 0] marks them (a sine's frequency is >= 0), and phase[0, 0, 0] holds
 # the kind's one parameter.
 W_PIECEWISE = -1.0  # amp[i, c, j]: w_ic on segment j; phase[0, 0, 0]: a segment's length [s]
-W_AGAINST = -2.0    # -amp[i, c, 0] tanh((g u)_ic / s); phase[0, 0, 0]: s [m/s]
+W_AGAINST = -2.0    # -amp[i, c, 0] tanh(d_ic / s); phase[0, 0, 0]: s
 
 
 @njit(cache=True)
-def disturbance_field(amp, freq, phase, t, t_k, U, G, w):
+def disturbance_field(amp, freq, phase, t, t_k, U, G, w, onboard, terms, e, gb, evaluator):
     """w(t) of any kind into ``w`` (N, n): ``disturbance`` for sines; for the others, held
-    over the tick that starts at t_k (piecewise), or against the input's velocity g u
-    (smooth in the state: tanh, not sign, so that the integrator's error control holds)."""
+    over the tick that starts at t_k (piecewise), or against the tasks that move each robot.
+
+    Against the tasks: w_ic = -amp tanh(d_ic / s), smooth in the state (tanh, not sign, so
+    that the integrator's error control holds). With the onboard law's instances (``terms``,
+    ``e``, ``gb`` of ``funnel_evaluate``, ``evaluator``), d_i is the sum of d rho_bar /
+    d x_i over the instances robot i evaluates: each term divided by its J eps / Gamma_bar
+    (an instance where that is 0, at the funnel's middle, adds nothing). Without them (the
+    zero-order hold, the continuous loop), d_i = (g u)_i: against the input's velocity.
+    """
     code = freq[0, 0, 0]
     if code >= 0.0:
         disturbance(amp, freq, phase, t, w)
@@ -311,14 +318,26 @@ def disturbance_field(amp, freq, phase, t, t_k, U, G, w):
         for i in range(N):
             for a in range(n):
                 w[i, a] = amp[i, a, j]
+        return
+    scale = phase[0, 0, 0]
+    d = np.zeros((N, n))
+    if onboard:
+        for q in range(evaluator.size):
+            ec = min(max(e[q], -1.0 + 1e-12), -1e-12)
+            coeff = (-1.0 / (ec * (ec + 1.0))) * math.log(-(ec + 1.0) / ec) / gb[q]
+            if coeff != 0.0:
+                for a in range(n):
+                    d[evaluator[q], a] += terms[q, a] / coeff
     else:
-        scale = phase[0, 0, 0]
         for i in range(N):
             for a in range(n):
                 acc = 0.0
                 for b in range(n):
                     acc += G[i, a, b] * U[i, b]
-                w[i, a] = -amp[i, a, 0] * math.tanh(acc / scale)
+                d[i, a] = acc
+    for i in range(N):
+        for a in range(n):
+            w[i, a] = -amp[i, a, 0] * math.tanh(d[i, a] / scale)
 
 
 @njit(cache=True)
@@ -404,7 +423,7 @@ def _rhs(tt, xx, out, zoh, t_k, U, G, S, ramp_rows, start, slope, mute, eta, ban
         _onboard_inputs(tt, xx, t_k, S, ramp_rows, start, slope, mute, eta, bank, evaluator,
                         u_max, C, omni, terms, rb, gb, e, G, U)
     coupling(xx, gains, sign, eps, drift)
-    disturbance_field(amp, freq, phase, tt, t_k, U, G, w)
+    disturbance_field(amp, freq, phase, tt, t_k, U, G, w, not zoh, terms, e, gb, evaluator)
     rates(xx, U, G, drift, w, out)
 
 
@@ -905,7 +924,7 @@ def warm(role: str | None = None) -> None:
                                            np.zeros((1, 3, 1)), 0.0, X.copy()),
         "disturbance_field": lambda: disturbance_field(np.zeros((1, 3, 1)), np.zeros((1, 3, 1)),
                                                        np.zeros((1, 3, 1)), 0.0, 0.0, X, G,
-                                                       X.copy()),
+                                                       X.copy(), False, X, one, one, i1),
         "rates": lambda: rates(X, X, G, X, X, X.copy()),
         "advance": lambda: advance(X, 0.0, 1e-3, 1, False, X.copy(), np.zeros((2, 3)),
                                    np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros((0, 3)),

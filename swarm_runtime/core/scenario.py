@@ -169,10 +169,12 @@ class DisturbanceSpec:
     """The disturbance w_i(t), bounded by ``amplitude`` in every state component.
 
     ``kind``: "sines" (default), a seeded sum of sines per component; "adversarial", at
-    full amplitude against each robot's funnel law (w = -amplitude tanh(g u / saturation),
-    per component); "adversarial-observer", a steady drift at full amplitude along a
-    fixed seeded sign per robot and component (the estimators lag a steady drift more
-    than a sign that flips at every tick: docs/falsify.md);
+    full amplitude against each robot's tasks (w_i = -amplitude tanh(d_i / saturation) per
+    component, d_i the gradient of the tasks that move robot i, as its onboard law
+    evaluates them; against g u under the zero-order hold and in a continuous run);
+    "adversarial-observer", a steady drift at full amplitude along a fixed seeded sign per
+    robot and component (the estimators lag a steady drift more than a sign that flips at
+    every tick: docs/falsify.md);
     "piecewise", constant over ``segments`` equal parts of the horizon, ``values`` per
     robot (a robot not listed: w = 0). A segment's value acts from the first tick that
     starts in it, so that w is constant within every tick.
@@ -183,7 +185,7 @@ class DisturbanceSpec:
     min_frequency: float = 0.05  # Hz
     max_frequency: float = 1.0   # Hz
     kind: str = "sines"
-    saturation: float = 0.01     # [m/s] "adversarial": tanh's scale, a smooth sign of g u
+    saturation: float = 0.01     # "adversarial": tanh's scale, a smooth sign of d_i
     segments: int = 1            # "piecewise"
     values: tuple[PiecewiseValues, ...] = ()
 
@@ -194,7 +196,7 @@ class DisturbanceSpec:
             raise ScenarioError(f"unknown kind {self.kind!r}; expected one of "
                                 f"{', '.join(map(repr, DISTURBANCE_KINDS))}", "disturbance.kind")
         if not (math.isfinite(self.saturation) and self.saturation > 0):
-            raise ScenarioError(f"must be a finite number > 0 [m/s], got {self.saturation}",
+            raise ScenarioError(f"must be a finite number > 0, got {self.saturation}",
                                 "disturbance.saturation")
         if not 1 <= self.segments <= MAX_SEGMENTS:
             raise ScenarioError(f"must be in 1..{MAX_SEGMENTS}, got {self.segments}",
