@@ -258,8 +258,8 @@ def _generated(n: int, seed: int) -> scenario.Scenario:
                                                 init_fraction=0.99))
 
 
-# Certified designs that hold under the search (many certified ones do not: docs/falsify.md)
-CERTIFIED = [(4, 0), (4, 1), (4, 2), (4, 3), (4, 5)]
+# Certified designs that hold under the search; many certified ones do not (docs/falsify.md)
+CERTIFIED = [(4, 0), (4, 2), (4, 3), (4, 5), (4, 6)]
 UNCERTIFIED = [(6, 9), (8, 1), (8, 6)]  # on a caveat, and they fail
 BUDGET = 8
 
