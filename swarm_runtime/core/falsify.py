@@ -108,16 +108,16 @@ def margins(result: sim.RunResult, design: Design) -> Margins:
             e_least, e_at = float(onboard[q]), f"phi_{owners[q]}, onboard between ticks"
     # robustness in the window
     r_least, r_share, r_at = math.inf, math.inf, ""
-    for c, t in enumerate(v.tasks):
+    for col, t in enumerate(v.tasks):
         if t.least_robustness is None:
             continue
         share = t.least_robustness / max(abs(design.tasks[t.agent].rho_max), 1e-12)
         if share < r_share:
             a0, b0 = t.window
             mask = (times >= a0 - 1e-9) & (times <= b0 + 1e-9)
-            k = int(np.argmin(np.where(mask, result.rho_true[:, c], np.inf)))
+            tick = int(np.argmin(np.where(mask, result.rho_true[:, col], np.inf)))
             r_least, r_share = t.least_robustness, share
-            r_at = f"phi_{t.agent} (least at a tick: t={times[k]:.4f} s)"
+            r_at = f"phi_{t.agent} (least at a tick: t={times[tick]:.4f} s)"
     every = list(range(len(result.pairs)))  # the verdict bounds every estimate, used or not
     with np.errstate(invalid="ignore", divide="ignore"):
         xi, xi_at = _largest(np.abs(result.xi) / result.rho[:, :, None], every, result)
