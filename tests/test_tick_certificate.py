@@ -10,27 +10,36 @@ break it and not the new one.
 
 from __future__ import annotations
 
+import dataclasses
+from pathlib import Path
+
 import numpy as np
 import pytest
 
+from swarm_runtime.core import design as designs
 from swarm_runtime.core import design_tick as T
-from swarm_runtime.core import laws
+from swarm_runtime.core import laws, sim
+from swarm_runtime.core import scenario as scenarios
 from swarm_runtime.core.design_records import Exponential
+
+DATA = Path(__file__).resolve().parent / "data"
 
 SPEED = 3.5  # [m/s] the default assumed top speed
 
 
 def run_group(M, rho: Exponential, tick: float, ticks: int, xi0: np.ndarray,
-              velocity) -> np.ndarray:
+              velocity, slope: float = 0.0) -> np.ndarray:
     """|xi| / rho at every tick of one target's estimators under the real observer step.
 
     ``xi0`` has shape (m, n); ``velocity(k)`` is the target's displacement over tick k
-    divided by the tick, shape (n,). Returns shape (ticks + 1, m, n).
+    divided by the tick, shape (n,); ``slope`` the common implicit slope (0: each row its
+    own M_jj, as ``node.AgentLaws`` steps a target the design keeps so). Returns shape
+    (ticks + 1, m, n).
     """
     m, n = xi0.shape
     x = np.zeros(n)
     est = x + np.linalg.solve(M, xi0)            # x_hat(0) = x(0) + M^-1 xi(0)
-    degree = np.diag(M).copy()
+    degree = np.maximum(np.diag(M), slope)
     ratios = np.empty((ticks + 1, m, n))
     for k in range(ticks + 1):
         xi = M @ (est - x)                        # eq. (11): xi = M x~
@@ -43,12 +52,13 @@ def run_group(M, rho: Exponential, tick: float, ticks: int, xi0: np.ndarray,
     return ratios
 
 
-def rows_of(M, rho: Exponential, a0: float, speed: float = SPEED, n: int = 1):
+def rows_of(M, rho: Exponential, a0: float, speed: float = SPEED, n: int = 1,
+            slope: float = 0.0):
     m = M.shape[0]
     delta = rho.scaled(float(np.abs(np.linalg.inv(M)).sum(axis=1).max()))
     return T.group_rows([T.EstimatorGroup(0, tuple(range(1, m + 1)), np.asarray(M, float),
                                           (rho,) * m, (delta,) * m, np.full(n, speed),
-                                          np.full((m, n), a0))])
+                                          np.full((m, n), a0), slope=slope)])
 
 
 def steady(v):
@@ -118,6 +128,32 @@ def test_the_full_range_of_assumption_10_is_not_certified_where_it_fails():
     assert T.largest_tick(rows_of(M, rho, 0.99), 0.5)[0] < 1e-4
 
 
+def test_a_common_slope_holds_a_start_near_the_edge_at_a_hundred_times_the_tick():
+    # Every estimator of the target steps with D = max M_jj (laws.observer_slope): their
+    # steps damp alike and cancel in xi as the continuous rates do.
+    M = chain()
+    rho = Exponential(0.4, 0.1, 0.5)
+    common = laws.observer_slope(M)
+    assert common == 2.0
+    own_tick = T.largest_tick(rows_of(M, rho, 0.99), 0.5)[0]
+    rows = rows_of(M, rho, 0.99, slope=common)
+    tick, _ = T.largest_tick(rows, 0.5)
+    assert tick > 100 * own_tick
+    ticks = int(0.5 / tick)
+    bound = T.observer_levels(rows, tick, ticks * tick)
+    rng = np.random.default_rng(2)
+    worst = 0.0
+    for _ in range(300):
+        xi0 = 0.99 * rho(0.0) * rng.choice([-1.0, 1.0], size=(3, 1))
+        moves = SPEED * rng.choice([-1.0, 1.0], size=ticks)
+        ratios = run_group(M, rho, tick, ticks, xi0, lambda k, m=moves: np.array([m[k]]),
+                           slope=common)
+        worst = max(worst, float(ratios.max()))
+    assert worst < 1.0 and worst <= bound.level + 1e-9
+    # stepped with their own M_jj at that tick, the same starts leave the funnel
+    assert run_group(M, rho, tick, 1, np.full((3, 1), 0.99 * rho(0.0)), steady(0.0)).max() > 1.0
+
+
 def test_the_designed_case_study_tick_is_certified_and_dominates_a_worst_drift(paper):
     _, d = paper
     rows = T.observer_rows(d)
@@ -133,5 +169,22 @@ def test_the_designed_case_study_tick_is_certified_and_dominates_a_worst_drift(p
         assert all(d.bounds[(j, target)].rho == rho for j in mats.order)  # common rho
         speed = T.component_speeds(d, target, T.feasibility.driven_agents(d))[0]
         xi0 = np.full((m, 1), d.scenario.design.init_fraction * rho(0.0))
-        worst = max(worst, float(run_group(mats.M, rho, tick, ticks, xi0, steady(speed)).max()))
+        slope = d.observer_slopes.get(target, 0.0)
+        worst = max(worst, float(run_group(mats.M, rho, tick, ticks, xi0, steady(speed),
+                                           slope=slope).max()))
     assert worst <= bound.level + 1e-9
+
+
+def test_a_design_started_at_the_edge_in_the_worst_direction_holds_its_bound_in_a_run():
+    """observer-floor-6 with every initial disagreement at 0.99 rho(0), signed against its
+    readers: the design steps the targets it must with the common slope, certifies the
+    same tick as at 0.5 rho(0), and the reference run stays under the certified bound."""
+    s = scenarios.load(DATA / "observer-floor-6.toml")
+    s = s.replace(design=dataclasses.replace(s.design, init_fraction=0.99,
+                                             init_direction="worst"))
+    d = designs.design(s, verify=False)
+    assert d.observer_slopes  # some targets step with the common slope
+    bound = T.observer_levels(T.observer_rows(d), d.scenario.tick, d.scenario.horizon)
+    assert bound.holds
+    v = sim.verdict(sim.run_lockstep(d), d)
+    assert 0.98 < v.all_pairs_max_xi_over_rho <= bound.level + 1e-9

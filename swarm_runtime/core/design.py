@@ -41,7 +41,8 @@ from .design_start import draw_initial_estimates, initial_states, optimal_robust
 from .design_checks import (componentwise_constraint_holds, initial_disagreement,  # noqa: F401 - importable from here too
                             norm_constraint_holds)
 from .design_tick import (START_SPEED_MARGIN, certified_timing, input_speed, observer_levels,
-                          observer_rows, observer_tick, start_speed, times_of_record)
+                          observer_rows, observer_slopes, observer_tick, start_speed,
+                          times_of_record)
 from .scenario import FunnelSpec, Scenario
 
 if TYPE_CHECKING:
@@ -331,6 +332,7 @@ def _timed_and_checked(d: Design, verify: bool) -> Design:
     speed = input_speed(d) if s.u_max is not None else \
         max(s.design.speed, START_SPEED_MARGIN * top[1] if top else 0.0)
     d = replace(d, start_speed=top, speed=speed)
+    d = replace(d, observer_slopes=observer_slopes(d))
     certified, binding = observer_tick(d)
     d = replace(d, tick_certified=certified, tick_binding=binding)
     tick, substep = certified_timing(s.tick, s.substep, certified, times_of_record(d),

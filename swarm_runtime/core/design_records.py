@@ -156,7 +156,7 @@ class Design:
     checks: list[Check] = field(default_factory=list)
     admissible_ratio: dict[int, float] = field(default_factory=dict)
     tick_certified: float = math.inf   # the largest lockstep tick the observer floor admits
-    tick_binding: tuple | None = None  # (estimator, target, rho_low, deg, speed) that sets it
+    tick_binding: tuple | None = None  # (estimator, target, component, t, level) where tightest
     requested_tick: float | None = None  # the scenario's tick, when the design lowered it
     anchors: dict[int, Anchor] = field(default_factory=dict)  # tasks the design added
     tightened: dict[int, Tightening] = field(default_factory=dict)  # goals it narrowed
@@ -164,6 +164,9 @@ class Design:
     start_speed: tuple = ()      # (robot, |p'(0)|): the fastest robot of the loop at t = 0
     # agent -> rho_max_position its task's rho_max was lowered to, so that Step C holds
     lowered: dict[int, float] = field(default_factory=dict)
+    # target -> the implicit slope of its estimators' backward-Euler step (laws.observer_slope);
+    # a target not here steps each estimator with its own M_jj
+    observer_slopes: dict[int, float] = field(default_factory=dict)
 
     @property
     def ok(self) -> bool:

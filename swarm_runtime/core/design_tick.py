@@ -6,13 +6,14 @@ to it). Both are set once the funnels and bounds are designed (``design.design``
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from fractions import Fraction
 from typing import TYPE_CHECKING
 
 import numpy as np
 
 from . import feasibility, kernels
+from .laws import observer_slope
 from .scenario import MAX_TICKS
 
 from .design_records import Exponential
@@ -128,6 +129,7 @@ class ObserverRows:
     vinf: np.ndarray
     lam: np.ndarray
     degree: np.ndarray
+    slope: np.ndarray         # the implicit slope of the step (laws.observer_slope)
     h: np.ndarray
     peer_ptr: np.ndarray
     peer_idx: np.ndarray
@@ -158,7 +160,14 @@ def component_speeds(d: Design, target: int, driven: set[int]) -> np.ndarray:
 
 
 def observer_rows(d: Design) -> ObserverRows:
-    """The rows of the certificate: every component of every estimate of ``d``.
+    """The rows of the certificate: every component of every estimate of ``d``, each
+    target stepped with the slope the design chose for it (``d.observer_slopes``)."""
+    return group_rows([replace(g, slope=d.observer_slopes.get(g.target, 0.0))
+                       for g in estimator_groups(d)])
+
+
+def estimator_groups(d: Design) -> list[EstimatorGroup]:
+    """Every target's estimators as an ``EstimatorGroup``, stepped with their own M_jj.
 
     A row starts at the level ``init_fraction`` (the design draws |xi(0)| within it), or
     at the drawn initial estimates' own level if that is higher.
@@ -180,7 +189,31 @@ def observer_rows(d: Design) -> ObserverRows:
                                      tuple(b.delta for b in bounds),
                                      component_speeds(d, target, driven), a0,
                                      tuple(bool(b.used_by) for b in bounds)))
-    return group_rows(groups)
+    return groups
+
+
+def observer_slopes(d: Design) -> dict[int, float]:
+    """Per target, the implicit slope of its estimators' step that certifies the larger
+    tick: each its own M_jj, or the common ``laws.observer_slope`` (near the funnel's edge
+    the common slope holds where the own one breaks; in a steady drift it lags more).
+
+    The targets' groups are independent in the box bound (a row's peers estimate the same
+    target), so the choice is made per target, and the certified tick is the least of
+    the targets' ticks at their choices. Only a common slope is recorded.
+    """
+    horizon = d.scenario.horizon
+    slopes = {}
+    for g in estimator_groups(d):
+        common = observer_slope(g.M)
+        if common <= float(np.min(np.diag(g.M))):
+            continue  # every row has that degree: the two are one
+        # The common slope's tick first (near the edge the own slope's is far smaller, and
+        # its walk far longer): the own slope is kept only if it holds at a longer tick.
+        shared = largest_tick(group_rows([replace(g, slope=common)]), horizon)[0]
+        longer = shared * 1.002 if shared > 0 else horizon / SEARCH_TICKS
+        if not observer_levels(group_rows([g]), longer, horizon, stop=LEVEL_CAP).holds:
+            slopes[g.target] = common
+    return slopes
 
 
 @dataclass(frozen=True)
@@ -197,13 +230,14 @@ class EstimatorGroup:
     speeds: np.ndarray
     a0: np.ndarray
     read: tuple[bool, ...] = ()
+    slope: float = 0.0        # the common implicit slope (0: each row its own M_jj)
 
 
 def group_rows(groups: list[EstimatorGroup]) -> ObserverRows:
     """``ObserverRows`` of estimator groups: one row per estimator and state component."""
     cols: dict[str, list] = {k: [] for k in (
-        "estimator", "target", "component", "v0", "vinf", "lam", "degree", "h", "speed", "a0",
-        "dv0", "dvinf", "dlam", "read")}
+        "estimator", "target", "component", "v0", "vinf", "lam", "degree", "slope", "h", "speed",
+        "a0", "dv0", "dvinf", "dlam", "read")}
     peers: list[list[int]] = []
     inverse: list[list[tuple[int, float]]] = []
     for grp in groups:
@@ -213,9 +247,9 @@ def group_rows(groups: list[EstimatorGroup]) -> ObserverRows:
         for r, j in enumerate(grp.order):
             rho, delta = grp.rho[r], grp.delta[r]
             for c in range(n):
-                values = (j, grp.target, c, rho.v0, rho.vinf, rho.l, M[r, r], M[r].sum(),
-                          grp.speeds[c], grp.a0[r, c], delta.v0, delta.vinf, delta.l,
-                          grp.read[r] if grp.read else True)
+                values = (j, grp.target, c, rho.v0, rho.vinf, rho.l, M[r, r],
+                          max(grp.slope, M[r, r]), M[r].sum(), grp.speeds[c], grp.a0[r, c],
+                          delta.v0, delta.vinf, delta.l, grp.read[r] if grp.read else True)
                 for key, value in zip(cols, values):  # M 1 = H 1 (L 1 = 0): h is a row sum
                     cols[key].append(value)
                 peers.append([base + s * n + c for s in range(m) if s != r and M[r, s] != 0.0])
@@ -274,7 +308,8 @@ def observer_levels(rows: ObserverRows, tick: float, horizon: float,
         return ObserverLevels(tick, -math.inf, 0.0, -1, -math.inf, 0.0, -1)
     ticks = max(1, math.ceil(horizon / tick - 1e-9))
     out = np.empty(6)
-    kernels.observer_levels(rows.v0, rows.vinf, rows.lam, rows.degree, rows.peer_ptr,
+    kernels.observer_levels(rows.v0, rows.vinf, rows.lam, rows.degree, rows.slope,
+                            rows.peer_ptr,
                             rows.peer_idx, rows.h, rows.speed, rows.a0.copy(), float(tick),
                             ticks, rows.dv0, rows.dvinf, rows.dlam, rows.inv_ptr,
                             rows.inv_idx, rows.inv_abs, rows.read, float(stop), out)

@@ -104,14 +104,15 @@ def disagreements(own, sources, starts, xi):
 
 
 @njit(cache=True)
-def observer_tick(own, sources, starts, rho_next, dt, new, xi):
+def observer_tick(own, sources, starts, rho_next, dt, slope, new, xi):
     """One estimator's tick (``laws.observer_update``): ``disagreements``, then
-    ``observer_step`` with M_jj of row r the number of its sources, in one call."""
+    ``observer_step`` with the implicit slope of row r the larger of ``slope[r]`` and the
+    number of its sources (M_jj of what was heard), in one call."""
     m, n = own.shape
     disagreements(own, sources, starts, xi)
     degree = np.empty(m)
     for r in range(m):
-        degree[r] = starts[r + 1] - starts[r]
+        degree[r] = max(slope[r], starts[r + 1] - starts[r])
     observer_step(own, xi, degree, rho_next, dt, new, np.empty((m, n)))
 
 
@@ -132,20 +133,21 @@ def _error_bounds(inv_ptr, inv_idx, inv_abs, a, rho, X):
 
 
 @njit(cache=True)
-def observer_levels(v0, vinf, lam, degree, peer_ptr, peer_idx, h, speed, a0, dt, ticks,
+def observer_levels(v0, vinf, lam, degree, slope, peer_ptr, peer_idx, h, speed, a0, dt, ticks,
                     dv0, dvinf, dlam, inv_ptr, inv_idx, inv_abs, read, stop, out):
     """The box bound of the sampled observer, tick by tick (``design_tick.observer_levels``).
 
     Row q is one component of one estimate (estimator j, target i); its peers (the
     other estimators of i that j hears, the -1 entries of row j of M_i) are rows
     ``peer_idx[peer_ptr[q]:peer_ptr[q + 1]]``. With |xi_q(k)| <= a_q rho_q(k) for every
-    row, the backward-Euler step (``observer_step``) gives, with x = a rho(k) / rho(k+1)
-    and c = dt M_jj / rho(k+1)^2, the predicted |e+| <= g, the root of
-    g + c J_T(g) T(g) = x, and moves the estimate by exactly rho(k+1) (x - g) / M_jj at
-    most. xi_q(k+1) is the prediction minus the peers' moves and h times the target's
-    move (|.| <= speed * dt), so
+    row, the backward-Euler step (``observer_step``, implicit slope D = ``slope``, at
+    least M_jj = ``degree``) solves g + c J_T(g) T(g) = x with x = a rho(k) / rho(k+1)
+    and c = dt D / rho(k+1)^2, and moves the estimate by exactly rho(k+1) (x - g) / D at
+    most. xi_q(k+1) is xi_q(k) less M_jj times the own move, less the peers' moves and h
+    times the target's move (|.| <= speed * dt), so
 
-        a_q(k+1) = g_q + (sum_peers rho_p(k+1) (x_p - g_p) / M_pp + h_q speed_q dt) / rho_q(k+1)
+        a_q(k+1) = (1 - M_jj / D) x_q + (M_jj / D) g_q
+                   + (sum_peers rho_p(k+1) (x_p - g_p) / D_p + h_q speed_q dt) / rho_q(k+1)
 
     bounds |xi_q(k+1)| / rho_q(k+1): eq. (13) at the ticks. Between ticks the robot uses
     its estimate ramped from tick k to k+1 while the target moves: with
@@ -183,16 +185,17 @@ def observer_levels(v0, vinf, lam, degree, peer_ptr, peer_idx, h, speed, a0, dt,
             rho_k[q] = _exp_value(v0[q], vinf[q], lam[q], k * dt)
             rho_next[q] = _exp_value(v0[q], vinf[q], lam[q], (k + 1) * dt)
             x[q] = a[q] * rho_k[q] / rho_next[q]
-            c[q] = dt * degree[q] / (rho_next[q] * rho_next[q])
+            c[q] = dt * slope[q] / (rho_next[q] * rho_next[q])
         observer_root(x, c, g)
         for q in range(R):
             g[q] = math.tanh(0.5 * g[q])  # the root in e = tanh(eps / 2)
-            move[q] = rho_next[q] * (x[q] - g[q]) / degree[q]
+            move[q] = rho_next[q] * (x[q] - g[q]) / slope[q]
         for q in range(R):
             acc = h[q] * speed[q] * dt
             for p in range(peer_ptr[q], peer_ptr[q + 1]):
                 acc += move[peer_idx[p]]
-            level = g[q] + acc / rho_next[q]
+            share = degree[q] / slope[q]
+            level = (1.0 - share) * x[q] + share * g[q] + acc / rho_next[q]
             if level > out[0]:
                 out[0], out[1], out[2] = level, k + 1.0, q
             x[q] = level  # x is free until the next tick: the new levels
@@ -1065,10 +1068,10 @@ def warm(role: str | None = None) -> None:
         "observer_step": lambda: observer_step(np.zeros((1, 3)), np.zeros((1, 3)), one, one,
                                                0.01, np.empty((1, 3)), np.empty((1, 3))),
         "observer_tick": lambda: observer_tick(np.zeros((1, 3)), np.zeros((1, 3)),
-                                               np.array([0, 1], np.int64), one, 0.01,
+                                               np.array([0, 1], np.int64), one, 0.01, one,
                                                np.empty((1, 3)), np.empty((1, 3))),
         "observer_levels": lambda: observer_levels(
-            one, one, one, one, np.zeros(2, np.int64), np.zeros(0, np.int64), one, one,
+            one, one, one, one, one, np.zeros(2, np.int64), np.zeros(0, np.int64), one, one,
             one * 0.5, 0.01, 1, one, one, one, np.array([0, 1], np.int64),
             np.zeros(1, np.int64), one, b1, 1.0, np.empty(6)),
         "disagreements": lambda: disagreements(np.zeros((1, 3)), np.zeros((1, 3)),

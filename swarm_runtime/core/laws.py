@@ -124,6 +124,23 @@ def observer_step(own: np.ndarray, xi: np.ndarray, degree, rho_next, dt: float
     return new.reshape(own.shape), e_next.reshape(own.shape)
 
 
+def observer_slope(M: np.ndarray) -> float:
+    """The common implicit slope D_i of the backward-Euler step for every estimator of one
+    target: the largest M_jj of M_i (eq. (9)).
+
+    With neighbours held, xi_j is affine in the own estimate with slope M_jj. Stepped with
+    a common D_i >= M_jj instead, all of a target's estimators damp their steps alike, and
+    their steps cancel in xi as the continuous law's rates do: near the funnel's edge, a
+    row that hears the target only through its peers (h = 0) sees them move as far as it
+    moves itself. Stepped each with its own M_jj, a row of smaller degree damps less and
+    jumps further, and its neighbours' xi leave the funnel: a chain started at 0.99 rho(0)
+    breaks at a 1 ms tick with M_jj and holds at 10 ms with D_i (docs/tick.md). In a
+    steady drift the common slope lags more, so the design picks, per target, the slope
+    whose tick certificate is the larger (``design_tick.observer_slopes``).
+    """
+    return float(np.max(np.diag(M))) if M.size else 0.0
+
+
 def _per_row(value, m: int) -> np.ndarray:
     """A float or an (m,) array as a contiguous float (m,) array (the kernels' layout)."""
     a = np.asarray(value, dtype=float)
@@ -131,11 +148,13 @@ def _per_row(value, m: int) -> np.ndarray:
 
 
 def observer_update(own: np.ndarray, sources: list, starts, rho_next: np.ndarray,
-                    dt: float) -> tuple[np.ndarray, np.ndarray]:
+                    dt: float, slope=None) -> tuple[np.ndarray, np.ndarray]:
     """One estimator's tick for all its targets: eq. (10), then ``observer_step``.
 
     The same as ``disagreement`` per row followed by ``observer_step``, to the bit, in one
     compiled call instead of a Python loop over targets (this is every agent's tick).
+    The implicit slope of row r is the larger of ``slope[r]`` (``observer_slope``: the
+    largest M_jj among the target's estimators) and its number of sources.
 
     Parameters
     ----------
@@ -157,7 +176,7 @@ def observer_update(own: np.ndarray, sources: list, starts, rho_next: np.ndarray
     new, xi = np.empty((m, n)), np.empty((m, n))
     kernels.observer_tick(own, np.array(sources, dtype=float).reshape(-1, n),
                           np.asarray(starts, dtype=np.int64), _per_row(rho_next, m), float(dt),
-                          new, xi)
+                          _per_row(0.0 if slope is None else slope, m), new, xi)
     return new, xi
 
 

@@ -74,6 +74,9 @@ class AgentLaws:
             plans.append(_TargetPlan(target, peers, relays, len(peers) + len(relays)))
         self.targets = tuple(plans)
         self._rho = {p.target: design.bounds[(agent, p.target)].rho for p in plans}
+        # The implicit slope of each target's step (design data; 0: this row's own M_jj).
+        self._slopes = np.array([design.observer_slopes.get(p.target, 0.0) for p in plans],
+                                dtype=float)
         # rho_j(t) of every target, eq. (8), as stacked parameters (v0, vinf, l).
         self._rho_params = np.array([[r.v0, r.vinf, r.l] for r in self._rho.values()],
                                     dtype=float).reshape(-1, 3).T
@@ -157,7 +160,8 @@ class AgentLaws:
                        for kind, j, t in plan]
             v0, vinf, l = self._rho_params
             rho_next = (v0 - vinf) * np.exp(-l * t_next) + vinf
-            stepped, xi = observer_update(own, sources, starts, rho_next, self.dt)
+            stepped, xi = observer_update(own, sources, starts, rho_next, self.dt,
+                                          self._slopes)
             new_estimates = {p.target: stepped[r] for r, p in enumerate(self.targets)}
             xis = {p.target: xi[r] for r, p in enumerate(self.targets)}
         else:
