@@ -44,6 +44,14 @@ The check here closes that gap with sets a reader can verify by hand:
   that stood here before missed a worst case by 0.52 to 1.03 (16 robots, seed 30: 8
   points -1.03, 16 points -0.73, 32 points -0.52 below zero; the design had been
   certified).
+- ``margin_over_time``: the margin for every t in [0, end of the cluster's last window],
+  not at sample times. Over a cell [a, b] every disk is taken at its largest and every
+  level at its highest (each is an exponential of eq. (8), or a monotone function of
+  one, bounded on the cell at its ends or within K h^2 / 8 of its chord,
+  ``conjunct_Gamma_range``), so one evaluation bounds the margin at every time of the
+  cell from below; the cells are halved where that bound does not yet show it positive.
+  A cheap bound comes first (one cluster state for every vertex at once); the search
+  over vertices only where it does not suffice.
 - Formation members (agents bounded only through pair conjuncts, as in the case study)
   are searched like every other estimated agent: their disks (through their partners')
   are wide, and that is where their own funnels let them go. Where the check fails
@@ -62,6 +70,7 @@ that anchors are placed around.
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass, field
 
@@ -69,7 +78,7 @@ import numpy as np
 
 from . import graph as graphs
 from . import stl
-from .design_records import Check
+from .design_records import Check, rho_t_value
 from .laws import FunnelBank, TaskInstance
 
 
@@ -83,6 +92,7 @@ MARGIN = 0.1          # share of Gamma_bar(t) kept between the reachable level a
 BOUNDARY_POINTS = 16  # vertices per estimate of the polygon circumscribed about its disk
 SHARP = 20.0          # smooth-min sharpness of the inner search
 SWEEPS = 3            # coordinate sweeps of the outer search (it stops when one finds nothing)
+POOL = 64             # cluster states kept to rule vertices out without a solve
 
 
 @dataclass(frozen=True)
@@ -111,6 +121,80 @@ def lower_edge(design, agent: int, t: float) -> tuple[float, float]:
     """(L(t), Gamma_bar(t)) of ``agent``'s funnel: L = rho_max - Gamma_bar (eq. (30))."""
     G = float(design.Gamma_bar(agent, t))
     return design.tasks[agent].rho_max - G, G
+
+
+def _extremes(f, a: float, b: float) -> tuple[float, float]:
+    """(least, largest) of an ``Exponential`` (eq. (8)) over [a, b]: it is monotone in t,
+    so both sit at the ends (b = inf: its limit)."""
+    fa = float(f(a))
+    fb = f.vinf if math.isinf(b) else float(f(b))
+    return min(fa, fb), max(fa, fb)
+
+
+def delta_max(design, owner: int, agent: int, a: float, b: float) -> float:
+    """The largest delta (eq. (12)) of ``owner``'s estimate of ``agent`` over [a, b]."""
+    return _extremes(design.bounds[(owner, agent)].delta, a, b)[1]
+
+
+def _curvature(f, a: float, b: float) -> tuple[float, float]:
+    """The largest |f'| and |f''| of an ``Exponential`` over [a, b]: both are exponentials
+    in t, monotone, so at an end."""
+    def at(t, k):
+        return 0.0 if math.isinf(t) else abs(f.l ** k * (f.v0 - f.vinf) * math.exp(-f.l * t))
+    return max(at(a, 1), at(b, 1)), max(at(a, 2), at(b, 2))
+
+
+def conjunct_Gamma_range(design, agent: int, a: float, b: float) -> tuple[np.ndarray, np.ndarray]:
+    """Bounds on Gamma_{i,j} = gamma_{i,j} - rho^t_{i,j} (before eq. (28)) of every conjunct
+    over [a, b], two arrays of shape (z,): (least, largest).
+
+    Two bounds, and the tighter of them. (1) gamma and each delta are exponentials (eq.
+    (8)), monotone, so their extremes over the cell are at its ends; rho^t rises with the
+    bound delta_pred on the estimated part (Example 3, ``rho_t_value``: r^2 - (r - d)^2 for
+    "<=", 2 r d + d^2 for ">=", d for a linear predicate, each non-decreasing for d >= 0),
+    and delta_pred is a sum of deltas with positive weights: Gamma >= min gamma - rho^t(max
+    d). Exact for gamma or rho^t alone, but gamma and rho^t fall together, and (1) pairs
+    the least of one with the largest of the other. (2) Gamma is C^1 with |Gamma''| <= K on
+    the cell, so it is within K h^2 / 8 of the chord between its ends, h = b - a:
+    K = |gamma''| + |rho^t''|, with rho^t'' = 2 (r - d) d'' - 2 d'^2 ("<=", 0 once d >= r),
+    (2 r + 2 d) d'' + 2 d'^2 (">="), d'' (linear), and d', d'' sums of the deltas'
+    derivatives, each an exponential whose largest magnitude is at an end (``_curvature``).
+    (2) loses O(h^2): it is what lets a cell be wide where Gamma moves fast.
+    """
+    lo, hi = [], []
+    finite = not math.isinf(b)
+    for c in design.tasks[agent].conjuncts:
+        g_lo, g_hi = _extremes(c.gamma, a, b)
+        d_lo = d_hi = d1 = d2 = 0.0
+        for m, w in c.estimated:
+            delta = design.bounds[(agent, m)].delta
+            e_lo, e_hi = _extremes(delta, a, b)
+            e1, e2 = _curvature(delta, a, b)
+            d_lo, d_hi, d1, d2 = d_lo + w * e_lo, d_hi + w * e_hi, d1 + w * e1, d2 + w * e2
+        low = g_lo - float(rho_t_value(c.kind, c.r, d_hi))
+        high = g_hi - float(rho_t_value(c.kind, c.r, d_lo))
+        if finite and b > a:
+            if c.kind == "upper":
+                rt2 = 2.0 * c.r * d2 + 2.0 * d1 * d1
+            elif c.kind == "lower":
+                rt2 = (2.0 * c.r + 2.0 * d_hi) * d2 + 2.0 * d1 * d1
+            else:
+                rt2 = d2
+            K = _curvature(c.gamma, a, b)[1] + rt2
+            ends = [float(c.gamma(t)) - float(rho_t_value(c.kind, c.r, c.delta_pred(
+                design.bounds, agent, t))) for t in (a, b)]
+            slack = K * (b - a) ** 2 / 8.0
+            low, high = max(low, min(ends) - slack), min(high, max(ends) + slack)
+        lo.append(low)
+        hi.append(high)
+    return np.array(lo), np.array(hi)
+
+
+def Gamma_bar_range(design, agent: int, a: float, b: float) -> tuple[float, float]:
+    """(least, largest) bounds on Gamma_bar (eq. (31)) over [a, b]: the smooth minimum is
+    non-decreasing in each Gamma_{i,j}, so it is bounded by those of their bounds."""
+    lo, hi = conjunct_Gamma_range(design, agent, a, b)
+    return stl.smooth_min(lo, design.eta), stl.smooth_min(hi, design.eta)
 
 
 def free_speed(design, agent: int) -> float:
@@ -171,8 +255,16 @@ def tightest_disk(disks: list[Disk]) -> Disk:
     return best
 
 
-def agent_disks(design, t: float) -> dict[int, Disk]:
-    """A disk holding each agent's position at time t while every funnel is kept."""
+def agent_disks(design, t: float, until: float | None = None) -> dict[int, Disk]:
+    """A disk holding each agent's position at every time of [t, until] (at t alone when
+    ``until`` is None) while every funnel is kept.
+
+    Over a cell each radius is taken at its largest: a goal disk's at the least lower edge
+    (the largest Gamma_bar, ``Gamma_bar_range``), each delta at its largest, the drift and
+    speed disks at the cell's end. The agent is in each of those disks at every time of the
+    cell, so in their intersection, which the least of them and of their lenses holds.
+    """
+    b = t if until is None else until
     x0 = {a.id: a.x0 for a in design.scenario.agents}
     driven = driven_agents(design)
     out: dict[int, Disk] = {}
@@ -184,7 +276,7 @@ def agent_disks(design, t: float) -> dict[int, Disk]:
         found: list[Disk] = []
         task = design.tasks.get(j)
         if task is not None:
-            L, _ = lower_edge(design, j, t)
+            L = task.rho_max - Gamma_bar_range(design, j, t, b)[1]
             for c in task.conjuncts:
                 pred = c.predicate
                 if c.kind != "upper" or j not in pred.agents:
@@ -197,21 +289,21 @@ def agent_disks(design, t: float) -> dict[int, Disk]:
                     found.append(Disk(pred.offset, reach))
                 else:
                     # v = p_a - d - p_b: p_a = p_b + d + v, p_b = p_a - d - v.
-                    a, b = pred.agents
-                    other = b if j == a else a
+                    a, b_ = pred.agents
+                    other = b_ if j == a else a
                     sign = 1.0 if j == a else -1.0
                     widen = reach
                     if other in task.estimated:
-                        widen += math.sqrt(2.0) * float(design.bounds[(j, other)].delta(t))
+                        widen += math.sqrt(2.0) * delta_max(design, j, other, t, b)
                     base = disk(other)
                     found.append(base.moved((sign * pred.offset[0], sign * pred.offset[1]),
                                             widen))
         if not found:
             found.append(Disk((x0[j][0], x0[j][1]),
-                              math.inf if j in driven else free_speed(design, j) * t))
+                              math.inf if j in driven else free_speed(design, j) * b))
         # The speed the certificate assumes bounds every robot from its start; a
         # formation member stays one (its place is still taken relative to partners).
-        found.append(Disk((x0[j][0], x0[j][1]), speed_bound(design, j, driven) * t,
+        found.append(Disk((x0[j][0], x0[j][1]), speed_bound(design, j, driven) * b,
                           any(k.absolute for k in found)))
         out[j] = tightest_disk(found)
         return out[j]
@@ -237,6 +329,7 @@ class ClusterMargin:
     formation: tuple[int, ...] = ()  # estimated agents bounded only through pair conjuncts
     at_best: bool = False         # formation members were placed at their best, not searched
     radius: dict = field(default_factory=dict)  # (owner, estimated agent) -> searched radius
+    solves: int = 0               # inner problems solved to find it
 
 
 def _polygon(sides: int) -> np.ndarray:
@@ -249,29 +342,50 @@ def _polygon(sides: int) -> np.ndarray:
 
 
 def cluster_margin(design, cluster, t: float, disks: dict[int, Disk],
-                   formation_at_best: bool = False) -> ClusterMargin:
+                   formation_at_best: bool = False, until: float | None = None,
+                   one_state: bool = False, pool: list | None = None) -> ClusterMargin:
     """Worst case over estimated positions of the cluster's best joint funnel margin.
+
+    At time t, or, with ``until``, a lower bound on it over every time of [t, until]:
+    ``disks`` must then hold the agents over the whole cell (``agent_disks(d, t, until)``),
+    each estimate's disk is widened by its largest delta there, and each task asks its
+    highest level there, rho_max - (1 - MARGIN) * (least Gamma_bar) (``Gamma_bar_range``).
+    At every time of the cell the disks searched hold those of that time and the levels
+    asked are at least that time's, and the inner max only falls as the levels rise, so
+    the value bounds each time's from below (up to the search, as below).
 
     Every estimated agent is searched over its disk, formation members too (their disks
     come through their partners' and are wide: that is where their own funnels let them
     go). ``formation_at_best`` instead lets the inner problem place formation members
     anywhere inside their disks (the best place, as condition (iii) lets every agent do):
-    not a proof, only what ``robust_checks`` falls back on to tell a design it cannot
-    certify from one it must refuse.
+    not a proof (a wider disk lets them do better, so over a cell it is not even a bound),
+    only what ``robust_checks`` falls back on to tell a design it cannot certify from one
+    it must refuse.
+
+    ``one_state`` asks for less work and a lower value: one state of the cluster that
+    serves every vertex of every estimate's polygon at once (max over states of the least
+    over vertices; each task reads its own estimates only, so the least over the product
+    of polygons is the least, task by task, over its own vertices' combinations, all of
+    them in the problem). The max-min is at most the min-max, so this bounds the search's
+    value from below, with no search over the vertices at all; -inf where a task reads
+    more than two estimates (too many combinations).
+
+    ``pool`` (a list, kept by the caller between calls on one cluster) collects the
+    cluster states the solves found. A vertex is solved for only if no state of the pool
+    keeps every task there at or above the least value found so far: the inner max at
+    that vertex is at least the value at any one state, so such a vertex cannot lower it.
     """
-    owners = [i for i in cluster if i in design.tasks]
-    levels, widths = {}, {}
-    for i in owners:
-        L, G = lower_edge(design, i, t)
-        levels[i], widths[i] = L, G
+    b = t if until is None else until
+    owners = sorted(i for i in cluster if i in design.tasks)
+    need = {i: design.tasks[i].rho_max - (1.0 - MARGIN) * Gamma_bar_range(design, i, t, b)[0]
+            for i in owners}
     slots = [(i, m) for i in owners for m in design.tasks[i].estimated]
     unbounded = tuple(sorted({m for _, m in slots if not disks[m].bounded}))
     if unbounded:
         return ClusterMargin(-math.inf, owners[0], {}, unbounded)
     free = sorted({a for i in owners for a in design.tasks[i].known})
     x0 = {a.id: np.asarray(a.x0, dtype=float) for a in design.scenario.agents}
-    owners = sorted(owners)
-    radius = {(i, m): disks[m].radius + math.sqrt(2.0) * float(design.bounds[(i, m)].delta(t))
+    radius = {(i, m): disks[m].radius + math.sqrt(2.0) * delta_max(design, i, m, t, b)
               for i, m in slots}
     centre = {(i, m): np.asarray(disks[m].centre) for i, m in slots}
     formation = tuple(sorted({m for _, m in slots if not disks[m].absolute}))
@@ -281,23 +395,63 @@ def cluster_margin(design, cluster, t: float, disks: dict[int, Disk],
                    if not disks[slot[1]].absolute}
     else:
         searched, movable = slots, {}
-    value = _InnerProblem(design, owners, free, x0, levels, widths, movable).solve
+    ring = _polygon(BOUNDARY_POINTS)
+    if one_state and not movable:
+        places = {slot: tuple(map(float, centre[slot])) for slot in slots}
+        if any(len(design.tasks[i].estimated) > 2 for i in owners):
+            return ClusterMargin(-math.inf, owners[0], places, (), formation, False, radius)
+        vertices = {slot: centre[slot] + radius[slot] * ring for slot in slots}
+        screen = _InnerProblem(design, owners, free, x0, need, vertices=vertices)
+        v, binding = screen.solve({})
+        if pool is not None:
+            pool.append(screen.start)
+        return ClusterMargin(v, binding, places, (), formation, False, radius, 1)
+    problem = _InnerProblem(design, owners, free, x0, need, movable)
+    pool = [] if pool is None or movable else pool
+
+    solves = 0
+
+    def value(y):
+        nonlocal solves
+        solves += 1
+        v = problem.solve(y)
+        pool.append(problem.start)
+        del pool[:-POOL]
+        return v
+
     y = {slot: centre[slot] for slot in slots}
     best, binding = value(y)
-    ring = _polygon(BOUNDARY_POINTS)
+    # Coordinate sweeps over the slots' vertices. A slot's sweep is a function of the
+    # other slots' places only, so it is repeated only once another slot has moved since
+    # (one slot: one sweep, the exact least value over its polygon's vertices).
+    swept_at: dict = {}
+    moves = 0
     for _ in range(SWEEPS if searched else 0):
         improved = False
         for slot in searched:
+            if swept_at.get(slot) == moves:
+                continue
+            moved = False
+            trials = []
             for point in centre[slot] + radius[slot] * ring:
                 trial = dict(y)
                 trial[slot] = point
-                v, b = value(trial)
+                trials.append((max(problem.least(z, trial) for z in pool), trial))
+            # The least bound first: it is where the least value most likely is, and
+            # the lower the value found early, the more vertices the pool rules out.
+            for low, trial in sorted(trials, key=lambda item: item[0]):
+                if low >= best - 1e-9:
+                    break
+                v, b_ = value(trial)
                 if v < best - 1e-9:
-                    best, binding, y, improved = v, b, trial, True
+                    best, binding, y, moved = v, b_, trial, True
+            moves += moved
+            swept_at[slot] = moves
+            improved |= moved
         if not improved:
             break
     return ClusterMargin(best, binding, {k: tuple(map(float, v)) for k, v in y.items()}, (),
-                         formation, formation_at_best, radius)
+                         formation, formation_at_best, radius, solves)
 
 
 class _InnerProblem:
@@ -306,39 +460,59 @@ class _InnerProblem:
     The cluster's tasks are one ``laws.FunnelBank`` (one instance per owner) over a source
     array S: one row per agent the cluster moves (the optimisation variables), then one
     row per estimated slot (owner, agent), whose position is the candidate y.
+
+    With ``vertices`` (slot -> points, shape (V, 2)), there is instead one row per slot and
+    point, and one instance per owner and combination of its slots' points: the problem is
+    then max over the cluster's states of the least over every owner and combination, for
+    states that must serve every place of the estimates at once.
     """
 
-    def __init__(self, design, owners, free, x0, levels, widths, movable=None):
+    def __init__(self, design, owners, free, x0, need, movable=None, vertices=None):
         self.owners = owners
-        self.need = np.array([levels[i] + MARGIN * widths[i] for i in owners])
         self.n = max(v.shape[0] for v in x0.values())
         self.free = free
-        self.slots = [(i, m) for i in owners for m in design.tasks[i].estimated]
+        slots = [(i, m) for i in owners for m in design.tasks[i].estimated]
+        self.slots = [] if vertices is not None else slots
         row = {a: r for r, a in enumerate(free)}
-        slot_row = {slot: len(free) + r for r, slot in enumerate(self.slots)}
-        self.S0 = np.zeros((len(free) + len(self.slots), self.n))
+        points = {slot: vertices[slot] if vertices is not None else None for slot in slots}
+        slot_rows: dict = {}
+        rows = len(free)
+        for slot in slots:
+            count = 1 if points[slot] is None else len(points[slot])
+            slot_rows[slot] = list(range(rows, rows + count))
+            rows += count
+        self.S0 = np.zeros((rows, self.n))
         for a, r in row.items():
             self.S0[r, : x0[a].shape[0]] = x0[a]
-        for (_, m), r in slot_row.items():
-            self.S0[r, : x0[m].shape[0]] = x0[m]
-        instances = []
+        for (i, m), where in slot_rows.items():
+            for k, r in enumerate(where):
+                self.S0[r, : x0[m].shape[0]] = x0[m]
+                if points[(i, m)] is not None:
+                    self.S0[r, :2] = points[(i, m)][k]
+        instances, self.inst_owner = [], []
         for i in owners:
             task = design.tasks[i]
-            sources = {a: row[a] for a in task.known}
-            sources.update({a: slot_row[(i, a)] for a in task.estimated})
-            instances.append(TaskInstance(task, i, sources))
+            own = [(a, slot_rows[(i, a)]) for a in task.estimated]
+            for combo in itertools.product(*(where for _, where in own)):
+                sources = {a: row[a] for a in task.known}
+                sources.update({a: r for (a, _), r in zip(own, combo)})
+                instances.append(TaskInstance(task, i, sources))
+                self.inst_owner.append(i)
+        self.need = np.array([need[i] for i in self.inst_owner])
         self.bank = FunnelBank(design, instances, self.n)
         self.mask = np.zeros(self.S0.shape, bool)
         for r, a in enumerate(free):
             self.mask[r, : x0[a].shape[0]] = True
         # Slots placed by the search: y = c + R v / sqrt(1 + |v|^2), v free (inside the disk).
         movable = movable or {}
-        self.movable = [(slot_row[slot], np.asarray(c, float), float(R))
+        self.movable = [(slot_rows[slot][0], np.asarray(c, float), float(R))
                         for slot, (c, R) in movable.items()]
         self.n_state = int(self.mask.sum())
         self.start = None
 
-    def _values_and_jac(self, z, y):
+    def _sources(self, z, y):
+        """The source array at cluster state z and estimated places y, and the chain
+        rule of each placed formation member's position in its free parameters."""
         S = self.S0.copy()
         S[self.mask] = z[: self.n_state]
         for r, slot in enumerate(self.slots):
@@ -349,6 +523,15 @@ class _InnerProblem:
             scale = math.sqrt(1.0 + float(v @ v))
             S[row, :2] = c + R * v / scale
             chains.append(R * (np.eye(2) / scale - np.outer(v, v) / scale ** 3))
+        return S, chains
+
+    def least(self, z, y) -> float:
+        """min_i [rho_bar_i - need_i] at the cluster state z: a lower bound on the inner max."""
+        P, _ = self.bank.predicate_values(self._sources(z, y)[0])
+        return float((self.bank._smooth_min(P)[0] - self.need).min())
+
+    def _values_and_jac(self, z, y):
+        S, chains = self._sources(z, y)
         b = self.bank
         P, v = b.predicate_values(S)
         rho_bar, w = b._smooth_min(P)
@@ -393,7 +576,7 @@ class _InnerProblem:
             z, v = z0, v0
         self.start = z
         worst = int(np.argmin(v))
-        return float(v[worst]), self.owners[worst]
+        return float(v[worst]), self.inst_owner[worst]
 
 
 def joint_feasibility(formulas, margins, x0, agent_dims) -> tuple[float, tuple[int, int], dict]:
@@ -443,28 +626,115 @@ def joint_feasibility(formulas, margins, x0, agent_dims) -> tuple[float, tuple[i
     return float(v[worst]), (items[worst][0], items[worst][1]), states(result.x[:nz])
 
 
-def check_times(design, cluster) -> list[float]:
-    """Where the cluster's margin is checked: each window's ends, and a quarter, half and
-    three quarters of the way to the first window start (the lower edges rise fastest
-    early). At t = 0 every robot is at x(0), where Assumption 10 already holds."""
+# Step C over time: [0, end of the cluster's last window] in cells, each bounded from
+# below by ``cluster_margin`` over the cell. The first partition cuts at the windows' ends
+# and keeps cells at most end / INITIAL_CELLS wide; then the least cell is halved until it
+# is positive and at most end / RESOLUTION wide, or a time inside it fails by itself, or
+# it is MIN_CELL wide, or the search has solved SOLVE_BUDGET inner problems.
+INITIAL_CELLS = 4
+RESOLUTION = 16
+MIN_CELL = 1e-3   # [s]
+SOLVE_BUDGET = 1200
+
+
+@dataclass(frozen=True)
+class MarginOverTime:
+    """Step C's margin for every t in [0, end]: the least of the cells' lower bounds."""
+
+    margin: float                       # at most the cluster's margin at every t in [0, end]
+    span: tuple[float, float]           # the cell it comes from (a time, where one failed)
+    worst: ClusterMargin                # that cell's record
+    failed_at: float | None             # a time whose own margin is <= 0, if one was found
+    cells: int                          # cells of the final partition
+    evaluations: int                    # inner problems solved
+    end: float
+
+
+def step_c_end(design, cluster) -> float:
+    """The end of the cluster's last window: Step C is checked on [0, step_c_end]."""
+    return max([design.tasks[i].window[1] for i in cluster if i in design.tasks] + [0.0])
+
+
+def _first_cells(design, cluster, end: float) -> list[tuple[float, float]]:
+    if end <= 0:
+        return [(0.0, 0.0)]
     owners = [i for i in cluster if i in design.tasks]
-    ends = sorted({w for i in owners for w in design.tasks[i].window})
-    first = ends[0] if ends else 0.0
-    times = {*ends, *(first * f for f in (0.25, 0.5, 0.75))}
-    return sorted(times)
+    cuts = sorted({0.0, end} | {w for i in owners for w in design.tasks[i].window if 0 < w < end})
+    cells = []
+    for a, b in zip(cuts, cuts[1:]):
+        n = max(1, math.ceil((b - a) * INITIAL_CELLS / end - 1e-9))
+        edges = np.linspace(a, b, n + 1)
+        cells += [(float(lo), float(hi)) for lo, hi in zip(edges[:-1], edges[1:])]
+    return cells
 
 
-def _worst_over_times(design, cluster, cache, formation_at_best=False):
-    """(t, ClusterMargin) at the check time where the cluster's margin is least."""
-    worst = None
-    for t in check_times(design, cluster):
-        if t not in cache:
-            cache[t] = agent_disks(design, t)
-        m = cluster_margin(design, cluster, t, cache[t], formation_at_best)
-        if worst is None or m.margin < worst[1].margin:
-            worst = (t, m)
-    assert worst is not None  # check_times gives three times at least
-    return worst
+def margin_over_time(design, cluster, cache=None, formation_at_best=False) -> MarginOverTime:
+    """A lower bound on the cluster's Step C margin at every t in [0, end of its last window].
+
+    The margin at a time is that of ``cluster_margin``; over a cell [a, b], ``cluster_margin``
+    with the cell's disks and levels bounds it from below at every time of the cell (its
+    docstring says why). The least cell is halved where the bound does not yet show the
+    margin positive, or is too coarse to say how small it gets: the bound tightens as the
+    cell narrows (each disk's radius and each level are continuous in t). A time of a
+    failing cell is evaluated by itself before the cell is split: if it fails too, no
+    partition can certify the cluster, and the search stops there.
+    """
+    cache = {} if cache is None else cache
+    evaluations = 0
+    pool: list = []  # cluster states found so far: they rule vertices out (``cluster_margin``)
+
+    def evaluate(a: float, b: float, one_state: bool) -> ClusterMargin:
+        nonlocal evaluations
+        if (a, b) not in cache:
+            cache[(a, b)] = agent_disks(design, a, b)
+        m = cluster_margin(design, cluster, a, cache[(a, b)], formation_at_best, until=b,
+                           one_state=one_state and not formation_at_best, pool=pool)
+        evaluations += m.solves
+        return m
+
+    def bound(cell: tuple[float, float]) -> tuple[ClusterMargin, bool]:
+        """The cell's bound, and whether it is the full search's: the cheap one-state bound
+        first (it suffices where the disks are small), the search where it does not."""
+        a, b = cell
+        quick = evaluate(a, b, one_state=True)
+        if quick.margin > 0 and not formation_at_best:
+            return quick, False
+        return max(quick, evaluate(a, b, one_state=False), key=lambda m: m.margin), True
+
+    end = step_c_end(design, cluster)
+    results = {cell: bound(cell) for cell in _first_cells(design, cluster, end)}
+    failed: tuple[float, ClusterMargin] | None = None
+    while True:
+        cell = min(results, key=lambda c: results[c][0].margin)
+        (m, full), width = results[cell], cell[1] - cell[0]
+        if m.margin > 0 and width <= end / RESOLUTION:
+            break
+        if m.unbounded or width <= MIN_CELL or evaluations >= SOLVE_BUDGET:
+            break
+        if not full:  # the search may lift it above another cell: try that before a split
+            searched = evaluate(cell[0], cell[1], one_state=False)
+            results[cell] = (max(m, searched, key=lambda m: m.margin), True)
+            continue
+        mid = 0.5 * (cell[0] + cell[1])
+        if m.margin <= 0:
+            point = evaluate(mid, mid, one_state=False)
+            if point.margin <= 0:
+                failed = (mid, point)
+                break
+        del results[cell]
+        for half in ((cell[0], mid), (mid, cell[1])):
+            results[half] = bound(half)
+    cell = min(results, key=lambda c: results[c][0].margin)
+    worst, span = results[cell][0], cell
+    if failed is not None and failed[1].margin <= worst.margin:
+        worst, span = failed[1], (failed[0], failed[0])
+    return MarginOverTime(worst.margin, span, worst, failed[0] if failed else None,
+                          len(results), evaluations, end)
+
+
+def _when(span: tuple[float, float]) -> str:
+    a, b = span
+    return f"t={a:.3f}" if a == b else f"t in [{a:.3f}, {b:.3f}]"
 
 
 STEP_C = ("Theorem 2, Step C: every task of the cluster stays reachable wherever the agents "
@@ -484,7 +754,8 @@ def refused_owners(design) -> set[int]:
 
 
 def robust_checks(design) -> list:
-    """Per cluster: the worst margin over ``check_times`` (a ``design_checks.Check`` each).
+    """Per cluster: the least margin over [0, end of its last window] (``margin_over_time``),
+    a ``design_checks.Check`` each.
 
     The check is the worst case over every estimated agent's disk. Where it fails only
     because of formation members (agents bounded only through pair conjuncts), the
@@ -493,33 +764,44 @@ def robust_checks(design) -> list:
     then not certified); if it fails too, the design is refused.
     """
     checks = []
-    cache: dict[float, dict[int, Disk]] = {}
+    cache: dict = {}
     for cluster in clusters_with_tasks(design):
-        t, m = _worst_over_times(design, cluster, cache)
+        over = margin_over_time(design, cluster, cache)
+        m, when = over.worst, _when(over.span)
         caveat = ""
         if m.margin <= 0 and not m.unbounded and m.formation:
-            t_best, best = _worst_over_times(design, cluster, cache, formation_at_best=True)
+            best = margin_over_time(design, cluster, cache, formation_at_best=True)
             if best.margin > 0:
                 members = sorted({a for (_, a) in m.worst if a in m.formation})
                 wide = max(r for (_, a), r in m.radius.items() if a in m.formation)
                 caveat = (f"agent(s) {members} are bounded only by formation tasks, in disks of "
-                          f"radius up to {wide:.3g} m at t={t:.3f}; at their worst place there "
+                          f"radius up to {wide:.3g} m at {when}; at their worst place there "
                           f"phi_{m.binding} falls {-m.margin:.3g} short of rho_max - "
                           f"{1 - MARGIN:g} Gamma_bar, and the check holds only with them at their "
                           "best place inside their disks, not at their worst: tighten their pair "
                           f"bounds or give them goal regions, or relax phi_{m.binding}, to "
                           "certify it")
-                t, m = t_best, best
+                over = best
+                m, when = over.worst, _when(over.span)
         others = sorted({a for _, a in m.worst})
+        grid = (f"{over.cells} cells over [0, {over.end:.3g}] s, each bounded from below over "
+                "all its times")
         if m.unbounded:
             detail = (f"phi_{m.binding} reads agent(s) {list(m.unbounded)} through estimates, and "
                       "no funnel bounds where they go: give them a goal region, or drop them "
                       "from the conjunction")
         elif m.margin > 0:
             where = " (formation members at their best place)" if m.at_best else ""
-            detail = f"least margin at t={t:.3f} (phi_{m.binding}){where}"
+            detail = f"least bound {m.margin:.4g} at {when} (phi_{m.binding}){where}; {grid}"
+        elif over.failed_at is None:
+            detail = (f"not shown: over {when} the bound is {m.margin:.4g} (phi_{m.binding}, "
+                      f"agent(s) {others} at their worst place), and every time tried there "
+                      f"holds by itself; {grid}: relax phi_{m.binding}'s bounds, tighten the "
+                      "tasks of the agents it estimates, or start it later")
         else:
-            detail = (f"at t={t:.3f}, for some place of agent(s) {others} "
+            if over.failed_at is not None and over.span != (over.failed_at, over.failed_at):
+                when = f"t={over.failed_at:.3f} (least bound {m.margin:.4g} over {when})"
+            detail = (f"at {when}, for some place of agent(s) {others} "
                       "inside their own funnels, "
                       f"phi_{m.binding} cannot be lifted to rho_max - {1 - MARGIN:g} Gamma_bar: "
                       "relax its bounds, tighten the tasks of the agents it estimates, or "

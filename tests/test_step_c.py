@@ -1,0 +1,88 @@
+"""Step C and the funnel conditions for every t, not at sample times.
+
+The margin of a cluster over a cell [a, b] (``feasibility.cluster_margin`` with ``until``)
+bounds its margin at every time of the cell from below; the design reports the least such
+bound over [0, end of the cluster's last window] (``feasibility.margin_over_time``).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from swarm_runtime.core import design as designs
+from swarm_runtime.core import feasibility, scenario
+
+from conftest import ROOT
+
+DATA = ROOT / "tests" / "data"
+EARLY = DATA / "step-c-early-13.toml"
+
+
+def _margin_at(d, cluster, t):
+    return feasibility.cluster_margin(d, cluster, t, feasibility.agent_disks(d, t)).margin
+
+
+def _step_c(d, cluster):
+    label = feasibility.cluster_label(cluster)
+    (c,) = [c for c in d.checks if c.condition == feasibility.STEP_C and c.subject == label]
+    return c
+
+
+def test_a_cell_bounds_every_time_inside_it(paper):
+    """The cell's bound is at most the margin at each time of the cell (case study, the
+    cluster whose least margin is between the old sample times)."""
+    _, d = paper
+    cluster = (5, 9, 10, 11, 12, 13)
+    a, b = 3.5, 4.0
+    cell = feasibility.cluster_margin(d, cluster, a, feasibility.agent_disks(d, a, b), until=b)
+    times = np.linspace(a, b, 5)
+    assert all(cell.margin <= _margin_at(d, cluster, t) + 1e-9 for t in times)
+
+
+def test_the_case_study_reports_its_least_margin_over_time(paper):
+    """Sampled at the windows' ends and at 0.25/0.5/0.75 of the first start, cluster
+    {5, 9-13} reported 8.83; at t = 3.75 its margin is 7.90."""
+    _, d = paper
+    cluster = (5, 9, 10, 11, 12, 13)
+    at = _margin_at(d, cluster, 3.75)
+    assert at == pytest.approx(7.90, abs=0.01)
+    c = _step_c(d, cluster)
+    assert c.ok and c.margin <= at
+    assert "cells over [0, 5]" in c.detail
+
+
+def test_the_gamma_bounds_hold_between_their_ends(paper):
+    """``conjunct_Gamma_range`` holds Gamma over the whole cell (sampled densely)."""
+    _, d = paper
+    for agent in (2, 10, 16):
+        for a, b in ((0.0, 0.4), (1.0, 2.5), (3.9, 4.0)):
+            lo, hi = feasibility.conjunct_Gamma_range(d, agent, a, b)
+            G = d.Gamma(agent, np.linspace(a, b, 201))
+            assert np.all(G.min(axis=1) >= lo - 1e-9) and np.all(G.max(axis=1) <= hi + 1e-9)
+        lo, hi = feasibility.Gamma_bar_range(d, agent, 5.0, np.inf)
+        G_bar = [d.Gamma_bar(agent, t) for t in (5.0, 8.0, 30.0, 1e4)]
+        assert lo - 1e-9 <= min(G_bar) and max(G_bar) <= hi + 1e-9
+
+
+def test_a_margin_that_fails_between_sample_times_is_found():
+    """13 robots: the design as it stood reported +0.0013 for cluster {3} from five sample
+    times, while at t = 0.5 its margin is negative. The check over every t reports a bound
+    at most the margin at t = 0.5, and refuses."""
+    s = scenario.load(EARLY)
+    d = designs.design(s, verify=False)
+    (c,) = [c for c in feasibility.robust_checks(d) if c.subject == "cluster {3}"]
+    at = _margin_at(d, (3,), 0.5)
+    assert at < 0
+    assert not c.ok and c.margin <= at
+    assert "phi_3" in c.detail and "[1]" in c.detail
+
+
+@pytest.mark.ci
+def test_the_design_of_the_early_failure_is_refused_or_bounded():
+    """The whole design (which lowers a refused cluster's rho_max and checks again): cluster
+    {3} is refused, or its reported margin is at most its margin at t = 0.5."""
+    d = designs.design(scenario.load(EARLY))
+    c = _step_c(d, (3,))
+    assert not c.ok or c.margin <= _margin_at(d, (3,), 0.5)
+    assert not d.certified
