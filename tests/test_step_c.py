@@ -86,3 +86,34 @@ def test_the_design_of_the_early_failure_is_refused_or_bounded():
     c = _step_c(d, (3,))
     assert not c.ok or c.margin <= _margin_at(d, (3,), 0.5)
     assert not d.certified
+
+
+def test_an_increasing_gamma_is_refused():
+    """The proof of Theorem 2 takes gamma non-increasing (X(t2) within X(t1) for t1 < t2):
+    a hand-set gamma0 below gamma_inf is refused, by name."""
+    from test_soundness import STEP_C
+    rising = STEP_C.replace('formula = "G[4,5](|p4 - [5, 0]|^2 <= 4)"',
+                            'formula = "G[4,5](|p4 - [5, 0]|^2 <= 4)"\n'
+                            'funnel = { gamma0 = [30.0], gamma_inf = [60.0], l = [0.5] }')
+    assert rising != STEP_C
+    d = designs.design(scenario.loads(rising), verify=False)
+    (c,) = [c for c in d.failures() if c.condition.startswith("gamma non-increasing")]
+    assert c.subject == "phi_4 conjunct 1" and "gamma0=30" in c.detail
+    # gamma's largest value in the window is at the window's end, not its start.
+    (w,) = [c for c in d.checks if c.condition == "gamma <= rho_max in the window"
+            and c.subject == "phi_4 conjunct 1"]
+    task = d.tasks[4]
+    assert w.margin == pytest.approx(task.rho_max - float(task.conjuncts[0].gamma(5.0)) + 1e-9)
+    plain = designs.design(scenario.loads(STEP_C), verify=False)
+    assert not [c for c in plain.checks if c.condition.startswith("gamma non-increasing")]
+
+
+def test_condition_i_is_a_bound_over_every_cell(paper):
+    """The reported least Gamma is at most Gamma at every time, densely sampled, the tail
+    after the horizon included."""
+    _, d = paper
+    for agent in (2, 16):
+        (c,) = [c for c in d.checks if c.condition == "(i) Gamma_bar > 0 (eq. 31)"
+                and c.subject == f"phi_{agent}"]
+        times = np.concatenate([np.linspace(0.0, 10.0, 5001), np.geomspace(10.0, 1e5, 200)])
+        assert c.ok and c.margin <= min(d.Gamma_bar(agent, t) for t in times) + 1e-9

@@ -17,7 +17,7 @@ from . import graph as graphs
 from . import stl
 from .design_tick import speed_reason
 
-from .design_records import Check, Design  # noqa: F401 - Check: named here too
+from .design_records import Check, Design, rho_t_value  # noqa: F401 - Check: named here too
 
 
 def _time_grid(d: Design) -> np.ndarray:
@@ -31,6 +31,10 @@ def _time_grid(d: Design) -> np.ndarray:
     return np.unique(np.concatenate([np.linspace(0.0, end, 4001),
                                      np.geomspace(max(end, 1e-3), max(settle, end + 1), 200),
                                      [w for t in d.tasks.values() for w in t.window]]))
+
+
+def _cell_text(a: float, b: float) -> str:
+    return f"t in [{a:.3f}, inf)" if np.isinf(b) else f"t in [{a:.3f}, {b:.3f}]"
 
 
 def _gamma_bar(G: np.ndarray, eta: float) -> np.ndarray:
@@ -78,33 +82,56 @@ def check_design(d: Design, robust: bool = True) -> list[Check]:
                                 f"max|xi(0)|={np.max(np.abs(xi0[r])):.4g}, rho(0)={rho0:.4g}"))
 
     margins_iii = {}
+    # Conditions (i), (ii) and gamma <= rho_max are asked for every t (in the window, or
+    # t >= 0): each is bounded over every cell between the grid's points, and over the
+    # tail from its last point to infinity (``feasibility.conjunct_Gamma_range``), not
+    # only at the points.
+    cell_a = grid
+    cell_b = np.append(grid[1:], np.inf)
     for i, task in d.tasks.items():
-        window_mask = (grid >= task.window[0] - 1e-12) & (grid <= task.window[1] + 1e-12)
         checks.append(Check("0 < rho_max < rho_opt", f"phi_{i}",
                             min(task.rho_max, task.rho_opt - task.rho_max),
                             f"rho_max={task.rho_max:.4g}, rho_opt={task.rho_opt:.4g}"))
-        G = d.Gamma(i, grid)
-        rt = d.rho_t(i, grid)
+        G_low, _ = feasibility.conjunct_Gamma_range(d, i, cell_a, cell_b)
+        w0, w1 = task.window
         for n, c in enumerate(task.conjuncts):
             label = f"phi_{i} conjunct {n + 1}"
-            worst = int(np.argmin(G[n]))
-            checks.append(Check("(i) Gamma > 0", label, float(G[n, worst]),
-                                f"least Gamma={G[n, worst]:.4g} at t={grid[worst]:.3f}"))
-            max_rt = float(rt[n, window_mask].max())
+            worst = int(np.argmin(G_low[n]))
+            checks.append(Check("(i) Gamma > 0", label, float(G_low[n, worst]),
+                                f"least bound {G_low[n, worst]:.4g} over "
+                                f"{_cell_text(cell_a[worst], cell_b[worst])}"))
+            # rho^t rises with delta_pred, each delta is monotone (eq. (8)): the largest
+            # rho^t of the window is at most rho^t of the sum of the ends' largest deltas.
+            d_max = sum(w * feasibility.delta_max(d, i, m, w0, w1) for m, w in c.estimated)
+            max_rt = float(rho_t_value(c.kind, c.r, d_max))
             checks.append(Check("(ii) rho_max - max_window rho^t > 0", label,
                                 task.rho_max - max_rt,
-                                f"rho_max={task.rho_max:.4g}, max rho^t={max_rt:.4g}"))
-            g_win = float(c.gamma(task.window[0]))
+                                f"rho_max={task.rho_max:.4g}, max rho^t={max_rt:.4g} "
+                                f"over [{w0:g}, {w1:g}]"))
+            # gamma is monotone (eq. (8)): its largest in the window is at an end.
+            g_win = max(float(c.gamma(w0)), float(c.gamma(w1)))
             checks.append(Check("gamma <= rho_max in the window", label,
                                 task.rho_max - g_win + 1e-9,
-                                f"gamma({task.window[0]})={g_win:.4g}, rho_max={task.rho_max:.4g}"))
+                                f"largest gamma over [{w0:g}, {w1:g}] {g_win:.4g}, "
+                                f"rho_max={task.rho_max:.4g}"))
+            # The proof of Theorem 2 takes gamma non-increasing (Step A: X(t2) within
+            # X(t1) for t1 < t2); gamma' = -l (gamma0 - gamma_inf) e^{-lt}.
+            rise = c.gamma.l * (c.gamma.vinf - c.gamma.v0)
+            if rise > 0:
+                checks.append(Check("gamma non-increasing (Theorem 2, Step A)", label, -rise,
+                                    f"gamma0={c.gamma.v0:.4g}, gamma_inf={c.gamma.vinf:.4g}, "
+                                    f"l={c.gamma.l:.4g}: gamma rises; give gamma0 >= "
+                                    "gamma_inf"))
             margins_iii[(i, n)] = max_rt
         # The funnel the law divides by is the smooth minimum Gamma_bar (eq. 31), lower
-        # than min_j Gamma_j by up to ln(z)/eta: it must stay positive too.
-        G_bar = _gamma_bar(G, d.eta)
-        worst = int(np.argmin(G_bar))
-        checks.append(Check("(i) Gamma_bar > 0 (eq. 31)", f"phi_{i}", float(G_bar[worst]),
-                            f"least Gamma_bar={G_bar[worst]:.4g} at t={grid[worst]:.3f}"))
+        # than min_j Gamma_j by up to ln(z)/eta: it must stay positive too. It is
+        # non-decreasing in each Gamma_j, so the conjuncts' bounds bound it.
+        G_bar_low = _gamma_bar(G_low, d.eta)
+        worst = int(np.argmin(G_bar_low))
+        checks.append(Check("(i) Gamma_bar > 0 (eq. 31)", f"phi_{i}", float(G_bar_low[worst]),
+                            f"least bound {G_bar_low[worst]:.4g} over "
+                            f"{_cell_text(cell_a[worst], cell_b[worst])}"))
+        G_bar = _gamma_bar(d.Gamma(i, grid[:1]), d.eta)
         G0 = float(G_bar[0])
         checks.append(Check("Assumption 10: -Gamma(0) < rho_hat(0) - rho_max", f"phi_{i}",
                             task.rho_init - task.rho_max + G0,

@@ -123,30 +123,40 @@ def lower_edge(design, agent: int, t: float) -> tuple[float, float]:
     return design.tasks[agent].rho_max - G, G
 
 
-def _extremes(f, a: float, b: float) -> tuple[float, float]:
-    """(least, largest) of an ``Exponential`` (eq. (8)) over [a, b]: it is monotone in t,
-    so both sit at the ends (b = inf: its limit)."""
-    fa = float(f(a))
-    fb = f.vinf if math.isinf(b) else float(f(b))
-    return min(fa, fb), max(fa, fb)
+def _at(f, t):
+    """An ``Exponential`` at t (an array), its limit where t is inf."""
+    t = np.asarray(t, dtype=float)
+    return np.where(np.isinf(t), f.vinf, f(np.where(np.isinf(t), 0.0, t)))
+
+
+def _extremes(f, a, b):
+    """(least, largest) of an ``Exponential`` (eq. (8)) over [a, b] (floats or arrays;
+    b = inf: up to its limit): it is monotone in t, so both sit at the ends."""
+    fa, fb = _at(f, a), _at(f, b)
+    lo, hi = np.minimum(fa, fb), np.maximum(fa, fb)
+    return (float(lo), float(hi)) if lo.ndim == 0 else (lo, hi)
 
 
 def delta_max(design, owner: int, agent: int, a: float, b: float) -> float:
     """The largest delta (eq. (12)) of ``owner``'s estimate of ``agent`` over [a, b]."""
-    return _extremes(design.bounds[(owner, agent)].delta, a, b)[1]
+    return float(_extremes(design.bounds[(owner, agent)].delta, a, b)[1])
 
 
-def _curvature(f, a: float, b: float) -> tuple[float, float]:
+def _curvature(f, a, b):
     """The largest |f'| and |f''| of an ``Exponential`` over [a, b]: both are exponentials
-    in t, monotone, so at an end."""
+    in t, monotone, so at an end (0 at t = inf)."""
     def at(t, k):
-        return 0.0 if math.isinf(t) else abs(f.l ** k * (f.v0 - f.vinf) * math.exp(-f.l * t))
-    return max(at(a, 1), at(b, 1)), max(at(a, 2), at(b, 2))
+        t = np.asarray(t, dtype=float)
+        finite = np.where(np.isinf(t), 0.0, t)
+        return np.where(np.isinf(t), 0.0,
+                        np.abs(f.l ** k * (f.v0 - f.vinf) * np.exp(-f.l * finite)))
+    return np.maximum(at(a, 1), at(b, 1)), np.maximum(at(a, 2), at(b, 2))
 
 
-def conjunct_Gamma_range(design, agent: int, a: float, b: float) -> tuple[np.ndarray, np.ndarray]:
+def conjunct_Gamma_range(design, agent: int, a, b) -> tuple[np.ndarray, np.ndarray]:
     """Bounds on Gamma_{i,j} = gamma_{i,j} - rho^t_{i,j} (before eq. (28)) of every conjunct
-    over [a, b], two arrays of shape (z,): (least, largest).
+    over [a, b]: (least, largest), each of shape (z,) for float ends, (z,) + a.shape for
+    arrays of cells (b may be inf: the tail up to the limits).
 
     Two bounds, and the tighter of them. (1) gamma and each delta are exponentials (eq.
     (8)), monotone, so their extremes over the cell are at its ends; rho^t rises with the
@@ -161,40 +171,43 @@ def conjunct_Gamma_range(design, agent: int, a: float, b: float) -> tuple[np.nda
     derivatives, each an exponential whose largest magnitude is at an end (``_curvature``).
     (2) loses O(h^2): it is what lets a cell be wide where Gamma moves fast.
     """
+    a_arr, b_arr = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    finite = ~np.isinf(b_arr)
+    h = np.where(finite, b_arr - a_arr, 0.0)
     lo, hi = [], []
-    finite = not math.isinf(b)
     for c in design.tasks[agent].conjuncts:
-        g_lo, g_hi = _extremes(c.gamma, a, b)
-        d_lo = d_hi = d1 = d2 = 0.0
+        g_lo, g_hi = _extremes(c.gamma, a_arr, b_arr)
+        d_lo = d_hi = d1 = d2 = np.zeros_like(h)
         for m, w in c.estimated:
             delta = design.bounds[(agent, m)].delta
-            e_lo, e_hi = _extremes(delta, a, b)
-            e1, e2 = _curvature(delta, a, b)
+            e_lo, e_hi = _extremes(delta, a_arr, b_arr)
+            e1, e2 = _curvature(delta, a_arr, b_arr)
             d_lo, d_hi, d1, d2 = d_lo + w * e_lo, d_hi + w * e_hi, d1 + w * e1, d2 + w * e2
-        low = g_lo - float(rho_t_value(c.kind, c.r, d_hi))
-        high = g_hi - float(rho_t_value(c.kind, c.r, d_lo))
-        if finite and b > a:
-            if c.kind == "upper":
-                rt2 = 2.0 * c.r * d2 + 2.0 * d1 * d1
-            elif c.kind == "lower":
-                rt2 = (2.0 * c.r + 2.0 * d_hi) * d2 + 2.0 * d1 * d1
-            else:
-                rt2 = d2
-            K = _curvature(c.gamma, a, b)[1] + rt2
-            ends = [float(c.gamma(t)) - float(rho_t_value(c.kind, c.r, c.delta_pred(
-                design.bounds, agent, t))) for t in (a, b)]
-            slack = K * (b - a) ** 2 / 8.0
-            low, high = max(low, min(ends) - slack), min(high, max(ends) + slack)
+        low = g_lo - rho_t_value(c.kind, c.r, d_hi)
+        high = g_hi - rho_t_value(c.kind, c.r, d_lo)
+        if c.kind == "upper":
+            rt2 = 2.0 * c.r * d2 + 2.0 * d1 * d1
+        elif c.kind == "lower":
+            rt2 = (2.0 * c.r + 2.0 * d_hi) * d2 + 2.0 * d1 * d1
+        else:
+            rt2 = d2
+        K = _curvature(c.gamma, a_arr, b_arr)[1] + rt2
+        ends = [_at(c.gamma, t) - rho_t_value(c.kind, c.r, sum(
+            (w * _at(design.bounds[(agent, m)].delta, t) for m, w in c.estimated),
+            np.zeros_like(h))) for t in (a_arr, b_arr)]
+        slack = K * h * h / 8.0
+        low = np.where(finite, np.maximum(low, np.minimum(*ends) - slack), low)
+        high = np.where(finite, np.minimum(high, np.maximum(*ends) + slack), high)
         lo.append(low)
         hi.append(high)
-    return np.array(lo), np.array(hi)
+    return np.array(lo, dtype=float), np.array(hi, dtype=float)
 
 
 def Gamma_bar_range(design, agent: int, a: float, b: float) -> tuple[float, float]:
     """(least, largest) bounds on Gamma_bar (eq. (31)) over [a, b]: the smooth minimum is
     non-decreasing in each Gamma_{i,j}, so it is bounded by those of their bounds."""
     lo, hi = conjunct_Gamma_range(design, agent, a, b)
-    return stl.smooth_min(lo, design.eta), stl.smooth_min(hi, design.eta)
+    return float(stl.smooth_min(lo, design.eta)), float(stl.smooth_min(hi, design.eta))
 
 
 def free_speed(design, agent: int) -> float:
