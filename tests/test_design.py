@@ -85,8 +85,10 @@ def test_a_step_c_check_on_formation_members_is_a_caveat_not_a_certificate(paper
     worst case."""
     from swarm_runtime.core import generate
     _, d = paper
-    caveats = d.caveats()
-    assert d.ok and caveats and not d.certified
+    assert d.ok and d.caveats() and not d.certified
+    # (The gradient half of Assumption 9 (i) is not shown for phi_1, 2, 10 and 12 either:
+    # ``test_step_c.py``.)
+    caveats = [c for c in d.caveats() if c.condition.startswith("Theorem 2, Step C")]
     assert [c.subject for c in caveats] == ["cluster {1, 2, 3, 4}"]
     for c in caveats:
         assert c.ok and c.condition.startswith("Theorem 2, Step C") and "formation" in c.caveat

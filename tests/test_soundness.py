@@ -17,7 +17,7 @@ import pytest
 
 from swarm_runtime import cli
 from swarm_runtime.core import design as designs
-from swarm_runtime.core import augment, feasibility, generate, scenario, sim, stl
+from swarm_runtime.core import augment, design_checks, feasibility, generate, scenario, sim, stl
 
 from conftest import PAPER16_PATH, ROOT
 
@@ -335,7 +335,9 @@ def test_step_c_searches_formation_members_over_their_disks():
     assert not disk.absolute and disk.radius > 5
     (c,) = [c for c in d.checks if c.subject == "cluster {2}"]
     assert c.ok and not c.caveat
-    assert d.certified and designs.design_to_dict(d)["certified"]
+    # Step C rests on no caveat; what keeps the design from a certificate is the gradient
+    # half of Assumption 9 (i), not shown for a task with a goal and a partner.
+    assert d.ok and all(c.condition == design_checks.STATIONARY for c in d.caveats())
     m = feasibility.cluster_margin(d, (2,), 5.0, feasibility.agent_disks(d, 5.0))
     assert m.formation == (3,) and not m.at_best
 
@@ -346,16 +348,21 @@ def test_avoidance_and_ownerless_tasks_are_outside_theorem_2():
     read its owner's state fails the rank condition and is refused."""
     avoid = STEP_C.replace("|p4 - [5, 0]|^2 <= 4)", "|p4 - [5, 0]|^2 <= 4 & |p4 - p3|^2 >= 0.25)")
     d = designs.design(scenario.loads(avoid))
-    (c,) = [c for c in d.caveats() if c.condition.startswith("Assumption 9 (i)")]
+    (c,) = [c for c in d.caveats()
+            if c.condition.startswith("Assumption 9 (i): every predicate concave")]
     assert c.subject == "phi_4" and "conjunct(s) [2]" in c.caveat
     assert "Theorem 2 says nothing of phi_4" in c.caveat
     assert not d.certified and not designs.design_to_dict(d)["certified"]
-    # A generated 8-robot mix: designed, on that caveat alone, and so not certified.
+    # A generated 8-robot mix with an avoidance task (phi_8): that caveat stands. Its
+    # phi_6 = F[5.5,7](|p6 - p3|^2 <= 15.51), with agent 3 a neighbour that has no task,
+    # lets both drift off together: Assumption 9 (iii) refuses it (it was designed).
     _, mix = _design("mix", 8, 71)
-    assert mix.ok and not mix.certified
-    assert {c.condition for c in mix.caveats()} == {c.condition}
+    assert not mix.certified and c.condition in {k.condition for k in mix.caveats()}
+    assert [(k.condition, k.subject) for k in mix.failures()] == [
+        (design_checks.WELL_POSED, "phi_6")]
     plain = designs.design(scenario.loads(STEP_C))
-    assert not [c for c in plain.caveats() if c.condition.startswith("Assumption 9 (i)")]
+    assert not [c for c in plain.caveats()
+                if c.condition.startswith("Assumption 9 (i): every predicate concave")]
     ownerless = STEP_C.replace('formula = "G[4,5](|p4 - [5, 0]|^2 <= 4)"',
                                'formula = "G[4,5](|p3 - [7, 0]|^2 <= 4)"')
     d = designs.design(scenario.loads(ownerless))

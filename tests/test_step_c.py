@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from swarm_runtime.core import design as designs
-from swarm_runtime.core import feasibility, scenario
+from swarm_runtime.core import design_checks, feasibility, scenario
 
 from conftest import ROOT
 
@@ -117,3 +117,66 @@ def test_condition_i_is_a_bound_over_every_cell(paper):
                 and c.subject == f"phi_{agent}"]
         times = np.concatenate([np.linspace(0.0, 10.0, 5001), np.geomspace(10.0, 1e5, 200)])
         assert c.ok and c.margin <= min(d.Gamma_bar(agent, t) for t in times) + 1e-9
+
+
+# --------------------------------------------------------------------------------------
+# Assumption 9 from the formulas
+# --------------------------------------------------------------------------------------
+
+
+def test_an_unbounded_pair_task_is_not_certified():
+    """The only task bounds |p1 - p2|: both robots may drift off together. Every robot used
+    to get a disk of radius speed * t, so 'bounded' was always true and this was certified.
+    Now Assumption 9 (iii) fails, naming the direction, and says what to add."""
+    d = designs.design(scenario.load(DATA / "unbounded-pair.toml"))
+    assert not d.certified and not d.ok
+    (c,) = [c for c in d.failures() if c.condition == design_checks.WELL_POSED]
+    assert c.subject == "phi_1" and "[1, 2]" in c.detail and "psi^Bound" in c.detail
+    # A goal region for one of them bounds both, through the pair conjunct.
+    goal = (DATA / "unbounded-pair.toml").read_text().replace(
+        '"G[2,3](|p1 - p2|^2 <= 4)"', '"G[2,3](|p1 - p2|^2 <= 4 & |p2 - [3, 0]|^2 <= 4)"')
+    bounded, why = design_checks.well_posed(designs.design(scenario.loads(goal), verify=False))
+    assert bounded == {1} and not why
+
+
+@pytest.mark.parametrize("formula,ok", [
+    ("x1[0] >= 0 & x1[1] >= 0 & 4 - x1[0] - x1[1] >= 0", True),    # a triangle
+    ("x1[0] >= 0 & x1[1] >= 0 & 4 + x1[0] - x1[1] >= 0", False),   # an open wedge
+    ("x1[0] >= 0 & 4 - x1[0] >= 0", False),                          # a strip
+    ("|p1 - [1, 1]|^2 <= 4 & x1[0] - x1[1] >= -5", True),            # a goal and a half-plane
+    ("|p1 - [1, 1]|^2 <= 4 & |p1 - p2|^2 >= 1", False),              # p2 only kept away
+    ("|p1 - p2|^2 <= 4 & |p2 - [3, 0]|^2 <= 9", True),               # the partner's goal
+])
+@pytest.mark.filterwarnings("ignore::RuntimeWarning")  # rho_opt of an open set is inf
+def test_well_posedness_is_the_recession_cone_of_the_task(formula, ok):
+    text = (DATA / "unbounded-pair.toml").read_text().replace(
+        '"G[2,3](|p1 - p2|^2 <= 4)"', f'"G[2,3]({formula})"')
+    d = designs.design(scenario.loads(text), verify=False)
+    bounded, why = design_checks.well_posed(d)
+    assert (1 in bounded) == ok, why
+
+
+def test_the_gradient_condition_is_shown_or_said(paper):
+    """Assumption 9 (i)'s second half: shown for a task on its owner alone and for one pair
+    predicate; for a goal with a partner, the owner's best level with the partner held may
+    fall below rho_max inside the funnel (the compromise point): the case study's phi_1 at
+    t = 0 (agents 2 and 3 at their starts), a caveat that says so."""
+    _, d = paper
+    stationary = {c.subject: c for c in d.checks if c.condition == design_checks.STATIONARY}
+    assert not stationary["phi_3"].caveat          # |p3 - c|^2 <= r^2 alone
+    assert "phi_1's best level" in stationary["phi_1"].caveat
+    assert stationary["phi_1"].ok and not d.certified
+    # With the partners held at their starts the level is below rho_max: a stationary
+    # point of rho_bar in x_1 inside the funnel (rho_hat(0) < level < rho_max).
+    from scipy import optimize
+    from swarm_runtime.core import stl
+    task = d.tasks[1]
+    x0 = {a.id: np.asarray(a.x0, float) for a in d.scenario.agents}
+    psi = stl.non_temporal(task.formula)
+
+    def rho(p):
+        view = dict(x0)
+        view[1] = np.r_[p, x0[1][2:]]
+        return stl.smooth_robustness(psi, view, d.eta)
+    best = optimize.minimize(lambda p: -rho(p), x0[1][:2], method="Nelder-Mead")
+    assert task.rho_init < -best.fun < task.rho_max

@@ -15,6 +15,7 @@ import numpy as np
 from . import dynamics, feasibility
 from . import graph as graphs
 from . import stl
+from .design_records import predicate_kind
 from .design_tick import speed_reason
 
 from .design_records import Check, Design, rho_t_value  # noqa: F401 - Check: named here too
@@ -188,18 +189,259 @@ def theorem2_preconditions(d: Design) -> list[Check]:
                             caveat=f"conjunct(s) {convex} are '>=' (avoidance): convex, so "
                             f"Theorem 2 says nothing of phi_{i}; the laws run it, and no "
                             "guarantee is shown for it" if convex else ""))
+        if not convex:
+            shown, not_shown = stationary_only_at_the_maximum(d, i)
+            checks.append(Check(STATIONARY, f"phi_{i}", 1.0, "shown" if shown else "",
+                                caveat="" if shown else not_shown))
         reads_owner = any(i in stl.agents_of(c.predicate) for c in task.conjuncts)
         checks.append(Check("Theorem 2 rank: the task reads its owner's state", f"phi_{i}",
                             1.0 if reads_owner else -1.0,
                             "" if reads_owner else f"no predicate of phi_{i} reads x_{i}"))
-    disks = feasibility.agent_disks(d, max([t.window[1] for t in d.tasks.values()] + [0.0]))
+    bounded, why = well_posed(d)
     for i in sorted(d.tasks):
-        bounded = disks[i].bounded
-        checks.append(Check("Assumption 9 (iii): well-posed (bounded in the hierarchy)",
-                            f"phi_{i}", 1.0 if bounded else -1.0,
-                            "" if bounded else f"nothing bounds x_{i}: add a goal region "
-                            f"|p{i} - c|^2 <= C^2 (Remark 9's psi^Bound)"))
+        checks.append(Check(WELL_POSED, f"phi_{i}", 1.0 if i in bounded else -1.0,
+                            "" if i in bounded else why[i]))
     return checks
+
+
+WELL_POSED = "Assumption 9 (iii): well-posed (bounded in the hierarchy)"
+STATIONARY = "Assumption 9 (i): d rho / d x_i = 0 only at the global maximum"
+STATIONARY_CELLS = 32  # cells of [0, end] on which the mixed case is bounded
+
+
+def stationary_only_at_the_maximum(d: Design, i: int) -> tuple[bool, str]:
+    """Assumption 9 (i)'s second half on the funnel set: (shown, why not).
+
+    rho_bar (eq. (32)) is a smooth minimum of concave predicates, so concave: -1/eta ln
+    sum exp(-eta P_k) is concave and non-decreasing in each P_k. (a) Where every predicate
+    reads the owner alone, d rho_bar / d x_i = 0 is a stationary point of a concave
+    function of x_i, i.e. its global maximum rho_opt, and rho_max < rho_opt (checked) keeps
+    it out of the funnel rho_bar < rho_max. (b) A task of one predicate: a pair
+    |p_i - p_j - d|^2 <= r^2 has gradient -2 (p_i - p_j - d), zero only where P = r^2, its
+    global maximum, wherever p_j is; a linear one a . x + b has the constant gradient a_i,
+    never zero if it reads x_i. (c) Otherwise the gradient in x_i vanishes where x_i
+    maximises rho_bar with the other agents held, at the level phi(x_rest) = max_{x_i}
+    rho_bar, and that is below rho_max for some places of the others (a goal and a partner
+    far from it: the compromise point), which may be inside the funnel. It is excluded on
+    [0, end] cell by cell if the others' disks (``feasibility.agent_disks``, widened by
+    sqrt(2) delta where estimated) keep phi >= rho_max: phi(x_rest) >= max_p psi(p), with
+    psi the smooth minimum of each predicate's least value over those disks (exact for a
+    goal, r^2 - (|p - c_j - d| + R_j)^2 for a pair, a . p + the least of the rest for a
+    linear predicate), a concave function of p maximised numerically (a lower bound
+    whatever the solver finds). Where it is not excluded, it is not shown: a caveat.
+    """
+    task = d.tasks[i]
+    others = set().union(*(stl.agents_of(c.predicate) for c in task.conjuncts)) - {i}
+    if not others:
+        return True, ""  # (a)
+    if len(task.conjuncts) == 1:  # (b)
+        kind, base = predicate_kind(task.conjuncts[0].predicate)
+        if kind == "upper":
+            return True, ""
+        if isinstance(base, stl.LinearPredicate) and any(
+                a == i and comp in (0, 1) for a, comp, _ in base.terms):
+            return True, ""
+    for c in task.conjuncts:
+        base = predicate_kind(c.predicate)[1]
+        if isinstance(base, stl.LinearPredicate) and any(
+                a != i and comp not in (0, 1) for a, comp, _ in base.terms):
+            return False, (f"not shown: phi_{i} has a linear predicate on another agent's non-"
+                           "position state; d rho / d x_i may vanish below the global maximum "
+                           "(Assumption 9 (i)), and Theorem 2's rank argument needs it not to")
+    from scipy import optimize
+    end = max(d.scenario.horizon, task.window[1])
+    edges = np.linspace(0.0, end, STATIONARY_CELLS + 1)
+    start = np.asarray(d.scenario.agent(i).x0[:2], float)
+    for a, b in list(zip(edges[:-1], edges[1:])) + [(end, math.inf)]:
+        disks = feasibility.agent_disks(d, a, b if math.isfinite(b) else 1e9)
+        if not math.isfinite(b):
+            break  # the disks grow with the assumed speed: the tail is not bounded here
+        psi = _least_robustness(d, i, disks, a, b)
+        if psi is None:
+            return False, (f"not shown: at t in [{a:.3f}, {b:.3f}] an agent phi_{i} reads has "
+                           "no bounded disk")
+        best = optimize.minimize(lambda p, psi=psi: -psi(p), start, method="Nelder-Mead",
+                                 options={"xatol": 1e-4, "fatol": 1e-6, "maxiter": 400})
+        start = best.x
+        level = psi(best.x)
+        if level < task.rho_max:
+            return False, (
+                f"not shown: at t in [{a:.3f}, {b:.3f}], with agent(s) {sorted(others)} "
+                f"where their funnels let them be, phi_{i}'s best level over x_{i} is only "
+                f"known to be {level:.4g} (rho_max {task.rho_max:.4g}): d rho / d x_{i} may "
+                "vanish inside the funnel there (Assumption 9 (i)), and Theorem 2's rank "
+                "argument (Step B) needs it not to")
+    return True, ""
+
+
+def _least_robustness(d: Design, i: int, disks, a: float, b: float):
+    """psi(p): the smooth minimum over phi_i's predicates of their least value with p_i = p
+    and every other agent anywhere in its disk (see ``stationary_only_at_the_maximum``);
+    None if a disk is unbounded."""
+    task = d.tasks[i]
+    place: dict[int, tuple[np.ndarray, float]] = {}
+    for m in set().union(*(stl.agents_of(c.predicate) for c in task.conjuncts)) - {i}:
+        disk = disks[m]
+        if not disk.bounded:
+            return None
+        widen = (math.sqrt(2.0) * feasibility.delta_max(d, i, m, a, b)
+                 if m in task.estimated else 0.0)
+        place[m] = (np.asarray(disk.centre, float), disk.radius + widen)
+    # Each term: (gradient in p, offset, target, r^2, R) with value
+    #   linear:  gradient . p + offset
+    #   norm:    r^2 - (|p - target| + R)^2   (R = 0, target = c for a goal)
+    #   neither: offset (a pair of two other agents, at its least)
+    linear, norm, constant = [], [], []
+    for c in task.conjuncts:
+        kind, base = predicate_kind(c.predicate)
+        if isinstance(base, stl.LinearPredicate):
+            sign = -1.0 if isinstance(c.predicate, stl.Not) else 1.0
+            own = np.zeros(2)
+            rest = sign * base.const
+            weights = {m: np.zeros(2) for m in place}
+            for agent, comp, coeff in base.terms:
+                (own if agent == i else weights[agent])[comp] += sign * coeff
+            for m, (centre, R) in place.items():
+                rest += float(weights[m] @ centre) - float(np.linalg.norm(weights[m])) * R
+            linear.append((own, rest))
+            continue
+        r2, offset = base.bound, np.asarray(base.offset, float)  # "upper": r^2 - |v|^2
+        if len(base.agents) == 1:
+            norm.append((offset, r2, 0.0))
+            continue
+        first, second = base.agents
+        if i not in base.agents:
+            (ca, Ra), (cb, Rb) = place[first], place[second]
+            worst = float(np.linalg.norm(ca - cb - offset)) + Ra + Rb
+            constant.append(r2 - worst * worst)
+            continue
+        centre, R = place[second if first == i else first]
+        norm.append((centre + (offset if first == i else -offset), r2, R))
+
+    def psi(p) -> float:
+        p = np.asarray(p, float)
+        values = ([float(g @ p) + k for g, k in linear]
+                  + [r2 - (float(np.linalg.norm(p - q)) + R) ** 2 for q, r2, R in norm]
+                  + constant)
+        return float(stl.smooth_min(np.array(values), d.eta))
+    return psi
+
+
+def _recession_direction(equal: list, above: list, k: int) -> np.ndarray | None:
+    """A nonzero v with E v = 0 and G v >= 0 (rows of length k), or None if only v = 0.
+
+    The superlevel sets {P_j >= C} of concave predicates share one recession cone: v with
+    A v = 0 for every "<=" norm predicate ||A x - d||^2 <= r^2, and a . v >= 0 for every
+    linear one a . x + b >= 0. A nonempty convex set is bounded iff that cone is {0}, and
+    then for every level C at once, as Assumption 9 (iii) asks. {v : E v = 0, G v >= 0}
+    is {0} iff, on the null space Z of E, H = G Z has full column rank and a lambda > 0
+    with H^T lambda = 0 (Gordan/Stiemke), found here as an LP with lambda >= 1.
+    """
+    from scipy import linalg, optimize
+    Z = linalg.null_space(np.array(equal, float)) if equal else np.eye(k)
+    if Z.shape[1] == 0:
+        return None
+    if not above:
+        return Z[:, 0]
+    H = np.array(above, float) @ Z
+    if np.linalg.matrix_rank(H) < Z.shape[1]:
+        return Z @ linalg.null_space(H)[:, 0]
+    lp = optimize.linprog(np.zeros(len(H)), A_eq=H.T, b_eq=np.zeros(H.shape[1]),
+                          bounds=[(1.0, None)] * len(H), method="highs")
+    if lp.status == 0:
+        return None
+    # No positive combination vanishes: some w has H w >= 0, H w != 0 (maximise it).
+    cone = optimize.linprog(-H.sum(axis=0), A_ub=-H, b_ub=np.zeros(len(H)),
+                            bounds=[(-1.0, 1.0)] * H.shape[1], method="highs")
+    return Z @ cone.x
+
+
+def well_posed(d: Design) -> tuple[set[int], dict[int, str]]:
+    """Assumption 9 (iii) from the formulas: the owners whose tasks are well-posed in the
+    hierarchy, and for every other owner why not.
+
+    Positions only: a norm predicate reads them, and the law's terms (f, g, Lambda) are
+    bounded on a bounded set of positions (an omni robot's heading enters g through a
+    rotation only). A task is well-posed when the positions of the agents its law moves
+    (its known agents) are bounded wherever every predicate of it holds (``
+    _recession_direction``), given the agents already shown bounded: those its cluster
+    mates' well-posed tasks bound (the proof of Theorem 2 keeps every funnel of a cluster
+    at once, Step A), and the agents it reads through estimates, bounded by their own
+    funnels downstream (Step C and Remark 9). A goal region |p_i - c|^2 <= r^2 (or an
+    anchor, Remark 9's psi^Bound) bounds p_i; a pair conjunct |p_i - p_j - d|^2 <= r^2
+    bounds p_i once p_j is bounded; linear predicates bound only as a polytope does (a
+    box, a triangle), ">=" norm predicates (avoidance) never, and a linear predicate that
+    reads a non-position component bounds no position. No speed disk enters: a robot
+    that may drift off with its partner is not bounded by how fast it drifts.
+    """
+    shown: set[int] = set()      # agents whose positions are bounded
+    done: set[int] = set()       # owners whose tasks are well-posed
+    changed = True
+    while changed:
+        changed = False
+        for i, task in sorted(d.tasks.items()):
+            if i in done or not set(task.estimated) <= shown:
+                continue
+            free = [a for a in task.known if a not in shown]
+            if _direction(task, free) is None:
+                done.add(i)
+                shown |= set(task.known)
+                changed = True
+    why = {}
+    for i, task in sorted(d.tasks.items()):
+        if i in done:
+            continue
+        loose = sorted(set(task.estimated) - shown)
+        if loose:
+            why[i] = (f"phi_{i} reads agent(s) {loose} through estimates, and no well-posed "
+                      "task bounds where they go: give them a goal region")
+            continue
+        free = [a for a in task.known if a not in shown]
+        v = _direction(task, free)
+        assert v is not None  # the loop above took every task without one
+        moving = [a for n, a in enumerate(free) if np.linalg.norm(v[2 * n: 2 * n + 2]) > 1e-9]
+        move = ", ".join(f"p{a} along ({v[2 * n]:+.2g}, {v[2 * n + 1]:+.2g})"
+                         for n, a in enumerate(free) if a in moving)
+        why[i] = (f"phi_{i}'s superlevel set is unbounded: every predicate of it keeps its "
+                  f"value as {move} go on without end, so agent(s) {moving} may drift off "
+                  "while its "
+                  f"funnel holds. Add a goal region |p{i} - c|^2 <= C^2 to phi_{i} (Remark 9's "
+                  "psi^Bound), or tie it by pair tasks to an agent that is bounded. The design "
+                  "does not add one to a task as written: its centre and C are the task's "
+                  "choice (a small C can break its feasibility, a large one bounds only on "
+                  "paper), so it refuses instead")
+    return done, why
+
+
+def _direction(task, free: list[int]) -> np.ndarray | None:
+    """A recession direction of the task's superlevel set in the positions of ``free``
+    (the other agents held: bounded), or None if there is none."""
+    col = {a: 2 * n for n, a in enumerate(free)}
+    k = 2 * len(free)
+    if k == 0:
+        return None
+    equal, above = [], []
+    for c in task.conjuncts:
+        kind, base = predicate_kind(c.predicate)
+        if kind == "upper" and isinstance(base, stl.NormPredicate):
+            for axis in (0, 1):
+                row = np.zeros(k)
+                for a, sign in zip(base.agents, (1.0, -1.0)):
+                    if a in col:
+                        row[col[a] + axis] = sign
+                if row.any():
+                    equal.append(row)
+        elif isinstance(base, stl.LinearPredicate):
+            if any(comp not in (0, 1) for _, comp, _ in base.terms):
+                continue  # a free non-position component satisfies it for every position
+            sign = -1.0 if isinstance(c.predicate, stl.Not) else 1.0
+            row = np.zeros(k)
+            for a, comp, coeff in base.terms:
+                if a in col:
+                    row[col[a] + comp] += sign * coeff
+            if row.any():
+                above.append(row)
+    return _recession_direction(equal, above, k)
 
 
 AUTHORITY = "input authority: |u| <= u_max lifts rho as fast as the lower edge rises"
