@@ -92,7 +92,7 @@ MARGIN = 0.1          # share of Gamma_bar(t) kept between the reachable level a
 BOUNDARY_POINTS = 16  # vertices per estimate of the polygon circumscribed about its disk
 SHARP = 20.0          # smooth-min sharpness of the inner search
 SWEEPS = 3            # coordinate sweeps of the outer search (it stops when one finds nothing)
-POOL = 64             # cluster states kept to rule vertices out without a solve
+POOL = 16             # cluster states kept to rule vertices out without a solve
 
 
 @dataclass(frozen=True)
@@ -445,16 +445,11 @@ def cluster_margin(design, cluster, t: float, disks: dict[int, Disk],
             if swept_at.get(slot) == moves:
                 continue
             moved = False
-            trials = []
             for point in centre[slot] + radius[slot] * ring:
                 trial = dict(y)
                 trial[slot] = point
-                trials.append((max(problem.least(z, trial) for z in pool), trial))
-            # The least bound first: it is where the least value most likely is, and
-            # the lower the value found early, the more vertices the pool rules out.
-            for low, trial in sorted(trials, key=lambda item: item[0]):
-                if low >= best - 1e-9:
-                    break
+                if any(problem.least(z, trial) >= best - 1e-9 for z in reversed(pool)):
+                    continue
                 v, b_ = value(trial)
                 if v < best - 1e-9:
                     best, binding, y, moved = v, b_, trial, True
