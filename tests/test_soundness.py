@@ -126,13 +126,18 @@ def test_a_swarm_that_starts_fast_gets_a_tick_for_its_speed():
 
 @pytest.mark.ci
 def test_most_generated_scenarios_are_designed():
-    """Refusing everything would make the property hold vacuously."""
+    """Refusing everything would make the property hold vacuously. Four of the ten are
+    certified: three are refused by Assumption 9 (iii) (a pair or linear predicate on a
+    neighbour with no task of its own, which the law moves and nothing bounds: paper 10
+    seed 13, mix 10 seed 17, mix 8 seed 20), and three hold on the caveat that the
+    gradient half of Assumption 9 (i) is not shown (a goal with partners); all ten were
+    certified while every robot had a speed disk and the gradient went unchecked."""
     missing = [c for c in PROPERTY_CASES if c not in _OUTCOMES]
     for case in missing:
         d = _design(*case)[1]
         _OUTCOMES[case] = "refused" if not d.ok else "designed" if d.certified else "caveat"
     certified = sum(o not in ("refused", "caveat") for o in _OUTCOMES.values())
-    assert certified >= 6, _OUTCOMES
+    assert certified >= 4, _OUTCOMES
 
 
 @pytest.mark.ci
@@ -273,17 +278,32 @@ def test_a_worst_case_between_the_points_on_the_circle_is_found():
     assert not step_c[0].ok and "[8, 14]" in step_c[0].detail
 
 
+def _well_posed_seed30() -> str:
+    """paper 16 robots seed 30, with a goal region for phi_16 (see below)."""
+    text = generate.random_scenario(16, seed=30, tasks="paper")
+    old = 'formula = "G[4, 5](|p16 - p15|^2 <= 22.72)"'
+    assert old in text
+    return text.replace(old, 'formula = "G[4, 5](|p16 - p15|^2 <= 22.72 & '
+                             '|p16 - [3.953, 4.072]|^2 <= 9)"')
+
+
 @pytest.mark.ci
 def test_where_step_c_alone_refuses_the_design_lowers_rho_max(tmp_path, capsys):
     """The same scenario, designed in full: Step C asks phi_7 and phi_11 for rho_max - 0.9
     Gamma_bar at the worst place of agents 8 and 14, a level that falls with rho_max. At
     0.6 of the way to rho_opt their cluster holds at the worst case, every other condition
     still holds, the design is certified, and the lockstep run at its tick keeps every
-    task and every observer bound."""
-    s = scenario.loads(generate.random_scenario(16, seed=30, tasks="paper"))
+    task and every observer bound. (As generated, phi_16 = |p16 - p15|^2 <= 22.72 ties
+    robot 16 only to robot 15, which has no task: both may drift off, and Assumption 9
+    (iii) refuses it before Step C; here phi_16 also keeps a goal region around p16(0).
+    The design holds on the caveat that the gradient half of Assumption 9 (i) is not
+    shown for phi_2, 10, 11 and 16, each with a partner.)"""
+    text = _well_posed_seed30()
+    s = scenario.loads(text)
     d = designs.design(s)
     first = designs.LOWER_POSITIONS[0]
-    assert d.lowered == {7: first, 11: first} and d.certified
+    assert d.lowered == {7: first, 11: first} and d.ok
+    assert {c.condition for c in d.caveats()} == {design_checks.STATIONARY}
     (c,) = [c for c in d.checks if c.subject == "cluster {7, 11}"]
     assert c.ok and not c.caveat
     base = designs.design(s, verify=False)
@@ -297,12 +317,12 @@ def test_where_step_c_alone_refuses_the_design_lowers_rho_max(tmp_path, capsys):
     assert tasks[7]["rho_max_lowered_to"] == first and tasks[2]["rho_max_lowered_to"] is None
     # swarm design says which tasks, how far, and why.
     path = tmp_path / "paper16-seed30.toml"
-    path.write_text(generate.random_scenario(16, seed=30, tasks="paper"))
+    path.write_text(text)
     assert cli.main(["design", str(path)]) == 0
     out = capsys.readouterr().out
     assert f"rho_max lowered by the design to {first:g} of the way" in out
     assert "for phi_7, phi_11: at 0.9, Theorem 2's Step C refused" in out
-    assert "verdict: every condition holds: certified" in out
+    assert "verdict: not certified: 4 condition(s) hold only on a caveat" in out
     v = sim.verdict(sim.run_lockstep(d), d)
     assert v.ok, _what_broke(v)
 
