@@ -16,8 +16,9 @@ import numpy as np
 import pytest
 
 from swarm_runtime import cli
+from swarm_runtime.core.errors import EXIT_NOT_CERTIFIED
 from swarm_runtime.core import design as designs
-from swarm_runtime.core import augment, feasibility, generate, scenario, sim, stl
+from swarm_runtime.core import augment, design_checks, feasibility, generate, scenario, sim, stl
 
 from conftest import PAPER16_PATH, ROOT
 
@@ -126,13 +127,18 @@ def test_a_swarm_that_starts_fast_gets_a_tick_for_its_speed():
 
 @pytest.mark.ci
 def test_most_generated_scenarios_are_designed():
-    """Refusing everything would make the property hold vacuously."""
+    """Refusing everything would make the property hold vacuously. Four of the ten are
+    certified: three are refused by Assumption 9 (iii) (a pair or linear predicate on a
+    neighbour with no task of its own, which the law moves and nothing bounds: paper 10
+    seed 13, mix 10 seed 17, mix 8 seed 20), and three hold on the caveat that the
+    gradient half of Assumption 9 (i) is not shown (a goal with partners); all ten were
+    certified while every robot had a speed disk and the gradient went unchecked."""
     missing = [c for c in PROPERTY_CASES if c not in _OUTCOMES]
     for case in missing:
         d = _design(*case)[1]
         _OUTCOMES[case] = "refused" if not d.ok else "designed" if d.certified else "caveat"
     certified = sum(o not in ("refused", "caveat") for o in _OUTCOMES.values())
-    assert certified >= 6, _OUTCOMES
+    assert certified >= 4, _OUTCOMES
 
 
 @pytest.mark.ci
@@ -274,17 +280,32 @@ def test_a_worst_case_between_the_points_on_the_circle_is_found():
     assert not step_c[0].ok and "[8, 14]" in step_c[0].detail
 
 
+def _well_posed_seed30() -> str:
+    """paper 16 robots seed 30, with a goal region for phi_16 (see below)."""
+    text = generate.random_scenario(16, seed=30, tasks="paper")
+    old = 'formula = "G[4, 5](|p16 - p15|^2 <= 22.72)"'
+    assert old in text
+    return text.replace(old, 'formula = "G[4, 5](|p16 - p15|^2 <= 22.72 & '
+                             '|p16 - [3.953, 4.072]|^2 <= 9)"')
+
+
 @pytest.mark.ci
 def test_where_step_c_alone_refuses_the_design_lowers_rho_max(tmp_path, capsys):
     """The same scenario, designed in full: Step C asks phi_7 and phi_11 for rho_max - 0.9
     Gamma_bar at the worst place of agents 8 and 14, a level that falls with rho_max. At
     0.6 of the way to rho_opt their cluster holds at the worst case, every other condition
     still holds, the design is certified, and the lockstep run at its tick keeps every
-    task and every observer bound."""
-    s = scenario.loads(generate.random_scenario(16, seed=30, tasks="paper"))
+    task and every observer bound. (As generated, phi_16 = |p16 - p15|^2 <= 22.72 ties
+    robot 16 only to robot 15, which has no task: both may drift off, and Assumption 9
+    (iii) refuses it before Step C; here phi_16 also keeps a goal region around p16(0).
+    The design holds on the caveat that the gradient half of Assumption 9 (i) is not
+    shown for phi_2, 10, 11 and 16, each with a partner.)"""
+    text = _well_posed_seed30()
+    s = scenario.loads(text)
     d = designs.design(s)
     first = designs.LOWER_POSITIONS[0]
-    assert d.lowered == {7: first, 11: first} and d.certified
+    assert d.lowered == {7: first, 11: first} and d.ok
+    assert {c.condition for c in d.caveats()} == {design_checks.STATIONARY}
     (c,) = [c for c in d.checks if c.subject == "cluster {7, 11}"]
     assert c.ok and not c.caveat
     base = designs.design(s, verify=False)
@@ -298,12 +319,12 @@ def test_where_step_c_alone_refuses_the_design_lowers_rho_max(tmp_path, capsys):
     assert tasks[7]["rho_max_lowered_to"] == first and tasks[2]["rho_max_lowered_to"] is None
     # swarm design says which tasks, how far, and why.
     path = tmp_path / "paper16-seed30.toml"
-    path.write_text(generate.random_scenario(16, seed=30, tasks="paper"))
-    assert cli.main(["design", str(path)]) == 0
+    path.write_text(text)
+    assert cli.main(["design", str(path)]) == EXIT_NOT_CERTIFIED  # on the gradient caveat
     out = capsys.readouterr().out
     assert f"rho_max lowered by the design to {first:g} of the way" in out
     assert "for phi_7, phi_11: at 0.9, the worst-case Step C check refused" in out
-    assert "verdict: every condition holds: certified" in out
+    assert "verdict: not certified: 4 condition(s) hold only on a caveat" in out
     v = sim.verdict(sim.run_lockstep(d), d)
     assert v.ok, _what_broke(v)
 
@@ -336,7 +357,9 @@ def test_step_c_searches_formation_members_over_their_disks():
     assert not disk.absolute and disk.radius > 5
     (c,) = [c for c in d.checks if c.subject == "cluster {2}"]
     assert c.ok and not c.caveat
-    assert d.certified and designs.design_to_dict(d)["certified"]
+    # Step C rests on no caveat; what keeps the design from a certificate is the gradient
+    # half of Assumption 9 (i), not shown for a task with a goal and a partner.
+    assert d.ok and all(c.condition == design_checks.STATIONARY for c in d.caveats())
     m = feasibility.cluster_margin(d, (2,), 5.0, feasibility.agent_disks(d, 5.0))
     assert m.formation == (3,) and not m.at_best
 
@@ -347,16 +370,21 @@ def test_avoidance_and_ownerless_tasks_are_outside_theorem_2():
     read its owner's state fails the rank condition and is refused."""
     avoid = STEP_C.replace("|p4 - [5, 0]|^2 <= 4)", "|p4 - [5, 0]|^2 <= 4 & |p4 - p3|^2 >= 0.25)")
     d = designs.design(scenario.loads(avoid))
-    (c,) = [c for c in d.caveats() if c.condition.startswith("Assumption 9 (i)")]
+    (c,) = [c for c in d.caveats()
+            if c.condition.startswith("Assumption 9 (i): every predicate concave")]
     assert c.subject == "phi_4" and "conjunct(s) [2]" in c.caveat
     assert "Theorem 2 says nothing of phi_4" in c.caveat
     assert not d.certified and not designs.design_to_dict(d)["certified"]
-    # A generated 8-robot mix: designed, on that caveat alone, and so not certified.
+    # A generated 8-robot mix with an avoidance task (phi_8): that caveat stands. Its
+    # phi_6 = F[5.5,7](|p6 - p3|^2 <= 15.51), with agent 3 a neighbour that has no task,
+    # lets both drift off together: Assumption 9 (iii) refuses it (it was designed).
     _, mix = _design("mix", 8, 71)
-    assert mix.ok and not mix.certified
-    assert {c.condition for c in mix.caveats()} == {c.condition}
+    assert not mix.certified and c.condition in {k.condition for k in mix.caveats()}
+    assert [(k.condition, k.subject) for k in mix.failures()] == [
+        (design_checks.WELL_POSED, "phi_6")]
     plain = designs.design(scenario.loads(STEP_C))
-    assert not [c for c in plain.caveats() if c.condition.startswith("Assumption 9 (i)")]
+    assert not [c for c in plain.caveats()
+                if c.condition.startswith("Assumption 9 (i): every predicate concave")]
     ownerless = STEP_C.replace('formula = "G[4,5](|p4 - [5, 0]|^2 <= 4)"',
                                'formula = "G[4,5](|p3 - [7, 0]|^2 <= 4)"')
     d = designs.design(scenario.loads(ownerless))
