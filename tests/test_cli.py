@@ -174,18 +174,18 @@ def test_a_one_robot_run_is_analysed(capsys, tmp_path):
 
 
 def test_bench_counts_the_tick_the_design_runs_not_the_one_the_file_asks():
-    """observer-floor-6 over 0.1 s with a 50 ms tick: its design certifies about 43 ms and
-    runs at the largest tick under it that puts the 0.1 s horizon on a tick (1/30 s). The
+    """observer-floor-6 over 0.1 s with a 100 ms tick: its design certifies about 55 ms and
+    runs at the largest tick under it that puts the 0.1 s horizon on a tick (1/20 s). The
     real-time factor is simulated time over wall time at the tick that ran."""
     root = Path(__file__).resolve().parents[1]
     done = subprocess.run([sys.executable, "-m", "swarm_runtime.cli", "bench",
                            str(root / "tests" / "data" / "observer-floor-6.toml"), "--horizon",
-                           "0.1", "--tick", "0.05", "--json"], capture_output=True, text=True,
+                           "0.1", "--tick", "0.1", "--json"], capture_output=True, text=True,
                           cwd=root, timeout=300)
     f = json.loads(done.stdout)
     ran = designs.design(scenario.load(str(root / "tests" / "data" / "observer-floor-6.toml"),
-                                       horizon=0.1, tick=0.05))  # as the bench ran it
-    assert ran.requested_tick == pytest.approx(0.05) and ran.scenario.tick < ran.tick_certified
+                                       horizon=0.1, tick=0.1))  # as the bench ran it
+    assert ran.requested_tick == pytest.approx(0.1) and ran.scenario.tick < ran.tick_certified
     assert f["tick_s"] == pytest.approx(ran.scenario.tick)
     assert f["ticks"] == round(0.1 / f["tick_s"])
     simulated = f["ticks"] * f["tick_s"]  # [s]: the horizon on whole ticks

@@ -89,7 +89,7 @@ def test_a_step_c_check_on_formation_members_is_a_caveat_not_a_certificate(paper
     assert d.ok and d.caveats() and not d.certified
     # (The gradient half of Assumption 9 (i) is not shown for phi_1, 2, 10 and 12 either:
     # ``test_step_c.py``.)
-    caveats = [c for c in d.caveats() if c.condition.startswith("Theorem 2, Step C")]
+    caveats = [c for c in d.caveats() if c.condition == feasibility.STEP_C]
     assert [c.subject for c in caveats] == ["cluster {1, 2, 3, 4}"]
     for c in caveats:
         assert c.ok and c.condition == feasibility.STEP_C and "formation" in c.caveat

@@ -12,6 +12,8 @@ case study over 50 disturbance seeds.
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -435,6 +437,27 @@ def test_sweep_designs_that_pass_hold(kind, n, seed, mode):
     run = sim.run_lockstep(d) if mode == "lockstep" else sim.run_continuous(d)
     v = sim.verdict(run, d)
     assert v.ok, f"{mode} {kind} n={n} seed={seed}: {_what_broke(v)}"
+
+
+def _adversarial(s: scenario.Scenario) -> scenario.Scenario:
+    """``s`` under the adversary of Theorem 2's premises: the disturbance at full amplitude
+    against every robot's task gradient, and every initial disagreement at 0.99 rho(0),
+    signed against its readers (Assumption 10's edge)."""
+    return s.replace(disturbance=dataclasses.replace(s.disturbance, kind="adversarial"),
+                     design=dataclasses.replace(s.design, init_fraction=0.99,
+                                                init_direction="worst"))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("kind,n,seed", SWEEP)
+def test_sweep_certified_designs_hold_under_the_adversary(kind, n, seed):
+    s = _adversarial(scenario.loads(generate.random_scenario(n, seed=seed, tasks=kind)))
+    d = designs.design(s)
+    if not d.certified:
+        pytest.skip("not certified: " + "; ".join(sorted(
+            {c.condition for c in d.failures() + d.caveats()})))
+    v = sim.verdict(sim.run_lockstep(d), d)
+    assert v.ok, f"adversarial {kind} n={n} seed={seed}: {_what_broke(v)}"
 
 
 DRIFT = STEP_C.replace('[[tasks]]\nagent = 4\nformula = "G[4,5](|p4 - [5, 0]|^2 <= 4)"\n\n', "")
