@@ -246,7 +246,7 @@ def test_the_worst_case_file_reproduces_its_margins(capsys, tmp_path):
     again = _margins_of(out)
     for name in ("task_e", "robustness", "xi_over_rho", "error_over_delta", "score"):
         assert abs(getattr(again, name) - found[name]) <= 1e-9, name
-    assert cli.main(["sim", str(out), "--json"]) in (0, 1)
+    assert cli.main(["sim", str(out), "--json"]) in (0, 1, 4)
     v = json.loads(capsys.readouterr().out)
     assert abs(v["all_pairs_max_xi_over_rho"] - found["xi_over_rho"]) <= 1e-9
 
@@ -258,9 +258,10 @@ def _generated(n: int, seed: int) -> scenario.Scenario:
                                                 init_fraction=0.99))
 
 
-# Certified designs that hold under the search; many certified ones do not (docs/falsify.md)
-CERTIFIED = [(4, 0), (4, 2), (4, 3), (4, 5), (4, 6)]
-UNCERTIFIED = [(6, 9), (8, 1), (8, 6)]  # on a caveat, and they fail
+# Certified designs, which hold under the search, and uncertified ones (on a caveat, or
+# refused and run anyway) on which it finds a failure.
+CERTIFIED = [(4, 0), (4, 5), (4, 6), (4, 9), (4, 11)]
+UNCERTIFIED = [(4, 1), (4, 8), (6, 9), (4, 98)]
 BUDGET = 8
 
 

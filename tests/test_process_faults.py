@@ -233,8 +233,9 @@ def test_a_rogue_process_on_the_run_keys_is_counted_and_dropped(tmp_path, paper)
     assert v["counters"]["rejected"] == per_key[keys.control(4)]
     untouched = set(s.agent_ids) - set(s.comm_graph().neighbors(5)) - {2}
     assert all(v["agents_rejected"][str(i)] == 0 for i in untouched)
-    # And nothing else changed: the run is still the reference, bit for bit.
-    reference = sim.run_lockstep(designs.design(s, verify=False), horizon=1.5)
+    # And nothing else changed: the run is still the reference, bit for bit (the reference
+    # of the scenario as run: its 1.5 s horizon is a time of record, on a tick).
+    reference = sim.run_lockstep(designs.design(s.replace(horizon=1.5), verify=False))
     arrays = np.load(out / "result.npz")
     assert np.array_equal(arrays["X"], reference.X)
     assert np.array_equal(arrays["X_hat"], reference.X_hat)

@@ -40,7 +40,8 @@ from .design_records import (Check, ConjunctFunnel, Design, EstimateBound,  # no
 from .design_start import draw_initial_estimates, initial_states, optimal_robustness, worst_signs
 from .design_checks import (componentwise_constraint_holds, initial_disagreement,  # noqa: F401 - importable from here too
                             norm_constraint_holds)
-from .design_tick import (START_SPEED_MARGIN, certified_timing, input_speed, observer_levels,
+from .design_tick import (START_SPEED_MARGIN, certificate_horizon, certified_timing,
+                          input_speed, observer_levels,
                           observer_rows, observer_slopes, observer_tick, start_speed,
                           times_of_record)
 from .scenario import FunnelSpec, Scenario
@@ -339,7 +340,7 @@ def _timed_and_checked(d: Design, verify: bool) -> Design:
                                      s.horizon)
     rows = observer_rows(d)
     for _ in range(20):  # the bound grows with the tick, but is not shown to be monotone
-        if tick >= s.tick or observer_levels(rows, tick, s.horizon).holds:
+        if tick >= s.tick or observer_levels(rows, tick, certificate_horizon(d)).holds:
             break
         tick, substep = certified_timing(s.tick, s.substep, tick * (1.0 - 1e-9),
                                          times_of_record(d), s.horizon)

@@ -16,7 +16,8 @@ from . import dynamics, feasibility
 from . import graph as graphs
 from . import stl
 from .design_records import predicate_kind
-from .design_tick import LEVEL_CAP, observer_levels, observer_rows, speed_reason
+from .design_tick import (LEVEL_CAP, certificate_horizon, observer_levels, observer_rows,
+                          speed_reason)
 
 from .design_records import Check, Design, rho_t_value  # noqa: F401 - Check: named here too
 
@@ -164,13 +165,14 @@ TICK_CONDITION = ("tick: the sampled observer keeps |xi| < rho at every tick and
 def tick_check(d: Design) -> Check:
     """eq. (13) for the sampled observer at the tick the design runs (docs/tick.md).
 
-    The box bound of ``design_tick.observer_levels`` over the horizon, from the initial
+    The box bound of ``design_tick.observer_levels`` over ``certificate_horizon`` (the
+    horizon, or the last task window's end if later), from the initial
     levels the design draws within (``init_fraction``), with the targets' rates bounded by
     ``component_speeds``. The margin is how far the largest level stays below 1.
     """
     s = d.scenario
     rows = observer_rows(d)
-    levels = observer_levels(rows, s.tick, s.horizon)
+    levels = observer_levels(rows, s.tick, certificate_horizon(d))
     subject = f"tick {s.tick * 1e3:.4g} ms"
     if rows.a0.size == 0:
         return Check(TICK_CONDITION, subject, math.inf, "no estimates")

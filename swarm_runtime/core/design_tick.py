@@ -192,6 +192,13 @@ def estimator_groups(d: Design) -> list[EstimatorGroup]:
     return groups
 
 
+def certificate_horizon(d: Design) -> float:
+    """The time the tick certificate covers: the run's horizon, or the end of the latest
+    task window if that is later. A run cut short (``--horizon``) keeps the tick of the
+    whole scenario's tasks, so its ticks are those of the full run, up to the grid."""
+    return max([d.scenario.horizon] + [t.window[1] for t in d.tasks.values()])
+
+
 def observer_slopes(d: Design) -> dict[int, float]:
     """Per target, the implicit slope of its estimators' step that certifies the larger
     tick: each its own M_jj, or the common ``laws.observer_slope`` (near the funnel's edge
@@ -201,7 +208,7 @@ def observer_slopes(d: Design) -> dict[int, float]:
     target), so the choice is made per target, and the certified tick is the least of
     the targets' ticks at their choices. Only a common slope is recorded.
     """
-    horizon = d.scenario.horizon
+    horizon = certificate_horizon(d)
     slopes = {}
     for g in estimator_groups(d):
         common = observer_slope(g.M)
@@ -319,9 +326,9 @@ def observer_levels(rows: ObserverRows, tick: float, horizon: float,
 
 def observer_tick(d: Design) -> tuple[float, tuple | None]:
     """The largest tick at which the sampled observer provably keeps |xi| < rho (eq. (13))
-    over the horizon, and (estimator, target, component, time, level) where the bound is
+    over ``certificate_horizon``, and (estimator, target, component, time, level) where the bound is
     tightest there (``largest_tick``)."""
-    return largest_tick(observer_rows(d), d.scenario.horizon)
+    return largest_tick(observer_rows(d), certificate_horizon(d))
 
 
 def largest_tick(rows: ObserverRows, horizon: float) -> tuple[float, tuple | None]:
