@@ -1,14 +1,17 @@
-"""The case study's answer (docs/case-study.md): its design is not certified, the gap is
-real, and Remark 9's psi^Bound closes it.
+"""The case study's answer (docs/case-study.md): its design is not certified, the gap of
+Step C is real, and Remark 9's psi^Bound closes it; what is left is the gradient half of
+Assumption 9 (i), which a conjunction with partners does not give.
 
-- ``scenarios/paper16.toml``: the design holds every condition but the worst-case Step C
-  of cluster {1, 2, 3, 4}, on a caveat about agents 5 and 6 (exit status 4).
+- ``scenarios/paper16.toml``: the design holds every condition; the worst-case Step C of
+  cluster {1, 2, 3, 4} only on a caveat about agents 5 and 6, and the gradient half of
+  Assumption 9 (i) is not shown for four tasks near t = 0 (exit status 4).
 - ``scenarios/paper16-worst.toml``: a constant disturbance at the paper's bound pushes 5
   and 6 apart, each inside its own funnel; phi_2 is held at its funnel's lower edge and
   the loop blows up before the horizon, with every premise kept until then.
-- ``scenarios/paper16-bounded.toml``: every task with psi^Bound (|p_i| <= 6 m) is
-  certified at the case study's tick and holds, in lockstep, in continuous mode and under
-  that same push.
+- ``scenarios/paper16-bounded.toml``: every task with psi^Bound (|p_i| <= 6 m) holds the
+  worst-case Step C at the case study's tick, with no caveat but the gradient half of
+  Assumption 9 (i) (each task is now a goal with partners), and holds, in lockstep, in
+  continuous mode and under that same push.
 """
 
 from __future__ import annotations
@@ -18,7 +21,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from swarm_runtime.core import scenario, sim
+from swarm_runtime.core import design_checks, feasibility, scenario, sim
 from swarm_runtime.runtime import design_file
 
 from conftest import ROOT
@@ -52,9 +55,10 @@ def bounded():
 def test_the_case_study_is_not_certified_because_of_agents_5_and_6(paper):
     _, d = paper
     assert d.ok and not d.certified and d.status == "caveat"
-    (caveat,) = d.caveats()
+    (caveat,) = [c for c in d.caveats() if c.condition == feasibility.STEP_C]
     assert caveat.subject == "cluster {1, 2, 3, 4}"
     assert "[5, 6]" in caveat.caveat and "phi_2" in caveat.caveat
+    assert {c.condition for c in d.caveats()} == {feasibility.STEP_C, design_checks.STATIONARY}
 
 
 def test_the_worst_case_disturbance_is_within_the_papers_bound():
@@ -91,9 +95,11 @@ def test_the_worst_case_breaks_phi_2s_funnel_with_5_and_6_inside_their_own(worst
     assert np.all(first_over > r.times[-1] - 0.05)
 
 
-def test_the_bounded_variant_is_certified_at_the_case_studys_tick(paper, bounded):
+def test_the_bounded_variant_closes_step_c_at_the_case_studys_tick(paper, bounded):
     _, d = paper
-    assert bounded.certified, [str(c) for c in bounded.failures() + bounded.caveats()]
+    assert bounded.ok, [str(c) for c in bounded.failures()]
+    # Step C holds at the worst case; what is not shown is the gradient of conjunctions
+    assert {c.condition for c in bounded.caveats()} == {design_checks.STATIONARY}
     assert bounded.scenario.tick == pytest.approx(d.scenario.tick, rel=1e-12)
     # psi^Bound is added to the paper's tasks, not put in place of them
     paper_tasks = {t.agent: t.formula for t in d.scenario.tasks}
@@ -113,7 +119,7 @@ def test_the_bounded_variant_holds_under_the_push_that_breaks_the_case_study(bou
     worst = scenario.load(str(WORST)).disturbance
     s = scenario.load(str(BOUNDED))
     d = design_file.design_for(s.replace(disturbance=dataclasses.replace(worst)), None)
-    assert d.certified
+    assert d.ok and {c.condition for c in d.caveats()} <= {design_checks.STATIONARY}
     r = sim.run_lockstep(d)
     assert r.status == 0 and sim.verdict(r, d).ok, r.message
     window = r.times >= 4.0 - 1e-9
