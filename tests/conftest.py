@@ -41,11 +41,12 @@ def pytest_sessionfinish(session, exitstatus):
         shutil.rmtree(cache, ignore_errors=True)
 
 
-def as_run(path):
-    """The scenario of ``path`` at the timing its design runs (the design lowers a tick
-    it does not certify); designed once per session, in the session's design cache."""
+def as_run(path, **overrides):
+    """The scenario of ``path`` (with ``overrides``, as a command's flags give them) at the
+    timing its design runs (the design lowers a tick it does not certify, onto a grid that
+    holds the horizon); designed once per session, in the session's design cache."""
     from swarm_runtime.runtime import design_file
-    return design_file.design_for(scenario.load(str(path)), None).scenario
+    return design_file.design_for(scenario.load(str(path), **overrides), None).scenario
 
 
 @pytest.fixture(scope="session")

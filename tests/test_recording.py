@@ -265,7 +265,7 @@ def test_a_recorder_killed_mid_run_leaves_a_readable_recording(tmp_path):
         stdout, stderr = proc.communicate(timeout=120)
     verdict = json.loads(stdout)
     # The run goes on without its recorder, to its (shortened) horizon.
-    ticks = round(2.0 / as_run(PAPER16).tick)
+    ticks = round(2.0 / as_run(PAPER16, horizon=2.0).tick)
     assert verdict["stop_reason"] == "horizon" and verdict["counters"]["ticks"] == ticks
     assert "the recorder is gone" in stderr
     # ... and swarm up says the recording does not cover it, and exits "cut short".
