@@ -155,7 +155,7 @@ class Design:
     initial_estimates: dict[tuple[int, int], np.ndarray]
     checks: list[Check] = field(default_factory=list)
     admissible_ratio: dict[int, float] = field(default_factory=dict)
-    tick_certified: float = math.inf   # the largest lockstep tick the observer floor admits
+    tick_certified: float = math.inf   # the largest tick the box bound of the observer admits
     tick_binding: tuple | None = None  # (estimator, target, component, t, level) where tightest
     requested_tick: float | None = None  # the scenario's tick, when the design lowered it
     anchors: dict[int, Anchor] = field(default_factory=dict)  # tasks the design added
