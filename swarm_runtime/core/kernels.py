@@ -18,16 +18,21 @@ import math
 import numpy as np
 from numba import njit
 
+# Every kernel releases the GIL while it runs (nogil): a process's other threads (the
+# world's heartbeat, zenoh's callbacks into Python) keep running through a long step, as
+# the stiff ticks of a run whose funnels broke take up to a second of CPU each.
+compiled = njit(cache=True, nogil=True)
+
 
 # --- observer (eq. (18), backward Euler; see laws.observer_step) -----------------------
 
-@njit(cache=True)
+@compiled
 def _T(m):
     """T(m) = ln((1 + m) / (1 - m)), eq. (16)."""
     return math.log1p(m) - math.log1p(-m)
 
 
-@njit(cache=True)
+@compiled
 def observer_root(target, c, out):
     """Root eps of tanh(eps/2) + c (1 + cosh eps) eps = target, element by element.
 
@@ -68,7 +73,7 @@ def observer_root(target, c, out):
         out[i] = math.copysign(x, target[i])
 
 
-@njit(cache=True)
+@compiled
 def observer_step(own, xi, degree, rho_next, dt, new, e_next):
     """Backward Euler of eq. (18) per row (target) and component (``laws.observer_step``).
 
@@ -89,7 +94,7 @@ def observer_step(own, xi, degree, rho_next, dt, new, e_next):
             e_next[r, a] = math.tanh(0.5 * eps[0])
 
 
-@njit(cache=True)
+@compiled
 def disagreements(own, sources, starts, xi):
     """xi of eq. (10) for every target row r: the sum over its sources s in
     ``starts[r]:starts[r+1]`` of (own[r] - sources[s]), added in that order (as
@@ -103,7 +108,7 @@ def disagreements(own, sources, starts, xi):
             xi[r, a] = acc
 
 
-@njit(cache=True)
+@compiled
 def observer_tick(own, sources, starts, rho_next, dt, slope, new, xi):
     """One estimator's tick (``laws.observer_update``): ``disagreements``, then
     ``observer_step`` with the implicit slope of row r the larger of ``slope[r]`` and the
@@ -116,13 +121,13 @@ def observer_tick(own, sources, starts, rho_next, dt, slope, new, xi):
     observer_step(own, xi, degree, rho_next, dt, new, np.empty((m, n)))
 
 
-@njit(cache=True)
+@compiled
 def _exp_value(v0, vinf, lam, t):
     """(v0 - vinf) e^{-lam t} + vinf, eq. (8)."""
     return (v0 - vinf) * math.exp(-lam * t) + vinf
 
 
-@njit(cache=True)
+@compiled
 def _error_bounds(inv_ptr, inv_idx, inv_abs, a, rho, X):
     """X_q = sum_r |(M^-1)_{q r}| a_r rho_r >= |x~_q| when |xi_r| <= a_r rho_r (eq. (11))."""
     for q in range(a.size):
@@ -132,7 +137,7 @@ def _error_bounds(inv_ptr, inv_idx, inv_abs, a, rho, X):
         X[q] = acc
 
 
-@njit(cache=True)
+@compiled
 def observer_levels(v0, vinf, lam, degree, slope, peer_ptr, peer_idx, h, speed, a0, dt, ticks,
                     dv0, dvinf, dlam, inv_ptr, inv_idx, inv_abs, read, stop, out):
     """The box bound of the sampled observer, tick by tick (``design_tick.observer_levels``).
@@ -218,7 +223,7 @@ def observer_levels(v0, vinf, lam, degree, slope, peer_ptr, peer_idx, h, speed, 
 
 # --- the funnel bank (Theorem 2, eqs. (31)-(34); see laws.FunnelBank) ------------------
 
-@njit(cache=True)
+@compiled
 def _predicates(S, is_norm, pa, pb, off, bound, psign, lin_seg, lin_src, lin_comp, lin_coeff,
                 lin_const, P, vx, vy):
     """P_p of every predicate at sources S: a norm predicate sign (bound - |v|^2) with
@@ -240,7 +245,7 @@ def _predicates(S, is_norm, pa, pb, off, bound, psign, lin_seg, lin_src, lin_com
             P[p] = acc + lin_const[p]
 
 
-@njit(cache=True)
+@compiled
 def funnel_evaluate(S, t, eta, seg, rho_max, kind, r, g0, ginf, gl,
                     dl_seg, dl_w, dl0, dlinf, dll,
                     is_norm, pa, pb, off, bound, psign, a_tgt, b_tgt,
@@ -316,7 +321,7 @@ def funnel_evaluate(S, t, eta, seg, rho_max, kind, r, g0, ginf, gl,
         e[q] = eq
 
 
-@njit(cache=True)
+@compiled
 def exact_robustness(S, seg, rho_max, kind, r, g0, ginf, gl, dl_seg, dl_w, dl0, dlinf, dll,
                      is_norm, pa, pb, off, bound, psign, a_tgt, b_tgt,
                      lin_seg, lin_src, lin_comp, lin_coeff, lin_tgt, lin_const, out):
@@ -336,7 +341,7 @@ def exact_robustness(S, seg, rho_max, kind, r, g0, ginf, gl, dl_seg, dl_w, dl0, 
 
 # --- physics (eq. (3) and the case study's model; see dynamics.SwarmModel) -------------
 
-@njit(cache=True)
+@compiled
 def input_matrices(C, omni, X, G):
     """g_i(x_i) of every agent: C_i with its first two rows rotated by A_i(theta_i)."""
     N, n = C.shape[0], C.shape[1]
@@ -352,7 +357,7 @@ def input_matrices(C, omni, X, G):
                 G[i, 1, b] = s * C[i, 0, b] + c * C[i, 1, b]
 
 
-@njit(cache=True)
+@compiled
 def coupling(X, gains, sign, eps, out):
     """sign k_i sum_{j != i} (p_i - p_j) / (|p_i - p_j| + eps) in the position rows.
 
@@ -377,7 +382,7 @@ def coupling(X, gains, sign, eps, out):
         out[i, 1] = sign * gains[i] * fy[i]
 
 
-@njit(cache=True)
+@compiled
 def disturbance(amp, freq, phase, t, out):
     """w_i(t) = sum_m a_m sin(2 pi f_m t + phi_m) per component."""
     N, n, M = amp.shape
@@ -397,7 +402,7 @@ W_PIECEWISE = -1.0  # amp[i, c, j]: w_ic on segment j; phase[0, 0, 0]: a segment
 W_AGAINST = -2.0    # -amp[i, c, 0] tanh(d_ic / s); phase[0, 0, 0]: s
 
 
-@njit(cache=True)
+@compiled
 def disturbance_field(amp, freq, phase, t, t_k, U, G, w, onboard, terms, e, gb, evaluator):
     """w(t) of any kind into ``w`` (N, n): ``disturbance`` for sines; for the others, held
     over the tick that starts at t_k (piecewise), or against the tasks that move each robot.
@@ -441,7 +446,7 @@ def disturbance_field(amp, freq, phase, t, t_k, U, G, w, onboard, terms, e, gb, 
             w[i, a] = -amp[i, a, 0] * math.tanh(d[i, a] / scale)
 
 
-@njit(cache=True)
+@compiled
 def inputs_from_terms(G, terms, evaluator, u_max, U):
     """u_i = -g_i^T sum_q terms[q] over the instances q that robot i evaluates (eq. 34),
     scaled to |u_i| <= u_max when u_max > 0."""
@@ -466,7 +471,7 @@ def inputs_from_terms(G, terms, evaluator, u_max, U):
                     U[i, b] *= scale
 
 
-@njit(cache=True)
+@compiled
 def robot_input(C, omni, row, x, terms_sum, u_max, u):
     """One robot's u = -g^T(x) terms_sum (eq. (34)), |u| <= u_max when u_max > 0: row
     ``row`` of ``input_matrices`` then ``inputs_from_terms``, the same arithmetic, in
@@ -479,7 +484,7 @@ def robot_input(C, omni, row, x, terms_sum, u_max, u):
     u[:] = U[0]
 
 
-@njit(cache=True)
+@compiled
 def rates(X, U, G, drift, w, out):
     """x' = sign f(x) + g(x) u + w(t), from the coupling ``drift`` and disturbance ``w``."""
     N, n = X.shape
@@ -498,7 +503,7 @@ def rates(X, U, G, drift, w, out):
 SPEED_FIELDS = 4
 
 
-@njit(cache=True)
+@compiled
 def note_speeds(rates, omni, t, limit, record):
     """Fold the robots' speeds at one right-hand side ``rates`` (N, n), time t, into
     ``record`` (N, SPEED_FIELDS). A robot's speed is max(|p_i'|, |x_ic'| for c >= 2),
@@ -518,7 +523,7 @@ def note_speeds(rates, omni, t, limit, record):
             record[i, 3] = v
 
 
-@njit(cache=True)
+@compiled
 def clear_speeds(record):
     """A record of no right-hand side yet (``note_speeds``)."""
     for i in range(record.shape[0]):
@@ -528,7 +533,7 @@ def clear_speeds(record):
         record[i, 3] = math.nan
 
 
-@njit(cache=True)
+@compiled
 def _keep_speeds(step, record):
     """Fold an accepted step's record into the run's."""
     for i in range(record.shape[0]):
@@ -542,7 +547,7 @@ def _keep_speeds(step, record):
 
 # --- one tick of the world (physics.WorldPhysics.advance) -------------------------------
 
-@njit(cache=True)
+@compiled
 def _onboard_inputs(tt, xx, t_k, S, ramp_rows, start, slope, mute, eta, bank, evaluator, u_max,
                     C, omni, terms, rb, gb, e, G, U):
     """Every robot's onboard law at time tt (``physics.py``): own state and sensed
@@ -561,7 +566,7 @@ def _onboard_inputs(tt, xx, t_k, S, ramp_rows, start, slope, mute, eta, bank, ev
             U[i] = 0.0
 
 
-@njit(cache=True)
+@compiled
 def _rhs(tt, xx, out, zoh, t_k, U, G, S, ramp_rows, start, slope, mute, eta, bank,
          evaluator, u_max, C, omni, gains, sign, eps, amp, freq, phase, terms, rb, gb, e,
          drift, w):
@@ -577,7 +582,7 @@ def _rhs(tt, xx, out, zoh, t_k, U, G, S, ramp_rows, start, slope, mute, eta, ban
     rates(xx, U, G, drift, w, out)
 
 
-@njit(cache=True)
+@compiled
 def _monitor_substep(m, t_end, x, zoh, t_k, S, ramp_rows, start, slope, mute, eta, bank,
                      evaluator, u_max, C, omni, terms, rb, gb, e, G, U, truth_bank, truth,
                      e_min, e_max):
@@ -620,7 +625,7 @@ PI_EXPONENT = 0.2 - 0.75 * PI_BETA
 SAFETY = 0.9
 
 
-@njit(cache=True)
+@compiled
 def advance(X, t_k, h_max, substeps, zoh, U_zoh, S, ramp_rows, start, slope, mute, eta, bank,
             evaluator, u_max, C, omni, gains, sign, eps, amp, freq, phase, truth_bank,
             e_min, e_max, truth, steps, control, speed_limit, speed):
@@ -771,7 +776,7 @@ POWER_ITERATIONS = 50  # of the nonlinear power method, at most
 RKC_CONTROL_SIZE = 6
 
 
-@njit(cache=True)
+@compiled
 def _norm(a):
     acc = 0.0
     for i in range(a.shape[0]):
@@ -780,7 +785,7 @@ def _norm(a):
     return math.sqrt(acc)
 
 
-@njit(cache=True)
+@compiled
 def advance_rkc(X, t_k, h_max, substeps, zoh, U_zoh, S, ramp_rows, start, slope, mute, eta,
                 bank, evaluator, u_max, C, omni, gains, sign, eps, amp, freq, phase,
                 truth_bank, e_min, e_max, truth, steps, control, vector, speed_limit, speed):
@@ -962,7 +967,7 @@ def advance_rkc(X, t_k, h_max, substeps, zoh, U_zoh, S, ramp_rows, start, slope,
     return x
 
 
-@njit(cache=True)
+@compiled
 def _spectral_radius(t, x, fn, v, vector, fv, previous, zoh, t_k, U, G, S, ramp_rows, start,
                      slope, mute, eta, bank, evaluator, u_max, C, omni, gains, sign, eps, amp,
                      freq, phase, terms, rb, gb, e, drift, w, steps):
