@@ -11,7 +11,9 @@ import time
 import numba
 
 from swarm_runtime.core import kernels
-from swarm_runtime.runtime.world import FROZEN, Heartbeat
+from swarm_runtime.runtime.world import Heartbeat
+
+LEASE = 1.0  # [s] the lease of these heartbeats
 
 
 def _hold_the_gil(seconds: float) -> float:
@@ -27,12 +29,15 @@ def _hold_the_gil(seconds: float) -> float:
 
 
 def test_a_heartbeat_held_up_by_a_running_process_is_not_a_freeze():
-    beat = Heartbeat()
-    time.sleep(2 * Heartbeat.BEAT)
-    _hold_the_gil(1.2 * FROZEN)
-    assert beat.frozen_for() == 0.0
-    time.sleep(2 * Heartbeat.BEAT)  # the thread's own beat after the gap
-    assert beat.frozen_for() == 0.0 and beat.longest < FROZEN
+    beat = Heartbeat(LEASE)
+    try:
+        time.sleep(2 * Heartbeat.BEAT)
+        _hold_the_gil(1.2 * LEASE)
+        assert beat.frozen_for() == 0.0
+        time.sleep(2 * Heartbeat.BEAT)  # the thread's own beat after the gap
+        assert beat.frozen_for() == 0.0 and beat.longest < LEASE
+    finally:
+        beat.stop()  # no thread left behind (the launcher forks only a single thread)
 
 
 def test_a_stopped_process_reports_the_length_of_its_freeze():
@@ -40,7 +45,7 @@ def test_a_stopped_process_reports_the_length_of_its_freeze():
         [sys.executable, "-c",
          "import sys, time\n"
          "from swarm_runtime.runtime.world import Heartbeat\n"
-         "beat = Heartbeat()\n"
+         f"beat = Heartbeat({LEASE})\n"
          "print('ready', flush=True)\n"
          "sys.stdin.readline()\n"
          "time.sleep(0.2)\n"
@@ -49,10 +54,10 @@ def test_a_stopped_process_reports_the_length_of_its_freeze():
     assert child.stdout.readline().strip() == "ready"
     time.sleep(0.2)
     child.send_signal(signal.SIGSTOP)
-    time.sleep(1.5 * FROZEN)
+    time.sleep(1.5 * LEASE)
     child.send_signal(signal.SIGCONT)
     out, _ = child.communicate("go\n", timeout=30)
-    assert 1.4 * FROZEN <= float(out) < 3 * FROZEN
+    assert 1.4 * LEASE <= float(out) < 3 * LEASE
 
 
 def test_every_kernel_releases_the_gil():

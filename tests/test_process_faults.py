@@ -20,10 +20,10 @@ from swarm_runtime.core import design as designs
 from swarm_runtime.runtime import launcher
 from swarm_runtime.core import protocol, sim
 from swarm_runtime.core.faults import event_order, fault_events
-from swarm_runtime.runtime.transport import LEASE_MS, lockstep_publisher, open_session
+from swarm_runtime.runtime.transport import lockstep_publisher, open_session
 from swarm_runtime.core.verdict import Verdict
 from swarm_runtime.tools.analyze import analyze
-from swarm_runtime.runtime.world import RECORDER_WINDOW
+from swarm_runtime.runtime.world import RECORDER_WINDOW, REJOIN_AHEAD
 from swarm_runtime.tools.recording import read_recording
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -71,18 +71,17 @@ def test_kill_and_pause_are_applied_at_their_ticks_and_healed(process_run):
 
 
 @pytest.mark.ci
-def test_a_killed_or_paused_agent_is_detected_within_about_a_second(process_run):
+def test_a_killed_or_paused_agent_is_out_from_its_faults_tick(process_run):
+    """The world takes the agent out at the tick its fault starts, whatever the signal's
+    timing: a paused process keeps its links for the whole lease (so that a network
+    outage does not end a session), and nothing it sends until the heal counts."""
     s, launch, out = process_run
     lost = {d["missing"][0]: d for d in _decisions(launch, "continue")}
-    sent = {(a["agent"], a["action"]): a["wall_time"] for a in launch.process_faults}
-    kill_seen = lost[7]["wall_time"] - sent[7, "SIGKILL"]
-    pause_seen = lost[12]["wall_time"] - sent[12, "SIGSTOP"]
-    # SIGKILL closes the socket: the token vanishes at once. SIGSTOP: after the 1 s lease.
-    assert 0 <= kill_seen < 1.0, kill_seen
-    lease = LEASE_MS / 1000
-    assert 0.5 * lease < pause_seen < 2.5 * lease, pause_seen
-    assert lost[7]["why"] == lost[12]["why"] == "liveliness lost"
-    assert lost[7]["decision"] == "continue, hold input"
+    start = {f.agent: round(f.start / s.tick) for f in s.faults}
+    assert {a: d["tick"] for a, d in lost.items()} == start
+    assert lost[7]["why"] == "killed (SIGKILL) by the fault schedule"
+    assert lost[12]["why"] == "paused (SIGSTOP) by the fault schedule"
+    assert lost[7]["decision"] == lost[12]["decision"] == "continue, hold input"
     assert launch.verdict.counters["deadline_misses"] == 0
 
 
@@ -93,8 +92,9 @@ def test_the_lost_agents_rejoin_with_assumption_10_restored(process_run):
     lost = {d["missing"][0]: d["tick"] for d in _decisions(launch, "continue")}
     assert set(back) == {7, 12}
     heal = {f.agent: round(f.heal / s.tick) for f in s.faults}
-    assert back[12]["why"] == "liveliness back" and back[12]["at"] > heal[12]
-    assert back[7]["at"] > heal[7]
+    assert back[12]["why"] == "continued (SIGCONT) by the fault schedule"
+    assert back[12]["at"] == heal[12] + REJOIN_AHEAD
+    assert back[7]["why"] == "liveliness back" and back[7]["at"] > heal[7]
     K = round(s.horizon / s.tick)
     rec = read_recording(out / "recording.mcap")
     for agent, d in back.items():
@@ -271,12 +271,31 @@ def test_an_agent_counts_and_drops_whatever_a_rogue_sends(offline_agent, data):
 
 
 @pytest.mark.ci
-def test_a_frozen_world_ends_the_run_with_the_reason_and_no_traceback(tmp_path):
-    """SIGSTOP of the world for 3 s freezes the embedded router too: every link times out
-    (1 s lease). Before, every agent was 'lost' on the deadline, rejoined without
-    Assumption 10 and crashed; now the world names its own freeze and ends the run."""
+def test_a_world_frozen_for_less_than_the_lease_rides_through_bit_for_bit(tmp_path, reference):
+    """SIGSTOP of the world (and its embedded router) for 3 s, within the 10 s lease: every
+    link, token and queued message survives, and the run ends as it would have."""
     out = tmp_path / "run"
     with running_swarm(PAPER16, out, "--json", until_tick=100) as proc:
+        pids = json.loads((out / "pids.json").read_text())
+        os.kill(pids["world"], signal.SIGSTOP)
+        time.sleep(3.0)
+        os.kill(pids["world"], signal.SIGCONT)
+        stdout, _ = proc.communicate(timeout=180)
+    v = json.loads(stdout)
+    assert v["stop_reason"] == "horizon", v["stop_reason"]
+    assert not v["counters"]["decisions"] and v["counters"]["deadline_misses"] == 0
+    arrays = np.load(out / "result.npz")
+    for name in ("X", "X_hat", "xi", "U"):
+        assert np.array_equal(arrays[name], getattr(reference, name)), name
+
+
+@pytest.mark.ci
+def test_a_world_frozen_past_the_lease_ends_the_run_with_the_reason_and_no_traceback(tmp_path):
+    """SIGSTOP of the world for 3 s with a 1 s lease: every link times out. Before, every
+    agent was 'lost' on the deadline, rejoined without Assumption 10 and crashed; now the
+    world names its own freeze and ends the run."""
+    out = tmp_path / "run"
+    with running_swarm(PAPER16, out, "--json", "--lease", "1", until_tick=100) as proc:
         pids = json.loads((out / "pids.json").read_text())
         os.kill(pids["world"], signal.SIGSTOP)
         time.sleep(3.0)

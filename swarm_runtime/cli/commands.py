@@ -121,12 +121,68 @@ def _check_scheduling_variable() -> None:
     check_scheduling(os.environ.get(ENV_SCHEDULING) or "batch")
 
 
+def agent_list(text: str | None, s, default_all: bool) -> tuple[int, ...]:
+    """``--agents 1-4,9``: the agents named, each one of the scenario's; a SwarmError
+    that names what is wrong."""
+    if text is None:
+        return tuple(s.agent_ids) if default_all else ()
+    chosen: list[int] = []
+    for part in text.split(","):
+        first, dash, last = part.strip().partition("-")
+        try:
+            ids = range(int(first), int(last) + 1) if dash else [int(first)]
+        except ValueError:
+            raise SwarmError(f"--agents {text!r}: expected ids and ranges such as 1-4,9, got "
+                             f"{part.strip()!r}") from None
+        chosen += [i for i in ids if i not in chosen]
+    unknown = [i for i in chosen if i not in s.agent_ids]
+    if unknown or not chosen:
+        raise SwarmError(f"--agents {text!r}: the scenario has agents {min(s.agent_ids)}-"
+                         f"{max(s.agent_ids)}" + (f"; no agent {unknown}" if unknown else ""))
+    return tuple(chosen)
+
+
+def run_net(args):
+    """Where this host's share sits (``launcher.Net``), from the flags of up and host."""
+    from ..runtime.launcher import Net
+    from ..runtime.transport import check_endpoint
+    world = args.command == "up" or args.world
+    try:
+        for e in [*args.listen, *args.connect]:
+            check_endpoint(e)
+    except ValueError as exc:
+        raise SwarmError(f"--listen/--connect: {exc}") from None
+    if not world and not args.connect:
+        raise SwarmError("swarm host without --world needs --connect ENDPOINT: the router on "
+                         "this host, or the hub's address")
+    if not world and args.listen:
+        raise SwarmError("--listen is where the world listens: give it with --world")
+    if args.zenoh_config:
+        from ..runtime.transport import config_from_file
+        config_from_file(args.zenoh_config)  # read here: a bad file is named before any start
+    return Net(world=world, listen=tuple(args.listen), connect=tuple(args.connect),
+               mode=args.mode, zenoh_config=args.zenoh_config, lease=args.lease)
+
+
 def cmd_up(args) -> int:
     from ..runtime import design_file, launcher
     from ..tools.recording import coverage_gap
     from ..core import scenario
     _check_scheduling_variable()
     s = scenario.load(args.scenario, **timing_overrides(args))
+    net = run_net(args)
+    here = agent_list(args.agents, s, default_all=args.command == "up")
+    if not net.world and not here:
+        raise SwarmError("swarm host: nothing to run here: give --agents LIST, or --world")
+    if not net.world and (args.rerun or args.foxglove is not None):
+        raise SwarmError("--rerun and --foxglove come from the recorder, which runs with the "
+                         "world: give them on the host with --world")
+    if args.command == "host" and args.secure == "":
+        raise SwarmError("swarm host --secure needs DIR: every host of a run uses "
+                         "certificates of one authority (swarm certs DIR SCENARIO)")
+    if args.port is not None and args.listen:
+        raise SwarmError("--port is the loopback port of a run on one machine; with --listen "
+                         "the world listens where --listen says")
     if args.port is not None:
         _check_port_free(args.port, "--port", "the world listens there")
     rerun = None
@@ -165,7 +221,11 @@ def cmd_up(args) -> int:
     if headline and not args.json:
         _tell(headline, sys.stdout)
     if not args.quiet:
-        _tell(f"swarm up: {s.name}: a world and {len(s.agents)} agent processes", sys.stderr)
+        share = (f"{len(here)} agent processes" if len(here) < len(s.agents)
+                 else f"{len(s.agents)} agent processes")
+        _tell(f"swarm {args.command}: {s.name}: " + ("a world and " if net.world else "")
+              + share + ("" if len(here) == len(s.agents) else
+                         f" of {len(s.agents)} ({', '.join(map(str, here))})"), sys.stderr)
         if args.secure is not None:
             where = args.secure or "a throwaway CA in OUT/certs"
             _tell(f"swarm up: secure mode: mutual TLS and access control from the graph; "
@@ -180,7 +240,7 @@ def cmd_up(args) -> int:
 
     signal.signal(signal.SIGINT, interrupted)
     signal.signal(signal.SIGTERM, interrupted)
-    launch = launcher.up(args.scenario, s.agent_ids, out=args.out, port=args.port,
+    launch = launcher.up(args.scenario, here, out=args.out, port=args.port, run=args.run,
                          deadline=args.deadline, progress=not args.quiet,
                          overrides=timing_overrides(args), record=not args.no_record,
                          rerun=rerun, foxglove=args.foxglove,
@@ -188,10 +248,13 @@ def cmd_up(args) -> int:
                                       "--missing-input", args.missing_input,
                                       *(["--pace", repr(args.pace)] if args.pace else [])],
                          secure=args.secure, started_unix=STARTED_UNIX,
-                         recording_check=coverage_gap, design=d)
+                         recording_check=coverage_gap, design=d, net=net)
     v = launch.verdict
-    code = up_exit_status(launch)
-    if args.json:
+    code = up_exit_status(launch) if net.world else host_exit_status(launch)
+    if args.json and not net.world:
+        print(jsonio.dumps({"run": launch.run, "processes": launch.agent_status,
+                            "message": launch.message, "exit_status": code}))
+    elif args.json:
         out = v.to_json() if v is not None else {"ok": False}
         out["supervisor"] = {"message": launch.message, "exit_status": code,
                              "died": launch.died, "recording_gap": launch.recording_gap}
@@ -200,8 +263,16 @@ def cmd_up(args) -> int:
         print_run(v, launch.run)
     if launch.startup_s is not None and not args.json:
         print(f"start-up: {launch.startup_s:.1f} s from the command to tick 0")
-    print(f"swarm up: {launch.message}; files in {launch.out}", file=sys.stderr)
+    print(f"swarm {args.command}: {launch.message}; files in {launch.out}", file=sys.stderr)
     return code
+
+
+def host_exit_status(launch) -> int:
+    """``swarm host`` without the world: 0 when every process of this host ended at the
+    world's Stop, 3 when one did not (died, or ended without it), 130 on Ctrl-C."""
+    if launch.interrupted:
+        return EXIT_CUT_SHORT
+    return EXIT_CUT_SHORT if launch.died or not launch.agent_status else EXIT_OK
 
 
 def _tell(text: str, stream) -> None:
@@ -444,6 +515,7 @@ def cmd_router(args) -> int:
 
     from ..core import scenario
     from ..core.errors import SwarmError
+    from ..runtime.flags import lease_from
     from ..runtime.transport import Connection, share_the_cores
     listen = args.listen or [f"{'tls' if args.secure else 'tcp'}/0.0.0.0:7447"]
     try:
@@ -454,7 +526,7 @@ def cmd_router(args) -> int:
         s = scenario.load(args.scenario) if args.secure else None
         connection = Connection("router", tuple(args.connect or ()), tuple(listen),
                                 run=args.run, secure=args.secure,
-                                zenoh_config=getattr(args, "zenoh_config", None))
+                                zenoh_config=args.zenoh_config, lease=lease_from(args.lease))
         session = connection.open("router", s)
     except (SwarmError, ValueError) as exc:
         print(f"swarm router: error: {exc}", file=sys.stderr)
@@ -472,6 +544,7 @@ def cmd_router(args) -> int:
 
 
 COMMANDS = {"graph": cmd_graph, "design": cmd_design, "sim": cmd_sim, "up": cmd_up,
+            "host": cmd_up,
             "bench": cmd_bench, "router": cmd_router, "analyze": cmd_analyze,
             "replay": cmd_replay, "fault": cmd_fault, "certs": cmd_certs,
             "scenario": cmd_scenario, "layout": cmd_layout,

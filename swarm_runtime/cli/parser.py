@@ -6,8 +6,8 @@ import argparse
 
 from .. import __version__
 from ..core.errors import SwarmError
-from ..runtime.flags import add_scheduling_flag, add_timing_flags, pace, positive_float, \
-    positive_int
+from ..runtime.flags import add_lease_flag, add_scheduling_flag, add_timing_flags, pace, \
+    positive_float, positive_int
 
 
 def add_run_secure_flag(p, what: str = "") -> None:
@@ -66,33 +66,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print the result as JSON")
 
     p = sub.add_parser("up", help="run the swarm as processes: a world and one per agent")
-    # Optional to argparse only: --secure [DIR] and --rerun MODE... take a scenario written
-    # after them as their own value; _reclaim_scenario gives it back, or says it is missing.
-    p.add_argument("scenario", nargs="?", help="scenario TOML file")
-    p.add_argument("--out", metavar="DIR", help="where the run writes (default runs/<run id>)")
-    p.add_argument("--deadline", type=positive_float, default=10.0, metavar="S",
-                   help="per-tick deadline of the world for every input (default 10 s)")
-    p.add_argument("--port", type=int, help="loopback port of the world (default: a free one)")
-    p.add_argument("--quiet", action="store_true", help="no progress on stderr")
-    p.add_argument("--json", action="store_true", help="print the verdict as JSON")
-    p.add_argument("--no-record", action="store_true",
-                   help="do not start the recorder (default: DIR/recording.mcap)")
-    p.add_argument("--rerun", nargs="+", metavar="MODE",
-                   help="stream live to Rerun: spawn | connect [URL] | save FILE.rrd | "
-                        "serve [PORT] (gRPC, for a viewer elsewhere; default 9876)")
-    p.add_argument("--foxglove", type=int, nargs="?", const=8765, metavar="PORT",
-                   help="serve the run live to Foxglove over WebSocket (default port 8765)")
-    p.add_argument("--on-loss", choices=("continue", "abort"), default="continue",
-                   help="a lost agent (killed, paused, past its deadline): carry on without "
-                        "it until it rejoins, or end the run (default continue)")
-    p.add_argument("--missing-input", choices=("hold", "zero"), default="hold",
-                   help="a lost agent's robot: its last hold, or zero input (default hold)")
-    p.add_argument("--pace", type=pace, metavar="X",
-                   help="run at most X times real time (1: real time, for hardware in the "
-                        "loop or to watch it live; default: max, as fast as it goes, "
-                        "whatever $SWARM_PACE says)")
-    add_run_secure_flag(p)
-    add_timing_flags(p)
+    _add_run_flags(p, host=False)
+
+    p = sub.add_parser("host", help="start this host's share of a run across machines: "
+                                    "some agents, or the world, supervised as swarm up does")
+    _add_run_flags(p, host=True)
 
     p = sub.add_parser("certs", help="create a throwaway certificate authority and one "
                                      "certificate per process, for secure mode")
@@ -177,21 +155,81 @@ def build_parser() -> argparse.ArgumentParser:
                         "--scenario and --run")
     p.add_argument("--scenario", help="secure mode: the scenario whose graph gives the rules")
     p.add_argument("--run", default="default", help="secure mode: the run id the rules cover")
+    p.add_argument("--zenoh-config", metavar="FILE",
+                   help="a Zenoh configuration file (JSON5) to start from; the run's own "
+                        "settings go on top")
+    add_lease_flag(p)
     add_scheduling_flag(p)  # it carries every message of the run
     return parser
+
+
+def _add_run_flags(p, host: bool) -> None:
+    """The flags of ``swarm up`` (the whole run here) and ``swarm host`` (this host's
+    share of a run across machines: ``--agents``, and ``--world`` on the hub)."""
+    # Optional to argparse only: --secure [DIR] and --rerun MODE... take a scenario written
+    # after them as their own value; _reclaim_scenario gives it back, or says it is missing.
+    p.add_argument("scenario", nargs="?", help="scenario TOML file")
+    p.add_argument("--out", metavar="DIR", help="where the run writes (default runs/<run id>)")
+    p.add_argument("--deadline", type=positive_float, default=10.0, metavar="S",
+                   help="per-tick deadline of the world for every input (default 10 s)")
+    p.add_argument("--port", type=int, help="loopback port of the world (default: a free one)")
+    p.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    p.add_argument("--json", action="store_true", help="print the verdict as JSON")
+    p.add_argument("--no-record", action="store_true",
+                   help="do not start the recorder (default: DIR/recording.mcap)")
+    p.add_argument("--rerun", nargs="+", metavar="MODE",
+                   help="stream live to Rerun: spawn | connect [URL] | save FILE.rrd | "
+                        "serve [PORT] (gRPC, for a viewer elsewhere; default 9876)")
+    p.add_argument("--foxglove", type=int, nargs="?", const=8765, metavar="PORT",
+                   help="serve the run live to Foxglove over WebSocket (default port 8765)")
+    p.add_argument("--on-loss", choices=("continue", "abort"), default="continue",
+                   help="a lost agent (killed, paused, past its deadline): carry on without "
+                        "it until it rejoins, or end the run (default continue)")
+    p.add_argument("--missing-input", choices=("hold", "zero"), default="hold",
+                   help="a lost agent's robot: its last hold, or zero input (default hold)")
+    p.add_argument("--pace", type=pace, metavar="X",
+                   help="run at most X times real time (1: real time, for hardware in the "
+                        "loop or to watch it live; default: max, as fast as it goes, "
+                        "whatever $SWARM_PACE says)")
+    add_run_secure_flag(p)
+    add_timing_flags(p)
+    net = p.add_argument_group("across machines (docs/deploy.md)")
+    if host:
+        net.add_argument("--world", action="store_true",
+                         help="run the world (and the recorder, unless --no-record) here: "
+                              "the hub of the run, listening on --listen")
+    net.add_argument("--run", required=host, metavar="ID",
+                     help="the run id, the same on every host" + ("" if host else
+                                                                   " (default: a fresh one)"))
+    net.add_argument("--agents", metavar="LIST",
+                     help="the agents to run here, e.g. 1-4,9 (default: "
+                          + ("none" if host else "all") + ")")
+    net.add_argument("--listen", action="append", default=[], metavar="ENDPOINT",
+                     help="the world listens here, e.g. tcp/0.0.0.0:7447 (repeatable; "
+                          "default: a free loopback port)")
+    net.add_argument("--connect", action="append", default=[], metavar="ENDPOINT",
+                     help=("where this host's processes connect (a router here, or the "
+                           "hub); with --world, " if host else "")
+                          + "the routers the world joins (repeatable)")
+    net.add_argument("--mode", choices=("router", "peer"), default="router",
+                     help="the world's Zenoh mode (default router)")
+    net.add_argument("--zenoh-config", metavar="FILE",
+                     help="a Zenoh configuration file (JSON5) for every process; the run's "
+                          "own settings go on top")
+    add_lease_flag(net)
 
 
 def reclaim_scenario(args) -> None:
     """``swarm up --secure paper16.toml`` and ``swarm up --rerun save x.rrd paper16.toml``
     (and ``swarm bench --secure FILE``): argparse hands the scenario to the flag before it.
     A TOML file there is the scenario."""
-    if args.command not in ("up", "bench") or args.scenario is not None:
+    if args.command not in ("up", "host", "bench") or args.scenario is not None:
         return
     if args.secure and args.secure.endswith(".toml"):
         args.scenario, args.secure = args.secure, ""
-    elif args.command == "up" and args.rerun and len(args.rerun) > 1 \
+    elif args.command in ("up", "host") and args.rerun and len(args.rerun) > 1 \
             and args.rerun[-1].endswith(".toml"):
         args.scenario = args.rerun.pop()
-    if args.scenario is None and args.command == "up":
-        raise SwarmError("no scenario file: swarm up FILE.toml [flags] (a value written right "
-                         "after --secure or --rerun is taken as theirs)")
+    if args.scenario is None and args.command in ("up", "host"):
+        raise SwarmError(f"no scenario file: swarm {args.command} FILE.toml [flags] (a value "
+                         "written right after --secure or --rerun is taken as theirs)")

@@ -262,6 +262,12 @@ def print_run(v: Verdict, run: str) -> None:
     print(f"distributed: run {run}, {c['messages_sent']} messages sent by the world, "
           f"{c['messages_received']} received, {c['deadline_misses']} deadline misses, "
           f"{c['rejected']} rejected; {c.get('run_seconds', 0):.2f} s of lockstep")
+    if c.get("stalls"):
+        longest = max(c["stalls"], key=lambda st: st["seconds"])
+        print(f"stalls: {len(c['stalls'])} ticks waited over {c['stall_threshold_s']:g} s for "
+              f"their inputs, "
+              f"and every input came (the longest: tick {longest['tick']}, "
+              f"{longest['seconds']:.1f} s, for agents {longest['awaited']})")
 
 
 # --- bench ---------------------------------------------------------------------------

@@ -71,6 +71,48 @@ def add_timing_flags(parser: argparse.ArgumentParser) -> None:
                        help="override the world's integrator (rkc: for stiff loops)")
 
 
+# [s] a link silent this long is closed, and the liveliness tokens behind it vanish. Long
+# enough that a network outage shorter than the world's input deadline (a cable pulled
+# and put back, a router restarted) leaves every session, token and queued message in
+# place: TCP delivers what was queued once the link is back, and the lockstep run goes on
+# as if nothing happened. A killed process closes its sockets, so it is seen at once
+# whatever the lease; a paused one (SIGSTOP) is taken out by the world at the pause's
+# tick when the fault schedule pauses it, else by the deadline.
+LEASE = 10.0
+ENV_LEASE = "SWARM_LEASE"
+
+
+def lease_from(value: str | float | None) -> float:
+    """The lease in seconds from --lease (or $SWARM_LEASE); LEASE if None or empty."""
+    if value is None or value == "":
+        return LEASE
+    try:
+        seconds = float(value)
+    except ValueError:
+        seconds = math.nan
+    if not (math.isfinite(seconds) and 0.1 <= seconds <= 3600):
+        raise SwarmError(f"--lease (or ${ENV_LEASE}) {value!r}: expected a number of seconds "
+                         "from 0.1 to 3600")
+    return seconds
+
+
+def _lease(text: str) -> float:
+    try:
+        return lease_from(text)
+    except SwarmError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def add_lease_flag(parser) -> None:
+    """--lease S: how long a silent link lives (``LEASE``); every process of a run takes
+    the same value, most easily from $SWARM_LEASE."""
+    parser.add_argument("--lease", type=_lease, default=os.environ.get(ENV_LEASE) or None,
+                        metavar="S",
+                        help=f"seconds a silent link lives before it is closed (default: "
+                             f"${ENV_LEASE}, else {LEASE:g}); a network outage shorter than "
+                             "this is ridden through")
+
+
 ENV_SCHEDULING = "SWARM_SCHEDULING"  # the default of --scheduling, for every process
 
 

@@ -47,6 +47,7 @@ class Launch:
     recording_gap: str = ""  # why the recording does not cover the whole run ("" if it does)
     recorder_status: int | None = None
     memory: MemorySampler | None = None  # the children's memory, sampled while they run
+    world_here: bool = True  # False on a host of a multi-host run without the world
 
     @property
     def died(self) -> dict[str, int]:
@@ -67,31 +68,40 @@ def process_commands(scenario_path: str, agent_ids, run: str, port: int, out: Pa
                      rerun: tuple | None = None, world_flags: list[str] | None = None,
                      python: str = sys.executable, foxglove: int | None = None,
                      secure: Path | None = None,
-                     design: Path | None = None) -> dict[str, list[str]]:
+                     design: Path | None = None, net: Net | None = None,
+                     ) -> dict[str, list[str]]:
     """The command line of every process of a run on one machine (also used by tests).
 
     ``secure``: the certificate directory; every process then speaks TLS with its own
     certificate, under the access rules of the scenario's graph. ``design``: the run's
-    design file, which every process then loads instead of designing.
+    design file, which every process then loads instead of designing. ``net``: where
+    this host's share sits in a run across machines (``Net``); by default the whole run
+    is here, the world listening on loopback ``port``.
     """
+    net = net or Net()
     endpoint = f"{'tls' if secure else 'tcp'}/127.0.0.1:{port}"
+    clients = net.clients(endpoint)
     world_flags = list(world_flags or [])
     if "--pace" not in world_flags:  # a run of its own: never paced by a $SWARM_PACE
         world_flags += ["--pace", "max"]
     shared = [arg for k, v in sorted((overrides or {}).items()) for arg in (f"--{k}", str(v))]
     shared += ["--design", str(design)] if design else []
+    shared += net.shared_flags()
+    to_clients = [arg for e in clients for arg in ("--connect", e)]
 
     def own(name: str) -> list[str]:  # each process is given only its own certificate
         return ["--secure", str(own_directory(secure, name))] if secure else []
 
     world, agent, recorder = (forking.MAINS[n] for n in ("world", "agent", "recorder"))
-    commands = {"world": [python, "-m", world, "--scenario", scenario_path, "--run", run,
-                          "--listen", endpoint, "--out", str(out), "--deadline", str(deadline),
-                          *shared, *own("world"), *(world_flags or []),
-                          *(["--recorder"] if record else [])]}
-    if record:
+    commands = {}
+    if net.world:
+        commands["world"] = [python, "-m", world, "--scenario", scenario_path, "--run", run,
+                             *net.world_flags(endpoint), "--out", str(out),
+                             "--deadline", str(deadline), *shared, *own("world"),
+                             *(world_flags or []), *(["--recorder"] if record else [])]
+    if record and net.world:
         commands["recorder"] = [python, "-m", recorder, "--scenario", scenario_path,
-                                "--run", run, "--connect", endpoint,
+                                "--run", run, *to_clients,
                                 "--out", str(Path(out) / "recording.mcap"), *shared,
                                 *own("recorder")]
         if rerun:
@@ -101,8 +111,51 @@ def process_commands(scenario_path: str, agent_ids, run: str, port: int, out: Pa
     for i in agent_ids:
         name = agent_name(i)
         commands[name] = [python, "-m", agent, "--scenario", scenario_path, "--id", str(i),
-                          "--run", run, "--connect", endpoint, *shared, *own(name)]
+                          "--run", run, *to_clients, *shared, *own(name)]
     return commands
+
+
+@dataclass(frozen=True)
+class Net:
+    """Where one host's share of a run sits, for runs across machines (``swarm host``).
+
+    ``world``: the world (and the recorder) run on this host. ``listen``: the world's
+    endpoints (default: loopback, the port ``up`` picks). ``connect``: with the world, the
+    routers it joins (a router mesh); without it, where this host's processes connect
+    (a router on this host, or the world's host). ``mode``: the world's Zenoh mode.
+    ``zenoh_config`` and ``lease`` go to every process.
+    """
+
+    world: bool = True
+    listen: tuple[str, ...] = ()
+    connect: tuple[str, ...] = ()
+    mode: str = "router"
+    zenoh_config: str | None = None
+    lease: float | None = None
+
+    def clients(self, loopback: str) -> list[str]:
+        """Where this host's agents and recorder connect."""
+        if not self.world:
+            return list(self.connect)
+        if not self.listen:
+            return [loopback]
+        proto, _, address = self.listen[0].partition("/")
+        host, _, port = address.rpartition(":")
+        if host in ("0.0.0.0", "[::]"):  # every interface: this host reaches it on loopback
+            host = "127.0.0.1" if host == "0.0.0.0" else "[::1]"
+        return [f"{proto}/{host}:{port}"]
+
+    def world_flags(self, loopback: str) -> list[str]:
+        flags = ["--mode", self.mode]
+        for e in self.listen or (loopback,):
+            flags += ["--listen", e]
+        for e in self.connect:
+            flags += ["--connect", e]
+        return flags
+
+    def shared_flags(self) -> list[str]:
+        return ([*(["--zenoh-config", self.zenoh_config] if self.zenoh_config else []),
+                 *(["--lease", repr(self.lease)] if self.lease is not None else [])])
 
 
 def up(scenario_path: str, agent_ids, out: Path | str | None = None, port: int | None = None,
@@ -113,7 +166,7 @@ def up(scenario_path: str, agent_ids, out: Path | str | None = None, port: int |
        started_unix: float | None = None, foxglove: int | None = None,
        sample_memory: bool = False,
        recording_check: Callable[[Path, Verdict | None], str] | None = None,
-       design=None) -> Launch:
+       design=None, net: Net | None = None) -> Launch:
     """Run a scenario as processes and wait for the world's verdict.
 
     ``secure``: a certificate directory, or "" for a throwaway authority made for this
@@ -124,7 +177,9 @@ def up(scenario_path: str, agent_ids, out: Path | str | None = None, port: int |
     it does (``tools.recording.coverage_gap``; the supervisor does not read recordings
     itself, so that the runtime imports no tool). ``design``: the scenario's design, when
     the caller has made it already (as ``design_file.design_for`` of the scenario after
-    ``overrides``); else it is made here.
+    ``overrides``); else it is made here. ``net``: this host's share of a run across
+    machines (``Net``): without the world, the launch supervises this host's processes
+    until they end (they end at the world's Stop), and has no verdict of its own.
     """
     from .transport import free_port
     started_unix = started_unix or time.time()
@@ -140,17 +195,18 @@ def up(scenario_path: str, agent_ids, out: Path | str | None = None, port: int |
     if secure and commands is None:  # every certificate in place before anything starts
         for name in identities(agent_ids, router=False):
             identity_files(secure, name)
-    endpoint = f"{'tls' if secure else 'tcp'}/127.0.0.1:{port}"
+    net = net or Net()
+    endpoint = net.clients(f"{'tls' if secure else 'tcp'}/127.0.0.1:{port}")[0]
     own = commands is None  # our own commands: we know the world's endpoint
     if commands is None:
         design_path = _design_once(scenario_path, overrides, out, progress, design)
         commands = process_commands(scenario_path, agent_ids, run, port, out, deadline,
                                     overrides, record, rerun, world_flags, secure=secure,
                                     foxglove=foxglove,
-                                    design=design_path)
+                                    design=design_path, net=net)
     (out / "run.json").write_text(json.dumps({"run": run, "endpoint": endpoint,
                                               "secure": str(secure) if secure else None}))
-    launch = Launch(run, out)
+    launch = Launch(run, out, world_here=net.world)
     started = time.perf_counter()
     procs: dict[str, subprocess.Popen] = {}
     logs = []
@@ -169,11 +225,11 @@ def up(scenario_path: str, agent_ids, out: Path | str | None = None, port: int |
             procs[name] = _start(cmd, log, env, name, fork=fork)
             if name == "world":
                 echo = _Echo(out / "world.log") if progress else None
-                if own and not _wait_listening(port, procs[name], progress):
+                if own and not _wait_listening(endpoint, procs[name], progress):
                     break  # the world ended before it listened: its status says why
         (out / "pids.json").write_text(json.dumps({n: p.pid for n, p in procs.items()}))
         chaos = ProcessFaults(run, endpoint if own else None, procs, commands, out, env, logs,
-                              secure)
+                              secure, net.lease)
         try:
             launch.memory = MemorySampler(procs) if sample_memory else None
             launch.world_status = _supervise(procs, chaos, echo, launch.memory)
@@ -240,18 +296,20 @@ def _design_once(scenario_path: str, overrides: dict | None, out: Path, progress
 WORLD_LISTEN_REPORT = 5.0  # [s] between "waiting for the world" lines
 
 
-def _wait_listening(port: int, world: subprocess.Popen, progress: bool) -> bool:
-    """Wait until the world accepts connections on ``port``, for as long as it runs.
+def _wait_listening(endpoint: str, world: subprocess.Popen, progress: bool) -> bool:
+    """Wait until the world accepts connections on ``endpoint``, for as long as it runs.
 
     Starting the agents only then keeps the world from competing with 64 importing
     processes for two cores before it listens (they would give up connecting).
     """
     import socket
+    host, _, port = endpoint.partition("/")[2].rpartition(":")
+    family = socket.AF_INET6 if host.startswith("[") else socket.AF_INET
     began = last = time.monotonic()
     while world.poll() is None:
-        with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as probe:
+        with socket.socket(family, socket.SOCK_STREAM) as probe:
             probe.settimeout(0.2)
-            if probe.connect_ex(("127.0.0.1", port)) == 0:
+            if probe.connect_ex((host.strip("[]"), int(port))) == 0:
                 return True
         if progress and time.monotonic() - last >= WORLD_LISTEN_REPORT:
             last = time.monotonic()
@@ -343,10 +401,18 @@ def _proc_kb(pid: int, name: str, field: str) -> int | None:
 
 
 def _supervise(procs: dict[str, subprocess.Popen], chaos: ProcessFaults,
-               echo: _Echo | None = None, memory: MemorySampler | None = None) -> int:
-    """Wait for the world, which ends the run; apply process faults as they fall due."""
-    world = procs["world"]
-    while world.poll() is None:
+               echo: _Echo | None = None, memory: MemorySampler | None = None) -> int | None:
+    """Wait for the world, which ends the run (or, on a host without the world, for
+    every process of this host); apply process faults as they fall due. The world's exit
+    status, or None."""
+    world = procs.get("world")
+
+    def running() -> bool:
+        if world is not None:
+            return world.poll() is None
+        return any(p.poll() is None for p in procs.values()) or chaos.restarts_due()
+
+    while running():
         chaos.poll()
         if echo is not None:
             echo.poll()
@@ -355,7 +421,7 @@ def _supervise(procs: dict[str, subprocess.Popen], chaos: ProcessFaults,
         time.sleep(0.02)
     if echo is not None:
         echo.poll(force=True)
-    return world.returncode
+    return None if world is None else world.returncode
 
 
 class ProcessFaults:
@@ -369,12 +435,14 @@ class ProcessFaults:
     """
 
     def __init__(self, run: str, endpoint: str | None, procs, commands, out: Path, env,
-                 logs, secure: Path | None = None):
+                 logs, secure: Path | None = None, lease: float | None = None):
         from ..core.protocol import Keys
         from .transport import Inbox, open_session
         self.procs, self.commands, self.out, self.env, self.logs = procs, commands, out, env, logs
         self.applied: list[dict] = []
         self.restarted: list[int] = []
+        self.killed: set[str] = set()  # killed by a fault, restarted at its heal
+        self.world_up = False  # the world's token is up (it may still heal a kill)
         self.session = self.inbox = None
         if endpoint is None:  # processes started from given commands (compose): no faults
             return
@@ -384,7 +452,8 @@ class ProcessFaults:
             settings = run_settings(secure, "operator", False, run)
         # As patient as the world's start barrier: on a loaded machine it takes a while
         # before the world listens.
-        self.session = open_session("client", [endpoint], [], patience=60.0, settings=settings)
+        self.session = open_session("client", [endpoint], [], patience=60.0, settings=settings,
+                                    lease=lease)
         self.inbox = Inbox(self.session)
         self.inbox.subscribe(Keys(run).faults)
         self.connected = False  # the world's token seen: fault events can reach us
@@ -396,6 +465,7 @@ class ProcessFaults:
         while self.inbox is not None and (item := self.inbox.get(0.0)) is not None:
             if item[0] != "data":
                 self.connected = self.connected or item[0] == "alive"
+                self.world_up = item[0] == "alive"
                 continue
             try:
                 event = protocol.decode(item[2])
@@ -417,6 +487,7 @@ class ProcessFaults:
         # Stamped before the signal: the world may see the loss before this process runs again.
         sent = time.time()
         if action == "restart":
+            self.killed.discard(name)
             if proc.poll() is None:
                 return  # never died: nothing to restart
             log = open(self.out / f"{name}.log", "ab")
@@ -429,9 +500,17 @@ class ProcessFaults:
                 {n: p.pid for n, p in self.procs.items()} | {"restarted": self.restarted}))
         elif proc.poll() is None:
             proc.send_signal(getattr(signal, action))
+            if action == "SIGKILL":
+                self.killed.add(name)
         self.applied.append({"agent": fault.agent, "action": action, "tick": tick,
                              "wall_time": sent, "fault": fault.describe()})
         _say(f"swarm up: {action} {name} (tick {tick}: {fault.describe()})")
+
+    def restarts_due(self) -> bool:
+        """An agent of this host was killed by a fault whose heal (its restart) is still
+        to come from a world that is up."""
+        self.poll()
+        return bool(self.killed) and self.world_up
 
     def close(self) -> list[dict]:
         from .transport import close_quietly
@@ -527,6 +606,8 @@ def _explain(launch: Launch) -> str:
     """The supervisor's last word: what happened, from the verdict, the exit status of
     every process and the recording."""
     v = launch.verdict
+    if not launch.world_here:
+        return _explain_host(launch)
     groups: dict[str, list[str]] = {}
     for n, c in launch.died.items():
         how = ("ended without the world's Stop (exit status 3)" if c == 3
@@ -550,4 +631,17 @@ def _explain(launch: Launch) -> str:
         parts.append(f"processes that died: {died}")
     if launch.recording_gap:
         parts.append(launch.recording_gap)
+    return "; ".join(parts)
+
+
+def _explain_host(launch: Launch) -> str:
+    """The last word of a host without the world: how its processes ended."""
+    ended = sorted((n for n, c in launch.agent_status.items() if c == 0), key=_process_order)
+    died = {n: c for n, c in launch.agent_status.items() if c != 0}
+    parts = [f"{len(ended)} of {len(launch.agent_status)} processes of this host ended at the "
+             "world's Stop"]
+    for n in sorted(died, key=_process_order):
+        c = died[n]
+        parts.append(f"{n} " + ("ended without the world's Stop (exit status 3)" if c == 3
+                                else _describe_status(c)))
     return "; ".join(parts)

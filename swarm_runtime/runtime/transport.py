@@ -24,17 +24,20 @@ from typing import Any
 import zenoh
 
 from ..core.errors import SwarmError
-from .flags import add_scheduling_flag, add_timing_flags, check_scheduling
+from .flags import ENV_LEASE, LEASE, add_lease_flag, add_scheduling_flag, add_timing_flags, \
+    check_scheduling, lease_from
 from .flags import timing_overrides  # noqa: F401 - for the processes
 
 DEFAULT_PORT = 7447
-LEASE_MS = 1000  # a frozen (SIGSTOPped) peer is declared gone after about this long
 
 
 # Environment variables that stand in for the connection flags (a flag given wins), so that
 # a compose file or a shell sets them once for every process.
 ENV_MODE, ENV_CONNECT, ENV_RUN, ENV_CONFIG = ("SWARM_MODE", "SWARM_CONNECT", "SWARM_RUN",
                                               "SWARM_ZENOH_CONFIG")
+
+
+
 MODES = ("peer", "client", "router")
 
 
@@ -61,6 +64,7 @@ def add_zenoh_flags(parser: argparse.ArgumentParser, default_mode: str) -> None:
     group.add_argument("--secure", metavar="DIR",
                        help="secure mode: mutual TLS with the certificates in DIR (swarm certs "
                             "DIR) and access control from the scenario's graph; tls/ endpoints")
+    add_lease_flag(group)
     parser.set_defaults(_env_connect=[e.strip() for e in
                                       os.environ.get(ENV_CONNECT, "").split(",") if e.strip()])
 
@@ -89,6 +93,7 @@ class Connection:
     run: str = "default"
     secure: str | None = None
     zenoh_config: str | None = None
+    lease: float = LEASE
 
     @classmethod
     def from_args(cls, args, role: str = "client") -> Connection:
@@ -105,7 +110,8 @@ class Connection:
         elif not connect and (args.mode != "router" or role == "recorder"):
             connect = [default_endpoint(args)]
         return cls(args.mode, tuple(connect), tuple(listen), args.run,
-                   getattr(args, "secure", None) or None, getattr(args, "zenoh_config", None))
+                   getattr(args, "secure", None) or None, getattr(args, "zenoh_config", None),
+                   lease_from(getattr(args, "lease", None)))
 
     def open(self, identity: str, s, patience: float = 30.0) -> zenoh.Session:
         """The session of one process of a run, secure when ``secure`` is set.
@@ -128,7 +134,8 @@ class Connection:
             listen = [security.require_tls(e) for e in listen]
             settings = security.run_settings(self.secure, identity, self.mode == "router",
                                              self.run, s)
-        return open_session(self.mode, connect, listen, patience, settings, self.zenoh_config)
+        return open_session(self.mode, connect, listen, patience, settings, self.zenoh_config,
+                            self.lease)
 
 
 def add_process_flags(parser: argparse.ArgumentParser) -> None:
@@ -217,20 +224,24 @@ class ConnectError(SwarmError, ValueError):
 
 def open_session(mode: str, connect: list[str], listen: list[str],
                  patience: float = 30.0, settings: dict | None = None,
-                 config_file: str | None = None) -> zenoh.Session:
+                 config_file: str | None = None, lease: float | None = None) -> zenoh.Session:
     """Open a session; multicast scouting is off, so only the given endpoints are used.
 
     A process may start before the one it connects to listens (compose starts services
     in any order): opening is retried for ``patience`` seconds, then ConnectError.
     ``settings`` (config path -> value) are the secure mode's TLS and access control; a
     TLS handshake that is refused is not retried: ConnectError says which side refused.
+    ``lease``: seconds a silent link lives (default: $SWARM_LEASE, else ``LEASE``).
     """
     global _sessions_opened
+    if not _sessions_opened and os.environ.get("RUST_LOG"):
+        zenoh.init_log_from_env_or("error")  # Zenoh's own logging, as RUST_LOG says, on stderr
     _sessions_opened = True  # from now on this process has Zenoh's threads (see forking.py)
     conf = zenoh.Config() if config_file is None else config_from_file(config_file)
     conf.insert_json5("mode", json.dumps(mode))
     conf.insert_json5("scouting/multicast/enabled", "false")
-    conf.insert_json5("transport/link/tx/lease", str(LEASE_MS))
+    lease = lease_from(os.environ.get(ENV_LEASE)) if lease is None else lease
+    conf.insert_json5("transport/link/tx/lease", str(round(lease * 1000)))
     if connect:
         conf.insert_json5("connect/endpoints", json.dumps([check_endpoint(e) for e in connect]))
     if listen:

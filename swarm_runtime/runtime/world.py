@@ -4,16 +4,20 @@ It starts when every agent has declared itself (liveliness, after its subscripti
 publishes tick k's observations, collects every agent's tick-k input, advances, and
 repeats to the horizon. It writes the verdict (and, with ``--out``, the run's arrays).
 
-A lost agent: its liveliness token vanished (SIGKILL: within milliseconds; SIGSTOP:
-after the 1 s lease), or its input missed the ``--deadline`` of a tick. With
+A lost agent: its liveliness token vanished (a dead process closes its sockets: within
+milliseconds), the fault schedule killed or paused it (from the fault's tick), or its
+input missed the ``--deadline`` of a tick (a process stopped by someone else, a link
+down for longer than that). A link down for less than the deadline and the lease
+(``--lease``, 10 s) only stalls the run: every session, token and queued message
+survives it, and the run goes on bit for bit as it would have. With
 ``--on-loss continue`` (the default) the world records the decision, stops waiting for
 it, tells everyone with a ``Membership`` on world/ctl (its neighbours then hold its last
 message), and drives its robot with ``--missing-input``: ``hold`` (its last hold, the
 onboard loop running on frozen estimates) or ``zero`` (no input). When its token comes
-back, or a late input shows it working, the world names a tick ``REJOIN_AHEAD`` ticks
-ahead from which everyone waits for it again (repeating it every tick until then); the
-agent re-initialises its estimates there (``runtime/agent.py``). With ``--on-loss abort`` the
-world ends the run at the first loss.
+back (or, for a pause, at its heal), or a late input shows it working, the world names
+a tick ``REJOIN_AHEAD`` ticks ahead from which everyone waits for it again (repeating it
+every tick until then); the agent re-initialises its estimates there
+(``runtime/agent.py``). With ``--on-loss abort`` the world ends the run at the first loss.
 SIGTERM, or a first SIGINT, stops the run early: the world ends the tick it is in (an input
 it is waiting for included), publishes its Stop and writes the verdict, marked "stopped
 early by SIGTERM". It ignores further SIGTERMs while it writes (so that a container stack
@@ -39,8 +43,9 @@ from . import design_file, flags
 from ..core import jsonio, kernels
 from ..core import protocol, scenario, sim
 from ..core.errors import EXIT_BAD_INPUT, EXIT_CUT_SHORT, EXIT_INTERRUPTED, SwarmError
-from ..core.faults import event_order, fault_events, fault_from_json, fault_to_json
-from .transport import (LEASE_MS, Connection, Deadline, Inbox, ThrottledLog, add_process_flags,
+from ..core.faults import (PROCESS_KINDS, event_order, fault_events, fault_from_json,
+                           fault_to_json)
+from .transport import (Connection, lease_from, Deadline, Inbox, ThrottledLog, add_process_flags,
                         add_zenoh_flags, close_quietly, lockstep_publisher, share_the_cores,
                         timing_overrides)
 from ..core.verdict import DistributedReport
@@ -118,15 +123,12 @@ def pace_from(text: str | None) -> float | None:
 
 BARRIER_REPORT = 5.0  # [s] between the start barrier's progress lines
 REJOIN_AHEAD = 5  # ticks between "agent i is back" and the tick everyone waits for it
+STALL = 0.5  # [s] a tick whose inputs take longer than this is reported as a stall
 # The world publishes tick k only once the recorder has written tick k - RECORDER_WINDOW:
 # a recorder that crashes (SIGKILL, out of memory) loses at most this many ticks.
 RECORDER_WINDOW = 20
 
 
-# [s] a gap this long in the world's heartbeat: the process was not running for as long
-# as a link's lease, so links through it may have timed out (a busy machine delays a
-# thread by tens of milliseconds, not by a lease)
-FROZEN = LEASE_MS / 1000
 # A gap counts as a freeze only if the process used less CPU than this share of it: a
 # stopped process (SIGSTOP, a frozen cgroup, a suspended VM) uses none, while a process
 # that was running (a long compiled step, a thread held up) used most of it.
@@ -144,16 +146,24 @@ class Heartbeat:
 
     BEAT = 0.05
 
-    def __init__(self):
+    def __init__(self, lease: float):
+        """``lease``: the links' lease [s]; a freeze at least this long is reported (the
+        process was not running for as long as a link lives, so links through it may have
+        timed out; a busy machine delays a thread by tens of milliseconds, not by a lease)."""
         import threading
+        self.lease = lease
         self.last, self.last_cpu = time.monotonic(), time.process_time()
         self.longest = 0.0
+        self.stopped = threading.Event()
         self.thread = threading.Thread(target=self._beat, name="heartbeat", daemon=True)
         self.thread.start()
 
+    def stop(self) -> None:
+        self.stopped.set()
+        self.thread.join()
+
     def _beat(self) -> None:
-        while True:
-            time.sleep(self.BEAT)
+        while not self.stopped.wait(self.BEAT):
             now, cpu = time.monotonic(), time.process_time()
             self.longest = max(self.longest, self._stopped(now - self.last, cpu - self.last_cpu))
             self.last, self.last_cpu = now, cpu
@@ -164,10 +174,10 @@ class Heartbeat:
         return gap if cpu < FROZEN_CPU_SHARE * gap else 0.0
 
     def frozen_for(self) -> float:
-        """The longest freeze so far, this one included (0 if none was as long as FROZEN)."""
+        """The longest freeze so far, this one included (0 if none was as long as the lease)."""
         gap = max(self.longest, self._stopped(time.monotonic() - self.last,
                                               time.process_time() - self.last_cpu))
-        return gap if gap >= FROZEN else 0.0
+        return gap if gap >= self.lease else 0.0
 
 
 class WorldProcess:
@@ -197,6 +207,7 @@ class WorldProcess:
         self.alive: set[int] = set()
         self.down: dict[int, int] = {}       # agent -> tick it went down
         self.rejoin: dict[int, int] = {}     # agent -> tick everyone waits for it again
+        self.held_out: dict[int, str] = {}   # agent -> the kill or pause it is under
         self.last_reason = ""
         self.last: dict[int, protocol.ControlMessage] = {}
         self.controls: dict[int, protocol.ControlMessage] = {}
@@ -206,7 +217,7 @@ class WorldProcess:
                                          "decisions": []}
         self.started = time.perf_counter()
         self._dropped = ThrottledLog(self.log)
-        self.heartbeat = Heartbeat()
+        self.heartbeat = Heartbeat(lease_from(getattr(args, "lease", None)))
         self.stop_requested = ""  # set by SIGTERM or a first SIGINT (request_stop)
         self.timing = {"publish": 0.0, "collect": 0.0, "physics": 0.0, "recorder": 0.0,
                        "realtime_wait": 0.0}
@@ -261,6 +272,9 @@ class WorldProcess:
                 self.pub_faults.put(protocol.FaultEvent(tick, phase, fault.describe(),
                                                         fault_to_json(fault)).encode())
                 self.log(f"fault {phase}: {fault.describe()}")
+                failure = self.process_fault(fault, phase, k)
+                if failure:
+                    return self.abort(failure)
             for i in [i for i, r in self.rejoin.items() if r <= k]:
                 del self.rejoin[i], self.down[i]
             self.pace(k)
@@ -352,10 +366,16 @@ class WorldProcess:
                 self.handle(*item, tick=k)
 
     def collect(self, k: int) -> str | None:
-        """Wait for every tick-k input of the agents not down; return why the run ends, or None."""
+        """Wait for every tick-k input of the agents not down; return why the run ends, or None.
+
+        A wait longer than ``STALL`` (a link down for a while, a machine that froze) is
+        reported, with the agents still awaited then: the run rode through it."""
         deadline = Deadline(self.args.deadline)
+        began, slow = time.monotonic(), None
         while True:
             waiting = set(self.ids) - set(self.controls) - set(self.down)
+            if slow is None and waiting and time.monotonic() - began > STALL:
+                slow = sorted(waiting)
             gone = sorted(waiting - self.alive)
             if gone:
                 failure = self.lose(gone, k, "liveliness lost")
@@ -370,6 +390,8 @@ class WorldProcess:
                     if item is None:
                         break
                     self.handle(*item, tick=k)
+                if slow is not None:
+                    self.stalled(k, time.monotonic() - began, slow)
                 return None
             item = self.inbox.get(deadline.left(), self.control_keys[min(waiting)])
             if self.stop_requested:
@@ -383,9 +405,16 @@ class WorldProcess:
                 continue
             self.handle(*item, tick=k)
 
+    def stalled(self, k: int, seconds: float, slow: list[int]) -> None:
+        self.counters["stall_threshold_s"] = STALL
+        self.counters.setdefault("stalls", []).append(
+            {"tick": k, "seconds": round(seconds, 3), "awaited": slow, "wall_time": time.time()})
+        self.log(f"tick {k} waited {seconds:.1f} s for the inputs of agent(s) {slow}; every "
+                 "input came, and the run goes on")
+
     def frozen(self) -> str:
         return (f"the world itself was frozen for {self.heartbeat.frozen_for():.1f} s "
-                f"(longer than the {LEASE_MS / 1000:g} s link lease): every link through it "
+                f"(longer than the {self.heartbeat.lease:g} s link lease): every link through it "
                 "may have timed out and the inputs of that time are lost, so the run ends "
                 "here rather than go on with agents that were never lost")
 
@@ -411,6 +440,32 @@ class WorldProcess:
         self.log(f"{reason}; decision: {decision}")
         return None
 
+    def process_fault(self, fault, phase: str, k: int) -> str | None:
+        """A kill or a pause of the schedule: the agent is out from the fault's tick and
+        back at its heal, as the supervisor that owns the process makes it so.
+
+        Taken out here, at the tick, rather than when its loss shows: a paused process
+        keeps its links for the whole lease (a network outage must not end a session),
+        and an input it sent just before its signal landed must not decide the run. Until
+        the heal nothing it sends brings it back. A killed agent is back when its restarted
+        process declares itself; a paused one from the heal's tick (SIGCONT).
+        """
+        if fault.kind not in PROCESS_KINDS:
+            return None
+        agent = fault.agent
+        if phase == "start":
+            self.held_out[agent] = fault.kind
+            if agent in self.down:
+                return None
+            how = "killed (SIGKILL)" if fault.kind == "kill" else "paused (SIGSTOP)"
+            return self.lose([agent], k, f"{how} by the fault schedule")
+        self.held_out.pop(agent, None)
+        if fault.kind == "pause":
+            self.welcome_back(agent, k, "continued (SIGCONT) by the fault schedule")
+        elif agent in self.alive:  # restarted already: its token came while it was held out
+            self.welcome_back(agent, k, "its kill healed and its token is up")
+        return None
+
     def announce(self, k: int, reason: str) -> None:
         self.last_reason = reason
         down = {i: since for i, since in self.down.items() if i not in self.rejoin}
@@ -418,7 +473,7 @@ class WorldProcess:
 
     def welcome_back(self, agent: int, tick: int, why: str) -> None:
         """A lost agent is back: everyone waits for it again from a few ticks ahead."""
-        if agent not in self.down or agent in self.rejoin:
+        if agent not in self.down or agent in self.rejoin or agent in self.held_out:
             return
         at = max(tick, 0) + REJOIN_AHEAD
         self.rejoin[agent] = at
