@@ -270,18 +270,24 @@ def test_an_agent_counts_and_drops_whatever_a_rogue_sends(offline_agent, data):
     assert agent.stop is stop  # garbage never ends the run
 
 
+def _freeze_the_world(out: Path, seconds: float, *flags: str):
+    """``swarm up`` of the case study with its world SIGSTOPped for ``seconds`` at tick
+    100: the process, its pids and its JSON verdict."""
+    with running_swarm(PAPER16, out, "--json", *flags, until_tick=100) as proc:
+        pids = json.loads((out / "pids.json").read_text())
+        os.kill(pids["world"], signal.SIGSTOP)
+        time.sleep(seconds)
+        os.kill(pids["world"], signal.SIGCONT)
+        stdout, _ = proc.communicate(timeout=180)
+    return proc, pids, json.loads(stdout)
+
+
 @pytest.mark.ci
 def test_a_world_frozen_for_less_than_the_lease_rides_through_bit_for_bit(tmp_path, reference):
     """SIGSTOP of the world (and its embedded router) for 3 s, within the 10 s lease: every
     link, token and queued message survives, and the run ends as it would have."""
     out = tmp_path / "run"
-    with running_swarm(PAPER16, out, "--json", until_tick=100) as proc:
-        pids = json.loads((out / "pids.json").read_text())
-        os.kill(pids["world"], signal.SIGSTOP)
-        time.sleep(3.0)
-        os.kill(pids["world"], signal.SIGCONT)
-        stdout, _ = proc.communicate(timeout=180)
-    v = json.loads(stdout)
+    proc, pids, v = _freeze_the_world(out, 3.0)
     assert v["stop_reason"] == "horizon", v["stop_reason"]
     assert not v["counters"]["decisions"] and v["counters"]["deadline_misses"] == 0
     arrays = np.load(out / "result.npz")
@@ -295,13 +301,7 @@ def test_a_world_frozen_past_the_lease_ends_the_run_with_the_reason_and_no_trace
     agent was 'lost' on the deadline, rejoined without Assumption 10 and crashed; now the
     world names its own freeze and ends the run."""
     out = tmp_path / "run"
-    with running_swarm(PAPER16, out, "--json", "--lease", "1", until_tick=100) as proc:
-        pids = json.loads((out / "pids.json").read_text())
-        os.kill(pids["world"], signal.SIGSTOP)
-        time.sleep(3.0)
-        os.kill(pids["world"], signal.SIGCONT)
-        stdout, _ = proc.communicate(timeout=120)
-    v = json.loads(stdout)
+    proc, pids, v = _freeze_the_world(out, 3.0, "--lease", "1")
     assert proc.returncode == 3 and not v["ok"]
     assert "the world itself was frozen for 3." in v["stop_reason"]
     assert v["supervisor"]["exit_status"] == 3
