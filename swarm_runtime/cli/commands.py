@@ -339,8 +339,9 @@ def cmd_fault(args) -> int:
     from ..core import protocol
     from ..core.errors import ScenarioError
     from ..core.faults import Fault, fault_from_json, fault_to_json
-    from ..runtime.transport import (ConnectError, Connection, Deadline, Inbox, default_endpoint,
+    from ..runtime.transport import (ConnectError, Connection, Deadline, Inbox,
                                      lockstep_publisher, not_connected)
+    from .run_file import locate_run
     try:
         groups: tuple[tuple[int, ...], ...] = ()
         if args.groups:
@@ -354,8 +355,9 @@ def cmd_fault(args) -> int:
                       loss=args.loss, correlation=args.correlation, delay=args.delay,
                       groups=groups, agent=args.agent)
         keys = protocol.Keys(args.run)
-        connection = Connection("client", (args.connect or default_endpoint(args),),
-                                run=args.run, secure=args.secure)
+        address = locate_run(args)
+        connection = Connection("client", (address.endpoint,), run=args.run,
+                                secure=address.secure)
         session = connection.open("operator", None, patience=5.0)
     except (ScenarioError, ConnectError, ValueError) as exc:
         print(f"swarm fault: error: {exc}", file=sys.stderr)
@@ -384,6 +386,9 @@ def cmd_fault(args) -> int:
                     active = fault_from_json(message.record)
                     print(f"swarm fault: in force from tick {message.tick}: {active.describe()}")
                     return EXIT_OK
+        if not sent and not address.known:
+            print(f"swarm fault: error: {address.unknown()}", file=sys.stderr)
+            return EXIT_BAD_INPUT
         print(f"swarm fault: error: no world of run {args.run!r} confirmed the fault within "
               f"{args.wait:g} s" if sent else f"swarm fault: error: {not_connected(args.wait)}",
               file=sys.stderr)

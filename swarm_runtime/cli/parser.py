@@ -21,6 +21,24 @@ def add_run_secure_flag(p, what: str = "") -> None:
                         "throwaway authority made for the run")
 
 
+def add_join_flags(p) -> None:
+    """How ``swarm fault`` and ``swarm status`` find a running swarm: by its id, through
+    the run.json that ``swarm up`` writes (``run_file.py``); ``--connect`` and ``--secure``
+    win over what the file says."""
+    p.add_argument("--run", required=True,
+                   help="the run id (swarm up prints it): its endpoint and certificates are "
+                        "read from runs/<id>/run.json")
+    p.add_argument("--runs", metavar="DIR",
+                   help="the folder of runs to look in: DIR/<id>/run.json, or DIR/run.json "
+                        "(a swarm up --out DIR; default runs)")
+    p.add_argument("--connect", metavar="ENDPOINT",
+                   help="the world's endpoint, over what run.json says (without either: "
+                        "tcp/127.0.0.1:7447, tls/ with --secure)")
+    p.add_argument("--secure", metavar="DIR",
+                   help="a secure run: the certificates (operator.pem) in DIR, over those "
+                        "run.json names; connect to tls/")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="swarm", description="Multi-agent STL control with k-hop prescribed-performance "
@@ -126,10 +144,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("fault", help="send a link fault to a running swarm")
     p.add_argument("kind", choices=("drop", "loss", "delay", "partition", "kill", "pause"))
-    p.add_argument("--run", required=True,
-                   help="the run id (swarm up prints it; runs/<id>/run.json)")
-    p.add_argument("--connect", metavar="ENDPOINT",
-                   help="the world's endpoint (default tcp/127.0.0.1:7447, tls/ with --secure)")
+    add_join_flags(p)
     p.add_argument("--source", type=int, help="link faults: the sender")
     p.add_argument("--target", type=int, help="link faults: the receiver")
     p.add_argument("--both", action="store_true", help="both directions of the link")
@@ -143,8 +158,6 @@ def build_parser() -> argparse.ArgumentParser:
                    help="seconds until the heal")
     p.add_argument("--wait", type=positive_float, default=10.0, metavar="S",
                    help="seconds to wait for the world to confirm (default 10)")
-    p.add_argument("--secure", metavar="DIR",
-                   help="a secure run: the certificates (operator.pem) in DIR; connect to tls/")
 
     p = sub.add_parser("scenario", help="generate a valid scenario file: a random swarm, or "
                                         "robots on a grid, a ring or a line")
