@@ -42,9 +42,10 @@ def random_connected_graph(rng: np.random.Generator, n: int, extra: float) -> nx
 
 
 @contextmanager
-def running_swarm(scenario, out, *flags, until_tick: int, pace: float = 0.5):
+def running_swarm(scenario, out, *flags, until_tick: int, pace: float = 0.5, cwd=ROOT):
     """``swarm up SCENARIO --out OUT FLAGS`` as a subprocess, handed over once the world
-    reports tick ``until_tick``; killed on the way out if it is still running.
+    reports tick ``until_tick``; killed on the way out if it is still running. With
+    ``out=None`` the run writes where ``swarm up`` does by default, ``cwd``/runs/<id>.
 
     The run is held to at most ``pace`` times real time (``--pace``, unless FLAGS give
     their own), so what a test does after tick ``until_tick`` (a kill, a rogue session, a
@@ -52,9 +53,10 @@ def running_swarm(scenario, out, *flags, until_tick: int, pace: float = 0.5):
     """
     if "--pace" not in flags:
         flags = (*flags, "--pace", str(pace))
+    where = () if out is None else ("--out", str(out))
     proc = subprocess.Popen([sys.executable, "-m", "swarm_runtime.cli", "up", str(scenario),
-                             "--out", str(out), *flags], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, cwd=ROOT)
+                             *where, *flags], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, cwd=cwd)
     assert proc.stderr is not None  # stderr=PIPE
     try:
         for line in proc.stderr:

@@ -18,6 +18,7 @@ from ..runtime.flags import timing_overrides
 from .falsify import cmd_falsify
 from .report import (bench_figures, design_headline, graph_report, print_analysis, print_bench,
                      print_design, print_graph, print_run, print_verdict)
+from .status import cmd_status
 
 
 # --- graph ---------------------------------------------------------------------------
@@ -480,4 +481,4 @@ COMMANDS = {"graph": cmd_graph, "design": cmd_design, "sim": cmd_sim, "up": cmd_
             "bench": cmd_bench, "router": cmd_router, "analyze": cmd_analyze,
             "replay": cmd_replay, "fault": cmd_fault, "certs": cmd_certs,
             "scenario": cmd_scenario, "layout": cmd_layout,
-            "falsify": cmd_falsify}
+            "falsify": cmd_falsify, "status": cmd_status}

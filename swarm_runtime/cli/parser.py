@@ -159,6 +159,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--wait", type=positive_float, default=10.0, metavar="S",
                    help="seconds to wait for the world to confirm (default 10)")
 
+    p = sub.add_parser("status", help="who is alive in a running swarm, its tick and the "
+                                      "faults in force (it only listens)")
+    add_join_flags(p)
+    p.add_argument("--wait", type=positive_float, default=5.0, metavar="S",
+                   help="seconds to wait for the world to answer (default 5)")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+
     p = sub.add_parser("scenario", help="generate a valid scenario file: a random swarm, or "
                                         "robots on a grid, a ring or a line")
     layouts = p.add_subparsers(dest="layout", required=True, metavar="LAYOUT")

@@ -13,7 +13,8 @@ EXIT_OK = 0          # certified, and a run on it held every task and bound (or 
                      # command did what it was asked)
 EXIT_FAILED = 1      # a task, an observer bound or a design condition failed
 EXIT_BAD_INPUT = 2   # a scenario file, flag, path or message that is not what it must be
-EXIT_CUT_SHORT = 3   # the run was aborted, stopped early, or lost data
+EXIT_CUT_SHORT = 3   # the run was aborted, stopped early, or lost data (swarm status: the
+                     # run is not, or no longer, there to report on)
 EXIT_NOT_CERTIFIED = 4  # it ran or was designed, but nothing certifies it: a design on a
                      # caveat, a refused one run anyway, or a run that broke a premise of
                      # its certificate (the assumed speed) and held anyway

@@ -314,8 +314,34 @@ def recorded_until(path: str | Path) -> tuple[float | None, str]:
         raise RecordingError(f"{path}: cannot open: {exc.strerror}") from None
 
 
+def fault_events(path: str | Path) -> list[dict]:
+    """The world's fault events (``FaultEvent`` on ``/world/faults``) in a recording, in
+    the order written, up to its end or first break: a file the recorder is still writing
+    is read as far as it is on disk. No file, or not an MCAP file: none.
+
+    Only the messages of that topic are decoded, so a long recording costs its chunks'
+    decompression and little more (``swarm status`` reads it while the run goes on).
+    """
+    events: list[dict] = []
+    try:
+        stream = open(path, "rb")
+    except OSError:
+        return events
+    with stream:
+        channels: set[int] = set()
+        try:
+            for record in StreamReader(stream, record_size_limit=RECORD_SIZE_LIMIT).records:
+                if isinstance(record, Channel) and record.topic == "/world/faults":
+                    channels.add(record.id)
+                elif isinstance(record, Message) and record.channel_id in channels:
+                    events.append(json.loads(record.data))
+        except Exception:  # noqa: BLE001 - the break of a file in progress (see read_recording)
+            pass
+    return events
+
+
 __all__ = ["RecordingWriter", "read_recording", "recorded_until", "Recording", "RecordingError",
-           "plain", "McapError"]
+           "fault_events", "plain", "McapError"]
 
 
 def coverage_gap(path: Path, verdict: Verdict | None) -> str:
