@@ -50,6 +50,13 @@ def test_each_agent_may_put_on_its_own_keys_and_hear_only_its_world_key_and_neig
     assert keys.recorder_progress in grants["world"].subscribe
     assert set(grants["recorder"].subscribe) == set(keys.recorded(s.agent_ids))
     assert set(grants["world"].publish) >= {keys.observation(i) for i in s.agent_ids}
+    # The operator (swarm fault, swarm status) says only faults, and hears who is alive and
+    # how far the run is recorded, never an agent's state.
+    assert grants["operator"].publish == (keys.fault_commands,)
+    assert set(grants["operator"].subscribe) == {keys.faults, keys.world_control,
+                                                 keys.recorder_progress}
+    assert set(grants["operator"].watch) == {keys.world_alive, keys.all_agents_alive,
+                                             keys.recorder_alive}
     # Whatever anyone may hear, somebody may say (the operator says control/faults).
     said = {k for g in grants.values() for k in g.publish}
     heard = {k for g in grants.values() for k in g.subscribe}

@@ -11,12 +11,13 @@ process is known by the common name of its certificate (``certs.py``):
     world       world/obs/*, world/ctl,          agent/*/ctrl, control/faults,
                 world/faults                     recorder/progress
     recorder    recorder/progress                every data key of the run, one narrow key each
-    operator    control/faults                   world/faults, world/ctl
+    operator    control/faults                   world/faults, world/ctl, recorder/progress
     router      relays; puts and hears nothing itself
 
 plus the liveliness tokens of the start barrier (``alive/world``, ``alive/agent/i``,
-``alive/recorder``). Anything not granted is denied (``default_permission: deny``), so a
-certificate of an unknown name, or of a name the graph does not know, can do nothing.
+``alive/recorder``; the operator watches them all, for ``swarm status``). Anything not
+granted is denied (``default_permission: deny``), so a certificate of an unknown name, or
+of a name the graph does not know, can do nothing.
 
 Where the rules are enforced. Every link in secure mode ends at a router (the world in the
 embedded default, ``swarm router`` across machines): the router is the hub and each other
@@ -70,9 +71,11 @@ def grants(neighbours: dict[int, tuple[int, ...]], keys: Keys) -> dict[str, Gran
                        watch=(keys.all_agents_alive, keys.recorder_alive)),
         "recorder": Grant(publish=(keys.recorder_progress,), subscribe=keys.recorded(ids),
                           tokens=(keys.recorder_alive,), watch=(keys.world_alive,)),
+        # swarm fault, and swarm status: who is alive and how far the run has been
+        # recorded, but no agent's state.
         "operator": Grant(publish=(keys.fault_commands,),
-                          subscribe=(keys.faults, keys.world_control),
-                          watch=(keys.world_alive,)),
+                          subscribe=(keys.faults, keys.world_control, keys.recorder_progress),
+                          watch=(keys.world_alive, keys.all_agents_alive, keys.recorder_alive)),
         "router": Grant(),
     }
     for i, n_i in neighbours.items():
