@@ -89,6 +89,18 @@ def test_every_process_declares_exactly_keys_its_grant_names(paper, tmp_path):
         assert set(session.declared["watch"]) == set(g.watch), name
 
 
+def test_swarm_status_in_a_secure_run_declares_exactly_the_operators_grant():
+    from swarm_runtime.cli.status import listen
+    keys = protocol.Keys("r")
+    g = security.grants({}, keys)["operator"]
+    session = FakeSession()
+    heard = listen(session, "r", secure=True, wait=0.05)
+    assert not heard.world  # nobody there: it listened, and declared only what it may
+    assert set(session.declared["subscriber"]) == set(g.subscribe)
+    assert set(session.declared["watch"]) == set(g.watch)
+    assert session.declared["publisher"] == session.declared["token"] == []
+
+
 def test_the_hub_applies_each_far_ends_grant_and_a_spoke_its_own_mirrored(paper):
     s, _ = paper
     keys = protocol.Keys("r")
