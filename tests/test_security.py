@@ -50,6 +50,13 @@ def test_each_agent_may_put_on_its_own_keys_and_hear_only_its_world_key_and_neig
     assert keys.recorder_progress in grants["world"].subscribe
     assert set(grants["recorder"].subscribe) == set(keys.recorded(s.agent_ids))
     assert set(grants["world"].publish) >= {keys.observation(i) for i in s.agent_ids}
+    # The operator (swarm fault, swarm status) says only faults, and hears who is alive and
+    # how far the run is recorded, never an agent's state.
+    assert grants["operator"].publish == (keys.fault_commands,)
+    assert set(grants["operator"].subscribe) == {keys.faults, keys.world_control,
+                                                 keys.recorder_progress}
+    assert set(grants["operator"].watch) == {keys.world_alive, keys.all_agents_alive,
+                                             keys.recorder_alive}
     # Whatever anyone may hear, somebody may say (the operator says control/faults).
     said = {k for g in grants.values() for k in g.publish}
     heard = {k for g in grants.values() for k in g.subscribe}
@@ -80,6 +87,18 @@ def test_every_process_declares_exactly_keys_its_grant_names(paper, tmp_path):
         assert set(session.declared["publisher"]) <= set(g.publish), name
         assert set(session.declared["token"]) == set(g.tokens), name
         assert set(session.declared["watch"]) == set(g.watch), name
+
+
+def test_swarm_status_in_a_secure_run_declares_exactly_the_operators_grant():
+    from swarm_runtime.cli.status import listen
+    keys = protocol.Keys("r")
+    g = security.grants({}, keys)["operator"]
+    session = FakeSession()
+    heard = listen(session, "r", secure=True, wait=0.05)
+    assert not heard.world  # nobody there: it listened, and declared only what it may
+    assert set(session.declared["subscriber"]) == set(g.subscribe)
+    assert set(session.declared["watch"]) == set(g.watch)
+    assert session.declared["publisher"] == session.declared["token"] == []
 
 
 def test_the_hub_applies_each_far_ends_grant_and_a_spoke_its_own_mirrored(paper):
