@@ -39,10 +39,10 @@ def _swarm(*args: str) -> list[str]:
 class Swarm:
     """The five hosts' shares of one run of the case study, started in their namespaces."""
 
-    def __init__(self, hosts: netns.Hosts, out: Path, *hub_flags: str):
+    def __init__(self, hosts: netns.Hosts, out: Path, *hub_flags: str, env: dict | None = None):
         self.hosts, self.out = hosts, out
         hub = f"tcp/{hosts.address(0)}:{PORT}"
-        env = dict(os.environ, PYTHONUNBUFFERED="1")
+        env = dict(os.environ, PYTHONUNBUFFERED="1", **(env or {}))
         self.hub = hosts.start(0, "host-0", _swarm(
             "host", str(PAPER16), "--world", "--run", RUN, "--listen", hub,
             "--out", str(out / "hub"), "--json", *hub_flags), env, ROOT)
@@ -101,9 +101,11 @@ def test_a_run_across_five_hosts_equals_the_reference_bit_for_bit(hosts, tmp_pat
     _bit_equal(tmp_path, reference)
     # The hub's status is the verdict's (4: the case study holds on a caveat), every
     # other host's is 0: its agents ended at the world's Stop.
-    assert v["exit_status"] == {0: 0 if v["certified"] else 4, 1: 0, 2: 0, 3: 0, 4: 0}
-    print(f"\n5 hosts: {v['ticks']} ticks in {v['counters']['run_seconds']:.2f} s, "
-          f"{v['ticks'] / v['counters']['run_seconds']:.0f} ticks/s")
+    hub = {"certified": 0, "caveat": 4}[v["design_status"]]
+    assert v["exit_status"] == {0: hub, 1: 0, 2: 0, 3: 0, 4: 0}
+    ticks = v["counters"]["ticks"]
+    print(f"\n5 hosts: {ticks} ticks in {v['counters']['run_seconds']:.2f} s, "
+          f"{ticks / v['counters']['run_seconds']:.0f} ticks/s")
 
 
 def test_a_cable_pulled_for_a_second_stalls_the_run_and_leaves_it_bit_for_bit(
@@ -146,3 +148,38 @@ def test_a_killed_router_ends_in_a_truthful_verdict_and_no_process_left(hosts, t
     for h in range(HOSTS):
         assert netns.wait_for(lambda h=h: not set(hosts.pids(h)) - routers, 30), \
             f"host {h} still runs {set(hosts.pids(h)) - routers}"
+
+
+def test_an_outage_past_the_lease_loses_the_host_once_and_it_rejoins_with_no_cascade(
+        hosts, tmp_path):
+    """Host 3's cable pulled for 4 s with a 2 s lease: the hub closes the link when the
+    lease runs out, its four agents' tokens vanish and the world carries on without them
+    (nobody else is held up: a closed link queues nothing). When the cable is back its
+    router reconnects, the tokens come back, and each agent rejoins with fresh estimates
+    from its neighbours in the loop, or says why it cannot; no other loss follows."""
+    swarm = Swarm(hosts, tmp_path, "--pace", "1", env={"SWARM_LEASE": "2"})
+    swarm.wait_for_tick(100)
+    hosts.unplug(3)
+    time.sleep(4.0)
+    hosts.plug(3)
+    v = swarm.finish()
+    decisions = v["counters"]["decisions"]
+    assert v["stop_reason"] == "horizon"
+    losses = [d for d in decisions if d["decision"].startswith("continue")]
+    assert {a for d in losses for a in d["missing"]} == {9, 10, 11, 12}, decisions
+    assert {d["why"] for d in losses} == {"liveliness lost"}
+    assert v["counters"]["deadline_misses"] == 0
+    back = {d["agent"]: d for d in decisions if d["decision"] == "rejoin"}
+    assert set(back) == {9, 10, 11, 12}
+    assert {d["why"] for d in back.values()} == {"liveliness back"}
+    out = {d["agent"]: d for d in decisions if d["decision"] == "out"}
+    for i in range(9, 13):
+        log = (tmp_path / "host-3" / f"agent-{i}.log").read_text()
+        if i in out:  # it said so, and nobody waited for it past its rejoin tick
+            assert f"cannot rejoin soundly at tick {back[i]['at']}" in log, log
+            assert out[i]["why"].startswith(f"cannot rejoin soundly at tick {back[i]['at']}")
+        else:
+            assert f"rejoined at tick {back[i]['at']}: Assumption 10 holds again" in log, log
+        assert "Traceback" not in log
+    print(f"\noutage past the lease: lost at ticks {sorted({d['tick'] for d in losses})}, "
+          f"back at {sorted({d['at'] for d in back.values()})}")

@@ -9,6 +9,7 @@ import signal
 import time
 from collections import Counter
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -371,3 +372,60 @@ def test_an_agent_waits_for_a_live_world_that_is_still_gathering_the_others(pape
     began = time.monotonic()
     assert agent.wait(lambda: agent.observations.get(3)) is None
     assert agent.stop.reason == "world silent" and time.monotonic() - began < 0.9
+
+
+def test_two_neighbours_rejoining_at_one_tick_do_not_wait_for_each_other(paper):
+    """Agents 9 and 10 (neighbours) come back at the same tick r. Each takes its fresh
+    estimates from the neighbours in the loop (agent 9: 5, 6 and 12) and not from the
+    other, which waits for its own: before, each waited for the other's tick-r message,
+    neither sent, and the deadline lost them again, and their neighbours with them (a
+    run across hosts cascaded so after a 4 s outage)."""
+    from swarm_runtime.runtime.agent import AgentProcess
+    _, d = paper
+    keys = protocol.Keys("rejoin")
+    agent = AgentProcess(d, 9, keys, FakeSession(), silence=1.0)
+    r = 128
+    agent.on_membership(protocol.Membership(r - 5, {}, {9: r, 10: r}, "back"))
+    assert agent.lost and agent.resume_at == r
+    awaited = set()
+    while (key := agent._missing(r, rejoining=True)) is not None:
+        awaited.add(agent.keys.agent_of_key(key))
+        j = agent.keys.agent_of_key(key)
+        agent.messages[r][j] = protocol.NeighbourMessage(j, r, {}, {}, {})
+    assert awaited == {5, 6, 12}
+    assert agent._complete(r, rejoining=True) is not None
+    # Once it has sent, the tick's update waits for agent 10 like everyone else.
+    assert agent.keys.agent_of_key(agent._missing(r)) == 10
+
+
+def test_an_agent_blocked_by_a_neighbour_says_so_once_and_keeps_waiting(paper):
+    """Agent 9 has its tick messages from 5, 6 and 10 but not from 12: after
+    WAITING_REPORT it tells the world whom it waits for (protocol.Waiting), once, and
+    goes on waiting until 12's message comes; it does not take the report's time for
+    the world's silence."""
+    import threading
+
+    from swarm_runtime.runtime.agent import WAITING_REPORT, AgentProcess
+    _, d = paper
+    keys = protocol.Keys("blocked")
+    agent = AgentProcess(d, 9, keys, FakeSession(), silence=10 * WAITING_REPORT)
+    sent = []
+    agent.pub_control = SimpleNamespace(put=sent.append)
+    tick = 3
+
+    def message(j):
+        return ("data", keys.neighbour(j), protocol.NeighbourMessage(j, tick, {}, {}, {}).encode())
+    for j in (5, 6, 10):
+        agent.inbox.queue.put(message(j))
+    late = threading.Timer(4 * WAITING_REPORT, agent.inbox.queue.put, [message(12)])
+    late.start()
+    began = time.monotonic()
+    try:
+        complete = agent.wait(lambda: agent._complete(tick),
+                              blocked=lambda: agent.say_waiting(tick))
+    finally:
+        late.cancel()
+    assert complete is not None and set(complete) == {5, 6, 10, 12}
+    assert agent.stop is None and time.monotonic() - began >= 3.5 * WAITING_REPORT
+    assert [protocol.decode(p) for p in sent] == [
+        protocol.Waiting(9, tick, {12: round(WAITING_REPORT * 1000)})]

@@ -187,10 +187,14 @@ class AgentLaws:
         return new_state, ControlMessage(self.agent, obs.tick, u, hold, diagnostics)
 
     # --- a restarted agent rejoins ---
-    def rejoin_state(self, obs: Observation, inbox: dict[int, NeighbourMessage]
-                     ) -> tuple[AgentState, dict]:
+    def rejoin_state(self, obs: Observation, inbox: dict[int, NeighbourMessage],
+                     held: dict | None = None) -> tuple[AgentState, dict]:
         """Fresh estimates at tick k from the neighbours' tick-k messages, and whether
         Assumption 10 holds again with them.
+
+        ``held``: the last message heard from each neighbour before (a neighbour that
+        rejoins at the same tick sends none at k); held as for a lost neighbour. A task
+        mate with no message at all leaves its term unknown: no rejoin.
 
         Each estimate is the mean of what eq. (10) compares it with: the neighbours'
         estimates of the target and the true states relayed for it. That makes this
@@ -208,7 +212,12 @@ class AgentLaws:
             estimates[p.target] = np.mean(peers + relayed, axis=0)
             xi = disagreement(estimates[p.target], peers, relayed)
             ratio = max(ratio, float(np.max(np.abs(xi)) / self._rho[p.target](obs.t)))
-        state = AgentState(self.agent, obs.tick, estimates, dict(inbox))
+        heard = {**(held or {}), **inbox}
+        unheard = [m for m in self.mates if m not in heard]
+        if unheard:
+            return initial_agent_state(self.design, self.agent), {
+                "holds": False, "why": f"no message yet from task mate(s) {unheard}"}
+        state = AgentState(self.agent, obs.tick, estimates, heard)
         report = {"holds": ratio < 1.0, "max_xi_over_rho": ratio}
         if self.own_bank is not None:
             S = self._own_sources(state, obs, estimates)

@@ -46,7 +46,7 @@ import numpy as np
 from .errors import SwarmError
 from .keys import Keys  # noqa: F401 - protocol.Keys: the keys of the table above
 
-VERSION = 3  # 3: AgentReport carries cpu_laws
+VERSION = 4  # 3: AgentReport carries cpu_laws; 4: Waiting, StayingOut
 MAGIC = b"SW"
 WORLD = 0  # sender id of the world
 RECORDER = -1  # sender id of the recorder
@@ -56,7 +56,7 @@ MAX_DIM = 64
 MAX_TEXT = 4096
 
 (OBSERVATION, NEIGHBOUR, CONTROL, STOP, REPORT, FAULT, COMMAND, MEMBERSHIP,
- RECORDED) = 1, 2, 3, 4, 5, 6, 7, 8, 9
+ RECORDED, WAITING, OUT) = 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11
 
 
 class ProtocolError(SwarmError, ValueError):
@@ -475,6 +475,53 @@ class AgentReport:
         return cls(sender, tick, received, rejected, timing)
 
 
+@dataclass(frozen=True)
+class Waiting:
+    """An agent has waited long for some neighbours' tick messages (on its control key).
+
+    It is reachable (this came through) and blocked by them: when the world's deadline
+    falls, it loses the agents it has not heard from and not this one, which the
+    ``Membership`` that follows releases (it holds their last messages).
+    """
+
+    sender: int
+    tick: int
+    on: dict = field(default_factory=dict)  # neighbour id -> milliseconds waited for it
+    KIND = WAITING
+
+    def encode(self) -> bytes:
+        w = _Writer()
+        w.header(self.KIND, self.sender, self.tick)
+        w.count_map(self.on)
+        return w.bytes()
+
+    @classmethod
+    def _decode(cls, r: _Reader, sender: int, tick: int):
+        return cls(sender, tick, r.count_map())
+
+
+@dataclass(frozen=True)
+class StayingOut:
+    """An agent that cannot rejoin soundly at ``tick`` (Assumption 10 cannot be restored
+    from what its neighbours sent) stays out of the loop, and says why (on its control
+    key): the world stops waiting for it at once rather than at its deadline."""
+
+    sender: int
+    tick: int
+    why: str = ""
+    KIND = OUT
+
+    def encode(self) -> bytes:
+        w = _Writer()
+        w.header(self.KIND, self.sender, self.tick)
+        w.text(self.why[:MAX_TEXT // 4])
+        return w.bytes()
+
+    @classmethod
+    def _decode(cls, r: _Reader, sender: int, tick: int):
+        return cls(sender, tick, r.text())
+
+
 class _WorldText(_FromWorld):
     """A message from the world whose body is its text fields, in order."""
 
@@ -577,7 +624,7 @@ class Recorded:
 
 
 MESSAGE_TYPES = (Observation, NeighbourMessage, ControlMessage, Stop, AgentReport, FaultEvent,
-                 FaultCommand, Membership, Recorded)
+                 FaultCommand, Membership, Recorded, Waiting, StayingOut)
 _KINDS = {c.KIND: c for c in MESSAGE_TYPES}
 
 

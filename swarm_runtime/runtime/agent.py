@@ -74,7 +74,13 @@ def main(argv: list[str] | None = None) -> int:
         close_quietly(session)
 
 
-WORLD_GRACE = 3.0  # [s] a vanished world token may come back this soon (a reconnect)
+# [s] a vanished world token may come back this soon: a link that outlived its lease (a
+# cable pulled for longer) comes back when the link does, once its router reconnects
+# (Zenoh retries every 1 s to 4 s); a dead world does not, and its agents then stop
+WORLD_GRACE = 10.0
+# [s] waiting this long for neighbours' tick messages, an agent tells the world so: a
+# deadline that falls then loses the neighbours it waits for, not this agent
+WAITING_REPORT = 0.25
 
 
 class AgentProcess:
@@ -149,19 +155,23 @@ class AgentProcess:
                 return self.finish(tick)
             t1 = clock()
             if rejoining:
-                complete = self.wait(lambda tick=tick: self._complete(tick),
-                                     lambda tick=tick: self._missing(tick))
+                # Fresh estimates from the neighbours that are in the loop: one that
+                # rejoins at this tick too waits for its own, so neither would ever send.
+                complete = self.wait(lambda tick=tick: self._complete(tick, rejoining=True),
+                                     lambda tick=tick: self._missing(tick, rejoining=True))
                 if complete is None:
                     if self.stop is None:
                         continue
                     return self.finish(tick)
-                state, report = self.laws.rejoin_state(obs, complete)
+                state, report = self.laws.rejoin_state(obs, complete, self.state.heard)
                 if not report["holds"]:
                     # The observer's precondition cannot be restored (Assumption 10): an
                     # estimate outside its funnel would drive the robot on nothing the
                     # paper covers. Stay out, silent; the world keeps holding this robot.
-                    self.log(f"cannot rejoin soundly at tick {tick}: Assumption 10 does not "
-                             f"hold ({report.get('why', report)}); staying out of the loop")
+                    why = (f"cannot rejoin soundly at tick {tick}: Assumption 10 does not "
+                           f"hold ({report.get('why', report)})")
+                    self.log(f"{why}; staying out of the loop")
+                    self.pub_control.put(protocol.StayingOut(self.agent, tick, why).encode())
                     self.lost, self.resume_at = True, None
                     continue
                 self.state = state
@@ -172,7 +182,8 @@ class AgentProcess:
             self.pub_neighbour.put(message.encode())
             t2 = clock()
             complete = self.wait(lambda tick=tick: self._complete(tick),
-                                 lambda tick=tick: self._missing(tick))
+                                 lambda tick=tick: self._missing(tick),
+                                 blocked=lambda tick=tick: self.say_waiting(tick))
             if complete is None:
                 if self.stop is None:
                     continue
@@ -198,17 +209,31 @@ class AgentProcess:
                 del self.messages[old]
             tick = self.tick = tick + 1
 
-    def _complete(self, tick: int):
+    def _complete(self, tick: int, rejoining: bool = False):
         """The tick's messages once every neighbour the world waits for has sent one."""
-        return None if self._missing(tick) is not None else self.messages.get(tick, {})
+        missing = self._missing(tick, rejoining)
+        return None if missing is not None else self.messages.get(tick, {})
 
-    def _missing(self, tick: int) -> str | None:
-        """The key of a neighbour whose tick message is still awaited, if any."""
+    def _missing(self, tick: int, rejoining: bool = False) -> str | None:
+        """The key of a neighbour whose tick message is still awaited, if any; when this
+        agent rejoins at ``tick``, not one that rejoins there too."""
         got = self.messages.get(tick, {})
         for j, key in self.neighbour_keys.items():
-            if j not in got and j not in self.down and tick >= self.back_at.get(j, 0):
-                return key
+            if j in got or j in self.down or tick < self.back_at.get(j, 0):
+                continue
+            if rejoining and self.back_at.get(j) == tick:
+                continue
+            return key
         return None
+
+    def say_waiting(self, tick: int) -> None:
+        """Tell the world which neighbours' tick messages have not come: this agent is
+        reachable and blocked by them, not lost (``protocol.Waiting``)."""
+        got = self.messages.get(tick, {})
+        on = {j: round(WAITING_REPORT * 1000) for j in self.neighbour_keys
+              if j not in got and j not in self.down and tick >= self.back_at.get(j, 0)}
+        if on:
+            self.pub_control.put(protocol.Waiting(self.agent, tick, on).encode())
 
     def on_membership(self, m: protocol.Membership) -> None:
         """Who the world waits for; whether it lost this agent, and when to come back."""
@@ -221,29 +246,35 @@ class AgentProcess:
         elif self.agent in m.back and m.back[self.agent] > self.tick:
             self.lost, self.resume_at = True, m.back[self.agent]
 
-    def wait(self, ready, expect=None, while_lost: bool = False):
+    def wait(self, ready, expect=None, while_lost: bool = False, blocked=None):
         """Handle incoming messages until ``ready()`` gives a value; None when the run
         ends (``self.stop`` is set) or, unless ``while_lost``, when the world lost us.
 
         ``expect``: the hot key (or a function giving it) whose message ``ready`` needs
-        next; the inbox blocks on that key's channel."""
+        next; the inbox blocks on that key's channel. ``blocked()`` is called once if the
+        wait lasts ``WAITING_REPORT`` seconds."""
         deadline = Deadline(self.silence)
         gone: Deadline | None = None  # the world's token vanished: is it back within grace?
+        report = Deadline(WAITING_REPORT) if blocked is not None else None
         while True:
             value = ready()
             if value is not None:
                 return value
             if self.stop is not None or (self.lost and not while_lost):
                 return None
+            if report is not None and report.passed():
+                blocked()
+                report = None
             key = expect() if callable(expect) else expect
-            item = self.inbox.get(min(deadline.left(), gone.left() if gone else math.inf), key)
+            item = self.inbox.get(min(deadline.left(), gone.left() if gone else math.inf,
+                                      report.left() if report else math.inf), key)
             if gone is not None and gone.passed():
                 self.log("the world is gone; stopping")
                 self.stop = protocol.Stop(-1, "world gone", False)
                 return None
             if item is None:
-                if gone is not None:
-                    continue
+                if gone is not None or not deadline.passed():
+                    continue  # the world's grace, or the time to say it waits, is up
                 if not self.connected:
                     self.log(not_connected(self.silence))
                     self.stop = protocol.Stop(-1, "not connected", False)

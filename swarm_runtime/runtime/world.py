@@ -208,6 +208,8 @@ class WorldProcess:
         self.down: dict[int, int] = {}       # agent -> tick it went down
         self.rejoin: dict[int, int] = {}     # agent -> tick everyone waits for it again
         self.held_out: dict[int, str] = {}   # agent -> the kill or pause it is under
+        self.blocked: dict[int, int] = {}    # agent -> the last tick it waited long for
+        #                                      neighbours at (protocol.Waiting)
         self.last_reason = ""
         self.last: dict[int, protocol.ControlMessage] = {}
         self.controls: dict[int, protocol.ControlMessage] = {}
@@ -398,10 +400,20 @@ class WorldProcess:
                 return self.stop_requested
             if item is None:
                 self.counters["deadline_misses"] += 1
-                failure = self.lose(sorted(waiting), k,
+                # Who said it waits for its neighbours is reachable and blocked by them:
+                # lose the others; the Membership that says so releases the blocked ones,
+                # who get a deadline of their own. If everyone says so, nobody is cut off
+                # from the world and the wait is theirs: they are lost.
+                blocked = {i for i in waiting if self.blocked.get(i) == k}
+                cut_off = sorted(waiting - blocked) or sorted(waiting)
+                failure = self.lose(cut_off, k,
                                     f"no input within the {self.args.deadline:g} s deadline")
                 if failure:
                     return failure
+                if blocked - set(cut_off):
+                    self.log(f"agent(s) {sorted(blocked - set(cut_off))} wait for the "
+                             f"messages of agents lost at tick {k}, and are kept")
+                    deadline = Deadline(self.args.deadline)
                 continue
             self.handle(*item, tick=k)
 
@@ -483,6 +495,18 @@ class WorldProcess:
                                            "at": at, "why": why, "wall_time": time.time()})
         self.log(reason)
 
+    def stays_out(self, agent: int, tick: int, why: str) -> None:
+        """A welcomed agent that cannot rejoin soundly: nobody waits for it any more (it
+        may say so at its rejoin tick, when it is waited for again)."""
+        if agent in self.down and self.rejoin.pop(agent, None) is None:
+            return  # out already
+        self.down.setdefault(agent, tick)
+        reason = f"agent {agent} stays out: {why}"
+        self.counters["decisions"].append({"tick": tick, "decision": "out", "agent": agent,
+                                           "why": why, "wall_time": time.time()})
+        self.announce(tick, reason)
+        self.log(reason)
+
     def substitute(self, agent: int, k: int) -> protocol.ControlMessage:
         """A lost agent's input at tick k: its last message, with its ramp stopped."""
         from dataclasses import replace
@@ -549,6 +573,10 @@ class WorldProcess:
                 self.controls[agent] = message
         elif isinstance(message, protocol.AgentReport):
             self.reports[agent] = message
+        elif isinstance(message, protocol.Waiting):
+            self.blocked[agent] = message.tick
+        elif isinstance(message, protocol.StayingOut):
+            self.stays_out(agent, tick, message.why)
         elif isinstance(message, protocol.ControlMessage) and message.tick < tick or tick < 0:
             self.counters["late"] += 1  # an input of a tick already closed (or after the end)
             if agent in self.down and agent in self.alive and tick >= 0:
