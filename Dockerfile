@@ -1,6 +1,7 @@
 # One image for every process of a run: router, world, agents, recorder.
 #
 #   docker build -t swarm-runtime .                          # on python:3.11-slim
+#   docker build --build-arg VERSION=X ...                   # X: the package's version
 #   docker build --build-arg BASE=IMAGE -t swarm-runtime .   # on any Debian-like image with
 #                                                            # python3 and python3-venv
 #   docker build --build-arg SCENARIOS="scenarios/a.toml scenarios/b.toml" ...
@@ -12,8 +13,14 @@
 # A process given a scenario that the cache does not hold says so and names this argument.
 #
 # Target "runtime" (the default the compose file builds) has no viewers, no scipy, no pip,
-# no test suites and no debug symbols. Target "full" adds scipy, Rerun and matplotlib, for
-# `swarm design`, `swarm analyze` and `swarm replay` inside a container.
+# no test suites and no debug symbols, and its processes run as the user swarm (uid 10001),
+# not as root. Target "full" adds scipy, Rerun and matplotlib, for `swarm design`,
+# `swarm analyze` and `swarm replay` inside a container.
+#
+# VERSION, the label org.opencontainers.image.version, is the package's version
+# (swarm_runtime.__version__), which `swarm compose` writes into the compose files; a build
+# given another one fails. Without it the label says "unknown"; so does
+# org.opencontainers.image.source without SOURCE.
 ARG BASE=python:3.11-slim
 # The runtime stage's base: BASE itself, or BASE without its package manager (CI's; see
 # .ci/containers). It must carry the same python3 as BASE, at the same path.
@@ -32,6 +39,9 @@ COPY scenarios ./scenarios
 RUN python3 -m venv /opt/swarm \
  && pip install --no-cache-dir . \
  && python -c "from swarm_runtime.core import kernels; kernels.warm()"
+ARG VERSION
+RUN python -c "import sys, swarm_runtime as p; v = sys.argv[1]; v in ('', p.__version__) \
+or sys.exit(f'--build-arg VERSION={v}: the package is {p.__version__}')" "${VERSION:-}"
 ARG SCENARIOS=scenarios/paper16.toml
 # A design that runs is saved: certified (exit status 0) or on a caveat (4); a refused one fails.
 RUN for f in $SCENARIOS; do swarm design "$f" --save "$SWARM_DESIGNS" >/dev/null \
@@ -53,10 +63,25 @@ RUN pip uninstall --quiet -y scipy \
 
 # --- runtime: the base image, the slim environment and the project -------------------------
 FROM ${RUNTIME_BASE} AS runtime
+ARG VERSION
+# Where the project's source is published (no address is recorded in the repository).
+ARG SOURCE
+LABEL org.opencontainers.image.title="swarm-runtime" \
+      org.opencontainers.image.description="Multi-agent STL control with k-hop prescribed-performance observers, as processes over Eclipse Zenoh: the router, the world, the recorder and the agents of a run" \
+      org.opencontainers.image.source="${SOURCE:-unknown}" \
+      org.opencontainers.image.licenses="MIT" \
+      org.opencontainers.image.version="${VERSION:-unknown}"
 WORKDIR /app
 ENV PATH=/opt/swarm/bin:$PATH PYTHONUNBUFFERED=1 SWARM_DESIGNS=/app/designs
 COPY --from=slim /opt/swarm /opt/swarm
 COPY --from=build /app /app
+# The user owns nothing but the compiled kernels' cache directory: numba uses a cache only
+# where it can write, and would otherwise compile every kernel again in every process.
+RUN useradd --uid 10001 --user-group --home-dir /app --no-create-home \
+      --shell /usr/sbin/nologin swarm \
+ && chown swarm:swarm "$(python -c 'import importlib.util as u, os; \
+print(os.path.join(os.path.dirname(u.find_spec("swarm_runtime.core").origin), "__pycache__"))')"
+USER swarm
 CMD ["swarm", "--help"]
 
 # --- full: the runtime with the design's optimiser and the viewers -------------------------

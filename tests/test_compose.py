@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import subprocess
+import tomllib
 import sys
 from pathlib import Path
 
@@ -193,3 +194,24 @@ def test_the_secure_compose_file_puts_every_service_on_tls_with_its_certificate(
 def test_the_secure_services_run_as_processes_and_reach_the_reference_verdict(
         secure_compose, tmp_path):
     run_as_processes(secure_compose["services"], tmp_path / "compose-secure", tmp_path / "certs")
+
+
+# --- the image ------------------------------------------------------------------------------
+
+def test_the_image_runs_as_a_user_and_is_labelled_from_the_package():
+    dockerfile = (ROOT / "Dockerfile").read_text()
+    runtime = dockerfile.split("AS runtime", 1)[1].split("\nFROM ", 1)[0]
+    users = [line.split()[1] for line in runtime.splitlines() if line.startswith("USER ")]
+    assert users and users[-1] not in ("root", "0"), users
+    for label in ("title", "description", "source", "licenses", "version"):
+        assert f"org.opencontainers.image.{label}=" in runtime, label
+    # The version is the build argument the compose files pass from the package, not a copy.
+    assert 'org.opencontainers.image.version="${VERSION:-unknown}"' in runtime
+    from swarm_runtime import __version__
+    assert __version__ not in dockerfile
+    assert "version" in tomllib.loads((ROOT / "pyproject.toml").read_text())["project"][
+        "dynamic"]
+    ignored = (ROOT / ".dockerignore").read_text().split()
+    for path in (".venv", "runs", ".git", "**/__pycache__", ".pytest_cache", ".hypothesis",
+                 ".mypy_cache", ".containers"):
+        assert path in ignored, path
