@@ -1,24 +1,48 @@
-# Secure mode for the compose swarm: mutual TLS between every service and the router, and
-# access control written from the scenario's communication graph (see README, "Secure
-# mode"). A compose file of its own, not an override: podman-compose 1.0.3 appends an
-# override's command to the base one instead of replacing it. Make the certificates first
-# (a throwaway CA, one directory per identity under ./runs/certs), then run the stack:
+# scenarios/paper16.toml as containers: a Zenoh router, the world, the recorder and one service
+# per agent (16 agents), from one image. Case study of the paper: 16 omnidirectional robots, 5
+# clusters, k = 3.
+#
+# Written by `swarm compose scenarios/paper16.toml --secure --out docker-compose.secure.yml`:
+# change the scenario or the generator (swarm_runtime/runtime/compose.py) and write it again,
+# rather than edit this file.
+#
+# Secure mode: mutual TLS between every service and the router, and access control written from
+# the scenario's communication graph (docs/security.md). A compose file of its own, not an
+# override: podman-compose 1.0.3 appends an override's command to the base one instead of
+# replacing it. Make the certificates first (a throwaway CA, one directory per identity under
+# runs/certs), with the plain compose file of the scenario (docker-compose.yml; a service of
+# this file mounts directories the command has yet to make), then run the stack:
 #
 #   docker compose run --rm --no-deps world swarm certs runs/certs scenarios/paper16.toml
 #   docker compose -f docker-compose.secure.yml up --exit-code-from world
 #
 # (podman-compose takes the same commands.) Each service mounts only its own directory at
 # /certs, read-only, so no container holds another one's key. Plain bind mounts: no volume
-# subpaths, and no one-shot service whose exit would end the stack. The router listens on
-# TLS only, and the run id is compose-secure; the verdict and the recording land in
-# ./runs/compose-secure. Otherwise as docker-compose.yml.
+# subpaths, and no one-shot service whose exit would end the stack. The router listens on TLS
+# only.
+#
+# The exit code is then the world's: 0 when every task and observer bound held on a certified
+# design, 4 when they held on one that is not, 1 when one failed, 3 when the run was aborted or
+# stopped early (see docs/runtime.md). Without --exit-code-from, compose exits with the code of
+# the first container to stop, an agent.
+#
+# Every process connects to the router (SWARM_CONNECT, as a client: SWARM_MODE), which the
+# others wait for until it is healthy; the run id (SWARM_RUN, compose-secure) keeps this run's
+# keys apart. The world writes its verdict, and the recorder its recording, to
+# ./runs/compose-secure (mounted; created if missing). The processes run as the image's user
+# swarm (uid 10001), which must be able to write ./runs. Each service runs under an init (init:
+# true), which passes `docker stop`'s SIGTERM on: the world then ends its tick and writes the
+# verdict, the recorder closes its file with its summary. SWARM_BASE_IMAGE picks the base image
+# (python:3.11-slim unless set; see Dockerfile).
 x-image: &image
   build:
     context: .
     target: runtime
     args:
       BASE: ${SWARM_BASE_IMAGE:-python:3.11-slim}
-  image: swarm-runtime:latest
+      SCENARIOS: scenarios/paper16.toml
+      VERSION: 0.1.0
+  image: swarm-runtime:paper16
   init: true
   environment:
     PYTHONUNBUFFERED: "1"
@@ -33,7 +57,9 @@ x-image: &image
 
 x-swarm: &swarm
   <<: *image
-  depends_on: [router]
+  depends_on:
+    router:
+      condition: service_healthy
 
 services:
   router:
@@ -42,14 +68,20 @@ services:
       - ./runs/certs/router:/certs:ro
     command: ["swarm", "router", "--listen", "tls/0.0.0.0:7447", "--secure", "/certs",
               "--scenario", "scenarios/paper16.toml", "--run", "compose-secure"]
+    healthcheck:
+      test: ["CMD-SHELL",
+             "python -c \"import socket; socket.create_connection(('127.0.0.1', 7447))\""]
+      interval: 1s
+      timeout: 5s
+      retries: 60
 
   world:
     <<: *swarm
     volumes:
       - ./runs:/app/runs
       - ./runs/certs/world:/certs:ro
-    command: ["python", "-m", "world", "--scenario", "scenarios/paper16.toml", "--out",
-              "runs/compose-secure", "--recorder", "--secure", "/certs"]
+    command: ["python", "-m", "world", "--scenario", "scenarios/paper16.toml",
+              "--out", "runs/compose-secure", "--recorder", "--secure", "/certs"]
 
   recorder:
     <<: *swarm

@@ -1,25 +1,35 @@
-# The 16-robot case study as containers: a Zenoh router, the world, the recorder and one
-# service per agent.
+# scenarios/paper16.toml as containers: a Zenoh router, the world, the recorder and one service
+# per agent (16 agents), from one image. Case study of the paper: 16 omnidirectional robots, 5
+# clusters, k = 3.
+#
+# Written by `swarm compose scenarios/paper16.toml --out docker-compose.yml`: change the
+# scenario or the generator (swarm_runtime/runtime/compose.py) and write it again, rather than
+# edit this file.
 #
 #   docker compose up --exit-code-from world        (or podman-compose, the same flags)
 #
-# The exit code is then the world's: 0 when every task and observer bound held, 1 when one
-# failed, 3 when the run was aborted or stopped early (see world/main.py). Without
-# --exit-code-from, compose exits with the code of the first container to stop, an agent.
+# The exit code is then the world's: 0 when every task and observer bound held on a certified
+# design, 4 when they held on one that is not, 1 when one failed, 3 when the run was aborted or
+# stopped early (see docs/runtime.md). Without --exit-code-from, compose exits with the code of
+# the first container to stop, an agent.
 #
-# Every process connects to the router (SWARM_CONNECT, as a client: SWARM_MODE); the run
-# id (SWARM_RUN) keeps this run's keys apart. The world writes its verdict, and the
-# recorder its recording, to ./runs/compose (mounted; created if missing). Each service
-# runs under an init (init: true), which passes `docker stop`'s SIGTERM on: the world then
-# ends its tick and writes the verdict, the recorder closes its file with its summary.
-# SWARM_BASE_IMAGE picks the base image (python:3.11-slim unless set; see Dockerfile).
+# Every process connects to the router (SWARM_CONNECT, as a client: SWARM_MODE), which the
+# others wait for until it is healthy; the run id (SWARM_RUN, compose) keeps this run's keys
+# apart. The world writes its verdict, and the recorder its recording, to ./runs/compose
+# (mounted; created if missing). The processes run as the image's user swarm (uid 10001), which
+# must be able to write ./runs. Each service runs under an init (init: true), which passes
+# `docker stop`'s SIGTERM on: the world then ends its tick and writes the verdict, the recorder
+# closes its file with its summary. SWARM_BASE_IMAGE picks the base image (python:3.11-slim
+# unless set; see Dockerfile).
 x-image: &image
   build:
     context: .
     target: runtime
     args:
       BASE: ${SWARM_BASE_IMAGE:-python:3.11-slim}
-  image: swarm-runtime:latest
+      SCENARIOS: scenarios/paper16.toml
+      VERSION: 0.1.0
+  image: swarm-runtime:paper16
   init: true
   environment:
     PYTHONUNBUFFERED: "1"
@@ -34,26 +44,34 @@ x-image: &image
 
 x-swarm: &swarm
   <<: *image
-  depends_on: [router]
+  depends_on:
+    router:
+      condition: service_healthy
 
 services:
   router:
     <<: *image
     command: ["swarm", "router", "--listen", "tcp/0.0.0.0:7447"]
+    healthcheck:
+      test: ["CMD-SHELL",
+             "python -c \"import socket; socket.create_connection(('127.0.0.1', 7447))\""]
+      interval: 1s
+      timeout: 5s
+      retries: 60
 
   world:
     <<: *swarm
-    command: ["python", "-m", "world", "--scenario", "scenarios/paper16.toml",
-              "--out", "runs/compose", "--recorder"]
     volumes:
       - ./runs:/app/runs
+    command: ["python", "-m", "world", "--scenario", "scenarios/paper16.toml",
+              "--out", "runs/compose", "--recorder"]
 
   recorder:
     <<: *swarm
-    command: ["python", "-m", "tools.recorder", "--scenario", "scenarios/paper16.toml",
-              "--out", "runs/compose/recording.mcap"]
     volumes:
       - ./runs:/app/runs
+    command: ["python", "-m", "tools.recorder", "--scenario", "scenarios/paper16.toml",
+              "--out", "runs/compose/recording.mcap"]
 
   agent-1:
     <<: *swarm

@@ -196,6 +196,97 @@ def test_the_secure_services_run_as_processes_and_reach_the_reference_verdict(
     run_as_processes(secure_compose["services"], tmp_path / "compose-secure", tmp_path / "certs")
 
 
+# --- swarm compose: the files are its output --------------------------------------------------
+
+def swarm_compose(monkeypatch, capsys, *argv: str) -> tuple[int, str, str]:
+    """``swarm compose ARGV`` in the project's directory: exit status, stdout, stderr."""
+    from swarm_runtime.cli import main
+    monkeypatch.chdir(ROOT)
+    code = main(["compose", *argv])
+    captured = capsys.readouterr()
+    return code, captured.out, captured.err
+
+
+@pytest.mark.parametrize("name, flags", [("docker-compose.yml", []),
+                                         ("docker-compose.secure.yml", ["--secure"])])
+def test_the_committed_compose_files_are_what_swarm_compose_writes(monkeypatch, capsys,
+                                                                   name, flags):
+    code, out, err = swarm_compose(monkeypatch, capsys, "scenarios/paper16.toml", *flags)
+    assert code == 0, err
+    assert out == (ROOT / name).read_text(encoding="utf-8"), (
+        f"{name} is not `swarm compose scenarios/paper16.toml {' '.join(flags)} --out {name}`: "
+        "change the generator (swarm_runtime/runtime/compose.py) and write the file again")
+
+
+def test_swarm_compose_writes_any_scenario_with_the_same_conventions(monkeypatch, capsys,
+                                                                     compose, tmp_path):
+    from swarm_runtime import __version__
+    code, out, err = swarm_compose(monkeypatch, capsys, "scenarios/grid64.toml")
+    assert code == 0, err
+    services = yaml.safe_load(out)["services"]
+    s = scenario.load(ROOT / "scenarios/grid64.toml")
+    assert set(services) == {"router", "world", "recorder"} | {f"agent-{i}" for i in s.agent_ids}
+    case_study = compose["services"]["world"]
+    for name, svc in services.items():
+        # built with this scenario's design, under a tag of its own, as the case study's are
+        assert svc["build"] == {**case_study["build"], "args": {
+            **case_study["build"]["args"], "SCENARIOS": "scenarios/grid64.toml"}}, name
+        assert svc["image"] == "swarm-runtime:grid64"
+        assert svc["build"]["args"]["VERSION"] == __version__
+        if name != "router":
+            assert svc["depends_on"] == {"router": {"condition": "service_healthy"}}, name
+            assert flag(svc["command"], "--scenario") == "scenarios/grid64.toml", name
+        assert svc["environment"] == case_study["environment"], name
+    assert flag(services["agent-64"]["command"], "--id") == "64"
+    assert services["router"]["healthcheck"] == compose["services"]["router"]["healthcheck"]
+    # --out elsewhere: the build context and ./runs are the project's, given from the file.
+    target = tmp_path / "deep" / "grid64.yml"
+    target.parent.mkdir()
+    code, _, err = swarm_compose(monkeypatch, capsys, "scenarios/grid64.toml", "--out",
+                                 str(target), "--run", "grid")
+    assert code == 0 and str(target) in err
+    written = yaml.safe_load(target.read_text())["services"]
+    assert (target.parent / written["world"]["build"]["context"]).resolve() == ROOT
+    mount = written["world"]["volumes"][0].split(":")
+    assert (target.parent / mount[0]).resolve() == ROOT / "runs" and mount[1] == "/app/runs"
+    assert flag(written["world"]["command"], "--out") == "runs/grid"
+    assert written["world"]["environment"]["SWARM_RUN"] == "grid"
+
+
+def test_the_router_is_healthy_when_it_accepts_a_connection_on_its_port(compose):
+    """The health check's own command, run here against a port that listens and one that
+    does not (compose runs it inside the router's container)."""
+    import shlex
+    import socket
+    test = compose["services"]["router"]["healthcheck"]["test"]
+    assert test[0] == "CMD-SHELL" and len(test) == 2  # podman-compose 1.0.3 garbles CMD lists
+    words = shlex.split(test[1])
+    assert words[0] == "python" and "7447" in words[-1]
+    with socket.socket() as server:
+        server.bind(("127.0.0.1", 0))
+        port = server.getsockname()[1]
+        probe = [sys.executable, *words[1:-1], words[-1].replace("7447", str(port))]
+        server.listen()
+        assert subprocess.run(probe, capture_output=True).returncode == 0
+    assert subprocess.run(probe, capture_output=True).returncode != 0  # closed now
+
+
+@pytest.mark.parametrize("argv, says", [
+    (["scenarios/no-such.toml"], "scenarios/no-such.toml: cannot read scenario file"),
+    (["{tmp}/bad.toml"], "agents: is required"),
+    (["{tmp}/paper16.toml"], "not under ./scenarios"),
+    (["scenarios/paper16.toml", "--out", "{tmp}/no-such-dir/x.yml"], "No such file"),
+])
+def test_swarm_compose_refuses_bad_input_in_one_line(monkeypatch, capsys, tmp_path, argv, says):
+    (tmp_path / "bad.toml").write_text('[scenario]\nname = "x"\n')
+    (tmp_path / "paper16.toml").write_text((ROOT / "scenarios/paper16.toml").read_text())
+    code, out, err = swarm_compose(monkeypatch, capsys,
+                                   *(a.format(tmp=tmp_path) for a in argv))
+    assert code == 2 and out == ""
+    assert err.startswith("swarm compose: error: ") and err.count("\n") == 1, err
+    assert says in err
+
+
 # --- the image ------------------------------------------------------------------------------
 
 def test_the_image_runs_as_a_user_and_is_labelled_from_the_package():

@@ -71,6 +71,34 @@ def design_exit_status(d) -> int:
     return {"certified": EXIT_OK, "caveat": EXIT_NOT_CERTIFIED}.get(d.status, EXIT_FAILED)
 
 
+# --- compose -------------------------------------------------------------------------
+
+def cmd_compose(args) -> int:
+    from ..core import scenario
+    from ..runtime.compose import compose_file
+    here = Path.cwd()
+    if not (here / "Dockerfile").is_file():
+        raise SwarmError(f"no Dockerfile in {here}: run swarm compose from the project's "
+                         "directory, the build context of the image")
+    s = scenario.load(args.scenario)
+    try:
+        in_image = Path(os.path.abspath(args.scenario)).relative_to(here / "scenarios")
+    except ValueError:
+        raise SwarmError(f"{args.scenario}: not under ./scenarios, the directory the image "
+                         "holds (Dockerfile: COPY scenarios); put the scenario there") from None
+    out = Path(args.out) if args.out else None
+    root = Path(os.path.relpath(here, os.path.abspath(out.parent))).as_posix() if out else "."
+    text = compose_file(s, f"scenarios/{in_image.as_posix()}", secure=args.secure,
+                        root=root, run=args.run, name=out.name if out else None)
+    if out is None:
+        sys.stdout.write(text)
+        return EXIT_OK
+    out.write_text(text, encoding="utf-8")
+    print(f"swarm compose: wrote {out} ({len(s.agents) + 3} services; "
+          f"`docker compose -f {out} up --exit-code-from world` runs it)", file=sys.stderr)
+    return EXIT_OK
+
+
 # --- sim -----------------------------------------------------------------------------
 
 def cmd_sim(args) -> int:
@@ -475,4 +503,4 @@ COMMANDS = {"graph": cmd_graph, "design": cmd_design, "sim": cmd_sim, "up": cmd_
             "bench": cmd_bench, "router": cmd_router, "analyze": cmd_analyze,
             "replay": cmd_replay, "fault": cmd_fault, "certs": cmd_certs,
             "scenario": cmd_scenario, "layout": cmd_layout,
-            "falsify": cmd_falsify}
+            "falsify": cmd_falsify, "compose": cmd_compose}

@@ -45,6 +45,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("scenario", help="scenario TOML file")
     p.add_argument("--out", metavar="FILE", help="write the layout here (default: stdout)")
 
+    p = sub.add_parser("compose", help="the docker-compose file that runs the scenario as "
+                                       "containers: a router, the world, the recorder and "
+                                       "one service per agent")
+    p.add_argument("scenario", help="scenario TOML file, under the project's scenarios/ (the "
+                                    "image holds those); run from the project's directory")
+    p.add_argument("--secure", action="store_true",
+                   help="secure mode: mutual TLS and access control from the graph, each "
+                        "service with its own certificates (docker-compose.secure.yml)")
+    p.add_argument("--out", metavar="FILE", help="write the file here (default: stdout); the "
+                                                 "build context and ./runs are given from it")
+    p.add_argument("--run", metavar="ID", help="the run id, and the directory under runs/ "
+                                               "(default compose, or compose-secure)")
+
     p = sub.add_parser("sim", help="run the in-process reference simulation and print a verdict")
     p.add_argument("scenario", help="scenario TOML file")
     p.add_argument("--mode", choices=("lockstep", "continuous"), default="lockstep",
