@@ -31,11 +31,13 @@ lint: $(STAMP)
 	$(BIN)/mypy
 
 # The longer property tests (generated scenarios run to the horizon); .ci/run runs them.
+# The ci tests in containers are the container tier's (.ci/containers runs them).
 test-ci: $(STAMP)
-	$(BIN)/python -m pytest -q -m ci
+	$(BIN)/python -m pytest -q -m "ci and not containers"
 
 # docker-compose.yml and the secure stack in podman (Debian's), on a base image made with
-# debootstrap: as root on Debian 12; about 5 minutes from nothing. .ci/run runs it.
+# debootstrap, swarm compose's file of the 64-robot grid in podman, and docker-compose.yml
+# under Docker (Debian's docker.io and docker-compose): as root on Debian 12. .ci/run runs it.
 test-containers: $(STAMP)
 	.ci/containers
 
