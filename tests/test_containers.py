@@ -72,13 +72,17 @@ def test_swarm_compose_of_the_64_robot_grid_runs_in_podman_to_its_verdict(podman
                            capture_output=True, text=True)
     assert built.returncode == 0, built.stderr[-3000:]
     project = ["-p", f"swarm-grid64-{os.getpid()}", "-f", str(compose)]
+    # Into a file, not a pipe: podman-compose 1.0.3 returns when the world exits, but leaves
+    # the router running, and its output would hold a pipe open until `down`.
+    log_file = tmp_path / "up.log"
     try:
-        up = subprocess.run(["podman-compose", *project, "up", "--no-build",
-                             "--exit-code-from", "world"], capture_output=True, text=True,
-                            timeout=1200)
+        with open(log_file, "w") as log_out:
+            up = subprocess.run(["podman-compose", *project, "up", "--no-build",
+                                 "--exit-code-from", "world"], stdout=log_out,
+                                stderr=subprocess.STDOUT, timeout=1200)
     finally:
         subprocess.run(["podman-compose", *project, "down", "-v"], capture_output=True)
-    log = (up.stdout + up.stderr)[-4000:]
+    log = log_file.read_text()[-4000:]
     verdict_file = out / "verdict.json"
     assert verdict_file.exists(), log
     v = Verdict.from_json(json.loads(verdict_file.read_text()))
