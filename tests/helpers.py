@@ -21,7 +21,7 @@ from hypothesis import strategies as st
 from swarm_runtime.core import protocol
 from swarm_runtime.core.protocol import (AgentReport, ControlMessage, Diagnostics, FaultCommand,
                                          FaultEvent, Hold, Membership, NeighbourMessage,
-                                         Observation, Recorded, Stop)
+                                         Observation, Recorded, StayingOut, Stop, Waiting)
 from swarm_runtime.core.stl import LinearPredicate, NormPredicate, Not
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -250,10 +250,13 @@ STRATEGIES = {
                             back=st.dictionaries(ids, st.integers(0, 2**64 - 1), max_size=16),
                             reason=reasons),
     "FaultCommand": st.builds(FaultCommand, tick=ticks, record=reasons),
+    "Waiting": st.builds(Waiting, sender=ids, tick=ticks,
+                         on=st.dictionaries(ids, u64, max_size=8)),
+    "StayingOut": st.builds(StayingOut, sender=ids, tick=ticks, why=reasons),
 }
 any_message = st.one_of(*STRATEGIES.values())
 KNOWN_TYPES = (Observation, NeighbourMessage, ControlMessage, Stop, AgentReport, FaultEvent,
-               FaultCommand, Membership, Recorded)
+               FaultCommand, Membership, Recorded, Waiting, StayingOut)
 
 
 def vec(*values) -> np.ndarray:
@@ -278,6 +281,8 @@ EXAMPLES = {
     "Membership": Membership(230, {7: 229}, {12: 232}, "agent 12 rejoins at tick 232"),
     "FaultCommand": FaultCommand(62, '{"kind": "drop", "source": 5, "target": 9}'),
     "Recorded": Recorded(415),
+    "Waiting": Waiting(9, 118, {5: 250, 12: 250}),
+    "StayingOut": StayingOut(10, 356, "cannot rejoin soundly at tick 356: no neighbour ..."),
 }
 EXAMPLE_IDS = list(EXAMPLES)
 

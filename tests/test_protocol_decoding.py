@@ -97,7 +97,7 @@ def test_trailing_bytes_are_rejected(kind):
             decode(encoded + extra)
 
 
-@pytest.mark.parametrize("kind", [0, 10, 128, 255])
+@pytest.mark.parametrize("kind", [0, len(protocol.MESSAGE_TYPES) + 1, 128, 255])
 def test_unknown_message_type_is_rejected(kind):
     body = EXAMPLES["Stop"].encode()[HEADER.size:]
     with pytest.raises(ProtocolError, match="unknown message type"):
