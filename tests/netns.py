@@ -64,9 +64,12 @@ class Hosts:
                 _ip("netns", "add", name)
                 _ip("-n", name, "link", "set", "lo", "up")
                 a, b = f"{name}a", f"{name}b"
+                self._loose = a  # in the tests' namespace until it is moved
                 _ip("link", "add", a, "type", "veth", "peer", "name", b)
                 _ip("link", "set", a, "netns", self.switch)
+                self._loose = b
                 _ip("link", "set", b, "netns", name)
+                self._loose = None
                 _ip("-n", self.switch, "link", "set", a, "name", f"port{i}")
                 _ip("-n", self.switch, "link", "set", f"port{i}", "master", "br0")
                 _ip("-n", self.switch, "link", "set", f"port{i}", "up")
@@ -101,6 +104,8 @@ class Hosts:
         return self.pids_of(self.names[i])
 
     def __exit__(self, *exc) -> None:
+        if getattr(self, "_loose", None):  # a veth end made but not moved yet
+            subprocess.run(["ip", "link", "del", self._loose], capture_output=True)
         for proc in self.procs:
             if proc.poll() is None:
                 try:
@@ -128,12 +133,12 @@ class Hosts:
         done = subprocess.run(["ip", "netns", "pids", namespace], capture_output=True, text=True)
         return [int(p) for p in done.stdout.split()] if done.returncode == 0 else []
 
-    @staticmethod
-    def leftover(tag_prefix: str = "sw") -> list[str]:
-        """Namespaces of this kind that still exist (for the cleanup test)."""
+    def leftover(self) -> list[str]:
+        """The namespaces of these hosts that still exist (for the cleanup check)."""
         done = subprocess.run(["ip", "netns", "list"], capture_output=True, text=True)
+        ours = {self.switch, *self.names}
         return [line.split()[0] for line in done.stdout.splitlines()
-                if line.startswith(tag_prefix)]
+                if line.split() and line.split()[0] in ours]
 
 
 def wait_for(predicate, seconds: float, every: float = 0.1) -> bool:

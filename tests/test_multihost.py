@@ -84,7 +84,7 @@ class Swarm:
 def hosts(tmp_path):
     with netns.Hosts(HOSTS, tmp_path) as h:
         yield h
-    assert not netns.Hosts.leftover(h.switch[:-2]), "a namespace was left behind"
+    assert not h.leftover(), "a namespace was left behind"
 
 
 def _bit_equal(out: Path, reference) -> None:
@@ -124,8 +124,9 @@ def test_a_cable_pulled_for_a_second_stalls_the_run_and_leaves_it_bit_for_bit(
     stalls = v["counters"]["stalls"]
     longest = max(stalls, key=lambda st: st["seconds"])
     assert 0.8 <= longest["seconds"] <= 5.0, stalls
-    assert longest["awaited"] and set(longest["awaited"]) <= set(range(1, 17))
-    assert pulled < longest["wall_time"] < pulled + 6.0
+    # The host cut off was waited for (its four agents, or those blocked by them first).
+    assert set(longest["awaited"]) & {13, 14, 15, 16} or set(longest["awaited"]) & {11, 12}
+    assert not longest["lost"] and pulled < longest["wall_time"] < pulled + 6.0
     assert "every input came, and the run goes on" in swarm.world_log()
     assert all(code == 0 for h, code in v["exit_status"].items() if h)
 
@@ -166,11 +167,13 @@ def test_an_outage_past_the_lease_loses_the_host_once_and_it_rejoins_with_no_cas
     decisions = v["counters"]["decisions"]
     assert v["stop_reason"] == "horizon"
     losses = [d for d in decisions if d["decision"].startswith("continue")]
-    assert {a for d in losses for a in d["missing"]} == {9, 10, 11, 12}, decisions
+    lost = [a for d in losses for a in d["missing"]]
+    assert sorted(lost) == [9, 10, 11, 12], decisions  # each once
     assert {d["why"] for d in losses} == {"liveliness lost"}
     assert v["counters"]["deadline_misses"] == 0
-    back = {d["agent"]: d for d in decisions if d["decision"] == "rejoin"}
-    assert set(back) == {9, 10, 11, 12}
+    rejoins = [d for d in decisions if d["decision"] == "rejoin"]
+    assert sorted(d["agent"] for d in rejoins) == [9, 10, 11, 12], decisions  # each once
+    back = {d["agent"]: d for d in rejoins}
     assert {d["why"] for d in back.values()} == {"liveliness back"}
     out = {d["agent"]: d for d in decisions if d["decision"] == "out"}
     for i in range(9, 13):

@@ -298,7 +298,7 @@ def cmd_up(args) -> int:
 
 def host_exit_status(launch) -> int:
     """``swarm host`` without the world: 0 when every process of this host ended at the
-    world's Stop, 3 when one did not (died, or ended without it), 130 on Ctrl-C."""
+    world's Stop, 3 when one did not (died, or ended without it) or on Ctrl-C."""
     if launch.interrupted:
         return EXIT_CUT_SHORT
     return EXIT_CUT_SHORT if launch.died or not launch.agent_status else EXIT_OK

@@ -158,7 +158,8 @@ class AgentProcess:
                 # Fresh estimates from the neighbours that are in the loop: one that
                 # rejoins at this tick too waits for its own, so neither would ever send.
                 complete = self.wait(lambda tick=tick: self._complete(tick, rejoining=True),
-                                     lambda tick=tick: self._missing(tick, rejoining=True))
+                                     lambda tick=tick: self._missing(tick, rejoining=True),
+                                     blocked=lambda tick=tick: self.say_waiting(tick))
                 if complete is None:
                     if self.stop is None:
                         continue

@@ -229,7 +229,7 @@ def up(scenario_path: str, agent_ids, out: Path | str | None = None, port: int |
                     break  # the world ended before it listened: its status says why
         (out / "pids.json").write_text(json.dumps({n: p.pid for n, p in procs.items()}))
         chaos = ProcessFaults(run, endpoint if own else None, procs, commands, out, env, logs,
-                              secure, net.lease)
+                              secure, net.lease, net.zenoh_config)
         try:
             launch.memory = MemorySampler(procs) if sample_memory else None
             launch.world_status = _supervise(procs, chaos, echo, launch.memory)
@@ -303,14 +303,18 @@ def _wait_listening(endpoint: str, world: subprocess.Popen, progress: bool) -> b
     processes for two cores before it listens (they would give up connecting).
     """
     import socket
-    host, _, port = endpoint.partition("/")[2].rpartition(":")
-    family = socket.AF_INET6 if host.startswith("[") else socket.AF_INET
+    proto, _, address = endpoint.partition("/")
+    host, _, port = address.rpartition(":")
+    if proto not in ("tcp", "tls") or not port.isdigit():  # nothing a TCP probe can see:
+        time.sleep(1.0)                                    # give it a moment, then go on
+        return world.poll() is None
     began = last = time.monotonic()
     while world.poll() is None:
-        with socket.socket(family, socket.SOCK_STREAM) as probe:
-            probe.settimeout(0.2)
-            if probe.connect_ex((host.strip("[]"), int(port))) == 0:
+        try:
+            with socket.create_connection((host.strip("[]"), int(port)), timeout=0.2):
                 return True
+        except OSError:  # not listening yet (or a name that does not resolve: the
+            pass         # world then fails to listen, and exits saying so)
         if progress and time.monotonic() - last >= WORLD_LISTEN_REPORT:
             last = time.monotonic()
             _say(f"swarm up: waiting for the world to listen ({last - began:.0f} s)")
@@ -435,7 +439,8 @@ class ProcessFaults:
     """
 
     def __init__(self, run: str, endpoint: str | None, procs, commands, out: Path, env,
-                 logs, secure: Path | None = None, lease: float | None = None):
+                 logs, secure: Path | None = None, lease: float | None = None,
+                 zenoh_config: str | None = None):
         from ..core.protocol import Keys
         from .transport import Inbox, open_session
         self.procs, self.commands, self.out, self.env, self.logs = procs, commands, out, env, logs
@@ -453,7 +458,7 @@ class ProcessFaults:
         # As patient as the world's start barrier: on a loaded machine it takes a while
         # before the world listens.
         self.session = open_session("client", [endpoint], [], patience=60.0, settings=settings,
-                                    lease=lease)
+                                    lease=lease, config_file=zenoh_config)
         self.inbox = Inbox(self.session)
         self.inbox.subscribe(Keys(run).faults)
         self.connected = False  # the world's token seen: fault events can reach us

@@ -207,7 +207,8 @@ class WorldProcess:
         self.alive: set[int] = set()
         self.down: dict[int, int] = {}       # agent -> tick it went down
         self.rejoin: dict[int, int] = {}     # agent -> tick everyone waits for it again
-        self.held_out: dict[int, str] = {}   # agent -> the kill or pause it is under
+        self.rejoined: dict[int, int] = {}   # agent -> the tick it was last waited for again
+        self.held_out: dict[int, list] = {}  # agent -> the kills and pauses it is under
         self.blocked: dict[int, int] = {}    # agent -> the last tick it waited long for
         #                                      neighbours at (protocol.Waiting)
         self.last_reason = ""
@@ -278,7 +279,8 @@ class WorldProcess:
                 if failure:
                     return self.abort(failure)
             for i in [i for i, r in self.rejoin.items() if r <= k]:
-                del self.rejoin[i], self.down[i]
+                self.rejoined[i] = self.rejoin.pop(i)
+                del self.down[i]
             self.pace(k)
             t0p = time.perf_counter()
             if self.args.pace:  # --pace: tick k no sooner than k ticks of 1/pace after 0;
@@ -373,11 +375,11 @@ class WorldProcess:
         A wait longer than ``STALL`` (a link down for a while, a machine that froze) is
         reported, with the agents still awaited then: the run rode through it."""
         deadline = Deadline(self.args.deadline)
-        began, slow = time.monotonic(), None
+        began, awaited, losses = time.monotonic(), set(), len(self.counters["decisions"])
         while True:
             waiting = set(self.ids) - set(self.controls) - set(self.down)
-            if slow is None and waiting and time.monotonic() - began > STALL:
-                slow = sorted(waiting)
+            if time.monotonic() - began <= STALL:
+                awaited = set(waiting)  # who it still waited for when the wait grew long
             gone = sorted(waiting - self.alive)
             if gone:
                 failure = self.lose(gone, k, "liveliness lost")
@@ -392,14 +394,23 @@ class WorldProcess:
                     if item is None:
                         break
                     self.handle(*item, tick=k)
-                if slow is not None:
-                    self.stalled(k, time.monotonic() - began, slow)
+                if time.monotonic() - began > STALL:
+                    came = sorted(awaited - set(self.down))
+                    self.stalled(k, time.monotonic() - began, came,
+                                 lost=len(self.counters["decisions"]) > losses)
                 return None
             item = self.inbox.get(deadline.left(), self.control_keys[min(waiting)])
             if self.stop_requested:
                 return self.stop_requested
             if item is None:
                 self.counters["deadline_misses"] += 1
+                for _ in range(4 * len(self.ids) + 16):  # what came at the last moment first
+                    if (late := self.inbox.get(0.0)) is None:
+                        break
+                    self.handle(*late, tick=k)
+                waiting = set(self.ids) - set(self.controls) - set(self.down)
+                if not waiting:
+                    continue
                 # Who said it waits for its neighbours is reachable and blocked by them:
                 # lose the others; the Membership that says so releases the blocked ones,
                 # who get a deadline of their own. If everyone says so, nobody is cut off
@@ -417,12 +428,16 @@ class WorldProcess:
                 continue
             self.handle(*item, tick=k)
 
-    def stalled(self, k: int, seconds: float, slow: list[int]) -> None:
+    def stalled(self, k: int, seconds: float, came: list[int], lost: bool) -> None:
+        """Tick k's inputs took ``seconds``; those of ``came`` were awaited when the wait
+        grew long, and came (``lost``: the tick lost someone too)."""
         self.counters["stall_threshold_s"] = STALL
         self.counters.setdefault("stalls", []).append(
-            {"tick": k, "seconds": round(seconds, 3), "awaited": slow, "wall_time": time.time()})
-        self.log(f"tick {k} waited {seconds:.1f} s for the inputs of agent(s) {slow}; every "
-                 "input came, and the run goes on")
+            {"tick": k, "seconds": round(seconds, 3), "awaited": came, "lost": lost,
+             "wall_time": time.time()})
+        self.log(f"tick {k} waited {seconds:.1f} s for the inputs of agent(s) {came}"
+                 + ("; others were lost, and" if lost else "; every input came, and")
+                 + " the run goes on")
 
     def frozen(self) -> str:
         return (f"the world itself was frozen for {self.heartbeat.frozen_for():.1f} s "
@@ -465,17 +480,25 @@ class WorldProcess:
         if fault.kind not in PROCESS_KINDS:
             return None
         agent = fault.agent
+        how = "killed (SIGKILL)" if fault.kind == "kill" else "paused (SIGSTOP)"
         if phase == "start":
-            self.held_out[agent] = fault.kind
+            self.held_out.setdefault(agent, []).append(fault.kind)
             if agent in self.down:
+                if self.rejoin.pop(agent, None) is not None:  # it was coming back: not now
+                    self.announce(k, f"agent {agent} {how} by the fault schedule")
                 return None
-            how = "killed (SIGKILL)" if fault.kind == "kill" else "paused (SIGSTOP)"
             return self.lose([agent], k, f"{how} by the fault schedule")
+        under = self.held_out.get(agent, [])
+        if fault.kind in under:
+            under.remove(fault.kind)
+        if under:  # another fault still holds it out (overlapping faults on one agent)
+            return None
         self.held_out.pop(agent, None)
-        if fault.kind == "pause":
-            self.welcome_back(agent, k, "continued (SIGCONT) by the fault schedule")
-        elif agent in self.alive:  # restarted already: its token came while it was held out
-            self.welcome_back(agent, k, "its kill healed and its token is up")
+        # Back if its token is up: a paused process kept it (within the lease), a killed
+        # one's restart declared it while it was held out; else when the token comes.
+        if agent in self.alive:
+            self.welcome_back(agent, k, "continued (SIGCONT) by the fault schedule"
+                              if fault.kind == "pause" else "its kill healed and its token is up")
         return None
 
     def announce(self, k: int, reason: str) -> None:
@@ -485,8 +508,9 @@ class WorldProcess:
 
     def welcome_back(self, agent: int, tick: int, why: str) -> None:
         """A lost agent is back: everyone waits for it again from a few ticks ahead."""
-        if agent not in self.down or agent in self.rejoin or agent in self.held_out:
-            return
+        if (tick < 0 or agent not in self.down or agent in self.rejoin
+                or agent in self.held_out):
+            return  # not after the run (tick -1), nor while a fault holds it out
         at = max(tick, 0) + REJOIN_AHEAD
         self.rejoin[agent] = at
         reason = f"agent {agent} rejoins at tick {at}: {why}"
@@ -495,9 +519,12 @@ class WorldProcess:
                                            "at": at, "why": why, "wall_time": time.time()})
         self.log(reason)
 
-    def stays_out(self, agent: int, tick: int, why: str) -> None:
-        """A welcomed agent that cannot rejoin soundly: nobody waits for it any more (it
-        may say so at its rejoin tick, when it is waited for again)."""
+    def stays_out(self, agent: int, tick: int, message: protocol.StayingOut) -> None:
+        """A welcomed agent that cannot rejoin soundly at its rejoin tick: nobody waits for
+        it any more (it says so at that tick, when it may be waited for again already)."""
+        why = message.why
+        if tick < 0 or message.tick != self.rejoin.get(agent, self.rejoined.get(agent)):
+            return  # after the run, or about a rejoin other than its last
         if agent in self.down and self.rejoin.pop(agent, None) is None:
             return  # out already
         self.down.setdefault(agent, tick)
@@ -576,7 +603,7 @@ class WorldProcess:
         elif isinstance(message, protocol.Waiting):
             self.blocked[agent] = message.tick
         elif isinstance(message, protocol.StayingOut):
-            self.stays_out(agent, tick, message.why)
+            self.stays_out(agent, tick, message)
         elif isinstance(message, protocol.ControlMessage) and message.tick < tick or tick < 0:
             self.counters["late"] += 1  # an input of a tick already closed (or after the end)
             if agent in self.down and agent in self.alive and tick >= 0:
