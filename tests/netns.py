@@ -50,6 +50,7 @@ class Hosts:
         self.names = [f"{tag}h{i}" for i in range(count)]
         self.procs: list[subprocess.Popen] = []
         self._files: list = []
+        self._loose: str | None = None  # a veth end made but not moved to its namespace yet
 
     def address(self, i: int) -> str:
         return f"{SUBNET}.{i + 1}"
@@ -64,7 +65,7 @@ class Hosts:
                 _ip("netns", "add", name)
                 _ip("-n", name, "link", "set", "lo", "up")
                 a, b = f"{name}a", f"{name}b"
-                self._loose = a  # in the tests' namespace until it is moved
+                self._loose = a
                 _ip("link", "add", a, "type", "veth", "peer", "name", b)
                 _ip("link", "set", a, "netns", self.switch)
                 self._loose = b
@@ -104,7 +105,7 @@ class Hosts:
         return self.pids_of(self.names[i])
 
     def __exit__(self, *exc) -> None:
-        if getattr(self, "_loose", None):  # a veth end made but not moved yet
+        if self._loose:
             subprocess.run(["ip", "link", "del", self._loose], capture_output=True)
         for proc in self.procs:
             if proc.poll() is None:
