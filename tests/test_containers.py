@@ -82,7 +82,9 @@ def test_swarm_compose_of_the_64_robot_grid_runs_in_podman_to_its_verdict(podman
                                 stderr=subprocess.STDOUT, timeout=1200)
     finally:
         subprocess.run(["podman-compose", *project, "down", "-v"], capture_output=True)
-    log = log_file.read_text()[-4000:]
+    # What the services said, without the world's progress lines: why one of them ended.
+    log = "\n".join(line for line in log_file.read_text().splitlines()
+                    if " ticks/s" not in line and not line.startswith("podman "))[-6000:]
     verdict_file = out / "verdict.json"
     assert verdict_file.exists(), log
     v = Verdict.from_json(json.loads(verdict_file.read_text()))
@@ -93,4 +95,4 @@ def test_swarm_compose_of_the_64_robot_grid_runs_in_podman_to_its_verdict(podman
     assert v.counters["deadline_misses"] == 0
     from swarm_runtime.tools.analyze import analyze
     report = analyze(out / "recording.mcap")
-    assert report.complete and report.ok and report.ticks_recorded == v.ticks
+    assert report.complete and report.ok and report.ticks_recorded == v.ticks + 1  # 0..K

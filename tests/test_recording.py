@@ -505,3 +505,29 @@ def test_every_scene_message_is_a_foxglove_scene_update_that_shows_the_run(recor
         n += 1
     s = as_run(PAPER16)
     assert n == round(s.horizon / s.tick) + 1 and discs == n * len(read)
+
+
+def test_the_recorder_waits_for_a_live_world_that_is_still_gathering_the_agents(paper, tmp_path):
+    """Before tick 0, a world whose token is up is not 'silent': its start barrier waits
+    while 67 containers import on two cores. The recorder waits past its own silence limit
+    and ends with the world's Stop (before, it gave up after 60 s, and the run went on
+    unrecorded)."""
+    import threading
+
+    from swarm_runtime.tools.recorder import Recorder
+    _, d = paper
+    keys = protocol.Keys("gather")
+    rec = Recorder(d, Path(PAPER16).read_text(), keys, FakeSession(), tmp_path / "r.mcap", 0.2)
+    rec.inbox.queue.put(("alive", keys.world_alive, b""))
+    stop = protocol.Stop(0, "agent 9 did not declare itself", False)
+    late = threading.Timer(1.0, rec.inbox.queue.put,
+                           [("data", keys.world_control, stop.encode())])
+    late.start()
+    began = time.monotonic()
+    try:
+        rec.run()
+    finally:
+        late.cancel()
+    assert time.monotonic() - began >= 0.9  # five times its silence limit, still waiting
+    recorded = read_recording(tmp_path / "r.mcap")
+    assert [m for topic, _, m in recorded.messages if m.get("type") == "Stop"]

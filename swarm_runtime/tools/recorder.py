@@ -181,6 +181,14 @@ class Recorder:
                 break
             if item is None and not deadline.passed():
                 continue
+            if item is None and connected and self.last_tick < 0:
+                # The world is up (its token is here) and gathers the agents at its start
+                # barrier, which is patient while they keep declaring themselves (67
+                # containers importing on two cores take minutes); its Stop ends it.
+                print(f"recorder: the world is up; waiting for its start ({self.silence:g} s "
+                      "more)", file=sys.stderr, flush=True)
+                deadline = Deadline(self.silence)
+                continue
             if item is None:
                 print(f"recorder: {not_connected(self.silence)}" if not connected else
                       f"recorder: nothing arrived for {self.silence:g} s", file=sys.stderr)
