@@ -117,6 +117,18 @@ class FakeSession:
         return SimpleNamespace(declare_token=token, declare_subscriber=watch)
 
 
+def world_up_then_stop(inbox, keys, after: float):
+    """A world that is up (its token on ``inbox``) and gathers the others at its start
+    barrier, then gives up after ``after`` seconds with its Stop: the started timer (cancel
+    it) and the Stop."""
+    import threading
+    inbox.queue.put(("alive", keys.world_alive, b""))
+    stop = Stop(0, "agent 9 did not declare itself", False)
+    late = threading.Timer(after, inbox.queue.put, [("data", keys.world_control, stop.encode())])
+    late.start()
+    return late, stop
+
+
 # --- stl: what several of the test_stl*.py modules share -----------------------------
 
 FAST = settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])

@@ -16,7 +16,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from helpers import FakeSession, rogue_payloads, running_swarm
+from helpers import FakeSession, rogue_payloads, running_swarm, world_up_then_stop
 from swarm_runtime.core import design as designs
 from swarm_runtime.runtime import launcher
 from swarm_runtime.core import protocol, sim
@@ -349,17 +349,12 @@ def test_an_agent_waits_for_a_live_world_that_is_still_gathering_the_others(pape
     """Before tick 0, a world whose token is up is not 'silent': its start barrier waits
     while the others start (in compose, 17 containers each design first). The agent waits
     past its own silence limit, and ends with the world's Stop when it comes."""
-    import threading
 
     from swarm_runtime.runtime.agent import AgentProcess
     _, d = paper
     keys = protocol.Keys("gather")
     agent = AgentProcess(d, 5, keys, FakeSession(), silence=0.2)
-    agent.inbox.queue.put(("alive", keys.world_alive, b""))
-    stop = protocol.Stop(0, "agent 9 did not declare itself", False)
-    late = threading.Timer(1.0, agent.inbox.queue.put,
-                           [("data", keys.world_control, stop.encode())])
-    late.start()
+    late, stop = world_up_then_stop(agent.inbox, keys, 1.0)
     began = time.monotonic()
     try:
         assert agent.wait(lambda: agent.observations.get(0)) is None

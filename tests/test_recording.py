@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 import rtamt
 
-from helpers import FakeSession, running_swarm
+from helpers import FakeSession, running_swarm, world_up_then_stop
 from swarm_runtime.core import protocol, stl
 from swarm_runtime.tools.analyze import analyze, build_trace, load_scenario
 from swarm_runtime.tools.recording import RecordingError, read_recording
@@ -512,17 +512,11 @@ def test_the_recorder_waits_for_a_live_world_that_is_still_gathering_the_agents(
     while 67 containers import on two cores. The recorder waits past its own silence limit
     and ends with the world's Stop (before, it gave up after 60 s, and the run went on
     unrecorded)."""
-    import threading
-
     from swarm_runtime.tools.recorder import Recorder
     _, d = paper
     keys = protocol.Keys("gather")
     rec = Recorder(d, Path(PAPER16).read_text(), keys, FakeSession(), tmp_path / "r.mcap", 0.2)
-    rec.inbox.queue.put(("alive", keys.world_alive, b""))
-    stop = protocol.Stop(0, "agent 9 did not declare itself", False)
-    late = threading.Timer(1.0, rec.inbox.queue.put,
-                           [("data", keys.world_control, stop.encode())])
-    late.start()
+    late, _ = world_up_then_stop(rec.inbox, keys, 1.0)
     began = time.monotonic()
     try:
         rec.run()
