@@ -553,7 +553,13 @@ def test_the_tick_rule_at_its_edges():
     for bad in (0.0, -1e-3, math.nan):
         assert certified_timing(0.01, 0.001, bad, [5.0], 5.0) == (0.01, 0.001)
     tick, substep = certified_timing(0.01, 0.001, 1e-9, [5.0], 5.0)
-    assert 5.0 / tick == pytest.approx(MAX_TICKS) and substep == pytest.approx(tick / 10)
+    assert 5.0 / tick == pytest.approx(MAX_TICKS) and substep == tick  # 1 ms > the tick
+    # A lowered tick keeps the substep (the largest step up to it that divides the tick),
+    # not the count: 10 ms in 1 ms steps, lowered to 1/140 s, is 8 steps of 0.89 ms.
+    tick, substep = certified_timing(0.01, 0.001, 1 / 140, [5.0], 5.0)
+    assert tick == 1 / 140 and substep == pytest.approx(tick / 8) and substep <= 0.001
+    tick, substep = certified_timing(10.0, 0.001, 1 / 140, [5.0], 5.0)
+    assert substep == pytest.approx(tick / 8)
     # 5.37 (a window's end past the 5 s horizon) and 2.0031 (off the 10 ms grid) ignored:
     assert certified_timing(0.01, 0.001, 1 / 140, [5.0, 4.0, 5.37, 2.0031, 1e300],
                             5.0)[0] == 1 / 140

@@ -397,8 +397,9 @@ def times_of_record(d: Design) -> list[float]:
 def certified_timing(tick: float, substep: float, certified: float, times: list[float],
                      horizon: float) -> tuple[float, float]:
     """The scenario's tick if certified, else the largest certified tick that puts every
-    time of ``times`` (``times_of_record``) up to the horizon on a tick; the substep keeps
-    its count per tick (at least one).
+    time of ``times`` (``times_of_record``) up to the horizon on a tick; the substep is
+    kept, as the largest step of at most the written one that divides the chosen tick (the
+    world's integration error is set by the step, not by how many steps make a tick).
 
     The times on the scenario's tick grid, in ticks, have a greatest common divisor G:
     every tick g / n with g = G * tick samples them all, and the largest certified one
@@ -411,9 +412,8 @@ def certified_timing(tick: float, substep: float, certified: float, times: list[
     positive number (a hand-set rho of 0) lowers nothing: the tick check then refuses
     the design, naming the certified tick.
     """
-    per_tick = max(1, int(round(tick / substep)))
     if tick <= certified or not (math.isfinite(certified) and certified > 0):
-        return tick, tick / per_tick
+        return tick, substep
     # Times up to the horizon that lie on the scenario's grid, in its ticks (the verdict
     # finds a window's instant within 1e-9 s, so that is the grid's tolerance too).
     counts = [c for x in times if 0 < x <= horizon + 1e-9
@@ -427,4 +427,4 @@ def certified_timing(tick: float, substep: float, certified: float, times: list[
         n += 1
     n = min(n, max(1, math.floor(float(grid) * MAX_TICKS / horizon)))
     chosen = float(grid / n)
-    return chosen, chosen / per_tick
+    return chosen, chosen / max(1, math.ceil(chosen / substep - 1e-9))

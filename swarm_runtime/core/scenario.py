@@ -464,6 +464,7 @@ def _name(hint) -> str:
 
 
 MAX_TICKS = 1_000_000     # a run keeps every tick's states, estimates and bounds
+MAX_SUBSTEPS = 1_000      # world integration steps per tick (a tick is one call of the integrator)
 MAX_COMPONENTS = 64       # sines per disturbance component
 MAX_SEGMENTS = 10_000     # of a piecewise disturbance
 
@@ -495,12 +496,19 @@ def validate(s: Scenario) -> None:
         value = getattr(s, name)
         if not (value > 0 and math.isfinite(value)):
             raise ScenarioError(f"must be a finite number > 0, got {value}", name)
+    if s.tick > s.horizon:
+        raise ScenarioError(f"must not exceed the horizon ({s.horizon:g} s), got {s.tick:g} s",
+                            "tick")
     if s.substep > s.tick:
         raise ScenarioError(f"must not exceed tick={s.tick}, got {s.substep}", "substep")
     per_tick = s.tick / s.substep
     if abs(per_tick - round(per_tick)) > 1e-9 * per_tick:
         raise ScenarioError(f"must divide the tick ({s.tick:g} s) into a whole number of "
                             f"steps, got {s.substep:g} s ({per_tick:.4g} per tick)", "substep")
+    if per_tick > MAX_SUBSTEPS * (1 + 1e-9):
+        raise ScenarioError(f"{s.substep:g} s is {per_tick:,.0f} integration steps per "
+                            f"{s.tick:g} s tick; at most {MAX_SUBSTEPS:,} are taken (a longer "
+                            "substep, or a shorter tick)", "substep")
     if s.horizon / s.tick > MAX_TICKS:
         raise ScenarioError(f"horizon {s.horizon:g} s at a {s.tick:g} s tick is "
                             f"{s.horizon / s.tick:.3g} ticks; at most {MAX_TICKS:,} are run "
