@@ -252,7 +252,8 @@ class WorldProcess:
                      "--run, and in a secure run a certificate the router grants)?"
                      if not self.alive and not (self.args.recorder and self.recorder_seen)
                      else "")
-            return self.abort(f"{', '.join(missing)} did not declare themselves within "
+            themselves = "itself" if len(missing) == 1 else "themselves"
+            return self.abort(f"{', '.join(missing)} did not declare {themselves} within "
                               f"{self.args.barrier:g} s of the last that did{alone}",
                               started=False)
         self.log(f"all {len(self.ids)} agents ready; running {self.world.K} ticks of "
