@@ -90,12 +90,21 @@ def rogue_payloads(run: str) -> list[tuple[str, bytes]]:
     return out
 
 
+def key_matches(pattern: str, key: str) -> bool:
+    """Zenoh matching for the single-chunk wildcard ``*``, the only one these keys use."""
+    p, k = pattern.split("/"), key.split("/")
+    return len(p) == len(k) and all(a == "*" or a == b for a, b in zip(p, k))
+
+
 class FakeSession:
     """Enough of a zenoh session to build a process without a network; it keeps every
     key expression declared on it, by kind."""
 
     def __init__(self):
         self.declared = {"subscriber": [], "publisher": [], "token": [], "watch": []}
+
+    def zid(self) -> str:
+        return "fa4e"
 
     def declare_subscriber(self, key, handler):
         """A subscriber whose channel (for a hot key) never holds anything."""

@@ -313,18 +313,21 @@ def test_a_world_frozen_past_the_lease_ends_the_run_with_the_reason_and_no_trace
 
 
 @pytest.mark.ci
-def test_a_rogue_token_then_a_killed_agent_gives_no_unsound_rejoin(tmp_path):
-    """A second liveliness token on alive/agent/7 hides agent 7's death: the world waits
-    out the input deadline and loses 7 and the neighbours that waited for it. Before, 6
-    and 8 came back without Assumption 10 ('does NOT hold') and the swarm diverged to
-    1e6 m. Now an agent whose estimates cannot be restored stays out of the loop."""
+def test_a_rogue_token_cannot_hide_a_killed_agent(tmp_path):
+    """A second session's liveliness token for agent 7 is seen as such (tokens have keys
+    of their sessions'), and agent 7's death is seen when its own token ends, not at the
+    input deadline: before, the two tokens looked like one, the world waited out the
+    deadline and lost 7 and the neighbours that waited for it. Whoever goes back in does
+    so soundly (once, 6 and 8 came back without Assumption 10 and the swarm diverged to
+    1e6 m)."""
     out = tmp_path / "run"
     with running_swarm(str(PAPER16), out, "--json", "--deadline", "2", until_tick=40) as proc:
         where = json.loads((out / "run.json").read_text())
         pids = json.loads((out / "pids.json").read_text())
         session = open_session("client", [where["endpoint"]], [], patience=10)
         try:
-            token = session.liveliness().declare_token(protocol.Keys(where["run"]).agent_alive(7))
+            token = session.liveliness().declare_token(
+                protocol.Keys(where["run"]).agent_token(7, str(session.zid())))
             time.sleep(0.5)
             os.kill(pids["agent-7"], signal.SIGKILL)
             stdout, _ = proc.communicate(timeout=180)
@@ -336,7 +339,11 @@ def test_a_rogue_token_then_a_killed_agent_gives_no_unsound_rejoin(tmp_path):
     assert not [a for a, text in logs.items() if "does NOT hold" in text or "Traceback" in text]
     lost = {a for d in v["counters"]["decisions"] if d["decision"].startswith("continue")
             for a in d["missing"]}
-    assert 7 in lost and v["counters"]["deadline_misses"] >= 1
+    assert lost == {7} and v["counters"]["deadline_misses"] == 0
+    assert v["counters"]["extra_tokens"] == 1
+    world_log = (out / "world.log").read_text()
+    assert "agent 7 is declared by 2 sessions" in world_log
+    assert "a liveliness token of agent 7 ended while 1 other remains" in world_log
     for name, text in logs.items():
         for line in text.splitlines():
             if "rejoined at tick" in line:  # whoever went back in did so soundly

@@ -6,7 +6,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from helpers import ids
+from helpers import ids, key_matches
 from swarm_runtime.core.protocol import Keys
 
 
@@ -21,14 +21,9 @@ run_ids = st.text(
 def all_keys(keys: Keys, agents) -> list[str]:
     out = [keys.all_controls, keys.world_control, keys.world_alive, keys.all_agents_alive]
     for i in agents:
-        out += [keys.observation(i), keys.neighbour(i), keys.control(i), keys.agent_alive(i)]
+        out += [keys.observation(i), keys.neighbour(i), keys.control(i),
+                keys.agent_token(i, "0a1b")]
     return out
-
-
-def key_matches(pattern: str, key: str) -> bool:
-    """Zenoh matching for the single-chunk wildcard ``*``, the only one these keys use."""
-    p, k = pattern.split("/"), key.split("/")
-    return len(p) == len(k) and all(a == "*" or a == b for a, b in zip(p, k))
 
 
 @given(run=run_ids, agents=st.lists(ids, min_size=1, max_size=5))
@@ -53,12 +48,13 @@ def test_two_runs_share_no_key(a, b, agents):
 @given(run=run_ids, i=st.integers(1, 2**31 - 1))  # agent ids are positive (scenario.py)
 def test_agent_of_key_inverts_the_agent_keys(run, i):
     keys = Keys(run)
-    for key in (keys.neighbour(i), keys.control(i), keys.agent_alive(i)):
+    for key in (keys.neighbour(i), keys.control(i), keys.agent_token(i, "0a1b")):
         assert keys.agent_of_key(key) == i, key
     # world/obs/<i> is the world's key, spoken by the world (WORLD), not by agent i:
-    # agent_of_key documents ".../agent/<i>/..." and ".../alive/agent/<i>" only.
+    # agent_of_key documents ".../agent/<i>/..." and ".../alive/agent/<i>/<session>" only;
+    # a token on the bare ".../alive/agent/<i>" (no session) names no agent.
     for key in (keys.observation(i), keys.world_control, keys.world_alive,
-                keys.all_controls, keys.all_agents_alive):
+                keys.all_controls, keys.all_agents_alive, f"{keys.prefix}/alive/agent/{i}"):
         assert keys.agent_of_key(key) is None, key
 
 
@@ -66,7 +62,9 @@ def test_wildcards_match_the_keys_they_name():
     keys = Keys("r1")
     assert key_matches(keys.all_controls, keys.control(5))
     assert not key_matches(keys.all_controls, keys.neighbour(5))
-    assert key_matches(keys.all_agents_alive, keys.agent_alive(-3))
+    assert key_matches(keys.all_agents_alive, keys.agent_token(-3, "0a1b"))
+    assert key_matches(keys.agent_alive(3), keys.agent_token(3, "0a1b"))
+    assert not key_matches(keys.agent_alive(3), keys.agent_token(4, "0a1b"))
     assert not key_matches(keys.all_agents_alive, keys.world_alive)
 
 
@@ -76,7 +74,7 @@ def test_agent_of_key_works_for_a_run_named_like_a_key_chunk(run):
     # id) and returns None for every agent key: the world would ignore every input and
     # liveliness token, and an agent would drop every message of its neighbours.
     keys = Keys(run)
-    for key in (keys.neighbour(4), keys.control(4), keys.agent_alive(4)):
+    for key in (keys.neighbour(4), keys.control(4), keys.agent_token(4, "0a1b")):
         assert keys.agent_of_key(key) == 4, key
 
 

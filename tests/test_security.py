@@ -16,7 +16,7 @@ import pytest
 from cryptography import x509
 from cryptography.x509.oid import NameOID
 
-from helpers import FakeSession, rogue_payloads, running_swarm
+from helpers import FakeSession, key_matches, rogue_payloads, running_swarm
 from swarm_runtime.core import protocol, scenario, sim
 from swarm_runtime.runtime import design_file, security
 from swarm_runtime.runtime.certs import (CertificateError, create_authority, identities,
@@ -85,7 +85,9 @@ def test_every_process_declares_exactly_keys_its_grant_names(paper, tmp_path):
         g = grants[name]
         assert set(session.declared["subscriber"]) == set(g.subscribe), name
         assert set(session.declared["publisher"]) <= set(g.publish), name
-        assert set(session.declared["token"]) == set(g.tokens), name
+        # A token's key carries the session's id: each lies under one granted pattern.
+        assert sorted(next(p for p in g.tokens if key_matches(p, t))
+                      for t in session.declared["token"]) == sorted(g.tokens), name
         assert set(session.declared["watch"]) == set(g.watch), name
 
 
@@ -445,10 +447,11 @@ def test_an_agent_that_never_sees_the_world_says_it_is_not_connected(tmp_path):
 @pytest.mark.parametrize("rules", [True, False])
 def test_agent_3_cannot_hide_the_death_of_agent_7_behind_a_token_of_its_own(paper, tmp_path,
                                                                            rules, hub_name):
-    """Two liveliness tokens on one key look like one, and the key goes only when both
-    go: a second alive/agent/7 would hide agent 7's death from the world. With the rules,
-    agent 3 may declare only its own token, and the world sees agent 7 go; without them
-    (the control), it does not."""
+    """Agent 3 may declare only its own token: with the rules, a token it declares under
+    agent 7's id is refused, and the world hears only agent 7's; without them (the
+    control), the world hears both. Either way agent 7's own token has a key of its
+    session's, so the world sees it go when agent 7 dies (two tokens on one key would
+    look like one, and the key would go only when both went)."""
     s, _ = paper
     certs = create_authority(tmp_path / "c", identities(s.agent_ids))
     keys = protocol.Keys("tokens")
@@ -463,14 +466,16 @@ def test_agent_3_cannot_hide_the_death_of_agent_7_behind_a_token_of_its_own(pape
             "client", [endpoint], [], settings=_tls_only(certs, "world"))
         agent7 = open_session("client", [endpoint], [], settings=_tls_only(certs, "agent-7"))
         agent3 = open_session("client", [endpoint], [], settings=_tls_only(certs, "agent-3"))
-        tokens = [agent7.liveliness().declare_token(keys.agent_alive(7)),
-                  agent3.liveliness().declare_token(keys.agent_alive(7))]
+        own, foreign = (keys.agent_token(7, str(s.zid())) for s in (agent7, agent3))
+        tokens = [agent7.liveliness().declare_token(own),
+                  agent3.liveliness().declare_token(foreign)]
         inbox = Inbox(world)
         inbox.watch_liveliness(keys.all_agents_alive)
-        assert _listen(inbox, 0.5) == {("alive", keys.agent_alive(7)): 1}
+        heard = {("alive", own): 1} if rules else {("alive", own): 1, ("alive", foreign): 1}
+        assert _listen(inbox, 0.5) == heard
         agent7.close()  # agent 7 dies
         seen = _listen(inbox, 1.0)
-        assert (("gone", keys.agent_alive(7)) in seen) == rules, seen
+        assert ("gone", own) in seen and ("gone", foreign) not in seen, seen
         del tokens
         for session in {world, agent3} - {router}:
             session.close()

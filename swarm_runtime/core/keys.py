@@ -55,7 +55,14 @@ class Keys:
         return f"{self.prefix}/alive/world"
 
     def agent_alive(self, i: int) -> str:
-        return f"{self.prefix}/alive/agent/{i}"
+        """Agent i's liveliness tokens, one per session (``agent_token``): Zenoh shows two
+        tokens on one key as one, so a token of another session on agent i's key would
+        hide agent i's death; on keys of their own, each is seen to go."""
+        return f"{self.prefix}/alive/agent/{i}/*"
+
+    def agent_token(self, i: int, session: str) -> str:
+        """The liveliness token of agent i declared by the session with id ``session``."""
+        return f"{self.prefix}/alive/agent/{i}/{session}"
 
     @property
     def recorder_alive(self) -> str:
@@ -75,17 +82,18 @@ class Keys:
 
     @property
     def all_agents_alive(self) -> str:
-        return f"{self.prefix}/alive/agent/*"
+        return f"{self.prefix}/alive/agent/*/*"
 
     def agent_of_key(self, key: str) -> int | None:
-        """The agent id in ``<prefix>/agent/<i>/...`` or ``<prefix>/alive/agent/<i>``, else None."""
+        """The agent id in ``<prefix>/agent/<i>/...`` or ``<prefix>/alive/agent/<i>/<session>``,
+        else None."""
         head = self.prefix + "/"
         if not key.startswith(head):
             return None
         parts = key[len(head):].split("/")
         if parts[:1] == ["agent"] and len(parts) >= 2:
             chunk = parts[1]
-        elif parts[:2] == ["alive", "agent"] and len(parts) == 3:
+        elif parts[:2] == ["alive", "agent"] and len(parts) == 4:
             chunk = parts[2]
         else:
             return None

@@ -17,7 +17,9 @@ other)::
                                                        the world re-publishes it on world/ctl
     swarm/<run>/recorder/progress recorder -> world  Recorded (every tick up to k is on disk)
     swarm/<run>/alive/world       liveliness token of the world
-    swarm/<run>/alive/agent/<i>   liveliness token of agent i (declared after its subscriptions)
+    swarm/<run>/alive/agent/<i>/<session>
+                                  liveliness token of agent i (declared after its subscriptions),
+                                  on a key of its session's own
     swarm/<run>/alive/recorder    liveliness token of the recorder (it subscribes to every key
                                   above)
 

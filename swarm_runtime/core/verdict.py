@@ -57,7 +57,7 @@ COUNTERS: dict[str, str] = {
     "nfev": "int", "njev": "int",
     "solver_observer_clipped": "int", "solver_funnel_clipped": "int",
     "messages_sent": "int", "messages_received": "int", "rejected": "int", "late": "int",
-    "deadline_misses": "int", "decisions": "list", "faults_injected": "list",
+    "deadline_misses": "int", "extra_tokens": "int", "decisions": "list", "faults_injected": "list",
     "tick0_unix": "number", "cpu_process_s": "number", "cpu_main_thread_s": "number",
     "cpu_physics_s": "number",
     "run_seconds": "number", "timing_s": "object",

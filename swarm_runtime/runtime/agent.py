@@ -117,7 +117,8 @@ class AgentProcess:
         self.pub_neighbour = lockstep_publisher(session, keys.neighbour(agent))
         self.pub_control = lockstep_publisher(session, keys.control(agent))
         # Declared last: when the world sees it, my subscriptions are in place.
-        self.token = session.liveliness().declare_token(keys.agent_alive(agent))
+        self.token = session.liveliness().declare_token(keys.agent_token(agent,
+                                                                          str(session.zid())))
         self.received: Counter = Counter()
         self.rejected = 0
         self.observations: dict[int, protocol.Observation] = {}

@@ -205,6 +205,7 @@ class WorldProcess:
         self.fault_events = schedule_for(d.scenario).events()
         self.token = session.liveliness().declare_token(keys.world_alive)
         self.alive: set[int] = set()
+        self.tokens: dict[int, set[str]] = {i: set() for i in self.ids}  # agent -> its token keys
         self.down: dict[int, int] = {}       # agent -> tick it went down
         self.rejoin: dict[int, int] = {}     # agent -> tick everyone waits for it again
         self.rejoined: dict[int, int] = {}   # agent -> the tick it was last waited for again
@@ -217,7 +218,7 @@ class WorldProcess:
         self.reports: dict[int, protocol.AgentReport] = {}
         self.counters: dict[str, Any] = {"messages_sent": 0, "messages_received": 0,
                                          "rejected": 0, "late": 0, "deadline_misses": 0,
-                                         "decisions": []}
+                                         "extra_tokens": 0, "decisions": []}
         self.started = time.perf_counter()
         self._dropped = ThrottledLog(self.log)
         self.heartbeat = Heartbeat(lease_from(getattr(args, "lease", None)))
@@ -570,16 +571,36 @@ class WorldProcess:
         if key == self.keys.fault_commands:
             self.inject(payload, tick)
             return
-        if kind == "alive":
-            if agent in self.ids:
-                self.alive.add(agent)
-                if agent in self.down:
-                    self.welcome_back(agent, tick, "liveliness back")
+        if kind in ("alive", "gone") and agent in self.ids:
+            self.token_changed(agent, key, kind == "alive", tick)
             return
-        if kind == "gone":
-            self.alive.discard(agent)
+        if kind != "data":
             return
         self.handle_input(agent, key, payload, tick)
+
+    def token_changed(self, agent: int, key: str, alive: bool, tick: int) -> None:
+        """A liveliness token of ``agent`` appeared or ended. Each session's token has a key
+        of its own (``Keys.agent_token``), so a second session's token on the agent's id is
+        seen, and the end of either counts the agent lost: a token cannot hide a death
+        (an agent that still works is welcomed back by its next input on time)."""
+        tokens = self.tokens[agent]
+        if alive:
+            tokens.add(key)
+            if len(tokens) > 1:
+                self.counters["extra_tokens"] += 1
+                self.log(f"agent {agent} is declared by {len(tokens)} sessions "
+                         f"({', '.join(sorted(k.rsplit('/', 1)[-1] for k in tokens))}): "
+                         "it is counted lost when any of their tokens ends")
+            self.alive.add(agent)
+            if agent in self.down:
+                self.welcome_back(agent, tick, "liveliness back")
+            return
+        tokens.discard(key)
+        if tokens and agent in self.alive:
+            self.log(f"a liveliness token of agent {agent} ended while {len(tokens)} other "
+                     f"{'remains' if len(tokens) == 1 else 'remain'}: agent {agent} is "
+                     "counted lost")
+        self.alive.discard(agent)
 
     def handle_input(self, agent: int | None, key: str, payload: bytes, tick: int) -> None:
         """A message on an agent's control key: its tick-k input, or its last report."""
