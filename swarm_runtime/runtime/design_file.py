@@ -34,6 +34,7 @@ import pickle
 from pathlib import Path
 
 from ..core.errors import SwarmError
+from .files import write_atomic
 
 FORMAT = "swarm-runtime design"
 VERSION = 1
@@ -78,12 +79,11 @@ def save(d, s, path: str | Path) -> Path:
     path = Path(path)
     header = {"format": FORMAT, "version": VERSION,
               "scenario_sha256": scenario_digest(s), "code_sha256": code_digest()}
-    tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")  # writers never share one
-    with open(tmp, "wb") as f:
+
+    def write(f) -> None:
         f.write(json.dumps(header).encode() + b"\n")
         pickle.dump(d, f, protocol=pickle.HIGHEST_PROTOCOL)
-    os.replace(tmp, path)
-    return path
+    return write_atomic(path, write)
 
 
 def load(path: str | Path, s):

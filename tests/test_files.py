@@ -1,0 +1,83 @@
+"""Results written whole or not at all, and a full or read-only disk named, not a
+traceback: files.write_atomic and the world's results on a 64 KiB tmpfs."""
+
+from __future__ import annotations
+
+import errno
+import os
+import subprocess
+from pathlib import Path
+
+import pytest
+
+from helpers import FakeSession
+from swarm_runtime.core import protocol, sim
+from swarm_runtime.runtime.files import oserror_text, write_atomic
+from conftest import PAPER16
+
+
+@pytest.fixture
+def small_disk(tmp_path):
+    """A 64 KiB tmpfs (as root): the full disk of a real run, without filling this one."""
+    where = tmp_path / "disk"
+    where.mkdir()
+    if os.geteuid() != 0 or subprocess.run(["mount", "-t", "tmpfs", "-o", "size=64k", "tmpfs",
+                                            str(where)], capture_output=True).returncode:
+        pytest.skip("a tmpfs needs root and mount")
+    try:
+        yield where
+    finally:
+        subprocess.run(["umount", "-l", str(where)], check=False)
+
+
+def remount_read_only(where: Path) -> None:
+    subprocess.run(["mount", "-o", "remount,ro", str(where)], check=True)
+
+
+def test_a_write_that_fills_the_disk_leaves_the_old_file_and_no_temporary(small_disk):
+    path = small_disk / "verdict.json"
+    write_atomic(path, lambda f: f.write(b"old"))
+    with pytest.raises(OSError) as raised:
+        write_atomic(path, lambda f: f.write(os.urandom(200_000)))
+    assert raised.value.errno == errno.ENOSPC
+    assert path.read_bytes() == b"old"
+    assert sorted(p.name for p in small_disk.iterdir()) == ["verdict.json"]
+    assert oserror_text(raised.value).startswith("No space left on device")
+
+
+def test_a_read_only_disk_is_named(small_disk):
+    remount_read_only(small_disk)
+    with pytest.raises(OSError) as raised:
+        write_atomic(small_disk / "verdict.json", lambda f: f.write(b"{}"))
+    assert raised.value.errno == errno.EROFS
+    assert oserror_text(raised.value) == \
+        f"Read-only file system: {small_disk / '.verdict.json.' }{os.getpid()}.tmp"
+
+
+@pytest.mark.parametrize("disk", ["full", "read-only"])
+def test_the_world_says_which_result_it_could_not_write(paper, small_disk, capsys, disk):
+    """The case study's results over 0.5 s are over 64 KiB of arrays: on 64 KiB the
+    verdict fits and result.npz does not; read-only, neither is written. Either way the
+    world names the directory and the error and says what was kept, and leaves no file
+    that looks whole."""
+    from swarm_runtime.runtime.world import WorldProcess, build_parser
+    _, d = paper
+    result = sim.run_lockstep(d, horizon=0.5)
+    arrays = (result.X, result.X_hat, result.xi, result.U, result.rho_hat, result.e_task)
+    assert sum(a.nbytes for a in arrays) > 64 * 1024  # the test's premise
+    verdict = sim.verdict(result, d)
+    args = build_parser().parse_args(["--scenario", str(PAPER16), "--out", str(small_disk)])
+    world = WorldProcess(d, protocol.Keys("disk"), FakeSession(), args)
+    if disk == "read-only":
+        remount_read_only(small_disk)
+    assert not world.write_results(small_disk, verdict, result)
+    said = capsys.readouterr().err
+    names = sorted(p.name for p in small_disk.iterdir())
+    if disk == "full":
+        assert "No space left on device" in said and "verdict.json was written" in said
+        assert names == ["verdict.json"]
+        assert (small_disk / "verdict.json").read_text().startswith("{")
+    else:
+        assert "Read-only file system" in said and "neither verdict.json nor result.npz" in said
+        assert names == []
+    assert str(small_disk) in said and "Traceback" not in said
