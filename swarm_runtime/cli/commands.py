@@ -19,6 +19,7 @@ from .falsify import cmd_falsify
 from .report import (bench_figures, design_headline, graph_report, print_analysis, print_bench,
                      print_design, print_graph, print_run, print_verdict)
 from .status import cmd_status
+from .ros2 import cmd_export, cmd_ros2
 
 
 # --- graph ---------------------------------------------------------------------------
@@ -582,4 +583,5 @@ COMMANDS = {"graph": cmd_graph, "design": cmd_design, "sim": cmd_sim, "up": cmd_
             "bench": cmd_bench, "router": cmd_router, "analyze": cmd_analyze,
             "replay": cmd_replay, "fault": cmd_fault, "certs": cmd_certs,
             "scenario": cmd_scenario, "layout": cmd_layout,
-            "falsify": cmd_falsify, "status": cmd_status, "compose": cmd_compose}
+            "falsify": cmd_falsify, "status": cmd_status, "compose": cmd_compose,
+            "ros2": cmd_ros2, "export": cmd_export}

@@ -6,6 +6,7 @@ import argparse
 
 from .. import __version__
 from ..core.errors import SwarmError
+from .ros2 import add_parsers as add_ros2_parsers
 from ..runtime.flags import add_lease_flag, add_scheduling_flag, add_timing_flags, pace, \
     positive_float, positive_int
 
@@ -156,6 +157,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--wait", type=positive_float, default=5.0, metavar="S",
                    help="seconds to wait for the world to answer (default 5)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
+
+    add_ros2_parsers(sub)  # ros2, export
 
     p = sub.add_parser("scenario", help="generate a valid scenario file: a random swarm, or "
                                         "robots on a grid, a ring or a line")
