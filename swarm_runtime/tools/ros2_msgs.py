@@ -304,35 +304,42 @@ def _default(f: Field):
 
 def _put(out: bytearray, name: str, message: dict) -> None:
     for f in message_type(name).fields:
-        value = message.get(f.name)
-        if value is None:
-            value = _default(f)
-        if f.array is None:
-            if f.nested:
-                _put(out, f.base, value)
-            elif f.base == "string":
-                _put_string(out, value)
-            else:
-                s = _STRUCTS[f.base]
-                _pad(out, s.size)
-                out += s.pack(value)
-            continue
-        kind, bound = f.array
-        if kind == "fixed" and len(value) != bound:
-            raise ValueError(f"{name}.{f.name}: {len(value)} elements, the array holds {bound}")
-        if kind == "bounded" and len(value) > bound:
-            raise ValueError(f"{name}.{f.name}: {len(value)} elements, at most {bound}")
-        if kind != "fixed":
-            _pad(out, 4)
-            out += _COUNT.pack(len(value))
+        try:
+            _put_field(out, name, f, message.get(f.name))
+        except struct.error as exc:
+            raise ValueError(f"{name}.{f.name}: {message.get(f.name)!r} is not "
+                             f"{f.text().split()[0]} ({exc})") from None
+
+
+def _put_field(out: bytearray, name: str, f: Field, value) -> None:
+    if value is None:
+        value = _default(f)
+    if f.array is None:
         if f.nested:
-            for item in value:
-                _put(out, f.base, item)
+            _put(out, f.base, value)
         elif f.base == "string":
-            for item in value:
-                _put_string(out, item)
+            _put_string(out, value)
         else:
-            _put_primitives(out, f.base, list(value))
+            s = _STRUCTS[f.base]
+            _pad(out, s.size)
+            out += s.pack(value)
+        return
+    kind, bound = f.array
+    if kind == "fixed" and len(value) != bound:
+        raise ValueError(f"{name}.{f.name}: {len(value)} elements, the array holds {bound}")
+    if kind == "bounded" and len(value) > bound:
+        raise ValueError(f"{name}.{f.name}: {len(value)} elements, at most {bound}")
+    if kind != "fixed":
+        _pad(out, 4)
+        out += _COUNT.pack(len(value))
+    if f.nested:
+        for item in value:
+            _put(out, f.base, item)
+    elif f.base == "string":
+        for item in value:
+            _put_string(out, item)
+    else:
+        _put_primitives(out, f.base, list(value))
 
 
 def encode(name: str, message: dict) -> bytes:
