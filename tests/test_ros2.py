@@ -391,3 +391,14 @@ def test_the_live_republisher_speaks_rmw_zenoh(tmp_path):
         assert sequences == list(range(1, len(heard) + 1)), topic
     assert len(by_key[next(k for k, n in expected_keys.items() if n == POSE_ARRAY)]) > 10
     assert Path(out / "recording.mcap").exists()
+
+
+def test_the_modules_examples_hold():
+    """The docstring examples of tools/ros2_msgs.py and tools/ros2.py (the doctest run
+    covers the core only)."""
+    import doctest
+
+    from swarm_runtime.tools import ros2
+    for module in (ros2_msgs, ros2):
+        result = doctest.testmod(module, optionflags=doctest.ELLIPSIS)
+        assert result.attempted >= 1 and result.failed == 0, module.__name__

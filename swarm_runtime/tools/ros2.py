@@ -291,8 +291,8 @@ def _write_bag(stream, view: SwarmTopics, trace, log_times: dict, silent, summar
 def topic_key(domain: int, topic: str, type_name: str) -> str:
     """rmw_zenoh's key expression of a topic.
 
-    >>> topic_key(0, "/chatter", "std_msgs/msg/String")  # doctest: +ELLIPSIS
-    '0/chatter/std_msgs::msg::dds_::String_/RIHS01_df668c74...'
+    >>> topic_key(0, "/swarm/poses", "geometry_msgs/msg/PoseArray")  # doctest: +ELLIPSIS
+    '0/swarm/poses/geometry_msgs::msg::dds_::PoseArray_/RIHS01_af0cc36d190e104d...'
     """
     return f"{domain}/{topic.strip('/')}/{dds_type_name(type_name)}/{rihs01(type_name)}"
 

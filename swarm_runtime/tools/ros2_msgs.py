@@ -123,10 +123,7 @@ class Field:
     array: tuple[str, int] | None = None
     string_capacity: int = 0
     default: object = None
-
-    @property
-    def nested(self) -> bool:
-        return self.base not in _PRIMITIVES and self.base != "string"
+    nested: bool = False  # a message type, not a primitive or a string
 
     def type_id(self) -> int:
         base = ("nested" if self.nested else
@@ -185,7 +182,8 @@ def _parse_field(line: str, package: str) -> Field:
     default = None
     if rest:
         default = float(rest[0]) if base in ("float32", "float64") else int(rest[0])
-    return Field(name, base, array, capacity, default)
+    return Field(name, base, array, capacity, default,
+                 nested=base not in _PRIMITIVES and base != "string")
 
 
 @cache
@@ -302,7 +300,78 @@ def _default(f: Field):
     return [one] * f.array[1] if f.array is not None else one
 
 
+@cache
+def _flat(name: str) -> tuple[struct.Struct, tuple[Field, ...]] | None:
+    """The layout of a type made of scalars of one size only, nested or not (a Point, a
+    Pose, a ColorRGBA, a Time): packed at once after one alignment, as CDR lays it out.
+    None for any other type."""
+    leaves: list[Field] = []
+
+    def walk(t: str) -> bool:
+        for f in message_type(t).fields:
+            if f.array is not None or f.base == "string":
+                return False
+            if f.nested:
+                if not walk(f.base):
+                    return False
+            else:
+                leaves.append(f)
+        return True
+    if not walk(name) or not leaves or len({_STRUCTS[f.base].size for f in leaves}) != 1:
+        return None
+    return struct.Struct("<" + "".join(_PRIMITIVES[f.base] for f in leaves)), tuple(leaves)
+
+
+def _flat_values(name: str, message: dict, values: list) -> None:
+    for f in message_type(name).fields:
+        value = message.get(f.name)
+        if f.nested:
+            _flat_values(f.base, value or {}, values)
+        else:
+            values.append(_default(f) if value is None else value)
+
+
+@cache
+def _default_bytes(name: str, phase: int) -> bytes:
+    """The CDR of ``name`` left out (every field its default), starting ``phase`` bytes
+    past an 8-byte boundary (what its alignment depends on)."""
+    out = bytearray(CDR_HEADER + b"\0" * phase)
+    _put_fields(out, name, {})
+    return bytes(out[4 + phase:])
+
+
 def _put(out: bytearray, name: str, message: dict) -> None:
+    if not message:
+        out += _default_bytes(name, (len(out) - 4) % 8)
+        return
+    flat = _flat(name)
+    if flat is not None:
+        layout, leaves = flat
+        values: list = []
+        _flat_values(name, message, values)
+        _pad(out, layout.size // len(leaves))
+        try:
+            out += layout.pack(*values)
+        except struct.error as exc:
+            raise ValueError(f"{name}: {message!r} does not fit its fields ({exc})") from None
+        return
+    _put_fields(out, name, message)
+
+
+def _put_flat_sequence(out: bytearray, name: str, flat, items) -> None:
+    """A sequence of one flat type (``_flat``): its elements, packed at once."""
+    layout, leaves = flat
+    values: list = []
+    for item in items:
+        _flat_values(name, item, values)
+    _pad(out, layout.size // len(leaves))
+    try:
+        out += struct.pack("<" + layout.format[1:] * len(items), *values)
+    except struct.error as exc:
+        raise ValueError(f"a sequence of {name}: {exc}") from None
+
+
+def _put_fields(out: bytearray, name: str, message: dict) -> None:
     for f in message_type(name).fields:
         try:
             _put_field(out, name, f, message.get(f.name))
@@ -332,7 +401,9 @@ def _put_field(out: bytearray, name: str, f: Field, value) -> None:
     if kind != "fixed":
         _pad(out, 4)
         out += _COUNT.pack(len(value))
-    if f.nested:
+    if f.nested and value and (flat := _flat(f.base)) is not None:
+        _put_flat_sequence(out, f.base, flat, value)
+    elif f.nested:
         for item in value:
             _put(out, f.base, item)
     elif f.base == "string":
