@@ -402,3 +402,70 @@ def test_the_modules_examples_hold():
     for module in (ros2_msgs, ros2):
         result = doctest.testmod(module, optionflags=doctest.ELLIPSIS)
         assert result.attempted >= 1 and result.failed == 0, module.__name__
+
+
+def test_the_bag_draws_a_lost_agent_from_its_membership_on():
+    from swarm_runtime.tools.ros2 import _membership_at
+    silent = _membership_at([(9, {}, {7: 12}), (5, {7: 5}, {})])  # in any order
+    assert [sorted(silent(k)) for k in (4, 5, 10, 11, 12)] == [[], [7], [7], [7], []]
+
+
+class FakeRos:
+    """A ROS 2 side's session: its tokens, and what each publisher puts."""
+
+    def __init__(self):
+        from types import SimpleNamespace
+        self.tokens: list[str] = []
+        self.puts: dict[str, list[tuple[bytes, bytes]]] = defaultdict(list)
+        self.info = SimpleNamespace(zid=lambda: "1f2e")
+
+    def liveliness(self):
+        from types import SimpleNamespace
+
+        def declare_token(key):
+            self.tokens.append(key)
+            return SimpleNamespace(undeclare=lambda: None)
+        return SimpleNamespace(declare_token=declare_token)
+
+    def declare_publisher(self, key):
+        from types import SimpleNamespace
+        return SimpleNamespace(put=lambda payload, attachment: self.puts[key].append(
+            (payload, attachment)))
+
+
+def test_the_republisher_publishes_a_tick_once_every_agent_is_in(ring4):
+    """A tick goes out once every robot's state and every agent's input of it are in; a
+    lost agent's last input stands for its own."""
+    from helpers import FakeSession
+    from swarm_runtime.core import protocol
+    from swarm_runtime.tools.ros2 import Republisher
+    view, x, estimates, *_ = ring4
+    ros = FakeRos()
+    republisher = Republisher(view.design, protocol.Keys("r"), FakeSession(), ros, 3, rate=0)
+    assert ros.tokens[0] == "@ros2_lv/3/1f2e/0/0/NN/%/%/swarm" and len(ros.tokens) == 1 + 7
+
+    def diagnostics(a, tick):
+        return protocol.Diagnostics(estimates[a], {}, rho_bar=0.1 * tick, Gamma_bar=1.0,
+                                    e_task=0.0)
+    hold = protocol.Hold({}, {}, {}, {})
+    for tick in (0, 1):
+        for a in view.ids:
+            republisher._take("", protocol.Observation(a, tick, 0.01 * tick, x[a], {}))
+        for a in view.ids:
+            if tick == 1 and a == 4:
+                continue  # agent 4 is lost at tick 1
+            assert not republisher._complete(tick)
+            republisher._take("", protocol.ControlMessage(a, tick, np.zeros(3), hold,
+                                                          diagnostics(a, tick)))
+        if tick == 0:
+            assert republisher._complete(0)
+            republisher._publish(0)
+    assert not republisher._complete(1)  # agent 4's input is missing, and it is not down
+    republisher._take("", protocol.Membership(1, {4: 1}, {}, "agent 4 lost"))
+    assert republisher._complete(1)
+    republisher._publish(1)
+    task_key = topic_key(3, task_topic(4), FLOAT64_ARRAY)
+    values = [JAZZY.deserialize_cdr(p, FLOAT64_ARRAY).data[0] for p, _ in ros.puts[task_key]]
+    assert values == [0.0, 0.0]  # agent 4's tick-0 input stood for its tick 1
+    assert [parse_attachment(a)[0] for _, a in ros.puts[task_key]] == [1, 2]
+    assert republisher.published == 2 and not republisher.states
