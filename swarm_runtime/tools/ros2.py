@@ -60,6 +60,7 @@ TEXT_HEIGHT = 0.15   # [m] of a robot's label
 SPHERE, CYLINDER, LINE_STRIP, LINE_LIST, TEXT_VIEW_FACING = 2, 3, 4, 5, 9
 DELETEALL = 3
 MAX_DOMAIN = 232     # the largest ROS_DOMAIN_ID that ROS 2 documents
+DRAIN = 1.0          # [s] heard after the world's token goes, for its Stop
 
 
 def task_topic(agent: int) -> str:
@@ -403,6 +404,7 @@ class Republisher:
         from ..runtime.transport import Deadline
         deadline = Deadline(wait)
         pending: int | None = None  # the newest complete tick not yet published
+        gone = False  # the world's token went: what is in flight, for DRAIN seconds
         while True:
             item = self.inbox.get(min(deadline.left(), 0.2))
             if item is None:
@@ -411,13 +413,17 @@ class Republisher:
                 continue
             kind, key, payload = item
             if kind == "alive":
-                self.world_seen = True
+                self.world_seen, gone = True, False
                 deadline = Deadline(silence)
             if kind == "gone":
-                break
+                # Its token and its last messages take different paths: its Stop may
+                # still be on the way.
+                deadline, gone = Deadline(DRAIN), True
+                continue
             if kind != "data":
                 continue
-            deadline = Deadline(silence)
+            if not gone:
+                deadline = Deadline(silence)
             try:
                 message = protocol.decode(payload)
             except protocol.ProtocolError:
