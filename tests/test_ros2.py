@@ -217,6 +217,8 @@ def test_ros2_refuses_a_bad_domain_and_an_unknown_run(tmp_path, capsys):
     with pytest.raises(SystemExit):
         cli.main(["ros2", "--run", "x", "--domain", "300"])
     assert "0..232" in capsys.readouterr().err
+    assert cli.main(["ros2", "--run", "x", "--rate", "-1"]) == 2
+    assert "--rate -1: expected 0 (every tick) or a positive rate" in capsys.readouterr().err
     code = cli.main(["ros2", "--run", "nowhere", "--runs", str(tmp_path),
                      "--world", "tcp/127.0.0.1:1"])
     # A run id given an endpoint is tried there; with no run folder, no scenario to show.

@@ -135,6 +135,12 @@ def cmd_ros2(args) -> int:
     try:
         connect = args.connect if args.connect is not None else (
             [] if args.mode == "router" and args.listen else [ROS_ROUTER])
+        # A client does not open without its router; a peer opens and keeps trying.
+        for endpoint in connect if args.mode == "peer" else ():
+            if not listening(endpoint):
+                print(f"swarm ros2: nothing listens on {endpoint} yet (rmw_zenoh's router: ros2 "
+                      "run rmw_zenoh_cpp rmw_zenohd); it is joined once it is up",
+                      file=sys.stderr)
         try:
             ros = open_session(args.mode, connect, args.listen, patience=args.wait)
         except ConnectError as exc:
