@@ -166,7 +166,9 @@ def _republish(args, d, keys, swarm, ros) -> int:
         republisher.run(args.wait, SILENCE)
     finally:
         republisher.close()
-    ticks = f"{republisher.published} ticks republished"
+    ticks = f"{republisher.published} ticks republished" + (
+        f", {republisher.left_out} left out (more than the rate allows)"
+        if republisher.left_out else "")
     if not republisher.world_seen:
         print(f"swarm ros2: run {args.run!r}: no world of the run answered within "
               f"{args.wait:g} s", file=sys.stderr)

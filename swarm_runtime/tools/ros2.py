@@ -36,6 +36,7 @@ import math
 import os
 import struct
 import time
+from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -61,6 +62,7 @@ SPHERE, CYLINDER, LINE_STRIP, LINE_LIST, TEXT_VIEW_FACING = 2, 3, 4, 5, 9
 DELETEALL = 3
 MAX_DOMAIN = 232     # the largest ROS_DOMAIN_ID that ROS 2 documents
 DRAIN = 1.0          # [s] heard after the world's token goes, for its Stop
+BACKLOG = 1.0        # [s] of ticks at the rate that the live view may run behind
 
 
 def task_topic(agent: int) -> str:
@@ -363,8 +365,9 @@ class Republisher:
     keys (the world's observations and control, the agents' inputs), and publishes on the
     ROS 2 side's session (``ros``): a node ``/swarm`` with one publisher per topic of
     ``SwarmTopics``. A tick is published once every agent's state and input of it are in
-    (a lost agent's last input stands for it), at most ``rate`` ticks per second of wall
-    time (0: every tick): a run faster than that shows its newest tick, never a backlog.
+    (a lost agent's last input stands for it); the ticks go out in order, at most ``rate``
+    per second of wall time (0: every tick, at once): a run faster than that is shown at
+    most ``BACKLOG`` seconds behind, the oldest ticks left out.
     Publishers drop under congestion (Zenoh's default): a slow ROS 2 subscriber never
     holds up the run, nor this process.
     """
@@ -393,6 +396,7 @@ class Republisher:
         self.down: set[int] = set()
         self.back: dict[int, int] = {}
         self.published = 0
+        self.left_out = 0  # complete ticks not published: more than BACKLOG behind
         self.last_published = -math.inf
         self.world_seen = False
         self.stop_reason: str | None = None
@@ -403,10 +407,22 @@ class Republisher:
         from ..core import protocol
         from ..runtime.transport import Deadline
         deadline = Deadline(wait)
-        pending: int | None = None  # the newest complete tick not yet published
+        ready: deque[int] = deque()  # complete ticks not yet published, oldest first
+        newest = -1                  # the newest tick that was complete
+        backlog = max(1, int(self.rate * BACKLOG))
         gone = False  # the world's token went: what is in flight, for DRAIN seconds
         while True:
-            item = self.inbox.get(min(deadline.left(), 0.2))
+            # The ticks go out in order at the rate, also when nothing else comes: the
+            # world runs in bursts (as far ahead of the recorder as it may), which the
+            # queue evens out; past BACKLOG seconds behind, the oldest are left out.
+            wait_for = min(deadline.left(), 0.2)
+            while ready:
+                due = self.last_published + (1 / self.rate if self.rate else 0)
+                if time.monotonic() < due:
+                    wait_for = min(wait_for, due - time.monotonic())
+                    break
+                self._publish(ready.popleft())
+            item = self.inbox.get(max(wait_for, 0.0))
             if item is None:
                 if deadline.passed():
                     break
@@ -432,13 +448,15 @@ class Republisher:
             if isinstance(message, protocol.Stop):
                 self.stop_reason = message.reason
                 break
-            if tick is not None and self._complete(tick):
-                pending = tick if pending is None else max(pending, tick)
-                if time.monotonic() - self.last_published >= (1 / self.rate if self.rate else 0):
-                    self._publish(pending)
-                    pending = None
-        if pending is not None:
-            self._publish(pending)
+            if tick is not None and tick > newest and self._complete(tick):
+                newest = tick
+                ready.append(tick)
+                while len(ready) > backlog and self.rate:
+                    ready.popleft()
+                    self.left_out += 1
+        if ready:  # the run's last state, at once
+            self.left_out += len(ready) - 1
+            self._publish(ready[-1])
 
     def _take(self, key: str, message) -> int | None:
         from ..core import protocol
