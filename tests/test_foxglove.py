@@ -1,5 +1,6 @@
 """The live Foxglove view (``swarm up --foxglove PORT``): a WebSocket client of the Foxglove
-protocol sees the recording's channels, and the messages it gets are the recorded ones."""
+protocol sees the recording's channels, with their encodings (Foxglove's protobuf, the
+swarm's JSON), and the messages it gets are the recorded ones."""
 
 from __future__ import annotations
 
@@ -58,23 +59,31 @@ def test_a_foxglove_client_gets_the_recorded_channels_and_messages_live(tmp_path
                 else:  # opcode 1: message data, subscription id, log time, payload
                     opcode, sid, log_time = struct.unpack_from("<BIQ", frame)
                     assert opcode == 1
-                    got[subscribed[sid]].append((log_time, json.loads(frame[13:])))
+                    got[subscribed[sid]].append((log_time, bytes(frame[13:])))
         assert proc.wait(timeout=120) in (0, 1)  # a 1 s horizon reaches no task window
     finally:
         if proc.poll() is None:
             proc.kill()
     poses = advertised["/world/poses"]
-    assert poses["schemaName"] == "foxglove.PosesInFrame" and poses["encoding"] == "json"
+    assert poses["schemaName"] == "foxglove.PosesInFrame" and poses["encoding"] == "protobuf"
+    assert poses["schemaEncoding"] == "protobuf"
+    assert advertised["/world/scene"]["schemaName"] == "foxglove.SceneUpdate"
+    assert advertised["/tf"]["schemaName"] == "foxglove.FrameTransforms"
     assert advertised["/derived/task/2"]["schemaName"] == "swarm.TaskFunnel"
+    assert advertised["/derived/task/2"]["encoding"] == "json"
     assert {f"/world/obs/{i}" for i in range(1, 17)} <= set(advertised)
     assert all(len(v) >= 20 for v in got.values())
-    # Live is what is recorded: the same message at the same (simulation) time.
-    recorded = {(topic, t): m for topic, t, m in read_recording(out / "recording.mcap").messages}
-    for topic, messages in got.items():
-        for log_time, message in messages:
-            assert recorded[(topic, log_time)] == message
-    assert all(m["timestamp"]["sec"] * 10**9 + m["timestamp"]["nsec"] == t
-               for t, m in got["/world/poses"])
+    # Live is what is recorded: the same message at the same (wall-clock) time, which the
+    # reader gives back as simulation time.
+    rec = read_recording(out / "recording.mcap")
+    start = int(rec.metadata["start"]["unix_ns"])
+    recorded = {(topic, t): m for topic, t, m in rec.messages}
+    for log_time, data in got["/derived/task/2"]:
+        assert recorded[("/derived/task/2", log_time - start)] == json.loads(data)
+    for log_time, data in got["/world/poses"]:
+        message = recorded[("/world/poses", log_time - start)]
+        assert message.SerializeToString() == data
+        assert message.timestamp.ToNanoseconds() == log_time
 
 
 def test_foxglove_needs_the_recorder_and_a_free_port():

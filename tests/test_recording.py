@@ -101,81 +101,254 @@ def test_every_message_sent_is_in_the_recording(recording, recorded, paper):
                                   if k.startswith(("/world/obs", "/world/ctl", "/agent/"))}
 
 
-def test_the_recording_describes_itself(recorded):
+def test_the_recording_describes_itself(recording, recorded):
+    import socket
     rec = recorded
     s = load_scenario(rec)
     assert s.name == "paper16" and len(s.agents) == 16
     design = json.loads(rec.metadata["design"]["json"])
     assert design["ok"] and len(design["observer"]) == 90
+    # When, where and how it was recorded: the recorder started within the run.
+    start = rec.metadata["start"]
+    written = recording[1].stat().st_mtime_ns
+    assert 0 < written - int(start["unix_ns"]) < 600 * 10**9
+    assert start["host"] == socket.gethostname()
+    assert "tools.recorder" in start["command"] and "--scenario" in start["command"]
 
 
 def test_the_recording_is_chunked_compressed_indexed_and_typed(recording):
     """Foxglove seeks in it: chunks, zstd, message indexes and a summary; every message has
-    the schema of its type, validates against it, and is published no later than logged."""
+    the schema of its type: a swarm message validates against its JSON schema, a view's
+    message is Foxglove's own in protobuf (decoded by mcap-protobuf-support's decoder); it
+    is published when logged, at the wall-clock start plus its simulation time."""
     import fastjsonschema
+    from mcap.decoder import DecoderFactory as McapDecoderFactory
     from mcap.reader import make_reader
+    from mcap_protobuf.decoder import DecoderFactory
+
+    class JsonDecoder(McapDecoderFactory):
+        def decoder_for(self, message_encoding, schema):
+            return json.loads if message_encoding == "json" else None
     _, path = recording
+    s = as_run(PAPER16)
     with open(path, "rb") as f:
-        reader = make_reader(f)
+        reader = make_reader(f, decoder_factories=[DecoderFactory(), JsonDecoder()])
         summary = reader.get_summary()
         chunks = summary.chunk_indexes
         assert len(chunks) > 10 and {c.compression for c in chunks} == {"zstd"}
         compressed = sum(c.compressed_size for c in chunks)
         uncompressed = sum(c.uncompressed_size for c in chunks)
         assert uncompressed >= 3 * compressed, (compressed, uncompressed)
+        (start,) = [int(m.metadata["unix_ns"]) for m in reader.iter_metadata()
+                    if m.name == "start"]
         # Compiled validators: the 100 000 messages in a few seconds (jsonschema took 20 s).
         validators = {sid: fastjsonschema.compile(json.loads(sc.data))
-                      for sid, sc in summary.schemas.items()}
-        seen_types, count = set(), 0
-        for schema, channel, message in reader.iter_messages():
-            data = json.loads(message.data)
-            validators[schema.id](data)  # raises JsonSchemaValueException
-            assert message.publish_time <= message.log_time
-            if "type" in data and not channel.topic.startswith(("/derived", "/recorder")):
-                assert schema.name == f"swarm.{data['type']}", channel.topic
-                seen_types.add(data["type"])
+                      for sid, sc in summary.schemas.items() if sc.encoding == "jsonschema"}
+        seen_types, foxglove, count = set(), Counter(), 0
+        for schema, channel, message, decoded in reader.iter_decoded_messages():
+            assert message.publish_time == message.log_time
+            t = message.log_time - start  # the simulation time
+            if channel.message_encoding == "protobuf":
+                assert schema.encoding == "protobuf" and schema.name.startswith("foxglove.")
+                stamps = ([tf.timestamp for tf in decoded.transforms]
+                          if schema.name == "foxglove.FrameTransforms" else
+                          [e.timestamp for e in decoded.entities]
+                          if schema.name == "foxglove.SceneUpdate" else [decoded.timestamp])
+                assert {ts.ToNanoseconds() for ts in stamps} == {message.log_time}
+                foxglove[schema.name, channel.topic.startswith("/robots/")] += 1
+            else:
+                data = decoded
+                validators[schema.id](data)  # raises JsonSchemaValueException
+                if data.get("type") == "Observation":
+                    assert t == round(data["t"] * 1e9)
+                elif "tick" in data and "t" not in data:
+                    assert t == round(data["tick"] * s.tick * 1e9), channel.topic
+                if "type" in data and not channel.topic.startswith(("/derived", "/recorder")):
+                    assert schema.name == f"swarm.{data['type']}", channel.topic
+                    seen_types.add(data["type"])
             count += 1
         assert count == summary.statistics.message_count
-        poses = list(reader.iter_messages(topics=["/world/poses"]))
     assert {"Observation", "NeighbourMessage", "ControlMessage", "Stop",
             "AgentReport"} <= seen_types
-    s = as_run(PAPER16)
-    assert len(poses) == round(s.horizon / s.tick) + 1
+    K1 = round(s.horizon / s.tick) + 1
+    assert foxglove == {("foxglove.PosesInFrame", False): K1, ("foxglove.SceneUpdate", False): K1,
+                        ("foxglove.FrameTransforms", False): K1,
+                        ("foxglove.PointCloud", True): 16 * K1}
 
 
-def test_every_pose_message_is_a_foxglove_poses_in_frame(recorded):
-    """Each /world/poses message, built as the Foxglove SDK's own PosesInFrame (which
-    refuses unknown fields and wrong types), encodes with Foxglove's schema."""
-    import foxglove.messages as fox
+def test_log_times_are_wall_clock_and_the_reader_gives_simulation_time(tmp_path):
+    """The file holds start + t; read_recording and recorded_until give t back, from a
+    finished file (its summary) and from one cut short (read as a stream), and the
+    ``start`` metadata and the header say when, where, how and by what it was written."""
+    import datetime
+    import socket
+
+    import numpy as np
+    from mcap.reader import make_reader
+
+    from swarm_runtime import __version__
+    from swarm_runtime.tools.recorder import message_json
+    from swarm_runtime.tools.recording import (RecordingWriter, message_schema_name,
+                                               recorded_until)
+    start, dt = 1_798_125_194_123_456_789, 0.01  # 2026-12-24T15:13:14.123456789Z
+    path = tmp_path / "r.mcap"
+    w = RecordingWriter(path, start_ns=start, command=["swarm", "up", "a b.toml"])
+    w.metadata("scenario", {"toml": "", "name": "x", "run": "r"})
+    for k in range(50):
+        m = protocol.Observation(1, k, k * dt, np.zeros(2), {})
+        w.write("/world/obs/1", message_schema_name(m), message_json(m), round(k * dt * 1e9))
+        if k % 10 == 9:
+            w.flush()
+            if k == 29:
+                cut = w.file.tell() + 10  # inside the next chunk
+    w.close()
+    with open(path, "rb") as f:
+        reader = make_reader(f)
+        assert reader.get_header().library == f"swarm-runtime {__version__}"
+        logged = [m.log_time for _, _, m in reader.iter_messages()]
+        (meta,) = [m.metadata for m in reader.iter_metadata() if m.name == "start"]
+    assert logged == [start + round(k * dt * 1e9) for k in range(50)]
+    assert meta == {"unix_ns": str(start), "utc": "2026-12-24T15:13:14.123456789Z",
+                    "command": "swarm up 'a b.toml'", "host": socket.gethostname()}
+    utc = datetime.datetime.fromisoformat(meta["utc"][:19]).replace(tzinfo=datetime.UTC)
+    assert int(utc.timestamp()) * 10**9 + int(meta["utc"][20:29]) == start
+    rec = read_recording(path)
+    assert [(t, m["tick"]) for _, t, m in rec.messages] == \
+        [(round(k * dt * 1e9), k) for k in range(50)]
+    assert recorded_until(path) == (49 * dt, "")
+    broken = tmp_path / "cut.mcap"
+    broken.write_bytes(path.read_bytes()[:cut])
+    last, note = recorded_until(broken)
+    assert last == pytest.approx(29 * dt, abs=1e-12) and note
+    rec = read_recording(broken)
+    assert not rec.complete and rec.messages[-1][1] == round(29 * dt * 1e9)
+    assert "at t = 0.290 s" in rec.end_note
+
+
+def test_a_recording_without_start_metadata_keeps_its_log_times(tmp_path):
+    """Recordings from before the ``start`` metadata logged simulation time: read as is."""
+    from mcap.writer import Writer
+
+    from swarm_runtime.tools.recording import recorded_until
+    path = tmp_path / "old.mcap"
+    with open(path, "wb") as f:
+        w = Writer(f)
+        w.start()
+        w.add_metadata("scenario", {"toml": "", "name": "x", "run": "r"})
+        channel = w.register_channel("/world/ctl", "json", w.register_schema("s", "jsonschema",
+                                                                             b"{}"))
+        w.add_message(channel, log_time=500_000_000, publish_time=500_000_000,
+                      data=b'{"type": "Stop"}')
+        w.finish()
+    assert read_recording(path).messages == [("/world/ctl", 500_000_000, {"type": "Stop"})]
+    assert recorded_until(path) == (0.5, "")
+
+
+def test_a_start_metadata_without_a_time_is_named(tmp_path):
+    from mcap.writer import Writer
+    path = tmp_path / "bad.mcap"
+    with open(path, "wb") as f:
+        w = Writer(f)
+        w.start()
+        w.add_metadata("start", {"unix_ns": "yesterday"})
+        w.add_metadata("scenario", {"toml": ""})
+        w.finish()
+    with pytest.raises(RecordingError, match="bad.mcap: its 'start' metadata has no time"):
+        read_recording(path)
+
+
+def _states_by_tick(rec) -> dict[int, dict[int, list[float]]]:
+    """Tick -> agent -> its true state, from the recorded Observations."""
+    states: dict[int, dict[int, list[float]]] = {}
+    for _, _, m in rec.messages:
+        if isinstance(m, dict) and m.get("type") == "Observation":
+            states.setdefault(m["tick"], {})[m["agent"]] = m["own"]
+    return states
+
+
+def test_every_robot_message_puts_each_robot_where_its_observation_does(recorded):
+    """/world/poses (PosesInFrame), /tf (FrameTransforms: robot_<i> in world) and
+    /robots/<i> (a PointCloud of one point), at each tick k: the reader's time is k * tick,
+    as before, the message's stamp the wall-clock start plus that, and the robots stand
+    where the world observed them."""
+    import struct
     rec = recorded
-    n = 0
-    for topic, log_time, m in rec.messages:
-        if topic != "/world/poses":
+    s = as_run(PAPER16)
+    start = int(rec.metadata["start"]["unix_ns"])
+    states = _states_by_tick(rec)
+    seen: Counter = Counter()
+    for topic, t, m in rec.messages:
+        if topic not in ("/world/poses", "/tf") and not topic.startswith("/robots/"):
             continue
-        assert m["timestamp"]["sec"] * 10**9 + m["timestamp"]["nsec"] == log_time
-        poses = [fox.Pose(position=fox.Vector3(**p["position"]),
-                          orientation=fox.Quaternion(**p["orientation"])) for p in m["poses"]]
-        message = fox.PosesInFrame(timestamp=fox.Timestamp(**m["timestamp"]),
-                                   frame_id=m["frame_id"], poses=poses)
-        assert len(poses) == 16 and message.encode()
-        n += 1
-    assert n == round(as_run(PAPER16).horizon / as_run(PAPER16).tick) + 1
+        tick = round(t / 1e9 / s.tick)
+        assert t == round(tick * s.tick * 1e9), (topic, t)
+        x = states[tick]
+        if topic == "/world/poses":
+            assert m.timestamp.ToNanoseconds() == start + t and m.frame_id == "world"
+            got = [(p.position.x, p.position.y, p.orientation.z, p.orientation.w)
+                   for p in m.poses]
+            headings = {a: x[a][2] if len(x[a]) > 2 else 0.0 for a in s.agent_ids}
+            assert got == [(x[a][0], x[a][1], math.sin(headings[a] / 2),
+                            math.cos(headings[a] / 2)) for a in s.agent_ids]
+        elif topic == "/tf":
+            assert [(tf.parent_frame_id, tf.child_frame_id) for tf in m.transforms] == \
+                [("world", f"robot_{a}") for a in s.agent_ids]
+            assert all(tf.timestamp.ToNanoseconds() == start + t for tf in m.transforms)
+            assert [(tf.translation.x, tf.translation.y) for tf in m.transforms] == \
+                [(x[a][0], x[a][1]) for a in s.agent_ids]
+        else:
+            a = int(topic.rsplit("/", 1)[1])
+            assert m.timestamp.ToNanoseconds() == start + t and m.point_stride == 12
+            assert [(f.name, f.offset) for f in m.fields] == [("x", 0), ("y", 4), ("z", 8)]
+            assert struct.unpack("<fff", m.data) == pytest.approx((x[a][0], x[a][1], 0.0),
+                                                                    rel=1e-6)
+        seen[topic] += 1
+    K1 = round(s.horizon / s.tick) + 1
+    assert seen == {"/world/poses": K1, "/tf": K1, **{f"/robots/{a}": K1 for a in s.agent_ids}}
 
 
-def test_rerun_imports_the_messages_of_the_recording(recording, tmp_path):
-    """Rerun's MCAP importer (``rerun mcap convert``) reads every /world/poses message."""
+def _rrd_columns(rrd: Path, entity: str, column: str) -> tuple[list, list[int]]:
+    """(the values of ``column``, its rows' message_log_time [ns]) over the temporal chunks
+    of ``entity`` in an .rrd file."""
+    from rerun.chunk import RrdReader
+    values, times = [], []
+    for chunk in RrdReader(rrd).stream():
+        if chunk.entity_path != entity or chunk.is_static:
+            continue
+        batch = chunk.to_record_batch()
+        if column in batch.schema.names:
+            values += batch.column(column).to_pylist()
+            times += batch.column("message_log_time").cast("int64").to_pylist()
+    return values, times
+
+
+def test_rerun_imports_the_robots_as_entities(recording, recorded, tmp_path):
+    """Rerun's MCAP importer (``rerun mcap convert``) turns each robot's /robots/<i> into a
+    Points3D entity where the robot is, /tf into Transform3D (robot_<i> in world) and
+    /world/poses into InstancePoses3D, on the recording's wall-clock log times."""
     _, path = recording
     rerun = Path(sys.executable).parent / "rerun"
     rrd = tmp_path / "imported.rrd"
     env = dict(os.environ, RERUN_ANALYTICS="0")
     subprocess.run([str(rerun), "mcap", "convert", str(path), "-o", str(rrd)], check=True,
                    capture_output=True, env=env, timeout=300)
-    printed = subprocess.run([str(rerun), "rrd", "print", str(rrd)], check=True,
-                             capture_output=True, text=True, env=env, timeout=300).stdout
-    rows = sum(int(line.split(" with ")[1].split()[0]) for line in printed.splitlines()
-               if " - /world/poses - " in line and "McapMessage:data" in line)
     s = as_run(PAPER16)
-    assert rows == round(s.horizon / s.tick) + 1
+    K1 = round(s.horizon / s.tick) + 1
+    start = int(recorded.metadata["start"]["unix_ns"])
+    states = _states_by_tick(recorded)
+    for a in s.agent_ids:
+        points, times = _rrd_columns(rrd, f"/robots/{a}", "Points3D:positions")
+        assert len(points) == K1, a
+        for (point,), t in zip(points, times):
+            tick = round((t - start) / 1e9 / s.tick)
+            assert point == pytest.approx([*states[tick][a][:2], 0.0], rel=1e-6), (a, tick)
+    frames, times = _rrd_columns(rrd, "/tf", "Transform3D:child_frame")
+    assert len(frames) == K1 * 16 and {f for (f,) in frames} == {f"robot_{a}" for a in s.agent_ids}
+    assert min(times) == start  # tick 0: the run's date, not 1970
+    parents, _ = _rrd_columns(rrd, "/tf", "Transform3D:parent_frame")
+    assert {f for (f,) in parents} == {"world"}
+    poses, _ = _rrd_columns(rrd, "/world/poses", "InstancePoses3D:translations")
+    assert len(poses) == K1 and all(len(p) == 16 for p in poses)
 
 
 def rtamt_text(psi) -> tuple[str, set[str]]:
@@ -454,54 +627,40 @@ def test_every_topic_and_field_of_the_foxglove_layout_is_in_the_recording(record
         assert isinstance(last[topic][field], (int, float)), value
 
 
-def _foxglove(name: str, value):
-    """A /world/scene JSON value as the Foxglove SDK's own message (whose constructors refuse
-    unknown fields and wrong types), by the field's name in Foxglove's schemas."""
-    import foxglove.messages as fox
-    types = {"timestamp": fox.Timestamp, "lifetime": fox.Duration, "pose": fox.Pose,
-             "position": fox.Vector3, "orientation": fox.Quaternion, "size": fox.Vector3,
-             "color": fox.Color, "points": fox.Point3, "spheres": fox.SpherePrimitive,
-             "cylinders": fox.CylinderPrimitive, "lines": fox.LinePrimitive,
-             "texts": fox.TextPrimitive, "entities": fox.SceneEntity}
-    if isinstance(value, list):
-        return [_foxglove(name, v) for v in value]
-    if name == "type":  # LinePrimitive.type, an enum of Foxglove's schema
-        kinds = {0: fox.LinePrimitiveLineType.LineStrip, 1: fox.LinePrimitiveLineType.LineLoop,
-                 2: fox.LinePrimitiveLineType.LineList}
-        return kinds[value]
-    if not isinstance(value, dict):
-        return value
-    return types[name](**{k: _foxglove(k, v) for k, v in value.items()})
-
-
 def test_every_scene_message_is_a_foxglove_scene_update_that_shows_the_run(recorded, paper):
-    """Each /world/scene message builds as the Foxglove SDK's SceneUpdate and encodes; its
-    robots stand where the poses put them, and every uncertainty disc holds the robot it
-    bounds (the observer's bound held in this run)."""
-    import foxglove.messages as fox
+    """Each /world/scene message is Foxglove's SceneUpdate (protobuf); its robots stand
+    where the poses put them, its links join them, and every uncertainty disc holds the
+    robot it bounds (the observer's bound held in this run)."""
     rec = recorded
     _, d = paper
     read = {f"x^{i}_{j}": (i, j) for (i, j), b in d.bounds.items() if b.used_by}
+    start = int(rec.metadata["start"]["unix_ns"])
     poses = {log_time: m for topic, log_time, m in rec.messages if topic == "/world/poses"}
     n = discs = 0
     for topic, log_time, m in rec.messages:
         if topic != "/world/scene":
             continue
-        message = fox.SceneUpdate(deletions=[], entities=_foxglove("entities", m["entities"]))
-        assert message.encode()
-        entities = {e["id"]: e for e in m["entities"]}
+        assert type(m).DESCRIPTOR.full_name == "foxglove.SceneUpdate" and not m.deletions
+        entities = {e.id: e for e in m.entities}
         assert set(entities) == {"robots", "links", "targets"} | set(read)
-        pose = poses[log_time]["poses"]
-        spheres = entities["robots"]["spheres"]
-        assert [(s["pose"]["position"]["x"], s["pose"]["position"]["y"]) for s in spheres] == \
-               [(p["position"]["x"], p["position"]["y"]) for p in pose]
-        where = {a: pose[k]["position"] for k, a in enumerate(d.scenario.agent_ids)}
+        assert all(e.frame_id == "world" and e.timestamp.ToNanoseconds() == start + log_time
+                   for e in m.entities)
+        pose = poses[log_time].poses
+        spheres = entities["robots"].spheres
+        assert [(sp.pose.position.x, sp.pose.position.y) for sp in spheres] == \
+               [(p.position.x, p.position.y) for p in pose]
+        assert [t.text for t in entities["robots"].texts] == \
+               [str(a) for a in d.scenario.agent_ids]
+        robots = {(p.position.x, p.position.y) for p in pose}
+        (grey, *_) = entities["links"].lines
+        assert grey.type == 2 and {(q.x, q.y) for q in grey.points} <= robots  # LINE_LIST
+        where = {a: pose[k].position for k, a in enumerate(d.scenario.agent_ids)}
         for name, (_, j) in read.items():
-            disc = entities[name]["cylinders"][0]
-            c, r = disc["pose"]["position"], disc["size"]["x"] / 2
-            assert math.hypot(c["x"] - where[j]["x"], c["y"] - where[j]["y"]) <= r, (name, log_time)
+            (disc,) = entities[name].cylinders
+            c, r = disc.pose.position, disc.size.x / 2
+            assert math.hypot(c.x - where[j].x, c.y - where[j].y) <= r, (name, log_time)
             discs += 1
-        assert len(entities["targets"]["cylinders"]) >= 1
+        assert len(entities["targets"].cylinders) >= 1
         n += 1
     s = as_run(PAPER16)
     assert n == round(s.horizon / s.tick) + 1 and discs == n * len(read)
@@ -524,4 +683,5 @@ def test_the_recorder_waits_for_a_live_world_that_is_still_gathering_the_agents(
         late.cancel()
     assert time.monotonic() - began >= 0.9  # five times its silence limit, still waiting
     recorded = read_recording(tmp_path / "r.mcap")
-    assert [m for topic, _, m in recorded.messages if m.get("type") == "Stop"]
+    assert [m for topic, _, m in recorded.messages
+            if isinstance(m, dict) and m.get("type") == "Stop"]

@@ -26,16 +26,19 @@ def faulted():
     return s, d, x
 
 
-def lines_of(update, rgba):
-    (links,) = [e for e in update["entities"] if e["id"] == "links"]
-    colour = dict(zip("rgba", rgba))
-    return [line for line in links["lines"] if line["color"] == colour]
+def rgba(color) -> tuple[float, float, float, float]:
+    return (color.r, color.g, color.b, color.a)
+
+
+def lines_of(update, colour):
+    (links,) = [e for e in update.entities if e.id == "links"]
+    return [line for line in links.lines if rgba(line.color) == colour]
 
 
 def drawn_edges(line, x):
     """The (a, b) pairs a LineList draws, read back from its points."""
     where = {(float(v[0]), float(v[1])): a for a, v in x.items()}
-    ends = [where[(p["x"], p["y"])] for p in line["points"]]
+    ends = [where[(p.x, p.y)] for p in line.points]
     return {tuple(sorted(ends[n:n + 2])) for n in range(0, len(ends), 2)}
 
 
@@ -71,8 +74,8 @@ def test_an_injected_fault_is_drawn_from_its_tick(faulted):
 def test_a_lost_agent_is_drawn_pale(faulted):
     _, d, x = faulted
     update = scenes.Scene(d).update(0, 0.0, x, {}, tick=0, down={7})
-    (robots,) = [e for e in update["entities"] if e["id"] == "robots"]
-    colours = [tuple(sp["color"][c] for c in "rgba") for sp in robots["spheres"]]
+    (robots,) = [e for e in update.entities if e.id == "robots"]
+    colours = [rgba(sp.color) for sp in robots.spheres]
     assert colours[d.scenario.agent_ids.index(7)] == scenes.LOST
     assert colours.count(scenes.ROBOT) == len(colours) - 1
 
@@ -105,3 +108,55 @@ def test_the_live_rerun_view_colours_the_links_as_the_scene_does(faulted, tmp_pa
         red = {tuple(sorted(where[tuple(map(float, q))] for q in strip))
                for strip, c in zip(points, colours) if c == packed["cut"]}
         assert red == red_edges and len(colours) == len(view.comm_edges), t
+
+
+def test_the_robots_messages_put_each_robot_where_it_is_at_every_call(faulted):
+    """PosesInFrame, FrameTransforms and each robot's one-point PointCloud, as Foxglove's
+    protobuf decodes them; built once and updated in place, each call says the new tick."""
+    import math
+    import struct
+
+    from foxglove_schemas_protobuf.FrameTransforms_pb2 import FrameTransforms
+    from foxglove_schemas_protobuf.PointCloud_pb2 import PointCloud
+    from foxglove_schemas_protobuf.PosesInFrame_pb2 import PosesInFrame
+    s, d, x = faulted
+    view = scenes.Scene(d)
+    for ns, shift in ((1_000, 0.0), (2_000_000_001, 0.5)):
+        moved = {a: v + np.array([shift, -shift, 0.3 * shift]) for a, v in x.items()}
+        poses = PosesInFrame.FromString(view.poses(ns, moved).SerializeToString())
+        tfs = FrameTransforms.FromString(view.transforms(ns, moved).SerializeToString())
+        assert poses.timestamp.ToNanoseconds() == ns and poses.frame_id == "world"
+        for a, pose, tf in zip(s.agent_ids, poses.poses, tfs.transforms, strict=True):
+            theta = moved[a][2] if s.agents[0].n > 2 else 0.0
+            assert (pose.position.x, pose.position.y) == (moved[a][0], moved[a][1])
+            assert (pose.orientation.z, pose.orientation.w) == \
+                pytest.approx((math.sin(theta / 2), math.cos(theta / 2)))
+            assert (tf.parent_frame_id, tf.child_frame_id) == ("world", f"robot_{a}")
+            assert tf.timestamp.ToNanoseconds() == ns
+            assert (tf.translation.x, tf.translation.y) == (moved[a][0], moved[a][1])
+            cloud = PointCloud.FromString(view.robot_point(ns, a, moved[a]).SerializeToString())
+            assert cloud.timestamp.ToNanoseconds() == ns and cloud.frame_id == "world"
+            assert struct.unpack("<fff", cloud.data) == \
+                pytest.approx((moved[a][0], moved[a][1], 0.0), rel=1e-6)
+
+
+def test_the_scene_update_is_foxglove_protobuf_with_its_entities_stamped(faulted):
+    from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
+    s, d, x = faulted
+    view = scenes.Scene(d)
+    estimates: dict[int, dict[int, np.ndarray]] = {}
+    for i, j in view.read:
+        estimates.setdefault(i, {})[j] = x[j] + 0.01
+    update = SceneUpdate.FromString(view.update(1_798_000_000_000_000_007, 1.0, x, estimates,
+                                                tick=round(1.0 / s.tick)).SerializeToString())
+    ids = [e.id for e in update.entities]
+    assert ids[:3] == ["robots", "links", "targets"]
+    assert set(ids[3:]) == {f"x^{i}_{j}" for i, j in view.read}
+    assert {e.timestamp.ToNanoseconds() for e in update.entities} == {1_798_000_000_000_000_007}
+    (robots,) = [e for e in update.entities if e.id == "robots"]
+    assert [t.text for t in robots.texts] == [str(a) for a in s.agent_ids]
+    assert all(sp.pose.orientation.w == 1.0 and sp.size.x == scenes.ROBOT_SIZE
+               for sp in robots.spheres)
+    (targets,) = [e for e in update.entities if e.id == "targets"]
+    assert [(c.pose.position.x, c.pose.position.y, c.size.x / 2) for c in targets.cylinders] == \
+        [(c[0], c[1], r) for c, r in scenes.goal_regions(d)]

@@ -3,8 +3,9 @@ WebSocket protocol (foxglove-sdk), while it records.
 
 ``swarm up FILE --foxglove [PORT]`` (default 8765), then in Foxglove: Open connection,
 Foxglove WebSocket, ``ws://localhost:PORT``. The channels are the recording's own, with the
-same topics, schemas and simulation-time log times (``recording.py``): ``/world/poses``
-(``foxglove.PosesInFrame``, the 3D panel), ``/derived/task/<i>`` and
+same topics, schemas, encodings (Foxglove's protobuf messages, the swarm's JSON) and log
+times (``recording.py``): ``/world/poses`` (``foxglove.PosesInFrame``) and ``/world/scene``
+(``foxglove.SceneUpdate``) for the 3D panel, ``/derived/task/<i>`` and
 ``/derived/estimate/<i>/<j>`` (the funnels and the observer bounds, for the Plot panel), and
 every protocol message on its key. So a layout made on a recording works live, and back.
 """
@@ -14,7 +15,7 @@ from __future__ import annotations
 from typing import TYPE_CHECKING
 
 from ..core.errors import require
-from .recording import SCHEMAS
+from .recording import MESSAGE_ENCODING, SCHEMAS
 
 if TYPE_CHECKING:
     import foxglove
@@ -34,13 +35,13 @@ class FoxgloveSink:
         self.channels: dict[tuple[str, str], foxglove.Channel] = {}
 
     def log(self, topic: str, schema: str, data: bytes, log_time_ns: int) -> None:
-        """Send one message, already encoded as the recording's JSON (``data``)."""
+        """Send one message, already encoded as the recording encodes it (``data``)."""
         channel = self.channels.get((topic, schema))
         if channel is None:
+            encoding, schema_data = SCHEMAS[schema]
             channel = self.fox.Channel(
-                topic, schema=self.fox.Schema(name=schema, encoding="jsonschema",
-                                              data=SCHEMAS[schema]),
-                message_encoding="json", context=self.context)
+                topic, schema=self.fox.Schema(name=schema, encoding=encoding, data=schema_data),
+                message_encoding=MESSAGE_ENCODING[encoding], context=self.context)
             self.channels[(topic, schema)] = channel
         channel.log(data, log_time=log_time_ns)
 
@@ -54,10 +55,13 @@ class Tee:
     def __init__(self, writer, sink: FoxgloveSink):
         self.writer, self.sink = writer, sink
 
-    def write(self, topic: str, schema: str, message: dict, log_time_ns: int) -> bytes:
-        data = self.writer.write(topic, schema, message, log_time_ns)
-        self.sink.log(topic, schema, data, max(int(log_time_ns), 0))
+    def write(self, topic: str, schema: str, message, t_ns: int) -> bytes:
+        data = self.writer.write(topic, schema, message, t_ns)
+        self.sink.log(topic, schema, data, self.writer.log_time(t_ns))
         return data
+
+    def log_time(self, t_ns: int) -> int:
+        return self.writer.log_time(t_ns)
 
     def metadata(self, name: str, data: dict[str, str]) -> None:
         self.writer.metadata(name, data)

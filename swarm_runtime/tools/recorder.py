@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import signal
 import sys
 from collections import Counter, defaultdict
@@ -104,7 +103,8 @@ DRAIN_MAX = 5.0    # [s] after the Stop: record late messages for at most this l
 
 class Recorder:
     def __init__(self, d, text: str, keys: protocol.Keys, session, out: Path, silence: float,
-                 rerun: tuple | None = None, foxglove: int | None = None):
+                 rerun: tuple | None = None, foxglove: int | None = None,
+                 command: list[str] | None = None):
         self.design = d
         # The design may lower the tick (design.certified_timing): use its scenario.
         s = self.design.scenario
@@ -117,7 +117,7 @@ class Recorder:
             if self.live.url:
                 print(f"recorder: Rerun serves the run at {self.live.url} (open it with "
                       f"`rerun --connect {self.live.url}`)", file=sys.stderr, flush=True)
-        self.writer: RecordingWriter | Tee = RecordingWriter(out)
+        self.writer: RecordingWriter | Tee = RecordingWriter(out, command=command)
         if foxglove is not None:  # every message it writes, served live too
             from .foxglove_live import FoxgloveSink, Tee
             sink = FoxgloveSink(foxglove, keys.run)
@@ -152,6 +152,7 @@ class Recorder:
         self.last_diagnostics: dict[int, protocol.Diagnostics] = {}
         self.dims = {a.id: a.n for a in s.agents}
         self.bounds = _BoundTable(d.bounds)
+        self.robot_topics = {a: f"/robots/{a}" for a in self.ids}
         self.log_dropped = ThrottledLog(lambda text: print(text, file=sys.stderr, flush=True))
 
     def run(self) -> int:
@@ -282,17 +283,15 @@ class Recorder:
         del self.diagnostics[tick]
         t = tick * self.s.tick
         ns = int(round(t * 1e9))
-        poses = []
+        stamp = self.writer.log_time(ns)  # the Foxglove messages' own time: the log time
+        scene, write = self.scene, self.writer.write
+        write("/world/poses", "foxglove.PosesInFrame", scene.poses(stamp, x), ns)
+        write("/tf", "foxglove.FrameTransforms", scene.transforms(stamp, x), ns)
         for a in self.ids:
-            theta = float(x[a][2]) if self.dims[a] > 2 else 0.0
-            poses.append({"position": {"x": float(x[a][0]), "y": float(x[a][1]), "z": 0.0},
-                          "orientation": {"x": 0.0, "y": 0.0, "z": math.sin(theta / 2),
-                                          "w": math.cos(theta / 2)}})
-        self.writer.write("/world/poses", "foxglove.PosesInFrame",
-                          {"timestamp": {"sec": ns // 10**9, "nsec": ns % 10**9},
-                           "frame_id": "world", "poses": poses}, ns)
-        self.writer.write("/world/scene", "foxglove.SceneUpdate", self.scene.update(
-            ns, t, x, {a: dg.estimates for a, dg in diags.items()}, tick=tick,
+            write(self.robot_topics[a], "foxglove.PointCloud", scene.robot_point(stamp, a, x[a]),
+                  ns)
+        write("/world/scene", "foxglove.SceneUpdate", scene.update(
+            stamp, t, x, {a: dg.estimates for a, dg in diags.items()}, tick=tick,
             down=silent), ns)
         for agent, task in self.design.tasks.items():
             d = diags[agent]
@@ -324,7 +323,10 @@ class Recorder:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    # The recording says how it was made: this command, also when forked (sys.argv is not it).
+    command = [*parser.prog.split(), *(sys.argv[1:] if argv is None else argv)]
     try:
         share_the_cores(args.scheduling)
         rerun = None
@@ -342,7 +344,7 @@ def main(argv: list[str] | None = None) -> int:
         return EXIT_BAD_INPUT
     try:
         recorder = Recorder(d, text, keys, session, Path(args.out), args.silence, rerun,
-                            args.foxglove)
+                            args.foxglove, command)
     except SwarmError as exc:  # a missing extra
         print(f"recorder: error: {exc}", file=sys.stderr)
         close_quietly(session)

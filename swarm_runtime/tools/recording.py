@@ -1,11 +1,17 @@
 """MCAP recordings of a run: channels, schemas, a crash-safe writer and a tolerant reader.
 
-Layout of a recording (all channels JSON-encoded with a JSON schema, so that Foxglove's
-Plot, Raw Messages and 3D panels open it):
+Layout of a recording. The swarm's own channels are JSON with a JSON schema (Foxglove's
+Plot and Raw Messages panels open them); the views' channels are Foxglove's own messages in
+protobuf, with Foxglove's schemas (its 3D panel shows them, and Rerun's MCAP importer turns
+them into entities):
 
 - ``<key>`` for every protocol key, without ``swarm/<run>`` (``/world/obs/3`` ...): the
   decoded message, with the schema of its type (``swarm.Observation`` ...);
 - ``/world/poses`` (``foxglove.PosesInFrame``): every agent's pose at each tick;
+- ``/tf`` (``foxglove.FrameTransforms``): per tick, the frame ``robot_<i>`` of each robot
+  in the frame ``world``;
+- ``/robots/<i>`` (``foxglove.PointCloud``, one point): robot i's position, an entity of
+  its own in Rerun;
 - ``/world/scene`` (``foxglove.SceneUpdate``): per tick, the robots, the communication and
   task links, the target regions and the observers' uncertainty regions (``scene.py``);
 - ``/derived/task/<i>``: per tick, agent i's estimated robustness rho_hat, its funnel
@@ -15,7 +21,12 @@ Plot, Raw Messages and 3D panels open it):
 - ``/recorder/status``: what the recorder counted, at the end.
 
 Metadata ``scenario`` (the TOML text, run id) and ``design`` (the full design as JSON)
-make a recording describe itself. Log times are simulation time in nanoseconds.
+make a recording describe itself. Metadata ``start`` holds the wall-clock start of the
+recording (``unix_ns``, and ``utc`` in ISO 8601), the recorder's command line and the host.
+Log and publish times, and the Foxglove messages' timestamps, are that start plus the
+simulation time, so that viewers show the run's date; ``read_recording`` and
+``recorded_until`` subtract it, and give simulation time. (Recordings without ``start``
+metadata, from before, have simulation time as log time.)
 
 The file is chunked and zstd-compressed, with message indexes and a summary, so that
 Foxglove seeks in it and indexed readers (``mcap.reader.make_reader``) read it.
@@ -28,17 +39,30 @@ the break and says where it ended.
 
 from __future__ import annotations
 
+import datetime
 import json
 import math
+import shlex
+import socket
+import sys
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import orjson
+from foxglove_schemas_protobuf.FrameTransforms_pb2 import FrameTransforms
+from foxglove_schemas_protobuf.PointCloud_pb2 import PointCloud
+from foxglove_schemas_protobuf.PosesInFrame_pb2 import PosesInFrame
+from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
 from mcap.exceptions import McapError
-from mcap.records import Channel, Chunk, Message, Metadata
+from mcap.records import Channel, Chunk, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
+from mcap_protobuf.decoder import DecoderFactory
+from mcap_protobuf.schema import build_file_descriptor_set
 
+from .. import __version__
 from ..core import protocol
 from ..core.errors import SwarmError
 from ..core.verdict import Verdict
@@ -88,47 +112,15 @@ def message_schema_name(message) -> str:
     return f"swarm.{type(message).__name__}"
 
 
-def _obj(**properties) -> dict:
-    return {"type": "object", "properties": properties, "required": sorted(properties),
-            "additionalProperties": False}
+# The views' messages, in Foxglove's protobuf schemas (foxglove-schemas-protobuf): Foxglove
+# shows them natively, and Rerun's MCAP importer decodes these types into entities
+# (Transform3D, InstancePoses3D, Points3D); a SceneUpdate it keeps as a decoded message.
+FOXGLOVE_TYPES = (PosesInFrame, FrameTransforms, PointCloud, SceneUpdate)
+MESSAGE_ENCODING = {"jsonschema": "json", "protobuf": "protobuf"}  # schema's -> messages'
 
-
-# Foxglove's SceneUpdate, for the primitives that scene.py draws (the field names of
-# Foxglove's message schemas; tests/test_recording.py builds each message with foxglove-sdk).
-_XYZ = _obj(x=NUMBER, y=NUMBER, z=NUMBER)
-_POSE = _obj(position=_XYZ, orientation=_obj(x=NUMBER, y=NUMBER, z=NUMBER, w=NUMBER))
-_COLOR = _obj(r=NUMBER, g=NUMBER, b=NUMBER, a=NUMBER)
-_TIME = _obj(sec={"type": "integer"}, nsec={"type": "integer"})
-_NONE = {"type": "array", "maxItems": 0}
-_SCENE_ENTITY = _obj(
-    timestamp=_TIME, frame_id={"type": "string"}, id={"type": "string"}, lifetime=_TIME,
-    frame_locked={"type": "boolean"}, metadata=_NONE, arrows=_NONE, cubes=_NONE,
-    triangles=_NONE, models=_NONE,
-    spheres={"type": "array", "items": _obj(pose=_POSE, size=_XYZ, color=_COLOR)},
-    cylinders={"type": "array", "items": _obj(pose=_POSE, size=_XYZ, bottom_scale=NUMBER,
-                                              top_scale=NUMBER, color=_COLOR)},
-    lines={"type": "array", "items": _obj(
-        type={"enum": [0, 1, 2]}, pose=_POSE, thickness=NUMBER,
-        scale_invariant={"type": "boolean"}, points={"type": "array", "items": _XYZ},
-        color=_COLOR, colors=_NONE, indices=_NONE)},
-    texts={"type": "array", "items": _obj(
-        pose=_POSE, billboard={"type": "boolean"}, font_size=NUMBER,
-        scale_invariant={"type": "boolean"}, color=_COLOR, text={"type": "string"})})
-
-SCHEMAS = {
+JSON_SCHEMAS = {
     **{f"swarm.{cls.__name__}": _object_schema(f"swarm.{cls.__name__}", _message_properties(cls))
        for cls in protocol.MESSAGE_TYPES},
-    "foxglove.PosesInFrame": _object_schema("foxglove.PosesInFrame", {
-        "timestamp": {"type": "object", "properties": {"sec": {"type": "integer"},
-                                                       "nsec": {"type": "integer"}}},
-        "frame_id": {"type": "string"},
-        "poses": {"type": "array", "items": {"type": "object", "properties": {
-            "position": {"type": "object", "properties": {"x": NUMBER, "y": NUMBER, "z": NUMBER}},
-            "orientation": {"type": "object", "properties": {
-                "x": NUMBER, "y": NUMBER, "z": NUMBER, "w": NUMBER}}}}}}),
-    "foxglove.SceneUpdate": _object_schema("foxglove.SceneUpdate", {
-        "deletions": {"type": "array", "maxItems": 0},
-        "entities": {"type": "array", "items": _SCENE_ENTITY}}),
     "swarm.TaskFunnel": _object_schema("swarm.TaskFunnel", {
         "t": NUMBER, "tick": {"type": "integer"}, "rho_hat": NUMBER, "rho_true": NUMBER,
         "rho_max": NUMBER, "funnel_lower": NUMBER, "Gamma_bar": NUMBER, "e": NUMBER}),
@@ -139,6 +131,12 @@ SCHEMAS = {
     "swarm.RecorderStatus": _object_schema("swarm.RecorderStatus", {
         "received": {"type": "object"}, "rejected": {"type": "integer"},
         "last_tick": {"type": "integer"}}),
+}
+# Every channel's schema: name -> (schema encoding, schema data).
+SCHEMAS: dict[str, tuple[str, bytes]] = {
+    **{name: ("jsonschema", data) for name, data in JSON_SCHEMAS.items()},
+    **{cls.DESCRIPTOR.full_name: ("protobuf", build_file_descriptor_set(cls).SerializeToString())
+       for cls in FOXGLOVE_TYPES},
 }
 
 
@@ -158,28 +156,54 @@ def plain(value):
 CHUNK_LIMIT = 8 * 1024 * 1024  # [bytes] a chunk ends here at the latest (flush ends it sooner)
 
 
+LIBRARY = f"swarm-runtime {__version__}"  # the MCAP header's library field
+
+
+def start_metadata(start_ns: int, command: list[str] | None = None) -> dict[str, str]:
+    """The ``start`` metadata: the wall-clock start (ns since the epoch, and ISO 8601 UTC),
+    the command line (the process's arguments by default) and the host."""
+    utc = datetime.datetime.fromtimestamp(start_ns // 10**9, datetime.UTC)
+    return {"unix_ns": str(start_ns),
+            "utc": f"{utc:%Y-%m-%dT%H:%M:%S}.{start_ns % 10**9:09d}Z",
+            "command": shlex.join(sys.argv if command is None else command),
+            "host": socket.gethostname()}
+
+
 class RecordingWriter:
     """A chunked, zstd-compressed MCAP writer; ``flush()`` ends the chunk in progress and
-    puts it on disk. Channels are registered on first use."""
+    puts it on disk. Channels are registered on first use.
 
-    def __init__(self, path: str | Path):
+    Times given to ``write`` are simulation times; the file holds them plus ``start_ns``,
+    the wall-clock start (now, by default), which the ``start`` metadata records."""
+
+    def __init__(self, path: str | Path, start_ns: int | None = None,
+                 command: list[str] | None = None):
         Path(path).parent.mkdir(parents=True, exist_ok=True)  # e.g. a fresh compose mount
+        self.start_ns = time.time_ns() if start_ns is None else int(start_ns)
         self.file = open(path, "wb")
         # The data section's CRC goes in the file's end: a reader then knows whether any
         # byte changed after it was written (a killed writer leaves none to check).
         self.writer = Writer(self.file, use_chunking=True, chunk_size=CHUNK_LIMIT,
                              compression=CompressionType.ZSTD, enable_data_crcs=True)
-        self.writer.start(profile="", library="swarm-runtime")
-        self.schemas = {name: self.writer.register_schema(name, "jsonschema", data)
-                        for name, data in SCHEMAS.items()}
+        self.writer.start(profile="", library=LIBRARY)
+        # Before any message: a reader reading a stream knows the start when it needs it.
+        self.writer.add_metadata("start", start_metadata(self.start_ns, command))
+        self.schemas = {name: self.writer.register_schema(name, encoding, data)
+                        for name, (encoding, data) in SCHEMAS.items()}
         self.channels: dict[tuple[str, str], int] = {}
         self.count = 0
 
     def metadata(self, name: str, data: dict[str, str]) -> None:
         self.writer.add_metadata(name, data)
 
-    def write(self, topic: str, schema: str, message: dict, log_time_ns: int) -> bytes:
-        """Write one message; return its JSON bytes (a live view sends the same bytes).
+    def log_time(self, t_ns: int) -> int:
+        """The log time in the file [ns since the epoch] of simulation time ``t_ns``."""
+        return self.start_ns + max(int(t_ns), 0)
+
+    def write(self, topic: str, schema: str, message, t_ns: int) -> bytes:
+        """Write one message at simulation time ``t_ns``; return its bytes (a live view
+        sends the same bytes). ``message`` is a dict for a JSON schema, a protobuf message
+        for a protobuf one (``SCHEMAS``).
 
         A channel per topic and schema: a key that carries two message types (the world's
         control key: Stop and Membership; an agent's: its inputs and its final report)
@@ -187,11 +211,14 @@ class RecordingWriter:
         """
         channel = self.channels.get((topic, schema))
         if channel is None:
-            channel = self.writer.register_channel(topic, "json", self.schemas[schema])
+            channel = self.writer.register_channel(topic, MESSAGE_ENCODING[SCHEMAS[schema][0]],
+                                                   self.schemas[schema])
             self.channels[(topic, schema)] = channel
-        data = orjson.dumps(message, option=ORJSON_OPTIONS)
-        self.writer.add_message(channel, log_time=max(int(log_time_ns), 0), data=data,
-                                publish_time=max(int(log_time_ns), 0), sequence=self.count)
+        data = (orjson.dumps(message, option=ORJSON_OPTIONS) if isinstance(message, dict)
+                else message.SerializeToString())
+        log_time = self.log_time(t_ns)
+        self.writer.add_message(channel, log_time=log_time, data=data, publish_time=log_time,
+                                sequence=self.count)
         self.count += 1
         return data
 
@@ -211,7 +238,9 @@ class Recording:
     path: Path
     metadata: dict[str, dict[str, str]] = field(default_factory=dict)
     topics: dict[int, str] = field(default_factory=dict)
-    messages: list[tuple[str, int, dict]] = field(default_factory=list)  # (topic, log_time, msg)
+    # (topic, simulation time [ns], message): a dict from a JSON channel, a protobuf
+    # message (foxglove.PosesInFrame ...) from a protobuf one.
+    messages: list[tuple[str, int, Any]] = field(default_factory=list)
     complete: bool = True
     end_note: str = ""
 
@@ -222,9 +251,50 @@ DAMAGE = {"CRCValidationError": "a CRC (of a chunk or of the data section) does 
           "ZstdError": "a compressed chunk does not decompress"}
 
 
+def start_ns(metadata: dict[str, str] | None) -> int:
+    """The wall-clock start [ns] that a recording's ``start`` metadata gives (0 without
+    one: the log times of older recordings are simulation time)."""
+    if metadata is None:
+        return 0
+    try:
+        return int(metadata["unix_ns"])
+    except (KeyError, ValueError):
+        raise RecordingError(f"its 'start' metadata has no time in ns: {metadata!r:.80}") \
+            from None
+
+
+class _Decoders:
+    """A message's bytes to what ``Recording.messages`` holds, by its channel's encoding:
+    JSON to a dict; protobuf to Foxglove's message class (foxglove-schemas-protobuf), so
+    that two reads give equal messages, or, for another schema, to the class that
+    mcap-protobuf-support builds from the file's. Other encodings: the bytes as they are."""
+
+    FOXGLOVE = {cls.DESCRIPTOR.full_name: cls for cls in FOXGLOVE_TYPES}
+
+    def __init__(self) -> None:
+        self.schemas: dict[int, Schema] = {}
+        self.protobuf = DecoderFactory()
+        self.by_channel: dict[int, object] = {}
+
+    def add(self, channel: Channel) -> None:
+        schema = self.schemas.get(channel.schema_id)
+        if channel.message_encoding == "json":
+            self.by_channel[channel.id] = json.loads
+        elif (channel.message_encoding == "protobuf" and schema is not None
+              and schema.name in self.FOXGLOVE):
+            self.by_channel[channel.id] = self.FOXGLOVE[schema.name].FromString
+        else:
+            self.by_channel[channel.id] = self.protobuf.decoder_for(
+                channel.message_encoding, schema) or bytes
+
+    def decode(self, channel_id: int, data: bytes):
+        return self.by_channel[channel_id](data)  # type: ignore[operator]
+
+
 def read_recording(path: str | Path, progress=None) -> Recording:
     """Read every record up to the end or the first break; never raise past a break.
 
+    Log times come back as simulation time: the file's, less the ``start`` metadata's.
     Raises RecordingError only if the file is not an MCAP file at all or holds no run.
     """
     path = Path(path)
@@ -239,23 +309,30 @@ def read_recording(path: str | Path, progress=None) -> Recording:
             reader = StreamReader(stream, record_size_limit=RECORD_SIZE_LIMIT,
                                   validate_crcs=True)
             records = reader.records
+            decoders, start = _Decoders(), 0
             for n, record in enumerate(records):
-                if isinstance(record, Channel):
-                    rec.topics[record.id] = record.topic
-                elif isinstance(record, Message):
+                if isinstance(record, Message):
                     topic = rec.topics.get(record.channel_id)
                     if topic is None:
                         raise RecordingError(f"message on unknown channel {record.channel_id}")
-                    rec.messages.append((topic, record.log_time, json.loads(record.data)))
+                    rec.messages.append((topic, record.log_time - start,
+                                         decoders.decode(record.channel_id, record.data)))
+                elif isinstance(record, Channel):
+                    rec.topics[record.id] = record.topic
+                    decoders.add(record)
+                elif isinstance(record, Schema):
+                    decoders.schemas[record.id] = record
                 elif isinstance(record, Metadata):
                     rec.metadata[record.name] = dict(record.metadata)
+                    if record.name == "start":  # the writer puts it before any message
+                        start = start_ns(rec.metadata["start"])
                 if progress is not None and n % 20000 == 0:
                     progress(stream.tell() / max(size, 1))
         except Exception as exc:  # noqa: BLE001 - a broken file raises many kinds; see below
             # mcap raises McapError, EndOfFile, struct.error, UnicodeDecodeError, ValueError,
             # OverflowError or MemoryError on truncated or corrupted input (measured).
             if isinstance(exc, RecordingError):
-                raise
+                raise RecordingError(f"{path}: {exc}") from None
             if not rec.messages and not rec.metadata:
                 raise RecordingError(f"{path}: not a readable MCAP recording "
                                      f"({type(exc).__name__}: {exc})") from None
@@ -290,20 +367,27 @@ def recorded_until(path: str | Path) -> tuple[float | None, str]:
     try:
         with open(path, "rb") as stream:
             try:
-                summary = make_reader(stream).get_summary()
+                reader = make_reader(stream)
+                summary = reader.get_summary()
             except Exception:  # noqa: BLE001 - no footer: the writer did not finish
                 summary = None
             if summary is not None and summary.statistics is not None:
-                return summary.statistics.message_end_time / 1e9, ""
+                start = 0
+                if any(m.name == "start" for m in summary.metadata_indexes):
+                    start = start_ns(next(dict(m.metadata) for m in reader.iter_metadata()
+                                          if m.name == "start"))
+                return (summary.statistics.message_end_time - start) / 1e9, ""
             stream.seek(0)
-            last, note = None, ""
+            last, note, start = None, "", 0
             try:  # chunks as they are (their end times), not decompressed
                 for record in StreamReader(stream, record_size_limit=RECORD_SIZE_LIMIT,
                                            emit_chunks=True, validate_crcs=True).records:
                     if isinstance(record, Chunk):
-                        last = max(last or 0, record.message_end_time)
+                        last = max(last or 0, record.message_end_time - start)
                     elif isinstance(record, Message):  # an unchunked file
-                        last = max(last or 0, record.log_time)
+                        last = max(last or 0, record.log_time - start)
+                    elif isinstance(record, Metadata) and record.name == "start":
+                        start = start_ns(dict(record.metadata))
             except Exception as exc:  # noqa: BLE001 - as in read_recording
                 if last is None:
                     raise RecordingError(f"{path}: not a readable MCAP recording "
@@ -341,7 +425,8 @@ def fault_events(path: str | Path) -> list[dict]:
 
 
 __all__ = ["RecordingWriter", "read_recording", "recorded_until", "Recording", "RecordingError",
-           "fault_events", "plain", "McapError"]
+           "fault_events", "plain", "McapError", "start_ns", "start_metadata", "SCHEMAS",
+           "FOXGLOVE_TYPES"]
 
 
 def coverage_gap(path: Path, verdict: Verdict | None) -> str:

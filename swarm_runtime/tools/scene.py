@@ -1,8 +1,9 @@
 """What a viewer draws of a tick: robots, links, target regions and uncertainty regions.
 
-``Scene.update`` builds the tick's ``foxglove.SceneUpdate`` (Foxglove's 3D panel), as JSON
-with Foxglove's field names; the recorder writes it on ``/world/scene``, and the live
-Foxglove view serves what the recorder writes. Its entities, each replaced at every tick:
+``Scene.update`` builds the tick's ``foxglove.SceneUpdate`` (Foxglove's 3D panel), a
+protobuf message of Foxglove's schemas (foxglove-schemas-protobuf); the recorder writes it
+on ``/world/scene``, and the live Foxglove view serves what the recorder writes. Its
+entities, each replaced at every tick:
 
 - ``robots``: a sphere and a label per robot; a robot whose agent is lost (killed or
   paused, ``down``) is drawn pale;
@@ -17,14 +18,31 @@ Foxglove view serves what the recorder writes. Its entities, each replaced at ev
   of radius sqrt(2) delta(t), where agent j is while the observer's bound |x~| <= delta
   holds (per coordinate; the paper's Fig. 4a; orange).
 
-``goal_regions`` and ``uncertainty_radius`` are shared with the Rerun view.
+The robots' own messages, which Rerun's MCAP importer turns into entities as well:
+``Scene.poses`` (``foxglove.PosesInFrame``, every robot's pose), ``Scene.transforms``
+(``foxglove.FrameTransforms``: the frame ``robot_<i>`` in ``world``) and
+``Scene.robot_point`` (``foxglove.PointCloud`` of one point: robot i where it is).
+
+The parts that do not change in a run (the target discs, the colours, the point cloud's
+layout) are built once; a tick builds only what moves. ``goal_regions`` and
+``uncertainty_radius`` are shared with the Rerun view.
 """
 
 from __future__ import annotations
 
 import math
+import struct
 
 import numpy as np
+from foxglove_schemas_protobuf.Color_pb2 import Color
+from foxglove_schemas_protobuf.CylinderPrimitive_pb2 import CylinderPrimitive
+from foxglove_schemas_protobuf.FrameTransforms_pb2 import FrameTransforms
+from foxglove_schemas_protobuf.LinePrimitive_pb2 import LinePrimitive
+from foxglove_schemas_protobuf.PackedElementField_pb2 import PackedElementField
+from foxglove_schemas_protobuf.PointCloud_pb2 import PointCloud
+from foxglove_schemas_protobuf.PosesInFrame_pb2 import PosesInFrame
+from foxglove_schemas_protobuf.SceneEntity_pb2 import SceneEntity
+from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
 
 from ..core import stl
 from ..core.faults import Fault, schedule_for
@@ -36,6 +54,12 @@ CUT, DELAYED = (0.9, 0.1, 0.1, 1.0), (0.95, 0.65, 0.0, 1.0)
 LOST = (0.75, 0.75, 0.75, 0.6)
 RED, ORANGE, WHITE = (0.86, 0.16, 0.16, 0.25), (0.95, 0.55, 0.1, 0.2), (1.0, 1.0, 1.0, 1.0)
 ROBOT = (0.1, 0.1, 0.1, 1.0)
+WORLD = "world"  # the fixed frame of every message
+
+
+def robot_frame(agent: int) -> str:
+    """The frame of robot ``agent`` (the child frame of its transform on ``/tf``)."""
+    return f"robot_{agent}"
 
 
 def goal_regions(design) -> list[tuple[tuple[float, float], float]]:
@@ -55,39 +79,45 @@ def uncertainty_radius(delta):
     return math.sqrt(2) * np.asarray(delta)
 
 
-def _color(rgba) -> dict:
+def _color(rgba) -> Color:
     r, g, b, a = rgba
-    return {"r": r, "g": g, "b": b, "a": a}
+    return Color(r=r, g=g, b=b, a=a)
 
 
-def _pose(x: float = 0.0, y: float = 0.0, z: float = 0.0) -> dict:
-    return {"position": {"x": x, "y": y, "z": z},
-            "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}}
+def _place(pose, x: float, y: float, z: float = 0.0) -> None:
+    """Set a Pose in place: at (x, y, z), not rotated."""
+    pose.position.x, pose.position.y, pose.position.z = x, y, z
+    pose.orientation.w = 1.0
 
 
-def _point(p) -> dict:
-    return {"x": float(p[0]), "y": float(p[1]), "z": 0.0}
+def _disc(centre, radius: float, rgba) -> CylinderPrimitive:
+    disc = CylinderPrimitive(bottom_scale=1.0, top_scale=1.0, color=_color(rgba))
+    _place(disc.pose, float(centre[0]), float(centre[1]))
+    disc.size.x = disc.size.y = 2 * radius
+    disc.size.z = FLAT
+    return disc
 
 
-def _disc(centre, radius: float, rgba) -> dict:
-    return {"pose": _pose(float(centre[0]), float(centre[1])),
-            "size": {"x": 2 * radius, "y": 2 * radius, "z": FLAT},
-            "bottom_scale": 1.0, "top_scale": 1.0, "color": _color(rgba)}
+def _line_list(entity: SceneEntity, edges, xy: dict, color: Color, thickness: float) -> None:
+    line = entity.lines.add(type=LinePrimitive.LINE_LIST, thickness=thickness,
+                            scale_invariant=True)
+    line.pose.orientation.w = 1.0
+    line.color.CopyFrom(color)
+    add = line.points.add
+    for edge in edges:
+        for a in edge:
+            add(x=xy[a][0], y=xy[a][1])
 
 
-def _entity(entity_id: str, stamp: dict, **primitives) -> dict:
-    entity = {"timestamp": stamp, "frame_id": "world", "id": entity_id,
-              "lifetime": {"sec": 0, "nsec": 0}, "frame_locked": False, "metadata": []}
-    for kind in ("arrows", "cubes", "spheres", "cylinders", "lines", "triangles", "texts",
-                 "models"):
-        entity[kind] = primitives.get(kind, [])
-    return entity
+def heading(state) -> float:
+    """A robot's heading [rad]: a unicycle's third state, 0 for a point robot."""
+    return float(state[2]) if len(state) > 2 else 0.0
 
 
-def _line_list(edges, x: dict, rgba, thickness: float) -> dict:
-    points = [_point(x[a][:2]) for edge in edges for a in edge]
-    return {"type": 2, "pose": _pose(), "thickness": thickness, "scale_invariant": True,
-            "points": points, "color": _color(rgba), "colors": [], "indices": []}
+# A robot's point: x, y, z as float32 at offsets 0, 4, 8.
+POINT_FIELDS = [PackedElementField(name=name, offset=4 * n, type=PackedElementField.FLOAT32)
+                for n, name in enumerate("xyz")]
+_POINT = struct.Struct("<fff")
 
 
 class Scene:
@@ -103,6 +133,21 @@ class Scene:
         self.targets = [_disc(c, r, RED) for c, r in goal_regions(design)]
         self.read = sorted(p for p, b in design.bounds.items() if b.used_by)
         self.schedule = schedule_for(s)
+        self.colors = {name: _color(rgba) for name, rgba in (
+            ("robot", ROBOT), ("lost", LOST), ("white", WHITE), ("up", GREY), ("cut", CUT),
+            ("delayed", DELAYED), ("task", BLUE))}
+        self._poses = PosesInFrame(frame_id=WORLD)
+        for _ in self.ids:
+            self._poses.poses.add().orientation.w = 1.0
+        self._transforms = FrameTransforms()
+        for a in self.ids:
+            tf = self._transforms.transforms.add(parent_frame_id=WORLD,
+                                                 child_frame_id=robot_frame(a))
+            tf.rotation.w = 1.0
+        self._points = {a: PointCloud(frame_id=WORLD, point_stride=_POINT.size,
+                                      fields=POINT_FIELDS) for a in self.ids}
+        for cloud in self._points.values():
+            cloud.pose.orientation.w = 1.0
 
     def add_fault(self, fault: Fault) -> None:
         """A link fault injected into the running swarm (``swarm fault``), from its tick on."""
@@ -120,32 +165,73 @@ class Scene:
         return states
 
     def update(self, ns: int, t: float, x: dict, estimates: dict, tick: int | None = None,
-               down=()) -> dict:
-        """The SceneUpdate of the tick at ``ns`` nanoseconds (time ``t``, lockstep ``tick``):
-        true states ``x`` (agent -> state), the agents' estimates (agent -> {target: x^i_j})
-        and the agents that are lost (``down``)."""
-        stamp = {"sec": ns // 10**9, "nsec": ns % 10**9}
-        spheres, texts = [], []
+               down=()) -> SceneUpdate:
+        """The SceneUpdate of the tick stamped ``ns`` [ns since the epoch] (time ``t``,
+        lockstep ``tick``): true states ``x`` (agent -> state), the agents' estimates
+        (agent -> {target: x^i_j}) and the agents that are lost (``down``)."""
+        update = SceneUpdate()
+        xy = {a: (float(x[a][0]), float(x[a][1])) for a in self.ids}
+        robots = self._entity(update, "robots", ns)
         for a in self.ids:
-            px, py = float(x[a][0]), float(x[a][1])
-            spheres.append({"pose": _pose(px, py), "color": _color(LOST if a in down else ROBOT),
-                            "size": {"x": ROBOT_SIZE, "y": ROBOT_SIZE, "z": ROBOT_SIZE}})
-            texts.append({"pose": _pose(px, py, ROBOT_SIZE), "billboard": True,
-                          "font_size": 14.0, "scale_invariant": True, "color": _color(WHITE),
-                          "text": str(a)})
+            px, py = xy[a]
+            sphere = robots.spheres.add()
+            _place(sphere.pose, px, py)
+            sphere.size.x = sphere.size.y = sphere.size.z = ROBOT_SIZE
+            sphere.color.CopyFrom(self.colors["lost" if a in down else "robot"])
+            text = robots.texts.add(billboard=True, font_size=14.0, scale_invariant=True,
+                                    text=str(a))
+            _place(text.pose, px, py, ROBOT_SIZE)
+            text.color.CopyFrom(self.colors["white"])
         links = self.link_states(tick) if tick is not None else {"up": self.comm_edges}
-        lines = [_line_list(links["up"], x, GREY, 1.5)]
-        lines += [_line_list(links[state], x, rgba, 3.0)
-                  for state, rgba in (("cut", CUT), ("delayed", DELAYED)) if links.get(state)]
+        lines = self._entity(update, "links", ns)
+        _line_list(lines, links["up"], xy, self.colors["up"], 1.5)
+        for state in ("cut", "delayed"):
+            if links.get(state):
+                _line_list(lines, links[state], xy, self.colors[state], 3.0)
         if self.task_edges:
-            lines.append(_line_list(self.task_edges, x, BLUE, 3.0))
-        entities = [_entity("robots", stamp, spheres=spheres, texts=texts),
-                    _entity("links", stamp, lines=lines),
-                    _entity("targets", stamp, cylinders=self.targets)]
+            _line_list(lines, self.task_edges, xy, self.colors["task"], 3.0)
+        self._entity(update, "targets", ns).cylinders.extend(self.targets)
         for (i, j) in self.read:
             est = estimates.get(i, {}).get(j)
             if est is not None:
                 radius = float(uncertainty_radius(self.design.bounds[(i, j)].delta(t)))
-                entities.append(_entity(f"x^{i}_{j}", stamp, cylinders=[
-                    _disc(np.asarray(est)[:2], radius, ORANGE)]))
-        return {"deletions": [], "entities": entities}
+                self._entity(update, f"x^{i}_{j}", ns).cylinders.append(
+                    _disc(np.asarray(est)[:2], radius, ORANGE))
+        return update
+
+    @staticmethod
+    def _entity(update: SceneUpdate, entity_id: str, ns: int) -> SceneEntity:
+        entity = update.entities.add(frame_id=WORLD, id=entity_id)
+        entity.timestamp.FromNanoseconds(ns)
+        return entity
+
+    # The robots' messages have the same shape at every tick: each is built once and updated
+    # in place, so that a tick sets only the numbers (the recorder writes 18 of them a tick).
+    # A call returns the same object as the last: encode it before the next call.
+
+    def poses(self, ns: int, x: dict) -> PosesInFrame:
+        """Every robot's pose (position, heading), in the order of the scenario's agents."""
+        message = self._poses
+        message.timestamp.FromNanoseconds(ns)
+        for a, pose in zip(self.ids, message.poses):
+            theta = heading(x[a])
+            pose.position.x, pose.position.y = float(x[a][0]), float(x[a][1])
+            pose.orientation.z, pose.orientation.w = math.sin(theta / 2), math.cos(theta / 2)
+        return message
+
+    def transforms(self, ns: int, x: dict) -> FrameTransforms:
+        """The frame ``robot_<i>`` of each robot in ``world``: where it is, its heading."""
+        message = self._transforms
+        for a, tf in zip(self.ids, message.transforms):
+            tf.timestamp.FromNanoseconds(ns)
+            theta = heading(x[a])
+            tf.translation.x, tf.translation.y = float(x[a][0]), float(x[a][1])
+            tf.rotation.z, tf.rotation.w = math.sin(theta / 2), math.cos(theta / 2)
+        return message
+
+    def robot_point(self, ns: int, agent: int, state) -> PointCloud:
+        """Robot ``agent`` where it is (``state``): a point cloud of one point, in ``world``."""
+        message = self._points[agent]
+        message.timestamp.FromNanoseconds(ns)
+        message.data = _POINT.pack(float(state[0]), float(state[1]), 0.0)
+        return message
