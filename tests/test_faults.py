@@ -171,9 +171,10 @@ def test_the_analysis_shows_the_fault_what_it_broke_and_the_recovery(faulted_run
     red = {}
     for topic, log_time, m in read_recording(launch.out / "recording.mcap").messages:
         if topic == "/world/scene":
-            (links,) = [e for e in m["entities"] if e["id"] == "links"]
+            (links,) = [e for e in m.entities if e.id == "links"]  # a foxglove.SceneUpdate
             red[round(log_time / 1e9 / s.tick)] = any(
-                line["color"] == dict(zip("rgba", CUT)) for line in links["lines"])
+                (line.color.r, line.color.g, line.color.b, line.color.a) == CUT
+                for line in links.lines)
     down = {k for k in red if 2.0 <= k * s.tick < 3.0 - 1e-9}
     assert down and all(red[k] for k in down) and not any(red[k] for k in set(red) - down)
 
