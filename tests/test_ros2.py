@@ -155,15 +155,17 @@ def test_the_markers_are_the_scenes_primitives(ring4):
     markers = dict(messages)[MARKERS]["markers"]
     assert markers == scene_markers(update, markers[0]["header"])
     assert markers[0]["action"] == 3  # DELETEALL, then one marker per primitive
-    primitives = [(e["id"], kind, p) for e in update["entities"]
-                  for kind in ("spheres", "cylinders", "lines", "texts") for p in e[kind]]
+    primitives = [(e.id, kind, p) for e in update.entities
+                  for kind in ("spheres", "cylinders", "lines", "texts") for p in getattr(e, kind)]
     assert len(markers) == 1 + len(primitives)
     for marker, (entity, kind, p) in zip(markers[1:], primitives):
-        assert marker["ns"] == entity and marker["color"] == p["color"]
+        assert marker["ns"] == entity
+        assert marker["color"] == {c: getattr(p.color, c) for c in "rgba"}
         if kind == "lines":
-            assert marker["points"] == p["points"] and marker["type"] == 5  # LINE_LIST
+            assert marker["points"] == [{"x": q.x, "y": q.y, "z": q.z} for q in p.points]
+            assert marker["type"] == 5  # LINE_LIST
         if kind == "texts":
-            assert marker["text"] == p["text"]
+            assert marker["text"] == p.text
     robots = [m for m in markers if m.get("ns") == "robots" and m["type"] == 2]
     assert [m["pose"]["position"]["x"] for m in robots] == [float(x[a][0]) for a in view.ids]
 

@@ -84,26 +84,40 @@ def _rotation(state) -> dict:
     return {"x": 0.0, "y": 0.0, "z": math.sin(theta / 2), "w": math.cos(theta / 2)}
 
 
-def scene_markers(update: dict, header: dict) -> list[dict]:
-    """The markers of a ``scene.Scene.update`` (Foxglove's SceneUpdate), one per primitive,
-    after a DELETEALL: an entity that the tick no longer draws (an estimate not sent)
-    does not linger. Namespace: the entity's id; ids count within it."""
+def _xyz(v) -> dict:
+    return {"x": v.x, "y": v.y, "z": v.z}
+
+
+def _color(c) -> dict:
+    return {"r": c.r, "g": c.g, "b": c.b, "a": c.a}
+
+
+def _pose(p) -> dict:
+    q = p.orientation
+    return {"position": _xyz(p.position), "orientation": {"x": q.x, "y": q.y, "z": q.z,
+                                                          "w": q.w}}
+
+
+def scene_markers(update, header: dict) -> list[dict]:
+    """The markers of a ``scene.Scene.update`` (Foxglove's SceneUpdate, protobuf), one per
+    primitive, after a DELETEALL: an entity that the tick no longer draws (an estimate not
+    sent) does not linger. Namespace: the entity's id; ids count within it."""
     markers: list[dict] = [{"header": header, "action": DELETEALL}]
-    for entity in update["entities"]:
-        drawn: list[tuple[int, dict, dict]] = []  # (marker type, primitive, its own fields)
-        drawn += [(SPHERE, p, {"scale": p["size"]}) for p in entity["spheres"]]
-        drawn += [(CYLINDER, p, {"scale": p["size"]}) for p in entity["cylinders"]]
-        for line in entity["lines"]:
-            points = list(line["points"])
-            if line["type"] == 1 and points:  # a loop: a strip back to its start
+    for entity in update.entities:
+        drawn: list[tuple[int, Any, dict]] = []  # (marker type, primitive, its own fields)
+        drawn += [(SPHERE, p, {"scale": _xyz(p.size)}) for p in entity.spheres]
+        drawn += [(CYLINDER, p, {"scale": _xyz(p.size)}) for p in entity.cylinders]
+        for line in entity.lines:
+            points = [_xyz(q) for q in line.points]
+            if line.type == 1 and points:  # a loop: a strip back to its start
                 points.append(points[0])
-            drawn.append((LINE_LIST if line["type"] == 2 else LINE_STRIP, line, {
-                "scale": {"x": line["thickness"] * LINE_WIDTH, "y": 0.0, "z": 0.0},
+            drawn.append((LINE_LIST if line.type == 2 else LINE_STRIP, line, {
+                "scale": {"x": line.thickness * LINE_WIDTH, "y": 0.0, "z": 0.0},
                 "points": points}))
         drawn += [(TEXT_VIEW_FACING, p, {"scale": {"x": 0.0, "y": 0.0, "z": TEXT_HEIGHT},
-                                         "text": p["text"]}) for p in entity["texts"]]
-        markers += [{"header": header, "ns": entity["id"], "id": n, "type": kind,
-                     "pose": primitive.get("pose", {}), "color": primitive["color"], **extra}
+                                         "text": p.text}) for p in entity.texts]
+        markers += [{"header": header, "ns": entity.id, "id": n, "type": kind,
+                     "pose": _pose(primitive.pose), "color": _color(primitive.color), **extra}
                     for n, (kind, primitive, extra) in enumerate(drawn)]
     return markers
 
