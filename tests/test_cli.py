@@ -238,9 +238,9 @@ UNWRITABLE = [
     ("scenario", "random", "--agents", "6", "--out", "/proc/none/s.toml"),
     ("certs", "/proc/none/certs", PAPER16),
     ("up", PAPER16, "--out", "/proc/none/run"),
-    ("up", PAPER16, "--rerun", "save", "/proc/none/run.rrd"),
+    ("up", PAPER16, "--save", "/proc/none/run.rrd"),
     ("analyze", "{recording}", "--out", "/proc/none/report"),
-    ("replay", "{recording}", "--rerun", "save", "/proc/none/replay.rrd"),
+    ("replay", "{recording}", "--save", "/proc/none/replay.rrd"),
 ]
 
 
@@ -283,8 +283,8 @@ def test_every_command_survives_a_reader_that_is_gone(argv, recorded):
 
 
 def test_a_secure_run_does_not_serve_rerun_to_every_interface(capsys):
-    code, _, err = run(capsys, "up", PAPER16, "--secure", "--rerun", "serve")
-    assert code == 2 and "--rerun serve" in err and "secure run cannot serve" in err
+    code, _, err = run(capsys, "up", PAPER16, "--secure", "--serve")
+    assert code == 2 and "--serve" in err and "secure run cannot serve" in err
 
 
 def test_a_command_that_needs_a_left_out_module_says_which(tmp_path):
@@ -304,15 +304,49 @@ def test_a_command_that_needs_a_left_out_module_says_which(tmp_path):
 @pytest.mark.parametrize("argv,scenario,secure,rerun", [
     (["up", "--secure", PAPER16], PAPER16, "", None),
     (["up", "--secure", "certs", PAPER16], PAPER16, "certs", None),
+    (["up", "--save", "x.rrd", PAPER16], PAPER16, None, ["save", "x.rrd"]),
+    (["up", "--spawn", PAPER16], PAPER16, None, ["spawn"]),
+    (["up", "--serve", PAPER16], PAPER16, None, ["serve"]),
+    (["up", "--rerun-connect", PAPER16], PAPER16, None, ["connect"]),
+    (["up", PAPER16, "--serve", "9000"], PAPER16, None, ["serve", "9000"]),
+    # --rerun MODE of earlier versions: the same, and the scenario after it stays its own
     (["up", "--rerun", "save", "x.rrd", PAPER16], PAPER16, None, ["save", "x.rrd"]),
     (["up", "--rerun", "spawn", PAPER16], PAPER16, None, ["spawn"]),
+    (["up", "--rerun", "serve", PAPER16], PAPER16, None, ["serve"]),
     (["up", PAPER16, "--rerun", "serve", "9000"], PAPER16, None, ["serve", "9000"]),
+    (["up", "--rerun", "connect", "rerun+http://h:1/proxy", PAPER16], PAPER16, None,
+     ["connect", "rerun+http://h:1/proxy"]),
 ])
 def test_a_scenario_written_after_secure_or_rerun_is_the_scenario(argv, scenario, secure,
-                                                                   rerun):
-    args = cli.build_parser().parse_args(argv)
+                                                                   rerun, capsys):
+    args = cli.parse_args(argv)
     cli.reclaim_scenario(args)
     assert (args.scenario, args.secure, args.rerun) == (scenario, secure, rerun)
+    # The old shape works, and says what replaces it.
+    assert ("deprecated" in capsys.readouterr().err) == ("--rerun" in argv)
+
+
+@pytest.mark.parametrize("argv,rerun", [
+    (["replay", "--save", "x.rrd", "rec.mcap"], ["save", "x.rrd"]),
+    (["replay", "rec.mcap", "--save", "x.rrd"], ["save", "x.rrd"]),
+    (["replay", "--serve", "rec.mcap"], ["serve"]),
+    (["replay", "--connect", "rec.mcap"], ["connect"]),
+    (["replay", "--rerun", "save", "x.rrd", "rec.mcap"], ["save", "x.rrd"]),
+])
+def test_a_recording_written_after_a_rerun_flag_is_the_recording(argv, rerun):
+    args = cli.parse_args(argv)
+    cli.reclaim_scenario(args)
+    assert (args.recording, args.rerun) == ("rec.mcap", rerun)
+
+
+@pytest.mark.parametrize("argv,says", [
+    (["replay", "rec.mcap", "--spawn", "--save", "x.rrd"], "not allowed with argument"),
+    (["replay", "rec.mcap"], "one of the arguments --spawn"),
+])
+def test_replay_takes_one_rerun_flag(argv, says, capsys):
+    with pytest.raises(SystemExit) as exc:
+        cli.parse_args(argv)
+    assert exc.value.code == 2 and says in capsys.readouterr().err
 
 
 @pytest.mark.parametrize("argv,scenario,secure", [
@@ -329,7 +363,8 @@ def test_bench_takes_secure_as_up_does(argv, scenario, secure):
     assert (args.scenario, args.secure) == (scenario, secure)
 
 
-@pytest.mark.parametrize("argv", [["up"], ["up", "--secure"], ["up", "--rerun", "spawn"]])
+@pytest.mark.parametrize("argv", [["up"], ["up", "--secure"], ["up", "--spawn"],
+                                  ["up", "--rerun", "spawn"]])
 def test_swarm_up_without_a_scenario_says_so(argv, capsys):
     assert cli.main(argv) == 2
     assert "no scenario file: swarm up FILE.toml" in capsys.readouterr().err

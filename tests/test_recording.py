@@ -355,7 +355,7 @@ def test_replay_to_rerun_round_trips_through_an_rrd_file(recording, tmp_path):
 def test_bad_rerun_flags_are_named():
     from swarm_runtime.tools.live import parse_rerun_flag
     for bad in (["show"], ["save"], ["save", "x.txt"], ["spawn", "now"], ["connect", "a", "b"]):
-        with pytest.raises(ValueError, match="--rerun"):
+        with pytest.raises(ValueError, match="expected --spawn, --connect"):
             parse_rerun_flag(bad)
     for bad in (["serve", "x"], ["serve", "0"], ["serve", "70000"], ["serve", "1", "2"]):
         with pytest.raises(ValueError, match="serve"):

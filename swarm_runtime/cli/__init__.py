@@ -18,12 +18,12 @@ import sys
 from ..core.errors import (EXIT_BAD_INPUT, EXIT_BROKEN_PIPE, EXIT_INTERRUPTED, StopNow,
                            SwarmError)
 from .commands import COMMANDS
-from .parser import build_parser, reclaim_scenario
+from .parser import build_parser, parse_args, reclaim_scenario
 
-__all__ = ["STARTED_UNIX", "main"]
+__all__ = ["STARTED_UNIX", "build_parser", "main"]
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    args = parse_args(argv)
     try:
         reclaim_scenario(args)
         return COMMANDS[args.command](args)

@@ -16,8 +16,9 @@ from ..core.errors import (EXIT_BAD_INPUT, EXIT_CUT_SHORT, EXIT_FAILED, EXIT_NOT
 from ..core.verdict import Verdict
 from ..runtime.flags import timing_overrides
 from .falsify import cmd_falsify
-from .report import (bench_figures, design_headline, graph_report, print_analysis, print_bench,
-                     print_design, print_graph, print_run, print_verdict)
+from .report import (ReadingProgress, bench_figures, design_headline, graph_report,
+                     print_analysis, print_bench, print_design, print_graph, print_run,
+                     print_verdict)
 from .status import cmd_status
 
 
@@ -204,8 +205,8 @@ def cmd_up(args) -> int:
     if not net.world and not here:
         raise SwarmError("swarm host: nothing to run here: give --agents LIST, or --world")
     if not net.world and (args.rerun or args.foxglove is not None):
-        raise SwarmError("--rerun and --foxglove come from the recorder, which runs with the "
-                         "world: give them on the host with --world")
+        raise SwarmError("the Rerun flags and --foxglove come from the recorder, which runs "
+                         "with the world: give them on the host with --world")
     if args.command == "host" and args.secure == "":
         raise SwarmError("swarm host --secure needs DIR: every host of a run uses "
                          "certificates of one authority (swarm certs DIR SCENARIO)")
@@ -214,28 +215,7 @@ def cmd_up(args) -> int:
                          "the world listens where --listen says")
     if args.port is not None:
         _check_port_free(args.port, "--port", "the world listens there")
-    rerun = None
-    if args.rerun:
-        from ..tools.live import parse_rerun_flag
-        try:
-            rerun = parse_rerun_flag(args.rerun)
-        except ValueError as exc:
-            from ..core.errors import ScenarioError
-            raise ScenarioError(str(exc), "--rerun") from None
-        if args.no_record:
-            from ..core.errors import ScenarioError
-            raise ScenarioError("the live view comes from the recorder: drop --no-record",
-                                "--rerun")
-        assert rerun is not None  # None only when the flag is not given
-        mode, target = rerun
-        if mode == "serve":
-            assert target is not None  # serve comes with its port
-            if args.secure is not None:
-                from ..core.errors import ScenarioError
-                raise ScenarioError("Rerun's server listens on every interface with no "
-                                    "authentication: a secure run cannot serve it; use "
-                                    "--rerun save FILE.rrd", "--rerun serve")
-            _check_port_free(int(target), "--rerun serve", "the recorder serves Rerun there")
+    rerun = _live_view(args) if args.rerun else None
     if args.foxglove is not None:
         from ..core.errors import ScenarioError, require
         require("foxglove", "viz", "--foxglove")  # here, before any process starts
@@ -288,12 +268,45 @@ def cmd_up(args) -> int:
         out["supervisor"] = {"message": launch.message, "exit_status": code,
                              "died": launch.died, "recording_gap": launch.recording_gap}
         print(jsonio.dumps(out))
-    elif v is not None and v.ticks > 0:
+    elif v is not None and launch.ran:  # no table of a run stopped before tick 0
         print_run(v, launch.run)
     if launch.startup_s is not None and not args.json:
         print(f"start-up: {launch.startup_s:.1f} s from the command to tick 0")
     print(f"swarm {args.command}: {launch.message}; files in {launch.out}", file=sys.stderr)
     return code
+
+
+def _live_view(args) -> tuple[str, str | None]:
+    """The Rerun view of ``swarm up``, checked before any process starts: a viewer that
+    cannot start, or a URL where none listens, is an error now, not a recorder that dies
+    while the world waits for it. ``--spawn`` starts the viewer here (the recorder then
+    connects to it)."""
+    from ..core.errors import ScenarioError
+    from ..tools.live import check_reachable, parse_rerun_flag, spawn_viewer
+    flag = "--rerun-connect" if args.rerun[0] == "connect" else f"--{args.rerun[0]}"
+    try:
+        rerun = parse_rerun_flag(args.rerun)
+    except ValueError as exc:
+        raise ScenarioError(str(exc).replace("--connect", "--rerun-connect"), None) from None
+    assert rerun is not None  # None only when the flag is not given
+    if args.no_record:
+        raise ScenarioError("the live view comes from the recorder: drop --no-record", flag)
+    mode, target = rerun
+    if mode == "serve":
+        assert target is not None  # serve comes with its port
+        if args.secure is not None:
+            raise ScenarioError("Rerun's server listens on every interface with no "
+                                "authentication: a secure run cannot serve it; use "
+                                "--save FILE.rrd", flag)
+        _check_port_free(int(target), flag, "the recorder serves Rerun there")
+    elif mode == "spawn":
+        url = spawn_viewer()
+        if not args.quiet:
+            _tell(f"swarm {args.command}: the Rerun viewer listens at {url}", sys.stderr)
+        return "connect", url
+    elif mode == "connect":
+        return mode, check_reachable(target)
+    return mode, target
 
 
 def host_exit_status(launch) -> int:
@@ -381,16 +394,15 @@ def cmd_bench(args) -> int:
 
 
 def cmd_analyze(args) -> int:
-    from ..tools.analyze import analyze, print_progress
+    from ..tools.analyze import analyze
     from ..tools.recording import RecordingError
     try:
-        report = analyze(args.recording, out=args.out, agent=args.agent,
-                         progress=None if args.json else print_progress)
+        with ReadingProgress("analyze", args.recording) as progress:
+            report = analyze(args.recording, out=args.out, agent=args.agent,
+                             progress=None if args.json else progress)
     except RecordingError as exc:
-        print(f"\nswarm analyze: error: {exc}", file=sys.stderr)
+        print(f"swarm analyze: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
-    if not args.json:
-        print(file=sys.stderr)
     if args.json:
         print(jsonio.dumps(report.to_json()))
         return EXIT_OK if report.ok else EXIT_FAILED
@@ -399,33 +411,42 @@ def cmd_analyze(args) -> int:
 
 
 def cmd_replay(args) -> int:
-    from ..tools.analyze import print_progress
-    from ..tools.live import parse_rerun_flag, replay
+    from ..tools.live import check_reachable, parse_rerun_flag, replay, spawn_viewer
     from ..tools.recording import RecordingError
     try:
         flag = parse_rerun_flag(args.rerun)
-        assert flag is not None  # --rerun is required, with a mode at least
+        assert flag is not None  # one of the Rerun flags is required
         mode, target = flag
         if mode == "serve":
             assert target is not None  # serve comes with its port
-            _check_port_free(int(target), "--rerun serve", "swarm replay serves Rerun there")
-        ticks = replay(args.recording, mode, target, progress=print_progress,
-                       serving=_serve_until_stopped)
+            _check_port_free(int(target), "--serve", "swarm replay serves Rerun there")
+        elif mode == "spawn":  # before the recording is read: a viewer that cannot start
+            mode, target = "connect", spawn_viewer()
+        elif mode == "connect":
+            target = check_reachable(target)
+        with ReadingProgress("replay", args.recording) as progress:
+            ticks = replay(args.recording, mode, target,
+                           progress=None if args.json else progress,
+                           serving=_serve_until_stopped)
     except (RecordingError, ValueError) as exc:
-        print(f"\nswarm replay: error: {exc}", file=sys.stderr)
+        print(f"swarm replay: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
-    print(f"\nswarm replay: {ticks} ticks streamed to Rerun ({mode}"
-          + (f" {target}" if target else "") + ")", file=sys.stderr)
+    where = {"save": "saved to", "connect": "streamed to", "serve": "served at"}[mode]
+    if args.json:
+        print(jsonio.dumps({"recording": args.recording, "ticks": ticks,
+                            "rerun": {"mode": args.rerun[0], "target": target}}))
+    else:
+        print(f"swarm replay: {ticks} ticks {where} Rerun ({target})", file=sys.stderr)
     return EXIT_OK
 
 
 def _serve_until_stopped(url: str) -> None:
-    """Keep the Rerun server of ``swarm replay --rerun serve`` up until Ctrl-C or SIGTERM."""
+    """Keep the Rerun server of ``swarm replay --serve`` up until Ctrl-C or SIGTERM."""
     import threading
     stop = threading.Event()
     previous = {sig: signal.signal(sig, lambda *_: stop.set())
                 for sig in (signal.SIGINT, signal.SIGTERM)}
-    print(f"\nswarm replay: serving at {url}; open it with `rerun --connect {url}`; "
+    print(f"swarm replay: serving at {url}; open it with `rerun --connect {url}`; "
           "Ctrl-C stops", file=sys.stderr, flush=True)
     try:
         while not stop.wait(0.5):
@@ -484,7 +505,11 @@ def cmd_fault(args) -> int:
                     continue
                 if isinstance(message, protocol.FaultCommand):
                     active = fault_from_json(message.record)
-                    print(f"swarm fault: in force from tick {message.tick}: {active.describe()}")
+                    if args.json:
+                        print(jsonio.dumps(_fault_outcome(args, active, message.tick)))
+                    else:
+                        print(f"swarm fault: in force from tick {message.tick}: "
+                              f"{active.describe()}")
                     return EXIT_OK
         if not sent and not address.known:
             print(f"swarm fault: error: {address.unknown()}", file=sys.stderr)
@@ -492,9 +517,19 @@ def cmd_fault(args) -> int:
         print(f"swarm fault: error: no world of run {args.run!r} confirmed the fault within "
               f"{args.wait:g} s" if sent else f"swarm fault: error: {not_connected(args.wait)}",
               file=sys.stderr)
+        if args.json:
+            print(jsonio.dumps(_fault_outcome(args, fault, None, sent)))
         return EXIT_FAILED
     finally:
         session.close()
+
+
+def _fault_outcome(args, fault, tick: int | None, sent: bool = True) -> dict:
+    """What ``swarm fault --json`` prints: the fault, and whether (and from which tick) the
+    world put it in force."""
+    from ..core.faults import fault_to_json
+    return {"run": args.run, "fault": fault.describe(), "record": fault_to_json(fault),
+            "sent": sent, "confirmed": tick is not None, "from_tick": tick}
 
 
 def cmd_certs(args) -> int:
@@ -506,6 +541,10 @@ def cmd_certs(args) -> int:
     s = scenario.load(args.scenario)
     names = identities(s.agent_ids)
     out = create_authority(args.dir, names, days=args.days, split=True)
+    if args.json:
+        print(jsonio.dumps({"dir": str(out), "days": args.days, "identities": names,
+                            "directories": {n: str(Path(out) / n) for n in names}}))
+        return EXIT_OK
     print(f"swarm certs: a throwaway CA and {len(names)} certificates (valid {args.days} "
           f"days), one directory per process in {out}: {', '.join(names)}")
     print(f"give each process only its own directory: --secure {out}/NAME "
@@ -521,8 +560,13 @@ def cmd_scenario(args) -> int:
                                  getattr(args, "tasks", "mix"))
     except ScenarioError as exc:
         raise ScenarioError(str(exc).split(": ", 1)[-1], f"--{exc.field}") from None
+    summary = {"name": made.name, "layout": args.layout, "agents": args.agents, "k": args.k,
+               "seed": args.seed}
     if args.out is None:
-        sys.stdout.write(made.text)
+        if args.json:
+            print(jsonio.dumps({**summary, "out": None, "toml": made.text}))
+        else:
+            sys.stdout.write(made.text)
         return EXIT_OK
     if Path(args.out).is_dir():
         print(f"swarm scenario: error: {args.out} is a directory; --out takes a file name",
@@ -538,6 +582,8 @@ def cmd_scenario(args) -> int:
     except OSError as exc:
         print(f"swarm scenario: error: cannot write {args.out}: {exc.strerror}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    if args.json:
+        print(jsonio.dumps({**summary, "out": args.out}))
     print(f"swarm scenario: wrote {args.out} ({made.name}; `swarm design {args.out}` designs it)",
           file=sys.stderr)
     return EXIT_OK

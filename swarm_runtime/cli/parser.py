@@ -8,6 +8,11 @@ from .. import __version__
 from ..core.errors import SwarmError
 from ..runtime.flags import add_lease_flag, add_scheduling_flag, add_timing_flags, pace, \
     positive_float, positive_int
+from ..tools.live import add_rerun_flags, legacy_rerun_flag
+
+# tools.foxglove_live.DEFAULT_PORT, which is not imported here: it loads the recording's
+# schemas, and every command would pay for them (a test keeps the two equal).
+FOXGLOVE_PORT = 8765
 
 
 def add_run_secure_flag(p, what: str = "") -> None:
@@ -109,6 +114,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("scenario", nargs="?", default="scenarios/paper16.toml",
                    help="scenario whose agents get certificates (default scenarios/paper16.toml)")
     p.add_argument("--days", type=int, default=30, help="validity in days (default 30)")
+    p.add_argument("--json", action="store_true", help="print what was written as JSON")
 
     p = sub.add_parser("bench", help="ticks per second: distributed run against the in-process "
                                      "reference, with the time per phase")
@@ -128,10 +134,13 @@ def build_parser() -> argparse.ArgumentParser:
                         "the lowest id if there is no agent 2)")
     p.add_argument("--json", action="store_true", help="print the analysis as JSON")
 
-    p = sub.add_parser("replay", help="stream a recording to Rerun, as the live view does")
-    p.add_argument("recording", help="a recording (.mcap) written by the recorder")
-    p.add_argument("--rerun", nargs="+", required=True, metavar="MODE",
-                   help="spawn | connect [URL] | save FILE.rrd | serve [PORT] (until Ctrl-C)")
+    p = sub.add_parser("replay", help="stream a recording to Rerun, as the live view does "
+                                      "(--serve: until Ctrl-C)")
+    # Optional to argparse only: --connect [URL] and --serve [PORT] take a recording written
+    # after them as their own value; reclaim_scenario gives it back, or says it is missing.
+    p.add_argument("recording", nargs="?", help="a recording (.mcap) written by the recorder")
+    add_rerun_flags(p, required=True)
+    p.add_argument("--json", action="store_true", help="print what was streamed as JSON")
 
     p = sub.add_parser("fault", help="send a link fault to a running swarm")
     p.add_argument("kind", choices=("drop", "loss", "delay", "partition", "kill", "pause"))
@@ -149,6 +158,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="seconds until the heal")
     p.add_argument("--wait", type=positive_float, default=10.0, metavar="S",
                    help="seconds to wait for the world to confirm (default 10)")
+    p.add_argument("--json", action="store_true", help="print the outcome as JSON")
 
     p = sub.add_parser("status", help="who is alive in a running swarm, its tick and the "
                                       "faults in force (it only listens)")
@@ -177,6 +187,9 @@ def build_parser() -> argparse.ArgumentParser:
                                 "the case study; goals: goal regions only")
         q.add_argument("--out", metavar="FILE", help="write the scenario here (default: stdout)")
         q.add_argument("--force", action="store_true", help="overwrite FILE if it exists")
+        q.add_argument("--json", action="store_true",
+                       help="print one JSON object: the scenario's name and size, and its "
+                            "TOML (without --out) or where it was written")
 
     p = sub.add_parser("router", help="run a Zenoh router for runs across machines")
     p.add_argument("--listen", action="append", default=[], metavar="ENDPOINT",
@@ -199,8 +212,9 @@ def build_parser() -> argparse.ArgumentParser:
 def _add_run_flags(p, host: bool) -> None:
     """The flags of ``swarm up`` (the whole run here) and ``swarm host`` (this host's
     share of a run across machines: ``--agents``, and ``--world`` on the hub)."""
-    # Optional to argparse only: --secure [DIR] and --rerun MODE... take a scenario written
-    # after them as their own value; _reclaim_scenario gives it back, or says it is missing.
+    # Optional to argparse only: --secure [DIR], --rerun-connect [URL] and --serve [PORT]
+    # take a scenario written after them as their own value; reclaim_scenario gives it back,
+    # or says it is missing.
     p.add_argument("scenario", nargs="?", help="scenario TOML file")
     p.add_argument("--out", metavar="DIR", help="where the run writes (default runs/<run id>)")
     p.add_argument("--deadline", type=positive_float, default=10.0, metavar="S",
@@ -210,11 +224,10 @@ def _add_run_flags(p, host: bool) -> None:
     p.add_argument("--json", action="store_true", help="print the verdict as JSON")
     p.add_argument("--no-record", action="store_true",
                    help="do not start the recorder (default: DIR/recording.mcap)")
-    p.add_argument("--rerun", nargs="+", metavar="MODE",
-                   help="stream live to Rerun: spawn | connect [URL] | save FILE.rrd | "
-                        "serve [PORT] (gRPC, for a viewer elsewhere; default 9876)")
-    p.add_argument("--foxglove", type=int, nargs="?", const=8765, metavar="PORT",
-                   help="serve the run live to Foxglove over WebSocket (default port 8765)")
+    add_rerun_flags(p, connect="--rerun-connect")  # --connect is Zenoh's here
+    p.add_argument("--foxglove", type=int, nargs="?", const=FOXGLOVE_PORT, metavar="PORT",
+                   help="serve the run live to Foxglove over WebSocket (default port "
+                        f"{FOXGLOVE_PORT})")
     p.add_argument("--on-loss", choices=("continue", "abort"), default="continue",
                    help="a lost agent (killed, paused, past its deadline): carry on without "
                         "it until it rejoins, or end the run (default continue)")
@@ -252,17 +265,38 @@ def _add_run_flags(p, host: bool) -> None:
     add_lease_flag(net)
 
 
+def parse_args(argv: list[str] | None = None):
+    """The ``swarm`` command line as flags, with ``--rerun MODE [VALUE]`` of earlier
+    versions read as today's flags (and a line on stderr that says so)."""
+    import sys
+    argv, note = legacy_rerun_flag(sys.argv[1:] if argv is None else list(argv))
+    args = build_parser().parse_args(argv)
+    if note:
+        print(f"swarm {args.command}: note: {note}", file=sys.stderr)
+    return args
+
+
+# The positional that a flag with an optional value may have taken, by command.
+_POSITIONAL = {"up": ("scenario", ".toml"), "host": ("scenario", ".toml"),
+               "bench": ("scenario", ".toml"), "replay": ("recording", ".mcap")}
+
+
 def reclaim_scenario(args) -> None:
-    """``swarm up --secure paper16.toml`` and ``swarm up --rerun save x.rrd paper16.toml``
-    (and ``swarm bench --secure FILE``): argparse hands the scenario to the flag before it.
-    A TOML file there is the scenario."""
-    if args.command not in ("up", "host", "bench") or args.scenario is not None:
+    """``swarm up --secure paper16.toml``, ``swarm up --serve paper16.toml`` and ``swarm
+    replay --serve rec.mcap`` (and ``swarm bench --secure FILE``): argparse hands the
+    file to the flag before it. A file of the positional's kind there is the positional."""
+    name, suffix = _POSITIONAL.get(args.command, (None, ""))
+    if name is None or getattr(args, name) is not None:
         return
-    if args.secure and args.secure.endswith(".toml"):
-        args.scenario, args.secure = args.secure, ""
-    elif args.command in ("up", "host") and args.rerun and len(args.rerun) > 1 \
-            and args.rerun[-1].endswith(".toml"):
-        args.scenario = args.rerun.pop()
-    if args.scenario is None and args.command in ("up", "host"):
-        raise SwarmError(f"no scenario file: swarm {args.command} FILE.toml [flags] (a value "
-                         "written right after --secure or --rerun is taken as theirs)")
+    rerun = getattr(args, "rerun", None)
+    if getattr(args, "secure", None) and args.secure.endswith(suffix):
+        setattr(args, name, args.secure)
+        args.secure = ""
+    elif rerun and len(rerun) == 2 and rerun[0] in ("connect", "serve") \
+            and rerun[1].endswith(suffix):
+        setattr(args, name, rerun.pop())
+    if getattr(args, name) is None and args.command != "bench":
+        what = "scenario file" if name == "scenario" else "recording"
+        raise SwarmError(f"no {what}: swarm {args.command} FILE{suffix} [flags] (a value "
+                         "written right after --secure, --rerun-connect, --connect or "
+                         "--serve is taken as theirs)")

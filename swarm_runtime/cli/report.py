@@ -18,6 +18,32 @@ if TYPE_CHECKING:
     from ..tools.analysis import Analysis
 
 
+def table(header: list[str], rows: list[list[str]], align: str, gap: int = 2) -> list[str]:
+    """A text table: each column as wide as its widest cell, header included, so that it
+    lines up for ids and values of any width (``phi_7`` beside ``phi_128``).
+
+    ``align``: one character a column, ``<`` (text) or ``>`` (numbers). The last column
+    is not padded: no trailing spaces. Returns the lines, the header first.
+
+    >>> for line in table(["task", "least"], [["phi_1", "5.3"], ["phi_16", "63.59"]], "<>"):
+    ...     print(line)
+    task    least
+    phi_1     5.3
+    phi_16  63.59
+    """
+    cells = [header, *rows]
+    widths = [max(len(r[c]) for r in cells) for c in range(len(header))]
+    lines = []
+    for r in cells:
+        padded = [f"{v:{a}{w}}" for v, a, w in zip(r, align, widths)]
+        lines.append((" " * gap).join(padded).rstrip())
+    return lines
+
+
+def _print_table(header: list[str], rows: list[list[str]], align: str) -> None:
+    print("\n".join(table(header, rows, align)))
+
+
 # --- graph ---------------------------------------------------------------------------
 
 def graph_report(s) -> dict:
@@ -52,10 +78,9 @@ def print_graph(report: dict) -> None:
     print(f"{report['scenario']}: k = {report['k']} "
           f"(Corollary 1 needs k >= {report['k_minimal']}), "
           f"{'relay of true states (Assumption 3)' if report['relay'] else 'no relay (Remark 3)'}")
-    print("agent  k-hop neighbours                 lambda_min(M_i)")
-    for i, hop in report["khop"].items():
-        lam = report["m_min_eigenvalue"][i]
-        print(f"{i:>5}  {str(hop):<32} {'-' if lam is None else f'{lam:.4f}'}")
+    _print_table(["agent", "k-hop neighbours", "lambda_min(M_i)"],
+                 [[i, str(hop), "-" if (lam := report["m_min_eigenvalue"][i]) is None
+                   else f"{lam:.4f}"] for i, hop in report["khop"].items()], "><>")
     names = [f"C{n + 1}={{{', '.join(map(str, c))}}}" for n, c in enumerate(report["clusters"])]
     print("clusters:", " ".join(names))
     print("cluster edges:", " ".join(f"(C{a + 1},C{b + 1})" for a, b in report["cluster_edges"]))
@@ -75,23 +100,23 @@ def print_design(d) -> None:
     print(f"{d.scenario.name}: k = {d.k}, eta = {d.eta}")
     print("\nobserver bounds of the estimates that tasks read "
           "(delta bounds |x~|, rho bounds |xi|; v(t) = (v0 - vinf) e^-lt + vinf)")
-    print("estimate   used by   delta(0)  delta(inf)  rho(0)   rho(inf)  l")
-    for b in sorted(d.bounds.values(), key=lambda b: (b.estimator, b.target)):
-        if b.used_by:
-            print(f"x^{b.estimator}_{b.target:<6} {'phi_' + ','.join(map(str, b.used_by)):<9} "
-                  f"{b.delta.v0:<9.4g} {b.delta.vinf:<11.4g} {b.rho.v0:<8.4g} {b.rho.vinf:<9.4g} "
-                  f"{b.rho.l:.3g}")
+    _print_table(["estimate", "used by", "delta(0)", "delta(inf)", "rho(0)", "rho(inf)", "l"],
+                 [[f"x^{b.estimator}_{b.target}", "phi_" + ",".join(map(str, b.used_by)),
+                   f"{b.delta.v0:.4g}", f"{b.delta.vinf:.4g}", f"{b.rho.v0:.4g}",
+                   f"{b.rho.vinf:.4g}", f"{b.rho.l:.3g}"]
+                  for b in sorted(d.bounds.values(), key=lambda b: (b.estimator, b.target))
+                  if b.used_by], "<<>>>>>")
     unused = [b for b in d.bounds.values() if not b.used_by]
     if unused:
         print(f"({len(unused)} more estimates run for the relay of the observer; "
               f"least rho(inf) {min(b.rho.vinf for b in unused):.4g})")
     print("\ntask funnels (per conjunct: gamma0, gamma_inf, l)")
-    for t in sorted(d.tasks.values(), key=lambda t: t.agent):
-        conj = "; ".join(f"{c.gamma.v0:.4g}, {c.gamma.vinf:.4g}, {c.gamma.l:.3g}"
-                         for c in t.conjuncts)
-        est = f" estimates {list(t.estimated)}" if t.estimated else ""
-        print(f"phi_{t.agent:<3} rho_max {t.rho_max:<8.4g} rho_opt {t.rho_opt:<8.4g} "
-              f"rho_hat(0) {t.rho_init:<9.4g} [{conj}]{est}")
+    _print_table(["task", "rho_max", "rho_opt", "rho_hat(0)", "estimates", "funnels"],
+                 [[f"phi_{t.agent}", f"{t.rho_max:.4g}", f"{t.rho_opt:.4g}",
+                   f"{t.rho_init:.4g}", str(list(t.estimated)) if t.estimated else "-",
+                   "[" + "; ".join(f"{c.gamma.v0:.4g}, {c.gamma.vinf:.4g}, {c.gamma.l:.3g}"
+                                   for c in t.conjuncts) + "]"]
+                  for t in sorted(d.tasks.values(), key=lambda t: t.agent)], "<>>><<")
     for m, a in sorted(d.anchors.items()):
         print(f"phi_{m} is added by the design (psi^Bound, Remark 9): agent {m} has no task, and "
               f"{', '.join(f'phi_{i}' for i in a.readers)} read(s) it through estimates, so "
@@ -194,20 +219,17 @@ def print_verdict(v: Verdict) -> None:
               f"{run.integrator}" if v.mode != "continuous"
               else f"BDF, {c.get('nfev', 0)} rhs evaluations")
     print(f"{v.scenario}: {v.mode} ({timing}), {v.ticks} samples, wall {v.wall_time_s:.2f} s")
-    print(f"{'task':<7}{'window':<10}{'least robustness':>18}  held")
-    for t in v.tasks:
-        w = f"[{t.window[0]:g},{t.window[1]:g}]"
-        least = "not reached" if t.least_robustness is None else f"{t.least_robustness:.4f}"
-        print(f"phi_{t.agent:<3}{w:<10}{least:>18}  "
-              f"{'yes' if t.satisfied else 'NO'}"
-              + ("  (added by the design: psi^Bound, Remark 9)" if t.added_by_design else "")
-              + ("  (goal narrowed by the design; it implies the task as written)"
-                 if t.narrowed_from else ""))
-    print(f"{'estimate':<10}{'used by':<9}{'max|x~|/delta':>14}{'max|xi|/rho':>13}  held")
-    for e in v.estimates:
-        print(f"x^{e.estimator}_{e.target:<6}{'phi_' + ','.join(map(str, e.used_by)):<9}"
-              f"{e.max_error_over_delta:>14.4f}{e.max_xi_over_rho:>13.4f}  "
-              f"{'yes' if e.held else 'NO'}")
+    _print_table(["task", "window", "least robustness", "held"],
+                 [[f"phi_{t.agent}", f"[{t.window[0]:g},{t.window[1]:g}]",
+                   "not reached" if t.least_robustness is None else f"{t.least_robustness:.4f}",
+                   ("yes" if t.satisfied else "NO")
+                   + ("  (added by the design: psi^Bound, Remark 9)" if t.added_by_design else "")
+                   + ("  (goal narrowed by the design; it implies the task as written)"
+                      if t.narrowed_from else "")] for t in v.tasks], "<<><")
+    _print_table(["estimate", "used by", "max|x~|/delta", "max|xi|/rho", "held"],
+                 [[f"x^{e.estimator}_{e.target}", "phi_" + ",".join(map(str, e.used_by)),
+                   f"{e.max_error_over_delta:.4f}", f"{e.max_xi_over_rho:.4f}",
+                   "yes" if e.held else "NO"] for e in v.estimates], "<<>><")
     lo, hi = v.task_e_range
     print(f"all {len(v.tasks)} tasks, all estimate pairs: max |x~|/delta "
           f"{v.all_pairs_max_error_over_delta:.4f}, max |xi|/rho "
@@ -380,18 +402,17 @@ def print_analysis(report: Analysis, out: str | None) -> None:
     print(f"{report.scenario} (run {report.run}): {report.ticks_recorded} ticks, "
           f"up to t = {report.ends_at_s:.3f} s"
           + ("" if report.complete else f"; TRUNCATED: {report.end_note}"))
-    for t in report.tasks:
-        least = ("window not recorded" if not t.window_recorded
-                 else f"{t.least_robustness:.4f}")
-        print(f"phi_{t.agent:<3} least robustness {least:<20} "
-              f"{'satisfied' if t.satisfied else 'NOT satisfied'}")
-    for e in report.estimates:
-        if e.used_by:
-            brk = (f", first broken at {e.first_break_s} s"
-                   if e.first_break_s is not None else "")
-            print(f"x^{e.estimator}_{e.target:<4} "
-                  f"max |x~|/delta {e.max_error_over_delta:.4f}, "
-                  f"max |xi|/rho {e.max_xi_over_rho:.4f}{brk}")
+    _print_table(["task", "least robustness", "satisfied"],
+                 [[f"phi_{t.agent}", "window not recorded" if not t.window_recorded
+                   else f"{t.least_robustness:.4f}", "yes" if t.satisfied else "NO"]
+                  for t in report.tasks], "<><")
+    read = [e for e in report.estimates if e.used_by]
+    if read:
+        _print_table(["estimate", "max|x~|/delta", "max|xi|/rho", "first broken"],
+                     [[f"x^{e.estimator}_{e.target}", f"{e.max_error_over_delta:.4f}",
+                       f"{e.max_xi_over_rho:.4f}",
+                       "-" if e.first_break_s is None else f"{e.first_break_s:g} s"]
+                      for e in read], "<>><")
     worst = max((e.max_error_over_delta for e in report.estimates), default=None)
     largest = "none to check" if worst is None else f"max |x~|/delta {worst:.4f}"
     print(f"all {len(report.estimates)} estimates: {largest}; "
@@ -410,3 +431,45 @@ def print_analysis(report: Analysis, out: str | None) -> None:
         print(f"report: {Path(out) / 'report.md'} "
               f"with {len(report.figures)} figures")
     print("verdict:", "every task satisfied and every bound held" if report.ok else "FAILED")
+
+
+# --- progress ------------------------------------------------------------------------
+
+class ReadingProgress:
+    """The bar of ``swarm analyze`` and ``swarm replay`` while they read a recording, on
+    stderr: bytes read, rate and ETA, as ``swarm COMMAND: reading``.
+
+    tqdm draws it only when stderr is a terminal; into a pipe or a log file it writes
+    nothing (no ``\\r``). Called with the fraction read, as ``read_recording`` reports it;
+    a clean exit from the ``with`` block fills it to 100%, since the reader reports only
+    every few thousand records.
+    """
+
+    def __init__(self, command: str, path: str | Path):
+        self.command, self.path = command, Path(path)
+        self.bar = None
+
+    def __enter__(self) -> ReadingProgress:
+        from tqdm import tqdm
+        try:
+            total = self.path.stat().st_size
+        except OSError:  # the reader names a missing file, with its own words
+            total = 0
+        self.bar = tqdm(total=total, desc=f"swarm {self.command}: reading", unit="B",
+                        unit_scale=True, unit_divisor=1024, leave=True, disable=None,
+                        dynamic_ncols=True)
+        return self
+
+    def __call__(self, fraction: float) -> None:
+        if self.bar is not None and self.bar.total:
+            self.bar.update(max(0, int(fraction * self.bar.total) - self.bar.n))
+        if fraction >= 1.0:  # read: the bar ends, before what the command does next
+            self.__exit__(None, None, None)
+
+    def __exit__(self, kind, value, traceback) -> None:
+        if self.bar is None:
+            return
+        if kind is None and self.bar.total:
+            self.bar.update(self.bar.total - self.bar.n)
+        self.bar.close()
+        self.bar = None

@@ -46,6 +46,7 @@ class Launch:
     interrupted: bool = False  # stopped by Ctrl-C or SIGTERM
     recording_gap: str = ""  # why the recording does not cover the whole run ("" if it does)
     recorder_status: int | None = None
+    recorder_failure: str = ""  # how a recorder that ended at its start ended ("" if none did)
     memory: MemorySampler | None = None  # the children's memory, sampled while they run
     world_here: bool = True  # False on a host of a multi-host run without the world
 
@@ -53,6 +54,11 @@ class Launch:
     def died(self) -> dict[str, int]:
         """Processes (agents, recorder) that ended badly, by name: exit status or -signal."""
         return {n: c for n, c in sorted(self.agent_status.items()) if c not in (0, None)}
+
+    @property
+    def ran(self) -> bool:
+        """The world got to tick 0 (its verdict says when), so the verdict is of a run."""
+        return self.verdict is not None and "tick0_unix" in self.verdict.counters
 
     @property
     def cut_short(self) -> bool:
@@ -104,8 +110,10 @@ def process_commands(scenario_path: str, agent_ids, run: str, port: int, out: Pa
                                 "--run", run, *to_clients,
                                 "--out", str(Path(out) / "recording.mcap"), *shared,
                                 *own("recorder")]
-        if rerun:
-            commands["recorder"] += ["--rerun", *[v for v in rerun if v]]
+        if rerun:  # the recorder's Rerun flags (tools.live.add_rerun_flags)
+            mode, target = rerun
+            flag = "--rerun-connect" if mode == "connect" else f"--{mode}"
+            commands["recorder"] += [flag, *([target] if target else [])]
         if foxglove is not None:
             commands["recorder"] += ["--foxglove", str(foxglove)]
     for i in agent_ids:
@@ -232,7 +240,7 @@ def up(scenario_path: str, agent_ids, out: Path | str | None = None, port: int |
                               secure, net.lease, net.zenoh_config)
         try:
             launch.memory = MemorySampler(procs) if sample_memory else None
-            launch.world_status = _supervise(procs, chaos, echo, launch.memory)
+            launch.world_status = _supervise(procs, chaos, echo, launch.memory, launch)
         finally:
             launch.process_faults = chaos.close()
         _wait_for_recorder(procs, out / "recording.mcap", progress)
@@ -405,11 +413,20 @@ def _proc_kb(pid: int, name: str, field: str) -> int | None:
 
 
 def _supervise(procs: dict[str, subprocess.Popen], chaos: ProcessFaults,
-               echo: _Echo | None = None, memory: MemorySampler | None = None) -> int | None:
+               echo: _Echo | None = None, memory: MemorySampler | None = None,
+               launch: Launch | None = None) -> int | None:
     """Wait for the world, which ends the run (or, on a host without the world, for
     every process of this host); apply process faults as they fall due. The world's exit
-    status, or None."""
+    status, or None.
+
+    A recorder that ends before it declared itself (a viewer that cannot start, a file it
+    cannot write) would leave the world in its start barrier, waiting for it: the world is
+    stopped at once, and ``launch.recorder_failure`` says why. A recorder that ends later
+    is the world's to notice (its token goes): the run goes on unrecorded, and the
+    recording's gap says so at the end.
+    """
     world = procs.get("world")
+    recorder = procs.get("recorder")
 
     def running() -> bool:
         if world is not None:
@@ -422,10 +439,29 @@ def _supervise(procs: dict[str, subprocess.Popen], chaos: ProcessFaults,
             echo.poll()
         if memory is not None:
             memory.poll()
+        if recorder is not None and recorder.poll() is not None:
+            if world is not None and chaos.ended_at_start(recorder.returncode):
+                failure = f"{_describe_status(recorder.returncode)}: " + _last_line(
+                    chaos.out / "recorder.log")
+                _say(f"swarm up: the recorder ended at its start ({failure}); stopping the "
+                     "world, which would wait for it")
+                if launch is not None:
+                    launch.recorder_failure = failure
+                world.send_signal(signal.SIGTERM)
+            recorder = None  # looked at once
         time.sleep(0.02)
     if echo is not None:
         echo.poll(force=True)
     return None if world is None else world.returncode
+
+
+def _last_line(path: Path) -> str:
+    """The last line a process wrote to its log (its error, when it failed at its start)."""
+    try:
+        lines = path.read_bytes().decode("utf-8", "replace").strip().splitlines()
+    except OSError:
+        return "no log"
+    return lines[-1].strip()[:400] if lines else "no output"
 
 
 class ProcessFaults:
@@ -448,6 +484,7 @@ class ProcessFaults:
         self.restarted: list[int] = []
         self.killed: set[str] = set()  # killed by a fault, restarted at its heal
         self.world_up = False  # the world's token is up (it may still heal a kill)
+        self.recorder_declared = False  # the recorder's token seen (it got past its start)
         self.session = self.inbox = None
         if endpoint is None:  # processes started from given commands (compose): no faults
             return
@@ -462,13 +499,19 @@ class ProcessFaults:
         self.inbox = Inbox(self.session)
         self.inbox.subscribe(Keys(run).faults)
         self.connected = False  # the world's token seen: fault events can reach us
-        self.inbox.watch_liveliness(Keys(run).world_alive)
+        self.world_key, self.recorder_key = Keys(run).world_alive, Keys(run).recorder_alive
+        self.inbox.watch_liveliness(self.world_key)
+        if "recorder" in procs:
+            self.inbox.watch_liveliness(self.recorder_key)
 
     def poll(self) -> None:
         from ..core import protocol
         from ..core.faults import PROCESS_KINDS, fault_from_json
         while self.inbox is not None and (item := self.inbox.get(0.0)) is not None:
             if item[0] != "data":
+                if item[1] == self.recorder_key:
+                    self.recorder_declared = self.recorder_declared or item[0] == "alive"
+                    continue
                 self.connected = self.connected or item[0] == "alive"
                 self.world_up = item[0] == "alive"
                 continue
@@ -510,6 +553,15 @@ class ProcessFaults:
         self.applied.append({"agent": fault.agent, "action": action, "tick": tick,
                              "wall_time": sent, "fault": fault.describe()})
         _say(f"swarm up: {action} {name} (tick {tick}: {fault.describe()})")
+
+    def ended_at_start(self, status: int) -> bool:
+        """A recorder that ended with ``status`` ended before it declared itself: its token
+        never came (or, without a session to see tokens, it exited as on bad input)."""
+        if self.inbox is None:
+            from ..core.errors import EXIT_BAD_INPUT
+            return status == EXIT_BAD_INPUT
+        self.poll()
+        return not self.recorder_declared
 
     def restarts_due(self) -> bool:
         """An agent of this host was killed by a fault whose heal (its restart) is still
@@ -619,9 +671,14 @@ def _explain(launch: Launch) -> str:
                else _describe_status(c))
         groups.setdefault(how, []).append(n)
     died = "; ".join(f"{', '.join(sorted(names, key=_process_order))} {how}"
-                     for how, names in groups.items())
+                     for how, names in groups.items() if launch.recorder_failure == ""
+                     or names != ["recorder"])
     parts = []
-    if v is None:
+    if launch.recorder_failure:  # the world was stopped for it: its stop reason says no more
+        parts.append(f"the recorder ended at its start ({launch.recorder_failure}), so the run "
+                     "was stopped " + ("after tick 0, unrecorded" if launch.ran else
+                                       "before tick 0: nothing ran and nothing was recorded"))
+    elif v is None:
         parts.append(f"the world ended with {_describe_status(launch.world_status)} and "
                      + (f"its {launch.verdict_error}" if launch.verdict_error
                         else "wrote no verdict"))
@@ -634,7 +691,7 @@ def _explain(launch: Launch) -> str:
             parts.append("nothing certifies it (see the verdict)")
     if died:
         parts.append(f"processes that died: {died}")
-    if launch.recording_gap:
+    if launch.recording_gap and not launch.recorder_failure:
         parts.append(launch.recording_gap)
     return "; ".join(parts)
 

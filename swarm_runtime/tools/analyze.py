@@ -10,7 +10,6 @@ recording is analysed up to its last complete tick, and the report says where it
 from __future__ import annotations
 
 import json
-import sys
 from collections import defaultdict
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -472,7 +471,3 @@ def markdown(report: Analysis, agent: int) -> str:
     lines += ["", f"## Figures for agent {agent} (the panels of the paper's Fig. 4)", ""]
     lines += [f"![{f}]({f})" for f in report.figures]
     return "\n".join(lines) + "\n"
-
-
-def print_progress(fraction: float) -> None:
-    print(f"\ranalyze: reading {100 * fraction:5.1f}%", end="", file=sys.stderr, flush=True)

@@ -45,10 +45,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, metavar="FILE.mcap", help="the recording to write")
     p.add_argument("--silence", type=float, default=60.0, metavar="S",
                    help="stop when nothing arrives for this long (default 60 s)")
-    p.add_argument("--rerun", nargs="+", metavar="MODE",
-                   help="also stream to Rerun: spawn | connect [URL] | save FILE.rrd")
-    p.add_argument("--foxglove", type=int, metavar="PORT",
-                   help="also serve the run live to Foxglove (WebSocket) on this port")
+    from .foxglove_live import DEFAULT_PORT
+    from .live import add_rerun_flags
+    add_rerun_flags(p, connect="--rerun-connect")  # also to Rerun; --connect is Zenoh's
+    p.add_argument("--foxglove", type=int, nargs="?", const=DEFAULT_PORT, metavar="PORT",
+                   help="also serve the run live to Foxglove (WebSocket) on this port "
+                        f"(default {DEFAULT_PORT})")
     add_process_flags(p)
     add_zenoh_flags(p, default_mode="client")
     return p
