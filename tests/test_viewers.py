@@ -349,7 +349,7 @@ def test_scenario_json_without_out_carries_the_toml():
 @pytest.mark.ci  # a live run of its own
 def test_fault_json_says_from_which_tick(tmp_path):
     out = tmp_path / "run"
-    with running_swarm(RING4, out, "--horizon", "3", "--quiet", until_tick=20) as proc:
+    with running_swarm(RING4, out, "--horizon", "3", until_tick=20) as proc:
         where = json.loads((out / "run.json").read_text())
         sent = subprocess.run([SWARM, "fault", "drop", "--run", where["run"], "--runs",
                                str(out), "--source", "1", "--target", "2",
@@ -359,4 +359,4 @@ def test_fault_json_says_from_which_tick(tmp_path):
     assert sent.returncode == 0, sent.stderr
     report = json.loads(sent.stdout)
     assert report["confirmed"] and report["from_tick"] >= 20 and report["run"] == where["run"]
-    assert "1" in report["fault"] and report["record"]["kind"] == "drop"
+    assert report["fault"].startswith("drop") and report["record"]["kind"] == "drop"

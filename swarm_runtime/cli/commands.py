@@ -266,7 +266,9 @@ def cmd_up(args) -> int:
     elif args.json:
         out = v.to_json() if v is not None else {"ok": False}
         out["supervisor"] = {"message": launch.message, "exit_status": code,
-                             "died": launch.died, "recording_gap": launch.recording_gap}
+                             "died": launch.died, "recording_gap": launch.recording_gap,
+                             "recorder_failure": launch.recorder_failure,
+                             "reached_tick_0": launch.ran}
         print(jsonio.dumps(out))
     elif v is not None and launch.ran:  # no table of a run stopped before tick 0
         print_run(v, launch.run)
@@ -527,8 +529,10 @@ def cmd_fault(args) -> int:
 def _fault_outcome(args, fault, tick: int | None, sent: bool = True) -> dict:
     """What ``swarm fault --json`` prints: the fault, and whether (and from which tick) the
     world put it in force."""
+    import json
+
     from ..core.faults import fault_to_json
-    return {"run": args.run, "fault": fault.describe(), "record": fault_to_json(fault),
+    return {"run": args.run, "fault": fault.describe(), "record": json.loads(fault_to_json(fault)),
             "sent": sent, "confirmed": tick is not None, "from_tick": tick}
 
 
