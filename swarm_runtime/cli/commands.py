@@ -433,12 +433,12 @@ def cmd_replay(args) -> int:
     except (RecordingError, ValueError) as exc:
         print(f"swarm replay: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
-    where = {"save": "saved to", "connect": "streamed to", "serve": "served at"}[mode]
     if args.json:
         print(jsonio.dumps({"recording": args.recording, "ticks": ticks,
                             "rerun": {"mode": args.rerun[0], "target": target}}))
     else:
-        print(f"swarm replay: {ticks} ticks {where} Rerun ({target})", file=sys.stderr)
+        print(f"swarm replay: {ticks} ticks streamed to Rerun ({args.rerun[0]} {target})",
+              file=sys.stderr)
     return EXIT_OK
 
 
