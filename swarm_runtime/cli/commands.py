@@ -399,9 +399,8 @@ def cmd_analyze(args) -> int:
     from ..tools.analyze import analyze
     from ..tools.recording import RecordingError
     try:
-        with ReadingProgress("analyze", args.recording) as progress:
-            report = analyze(args.recording, out=args.out, agent=args.agent,
-                             progress=None if args.json else progress)
+        with ReadingProgress("analyze", args.recording, shown=not args.json) as progress:
+            report = analyze(args.recording, out=args.out, agent=args.agent, progress=progress)
     except RecordingError as exc:
         print(f"swarm analyze: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
@@ -426,9 +425,8 @@ def cmd_replay(args) -> int:
             mode, target = "connect", spawn_viewer()
         elif mode == "connect":
             target = check_reachable(target)
-        with ReadingProgress("replay", args.recording) as progress:
-            ticks = replay(args.recording, mode, target,
-                           progress=None if args.json else progress,
+        with ReadingProgress("replay", args.recording, shown=not args.json) as progress:
+            ticks = replay(args.recording, mode, target, progress=progress,
                            serving=_serve_until_stopped)
     except (RecordingError, ValueError) as exc:
         print(f"swarm replay: error: {exc}", file=sys.stderr)

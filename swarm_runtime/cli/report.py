@@ -442,11 +442,11 @@ class ReadingProgress:
     tqdm draws it only when stderr is a terminal; into a pipe or a log file it writes
     nothing (no ``\\r``). Called with the fraction read, as ``read_recording`` reports it;
     a clean exit from the ``with`` block fills it to 100%, since the reader reports only
-    every few thousand records.
+    every few thousand records. ``shown=False`` (``--json``): no bar, terminal or not.
     """
 
-    def __init__(self, command: str, path: str | Path):
-        self.command, self.path = command, Path(path)
+    def __init__(self, command: str, path: str | Path, shown: bool = True):
+        self.command, self.path, self.shown = command, Path(path), shown
         self.bar = None
 
     def __enter__(self) -> ReadingProgress:
@@ -456,7 +456,8 @@ class ReadingProgress:
         except OSError:  # the reader names a missing file, with its own words
             total = 0
         self.bar = tqdm(total=total, desc=f"swarm {self.command}: reading", unit="B",
-                        unit_scale=True, unit_divisor=1024, leave=True, disable=None,
+                        unit_scale=True, unit_divisor=1024, leave=True,
+                        disable=None if self.shown else True,
                         dynamic_ncols=True)
         return self
 
