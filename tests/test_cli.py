@@ -170,7 +170,7 @@ def test_a_one_robot_run_is_analysed(capsys, tmp_path):
     code, out, err = run(capsys, "analyze", str(tmp_path / "run" / "recording.mcap"),
                          "--out", str(tmp_path / "report"))
     assert code == 0 and "0 estimates: none to check" in out
-    assert (tmp_path / "report" / "fig2d_estimated_robustness.png").exists()  # of agent 1
+    assert (tmp_path / "report" / "agent1_fig4d_task_funnel.png").exists()
 
 
 def test_bench_counts_the_tick_the_design_runs_not_the_one_the_file_asks():

@@ -385,7 +385,8 @@ def cmd_analyze(args) -> int:
     from ..tools.recording import RecordingError
     try:
         report = analyze(args.recording, out=args.out, agent=args.agent,
-                         progress=None if args.json else print_progress)
+                         progress=None if args.json else print_progress,
+                         formats=args.format, dpi=args.dpi)
     except RecordingError as exc:
         print(f"\nswarm analyze: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT

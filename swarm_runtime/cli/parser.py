@@ -127,6 +127,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help="the agent of the figures (default 2, as in the paper's Fig. 4, or "
                         "the lowest id if there is no agent 2)")
     p.add_argument("--json", action="store_true", help="print the analysis as JSON")
+    p.add_argument("--format", action="append", metavar="FMT",
+                   help="the figures' format: png (default), svg, pdf; repeated or "
+                        "comma-separated for several (report.html embeds svg if asked, "
+                        "else png)")
+    p.add_argument("--dpi", type=positive_int, default=None,
+                   help="the resolution of png figures, in dots per inch (default 200)")
 
     p = sub.add_parser("replay", help="stream a recording to Rerun, as the live view does")
     p.add_argument("recording", help="a recording (.mcap) written by the recorder")

@@ -407,6 +407,6 @@ def print_analysis(report: Analysis, out: str | None) -> None:
     if report.stop_reason and report.stop_reason != "horizon":
         print(f"stopped: {report.stop_reason}")
     if out:
-        print(f"report: {Path(out) / 'report.md'} "
+        print(f"report: {Path(out) / 'report.md'} and {Path(out) / 'report.html'} "
               f"with {len(report.figures)} figures")
     print("verdict:", "every task satisfied and every bound held" if report.ok else "FAILED")

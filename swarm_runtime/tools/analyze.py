@@ -19,11 +19,10 @@ import numpy as np
 
 from ..runtime import design_file
 from ..core import jsonio, scenario, stl
-from ..core.errors import require
+from . import figures, report_html
 from .analysis import (Analysis, BrokenBound, Decision, EstimateAnalysis, FaultAnalysis,
                        LinkAnalysis, TaskAnalysis)
 from .recording import Recording, RecordingError, read_recording
-from .scene import goal_regions, uncertainty_radius
 
 
 @dataclass
@@ -197,9 +196,19 @@ def build_trace(rec: Recording, s) -> Trace:
 
 
 def analyze(path: str | Path, out: str | Path | None = None, agent: int | None = None,
-            progress=None) -> Analysis:
-    """Analyse a recording (``analysis.Analysis``); write report.md, analysis.json and the
-    figures to ``out`` when given."""
+            progress=None, formats=None, dpi: int | None = None) -> Analysis:
+    """Analyse a recording (``analysis.Analysis``); write report.md, report.html,
+    analysis.json and the figures to ``out`` when given.
+
+    ``formats`` are the figures' formats (``figures.FORMATS``; default png), as ``--format``
+    gives them (repeated or comma-separated), and ``dpi`` the resolution of a PNG (default
+    ``figures.DEFAULT_DPI``). A bad value of either is a ``figures.FigureError``, raised
+    before the recording is read."""
+    if out is None and (formats or dpi is not None):
+        raise figures.FigureError("--format and --dpi are options of the figures, which "
+                                  "are written with --out DIR")
+    formats = figures.formats_from(formats)
+    dpi = figures.validate_dpi(dpi)
     if out is not None:  # before the reading, which takes a while on a long run
         Path(out).mkdir(parents=True, exist_ok=True)
     rec = read_recording(path, progress=progress)
@@ -272,205 +281,74 @@ def analyze(path: str | Path, out: str | Path | None = None, agent: int | None =
     if out is not None:
         out = Path(out)
         out.mkdir(parents=True, exist_ok=True)
-        report = replace(report, figures=tuple(draw_figures(trace, d, s, agent, out, true_rho)))
+        report = replace(report, figures=tuple(draw_figures(trace, d, report, agent, out,
+                                                            formats, dpi)))
         (out / "report.md").write_text(markdown(report, agent))
         (out / "analysis.json").write_text(jsonio.dumps(report.to_json()))
     return report
 
 
-# --- figures: the panels of the paper's Fig. 4 for one agent ----------------------------
+# --- figures: the panels of the paper's Fig. 4 for one agent (figures.py) ----------------
 
-def _used_estimates(d, agent: int) -> list[int]:
-    task = d.tasks.get(agent)
-    if task is not None and task.estimated:
-        return list(task.estimated)
-    return sorted(t for (j, t) in d.bounds if j == agent)[:3]
-
-
-def _legend_or_none(ax, targets, agent: int) -> None:
-    if targets:
-        ax.legend(fontsize=7)
-    else:  # a robot alone, or one whose task reads no estimate
-        ax.text(0.5, 0.5, f"agent {agent} estimates no other agent", ha="center",
-                va="center", transform=ax.transAxes)
-
-
-def draw_figures(trace: Trace, d, s, agent: int, out: Path, true_rho) -> list[str]:
-    matplotlib = require("matplotlib", "analysis", "the analysis report's figures")
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    times = trace.times
-    targets = _used_estimates(d, agent)
-    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
-    files = []
-
-    # (a) trajectories, estimates and their uncertainty regions, target regions
-    fig, ax = plt.subplots(figsize=(7, 7))
-    for a in trace.ids:
-        p = trace.X[a]
-        ax.plot(p[:, 0], p[:, 1], color="0.6", lw=0.8)
-        ax.plot(p[0, 0], p[0, 1], "x", color="0.3", ms=5)
-        ax.plot(p[-1, 0], p[-1, 1], "o", color="0.3", ms=3)
-        # The ignore: matplotlib's stubs take a point as a tuple only; it takes any pair.
-        ax.annotate(str(a), p[-1, :2], fontsize=7, xytext=(3, 3),  # type: ignore[arg-type]
-                    textcoords="offset points")
-    for centre, radius in goal_regions(d):
-        ax.add_patch(plt.Circle(centre, radius, color="red", fill=False, lw=1.2))
-    marks = np.linspace(0, len(times) - 1, 6).astype(int)
-    for n, target in enumerate(targets):
-        est = trace.X_hat[(agent, target)]
-        col = colors[(n + 1) % len(colors)]
-        ax.plot(est[:, 0], est[:, 1], "--", color=col, lw=1.2,
-                label=f"x_hat^{agent}_{target} (estimate of {target} by {agent})")
-        delta = d.bounds[(agent, target)].delta
-        for k in marks:
-            if np.isfinite(est[k, 0]):  # the ignore: as for annotate above
-                ax.add_patch(plt.Circle(est[k, :2],  # type: ignore[arg-type]
-                                        float(uncertainty_radius(delta(times[k]))),
-                                        color=col, alpha=0.15))
-    ax.set_aspect("equal")
-    ax.set_xlabel("x [m]")
-    ax.set_ylabel("y [m]")
-    ax.set_title(f"(a) trajectories; estimates by agent {agent} "
-                 "with regions of radius ||delta(t)||")
-    if ax.get_legend_handles_labels()[0]:  # one robot with no estimates draws none
-        ax.legend(fontsize=7, loc="best")
-    files.append(_save(fig, out, "fig2a_trajectories.png"))
-
-    # (b) disagreement components against +-rho
-    fig, ax = plt.subplots(figsize=(8, 4))
-    for n, target in enumerate(targets):
-        col = colors[(n + 1) % len(colors)]
-        xi = trace.xi[(agent, target)]
-        rho = d.bounds[(agent, target)].rho(times)
-        for comp, style in zip(range(min(2, xi.shape[1])), ("-", ":")):
-            ax.plot(times, xi[:, comp], style, color=col, lw=1,
-                    label=f"xi_{target}^{agent} component {comp + 1}")
-        ax.plot(times, rho, "--", color=col, lw=1)
-        ax.plot(times, -rho, "--", color=col, lw=1)
-    ax.set_xlabel("t [s]")
-    ax.set_title(f"(b) disagreement on agent {agent}'s estimates; dashed: +-rho")
-    _legend_or_none(ax, targets, agent)
-    files.append(_save(fig, out, "fig2b_disagreement.png"))
-
-    # (c) estimation error norm against its bound
-    fig, ax = plt.subplots(figsize=(8, 4))
-    for n, target in enumerate(targets):
-        col = colors[(n + 1) % len(colors)]
-        err = trace.X_hat[(agent, target)][:, :2] - trace.X[target][:, :2]
-        ax.plot(times, np.linalg.norm(err, axis=1), color=col, label=f"||p~^{agent}_{target}||")
-        ax.plot(times, uncertainty_radius(d.bounds[(agent, target)].delta(times)), "--", color=col,
-                label=f"sqrt(2) delta^{agent}_{target}")
-    ax.set_xlabel("t [s]")
-    ax.set_ylabel("[m]")
-    ax.set_title(f"(c) norm of agent {agent}'s position estimation errors and their bound")
-    _legend_or_none(ax, targets, agent)
-    files.append(_save(fig, out, "fig2c_error_norm.png"))
-
-    # (d) estimated robustness inside its funnel
-    fig, ax = plt.subplots(figsize=(8, 4))
-    task = d.tasks.get(agent)
-    if task is not None:
-        gb = np.array([d.Gamma_bar(agent, t) for t in times])
-        ax.plot(times, trace.rho_hat[agent], color=colors[0], label="estimated robustness rho_hat")
-        ax.axhline(task.rho_max, ls="--", color="k", lw=1, label="rho_max")
-        ax.plot(times, task.rho_max - gb, "--", color="0.4", lw=1, label="rho_max - Gamma_bar")
-        ax.axvspan(*task.window, color="green", alpha=0.08, label="task window")
-    ax.set_xlabel("t [s]")
-    ax.set_title(f"(d) estimated robustness of phi_{agent} in its funnel")
-    ax.legend(fontsize=7)
-    files.append(_save(fig, out, "fig2d_estimated_robustness.png"))
-
-    # (e) true robustness of each conjunct
-    fig, ax = plt.subplots(figsize=(8, 4))
-    if task is not None:
-        for n, c in enumerate(task.conjuncts):
-            values = [stl.predicate_value(c.predicate, {a: trace.X[a][k] for a in trace.ids})
-                      for k in range(len(times))]
-            ax.plot(times, values, color=colors[n % len(colors)],
-                    label=stl.format_formula(c.predicate))
-        ax.axhline(0, color="k", lw=0.8)
-        ax.axvspan(*task.window, color="green", alpha=0.08, label="task window")
-    ax.set_xlabel("t [s]")
-    ax.set_title(f"(e) robustness of the conjuncts of phi_{agent} at the true states")
-    ax.legend(fontsize=7)
-    files.append(_save(fig, out, "fig2e_true_robustness.png"))
+def draw_figures(trace: Trace, d, report: Analysis, agent: int, out: Path,
+                 formats=("png",), dpi: int = figures.DEFAULT_DPI) -> list[str]:
+    """Write the panels of Fig. 4 for ``agent`` in each format, and report.html with the
+    analysis and the panels (as SVG if it is one of the formats, else as PNG); the file
+    names of the panels written."""
+    panels = figures.draw_panels(trace, d, agent)
+    try:
+        files = [name for panel in panels for name in figures.save(panel, out, formats, dpi)]
+        embed = "svg" if "svg" in formats else "png"
+        page = report_html.html_report(
+            replace(report, figures=tuple(files)), agent,
+            [(f"{p.stem}.{embed}", p.caption, figures.embedded(p, embed, dpi)) for p in panels])
+    finally:
+        figures.close(panels)
+    (out / "report.html").write_text(page, encoding="utf-8")
     return files
 
 
-def _save(fig, out: Path, name: str) -> str:
-    fig.tight_layout()
-    fig.savefig(out / name, dpi=110)
-    import matplotlib.pyplot as plt
-    plt.close(fig)
-    return name
-
-
 def markdown(report: Analysis, agent: int) -> str:
+    rh = report_html
     lines = [f"# Analysis of {Path(report.recording).name}", "",
              f"Scenario `{report.scenario}`, run `{report.run}`: "
              f"{report.ticks_recorded} ticks recorded, up to t = {report.ends_at_s:.3f} s."]
     if not report.complete:
-        what = ("damaged" if "damaged" in report.end_note else
-                "incomplete" if "Stop is not" in report.end_note else "truncated")
-        lines += ["", f"**The recording is {what}:** {report.end_note}. "
+        lines += ["", f"**The recording is {rh.end_kind(report)}:** {report.end_note}. "
                       "Everything below is computed from what is there."]
     if report.stop_reason and report.stop_reason != "horizon":
         lines += ["", f"**The run was stopped:** {report.stop_reason}"]
-    verdict = "every task satisfied and every bound held" if report.ok else "FAILED"
-    lines += ["", f"Verdict: {verdict}",
-              "", "## Tasks (robustness recomputed from the recorded true states)", "",
-              "| task | window | least robustness in the window | satisfied |", "|---|---|---|---|"]
-    for t in report.tasks:
-        least = "not reached" if not t.window_recorded else f"{t.least_robustness:.4f}"
-        lines.append(f"| phi_{t.agent} | [{t.window[0]:g}, {t.window[1]:g}] | {least} | "
-                     f"{'yes' if t.satisfied else 'NO'} |")
-    lines += ["", "## Estimates read by tasks", "",
-              "| estimate | used by | max abs(x~)/delta | first break "
-              "| max abs(xi)/rho | first break |",
-              "|---|---|---|---|---|---|"]
-    for e in report.estimates:
-        if e.used_by:
-            lines.append(f"| x^{e.estimator}_{e.target} "
-                         f"| phi_{','.join(map(str, e.used_by))} | "
-                         f"{e.max_error_over_delta:.4f} | {e.first_break_s or '-'} | "
-                         f"{e.max_xi_over_rho:.4f} | {e.first_xi_break_s or '-'} |")
-    others = [e for e in report.estimates if not e.used_by]
-    if others:
-        worst = max(others, key=lambda e: e.max_error_over_delta)
-        lines += ["", f"The other {len(others)} estimates: largest abs(x~)/delta "
-                      f"{worst.max_error_over_delta:.4f} "
-                      f"(x^{worst.estimator}_{worst.target})."]
-    gaps = [l for l in report.links if l.gaps]
-    lines += ["", "## Links", "", f"{len(report.links)} directed links; "
-              + (f"{len(gaps)} with gaps." if gaps else "no gaps, largest data age 0 ticks.")]
-    for l in gaps:
-        lines.append(f"- {l.sender} -> {l.receiver}: {l.messages} messages, {l.gaps} gaps, "
-                     f"largest data age {l.largest_data_age_ticks} ticks")
+
+    def table(header, rows):
+        return ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)] + \
+            ["| " + " | ".join(cell.replace("|", "\\|") for cell in row) + " |" for row in rows]
+    lines += ["", f"Verdict: {rh.verdict_text(report)}",
+              "", "## Tasks (robustness recomputed from the recorded true states)", ""]
+    lines += table(rh.TASK_HEADER, rh.task_rows(report))
+    lines += ["", "## Estimates read by tasks", ""]
+    lines += table(rh.ESTIMATE_HEADER, rh.estimate_rows(report))
+    if rh.other_estimates(report):
+        lines += ["", rh.other_estimates(report)]
+    lines += ["", "## Links", "", rh.links_summary(report)]
+    for l in report.links:
+        if l.gaps:
+            lines.append(f"- {l.sender} -> {l.receiver}: {l.messages} messages, {l.gaps} gaps, "
+                         f"largest data age {l.largest_data_age_ticks} ticks")
     lines += ["", "## Decisions", ""]
     lines += [f"- {d.decision}: {d.reason}" for d in report.decisions] or ["- none"]
     lines += ["", "## Faults", ""]
     if not report.faults:
         lines.append("- none")
     for f in report.faults:
-        heal = f"healed at {f.heal_s:g} s" if f.heal_s is not None else "not healed"
-        lines.append(f"- {f.fault} ({heal}): "
-                     + (f"{len(f.broken_bounds)} estimation bounds broken; "
-                        + ("all held again after the heal" if f.recovered
-                           else "NOT all recovered")
-                        if f.broken_bounds else "no bound broken")
-                     + (f"; tasks broken: {list(f.tasks_broken)}" if f.tasks_broken else
-                        "; every task still satisfied"))
-        for b in f.broken_bounds:
-            readers = (" (read by phi_" + ",".join(map(str, b.used_by)) + ")"
-                       if b.used_by else "")
-            lines.append(f"  - {b.estimate}{readers}: "
-                         f"abs(x~)/delta up to {b.max_error_over_delta:.3f} "
-                         f"between {b.first_s:.2f} s and {b.last_s:.2f} s; "
-                         f"{'recovered' if b.recovered else 'not recovered'}")
-    lines += ["", f"## Figures for agent {agent} (the panels of the paper's Fig. 4)", ""]
-    lines += [f"![{f}]({f})" for f in report.figures]
+        lines.append(f"- {rh.fault_summary(f)}")
+        lines += [f"  - {rh.bound_summary(b)}" for b in f.broken_bounds]
+    # Each panel once, as an image a viewer shows (png, or svg); the other files linked.
+    shown_as = ".png" if any(f.endswith(".png") for f in report.figures) else ".svg"
+    shown = [f for f in report.figures if f.endswith(shown_as)]
+    lines += ["", f"## Figures for agent {agent} (the panels of the paper's Fig. 4)", "",
+              "All of it on one page, the figures included: [report.html](report.html).", ""]
+    lines += [f"![{f}]({f})" for f in shown]
+    lines += [f"- [{f}]({f})" for f in report.figures if f not in shown]
     return "\n".join(lines) + "\n"
 
 
