@@ -273,9 +273,13 @@ def test_crowded_agents_get_labels_that_do_not_cover_each_other():
         assert sorted(int(t.get_text()) for t in labels) == list(range(1, 17))
         assert overlapping_labels(fig) == []
         frame = ax.get_window_extent()
+        from matplotlib.text import Text
         for t in labels:
-            box = t.get_window_extent()
+            box = Text.get_window_extent(t)
             assert frame.x0 <= box.x0 and box.x1 <= frame.x1
+            others = [ax.transData.transform(p) for a, p in points.items()
+                      if a != int(t.get_text())]
+            assert not any(box.contains(*p) for p in others), f"{t.get_text()} on a dot"
     finally:
         plt.close(fig)
 

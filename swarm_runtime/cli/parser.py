@@ -122,7 +122,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("analyze", help="analyse a recording: tasks, bounds, links, figures")
     p.add_argument("recording", help="a recording (.mcap) written by the recorder")
-    p.add_argument("--out", metavar="DIR", help="write report.md and the figures here")
+    p.add_argument("--out", metavar="DIR",
+                   help="write report.md, report.html, analysis.json and the figures here")
     p.add_argument("--agent", type=int, default=None,
                    help="the agent of the figures (default 2, as in the paper's Fig. 4, or "
                         "the lowest id if there is no agent 2)")

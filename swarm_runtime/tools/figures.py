@@ -189,13 +189,20 @@ def place_agent_labels(fig, ax, points: dict[int, np.ndarray]) -> list:
     """Label every agent's end point with its id where the label covers no other label.
 
     Each label tries offsets around its point, nearest first, and takes the first whose
-    box lies inside the axes and meets no label placed before it; a label moved away
-    from its point gets a thin line back to it. Returns the annotations.
+    box lies inside the axes and meets no label placed before it and no other agent's
+    point; a label moved away from its point gets a thin line back to it. Returns the
+    annotations.
     """
+    from matplotlib.transforms import Bbox
     fig.canvas.draw()  # the constrained layout fixes the axes before the boxes are read
     renderer = fig.canvas.get_renderer()
     frame = ax.get_window_extent(renderer)
     directions = [(1, 1), (1, -1), (-1, 1), (-1, -1), (1, 0), (-1, 0), (0, 1), (0, -1)]
+    # The end points are in the way too: a label on another agent's dot names the wrong one.
+    half = 2.5 * fig.dpi / 72
+    centres = {a: ax.transData.transform(p) for a, p in points.items()}
+    dots = {a: Bbox.from_extents(x - half, y - half, x + half, y + half)
+            for a, (x, y) in centres.items()}
     placed: list = []
     annotations = []
     # Crowded points first: they have the fewest free places.
@@ -212,13 +219,14 @@ def place_agent_labels(fig, ax, points: dict[int, np.ndarray]) -> list:
                 candidate = probe.get_window_extent(renderer).padded(1)
                 if (frame.contains(candidate.x0, candidate.y0)
                         and frame.contains(candidate.x1, candidate.y1)
-                        and not _intersects(candidate, placed)):
+                        and not _intersects(candidate, placed)
+                        and not _intersects(candidate, [b for o, b in dots.items() if o != a])):
                     offset, box = (dx * radius, dy * radius), candidate
                     break
             if box is not None:
                 break
         probe.remove()
-        far = max(abs(v) for v in offset) > 11  # a line back to a label moved away
+        far = max(abs(v) for v in offset) > 6  # a line back to a label moved away
         ann = ax.annotate(str(a), tuple(points[a]), fontsize=FONT_SIZE - 2,
                           textcoords="offset points", ha="center", va="center",
                           xytext=offset, annotation_clip=False,
