@@ -86,6 +86,22 @@ def test_the_default_is_png_at_a_print_resolution(ring4, tmp_path):
     assert all(f"![{name}]({name})" in text for name in report.figures)
 
 
+def test_a_panel_written_twice_is_the_same_bytes(traced, tmp_path):
+    trace, d, _ = traced
+    panels = figures.draw_panels(trace, d, 2)[:2]
+    try:
+        for out in ("one", "two"):
+            (tmp_path / out).mkdir()
+            for panel in panels:
+                figures.save(panel, tmp_path / out, figures.FORMATS, dpi=60)
+    finally:
+        figures.close(panels)
+    names = sorted(p.name for p in (tmp_path / "one").iterdir())
+    assert len(names) == 6
+    for name in names:
+        assert (tmp_path / "one" / name).read_bytes() == (tmp_path / "two" / name).read_bytes()
+
+
 def test_two_agents_write_into_one_directory_side_by_side(ring4, tmp_path):
     first = analyze(ring4, out=tmp_path, agent=1, formats=["svg"])
     second = analyze(ring4, out=tmp_path, agent=3, formats=["svg"])

@@ -308,6 +308,13 @@ def draw_panels(trace, d, agent: int) -> list[Panel]:
         ax.set_title(f"(a) trajectories and the estimates of agent {agent}")
         fig.legend(handles=handles, loc="outside lower center", ncols=4,
                    fontsize=FONT_SIZE - 1, frameon=False)
+        # The limits that make the aspect equal at the first layout, kept as plain limits:
+        # an aspect adjusted at each draw moves them a little at every save (each format
+        # lays out at its own resolution), and the same panel would differ from itself.
+        fig.canvas.draw()
+        ax.set_xlim(*ax.get_xlim())
+        ax.set_ylim(*ax.get_ylim())
+        ax.set_aspect("auto")
         place_agent_labels(fig, ax, {a: trace.X[a][-1, :2] for a in trace.ids})
         panels.append(Panel(f"agent{agent}_fig4a_trajectories",
                             "(a) State and estimated trajectories; initial states are crosses, "
@@ -385,18 +392,27 @@ def draw_panels(trace, d, agent: int) -> list[Panel]:
         panels.append(Panel(f"agent{agent}_fig4e_true_robustness",
                             f"(e) The robustness of the conjuncts of task phi_{agent} "
                             "evaluated at the true states.", fig))
+    for panel in panels:
+        # Laid out once, then kept: the layout solver starts from where the last draw left
+        # the axes, so that each save would place them a hair apart from the last.
+        panel.figure.canvas.draw()
+        panel.figure.set_layout_engine("none")
     return panels
 
 
 def save(panel: Panel, out: Path, formats=("png",), dpi: int = DEFAULT_DPI) -> list[str]:
     """Write ``panel`` to ``out`` in each format; the file names written."""
+    import matplotlib.pyplot as plt
     names = []
     for fmt in formats:
         name = f"{panel.stem}.{fmt}"
-        # No date or tool version in the file: the same recording gives the same bytes.
+        # No date in the file and SVG ids from a fixed salt, not a random one: the same
+        # recording gives the same bytes, and a figure under version control changes only
+        # when the run does.
         metadata = {"png": {"Software": None}, "svg": {"Date": None},
                     "pdf": {"CreationDate": None}}[fmt]
-        panel.figure.savefig(out / name, format=fmt, dpi=dpi, metadata=metadata)
+        with plt.rc_context({"svg.hashsalt": "swarm analyze"}):
+            panel.figure.savefig(out / name, format=fmt, dpi=dpi, metadata=metadata)
         names.append(name)
     return names
 
