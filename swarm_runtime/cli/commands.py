@@ -401,7 +401,8 @@ def cmd_analyze(args) -> int:
     from ..tools.recording import RecordingError
     try:
         with ReadingProgress("analyze", args.recording, shown=not args.json) as progress:
-            report = analyze(args.recording, out=args.out, agent=args.agent, progress=progress)
+            report = analyze(args.recording, out=args.out, agent=args.agent, progress=progress,
+                             formats=args.format, dpi=args.dpi)
     except RecordingError as exc:
         print(f"swarm analyze: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
