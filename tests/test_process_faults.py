@@ -168,6 +168,8 @@ def test_a_killed_world_leaves_a_readable_recording_and_no_process(tmp_path):
     # A whole file, but of a run that never ended: not complete, and it says why.
     report = analyze(out / "recording.mcap")
     assert not report.complete and "Stop is not in the recording" in report.end_note
+    # ... from the recorder's own account of how it ended, not a guess:
+    assert "the world's liveliness token ended after tick" in report.end_note
 
 
 def _policies(pid: int) -> set[str]:

@@ -222,8 +222,11 @@ def analyze(path: str | Path, out: str | Path | None = None, agent: int | None =
     K = len(times)
     if rec.complete and trace.stop_reason is None:  # a whole file of a run that never ended
         rec.complete = False
+        ended = next((m.get("ended") for topic, _, m in reversed(rec.messages)
+                      if topic == "/recorder/status" and isinstance(m, dict)), None)
+        why = f"the recorder says {ended}" if ended else "the world was killed?"
         rec.end_note = ("the world's Stop is not in the recording: the run did not end "
-                        f"(the world was killed?); it is recorded to t = {float(times[-1]):.3f} s")
+                        f"({why}); it is recorded to t = {float(times[-1]):.3f} s")
     tasks = []
     states_at = lambda k: {a: trace.X[a][k] for a in trace.ids}  # noqa: E731
     true_rho = {a: np.array([stl.robustness(stl.non_temporal(t.formula), states_at(k))

@@ -161,13 +161,14 @@ class Recorder:
         """Record until the world's Stop (then drain), its loss, or silence. The file is
         closed with its summary whatever ends the loop, a SIGTERM included."""
         self.connected = False
+        self.ended = "the recorder stopped"  # what ended the recording, in its status
         try:
             self._loop()
         finally:
             self.log_dropped.flush()
             self.writer.write("/recorder/status", "swarm.RecorderStatus",
                               {"received": dict(self.received), "rejected": self.rejected,
-                               "last_tick": self.last_tick},
+                               "last_tick": self.last_tick, "ended": self.ended},
                               int(max(self.last_tick, 0) * self.s.tick * 1e9))
             self.writer.close()
             if self.live is not None:
@@ -181,6 +182,7 @@ class Recorder:
             item = self.inbox.get(min(deadline.left(), SIGNAL_CHECK))
             if self.terminated:
                 print("recorder: stopped by SIGTERM; closing the recording", file=sys.stderr)
+                self.ended = "the recorder was stopped by SIGTERM"
                 break
             if item is None and not deadline.passed():
                 continue
@@ -193,8 +195,9 @@ class Recorder:
                 deadline = Deadline(self.silence)
                 continue
             if item is None:
-                print(f"recorder: {not_connected(self.silence)}" if not connected else
-                      f"recorder: nothing arrived for {self.silence:g} s", file=sys.stderr)
+                self.ended = (not_connected(self.silence) if not connected else
+                              f"nothing arrived for {self.silence:g} s")
+                print(f"recorder: {self.ended}", file=sys.stderr)
                 print("recorder: closing the recording", file=sys.stderr)
                 break
             kind, key, payload = item
@@ -204,6 +207,9 @@ class Recorder:
                 print("recorder: the world is gone; recording what is still in flight, then "
                       "closing the recording", file=sys.stderr)
                 self.drain()
+                self.ended = (f"the world's liveliness token ended after tick {self.last_tick} "
+                              "with no Stop: the world was killed, froze for longer than its "
+                              "lease, or lost its network")
                 break
             connected = self.connected = connected or kind == "alive"
             if kind != "data":
@@ -211,6 +217,7 @@ class Recorder:
             deadline = Deadline(self.silence)
             stopped = self.record(key, payload)
         if stopped:
+            self.ended = "the world's Stop"
             self.drain()
 
     def drain(self) -> None:

@@ -18,7 +18,7 @@ them into entities):
   (rho_max, rho_max - Gamma_bar), e, and the true robustness;
 - ``/derived/estimate/<i>/<j>``: per tick, agent i's disagreement on agent j against
   rho, and its true error x_hat - x against delta;
-- ``/recorder/status``: what the recorder counted, at the end.
+- ``/recorder/status``: what the recorder counted, at the end, and what ended it (``ended``).
 
 Metadata ``scenario`` (the TOML text, run id) and ``design`` (the full design as JSON)
 make a recording describe itself. Metadata ``start`` holds the wall-clock start of the
@@ -130,7 +130,7 @@ JSON_SCHEMAS = {
         "max_error_over_delta": NUMBER}),
     "swarm.RecorderStatus": _object_schema("swarm.RecorderStatus", {
         "received": {"type": "object"}, "rejected": {"type": "integer"},
-        "last_tick": {"type": "integer"}}),
+        "last_tick": {"type": "integer"}, "ended": {"type": "string"}}),
 }
 # Every channel's schema: name -> (schema encoding, schema data).
 SCHEMAS: dict[str, tuple[str, bytes]] = {
