@@ -31,14 +31,14 @@ FROM ${BASE} AS build
 WORKDIR /app
 ENV PATH=/opt/swarm/bin:$PATH PYTHONUNBUFFERED=1 SWARM_DESIGNS=/app/designs
 COPY pyproject.toml README.md LICENSE ./
+# The package is all the processes need (swarm world, swarm agent, swarm record); its
+# scenarios, swarm_runtime/scenarios, are /app/scenarios too, as in the repository, where
+# the compose files' --scenario and SCENARIOS find them.
 COPY swarm_runtime ./swarm_runtime
-COPY agent ./agent
-COPY world ./world
-COPY tools ./tools
-COPY scenarios ./scenarios
-RUN python3 -m venv /opt/swarm \
+RUN ln -s swarm_runtime/scenarios scenarios \
+ && python3 -m venv /opt/swarm \
  && pip install --no-cache-dir . \
- && python -c "from swarm_runtime.core import kernels; kernels.warm()"
+ && swarm warm
 ARG VERSION
 RUN python -c "import sys, swarm_runtime as p; v = sys.argv[1]; v in ('', p.__version__) \
 or sys.exit(f'--build-arg VERSION={v}: the package is {p.__version__}')" "${VERSION:-}"

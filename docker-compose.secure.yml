@@ -80,7 +80,7 @@ services:
     volumes:
       - ./runs:/app/runs
       - ./runs/certs/world:/certs:ro
-    command: ["python", "-m", "world", "--scenario", "scenarios/paper16.toml",
+    command: ["swarm", "world", "--scenario", "scenarios/paper16.toml",
               "--out", "runs/compose-secure", "--recorder", "--secure", "/certs"]
 
   recorder:
@@ -88,117 +88,117 @@ services:
     volumes:
       - ./runs:/app/runs
       - ./runs/certs/recorder:/certs:ro
-    command: ["python", "-m", "tools.recorder", "--scenario", "scenarios/paper16.toml",
+    command: ["swarm", "record", "--scenario", "scenarios/paper16.toml",
               "--out", "runs/compose-secure/recording.mcap", "--secure", "/certs"]
 
   agent-1:
     <<: *swarm
     volumes:
       - ./runs/certs/agent-1:/certs:ro
-    command: ["python", "-m", "agent", "--scenario", "scenarios/paper16.toml", "--id", "1",
+    command: ["swarm", "agent", "--scenario", "scenarios/paper16.toml", "--id", "1",
               "--secure", "/certs"]
 
   agent-2:
     <<: *swarm
     volumes:
       - ./runs/certs/agent-2:/certs:ro
-    command: ["python", "-m", "agent", "--scenario", "scenarios/paper16.toml", "--id", "2",
+    command: ["swarm", "agent", "--scenario", "scenarios/paper16.toml", "--id", "2",
               "--secure", "/certs"]
 
   agent-3:
     <<: *swarm
     volumes:
       - ./runs/certs/agent-3:/certs:ro
-    command: ["python", "-m", "agent", "--scenario", "scenarios/paper16.toml", "--id", "3",
+    command: ["swarm", "agent", "--scenario", "scenarios/paper16.toml", "--id", "3",
               "--secure", "/certs"]
 
   agent-4:
     <<: *swarm
     volumes:
       - ./runs/certs/agent-4:/certs:ro
-    command: ["python", "-m", "agent", "--scenario", "scenarios/paper16.toml", "--id", "4",
+    command: ["swarm", "agent", "--scenario", "scenarios/paper16.toml", "--id", "4",
               "--secure", "/certs"]
 
   agent-5:
     <<: *swarm
     volumes:
       - ./runs/certs/agent-5:/certs:ro
-    command: ["python", "-m", "agent", "--scenario", "scenarios/paper16.toml", "--id", "5",
+    command: ["swarm", "agent", "--scenario", "scenarios/paper16.toml", "--id", "5",
               "--secure", "/certs"]
 
   agent-6:
     <<: *swarm
     volumes:
       - ./runs/certs/agent-6:/certs:ro
-    command: ["python", "-m", "agent", "--scenario", "scenarios/paper16.toml", "--id", "6",
+    command: ["swarm", "agent", "--scenario", "scenarios/paper16.toml", "--id", "6",
               "--secure", "/certs"]
 
   agent-7:
     <<: *swarm
     volumes:
       - ./runs/certs/agent-7:/certs:ro
-    command: ["python", "-m", "agent", "--scenario", "scenarios/paper16.toml", "--id", "7",
+    command: ["swarm", "agent", "--scenario", "scenarios/paper16.toml", "--id", "7",
               "--secure", "/certs"]
 
   agent-8:
     <<: *swarm
     volumes:
       - ./runs/certs/agent-8:/certs:ro
-    command: ["python", "-m", "agent", "--scenario", "scenarios/paper16.toml", "--id", "8",
+    command: ["swarm", "agent", "--scenario", "scenarios/paper16.toml", "--id", "8",
               "--secure", "/certs"]
 
   agent-9:
     <<: *swarm
     volumes:
       - ./runs/certs/agent-9:/certs:ro
-    command: ["python", "-m", "agent", "--scenario", "scenarios/paper16.toml", "--id", "9",
+    command: ["swarm", "agent", "--scenario", "scenarios/paper16.toml", "--id", "9",
               "--secure", "/certs"]
 
   agent-10:
     <<: *swarm
     volumes:
       - ./runs/certs/agent-10:/certs:ro
-    command: ["python", "-m", "agent", "--scenario", "scenarios/paper16.toml", "--id", "10",
+    command: ["swarm", "agent", "--scenario", "scenarios/paper16.toml", "--id", "10",
               "--secure", "/certs"]
 
   agent-11:
     <<: *swarm
     volumes:
       - ./runs/certs/agent-11:/certs:ro
-    command: ["python", "-m", "agent", "--scenario", "scenarios/paper16.toml", "--id", "11",
+    command: ["swarm", "agent", "--scenario", "scenarios/paper16.toml", "--id", "11",
               "--secure", "/certs"]
 
   agent-12:
     <<: *swarm
     volumes:
       - ./runs/certs/agent-12:/certs:ro
-    command: ["python", "-m", "agent", "--scenario", "scenarios/paper16.toml", "--id", "12",
+    command: ["swarm", "agent", "--scenario", "scenarios/paper16.toml", "--id", "12",
               "--secure", "/certs"]
 
   agent-13:
     <<: *swarm
     volumes:
       - ./runs/certs/agent-13:/certs:ro
-    command: ["python", "-m", "agent", "--scenario", "scenarios/paper16.toml", "--id", "13",
+    command: ["swarm", "agent", "--scenario", "scenarios/paper16.toml", "--id", "13",
               "--secure", "/certs"]
 
   agent-14:
     <<: *swarm
     volumes:
       - ./runs/certs/agent-14:/certs:ro
-    command: ["python", "-m", "agent", "--scenario", "scenarios/paper16.toml", "--id", "14",
+    command: ["swarm", "agent", "--scenario", "scenarios/paper16.toml", "--id", "14",
               "--secure", "/certs"]
 
   agent-15:
     <<: *swarm
     volumes:
       - ./runs/certs/agent-15:/certs:ro
-    command: ["python", "-m", "agent", "--scenario", "scenarios/paper16.toml", "--id", "15",
+    command: ["swarm", "agent", "--scenario", "scenarios/paper16.toml", "--id", "15",
               "--secure", "/certs"]
 
   agent-16:
     <<: *swarm
     volumes:
       - ./runs/certs/agent-16:/certs:ro
-    command: ["python", "-m", "agent", "--scenario", "scenarios/paper16.toml", "--id", "16",
+    command: ["swarm", "agent", "--scenario", "scenarios/paper16.toml", "--id", "16",
               "--secure", "/certs"]

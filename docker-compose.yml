@@ -63,76 +63,76 @@ services:
     <<: *swarm
     volumes:
       - ./runs:/app/runs
-    command: ["python", "-m", "world", "--scenario", "scenarios/paper16.toml",
-              "--out", "runs/compose", "--recorder"]
+    command: ["swarm", "world", "--scenario", "scenarios/paper16.toml", "--out", "runs/compose",
+              "--recorder"]
 
   recorder:
     <<: *swarm
     volumes:
       - ./runs:/app/runs
-    command: ["python", "-m", "tools.recorder", "--scenario", "scenarios/paper16.toml",
+    command: ["swarm", "record", "--scenario", "scenarios/paper16.toml",
               "--out", "runs/compose/recording.mcap"]
 
   agent-1:
     <<: *swarm
-    command: ["python", "-m", "agent", "--scenario", "scenarios/paper16.toml", "--id", "1"]
+    command: ["swarm", "agent", "--scenario", "scenarios/paper16.toml", "--id", "1"]
 
   agent-2:
     <<: *swarm
-    command: ["python", "-m", "agent", "--scenario", "scenarios/paper16.toml", "--id", "2"]
+    command: ["swarm", "agent", "--scenario", "scenarios/paper16.toml", "--id", "2"]
 
   agent-3:
     <<: *swarm
-    command: ["python", "-m", "agent", "--scenario", "scenarios/paper16.toml", "--id", "3"]
+    command: ["swarm", "agent", "--scenario", "scenarios/paper16.toml", "--id", "3"]
 
   agent-4:
     <<: *swarm
-    command: ["python", "-m", "agent", "--scenario", "scenarios/paper16.toml", "--id", "4"]
+    command: ["swarm", "agent", "--scenario", "scenarios/paper16.toml", "--id", "4"]
 
   agent-5:
     <<: *swarm
-    command: ["python", "-m", "agent", "--scenario", "scenarios/paper16.toml", "--id", "5"]
+    command: ["swarm", "agent", "--scenario", "scenarios/paper16.toml", "--id", "5"]
 
   agent-6:
     <<: *swarm
-    command: ["python", "-m", "agent", "--scenario", "scenarios/paper16.toml", "--id", "6"]
+    command: ["swarm", "agent", "--scenario", "scenarios/paper16.toml", "--id", "6"]
 
   agent-7:
     <<: *swarm
-    command: ["python", "-m", "agent", "--scenario", "scenarios/paper16.toml", "--id", "7"]
+    command: ["swarm", "agent", "--scenario", "scenarios/paper16.toml", "--id", "7"]
 
   agent-8:
     <<: *swarm
-    command: ["python", "-m", "agent", "--scenario", "scenarios/paper16.toml", "--id", "8"]
+    command: ["swarm", "agent", "--scenario", "scenarios/paper16.toml", "--id", "8"]
 
   agent-9:
     <<: *swarm
-    command: ["python", "-m", "agent", "--scenario", "scenarios/paper16.toml", "--id", "9"]
+    command: ["swarm", "agent", "--scenario", "scenarios/paper16.toml", "--id", "9"]
 
   agent-10:
     <<: *swarm
-    command: ["python", "-m", "agent", "--scenario", "scenarios/paper16.toml", "--id", "10"]
+    command: ["swarm", "agent", "--scenario", "scenarios/paper16.toml", "--id", "10"]
 
   agent-11:
     <<: *swarm
-    command: ["python", "-m", "agent", "--scenario", "scenarios/paper16.toml", "--id", "11"]
+    command: ["swarm", "agent", "--scenario", "scenarios/paper16.toml", "--id", "11"]
 
   agent-12:
     <<: *swarm
-    command: ["python", "-m", "agent", "--scenario", "scenarios/paper16.toml", "--id", "12"]
+    command: ["swarm", "agent", "--scenario", "scenarios/paper16.toml", "--id", "12"]
 
   agent-13:
     <<: *swarm
-    command: ["python", "-m", "agent", "--scenario", "scenarios/paper16.toml", "--id", "13"]
+    command: ["swarm", "agent", "--scenario", "scenarios/paper16.toml", "--id", "13"]
 
   agent-14:
     <<: *swarm
-    command: ["python", "-m", "agent", "--scenario", "scenarios/paper16.toml", "--id", "14"]
+    command: ["swarm", "agent", "--scenario", "scenarios/paper16.toml", "--id", "14"]
 
   agent-15:
     <<: *swarm
-    command: ["python", "-m", "agent", "--scenario", "scenarios/paper16.toml", "--id", "15"]
+    command: ["swarm", "agent", "--scenario", "scenarios/paper16.toml", "--id", "15"]
 
   agent-16:
     <<: *swarm
-    command: ["python", "-m", "agent", "--scenario", "scenarios/paper16.toml", "--id", "16"]
+    command: ["swarm", "agent", "--scenario", "scenarios/paper16.toml", "--id", "16"]

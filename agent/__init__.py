@@ -1,2 +1,2 @@
-"""``python -m agent``: one agent process, run from the project's directory (the compose
-file's agent services). The process itself is ``swarm_runtime.runtime.agent``."""
+"""``python -m agent``: the repository's shell over ``swarm agent``, one agent process.
+The process itself is ``swarm_runtime.runtime.agent``."""

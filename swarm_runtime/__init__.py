@@ -9,7 +9,14 @@ Three layers, imports going down only (``docs/architecture.md``):
   the supervisor, secure mode and the run's design file.
 - ``swarm_runtime.tools``: the recorder, recordings, their analysis and the live views.
 
-``swarm_runtime.cli`` is the ``swarm`` command over all three.
+``swarm_runtime.cli`` is the ``swarm`` command over all three; ``swarm_runtime/scenarios``
+holds the bundled scenario files (``swarm scenario paper16``).
 """
 
-__version__ = "0.1.0"
+from importlib.metadata import PackageNotFoundError, version
+
+try:  # written once, in pyproject.toml; read back from what the installer recorded
+    __version__ = version("swarm-runtime")
+except PackageNotFoundError:  # a source tree put on sys.path by hand, never installed
+    __version__ = "0+unknown"
+del PackageNotFoundError, version

@@ -64,6 +64,9 @@ def test_compose_has_the_router_the_world_and_every_agent(compose):
     # An init passes docker stop's SIGTERM on (the world then writes its verdict); the
     # runtime image carries no viewers; the documented command exits with the world's code.
     assert all(svc["init"] is True for svc in services.values())
+    # Every service runs the installed package's command; the image has no repository shells.
+    assert {tuple(svc["command"][:2]) for svc in services.values()} == {
+        ("swarm", "router"), ("swarm", "world"), ("swarm", "record"), ("swarm", "agent")}
     assert {svc["build"]["target"] for svc in services.values()} == {"runtime"}
     assert "AS runtime" in (ROOT / "Dockerfile").read_text()
     assert "up --exit-code-from world" in (ROOT / "docker-compose.yml").read_text()
@@ -73,12 +76,12 @@ def localise(service: dict, port: int, out: Path, certs: Path | None = None) -> 
     """A service's command line as a local process: its environment's connection settings
     as flags, loopback instead of the router's name, and the volume ``/certs`` at ``certs``."""
     command = list(service["command"])
-    if command[0] == "python":  # a process of the run (the router takes its own flags)
+    if command[:2] != ["swarm", "router"]:  # a process of the run (the router: its own flags)
         for name in SETTINGS:
             if name not in command and setting(service, name) is not None:
                 command += [name, setting(service, name)]
-    head = {"swarm": [sys.executable, "-m", "swarm_runtime.cli"], "python": [sys.executable]}
-    cmd = head.get(command[0], [command[0]]) + list(command[1:])
+    assert command[0] == "swarm", command  # the installed package's command, no shell
+    cmd = [sys.executable, "-m", "swarm_runtime.cli", *command[1:]]
     for proto in ("tcp", "tls"):
         cmd = [c.replace(f"{proto}/router:", f"{proto}/127.0.0.1:")
                .replace(f"{proto}/0.0.0.0:", f"{proto}/127.0.0.1:") for c in cmd]
@@ -300,8 +303,8 @@ def test_the_image_runs_as_a_user_and_is_labelled_from_the_package():
     assert 'org.opencontainers.image.version="${VERSION:-unknown}"' in runtime
     from swarm_runtime import __version__
     assert __version__ not in dockerfile
-    assert "version" in tomllib.loads((ROOT / "pyproject.toml").read_text())["project"][
-        "dynamic"]
+    assert tomllib.loads((ROOT / "pyproject.toml").read_text())["project"][
+        "version"] == __version__
     ignored = (ROOT / ".dockerignore").read_text().split()
     for path in (".venv", "runs", ".git", "**/__pycache__", ".pytest_cache", ".hypothesis",
                  ".mypy_cache", ".containers"):

@@ -1,2 +1,3 @@
-"""Entry points of the tools, run from the project's directory: ``python -m tools.recorder``
-(the compose file's recorder service). The tools themselves are ``swarm_runtime.tools``."""
+"""The repository's shells over the package's tools, run from the project's directory:
+``python -m tools.recorder`` is ``swarm record``. The tools themselves are
+``swarm_runtime.tools``."""

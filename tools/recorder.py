@@ -1,4 +1,5 @@
-"""``python -m tools.recorder``: the recorder process (``swarm_runtime.tools.recorder``)."""
+"""``python -m tools.recorder``, from the project's directory: ``swarm record``, the
+recorder process (``swarm_runtime.tools.recorder``); the same main, the same flags."""
 import sys
 
 from swarm_runtime.tools.recorder import main

@@ -1,2 +1,2 @@
-"""``python -m world``: the world process, run from the project's directory (the compose
-file's world service). The process itself is ``swarm_runtime.runtime.world``."""
+"""``python -m world``: the repository's shell over ``swarm world``, the world process.
+The process itself is ``swarm_runtime.runtime.world``."""

@@ -17,12 +17,15 @@ import sys
 
 from ..core.errors import (EXIT_BAD_INPUT, EXIT_BROKEN_PIPE, EXIT_INTERRUPTED, StopNow,
                            SwarmError)
-from .commands import COMMANDS
+from .commands import COMMANDS, PROCESSES, run_process
 from .parser import build_parser, reclaim_scenario
 
 __all__ = ["STARTED_UNIX", "main"]
 
 def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if argv and argv[0] in PROCESSES:  # swarm agent ...: the process's own flags and errors
+        return run_process(argv[0], argv[1:])
     args = build_parser().parse_args(argv)
     try:
         reclaim_scenario(args)

@@ -15,6 +15,8 @@ from ..core.errors import (EXIT_BAD_INPUT, EXIT_CUT_SHORT, EXIT_FAILED, EXIT_NOT
                            StopNow, SwarmError)
 from ..core.verdict import Verdict
 from ..runtime.flags import timing_overrides
+from ..runtime.forking import MAINS
+from . import bundled
 from .falsify import cmd_falsify
 from .report import (bench_figures, design_headline, graph_report, print_analysis, print_bench,
                      print_design, print_graph, print_run, print_verdict)
@@ -503,7 +505,7 @@ def cmd_certs(args) -> int:
     if args.days < 1:
         from ..core.errors import ScenarioError
         raise ScenarioError(f"expected at least 1 day, got {args.days}", "--days")
-    s = scenario.load(args.scenario)
+    s = scenario.load(args.scenario or bundled.path(bundled.CASE_STUDY))
     names = identities(s.agent_ids)
     out = create_authority(args.dir, names, days=args.days, split=True)
     print(f"swarm certs: a throwaway CA and {len(names)} certificates (valid {args.days} "
@@ -516,13 +518,18 @@ def cmd_certs(args) -> int:
 def cmd_scenario(args) -> int:
     from ..core import generate
     from ..core.errors import ScenarioError
-    try:
-        made = generate.generate(args.layout, args.agents, args.k, args.seed,
-                                 getattr(args, "tasks", "mix"))
-    except ScenarioError as exc:
-        raise ScenarioError(str(exc).split(": ", 1)[-1], f"--{exc.field}") from None
+    if getattr(args, "bundled", None):  # swarm scenario paper16: the package's file
+        name = f"the bundled {args.bundled}"
+        text = bundled.path(args.bundled).read_text(encoding="utf-8")
+    else:
+        try:
+            made = generate.generate(args.layout, args.agents, args.k, args.seed,
+                                     getattr(args, "tasks", "mix"))
+        except ScenarioError as exc:
+            raise ScenarioError(str(exc).split(": ", 1)[-1], f"--{exc.field}") from None
+        name, text = made.name, made.text
     if args.out is None:
-        sys.stdout.write(made.text)
+        sys.stdout.write(text)
         return EXIT_OK
     if Path(args.out).is_dir():
         print(f"swarm scenario: error: {args.out} is a directory; --out takes a file name",
@@ -530,7 +537,7 @@ def cmd_scenario(args) -> int:
         return EXIT_BAD_INPUT
     try:
         with open(args.out, "w" if args.force else "x", encoding="utf-8") as f:
-            f.write(made.text)
+            f.write(text)
     except FileExistsError:
         print(f"swarm scenario: error: {args.out} exists; pass --force to overwrite it",
               file=sys.stderr)
@@ -538,9 +545,38 @@ def cmd_scenario(args) -> int:
     except OSError as exc:
         print(f"swarm scenario: error: cannot write {args.out}: {exc.strerror}", file=sys.stderr)
         return EXIT_BAD_INPUT
-    print(f"swarm scenario: wrote {args.out} ({made.name}; `swarm design {args.out}` designs it)",
+    print(f"swarm scenario: wrote {args.out} ({name}; `swarm design {args.out}` designs it)",
           file=sys.stderr)
     return EXIT_OK
+
+
+# --- warm, and the processes of a run ---------------------------------------------------
+
+def cmd_warm(args) -> int:
+    from numba.core.registry import CPUDispatcher
+
+    from ..core import kernels
+    began = time.perf_counter()
+    kernels.warm()
+    took = time.perf_counter() - began
+    dispatchers = [f for f in vars(kernels).values() if isinstance(f, CPUDispatcher)]
+    compiled = sum(1 for f in dispatchers if f.stats.cache_misses)
+    if not args.quiet:
+        where = dispatchers[0].stats.cache_path if dispatchers else "nowhere"
+        print(f"swarm warm: {len(dispatchers)} kernels in {took:.1f} s: {compiled} compiled, "
+              f"{len(dispatchers) - compiled} loaded from the cache ({where})")
+    return EXIT_OK
+
+
+# swarm world|agent|record ARGS: the module whose main(argv) each runs, with its own flags;
+# the launcher forks the same mains.
+PROCESSES = {"world": MAINS["world"], "agent": MAINS["agent"], "record": MAINS["recorder"]}
+
+
+def run_process(name: str, argv: list[str]) -> int:
+    """``swarm NAME ARGS``: the process ``NAME`` of a run, as ``python -m`` would run it."""
+    import importlib
+    return importlib.import_module(PROCESSES[name]).main(argv)
 
 
 def cmd_router(args) -> int:
@@ -582,4 +618,5 @@ COMMANDS = {"graph": cmd_graph, "design": cmd_design, "sim": cmd_sim, "up": cmd_
             "bench": cmd_bench, "router": cmd_router, "analyze": cmd_analyze,
             "replay": cmd_replay, "fault": cmd_fault, "certs": cmd_certs,
             "scenario": cmd_scenario, "layout": cmd_layout,
-            "falsify": cmd_falsify, "status": cmd_status, "compose": cmd_compose}
+            "falsify": cmd_falsify, "status": cmd_status, "compose": cmd_compose,
+            "warm": cmd_warm}

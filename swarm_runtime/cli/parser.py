@@ -6,6 +6,7 @@ import argparse
 
 from .. import __version__
 from ..core.errors import SwarmError
+from . import bundled
 from ..runtime.flags import add_lease_flag, add_scheduling_flag, add_timing_flags, pace, \
     positive_float, positive_int
 
@@ -106,8 +107,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("certs", help="create a throwaway certificate authority and one "
                                      "certificate per process, for secure mode")
     p.add_argument("dir", help="directory to write ca.pem and NAME.pem/NAME.key into")
-    p.add_argument("scenario", nargs="?", default="scenarios/paper16.toml",
-                   help="scenario whose agents get certificates (default scenarios/paper16.toml)")
+    p.add_argument("scenario", nargs="?",
+                   help="scenario whose agents get certificates (default: the bundled case "
+                        "study, swarm scenario paper16)")
     p.add_argument("--days", type=int, default=30, help="validity in days (default 30)")
 
     p = sub.add_parser("bench", help="ticks per second: distributed run against the in-process "
@@ -158,8 +160,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print one JSON object")
 
     p = sub.add_parser("scenario", help="generate a valid scenario file: a random swarm, or "
-                                        "robots on a grid, a ring or a line")
-    layouts = p.add_subparsers(dest="layout", required=True, metavar="LAYOUT")
+                                        "robots on a grid, a ring or a line; or write a "
+                                        "bundled one by name (paper16: the case study)")
+    layouts = p.add_subparsers(dest="layout", required=True, metavar="LAYOUT|NAME")
     for layout, text in (("random", "omni robots on a jittered grid with a sparse random graph"),
                          ("grid", "robots on a square grid, linked to their grid neighbours"),
                          ("ring", "robots on a circle, each linked to the next"),
@@ -177,6 +180,13 @@ def build_parser() -> argparse.ArgumentParser:
                                 "the case study; goals: goal regions only")
         q.add_argument("--out", metavar="FILE", help="write the scenario here (default: stdout)")
         q.add_argument("--force", action="store_true", help="overwrite FILE if it exists")
+    for name in bundled.names():  # the package's own files, as they are
+        text = f"bundled: {bundled.describe(name) or 'a scenario file'}"
+        q = layouts.add_parser(name, help=text, description=text + "; prints the TOML, or "
+                               "writes it with --out")
+        q.add_argument("--out", metavar="FILE", help="write the scenario here (default: stdout)")
+        q.add_argument("--force", action="store_true", help="overwrite FILE if it exists")
+        q.set_defaults(bundled=name)
 
     p = sub.add_parser("router", help="run a Zenoh router for runs across machines")
     p.add_argument("--listen", action="append", default=[], metavar="ENDPOINT",
@@ -193,7 +203,20 @@ def build_parser() -> argparse.ArgumentParser:
                         "settings go on top")
     add_lease_flag(p)
     add_scheduling_flag(p)  # it carries every message of the run
+    warm = sub.add_parser("warm", help="compile every kernel into numba's cache, once after "
+                                       "an install, so that no run's start-up pays for it")
+    warm.add_argument("--quiet", action="store_true", help="print nothing")
+
+    # The processes of a run, with their own flags (`swarm agent --help`): cli.main hands
+    # their argv to the process's main before this parser reads it.
+    for name, text in PROCESS_HELP.items():
+        sub.add_parser(name, help=text, add_help=False)
     return parser
+
+
+PROCESS_HELP = {"world": "the world process of a run: the physics in lockstep, the verdict",
+                "agent": "one agent process of a run: the observer and the funnel law",
+                "record": "the recorder process of a run: every message into an MCAP file"}
 
 
 def _add_run_flags(p, host: bool) -> None:

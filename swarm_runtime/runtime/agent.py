@@ -1,4 +1,4 @@
-"""``python -m agent --scenario FILE --id I``: one agent as its own process.
+"""``swarm agent --scenario FILE --id I``: one agent as its own process.
 
 It hears only its own world key, the world's control key and its direct neighbours'
 keys, and runs ``swarm_runtime.core.node.AgentLaws`` unchanged (see ``node.py`` for the
@@ -36,7 +36,7 @@ from .transport import (add_process_flags, add_zenoh_flags, close_quietly, Conne
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m agent", description=__doc__.splitlines()[0])
+    p = argparse.ArgumentParser(prog="swarm agent", description=__doc__.splitlines()[0])
     p.add_argument("--scenario", required=True, help="scenario TOML file")
     p.add_argument("--id", type=int, required=True, help="this agent's id in the scenario")
     p.add_argument("--silence", type=float, default=30.0, metavar="S",

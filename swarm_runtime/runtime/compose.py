@@ -15,6 +15,8 @@ The conventions of every file it writes:
 - the connection settings as environment variables shared by every service (``SWARM_RUN``,
   ``SWARM_MODE``, ``SWARM_CONNECT``), the pace and the scheduling passed on from the host's
   ``SWARM_PACE`` and ``SWARM_SCHEDULING``;
+- every service runs the installed package's ``swarm`` command (``swarm router``, ``swarm
+  world``, ``swarm record``, ``swarm agent``), not the repository's shells;
 - every service under an init, so that ``docker stop``'s SIGTERM reaches the process;
 - the router checked healthy (it accepts a TCP connection on its port) before the others
   start, where the compose tool honours ``condition: service_healthy``;
@@ -140,17 +142,17 @@ def compose_file(s, scenario_path: str, *, secure: bool = False, root: str = "."
               ""]
     lines += ["  world:", "    <<: *swarm", "    volumes:", f"      - {runs}:/app/{RUNS}"]
     lines += certs("world")
-    lines += _command(["python", "-m", "world", "--scenario", scenario_path,
+    lines += _command(["swarm", "world", "--scenario", scenario_path,
                        "--out", out, "--recorder", *tls])
     lines += ["", "  recorder:", "    <<: *swarm", "    volumes:", f"      - {runs}:/app/{RUNS}"]
     lines += certs("recorder")
-    lines += _command(["python", "-m", "tools.recorder", "--scenario", scenario_path,
+    lines += _command(["swarm", "record", "--scenario", scenario_path,
                        "--out", f"{out}/recording.mcap", *tls])
     for i in s.agent_ids:
         name = agent_name(i)
         lines += ["", f"  {name}:", "    <<: *swarm"]
         lines += (["    volumes:"] + certs(name)) if secure else []
-        lines += _command(["python", "-m", "agent", "--scenario", scenario_path,
+        lines += _command(["swarm", "agent", "--scenario", scenario_path,
                            "--id", str(i), *tls])
     return "\n".join(lines) + "\n"
 

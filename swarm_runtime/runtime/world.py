@@ -1,4 +1,4 @@
-"""``python -m world --scenario FILE``: the physics of a run, in lockstep with the agents.
+"""``swarm world --scenario FILE``: the physics of a run, in lockstep with the agents.
 
 It starts when every agent has declared itself (liveliness, after its subscriptions),
 publishes tick k's observations, collects every agent's tick-k input, advances, and
@@ -52,7 +52,7 @@ from ..core.verdict import DistributedReport
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m world", description=__doc__.splitlines()[0])
+    p = argparse.ArgumentParser(prog="swarm world", description=__doc__.splitlines()[0])
     p.add_argument("--scenario", required=True, help="scenario TOML file")
     p.add_argument("--deadline", type=float, default=10.0, metavar="S",
                    help="seconds to wait for every input of a tick (default 10)")

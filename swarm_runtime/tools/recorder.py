@@ -1,4 +1,4 @@
-"""``python -m tools.recorder --scenario FILE --run ID --out FILE.mcap``: record a run.
+"""``swarm record --scenario FILE --run ID --out FILE.mcap``: record a run.
 
 It subscribes to every key of the run (one exact subscription per key), writes every
 message to MCAP as it arrives, and derives per tick, per agent, the funnels, the bounds
@@ -39,7 +39,7 @@ if TYPE_CHECKING:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m tools.recorder",
+    p = argparse.ArgumentParser(prog="swarm record",
                                 description=__doc__.splitlines()[0])
     p.add_argument("--scenario", required=True, help="scenario TOML file")
     p.add_argument("--out", required=True, metavar="FILE.mcap", help="the recording to write")
