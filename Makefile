@@ -8,10 +8,13 @@ STAMP := $(VENV)/.installed
 
 .PHONY: demo test lint test-ci test-containers test-all test-slow bench clean
 
+# swarm warm compiles the kernels into numba's cache once, here: otherwise the first run
+# after an install pays for it (about 18 s of the first make demo's start-up).
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet -e '.[test,viz,analysis]'
+	$(BIN)/swarm warm
 	touch $(STAMP)
 
 # Exit status 4 is a run that held on a design that is not certified, as the case study's
