@@ -6,6 +6,7 @@ case study from there."""
 
 from __future__ import annotations
 
+import shutil
 import subprocess
 import sys
 import tomllib
@@ -144,9 +145,15 @@ def test_the_image_needs_no_repository_shell():
 
 @pytest.mark.ci
 def test_the_wheel_carries_the_scenarios_and_the_types_and_no_shell(tmp_path):
-    """Built as pip builds it (an isolated environment with pyproject's setuptools)."""
+    """Built as pip builds it (an isolated environment with pyproject's setuptools), from a
+    copy of the tree: a build in place leaves build/lib behind, whose stale modules a later
+    wheel would carry."""
+    source = tmp_path / "source"
+    shutil.copytree(ROOT, source, symlinks=True, ignore=shutil.ignore_patterns(
+        ".git", ".venv", "runs", "build", "*.egg-info", "__pycache__", ".*_cache",
+        ".hypothesis", ".containers"))
     done = subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--quiet",
-                           "--wheel-dir", str(tmp_path), str(ROOT)],
+                           "--wheel-dir", str(tmp_path), str(source)],
                           capture_output=True, text=True)
     assert done.returncode == 0, done.stderr[-2000:]
     (wheel,) = tmp_path.glob("*.whl")

@@ -88,7 +88,8 @@ def cmd_compose(args) -> int:
         in_image = Path(os.path.abspath(args.scenario)).relative_to(here / "scenarios")
     except ValueError:
         raise SwarmError(f"{args.scenario}: not under ./scenarios, the directory the image "
-                         "holds (Dockerfile: COPY scenarios); put the scenario there") from None
+                         "holds (the package's swarm_runtime/scenarios); put the scenario "
+                         "there") from None
     out = Path(args.out) if args.out else None
     root = Path(os.path.relpath(here, os.path.abspath(out.parent))).as_posix() if out else "."
     text = compose_file(s, f"scenarios/{in_image.as_posix()}", secure=args.secure,
