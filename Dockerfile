@@ -30,14 +30,17 @@ ARG RUNTIME_BASE=${BASE}
 FROM ${BASE} AS build
 WORKDIR /app
 ENV PATH=/opt/swarm/bin:$PATH PYTHONUNBUFFERED=1 SWARM_DESIGNS=/app/designs
-COPY pyproject.toml README.md LICENSE ./
-# The package is all the processes need (swarm world, swarm agent, swarm record); its
-# scenarios, swarm_runtime/scenarios, are /app/scenarios too, as in the repository, where
-# the compose files' --scenario and SCENARIOS find them.
-COPY swarm_runtime ./swarm_runtime
-RUN ln -s swarm_runtime/scenarios scenarios \
- && python3 -m venv /opt/swarm \
- && pip install --no-cache-dir . \
+# The installed package is all the processes need (swarm world, swarm agent, swarm record).
+# Its source stays in /src, out of /app, the processes' directory: a copy there would
+# shadow the installed package for python -c and python -m, and the kernels' cache with it.
+# The package's scenarios are /app/scenarios, as in the repository, where the compose
+# files' --scenario and SCENARIOS find them.
+COPY pyproject.toml README.md LICENSE /src/
+COPY swarm_runtime /src/swarm_runtime
+RUN python3 -m venv /opt/swarm \
+ && pip install --no-cache-dir /src \
+ && ln -s "$(python -c 'import os, swarm_runtime as p; print(os.path.dirname(p.__file__))')/scenarios" \
+      scenarios \
  && swarm warm
 ARG VERSION
 RUN python -c "import sys, swarm_runtime as p; v = sys.argv[1]; v in ('', p.__version__) \
@@ -86,4 +89,4 @@ CMD ["swarm", "--help"]
 
 # --- full: the runtime with the design's optimiser and the viewers -------------------------
 FROM build AS full
-RUN pip install --no-cache-dir '.[viz,analysis]'
+RUN pip install --no-cache-dir '/src[viz,analysis]'
