@@ -13,10 +13,15 @@ Three layers, imports going down only (``docs/architecture.md``):
 holds the bundled scenario files (``swarm scenario paper16``).
 """
 
-from importlib.metadata import PackageNotFoundError, version
 
-try:  # written once, in pyproject.toml; read back from what the installer recorded
-    __version__ = version("swarm-runtime")
-except PackageNotFoundError:  # a source tree put on sys.path by hand, never installed
-    __version__ = "0+unknown"
-del PackageNotFoundError, version
+def __getattr__(name: str) -> str:
+    """``__version__``: written once, in pyproject.toml, and read back from what the installer
+    recorded, on first use: importlib.metadata is slow to import, and ``import swarm_runtime``
+    (every process of a run) need not pay for it."""
+    if name != "__version__":
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    from importlib.metadata import PackageNotFoundError, version
+    try:
+        return version("swarm-runtime")
+    except PackageNotFoundError:  # a source tree put on sys.path by hand, never installed
+        return "0+unknown"
