@@ -30,15 +30,18 @@ ARG RUNTIME_BASE=${BASE}
 FROM ${BASE} AS build
 WORKDIR /app
 ENV PATH=/opt/swarm/bin:$PATH PYTHONUNBUFFERED=1 SWARM_DESIGNS=/app/designs
-COPY pyproject.toml README.md LICENSE ./
-COPY swarm_runtime ./swarm_runtime
-COPY agent ./agent
-COPY world ./world
-COPY tools ./tools
-COPY scenarios ./scenarios
+# The installed package is all the processes need (swarm world, swarm agent, swarm record).
+# Its source stays in /src, out of /app, the processes' directory: a copy there would
+# shadow the installed package for python -c and python -m, and the kernels' cache with it.
+# The package's scenarios are /app/scenarios, as in the repository, where the compose
+# files' --scenario and SCENARIOS find them.
+COPY pyproject.toml README.md LICENSE /src/
+COPY swarm_runtime /src/swarm_runtime
 RUN python3 -m venv /opt/swarm \
- && pip install --no-cache-dir . \
- && python -c "from swarm_runtime.core import kernels; kernels.warm()"
+ && pip install --no-cache-dir /src \
+ && ln -s "$(python -c 'import os, swarm_runtime as p; print(os.path.dirname(p.__file__))')/scenarios" \
+      scenarios \
+ && swarm warm
 ARG VERSION
 RUN python -c "import sys, swarm_runtime as p; v = sys.argv[1]; v in ('', p.__version__) \
 or sys.exit(f'--build-arg VERSION={v}: the package is {p.__version__}')" "${VERSION:-}"
@@ -86,4 +89,4 @@ CMD ["swarm", "--help"]
 
 # --- full: the runtime with the design's optimiser and the viewers -------------------------
 FROM build AS full
-RUN pip install --no-cache-dir '.[viz,analysis]'
+RUN pip install --no-cache-dir '/src[viz,analysis]'
