@@ -113,7 +113,7 @@ def test_the_recording_describes_itself(recording, recorded):
     written = recording[1].stat().st_mtime_ns
     assert 0 < written - int(start["unix_ns"]) < 600 * 10**9
     assert start["host"] == socket.gethostname()
-    assert "tools.recorder" in start["command"] and "--scenario" in start["command"]
+    assert start["command"].startswith("swarm record --scenario")
 
 
 def test_the_recording_is_chunked_compressed_indexed_and_typed(recording):
@@ -591,7 +591,7 @@ def test_replay_serves_a_recording_to_a_viewer_that_connects(recording, tmp_path
 def test_the_foxglove_layout_in_the_docs_is_the_one_the_code_builds(paper):
     from swarm_runtime.tools.foxglove_layout import layout_json
     _, d = paper
-    committed = (Path(PAPER16).resolve().parents[1] / "docs" / "foxglove" / "paper16.json")
+    committed = Path(__file__).resolve().parents[1] / "docs" / "foxglove" / "paper16.json"
     assert committed.read_text() == layout_json(d), \
         "regenerate it: swarm layout scenarios/paper16.toml --out docs/foxglove/paper16.json"
 

@@ -451,6 +451,9 @@ class ReadingProgress:
 
     def __enter__(self) -> ReadingProgress:
         from tqdm import tqdm
+        # No monitor thread (tqdm's, which outlives the bar): a process with a second
+        # thread may not fork a run's processes (runtime/forking.py), and we update often.
+        tqdm.monitor_interval = 0
         try:
             total = self.path.stat().st_size
         except OSError:  # the reader names a missing file, with its own words
