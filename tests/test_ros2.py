@@ -246,6 +246,8 @@ def _recorded(rec):
     diagnostics, as the recorder wrote them."""
     times, states, diagnostics = {}, defaultdict(dict), defaultdict(dict)
     for _, log_time, msg in rec.messages:
+        if not isinstance(msg, dict):  # a Foxglove channel's protobuf message
+            continue
         if msg.get("type") == "Observation":
             times.setdefault(msg["tick"], log_time)
             states[msg["tick"]][msg["agent"]] = msg["own"]
@@ -274,8 +276,10 @@ def test_the_bag_is_read_back_by_rosbags_with_the_recordings_values(golden_bag):
         for connection, log_time, raw in reader.messages():
             seen[connection.topic].append(
                 (log_time, JAZZY.deserialize_cdr(raw, connection.msgtype)))
+    start = int(rec.metadata["start"]["unix_ns"])
+    assert start > 1.7e18  # a wall-clock start (2023 on), not the epoch
     for k, (log_time, poses) in zip(ticks, seen[POSES]):
-        assert log_time == times[k]  # the recording's log time of the tick
+        assert log_time == start + times[k]  # the recording's log time of the tick
         assert [(p.position.x, p.position.y) for p in poses.poses] == \
             [tuple(states[k][a][:2]) for a in ids]
     for k, (_, tf) in zip(ticks, seen[TF]):

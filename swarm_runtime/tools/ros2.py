@@ -225,7 +225,8 @@ def _int_keys(value) -> dict[int, int]:
 def export_bag(recording: str | Path, out: str | Path, force: bool = False) -> BagSummary:
     """Write the ROS 2 bag of a recording: MCAP, profile ``ros2``, ``ros2msg`` schemas,
     CDR messages, the topics of ``SwarmTopics`` at every complete tick, at the log time
-    of that tick's observations in the recording.
+    of that tick's observations in the recording: the recording's wall-clock start (its
+    ``start`` metadata) plus the simulation time, so that ROS tools show the run's date.
 
     Raises RecordingError for a file that is not a recording or holds no complete tick,
     FileExistsError for an ``out`` that exists (unless ``force``).
@@ -233,7 +234,7 @@ def export_bag(recording: str | Path, out: str | Path, force: bool = False) -> B
     from ..core.faults import fault_from_json
     from ..runtime import design_file
     from .analyze import build_trace, load_scenario
-    from .recording import read_recording
+    from .recording import read_recording, start_ns
     out = Path(out)
     if out.exists() and not force:
         raise FileExistsError(17, "the file exists (--force overwrites it)", str(out))
@@ -243,13 +244,14 @@ def export_bag(recording: str | Path, out: str | Path, force: bool = False) -> B
     s = load_scenario(rec)
     trace = build_trace(rec, s)
     view = SwarmTopics(design_file.design_for(s, None))
+    start = start_ns(rec.metadata.get("start"))
     log_times: dict[int, int] = {}
     memberships = []
     for topic, log_time, msg in rec.messages:
         kind = msg.get("type") if isinstance(msg, dict) else None
         try:
             if kind == "Observation":
-                log_times.setdefault(int(msg["tick"]), log_time)
+                log_times.setdefault(int(msg["tick"]), start + log_time)
             elif kind == "Membership":
                 memberships.append((int(msg["tick"]), _int_keys(msg["down"]),
                                     _int_keys(msg["back"])))
@@ -262,14 +264,15 @@ def export_bag(recording: str | Path, out: str | Path, force: bool = False) -> B
     partial = out.with_name(f"{out.name}.{os.getpid()}.tmp")  # a reader sees all or nothing
     try:
         with open(partial, "wb") as stream:
-            _write_bag(stream, view, trace, log_times, silent, summary)
+            _write_bag(stream, view, trace, start, log_times, silent, summary)
         os.replace(partial, out)
     finally:
         partial.unlink(missing_ok=True)
     return summary
 
 
-def _write_bag(stream, view: SwarmTopics, trace, log_times: dict, silent, summary) -> None:
+def _write_bag(stream, view: SwarmTopics, trace, start: int, log_times: dict, silent,
+               summary) -> None:
     from mcap.writer import CompressionType, Writer
     writer = Writer(stream, compression=CompressionType.ZSTD)
     writer.start(profile="ros2", library="swarm-runtime")
@@ -284,7 +287,7 @@ def _write_bag(stream, view: SwarmTopics, trace, log_times: dict, silent, summar
     pairs = sorted(trace.X_hat)
     sequence = 0
     for k, t in enumerate(trace.times):
-        ns = log_times.get(k, int(round(float(t) * 1e9)))
+        ns = log_times.get(k, start + int(round(float(t) * 1e9)))
         x = {a: trace.X[a][k] for a in trace.ids}
         estimates: dict[int, dict] = {}
         for i, j in pairs:
