@@ -11,6 +11,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from helpers import running_swarm
 from swarm_runtime.core.verdict import Verdict
@@ -149,23 +150,26 @@ def test_a_flood_of_dropped_messages_is_logged_in_a_few_lines(monkeypatch):
     assert sum(counts) + 12 * 5 == 60_000  # every message is either shown or counted
 
 
-def test_sigterm_to_swarm_up_stops_the_run_cleanly(tmp_path):
-    """The supervisor passes it to the world, which ends its tick and writes its verdict;
-    the recorder closes its file with its summary; no process is left."""
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
+def test_a_signal_to_swarm_up_stops_the_run_cleanly_and_is_named(tmp_path, sig):
+    """The supervisor passes it on to the world (SIGINT: a Ctrl-C), which ends its tick and
+    writes its verdict, naming the signal; the recorder closes its file with its summary;
+    no process is left."""
     out = tmp_path / "run"
     with running_swarm(PAPER16, out, "--json", until_tick=100) as proc:
-        proc.send_signal(signal.SIGTERM)
+        proc.send_signal(sig)
         stdout, stderr = proc.communicate(timeout=60)
     pids = json.loads((out / "pids.json").read_text())
     v = json.loads(stdout)
-    assert proc.returncode == 3 and v["stop_reason"] == "stopped early by SIGTERM"
+    stopped = f"stopped early by {signal.Signals(sig).name}"
+    assert proc.returncode == 3 and v["stop_reason"] == stopped
     assert v["counters"]["ticks"] >= 100 and not v["ok"]
     assert v["supervisor"]["message"].startswith("interrupted; run cut short")
     assert "Traceback" not in stderr
     assert not any(_alive(p) for p in pids.values()), "a process was left behind"
     from swarm_runtime.tools.analyze import analyze
     report = analyze(out / "recording.mcap")
-    assert report.complete and report.stop_reason == "stopped early by SIGTERM"
+    assert report.complete and report.stop_reason == stopped
 
 
 def test_a_second_ctrl_c_stops_at_once_without_a_traceback(tmp_path):

@@ -12,7 +12,7 @@ from pathlib import Path
 from .started import STARTED_UNIX
 from ..core import jsonio
 from ..core.errors import (EXIT_BAD_INPUT, EXIT_CUT_SHORT, EXIT_FAILED, EXIT_NOT_CERTIFIED, EXIT_OK,
-                           StopNow, SwarmError)
+                           Interrupted, StopNow, SwarmError)
 from ..core.verdict import Verdict
 from ..runtime.flags import timing_overrides
 from ..runtime.forking import MAINS
@@ -249,7 +249,7 @@ def cmd_up(args) -> int:
         # The first Ctrl-C or SIGTERM: the launcher stops the run through the world. The
         # next one: at once, wherever it lands (even inside that stop).
         signals.append(signum)
-        raise KeyboardInterrupt if len(signals) == 1 else StopNow
+        raise Interrupted(signum) if len(signals) == 1 else StopNow
 
     signal.signal(signal.SIGINT, interrupted)
     signal.signal(signal.SIGTERM, interrupted)

@@ -22,6 +22,15 @@ EXIT_INTERRUPTED = 130  # what a shell reports for a tool stopped by SIGINT
 EXIT_BROKEN_PIPE = 141  # what a shell reports for a tool killed by SIGPIPE
 
 
+class Interrupted(KeyboardInterrupt):
+    """A first Ctrl-C or SIGTERM of ``swarm up``, with the signal that brought it: the
+    supervisor passes that signal on to the world, whose verdict names it."""
+
+    def __init__(self, signum: int):
+        super().__init__(signum)
+        self.signum = signum
+
+
 class StopNow(BaseException):
     """A second Ctrl-C: stop every process at once (not caught where the first one is)."""
 

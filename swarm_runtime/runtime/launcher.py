@@ -245,14 +245,16 @@ def up(scenario_path: str, agent_ids, out: Path | str | None = None, port: int |
             launch.process_faults = chaos.close()
         _wait_for_recorder(procs, out / "recording.mcap", progress)
         _stop_all(procs, grace=5.0)  # the recorder closes its file at the world's Stop
-    except KeyboardInterrupt:  # Ctrl-C, or SIGTERM (cli.cmd_up): stop the run, not the tools
-        launch.interrupted = True
+    except KeyboardInterrupt as exc:  # Ctrl-C, or SIGTERM (cli.cmd_up): stop the run, not
+        launch.interrupted = True     # the tools; the world is told by the same signal
+        # (the processes run in sessions of their own: a terminal's Ctrl-C reaches only here)
+        stop_signal = getattr(exc, "signum", signal.SIGINT)
         if progress:
             _say("swarm up: stopping: the world ends its tick and writes the verdict "
                   "(Ctrl-C again to stop at once)")
         world = procs.get("world")
         if world is not None and world.poll() is None:
-            world.send_signal(signal.SIGTERM)
+            world.send_signal(stop_signal)
             _wait(world, STOP_GRACE)
         _wait_for_recorder(procs, out / "recording.mcap", progress)
         _stop_all(procs, grace=2.0)
