@@ -10,10 +10,8 @@ from pathlib import Path
 
 import pytest
 
-from helpers import FakeSession
-from swarm_runtime.core import protocol, sim
+from swarm_runtime.core import sim
 from swarm_runtime.runtime.files import oserror_text, write_atomic
-from conftest import PAPER16
 
 
 @pytest.fixture
@@ -55,23 +53,22 @@ def test_a_read_only_disk_is_named(small_disk):
 
 
 @pytest.mark.parametrize("disk", ["full", "read-only"])
-def test_the_world_says_which_result_it_could_not_write(paper, small_disk, capsys, disk):
+def test_the_world_says_which_result_it_could_not_write(paper, small_disk, disk):
     """The case study's results over 0.5 s are over 64 KiB of arrays: on 64 KiB the
     verdict fits and result.npz does not; read-only, neither is written. Either way the
     world names the directory and the error and says what was kept, and leaves no file
     that looks whole."""
-    from swarm_runtime.runtime.world import WorldProcess, build_parser
+    from swarm_runtime.runtime.world import write_results
     _, d = paper
     result = sim.run_lockstep(d, horizon=0.5)
     arrays = (result.X, result.X_hat, result.xi, result.U, result.rho_hat, result.e_task)
     assert sum(a.nbytes for a in arrays) > 64 * 1024  # the test's premise
     verdict = sim.verdict(result, d)
-    args = build_parser().parse_args(["--scenario", str(PAPER16), "--out", str(small_disk)])
-    world = WorldProcess(d, protocol.Keys("disk"), FakeSession(), args)
     if disk == "read-only":
         remount_read_only(small_disk)
-    assert not world.write_results(small_disk, verdict, result)
-    said = capsys.readouterr().err
+    lines: list[str] = []
+    assert not write_results(small_disk, verdict, result, lines.append)
+    (said,) = lines
     names = sorted(p.name for p in small_disk.iterdir())
     if disk == "full":
         assert "No space left on device" in said and "verdict.json was written" in said

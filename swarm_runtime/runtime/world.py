@@ -697,34 +697,36 @@ class WorldProcess:
                              for a, r in sorted(self.reports.items())},
                 agents_rejected={a: r.rejected for a, r in sorted(self.reports.items())},
                 agent_timing_s={a: r.timing for a, r in sorted(self.reports.items())}))
-        if self.args.out and not self.write_results(Path(self.args.out), verdict, result):
+        if self.args.out and not write_results(Path(self.args.out), verdict, result, self.log):
             return EXIT_CUT_SHORT
         if result.status == 4:
             return EXIT_CUT_SHORT
         return verdict.exit_status
 
-    def write_results(self, out: Path, verdict, result) -> bool:
-        """verdict.json, then result.npz, each whole or not at all (files.write_atomic);
-        False, with a line that names the file, the error and what was kept, when the
-        disk refuses one (full, read-only, failing)."""
-        arrays = dict(times=result.times, X=result.X, X_hat=result.X_hat, xi=result.xi,
-                      U=result.U, rho_true=result.rho_true, rho_hat=result.rho_hat,
-                      e_task=result.e_task, pairs=np.array(result.pairs),
-                      ids=np.array(result.ids))
-        written: list[str] = []
-        try:
-            out.mkdir(parents=True, exist_ok=True)
-            write_atomic(out / "verdict.json",
-                         lambda f: f.write(jsonio.dumps(verdict.to_json()).encode()))
-            written.append("verdict.json")
-            write_atomic(out / "result.npz", lambda f: np.savez(f, **arrays))
-        except OSError as exc:
-            kept = f"{written[0]} was written" if written else "neither verdict.json nor " \
-                "result.npz was written"
-            self.log(f"could not write the run's results in {out}: {oserror_text(exc)}; "
-                     f"{kept} (a recording, if any, is readable up to where it ends)")
-            return False
-        return True
+
+
+def write_results(out: Path, verdict, result, log) -> bool:
+    """verdict.json, then result.npz, each whole or not at all (files.write_atomic);
+    False, with a line that names the file, the error and what was kept, when the
+    disk refuses one (full, read-only, failing), said through ``log``."""
+    arrays = dict(times=result.times, X=result.X, X_hat=result.X_hat, xi=result.xi,
+                  U=result.U, rho_true=result.rho_true, rho_hat=result.rho_hat,
+                  e_task=result.e_task, pairs=np.array(result.pairs),
+                  ids=np.array(result.ids))
+    written: list[str] = []
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        write_atomic(out / "verdict.json",
+                     lambda f: f.write(jsonio.dumps(verdict.to_json()).encode()))
+        written.append("verdict.json")
+        write_atomic(out / "result.npz", lambda f: np.savez(f, **arrays))
+    except OSError as exc:
+        kept = f"{written[0]} was written" if written else "neither verdict.json nor " \
+            "result.npz was written"
+        log(f"could not write the run's results in {out}: {oserror_text(exc)}; "
+            f"{kept} (a recording, if any, is readable up to where it ends)")
+        return False
+    return True
 
 
 if __name__ == "__main__":
