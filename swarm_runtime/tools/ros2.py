@@ -47,7 +47,7 @@ from ..core import stl
 from ..core.protocol import Diagnostics
 from .recording import RecordingError
 from .ros2_msgs import dds_type_name, encode, rihs01, schema_text
-from .scene import Scene
+from .scene import Scene, heading_zw
 
 FRAME = "world"
 NODE = "swarm"               # the ROS 2 node the republisher declares (namespace /)
@@ -80,8 +80,8 @@ def _stamp(ns: int) -> dict:
 
 def _rotation(state) -> dict:
     """The heading of a state (x, y, theta, ...) as a quaternion; none below 3 components."""
-    theta = float(state[2]) if len(state) > 2 else 0.0
-    return {"x": 0.0, "y": 0.0, "z": math.sin(theta / 2), "w": math.cos(theta / 2)}
+    z, w = heading_zw(state)
+    return {"x": 0.0, "y": 0.0, "z": z, "w": w}
 
 
 def _xyz(v) -> dict:

@@ -114,6 +114,12 @@ def heading(state) -> float:
     return float(state[2]) if len(state) > 2 else 0.0
 
 
+def heading_zw(state) -> tuple[float, float]:
+    """The z and w of the quaternion of a robot's heading (a rotation about z)."""
+    theta = heading(state)
+    return math.sin(theta / 2), math.cos(theta / 2)
+
+
 # A robot's point: x, y, z as float32 at offsets 0, 4, 8.
 POINT_FIELDS = [PackedElementField(name=name, offset=4 * n, type=PackedElementField.FLOAT32)
                 for n, name in enumerate("xyz")]
@@ -214,9 +220,8 @@ class Scene:
         message = self._poses
         message.timestamp.FromNanoseconds(ns)
         for a, pose in zip(self.ids, message.poses):
-            theta = heading(x[a])
             pose.position.x, pose.position.y = float(x[a][0]), float(x[a][1])
-            pose.orientation.z, pose.orientation.w = math.sin(theta / 2), math.cos(theta / 2)
+            pose.orientation.z, pose.orientation.w = heading_zw(x[a])
         return message
 
     def transforms(self, ns: int, x: dict) -> FrameTransforms:
@@ -224,9 +229,8 @@ class Scene:
         message = self._transforms
         for a, tf in zip(self.ids, message.transforms):
             tf.timestamp.FromNanoseconds(ns)
-            theta = heading(x[a])
             tf.translation.x, tf.translation.y = float(x[a][0]), float(x[a][1])
-            tf.rotation.z, tf.rotation.w = math.sin(theta / 2), math.cos(theta / 2)
+            tf.rotation.z, tf.rotation.w = heading_zw(x[a])
         return message
 
     def robot_point(self, ns: int, agent: int, state) -> PointCloud:
