@@ -27,6 +27,26 @@ from swarm_runtime.core.stl import LinearPredicate, NormPredicate, Not
 ROOT = Path(__file__).resolve().parents[1]
 
 
+@contextmanager
+def tmpfs(where: Path, size: str):
+    """A tmpfs of ``size`` ("64k", "700k") mounted at ``where`` (as root): a full disk of a
+    real run, without filling this one; the test is skipped where it cannot be mounted."""
+    import os
+    where.mkdir(parents=True, exist_ok=True)
+    if os.geteuid() != 0 or subprocess.run(["mount", "-t", "tmpfs", "-o", f"size={size}",
+                                            "tmpfs", str(where)],
+                                           capture_output=True).returncode:
+        pytest.skip("a tmpfs needs root and mount")
+    try:
+        yield where
+    finally:
+        subprocess.run(["umount", "-l", str(where)], check=False)
+
+
+def remount_read_only(where: Path) -> None:
+    subprocess.run(["mount", "-o", "remount,ro", str(where)], check=True)
+
+
 def random_connected_graph(rng: np.random.Generator, n: int, extra: float) -> nx.Graph:
     """A random spanning tree on 1..n plus each other pair with probability ``extra``."""
     g = nx.Graph()

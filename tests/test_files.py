@@ -5,31 +5,20 @@ from __future__ import annotations
 
 import errno
 import os
-import subprocess
-from pathlib import Path
 
 import pytest
 
 from swarm_runtime.core import sim
 from swarm_runtime.runtime.files import oserror_text, write_atomic
 
+from helpers import remount_read_only, tmpfs  # noqa: E402 - tests/ is on sys.path
+
 
 @pytest.fixture
 def small_disk(tmp_path):
-    """A 64 KiB tmpfs (as root): the full disk of a real run, without filling this one."""
-    where = tmp_path / "disk"
-    where.mkdir()
-    if os.geteuid() != 0 or subprocess.run(["mount", "-t", "tmpfs", "-o", "size=64k", "tmpfs",
-                                            str(where)], capture_output=True).returncode:
-        pytest.skip("a tmpfs needs root and mount")
-    try:
+    """A 64 KiB tmpfs: the full disk of a real run, without filling this one."""
+    with tmpfs(tmp_path / "disk", "64k") as where:
         yield where
-    finally:
-        subprocess.run(["umount", "-l", str(where)], check=False)
-
-
-def remount_read_only(where: Path) -> None:
-    subprocess.run(["mount", "-o", "remount,ro", str(where)], check=True)
 
 
 def test_a_write_that_fills_the_disk_leaves_the_old_file_and_no_temporary(small_disk):

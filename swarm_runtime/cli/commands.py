@@ -135,7 +135,7 @@ def cmd_sim(args) -> int:
 
 
 def _check_port_free(port: int, flag: str, why: str) -> None:
-    """A loopback port for ``flag`` that nobody listens on; else a ScenarioError naming it."""
+    """A loopback port for ``flag`` that nobody listens on; else an error naming it."""
     import socket
 
     from ..core.errors import ScenarioError
@@ -145,8 +145,45 @@ def _check_port_free(port: int, flag: str, why: str) -> None:
         try:
             probe.bind(("127.0.0.1", port))
         except OSError as exc:
-            raise ScenarioError(f"port {port} on 127.0.0.1 is not free ({exc.strerror}): "
-                                f"{why}", flag) from None
+            raise PortBusy(f"port {port} on 127.0.0.1 is not free ({exc.strerror}): "
+                           f"{why}", flag) from None
+
+
+class PortBusy(SwarmError):
+    """A port a flag names is taken (``_check_port_free``)."""
+
+    def __init__(self, message: str, flag: str):
+        super().__init__(f"{flag}: {message}")
+
+
+def _check_space(out: Path, d, record: bool) -> None:
+    """Room in ``out`` for the run's verdict and arrays (the world keeps it from tick 0:
+    world.results_size) and the design, else a SwarmError that says what is needed and
+    what is free; and a warning when the recording will not fit
+    (tools.recording.recording_size): it would break off mid-run, and the run go on
+    unrecorded."""
+    from ..runtime.files import free_bytes
+    from ..runtime.world import results_size
+    from ..tools import recorder
+    from ..tools.recording import recording_size, recording_tick_size
+    import pickle
+    free = free_bytes(out)
+    need = (results_size(d) + len(pickle.dumps(d)) + LOGS_SPACE
+            + (recorder.RESERVE if record else 0))
+    if free < need:
+        raise SwarmError(f"--out {out}: {free / 1e6:.2f} MB free, and the run's verdict and "
+                         f"arrays need {need / 1e6:.2f} MB: free some space or give another "
+                         "--out")
+    if record and free < need + (size := recording_size(d)):
+        s = d.scenario
+        fits = (free - need) / recording_tick_size(d) * s.tick
+        _tell(f"swarm up: warning: --out {out} has {free / 1e6:.2f} MB free, and the recording "
+              f"needs about {size / 1e6:.1f} MB: it will break off near t = {fits:.1f} s of "
+              f"{s.horizon:g} s, and the rest of the run go unrecorded (exit status 3; the "
+              "verdict is kept). --no-record runs it without one", sys.stderr)
+
+
+LOGS_SPACE = 64 * 1024  # [B] the processes' logs, about
 
 
 def _check_scheduling_variable() -> None:
@@ -219,17 +256,21 @@ def cmd_up(args) -> int:
                          "the world listens where --listen says")
     if args.port is not None:
         _check_port_free(args.port, "--port", "the world listens there")
-    rerun = _live_view(args) if args.rerun else None
+    from ..runtime.files import writable_directory
+    # Before the design's seconds; made by the launch, after every other check.
+    out_dir = writable_directory(args.out or "runs", "--out", create=False)
+    rerun = _optional_view(args, "Rerun", lambda: _live_view(args)) if args.rerun else None
     if args.foxglove is not None:
-        from ..core.errors import ScenarioError, require
-        require("foxglove", "viz", "--foxglove")  # here, before any process starts
+        from ..core.errors import ScenarioError
         if args.no_record:
             raise ScenarioError("the live view comes from the recorder: drop --no-record",
                                 "--foxglove")
-        _check_port_free(args.foxglove, "--foxglove", "the recorder serves Foxglove there")
+        args.foxglove = _optional_view(args, "Foxglove", lambda: _foxglove_port(args.foxglove))
     # Designed here (or taken from the design cache), once: the launch writes it for the
     # run's processes, and the first line says what the run can show.
     d = design_file.design_for(s, None)
+    if net.world:
+        _check_space(out_dir, d, record=not args.no_record)
     headline = design_headline(d)
     if headline and not args.json:
         _tell(headline, sys.stdout)
@@ -280,6 +321,30 @@ def cmd_up(args) -> int:
         print(f"start-up: {launch.startup_s:.1f} s from the command to tick 0")
     print(f"swarm {args.command}: {launch.message}; files in {launch.out}", file=sys.stderr)
     return code
+
+
+def _optional_view(args, name: str, check):
+    """``check()``, the live view it makes ready; with ``--viewer-optional``, a view that
+    cannot start or be reached (a ViewerError, a missing extra, a busy port) is a warning
+    and None: the run goes on without it. A misuse of the flags stays an error."""
+    from ..core.errors import MissingExtraError
+    from ..tools.live import ViewerError
+    try:
+        return check()
+    except (ViewerError, MissingExtraError, PortBusy) as exc:
+        if not args.viewer_optional:
+            raise
+        _tell(f"swarm {args.command}: warning: no live {name} view ({exc}); the run goes on "
+              "without it (--viewer-optional)", sys.stderr)
+        return None
+
+
+def _foxglove_port(port: int) -> int:
+    """``--foxglove PORT``, checked before any process starts."""
+    from ..core.errors import require
+    require("foxglove", "viz", "--foxglove")
+    _check_port_free(port, "--foxglove", "the recorder serves Foxglove there")
+    return port
 
 
 def _live_view(args) -> tuple[str, str | None]:

@@ -266,6 +266,10 @@ def _add_run_flags(p, host: bool) -> None:
     p.add_argument("--foxglove", type=int, nargs="?", const=FOXGLOVE_PORT, metavar="PORT",
                    help="serve the run live to Foxglove over WebSocket (default port "
                         f"{FOXGLOVE_PORT})")
+    p.add_argument("--viewer-optional", action="store_true",
+                   help="a live view (Rerun, Foxglove) that cannot start or be reached is a "
+                        "warning, and the run goes on without it (default: an error before "
+                        "tick 0)")
     p.add_argument("--on-loss", choices=("continue", "abort"), default="continue",
                    help="a lost agent (killed, paused, past its deadline): carry on without "
                         "it until it rejoins, or end the run (default continue)")

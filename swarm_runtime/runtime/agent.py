@@ -22,7 +22,7 @@ import sys
 import time
 from collections import Counter, defaultdict
 
-from . import design_file
+from . import design_file, files
 from ..core import kernels
 from ..core import protocol, scenario
 from ..core.dynamics import SwarmModel
@@ -53,6 +53,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    files.tolerate_full_disk()  # a log on a full disk must not end the agent
     try:
         share_the_cores(args.scheduling)
         s = scenario.load(args.scenario, **timing_overrides(args))

@@ -38,3 +38,102 @@ def oserror_text(exc: OSError) -> str:
     device: verdict.json')."""
     what = exc.strerror or type(exc).__name__
     return f"{what}: {exc.filename}" if exc.filename else what
+
+
+def free_bytes(directory: str | Path) -> int:
+    """The bytes an unprivileged writer may still put in ``directory``'s filesystem (that of
+    its nearest ancestor that exists, when it is still to be made)."""
+    there = Path(directory)
+    while not there.exists() and there != there.parent:
+        there = there.parent
+    st = os.statvfs(there)
+    return st.f_bavail * st.f_frsize
+
+
+def writable_directory(path: str | Path, flag: str, create: bool = True) -> Path:
+    """``path`` as a directory this process can write (made if missing and ``create``), or
+    a SwarmError that names the path, ``flag`` (the option that gave it) and why not: a
+    file there, a read-only filesystem, no permission. It writes a probe file (in the
+    nearest directory that exists, when ``path`` is not made), which also catches a
+    read-only filesystem that permissions alone do not show (root may write anywhere)."""
+    from ..core.errors import SwarmError
+    path = Path(path)
+    there = path
+    while not create and not there.exists() and there != there.parent:
+        there = there.parent
+    if there.exists() and not there.is_dir():
+        raise SwarmError(f"{flag} {path}: {'' if there == path else f'{there} '}is a file, "
+                         "not a directory")
+    try:
+        if create:
+            path.mkdir(parents=True, exist_ok=True)
+        probe = there / f".probe.{os.getpid()}"
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as exc:
+        raise SwarmError(f"{flag} {path}: cannot write there "
+                         f"({exc.strerror or type(exc).__name__})") from None
+    return path
+
+
+RESERVED_SUFFIX = ".reserved"  # a Reservation's file: "." + the name it is for + this
+
+
+def release_leftovers(directory: str | Path) -> None:
+    """Remove the reservations that processes killed before their end left in
+    ``directory``."""
+    for path in Path(directory).glob(f".*{RESERVED_SUFFIX}"):
+        path.unlink(missing_ok=True)
+
+
+class Reservation:
+    """Disk space set aside now for a file written later: a full disk (a recording that
+    filled it) must not cost the run its verdict. The space is a file of ``size`` bytes
+    (allocated, not sparse); ``release`` removes it just before the real write."""
+
+    def __init__(self, path: str | Path, size: int):
+        self.path = Path(path)
+        fd = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+        try:
+            os.posix_fallocate(fd, 0, max(size, 1))
+        except OSError:
+            os.close(fd)
+            self.path.unlink(missing_ok=True)
+            raise
+        os.close(fd)
+
+    def release(self) -> None:
+        self.path.unlink(missing_ok=True)
+
+
+class _Tolerant:
+    """A text stream whose writes and flushes never raise OSError: a process whose log sits
+    on a full disk goes on (and says what it can once space is back) instead of dying of
+    its own progress line."""
+
+    def __init__(self, stream):
+        self._stream = stream
+
+    def write(self, text: str) -> int:
+        try:
+            return self._stream.write(text)
+        except OSError:
+            return len(text)
+
+    def flush(self) -> None:
+        try:
+            self._stream.flush()
+        except OSError:
+            pass
+
+    def __getattr__(self, name: str):
+        return getattr(self._stream, name)
+
+
+def tolerate_full_disk() -> None:
+    """Make this process's stdout and stderr (its log, in a run) _Tolerant."""
+    import sys
+    for name in ("stdout", "stderr"):
+        stream = getattr(sys, name)
+        if stream is not None and not isinstance(stream, _Tolerant):
+            setattr(sys, name, _Tolerant(stream))

@@ -25,6 +25,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from . import forking
+from ..core.errors import EXIT_CUT_SHORT, SwarmError
+from .files import oserror_text, release_leftovers, writable_directory, write_atomic
 from .certs import agent_name, create_authority, identities, identity_files, own_directory
 from ..core.verdict import Verdict, VerdictError
 
@@ -193,8 +195,7 @@ def up(scenario_path: str, agent_ids, out: Path | str | None = None, port: int |
     started_unix = started_unix or time.time()
 
     run = run or f"run-{secrets.token_hex(4)}"
-    out = Path(out or Path("runs") / run)
-    out.mkdir(parents=True, exist_ok=True)
+    out = writable_directory(out or Path("runs") / run, "--out")
     port = port or free_port()
     if secure == "":  # the world is the router here: no router certificate
         secure = create_authority(out / "certs", identities(agent_ids, router=False),
@@ -212,8 +213,8 @@ def up(scenario_path: str, agent_ids, out: Path | str | None = None, port: int |
                                     overrides, record, rerun, world_flags, secure=secure,
                                     foxglove=foxglove,
                                     design=design_path, net=net)
-    (out / "run.json").write_text(json.dumps({"run": run, "endpoint": endpoint,
-                                              "secure": str(secure) if secure else None}))
+    write_json(out / "run.json", {"run": run, "endpoint": endpoint,
+                                  "secure": str(secure) if secure else None})
     launch = Launch(run, out, world_here=net.world)
     started = time.perf_counter()
     procs: dict[str, subprocess.Popen] = {}
@@ -235,7 +236,7 @@ def up(scenario_path: str, agent_ids, out: Path | str | None = None, port: int |
                 echo = _Echo(out / "world.log") if progress else None
                 if own and not _wait_listening(endpoint, procs[name], progress):
                     break  # the world ended before it listened: its status says why
-        (out / "pids.json").write_text(json.dumps({n: p.pid for n, p in procs.items()}))
+        write_json(out / "pids.json", {n: p.pid for n, p in procs.items()})
         chaos = ProcessFaults(run, endpoint if own else None, procs, commands, out, env, logs,
                               secure, net.lease, net.zenoh_config)
         try:
@@ -262,6 +263,7 @@ def up(scenario_path: str, agent_ids, out: Path | str | None = None, port: int |
         _stop_all(procs, grace=0.0)
         for log in logs:
             log.close()
+        release_leftovers(out)
     launch.agent_status = {n: p.returncode for n, p in procs.items() if n != "world"}
     verdict_file = out / "verdict.json"
     if verdict_file.exists():
@@ -296,7 +298,11 @@ def _design_once(scenario_path: str, overrides: dict | None, out: Path, progress
     kernels.warm()  # compiled here once, so that the processes load it from the cache
     s = scenario.load(scenario_path, **(overrides or {}))
     d = design if design is not None else design_file.design_for(s, None)
-    path = design_file.save(d, s, out / design_file.NAME)
+    try:
+        path = design_file.save(d, s, out / design_file.NAME)
+    except OSError as exc:
+        raise SwarmError(f"--out {out}: cannot write the run's design "
+                         f"({oserror_text(exc)})") from None
     if progress:
         _say(f"swarm up: designed (or taken from the design cache) in "
              f"{time.perf_counter() - began:.1f} s; every process loads {path.name}")
@@ -330,6 +336,17 @@ def _wait_listening(endpoint: str, world: subprocess.Popen, progress: bool) -> b
             _say(f"swarm up: waiting for the world to listen ({last - began:.0f} s)")
         time.sleep(0.05)
     return False
+
+
+def write_json(path: Path, value) -> bool:
+    """One of the supervisor's own files (run.json, pids.json, process_faults.json), whole
+    or not at all; a disk that refuses it is said, and stops nothing."""
+    try:
+        write_atomic(path, lambda f: f.write(json.dumps(value, indent=2).encode()))
+    except OSError as exc:
+        _say(f"swarm up: could not write {path.name}: {oserror_text(exc)}")
+        return False
+    return True
 
 
 def _say(text: str) -> None:
@@ -546,8 +563,8 @@ class ProcessFaults:
                 self.commands[name] + ["--rejoin"], stdout=log, stderr=subprocess.STDOUT,
                 env=self.env, preexec_fn=forking.die_with_parent, start_new_session=True)
             self.restarted.append(self.procs[name].pid)
-            (self.out / "pids.json").write_text(json.dumps(
-                {n: p.pid for n, p in self.procs.items()} | {"restarted": self.restarted}))
+            write_json(self.out / "pids.json",
+                       {n: p.pid for n, p in self.procs.items()} | {"restarted": self.restarted})
         elif proc.poll() is None:
             proc.send_signal(getattr(signal, action))
             if action == "SIGKILL":
@@ -581,7 +598,7 @@ class ProcessFaults:
                 proc.send_signal(signal.SIGCONT)
         if self.session is not None:
             close_quietly(self.session)
-        (self.out / "process_faults.json").write_text(json.dumps(self.applied, indent=2))
+        write_json(self.out / "process_faults.json", self.applied)
         return self.applied
 
 
@@ -668,7 +685,12 @@ def _explain(launch: Launch) -> str:
     if not launch.world_here:
         return _explain_host(launch)
     groups: dict[str, list[str]] = {}
+    # A recorder that ended by itself mid-run says why in its log: that, not its status.
+    own_words = (launch.died.get("recorder") == EXIT_CUT_SHORT and not launch.recorder_failure
+                 and _last_line(launch.out / "recorder.log").startswith("recorder: "))
     for n, c in launch.died.items():
+        if own_words and n == "recorder":
+            continue
         how = ("ended without the world's Stop (exit status 3)" if c == 3
                else _describe_status(c))
         groups.setdefault(how, []).append(n)
@@ -693,6 +715,9 @@ def _explain(launch: Launch) -> str:
             parts.append("nothing certifies it (see the verdict)")
     if died:
         parts.append(f"processes that died: {died}")
+    if own_words:
+        parts.append("the recorder " + _last_line(launch.out / "recorder.log").removeprefix(
+            "recorder: "))
     if launch.recording_gap and not launch.recorder_failure:
         parts.append(launch.recording_gap)
     return "; ".join(parts)

@@ -43,7 +43,8 @@ from . import design_file, flags
 from ..core import jsonio, kernels
 from ..core import protocol, scenario, sim
 from ..core.errors import EXIT_BAD_INPUT, EXIT_CUT_SHORT, EXIT_INTERRUPTED, SwarmError
-from .files import oserror_text, write_atomic
+from .files import (RESERVED_SUFFIX, Reservation, oserror_text, tolerate_full_disk,
+                    write_atomic)
 from ..core.faults import (PROCESS_KINDS, event_order, fault_events, fault_from_json,
                            fault_to_json)
 from .transport import (Connection, lease_from, Deadline, Inbox, ThrottledLog, add_process_flags,
@@ -80,6 +81,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    tolerate_full_disk()
     try:
         share_the_cores(args.scheduling)
         s = scenario.load(args.scenario, **timing_overrides(args))
@@ -92,12 +94,13 @@ def main(argv: list[str] | None = None) -> int:
                              f"would take {d.scenario.tick / args.pace:.3g} s, more than "
                              f"{SLOWEST_TICK:g} s (the agents give up on a silent world)")
         kernels.warm("world")  # before the start barrier: tick 0 must not pay for it
+        reserved = reserve_results(d, args.out) if args.out else None
         session = connection.open("world", s)
     except (SwarmError, ValueError) as exc:
         print(f"world: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
     try:
-        world = WorldProcess(d, keys, session, args)
+        world = WorldProcess(d, keys, session, args, reserved)
         signal.signal(signal.SIGTERM, world.request_stop)
         signal.signal(signal.SIGINT, world.request_stop)
         return world.run()
@@ -105,6 +108,8 @@ def main(argv: list[str] | None = None) -> int:
         print("world: stopped at once by a second SIGINT; no verdict", file=sys.stderr)
         return EXIT_INTERRUPTED
     finally:
+        if reserved is not None:
+            reserved.release()
         close_quietly(session)
 
 
@@ -182,8 +187,10 @@ class Heartbeat:
 
 
 class WorldProcess:
-    def __init__(self, d, keys: protocol.Keys, session, args):
+    def __init__(self, d, keys: protocol.Keys, session, args,
+                 reserved: Reservation | None = None):
         self.design, self.keys, self.args = d, keys, args
+        self.reserved = reserved  # the results' space, kept free until they are written
         self.world = sim.LockstepWorld(d)
         self.ids = self.world.model.ids
         self.inbox = Inbox(session)
@@ -697,12 +704,49 @@ class WorldProcess:
                              for a, r in sorted(self.reports.items())},
                 agents_rejected={a: r.rejected for a, r in sorted(self.reports.items())},
                 agent_timing_s={a: r.timing for a, r in sorted(self.reports.items())}))
+        if self.reserved is not None:
+            self.reserved.release()
         if self.args.out and not write_results(Path(self.args.out), verdict, result, self.log):
             return EXIT_CUT_SHORT
         if result.status == 4:
             return EXIT_CUT_SHORT
         return verdict.exit_status
 
+
+
+RESERVE_NAME = ".results" + RESERVED_SUFFIX  # the space kept for verdict.json and result.npz
+
+
+def results_size(d) -> int:
+    """An upper bound on the bytes of verdict.json and result.npz of a run of design ``d``:
+    the arrays of ``write_results`` (float64, K+1 samples of N agents, P estimates, state
+    width n, T tasks), and for the verdict and the archive's headers a margin that grows with
+    the agents and estimates (tests/test_chaos.py measures both against real runs)."""
+    s = d.scenario
+    K = int(round(s.horizon / s.tick))
+    N, P, T = len(s.agents), len(d.bounds), len(d.tasks)
+    n = max(a.n for a in s.agents)
+    floats = (K + 1) * (1 + N * n + 2 * P * n + 3 * T) + K * N * n + 2 * P + N
+    return 8 * floats + 64 * 1024 + 2048 * (N + P)
+
+
+def reserve_results(d, out: str) -> Reservation:
+    """The space for the results, taken before tick 0 (``results_size``), or a SwarmError
+    that names the directory, what is needed and what is free."""
+    from .files import free_bytes
+    size = results_size(d)
+    where = Path(out)
+    try:
+        where.mkdir(parents=True, exist_ok=True)
+        return Reservation(where / RESERVE_NAME, size)
+    except OSError as exc:
+        free = ""
+        try:
+            free = f", {free_bytes(where) / 1e6:.2f} MB free"
+        except OSError:
+            pass
+        raise SwarmError(f"--out {out}: cannot keep {size / 1e6:.2f} MB for the run's verdict "
+                         f"and arrays ({oserror_text(exc)}{free})") from None
 
 
 def write_results(out: Path, verdict, result, log) -> bool:

@@ -74,3 +74,9 @@ class Tee:
             self.writer.close()
         finally:
             self.sink.close()
+
+    def abandon(self) -> None:
+        try:
+            self.writer.abandon()
+        finally:
+            self.sink.close()

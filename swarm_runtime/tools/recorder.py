@@ -23,6 +23,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ..runtime import design_file
+from ..runtime.files import RESERVED_SUFFIX, Reservation, oserror_text, tolerate_full_disk
 from ..core import jsonio
 from ..core import protocol, scenario, stl
 from ..core.errors import EXIT_BAD_INPUT, EXIT_CUT_SHORT, EXIT_INTERRUPTED, EXIT_OK, SwarmError
@@ -101,6 +102,7 @@ SIGNAL_CHECK = 0.2  # [s] the longest the loop waits before it looks at a SIGTER
 ACK_EVERY = 5      # [ticks] between the Recorded messages that pace the world
 DRAIN_QUIET = 0.5  # [s] after the Stop: quiet this long means nothing is in flight
 DRAIN_MAX = 5.0    # [s] after the Stop: record late messages for at most this long
+RESERVE = 64 * 1024  # [B] kept free for the recorder's log once its disk is full
 
 
 class Recorder:
@@ -119,7 +121,11 @@ class Recorder:
             if self.live.url:
                 print(f"recorder: Rerun serves the run at {self.live.url} (open it with "
                       f"`rerun --connect {self.live.url}`)", file=sys.stderr, flush=True)
+        self.out = out
         self.writer: RecordingWriter | Tee = RecordingWriter(out, command=command)
+        # The space for the last words of a recorder whose disk fills: its log line.
+        self.reserved: Reservation | None = Reservation(
+            out.with_name(f".{out.name}{RESERVED_SUFFIX}"), RESERVE)
         if foxglove is not None:  # every message it writes, served live too
             from .foxglove_live import FoxgloveSink, Tee
             sink = FoxgloveSink(foxglove, keys.run)
@@ -159,21 +165,46 @@ class Recorder:
 
     def run(self) -> int:
         """Record until the world's Stop (then drain), its loss, or silence. The file is
-        closed with its summary whatever ends the loop, a SIGTERM included."""
+        closed with its summary whatever ends the loop, a SIGTERM included; a write the
+        disk refuses (full, read-only, failing) ends the recording where it is, readable up
+        to the last tick it flushed, and the run goes on unrecorded."""
         self.connected = False
         self.ended = "the recorder stopped"  # what ended the recording, in its status
         try:
             self._loop()
+        except OSError as exc:
+            return self.refused(exc)
         finally:
             self.log_dropped.flush()
+            if self.reserved is not None:
+                self.reserved.release()
+                self.reserved = None
+        try:
             self.writer.write("/recorder/status", "swarm.RecorderStatus",
                               {"received": dict(self.received), "rejected": self.rejected,
                                "last_tick": self.last_tick, "ended": self.ended},
                               int(max(self.last_tick, 0) * self.s.tick * 1e9))
             self.writer.close()
+        except OSError as exc:
+            return self.refused(exc)
+        finally:
             if self.live is not None:
                 self.live.close()
         return EXIT_OK if self.connected else EXIT_CUT_SHORT
+
+    def refused(self, exc: OSError) -> int:
+        """The disk refused a write: say which file, why, and what is kept. The file is left
+        as it is (a summary written after a half-written chunk would hide the break): the
+        reader takes it up to its last whole chunk."""
+        if self.reserved is not None:  # room for the words that follow
+            self.reserved.release()
+            self.reserved = None
+        kept = (f"readable up to tick {self.acked} (t = {self.acked * self.s.tick:.3f} s)"
+                if self.acked >= 0 else "holds no tick")
+        print(f"recorder: could not write {self.out}: {oserror_text(exc)}; the recording is "
+              f"{kept}, and the rest of the run is not recorded", file=sys.stderr, flush=True)
+        self.writer.abandon()
+        return EXIT_CUT_SHORT
 
     def _loop(self) -> None:
         deadline = Deadline(self.silence)
@@ -336,6 +367,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     # The recording says how it was made: this command, also when forked (sys.argv is not it).
     command = [*parser.prog.split(), *(sys.argv[1:] if argv is None else argv)]
+    tolerate_full_disk()
     try:
         share_the_cores(args.scheduling)
         rerun = None
@@ -359,7 +391,7 @@ def main(argv: list[str] | None = None) -> int:
         close_quietly(session)
         return EXIT_BAD_INPUT
     except OSError as exc:
-        print(f"recorder: error: cannot write {args.out}: {exc}", file=sys.stderr)
+        print(f"recorder: error: cannot write {args.out}: {oserror_text(exc)}", file=sys.stderr)
         close_quietly(session)
         return EXIT_BAD_INPUT
     def terminated(signum, frame):

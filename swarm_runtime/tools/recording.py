@@ -169,6 +169,21 @@ def start_metadata(start_ns: int, command: list[str] | None = None) -> dict[str,
             "host": socket.gethostname()}
 
 
+def recording_size(d) -> int:
+    """About the bytes of a recording of a run of design ``d`` to its horizon: a fixed part
+    (metadata, schemas, summary), and per tick a part per agent (its observation, input,
+    scene and funnel channels) and one per estimate (its bound channel). The rates are
+    fitted to the case study's and a 4-robot ring's recordings (12.45 MB, 0.53 MB), which
+    overestimate by 5% and 10%; a swarm up that has less free space warns before tick 0."""
+    return 32 * 1024 + (int(round(d.scenario.horizon / d.scenario.tick)) + 1) * \
+        recording_tick_size(d)
+
+
+def recording_tick_size(d) -> int:
+    """About the bytes a tick adds to a recording (see ``recording_size``)."""
+    return 550 * len(d.scenario.agents) + 130 * len(d.bounds)
+
+
 class RecordingWriter:
     """A chunked, zstd-compressed MCAP writer; ``flush()`` ends the chunk in progress and
     puts it on disk. Channels are registered on first use.
@@ -229,6 +244,15 @@ class RecordingWriter:
     def close(self) -> None:
         self.writer.finish()
         self.file.close()
+
+    def abandon(self) -> None:
+        """Close the file as it is, after a write the disk refused: no summary (the reader
+        takes the file up to its last whole chunk), and no error if the last bytes in the
+        buffer cannot be written either."""
+        try:
+            self.file.close()
+        except OSError:
+            pass
 
 
 @dataclass
