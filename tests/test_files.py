@@ -67,3 +67,18 @@ def test_the_world_says_which_result_it_could_not_write(paper, small_disk, disk)
         assert "Read-only file system" in said and "neither verdict.json nor result.npz" in said
         assert names == []
     assert str(small_disk) in said and "Traceback" not in said
+
+
+def test_a_reservation_takes_its_space_until_it_is_released(small_disk):
+    from swarm_runtime.runtime.files import Reservation, free_bytes
+    before = free_bytes(small_disk)
+    kept = Reservation(small_disk / ".results.reserved", 32 * 1024)
+    assert before - free_bytes(small_disk) >= 32 * 1024
+    with pytest.raises(OSError) as raised:  # what is kept is not there to fill
+        write_atomic(small_disk / "recording.mcap", lambda f: f.write(os.urandom(48 * 1024)))
+    assert raised.value.errno == errno.ENOSPC
+    kept.release()
+    write_atomic(small_disk / "verdict.json", lambda f: f.write(os.urandom(32 * 1024)))
+    with pytest.raises(OSError):  # more than the disk holds: nothing left behind
+        Reservation(small_disk / ".big.reserved", 1 << 20)
+    assert sorted(p.name for p in small_disk.iterdir()) == ["verdict.json"]

@@ -9,6 +9,7 @@ can say which file is missing and why.
 
 from __future__ import annotations
 
+import errno
 import os
 from collections.abc import Callable
 from pathlib import Path
@@ -95,7 +96,14 @@ class Reservation:
         self.path = Path(path)
         fd = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
         try:
-            os.posix_fallocate(fd, 0, max(size, 1))
+            try:
+                os.posix_fallocate(fd, 0, max(size, 1))
+            except OSError as exc:  # a filesystem without it: the space written, as zeros
+                if exc.errno not in (errno.EOPNOTSUPP, errno.EINVAL):
+                    raise
+                for start in range(0, size, 1 << 20):
+                    os.write(fd, bytes(min(1 << 20, size - start)))
+                os.fsync(fd)
         except OSError:
             os.close(fd)
             self.path.unlink(missing_ok=True)
