@@ -180,3 +180,23 @@ def test_a_cache_that_cannot_be_written_costs_time_not_the_design(tmp_path, monk
     monkeypatch.setenv(design_file.CACHE_ENV, str(blocker / "designs"))
     d = design_file.design_for(scenario.load(ONE_ROBOT), None)
     assert d.ok
+
+
+def test_the_code_digest_sees_a_change_in_any_core_module(tmp_path, monkeypatch):
+    """The fault schedule (which the tick rule reads), the agent's node and a module of the
+    stl package decide designs too: an edit in any of them makes the cached designs stale;
+    compiled files beside them do not."""
+    import shutil
+    core = tmp_path / "core"
+    shutil.copytree(design_file._DESIGN_CODE, core,
+                    ignore=shutil.ignore_patterns("__pycache__"))
+    monkeypatch.setattr(design_file, "_DESIGN_CODE", core)
+    seen = {design_file.code_digest()}
+    for name in ("faults.py", "node.py", "stl/__init__.py", "kernels.py"):
+        with open(core / name, "a") as f:
+            f.write("\n# edited\n")
+        seen.add(design_file.code_digest())
+    assert len(seen) == 5
+    (core / "__pycache__").mkdir(exist_ok=True)
+    (core / "__pycache__" / "faults.cpython-311.pyc").write_bytes(b"compiled")
+    assert design_file.code_digest() in seen

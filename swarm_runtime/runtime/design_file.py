@@ -42,13 +42,10 @@ NAME = "design.bin"
 MAX_HEADER = 4096
 CACHE_ENV = "SWARM_DESIGNS"  # a design cache directory (``swarm design FILE --save DIR``)
 
-# The modules whose code decides a design: a change in any of them makes old files stale.
-_DESIGN_CODE = ("design.py", "design_records.py", "design_start.py", "design_tick.py",
-                "design_checks.py", "feasibility.py", "augment.py", "stl", "graph.py",
-                "scenario.py",
-                # the start speed runs the loop (sim), Step C evaluates the funnel bank
-                # (laws) through the compiled kernels
-                "sim.py", "physics.py", "laws.py", "kernels.py", "dynamics.py")
+# The code that decides a design: every module of the core (the design, the laws, the
+# kernels, the simulator that the start speed runs, the fault schedule that the tick rule
+# reads, the scenario format), so that a change anywhere in it makes old files stale.
+_DESIGN_CODE = Path(__file__).resolve().parents[1] / "core"
 
 
 class DesignFileError(SwarmError):
@@ -64,12 +61,9 @@ def scenario_digest(s) -> str:
 def code_digest() -> str:
     """SHA-256 of the design code of this installation."""
     h = hashlib.sha256()
-    here = Path(__file__).resolve().parents[1] / "core"
-    for name in _DESIGN_CODE:
-        files = sorted((here / name).glob("*.py")) if (here / name).is_dir() else [here / name]
-        for path in files:  # a package: each of its modules, in name order
-            h.update(path.relative_to(here).as_posix().encode())
-            h.update(path.read_bytes())
+    for path in sorted(_DESIGN_CODE.rglob("*.py")):  # every module, in path order
+        h.update(path.relative_to(_DESIGN_CODE).as_posix().encode())
+        h.update(path.read_bytes())
     return h.hexdigest()
 
 
