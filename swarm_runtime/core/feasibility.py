@@ -486,7 +486,8 @@ class _InnerProblem:
         slot_rows: dict = {}
         rows = len(free)
         for slot in slots:
-            count = 1 if points[slot] is None else len(points[slot])
+            at = points[slot]
+            count = 1 if at is None else len(at)
             slot_rows[slot] = list(range(rows, rows + count))
             rows += count
         self.S0 = np.zeros((rows, self.n))
@@ -495,8 +496,8 @@ class _InnerProblem:
         for (i, m), where in slot_rows.items():
             for k, r in enumerate(where):
                 self.S0[r, : x0[m].shape[0]] = x0[m]
-                if points[(i, m)] is not None:
-                    self.S0[r, :2] = points[(i, m)][k]
+                if (at := points[(i, m)]) is not None:
+                    self.S0[r, :2] = at[k]
         instances, self.inst_owner = [], []
         for i in owners:
             task = design.tasks[i]

@@ -558,7 +558,7 @@ def _onboard_inputs(tt, xx, t_k, S, ramp_rows, start, slope, mute, eta, bank, ev
     for q in range(ramp_rows.size):
         for c in range(S.shape[1]):
             S[ramp_rows[q], c] = start[q, c] + slope[q, c] * (tt - t_k)
-    funnel_evaluate(S, tt, eta, *bank, terms, rb, gb, e)
+    funnel_evaluate(S, tt, eta, *bank, terms, rb, gb, e)  # type: ignore[call-arg]
     input_matrices(C, omni, xx, G)
     inputs_from_terms(G, terms, evaluator, u_max, U)
     for i in range(N):
@@ -589,7 +589,7 @@ def _monitor_substep(m, t_end, x, zoh, t_k, S, ramp_rows, start, slope, mute, et
     """At the end of substep m: every task's exact robustness at x, and in ZOH mode the
     onboard law's funnels (evaluated with the tick-k view held, to monitor; U is kept)."""
     if truth.shape[1] > 0:
-        exact_robustness(x, *truth_bank, truth[m])
+        exact_robustness(x, *truth_bank, truth[m])  # type: ignore[call-arg]
     if zoh:
         U_save = U.copy()
         _onboard_inputs(t_end, x, t_k, S, ramp_rows[:0], start, slope, mute, eta, bank,

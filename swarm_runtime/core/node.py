@@ -80,7 +80,7 @@ class AgentLaws:
         # rho_j(t) of every target, eq. (8), as stacked parameters (v0, vinf, l).
         self._rho_params = np.array([[r.v0, r.vinf, r.l] for r in self._rho.values()],
                                     dtype=float).reshape(-1, 3).T
-        self._own_memo = None
+        self._own_memo: tuple | None = None
         self._plans: dict[frozenset, tuple[list, np.ndarray]] = {}
         self.task = design.tasks.get(agent)
         # The own task's instances, one per known agent: their terms go to those agents.
@@ -120,6 +120,7 @@ class AgentLaws:
         memo = self._own_memo
         if memo is not None and memo[0] is state and memo[1] is obs:
             return memo[2]
+        assert self.own_bank is not None  # asked for only when there is an own task
         result = self.own_bank.evaluate(self._own_sources(state, obs, state.estimates), obs.t)
         self._own_memo = (state, obs, result)
         return result

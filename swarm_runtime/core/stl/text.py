@@ -229,7 +229,7 @@ class _Parser:
             children.append(self.unary())
         if len(children) == 1:
             return children[0]
-        flat = []
+        flat: list = []
         for child in children:
             # A parenthesised child was flattened when it was parsed: one level suffices.
             flat.extend(child.children if isinstance(child, And) else (child,))
