@@ -65,15 +65,6 @@ def test_gilbert_elliott_loss_comes_in_bursts():
     assert runs.mean() == pytest.approx(1 / (1 - 0.8), rel=0.25)  # mean stay in the bad state
 
 
-def test_targets_are_chosen_by_pure_code():
-    rng = lambda: np.random.default_rng(11)  # noqa: E731
-    ids = list(range(1, 17))
-    assert faults.one_agent(rng(), ids) == faults.one_agent(rng(), ids)
-    assert faults.random_link(rng(), EDGES) in {tuple(sorted(e)) for e in EDGES}
-    small, rest = faults.minority(rng(), ids)
-    assert len(small) < len(rest) and sorted(small + rest) == ids
-
-
 @pytest.mark.parametrize("extra, field, words", [
     ('[[faults]]\nkind = "drop"\nsource = 1\ntarget = 9\nstart = 1.0\nduration = 1.0\n',
      "faults[0]", "not a communication link"),

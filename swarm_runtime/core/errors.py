@@ -65,10 +65,6 @@ class StlSyntaxError(ScenarioError):
         super().__init__(f"{message} at column {column}\n  {text}\n  {pointer}", field)
 
 
-class DesignError(SwarmError, ValueError):
-    """A funnel or observer design that breaks a condition of the paper."""
-
-
 class MissingExtraError(SwarmError, ImportError):
     """A feature whose optional dependencies are not installed."""
 

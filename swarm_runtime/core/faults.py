@@ -139,25 +139,6 @@ def fault_from_json(text: str) -> Fault:
         raise ScenarioError(f"fault record: {exc}") from None
 
 
-# --- choosing targets: pure --------------------------------------------------------------
-
-def one_agent(rng: np.random.Generator, ids) -> int:
-    return int(rng.choice(sorted(ids)))
-
-
-def random_link(rng: np.random.Generator, edges) -> tuple[int, int]:
-    edges = sorted(tuple(sorted(e)) for e in edges)
-    return edges[int(rng.integers(len(edges)))]
-
-
-def minority(rng: np.random.Generator, ids) -> tuple[tuple[int, ...], tuple[int, ...]]:
-    """A random minority and the rest, as partition groups."""
-    ids = sorted(ids)
-    size = max(1, (len(ids) - 1) // 2)
-    chosen = sorted(int(a) for a in rng.choice(ids, size=size, replace=False))
-    return tuple(chosen), tuple(a for a in ids if a not in chosen)
-
-
 # --- the schedule ------------------------------------------------------------------------
 
 @dataclass
