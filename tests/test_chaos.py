@@ -1,6 +1,7 @@
 """The edges of a run, as a user meets them: a disk too small for the results, a disk that
 fills mid-run, a read-only or mistaken ``--out``, a live view that cannot be reached with
-``--viewer-optional``; and the size estimates those checks rest on, against real files.
+``--viewer-optional``, a tool (analyze, export, replay) whose output fills the disk; and
+the size estimates those checks rest on, against real files.
 
 Each ends with its documented status and a message that names the path and what was kept,
 never a traceback, and leaves no process and no reservation behind. (A recorder that dies
@@ -56,6 +57,15 @@ def no_process_left(out: Path) -> None:
              and Path(f"/proc/{pid}").exists()
              and "zombie" not in Path(f"/proc/{pid}/status").read_text().lower()]
     assert alive == []
+
+
+@pytest.fixture(scope="module")
+def ring4_run(tmp_path_factory) -> Path:
+    """A whole run of the 4-robot ring: its directory, recording included."""
+    out = tmp_path_factory.mktemp("ring4") / "run"
+    done = swarm("up", RING4, "--out", str(out), "--quiet")
+    assert done.returncode == 0, done.stderr
+    return out
 
 
 def test_a_disk_too_small_for_the_results_is_refused_before_any_process(tmp_path):
@@ -120,10 +130,9 @@ def test_an_out_that_is_a_file_is_refused(tmp_path):
     assert (tmp_path / "run").read_text() == "mine"
 
 
-def test_the_size_estimates_bound_the_files_a_run_writes(tmp_path):
+def test_the_results_estimate_bounds_what_the_world_writes(tmp_path):
     """results_size (the space the world keeps) is at least what write_results writes, on
-    the ring and the case study; recording_size (swarm up's warning) is within 25% above
-    the ring's real recording."""
+    the ring and the case study."""
     for path in (RING4, PAPER16):
         d = design_file.design_for(scenario.load(path), None)
         result = sim.run_lockstep(d)
@@ -131,11 +140,31 @@ def test_the_size_estimates_bound_the_files_a_run_writes(tmp_path):
         assert write_results(out, sim.verdict(result, d), result, print)
         written = sum(p.stat().st_size for p in out.iterdir())
         assert written <= results_size(d), (path, written, results_size(d))
-    done = swarm("up", RING4, "--out", str(tmp_path / "run"), "--quiet")
-    assert done.returncode == 0, done.stderr
+
+def test_the_recording_estimate_is_within_a_quarter_above_a_real_recording(ring4_run):
     d = design_file.design_for(scenario.load(RING4), None)
-    real = (tmp_path / "run" / "recording.mcap").stat().st_size
+    real = (ring4_run / "recording.mcap").stat().st_size
     assert real <= recording_size(d) <= 1.25 * real, (real, recording_size(d))
+
+
+@pytest.mark.parametrize("command", [
+    ["analyze", "{recording}", "--out", "{disk}/figures"],
+    ["export", "{recording}", "--ros2", "{disk}/bag.mcap"],
+    ["replay", "{recording}", "--save", "{disk}/run.rrd"],
+])
+def test_a_tool_whose_output_fills_the_disk_names_it_and_exits_3(ring4_run, tmp_path, command):
+    """The figures, a ROS 2 bag and a Rerun file of the ring's recording, each over 64 KiB,
+    written to a 64 KiB disk: a line that names the error and the output, exit status 3
+    (data lost), no traceback."""
+    with tmpfs(tmp_path / "disk", "64k") as disk:
+        argv = [a.format(recording=ring4_run / "recording.mcap", disk=disk) for a in command]
+        done = swarm(*argv)
+        assert done.returncode == 3, done.stderr
+        assert "Traceback" not in done.stderr
+        word = next(line for line in done.stderr.splitlines()
+                    if line.startswith(f"swarm {command[0]}: error: "))
+        assert argv[3] in word and "what was written is incomplete" in word
+        assert "No space left on device" in word or "0.00 MB free there" in word
 
 
 def dead_rerun_url() -> str:

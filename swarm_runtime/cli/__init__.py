@@ -15,8 +15,8 @@ from .started import STARTED_UNIX  # isort: skip - first: the start-up counts wh
 
 import sys
 
-from ..core.errors import (EXIT_BAD_INPUT, EXIT_BROKEN_PIPE, EXIT_INTERRUPTED, StopNow,
-                           SwarmError)
+from ..core.errors import (EXIT_BAD_INPUT, EXIT_BROKEN_PIPE, EXIT_CUT_SHORT, EXIT_INTERRUPTED,
+                           StopNow, SwarmError)
 from .commands import COMMANDS, PROCESSES, run_process
 from .parser import build_parser, parse_args, reclaim_scenario
 
@@ -45,6 +45,9 @@ def main(argv: list[str] | None = None) -> int:
             FileNotFoundError) as exc:  # a path given on the command line
         print(f"swarm {args.command}: error: {exc.filename}: {exc.strerror}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    except OSError as exc:  # the disk refused an output (full, read-only, failing)
+        print(f"swarm {args.command}: error: {_refused(exc, args)}", file=sys.stderr)
+        return EXIT_CUT_SHORT
     except ModuleNotFoundError as exc:  # e.g. scipy in the container's runtime image
         print(f"swarm {args.command}: error: this needs {exc.name}, which this installation "
               "leaves out (in a container, use the image target 'full')", file=sys.stderr)
@@ -52,3 +55,15 @@ def main(argv: list[str] | None = None) -> int:
     except (KeyboardInterrupt, StopNow):  # a second Ctrl-C (swarm up), or one anywhere else
         print(f"\nswarm {args.command}: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
+
+
+OUTPUT_FLAGS = ("out", "ros2", "save")  # the flags that name what a command writes
+
+
+def _refused(exc: OSError, args) -> str:
+    """An OSError of a command's own output as a user reads it: the error, the file (the
+    error's, else the output flags'), and that what was written is incomplete."""
+    from ..runtime.files import oserror_text
+    given = [str(v) for name in OUTPUT_FLAGS if isinstance(v := getattr(args, name, None), str)]
+    where = "" if exc.filename else f" while writing {', '.join(given)}" if given else ""
+    return f"{oserror_text(exc)}{where}; what was written is incomplete"

@@ -501,6 +501,14 @@ def cmd_replay(args) -> int:
     except (RecordingError, ValueError) as exc:
         print(f"swarm replay: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    except RuntimeError as exc:  # rerun-sdk's file writer: a disk that refuses the .rrd
+        if mode != "save":
+            raise
+        from ..runtime.files import free_bytes
+        print(f"swarm replay: error: could not write {target}: Rerun's file writer stopped "
+              f"({exc}; {free_bytes(Path(target).parent) / 1e6:.2f} MB free there); what was "
+              "written is incomplete", file=sys.stderr)
+        return EXIT_CUT_SHORT
     if args.json:
         print(jsonio.dumps({"recording": args.recording, "ticks": ticks,
                             "rerun": {"mode": args.rerun[0], "target": target}}))
