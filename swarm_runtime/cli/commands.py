@@ -506,7 +506,7 @@ def cmd_replay(args) -> int:
             raise
         from ..runtime.files import free_bytes
         print(f"swarm replay: error: could not write {target}: Rerun's file writer stopped "
-              f"({exc}; {free_bytes(Path(target).parent) / 1e6:.2f} MB free there); what was "
+              f"({exc}; {free_bytes(Path(target or ".").parent) / 1e6:.2f} MB free there); what was "
               "written is incomplete", file=sys.stderr)
         return EXIT_CUT_SHORT
     if args.json:
