@@ -505,9 +505,10 @@ def cmd_replay(args) -> int:
         if mode != "save":
             raise
         from ..runtime.files import free_bytes
+        free = free_bytes(Path(target or ".").parent) / 1e6
         print(f"swarm replay: error: could not write {target}: Rerun's file writer stopped "
-              f"({exc}; {free_bytes(Path(target or ".").parent) / 1e6:.2f} MB free there); what was "
-              "written is incomplete", file=sys.stderr)
+              f"({exc}; {free:.2f} MB free there); what was written is incomplete",
+              file=sys.stderr)
         return EXIT_CUT_SHORT
     if args.json:
         print(jsonio.dumps({"recording": args.recording, "ticks": ticks,
