@@ -16,6 +16,7 @@ import os
 import socket
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -165,6 +166,32 @@ def test_a_tool_whose_output_fills_the_disk_names_it_and_exits_3(ring4_run, tmp_
                     if line.startswith(f"swarm {command[0]}: error: "))
         assert argv[3] in word and "what was written is incomplete" in word
         assert "No space left on device" in word or "0.00 MB free there" in word
+
+
+def test_an_agent_that_dies_at_its_start_ends_the_run_at_once(tmp_path):
+    """Agent 3 given an id the scenario does not have: it exits at its start (status 2),
+    and the supervisor stops the world, whose start barrier would wait 300 s for it, with
+    a last word that names the agent and its error and says that nothing ran."""
+    from swarm_runtime.runtime import launcher
+    from swarm_runtime.runtime.transport import free_port
+    out, port, run = tmp_path / "run", free_port(), "run-chaos"
+    out.mkdir()
+    ids = scenario.load(RING4).agent_ids
+    design = launcher._design_once(RING4, None, out, progress=False)
+    commands = launcher.process_commands(RING4, ids, run, port, out, 10.0, design=design,
+                                         world_flags=["--barrier", "300"])
+    commands["agent-3"][commands["agent-3"].index("--id") + 1] = "99"
+    began = time.monotonic()
+    launch = launcher.up(RING4, ids, out=out, port=port, run=run, commands=commands,
+                         progress=False)
+    assert time.monotonic() - began < 60  # not the barrier's 300 s
+    assert launch.agent_failure.startswith("agent-3 ended at its start (exit status 2: agent 99: "
+                                           "error: --id 99: ")
+    assert "99" in launch.agent_failure
+    assert not launch.ran and launch.cut_short
+    assert launch.message.startswith(launch.agent_failure + ", so the run was stopped "
+                                     "before tick 0: nothing ran")
+    assert "processes that died: agent-3" not in launch.message
 
 
 def dead_rerun_url() -> str:

@@ -313,6 +313,7 @@ def cmd_up(args) -> int:
         out["supervisor"] = {"message": launch.message, "exit_status": code,
                              "died": launch.died, "recording_gap": launch.recording_gap,
                              "recorder_failure": launch.recorder_failure,
+                             "agent_failure": launch.agent_failure,
                              "reached_tick_0": launch.ran}
         print(jsonio.dumps(out))
     elif v is not None and launch.ran:  # no table of a run stopped before tick 0

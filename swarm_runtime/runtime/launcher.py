@@ -49,6 +49,7 @@ class Launch:
     recording_gap: str = ""  # why the recording does not cover the whole run ("" if it does)
     recorder_status: int | None = None
     recorder_failure: str = ""  # how a recorder that ended at its start ended ("" if none did)
+    agent_failure: str = ""  # which agent ended before tick 0, and how ("" if none did)
     memory: MemorySampler | None = None  # the children's memory, sampled while they run
     world_here: bool = True  # False on a host of a multi-host run without the world
 
@@ -446,6 +447,10 @@ def _supervise(procs: dict[str, subprocess.Popen], chaos: ProcessFaults,
     """
     world = procs.get("world")
     recorder = procs.get("recorder")
+    # Agents watched until tick 0: one that ends before it would hold the world in its
+    # start barrier (up to --barrier between two declarations), waiting for it.
+    starting = {n: p for n, p in procs.items() if n.startswith("agent-")} if world else {}
+    next_look = 0.0
 
     def running() -> bool:
         if world is not None:
@@ -468,10 +473,37 @@ def _supervise(procs: dict[str, subprocess.Popen], chaos: ProcessFaults,
                     launch.recorder_failure = failure
                 world.send_signal(signal.SIGTERM)
             recorder = None  # looked at once
+        if starting and time.monotonic() >= next_look:
+            next_look = time.monotonic() + START_LOOK
+            ended = next((n for n, p in starting.items() if p.poll() is not None), None)
+            if _world_started(chaos.out):
+                starting = {}
+            elif ended is not None:
+                how = _describe_status(starting[ended].returncode)
+                said = _last_line(chaos.out / f"{ended}.log")
+                failure = f"{ended} ended at its start ({how}: {said})"
+                _say(f"swarm up: {failure}; stopping the world, which would wait for it")
+                if launch is not None:
+                    launch.agent_failure = failure
+                world.send_signal(signal.SIGTERM)
+                starting = {}
         time.sleep(0.02)
     if echo is not None:
         echo.poll(force=True)
     return None if world is None else world.returncode
+
+
+START_LOOK = 0.25  # [s] between looks at the agents, until tick 0
+TICK_0_LINE = b"agents ready; running"  # the world's line at tick 0 (world.WorldProcess.run)
+
+
+def _world_started(out: Path) -> bool:
+    """The world has reached tick 0: its log has its line of the start."""
+    try:
+        with open(out / "world.log", "rb") as f:
+            return TICK_0_LINE in f.read(1 << 16)
+    except OSError:
+        return False
 
 
 def _last_line(path: Path) -> str:
@@ -688,8 +720,9 @@ def _explain(launch: Launch) -> str:
     # A recorder that ended by itself mid-run says why in its log: that, not its status.
     own_words = (launch.died.get("recorder") == EXIT_CUT_SHORT and not launch.recorder_failure
                  and _last_line(launch.out / "recorder.log").startswith("recorder: "))
+    at_start = launch.agent_failure.split(" ", 1)[0]  # said below, not among the dead
     for n, c in launch.died.items():
-        if own_words and n == "recorder":
+        if (own_words and n == "recorder") or n == at_start:
             continue
         how = ("ended without the world's Stop (exit status 3)" if c == 3
                else _describe_status(c))
@@ -698,7 +731,10 @@ def _explain(launch: Launch) -> str:
                      for how, names in groups.items() if launch.recorder_failure == ""
                      or names != ["recorder"])
     parts = []
-    if launch.recorder_failure:  # the world was stopped for it: its stop reason says no more
+    if launch.agent_failure:  # the world was stopped for it, as for the recorder below
+        parts.append(f"{launch.agent_failure}, so the run was stopped before tick 0: "
+                     "nothing ran")
+    elif launch.recorder_failure:  # the world was stopped for it: its stop reason says no more
         parts.append(f"the recorder ended at its start ({launch.recorder_failure}), so the run "
                      "was stopped " + ("after tick 0, unrecorded" if launch.ran else
                                        "before tick 0: nothing ran and nothing was recorded"))

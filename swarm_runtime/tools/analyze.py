@@ -224,7 +224,7 @@ def analyze(path: str | Path, out: str | Path | None = None, agent: int | None =
         rec.complete = False
         ended = next((m.get("ended") for topic, _, m in reversed(rec.messages)
                       if topic == "/recorder/status" and isinstance(m, dict)), None)
-        why = f"the recorder says {ended}" if ended else "the world was killed?"
+        why = f"the recorder says {ended}" if ended else "the recording does not say why"
         rec.end_note = ("the world's Stop is not in the recording: the run did not end "
                         f"({why}); it is recorded to t = {float(times[-1]):.3f} s")
     tasks = []
