@@ -204,6 +204,9 @@ class Recorder:
         print(f"recorder: could not write {self.out}: {oserror_text(exc)}; the recording is "
               f"{kept}, and the rest of the run is not recorded", file=sys.stderr, flush=True)
         self.writer.abandon()
+        if self.live is not None:  # the live view ends with the recording
+            self.live.close()
+            self.live = None
         return EXIT_CUT_SHORT
 
     def _loop(self) -> None:
