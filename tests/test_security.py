@@ -13,6 +13,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+
+from swarm_runtime.core.errors import FlagError
 from cryptography import x509
 from cryptography.x509.oid import NameOID
 
@@ -121,7 +123,7 @@ def test_the_hub_applies_each_far_ends_grant_and_a_spoke_its_own_mirrored(paper)
     mirrored = {r["id"]: r for r in spoke["rules"]}
     assert mirrored["agent-3 puts"]["flows"] == ["egress"]
     assert mirrored["agent-3 hears"]["flows"] == ["ingress"]
-    with pytest.raises(ValueError, match="'mallory' has no grant"):
+    with pytest.raises(FlagError, match="'mallory' has no grant"):
         security.access_control("mallory", False, grants)
 
 

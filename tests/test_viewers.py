@@ -18,6 +18,8 @@ from pathlib import Path
 
 import pytest
 
+from swarm_runtime.core.errors import FlagError
+
 from swarm_runtime import cli
 from swarm_runtime.runtime import launcher
 from swarm_runtime.tools import live
@@ -176,7 +178,7 @@ def test_parse_rerun_flag_names_the_flag():
         live.parse_rerun_flag(["serve", "99999"])
     with pytest.raises(ValueError, match=r"^--save x.txt: expected"):
         live.parse_rerun_flag(["save", "x.txt"])
-    with pytest.raises(ValueError, match=r"^--rerun watch: expected"):
+    with pytest.raises(FlagError, match=r"^--rerun watch: expected"):
         live.parse_rerun_flag(["watch"])
 
 

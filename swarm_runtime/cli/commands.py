@@ -12,7 +12,7 @@ from pathlib import Path
 from .started import STARTED_UNIX
 from ..core import jsonio
 from ..core.errors import (EXIT_BAD_INPUT, EXIT_CUT_SHORT, EXIT_FAILED, EXIT_NOT_CERTIFIED, EXIT_OK,
-                           Interrupted, StopNow, SwarmError)
+                           FlagError, Interrupted, StopNow, SwarmError)
 from ..core.verdict import Verdict
 from ..runtime.flags import timing_overrides
 from ..runtime.forking import MAINS
@@ -718,7 +718,7 @@ def cmd_router(args) -> int:
     try:
         share_the_cores(args.scheduling)  # it carries every message of the run
         if args.secure and not args.scenario:
-            raise ValueError("--secure needs --scenario (and --run): the access rules come "
+            raise FlagError("--secure needs --scenario (and --run): the access rules come "
                              "from the scenario's graph and the run id")
         s = scenario.load(args.scenario) if args.secure else None
         connection = Connection("router", tuple(args.connect or ()), tuple(listen),

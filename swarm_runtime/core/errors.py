@@ -65,6 +65,11 @@ class StlSyntaxError(ScenarioError):
         super().__init__(f"{message} at column {column}\n  {text}\n  {pointer}", field)
 
 
+class FlagError(SwarmError, ValueError):
+    """A command-line flag's value that is not what it must be: an endpoint, a URL, a mode,
+    an identity, a path."""
+
+
 class MissingExtraError(SwarmError, ImportError):
     """A feature whose optional dependencies are not installed."""
 

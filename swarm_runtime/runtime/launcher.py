@@ -485,6 +485,7 @@ def _supervise(procs: dict[str, subprocess.Popen], chaos: ProcessFaults,
                 _say(f"swarm up: {failure}; stopping the world, which would wait for it")
                 if launch is not None:
                     launch.agent_failure = failure
+                assert world is not None  # agents are watched only with the world here
                 world.send_signal(signal.SIGTERM)
                 starting = {}
         time.sleep(0.02)

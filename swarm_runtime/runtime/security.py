@@ -43,6 +43,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from .certs import agent_name, identity_files
+from ..core.errors import FlagError
 from ..core.protocol import Keys
 
 HUBS = ("world", "router")  # the identities a spoke may find at the other end of its link
@@ -123,7 +124,7 @@ def access_control(identity: str, hub: bool, all_grants: dict[str, Grant]) -> di
     one of its links; otherwise it is a spoke whose one link leads to a hub.
     """
     if identity not in all_grants:
-        raise ValueError(f"identity {identity!r} has no grant in this run "
+        raise FlagError(f"identity {identity!r} has no grant in this run "
                          f"(known: {', '.join(sorted(all_grants))})")
     rules, subjects, policies = [], [], []
     if hub:
@@ -168,8 +169,8 @@ def run_settings(cert_dir: str | Path, identity: str, hub: bool, run: str,
 
 
 def require_tls(endpoint: str) -> str:
-    """A secure run's endpoint: tls/HOST:PORT, or a ValueError naming the endpoint."""
+    """A secure run's endpoint: tls/HOST:PORT, or a FlagError naming the endpoint."""
     if not endpoint.startswith("tls/"):
-        raise ValueError(f"endpoint {endpoint!r}: a secure run speaks only TLS; "
+        raise FlagError(f"endpoint {endpoint!r}: a secure run speaks only TLS; "
                          f"use tls/{endpoint.partition('/')[2] or 'HOST:PORT'}")
     return endpoint

@@ -38,7 +38,7 @@ from urllib.parse import urlsplit
 
 import numpy as np
 
-from ..core.errors import SwarmError, require
+from ..core.errors import FlagError, SwarmError, require
 from .scene import goal_regions, uncertainty_radius
 
 TRAIL_EVERY = 10  # ticks between trail updates (a trail is re-sent whole)
@@ -153,7 +153,7 @@ def parse_rerun_flag(values: list[str] | None) -> tuple[str, str | None] | None:
     if mode == "save" and len(rest) == 1 and rest[0].endswith(".rrd"):
         folder = Path(rest[0]).resolve().parent
         if not folder.is_dir() or not os.access(folder, os.W_OK):
-            raise ValueError(f"--save {rest[0]}: cannot write there ({folder} is not a "
+            raise FlagError(f"--save {rest[0]}: cannot write there ({folder} is not a "
                              "writable directory)")
         return mode, rest[0]
     if mode == "serve" and len(rest) <= 1:
@@ -162,7 +162,7 @@ def parse_rerun_flag(values: list[str] | None) -> tuple[str, str | None] | None:
         if rest[0].isdigit() and 1 <= int(rest[0]) <= 65535:
             return mode, rest[0]
     shown = " ".join([f"--{mode}" if mode in MODES else f"--rerun {mode}", *rest])
-    raise ValueError(f"{shown}: expected --spawn, --connect [URL], --save FILE.rrd or "
+    raise FlagError(f"{shown}: expected --spawn, --connect [URL], --save FILE.rrd or "
                      "--serve [PORT] (a port from 1 to 65535)")
 
 
@@ -172,7 +172,7 @@ def viewer_url(port: int) -> str:
 
 
 def rerun_address(url: str) -> tuple[str, int]:
-    """The host and port of a viewer's URL (``rerun+http://HOST:PORT/proxy``); ValueError
+    """The host and port of a viewer's URL (``rerun+http://HOST:PORT/proxy``); FlagError
     if it is not one."""
     parts = urlsplit(url)
     try:
@@ -180,7 +180,7 @@ def rerun_address(url: str) -> tuple[str, int]:
     except ValueError:
         port = None
     if parts.scheme not in ("rerun", "rerun+http", "rerun+https") or not parts.hostname:
-        raise ValueError(f"--connect {url}: expected a Rerun URL such as "
+        raise FlagError(f"--connect {url}: expected a Rerun URL such as "
                          f"{viewer_url(SERVE_PORT)}")
     return parts.hostname, port or (443 if parts.scheme == "rerun+https" else SERVE_PORT)
 
