@@ -13,6 +13,8 @@ from __future__ import annotations
 import dataclasses
 from pathlib import Path
 
+import math
+
 import numpy as np
 import pytest
 
@@ -188,3 +190,22 @@ def test_a_design_started_at_the_edge_in_the_worst_direction_holds_its_bound_in_
     assert bound.holds
     v = sim.verdict(sim.run_lockstep(d), d)
     assert 0.98 < v.all_pairs_max_xi_over_rho <= bound.level + 1e-9
+
+
+@pytest.mark.parametrize("n, seed", [(8, 0), (16, 3)])
+def test_the_search_by_target_finds_the_tick_the_whole_search_finds(n, seed):
+    """largest_tick over every target's rows at once, and by target with what each part
+    is known to do (held below a tick that held, failed above one that failed): the same
+    tick to the last bit, and the same binding row, on generated swarms."""
+    from dataclasses import replace
+
+    from swarm_runtime.core import design as designs
+    from swarm_runtime.core import generate, scenario
+    d = designs.design(scenario.loads(generate.random_scenario(n, seed=seed)), verify=False)
+    groups = [replace(g, slope=d.observer_slopes.get(g.target, 0.0))
+              for g in T.estimator_groups(d)]
+    rows, horizon = T.group_rows(groups), T.certificate_horizon(d)
+    whole = T.largest_tick(rows, horizon)
+    by_target = T.largest_tick(rows, horizon, [T.group_rows([g]) for g in groups])
+    assert len(groups) > 1 and 0 < whole[0] < math.inf
+    assert by_target == whole

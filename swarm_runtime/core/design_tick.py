@@ -328,10 +328,14 @@ def observer_tick(d: Design) -> tuple[float, tuple | None]:
     """The largest tick at which the sampled observer provably keeps |xi| < rho (eq. (13))
     over ``certificate_horizon``, and (estimator, target, component, time, level) where the bound is
     tightest there (``largest_tick``)."""
-    return largest_tick(observer_rows(d), certificate_horizon(d))
+    groups = [replace(g, slope=d.observer_slopes.get(g.target, 0.0))
+              for g in estimator_groups(d)]
+    return largest_tick(group_rows(groups), certificate_horizon(d),
+                        [group_rows([g]) for g in groups])
 
 
-def largest_tick(rows: ObserverRows, horizon: float) -> tuple[float, tuple | None]:
+def largest_tick(rows: ObserverRows, horizon: float,
+                 parts: list[ObserverRows] | None = None) -> tuple[float, tuple | None]:
     """The largest tick at which ``observer_levels`` holds over [0, horizon].
 
     The box bound is not a closed form in the tick; it grows with it (a longer tick lets
@@ -339,6 +343,14 @@ def largest_tick(rows: ObserverRows, horizon: float) -> tuple[float, tuple | Non
     found by bisection, to a relative 1e-3, from the steady-drift estimate of
     docs/tick.md. ``design.py`` runs at a tick of the scenario's grid at or below it and
     checks that tick itself (``design_checks.tick_check``).
+
+    ``parts``: the same rows, one ``ObserverRows`` per target's estimators. The bound never
+    mixes two targets' rows, so it holds for ``rows`` at a tick exactly when it holds for
+    every part, and each part's bound grows with the tick as the whole's does: a part
+    that held at a tick holds below it, one that failed fails above it. The search then
+    walks only the parts it does not know yet, the last one to fail first; it asks the
+    same questions and gets the same answers as with ``rows`` whole, at a fraction of
+    the walks (most targets are far from binding, and are walked a few times at most).
     """
     if rows.a0.size == 0:
         return math.inf, None
@@ -349,8 +361,24 @@ def largest_tick(rows: ObserverRows, horizon: float) -> tuple[float, tuple | Non
     floor = horizon / MAX_TICKS
     guess = max(guess, floor)
 
+    held = [0.0] * len(parts or ())          # part -> the longest tick it held at
+    failed = [math.inf] * len(parts or ())   # part -> the shortest tick it failed at
+    order = list(range(len(parts or ())))    # the last part to fail, first
+
     def holds(tick: float) -> bool:
-        return observer_levels(rows, tick, horizon, stop=LEVEL_CAP).holds
+        if parts is None:
+            return observer_levels(rows, tick, horizon, stop=LEVEL_CAP).holds
+        for n in order:
+            if tick <= held[n]:
+                continue
+            if tick >= failed[n] or not observer_levels(parts[n], tick, horizon,
+                                                        stop=LEVEL_CAP).holds:
+                failed[n] = min(failed[n], tick)
+                order.remove(n)
+                order.insert(0, n)
+                return False
+            held[n] = tick
+        return True
 
     if float(rows.a0.max()) >= LEVEL_CAP:  # a start at the edge: no tick keeps it inside
         return 0.0, _binding(rows, observer_levels(rows, guess, guess))
