@@ -32,3 +32,64 @@ def test_64_robots_start_run_to_their_horizon_and_equal_the_reference(tmp_path):
     assert launch.startup_s is not None and launch.startup_s > 0
     reference = sim.run_lockstep(d)
     assert np.array_equal(np.load(tmp_path / "result.npz")["X"], reference.X)
+
+
+# --- swarm bench --agents N,N,...: the curve against N ---------------------------------
+
+def test_a_comma_list_of_swarm_sizes_is_read_in_order():
+    from swarm_runtime.cli.parser import bench_agent_counts
+    assert bench_agent_counts("16,64,128,256") == (16, 64, 128, 256)
+    assert bench_agent_counts(" 64 , 16") == (64, 16)
+    assert bench_agent_counts("64") == (64,)
+
+
+@pytest.mark.parametrize("text,says", [
+    ("16,x", "--agents 16,x: expected a whole number, got 'x'"),
+    ("0", "--agents 0: expected a positive whole number, got '0'"),
+    ("16,,64", "--agents 16,,64: expected a whole number, got ''"),
+    ("16,1", "--agents 16,1: a swarm needs at least 2 robots, got 1"),
+    ("16,64,16", "--agents 16,64,16: 16 is given twice"),
+    ("16,-4", "--agents 16,-4: expected a positive whole number, got '-4'"),
+])
+def test_a_bad_list_of_swarm_sizes_is_one_line_and_exit_2(text, says):
+    import subprocess
+    import sys
+
+    from swarm_runtime.cli.parser import bench_agent_counts
+    from swarm_runtime.core.errors import SwarmError
+    with pytest.raises(SwarmError) as caught:
+        bench_agent_counts(text)
+    assert str(caught.value) == says
+    done = subprocess.run([sys.executable, "-m", "swarm_runtime.cli", "bench", "--agents", text],
+                          capture_output=True, text=True, cwd=ROOT, timeout=60)
+    assert done.returncode == 2 and done.stdout == ""
+    assert done.stderr.splitlines() == [f"swarm bench: error: {says}"]
+
+
+def test_bench_of_a_list_prints_one_row_per_swarm_and_leaves_no_process(tmp_path):
+    """`swarm bench --agents 3,4`: a row per N, in the order given, each run held, and
+    nothing of the runs left afterwards; with --json, the same as a list."""
+    import json
+    import subprocess
+    import sys
+    argv = [sys.executable, "-m", "swarm_runtime.cli", "bench", "--agents", "4,3",
+            "--horizon", "0.2"]
+    done = subprocess.run(argv + ["--json"], capture_output=True, text=True, cwd=ROOT,
+                          timeout=300)
+    assert done.returncode == 0, done.stderr
+    rows = json.loads(done.stdout)
+    assert [f["agents"] for f in rows] == [4, 3]
+    for f in rows:
+        # 0.2 s ends before the task windows: held to the horizon, not satisfied.
+        assert f["held_to_horizon"] and not f["distributed_ok"]
+        assert f["left_behind"] == [] and not f["short_horizon"]
+        assert f["distributed_ticks"] == f["ticks"] == round(0.2 / f["tick_s"])
+        assert f["design_s"] >= 0 and f["distributed_startup_s"] > 0
+        assert set(f["memory"]["peak_rss_mb"]) == {"world"} | {
+            f"agent-{i}" for i in range(1, f["agents"] + 1)}
+    done = subprocess.run(argv, capture_output=True, text=True, cwd=ROOT, timeout=300)
+    assert done.returncode == 0, done.stderr
+    lines = done.stdout.splitlines()
+    assert lines[0].split()[:2] == ["N", "ticks"]
+    assert [line.split()[0] for line in lines[1:3]] == ["4", "3"]
+    assert all(" held to horizon " in line for line in lines[1:3])

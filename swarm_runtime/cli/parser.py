@@ -128,9 +128,12 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("bench", help="ticks per second: distributed run against the in-process "
                                      "reference, with the time per phase")
     p.add_argument("scenario", nargs="?", help="scenario TOML file (or --agents N)")
-    p.add_argument("--agents", type=positive_int, metavar="N",
+    # Read as text, checked by bench_agent_counts in cmd_bench: a bad list is then one
+    # line on stderr, where argparse would print its usage first.
+    p.add_argument("--agents", metavar="N[,N...]",
                    help="bench a generated grid swarm of N robots (swarm scenario grid) "
-                        "instead of a scenario file")
+                        "instead of a scenario file; a comma list (16,64,128,256) prints "
+                        "one row per N: the curve against N")
     p.add_argument("--json", action="store_true", help="print the figures as JSON")
     add_run_secure_flag(p, "also run it in secure mode and compare the two")
     add_timing_flags(p)
@@ -312,6 +315,28 @@ def parse_args(argv: list[str] | None = None):
     if note:
         print(f"swarm {args.command}: note: {note}", file=sys.stderr)
     return args
+
+
+def bench_agent_counts(text: str) -> tuple[int, ...]:
+    """``swarm bench --agents 16,64,128``: the swarm sizes, in the order given; a
+    SwarmError that names the item and what was expected (a whole number of at least 2,
+    each once).
+
+    >>> bench_agent_counts("16, 64,256")
+    (16, 64, 256)
+    """
+    counts: list[int] = []
+    for item in text.split(","):
+        try:
+            n = positive_int(item.strip())
+        except argparse.ArgumentTypeError as exc:
+            raise SwarmError(f"--agents {text}: {exc}") from None
+        if n < 2:
+            raise SwarmError(f"--agents {text}: a swarm needs at least 2 robots, got {n}")
+        if n in counts:
+            raise SwarmError(f"--agents {text}: {n} is given twice")
+        counts.append(n)
+    return tuple(counts)
 
 
 # The positional that a flag with an optional value may have taken, by command.

@@ -373,6 +373,49 @@ def print_bench(f: dict) -> None:
               f"{f['secure_to_plain_ticks_per_s']:.2f} x the plain run's ticks/s")
 
 
+def print_bench_curve(rows: list[dict]) -> None:
+    """``swarm bench --agents N,N,...`` as text: one row per N, from ``bench_figures``
+    (with ``design_s``, ``horizon_s`` and ``left_behind``, as ``cmd_bench`` adds them).
+
+    CPU per agent per tick is the run's CPU per tick split as ``print_bench`` splits it
+    (laws, physics, the bus's Python side, Zenoh's threads), divided by N."""
+    def us_per_agent(f: dict, key: str) -> str:
+        cpu = f["cpu_ms_per_tick"]
+        return f"{1e3 * cpu[key] / f['agents']:.0f}" if cpu else "-"
+
+    body = []
+    for f in rows:
+        mem = f["memory"]
+        peaks = mem.get("peak_rss_mb", {})
+        agents = [x for n, x in peaks.items() if n.startswith("agent")]
+        body.append([
+            str(f["agents"]), f"{f['ticks']} x {f['tick_s'] * 1e3:.3g}",
+            f"{f['design_s']:.1f}",
+            "-" if f["distributed_startup_s"] is None else f"{f['distributed_startup_s']:.1f}",
+            f"{f['reference_ticks_per_s']:.0f}", f"{f['distributed_ticks_per_s']:.1f}",
+            f"{f['real_time_factor']:.3f}",
+            us_per_agent(f, "laws"), us_per_agent(f, "physics"),
+            us_per_agent(f, "bus_python"), us_per_agent(f, "zenoh_threads"),
+            f"{mem['pss_total_mb']:.0f}" if mem else "-",
+            f"{max(agents, default=0):.0f} / {peaks.get('world', 0):.0f}" if peaks else "-",
+            "held" if f["distributed_ok"] else "held to horizon" if f["held_to_horizon"]
+            else "FAILED",
+            str(len(f["left_behind"]))])
+    _print_table(["N", "ticks x ms", "design s", "start-up s", "ref ticks/s", "ticks/s",
+                  "real time", "laws", "physics", "bus py", "zenoh", "PSS MB",
+                  "peak RSS agent/world MB", "verdict", "left"], body, ">>>>>>>>>>>>><>")
+    short = [f for f in rows if f.get("short_horizon")]
+    print("CPU columns: microseconds per agent per tick (laws: the agents' observers and "
+          "controllers; physics: the world's integration; bus: Python's side, then Zenoh's "
+          "threads). start-up: launch to tick 0. left: processes still there after the run. "
+          "held to horizon: every bound and funnel held, and every task window reached "
+          "(none, on a horizon before the windows) satisfied.")
+    if short:
+        print(f"a short horizon of {short[0]['horizon_s']:g} s for N = "
+              f"{', '.join(str(f['agents']) for f in short)} (reference and distributed "
+              "run alike), so that the large swarms finish in minutes")
+
+
 def _cpu_per_tick(world: dict, agent_timing: dict, ticks: int) -> dict:
     """CPU milliseconds per tick of the lockstep loop: the world's and all agents', each
     split into the main thread and the rest (Zenoh's threads and the subscription
