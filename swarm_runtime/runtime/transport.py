@@ -426,11 +426,18 @@ class Inbox:
         self.subscribers.append(
             self.session.liveliness().declare_subscriber(key, direct(on_change), history=True))
 
-    def get(self, timeout: float, expect: str | None = None) -> tuple[str, str, bytes] | None:
+    def get(self, timeout: float, expect: str | None = None,
+            others: bool = True) -> tuple[str, str, bytes] | None:
         """The next (kind, key, payload), or None after ``timeout`` seconds.
 
         ``expect``: the hot key whose message the caller needs next; the wait blocks on
         its channel. Messages of other keys are not lost: they come first in later calls.
+        ``others``: before and after blocking on ``expect``, take what the other hot
+        channels hold (as it came). False leaves it in its channel until a call that
+        expects that key, or expects none, or a wait of ``PERIOD``: a caller that needs
+        every channel's next message anyway (the world's N inputs) then reads each
+        channel about once a tick, where taking the other N - 1 around each of N waits
+        reads N^2 times.
         """
         deadline = time.monotonic() + max(timeout, 0.0)
         channel: Any = None if expect is None else self.hot.get(expect)
@@ -467,9 +474,10 @@ class Inbox:
                 continue
             # Before blocking, what the other channels hold (a lost agent's late input,
             # a message of the next tick) is taken, so it is handled about when it came.
-            self._drain(skip=expect)
-            if self.pending:
-                continue
+            if others:
+                self._drain(skip=expect)
+                if self.pending:
+                    continue
             # Published before the queue is looked at again: a cold message queued after
             # that look reads this key and pokes it (see _wake).
             self.blocked_since = time.monotonic()
@@ -482,7 +490,10 @@ class Inbox:
             finally:
                 self.expect = None
             payload = sample.payload.to_bytes()
-            self._drain(skip=expect)  # what came meanwhile on other keys, next in line
+            # What came meanwhile on other keys, next in line; after a poke (the watchdog's,
+            # every PERIOD of a long wait) always, so that no channel fills meanwhile.
+            if others or payload == self.poke:
+                self._drain(skip=expect)
             if payload != self.poke:
                 return ("data", key, payload)
 

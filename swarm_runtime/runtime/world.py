@@ -402,7 +402,11 @@ class WorldProcess:
                     self.stalled(k, time.monotonic() - began, came,
                                  lost=len(self.counters["decisions"]) > losses)
                 return None
-            item = self.inbox.get(deadline.left(), self.control_keys[min(waiting)])
+            # Each input in its channel until its turn: the tick needs them all (transport.
+            # Inbox.get, others); a late input, a report or a token's change comes at the
+            # latest with the drain after the last input, or at the deadline.
+            item = self.inbox.get(deadline.left(), self.control_keys[min(waiting)],
+                                  others=False)
             if self.stop_requested:
                 return self.stop_requested
             if item is None:
