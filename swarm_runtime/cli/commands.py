@@ -374,10 +374,21 @@ def cmd_bench(args) -> int:
     return EXIT_OK if ok else EXIT_FAILED
 
 
-# swarm bench --agents N,N,...: above this many robots a run takes the short horizon
+# swarm bench --agents N,N,...: above this many robots a run takes a short horizon
 # unless --horizon is given, so that 256 robots finish in minutes, not an hour.
 CURVE_FULL_HORIZON_UP_TO = 64
-CURVE_SHORT_HORIZON = 1.0  # [s]
+
+
+def curve_short_horizon(agents: int) -> float:
+    """The horizon [s] of a curve's run of ``agents`` robots, above
+    ``CURVE_FULL_HORIZON_UP_TO``: 1 s at 128, falling as 1 / N^2 (the design's tick falls
+    3.1 times from 64 robots to 128, and each tick costs about N), to two significant
+    digits.
+
+    >>> curve_short_horizon(128), curve_short_horizon(256)
+    (1.0, 0.25)
+    """
+    return float(f"{(128 / agents) ** 2:.2g}")
 
 
 def _bench_one(args, path: str, overrides: dict) -> dict:
@@ -456,13 +467,13 @@ def _bench_curve(args, counts: tuple[int, ...]) -> int:
         overrides = timing_overrides(args)
         short = n > CURVE_FULL_HORIZON_UP_TO and "horizon" not in overrides
         if short:
-            overrides["horizon"] = CURVE_SHORT_HORIZON
+            overrides["horizon"] = curve_short_horizon(n)
         argv = [sys.executable, "-m", "swarm_runtime.cli", "bench", "--agents", str(n),
                 "--json", *(x for k, v in overrides.items() for x in (f"--{k}", str(v)))]
         if args.secure is not None:
             argv += ["--secure", args.secure] if args.secure else ["--secure"]
         print(f"swarm bench: {n} robots"
-              + (f", horizon {CURVE_SHORT_HORIZON:g} s (short, above "
+              + (f", horizon {overrides['horizon']:g} s (short, above "
                  f"{CURVE_FULL_HORIZON_UP_TO} robots; --horizon sets it)" if short else "")
               + " ...", file=sys.stderr, flush=True)
         done = subprocess.run(argv, stdout=subprocess.PIPE, text=True)

@@ -411,9 +411,10 @@ def print_bench_curve(rows: list[dict]) -> None:
           "held to horizon: every bound and funnel held, and every task window reached "
           "(none, on a horizon before the windows) satisfied.")
     if short:
-        print(f"a short horizon of {short[0]['horizon_s']:g} s for N = "
-              f"{', '.join(str(f['agents']) for f in short)} (reference and distributed "
-              "run alike), so that the large swarms finish in minutes")
+        print("a short horizon for " + ", ".join(f"N = {f['agents']} ({f['horizon_s']:.3g} s)"
+                                                 for f in short)
+              + " (reference and distributed run alike), so that the large swarms finish "
+              "in minutes; --horizon sets one for all")
 
 
 def _cpu_per_tick(world: dict, agent_timing: dict, ticks: int) -> dict:
