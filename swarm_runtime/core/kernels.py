@@ -185,9 +185,13 @@ def observer_levels(v0, vinf, lam, degree, slope, peer_ptr, peer_idx, h, speed, 
         if a[q] > out[0]:
             out[0], out[1], out[2] = a[q], 0.0, q
     _error_bounds(inv_ptr, inv_idx, inv_abs, a, rho_k, X)
+    room_k = np.empty(R)  # delta on the tick k, then k + 1: each computed once, as rho
+    for q in range(R):
+        room_k[q] = _exp_value(dv0[q], dvinf[q], dlam[q], 0.0)
     for k in range(ticks):
         for q in range(R):
-            rho_k[q] = _exp_value(v0[q], vinf[q], lam[q], k * dt)
+            if k > 0:  # the value at k * dt, computed last tick as (k' + 1) * dt
+                rho_k[q] = rho_next[q]
             rho_next[q] = _exp_value(v0[q], vinf[q], lam[q], (k + 1) * dt)
             x[q] = a[q] * rho_k[q] / rho_next[q]
             c[q] = dt * slope[q] / (rho_next[q] * rho_next[q])
@@ -211,8 +215,9 @@ def observer_levels(v0, vinf, lam, degree, slope, peer_ptr, peer_idx, h, speed, 
             if not read[q]:
                 continue
             reach = max(max(X[q], X_next[q]), 0.5 * (X[q] + X_next[q]) + speed[q] * dt)
-            room = min(_exp_value(dv0[q], dvinf[q], dlam[q], k * dt),
-                       _exp_value(dv0[q], dvinf[q], dlam[q], (k + 1) * dt))
+            room_next = _exp_value(dv0[q], dvinf[q], dlam[q], (k + 1) * dt)
+            room = min(room_k[q], room_next)
+            room_k[q] = room_next
             if reach / room > out[3]:
                 out[3], out[4], out[5] = reach / room, k + 0.5, q
         for q in range(R):
