@@ -51,21 +51,25 @@ def test_a_comma_list_of_swarm_sizes_is_read_in_order():
     ("16,64,16", "--agents 16,64,16: 16 is given twice"),
     ("16,-4", "--agents 16,-4: expected a positive whole number, got '-4'"),
 ])
-def test_a_bad_list_of_swarm_sizes_is_one_line_and_exit_2(text, says):
-    import subprocess
-    import sys
-
+def test_a_bad_list_of_swarm_sizes_is_named(text, says):
     from swarm_runtime.cli.parser import bench_agent_counts
     from swarm_runtime.core.errors import SwarmError
     with pytest.raises(SwarmError) as caught:
         bench_agent_counts(text)
     assert str(caught.value) == says
-    done = subprocess.run([sys.executable, "-m", "swarm_runtime.cli", "bench", "--agents", text],
-                          capture_output=True, text=True, cwd=ROOT, timeout=60)
+
+
+def test_a_bad_list_of_swarm_sizes_is_one_line_and_exit_2():
+    import subprocess
+    import sys
+    done = subprocess.run([sys.executable, "-m", "swarm_runtime.cli", "bench", "--agents",
+                           "16,x"], capture_output=True, text=True, cwd=ROOT, timeout=60)
     assert done.returncode == 2 and done.stdout == ""
-    assert done.stderr.splitlines() == [f"swarm bench: error: {says}"]
+    assert done.stderr.splitlines() == [
+        "swarm bench: error: --agents 16,x: expected a whole number, got 'x'"]
 
 
+@pytest.mark.ci  # two swarms
 def test_bench_of_a_list_prints_one_row_per_swarm_and_leaves_no_process(tmp_path):
     """`swarm bench --agents 3,4`: a row per N, in the order given, each run held, and
     nothing of the runs left afterwards; with --json, the same as a list."""

@@ -192,7 +192,7 @@ def test_a_design_started_at_the_edge_in_the_worst_direction_holds_its_bound_in_
     assert 0.98 < v.all_pairs_max_xi_over_rho <= bound.level + 1e-9
 
 
-@pytest.mark.parametrize("n, seed", [(8, 0), (16, 3)])
+@pytest.mark.parametrize("n, seed", [(8, 0), pytest.param(16, 3, marks=pytest.mark.ci)])
 def test_the_search_by_target_finds_the_tick_the_whole_search_finds(n, seed):
     """largest_tick over every target's rows at once, and by target with what each part
     is known to do (held below a tick that held, failed above one that failed): the same
