@@ -1,4 +1,5 @@
-"""Fixtures shared by the runtime and recording tests: one real run of the case study."""
+"""Fixtures shared by the runtime and recording tests (one real run of the case study), and
+the one hypothesis profile of every property test."""
 
 from __future__ import annotations
 
@@ -6,9 +7,15 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, settings
 
 from swarm_runtime.runtime import launcher
 from swarm_runtime.core import scenario, sim
+
+# One profile for every property test: no deadline (a compile or a loaded machine is not a
+# failure) and no too-slow health check; each test sets only its number of examples.
+settings.register_profile("swarm", deadline=None, suppress_health_check=[HealthCheck.too_slow])
+settings.load_profile("swarm")
 
 ROOT = Path(__file__).resolve().parents[1]
 # The case study's scenario, for every test module: as a Path, and as a str for argv lists.

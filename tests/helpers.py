@@ -15,7 +15,7 @@ from types import SimpleNamespace
 import networkx as nx
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, settings
+from hypothesis import settings
 from hypothesis import strategies as st
 
 from swarm_runtime.core import protocol
@@ -160,7 +160,7 @@ def world_up_then_stop(inbox, keys, after: float):
 
 # --- stl: what several of the test_stl*.py modules share -----------------------------
 
-FAST = settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+FAST = settings(max_examples=60)  # the conftest's profile, with 60 examples
 
 # The paper's case study (section "Case Study"): phi_1 .. phi_16
 CASE_STUDY = {

@@ -14,7 +14,7 @@ import types
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, assume, example, given, settings
+from hypothesis import assume, example, given, settings
 from hypothesis import strategies as st
 
 from helpers import random_connected_graph
@@ -29,7 +29,7 @@ from swarm_runtime.core.design import (EstimateBound, Exponential, admissible_ra
                                        norm_constraint_holds, rho_t_value)
 
 from conftest import PAPER16  # noqa: E402 - the shared path
-FAST = settings(max_examples=80, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+FAST = settings(max_examples=80)
 
 
 @pytest.fixture(scope="module")

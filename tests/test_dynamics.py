@@ -11,15 +11,16 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import given
 from hypothesis import strategies as st
+
+from helpers import FAST  # noqa: E402 - tests/ is on sys.path
 
 from swarm_runtime.core import scenario as scenarios
 from swarm_runtime.core.dynamics import Disturbance, SwarmModel, omni_B, rotation
 from swarm_runtime.core.scenario import AgentSpec, CouplingSpec, DisturbanceSpec
 
 from conftest import PAPER16  # noqa: E402 - the shared path
-FAST = settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
 
 @pytest.fixture(scope="module")

@@ -15,8 +15,10 @@ import re
 import networkx as nx
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import given
 from hypothesis import strategies as st
+
+from helpers import FAST  # noqa: E402 - tests/ is on sys.path
 
 from swarm_runtime.core import graph as graphs
 from swarm_runtime.core import scenario
@@ -25,7 +27,6 @@ from swarm_runtime.core.errors import ScenarioError
 
 from conftest import PAPER16  # noqa: E402 - the shared path
 
-FAST = settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
 # --------------------------------------------------------------------------------------
 # The paper's Case Study, copied from its text

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, assume, given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 from scipy import optimize
 
@@ -15,8 +15,8 @@ from swarm_runtime.core import scenario as scenarios
 from swarm_runtime.core.laws import (disagreement, observer_rate, observer_step, observer_update,
                                      transform, transform_jacobian)
 
-FAST = settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-FEW = settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+FAST = settings(max_examples=60)
+FEW = settings(max_examples=12)
 
 # `paper` (the case study and its design) is the session fixture of conftest.py.
 
