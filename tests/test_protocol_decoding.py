@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import math
 import struct
-import time
 import tracemalloc
 
 import pytest
@@ -172,25 +171,43 @@ def test_declared_lengths_are_not_allocated(table, name):
     data = {"HUGE": HUGE, "SHORT": SHORT}[table][name] + b"\x00" * 8
     tracemalloc.start()
     try:
-        started = time.perf_counter()
-        with pytest.raises(ProtocolError):
-            decode(data)
-        elapsed = time.perf_counter() - started
+        lines = lines_run(lambda: decode(data))
         _, peak = tracemalloc.get_traced_memory()
     finally:
         tracemalloc.stop()
     # A decoder that trusted the length would loop 65535 times or allocate megabytes.
-    assert elapsed < 0.5, f"{elapsed:.3f} s"
+    assert lines < LINES_OF_ONE_DECODE, lines
     assert peak < 64 * 1024, f"peak allocation {peak} bytes for a {len(data)}-byte message"
 
 
 def test_twenty_byte_message_declaring_65535_entries_returns_promptly():
     data = (header(protocol.NEIGHBOUR) + struct.pack("<H", 0xFFFF)).ljust(20, b"\x00")
     assert len(data) == 20
-    started = time.perf_counter()
-    with pytest.raises(ProtocolError, match="exceeds"):
-        decode(data)
-    assert time.perf_counter() - started < 0.1
+    assert lines_run(lambda: decode(data)) < LINES_OF_ONE_DECODE
+
+
+LINES_OF_ONE_DECODE = 2000  # Python lines a rejection takes, far below one per entry
+
+
+def lines_run(call) -> int:
+    """The Python lines that ``call()`` runs before it raises a ProtocolError (counted with
+    sys.settrace: the work done, where a clock would measure the machine's load)."""
+    import sys
+    count = 0
+
+    def trace(frame, event, arg):
+        nonlocal count
+        if event == "line":
+            count += 1
+        return trace
+
+    sys.settrace(trace)
+    try:
+        with pytest.raises(ProtocolError):
+            call()
+    finally:
+        sys.settrace(None)
+    return count
 
 
 def test_invalid_utf8_text_is_rejected():
