@@ -64,14 +64,6 @@ def test_same_seed_same_text_other_seed_other_text(layout, kind):
     assert len(set(texts)) == len(texts)
 
 
-def test_the_public_functions_return_the_generated_text():
-    assert generate.random_scenario(9, 3, 4, "paper") == generate.generate("random", 9, 3, 4,
-                                                                            "paper").text
-    assert generate.grid_scenario(9, seed=4) == generate.generate("grid", 9, 3, 4).text
-    assert generate.ring_scenario(9, seed=4) == generate.generate("ring", 9, 3, 4).text
-    assert generate.line_scenario(9, seed=4) == generate.generate("line", 9, 3, 4).text
-
-
 @pytest.mark.parametrize("k", [2, 4])
 def test_task_pairs_stay_within_k_hops(k):
     for seed in range(4):

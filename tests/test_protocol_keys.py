@@ -87,4 +87,5 @@ def test_invalid_run_id_raises_naming_it(run):
 
 @pytest.mark.parametrize("run", ["r1", "run-2024-01-01_12.00", "ünïcode", "a b"])
 def test_valid_run_ids_are_accepted(run):
-    assert Keys(run).prefix == f"swarm/{run}"
+    keys = Keys(run)  # and its keys name their agent back
+    assert keys.agent_of_key(keys.control(3)) == 3 and keys.agent_of_key(keys.neighbour(12)) == 12

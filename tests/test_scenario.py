@@ -96,10 +96,11 @@ def test_paper16_formulas_have_the_paper_bounds_and_window(paper16):
     assert stl.predicates_of(formulas[16])[0].offset == (-1.175, -1.618)
 
 
-def test_paper16_validates_again_unchanged(paper16):
-    scenario.validate(paper16)
-    assert scenario.validate(paper16.replace(k="auto")) is None
-    assert paper16.replace(k="auto").k_value == 3
+def test_paper16_validates_again_unchanged_and_k_auto_is_its_3(paper16):
+    scenario.validate(paper16)  # raises on a broken assumption
+    auto = paper16.replace(k="auto")
+    scenario.validate(auto)
+    assert auto.k_value == 3 == paper16.k_value
 
 
 # --------------------------------------------------------------------------------------
