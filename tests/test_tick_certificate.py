@@ -209,3 +209,13 @@ def test_the_search_by_target_finds_the_tick_the_whole_search_finds(n, seed):
     by_target = T.largest_tick(rows, horizon, [T.group_rows([g]) for g in groups])
     assert len(groups) > 1 and 0 < whole[0] < math.inf
     assert by_target == whole
+
+
+def test_what_the_slope_choice_saw_hold_changes_nothing_in_the_tick():
+    """observer_tick given the ticks at which slopes_and_ticks saw each target hold (not
+    walked again) finds the tick and the binding row it finds on its own."""
+    from swarm_runtime.core import generate, scenario
+    d = designs.design(scenario.loads(generate.random_scenario(8, seed=0)), verify=False)
+    slopes, held = T.slopes_and_ticks(d)
+    assert slopes == d.observer_slopes and held
+    assert T.observer_tick(d, held) == T.observer_tick(d)

@@ -42,7 +42,7 @@ from .design_checks import (componentwise_constraint_holds, initial_disagreement
                             norm_constraint_holds)
 from .design_tick import (START_SPEED_MARGIN, certificate_horizon, certified_timing,
                           input_speed, observer_levels,
-                          observer_rows, observer_slopes, observer_tick, start_speed,
+                          observer_rows, observer_tick, slopes_and_ticks, start_speed,
                           times_of_record)
 from .scenario import FunnelSpec, Scenario
 
@@ -333,8 +333,9 @@ def _timed_and_checked(d: Design, verify: bool) -> Design:
     speed = input_speed(d) if s.u_max is not None else \
         max(s.design.speed, START_SPEED_MARGIN * top[1] if top else 0.0)
     d = replace(d, start_speed=top, speed=speed)
-    d = replace(d, observer_slopes=observer_slopes(d))
-    certified, binding = observer_tick(d)
+    slopes, held = slopes_and_ticks(d)
+    d = replace(d, observer_slopes=slopes)
+    certified, binding = observer_tick(d, held)
     d = replace(d, tick_certified=certified, tick_binding=binding)
     tick, substep = certified_timing(s.tick, s.substep, certified, times_of_record(d),
                                      s.horizon)

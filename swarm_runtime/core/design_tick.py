@@ -208,8 +208,14 @@ def observer_slopes(d: Design) -> dict[int, float]:
     target), so the choice is made per target, and the certified tick is the least of
     the targets' ticks at their choices. Only a common slope is recorded.
     """
+    return slopes_and_ticks(d)[0]
+
+
+def slopes_and_ticks(d: Design) -> tuple[dict[int, float], dict[int, float]]:
+    """``observer_slopes``, and per target a tick at which its bound was seen to hold at
+    the slope chosen (what ``observer_tick`` then need not walk again)."""
     horizon = certificate_horizon(d)
-    slopes = {}
+    slopes, held = {}, {}
     for g in estimator_groups(d):
         common = observer_slope(g.M)
         if common <= float(np.min(np.diag(g.M))):
@@ -220,7 +226,11 @@ def observer_slopes(d: Design) -> dict[int, float]:
         longer = shared * 1.002 if shared > 0 else horizon / SEARCH_TICKS
         if not observer_levels(group_rows([g]), longer, horizon, stop=LEVEL_CAP).holds:
             slopes[g.target] = common
-    return slopes
+            if shared > 0:
+                held[g.target] = shared
+        else:
+            held[g.target] = longer
+    return slopes, held
 
 
 @dataclass(frozen=True)
@@ -324,18 +334,22 @@ def observer_levels(rows: ObserverRows, tick: float, horizon: float,
                           float(out[3]), float(out[4]) * tick, int(out[5]))
 
 
-def observer_tick(d: Design) -> tuple[float, tuple | None]:
+def observer_tick(d: Design, held: dict[int, float] | None = None
+                  ) -> tuple[float, tuple | None]:
     """The largest tick at which the sampled observer provably keeps |xi| < rho (eq. (13))
-    over ``certificate_horizon``, and (estimator, target, component, time, level) where the bound is
-    tightest there (``largest_tick``)."""
+    over ``certificate_horizon``, and (estimator, target, component, time, level) where the
+    bound is tightest there (``largest_tick``). ``held``: per target, a tick at which its
+    bound is known to hold at its slope (``slopes_and_ticks``): not walked again."""
     groups = [replace(g, slope=d.observer_slopes.get(g.target, 0.0))
               for g in estimator_groups(d)]
     return largest_tick(group_rows(groups), certificate_horizon(d),
-                        [group_rows([g]) for g in groups])
+                        [group_rows([g]) for g in groups],
+                        [(held or {}).get(g.target, 0.0) for g in groups])
 
 
 def largest_tick(rows: ObserverRows, horizon: float,
-                 parts: list[ObserverRows] | None = None) -> tuple[float, tuple | None]:
+                 parts: list[ObserverRows] | None = None,
+                 known: list[float] | None = None) -> tuple[float, tuple | None]:
     """The largest tick at which ``observer_levels`` holds over [0, horizon].
 
     The box bound is not a closed form in the tick; it grows with it (a longer tick lets
@@ -351,6 +365,7 @@ def largest_tick(rows: ObserverRows, horizon: float,
     walks only the parts it does not know yet, the last one to fail first; it asks the
     same questions and gets the same answers as with ``rows`` whole, at a fraction of
     the walks (most targets are far from binding, and are walked a few times at most).
+    ``known``: per part, a tick it is known to hold at (0: none).
     """
     if rows.a0.size == 0:
         return math.inf, None
@@ -361,7 +376,7 @@ def largest_tick(rows: ObserverRows, horizon: float,
     floor = horizon / MAX_TICKS
     guess = max(guess, floor)
 
-    held = [0.0] * len(parts or ())          # part -> the longest tick it held at
+    held = list(known or [0.0] * len(parts or ()))  # part -> the longest tick it held at
     failed = [math.inf] * len(parts or ())   # part -> the shortest tick it failed at
     order = list(range(len(parts or ())))    # the last part to fail, first
 
