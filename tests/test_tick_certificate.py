@@ -219,3 +219,22 @@ def test_what_the_slope_choice_saw_hold_changes_nothing_in_the_tick():
     slopes, held = T.slopes_and_ticks(d)
     assert slopes == d.observer_slopes and held
     assert T.observer_tick(d, held) == T.observer_tick(d)
+
+
+def test_targets_with_the_same_numbers_are_searched_once_and_the_choice_is_the_same(
+        monkeypatch):
+    """A grid's interior robots have estimators with the same numbers: slopes_and_ticks
+    searches such a bound once. With every target searched for itself (no two keys
+    equal), the slopes and the ticks seen to hold are the same."""
+    from swarm_runtime.core import generate, scenario
+    d = designs.design(scenario.loads(generate.grid_scenario(16)), verify=False)
+    walks = []
+    real = T.largest_tick
+    monkeypatch.setattr(T, "largest_tick", lambda *a, **k: walks.append(1) or real(*a, **k))
+    shared = T.slopes_and_ticks(d)
+    searched_shared = len(walks)
+    walks.clear()
+    monkeypatch.setattr(T, "_walk_key", lambda rows: object())
+    alone = T.slopes_and_ticks(d)
+    assert shared == alone
+    assert searched_shared < len(walks)  # some targets shared a search

@@ -216,15 +216,26 @@ def slopes_and_ticks(d: Design) -> tuple[dict[int, float], dict[int, float]]:
     the slope chosen (what ``observer_tick`` then need not walk again)."""
     horizon = certificate_horizon(d)
     slopes, held = {}, {}
+    # Targets whose estimators have the same numbers (a grid's interior robots) have the
+    # same bound: searched once. The key is every array the walk reads.
+    searched: dict[tuple, float] = {}
+    checked: dict[tuple, bool] = {}
     for g in estimator_groups(d):
         common = observer_slope(g.M)
         if common <= float(np.min(np.diag(g.M))):
             continue  # every row has that degree: the two are one
         # The common slope's tick first (near the edge the own slope's is far smaller, and
         # its walk far longer): the own slope is kept only if it holds at a longer tick.
-        shared = largest_tick(group_rows([replace(g, slope=common)]), horizon)[0]
+        rows = group_rows([replace(g, slope=common)])
+        key = _walk_key(rows)
+        if key not in searched:
+            searched[key] = largest_tick(rows, horizon)[0]
+        shared = searched[key]
         longer = shared * 1.002 if shared > 0 else horizon / SEARCH_TICKS
-        if not observer_levels(group_rows([g]), longer, horizon, stop=LEVEL_CAP).holds:
+        own = group_rows([g])
+        if (own_key := (_walk_key(own), longer)) not in checked:
+            checked[own_key] = observer_levels(own, longer, horizon, stop=LEVEL_CAP).holds
+        if not checked[own_key]:
             slopes[g.target] = common
             if shared > 0:
                 held[g.target] = shared
@@ -332,6 +343,16 @@ def observer_levels(rows: ObserverRows, tick: float, horizon: float,
                             rows.inv_idx, rows.inv_abs, rows.read, float(stop), out)
     return ObserverLevels(tick, float(out[0]), float(out[1]) * tick, int(out[2]),
                           float(out[3]), float(out[4]) * tick, int(out[5]))
+
+
+_WALKED = ("v0", "vinf", "lam", "degree", "slope", "peer_ptr", "peer_idx", "h", "speed", "a0",
+           "dv0", "dvinf", "dlam", "inv_ptr", "inv_idx", "inv_abs", "read")
+
+
+def _walk_key(rows: ObserverRows) -> tuple[bytes, ...]:
+    """The bytes of every array ``observer_levels`` reads: two groups with one key have one
+    walk, to the last bit."""
+    return tuple(np.ascontiguousarray(getattr(rows, name)).tobytes() for name in _WALKED)
 
 
 def observer_tick(d: Design, held: dict[int, float] | None = None
