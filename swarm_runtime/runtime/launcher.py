@@ -719,8 +719,10 @@ def _explain(launch: Launch) -> str:
         return _explain_host(launch)
     groups: dict[str, list[str]] = {}
     # A recorder that ended by itself mid-run says why in its log: that, not its status.
-    own_words = (launch.died.get("recorder") == EXIT_CUT_SHORT and not launch.recorder_failure
-                 and _last_line(launch.out / "recorder.log").startswith("recorder: "))
+    said = (_last_line(launch.out / "recorder.log")
+            if launch.died.get("recorder") == EXIT_CUT_SHORT and not launch.recorder_failure
+            else "")
+    own_words = said.startswith("recorder: ")
     at_start = launch.agent_failure.split(" ", 1)[0]  # said below, not among the dead
     for n, c in launch.died.items():
         if (own_words and n == "recorder") or n == at_start:
@@ -753,8 +755,7 @@ def _explain(launch: Launch) -> str:
     if died:
         parts.append(f"processes that died: {died}")
     if own_words:
-        parts.append("the recorder " + _last_line(launch.out / "recorder.log").removeprefix(
-            "recorder: "))
+        parts.append("the recorder " + said.removeprefix("recorder: "))
     if launch.recording_gap and not launch.recorder_failure:
         parts.append(launch.recording_gap)
     return "; ".join(parts)
