@@ -10,7 +10,8 @@ import pytest
 from hypothesis import HealthCheck, settings
 
 from swarm_runtime.runtime import launcher
-from swarm_runtime.core import scenario, sim
+from swarm_runtime.core.scenarios import scenario
+from swarm_runtime.core import sim
 
 # One profile for every property test: no deadline (a compile or a loaded machine is not a
 # failure) and no too-slow health check; each test sets only its number of examples.

@@ -18,10 +18,11 @@ import pytest
 from hypothesis import settings
 from hypothesis import strategies as st
 
-from swarm_runtime.core import protocol
-from swarm_runtime.core.protocol import (AgentReport, ControlMessage, Diagnostics, FaultCommand,
-                                         FaultEvent, Hold, Membership, NeighbourMessage,
-                                         Observation, Recorded, StayingOut, Stop, Waiting)
+from swarm_runtime.core.wire import protocol
+from swarm_runtime.core.wire.protocol import (AgentReport, ControlMessage, Diagnostics,
+                                              FaultCommand, FaultEvent, Hold, Membership,
+                                              NeighbourMessage, Observation, Recorded,
+                                              StayingOut, Stop, Waiting)
 from swarm_runtime.core.stl import LinearPredicate, NormPredicate, Not
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -17,7 +17,7 @@ from pathlib import Path
 import pytest
 
 from swarm_runtime import cli
-from swarm_runtime.core import scenario
+from swarm_runtime.core.scenarios import scenario
 from swarm_runtime.runtime import design_file, launcher
 from swarm_runtime.tools import figures
 from swarm_runtime.tools.analyze import analyze, build_trace, load_scenario

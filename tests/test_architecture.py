@@ -131,5 +131,56 @@ def test_the_import_graph_sees_a_deferred_import():
     """The graph above reads imports inside functions: laws' FunnelBank, which
     feasibility imports, and a deferred one of the cli."""
     graph = import_graph()
-    assert "swarm_runtime.core.laws" in graph["swarm_runtime.core.feasibility"]
+    assert "swarm_runtime.core.laws" in graph["swarm_runtime.core.design.feasibility"]
     assert "swarm_runtime.runtime.certs" in graph["swarm_runtime.cli.commands"]
+
+
+# Inside the core, bottom to top (docs/architecture.md): each group imports only from its
+# own group and the ones below. The funnel records sit below the laws that read them, and
+# the design procedure above the simulator, whose runs its tick search watches.
+CORE_GROUPS = (
+    ("errors", "jsonio", "graph", "stl", "faults"),   # the basics
+    ("scenarios", "wire", "verdict"),                 # what is read and written
+    ("records",),                                     # what a design is
+    ("kernels", "laws", "dynamics"),                  # the paper's laws and the plant
+    ("node", "physics", "sim"),                       # the simulator
+    ("design",),                                      # the design procedure
+    ("falsify",),                                     # the searches over designs
+)
+
+
+def core_group(module: str) -> int | None:
+    parts = module.split(".")
+    if parts[:2] != ["swarm_runtime", "core"] or len(parts) < 3:
+        return None
+    for level, names in enumerate(CORE_GROUPS):
+        if parts[2] in names:
+            return level
+    raise AssertionError(f"{module} is in no group of CORE_GROUPS")
+
+
+def core_files() -> list[Path]:
+    return sorted(p for p in (PACKAGE / "core").rglob("*.py") if p.name != "__init__.py"
+                  or p.parent != PACKAGE / "core")
+
+
+def upward(module: str, imported: set[str]) -> list[str]:
+    """The modules of ``imported`` in a core group above ``module``'s."""
+    own = core_group(module)
+    return sorted(name for name in imported
+                  if (level := core_group(name)) is not None and level > own)
+
+
+@pytest.mark.parametrize("path", core_files(), ids=lambda p: str(p.relative_to(ROOT)))
+def test_every_core_module_imports_only_its_group_and_below(path):
+    above = upward(module_of(path), imports_of(path))
+    assert not above, f"{path.relative_to(ROOT)} imports {above} from a group above its own"
+
+
+def test_the_core_grouping_sees_an_import_from_above():
+    """The check above fails on a law that imports the design, and not on the design's
+    tick search importing the simulator."""
+    assert upward("swarm_runtime.core.laws", {"swarm_runtime.core.design.tick",
+                                              "swarm_runtime.core.kernels"}) \
+        == ["swarm_runtime.core.design.tick"]
+    assert upward("swarm_runtime.core.design.tick", {"swarm_runtime.core.sim"}) == []

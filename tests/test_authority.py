@@ -11,7 +11,8 @@ import numpy as np
 import pytest
 
 from swarm_runtime.core import design as designs
-from swarm_runtime.core import scenario, sim
+from swarm_runtime.core.scenarios import scenario
+from swarm_runtime.core import sim
 
 from conftest import ROOT
 

@@ -21,7 +21,9 @@ import dataclasses
 import numpy as np
 import pytest
 
-from swarm_runtime.core import design_checks, feasibility, scenario, sim
+from swarm_runtime.core.design import checks, feasibility
+from swarm_runtime.core.scenarios import scenario
+from swarm_runtime.core import sim
 from swarm_runtime.runtime import design_file
 
 from conftest import ROOT
@@ -58,7 +60,7 @@ def test_the_case_study_is_not_certified_because_of_agents_5_and_6(paper):
     (caveat,) = [c for c in d.caveats() if c.condition == feasibility.STEP_C]
     assert caveat.subject == "cluster {1, 2, 3, 4}"
     assert "[5, 6]" in caveat.caveat and "phi_2" in caveat.caveat
-    assert {c.condition for c in d.caveats()} == {feasibility.STEP_C, design_checks.STATIONARY}
+    assert {c.condition for c in d.caveats()} == {feasibility.STEP_C, checks.STATIONARY}
 
 
 def test_the_worst_case_disturbance_is_within_the_papers_bound():
@@ -99,7 +101,7 @@ def test_the_bounded_variant_closes_step_c_at_the_case_studys_tick(paper, bounde
     _, d = paper
     assert bounded.ok, [str(c) for c in bounded.failures()]
     # Step C holds at the worst case; what is not shown is the gradient of conjunctions
-    assert {c.condition for c in bounded.caveats()} == {design_checks.STATIONARY}
+    assert {c.condition for c in bounded.caveats()} == {checks.STATIONARY}
     assert bounded.scenario.tick == pytest.approx(d.scenario.tick, rel=1e-12)
     # psi^Bound is added to the paper's tasks, not put in place of them
     paper_tasks = {t.agent: t.formula for t in d.scenario.tasks}
@@ -119,7 +121,7 @@ def test_the_bounded_variant_holds_under_the_push_that_breaks_the_case_study(bou
     worst = scenario.load(str(WORST)).disturbance
     s = scenario.load(str(BOUNDED))
     d = design_file.design_for(s.replace(disturbance=dataclasses.replace(worst)), None)
-    assert d.ok and {c.condition for c in d.caveats()} <= {design_checks.STATIONARY}
+    assert d.ok and {c.condition for c in d.caveats()} <= {checks.STATIONARY}
     r = sim.run_lockstep(d)
     assert r.status == 0 and sim.verdict(r, d).ok, r.message
     window = r.times >= 4.0 - 1e-9

@@ -22,7 +22,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from swarm_runtime.core import scenario, sim
+from swarm_runtime.core.scenarios import scenario
+from swarm_runtime.core import sim
 from swarm_runtime.runtime import design_file
 from swarm_runtime.runtime.world import results_size, write_results
 from swarm_runtime.tools.recording import read_recording, recording_size

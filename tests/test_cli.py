@@ -10,7 +10,8 @@ from pathlib import Path
 import pytest
 
 from swarm_runtime import cli
-from swarm_runtime.core import design as designs, scenario
+from swarm_runtime.core import design as designs
+from swarm_runtime.core.scenarios import scenario
 
 from conftest import PAPER16_PATH as PAPER16  # noqa: E402 - the shared paths
 from conftest import RING4_PATH as RING4  # noqa: E402
@@ -162,7 +163,7 @@ def test_the_verdict_file_is_strict_json(distributed):
 def test_a_one_robot_run_is_analysed(capsys, tmp_path):
     """No links and no estimates: the analysis says so instead of failing on max([])."""
     from swarm_runtime.runtime import launcher
-    from swarm_runtime.core import scenario
+    from swarm_runtime.core.scenarios import scenario
     path = str(Path(__file__).parent / "data" / "one_robot.toml")
     launch = launcher.up(path, scenario.load(path).agent_ids, out=tmp_path / "run",
                          progress=False)

@@ -12,7 +12,8 @@ import pytest
 import yaml
 
 from swarm_runtime.runtime import launcher
-from swarm_runtime.core import scenario, sim
+from swarm_runtime.core.scenarios import scenario
+from swarm_runtime.core import sim
 from swarm_runtime.core import design as designs
 from swarm_runtime.runtime.transport import free_port
 

@@ -19,9 +19,9 @@ from hypothesis import strategies as st
 
 from helpers import random_connected_graph
 from swarm_runtime.core import design as designs
-from swarm_runtime.core import feasibility
+from swarm_runtime.core.design import feasibility
 from swarm_runtime.core import graph as graphs
-from swarm_runtime.core import scenario as scenarios
+from swarm_runtime.core.scenarios import scenario as scenarios
 from swarm_runtime.core import stl
 from swarm_runtime.core.design import (EstimateBound, Exponential, admissible_ratios,
                                        componentwise_constraint_holds, draw_initial_estimates,
@@ -84,7 +84,7 @@ def test_a_step_c_check_on_formation_members_is_a_caveat_not_a_certificate(paper
     worst place it cannot, at their best place it can. The design holds on a caveat for
     cluster {1, 2, 3, 4} and is not certified; its other reader clusters hold at the
     worst case."""
-    from swarm_runtime.core import generate
+    from swarm_runtime.core.scenarios import generate
     _, d = paper
     assert d.ok and d.caveats() and not d.certified
     # (The gradient half of Assumption 9 (i) is not shown for phi_1, 2, 10 and 12 either:
@@ -524,8 +524,9 @@ def test_a_lowered_tick_samples_every_time_of_record_and_is_the_largest_certifie
     one that puts the horizon, every window's ends and every fault's on a tick: the case
     study at 1/140 s; a generated scenario whose design narrows F[4.5, 6.5] to the instant
     6.5 s, at 1/114 s (a tick of 1/113 s would sample no instant of that window)."""
-    from swarm_runtime.core import generate, scenario, sim
-    from swarm_runtime.core.design_tick import times_of_record
+    from swarm_runtime.core.scenarios import generate, scenario
+    from swarm_runtime.core import sim
+    from swarm_runtime.core.design.tick import times_of_record
     if source == "paper16":
         d = paper[1]
     else:
@@ -547,8 +548,8 @@ def test_the_tick_rule_at_its_edges():
     tick; one that is not a positive number lowers nothing (the tick check then refuses);
     no tick needs more than MAX_TICKS over the horizon; times past the horizon, or off
     the scenario's grid, set no grid."""
-    from swarm_runtime.core.design_tick import certified_timing
-    from swarm_runtime.core.scenario import MAX_TICKS
+    from swarm_runtime.core.design.tick import certified_timing
+    from swarm_runtime.core.scenarios.scenario import MAX_TICKS
     assert certified_timing(0.01, 0.001, 1 / 196, [5.0], 5.0)[0] == 5.0 / 980
     for bad in (0.0, -1e-3, math.nan):
         assert certified_timing(0.01, 0.001, bad, [5.0], 5.0) == (0.01, 0.001)

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from swarm_runtime.runtime import design_file
-from swarm_runtime.core import scenario
+from swarm_runtime.core.scenarios import scenario
 from swarm_runtime.runtime.design_file import DesignFileError
 
 from helpers import ROOT

@@ -16,9 +16,9 @@ from hypothesis import strategies as st
 
 from helpers import FAST  # noqa: E402 - tests/ is on sys.path
 
-from swarm_runtime.core import scenario as scenarios
+from swarm_runtime.core.scenarios import scenario as scenarios
 from swarm_runtime.core.dynamics import Disturbance, SwarmModel, omni_B, rotation
-from swarm_runtime.core.scenario import AgentSpec, CouplingSpec, DisturbanceSpec
+from swarm_runtime.core.scenarios.scenario import AgentSpec, CouplingSpec, DisturbanceSpec
 
 from conftest import PAPER16  # noqa: E402 - the shared path
 

@@ -13,11 +13,12 @@ import pytest
 from hypothesis import given, settings, strategies as st
 
 from swarm_runtime import cli
-from swarm_runtime.core import falsify, generate, kernels, scenario, scenario_toml, sim
+from swarm_runtime.core import falsify, kernels, sim
+from swarm_runtime.core.scenarios import generate, scenario, scenario_toml
 from swarm_runtime.core.design import design
 from swarm_runtime.core.dynamics import Disturbance
 from swarm_runtime.core.errors import ScenarioError
-from swarm_runtime.core.scenario import DisturbanceSpec, PiecewiseValues
+from swarm_runtime.core.scenarios.scenario import DisturbanceSpec, PiecewiseValues
 from swarm_runtime.runtime import design_file
 
 from conftest import RING4_PATH as RING4  # noqa: E402 - the shared paths
@@ -139,7 +140,7 @@ def test_worst_initial_estimates_sit_at_the_bound_and_lower_the_readers():
     s = s.replace(design=dataclasses.replace(s.design, init_direction="worst",
                                              init_fraction=0.99))
     d = design(s, verify=False)
-    from swarm_runtime.core.design_checks import initial_disagreement
+    from swarm_runtime.core.design.checks import initial_disagreement
     from swarm_runtime.core import stl
     x0 = {a.id: np.array(a.x0) for a in s.agents}
     for target, mats in d.matrices.items():

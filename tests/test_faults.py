@@ -9,7 +9,8 @@ import pytest
 
 from helpers import running_swarm
 from swarm_runtime.core import design as designs
-from swarm_runtime.core import faults, scenario, sim
+from swarm_runtime.core import faults, sim
+from swarm_runtime.core.scenarios import scenario
 from swarm_runtime.runtime import launcher
 from swarm_runtime.core.errors import ScenarioError
 from swarm_runtime.tools.analyze import analyze

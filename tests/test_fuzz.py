@@ -13,7 +13,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from swarm_runtime.core import design as designs
-from swarm_runtime.core import generate, scenario
+from swarm_runtime.core.scenarios import generate, scenario
 from swarm_runtime.core.errors import SwarmError
 
 ROOT = Path(__file__).resolve().parents[1]

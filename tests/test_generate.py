@@ -11,7 +11,9 @@ import numpy as np
 import pytest
 
 from swarm_runtime import cli
-from swarm_runtime.core import design, feasibility, generate, scenario, stl
+from swarm_runtime.core import design, stl
+from swarm_runtime.core.design import feasibility
+from swarm_runtime.core.scenarios import generate, scenario
 from swarm_runtime.core.errors import ScenarioError
 
 SIZES = (2, 4, 7, 16, 33, 64)

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from swarm_runtime.runtime import launcher
-from swarm_runtime.core import scenario
+from swarm_runtime.core.scenarios import scenario
 from swarm_runtime.tools.analyze import analyze
 from swarm_runtime.tools.recording import RecordingError, read_recording
 

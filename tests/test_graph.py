@@ -21,7 +21,7 @@ from hypothesis import strategies as st
 from helpers import FAST  # noqa: E402 - tests/ is on sys.path
 
 from swarm_runtime.core import graph as graphs
-from swarm_runtime.core import scenario
+from swarm_runtime.core.scenarios import scenario
 from swarm_runtime.cli.report import graph_report
 from swarm_runtime.core.errors import ScenarioError
 

@@ -12,12 +12,12 @@ import numpy as np
 import pytest
 
 from swarm_runtime.core import design as designs
-from swarm_runtime.core import scenario as scenarios
+from swarm_runtime.core.scenarios import scenario as scenarios
 from swarm_runtime.core import stl
 from swarm_runtime.core.dynamics import SwarmModel
 from swarm_runtime.core.laws import FunnelBank, TaskInstance, control_input
 from swarm_runtime.core.node import AgentLaws, initial_agent_state
-from swarm_runtime.core.protocol import Observation
+from swarm_runtime.core.wire.protocol import Observation
 
 # `paper` (the case study and its design) is the session fixture of conftest.py.
 
@@ -324,7 +324,7 @@ def test_saturation_scales_each_input_to_the_bound_and_keeps_its_direction():
 
 
 def test_a_bad_actuator_bound_fails_at_load():
-    from swarm_runtime.core import scenario
+    from swarm_runtime.core.scenarios import scenario
     from swarm_runtime.core.errors import ScenarioError
     from conftest import PAPER16  # the shared path
     text = PAPER16.read_text()

@@ -11,7 +11,7 @@ from scipy import optimize
 from helpers import random_connected_graph
 from swarm_runtime.core import design as designs
 from swarm_runtime.core import graph as graphs
-from swarm_runtime.core import scenario as scenarios
+from swarm_runtime.core.scenarios import scenario as scenarios
 from swarm_runtime.core.laws import (disagreement, observer_rate, observer_step, observer_update,
                                      transform, transform_jacobian)
 

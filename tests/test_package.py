@@ -17,7 +17,7 @@ import pytest
 
 import swarm_runtime
 from swarm_runtime.cli import bundled, main
-from swarm_runtime.core import scenario
+from swarm_runtime.core.scenarios import scenario
 from swarm_runtime.core.errors import ScenarioError
 from swarm_runtime.runtime import agent, forking, launcher, world
 from swarm_runtime.tools import recorder

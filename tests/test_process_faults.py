@@ -19,7 +19,8 @@ from hypothesis import strategies as st
 from helpers import FakeSession, rogue_payloads, running_swarm, world_up_then_stop
 from swarm_runtime.core import design as designs
 from swarm_runtime.runtime import launcher
-from swarm_runtime.core import protocol, sim
+from swarm_runtime.core.wire import protocol
+from swarm_runtime.core import sim
 from swarm_runtime.core.faults import event_order, fault_events
 from swarm_runtime.runtime.transport import lockstep_publisher, open_session
 from swarm_runtime.core.verdict import Verdict

@@ -1,4 +1,4 @@
-"""Tests of core.protocol's messages: round trips, canonical encoding, encoder refusals.
+"""Tests of core.wire.protocol's messages: round trips, canonical encoding, encoder refusals.
 
 Every message type must survive ``decode(m.encode())`` field by field, with float64
 vectors and scalars compared bit for bit (-0.0, inf, NaN payloads, subnormals), and its
@@ -19,11 +19,11 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from helpers import EXAMPLE_IDS, EXAMPLES, INT32_MIN, STRATEGIES, any_message, bits_of, vec
-from swarm_runtime.core import protocol
-from swarm_runtime.core.protocol import (BATCH, HEADER, MAX_DIM, MAX_ENTRIES, MAX_TEXT, WORLD,
-                                         AgentReport, ControlMessage, Diagnostics, Hold,
-                                         NeighbourMessage, Observation, ProtocolError, Stop,
-                                         decode)
+from swarm_runtime.core.wire import protocol
+from swarm_runtime.core.wire.protocol import (BATCH, HEADER, MAX_DIM, MAX_ENTRIES, MAX_TEXT,
+                                              WORLD, AgentReport, ControlMessage, Diagnostics,
+                                              Hold, NeighbourMessage, Observation,
+                                              ProtocolError, Stop, decode)
 
 
 # --- comparison --------------------------------------------------------------------

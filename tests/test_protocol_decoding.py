@@ -1,4 +1,4 @@
-"""Tests of core.protocol's decoder on garbage, truncations, bit flips, foreign headers."""
+"""Tests of core.wire.protocol's decoder on garbage, truncations, bit flips, foreign headers."""
 
 from __future__ import annotations
 
@@ -11,9 +11,9 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from helpers import EXAMPLE_IDS, EXAMPLES, KNOWN_TYPES, any_message, ids, ticks
-from swarm_runtime.core import protocol
-from swarm_runtime.core.protocol import (HEADER, MAGIC, MAX_DIM, MAX_ENTRIES, MAX_TEXT, VERSION,
-                                         WORLD, ProtocolError, Recorded, decode)
+from swarm_runtime.core.wire import protocol
+from swarm_runtime.core.wire.protocol import (HEADER, MAGIC, MAX_DIM, MAX_ENTRIES, MAX_TEXT,
+                                              VERSION, WORLD, ProtocolError, Recorded, decode)
 
 # decode must raise ProtocolError, and nothing else, on anything that is not a message
 # of the protocol: arbitrary bytes, truncations, bit flips, foreign headers, trailing

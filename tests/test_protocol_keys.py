@@ -1,4 +1,4 @@
-"""Tests of core.protocol's key layout of a run: prefixes, wildcards, run ids."""
+"""Tests of core.wire.protocol's key layout of a run: prefixes, wildcards, run ids."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from helpers import ids, key_matches
-from swarm_runtime.core.protocol import Keys
+from swarm_runtime.core.wire.protocol import Keys
 
 
 # --- 4. keys ---------------------------------------------------------------------------

@@ -16,7 +16,8 @@ import pytest
 import rtamt
 
 from helpers import FakeSession, running_swarm, world_up_then_stop
-from swarm_runtime.core import protocol, stl
+from swarm_runtime.core.wire import protocol
+from swarm_runtime.core import stl
 from swarm_runtime.tools.analyze import analyze, build_trace, load_scenario
 from swarm_runtime.tools.recording import RecordingError, read_recording
 

@@ -20,7 +20,7 @@ import xxhash
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
 from swarm_runtime import cli
-from swarm_runtime.core import scenario
+from swarm_runtime.core.scenarios import scenario
 from swarm_runtime.runtime import design_file
 from swarm_runtime.tools import ros2_msgs
 from swarm_runtime.tools.recording import read_recording
@@ -445,7 +445,7 @@ def test_the_republisher_publishes_a_tick_once_every_agent_is_in(ring4):
     """A tick goes out once every robot's state and every agent's input of it are in; a
     lost agent's last input stands for its own."""
     from helpers import FakeSession
-    from swarm_runtime.core import protocol
+    from swarm_runtime.core.wire import protocol
     from swarm_runtime.tools.ros2 import Republisher
     view, x, estimates, *_ = ring4
     ros = FakeRos()

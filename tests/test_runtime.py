@@ -106,7 +106,7 @@ def test_a_killed_agent_ends_the_run_with_a_clear_message_under_abort(tmp_path):
 def test_the_maths_imports_no_transport():
     code = ("import sys; import swarm_runtime.core.sim, swarm_runtime.core.design, "
             "swarm_runtime.core.laws, swarm_runtime.core.node, swarm_runtime.core.physics, "
-            "swarm_runtime.core.protocol, swarm_runtime.core.stl, swarm_runtime.core.graph, "
+            "swarm_runtime.core.wire.protocol, swarm_runtime.core.stl, swarm_runtime.core.graph, "
             "swarm_runtime.cli; "
             "bad = [m for m in ('zenoh', 'mcap', 'rerun') if m in sys.modules]; "
             "assert not bad, bad")

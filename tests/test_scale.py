@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from swarm_runtime.core import design as designs
-from swarm_runtime.core import scenario, sim
+from swarm_runtime.core.scenarios import scenario
+from swarm_runtime.core import sim
 from swarm_runtime.runtime import launcher
 
 from conftest import ROOT  # noqa: E402 - the shared paths

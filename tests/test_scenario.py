@@ -1,4 +1,4 @@
-"""Tests of core.scenario: the case-study file, and strict loading.
+"""Tests of core.scenarios.scenario: the case-study file, and strict loading.
 
 Every malformed scenario must fail at load with a ScenarioError whose message (and
 ``.field``) names what is wrong: an unknown key, a wrong type, a missing field, an agent
@@ -14,7 +14,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from swarm_runtime.core import scenario
+from swarm_runtime.core.scenarios import scenario
 from swarm_runtime.core import stl
 from swarm_runtime.core.errors import ScenarioError, StlSyntaxError
 

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from swarm_runtime.core import design as designs
-from swarm_runtime.core import scenario
+from swarm_runtime.core.scenarios import scenario
 from swarm_runtime.core.faults import Fault, fault_from_json, fault_to_json
 from swarm_runtime.tools import scene as scenes
 

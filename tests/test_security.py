@@ -19,7 +19,9 @@ from cryptography import x509
 from cryptography.x509.oid import NameOID
 
 from helpers import FakeSession, key_matches, rogue_payloads, running_swarm
-from swarm_runtime.core import protocol, scenario, sim
+from swarm_runtime.core.wire import protocol
+from swarm_runtime.core.scenarios import scenario
+from swarm_runtime.core import sim
 from swarm_runtime.runtime import design_file, security
 from swarm_runtime.runtime.certs import (CertificateError, create_authority, identities,
                                          identity_files)

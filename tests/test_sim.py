@@ -143,7 +143,7 @@ def test_onboard_law_at_the_tick_is_the_input_the_agents_sent(paper_design):
     """The two-rate hold re-evaluates the same law: at t_k it gives u_i(k) back."""
     from swarm_runtime.core.dynamics import SwarmModel
     from swarm_runtime.core.node import AgentLaws, initial_agent_state
-    from swarm_runtime.core.protocol import Observation
+    from swarm_runtime.core.wire.protocol import Observation
     from swarm_runtime.core.physics import WorldPhysics
 
     s = paper_design.scenario
@@ -200,7 +200,8 @@ def test_on_a_stiff_swarm_rkc_holds_with_a_fraction_of_the_evaluations():
     loop's Jacobian has real eigenvalues down to about -1e5 1/s, where Dormand-Prince is
     held by its stability. Both integrators hold the verdict and agree on the states;
     RKC needs at most a fifth of the right-hand sides (measured: 71,761 against 692,450)."""
-    from swarm_runtime.core import design as designs, generate, scenario
+    from swarm_runtime.core import design as designs
+    from swarm_runtime.core.scenarios import generate, scenario
     d = designs.design(scenario.loads(generate.grid_scenario(64)))
     assert d.ok
     runs = {m: sim.run_lockstep(d, integrator=m) for m in ("rkc", "dopri5")}
@@ -219,7 +220,8 @@ def test_rkc_estimates_the_spectral_radius_of_the_stiff_loop():
     estimates. Known answer: the eigenvalues of a finite-difference Jacobian of the same
     right-hand side (physics.py's onboard inputs and rates, in numpy), at a tick of the
     64-robot grid where the loop is stiff (|lambda| about 6.6e4 1/s)."""
-    from swarm_runtime.core import design as designs, generate, kernels, scenario
+    from swarm_runtime.core import design as designs, kernels
+    from swarm_runtime.core.scenarios import generate, scenario
     from swarm_runtime.core.physics import WorldPhysics
     d = designs.design(scenario.loads(generate.grid_scenario(64)))
     seen = []

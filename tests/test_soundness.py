@@ -20,7 +20,9 @@ import pytest
 from swarm_runtime import cli
 from swarm_runtime.core.errors import EXIT_NOT_CERTIFIED
 from swarm_runtime.core import design as designs
-from swarm_runtime.core import augment, design_checks, feasibility, generate, scenario, sim, stl
+from swarm_runtime.core.design import augment, checks, feasibility
+from swarm_runtime.core.scenarios import generate, scenario
+from swarm_runtime.core import records, sim, stl
 
 from conftest import PAPER16_PATH, ROOT
 
@@ -223,7 +225,7 @@ def test_agent_disks_follow_the_funnels():
                                                 d.scenario.design.speed * t))
     assert disks[4].absolute
     # Agents 2 and 3 have no task and no law moves them (phi_1 reads 4 by estimate).
-    speed = min(feasibility.free_speed(d, 2), d.scenario.design.speed)
+    speed = min(records.free_speed(d, 2), d.scenario.design.speed)
     assert disks[2].radius == pytest.approx(speed * t)
 
 
@@ -307,7 +309,7 @@ def test_where_step_c_alone_refuses_the_design_lowers_rho_max(tmp_path, capsys):
     d = designs.design(s)
     first = designs.LOWER_POSITIONS[0]
     assert d.lowered == {7: first, 11: first} and d.ok
-    assert {c.condition for c in d.caveats()} == {design_checks.STATIONARY}
+    assert {c.condition for c in d.caveats()} == {checks.STATIONARY}
     (c,) = [c for c in d.checks if c.subject == "cluster {7, 11}"]
     assert c.ok and not c.caveat
     base = designs.design(s, verify=False)
@@ -361,7 +363,7 @@ def test_step_c_searches_formation_members_over_their_disks():
     assert c.ok and not c.caveat
     # Step C rests on no caveat; what keeps the design from a certificate is the gradient
     # half of Assumption 9 (i), not shown for a task with a goal and a partner.
-    assert d.ok and all(c.condition == design_checks.STATIONARY for c in d.caveats())
+    assert d.ok and all(c.condition == checks.STATIONARY for c in d.caveats())
     m = feasibility.cluster_margin(d, (2,), 5.0, feasibility.agent_disks(d, 5.0))
     assert m.formation == (3,) and not m.at_best
 
@@ -383,7 +385,7 @@ def test_avoidance_and_ownerless_tasks_are_outside_theorem_2():
     _, mix = _design("mix", 8, 71)
     assert not mix.certified and c.condition in {k.condition for k in mix.caveats()}
     assert [(k.condition, k.subject) for k in mix.failures()] == [
-        (design_checks.WELL_POSED, "phi_6")]
+        (checks.WELL_POSED, "phi_6")]
     plain = designs.design(scenario.loads(STEP_C))
     assert not [c for c in plain.caveats()
                 if c.condition.startswith("Assumption 9 (i): every predicate concave")]
@@ -480,7 +482,7 @@ def test_a_taskless_agent_that_an_estimate_reads_is_anchored():
     gap = np.linalg.norm(np.array(c.predicate.offset) - np.array(d.scenario.agent(4).x0[:2]))
     assert 0.5 * radius - 1e-9 <= gap <= (augment.ANCHOR_SPEED_SHARE * d.scenario.design.speed
                                           * 4.0 + 1e-6)
-    assert 4 in feasibility.driven_agents(d)
+    assert 4 in records.driven_agents(d)
     # Its disk is the anchor's now, not the drift's, and Step C holds for phi_1.
     L, _ = feasibility.lower_edge(d, 4, 4.5)
     assert feasibility.agent_disks(d, 4.5)[4].radius == pytest.approx(np.sqrt(radius ** 2 - L))

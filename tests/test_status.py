@@ -19,7 +19,7 @@ from swarm_runtime.cli.run_file import locate, read_run_file
 from swarm_runtime.cli.status import faults_in_force, id_ranges
 from swarm_runtime.core.errors import SwarmError
 from swarm_runtime.core.faults import Fault, fault_to_json
-from swarm_runtime.core.protocol import FaultEvent, Observation
+from swarm_runtime.core.wire.protocol import FaultEvent, Observation
 from swarm_runtime.runtime import transport
 
 DEFAULT = "tcp/127.0.0.1:7447"

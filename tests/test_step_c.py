@@ -11,7 +11,8 @@ import numpy as np
 import pytest
 
 from swarm_runtime.core import design as designs
-from swarm_runtime.core import design_checks, feasibility, scenario
+from swarm_runtime.core.design import checks, feasibility
+from swarm_runtime.core.scenarios import scenario
 
 from conftest import ROOT
 
@@ -130,12 +131,12 @@ def test_an_unbounded_pair_task_is_not_certified():
     Now Assumption 9 (iii) fails, naming the direction, and says what to add."""
     d = designs.design(scenario.load(DATA / "unbounded-pair.toml"))
     assert not d.certified and not d.ok
-    (c,) = [c for c in d.failures() if c.condition == design_checks.WELL_POSED]
+    (c,) = [c for c in d.failures() if c.condition == checks.WELL_POSED]
     assert c.subject == "phi_1" and "[1, 2]" in c.detail and "psi^Bound" in c.detail
     # A goal region for one of them bounds both, through the pair conjunct.
     goal = (DATA / "unbounded-pair.toml").read_text().replace(
         '"G[2,3](|p1 - p2|^2 <= 4)"', '"G[2,3](|p1 - p2|^2 <= 4 & |p2 - [3, 0]|^2 <= 4)"')
-    bounded, why = design_checks.well_posed(designs.design(scenario.loads(goal), verify=False))
+    bounded, why = checks.well_posed(designs.design(scenario.loads(goal), verify=False))
     assert bounded == {1} and not why
 
 
@@ -152,7 +153,7 @@ def test_well_posedness_is_the_recession_cone_of_the_task(formula, ok):
     text = (DATA / "unbounded-pair.toml").read_text().replace(
         '"G[2,3](|p1 - p2|^2 <= 4)"', f'"G[2,3]({formula})"')
     d = designs.design(scenario.loads(text), verify=False)
-    bounded, why = design_checks.well_posed(d)
+    bounded, why = checks.well_posed(d)
     assert (1 in bounded) == ok, why
 
 
@@ -162,7 +163,7 @@ def test_the_gradient_condition_is_shown_or_said(paper):
     fall below rho_max inside the funnel (the compromise point): the case study's phi_1 at
     t = 0 (agents 2 and 3 at their starts), a caveat that says so."""
     _, d = paper
-    stationary = {c.subject: c for c in d.checks if c.condition == design_checks.STATIONARY}
+    stationary = {c.subject: c for c in d.checks if c.condition == checks.STATIONARY}
     assert not stationary["phi_3"].caveat          # |p3 - c|^2 <= r^2 alone
     assert "phi_1's best level" in stationary["phi_1"].caveat
     assert stationary["phi_1"].ok and not d.certified

@@ -1,5 +1,5 @@
 """The tick certificate of the sampled observer is a theorem: the box bound of
-``design_tick.observer_levels`` dominates every run of the real observer step, and at the
+``design.tick.observer_levels`` dominates every run of the real observer step, and at the
 tick it certifies no run leaves |xi| < rho (eq. (13)).
 
 The observer here is the laws' own (``laws.observer_step``, backward Euler of eq. (18)),
@@ -19,10 +19,10 @@ import numpy as np
 import pytest
 
 from swarm_runtime.core import design as designs
-from swarm_runtime.core import design_tick as T
+from swarm_runtime.core.design import tick as T
 from swarm_runtime.core import laws, sim
-from swarm_runtime.core import scenario as scenarios
-from swarm_runtime.core.design_records import Exponential
+from swarm_runtime.core.scenarios import scenario as scenarios
+from swarm_runtime.core.records import Exponential
 
 DATA = Path(__file__).resolve().parent / "data"
 
@@ -169,7 +169,7 @@ def test_the_designed_case_study_tick_is_certified_and_dominates_a_worst_drift(p
             continue
         m, rho = len(mats.order), d.bounds[(mats.order[0], target)].rho
         assert all(d.bounds[(j, target)].rho == rho for j in mats.order)  # common rho
-        speed = T.component_speeds(d, target, T.feasibility.driven_agents(d))[0]
+        speed = T.component_speeds(d, target, T.records.driven_agents(d))[0]
         xi0 = np.full((m, 1), d.scenario.design.init_fraction * rho(0.0))
         slope = d.observer_slopes.get(target, 0.0)
         worst = max(worst, float(run_group(mats.M, rho, tick, ticks, xi0, steady(speed),
@@ -200,7 +200,7 @@ def test_the_search_by_target_finds_the_tick_the_whole_search_finds(n, seed):
     from dataclasses import replace
 
     from swarm_runtime.core import design as designs
-    from swarm_runtime.core import generate, scenario
+    from swarm_runtime.core.scenarios import generate, scenario
     d = designs.design(scenario.loads(generate.random_scenario(n, seed=seed)), verify=False)
     groups = [replace(g, slope=d.observer_slopes.get(g.target, 0.0))
               for g in T.estimator_groups(d)]
@@ -214,7 +214,7 @@ def test_the_search_by_target_finds_the_tick_the_whole_search_finds(n, seed):
 def test_what_the_slope_choice_saw_hold_changes_nothing_in_the_tick():
     """observer_tick given the ticks at which slopes_and_ticks saw each target hold (not
     walked again) finds the tick and the binding row it finds on its own."""
-    from swarm_runtime.core import generate, scenario
+    from swarm_runtime.core.scenarios import generate, scenario
     d = designs.design(scenario.loads(generate.random_scenario(8, seed=0)), verify=False)
     slopes, held = T.slopes_and_ticks(d)
     assert slopes == d.observer_slopes and held
@@ -226,7 +226,7 @@ def test_targets_with_the_same_numbers_are_searched_once_and_the_choice_is_the_s
     """A grid's interior robots have estimators with the same numbers: slopes_and_ticks
     searches such a bound once. With every target searched for itself (no two keys
     equal), the slopes and the ticks seen to hold are the same."""
-    from swarm_runtime.core import generate, scenario
+    from swarm_runtime.core.scenarios import generate, scenario
     d = designs.design(scenario.loads(generate.grid_scenario(16)), verify=False)
     walks = []
     real = T.largest_tick

@@ -12,7 +12,8 @@ from pathlib import Path
 
 import pytest
 
-from swarm_runtime.core import jsonio, scenario, sim
+from swarm_runtime.core import jsonio, sim
+from swarm_runtime.core.scenarios import scenario
 from swarm_runtime.runtime import launcher
 from swarm_runtime.core.errors import EXIT_FAILED, EXIT_NOT_CERTIFIED, EXIT_OK, SwarmError
 from swarm_runtime.core.verdict import (COUNTERS, Certificate, DistributedReport, Verdict,

@@ -28,7 +28,7 @@ from .ros2 import cmd_export, cmd_ros2
 # --- graph ---------------------------------------------------------------------------
 
 def cmd_graph(args) -> int:
-    from ..core import scenario
+    from ..core.scenarios import scenario
     report = graph_report(scenario.load(args.scenario))
     if args.json:
         print(jsonio.dumps(report))
@@ -41,7 +41,7 @@ def cmd_graph(args) -> int:
 
 def cmd_layout(args) -> int:
     from ..runtime import design_file
-    from ..core import scenario
+    from ..core.scenarios import scenario
     from ..tools.foxglove_layout import layout_json
     text = layout_json(design_file.design_for(scenario.load(args.scenario), None))
     if not args.out:
@@ -54,7 +54,7 @@ def cmd_layout(args) -> int:
 
 
 def cmd_design(args) -> int:
-    from ..core import scenario
+    from ..core.scenarios import scenario
     from ..core.design import design_to_dict
     from ..runtime import design_file
     s = scenario.load(args.scenario)
@@ -79,7 +79,7 @@ def design_exit_status(d) -> int:
 # --- compose -------------------------------------------------------------------------
 
 def cmd_compose(args) -> int:
-    from ..core import scenario
+    from ..core.scenarios import scenario
     from ..runtime.compose import compose_file
     here = Path.cwd()
     if not (here / "Dockerfile").is_file():
@@ -109,7 +109,8 @@ def cmd_compose(args) -> int:
 
 def cmd_sim(args) -> int:
     from ..runtime import design_file
-    from ..core import scenario, sim
+    from ..core.scenarios import scenario
+    from ..core import sim
     s = scenario.load(args.scenario, **timing_overrides(args))
     d = design_file.design_for(s, None)
     from ..core.faults import process_faults
@@ -238,7 +239,7 @@ def run_net(args):
 def cmd_up(args) -> int:
     from ..runtime import design_file, launcher
     from ..tools.recording import coverage_gap
-    from ..core import scenario
+    from ..core.scenarios import scenario
     _check_scheduling_variable()
     s = scenario.load(args.scenario, **timing_overrides(args))
     net = run_net(args)
@@ -423,7 +424,7 @@ def cmd_bench(args) -> int:
         return _bench_curve(args, counts)
     generated = None
     if counts:
-        from ..core import generate
+        from ..core.scenarios import generate
         generated = tempfile.TemporaryDirectory()
         args.scenario = str(Path(generated.name) / f"grid{counts[0]}.toml")
         Path(args.scenario).write_text(generate.grid_scenario(counts[0]), encoding="utf-8")
@@ -464,7 +465,8 @@ def _bench_one(args, path: str, overrides: dict) -> dict:
     import tempfile
 
     from ..runtime import design_file, launcher
-    from ..core import kernels, scenario, sim
+    from ..core import kernels, sim
+    from ..core.scenarios import scenario
     s = scenario.load(path, **overrides)
     t_design = time.perf_counter()
     d = design_file.design_for(s, None)
@@ -648,7 +650,7 @@ def _serve_until_stopped(url: str) -> None:
 
 
 def cmd_fault(args) -> int:
-    from ..core import protocol
+    from ..core.wire import protocol
     from ..core.errors import ScenarioError
     from ..core.faults import Fault, fault_from_json, fault_to_json
     from ..runtime.transport import (ConnectError, Connection, Deadline, Inbox,
@@ -726,7 +728,7 @@ def _fault_outcome(args, fault, tick: int | None, sent: bool = True) -> dict:
 
 
 def cmd_certs(args) -> int:
-    from ..core import scenario
+    from ..core.scenarios import scenario
     from ..runtime.certs import create_authority, identities
     if args.days < 1:
         from ..core.errors import ScenarioError
@@ -746,7 +748,7 @@ def cmd_certs(args) -> int:
 
 
 def cmd_scenario(args) -> int:
-    from ..core import generate
+    from ..core.scenarios import generate
     from ..core.errors import ScenarioError
     if getattr(args, "bundled", None):  # swarm scenario paper16: the package's file
         name = f"the bundled {args.bundled}"
@@ -821,7 +823,7 @@ def cmd_router(args) -> int:
     import signal
     import threading
 
-    from ..core import scenario
+    from ..core.scenarios import scenario
     from ..core.errors import SwarmError
     from ..runtime.flags import lease_from
     from ..runtime.transport import Connection, share_the_cores

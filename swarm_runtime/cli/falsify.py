@@ -12,7 +12,8 @@ __all__ = ["cmd_falsify"]
 
 
 def cmd_falsify(args) -> int:
-    from ..core import falsify, scenario, scenario_toml, sim
+    from ..core import falsify, sim
+    from ..core.scenarios import scenario, scenario_toml
     from ..runtime import design_file
     s = scenario.load(args.scenario)
     if args.out and Path(args.out).exists() and not args.force:

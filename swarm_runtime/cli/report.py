@@ -96,7 +96,7 @@ def print_design(d) -> None:
     """``swarm design`` as text: the bounds, the funnels, what the design added, the tick,
     and every failed condition."""
     from ..core import design as designs
-    from ..core.design_tick import speed_reason
+    from ..core.design.tick import speed_reason
     print(f"{d.scenario.name}: k = {d.k}, eta = {d.eta}")
     print("\nobserver bounds of the estimates that tasks read "
           "(delta bounds |x~|, rho bounds |xi|; v(t) = (v0 - vinf) e^-lt + vinf)")

@@ -89,7 +89,7 @@ def cmd_export(args) -> int:
 
 def _scenario(args, address):
     """The run's scenario: ``--scenario``, else the one its recording holds."""
-    from ..core import scenario
+    from ..core.scenarios import scenario
     if args.scenario:
         return scenario.load(args.scenario)
     if address.folder is None:
@@ -106,7 +106,7 @@ def _scenario(args, address):
 
 
 def cmd_ros2(args) -> int:
-    from ..core import protocol
+    from ..core.wire import protocol
     from ..runtime import design_file
     from ..runtime.transport import ConnectError, Connection, close_quietly, default_endpoint, \
         open_session

@@ -2,7 +2,7 @@
 force. It joins as a client and only listens: it declares no publisher, and what it
 subscribes to the world sends anyway (to the agents and the recorder).
 
-What it reads, and from where (keys: ``core/protocol.py``):
+What it reads, and from where (keys: ``core/wire/protocol.py``):
 
 - who is alive: the liveliness tokens ``alive/world``, ``alive/recorder`` and
   ``alive/agent/<i>``, and the world's last ``Membership`` heard on ``world/ctl`` (the
@@ -78,7 +78,7 @@ def recorded_fault_events(address: RunAddress) -> list[tuple[int, str, str]]:
 def listen(session, run: str, secure: bool, wait: float) -> Heard:
     """Listen to run ``run`` for up to ``wait`` seconds until the world's token shows,
     then for ``WATCH`` seconds more."""
-    from ..core import protocol
+    from ..core.wire import protocol
     from ..runtime.transport import Deadline, Inbox
     keys = protocol.Keys(run)
     heard = Heard()
@@ -190,7 +190,7 @@ def print_status(report: dict) -> None:
 
 
 def cmd_status(args) -> int:
-    from ..core import protocol
+    from ..core.wire import protocol
     from ..runtime.transport import ConnectError, Connection, close_quietly
     protocol.Keys(args.run)  # a run id that cannot be a key chunk: a ValueError, exit 2
     address = locate_run(args)

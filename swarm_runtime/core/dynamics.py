@@ -17,7 +17,7 @@ from functools import cached_property
 import numpy as np
 
 from . import kernels
-from .scenario import AgentSpec, CouplingSpec, DisturbanceSpec
+from .scenarios.scenario import AgentSpec, CouplingSpec, DisturbanceSpec
 
 
 def omni_B(L: float) -> np.ndarray:

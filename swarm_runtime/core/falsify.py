@@ -16,7 +16,7 @@ What is searched:
   segments per robot and component at +-amplitude (random), then a local search from the
   best one found (a few values changed at a time, the change kept when it lowers the
   margin). A design reads a disturbance other than sines by its bound only
-  (``design_tick.start_speed``), so one design serves every candidate.
+  (``design.tick.start_speed``), so one design serves every candidate.
 
 Why not an off-the-shelf falsifier (psy-taliro): its optimisers take a box of reals and a
 robustness to minimise; here the objective is one lockstep run of the whole loop, about a
@@ -38,8 +38,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import sim
-from .design_records import Design
-from .scenario import DisturbanceSpec, PiecewiseValues, Scenario
+from .records import Design
+from .scenarios.scenario import DisturbanceSpec, PiecewiseValues, Scenario
 
 __all__ = ["Margins", "Trial", "Search", "margins", "falsify", "worst_scenario", "SEGMENTS",
            "WORST_FRACTION"]

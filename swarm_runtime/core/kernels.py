@@ -140,7 +140,7 @@ def _error_bounds(inv_ptr, inv_idx, inv_abs, a, rho, X):
 @compiled
 def observer_levels(v0, vinf, lam, degree, slope, peer_ptr, peer_idx, h, speed, a0, dt, ticks,
                     dv0, dvinf, dlam, inv_ptr, inv_idx, inv_abs, read, stop, out):
-    """The box bound of the sampled observer, tick by tick (``design_tick.observer_levels``).
+    """The box bound of the sampled observer, tick by tick (``design.tick.observer_levels``).
 
     Row q is one component of one estimate (estimator j, target i); its peers (the
     other estimators of i that j hears, the -1 entries of row j of M_i) are rows

@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import kernels, stl
-from .design_records import Design, TaskFunnel, predicate_kind
+from .records import Design, TaskFunnel, predicate_kind
 
 KIND_CODE = {"upper": 0, "lower": 1, "linear": 2}
 
@@ -136,7 +136,7 @@ def observer_slope(M: np.ndarray) -> float:
     jumps further, and its neighbours' xi leave the funnel: a chain started at 0.99 rho(0)
     breaks at a 1 ms tick with M_jj and holds at 10 ms with D_i (docs/tick.md). In a
     steady drift the common slope lags more, so the design picks, per target, the slope
-    whose tick certificate is the larger (``design_tick.observer_slopes``).
+    whose tick certificate is the larger (``design.tick.observer_slopes``).
     """
     return float(np.max(np.diag(M))) if M.size else 0.0
 

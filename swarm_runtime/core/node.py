@@ -25,10 +25,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import graph as graphs
-from .design_records import Design
+from .records import Design
 from .dynamics import SwarmModel
 from .laws import FunnelBank, TaskInstance, disagreement, observer_update
-from .protocol import ControlMessage, Diagnostics, Hold, NeighbourMessage, Observation
+from .wire.protocol import ControlMessage, Diagnostics, Hold, NeighbourMessage, Observation
 
 
 @dataclass

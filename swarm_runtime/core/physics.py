@@ -29,12 +29,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .design_records import Design
+from . import records
+from .records import Design
 from .dynamics import Disturbance, SwarmModel
 from . import kernels
 from .laws import FunnelBank, TaskInstance
 from .node import ControlMessage
-from .scenario import INTEGRATORS
+from .scenarios.scenario import INTEGRATORS
 
 
 @dataclass
@@ -200,8 +201,7 @@ class WorldPhysics:
 def assumed_speeds(design: Design, ids) -> np.ndarray:
     """The top speed the design's certificates assume for each robot (the tick
     certificate, Step C's disks), shape (N,): ``Design.speed`` for a robot some law
-    drives, the drift bound for one no law moves (``feasibility.speed_bound``). NaN for
+    drives, the drift bound for one no law moves (``records.speed_bound``). NaN for
     a design that assumes none (never exceeded)."""
-    from . import feasibility
-    driven = feasibility.driven_agents(design)
-    return np.array([feasibility.speed_bound(design, a, driven) for a in ids], dtype=float)
+    driven = records.driven_agents(design)
+    return np.array([records.speed_bound(design, a, driven) for a in ids], dtype=float)

@@ -19,12 +19,12 @@ import numpy as np
 
 from . import graph as graphs
 from . import stl
-from .design_records import Design, task_view
+from .records import Design, task_view
 from .dynamics import SwarmModel
 from .faults import LinkLayer, schedule_for
 from .laws import FunnelBank, TaskInstance, transform, transform_jacobian
 from .node import AgentLaws, AgentState, initial_agent_state
-from .protocol import Observation
+from .wire.protocol import Observation
 from .verdict import Certificate, EstimateVerdict, RunTiming, TaskVerdict, Verdict
 from . import kernels
 from .physics import WorldPhysics

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from .errors import EXIT_FAILED, EXIT_NOT_CERTIFIED, EXIT_OK, SwarmError
-from .scenario import OLDER_INTEGRATOR
+from .scenarios.scenario import OLDER_INTEGRATOR
 
 __all__ = ["VerdictError", "TaskVerdict", "EstimateVerdict", "RunTiming", "DistributedReport",
            "Certificate", "Verdict", "COUNTERS", "DESIGN_STATUSES"]

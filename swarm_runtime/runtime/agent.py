@@ -24,7 +24,8 @@ from collections import Counter, defaultdict
 
 from . import design_file, files
 from ..core import kernels
-from ..core import protocol, scenario
+from ..core.wire import protocol
+from ..core.scenarios import scenario
 from ..core.dynamics import SwarmModel
 from ..core.errors import EXIT_BAD_INPUT, EXIT_CUT_SHORT, EXIT_INTERRUPTED, EXIT_OK, SwarmError
 from ..core.faults import LinkLayer, fault_from_json, schedule_for

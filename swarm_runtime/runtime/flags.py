@@ -12,7 +12,7 @@ import math
 import os
 
 from ..core.errors import SwarmError
-from ..core.scenario import INTEGRATORS
+from ..core.scenarios.scenario import INTEGRATORS
 
 
 def positive_float(text: str) -> float:

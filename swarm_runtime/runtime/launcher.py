@@ -294,7 +294,8 @@ def _design_once(scenario_path: str, overrides: dict | None, out: Path, progress
     """Design the scenario here, once (or take the caller's ``design``), and write the
     run's design file."""
     from . import design_file
-    from ..core import kernels, scenario
+    from ..core import kernels
+    from ..core.scenarios import scenario
     began = time.perf_counter()
     kernels.warm()  # compiled here once, so that the processes load it from the cache
     s = scenario.load(scenario_path, **(overrides or {}))
@@ -529,7 +530,7 @@ class ProcessFaults:
     def __init__(self, run: str, endpoint: str | None, procs, commands, out: Path, env,
                  logs, secure: Path | None = None, lease: float | None = None,
                  zenoh_config: str | None = None):
-        from ..core.protocol import Keys
+        from ..core.wire.protocol import Keys
         from .transport import Inbox, open_session
         self.procs, self.commands, self.out, self.env, self.logs = procs, commands, out, env, logs
         self.applied: list[dict] = []
@@ -557,7 +558,7 @@ class ProcessFaults:
             self.inbox.watch_liveliness(self.recorder_key)
 
     def poll(self) -> None:
-        from ..core import protocol
+        from ..core.wire import protocol
         from ..core.faults import PROCESS_KINDS, fault_from_json
         while self.inbox is not None and (item := self.inbox.get(0.0)) is not None:
             if item[0] != "data":

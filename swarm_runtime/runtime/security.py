@@ -44,7 +44,7 @@ from pathlib import Path
 
 from .certs import agent_name, identity_files
 from ..core.errors import FlagError
-from ..core.protocol import Keys
+from ..core.wire.protocol import Keys
 
 HUBS = ("world", "router")  # the identities a spoke may find at the other end of its link
 LIVELINESS_WATCH = ("declare_liveliness_subscriber", "liveliness_query")

@@ -41,7 +41,9 @@ import numpy as np
 
 from . import design_file, flags
 from ..core import jsonio, kernels
-from ..core import protocol, scenario, sim
+from ..core.wire import protocol
+from ..core.scenarios import scenario
+from ..core import sim
 from ..core.errors import EXIT_BAD_INPUT, EXIT_CUT_SHORT, EXIT_INTERRUPTED, SwarmError
 from .files import (RESERVED_SUFFIX, Reservation, oserror_text, tolerate_full_disk,
                     write_atomic)

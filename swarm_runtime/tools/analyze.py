@@ -17,7 +17,8 @@ from pathlib import Path
 import numpy as np
 
 from ..runtime import design_file
-from ..core import jsonio, scenario, stl
+from ..core import jsonio, stl
+from ..core.scenarios import scenario
 from . import figures, report_html
 from .analysis import (Analysis, BrokenBound, Decision, EstimateAnalysis, FaultAnalysis,
                        LinkAnalysis, TaskAnalysis)

@@ -25,7 +25,9 @@ import numpy as np
 from ..runtime import design_file
 from ..runtime.files import RESERVED_SUFFIX, Reservation, oserror_text, tolerate_full_disk
 from ..core import jsonio
-from ..core import protocol, scenario, stl
+from ..core.wire import protocol
+from ..core.scenarios import scenario
+from ..core import stl
 from ..core.errors import EXIT_BAD_INPUT, EXIT_CUT_SHORT, EXIT_INTERRUPTED, EXIT_OK, SwarmError
 from ..runtime.transport import (add_process_flags, add_zenoh_flags, close_quietly, Connection,
                                  Deadline, Inbox, lockstep_publisher, not_connected,

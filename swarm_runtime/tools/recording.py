@@ -63,7 +63,7 @@ from mcap_protobuf.decoder import DecoderFactory
 from mcap_protobuf.schema import build_file_descriptor_set
 
 from .. import __version__
-from ..core import protocol
+from ..core.wire import protocol
 from ..core.errors import SwarmError
 from ..core.verdict import Verdict
 
@@ -84,7 +84,7 @@ def _object_schema(title: str, properties: dict) -> bytes:
 
 NUMBER = {"type": "number"}
 VECTOR = {"type": "array", "items": {"type": ["number", "null"]}}
-# A field's annotation in core.protocol -> its JSON schema (as message_json writes it).
+# A field's annotation in core.wire.protocol -> its JSON schema (as message_json writes it).
 _FIELD_TYPES: dict[str, dict] = {"int": {"type": "integer"},
                                  "float": {"type": ["number", "null"]},
                                  "str": {"type": "string"}, "bool": {"type": "boolean"},

@@ -44,7 +44,7 @@ from typing import Any
 import numpy as np
 
 from ..core import stl
-from ..core.protocol import Diagnostics
+from ..core.wire.protocol import Diagnostics
 from .recording import RecordingError
 from .ros2_msgs import dds_type_name, encode, rihs01, schema_text
 from .scene import Scene, heading_zw
@@ -421,7 +421,7 @@ class Republisher:
     def run(self, wait: float, silence: float) -> None:
         """Republish until the world's Stop, its token's end, or ``silence`` seconds
         without a message; ``wait``: how long to wait for the world's token at first."""
-        from ..core import protocol
+        from ..core.wire import protocol
         from ..runtime.transport import Deadline
         deadline = Deadline(wait)
         ready: deque[int] = deque()  # complete ticks not yet published, oldest first
@@ -476,7 +476,7 @@ class Republisher:
             self._publish(ready[-1])
 
     def _take(self, key: str, message) -> int | None:
-        from ..core import protocol
+        from ..core.wire import protocol
         from ..core.faults import fault_from_json
         if isinstance(message, protocol.Observation):
             self.states.setdefault(message.tick, {})[message.agent] = message.own

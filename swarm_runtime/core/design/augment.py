@@ -17,8 +17,8 @@ import math
 
 import numpy as np
 
-from . import stl
-from .design_records import Anchor, Tightening
+from .. import stl
+from ..records import Anchor, Tightening
 from .feasibility import joint_feasibility
 
 

@@ -76,10 +76,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import graph as graphs
-from . import stl
-from .design_records import Check, rho_t_value
-from .laws import FunnelBank, TaskInstance
+from .. import graph as graphs
+from .. import stl
+from ..records import Check, driven_agents, free_speed, rho_t_value, speed_bound
+from ..laws import FunnelBank, TaskInstance
 
 
 def _optimize():
@@ -208,28 +208,6 @@ def Gamma_bar_range(design, agent: int, a: float, b: float) -> tuple[float, floa
     non-decreasing in each Gamma_{i,j}, so it is bounded by those of their bounds."""
     lo, hi = conjunct_Gamma_range(design, agent, a, b)
     return float(stl.smooth_min(lo, design.eta)), float(stl.smooth_min(hi, design.eta))
-
-
-def free_speed(design, agent: int) -> float:
-    """Bound on |p_dot| of a robot with no input: disturbance and coupling."""
-    s = design.scenario
-    gain = s.agent(agent).coupling_gain
-    k = s.coupling.gain if gain is None else gain
-    return math.sqrt(2.0) * s.disturbance.amplitude + abs(k) * (len(s.agents) - 1)
-
-
-def driven_agents(design) -> set[int]:
-    """Agents whose input some task's law sets: every known agent of a task (eq. (34))."""
-    return {a for task in design.tasks.values() for a in task.known}
-
-
-def speed_bound(design, agent: int, driven: set[int] | None = None) -> float:
-    """The top speed the certificate takes for ``agent``: ``DesignSpec.speed`` for a
-    robot some law drives, the (sound) drift bound ``free_speed`` for one no law moves."""
-    driven = driven_agents(design) if driven is None else driven
-    if agent in driven:
-        return design.speed
-    return free_speed(design, agent)
 
 
 def lens_disk(a: Disk, b: Disk) -> Disk:
@@ -764,7 +742,7 @@ def refused_owners(design) -> set[int]:
 
 def robust_checks(design) -> list:
     """Per cluster: the least margin over [0, end of its last window] (``margin_over_time``),
-    a ``design_checks.Check`` each.
+    a ``design.checks.Check`` each.
 
     The check is the worst case over every estimated agent's disk. Where it fails only
     because of formation members (agents bounded only through pair conjuncts), the

@@ -19,7 +19,7 @@ import numpy as np
 
 from . import graph as graphs
 from . import stl
-from .scenario import Scenario
+from .scenarios.scenario import Scenario
 
 @dataclass(frozen=True)
 class Check:
@@ -212,6 +212,30 @@ class Design:
         narrowed = self.tightened.get(agent)
         return {"added_by_design": agent in self.anchors,
                 "narrowed_from": narrowed.before if narrowed else None}
+
+
+# --- the speeds the certificates take (Assumption 1 (iii) and the coupling bound them) ---
+
+def free_speed(design, agent: int) -> float:
+    """Bound on |p_dot| of a robot with no input: disturbance and coupling."""
+    s = design.scenario
+    gain = s.agent(agent).coupling_gain
+    k = s.coupling.gain if gain is None else gain
+    return math.sqrt(2.0) * s.disturbance.amplitude + abs(k) * (len(s.agents) - 1)
+
+
+def driven_agents(design) -> set[int]:
+    """Agents whose input some task's law sets: every known agent of a task (eq. (34))."""
+    return {a for task in design.tasks.values() for a in task.known}
+
+
+def speed_bound(design, agent: int, driven: set[int] | None = None) -> float:
+    """The top speed the certificate takes for ``agent``: ``DesignSpec.speed`` for a
+    robot some law drives, the (sound) drift bound ``free_speed`` for one no law moves."""
+    driven = driven_agents(design) if driven is None else driven
+    if agent in driven:
+        return design.speed
+    return free_speed(design, agent)
 
 
 # --- the tasks the design adds or narrows (Remark 9; made in augment.py) -----------

@@ -12,14 +12,15 @@ import math
 
 import numpy as np
 
-from . import dynamics, feasibility
-from . import graph as graphs
-from . import stl
-from .design_records import predicate_kind
-from .design_tick import (LEVEL_CAP, certificate_horizon, observer_levels, observer_rows,
-                          speed_reason)
+from .. import dynamics
+from . import feasibility
+from .. import graph as graphs
+from .. import stl
+from .. import records
+from ..records import predicate_kind
+from .tick import LEVEL_CAP, certificate_horizon, observer_levels, observer_rows, speed_reason
 
-from .design_records import Check, Design, rho_t_value  # noqa: F401 - Check: named here too
+from ..records import Check, Design, rho_t_value  # noqa: F401 - Check: named here too
 
 
 def _time_grid(d: Design) -> np.ndarray:
@@ -46,7 +47,7 @@ def _gamma_bar(G: np.ndarray, eta: float) -> np.ndarray:
 
 def check_design(d: Design, robust: bool = True) -> list[Check]:
     """Evaluate eq. (14), Lemma 5, Assumption 10 and conditions (i)-(iii)."""
-    from .design_start import initial_states
+    from .start import initial_states
     checks: list[Check] = []
     grid = _time_grid(d)
     x0 = initial_states(d.scenario)
@@ -165,7 +166,7 @@ TICK_CONDITION = ("tick: the sampled observer keeps |xi| < rho at every tick and
 def tick_check(d: Design) -> Check:
     """eq. (13) for the sampled observer at the tick the design runs (docs/tick.md).
 
-    The box bound of ``design_tick.observer_levels`` over ``certificate_horizon`` (the
+    The box bound of ``design.tick.observer_levels`` over ``certificate_horizon`` (the
     horizon, or the last task window's end if later), from the initial
     levels the design draws within (``init_fraction``), with the targets' rates bounded by
     ``component_speeds``. The margin is how far the largest level stays below 1.
@@ -479,7 +480,7 @@ def input_authority_checks(d: Design, grid: np.ndarray) -> list[Check]:
     Theorem 2's law is unbounded; saturated, it keeps its direction g^T grad rho, so at the
     edge (where it saturates) rho rises at least |grad_p rho| (s u_max - w), with s the
     least singular value of g's position rows and w the drift bound (disturbance and
-    coupling, ``feasibility.free_speed``). rho (the smooth conjunction) is concave, so
+    coupling, ``records.free_speed``). rho (the smooth conjunction) is concave, so
     |grad rho(p)| >= (rho_opt - rho(p)) / |p - p*|, and p, p* lie in {rho >= L}, inside
     every own goal disk |p - c|^2 <= r^2 - L: |p - p*| <= 2 min sqrt(r^2 - L) (for one
     goal disk alone, |grad rho| = 2 sqrt(r^2 - L) at the edge, exactly). The task holds
@@ -517,7 +518,7 @@ def input_authority_checks(d: Design, grid: np.ndarray) -> list[Check]:
         row = model.row(i)
         C = model.C[row][:2, : s.agent(i).n]
         authority = float(np.sqrt(max(np.linalg.eigvalsh(C @ C.T)[0], 0.0))) * u_max
-        drift = feasibility.free_speed(d, i)
+        drift = records.free_speed(d, i)
         L = task.rho_max - _gamma_bar(d.Gamma(i, grid), d.eta)
         rise = np.gradient(L, grid)
         room = np.sqrt(np.maximum(np.min([c.r ** 2 - L for c in goals], axis=0), 1e-300))

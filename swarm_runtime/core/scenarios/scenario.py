@@ -19,10 +19,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from . import graph as graphs
-from . import stl
-from .errors import ScenarioError
-from .faults import PROCESS_KINDS, Fault
+from .. import graph as graphs
+from .. import stl
+from ..errors import ScenarioError
+from ..faults import PROCESS_KINDS, Fault
 
 
 # --- schema -------------------------------------------------------------------
@@ -131,7 +131,7 @@ class DesignSpec:
                                   # decays onto it)
     init_fraction: float = 0.5    # |xi(0)| <= this * rho(0) when drawing initial estimates
     # "random": xi(0) drawn uniformly within it; "worst": every component at +-init_fraction *
-    # rho(0), the sign that lowers the readers' robustness (design_start.worst_signs)
+    # rho(0), the sign that lowers the readers' robustness (design.start.worst_signs)
     init_direction: str = "random"
     speed: float = 3.5            # [m/s] the top robot speed the certificate assumes (a run
                                   # checks it)

@@ -45,7 +45,7 @@ from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 
-from .errors import SwarmError
+from ..errors import SwarmError
 from .keys import Keys  # noqa: F401 - protocol.Keys: the keys of the table above
 
 VERSION = 4  # 3: AgentReport carries cpu_laws; 4: Waiting, StayingOut

@@ -10,8 +10,8 @@ import math
 
 import numpy as np
 
-from . import stl
-from .scenario import Scenario
+from .. import stl
+from ..scenarios.scenario import Scenario
 
 
 def initial_states(s: Scenario) -> dict[int, np.ndarray]:

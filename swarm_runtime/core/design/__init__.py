@@ -18,8 +18,8 @@ The design is automatic, from the constraints, unless the scenario hand-sets val
 hand-set values are checked the same way. A design never raises for a failed
 condition: it returns the failed ``Check`` records with their margins.
 
-The checks are in ``design_checks.py``, the tick and the speed the certificates assume in
-``design_tick.py``, and the tasks the design adds or narrows (Remark 9) in ``augment.py``.
+The checks are in ``design/checks.py``, the tick and the speed the certificates assume in
+``design/tick.py``, and the tasks the design adds or narrows (Remark 9) in ``augment.py``.
 """
 
 from __future__ import annotations
@@ -31,20 +31,19 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from . import augment, feasibility
-from . import graph as graphs
-from . import stl
-from .design_checks import AUTHORITY, admissible_ratios, check_design  # noqa: F401 - AUTHORITY: named here too
-from .design_records import (Check, ConjunctFunnel, Design, EstimateBound,  # noqa: F401 - the design's face
-                             Exponential, TaskFunnel, predicate_kind, rho_t_derivative,
-                             rho_t_value, task_slots, task_view)
-from .design_start import draw_initial_estimates, initial_states, optimal_robustness, worst_signs
-from .design_checks import (componentwise_constraint_holds, initial_disagreement,  # noqa: F401 - importable from here too
-                            norm_constraint_holds)
-from .design_tick import (START_SPEED_MARGIN, certificate_horizon, certified_timing,
-                          input_speed, observer_levels,
-                          observer_rows, observer_tick, slopes_and_ticks, start_speed,
-                          times_of_record)
-from .scenario import FunnelSpec, Scenario
+from .. import graph as graphs
+from .. import stl
+from .checks import AUTHORITY, admissible_ratios, check_design  # noqa: F401 - AUTHORITY: named here too
+from ..records import (  # noqa: F401 - the design's face
+    Check, ConjunctFunnel, Design, EstimateBound, Exponential, TaskFunnel, predicate_kind,
+    rho_t_derivative, rho_t_value, task_slots, task_view)
+from .start import draw_initial_estimates, initial_states, optimal_robustness, worst_signs
+from .checks import (  # noqa: F401 - importable from here too
+    componentwise_constraint_holds, initial_disagreement, norm_constraint_holds)
+from .tick import (START_SPEED_MARGIN, certificate_horizon, certified_timing, input_speed,
+                   observer_levels, observer_rows, observer_tick, slopes_and_ticks,
+                   start_speed, times_of_record)
+from ..scenarios.scenario import FunnelSpec, Scenario
 
 if TYPE_CHECKING:
     pass

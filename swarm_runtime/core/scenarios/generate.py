@@ -34,8 +34,8 @@ from dataclasses import dataclass
 import networkx as nx
 import numpy as np
 
-from . import graph as graphs
-from .errors import ScenarioError
+from .. import graph as graphs
+from ..errors import ScenarioError
 from .generate_toml import number, toml_text
 
 __all__ = [

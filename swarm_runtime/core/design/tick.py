@@ -12,14 +12,15 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from . import feasibility, kernels
-from .laws import observer_slope
-from .scenario import MAX_TICKS
+from .. import kernels
+from ..laws import observer_slope
+from ..scenarios.scenario import MAX_TICKS
 
-from .design_records import Exponential
+from .. import records
+from ..records import Exponential
 
 if TYPE_CHECKING:
-    from .design_records import Design
+    from ..records import Design
 
 
 START_SPEED_MARGIN = 1.25  # the assumed top speed is at least this times the speed at t = 0
@@ -40,7 +41,7 @@ def start_speed(d: Design) -> tuple[int, float] | tuple[()]:
     That the loop never goes faster later is not proved; the run reports its top speed
     against the assumed one.
     """
-    from .sim import ContinuousLoop
+    from ..sim import ContinuousLoop
     if any((i, m) not in d.bounds for i, t in d.tasks.items() for m in t.estimated) or \
             any(i not in t.known for i, t in d.tasks.items()):
         return ()  # outside Theorem 2 (an unestimated agent, or no owner): refused anyway
@@ -66,8 +67,8 @@ def _speeds_at_worst_disturbance(d: Design, y0: np.ndarray) -> np.ndarray:
     design is then one for every disturbance of that bound, and the same for all of them."""
     from dataclasses import replace
 
-    from .scenario import DisturbanceSpec
-    from .sim import ContinuousLoop
+    from ..scenarios.scenario import DisturbanceSpec
+    from ..sim import ContinuousLoop
     calm = replace(d, scenario=d.scenario.replace(disturbance=DisturbanceSpec(amplitude=0.0)))
     loop = ContinuousLoop(calm)
     rates = loop.rhs(0.0, y0)[: loop.N * loop.n].reshape(loop.N, loop.n)[:, :2]
@@ -99,7 +100,7 @@ def input_speed(d: Design) -> float:
     if s.u_max is None:
         return math.inf
     gains = [math.sqrt(2.0 / 3.0) * a.R if a.model == "omni" else 1.0 for a in s.agents]
-    return max(gains) * s.u_max + max(feasibility.free_speed(d, a.id) for a in s.agents)
+    return max(gains) * s.u_max + max(records.free_speed(d, a.id) for a in s.agents)
 
 
 # --- the tick certificate of the sampled observer --------------------------------------
@@ -147,13 +148,13 @@ class ObserverRows:
 def component_speeds(d: Design, target: int, driven: set[int]) -> np.ndarray:
     """Bounds on |x_target,c'| per state component c.
 
-    Positions (and every component of an integrator): ``feasibility.speed_bound``, the
+    Positions (and every component of an integrator): ``records.speed_bound``, the
     assumed speed for a robot a law drives (a premise the run checks), the proven drift
     bound for one no law moves. An omni robot's heading: the disturbance amplitude, since
     the law never turns it (g g^T is block diagonal, and every task reads positions).
     """
     a = d.scenario.agent(target)
-    v = np.full(a.n, feasibility.speed_bound(d, target, driven))
+    v = np.full(a.n, records.speed_bound(d, target, driven))
     if a.model == "omni":
         v[2] = d.scenario.disturbance.amplitude
     return v
@@ -172,7 +173,7 @@ def estimator_groups(d: Design) -> list[EstimatorGroup]:
     A row starts at the level ``init_fraction`` (the design draws |xi(0)| within it), or
     at the drawn initial estimates' own level if that is higher.
     """
-    driven = feasibility.driven_agents(d)
+    driven = records.driven_agents(d)
     fraction = d.scenario.design.init_fraction
     groups = []
     for target, mats in d.matrices.items():
@@ -377,7 +378,7 @@ def largest_tick(rows: ObserverRows, horizon: float,
     the target move farther between two exchanges), so the largest certified tick is
     found by bisection, to a relative 1e-3, from the steady-drift estimate of
     docs/tick.md. ``design.py`` runs at a tick of the scenario's grid at or below it and
-    checks that tick itself (``design_checks.tick_check``).
+    checks that tick itself (``design.checks.tick_check``).
 
     ``parts``: the same rows, one ``ObserverRows`` per target's estimators. The bound never
     mixes two targets' rows, so it holds for ``rows`` at a tick exactly when it holds for

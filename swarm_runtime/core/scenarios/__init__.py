@@ -1,0 +1,1 @@
+"""Scenarios: the file format, its loader and checks, and the generator of test scenarios."""
