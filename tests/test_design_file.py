@@ -192,7 +192,7 @@ def test_the_code_digest_sees_a_change_in_any_core_module(tmp_path, monkeypatch)
                     ignore=shutil.ignore_patterns("__pycache__"))
     monkeypatch.setattr(design_file, "_DESIGN_CODE", core)
     seen = {design_file.code_digest()}
-    for name in ("faults.py", "node.py", "stl/__init__.py", "kernels.py"):
+    for name in ("faults.py", "node.py", "stl/__init__.py", "kernels/plant.py"):
         with open(core / name, "a") as f:
             f.write("\n# edited\n")
         seen.add(design_file.code_digest())

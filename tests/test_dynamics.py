@@ -270,7 +270,7 @@ def test_one_robots_input_in_one_call_is_the_two_step_input_to_the_bit():
 
 
 def test_the_coupling_over_each_pair_once_is_the_all_pairs_sum_to_the_bit():
-    """kernels.coupling visits each pair once and gives j minus i's term; a plain loop
+    """kernels.plant.coupling visits each pair once and gives j minus i's term; a plain loop
     over every (i, j), in the order j = 0, 1, ..., must give the same bits."""
     from swarm_runtime.core import kernels
     rng = np.random.default_rng(5)
@@ -288,5 +288,5 @@ def test_the_coupling_over_each_pair_once_is_the_all_pairs_sum_to_the_bit():
                     fy += dy * w
                 want[i, :2] = -1.0 * gains[i] * fx, -1.0 * gains[i] * fy
             got = np.empty((N, 3))
-            kernels.coupling(X, gains, -1.0, 1e-4, got)
+            kernels.plant.coupling(X, gains, -1.0, 1e-4, got)
             assert np.array_equal(got, want), (N, got - want)

@@ -62,7 +62,7 @@ class _Recording:
 
 def test_adversarial_kinds_at_every_right_hand_side_of_a_run():
     """Every right-hand side of the continuous loop (whose disturbance is the lockstep
-    kernel's, ``kernels.disturbance_field``): within the bound, and at full amplitude
+    kernel's, ``kernels.plant.disturbance_field``): within the bound, and at full amplitude
     where the law pushes (adversarial), or everywhere (the observers' drift)."""
     for kind in ("adversarial", "adversarial-observer"):
         d = design(ring4(kind=kind), verify=False)
@@ -287,4 +287,4 @@ def test_falsify_finds_the_failure_of_an_uncertified_design(n, seed):
 
 def test_kernel_codes_are_no_frequency():
     """The codes that mark a kind other than sines are negative: no sine has them."""
-    assert kernels.W_PIECEWISE < 0 and kernels.W_AGAINST < 0
+    assert kernels.plant.W_PIECEWISE < 0 and kernels.plant.W_AGAINST < 0

@@ -8,8 +8,6 @@ import subprocess
 import sys
 import time
 
-import numba
-
 from swarm_runtime.core import kernels
 from swarm_runtime.runtime.world import Heartbeat
 
@@ -61,7 +59,6 @@ def test_a_stopped_process_reports_the_length_of_its_freeze():
 
 
 def test_every_kernel_releases_the_gil():
-    compiled = {name: k for name, k in vars(kernels).items()
-                if isinstance(k, numba.core.registry.CPUDispatcher)}
+    compiled = kernels.dispatchers()
     assert len(compiled) > 20
     assert not [name for name, k in compiled.items() if not k.targetoptions.get("nogil")]

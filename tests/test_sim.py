@@ -144,11 +144,11 @@ def test_onboard_law_at_the_tick_is_the_input_the_agents_sent(paper_design):
     from swarm_runtime.core.dynamics import SwarmModel
     from swarm_runtime.core.node import AgentLaws, initial_agent_state
     from swarm_runtime.core.wire.protocol import Observation
-    from swarm_runtime.core.physics import WorldPhysics
+    from swarm_runtime.core.physics import Plant
 
     s = paper_design.scenario
     model = SwarmModel.build(s.agents, s.coupling)
-    world = WorldPhysics(paper_design, model)
+    world = Plant(paper_design, model)
     comm = s.comm_graph()
     laws = {i: AgentLaws(paper_design, i, model) for i in model.ids}
     states = {i: initial_agent_state(paper_design, i) for i in model.ids}
@@ -220,22 +220,23 @@ def test_rkc_estimates_the_spectral_radius_of_the_stiff_loop():
     estimates. Known answer: the eigenvalues of a finite-difference Jacobian of the same
     right-hand side (physics.py's onboard inputs and rates, in numpy), at a tick of the
     64-robot grid where the loop is stiff (|lambda| about 6.6e4 1/s)."""
-    from swarm_runtime.core import design as designs, kernels
+    from swarm_runtime.core import design as designs
+    from swarm_runtime.core.kernels import contract, plant, rkc
     from swarm_runtime.core.scenarios import generate, scenario
-    from swarm_runtime.core.physics import WorldPhysics
+    from swarm_runtime.core.physics import Plant
     d = designs.design(scenario.loads(generate.grid_scenario(64)))
     seen = []
-    advance = WorldPhysics.advance
+    advance = Plant.advance
 
     def keep(self, X, t_k, controls, silent=()):
         seen[:] = [(self, X.copy(), t_k, controls)]
         return advance(self, X, t_k, controls, silent)
 
-    WorldPhysics.advance = keep
+    Plant.advance = keep
     try:
         sim.run_lockstep(d, horizon=2.5)
     finally:
-        WorldPhysics.advance = advance
+        Plant.advance = advance
     ph, X, t_k, controls = seen[0]
     S, start, slope = ph._load_holds(t_k, controls)
     S[ph.ramp_rows] = start
@@ -254,15 +255,17 @@ def test_rkc_estimates_the_spectral_radius_of_the_stiff_loop():
     # The kernel's estimate at the same point (1.2 times the radius, RKC.f's margin).
     m, w, bank = ph.model, ph.disturbance, ph.bank
     N, n, q = ph.N, ph.n, bank.n_inst
-    scratch = [np.empty((N, n)) for _ in range(5)]
     fn = f0.reshape(X.shape).copy()
-    estimate = kernels._spectral_radius(
-        t_k, X.copy(), fn, scratch[0], np.zeros((N, n)), scratch[1], 0.0, False, t_k,
-        np.empty((N, n)), np.empty_like(m.C), S.copy(), ph.ramp_rows, start, slope,
-        np.zeros(N, np.bool_), float(bank.eta), bank.kernel_args, ph.evaluator,
-        ph.u_max or 0.0, m.C, m.omni, m.gains, m.coupling_sign, m.coupling_epsilon, w.amp,
-        w.freq, w.phase, np.empty((q, n)), np.empty(q), np.empty(q), np.empty(q),
-        scratch[2], scratch[3], np.zeros(4, np.int64))
+    law = contract.Law(False, np.empty((N, n)), S.copy(), ph.ramp_rows, start, slope,
+                       np.zeros(N, np.bool_), float(bank.eta), bank.kernel_args, ph.evaluator,
+                       float(ph.u_max or 0.0))
+    plant_group = contract.Plant(m.C, m.omni, m.gains, float(m.coupling_sign),
+                                 float(m.coupling_epsilon), w.amp, w.freq, w.phase)
+    estimate = rkc._spectral_radius(
+        t_k, X.copy(), fn, np.empty((N, n)), np.zeros((N, n)), np.empty((N, n)), 0.0, t_k,
+        law, plant_group, plant.work_arrays(N, n, q, m.C), np.zeros(len(contract.Counter),
+                                                                    np.int64),
+        contract.Options().min_step)
     assert estimate == pytest.approx(1.2 * radius, rel=0.05)
 
 
@@ -272,18 +275,18 @@ def test_an_integrator_the_world_does_not_have_is_refused(paper_design):
 
 
 def test_a_robot_s_speed_is_its_position_rate_and_its_other_rates_but_an_omni_heading():
-    """kernels.note_speeds, which the world calls at every right-hand side: an omni
+    """kernels.plant.note_speeds, which the world calls at every right-hand side: an omni
     robot's heading rate (9 rad/s here) is not a speed (no law turns it), a third state
     component of a single integrator is; the first time above the limit is kept."""
     from swarm_runtime.core import kernels
     rates = np.array([[3.0, 4.0, 9.0], [1.0, 0.0, 7.0]])  # an omni robot, a 3-d integrator
     omni = np.array([True, False])
     limit = np.array([6.0, 6.0])
-    record = np.empty((2, kernels.SPEED_FIELDS))
-    kernels.clear_speeds(record)
-    kernels.note_speeds(rates, omni, 0.5, limit, record)
+    record = np.empty((2, kernels.plant.SPEED_FIELDS))
+    kernels.plant.clear_speeds(record)
+    kernels.plant.note_speeds(rates, omni, 0.5, limit, record)
     assert record[:, 0].tolist() == [5.0, 7.0] and record[:, 1].tolist() == [0.5, 0.5]
     assert record[0, 2] == np.inf and record[1, 2:].tolist() == [0.5, 7.0]
-    kernels.note_speeds(2 * rates, omni, 0.75, limit, record)
+    kernels.plant.note_speeds(2 * rates, omni, 0.75, limit, record)
     assert record[0].tolist() == [10.0, 0.75, 0.75, 10.0]
     assert record[1].tolist() == [14.0, 0.75, 0.5, 7.0]  # void from the first time

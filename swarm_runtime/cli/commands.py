@@ -793,13 +793,11 @@ def cmd_scenario(args) -> int:
 # --- warm, and the processes of a run ---------------------------------------------------
 
 def cmd_warm(args) -> int:
-    from numba.core.registry import CPUDispatcher
-
     from ..core import kernels
     began = time.perf_counter()
     kernels.warm()
     took = time.perf_counter() - began
-    dispatchers = [f for f in vars(kernels).values() if isinstance(f, CPUDispatcher)]
+    dispatchers = list(kernels.dispatchers().values())
     compiled = sum(1 for f in dispatchers if f.stats.cache_misses)
     if not args.quiet:
         where = dispatchers[0].stats.cache_path if dispatchers else "nowhere"

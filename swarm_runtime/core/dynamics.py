@@ -94,20 +94,20 @@ class SwarmModel:
         """u = -g_i^T(x_i) terms_sum of the robot in ``row`` (eq. (34)), scaled to
         |u| <= u_max: ``laws.control_input(input_matrix_of(row, x), ...)`` in one call."""
         u = np.empty(self.n)
-        kernels.robot_input(self.C, self.omni, row, np.ascontiguousarray(x, dtype=float),
+        kernels.plant.robot_input(self.C, self.omni, row, np.ascontiguousarray(x, dtype=float),
                             np.ascontiguousarray(terms_sum, dtype=float), u_max or 0.0, u)
         return u
 
     def input_matrix(self, X: np.ndarray) -> np.ndarray:
         """g_i(x_i) for every agent, shape (N, n, n): the rows of C rotated by A_i(theta_i)."""
         G = np.empty_like(self.C)
-        kernels.input_matrices(self.C, self.omni, np.ascontiguousarray(X, dtype=float), G)
+        kernels.plant.input_matrices(self.C, self.omni, np.ascontiguousarray(X, dtype=float), G)
         return G
 
     def input_matrix_of(self, row: int, x: np.ndarray) -> np.ndarray:
         """g_i(x_i) of one agent, shape (n, n)."""
         G = np.empty((1,) + self.C.shape[1:])
-        kernels.input_matrices(self.C[row: row + 1], self.omni[row: row + 1],
+        kernels.plant.input_matrices(self.C[row: row + 1], self.omni[row: row + 1],
                                np.ascontiguousarray(x, dtype=float)[None], G)
         return G[0]
 
@@ -118,7 +118,7 @@ class SwarmModel:
         """
         X = np.ascontiguousarray(X, dtype=float)
         out = np.empty_like(X)
-        kernels.coupling(X, self.gains, self.coupling_sign, self.coupling_epsilon, out)
+        kernels.plant.coupling(X, self.gains, self.coupling_sign, self.coupling_epsilon, out)
         return out
 
     def rates(self, X: np.ndarray, U: np.ndarray, w: np.ndarray, G: np.ndarray | None = None
@@ -127,7 +127,7 @@ class SwarmModel:
         X = np.ascontiguousarray(X, dtype=float)
         G = self.input_matrix(X) if G is None else G
         out = np.empty_like(X)
-        kernels.rates(X, np.ascontiguousarray(U, dtype=float), G, self.coupling(X), w, out)
+        kernels.plant.rates(X, np.ascontiguousarray(U, dtype=float), G, self.coupling(X), w, out)
         return out
 
 
@@ -137,9 +137,10 @@ class Disturbance:
     "sines": per component, amplitude * sum_m a_m sin(2 pi f_m t + phi_m), sum_m a_m = 1;
     smooth, and a pure function of (seed, agent id, t): a run repeats exactly under the
     same seed. The other kinds (``DisturbanceSpec``) are laid out in the same arrays for
-    ``kernels.disturbance_field``; "adversarial" reads the robots' g(x) u, so it is a
+    ``kernels.plant.disturbance_field``; "adversarial" reads the robots' g(x) u, so it is a
     function of the closed loop's state that the world computes at every right-hand side:
-    there against the gradient of the tasks that move each robot (``kernels.disturbance_field``),
+    there against the gradient of the tasks that move each robot
+    (``kernels.plant.disturbance_field``),
     here (the continuous loop, which has no onboard instances) against g(x) u.
     ``horizon`` sets the piecewise segments' length, and ``tick`` the tick that holds them
     in a continuous run (both are the run's).
@@ -172,18 +173,18 @@ class Disturbance:
         self.freq = np.zeros((N, n, K))
         self.phase = np.zeros((N, n, K))
         if spec.kind == "piecewise":
-            self.freq[0, 0, 0], self.phase[0, 0, 0] = kernels.W_PIECEWISE, horizon / K
+            self.freq[0, 0, 0], self.phase[0, 0, 0] = kernels.plant.W_PIECEWISE, horizon / K
             rows = {a: r for r, a in enumerate(ids)}
             for entry in spec.values:
                 r = rows[entry.agent]
                 values = np.asarray(entry.w, dtype=float).reshape(K, -1)
                 self.amp[r, : values.shape[1]] = values.T
         elif spec.kind == "adversarial":
-            self.freq[0, 0, 0], self.phase[0, 0, 0] = kernels.W_AGAINST, spec.saturation
+            self.freq[0, 0, 0], self.phase[0, 0, 0] = kernels.plant.W_AGAINST, spec.saturation
             for r, d in enumerate(dims):
                 self.amp[r, :d, 0] = spec.amplitude
         else:  # adversarial-observer: one segment, a steady drift at full amplitude
-            self.freq[0, 0, 0], self.phase[0, 0, 0] = kernels.W_PIECEWISE, horizon
+            self.freq[0, 0, 0], self.phase[0, 0, 0] = kernels.plant.W_PIECEWISE, horizon
             for r, (i, d) in enumerate(zip(ids, dims)):
                 signs = np.random.default_rng([seed, 104729, i]).choice([-1.0, 1.0], size=d)
                 self.amp[r, :d, 0] = spec.amplitude * signs
@@ -200,13 +201,13 @@ class Disturbance:
         continuous run) the held kinds take the tick that contains t."""
         out = np.empty(self.amp.shape[:2])
         if self.kind == "sines":
-            kernels.disturbance(self.amp, self.freq, self.phase, float(t), out)
+            kernels.plant.disturbance(self.amp, self.freq, self.phase, float(t), out)
             return out
         N, n = out.shape
         U = np.zeros((N, n)) if U is None else np.ascontiguousarray(U, dtype=float)
         G = np.zeros((N, n, n)) if G is None else np.ascontiguousarray(G, dtype=float)
         t_k = self.tick * math.floor(t / self.tick + 1e-9)
-        kernels.disturbance_field(self.amp, self.freq, self.phase, float(t), t_k, U, G, out,
+        kernels.plant.disturbance_field(self.amp, self.freq, self.phase, float(t), t_k, U, G, out,
                                   False, np.zeros((0, n)), np.zeros(0), np.zeros(0),
                                   np.zeros(0, np.int64))
         return out

@@ -100,8 +100,8 @@ def margins(result: sim.RunResult, design: Design) -> Margins:
         k, c = np.unravel_index(np.nanargmin(edge), edge.shape)
         e_least, e_at = float(edge[k, c]), f"phi_{result.task_agents[c]} at t={times[k]:.4f} s"
     if result.fine_e_min.size:
-        from .physics import WorldPhysics
-        owners = [inst.task.agent for inst in WorldPhysics(design).bank.instances]
+        from .physics import Plant
+        owners = [inst.task.agent for inst in Plant(design).bank.instances]
         onboard = np.minimum(1.0 + result.fine_e_min, -result.fine_e_max)
         q = int(np.argmin(onboard))
         if onboard[q] < e_least:

@@ -119,7 +119,7 @@ def observer_step(own: np.ndarray, xi: np.ndarray, degree, rho_next, dt: float
     rows = np.ascontiguousarray(own.reshape(-1, own.shape[-1]))
     m = rows.shape[0]
     new, e_next = np.empty(rows.shape), np.empty(rows.shape)
-    kernels.observer_step(rows, np.ascontiguousarray(xi, dtype=float).reshape(rows.shape),
+    kernels.observer.observer_step(rows, np.ascontiguousarray(xi, dtype=float).reshape(rows.shape),
                           _per_row(degree, m), _per_row(rho_next, m), float(dt), new, e_next)
     return new.reshape(own.shape), e_next.reshape(own.shape)
 
@@ -174,7 +174,7 @@ def observer_update(own: np.ndarray, sources: list, starts, rho_next: np.ndarray
     own = np.ascontiguousarray(own, dtype=float)
     m, n = own.shape
     new, xi = np.empty((m, n)), np.empty((m, n))
-    kernels.observer_tick(own, np.array(sources, dtype=float).reshape(-1, n),
+    kernels.observer.observer_tick(own, np.array(sources, dtype=float).reshape(-1, n),
                           np.asarray(starts, dtype=np.int64), _per_row(rho_next, m), float(dt),
                           _per_row(0.0 if slope is None else slope, m), new, xi)
     return new, xi
@@ -290,7 +290,7 @@ class FunnelBank:
         self.kernel_args = self._pack()
 
     def _pack(self) -> tuple:
-        """The bank as per-predicate arrays, segmented, for ``kernels.funnel_evaluate``."""
+        """The bank as per-predicate arrays, segmented, for ``kernels.funnels.funnel_evaluate``."""
         p = self.n_pred
         is_norm = np.zeros(p, np.bool_)
         is_norm[self.norm_pred] = True
@@ -345,14 +345,14 @@ class FunnelBank:
         """rho^psi of each instance in the exact (min) semantics, shape (n_inst,)."""
         out = np.empty(self.n_inst)
         # The ignore: mypy gives a *-spread of unknown length every parameter left.
-        kernels.exact_robustness(  # type: ignore[call-arg]
+        kernels.funnels.exact_robustness(
             np.ascontiguousarray(S, dtype=float), *self.kernel_args, out)
         return out
 
     def evaluate(self, S: np.ndarray, t: float):
         """Evaluate every instance at sources ``S`` (shape (R, n)) and time ``t``.
 
-        The loops are ``kernels.funnel_evaluate`` (the tests hold it to ``stl``'s smooth
+        The loops are ``kernels.funnels.funnel_evaluate`` (the tests hold it to ``stl``'s smooth
         robustness, to ``Design.Gamma_bar`` and to finite differences);
         ``predicate_values`` and ``_smooth_min`` are its first two steps as array
         expressions, for the design's searches.
@@ -370,7 +370,7 @@ class FunnelBank:
         rho_bar, Gamma_bar, e = np.empty(self.n_inst), np.empty(self.n_inst), np.empty(self.n_inst)
         if self.n_inst:
             # The ignore: as in exact_robustness.
-            kernels.funnel_evaluate(  # type: ignore[call-arg]
+            kernels.funnels.funnel_evaluate(
                 np.ascontiguousarray(S, dtype=float), float(t), float(self.eta),
                 *self.kernel_args, terms, rho_bar, Gamma_bar, e)
         return terms, rho_bar, Gamma_bar, e
@@ -388,6 +388,6 @@ def control_input(g: np.ndarray, terms_sum: np.ndarray, u_max: float | None = No
     """
     g = np.ascontiguousarray(g, dtype=float)
     u = np.empty((1, g.shape[1]))
-    kernels.inputs_from_terms(g[None], np.ascontiguousarray(terms_sum, dtype=float)[None],
+    kernels.plant.inputs_from_terms(g[None], np.ascontiguousarray(terms_sum, dtype=float)[None],
                               np.zeros(1, np.int64), u_max or 0.0, u)
     return u[0]

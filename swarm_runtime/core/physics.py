@@ -18,9 +18,11 @@ How an input is held over a tick (``Scenario.hold``):
   the mate's by that estimation error, bounded by delta (eq. (12)).
 
 The integrator (``Scenario.integrator``) is adaptive, with error control, its step at most
-``Scenario.substep``: Runge-Kutta-Chebyshev by default (``kernels.advance_rkc``), stable
-where the loop is stiff (a funnel error near its edge, with real negative eigenvalues), or
-Dormand-Prince 5(4) (``kernels.advance``, which says why a fixed step is not enough).
+``Scenario.substep``, chosen by name from ``kernels.INTEGRATORS``: Runge-Kutta-Chebyshev by
+default (``kernels.rkc.advance_rkc``), stable where the loop is stiff (a funnel error near
+its edge, with real negative eigenvalues), or Dormand-Prince 5(4)
+(``kernels.dopri5.advance_dopri5``, which says why a fixed step is not enough). Both keep
+the contract of ``kernels.contract``.
 """
 
 from __future__ import annotations
@@ -33,9 +35,10 @@ from . import records
 from .records import Design
 from .dynamics import Disturbance, SwarmModel
 from . import kernels
+from .kernels import contract, plant
+from .kernels.contract import Status
 from .laws import FunnelBank, TaskInstance
 from .node import ControlMessage
-from .scenarios.scenario import INTEGRATORS
 
 
 @dataclass
@@ -47,11 +50,12 @@ class SubstepStats:
     e_max: np.ndarray
     times: np.ndarray
     rho_true: np.ndarray  # (substeps, tasks)
-    steps: np.ndarray     # integrator steps: accepted, rejected, failed (0 or 1), and
-                          # right-hand sides evaluated
+    counters: np.ndarray  # the integrator's, by ``kernels.contract.Counter``
+    status: Status        # how the integration ended: not OK, x(k+1) is the last state
+    message: str          # the status's (``kernels.contract.message``)
 
 
-class WorldPhysics:
+class Plant:
     """Swarm dynamics, disturbance and (for the onboard hold) every robot's local loop."""
 
     def __init__(self, design: Design, model: SwarmModel | None = None):
@@ -64,23 +68,22 @@ class WorldPhysics:
         self.tick = s.tick
         self.substeps = max(1, int(round(s.tick / s.substep)))
         self.hold_mode = s.hold
-        # The integrator's step size controller, carried from tick to tick (kernels.advance,
-        # kernels.advance_rkc; RKC also carries its power method's last direction).
+        # The integrator, by the scenario's name for it, and its state carried from tick to
+        # tick: the step size controller, RKC's power method's last direction.
         self.integrator = s.integrator
-        if self.integrator not in INTEGRATORS:
-            raise ValueError(f"integrator {self.integrator!r}: expected one of {INTEGRATORS}")
-        if self.integrator == "rkc":
-            self.step_control = np.zeros(kernels.RKC_CONTROL_SIZE)
-            self.direction = np.zeros((self.N, self.n))
-        else:
-            self.step_control = np.array([s.tick / self.substeps, 1e-4, 0.0])
+        if self.integrator not in kernels.INTEGRATORS:
+            raise ValueError(f"integrator {self.integrator!r}: expected one of "
+                             f"{tuple(kernels.INTEGRATORS)}")
+        self.advance_tick = kernels.INTEGRATORS[self.integrator]
+        self.integrator_state = contract.initial_state(self.N, self.n)
+        self.options = contract.Options()
         self.u_max = s.u_max
         # The speed premise of the design's certificates, measured at every right-hand
-        # side of the run (kernels.note_speeds): per robot, the speed they assume for it,
-        # and the run's record against it.
+        # side of the run (kernels.plant.note_speeds): per robot, the speed they assume for
+        # it, and the run's record against it.
         self.speed_limit = assumed_speeds(design, self.model.ids)
-        self.speed = np.zeros((self.N, kernels.SPEED_FIELDS))
-        kernels.clear_speeds(self.speed)
+        self.speed = np.zeros((self.N, plant.SPEED_FIELDS))
+        plant.clear_speeds(self.speed)
         self._build_onboard_bank()
 
     def _build_onboard_bank(self) -> None:
@@ -134,7 +137,7 @@ class WorldPhysics:
         terms, _, _, e = self.bank.evaluate(S, t)
         G = self.model.input_matrix(X)
         U = np.empty((self.N, self.n))
-        kernels.inputs_from_terms(G, terms, self.evaluator, self.u_max or 0.0, U)
+        plant.inputs_from_terms(G, terms, self.evaluator, self.u_max or 0.0, U)
         return U, e, G
 
     # --- one tick --------------------------------------------------------------------
@@ -143,12 +146,12 @@ class WorldPhysics:
         """Integrate from t_k to t_k + tick with the tick-k inputs; return x(k+1).
 
         ``silent``: robots whose input is zero over this tick (an agent lost, with the
-        world's "zero" policy for a missing input). The integration runs in
-        ``kernels.advance`` (adaptive, at most one substep per step); in ZOH mode the law
-        is still evaluated after every substep, with the tick-k view held, to monitor the
-        funnels between ticks (it does not act). ``stats.steps[2]`` is 1 when the
-        integrator could not follow the loop (its step underflowed): x(k+1) is then the
-        last state it reached, and the run must end there.
+        world's "zero" policy for a missing input). The integration runs in the scenario's
+        integrator (``kernels.INTEGRATORS``: adaptive, at most one substep per step); in ZOH
+        mode the law is still evaluated after every substep, with the tick-k view held, to
+        monitor the funnels between ticks (it does not act). ``stats.status`` is not OK
+        when the integrator could not follow the loop (its step underflowed): x(k+1) is
+        then the last state it reached, and the run must end there.
         """
         h = self.tick / self.substeps
         mute = np.zeros(self.N, np.bool_)
@@ -161,19 +164,21 @@ class WorldPhysics:
         e_min = np.full(self.bank.n_inst, np.inf)
         e_max = np.full(self.bank.n_inst, -np.inf)
         truth = np.zeros((self.substeps, len(self.task_agents)))
-        steps = np.zeros(4, np.int64)  # accepted, rejected, failed, right-hand sides
         m, w = self.model, self.disturbance
-        args = (np.ascontiguousarray(X, dtype=float), float(t_k), h, self.substeps,
-                self.hold_mode == "zoh", U, S, self.ramp_rows, start, slope, mute,
-                float(self.bank.eta), self.bank.kernel_args, self.evaluator, self.u_max or 0.0,
-                m.C, m.omni, m.gains, m.coupling_sign, m.coupling_epsilon, w.amp, w.freq,
-                w.phase, self.truth.kernel_args, e_min, e_max, truth, steps, self.step_control)
-        if self.integrator == "rkc":
-            X = kernels.advance_rkc(*args, self.direction, self.speed_limit, self.speed)
-        else:
-            X = kernels.advance(*args, self.speed_limit, self.speed)
+        law = contract.Law(self.hold_mode == "zoh", U, S, self.ramp_rows, start, slope, mute,
+                           float(self.bank.eta), self.bank.kernel_args, self.evaluator,
+                           float(self.u_max or 0.0))
+        plant_group = contract.Plant(m.C, m.omni, m.gains, float(m.coupling_sign),
+                                     float(m.coupling_epsilon), w.amp, w.freq, w.phase)
+        monitor = contract.Monitor(self.truth.kernel_args, e_min, e_max, truth,
+                                   self.speed_limit, self.speed)
+        carried = self.integrator_state
+        state = carried._replace(counters=np.zeros_like(carried.counters))  # this tick's
+        X, status = self.advance_tick(np.ascontiguousarray(X, dtype=float), float(t_k), h,
+                                      self.substeps, law, plant_group, monitor, state,
+                                      self.options)
         return X, SubstepStats(e_min, e_max, t_k + h * np.arange(1, self.substeps + 1), truth,
-                               steps)
+                               state.counters, status, contract.message(status, self.options))
 
     def _load_holds(self, t_k: float, controls: dict[int, ControlMessage]):
         """The source array of the onboard law, filled from every robot's tick-k hold."""

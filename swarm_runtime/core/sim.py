@@ -26,8 +26,9 @@ from .laws import FunnelBank, TaskInstance, transform, transform_jacobian
 from .node import AgentLaws, AgentState, initial_agent_state
 from .wire.protocol import Observation
 from .verdict import Certificate, EstimateVerdict, RunTiming, TaskVerdict, Verdict
-from . import kernels
-from .physics import WorldPhysics
+from .kernels import plant
+from .kernels.contract import Counter, Status
+from .physics import Plant
 
 
 @dataclass
@@ -59,7 +60,7 @@ class RunResult:
     fine_e_min: np.ndarray = field(default_factory=lambda: np.zeros(0))  # per onboard instance
     fine_e_max: np.ndarray = field(default_factory=lambda: np.zeros(0))
     # per robot: [peak speed, its time, the first time above speed_limit, the speed then]
-    # over every right-hand side of the run (kernels.note_speeds), shape (N, 4)
+    # over every right-hand side of the run (kernels.plant.note_speeds), shape (N, 4)
     speed: np.ndarray = field(default_factory=lambda: np.zeros((0, 4)))
     speed_limit: np.ndarray = field(default_factory=lambda: np.zeros(0))  # (N,) [m/s]
     wall_time: float = 0.0
@@ -81,12 +82,12 @@ def run_lockstep(design: Design, horizon: float | None = None, tick: float | Non
                  integrator: str | None = None) -> RunResult:
     """Run the sampled-data lockstep scheme in one process; optional timing overrides.
 
-    The world side is ``LockstepWorld`` and the agents are ``node.AgentLaws``: the same
+    The world side is ``LockstepLoop`` and the agents are ``node.AgentLaws``: the same
     objects the world and agent processes run, with the network replaced by dicts.
     """
     design = with_timing(design, horizon=horizon, tick=tick, substep=substep, hold=hold,
                          integrator=integrator)
-    world = LockstepWorld(design)
+    world = LockstepLoop(design)
     ids = world.model.ids
     laws = {i: AgentLaws(design, i, world.model) for i in ids}
     states: dict[int, AgentState] = {i: initial_agent_state(design, i) for i in ids}
@@ -115,7 +116,7 @@ def with_timing(design: Design, **changes) -> Design:
     return replace(design, scenario=design.scenario.replace(**changes))
 
 
-class LockstepWorld:
+class LockstepLoop:
     """The world's side of a lockstep run: observations out, inputs in, physics, record.
 
     Used as it is by the in-process reference (``run_lockstep``) and by the world process.
@@ -128,7 +129,7 @@ class LockstepWorld:
         self.design = design
         self.started = time.perf_counter()
         self.model = SwarmModel.build(s.agents, s.coupling)
-        self.physics = WorldPhysics(design, self.model)
+        self.physics = Plant(design, self.model)
         comm = s.comm_graph()
         self.neighbours = {i: tuple(sorted(comm.neighbors(i))) for i in self.model.ids}
         self.K = int(round(s.horizon / s.tick))
@@ -145,8 +146,8 @@ class LockstepWorld:
         self.fine_times: list[np.ndarray] = []
         self.fine_rho: list[np.ndarray] = []
         self.e_min = np.full(self.physics.bank.n_inst, np.inf)
-        # the world integrator's accepted and rejected steps, and its right-hand sides
-        self.steps = np.zeros(3, np.int64)
+        # the world integrator's counters over the run (kernels.contract.Counter)
+        self.steps = np.zeros(len(Counter), np.int64)
         self.e_max = np.full(self.physics.bank.n_inst, -np.inf)
         self.k = 0
         self.status, self.message = 0, ""
@@ -168,7 +169,7 @@ class LockstepWorld:
     def step(self, controls: dict, silent=()) -> bool:
         """Record tick k from the agents' inputs and diagnostics, then advance to k+1.
 
-        ``silent``: agents whose robot gets zero input this tick (``WorldPhysics.advance``).
+        ``silent``: agents whose robot gets zero input this tick (``physics.Plant.advance``).
         """
         k, rec = self.k, self.rec
         for i, ctrl in controls.items():
@@ -187,11 +188,10 @@ class LockstepWorld:
         self.fine_rho.append(stats.rho_true)
         np.minimum(self.e_min, stats.e_min, out=self.e_min)
         np.maximum(self.e_max, stats.e_max, out=self.e_max)
-        self.steps += stats.steps[[0, 1, 3]]
-        if stats.steps[2]:
+        self.steps += stats.counters
+        if stats.status != Status.OK:
             self.stop(3, f"the world's integrator could not follow the loop in the tick from "
-                         f"t={self.t:.4f} s (its step fell below {kernels.MIN_STEP:g} s): the "
-                         "closed loop blew up")
+                         f"t={self.t:.4f} s ({stats.message}): the closed loop blew up")
             return False
         self.k = k + 1
         rec.X[self.k] = self.X
@@ -217,9 +217,9 @@ class LockstepWorld:
         result.speed = self.physics.speed.copy()
         result.speed_limit = self.physics.speed_limit
         result.wall_time = time.perf_counter() - self.started
-        result.counters["integrator_steps"] = int(self.steps[0])
-        result.counters["integrator_rejected"] = int(self.steps[1])
-        result.counters["integrator_rhs"] = int(self.steps[2])
+        result.counters["integrator_steps"] = int(self.steps[Counter.ACCEPTED])
+        result.counters["integrator_rejected"] = int(self.steps[Counter.REJECTED])
+        result.counters["integrator_rhs"] = int(self.steps[Counter.RHS])
         _count(result, self.design)
         return result
 
@@ -296,7 +296,7 @@ class ContinuousLoop:
         s = design.scenario
         self.design = design
         self.model = SwarmModel.build(s.agents, s.coupling)
-        self.world = WorldPhysics(design, self.model)
+        self.world = Plant(design, self.model)
         self.N, self.n = len(self.model.ids), self.model.n
         comm = s.comm_graph()
         self.pairs = sorted(design.bounds)
@@ -367,7 +367,7 @@ class ContinuousLoop:
         U = -np.einsum("kba,kb->ka", self.model.input_matrix(X), total)
         X_dot = self.world.rates(t, X, U)
         # Every evaluation the solver makes, its Newton iterates and Jacobian probes too.
-        kernels.note_speeds(X_dot, self.model.omni, float(t), self.world.speed_limit,
+        plant.note_speeds(X_dot, self.model.omni, float(t), self.world.speed_limit,
                             self.world.speed)
         return np.concatenate([X_dot.ravel(), E_dot.ravel()])
 

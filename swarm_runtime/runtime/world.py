@@ -193,7 +193,7 @@ class WorldProcess:
                  reserved: Reservation | None = None):
         self.design, self.keys, self.args = d, keys, args
         self.reserved = reserved  # the results' space, kept free until they are written
-        self.world = sim.LockstepWorld(d)
+        self.world = sim.LockstepLoop(d)
         self.ids = self.world.model.ids
         self.inbox = Inbox(session)
         self.control_keys = {i: keys.control(i) for i in self.ids}
@@ -274,7 +274,7 @@ class WorldProcess:
         self.heartbeat.longest = 0.0  # a start-up on a crowded machine is not a freeze
         cpu_start = (time.process_time(), time.thread_time())
         last_progress = started
-        physics_cpu = 0.0  # main-thread CPU seconds in LockstepWorld.step
+        physics_cpu = 0.0  # main-thread CPU seconds in LockstepLoop.step
         while True:
             k = self.world.k
             if self.stop_requested:

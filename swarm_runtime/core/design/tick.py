@@ -111,7 +111,7 @@ SEARCH_TICKS = 200_000  # the least tick searched is horizon / this (refused bel
 
 @dataclass(frozen=True)
 class ObserverRows:
-    """Every component of every estimate, as the rows ``kernels.observer_levels`` walks.
+    """Every component of every estimate, as the rows ``kernels.observer.observer_levels`` walks.
 
     Row q is component ``component[q]`` of the estimate of ``target[q]`` by
     ``estimator[q]``: its rho(t) (``v0``, ``vinf``, ``lam``) and delta(t) (``dv0``,
@@ -325,7 +325,7 @@ def observer_levels(rows: ObserverRows, tick: float, horizon: float,
                     stop: float = math.inf) -> ObserverLevels:
     """The sampled observer's box bound over [0, horizon] at ``tick`` (docs/tick.md).
 
-    If |xi_q(0)| <= a0_q rho_q(0) for every row, ``kernels.observer_levels`` bounds
+    If |xi_q(0)| <= a0_q rho_q(0) for every row, ``kernels.observer.observer_levels`` bounds
     |xi_q(k)| / rho_q(t_k) by a_q(k) at every tick: each step of the bound is the worst
     case of one backward-Euler step of eq. (18) with every estimator's own and peers'
     moves exact and the target's move at most speed * tick. The step is monotone in the
@@ -337,7 +337,7 @@ def observer_levels(rows: ObserverRows, tick: float, horizon: float,
         return ObserverLevels(tick, -math.inf, 0.0, -1, -math.inf, 0.0, -1)
     ticks = max(1, math.ceil(horizon / tick - 1e-9))
     out = np.empty(6)
-    kernels.observer_levels(rows.v0, rows.vinf, rows.lam, rows.degree, rows.slope,
+    kernels.observer.observer_levels(rows.v0, rows.vinf, rows.lam, rows.degree, rows.slope,
                             rows.peer_ptr,
                             rows.peer_idx, rows.h, rows.speed, rows.a0.copy(), float(tick),
                             ticks, rows.dv0, rows.dvinf, rows.dlam, rows.inv_ptr,

@@ -223,7 +223,7 @@ class DisturbanceSpec:
                 f"{self.min_frequency}, {self.max_frequency}", "min_frequency")
 
 
-INTEGRATORS = ("dopri5", "rkc")  # the world's integrators (physics.WorldPhysics)
+INTEGRATORS = ("dopri5", "rkc")  # the world's integrators (kernels.INTEGRATORS)
 OLDER_INTEGRATOR = "dopri5"  # the one runs of older versions had (their files name none)
 
 
@@ -568,6 +568,16 @@ def validate(s: Scenario) -> None:
     need = graphs.minimal_k(comm, tasks)
     if k < need:
         raise ScenarioError(f"k={k} is too small: Corollary 1 needs k >= {need}", "k")
+    coupling = s.coupling
+    if not (math.isfinite(coupling.epsilon) and coupling.epsilon > 0):
+        raise ScenarioError(f"must be a finite number > 0 [m] (at 0, f_i is 0/0 where two "
+                            f"robots meet), got {coupling.epsilon}", "coupling.epsilon")
+    gains = [("coupling.gain", coupling.gain), ("coupling.sign", coupling.sign)]
+    gains += [(f"agents[{n}].coupling_gain", a.coupling_gain) for n, a in enumerate(s.agents)
+              if a.coupling_gain is not None]
+    for name, value in gains:
+        if not math.isfinite(value):
+            raise ScenarioError(f"must be a finite number, got {value}", name)
     if not (math.isfinite(s.design.reader_head) and s.design.reader_head >= 0):
         raise ScenarioError(f"must be a finite number >= 0, got {s.design.reader_head}",
                             "design.reader_head")
