@@ -11,6 +11,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from swarm_runtime.core.errors import ScenarioError
 from swarm_runtime.core import sim, stl
 
 
@@ -270,7 +271,7 @@ def test_rkc_estimates_the_spectral_radius_of_the_stiff_loop():
 
 
 def test_an_integrator_the_world_does_not_have_is_refused(paper_design):
-    with pytest.raises(ValueError, match="integrator 'RKC': expected one of"):
+    with pytest.raises(ScenarioError, match="integrator: expected one of .*got 'RKC'"):
         sim.run_lockstep(paper_design, integrator="RKC", horizon=0.1)
 
 

@@ -192,7 +192,7 @@ def print_status(report: dict) -> None:
 def cmd_status(args) -> int:
     from ..core.wire import protocol
     from ..runtime.transport import ConnectError, Connection, close_quietly
-    protocol.Keys(args.run)  # a run id that cannot be a key chunk: a ValueError, exit 2
+    protocol.Keys(args.run)  # a run id that cannot be a key chunk: a FlagError, exit 2
     address = locate_run(args)
     try:
         session = Connection("client", (address.endpoint,), run=args.run,

@@ -33,6 +33,7 @@ import numpy as np
 
 from . import records
 from .records import Design
+from .errors import ScenarioError
 from .dynamics import Disturbance, SwarmModel
 from . import kernels
 from .kernels import contract, plant
@@ -72,8 +73,8 @@ class Plant:
         # tick: the step size controller, RKC's power method's last direction.
         self.integrator = s.integrator
         if self.integrator not in kernels.INTEGRATORS:
-            raise ValueError(f"integrator {self.integrator!r}: expected one of "
-                             f"{tuple(kernels.INTEGRATORS)}")
+            raise ScenarioError(f"expected one of {tuple(kernels.INTEGRATORS)}, got "
+                                f"{self.integrator!r}", "integrator")
         self.advance_tick = kernels.INTEGRATORS[self.integrator]
         self.integrator_state = contract.initial_state(self.N, self.n)
         self.options = contract.Options()

@@ -23,7 +23,7 @@ from typing import Any
 
 import zenoh
 
-from ..core.errors import SwarmError
+from ..core.errors import FlagError, SwarmError
 from .flags import ENV_LEASE, LEASE, add_lease_flag, add_scheduling_flag, add_timing_flags, \
     check_scheduling, lease_from
 from .flags import timing_overrides  # noqa: F401 - for the processes
@@ -124,10 +124,10 @@ class Connection:
         if self.secure:
             from . import security
             if self.mode == "peer":
-                raise ValueError("--secure needs --mode client or router: the access rules "
+                raise FlagError("--secure needs --mode client or router: the access rules "
                                  "are enforced where every link ends, at a router")
             if self.mode == "router" and connect:
-                raise ValueError("--secure with --mode router and --connect: a secure run has "
+                raise FlagError("--secure with --mode router and --connect: a secure run has "
                                  "one router, where every link ends; connect to it with "
                                  "--mode client")
             connect = [security.require_tls(e) for e in connect]
@@ -185,14 +185,14 @@ def share_the_cores(policy: str) -> None:
 
 
 def check_endpoint(text: str) -> str:
-    """A zenoh endpoint such as tcp/127.0.0.1:7447; raise ValueError naming the problem."""
+    """A zenoh endpoint such as tcp/127.0.0.1:7447; a FlagError naming the problem."""
     proto, sep, address = text.partition("/")
     if not sep or proto not in ("tcp", "udp", "tls", "quic", "unixsock-stream", "ws"):
-        raise ValueError(f"endpoint {text!r} must look like tcp/HOST:PORT")
+        raise FlagError(f"endpoint {text!r} must look like tcp/HOST:PORT")
     if proto in ("tcp", "udp", "tls", "quic", "ws"):
         host, colon, port = address.rpartition(":")
         if not colon or not host or not port.isdigit() or not 0 < int(port) < 65536:
-            raise ValueError(f"endpoint {text!r} needs HOST:PORT with a port in 1..65535")
+            raise FlagError(f"endpoint {text!r} needs HOST:PORT with a port in 1..65535")
     return text
 
 

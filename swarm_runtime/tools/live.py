@@ -204,7 +204,7 @@ def check_reachable(url: str | None, timeout: float = CONNECT_TIMEOUT) -> str:
     url = url or viewer_url(SERVE_PORT)
     try:
         host, port = rerun_address(url)
-    except ValueError as exc:
+    except FlagError as exc:
         raise ViewerError(str(exc)) from None
     if not listening(host, port, timeout):
         raise ViewerError(f"no Rerun viewer at {url}: nothing answered on {host}:{port} "

@@ -9,6 +9,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from ..errors import FlagError
+
 
 @dataclass(frozen=True)
 class Keys:
@@ -18,7 +20,7 @@ class Keys:
 
     def __post_init__(self):
         if not self.run or any(c in self.run for c in "/*$#?") or self.run != self.run.strip():
-            raise ValueError(f"run id {self.run!r} must be a non-empty key chunk "
+            raise FlagError(f"run id {self.run!r} must be a non-empty key chunk "
                              "(no '/', '*', '$', '#', '?' or surrounding spaces)")
 
     @property
