@@ -9,7 +9,7 @@ STAMP := $(VENV)/.installed
 .PHONY: demo test lint test-ci test-containers test-all test-slow bench clean
 
 # swarm warm compiles the kernels into numba's cache once, here: otherwise the first run
-# after an install compiles them at its start-up (README.md has the figures).
+# after an install compiles them at its start-up (docs/bench.md has the figures).
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
