@@ -18,7 +18,7 @@ import pytest
 from hypothesis import settings
 from hypothesis import strategies as st
 
-from swarm_runtime.core.wire import protocol
+from swarm_runtime.core.wire import codec, protocol
 from swarm_runtime.core.wire.protocol import (AgentReport, ControlMessage, Diagnostics,
                                               FaultCommand, FaultEvent, Hold, Membership,
                                               NeighbourMessage, Observation, Recorded,
@@ -99,7 +99,7 @@ def rogue_payloads(run: str) -> list[tuple[str, bytes]]:
     payloads = [bytes(rng.integers(0, 256, size=int(n), dtype=np.uint8))
                 for n in rng.integers(0, 200, size=10)]
     payloads += [valid[:n] for n in (0, 5, len(valid) // 2, len(valid) - 1)]  # truncated
-    payloads += [valid[:2] + bytes([protocol.VERSION + 1]) + valid[3:]]          # a future version
+    payloads += [valid[:2] + bytes([codec.VERSION + 1]) + valid[3:]]          # a future version
     payloads += [protocol.Stop(3, "not from the world", False).encode()[:3] + b"\x07"]
     out = []
     for p in payloads:

@@ -129,9 +129,9 @@ def test_no_module_imports_itself_through_others():
 
 def test_the_import_graph_sees_a_deferred_import():
     """The graph above reads imports inside functions: laws' FunnelBank, which
-    feasibility imports, and a deferred one of the cli."""
+    joint imports, and a deferred one of the cli."""
     graph = import_graph()
-    assert "swarm_runtime.core.laws" in graph["swarm_runtime.core.design.feasibility"]
+    assert "swarm_runtime.core.laws" in graph["swarm_runtime.core.design.joint"]
     assert "swarm_runtime.runtime.certs" in graph["swarm_runtime.cli.commands"]
 
 
@@ -166,7 +166,7 @@ def core_files() -> list[Path]:
 
 def upward(module: str, imported: set[str]) -> list[str]:
     """The modules of ``imported`` in a core group above ``module``'s."""
-    own = core_group(module)
+    own = core_group(module) or 0  # (a module outside the core is in none)
     return sorted(name for name in imported
                   if (level := core_group(name)) is not None and level > own)
 

@@ -25,7 +25,7 @@ import pytest
 from swarm_runtime.core.scenarios import scenario
 from swarm_runtime.core import sim
 from swarm_runtime.runtime import design_file
-from swarm_runtime.runtime.world import results_size, write_results
+from swarm_runtime.runtime.results import results_size, write_results
 from swarm_runtime.tools.recording import read_recording, recording_size
 
 from conftest import PAPER16_PATH as PAPER16  # noqa: E402 - the shared paths

@@ -402,7 +402,8 @@ def test_pace_holds_the_run_to_real_time_and_a_bad_pace_is_named(tmp_path, monke
     world = process_commands(RING4, (1, 2), "r", 7447, tmp_path, 10.0)["world"]
     assert world[world.index("--pace") + 1] == "max"
     # $SWARM_PACE (the compose file's): "max" is as fast as it goes, a word is an error.
-    from swarm_runtime.runtime.world import build_parser, pace_from
+    from swarm_runtime.runtime.flags import pace_from
+    from swarm_runtime.runtime.world import build_parser
     for value, want in (("max", None), ("0.5", 0.5)):
         monkeypatch.setenv("SWARM_PACE", value)
         assert pace_from(build_parser().parse_args(["--scenario", RING4]).pace) == want

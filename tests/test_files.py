@@ -47,7 +47,7 @@ def test_the_world_says_which_result_it_could_not_write(paper, small_disk, disk)
     verdict fits and result.npz does not; read-only, neither is written. Either way the
     world names the directory and the error and says what was kept, and leaves no file
     that looks whole."""
-    from swarm_runtime.runtime.world import write_results
+    from swarm_runtime.runtime.results import write_results
     _, d = paper
     result = sim.run_lockstep(d, horizon=0.5)
     arrays = (result.X, result.X_hat, result.xi, result.U, result.rho_hat, result.e_task)

@@ -12,7 +12,7 @@ import pytest
 
 from swarm_runtime import cli
 from swarm_runtime.core import design, stl
-from swarm_runtime.core.design import feasibility
+from swarm_runtime.core.design import joint
 from swarm_runtime.core.scenarios import generate, scenario
 from swarm_runtime.core.errors import ScenarioError
 
@@ -86,7 +86,7 @@ def test_the_tasks_have_a_joint_solution():
         margins = {(i, n): 0.0 for i, phi in formulas.items()
                    for n in range(len(stl.predicates_of(phi)))}
         x0 = {a.id: np.asarray(a.x0) for a in loaded.agents}
-        value, _, _ = feasibility.joint_feasibility(formulas, margins, x0,
+        value, _, _ = joint.joint_feasibility(formulas, margins, x0,
                                                     {a.id: 3 for a in loaded.agents})
         assert value > 0, (layout, kind, seed)
 

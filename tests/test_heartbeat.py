@@ -11,7 +11,7 @@ import time
 import numba
 
 from swarm_runtime.core import kernels
-from swarm_runtime.runtime.world import Heartbeat
+from swarm_runtime.runtime.heartbeat import Heartbeat
 
 LEASE = 1.0  # [s] the lease of these heartbeats
 
@@ -44,7 +44,7 @@ def test_a_stopped_process_reports_the_length_of_its_freeze():
     child = subprocess.Popen(
         [sys.executable, "-c",
          "import sys, time\n"
-         "from swarm_runtime.runtime.world import Heartbeat\n"
+         "from swarm_runtime.runtime.heartbeat import Heartbeat\n"
          f"beat = Heartbeat({LEASE})\n"
          "print('ready', flush=True)\n"
          "sys.stdin.readline()\n"

@@ -17,6 +17,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from helpers import FakeSession, rogue_payloads, running_swarm, world_up_then_stop
+from swarm_runtime.core.errors import ProtocolError
 from swarm_runtime.core import design as designs
 from swarm_runtime.runtime import launcher
 from swarm_runtime.core.wire import protocol
@@ -25,7 +26,8 @@ from swarm_runtime.core.faults import event_order, fault_events
 from swarm_runtime.runtime.transport import lockstep_publisher, open_session
 from swarm_runtime.core.verdict import Verdict
 from swarm_runtime.tools.analyze import analyze
-from swarm_runtime.runtime.world import RECORDER_WINDOW, REJOIN_AHEAD
+from swarm_runtime.runtime.membership import REJOIN_AHEAD
+from swarm_runtime.runtime.world import RECORDER_WINDOW
 from swarm_runtime.tools.recording import read_recording
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -269,7 +271,7 @@ def test_an_agent_counts_and_drops_whatever_a_rogue_sends(offline_agent, data):
     agent.handle(key, payload)  # must not raise
     try:
         protocol.decode(payload)
-    except protocol.ProtocolError:
+    except ProtocolError:
         assert agent.rejected == before + 1
     assert agent.stop is stop  # garbage never ends the run
 

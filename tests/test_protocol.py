@@ -18,12 +18,12 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from helpers import EXAMPLE_IDS, EXAMPLES, INT32_MIN, STRATEGIES, any_message, bits_of, vec
+from swarm_runtime.core.wire import codec, protocol
 from swarm_runtime.core.wire import protocol
-from swarm_runtime.core.wire.protocol import (BATCH, HEADER, MAX_DIM, MAX_ENTRIES, MAX_TEXT,
-                                              WORLD, AgentReport, ControlMessage, Diagnostics,
-                                              Hold, NeighbourMessage, Observation,
-                                              ProtocolError, Stop, decode)
+from swarm_runtime.core.errors import ProtocolError
+from swarm_runtime.core.wire.codec import BATCH, HEADER, MAX_DIM, MAX_ENTRIES, MAX_TEXT
+from swarm_runtime.core.wire.protocol import (WORLD, AgentReport, ControlMessage, Diagnostics,
+                                              Hold, NeighbourMessage, Observation, Stop, decode)
 
 
 # --- comparison --------------------------------------------------------------------
@@ -258,7 +258,7 @@ def test_a_long_map_travels_as_one_record_array_with_the_loops_bytes(monkeypatch
     messages = [NeighbourMessage(4, 9, vectors, vectors, vectors),
                 ControlMessage(4, 9, vec(1.0, 2.0), hold, Diagnostics(vectors, vectors))]
     fast = [m.encode() for m in messages]
-    monkeypatch.setattr(protocol, "BATCH", 10**9)
+    monkeypatch.setattr(codec, "BATCH", 10**9)
     assert [m.encode() for m in messages] == fast
     slow = [decode(data) for data in fast]
     monkeypatch.undo()

@@ -12,8 +12,9 @@ from hypothesis import strategies as st
 
 from helpers import EXAMPLE_IDS, EXAMPLES, KNOWN_TYPES, any_message, ids, ticks
 from swarm_runtime.core.wire import protocol
-from swarm_runtime.core.wire.protocol import (HEADER, MAGIC, MAX_DIM, MAX_ENTRIES, MAX_TEXT,
-                                              VERSION, WORLD, ProtocolError, Recorded, decode)
+from swarm_runtime.core.errors import ProtocolError
+from swarm_runtime.core.wire.codec import HEADER, MAGIC, MAX_DIM, MAX_ENTRIES, MAX_TEXT, VERSION
+from swarm_runtime.core.wire.protocol import WORLD, Recorded, decode
 
 # decode must raise ProtocolError, and nothing else, on anything that is not a message
 # of the protocol: arbitrary bytes, truncations, bit flips, foreign headers, trailing

@@ -101,7 +101,7 @@ def test_bench_of_a_list_prints_one_row_per_swarm_and_leaves_no_process(tmp_path
 
 
 def test_the_curves_large_swarms_take_a_horizon_that_falls_as_one_over_n_squared():
-    from swarm_runtime.cli.commands import CURVE_FULL_HORIZON_UP_TO, curve_short_horizon
+    from swarm_runtime.cli.bench import CURVE_FULL_HORIZON_UP_TO, curve_short_horizon
     assert CURVE_FULL_HORIZON_UP_TO == 64
     assert [curve_short_horizon(n) for n in (128, 256, 512)] == [1.0, 0.25, 0.062]
     assert curve_short_horizon(100) == 1.6  # two significant digits

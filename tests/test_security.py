@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from swarm_runtime.core.errors import ProtocolError
 from swarm_runtime.core.errors import FlagError
 from cryptography import x509
 from cryptography.x509.oid import NameOID
@@ -253,7 +254,7 @@ def _tls_only(certs: Path, name: str) -> dict:
 def _malformed(payload: bytes) -> bool:
     try:
         protocol.decode(payload)
-    except protocol.ProtocolError:
+    except ProtocolError:
         return True
     return False
 

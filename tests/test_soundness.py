@@ -20,7 +20,7 @@ import pytest
 from swarm_runtime import cli
 from swarm_runtime.core.errors import EXIT_NOT_CERTIFIED
 from swarm_runtime.core import design as designs
-from swarm_runtime.core.design import augment, checks, feasibility
+from swarm_runtime.core.design import augment, checks, feasibility, reach
 from swarm_runtime.core.scenarios import generate, scenario
 from swarm_runtime.core import records, sim, stl
 
@@ -217,8 +217,8 @@ def test_agent_disks_follow_the_funnels():
     drifts at the disturbance and coupling speed; the speed assumption caps both."""
     d = designs.design(scenario.loads(STEP_C), verify=False)
     t = 4.5
-    disks = feasibility.agent_disks(d, t)
-    L, _ = feasibility.lower_edge(d, 4, t)
+    disks = reach.agent_disks(d, t)
+    L, _ = reach.lower_edge(d, 4, t)
     (goal,) = d.tasks[4].conjuncts  # narrowed for phi_1 (next test)
     assert disks[4].centre == goal.predicate.offset
     assert disks[4].radius == pytest.approx(min(np.sqrt(goal.predicate.bound - L),
@@ -250,15 +250,15 @@ def test_the_disk_of_two_disks_holds_their_intersection():
     """An agent in two disks at once is in the disk ``lens_disk`` gives: sampled points
     of the intersection all lie in it, and it is no larger than either disk. Two unit
     disks 1.2 apart meet in a lens whose chord is 1.6 long: the disk on it has radius 0.8."""
-    Disk = feasibility.Disk
-    lens = feasibility.lens_disk(Disk((0.0, 0.0), 1.0, False), Disk((1.2, 0.0), 1.0, True))
+    Disk = reach.Disk
+    lens = reach.lens_disk(Disk((0.0, 0.0), 1.0, False), Disk((1.2, 0.0), 1.0, True))
     assert lens.centre == pytest.approx((0.6, 0.0)) and lens.radius == pytest.approx(0.8)
     assert lens.absolute
     rng = np.random.default_rng(5)
     for _ in range(300):
         a = Disk(tuple(rng.normal(size=2)), float(rng.uniform(0.1, 2.0)))
         b = Disk(tuple(rng.normal(size=2)), float(rng.uniform(0.1, 2.0)))
-        lens = feasibility.lens_disk(a, b)
+        lens = reach.lens_disk(a, b)
         assert lens.radius <= min(a.radius, b.radius) + 1e-12
         points = rng.uniform(-4.0, 4.0, size=(4000, 2))
         both = ((np.linalg.norm(points - a.centre, axis=1) <= a.radius)
@@ -276,7 +276,7 @@ def test_a_worst_case_between_the_points_on_the_circle_is_found():
     s = scenario.loads(generate.random_scenario(16, seed=30, tasks="paper"))
     d = designs.design(s, verify=False)
     assert not d.lowered
-    disks = feasibility.agent_disks(d, 5.0)
+    disks = reach.agent_disks(d, 5.0)
     assert disks[8].absolute and disks[14].absolute
     m = feasibility.cluster_margin(d, (7, 11), 5.0, disks)
     assert m.margin < -0.5 and m.binding == 11
@@ -357,14 +357,14 @@ def test_step_c_searches_formation_members_over_their_disks():
     caveat). Where the worst case fails and only the best place holds, the design is
     on a caveat that gives the shortfall (``test_a_caveat_is_not_a_certificate``)."""
     s, d = _design("paper", 4, 84)
-    disk = feasibility.agent_disks(d, 5.0)[3]
+    disk = reach.agent_disks(d, 5.0)[3]
     assert not disk.absolute and disk.radius > 5
     (c,) = [c for c in d.checks if c.subject == "cluster {2}"]
     assert c.ok and not c.caveat
     # Step C rests on no caveat; what keeps the design from a certificate is the gradient
     # half of Assumption 9 (i), not shown for a task with a goal and a partner.
     assert d.ok and all(c.condition == checks.STATIONARY for c in d.caveats())
-    m = feasibility.cluster_margin(d, (2,), 5.0, feasibility.agent_disks(d, 5.0))
+    m = feasibility.cluster_margin(d, (2,), 5.0, reach.agent_disks(d, 5.0))
     assert m.formation == (3,) and not m.at_best
 
 
@@ -484,8 +484,8 @@ def test_a_taskless_agent_that_an_estimate_reads_is_anchored():
                                           * 4.0 + 1e-6)
     assert 4 in records.driven_agents(d)
     # Its disk is the anchor's now, not the drift's, and Step C holds for phi_1.
-    L, _ = feasibility.lower_edge(d, 4, 4.5)
-    assert feasibility.agent_disks(d, 4.5)[4].radius == pytest.approx(np.sqrt(radius ** 2 - L))
+    L, _ = reach.lower_edge(d, 4, 4.5)
+    assert reach.agent_disks(d, 4.5)[4].radius == pytest.approx(np.sqrt(radius ** 2 - L))
     assert d.ok, d.failures()
     # The user's tasks are untouched; the case study needs no anchor.
     assert d.tasks[1].formula == scenario.loads(DRIFT).formulas()[1]

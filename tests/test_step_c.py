@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from swarm_runtime.core import design as designs
-from swarm_runtime.core.design import checks, feasibility
+from swarm_runtime.core.design import checks, feasibility, reach
 from swarm_runtime.core.scenarios import scenario
 
 from conftest import ROOT
@@ -21,7 +21,7 @@ EARLY = DATA / "step-c-early-13.toml"
 
 
 def _margin_at(d, cluster, t):
-    return feasibility.cluster_margin(d, cluster, t, feasibility.agent_disks(d, t)).margin
+    return feasibility.cluster_margin(d, cluster, t, reach.agent_disks(d, t)).margin
 
 
 def _step_c(d, cluster):
@@ -36,7 +36,7 @@ def test_a_cell_bounds_every_time_inside_it(paper):
     _, d = paper
     cluster = (5, 9, 10, 11, 12, 13)
     a, b = 3.5, 4.0
-    cell = feasibility.cluster_margin(d, cluster, a, feasibility.agent_disks(d, a, b), until=b)
+    cell = feasibility.cluster_margin(d, cluster, a, reach.agent_disks(d, a, b), until=b)
     times = np.linspace(a, b, 5)
     assert all(cell.margin <= _margin_at(d, cluster, t) + 1e-9 for t in times)
 
@@ -58,10 +58,10 @@ def test_the_gamma_bounds_hold_between_their_ends(paper):
     _, d = paper
     for agent in (2, 10, 16):
         for a, b in ((0.0, 0.4), (1.0, 2.5), (3.9, 4.0)):
-            lo, hi = feasibility.conjunct_Gamma_range(d, agent, a, b)
+            lo, hi = reach.conjunct_Gamma_range(d, agent, a, b)
             G = d.Gamma(agent, np.linspace(a, b, 201))
             assert np.all(G.min(axis=1) >= lo - 1e-9) and np.all(G.max(axis=1) <= hi + 1e-9)
-        lo, hi = feasibility.Gamma_bar_range(d, agent, 5.0, np.inf)
+        lo, hi = reach.Gamma_bar_range(d, agent, 5.0, np.inf)
         G_bar = [d.Gamma_bar(agent, t) for t in (5.0, 8.0, 30.0, 1e4)]
         assert lo - 1e-9 <= min(G_bar) and max(G_bar) <= hi + 1e-9
 

@@ -1,5 +1,7 @@
 """What each ``swarm`` command does: ``cmd_NAME(args)`` returns the exit status, and the
-text it prints is shaped in ``report.py``."""
+text it prints is shaped in ``report.py``. The larger groups have modules of their own:
+``up.py`` (up, host), ``bench.py``, ``falsify.py``, ``status.py``, ``ros2.py`` (ros2,
+export); ``COMMANDS`` below maps every name to its function."""
 
 from __future__ import annotations
 
@@ -9,20 +11,20 @@ import sys
 import time
 from pathlib import Path
 
-from .started import STARTED_UNIX
+from ..core.errors import ProtocolError
 from ..core import jsonio
 from ..core.errors import (EXIT_BAD_INPUT, EXIT_CUT_SHORT, EXIT_FAILED, EXIT_NOT_CERTIFIED, EXIT_OK,
-                           FlagError, Interrupted, StopNow, SwarmError)
-from ..core.verdict import Verdict
+                           FlagError, SwarmError)
 from ..runtime.flags import timing_overrides
 from ..runtime.forking import MAINS
 from . import bundled
+from .bench import cmd_bench
 from .falsify import cmd_falsify
-from .report import (ReadingProgress, bench_figures, design_headline, graph_report,
-                     print_analysis, print_bench, print_design, print_graph, print_run,
-                     print_verdict)
+from .report import (ReadingProgress, design_headline, graph_report, print_analysis,
+                     print_design, print_graph, print_verdict)
 from .status import cmd_status
 from .ros2 import cmd_export, cmd_ros2
+from .up import check_port_free, cmd_up
 
 
 # --- graph ---------------------------------------------------------------------------
@@ -135,449 +137,6 @@ def cmd_sim(args) -> int:
     return v.exit_status
 
 
-def _check_port_free(port: int, flag: str, why: str) -> None:
-    """A loopback port for ``flag`` that nobody listens on; else an error naming it."""
-    import socket
-
-    from ..core.errors import ScenarioError
-    if not 0 < port < 65536:
-        raise ScenarioError(f"expected a port in 1..65535, got {port}", flag)
-    with socket.socket() as probe:
-        try:
-            probe.bind(("127.0.0.1", port))
-        except OSError as exc:
-            raise PortBusy(f"port {port} on 127.0.0.1 is not free ({exc.strerror}): "
-                           f"{why}", flag) from None
-
-
-class PortBusy(SwarmError):
-    """A port a flag names is taken (``_check_port_free``)."""
-
-    def __init__(self, message: str, flag: str):
-        super().__init__(f"{flag}: {message}")
-
-
-def _check_space(out: Path, d, record: bool) -> None:
-    """Room in ``out`` for the run's verdict and arrays (the world keeps it from tick 0:
-    world.results_size) and the design, else a SwarmError that says what is needed and
-    what is free; and a warning when the recording will not fit
-    (tools.recording.recording_size): it would break off mid-run, and the run go on
-    unrecorded."""
-    from ..runtime.files import free_bytes
-    from ..runtime.world import results_size
-    from ..tools import recorder
-    from ..tools.recording import recording_size, recording_tick_size
-    import pickle
-    free = free_bytes(out)
-    need = (results_size(d) + len(pickle.dumps(d)) + LOGS_SPACE
-            + (recorder.RESERVE if record else 0))
-    if free < need:
-        raise SwarmError(f"--out {out}: {free / 1e6:.2f} MB free, and the run's verdict and "
-                         f"arrays need {need / 1e6:.2f} MB: free some space or give another "
-                         "--out")
-    if record and free < need + (size := recording_size(d)):
-        s = d.scenario
-        fits = (free - need) / recording_tick_size(d) * s.tick
-        _tell(f"swarm up: warning: --out {out} has {free / 1e6:.2f} MB free, and the recording "
-              f"needs about {size / 1e6:.1f} MB: it will break off near t = {fits:.1f} s of "
-              f"{s.horizon:g} s, and the rest of the run go unrecorded (exit status 3; the "
-              "verdict is kept). --no-record runs it without one", sys.stderr)
-
-
-LOGS_SPACE = 64 * 1024  # [B] the processes' logs, about
-
-
-def _check_scheduling_variable() -> None:
-    """$SWARM_SCHEDULING, read by every process a launch starts: named here, not in a log."""
-    from ..runtime.flags import ENV_SCHEDULING, check_scheduling
-    check_scheduling(os.environ.get(ENV_SCHEDULING) or "batch")
-
-
-def agent_list(text: str | None, s, default_all: bool) -> tuple[int, ...]:
-    """``--agents 1-4,9``: the agents named, each one of the scenario's; a SwarmError
-    that names what is wrong."""
-    if text is None:
-        return tuple(s.agent_ids) if default_all else ()
-    chosen: list[int] = []
-    for part in text.split(","):
-        first, dash, last = part.strip().partition("-")
-        try:
-            ids = range(int(first), int(last) + 1) if dash else [int(first)]
-        except ValueError:
-            raise SwarmError(f"--agents {text!r}: expected ids and ranges such as 1-4,9, got "
-                             f"{part.strip()!r}") from None
-        chosen += [i for i in ids if i not in chosen]
-    unknown = [i for i in chosen if i not in s.agent_ids]
-    if unknown or not chosen:
-        raise SwarmError(f"--agents {text!r}: the scenario has agents {min(s.agent_ids)}-"
-                         f"{max(s.agent_ids)}" + (f"; no agent {unknown}" if unknown else ""))
-    return tuple(chosen)
-
-
-def run_net(args):
-    """Where this host's share sits (``launcher.Net``), from the flags of up and host."""
-    from ..runtime.launcher import Net
-    from ..runtime.transport import check_endpoint
-    world = args.command == "up" or args.world
-    try:
-        for e in [*args.listen, *args.connect]:
-            check_endpoint(e)
-    except ValueError as exc:
-        raise SwarmError(f"--listen/--connect: {exc}") from None
-    if not world and not args.connect:
-        raise SwarmError("swarm host without --world needs --connect ENDPOINT: the router on "
-                         "this host, or the hub's address")
-    if not world and args.listen:
-        raise SwarmError("--listen is where the world listens: give it with --world")
-    if args.zenoh_config:
-        from ..runtime.transport import config_from_file
-        config_from_file(args.zenoh_config)  # read here: a bad file is named before any start
-    return Net(world=world, listen=tuple(args.listen), connect=tuple(args.connect),
-               mode=args.mode, zenoh_config=args.zenoh_config, lease=args.lease)
-
-
-def cmd_up(args) -> int:
-    from ..runtime import design_file, launcher
-    from ..tools.recording import coverage_gap
-    from ..core.scenarios import scenario
-    _check_scheduling_variable()
-    s = scenario.load(args.scenario, **timing_overrides(args))
-    net = run_net(args)
-    here = agent_list(args.agents, s, default_all=args.command == "up")
-    if not net.world and not here:
-        raise SwarmError("swarm host: nothing to run here: give --agents LIST, or --world")
-    if not net.world and (args.rerun or args.foxglove is not None):
-        raise SwarmError("the Rerun flags and --foxglove come from the recorder, which runs "
-                         "with the world: give them on the host with --world")
-    if args.command == "host" and args.secure == "":
-        raise SwarmError("swarm host --secure needs DIR: every host of a run uses "
-                         "certificates of one authority (swarm certs DIR SCENARIO)")
-    if args.port is not None and args.listen:
-        raise SwarmError("--port is the loopback port of a run on one machine; with --listen "
-                         "the world listens where --listen says")
-    if args.port is not None:
-        _check_port_free(args.port, "--port", "the world listens there")
-    from ..runtime.files import writable_directory
-    # Before the design's seconds; made by the launch, after every other check.
-    out_dir = writable_directory(args.out or "runs", "--out", create=False)
-    rerun = _optional_view(args, "Rerun", lambda: _live_view(args)) if args.rerun else None
-    if args.foxglove is not None:
-        from ..core.errors import ScenarioError
-        if args.no_record:
-            raise ScenarioError("the live view comes from the recorder: drop --no-record",
-                                "--foxglove")
-        args.foxglove = _optional_view(args, "Foxglove", lambda: _foxglove_port(args.foxglove))
-    # Designed here (or taken from the design cache), once: the launch writes it for the
-    # run's processes, and the first line says what the run can show.
-    d = design_file.design_for(s, None)
-    if net.world:
-        _check_space(out_dir, d, record=not args.no_record)
-    headline = design_headline(d)
-    if headline and not args.json:
-        _tell(headline, sys.stdout)
-    if not args.quiet:
-        share = (f"{len(here)} agent processes" if len(here) < len(s.agents)
-                 else f"{len(s.agents)} agent processes")
-        _tell(f"swarm {args.command}: {s.name}: " + ("a world and " if net.world else "")
-              + share + ("" if len(here) == len(s.agents) else
-                         f" of {len(s.agents)} ({', '.join(map(str, here))})"), sys.stderr)
-        if args.secure is not None:
-            where = args.secure or "a throwaway CA in OUT/certs"
-            _tell(f"swarm up: secure mode: mutual TLS and access control from the graph; "
-                  f"certificates: {where}", sys.stderr)
-    signals = []
-
-    def interrupted(signum, frame):
-        # The first Ctrl-C or SIGTERM: the launcher stops the run through the world. The
-        # next one: at once, wherever it lands (even inside that stop).
-        signals.append(signum)
-        raise Interrupted(signum) if len(signals) == 1 else StopNow
-
-    signal.signal(signal.SIGINT, interrupted)
-    signal.signal(signal.SIGTERM, interrupted)
-    launch = launcher.up(args.scenario, here, out=args.out, port=args.port, run=args.run,
-                         deadline=args.deadline, progress=not args.quiet,
-                         overrides=timing_overrides(args), record=not args.no_record,
-                         rerun=rerun, foxglove=args.foxglove,
-                         world_flags=["--on-loss", args.on_loss,
-                                      "--missing-input", args.missing_input,
-                                      *(["--pace", repr(args.pace)] if args.pace else [])],
-                         secure=args.secure, started_unix=STARTED_UNIX,
-                         recording_check=coverage_gap, design=d, net=net)
-    v = launch.verdict
-    code = up_exit_status(launch) if net.world else host_exit_status(launch)
-    if args.json and not net.world:
-        print(jsonio.dumps({"run": launch.run, "processes": launch.agent_status,
-                            "message": launch.message, "exit_status": code}))
-    elif args.json:
-        out = v.to_json() if v is not None else {"ok": False}
-        out["supervisor"] = {"message": launch.message, "exit_status": code,
-                             "died": launch.died, "recording_gap": launch.recording_gap,
-                             "recorder_failure": launch.recorder_failure,
-                             "agent_failure": launch.agent_failure,
-                             "reached_tick_0": launch.ran}
-        print(jsonio.dumps(out))
-    elif v is not None and launch.ran:  # no table of a run stopped before tick 0
-        print_run(v, launch.run)
-    if launch.startup_s is not None and not args.json:
-        print(f"start-up: {launch.startup_s:.1f} s from the command to tick 0")
-    print(f"swarm {args.command}: {launch.message}; files in {launch.out}", file=sys.stderr)
-    return code
-
-
-def _optional_view(args, name: str, check):
-    """``check()``, the live view it makes ready; with ``--viewer-optional``, a view that
-    cannot start or be reached (a ViewerError, a missing extra, a busy port) is a warning
-    and None: the run goes on without it. A misuse of the flags stays an error."""
-    from ..core.errors import MissingExtraError
-    from ..tools.live import ViewerError
-    try:
-        return check()
-    except (ViewerError, MissingExtraError, PortBusy) as exc:
-        if not args.viewer_optional:
-            raise
-        _tell(f"swarm {args.command}: warning: no live {name} view ({exc}); the run goes on "
-              "without it (--viewer-optional)", sys.stderr)
-        return None
-
-
-def _foxglove_port(port: int) -> int:
-    """``--foxglove PORT``, checked before any process starts."""
-    from ..core.errors import require
-    require("foxglove", "viz", "--foxglove")
-    _check_port_free(port, "--foxglove", "the recorder serves Foxglove there")
-    return port
-
-
-def _live_view(args) -> tuple[str, str | None]:
-    """The Rerun view of ``swarm up``, checked before any process starts: a viewer that
-    cannot start, or a URL where none listens, is an error now, not a recorder that dies
-    while the world waits for it. ``--spawn`` starts the viewer here (the recorder then
-    connects to it)."""
-    from ..core.errors import ScenarioError
-    from ..tools.live import check_reachable, parse_rerun_flag, spawn_viewer
-    flag = "--rerun-connect" if args.rerun[0] == "connect" else f"--{args.rerun[0]}"
-    try:
-        rerun = parse_rerun_flag(args.rerun)
-    except ValueError as exc:
-        raise ScenarioError(str(exc).replace("--connect", "--rerun-connect"), None) from None
-    assert rerun is not None  # None only when the flag is not given
-    if args.no_record:
-        raise ScenarioError("the live view comes from the recorder: drop --no-record", flag)
-    mode, target = rerun
-    if mode == "serve":
-        assert target is not None  # serve comes with its port
-        if args.secure is not None:
-            raise ScenarioError("Rerun's server listens on every interface with no "
-                                "authentication: a secure run cannot serve it; use "
-                                "--save FILE.rrd", flag)
-        _check_port_free(int(target), flag, "the recorder serves Rerun there")
-    elif mode == "spawn":
-        url = spawn_viewer()
-        if not args.quiet:
-            _tell(f"swarm {args.command}: the Rerun viewer listens at {url}", sys.stderr)
-        return "connect", url
-    elif mode == "connect":
-        return mode, check_reachable(target)
-    return mode, target
-
-
-def host_exit_status(launch) -> int:
-    """``swarm host`` without the world: 0 when every process of this host ended at the
-    world's Stop, 3 when one did not (died, or ended without it) or on Ctrl-C."""
-    if launch.interrupted:
-        return EXIT_CUT_SHORT
-    return EXIT_CUT_SHORT if launch.died or not launch.agent_status else EXIT_OK
-
-
-def _tell(text: str, stream) -> None:
-    """A line before the launch: a reader that went away (`swarm up ... | head -1`) stops
-    nothing, as it stops nothing once the run is under way (``launcher._say``)."""
-    try:
-        stream.write(text + "\n")
-        stream.flush()
-    except (OSError, ValueError):
-        pass
-
-
-def up_exit_status(launch) -> int:
-    """``swarm up``: 3 cut short; else the verdict's (0, 4 or 1) when the world's exit
-    status says the same; 1 when there is no verdict, or the world says otherwise."""
-    v = launch.verdict
-    if launch.cut_short or launch.interrupted:
-        return EXIT_CUT_SHORT
-    if v is None or launch.world_status != v.exit_status:
-        return EXIT_FAILED
-    return v.exit_status
-
-
-def cmd_bench(args) -> int:
-    import tempfile
-
-    from .parser import bench_agent_counts
-    if (args.scenario is None) == (args.agents is None):
-        raise SwarmError("give a scenario file or --agents N (a generated grid swarm), "
-                         "not both and not neither")
-    _check_scheduling_variable()
-    counts = bench_agent_counts(args.agents) if args.agents is not None else ()
-    if len(counts) > 1 or (args.agents is not None and "," in args.agents):
-        return _bench_curve(args, counts)
-    generated = None
-    if counts:
-        from ..core.scenarios import generate
-        generated = tempfile.TemporaryDirectory()
-        args.scenario = str(Path(generated.name) / f"grid{counts[0]}.toml")
-        Path(args.scenario).write_text(generate.grid_scenario(counts[0]), encoding="utf-8")
-    try:
-        figures = _bench_one(args, args.scenario, timing_overrides(args))
-    finally:
-        if generated is not None:
-            generated.cleanup()
-    if args.json:
-        print(jsonio.dumps(figures))
-    else:
-        print_bench(figures)
-    ok = figures["distributed_ok"] and (args.secure is None or figures["secure"]["ok"])
-    return EXIT_OK if ok else EXIT_FAILED
-
-
-# swarm bench --agents N,N,...: above this many robots a run takes a short horizon
-# unless --horizon is given, so that 256 robots finish in minutes, not an hour.
-CURVE_FULL_HORIZON_UP_TO = 64
-
-
-def curve_short_horizon(agents: int) -> float:
-    """The horizon [s] of a curve's run of ``agents`` robots, above
-    ``CURVE_FULL_HORIZON_UP_TO``: 1 s at 128, falling as 1 / N^2 (the design's tick falls
-    3.1 times from 64 robots to 128, and each tick costs about N), to two significant
-    digits.
-
-    >>> curve_short_horizon(128), curve_short_horizon(256)
-    (1.0, 0.25)
-    """
-    return float(f"{(128 / agents) ** 2:.2g}")
-
-
-def _bench_one(args, path: str, overrides: dict) -> dict:
-    """``swarm bench`` of one scenario file: the reference, the distributed run (and the
-    secure one with --secure), as ``report.bench_figures``; with the seconds its design
-    took in this process (``design_s``: 0 or so when the design cache had it)."""
-    import tempfile
-
-    from ..runtime import design_file, launcher
-    from ..core import kernels, sim
-    from ..core.scenarios import scenario
-    s = scenario.load(path, **overrides)
-    t_design = time.perf_counter()
-    d = design_file.design_for(s, None)
-    design_s = time.perf_counter() - t_design
-    # Compiled kernels loaded first: the distributed run's processes load theirs before
-    # tick 0 too (kernels.warm), and 0.1-0.3 s each is start-up, not ticks.
-    kernels.warm()
-    t0 = time.perf_counter()
-    ref = sim.run_lockstep(d)
-    ref_wall = time.perf_counter() - t0
-    K = len(ref.times) - 1
-
-    def distributed(secure) -> tuple[Verdict | None, dict]:
-        """One run as processes: its verdict, and ok, ticks/s, lockstep, wall and start-up
-        seconds (start-up: from the launch, design included, to tick 0)."""
-        with tempfile.TemporaryDirectory() as tmp:
-            launch = launcher.up(path, s.agent_ids, out=tmp, progress=False,
-                                 overrides=overrides, record=False, secure=secure,
-                                 started_unix=time.time(), sample_memory=True)
-        v = launch.verdict
-        c = v.counters if v is not None else {}
-        run_s, ticks = c.get("run_seconds", float("nan")), c.get("ticks", 0)
-        memory = launch.memory
-        return v, {"ok": v is not None and v.ok, "ticks": ticks,
-                   "ticks_per_s": ticks / run_s if ticks else 0.0, "lockstep_s": run_s,
-                   "wall_s": launch.wall_time, "startup_s": launch.startup_s,
-                   "memory": {"pss_total_mb": memory.pss_mb,
-                              "peak_rss_mb": dict(memory.peak_mb)} if memory else {}}
-
-    v, plain = distributed(None)
-    # The secure run in the same invocation, so that the ratio means something.
-    secure = distributed(args.secure)[1] if args.secure is not None else None
-    figures = bench_figures(d.scenario, K, ref_wall, v, plain, secure)  # the tick it ran
-    figures["design_s"] = design_s
-    figures["held_to_horizon"] = _held_to_horizon(v)
-    return figures
-
-
-def _held_to_horizon(v: Verdict | None) -> bool:
-    """The distributed run reached its horizon with no missed deadline, and held there:
-    every estimate within its bound, every funnel's e in (-1, 0), every task whose window
-    it reached satisfied. A horizon cut short of the task windows (the curve's large
-    swarms) leaves them unreached, which the verdict counts as not satisfied."""
-    if v is None or v.status != 0 or v.stop_reason != "horizon":
-        return False
-    lo, hi = v.task_e_range
-    return (v.counters.get("deadline_misses", 0) == 0 and -1.0 < lo and hi < 0.0
-            and v.all_pairs_max_xi_over_rho < 1.0 and all(e.held for e in v.estimates)
-            and all(t.satisfied or not t.evaluated for t in v.tasks))
-
-
-def _bench_curve(args, counts: tuple[int, ...]) -> int:
-    """``swarm bench --agents 16,64,...``: one generated grid per N, benched in turn; one
-    table row per N (with --json, a list of the one-N figures, each with the horizon it
-    ran and the processes it left behind).
-
-    Each N is benched by a ``swarm bench --agents N --json`` of its own: a process that
-    has run a swarm no longer forks the next one's processes (``forking.safe``), and
-    each would start by exec, slower and larger than the one-N bench measures."""
-    import json
-    import subprocess
-
-    from .report import print_bench_curve
-    rows = []
-    for n in counts:
-        overrides = timing_overrides(args)
-        short = n > CURVE_FULL_HORIZON_UP_TO and "horizon" not in overrides
-        if short:
-            overrides["horizon"] = curve_short_horizon(n)
-        argv = [sys.executable, "-m", "swarm_runtime.cli", "bench", "--agents", str(n),
-                "--json", *(x for k, v in overrides.items() for x in (f"--{k}", str(v)))]
-        if args.secure is not None:
-            argv += ["--secure", args.secure] if args.secure else ["--secure"]
-        print(f"swarm bench: {n} robots"
-              + (f", horizon {overrides['horizon']:g} s (short, above "
-                 f"{CURVE_FULL_HORIZON_UP_TO} robots; --horizon sets it)" if short else "")
-              + " ...", file=sys.stderr, flush=True)
-        done = subprocess.run(argv, stdout=subprocess.PIPE, text=True)
-        try:
-            figures = json.loads(done.stdout)
-        except ValueError:
-            raise SwarmError(f"the bench of {n} robots gave no figures (exit status "
-                             f"{done.returncode}); its errors are above") from None
-        figures["horizon_s"] = figures["ticks"] * figures["tick_s"]
-        figures["short_horizon"] = short
-        figures["left_behind"] = _processes_running(argv)
-        rows.append(figures)
-    if args.json:
-        print(jsonio.dumps(rows))
-    else:
-        print_bench_curve(rows)
-    ok = all(f["held_to_horizon"] and not f["left_behind"]
-             and (args.secure is None or f["secure"]["ok"]) for f in rows)
-    return EXIT_OK if ok else EXIT_FAILED
-
-
-def _processes_running(argv: list[str]) -> list[int]:
-    """The ids of the processes whose command line is ``argv``: a bench's own process and
-    its forked children carry it (none once it has exited and stopped every process)."""
-    want, found = "\0".join(argv) + "\0", []
-    for entry in Path("/proc").iterdir() if Path("/proc").is_dir() else ():
-        if not entry.name.isdigit():
-            continue
-        try:
-            if (entry / "cmdline").read_text(errors="replace") == want:
-                found.append(int(entry.name))
-        except OSError:
-            continue  # it ended meanwhile
-    return sorted(found)
-
-
 def cmd_analyze(args) -> int:
     from ..tools.analyze import analyze
     from ..tools.recording import RecordingError
@@ -604,7 +163,7 @@ def cmd_replay(args) -> int:
         mode, target = flag
         if mode == "serve":
             assert target is not None  # serve comes with its port
-            _check_port_free(int(target), "--serve", "swarm replay serves Rerun there")
+            check_port_free(int(target), "--serve", "swarm replay serves Rerun there")
         elif mode == "spawn":  # before the recording is read: a viewer that cannot start
             mode, target = "connect", spawn_viewer()
         elif mode == "connect":
@@ -694,7 +253,7 @@ def cmd_fault(args) -> int:
             elif kind == "data" and sent:
                 try:
                     message = protocol.decode(payload)
-                except protocol.ProtocolError:
+                except ProtocolError:
                     continue
                 if isinstance(message, protocol.FaultCommand):
                     active = fault_from_json(message.record)

@@ -25,6 +25,7 @@ import sys
 import time
 from dataclasses import dataclass, field
 
+from ..core.errors import ProtocolError
 from ..core import jsonio
 from ..core.errors import EXIT_BAD_INPUT, EXIT_CUT_SHORT, EXIT_OK
 from .run_file import RunAddress, locate_run
@@ -112,7 +113,7 @@ def listen(session, run: str, secure: bool, wait: float) -> Heard:
             continue
         try:
             message = protocol.decode(payload)
-        except protocol.ProtocolError:
+        except ProtocolError:
             continue  # not ours to judge; the world and the recorder count such messages
         if isinstance(message, protocol.Observation):
             heard.ticks.append((time.monotonic(), message.tick, message.t))

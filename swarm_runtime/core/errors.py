@@ -70,6 +70,11 @@ class FlagError(SwarmError, ValueError):
     an identity, a path."""
 
 
+class ProtocolError(SwarmError, ValueError):
+    """Bytes that are not a message of the wire protocol (malformed, foreign, or truncated),
+    or a value that a message cannot carry (``core/wire/codec.py``)."""
+
+
 class MissingExtraError(SwarmError, ImportError):
     """A feature whose optional dependencies are not installed."""
 

@@ -22,6 +22,7 @@ import sys
 import time
 from collections import Counter, defaultdict
 
+from ..core.errors import ProtocolError
 from . import design_file, files
 from ..core import kernels
 from ..core.wire import protocol
@@ -309,7 +310,7 @@ class AgentProcess:
     def handle(self, key: str, payload: bytes) -> None:
         try:
             message = protocol.decode(payload)
-        except protocol.ProtocolError as exc:
+        except ProtocolError as exc:
             self.rejected += 1
             self.log_dropped(f"dropped a malformed message on {key}: {exc}")
             return

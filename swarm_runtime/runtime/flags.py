@@ -56,6 +56,19 @@ def pace(text: str) -> float | None:
     return value
 
 
+ENV_PACE = "SWARM_PACE"  # the default of the world's --pace (a compose file passes it on)
+
+
+def pace_from(text: str | None) -> float | None:
+    """The world's --pace value (or $SWARM_PACE's), or None for as fast as it goes."""
+    if text is None:
+        return None
+    try:
+        return pace(text)
+    except argparse.ArgumentTypeError as exc:
+        raise SwarmError(f"--pace (or ${ENV_PACE}): {exc}") from None
+
+
 TIMING = ("tick", "substep", "horizon", "hold", "integrator")
 
 

@@ -5,15 +5,14 @@ and writes the design to the run directory (``design_file``), starts the world p
 (a Zenoh router listening on that port), waits until it listens, then starts the recorder
 and one agent process per agent (clients connecting to it), passes the world's
 progress through, and reads the world's verdict. Every process loads the one design.
-It never leaves a process behind: children get SIGTERM if the launcher dies
-(PR_SET_PDEATHSIG), and on Ctrl-C, on the world's exit or on an error every child is
-terminated, then killed.
+Once they are started, ``supervisor.py`` watches them. It never leaves a process behind:
+children get SIGTERM if the launcher dies (PR_SET_PDEATHSIG), and on Ctrl-C, on the
+world's exit or on an error every child is terminated, then killed.
 """
 
 from __future__ import annotations
 
 import json
-import math
 import os
 import secrets
 import signal
@@ -26,9 +25,12 @@ from pathlib import Path
 
 from . import forking
 from ..core.errors import EXIT_CUT_SHORT, SwarmError
-from .files import oserror_text, release_leftovers, writable_directory, write_atomic
+from .files import oserror_text, release_leftovers, writable_directory
 from .certs import agent_name, create_authority, identities, identity_files, own_directory
 from ..core.verdict import Verdict, VerdictError
+from .supervisor import (STOP_GRACE, Echo, MemorySampler, ProcessFaults, describe_status,
+                         last_line, say, stop_all, supervise, wait_for, wait_for_recorder,
+                         write_json)
 
 
 @dataclass
@@ -234,7 +236,7 @@ def up(scenario_path: str, agent_ids, out: Path | str | None = None, port: int |
             logs.append(log)
             procs[name] = _start(cmd, log, env, name, fork=fork)
             if name == "world":
-                echo = _Echo(out / "world.log") if progress else None
+                echo = Echo(out / "world.log") if progress else None
                 if own and not _wait_listening(endpoint, procs[name], progress):
                     break  # the world ended before it listened: its status says why
         write_json(out / "pids.json", {n: p.pid for n, p in procs.items()})
@@ -242,26 +244,26 @@ def up(scenario_path: str, agent_ids, out: Path | str | None = None, port: int |
                               secure, net.lease, net.zenoh_config)
         try:
             launch.memory = MemorySampler(procs) if sample_memory else None
-            launch.world_status = _supervise(procs, chaos, echo, launch.memory, launch)
+            launch.world_status = supervise(procs, chaos, echo, launch.memory, launch)
         finally:
             launch.process_faults = chaos.close()
-        _wait_for_recorder(procs, out / "recording.mcap", progress)
-        _stop_all(procs, grace=5.0)  # the recorder closes its file at the world's Stop
+        wait_for_recorder(procs, out / "recording.mcap", progress)
+        stop_all(procs, grace=5.0)  # the recorder closes its file at the world's Stop
     except KeyboardInterrupt as exc:  # Ctrl-C, or SIGTERM (cli.cmd_up): stop the run, not
         launch.interrupted = True     # the tools; the world is told by the same signal
         # (the processes run in sessions of their own: a terminal's Ctrl-C reaches only here)
         stop_signal = getattr(exc, "signum", signal.SIGINT)
         if progress:
-            _say("swarm up: stopping: the world ends its tick and writes the verdict "
+            say("swarm up: stopping: the world ends its tick and writes the verdict "
                   "(Ctrl-C again to stop at once)")
         world = procs.get("world")
         if world is not None and world.poll() is None:
             world.send_signal(stop_signal)
-            _wait(world, STOP_GRACE)
-        _wait_for_recorder(procs, out / "recording.mcap", progress)
-        _stop_all(procs, grace=2.0)
+            wait_for(world, STOP_GRACE)
+        wait_for_recorder(procs, out / "recording.mcap", progress)
+        stop_all(procs, grace=2.0)
     finally:
-        _stop_all(procs, grace=0.0)
+        stop_all(procs, grace=0.0)
         for log in logs:
             log.close()
         release_leftovers(out)
@@ -306,7 +308,7 @@ def _design_once(scenario_path: str, overrides: dict | None, out: Path, progress
         raise SwarmError(f"--out {out}: cannot write the run's design "
                          f"({oserror_text(exc)})") from None
     if progress:
-        _say(f"swarm up: designed (or taken from the design cache) in "
+        say(f"swarm up: designed (or taken from the design cache) in "
              f"{time.perf_counter() - began:.1f} s; every process loads {path.name}")
     return path
 
@@ -335,368 +337,9 @@ def _wait_listening(endpoint: str, world: subprocess.Popen, progress: bool) -> b
             pass         # world then fails to listen, and exits saying so)
         if progress and time.monotonic() - last >= WORLD_LISTEN_REPORT:
             last = time.monotonic()
-            _say(f"swarm up: waiting for the world to listen ({last - began:.0f} s)")
+            say(f"swarm up: waiting for the world to listen ({last - began:.0f} s)")
         time.sleep(0.05)
     return False
-
-
-def write_json(path: Path, value) -> bool:
-    """One of the supervisor's own files (run.json, pids.json, process_faults.json), whole
-    or not at all; a disk that refuses it is said, and stops nothing."""
-    try:
-        write_atomic(path, lambda f: f.write(json.dumps(value, indent=2).encode()))
-    except OSError as exc:
-        _say(f"swarm up: could not write {path.name}: {oserror_text(exc)}")
-        return False
-    return True
-
-
-def _say(text: str) -> None:
-    """A line of the supervisor on stderr; a closed pipe there stops nothing."""
-    try:
-        sys.stderr.write(text + "\n")
-        sys.stderr.flush()
-    except (OSError, ValueError):
-        pass
-
-
-ECHO_EVERY = 0.2  # [s] between two looks at the world's log
-
-
-class _Echo:
-    """Copies the new lines of a child's log file to our stderr, while anyone reads it."""
-
-    def __init__(self, path: Path):
-        self.path, self.offset, self.on, self.last = path, 0, True, 0.0
-
-    def poll(self, force: bool = False) -> None:
-        now = time.monotonic()
-        if not self.on or (not force and now - self.last < ECHO_EVERY):
-            return
-        self.last = now
-        try:
-            with open(self.path, "rb") as f:
-                f.seek(self.offset)
-                data = f.read()
-        except OSError:
-            return
-        end = data.rfind(b"\n") + 1
-        if not end:
-            return
-        self.offset += end
-        try:
-            sys.stderr.write(data[:end].decode("utf-8", "replace"))
-            sys.stderr.flush()
-        except (OSError, ValueError):  # the reader went away: the run goes on, unechoed
-            self.on = False
-
-
-class MemorySampler:
-    """The children's memory, read from /proc every SAMPLE_EVERY seconds while they run.
-
-    ``peak_mb``: each process's peak resident set (VmHWM), which counts the pages it
-    shares (a forked child shares the supervisor's code and data) in full. ``pss_mb``: the
-    largest total proportional set (Pss, shared pages divided among their sharers) seen
-    in one sample: what the run as a whole holds.
-    """
-
-    SAMPLE_EVERY = 1.0  # [s]
-
-    def __init__(self, procs: dict):
-        self.procs, self.last = procs, -math.inf
-        self.peak_mb: dict[str, float] = {}
-        self.pss_mb = 0.0
-
-    def poll(self) -> None:
-        if time.monotonic() - self.last < self.SAMPLE_EVERY:
-            return
-        self.last = time.monotonic()
-        total = 0.0
-        for name, proc in self.procs.items():
-            hwm, pss = _proc_kb(proc.pid, "status", "VmHWM:"), _proc_kb(
-                proc.pid, "smaps_rollup", "Pss:")
-            if hwm is not None:
-                self.peak_mb[name] = max(self.peak_mb.get(name, 0.0), hwm / 1024)
-            total += (pss or 0) / 1024
-        self.pss_mb = max(self.pss_mb, total)
-
-
-def _proc_kb(pid: int, name: str, field: str) -> int | None:
-    """A ``field: N kB`` line of /proc/PID/NAME; None if the process or the line is gone."""
-    try:
-        with open(f"/proc/{pid}/{name}") as f:
-            for line in f:
-                if line.startswith(field):
-                    return int(line.split()[1])
-    except (OSError, ValueError, IndexError):
-        pass
-    return None
-
-
-def _supervise(procs: dict[str, subprocess.Popen], chaos: ProcessFaults,
-               echo: _Echo | None = None, memory: MemorySampler | None = None,
-               launch: Launch | None = None) -> int | None:
-    """Wait for the world, which ends the run (or, on a host without the world, for
-    every process of this host); apply process faults as they fall due. The world's exit
-    status, or None.
-
-    A recorder that ends before it declared itself (a viewer that cannot start, a file it
-    cannot write) would leave the world in its start barrier, waiting for it: the world is
-    stopped at once, and ``launch.recorder_failure`` says why. A recorder that ends later
-    is the world's to notice (its token goes): the run goes on unrecorded, and the
-    recording's gap says so at the end.
-    """
-    world = procs.get("world")
-    recorder = procs.get("recorder")
-    # Agents watched until tick 0: one that ends before it would hold the world in its
-    # start barrier (up to --barrier between two declarations), waiting for it.
-    starting = {n: p for n, p in procs.items() if n.startswith("agent-")} if world else {}
-    next_look = 0.0
-
-    def running() -> bool:
-        if world is not None:
-            return world.poll() is None
-        return any(p.poll() is None for p in procs.values()) or chaos.restarts_due()
-
-    while running():
-        chaos.poll()
-        if echo is not None:
-            echo.poll()
-        if memory is not None:
-            memory.poll()
-        if recorder is not None and recorder.poll() is not None:
-            if world is not None and chaos.ended_at_start(recorder.returncode):
-                failure = f"{_describe_status(recorder.returncode)}: " + _last_line(
-                    chaos.out / "recorder.log")
-                _say(f"swarm up: the recorder ended at its start ({failure}); stopping the "
-                     "world, which would wait for it")
-                if launch is not None:
-                    launch.recorder_failure = failure
-                world.send_signal(signal.SIGTERM)
-            recorder = None  # looked at once
-        if starting and time.monotonic() >= next_look:
-            next_look = time.monotonic() + START_LOOK
-            ended = next((n for n, p in starting.items() if p.poll() is not None), None)
-            if _world_started(chaos.out):
-                starting = {}
-            elif ended is not None:
-                how = _describe_status(starting[ended].returncode)
-                said = _last_line(chaos.out / f"{ended}.log")
-                failure = f"{ended} ended at its start ({how}: {said})"
-                _say(f"swarm up: {failure}; stopping the world, which would wait for it")
-                if launch is not None:
-                    launch.agent_failure = failure
-                assert world is not None  # agents are watched only with the world here
-                world.send_signal(signal.SIGTERM)
-                starting = {}
-        time.sleep(0.02)
-    if echo is not None:
-        echo.poll(force=True)
-    return None if world is None else world.returncode
-
-
-START_LOOK = 0.25  # [s] between looks at the agents, until tick 0
-TICK_0_LINE = b"agents ready; running"  # the world's line at tick 0 (world.WorldProcess.run)
-
-
-def _world_started(out: Path) -> bool:
-    """The world has reached tick 0: its log has its line of the start."""
-    try:
-        with open(out / "world.log", "rb") as f:
-            return TICK_0_LINE in f.read(1 << 16)
-    except OSError:
-        return False
-
-
-def _last_line(path: Path) -> str:
-    """The last line a process wrote to its log (its error, when it failed at its start)."""
-    try:
-        lines = path.read_bytes().decode("utf-8", "replace").strip().splitlines()
-    except OSError:
-        return "no log"
-    return lines[-1].strip()[:400] if lines else "no output"
-
-
-class ProcessFaults:
-    """Applies kill and pause faults to the agents' processes when the world says so.
-
-    The world times every fault and publishes a ``FaultEvent`` (with the record) at its
-    start and at its heal, for faults of the scenario and for those sent with ``swarm
-    fault``; this is the side that owns the processes, so it sends the signals: kill:
-    SIGKILL, healed by starting the agent again with ``--rejoin``; pause: SIGSTOP, healed
-    by SIGCONT. What it did, with wall-clock times, goes to ``process_faults.json``.
-    """
-
-    def __init__(self, run: str, endpoint: str | None, procs, commands, out: Path, env,
-                 logs, secure: Path | None = None, lease: float | None = None,
-                 zenoh_config: str | None = None):
-        from ..core.wire.protocol import Keys
-        from .transport import Inbox, open_session
-        self.procs, self.commands, self.out, self.env, self.logs = procs, commands, out, env, logs
-        self.applied: list[dict] = []
-        self.restarted: list[int] = []
-        self.killed: set[str] = set()  # killed by a fault, restarted at its heal
-        self.world_up = False  # the world's token is up (it may still heal a kill)
-        self.recorder_declared = False  # the recorder's token seen (it got past its start)
-        self.session = self.inbox = None
-        if endpoint is None:  # processes started from given commands (compose): no faults
-            return
-        settings = None
-        if secure:  # the operator's certificate: it may hear world/faults, nothing more
-            from .security import run_settings
-            settings = run_settings(secure, "operator", False, run)
-        # As patient as the world's start barrier: on a loaded machine it takes a while
-        # before the world listens.
-        self.session = open_session("client", [endpoint], [], patience=60.0, settings=settings,
-                                    lease=lease, config_file=zenoh_config)
-        self.inbox = Inbox(self.session)
-        self.inbox.subscribe(Keys(run).faults)
-        self.connected = False  # the world's token seen: fault events can reach us
-        self.world_key, self.recorder_key = Keys(run).world_alive, Keys(run).recorder_alive
-        self.inbox.watch_liveliness(self.world_key)
-        if "recorder" in procs:
-            self.inbox.watch_liveliness(self.recorder_key)
-
-    def poll(self) -> None:
-        from ..core.wire import protocol
-        from ..core.faults import PROCESS_KINDS, fault_from_json
-        while self.inbox is not None and (item := self.inbox.get(0.0)) is not None:
-            if item[0] != "data":
-                if item[1] == self.recorder_key:
-                    self.recorder_declared = self.recorder_declared or item[0] == "alive"
-                    continue
-                self.connected = self.connected or item[0] == "alive"
-                self.world_up = item[0] == "alive"
-                continue
-            try:
-                event = protocol.decode(item[2])
-                fault = fault_from_json(event.record) if isinstance(event, protocol.FaultEvent) \
-                    else None
-            except ValueError as exc:
-                _say(f"swarm up: ignored a fault event: {exc}")
-                continue
-            if fault is not None and fault.kind in PROCESS_KINDS:
-                self.apply(fault, event.phase, event.tick)
-
-    def apply(self, fault, phase: str, tick: int) -> None:
-        name = agent_name(fault.agent)
-        proc = self.procs.get(name)
-        if proc is None:
-            return
-        action = {("kill", "start"): "SIGKILL", ("kill", "heal"): "restart",
-                  ("pause", "start"): "SIGSTOP", ("pause", "heal"): "SIGCONT"}[fault.kind, phase]
-        # Stamped before the signal: the world may see the loss before this process runs again.
-        sent = time.time()
-        if action == "restart":
-            self.killed.discard(name)
-            if proc.poll() is None:
-                return  # never died: nothing to restart
-            log = open(self.out / f"{name}.log", "ab")
-            self.logs.append(log)
-            self.procs[name] = subprocess.Popen(
-                self.commands[name] + ["--rejoin"], stdout=log, stderr=subprocess.STDOUT,
-                env=self.env, preexec_fn=forking.die_with_parent, start_new_session=True)
-            self.restarted.append(self.procs[name].pid)
-            write_json(self.out / "pids.json",
-                       {n: p.pid for n, p in self.procs.items()} | {"restarted": self.restarted})
-        elif proc.poll() is None:
-            proc.send_signal(getattr(signal, action))
-            if action == "SIGKILL":
-                self.killed.add(name)
-        self.applied.append({"agent": fault.agent, "action": action, "tick": tick,
-                             "wall_time": sent, "fault": fault.describe()})
-        _say(f"swarm up: {action} {name} (tick {tick}: {fault.describe()})")
-
-    def ended_at_start(self, status: int) -> bool:
-        """A recorder that ended with ``status`` ended before it declared itself: its token
-        never came (or, without a session to see tokens, it exited as on bad input)."""
-        if self.inbox is None:
-            from ..core.errors import EXIT_BAD_INPUT
-            return status == EXIT_BAD_INPUT
-        self.poll()
-        return not self.recorder_declared
-
-    def restarts_due(self) -> bool:
-        """An agent of this host was killed by a fault whose heal (its restart) is still
-        to come from a world that is up."""
-        self.poll()
-        return bool(self.killed) and self.world_up
-
-    def close(self) -> list[dict]:
-        from .transport import close_quietly
-        if self.session is not None and not self.connected:
-            _say("swarm up: the supervisor never saw the world's liveliness token, so it was "
-                  "not connected to the run and could apply no process fault")
-        for proc in self.procs.values():  # nobody stays stopped
-            if proc.poll() is None:
-                proc.send_signal(signal.SIGCONT)
-        if self.session is not None:
-            close_quietly(self.session)
-        write_json(self.out / "process_faults.json", self.applied)
-        return self.applied
-
-
-RECORDER_STALL = 10.0  # [s] a recorder whose file stops growing this long is stopped
-
-
-def _wait_for_recorder(procs: dict[str, subprocess.Popen], path: Path, progress: bool) -> None:
-    """After the world's end, let the recorder write what it still holds.
-
-    The recorder is the slowest reader of the run (it writes every message); when the
-    lockstep runs faster than it records, it is still working through its queue at the
-    Stop. It ends by itself once it has recorded the Stop and drained; it is waited for
-    while its file grows.
-    """
-    recorder = procs.get("recorder")
-    if recorder is None:
-        return
-    size, grew, last_report = -1, time.monotonic(), time.monotonic()
-    while recorder.poll() is None:
-        now = time.monotonic()
-        current = path.stat().st_size if path.exists() else 0
-        if current != size:
-            size, grew = current, now
-        elif now - grew > RECORDER_STALL:
-            return
-        if progress and now - last_report >= WORLD_LISTEN_REPORT:
-            last_report = now
-            _say(f"swarm up: the recorder is writing its backlog ({size / 1e6:.0f} MB so far)")
-        time.sleep(0.1)
-
-
-def _stop_all(procs: dict[str, subprocess.Popen], grace: float) -> None:
-    """SIGTERM whoever is still running, wait up to ``grace`` s, then SIGKILL."""
-    limit = time.monotonic() + grace
-    for p in procs.values():
-        while p.poll() is None and time.monotonic() < limit:
-            time.sleep(0.02)
-    for p in procs.values():
-        if p.poll() is None:
-            p.terminate()
-    limit = time.monotonic() + 1.0
-    for p in procs.values():
-        while p.poll() is None and time.monotonic() < limit:
-            time.sleep(0.02)
-        if p.poll() is None:
-            p.kill()
-            p.wait()
-
-
-STOP_GRACE = 15.0  # [s] for the world to end its tick and write the verdict when stopped
-
-
-def _wait(proc: subprocess.Popen, seconds: float) -> None:
-    limit = time.monotonic() + seconds
-    while proc.poll() is None and time.monotonic() < limit:
-        time.sleep(0.02)
-
-
-def _describe_status(code: int | None) -> str:
-    if code is None:
-        return "still running"
-    if code < 0:
-        return f"killed by {signal.Signals(-code).name}"
-    return f"exit status {code}"
 
 
 def read_verdict(path: Path) -> tuple[Verdict | None, str]:
@@ -720,7 +363,7 @@ def _explain(launch: Launch) -> str:
         return _explain_host(launch)
     groups: dict[str, list[str]] = {}
     # A recorder that ended by itself mid-run says why in its log: that, not its status.
-    said = (_last_line(launch.out / "recorder.log")
+    said = (last_line(launch.out / "recorder.log")
             if launch.died.get("recorder") == EXIT_CUT_SHORT and not launch.recorder_failure
             else "")
     own_words = said.startswith("recorder: ")
@@ -729,7 +372,7 @@ def _explain(launch: Launch) -> str:
         if (own_words and n == "recorder") or n == at_start:
             continue
         how = ("ended without the world's Stop (exit status 3)" if c == 3
-               else _describe_status(c))
+               else describe_status(c))
         groups.setdefault(how, []).append(n)
     died = "; ".join(f"{', '.join(sorted(names, key=_process_order))} {how}"
                      for how, names in groups.items() if launch.recorder_failure == ""
@@ -743,7 +386,7 @@ def _explain(launch: Launch) -> str:
                      "was stopped " + ("after tick 0, unrecorded" if launch.ran else
                                        "before tick 0: nothing ran and nothing was recorded"))
     elif v is None:
-        parts.append(f"the world ended with {_describe_status(launch.world_status)} and "
+        parts.append(f"the world ended with {describe_status(launch.world_status)} and "
                      + (f"its {launch.verdict_error}" if launch.verdict_error
                         else "wrote no verdict"))
     elif v.stop_reason not in (None, "horizon"):
@@ -771,5 +414,5 @@ def _explain_host(launch: Launch) -> str:
     for n in sorted(died, key=_process_order):
         c = died[n]
         parts.append(f"{n} " + ("ended without the world's Stop (exit status 3)" if c == 3
-                                else _describe_status(c)))
+                                else describe_status(c)))
     return "; ".join(parts)

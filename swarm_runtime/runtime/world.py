@@ -37,22 +37,24 @@ import time
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 
-from . import design_file, flags
-from ..core import jsonio, kernels
+from . import design_file
+from ..core import kernels
 from ..core.wire import protocol
 from ..core.scenarios import scenario
 from ..core import sim
-from ..core.errors import EXIT_BAD_INPUT, EXIT_CUT_SHORT, EXIT_INTERRUPTED, SwarmError
-from .files import (RESERVED_SUFFIX, Reservation, oserror_text, tolerate_full_disk,
-                    write_atomic)
-from ..core.faults import (PROCESS_KINDS, event_order, fault_events, fault_from_json,
+from ..core.errors import (EXIT_BAD_INPUT, EXIT_CUT_SHORT, EXIT_INTERRUPTED, ProtocolError,
+                           SwarmError)
+from .files import Reservation, tolerate_full_disk
+from .flags import ENV_PACE, pace_from
+from .heartbeat import Heartbeat
+from .membership import Membership
+from .results import distributed_verdict, reserve_results, write_results
+from ..core.faults import (event_order, fault_events, fault_from_json,
                            fault_to_json)
 from .transport import (Connection, lease_from, Deadline, Inbox, ThrottledLog, add_process_flags,
                         add_zenoh_flags, close_quietly, lockstep_publisher, share_the_cores,
                         timing_overrides)
-from ..core.verdict import DistributedReport
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -115,80 +117,17 @@ def main(argv: list[str] | None = None) -> int:
         close_quietly(session)
 
 
-ENV_PACE = "SWARM_PACE"  # the default of --pace (a compose file passes it on)
 SLOWEST_TICK = 10.0  # [s] of wall time a paced tick may take (the agents' silence is 30 s)
 
 
-def pace_from(text: str | None) -> float | None:
-    """--pace's value (or $SWARM_PACE's), or None for as fast as it goes."""
-    if text is None:
-        return None
-    try:
-        return flags.pace(text)
-    except argparse.ArgumentTypeError as exc:
-        raise SwarmError(f"--pace (or ${ENV_PACE}): {exc}") from None
-
-
 BARRIER_REPORT = 5.0  # [s] between the start barrier's progress lines
-REJOIN_AHEAD = 5  # ticks between "agent i is back" and the tick everyone waits for it
 STALL = 0.5  # [s] a tick whose inputs take longer than this is reported as a stall
 # The world publishes tick k only once the recorder has written tick k - RECORDER_WINDOW:
 # a recorder that crashes (SIGKILL, out of memory) loses at most this many ticks.
 RECORDER_WINDOW = 20
 
 
-# A gap counts as a freeze only if the process used less CPU than this share of it: a
-# stopped process (SIGSTOP, a frozen cgroup, a suspended VM) uses none, while a process
-# that was running (a long compiled step, a thread held up) used most of it.
-FROZEN_CPU_SHARE = 0.1
-
-
-class Heartbeat:
-    """A thread that beats every 50 ms; a long gap between two beats, over which the
-    process used next to no CPU, means the whole process was frozen (SIGSTOP, a suspended
-    container or VM), not just busy or waiting.
-
-    A frozen world freezes the embedded router too: every agent's link times out after
-    the lease, and the losses that follow are the world's, not the agents'.
-    """
-
-    BEAT = 0.05
-
-    def __init__(self, lease: float):
-        """``lease``: the links' lease [s]; a freeze at least this long is reported (the
-        process was not running for as long as a link lives, so links through it may have
-        timed out; a busy machine delays a thread by tens of milliseconds, not by a lease)."""
-        import threading
-        self.lease = lease
-        self.last, self.last_cpu = time.monotonic(), time.process_time()
-        self.longest = 0.0
-        self.stopped = threading.Event()
-        self.thread = threading.Thread(target=self._beat, name="heartbeat", daemon=True)
-        self.thread.start()
-
-    def stop(self) -> None:
-        self.stopped.set()
-        self.thread.join()
-
-    def _beat(self) -> None:
-        while not self.stopped.wait(self.BEAT):
-            now, cpu = time.monotonic(), time.process_time()
-            self.longest = max(self.longest, self._stopped(now - self.last, cpu - self.last_cpu))
-            self.last, self.last_cpu = now, cpu
-
-    @staticmethod
-    def _stopped(gap: float, cpu: float) -> float:
-        """The gap, if the process did not run through it; else 0."""
-        return gap if cpu < FROZEN_CPU_SHARE * gap else 0.0
-
-    def frozen_for(self) -> float:
-        """The longest freeze so far, this one included (0 if none was as long as the lease)."""
-        gap = max(self.longest, self._stopped(time.monotonic() - self.last,
-                                              time.process_time() - self.last_cpu))
-        return gap if gap >= self.lease else 0.0
-
-
-class WorldProcess:
+class WorldProcess(Membership):
     def __init__(self, d, keys: protocol.Keys, session, args,
                  reserved: Reservation | None = None):
         self.design, self.keys, self.args = d, keys, args
@@ -455,107 +394,6 @@ class WorldProcess:
                  + ("; others were lost, and" if lost else "; every input came, and")
                  + " the run goes on")
 
-    def frozen(self) -> str:
-        return (f"the world itself was frozen for {self.heartbeat.frozen_for():.1f} s "
-                f"(longer than the {self.heartbeat.lease:g} s link lease): every link through it "
-                "may have timed out and the inputs of that time are lost, so the run ends "
-                "here rather than go on with agents that were never lost")
-
-    def lose(self, agents: list[int], k: int, why: str) -> str | None:
-        """Agents lost at tick k: end the run (abort), or carry on without them (continue)."""
-        if self.heartbeat.frozen_for():
-            return self.frozen()
-        policy = self.args.on_loss
-        missing_input = self.args.missing_input
-        if policy == "continue" and any(i not in self.last for i in agents):
-            policy, why = "abort", why + ", before its first input"
-        decision = "abort" if policy == "abort" else f"continue, {missing_input} input"
-        self.counters["decisions"].append(
-            {"tick": k, "decision": decision, "missing": agents, "why": why,
-             "deadline_s": self.args.deadline, "wall_time": time.time()})
-        if policy == "abort":
-            return f"agent(s) {agents} lost at tick {k} ({why}); decision: abort"
-        for i in agents:
-            self.down[i] = k
-            self.rejoin.pop(i, None)
-        reason = f"agent(s) {agents} lost at tick {k}: {why}"
-        self.announce(k, reason)
-        self.log(f"{reason}; decision: {decision}")
-        return None
-
-    def process_fault(self, fault, phase: str, k: int) -> str | None:
-        """A kill or a pause of the schedule: the agent is out from the fault's tick and
-        back at its heal, as the supervisor that owns the process makes it so.
-
-        Taken out here, at the tick, rather than when its loss shows: a paused process
-        keeps its links for the whole lease (a network outage must not end a session),
-        and an input it sent just before its signal landed must not decide the run. Until
-        the heal nothing it sends brings it back. A killed agent is back when its restarted
-        process declares itself; a paused one from the heal's tick (SIGCONT).
-        """
-        if fault.kind not in PROCESS_KINDS:
-            return None
-        agent = fault.agent
-        how = "killed (SIGKILL)" if fault.kind == "kill" else "paused (SIGSTOP)"
-        if phase == "start":
-            self.held_out.setdefault(agent, []).append(fault.kind)
-            if agent in self.down:
-                if self.rejoin.pop(agent, None) is not None:  # it was coming back: not now
-                    self.announce(k, f"agent {agent} {how} by the fault schedule")
-                return None
-            return self.lose([agent], k, f"{how} by the fault schedule")
-        under = self.held_out.get(agent, [])
-        if fault.kind in under:
-            under.remove(fault.kind)
-        if under:  # another fault still holds it out (overlapping faults on one agent)
-            return None
-        self.held_out.pop(agent, None)
-        # Back if its token is up: a paused process kept it (within the lease), a killed
-        # one's restart declared it while it was held out; else when the token comes.
-        if agent in self.alive:
-            self.welcome_back(agent, k, "continued (SIGCONT) by the fault schedule"
-                              if fault.kind == "pause" else "its kill healed and its token is up")
-        return None
-
-    def announce(self, k: int, reason: str) -> None:
-        self.last_reason = reason
-        down = {i: since for i, since in self.down.items() if i not in self.rejoin}
-        self.pub_ctl.put(protocol.Membership(k, down, dict(self.rejoin), reason).encode())
-
-    def welcome_back(self, agent: int, tick: int, why: str) -> None:
-        """A lost agent is back: everyone waits for it again from a few ticks ahead."""
-        if (tick < 0 or agent not in self.down or agent in self.rejoin
-                or agent in self.held_out):
-            return  # not after the run (tick -1), nor while a fault holds it out
-        at = max(tick, 0) + REJOIN_AHEAD
-        self.rejoin[agent] = at
-        reason = f"agent {agent} rejoins at tick {at}: {why}"
-        self.announce(tick, reason)
-        self.counters["decisions"].append({"tick": tick, "decision": "rejoin", "agent": agent,
-                                           "at": at, "why": why, "wall_time": time.time()})
-        self.log(reason)
-
-    def stays_out(self, agent: int, tick: int, message: protocol.StayingOut) -> None:
-        """A welcomed agent that cannot rejoin soundly at its rejoin tick: nobody waits for
-        it any more (it says so at that tick, when it may be waited for again already)."""
-        why = message.why
-        if tick < 0 or message.tick != self.rejoin.get(agent, self.rejoined.get(agent)):
-            return  # after the run, or about a rejoin other than its last
-        if agent in self.down and self.rejoin.pop(agent, None) is None:
-            return  # out already
-        self.down.setdefault(agent, tick)
-        reason = f"agent {agent} stays out: {why}"
-        self.counters["decisions"].append({"tick": tick, "decision": "out", "agent": agent,
-                                           "why": why, "wall_time": time.time()})
-        self.announce(tick, reason)
-        self.log(reason)
-
-    def substitute(self, agent: int, k: int) -> protocol.ControlMessage:
-        """A lost agent's input at tick k: its last message, with its ramp stopped."""
-        from dataclasses import replace
-        last = self.last[agent]
-        return replace(last, tick=k, hold=replace(last.hold, own_start=last.hold.own_end))
-
     def handle(self, kind: str, key: str, payload: bytes, tick: int) -> None:
         agent = self.agent_of.get(key)
         if agent is not None and kind == "data":  # the lockstep inputs: straight to decoding
@@ -572,7 +410,7 @@ class WorldProcess:
         if key == self.keys.recorder_progress:
             try:
                 message = protocol.decode(payload)
-            except protocol.ProtocolError as exc:
+            except ProtocolError as exc:
                 message, why = None, str(exc)
             else:
                 why = f"a {type(message).__name__}"
@@ -620,7 +458,7 @@ class WorldProcess:
         """A message on an agent's control key: its tick-k input, or its last report."""
         try:
             message = protocol.decode(payload)
-        except protocol.ProtocolError as exc:
+        except ProtocolError as exc:
             self.counters["rejected"] += 1
             self.log_dropped(f"dropped a malformed message on {key}: {exc}")
             return
@@ -664,7 +502,7 @@ class WorldProcess:
                 raise ScenarioError(f"expected a FaultCommand, got {type(command).__name__}")
             fault = fault_from_json(command.record)
             scenario.check_fault(self.design.scenario, fault)
-        except (protocol.ProtocolError, ScenarioError) as exc:
+        except (ProtocolError, ScenarioError) as exc:
             self.counters["rejected"] += 1
             self.log(f"rejected a fault command: {exc}")
             return
@@ -697,19 +535,9 @@ class WorldProcess:
             item = self.inbox.get(deadline.left())
             if item is not None:
                 self.handle(*item, tick=-1)
-        from dataclasses import replace
-
         result = self.world.finish()
-        reference = sim.verdict(result, self.design)
-        verdict = replace(
-            reference, mode="distributed",
-            counters={**reference.counters, **self.counters, "timing_s": self.timing},
-            distributed=DistributedReport(
-                stop_reason=reason,
-                received_by={a: dict(sorted(r.received.items()))
-                             for a, r in sorted(self.reports.items())},
-                agents_rejected={a: r.rejected for a, r in sorted(self.reports.items())},
-                agent_timing_s={a: r.timing for a, r in sorted(self.reports.items())}))
+        verdict = distributed_verdict(self.design, result, reason, self.counters, self.timing,
+                                      self.reports)
         if self.reserved is not None:
             self.reserved.release()
         if self.args.out and not write_results(Path(self.args.out), verdict, result, self.log):
@@ -717,66 +545,6 @@ class WorldProcess:
         if result.status == 4:
             return EXIT_CUT_SHORT
         return verdict.exit_status
-
-
-
-RESERVE_NAME = ".results" + RESERVED_SUFFIX  # the space kept for verdict.json and result.npz
-
-
-def results_size(d) -> int:
-    """An upper bound on the bytes of verdict.json and result.npz of a run of design ``d``:
-    the arrays of ``write_results`` (float64, K+1 samples of N agents, P estimates, state
-    width n, T tasks), and for the verdict and the archive's headers a margin that grows with
-    the agents and estimates (tests/test_chaos.py measures both against real runs)."""
-    s = d.scenario
-    K = int(round(s.horizon / s.tick))
-    N, P, T = len(s.agents), len(d.bounds), len(d.tasks)
-    n = max(a.n for a in s.agents)
-    floats = (K + 1) * (1 + N * n + 2 * P * n + 3 * T) + K * N * n + 2 * P + N
-    return 8 * floats + 64 * 1024 + 2048 * (N + P)
-
-
-def reserve_results(d, out: str) -> Reservation:
-    """The space for the results, taken before tick 0 (``results_size``), or a SwarmError
-    that names the directory, what is needed and what is free."""
-    from .files import free_bytes
-    size = results_size(d)
-    where = Path(out)
-    try:
-        where.mkdir(parents=True, exist_ok=True)
-        return Reservation(where / RESERVE_NAME, size)
-    except OSError as exc:
-        free = ""
-        try:
-            free = f", {free_bytes(where) / 1e6:.2f} MB free"
-        except OSError:
-            pass
-        raise SwarmError(f"--out {out}: cannot keep {size / 1e6:.2f} MB for the run's verdict "
-                         f"and arrays ({oserror_text(exc)}{free})") from None
-
-
-def write_results(out: Path, verdict, result, log) -> bool:
-    """verdict.json, then result.npz, each whole or not at all (files.write_atomic);
-    False, with a line that names the file, the error and what was kept, when the
-    disk refuses one (full, read-only, failing), said through ``log``."""
-    arrays = dict(times=result.times, X=result.X, X_hat=result.X_hat, xi=result.xi,
-                  U=result.U, rho_true=result.rho_true, rho_hat=result.rho_hat,
-                  e_task=result.e_task, pairs=np.array(result.pairs),
-                  ids=np.array(result.ids))
-    written: list[str] = []
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-        write_atomic(out / "verdict.json",
-                     lambda f: f.write(jsonio.dumps(verdict.to_json()).encode()))
-        written.append("verdict.json")
-        write_atomic(out / "result.npz", lambda f: np.savez(f, **arrays))
-    except OSError as exc:
-        kept = f"{written[0]} was written" if written else "neither verdict.json nor " \
-            "result.npz was written"
-        log(f"could not write the run's results in {out}: {oserror_text(exc)}; "
-            f"{kept} (a recording, if any, is readable up to where it ends)")
-        return False
-    return True
 
 
 if __name__ == "__main__":

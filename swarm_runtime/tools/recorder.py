@@ -22,6 +22,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from ..core.errors import ProtocolError
 from ..runtime import design_file
 from ..runtime.files import RESERVED_SUFFIX, Reservation, oserror_text, tolerate_full_disk
 from ..core import jsonio
@@ -282,7 +283,7 @@ class Recorder:
     def record(self, key: str, payload: bytes) -> bool:
         try:
             message = protocol.decode(payload)
-        except protocol.ProtocolError as exc:
+        except ProtocolError as exc:
             self.rejected += 1
             self.log_dropped(f"recorder: dropped a malformed message on {key}: {exc}")
             return False

@@ -43,6 +43,7 @@ from typing import Any
 
 import numpy as np
 
+from ..core.errors import ProtocolError
 from ..core import stl
 from ..core.wire.protocol import Diagnostics
 from .recording import RecordingError
@@ -459,7 +460,7 @@ class Republisher:
                 deadline = Deadline(silence)
             try:
                 message = protocol.decode(payload)
-            except protocol.ProtocolError:
+            except ProtocolError:
                 continue  # not ours to judge; the world and the recorder count such messages
             tick = self._take(key, message)
             if isinstance(message, protocol.Stop):

@@ -19,7 +19,7 @@ import numpy as np
 
 from .. import stl
 from ..records import Anchor, Tightening
-from .feasibility import joint_feasibility
+from .joint import joint_feasibility
 
 
 def _optimize():

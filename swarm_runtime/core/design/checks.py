@@ -13,7 +13,7 @@ import math
 import numpy as np
 
 from .. import dynamics
-from . import feasibility
+from . import feasibility, joint, reach
 from .. import graph as graphs
 from .. import stl
 from .. import records
@@ -87,7 +87,7 @@ def check_design(d: Design, robust: bool = True) -> list[Check]:
     margins_iii = {}
     # Conditions (i), (ii) and gamma <= rho_max are asked for every t (in the window, or
     # t >= 0): each is bounded over every cell between the grid's points, and over the
-    # tail from its last point to infinity (``feasibility.conjunct_Gamma_range``), not
+    # tail from its last point to infinity (``reach.conjunct_Gamma_range``), not
     # only at the points.
     cell_a = grid
     cell_b = np.append(grid[1:], np.inf)
@@ -95,7 +95,7 @@ def check_design(d: Design, robust: bool = True) -> list[Check]:
         checks.append(Check("0 < rho_max < rho_opt", f"phi_{i}",
                             min(task.rho_max, task.rho_opt - task.rho_max),
                             f"rho_max={task.rho_max:.4g}, rho_opt={task.rho_opt:.4g}"))
-        G_low, _ = feasibility.conjunct_Gamma_range(d, i, cell_a, cell_b)
+        G_low, _ = reach.conjunct_Gamma_range(d, i, cell_a, cell_b)
         w0, w1 = task.window
         for n, c in enumerate(task.conjuncts):
             label = f"phi_{i} conjunct {n + 1}"
@@ -105,7 +105,7 @@ def check_design(d: Design, robust: bool = True) -> list[Check]:
                                 f"{_cell_text(cell_a[worst], cell_b[worst])}"))
             # rho^t rises with delta_pred, each delta is monotone (eq. (8)): the largest
             # rho^t of the window is at most rho^t of the sum of the ends' largest deltas.
-            d_max = sum(w * feasibility.delta_max(d, i, m, w0, w1) for m, w in c.estimated)
+            d_max = sum(w * reach.delta_max(d, i, m, w0, w1) for m, w in c.estimated)
             max_rt = float(rho_t_value(c.kind, c.r, d_max))
             checks.append(Check("(ii) rho_max - max_window rho^t > 0", label,
                                 task.rho_max - max_rt,
@@ -145,7 +145,7 @@ def check_design(d: Design, robust: bool = True) -> list[Check]:
                             f"rho_hat(0)={task.rho_init:.4g}, rho_max={task.rho_max:.4g}"))
 
     dims = {a.id: a.n for a in d.scenario.agents}
-    value, (i, n), _ = feasibility.joint_feasibility(
+    value, (i, n), _ = joint.joint_feasibility(
         {i: t.formula for i, t in d.tasks.items()}, margins_iii, x0, dims)
     checks.append(Check("(iii) sup_x min [rho_ij(x) - max rho^t_ij] > 0", "all tasks", value,
                         f"binding conjunct: phi_{i} conjunct {n + 1}"))
@@ -249,7 +249,7 @@ def stationary_only_at_the_maximum(d: Design, i: int) -> tuple[bool, str]:
     maximises rho_bar with the other agents held, at the level phi(x_rest) = max_{x_i}
     rho_bar, and that is below rho_max for some places of the others (a goal and a partner
     far from it: the compromise point), which may be inside the funnel. It is excluded on
-    [0, end] cell by cell if the others' disks (``feasibility.agent_disks``, widened by
+    [0, end] cell by cell if the others' disks (``reach.agent_disks``, widened by
     sqrt(2) delta where estimated) keep phi >= rho_max: phi(x_rest) >= max_p psi(p), with
     psi the smooth minimum of each predicate's least value over those disks (exact for a
     goal, r^2 - (|p - c_j - d| + R_j)^2 for a pair, a . p + the least of the rest for a
@@ -279,7 +279,7 @@ def stationary_only_at_the_maximum(d: Design, i: int) -> tuple[bool, str]:
     edges = np.linspace(0.0, end, STATIONARY_CELLS + 1)
     start = np.asarray(d.scenario.agent(i).x0[:2], float)
     for a, b in list(zip(edges[:-1], edges[1:])) + [(end, math.inf)]:
-        disks = feasibility.agent_disks(d, a, b if math.isfinite(b) else 1e9)
+        disks = reach.agent_disks(d, a, b if math.isfinite(b) else 1e9)
         if not math.isfinite(b):
             break  # the disks grow with the assumed speed: the tail is not bounded here
         psi = _least_robustness(d, i, disks, a, b)
@@ -310,7 +310,7 @@ def _least_robustness(d: Design, i: int, disks, a: float, b: float):
         disk = disks[m]
         if not disk.bounded:
             return None
-        widen = (math.sqrt(2.0) * feasibility.delta_max(d, i, m, a, b)
+        widen = (math.sqrt(2.0) * reach.delta_max(d, i, m, a, b)
                  if m in task.estimated else 0.0)
         place[m] = (np.asarray(disk.centre, float), disk.radius + widen)
     # Each term: (gradient in p, offset, target, r^2, R) with value

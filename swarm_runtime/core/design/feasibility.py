@@ -15,17 +15,8 @@ passed (iii) failed, in continuous time as well as at any tick.
 
 The check here closes that gap with sets a reader can verify by hand:
 
-- ``agent_disks``: a disk that holds each agent's position at time t while every
-  funnel downstream is kept. A task conjunct ``|p_j - c|^2 <= r^2`` with the funnel's
-  lower edge L_j(t) = rho_max - Gamma_bar(t) gives |p_j - c| < sqrt(r^2 - L_j(t)),
-  because rho_bar <= min_k P_k (Remark 8); a pair conjunct ``|p_j - p_m - d|^2 <= r^2``
-  gives the disk of m moved by d and widened by sqrt(r^2 - L_j) (plus sqrt(2) delta
-  when j reads m through an estimate, eq. (12)). An agent that no task's law moves
-  drifts at most (sqrt(2) w_max + k (N - 1)) t from x(0) (Assumption 1 (iii) and the
-  coupling bound). Every robot is also within ``speed * t`` of x(0), the speed the
-  certificate assumes (``DesignSpec.speed``; the run reports the top speed it saw).
-  The agent is in every one of those disks at once: its disk is the least of them and
-  of the disks that hold each pair's intersection (``lens_disk``).
+- ``reach.agent_disks``: a disk that holds each agent's position at time t while every
+  funnel downstream is kept (``reach.py`` says how each is bounded).
 - ``cluster_margin``: for one cluster at time t, the worst case over the estimated
   agents' positions (each estimate anywhere in its disk, widened by its delta) of the
   best the cluster can do jointly: max over the cluster's own states of
@@ -64,244 +55,29 @@ Where the check cannot hold because of a read agent's task (it has none, or a go
 region wider than its reader can follow), the design changes the tasks before it checks
 them: ``augment.py`` (Remark 9).
 
-Condition (iii) (``joint_feasibility``) lives here too: its maximiser is the witness
-that anchors are placed around.
+The inner problem (the best the cluster's own states can do for given places of the
+estimates) and condition (iii) (``joint_feasibility``, whose maximiser is the witness that
+anchors are placed around) are in ``joint.py``.
 """
 
 from __future__ import annotations
 
-import itertools
 import math
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from .. import graph as graphs
-from .. import stl
-from ..records import Check, driven_agents, free_speed, rho_t_value, speed_bound
-from ..laws import FunnelBank, TaskInstance
-
-
-def _optimize():
-    """scipy.optimize, imported on first use: a process that loads a design needs no scipy."""
-    from scipy import optimize
-    return optimize
+from ..records import Check
+from .reach import Disk, Gamma_bar_range, agent_disks, delta_max
+from .joint import InnerProblem
 
 
 MARGIN = 0.1          # share of Gamma_bar(t) kept between the reachable level and L(t)
 BOUNDARY_POINTS = 16  # vertices per estimate of the polygon circumscribed about its disk
-SHARP = 20.0          # smooth-min sharpness of the inner search
 SWEEPS = 3            # coordinate sweeps of the outer search (it stops when one finds nothing)
 POOL = 16             # cluster states kept to rule vertices out without a solve
 
-
-@dataclass(frozen=True)
-class Disk:
-    """Positions {p : |p - centre| <= radius}; radius inf means unbounded.
-
-    ``absolute`` is True when the disk comes from a goal region of the agent's own
-    task, its free drift or the speed bound; False when it comes only through pair
-    conjuncts (a formation: the place is bounded relative to partners).
-    """
-
-    centre: tuple[float, float]
-    radius: float
-    absolute: bool = True
-
-    @property
-    def bounded(self) -> bool:
-        return math.isfinite(self.radius)
-
-    def moved(self, offset, widen: float) -> Disk:
-        return Disk((self.centre[0] + offset[0], self.centre[1] + offset[1]),
-                    self.radius + widen, absolute=False)
-
-
-def lower_edge(design, agent: int, t: float) -> tuple[float, float]:
-    """(L(t), Gamma_bar(t)) of ``agent``'s funnel: L = rho_max - Gamma_bar (eq. (30))."""
-    G = float(design.Gamma_bar(agent, t))
-    return design.tasks[agent].rho_max - G, G
-
-
-def _at(f, t):
-    """An ``Exponential`` at t (an array), its limit where t is inf."""
-    t = np.asarray(t, dtype=float)
-    return np.where(np.isinf(t), f.vinf, f(np.where(np.isinf(t), 0.0, t)))
-
-
-def _extremes(f, a, b):
-    """(least, largest) of an ``Exponential`` (eq. (8)) over [a, b] (floats or arrays;
-    b = inf: up to its limit): it is monotone in t, so both sit at the ends."""
-    fa, fb = _at(f, a), _at(f, b)
-    lo, hi = np.minimum(fa, fb), np.maximum(fa, fb)
-    return (float(lo), float(hi)) if lo.ndim == 0 else (lo, hi)
-
-
-def delta_max(design, owner: int, agent: int, a: float, b: float) -> float:
-    """The largest delta (eq. (12)) of ``owner``'s estimate of ``agent`` over [a, b]."""
-    return float(_extremes(design.bounds[(owner, agent)].delta, a, b)[1])
-
-
-def _curvature(f, a, b):
-    """The largest |f'| and |f''| of an ``Exponential`` over [a, b]: both are exponentials
-    in t, monotone, so at an end (0 at t = inf)."""
-    def at(t, k):
-        t = np.asarray(t, dtype=float)
-        finite = np.where(np.isinf(t), 0.0, t)
-        return np.where(np.isinf(t), 0.0,
-                        np.abs(f.l ** k * (f.v0 - f.vinf) * np.exp(-f.l * finite)))
-    return np.maximum(at(a, 1), at(b, 1)), np.maximum(at(a, 2), at(b, 2))
-
-
-def conjunct_Gamma_range(design, agent: int, a, b) -> tuple[np.ndarray, np.ndarray]:
-    """Bounds on Gamma_{i,j} = gamma_{i,j} - rho^t_{i,j} (before eq. (28)) of every conjunct
-    over [a, b]: (least, largest), each of shape (z,) for float ends, (z,) + a.shape for
-    arrays of cells (b may be inf: the tail up to the limits).
-
-    Two bounds, and the tighter of them. (1) gamma and each delta are exponentials (eq.
-    (8)), monotone, so their extremes over the cell are at its ends; rho^t rises with the
-    bound delta_pred on the estimated part (Example 3, ``rho_t_value``: r^2 - (r - d)^2 for
-    "<=", 2 r d + d^2 for ">=", d for a linear predicate, each non-decreasing for d >= 0),
-    and delta_pred is a sum of deltas with positive weights: Gamma >= min gamma - rho^t(max
-    d). Exact for gamma or rho^t alone, but gamma and rho^t fall together, and (1) pairs
-    the least of one with the largest of the other. (2) Gamma is C^1 with |Gamma''| <= K on
-    the cell, so it is within K h^2 / 8 of the chord between its ends, h = b - a:
-    K = |gamma''| + |rho^t''|, with rho^t'' = 2 (r - d) d'' - 2 d'^2 ("<=", 0 once d >= r),
-    (2 r + 2 d) d'' + 2 d'^2 (">="), d'' (linear), and d', d'' sums of the deltas'
-    derivatives, each an exponential whose largest magnitude is at an end (``_curvature``).
-    (2) loses O(h^2): it is what lets a cell be wide where Gamma moves fast.
-    """
-    a_arr, b_arr = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
-    finite = ~np.isinf(b_arr)
-    h = np.where(finite, b_arr - a_arr, 0.0)
-    lo, hi = [], []
-    for c in design.tasks[agent].conjuncts:
-        g_lo, g_hi = _extremes(c.gamma, a_arr, b_arr)
-        d_lo = d_hi = d1 = d2 = np.zeros_like(h)
-        for m, w in c.estimated:
-            delta = design.bounds[(agent, m)].delta
-            e_lo, e_hi = _extremes(delta, a_arr, b_arr)
-            e1, e2 = _curvature(delta, a_arr, b_arr)
-            d_lo, d_hi, d1, d2 = d_lo + w * e_lo, d_hi + w * e_hi, d1 + w * e1, d2 + w * e2
-        low = g_lo - rho_t_value(c.kind, c.r, d_hi)
-        high = g_hi - rho_t_value(c.kind, c.r, d_lo)
-        if c.kind == "upper":
-            rt2 = 2.0 * c.r * d2 + 2.0 * d1 * d1
-        elif c.kind == "lower":
-            rt2 = (2.0 * c.r + 2.0 * d_hi) * d2 + 2.0 * d1 * d1
-        else:
-            rt2 = d2
-        K = _curvature(c.gamma, a_arr, b_arr)[1] + rt2
-        ends = [_at(c.gamma, t) - rho_t_value(c.kind, c.r, sum(
-            (w * _at(design.bounds[(agent, m)].delta, t) for m, w in c.estimated),
-            np.zeros_like(h))) for t in (a_arr, b_arr)]
-        slack = K * h * h / 8.0
-        low = np.where(finite, np.maximum(low, np.minimum(*ends) - slack), low)
-        high = np.where(finite, np.minimum(high, np.maximum(*ends) + slack), high)
-        lo.append(low)
-        hi.append(high)
-    return np.array(lo, dtype=float), np.array(hi, dtype=float)
-
-
-def Gamma_bar_range(design, agent: int, a: float, b: float) -> tuple[float, float]:
-    """(least, largest) bounds on Gamma_bar (eq. (31)) over [a, b]: the smooth minimum is
-    non-decreasing in each Gamma_{i,j}, so it is bounded by those of their bounds."""
-    lo, hi = conjunct_Gamma_range(design, agent, a, b)
-    return float(stl.smooth_min(lo, design.eta)), float(stl.smooth_min(hi, design.eta))
-
-
-def lens_disk(a: Disk, b: Disk) -> Disk:
-    """The smallest disk that holds the intersection of disks ``a`` and ``b``.
-
-    Where the chord between the two circles has each centre on its own side, that is
-    the disk on the chord as diameter; otherwise the smaller disk (or the one whose arc
-    inside the other spans more than a half circle). Absolute if either disk is."""
-    absolute = a.absolute or b.absolute
-    small = a if a.radius <= b.radius else b
-    if not (a.bounded and b.bounded):
-        return Disk(small.centre, small.radius, absolute)
-    ca, cb = np.asarray(a.centre, float), np.asarray(b.centre, float)
-    gap = float(np.linalg.norm(cb - ca))
-    if gap >= a.radius + b.radius or gap <= abs(a.radius - b.radius):
-        return Disk(small.centre, small.radius, absolute)  # empty, a point, or nested
-    along = (gap * gap + a.radius ** 2 - b.radius ** 2) / (2.0 * gap)  # from a's centre
-    if along < 0:
-        return Disk(a.centre, a.radius, absolute)
-    if gap - along < 0:
-        return Disk(b.centre, b.radius, absolute)
-    mid = ca + along * (cb - ca) / gap
-    half = math.sqrt(max(a.radius ** 2 - along ** 2, 0.0))
-    return Disk((float(mid[0]), float(mid[1])), half, absolute)
-
-
-def tightest_disk(disks: list[Disk]) -> Disk:
-    """The least of the disks, and of the disks holding each pair's intersection: the
-    agent is in every one of them, so it is in each of those."""
-    best = min(disks, key=lambda k: k.radius)
-    for n, a in enumerate(disks):
-        for b in disks[n + 1:]:
-            lens = lens_disk(a, b)
-            if lens.radius < best.radius:
-                best = lens
-    return best
-
-
-def agent_disks(design, t: float, until: float | None = None) -> dict[int, Disk]:
-    """A disk holding each agent's position at every time of [t, until] (at t alone when
-    ``until`` is None) while every funnel is kept.
-
-    Over a cell each radius is taken at its largest: a goal disk's at the least lower edge
-    (the largest Gamma_bar, ``Gamma_bar_range``), each delta at its largest, the drift and
-    speed disks at the cell's end. The agent is in each of those disks at every time of the
-    cell, so in their intersection, which the least of them and of their lenses holds.
-    """
-    b = t if until is None else until
-    x0 = {a.id: a.x0 for a in design.scenario.agents}
-    driven = driven_agents(design)
-    out: dict[int, Disk] = {}
-
-    def disk(j: int) -> Disk:
-        if j in out:
-            return out[j]
-        out[j] = Disk((x0[j][0], x0[j][1]), math.inf)  # guards a (non-existent) cycle
-        found: list[Disk] = []
-        task = design.tasks.get(j)
-        if task is not None:
-            L = task.rho_max - Gamma_bar_range(design, j, t, b)[1]
-            for c in task.conjuncts:
-                pred = c.predicate
-                if c.kind != "upper" or j not in pred.agents:
-                    continue
-                if pred.bound <= L:
-                    reach = 0.0
-                else:
-                    reach = math.sqrt(pred.bound - L)
-                if len(pred.agents) == 1:
-                    found.append(Disk(pred.offset, reach))
-                else:
-                    # v = p_a - d - p_b: p_a = p_b + d + v, p_b = p_a - d - v.
-                    a, b_ = pred.agents
-                    other = b_ if j == a else a
-                    sign = 1.0 if j == a else -1.0
-                    widen = reach
-                    if other in task.estimated:
-                        widen += math.sqrt(2.0) * delta_max(design, j, other, t, b)
-                    base = disk(other)
-                    found.append(base.moved((sign * pred.offset[0], sign * pred.offset[1]),
-                                            widen))
-        if not found:
-            found.append(Disk((x0[j][0], x0[j][1]),
-                              math.inf if j in driven else free_speed(design, j) * b))
-        # The speed the certificate assumes bounds every robot from its start; a
-        # formation member stays one (its place is still taken relative to partners).
-        found.append(Disk((x0[j][0], x0[j][1]), speed_bound(design, j, driven) * b,
-                          any(k.absolute for k in found)))
-        out[j] = tightest_disk(found)
-        return out[j]
-
-    for a in design.scenario.agent_ids:
-        disk(a)
-    return out
 
 
 def clusters_with_tasks(design) -> list[tuple[int, ...]]:
@@ -392,12 +168,12 @@ def cluster_margin(design, cluster, t: float, disks: dict[int, Disk],
         if any(len(design.tasks[i].estimated) > 2 for i in owners):
             return ClusterMargin(-math.inf, owners[0], places, (), formation, False, radius)
         vertices = {slot: centre[slot] + radius[slot] * ring for slot in slots}
-        screen = _InnerProblem(design, owners, free, x0, need, vertices=vertices)
+        screen = InnerProblem(design, owners, free, x0, need, vertices=vertices)
         v, binding = screen.solve({})
         if pool is not None:
             pool.append(screen.start)
         return ClusterMargin(v, binding, places, (), formation, False, radius, 1)
-    problem = _InnerProblem(design, owners, free, x0, need, movable)
+    problem = InnerProblem(design, owners, free, x0, need, movable)
     pool = [] if pool is None or movable else pool
 
     solves = 0
@@ -440,182 +216,6 @@ def cluster_margin(design, cluster, t: float, disks: dict[int, Disk],
                          formation, formation_at_best, radius, solves)
 
 
-class _InnerProblem:
-    """max over the cluster's states of min_i [rho_bar_i - L_i - MARGIN Gamma_bar_i].
-
-    The cluster's tasks are one ``laws.FunnelBank`` (one instance per owner) over a source
-    array S: one row per agent the cluster moves (the optimisation variables), then one
-    row per estimated slot (owner, agent), whose position is the candidate y.
-
-    With ``vertices`` (slot -> points, shape (V, 2)), there is instead one row per slot and
-    point, and one instance per owner and combination of its slots' points: the problem is
-    then max over the cluster's states of the least over every owner and combination, for
-    states that must serve every place of the estimates at once.
-    """
-
-    def __init__(self, design, owners, free, x0, need, movable=None, vertices=None):
-        self.owners = owners
-        self.n = max(v.shape[0] for v in x0.values())
-        self.free = free
-        slots = [(i, m) for i in owners for m in design.tasks[i].estimated]
-        self.slots = [] if vertices is not None else slots
-        row = {a: r for r, a in enumerate(free)}
-        points = {slot: vertices[slot] if vertices is not None else None for slot in slots}
-        slot_rows: dict = {}
-        rows = len(free)
-        for slot in slots:
-            at = points[slot]
-            count = 1 if at is None else len(at)
-            slot_rows[slot] = list(range(rows, rows + count))
-            rows += count
-        self.S0 = np.zeros((rows, self.n))
-        for a, r in row.items():
-            self.S0[r, : x0[a].shape[0]] = x0[a]
-        for (i, m), where in slot_rows.items():
-            for k, r in enumerate(where):
-                self.S0[r, : x0[m].shape[0]] = x0[m]
-                if (at := points[(i, m)]) is not None:
-                    self.S0[r, :2] = at[k]
-        instances, self.inst_owner = [], []
-        for i in owners:
-            task = design.tasks[i]
-            own = [(a, slot_rows[(i, a)]) for a in task.estimated]
-            for combo in itertools.product(*(where for _, where in own)):
-                sources = {a: row[a] for a in task.known}
-                sources.update({a: r for (a, _), r in zip(own, combo)})
-                instances.append(TaskInstance(task, i, sources))
-                self.inst_owner.append(i)
-        self.need = np.array([need[i] for i in self.inst_owner])
-        self.bank = FunnelBank(design, instances, self.n)
-        self.mask = np.zeros(self.S0.shape, bool)
-        for r, a in enumerate(free):
-            self.mask[r, : x0[a].shape[0]] = True
-        # Slots placed by the search: y = c + R v / sqrt(1 + |v|^2), v free (inside the disk).
-        movable = movable or {}
-        self.movable = [(slot_rows[slot][0], np.asarray(c, float), float(R))
-                        for slot, (c, R) in movable.items()]
-        self.n_state = int(self.mask.sum())
-        self.start = None
-
-    def _sources(self, z, y):
-        """The source array at cluster state z and estimated places y, and the chain
-        rule of each placed formation member's position in its free parameters."""
-        S = self.S0.copy()
-        S[self.mask] = z[: self.n_state]
-        for r, slot in enumerate(self.slots):
-            S[len(self.free) + r, :2] = y[slot]
-        chains = []
-        for m, (row, c, R) in enumerate(self.movable):
-            v = z[self.n_state + 2 * m: self.n_state + 2 * m + 2]
-            scale = math.sqrt(1.0 + float(v @ v))
-            S[row, :2] = c + R * v / scale
-            chains.append(R * (np.eye(2) / scale - np.outer(v, v) / scale ** 3))
-        return S, chains
-
-    def least(self, z, y) -> float:
-        """min_i [rho_bar_i - need_i] at the cluster state z: a lower bound on the inner max."""
-        P, _ = self.bank.predicate_values(self._sources(z, y)[0])
-        return float((self.bank._smooth_min(P)[0] - self.need).min())
-
-    def _values_and_jac(self, z, y):
-        S, chains = self._sources(z, y)
-        b = self.bank
-        P, v = b.predicate_values(S)
-        rho_bar, w = b._smooth_min(P)
-        # d rho_bar_i / d S, one (rows, n) block per task: softmin weights times the
-        # predicate gradients (norm: -2 sign v at its first agent, +2 sign v at its second).
-        G = np.zeros((b.n_inst,) + S.shape)
-        if len(b.norm_pred):
-            g = (w[b.norm_pred] * b.norm_sign * -2.0)[:, None] * v
-            t_norm = b.pred_inst[b.norm_pred]
-            has_b = b.norm_has_b
-            for c in (0, 1):
-                np.add.at(G[:, :, c], (t_norm, b.norm_a), g[:, c])
-                np.add.at(G[:, :, c], (t_norm[has_b], b.norm_b[has_b]), -g[has_b, c])
-        if len(b.lin_pred):
-            np.add.at(G, (b.pred_inst[b.lin_pred], b.lin_src, b.lin_comp),
-                      w[b.lin_pred] * b.lin_coeff)
-        jac = G[:, self.mask]
-        if self.movable:
-            extra = [G[:, row, :2] @ chain for (row, _, _), chain in zip(self.movable, chains)]
-            jac = np.hstack([jac] + extra)
-        return rho_bar - self.need, jac
-
-    def solve(self, y) -> tuple[float, int]:
-        """A lower bound on the inner max: the min over tasks at the point that
-        maximises their smooth minimum (sharpness SHARP; BFGS, warm-started)."""
-
-        def objective(z):
-            vals, jac = self._values_and_jac(z, y)
-            low = vals.min()
-            w = np.exp(-SHARP * (vals - low))
-            total = w.sum()
-            return -(low - math.log(total) / SHARP), -(w / total) @ jac
-
-        z0 = self.start if self.start is not None else np.concatenate(
-            [self.S0[self.mask], np.zeros(2 * len(self.movable))])
-        result = _optimize().minimize(objective, z0, jac=True, method="BFGS",
-                                   options={"maxiter": 60, "gtol": 1e-6})
-        z = result.x if np.all(np.isfinite(result.x)) else z0
-        v, _ = self._values_and_jac(z, y)
-        v0, _ = self._values_and_jac(z0, y)
-        if not np.all(np.isfinite(v)) or v.min() < v0.min():
-            z, v = z0, v0
-        self.start = z
-        worst = int(np.argmin(v))
-        return float(v[worst]), self.inst_owner[worst]
-
-
-def joint_feasibility(formulas, margins, x0, agent_dims) -> tuple[float, tuple[int, int], dict]:
-    """Condition (iii): sup_x min_{i,j} [P_ij(x) - max_window rho^t_ij], and the binding conjunct.
-
-    Solved as the epigraph problem max s s.t. P_ij(x) - c_ij >= s (SLSQP); a global
-    optimum for concave predicates. The third value is the maximiser, per agent: the
-    witness that the anchors (``augment.anchor_tasks``) are centred on.
-    """
-    agents = sorted(x0)
-    sizes = [agent_dims[a] for a in agents]
-    offsets = dict(zip(agents, np.concatenate([[0], np.cumsum(sizes)[:-1]]).astype(int)))
-    nz = int(sum(sizes))
-    items = [(i, j, pred, margins[(i, j)])
-             for i, phi in formulas.items()
-             for j, pred in enumerate(stl.predicates_of(stl.non_temporal(phi)))]
-    if not items:
-        return math.inf, (0, 0), {a: np.asarray(x0[a], float) for a in agents}
-
-    def states(z):
-        return {a: z[offsets[a]: offsets[a] + agent_dims[a]] for a in agents}
-
-    def values(z):
-        st = states(z[:nz])
-        return np.array([stl.predicate_value(p, st) - c for _, _, p, c in items])
-
-    def constraint(z):
-        return values(z) - z[nz]
-
-    def constraint_jac(z):
-        st = states(z[:nz])
-        jac = np.zeros((len(items), nz + 1))
-        for row, (_, _, p, _) in enumerate(items):
-            for a, g in stl.predicate_gradient(p, st).items():
-                jac[row, offsets[a]: offsets[a] + agent_dims[a]] = g
-        jac[:, nz] = -1.0
-        return jac
-
-    z0 = np.concatenate([x0[a] for a in agents] + [[values(np.concatenate(
-        [x0[a] for a in agents] + [[0.0]])).min()]])
-    result = _optimize().minimize(
-        lambda z: -z[nz], z0, jac=lambda z: np.r_[np.zeros(nz), -1.0], method="SLSQP",
-        constraints=[{"type": "ineq", "fun": constraint, "jac": constraint_jac}],
-        options={"maxiter": 500, "ftol": 1e-10})
-    v = values(result.x)
-    worst = int(np.argmin(v))
-    return float(v[worst]), (items[worst][0], items[worst][1]), states(result.x[:nz])
-
-
-# Step C over time: [0, end of the cluster's last window] in cells, each bounded from
-# below by ``cluster_margin`` over the cell. The first partition cuts at the windows' ends
-# and keeps cells at most end / INITIAL_CELLS wide; then the least cell is halved until it
 # is positive and at most end / RESOLUTION wide, or a time inside it fails by itself, or
 # it is MIN_CELL wide, or the search has solved SOLVE_BUDGET inner problems.
 INITIAL_CELLS = 4

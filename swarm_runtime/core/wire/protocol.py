@@ -30,254 +30,27 @@ lockstep traffic is never dropped (Zenoh's default, DROP, drops under load).
 Tick semantics: see ``node.py``. One tick costs N observations, sum_i |N_i| neighbour
 deliveries and N inputs.
 
-Encoding: little-endian, a 12-byte header (magic ``SW``, version, type, sender, tick)
-then the body; vectors are float64 so that a run over the wire equals the in-process
-reference bit for bit. Every length read from the wire is capped.
+Encoding (``codec.py``): little-endian, a 12-byte header (magic ``SW``, version, type,
+sender, tick) then the body; vectors are float64. Every length read from the wire is capped.
 """
 
 from __future__ import annotations
 
-import functools
 import math
-import struct
 from dataclasses import dataclass, field, fields
 from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 
-from ..errors import SwarmError
+from ..errors import ProtocolError
+from .codec import HEADER, MAGIC, MAX_TEXT, VERSION, Reader, Writer, finite
 from .keys import Keys  # noqa: F401 - protocol.Keys: the keys of the table above
 
-VERSION = 4  # 3: AgentReport carries cpu_laws; 4: Waiting, StayingOut
-MAGIC = b"SW"
 WORLD = 0  # sender id of the world
 RECORDER = -1  # sender id of the recorder
-HEADER = struct.Struct("<2sBBiI")
-MAX_ENTRIES = 4096
-MAX_DIM = 64
-MAX_TEXT = 4096
 
 (OBSERVATION, NEIGHBOUR, CONTROL, STOP, REPORT, FAULT, COMMAND, MEMBERSHIP,
  RECORDED, WAITING, OUT) = 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11
-
-
-class ProtocolError(SwarmError, ValueError):
-    """Bytes that are not a message of this protocol (malformed, foreign, or truncated)."""
-
-
-# --- encoding helpers ----------------------------------------------------------------
-
-# A map of key -> vector is, per entry: the key (int32, or two), the vector's length
-# (uint8) and its float64 values. Both sides run on every message of every tick, so each
-# map is written in one loop without helper calls, and read, when its vectors share one
-# length (what the writer sends), as one packed record array: 3-4 times faster than
-# entry by entry for the case study's maps of 2 to 6 vectors. A map with fewer than
-# BATCH entries, or ragged or cut short, is read entry by entry, which names the fault.
-BATCH = 2
-_KEY_HEADS = {1: struct.Struct("<iB"), 2: struct.Struct("<iiB")}
-
-
-class _Writer:
-    """Encodes; refuses (ValueError) anything the decoder would reject."""
-
-    def __init__(self) -> None:
-        self.parts: list[bytes] = []
-
-    def pack(self, fmt: str, *values):
-        try:
-            self.parts.append(_struct(fmt).pack(*values))
-        except struct.error as exc:
-            raise ValueError(f"cannot encode {values} as {fmt!r}: {exc}") from None
-
-    def header(self, kind: int, sender: int, tick: int):
-        self.pack(HEADER.format, MAGIC, VERSION, kind, sender, tick)
-
-    def vec(self, v):
-        a = _vector(v)
-        self.pack("<B", a.size)
-        self.parts.append(a.tobytes())
-
-    def count(self, m: dict):
-        if len(m) > MAX_ENTRIES:
-            raise ValueError(f"map of {len(m)} entries exceeds {MAX_ENTRIES}")
-        self.pack("<H", len(m))
-
-    def vec_map(self, m: dict, key_size: int = 1):
-        self.count(m)
-        head, parts = _KEY_HEADS[key_size], self.parts
-        for key in sorted(m):
-            a = _vector(m[key])
-            try:
-                parts.append(head.pack(key, a.size) if key_size == 1
-                             else head.pack(*key, a.size))
-            except (struct.error, TypeError) as exc:
-                raise ValueError(f"cannot encode map key {key!r}: {exc}") from None
-            parts.append(a.tobytes())
-
-    def pair_map(self, m: dict):
-        self.vec_map(m, 2)
-
-    def count_map(self, m: dict):
-        self.count(m)
-        for key in sorted(m):
-            self.pack("<iQ", key, m[key])
-
-    def text(self, s: str):
-        b = s.encode("utf-8")
-        if len(b) > MAX_TEXT:
-            raise ValueError(f"text of {len(b)} bytes exceeds {MAX_TEXT}")
-        self.pack("<H", len(b))
-        self.parts.append(b)
-
-    def bytes(self) -> bytes:
-        return b"".join(self.parts)
-
-
-def _vector(v) -> np.ndarray:
-    a = np.ascontiguousarray(v, dtype="<f8")
-    if a.ndim != 1 or a.size > MAX_DIM:
-        raise ValueError(f"vector of shape {a.shape} cannot be encoded (1-D, <= {MAX_DIM})")
-    return a
-
-
-@functools.cache
-def _entry_dtype(key_size: int, n: int) -> np.dtype:
-    """One map entry as the wire has it: key (int32, or two), length (uint8), n float64."""
-    key = ("k", "<i4") if key_size == 1 else ("k", "<i4", (key_size,))
-    return np.dtype([key, ("n", "u1"), ("v", "<f8", (n,))])
-
-
-# The compiled struct of a format, compiled once: decoding is on every message's path.
-_struct = functools.cache(struct.Struct)
-
-
-class _Reader:
-    def __init__(self, data: bytes):
-        self.data = data
-        self.pos = 0
-
-    def unpack(self, fmt: str):
-        s = _struct(fmt)
-        end = self.pos + s.size
-        if end > len(self.data):
-            raise ProtocolError(f"truncated message: needs {end} bytes, has {len(self.data)}")
-        values = s.unpack_from(self.data, self.pos)
-        self.pos = end
-        return values
-
-    def vec(self) -> np.ndarray:
-        (n,) = self.unpack("<B")
-        if n > MAX_DIM:
-            raise ProtocolError(f"vector length {n} exceeds {MAX_DIM}")
-        end = self.pos + 8 * n
-        if end > len(self.data):
-            raise ProtocolError(f"truncated message: needs {end} bytes, has {len(self.data)}")
-        out = np.frombuffer(self.data, dtype="<f8", count=n, offset=self.pos).astype(float)
-        self.pos = end
-        return out
-
-    def count(self) -> int:
-        data, pos = self.data, self.pos
-        if pos + 2 > len(data):
-            raise ProtocolError(f"truncated message: needs {pos + 2} bytes, has {len(data)}")
-        n = data[pos] | data[pos + 1] << 8  # "<H"
-        self.pos = pos + 2
-        if n > MAX_ENTRIES:
-            raise ProtocolError(f"map of {n} entries exceeds {MAX_ENTRIES}")
-        return n
-
-    @staticmethod
-    def _put(out: dict, key, value) -> None:
-        if key in out:
-            raise ProtocolError(f"map repeats key {key}")
-        out[key] = value
-
-    def vec_map(self, key_size: int = 1) -> dict:
-        """A map of key -> vector (the hot path of every agent's tick and of the world's)."""
-        entries = self.count()
-        if entries >= BATCH:
-            out = self._entries_at_once(key_size, entries)
-            if out is not None:
-                return out
-        return self._entries_one_by_one(_KEY_HEADS[key_size], key_size, entries)
-
-    def pair_map(self) -> dict:
-        return self.vec_map(2)
-
-    def _entries_at_once(self, key_size: int, entries: int) -> dict | None:
-        """The map as one packed record array when every vector has the first one's
-        length; None to leave a map that is not so, or is cut short, to the loop."""
-        data, pos = self.data, self.pos
-        at = pos + 4 * key_size  # the first entry's length
-        if at >= len(data) or not 0 < data[at] <= MAX_DIM:
-            return None
-        dtype = _entry_dtype(key_size, data[at])
-        size = dtype.itemsize
-        end = pos + entries * size
-        if end > len(data) or data[at:end:size] != data[at:at + 1] * entries:
-            return None
-        rec = np.frombuffer(data, dtype=dtype, count=entries, offset=pos)
-        keys = rec["k"].tolist()
-        if key_size != 1:
-            keys = [tuple(k) for k in keys]
-        out = dict(zip(keys, rec["v"].astype(float)))  # rows of one fresh array
-        if len(out) != entries:
-            seen: set = set()
-            for key in keys:
-                if key in seen:
-                    raise ProtocolError(f"map repeats key {key}")
-                seen.add(key)
-        self.pos = end
-        return out
-
-    def _entries_one_by_one(self, head: struct.Struct, key_size: int, entries: int) -> dict:
-        out: dict = {}
-        data, pos, size = self.data, self.pos, len(self.data)
-        for _ in range(entries):
-            if pos + head.size > size:
-                raise ProtocolError(f"truncated message: needs {pos + head.size} bytes, "
-                                    f"has {size}")
-            *parts, n = head.unpack_from(data, pos)
-            pos += head.size
-            if n > MAX_DIM:
-                raise ProtocolError(f"vector length {n} exceeds {MAX_DIM}")
-            end = pos + 8 * n
-            if end > size:
-                raise ProtocolError(f"truncated message: needs {end} bytes, has {size}")
-            key = parts[0] if key_size == 1 else tuple(parts)
-            if key in out:
-                raise ProtocolError(f"map repeats key {key}")
-            out[key] = np.frombuffer(data, dtype="<f8", count=n, offset=pos).astype(float)
-            pos = end
-        self.pos = pos
-        return out
-
-    def count_map(self) -> dict:
-        out: dict = {}
-        for _ in range(self.count()):
-            key, value = self.unpack("<iQ")
-            self._put(out, key, value)
-        return out
-
-    def text(self) -> str:
-        (n,) = self.unpack("<H")
-        if n > MAX_TEXT:
-            raise ProtocolError(f"text of {n} bytes exceeds {MAX_TEXT}")
-        (raw,) = self.unpack(f"<{n}s")
-        try:
-            return raw.decode("utf-8")
-        except UnicodeDecodeError as exc:
-            raise ProtocolError(f"text is not UTF-8: {exc}") from None
-
-    def end(self):
-        if self.pos != len(self.data):
-            raise ProtocolError(f"{len(self.data) - self.pos} trailing bytes after the message")
-
-
-def _finite(name: str, value: float) -> float:
-    if not math.isfinite(value):
-        raise ProtocolError(f"{name} is not finite: {value}")
-    return value
 
 
 # --- messages --------------------------------------------------------------------------
@@ -290,14 +63,14 @@ class _FromWorld:
         KIND: ClassVar[int]
         tick: int
 
-        def _body(self, w: _Writer) -> None: ...
+        def _body(self, w: Writer) -> None: ...
 
     @property
     def sender(self) -> int:
         return WORLD
 
     def encode(self) -> bytes:
-        w = _Writer()
+        w = Writer()
         w.header(self.KIND, WORLD, self.tick)
         self._body(w)
         return w.bytes()
@@ -314,7 +87,7 @@ class Observation(_FromWorld):
     sensed: dict  # neighbour id -> x_j(k)
     KIND = OBSERVATION
 
-    def _body(self, w: _Writer) -> None:
+    def _body(self, w: Writer) -> None:
         if not math.isfinite(self.t):
             raise ValueError(f"observation time must be finite, got {self.t}")
         w.pack("<id", self.agent, self.t)
@@ -322,9 +95,9 @@ class Observation(_FromWorld):
         w.vec_map(self.sensed)
 
     @classmethod
-    def _decode(cls, r: _Reader, sender: int, tick: int):
+    def _decode(cls, r: Reader, sender: int, tick: int):
         agent, t = r.unpack("<id")
-        return cls(agent, tick, _finite("t", t), r.vec(), r.vec_map())
+        return cls(agent, tick, finite("t", t), r.vec(), r.vec_map())
 
 
 @dataclass(frozen=True)
@@ -339,7 +112,7 @@ class NeighbourMessage:
     KIND = NEIGHBOUR
 
     def encode(self) -> bytes:
-        w = _Writer()
+        w = Writer()
         w.header(self.KIND, self.sender, self.tick)
         w.vec_map(self.estimates)
         w.vec_map(self.relayed)
@@ -347,7 +120,7 @@ class NeighbourMessage:
         return w.bytes()
 
     @classmethod
-    def _decode(cls, r: _Reader, sender: int, tick: int):
+    def _decode(cls, r: Reader, sender: int, tick: int):
         return cls(sender, tick, r.vec_map(), r.vec_map(), r.vec_map())
 
 
@@ -390,7 +163,7 @@ class ControlMessage:
     KIND = CONTROL
 
     def encode(self) -> bytes:
-        w = _Writer()
+        w = Writer()
         w.header(self.KIND, self.sender, self.tick)
         w.vec(self.u)
         w.vec_map(self.hold.own_start)
@@ -407,7 +180,7 @@ class ControlMessage:
         return w.bytes()
 
     @classmethod
-    def _decode(cls, r: _Reader, sender: int, tick: int):
+    def _decode(cls, r: Reader, sender: int, tick: int):
         u = r.vec()
         hold = Hold(r.vec_map(), r.vec_map(), r.pair_map(), r.vec_map())
         estimates, xi = r.vec_map(), r.vec_map()
@@ -432,12 +205,12 @@ class Stop(_FromWorld):
     ok: bool
     KIND = STOP
 
-    def _body(self, w: _Writer) -> None:
+    def _body(self, w: Writer) -> None:
         w.pack("<B", 1 if self.ok else 0)
         w.text(self.reason)
 
     @classmethod
-    def _decode(cls, r: _Reader, sender: int, tick: int):
+    def _decode(cls, r: Reader, sender: int, tick: int):
         (ok,) = r.unpack("<B")
         if ok not in (0, 1):
             raise ProtocolError(f"stop flag must be 0 or 1, got {ok}")
@@ -462,7 +235,7 @@ class AgentReport:
               "cpu_laws")
 
     def encode(self) -> bytes:
-        w = _Writer()
+        w = Writer()
         w.header(self.KIND, self.sender, self.tick)
         w.count_map(self.received)
         w.pack("<Q", self.rejected)
@@ -470,7 +243,7 @@ class AgentReport:
         return w.bytes()
 
     @classmethod
-    def _decode(cls, r: _Reader, sender: int, tick: int):
+    def _decode(cls, r: Reader, sender: int, tick: int):
         received = r.count_map()
         (rejected,) = r.unpack("<Q")
         timing = dict(zip(cls.PHASES, r.unpack(f"<{len(cls.PHASES)}d")))
@@ -492,13 +265,13 @@ class Waiting:
     KIND = WAITING
 
     def encode(self) -> bytes:
-        w = _Writer()
+        w = Writer()
         w.header(self.KIND, self.sender, self.tick)
         w.count_map(self.on)
         return w.bytes()
 
     @classmethod
-    def _decode(cls, r: _Reader, sender: int, tick: int):
+    def _decode(cls, r: Reader, sender: int, tick: int):
         return cls(sender, tick, r.count_map())
 
 
@@ -514,13 +287,13 @@ class StayingOut:
     KIND = OUT
 
     def encode(self) -> bytes:
-        w = _Writer()
+        w = Writer()
         w.header(self.KIND, self.sender, self.tick)
         w.text(self.why[:MAX_TEXT // 4])
         return w.bytes()
 
     @classmethod
-    def _decode(cls, r: _Reader, sender: int, tick: int):
+    def _decode(cls, r: Reader, sender: int, tick: int):
         return cls(sender, tick, r.text())
 
 
@@ -530,7 +303,7 @@ class _WorldText(_FromWorld):
     if TYPE_CHECKING:  # its subclasses are dataclasses
         __dataclass_fields__: ClassVar[dict[str, Any]]
 
-    def _body(self, w: _Writer) -> None:
+    def _body(self, w: Writer) -> None:
         for f in fields(self)[1:]:
             w.text(getattr(self, f.name))
 
@@ -546,7 +319,7 @@ class FaultEvent(_WorldText):
     KIND = FAULT
 
     @classmethod
-    def _decode(cls, r: _Reader, sender: int, tick: int):
+    def _decode(cls, r: Reader, sender: int, tick: int):
         phase = r.text()
         if phase not in ("start", "heal"):
             raise ProtocolError(f"fault phase must be 'start' or 'heal', got {phase!r}")
@@ -567,7 +340,7 @@ class FaultCommand(_WorldText):
     KIND = COMMAND
 
     @classmethod
-    def _decode(cls, r: _Reader, sender: int, tick: int):
+    def _decode(cls, r: Reader, sender: int, tick: int):
         return cls(tick, r.text())
 
 
@@ -588,13 +361,13 @@ class Membership(_FromWorld):
     reason: str
     KIND = MEMBERSHIP
 
-    def _body(self, w: _Writer) -> None:
+    def _body(self, w: Writer) -> None:
         w.count_map(self.down)
         w.count_map(self.back)
         w.text(self.reason)
 
     @classmethod
-    def _decode(cls, r: _Reader, sender: int, tick: int):
+    def _decode(cls, r: Reader, sender: int, tick: int):
         return cls(tick, r.count_map(), r.count_map(), r.text())
 
 
@@ -614,12 +387,12 @@ class Recorded:
         return RECORDER
 
     def encode(self) -> bytes:
-        w = _Writer()
+        w = Writer()
         w.header(self.KIND, RECORDER, self.tick)
         return w.bytes()
 
     @classmethod
-    def _decode(cls, r: _Reader, sender: int, tick: int):
+    def _decode(cls, r: Reader, sender: int, tick: int):
         if sender != RECORDER:
             raise ProtocolError(f"Recorded must come from the recorder, header says {sender}")
         return cls(tick)
@@ -632,7 +405,7 @@ _KINDS = {c.KIND: c for c in MESSAGE_TYPES}
 
 def decode(data: bytes):
     """Decode any message of this protocol; raise ProtocolError on anything else."""
-    r = _Reader(bytes(data))
+    r = Reader(bytes(data))
     magic, version, kind, sender, tick = r.unpack(HEADER.format)
     if magic != MAGIC:
         raise ProtocolError(f"not a swarm message (magic {bytes(magic)!r})")
