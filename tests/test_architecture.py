@@ -166,7 +166,8 @@ def core_files() -> list[Path]:
 
 def upward(module: str, imported: set[str]) -> list[str]:
     """The modules of ``imported`` in a core group above ``module``'s."""
-    own = core_group(module) or 0  # (a module outside the core is in none)
+    own = core_group(module)
+    assert own is not None, f"{module} is not in the core"
     return sorted(name for name in imported
                   if (level := core_group(name)) is not None and level > own)
 

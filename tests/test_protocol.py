@@ -18,9 +18,9 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from swarm_runtime.core.wire import codec, protocol
-from swarm_runtime.core.wire import protocol
+from helpers import EXAMPLE_IDS, EXAMPLES, INT32_MIN, STRATEGIES, any_message, bits_of, vec
 from swarm_runtime.core.errors import ProtocolError
+from swarm_runtime.core.wire import codec
 from swarm_runtime.core.wire.codec import BATCH, HEADER, MAX_DIM, MAX_ENTRIES, MAX_TEXT
 from swarm_runtime.core.wire.protocol import (WORLD, AgentReport, ControlMessage, Diagnostics,
                                               Hold, NeighbourMessage, Observation, Stop, decode)
