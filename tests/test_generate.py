@@ -87,7 +87,7 @@ def test_the_tasks_have_a_joint_solution():
                    for n in range(len(stl.predicates_of(phi)))}
         x0 = {a.id: np.asarray(a.x0) for a in loaded.agents}
         value, _, _ = joint.joint_feasibility(formulas, margins, x0,
-                                                    {a.id: 3 for a in loaded.agents})
+                                              {a.id: 3 for a in loaded.agents})
         assert value > 0, (layout, kind, seed)
 
 

@@ -71,8 +71,7 @@ class FlagError(SwarmError, ValueError):
 
 
 class ProtocolError(SwarmError, ValueError):
-    """Bytes that are not a message of the wire protocol (malformed, foreign, or truncated),
-    or a value that a message cannot carry (``core/wire/codec.py``)."""
+    """Bytes that are not a message of the wire protocol (malformed, foreign, or truncated)."""
 
 
 class MissingExtraError(SwarmError, ImportError):

@@ -255,7 +255,7 @@ def up(scenario_path: str, agent_ids, out: Path | str | None = None, port: int |
         stop_signal = getattr(exc, "signum", signal.SIGINT)
         if progress:
             say("swarm up: stopping: the world ends its tick and writes the verdict "
-                  "(Ctrl-C again to stop at once)")
+                "(Ctrl-C again to stop at once)")
         world = procs.get("world")
         if world is not None and world.poll() is None:
             world.send_signal(stop_signal)
@@ -309,7 +309,7 @@ def _design_once(scenario_path: str, overrides: dict | None, out: Path, progress
                          f"({oserror_text(exc)})") from None
     if progress:
         say(f"swarm up: designed (or taken from the design cache) in "
-             f"{time.perf_counter() - began:.1f} s; every process loads {path.name}")
+            f"{time.perf_counter() - began:.1f} s; every process loads {path.name}")
     return path
 
 

@@ -120,8 +120,8 @@ def _proc_kb(pid: int, name: str, field: str) -> int | None:
 
 
 def supervise(procs: dict[str, subprocess.Popen], chaos: ProcessFaults,
-               echo: Echo | None = None, memory: MemorySampler | None = None,
-               launch: StartFailures | None = None) -> int | None:
+              echo: Echo | None = None, memory: MemorySampler | None = None,
+              launch: StartFailures | None = None) -> int | None:
     """Wait for the world, which ends the run (or, on a host without the world, for
     every process of this host); apply process faults as they fall due. The world's exit
     status, or None.
@@ -155,7 +155,7 @@ def supervise(procs: dict[str, subprocess.Popen], chaos: ProcessFaults,
                 failure = f"{describe_status(recorder.returncode)}: " + last_line(
                     chaos.out / "recorder.log")
                 say(f"swarm up: the recorder ended at its start ({failure}); stopping the "
-                     "world, which would wait for it")
+                    "world, which would wait for it")
                 if launch is not None:
                     launch.recorder_failure = failure
                 world.send_signal(signal.SIGTERM)
@@ -312,7 +312,7 @@ class ProcessFaults:
         from .transport import close_quietly
         if self.session is not None and not self.connected:
             say("swarm up: the supervisor never saw the world's liveliness token, so it was "
-                  "not connected to the run and could apply no process fault")
+                "not connected to the run and could apply no process fault")
         for proc in self.procs.values():  # nobody stays stopped
             if proc.poll() is None:
                 proc.send_signal(signal.SIGCONT)

@@ -37,7 +37,6 @@ import time
 from pathlib import Path
 from typing import Any
 
-
 from . import design_file
 from ..core import kernels
 from ..core.wire import protocol

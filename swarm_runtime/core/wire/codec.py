@@ -1,8 +1,8 @@
 """The encoding of the wire protocol's messages (``protocol.py``): little-endian, a 12-byte
 header (magic ``SW``, version, type, sender, tick) then the body; vectors are float64 so
 that a run over the wire equals the in-process reference bit for bit. Every length read
-from the wire is capped, and the writer refuses what the reader would reject, each with
-a ``ProtocolError``."""
+from the wire is capped (a ``ProtocolError``), and the writer refuses what the reader
+would reject (a ``ValueError``)."""
 
 from __future__ import annotations
 
@@ -24,15 +24,15 @@ MAX_TEXT = 4096
 # A map of key -> vector is, per entry: the key (int32, or two), the vector's length
 # (uint8) and its float64 values. Both sides run on every message of every tick, so each
 # map is written in one loop without helper calls, and read, when its vectors share one
-# length (what the writer sends), as one packed record array, which is several times
-# faster than entry by entry even for the case study's maps of 2 to 6 vectors. A map with fewer than
+# length (what the writer sends), as one packed record array: 3-4 times faster than
+# entry by entry for the case study's maps of 2 to 6 vectors. A map with fewer than
 # BATCH entries, or ragged or cut short, is read entry by entry, which names the fault.
 BATCH = 2
 _KEY_HEADS = {1: struct.Struct("<iB"), 2: struct.Struct("<iiB")}
 
 
 class Writer:
-    """Encodes; refuses (ProtocolError) anything the decoder would reject."""
+    """Encodes; refuses (ValueError) anything the decoder would reject."""
 
     def __init__(self) -> None:
         self.parts: list[bytes] = []
@@ -41,7 +41,7 @@ class Writer:
         try:
             self.parts.append(_struct(fmt).pack(*values))
         except struct.error as exc:
-            raise ProtocolError(f"cannot encode {values} as {fmt!r}: {exc}") from None
+            raise ValueError(f"cannot encode {values} as {fmt!r}: {exc}") from None
 
     def header(self, kind: int, sender: int, tick: int):
         self.pack(HEADER.format, MAGIC, VERSION, kind, sender, tick)
@@ -53,7 +53,7 @@ class Writer:
 
     def count(self, m: dict):
         if len(m) > MAX_ENTRIES:
-            raise ProtocolError(f"map of {len(m)} entries exceeds {MAX_ENTRIES}")
+            raise ValueError(f"map of {len(m)} entries exceeds {MAX_ENTRIES}")
         self.pack("<H", len(m))
 
     def vec_map(self, m: dict, key_size: int = 1):
@@ -65,7 +65,7 @@ class Writer:
                 parts.append(head.pack(key, a.size) if key_size == 1
                              else head.pack(*key, a.size))
             except (struct.error, TypeError) as exc:
-                raise ProtocolError(f"cannot encode map key {key!r}: {exc}") from None
+                raise ValueError(f"cannot encode map key {key!r}: {exc}") from None
             parts.append(a.tobytes())
 
     def pair_map(self, m: dict):
@@ -79,7 +79,7 @@ class Writer:
     def text(self, s: str):
         b = s.encode("utf-8")
         if len(b) > MAX_TEXT:
-            raise ProtocolError(f"text of {len(b)} bytes exceeds {MAX_TEXT}")
+            raise ValueError(f"text of {len(b)} bytes exceeds {MAX_TEXT}")
         self.pack("<H", len(b))
         self.parts.append(b)
 
@@ -90,7 +90,7 @@ class Writer:
 def _vector(v) -> np.ndarray:
     a = np.ascontiguousarray(v, dtype="<f8")
     if a.ndim != 1 or a.size > MAX_DIM:
-        raise ProtocolError(f"vector of shape {a.shape} cannot be encoded (1-D, <= {MAX_DIM})")
+        raise ValueError(f"vector of shape {a.shape} cannot be encoded (1-D, <= {MAX_DIM})")
     return a
 
 
