@@ -14,8 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from swarm_runtime.core.errors import ProtocolError
-from swarm_runtime.core.errors import FlagError
+from swarm_runtime.core.errors import FlagError, ProtocolError
 from cryptography import x509
 from cryptography.x509.oid import NameOID
 

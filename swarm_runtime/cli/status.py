@@ -25,9 +25,8 @@ import sys
 import time
 from dataclasses import dataclass, field
 
-from ..core.errors import ProtocolError
 from ..core import jsonio
-from ..core.errors import EXIT_BAD_INPUT, EXIT_CUT_SHORT, EXIT_OK
+from ..core.errors import EXIT_BAD_INPUT, EXIT_CUT_SHORT, EXIT_OK, ProtocolError
 from .run_file import RunAddress, locate_run
 
 WATCH = 0.5  # [s] listened to once the world answers: its tokens, a few ticks, a rate

@@ -22,13 +22,13 @@ import sys
 import time
 from collections import Counter, defaultdict
 
-from ..core.errors import ProtocolError
 from . import design_file, files
 from ..core import kernels
 from ..core.wire import protocol
 from ..core.scenarios import scenario
 from ..core.dynamics import SwarmModel
-from ..core.errors import EXIT_BAD_INPUT, EXIT_CUT_SHORT, EXIT_INTERRUPTED, EXIT_OK, SwarmError
+from ..core.errors import (EXIT_BAD_INPUT, EXIT_CUT_SHORT, EXIT_INTERRUPTED, EXIT_OK,
+                           ProtocolError, SwarmError)
 from ..core.faults import LinkLayer, fault_from_json, schedule_for
 from ..core.node import AgentLaws, initial_agent_state
 from .certs import agent_name

@@ -22,14 +22,14 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ..core.errors import ProtocolError
 from ..runtime import design_file
 from ..runtime.files import RESERVED_SUFFIX, Reservation, oserror_text, tolerate_full_disk
 from ..core import jsonio
 from ..core.wire import protocol
 from ..core.scenarios import scenario
 from ..core import stl
-from ..core.errors import EXIT_BAD_INPUT, EXIT_CUT_SHORT, EXIT_INTERRUPTED, EXIT_OK, SwarmError
+from ..core.errors import (EXIT_BAD_INPUT, EXIT_CUT_SHORT, EXIT_INTERRUPTED, EXIT_OK,
+                           ProtocolError, SwarmError)
 from ..runtime.transport import (add_process_flags, add_zenoh_flags, close_quietly, Connection,
                                  Deadline, Inbox, lockstep_publisher, not_connected,
                                  share_the_cores, ThrottledLog, timing_overrides)
