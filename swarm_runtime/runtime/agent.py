@@ -27,7 +27,8 @@ from ..core import kernels
 from ..core.wire import protocol
 from ..core.scenarios import scenario
 from ..core.dynamics import SwarmModel
-from ..core.errors import EXIT_BAD_INPUT, EXIT_CUT_SHORT, EXIT_INTERRUPTED, EXIT_OK, SwarmError
+from ..core.errors import (EXIT_BAD_INPUT, EXIT_CUT_SHORT, EXIT_INTERRUPTED, EXIT_OK,
+                           ProtocolError, SwarmError)
 from ..core.faults import LinkLayer, fault_from_json, schedule_for
 from ..core.node import AgentLaws, initial_agent_state
 from .certs import agent_name
@@ -309,7 +310,7 @@ class AgentProcess:
     def handle(self, key: str, payload: bytes) -> None:
         try:
             message = protocol.decode(payload)
-        except protocol.ProtocolError as exc:
+        except ProtocolError as exc:
             self.rejected += 1
             self.log_dropped(f"dropped a malformed message on {key}: {exc}")
             return

@@ -28,7 +28,8 @@ from ..core import jsonio
 from ..core.wire import protocol
 from ..core.scenarios import scenario
 from ..core import stl
-from ..core.errors import EXIT_BAD_INPUT, EXIT_CUT_SHORT, EXIT_INTERRUPTED, EXIT_OK, SwarmError
+from ..core.errors import (EXIT_BAD_INPUT, EXIT_CUT_SHORT, EXIT_INTERRUPTED, EXIT_OK,
+                           ProtocolError, SwarmError)
 from ..runtime.transport import (add_process_flags, add_zenoh_flags, close_quietly, Connection,
                                  Deadline, Inbox, lockstep_publisher, not_connected,
                                  share_the_cores, ThrottledLog, timing_overrides)
@@ -282,7 +283,7 @@ class Recorder:
     def record(self, key: str, payload: bytes) -> bool:
         try:
             message = protocol.decode(payload)
-        except protocol.ProtocolError as exc:
+        except ProtocolError as exc:
             self.rejected += 1
             self.log_dropped(f"recorder: dropped a malformed message on {key}: {exc}")
             return False
