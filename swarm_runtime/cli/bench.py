@@ -9,7 +9,7 @@ from pathlib import Path
 
 from ..core import jsonio
 from ..core.errors import EXIT_FAILED, EXIT_OK, SwarmError
-from ..core.verdict import Verdict
+from ..core.verdict import RunStatus, Verdict
 from ..runtime.flags import timing_overrides
 from .report import bench_figures, print_bench
 from .up import check_scheduling_variable
@@ -114,7 +114,7 @@ def _held_to_horizon(v: Verdict | None) -> bool:
     every estimate within its bound, every funnel's e in (-1, 0), every task whose window
     it reached satisfied. A horizon cut short of the task windows (the curve's large
     swarms) leaves them unreached, which the verdict counts as not satisfied."""
-    if v is None or v.status != 0 or v.stop_reason != "horizon":
+    if v is None or v.status != RunStatus.HORIZON or v.stop_reason != "horizon":
         return False
     lo, hi = v.task_e_range
     return (v.counters.get("deadline_misses", 0) == 0 and -1.0 < lo and hi < 0.0

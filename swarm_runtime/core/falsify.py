@@ -40,6 +40,7 @@ import numpy as np
 from . import sim
 from .records import Design
 from .scenarios.scenario import DisturbanceSpec, PiecewiseValues, Scenario
+from .verdict import RunStatus
 
 __all__ = ["Margins", "Trial", "Search", "margins", "falsify", "worst_scenario", "SEGMENTS",
            "WORST_FRACTION"]
@@ -71,14 +72,14 @@ class Margins:
     error_over_delta: float
     error_at: str
     violated: bool
-    status: int = 0
+    status: RunStatus = RunStatus.HORIZON
     message: str = ""
 
     @property
     def score(self) -> float:
         """The one number the search lowers: the least of the four margins, each scaled so
         that 0 is its edge (below 0: broken); a run that blew up scores -1."""
-        if self.status != 0:
+        if self.status != RunStatus.HORIZON:
             return -1.0
         return min(2.0 * self.task_e, self.robustness_share, 1.0 - self.xi_over_rho,
                    1.0 - self.error_over_delta)

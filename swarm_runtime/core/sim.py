@@ -25,7 +25,7 @@ from .faults import LinkLayer, schedule_for
 from .laws import FunnelBank, TaskInstance, transform, transform_jacobian
 from .node import AgentLaws, AgentState, initial_agent_state
 from .wire.protocol import Observation
-from .verdict import Certificate, EstimateVerdict, RunTiming, TaskVerdict, Verdict
+from .verdict import Certificate, EstimateVerdict, RunStatus, RunTiming, TaskVerdict, Verdict
 from .kernels import plant
 from .kernels.contract import Counter, Status
 from .physics import Plant
@@ -65,7 +65,7 @@ class RunResult:
     speed_limit: np.ndarray = field(default_factory=lambda: np.zeros(0))  # (N,) [m/s]
     wall_time: float = 0.0
     counters: dict = field(default_factory=dict)
-    status: int = 0
+    status: RunStatus = RunStatus.HORIZON
     message: str = ""
 
     @property
@@ -150,7 +150,7 @@ class LockstepLoop:
         self.steps = np.zeros(len(Counter), np.int64)
         self.e_max = np.full(self.physics.bank.n_inst, -np.inf)
         self.k = 0
-        self.status, self.message = 0, ""
+        self.status, self.message = RunStatus.HORIZON, ""
 
     @property
     def t(self) -> float:
@@ -190,17 +190,18 @@ class LockstepLoop:
         np.maximum(self.e_max, stats.e_max, out=self.e_max)
         self.steps += stats.counters
         if stats.status != Status.OK:
-            self.stop(3, f"the world's integrator could not follow the loop in the tick from "
-                         f"t={self.t:.4f} s ({stats.message}): the closed loop blew up")
+            self.stop(RunStatus.BLEW_UP, f"the world's integrator could not follow the loop in "
+                                         f"the tick from t={self.t:.4f} s ({stats.message}): the "
+                                         "closed loop blew up")
             return False
         self.k = k + 1
         rec.X[self.k] = self.X
         if not (np.all(np.isfinite(self.X)) and np.abs(self.X[:, :2]).max() < DIVERGED):
-            self.stop(3, f"diverged at t={self.t:.4f} s (|p| >= {DIVERGED:g} m)")
+            self.stop(RunStatus.BLEW_UP, f"diverged at t={self.t:.4f} s (|p| >= {DIVERGED:g} m)")
             return False
         return True
 
-    def stop(self, status: int, message: str) -> None:
+    def stop(self, status: RunStatus, message: str) -> None:
         """End the run early: keep the ticks whose samples are all recorded."""
         self.status, self.message = status, message
         self.rec.truncate(self.k)
@@ -449,7 +450,7 @@ def run_continuous(design: Design, horizon: float | None = None, rtol: float = 1
     result.counters["solver_observer_clipped"] = loop.clipped
     result.counters["solver_funnel_clipped"] = loop.funnel_clipped
     if not sol.success or Kdone < K + 1:
-        result.status = 2
+        result.status = RunStatus.SOLVER_STOPPED
         result.message = f"solver stopped at t={sol.t[-1] if len(sol.t) else 0:.4f}: {sol.message}"
     _count(result, design)
     return result
@@ -515,7 +516,7 @@ def verdict(result: RunResult, design: Design) -> Verdict:
     held = (all(t.satisfied for t in tasks) and all_ratio < 1.0 and all_e < 1.0
             and result.counters.get("funnel_violations", 0) == 0
             and result.counters.get("onboard_funnel_violations", 0) == 0
-            and result.status == 0)
+            and result.status == RunStatus.HORIZON)
     # The design's tick certificate assumes robots no faster than DesignSpec.speed.
     steps = np.diff(result.X[:, :, :2], axis=0) if len(result.X) > 1 else np.zeros((0, 0, 2))
     with np.errstate(invalid="ignore"):

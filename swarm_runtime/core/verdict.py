@@ -17,6 +17,7 @@ from __future__ import annotations
 import copy
 import math
 from dataclasses import dataclass
+from enum import IntEnum
 from typing import Any
 
 from .errors import EXIT_FAILED, EXIT_NOT_CERTIFIED, EXIT_OK, SwarmError
@@ -28,6 +29,17 @@ __all__ = ["VerdictError", "TaskVerdict", "EstimateVerdict", "RunTiming", "Distr
 # What ``Design.status`` says of the design a run ran: every condition holds and none on
 # a caveat; every condition holds, some only on a caveat; a condition fails.
 DESIGN_STATUSES = ("certified", "caveat", "refused")
+
+
+class RunStatus(IntEnum):
+    """How far a run got (``RunResult.status``, verdict.json's ``status``). Not an exit
+    status (``errors.EXIT_*``): this says where the run stopped, the exit status what the
+    run showed. 1 is not used."""
+
+    HORIZON = 0         # it ran to the horizon
+    SOLVER_STOPPED = 2  # continuous mode: the ODE solver stopped before the horizon
+    BLEW_UP = 3         # the world's integrator could not follow the loop, or |p| diverged
+    ABORTED = 4         # a distributed run stopped early: a signal, a lost process, a stop
 
 
 class VerdictError(SwarmError, ValueError):
@@ -265,7 +277,7 @@ class Verdict:
 
     mode: str                          # "lockstep", "continuous" or "distributed"
     scenario: str                      # the scenario's name
-    ok: bool                           # every task, bound and funnel held, status 0
+    ok: bool                           # every task, bound and funnel held, RunStatus.HORIZON
     max_speed: float | None            # fastest robot [m/s]; None if not finite
     speed_assumed: float | None        # the speed the tick certificate assumes [m/s]
     timing: RunTiming
@@ -276,8 +288,8 @@ class Verdict:
     task_e_range: tuple[float, float]       # least and largest e_i over the run, in (-1, 0)
     counters: dict[str, Any]
     wall_time_s: float
-    status: int                        # 0 ran to the horizon, 2 solver stopped, 4 aborted
-    message: str                       # why, when status is not 0 ("" otherwise)
+    status: int                        # a RunStatus (an int in an older or newer verdict)
+    message: str                       # why, when status is not HORIZON ("" otherwise)
     design_ok: bool                    # every condition of the design held (caveats too)
     distributed: DistributedReport | None = None  # a distributed run's extras
     design_status: str | None = None   # DESIGN_STATUSES; None in an older verdict

@@ -366,8 +366,8 @@ class Inbox:
       channel that the main thread reads itself, blocking in ``recv()`` with the GIL
       released, so no Python runs on Zenoh's threads for these messages. A callback would
       take the GIL on Zenoh's receiving thread for every sample, and hand over to the
-      main thread through a queue: measured on a 16-agent lockstep harness, 273-310
-      ticks/s with callbacks against 421-444 with channels.
+      main thread through a queue: on a 16-agent lockstep harness, callbacks ran at about
+      two thirds of the tick rate of channels (docs/bench.md, its history).
     - **cold** (the default, and liveliness): rare messages (control, faults, tokens). A
       callback on Zenoh's thread queues the raw bytes, then wakes the main thread.
 

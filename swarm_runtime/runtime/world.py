@@ -42,6 +42,7 @@ from ..core import kernels
 from ..core.wire import protocol
 from ..core.scenarios import scenario
 from ..core import sim
+from ..core.verdict import RunStatus
 from ..core.errors import (EXIT_BAD_INPUT, EXIT_CUT_SHORT, EXIT_INTERRUPTED, ProtocolError,
                            SwarmError)
 from .files import Reservation, tolerate_full_disk
@@ -275,8 +276,8 @@ class WorldProcess(Membership):
         self.counters["cpu_process_s"] = time.process_time() - cpu_start[0]
         self.counters["cpu_main_thread_s"] = time.thread_time() - cpu_start[1]
         self.counters["cpu_physics_s"] = physics_cpu
-        reason = "horizon" if self.world.status == 0 else self.world.message
-        return self.end(reason, ok=self.world.status == 0)
+        held = self.world.status == RunStatus.HORIZON
+        return self.end("horizon" if held else self.world.message, ok=held)
 
     def barrier(self) -> bool:
         """Wait for every agent (and the recorder) to declare itself.
@@ -518,7 +519,7 @@ class WorldProcess(Membership):
     def abort(self, reason: str, started: bool = True) -> int:
         self.log(f"aborting: {reason}")
         if started:
-            self.world.stop(4, f"aborted: {reason}")
+            self.world.stop(RunStatus.ABORTED, f"aborted: {reason}")
         self.end(reason, ok=False)
         return EXIT_CUT_SHORT
 
@@ -541,7 +542,7 @@ class WorldProcess(Membership):
             self.reserved.release()
         if self.args.out and not write_results(Path(self.args.out), verdict, result, self.log):
             return EXIT_CUT_SHORT
-        if result.status == 4:
+        if result.status == RunStatus.ABORTED:
             return EXIT_CUT_SHORT
         return verdict.exit_status
 

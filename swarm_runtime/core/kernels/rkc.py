@@ -17,8 +17,8 @@ from .plant import (SPEED_FIELDS, clear_speeds, hold_inputs, keep_speeds, monito
 # and the loop gets stiff: on the generated 64-robot grid, the Jacobian of the onboard
 # right-hand side has eigenvalues down to -1.07e5 1/s, all of them real (a finite-difference
 # Jacobian at the costliest ticks: no imaginary part on any |lambda| > 1000). Dormand-Prince
-# (``dopri5.advance_dopri5``) is then held by its stability, about 50 us a step, 700 right-hand
-# sides a tick. A Chebyshev method's stability interval on the negative real axis grows as
+# (``dopri5.advance_dopri5``) is then held by its stability: hundreds of right-hand sides a
+# tick. A Chebyshev method's stability interval on the negative real axis grows as
 # the square of its stage count s (about 0.65 s^2), so it steps at the substep with s near
 # 10 there, and at s = 2 where the loop is not stiff.
 #
