@@ -19,10 +19,10 @@ import pytest
 from swarm_runtime import cli
 from swarm_runtime.core.scenarios import scenario
 from swarm_runtime.runtime import design_file, launcher
-from swarm_runtime.tools import figures
-from swarm_runtime.tools.analyze import analyze, build_trace, load_scenario
+from swarm_runtime.tools.analysis import figures
+from swarm_runtime.tools.analysis.replay import analyze, build_trace, load_scenario
 from swarm_runtime.tools.recording import read_recording
-from swarm_runtime.tools.report_html import html_report
+from swarm_runtime.tools.analysis.page import html_report
 
 pytest.importorskip("matplotlib")
 import matplotlib  # noqa: E402

@@ -93,6 +93,6 @@ def test_swarm_compose_of_the_64_robot_grid_runs_in_podman_to_its_verdict(podman
     assert v.stop_reason == "horizon" and v.ok, (v.stop_reason, log)
     assert up.returncode == v.exit_status, log
     assert v.counters["deadline_misses"] == 0
-    from swarm_runtime.tools.analyze import analyze
+    from swarm_runtime.tools.analysis.replay import analyze
     report = analyze(out / "recording.mcap")
     assert report.complete and report.ok and report.ticks_recorded == v.ticks + 1  # 0..K

@@ -13,7 +13,7 @@ from swarm_runtime.core import faults, sim
 from swarm_runtime.core.scenarios import scenario
 from swarm_runtime.runtime import launcher
 from swarm_runtime.core.errors import ScenarioError
-from swarm_runtime.tools.analyze import analyze
+from swarm_runtime.tools.analysis.replay import analyze
 
 ROOT = Path(__file__).resolve().parents[1]
 from conftest import PAPER16  # noqa: E402 - the shared path

@@ -15,7 +15,7 @@ import pytest
 
 from swarm_runtime.runtime import launcher
 from swarm_runtime.core.scenarios import scenario
-from swarm_runtime.tools.analyze import analyze
+from swarm_runtime.tools.analysis.replay import analyze
 from swarm_runtime.tools.recording import RecordingError, read_recording
 
 RING4 = Path(__file__).resolve().parent / "data" / "ring4.toml"

@@ -25,7 +25,7 @@ from swarm_runtime.core import sim
 from swarm_runtime.core.faults import event_order, fault_events
 from swarm_runtime.runtime.transport import lockstep_publisher, open_session
 from swarm_runtime.core.verdict import Verdict
-from swarm_runtime.tools.analyze import analyze
+from swarm_runtime.tools.analysis.replay import analyze
 from swarm_runtime.runtime.membership import REJOIN_AHEAD
 from swarm_runtime.runtime.world import RECORDER_WINDOW
 from swarm_runtime.tools.recording import read_recording

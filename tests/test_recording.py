@@ -18,7 +18,7 @@ import rtamt
 from helpers import FakeSession, running_swarm, world_up_then_stop
 from swarm_runtime.core.wire import protocol
 from swarm_runtime.core import stl
-from swarm_runtime.tools.analyze import analyze, build_trace, load_scenario
+from swarm_runtime.tools.analysis.replay import analyze, build_trace, load_scenario
 from swarm_runtime.tools.recording import RecordingError, read_recording
 
 ROOT = Path(__file__).resolve().parents[1]

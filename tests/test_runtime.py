@@ -167,7 +167,7 @@ def test_a_signal_to_swarm_up_stops_the_run_cleanly_and_is_named(tmp_path, sig):
     assert v["supervisor"]["message"].startswith("interrupted; run cut short")
     assert "Traceback" not in stderr
     assert not any(_alive(p) for p in pids.values()), "a process was left behind"
-    from swarm_runtime.tools.analyze import analyze
+    from swarm_runtime.tools.analysis.replay import analyze
     report = analyze(out / "recording.mcap")
     assert report.complete and report.stop_reason == stopped
 

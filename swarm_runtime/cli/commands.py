@@ -138,7 +138,7 @@ def cmd_sim(args) -> int:
 
 
 def cmd_analyze(args) -> int:
-    from ..tools.analyze import analyze
+    from ..tools.analysis.replay import analyze
     from ..tools.recording import RecordingError
     try:
         with ReadingProgress("analyze", args.recording, shown=not args.json) as progress:

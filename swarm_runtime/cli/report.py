@@ -15,7 +15,7 @@ import numpy as np
 from ..core.verdict import Verdict
 
 if TYPE_CHECKING:
-    from ..tools.analysis import Analysis
+    from ..tools.analysis.records import Analysis
 
 
 def table(header: list[str], rows: list[list[str]], align: str, gap: int = 2) -> list[str]:

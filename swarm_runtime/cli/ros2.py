@@ -95,7 +95,7 @@ def _scenario(args, address):
     if address.folder is None:
         raise SwarmError(f"run {args.run!r}: no run folder here to read its scenario from "
                          "(give --scenario FILE)")
-    from ..tools.analyze import load_scenario
+    from ..tools.analysis.replay import load_scenario
     from ..tools.recording import RecordingError, read_recording
     path = address.folder / "recording.mcap"
     try:

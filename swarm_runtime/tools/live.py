@@ -446,7 +446,7 @@ def replay(path, mode: str, target: str | None, progress=None, serving=None) -> 
     """Send a recording to Rerun as columns, with the view a live run gets. In serve mode,
     ``serving(url)`` is called once the recording is sent (it returns when the user is done)."""
     from ..runtime import design_file
-    from .analyze import build_trace, load_scenario
+    from .analysis.replay import build_trace, load_scenario
     from .recording import read_recording
 
     rec = read_recording(path, progress=progress)

@@ -234,7 +234,7 @@ def export_bag(recording: str | Path, out: str | Path, force: bool = False) -> B
     """
     from ..core.faults import fault_from_json
     from ..runtime import design_file
-    from .analyze import build_trace, load_scenario
+    from .analysis.replay import build_trace, load_scenario
     from .recording import read_recording, start_ns
     out = Path(out)
     if out.exists() and not force:

@@ -16,13 +16,13 @@ from pathlib import Path
 
 import numpy as np
 
-from ..runtime import design_file
-from ..core import jsonio, stl
-from ..core.scenarios import scenario
-from . import figures, report_html
-from .analysis import (Analysis, BrokenBound, Decision, EstimateAnalysis, FaultAnalysis,
+from ...runtime import design_file
+from ...core import jsonio, stl
+from ...core.scenarios import scenario
+from . import figures, page
+from .records import (Analysis, BrokenBound, Decision, EstimateAnalysis, FaultAnalysis,
                        LinkAnalysis, TaskAnalysis)
-from .recording import Recording, RecordingError, read_recording
+from ..recording import Recording, RecordingError, read_recording
 
 
 @dataclass
@@ -302,17 +302,17 @@ def draw_figures(trace: Trace, d, report: Analysis, agent: int, out: Path,
     try:
         files = [name for panel in panels for name in figures.save(panel, out, formats, dpi)]
         embed = "svg" if "svg" in formats else "png"
-        page = report_html.html_report(
+        html = page.html_report(
             replace(report, figures=tuple(files)), agent,
             [(f"{p.stem}.{embed}", p.caption, figures.embedded(p, embed, dpi)) for p in panels])
     finally:
         figures.close(panels)
-    (out / "report.html").write_text(page, encoding="utf-8")
+    (out / "report.html").write_text(html, encoding="utf-8")
     return files
 
 
 def markdown(report: Analysis, agent: int) -> str:
-    rh = report_html
+    rh = page
     lines = [f"# Analysis of {Path(report.recording).name}", "",
              f"Scenario `{report.scenario}`, run `{report.run}`: "
              f"{report.ticks_recorded} ticks recorded, up to t = {report.ends_at_s:.3f} s."]

@@ -15,7 +15,7 @@ from __future__ import annotations
 from html import escape
 from pathlib import Path
 
-from .analysis import Analysis, BrokenBound, FaultAnalysis
+from .records import Analysis, BrokenBound, FaultAnalysis
 
 __all__ = ["estimate_rows", "fault_summary", "bound_summary", "html_report", "task_rows",
            "verdict_text"]

@@ -22,9 +22,9 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ..core import stl
-from ..core.errors import SwarmError, require
-from .scene import goal_regions, uncertainty_radius
+from ...core import stl
+from ...core.errors import SwarmError, require
+from ..scene import goal_regions, uncertainty_radius
 
 if TYPE_CHECKING:  # matplotlib is the optional extra 'analysis'
     from matplotlib.figure import Figure
