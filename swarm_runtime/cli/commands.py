@@ -352,16 +352,22 @@ def cmd_scenario(args) -> int:
 # --- warm, and the processes of a run ---------------------------------------------------
 
 def cmd_warm(args) -> int:
+    import shutil
+
     from ..core import kernels
     began = time.perf_counter()
     kernels.warm()
     took = time.perf_counter() - began
+    stale = kernels.stale_caches()
+    for old in stale:  # the machine code of sources this package no longer has
+        shutil.rmtree(old, ignore_errors=True)
     dispatchers = list(kernels.dispatchers().values())
     compiled = sum(1 for f in dispatchers if f.stats.cache_misses)
     if not args.quiet:
         where = dispatchers[0].stats.cache_path if dispatchers else "nowhere"
         print(f"swarm warm: {len(dispatchers)} kernels in {took:.1f} s: {compiled} compiled, "
-              f"{len(dispatchers) - compiled} loaded from the cache ({where})")
+              f"{len(dispatchers) - compiled} loaded from the cache ({where})"
+              + (f"; removed {len(stale)} cache(s) of older sources" if stale else ""))
     return EXIT_OK
 
 

@@ -79,3 +79,16 @@ def test_an_edit_in_one_kernel_file_recompiles_its_callers(tmp_path):
     assert edited["d"] < first["d"] - 1e-3, (first["d"], edited["d"])
     assert sorted(p.name for p in cache.iterdir()) == sorted(
         [Path(first["cache"]).name, Path(edited["cache"]).name])
+
+
+def test_the_caches_of_older_sources_are_the_stale_ones(tmp_path, monkeypatch):
+    """swarm warm removes them: beside the current cache in the package's own directory,
+    but not in a NUMBA_CACHE_DIR that other checkouts may share."""
+    for name in ("kernels-0123", "kernels-4567", "other"):
+        (tmp_path / name).mkdir()
+    (tmp_path / "kernels-89ab").write_text("a file, not a cache")
+    current = tmp_path / "kernels-4567"
+    monkeypatch.setattr(kernels.numba_config, "CACHE_DIR", "")
+    assert kernels.stale_caches(current) == [tmp_path / "kernels-0123"]
+    monkeypatch.setattr(kernels.numba_config, "CACHE_DIR", str(tmp_path))
+    assert kernels.stale_caches(current) == []

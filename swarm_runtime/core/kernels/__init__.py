@@ -70,6 +70,17 @@ def cache_directory(package: Path = PACKAGE) -> Path:
     return Path(AppDirs(appname="numba", appauthor=False).user_cache_dir) / "swarm_runtime" / name
 
 
+def stale_caches(cache: Path | None = None) -> list[Path]:
+    """The caches of other sources beside ``cache`` (this one's by default), where they are
+    this package's own: under its ``__pycache__`` or the per-user fallback. Every edit of
+    the package leaves one; under a user's NUMBA_CACHE_DIR, which other checkouts may
+    share, none is counted stale."""
+    cache = CACHE if cache is None else cache
+    if numba_config.CACHE_DIR and cache.parent == Path(numba_config.CACHE_DIR):
+        return []
+    return sorted(p for p in cache.parent.glob("kernels-*") if p.is_dir() and p != cache)
+
+
 # numba picks a function's cache directory when njit(cache=True) decorates it
 # (numba/core/caching.py: _UserProvidedCacheLocator reads numba_config.CACHE_DIR in
 # __init__), so the setting is needed while the kernel modules load, and only then.
@@ -98,4 +109,4 @@ def dispatchers() -> dict[str, CPUDispatcher]:
 from .warmup import warm  # noqa: E402
 
 __all__ = ["CACHE", "INTEGRATORS", "contract", "dispatchers", "dopri5",
-           "funnels", "observer", "plant", "rkc", "source_digest", "warm"]
+           "funnels", "observer", "plant", "rkc", "source_digest", "stale_caches", "warm"]
