@@ -212,13 +212,13 @@ def test_the_search_by_target_finds_the_tick_the_whole_search_finds(n, seed):
 
 
 def test_what_the_slope_choice_saw_hold_changes_nothing_in_the_tick():
-    """observer_tick given the ticks at which slopes_and_ticks saw each target hold (not
+    """largest_observer_tick given the ticks at which slopes_and_ticks saw each target hold (not
     walked again) finds the tick and the binding row it finds on its own."""
     from swarm_runtime.core.scenarios import generate, scenario
     d = designs.design(scenario.loads(generate.random_scenario(8, seed=0)), verify=False)
     slopes, held = T.slopes_and_ticks(d)
     assert slopes == d.observer_slopes and held
-    assert T.observer_tick(d, held) == T.observer_tick(d)
+    assert T.largest_observer_tick(d, held) == T.largest_observer_tick(d)
 
 
 def test_targets_with_the_same_numbers_are_searched_once_and_the_choice_is_the_same(

@@ -41,7 +41,7 @@ from .start import draw_initial_estimates, initial_states, optimal_robustness, w
 from .checks import (  # noqa: F401 - importable from here too
     componentwise_constraint_holds, initial_disagreement, norm_constraint_holds)
 from .tick import (START_SPEED_MARGIN, certificate_horizon, certified_timing, input_speed,
-                   observer_levels, observer_rows, observer_tick, slopes_and_ticks,
+                   largest_observer_tick, observer_levels, observer_rows, slopes_and_ticks,
                    start_speed, times_of_record)
 from ..scenarios.scenario import FunnelSpec, Scenario
 
@@ -334,7 +334,7 @@ def _timed_and_checked(d: Design, verify: bool) -> Design:
     d = replace(d, start_speed=top, speed=speed)
     slopes, held = slopes_and_ticks(d)
     d = replace(d, observer_slopes=slopes)
-    certified, binding = observer_tick(d, held)
+    certified, binding = largest_observer_tick(d, held)
     d = replace(d, tick_certified=certified, tick_binding=binding)
     tick, substep = certified_timing(s.tick, s.substep, certified, times_of_record(d),
                                      s.horizon)

@@ -214,7 +214,7 @@ def observer_slopes(d: Design) -> dict[int, float]:
 
 def slopes_and_ticks(d: Design) -> tuple[dict[int, float], dict[int, float]]:
     """``observer_slopes``, and per target a tick at which its bound was seen to hold at
-    the slope chosen (what ``observer_tick`` then need not walk again)."""
+    the slope chosen (what ``largest_observer_tick`` then need not walk again)."""
     horizon = certificate_horizon(d)
     slopes, held = {}, {}
     # Targets whose estimators have the same numbers (a grid's interior robots) have the
@@ -356,7 +356,7 @@ def _walk_key(rows: ObserverRows) -> tuple[bytes, ...]:
     return tuple(np.ascontiguousarray(getattr(rows, name)).tobytes() for name in _WALKED)
 
 
-def observer_tick(d: Design, held: dict[int, float] | None = None
+def largest_observer_tick(d: Design, held: dict[int, float] | None = None
                   ) -> tuple[float, tuple | None]:
     """The largest tick at which the sampled observer provably keeps |xi| < rho (eq. (13))
     over ``certificate_horizon``, and (estimator, target, component, time, level) where the
