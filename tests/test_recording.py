@@ -28,20 +28,27 @@ PNG = b"\x89PNG\r\n\x1a\n"
 
 
 @pytest.fixture(scope="module")
-def recording(distributed):
-    launch, _ = distributed
-    return launch, launch.out / "recording.mcap"
+def recording(golden):
+    """The golden run (tests/data/golden/, recorded by an earlier version): (the run, as
+    its verdict and its id, and its recording's path)."""
+    return golden, golden.path
 
 
 @pytest.fixture(scope="module")
-def recorded(recording):
-    """The case study's recording, read once for the tests that only look at it."""
-    return read_recording(recording[1])
+def recorded(golden):
+    """The golden recording, read once for the tests that only look at it."""
+    return golden.recording
+
+
+@pytest.fixture(scope="module")
+def ran(golden):
+    """(the golden run's scenario at the tick it ran, its design)."""
+    return golden.design.scenario, golden.design
 
 
 @pytest.fixture(scope="module")
 def analysed(recording, tmp_path_factory):
-    """``swarm analyze`` of the case study's recording, once: (report, its directory)."""
+    """``swarm analyze`` of the golden recording, once: (report, its directory)."""
     out = tmp_path_factory.mktemp("analysis")
     return analyze(recording[1], out=out), out
 
@@ -52,7 +59,7 @@ def test_the_analysis_file_is_strict_json(analysed):
     assert report["ticks_recorded"] > 0
 
 
-def test_the_recording_of_the_case_study_agrees_with_the_run(recording, analysed):
+def test_the_recording_agrees_with_the_run_s_verdict(recording, analysed):
     launch, _ = recording
     report, tmp_path = analysed
     assert report.complete and report.ok, report.end_note
@@ -74,9 +81,9 @@ def test_the_recording_of_the_case_study_agrees_with_the_run(recording, analysed
         assert f"({name})" in (tmp_path / "report.md").read_text()
 
 
-def test_every_message_sent_is_in_the_recording(recording, recorded, paper):
+def test_every_message_sent_is_in_the_recording(recording, recorded, ran):
     launch, _ = recording
-    s, _ = paper
+    s, _ = ran
     rec = recorded
     counts = Counter(topic for topic, _, _ in rec.messages)
     controls = Counter(topic for topic, _, m in rec.messages
@@ -103,18 +110,25 @@ def test_every_message_sent_is_in_the_recording(recording, recorded, paper):
 
 
 def test_the_recording_describes_itself(recording, recorded):
-    import socket
+    from datetime import datetime, timezone
     rec = recorded
     s = load_scenario(rec)
-    assert s.name == "paper16" and len(s.agents) == 16
+    assert s.name == "ring-4" and len(s.agents) == 4
     design = json.loads(rec.metadata["design"]["json"])
-    assert design["ok"] and len(design["observer"]) == 90
-    # When, where and how it was recorded: the recorder started within the run.
+    # One observer estimate for each ordered pair of robots that are not neighbours.
+    edges = {frozenset(e) for e in s.edges}
+    apart = [(i, j) for i in s.agent_ids for j in s.agent_ids
+             if i != j and frozenset((i, j)) not in edges]
+    assert design["ok"] and len(design["observer"]) == len(apart) == 4
+    assert sorted((o["estimator"], o["target"]) for o in design["observer"]) == sorted(apart)
+    # When, where and how it was recorded: the date twice, as one instant.
     start = rec.metadata["start"]
-    written = recording[1].stat().st_mtime_ns
-    assert 0 < written - int(start["unix_ns"]) < 600 * 10**9
-    assert start["host"] == socket.gethostname()
+    when = datetime.fromisoformat(start["utc"].replace("Z", "")[:26]).replace(
+        tzinfo=timezone.utc)
+    assert abs(when.timestamp() - int(start["unix_ns"]) / 1e9) < 1e-5
+    assert start["host"]
     assert start["command"].startswith("swarm record --scenario")
+    assert json.loads(rec.metadata["scenario"]["overrides"])["tick"] == s.tick == 0.025
 
 
 def test_the_recording_is_chunked_compressed_indexed_and_typed(recording):
@@ -131,7 +145,7 @@ def test_the_recording_is_chunked_compressed_indexed_and_typed(recording):
         def decoder_for(self, message_encoding, schema):
             return json.loads if message_encoding == "json" else None
     _, path = recording
-    s = as_run(PAPER16)
+    s = recording[0].design.scenario
     with open(path, "rb") as f:
         reader = make_reader(f, decoder_factories=[DecoderFactory(), JsonDecoder()])
         summary = reader.get_summary()
@@ -142,7 +156,7 @@ def test_the_recording_is_chunked_compressed_indexed_and_typed(recording):
         assert uncompressed >= 3 * compressed, (compressed, uncompressed)
         (start,) = [int(m.metadata["unix_ns"]) for m in reader.iter_metadata()
                     if m.name == "start"]
-        # Compiled validators: the 100 000 messages in a few seconds (jsonschema took 20 s).
+        # Compiled validators: fastjsonschema, not jsonschema (20 s on the case study's).
         validators = {sid: fastjsonschema.compile(json.loads(sc.data))
                       for sid, sc in summary.schemas.items() if sc.encoding == "jsonschema"}
         seen_types, foxglove, count = set(), Counter(), 0
@@ -174,7 +188,7 @@ def test_the_recording_is_chunked_compressed_indexed_and_typed(recording):
     K1 = round(s.horizon / s.tick) + 1
     assert foxglove == {("foxglove.PosesInFrame", False): K1, ("foxglove.SceneUpdate", False): K1,
                         ("foxglove.FrameTransforms", False): K1,
-                        ("foxglove.PointCloud", True): 16 * K1}
+                        ("foxglove.PointCloud", True): len(s.agent_ids) * K1}
 
 
 def test_log_times_are_wall_clock_and_the_reader_gives_simulation_time(tmp_path):
@@ -267,14 +281,14 @@ def _states_by_tick(rec) -> dict[int, dict[int, list[float]]]:
     return states
 
 
-def test_every_robot_message_puts_each_robot_where_its_observation_does(recorded):
+def test_every_robot_message_puts_each_robot_where_its_observation_does(recorded, ran):
     """/world/poses (PosesInFrame), /tf (FrameTransforms: robot_<i> in world) and
     /robots/<i> (a PointCloud of one point), at each tick k: the reader's time is k * tick,
     as before, the message's stamp the wall-clock start plus that, and the robots stand
     where the world observed them."""
     import struct
     rec = recorded
-    s = as_run(PAPER16)
+    s, _ = ran
     start = int(rec.metadata["start"]["unix_ns"])
     states = _states_by_tick(rec)
     seen: Counter = Counter()
@@ -323,7 +337,7 @@ def _rrd_columns(rrd: Path, entity: str, column: str) -> tuple[list, list[int]]:
     return values, times
 
 
-def test_rerun_imports_the_robots_as_entities(recording, recorded, tmp_path):
+def test_rerun_imports_the_robots_as_entities(recording, recorded, ran, tmp_path):
     """Rerun's MCAP importer (``rerun mcap convert``) turns each robot's /robots/<i> into a
     Points3D entity where the robot is, /tf into Transform3D (robot_<i> in world) and
     /world/poses into InstancePoses3D, on the recording's wall-clock log times."""
@@ -333,7 +347,7 @@ def test_rerun_imports_the_robots_as_entities(recording, recorded, tmp_path):
     env = dict(os.environ, RERUN_ANALYTICS="0")
     subprocess.run([str(rerun), "mcap", "convert", str(path), "-o", str(rrd)], check=True,
                    capture_output=True, env=env, timeout=300)
-    s = as_run(PAPER16)
+    s, _ = ran
     K1 = round(s.horizon / s.tick) + 1
     start = int(recorded.metadata["start"]["unix_ns"])
     states = _states_by_tick(recorded)
@@ -344,12 +358,13 @@ def test_rerun_imports_the_robots_as_entities(recording, recorded, tmp_path):
             tick = round((t - start) / 1e9 / s.tick)
             assert point == pytest.approx([*states[tick][a][:2], 0.0], rel=1e-6), (a, tick)
     frames, times = _rrd_columns(rrd, "/tf", "Transform3D:child_frame")
-    assert len(frames) == K1 * 16 and {f for (f,) in frames} == {f"robot_{a}" for a in s.agent_ids}
+    n = len(s.agent_ids)
+    assert len(frames) == K1 * n and {f for (f,) in frames} == {f"robot_{a}" for a in s.agent_ids}
     assert min(times) == start  # tick 0: the run's date, not 1970
     parents, _ = _rrd_columns(rrd, "/tf", "Transform3D:parent_frame")
     assert {f for (f,) in parents} == {"world"}
     poses, _ = _rrd_columns(rrd, "/world/poses", "InstancePoses3D:translations")
-    assert len(poses) == K1 and all(len(p) == 16 for p in poses)
+    assert len(poses) == K1 and all(len(p) == n for p in poses)
 
 
 def rtamt_text(psi) -> tuple[str, set[str]]:
@@ -597,9 +612,9 @@ def test_the_foxglove_layout_in_the_docs_is_the_one_the_code_builds(paper):
         "regenerate it: swarm layout scenarios/paper16.toml --out docs/foxglove/paper16.json"
 
 
-def test_every_topic_and_field_of_the_foxglove_layout_is_in_the_recording(recorded, paper):
+def test_every_topic_and_field_of_the_foxglove_layout_is_in_the_recording(recorded, ran):
     from swarm_runtime.tools.foxglove_layout import layout_json
-    _, d = paper
+    _, d = ran
     text = layout_json(d)
     panels = json.loads(text)
     values, topics = [], set()
@@ -628,12 +643,12 @@ def test_every_topic_and_field_of_the_foxglove_layout_is_in_the_recording(record
         assert isinstance(last[topic][field], (int, float)), value
 
 
-def test_every_scene_message_is_a_foxglove_scene_update_that_shows_the_run(recorded, paper):
+def test_every_scene_message_is_a_foxglove_scene_update_that_shows_the_run(recorded, ran):
     """Each /world/scene message is Foxglove's SceneUpdate (protobuf); its robots stand
     where the poses put them, its links join them, and every uncertainty disc holds the
     robot it bounds (the observer's bound held in this run)."""
     rec = recorded
-    _, d = paper
+    _, d = ran
     read = {f"x^{i}_{j}": (i, j) for (i, j), b in d.bounds.items() if b.used_by}
     start = int(rec.metadata["start"]["unix_ns"])
     poses = {log_time: m for topic, log_time, m in rec.messages if topic == "/world/poses"}
@@ -663,7 +678,7 @@ def test_every_scene_message_is_a_foxglove_scene_update_that_shows_the_run(recor
             discs += 1
         assert len(entities["targets"].cylinders) >= 1
         n += 1
-    s = as_run(PAPER16)
+    s = d.scenario
     assert n == round(s.horizon / s.tick) + 1 and discs == n * len(read)
 
 
