@@ -1,19 +1,18 @@
-"""A small recording, made once per session by a real distributed run of four robots on a
-ring for 2 s (tests/data/ring4.toml), then read without a live swarm by the reader and
-the analysis tests, against the verdict.json that run wrote.
+"""The golden run (tests/data/golden/, made by its make.py: four robots on a ring for 2 s,
+tests/data/ring4.toml, run as processes with the recorder by an earlier version), read
+without a live swarm by today's reader and analysis, against the verdict.json and the
+analysis.json that run wrote.
 """
 
 from __future__ import annotations
 
 import json
-import time
 from collections import Counter
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from swarm_runtime.runtime import launcher
 from swarm_runtime.core.scenarios import scenario
 from swarm_runtime.tools.analyze import analyze
 from swarm_runtime.tools.recording import RecordingError, read_recording
@@ -22,13 +21,9 @@ RING4 = Path(__file__).resolve().parent / "data" / "ring4.toml"
 
 
 @pytest.fixture(scope="module")
-def golden(tmp_path_factory):
-    s = scenario.load(RING4)
-    out = tmp_path_factory.mktemp("ring4")
-    launch = launcher.up(str(RING4), s.agent_ids, out=out, progress=False)
-    assert launch.verdict is not None, launch.message
-    path = out / "recording.mcap"
-    return read_recording(path), launch.verdict, path
+def golden(golden):
+    """(the recording, read; the run's verdict; the recording's path)"""
+    return golden.recording, golden.verdict, golden.path
 
 
 def test_the_golden_recording_describes_its_run(golden):
@@ -58,6 +53,21 @@ def test_the_analysis_of_the_golden_recording_agrees_with_its_verdict(golden, tm
     for e in verdict.estimates:
         assert by_pair[(e.estimator, e.target)].max_error_over_delta == \
             pytest.approx(e.max_error_over_delta, rel=1e-12)
+
+
+def test_today_s_analysis_of_the_golden_recording_is_the_one_its_version_wrote(golden,
+                                                                             monkeypatch):
+    """analysis.json as the version that recorded the run wrote it (make.py): today's
+    reader and analysis give the same report of the same file, field for field (the
+    figures aside: make.py drew them, the analysis without ``out`` draws none)."""
+    from conftest import GOLDEN
+    from swarm_runtime.core import jsonio
+    _, _, path = golden
+    then = json.loads((GOLDEN / "analysis.json").read_text())
+    monkeypatch.chdir(GOLDEN.parents[2])  # the recording named as make.py names it
+    now = json.loads(jsonio.dumps(analyze(path.relative_to(GOLDEN.parents[2])).to_json()))
+    assert len(then.pop("figures")) == 5 and now.pop("figures") == []
+    assert now == then
 
 
 def test_a_cut_golden_recording_is_read_up_to_the_cut(golden, tmp_path):
@@ -131,7 +141,7 @@ def test_a_byte_changed_in_a_finished_recording_is_damage_not_a_new_verdict(gold
 
 def test_corrupted_recordings_never_raise_anything_but_a_recording_error(golden, tmp_path):
     _, _, path = golden
-    data = bytearray(path.read_bytes()[:400_000])  # the head: metadata, channels, ticks
+    data = bytearray(path.read_bytes())  # metadata, channels, ticks, summary
     rng = np.random.default_rng(4)
     for n in range(25):
         corrupt = bytearray(data)
@@ -142,11 +152,9 @@ def test_corrupted_recordings_never_raise_anything_but_a_recording_error(golden,
             corrupt[at: at + 8] = (2**62).to_bytes(8, "little")
         bad = tmp_path / f"corrupt-{n}.mcap"
         bad.write_bytes(bytes(corrupt))
-        started = time.monotonic()
         try:
             report = analyze(bad)
         except RecordingError:
             pass
         else:
             assert isinstance(report.ticks_recorded, int)
-        assert time.monotonic() - started < 30

@@ -59,7 +59,9 @@ def main() -> int:
             return 1
         for name in KEPT:
             shutil.copyfile(out / name, HERE / name)
-        report = analyze(HERE / "recording.mcap", out=Path(tmp) / "analysis")
+        # Relative too, as `swarm analyze tests/data/golden/recording.mcap` names it.
+        report = analyze((HERE / "recording.mcap").relative_to(ROOT),
+                         out=Path(tmp) / "analysis")
         shutil.copyfile(Path(tmp) / "analysis" / "analysis.json", HERE / "analysis.json")
     made = {"package_version": version("swarm-runtime"), "scenario": "tests/data/ring4.toml",
             "overrides": OVERRIDES, "run": "golden", "ok": launch.verdict.ok, "ticks": launch.verdict.ticks,
