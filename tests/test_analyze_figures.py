@@ -17,8 +17,7 @@ from pathlib import Path
 import pytest
 
 from swarm_runtime import cli
-from swarm_runtime.core.scenarios import scenario
-from swarm_runtime.runtime import design_file, launcher
+from swarm_runtime.runtime import design_file
 from swarm_runtime.tools import figures
 from swarm_runtime.tools.analyze import analyze, build_trace, load_scenario
 from swarm_runtime.tools.recording import read_recording
@@ -36,12 +35,9 @@ PNG = b"\x89PNG\r\n\x1a\n"
 
 
 @pytest.fixture(scope="module")
-def ring4(tmp_path_factory):
-    """A recorded run of ring-4: its recording's path."""
-    out = tmp_path_factory.mktemp("ring4")
-    launch = launcher.up(str(RING4), scenario.load(RING4).agent_ids, out=out, progress=False)
-    assert launch.verdict is not None, launch.message
-    return out / "recording.mcap"
+def ring4(golden):
+    """A recorded run of ring-4, the committed golden one: its recording's path."""
+    return golden.path
 
 
 @pytest.fixture(scope="module")

@@ -24,6 +24,7 @@ from swarm_runtime.tools.recording import RecordingError, read_recording
 ROOT = Path(__file__).resolve().parents[1]
 from conftest import PAPER16_PATH as PAPER16, as_run  # noqa: E402 - the shared path
 from helpers import strict_json  # noqa: E402
+from datetime import UTC
 PNG = b"\x89PNG\r\n\x1a\n"
 
 
@@ -110,7 +111,7 @@ def test_every_message_sent_is_in_the_recording(recording, recorded, ran):
 
 
 def test_the_recording_describes_itself(recording, recorded):
-    from datetime import datetime, timezone
+    from datetime import datetime
     rec = recorded
     s = load_scenario(rec)
     assert s.name == "ring-4" and len(s.agents) == 4
@@ -124,7 +125,7 @@ def test_the_recording_describes_itself(recording, recorded):
     # When, where and how it was recorded: the date twice, as one instant.
     start = rec.metadata["start"]
     when = datetime.fromisoformat(start["utc"].replace("Z", "")[:26]).replace(
-        tzinfo=timezone.utc)
+        tzinfo=UTC)
     assert abs(when.timestamp() - int(start["unix_ns"]) / 1e9) < 1e-5
     assert start["host"]
     assert start["command"].startswith("swarm record --scenario")
