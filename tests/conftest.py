@@ -111,8 +111,8 @@ def reference(paper):
 # A run of processes (a world, its agents, its recorder) belongs to the system tests: the
 # modules below (and tests/system/), or a test marked ci or slow. Every other test reads
 # what a run wrote earlier (tests/data/golden/). The guard makes that rule a failure: a
-# test outside them that starts a swarm, in this process (launcher.up) or as a command
-# (`swarm up`, `swarm bench`, a world process), fails with the reason.
+# test outside them that starts a swarm, in this process (a process of launcher.up) or as
+# a command (`swarm up`, `swarm bench`, a world process), fails with the reason.
 SYSTEM_MODULES = {"test_runtime", "test_process_faults", "test_chaos", "test_security",
                   "test_forking", "test_multihost", "test_containers", "test_compose",
                   "test_foxglove", "test_package", "test_status"}
@@ -128,12 +128,14 @@ def may_start_a_swarm(item) -> bool:
 
 
 def starts_a_swarm(argv) -> bool:
-    """Whether a command line is a swarm's: a world process, or `swarm up`/`swarm bench`."""
+    """Whether a command line is a swarm's: the world process of a run (a world told its
+    run; one started alone to see it refuse a flag is none), or `swarm up`/`swarm bench`
+    (whose refusals of a flag the tests ask of cli.main, in this process)."""
     from swarm_runtime.runtime import forking
     if isinstance(argv, (str, bytes)):
         return False
     words = [str(a) for a in argv]
-    if forking.MAINS["world"] in words:
+    if forking.MAINS["world"] in words and "--run" in words:
         return True
     cli = any(w == "swarm_runtime.cli" or Path(w).name == "swarm" for w in words[:3])
     return cli and any(w in SPAWNING_COMMANDS for w in words[1:4])
@@ -156,18 +158,18 @@ def _forbid(what: str) -> None:
 def pytest_configure(config):
     import subprocess
     real_popen_init = subprocess.Popen.__init__
-    real_up = launcher.up
+    real_start = launcher._start
 
     def popen_init(self, args, *rest, **kwargs):
         if starts_a_swarm(args):
             _forbid("the command " + " ".join(map(str, args))[:120])
         real_popen_init(self, args, *rest, **kwargs)
 
-    def up(*args, **kwargs):
-        _forbid("launcher.up")
-        return real_up(*args, **kwargs)
+    def start(cmd, *args, **kwargs):  # each process launcher.up starts, forked or not
+        _forbid("launcher.up, which starts " + " ".join(map(str, cmd[:3])))
+        return real_start(cmd, *args, **kwargs)
     subprocess.Popen.__init__ = popen_init  # type: ignore[method-assign]
-    launcher.up = up
+    launcher._start = start
 
 
 @pytest.hookimpl(hookwrapper=True)

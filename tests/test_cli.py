@@ -155,11 +155,12 @@ def test_every_json_output_is_strict_json(capsys, argv):
                    for t in report["tasks"])
 
 
-def test_the_verdict_file_is_strict_json(distributed):
-    launch, _ = distributed
-    strict_json((launch.out / "verdict.json").read_text())  # analysis.json: test_recording
+def test_the_verdict_file_is_strict_json(golden):
+    """verdict.json as the golden run's world wrote it (analysis.json: test_recording)."""
+    strict_json((golden.out / "verdict.json").read_text())
 
 
+@pytest.mark.ci  # a run of its own (the one robot's recording): the system tier
 def test_a_one_robot_run_is_analysed(capsys, tmp_path):
     """No links and no estimates: the analysis says so instead of failing on max([])."""
     from swarm_runtime.runtime import launcher
@@ -174,6 +175,7 @@ def test_a_one_robot_run_is_analysed(capsys, tmp_path):
     assert (tmp_path / "report" / "agent1_fig4d_task_funnel.png").exists()
 
 
+@pytest.mark.ci  # swarm bench runs the swarm: the system tier
 def test_bench_counts_the_tick_the_design_runs_not_the_one_the_file_asks():
     """observer-floor-6 over 0.1 s with a 100 ms tick: its design certifies about 55 ms and
     runs at the largest tick under it that puts the 0.1 s horizon on a tick (1/20 s). The
@@ -193,6 +195,7 @@ def test_bench_counts_the_tick_the_design_runs_not_the_one_the_file_asks():
     assert f["real_time_factor"] == pytest.approx(simulated / f["distributed_lockstep_s"])
 
 
+@pytest.mark.ci  # swarm bench runs the swarm: the system tier
 def test_bench_of_a_generated_swarm_prints_its_figures_memory_included(tmp_path):
     """`swarm bench --agents N --json`: the reference and the distributed run of the same
     generated grid, the start-up, the CPU split and every process's memory."""
@@ -225,11 +228,9 @@ def test_bench_of_a_generated_swarm_prints_its_figures_memory_included(tmp_path)
     (["bench", PAPER16, "--agents", "4"], "give a scenario file or --agents N"),
     (["bench", "--agents", "0"], "expected a positive whole number"),
 ])
-def test_bench_refuses_what_it_cannot_run(argv, says):
-    root = Path(__file__).resolve().parents[1]
-    done = subprocess.run([sys.executable, "-m", "swarm_runtime.cli", *argv],
-                          capture_output=True, text=True, cwd=root, timeout=60)
-    assert done.returncode == 2 and says in done.stderr and "Traceback" not in done.stderr
+def test_bench_refuses_what_it_cannot_run(argv, says, capsys):
+    code, _, err = run(capsys, *argv)  # main() itself: an exception would fail the test
+    assert code == 2 and says in err
 
 
 # Every command that writes a file, given a path it cannot write: exit 2, the path named.
@@ -246,9 +247,8 @@ UNWRITABLE = [
 
 
 @pytest.fixture(scope="module")
-def recorded(distributed):
-    launch, _ = distributed
-    return str(launch.out / "recording.mcap")
+def recorded(golden):
+    return str(golden.path)
 
 
 @pytest.mark.parametrize("argv", UNWRITABLE, ids=lambda a: " ".join(a[:1] + a[2:3]))
@@ -371,7 +371,8 @@ def test_swarm_up_without_a_scenario_says_so(argv, capsys):
     assert "no scenario file: swarm up FILE.toml" in capsys.readouterr().err
 
 
-def test_pace_holds_the_run_to_real_time_and_a_bad_pace_is_named(tmp_path, monkeypatch):
+@pytest.mark.ci  # a paced run of the swarm: the system tier
+def test_pace_holds_the_run_to_real_time(tmp_path):
     """`swarm up --pace X`: the world sends tick k no sooner than k * tick / X after tick
     0, so the lockstep lasts at least (K - 1) ticks of wall time at X = 1, however fast
     the machine; the wait is reported as its own phase."""
@@ -385,6 +386,12 @@ def test_pace_holds_the_run_to_real_time_and_a_bad_pace_is_named(tmp_path, monke
     assert v["stop_reason"] == "horizon" and ticks == round(0.3 / tick)
     assert v["counters"]["run_seconds"] >= (ticks - 1) * tick
     assert v["counters"]["timing_s"]["realtime_wait"] > 0
+
+
+def test_a_bad_pace_is_named(tmp_path, monkeypatch, capsys):
+    """A world refuses a pace that is no number of at least 0.001; `swarm up` refuses it
+    before anything starts, and always tells its world the pace it was given."""
+    root = Path(__file__).resolve().parents[1]
     bad = subprocess.run([sys.executable, "-m", "swarm_runtime.runtime.world", "--scenario",
                           RING4, "--pace", "-1"], capture_output=True, text=True, cwd=root,
                          timeout=60)
@@ -394,10 +401,9 @@ def test_pace_holds_the_run_to_real_time_and_a_bad_pace_is_named(tmp_path, monke
     # swarm up refuses a pace whose sleep would overflow, and always tells its world the
     # pace it was given, so a $SWARM_PACE meant for a compose run never paces it (or a
     # bench).
-    too_slow = subprocess.run([sys.executable, "-m", "swarm_runtime.cli", "up", RING4,
-                               "--pace", "1e-12"], capture_output=True, text=True, cwd=root,
-                              timeout=60)
-    assert too_slow.returncode == 2 and "at least 0.001" in too_slow.stderr
+    with pytest.raises(SystemExit) as refused:  # argparse's refusal
+        cli.main(["up", RING4, "--pace", "1e-12"])
+    assert refused.value.code == 2 and "at least 0.001" in capsys.readouterr().err
     from swarm_runtime.runtime.launcher import process_commands
     world = process_commands(RING4, (1, 2), "r", 7447, tmp_path, 10.0)["world"]
     assert world[world.index("--pace") + 1] == "max"
@@ -519,6 +525,7 @@ def test_a_run_faster_than_its_certificate_assumes_voids_it(capsys, tmp_path, mo
     assert f"t = {c['void_from_s']:.4g} s" in verdict
 
 
+@pytest.mark.ci  # a run of its own, to its verdict: the system tier
 def test_swarm_up_on_a_design_on_a_caveat_says_so_first_and_exits_4(capsys, tmp_path):
     path = one_robot(tmp_path, "caveat")
     code, out, err = run(capsys, "up", path, "--out", str(tmp_path / "run"), "--no-record")

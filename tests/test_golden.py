@@ -29,7 +29,7 @@ def golden(golden):
 def test_the_golden_recording_describes_its_run(golden):
     rec, verdict, _ = golden
     s = scenario.loads(rec.metadata["scenario"]["toml"])
-    assert s.name == "ring-4" and s.agent_ids == scenario.load(RING4).agent_ids
+    assert s.name == "ring-4-golden" and s.agent_ids == scenario.load(RING4).agent_ids
     counts = Counter(topic for topic, _, _ in rec.messages)
     K1 = verdict.ticks + 1
     for i in s.agent_ids:

@@ -15,6 +15,8 @@ from pathlib import Path
 import pytest
 import rtamt
 
+from datetime import UTC
+
 from helpers import FakeSession, running_swarm, world_up_then_stop
 from swarm_runtime.core.wire import protocol
 from swarm_runtime.core import stl
@@ -24,7 +26,6 @@ from swarm_runtime.tools.recording import RecordingError, read_recording
 ROOT = Path(__file__).resolve().parents[1]
 from conftest import PAPER16_PATH as PAPER16, as_run  # noqa: E402 - the shared path
 from helpers import strict_json  # noqa: E402
-from datetime import UTC
 PNG = b"\x89PNG\r\n\x1a\n"
 
 
@@ -97,9 +98,13 @@ def test_every_message_sent_is_in_the_recording(recording, recorded, ran):
         assert counts[f"{prefix}/world/obs/{i}"] == K1
         assert counts[f"{prefix}/agent/{i}/nbr"] == K1
         assert controls[f"{prefix}/agent/{i}/ctrl"] == K1
-        # The agent's final AgentReport shares the key; the recorder drains after the Stop
-        # until the run is quiet, and a report later than that is not waited for.
-        assert counts[f"{prefix}/agent/{i}/ctrl"] - K1 in (0, 1)
+        # The agent's final AgentReport shares the key, as do its Waiting notices (a
+        # neighbour late at a tick); the recorder drains after the Stop until the run is
+        # quiet, and a report later than that is not waited for.
+        on_key = Counter(m.get("type") for topic, _, m in rec.messages
+                         if topic == f"{prefix}/agent/{i}/ctrl" and isinstance(m, dict))
+        assert set(on_key) <= {"ControlMessage", "AgentReport", "Waiting"}, on_key
+        assert on_key["AgentReport"] in (0, 1)
     assert counts[f"{prefix}/world/ctl"] == 1  # the Stop
     assert K1 * len(s.agent_ids) == launch.verdict.counters["messages_sent"]
     assert counts["/world/poses"] == K1
@@ -114,7 +119,7 @@ def test_the_recording_describes_itself(recording, recorded):
     from datetime import datetime
     rec = recorded
     s = load_scenario(rec)
-    assert s.name == "ring-4" and len(s.agents) == 4
+    assert s.name == "ring-4-golden" and len(s.agents) == 4
     design = json.loads(rec.metadata["design"]["json"])
     # One observer estimate for each ordered pair of robots that are not neighbours.
     edges = {frozenset(e) for e in s.edges}

@@ -13,7 +13,6 @@ from pathlib import Path
 import pytest
 
 from swarm_runtime.core import jsonio, sim
-from swarm_runtime.core.scenarios import scenario
 from swarm_runtime.runtime import launcher
 from swarm_runtime.core.errors import EXIT_FAILED, EXIT_NOT_CERTIFIED, EXIT_OK, SwarmError
 from swarm_runtime.core.verdict import (COUNTERS, Certificate, DistributedReport, Verdict,
@@ -61,15 +60,19 @@ def test_a_non_finite_measurement_is_null_in_the_file_and_nan_back(reference_ver
     assert jsonio.dumps(back.to_json()) == text
 
 
-def test_the_distributed_verdict_file_reads_back_byte_for_byte(distributed):
-    launch, _ = distributed
-    text = (launch.out / "verdict.json").read_text()
+def test_the_distributed_verdict_file_reads_back_byte_for_byte(golden):
+    """The golden run's verdict.json, written by the world of an earlier version: today's
+    reader reads it, and writes it again to the byte."""
+    text = (golden.out / "verdict.json").read_text()
     v = Verdict.from_json(json.loads(text))
-    assert v == launch.verdict and v.mode == "distributed"
+    assert v.mode == "distributed" and v.scenario == "ring-4-golden" and v.ok
     assert isinstance(v.distributed, DistributedReport) and v.stop_reason == "horizon"
+    assert v.ticks == round(golden.scenario.horizon / golden.scenario.tick) == 80
+    assert [t.agent for t in v.tasks] == list(golden.scenario.agent_ids)
     assert jsonio.dumps(v.to_json()) == text
 
 
+@pytest.mark.ci  # the writer's output against the reference: a fresh run, the system tier
 def test_the_distributed_verdict_is_the_reference_s_plus_the_world_s_extras(
         distributed, reference_verdict):
     launch, _ = distributed
@@ -102,8 +105,8 @@ def _fields_of(value, prefix: str = "") -> set[str]:
     return names
 
 
-def test_docs_name_every_field_of_verdict_json_and_every_known_counter(distributed):
-    launch, _ = distributed
+def test_docs_name_every_field_of_verdict_json_and_every_known_counter(golden):
+    launch = golden
     text = (ROOT / "docs" / "runtime.md").read_text()
     section = text[text.index("## The verdict"):]
     section = section[:section.index("\n## ", 1)] if "\n## " in section[1:] else section
@@ -168,8 +171,8 @@ DAMAGE = [
 
 @pytest.mark.parametrize("change, field, says", [d[1:] for d in DAMAGE],
                          ids=[d[0] for d in DAMAGE])
-def test_a_damaged_verdict_is_an_error_naming_its_field(distributed, change, field, says):
-    launch, _ = distributed
+def test_a_damaged_verdict_is_an_error_naming_its_field(golden, change, field, says):
+    launch = golden
     data = copy.deepcopy(json.loads((launch.out / "verdict.json").read_text()))
     Verdict.from_json(copy.deepcopy(data))  # undamaged, it reads
     change(data)
@@ -180,23 +183,22 @@ def test_a_damaged_verdict_is_an_error_naming_its_field(distributed, change, fie
     assert isinstance(caught.value, SwarmError) and isinstance(caught.value, ValueError)
 
 
-def test_a_verdict_of_an_older_version_without_its_integrator_reads_as_dopri5(distributed):
+def test_a_verdict_of_an_older_version_without_its_integrator_reads_as_dopri5(golden):
     """Verdicts written before the world had a choice of integrator ran Dormand-Prince."""
-    launch, _ = distributed
+    launch = golden
     data = json.loads((launch.out / "verdict.json").read_text())
-    from conftest import PAPER16_PATH
     assert Verdict.from_json(copy.deepcopy(data)).timing.integrator == \
-        scenario.load(PAPER16_PATH).integrator
+        golden.scenario.integrator == "rkc"
     del data["timing"]["integrator"]
     assert Verdict.from_json(data).timing.integrator == "dopri5"
 
 
 def test_a_verdict_of_an_older_version_without_the_design_s_status_reads_as_before(
-        distributed):
+        golden):
     """Verdicts written before the three outcomes have no run_held, design_status or
     certificate: they read, and their exit status is the one they had (0 when the run
     and the design's conditions held)."""
-    launch, _ = distributed
+    launch = golden
     data = json.loads((launch.out / "verdict.json").read_text())
     for key in ("run_held", "design_status", "certificate"):
         del data[key]
@@ -238,6 +240,7 @@ def test_a_void_certificate_says_from_when_which_robot_and_how_fast():
     assert "top speed 2.6 m/s (robot 16" in KEPT.describe()
 
 
+@pytest.mark.ci  # the writer's output against the reference: a fresh run, the system tier
 def test_the_world_measures_the_speed_premise_as_the_reference_does(distributed,
                                                                     reference_verdict):
     """The world's speed record comes from the same kernels on the same states: the

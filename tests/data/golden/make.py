@@ -1,4 +1,5 @@
-"""Make the golden run: the ring of four robots (tests/data/ring4.toml) run once as
+"""Make the golden run: the ring of four robots (ring4.toml here: tests/data/ring4.toml with
+robot 1's task on robot 3, two hops away, so that an observer estimate is used) run once as
 processes by the real runtime, with the recorder, and what it wrote kept here for the
 tests that only read a run (the recording's reader, the verdict's, the analysis, the
 scene and the viewers' replays, `swarm analyze`):
@@ -30,7 +31,7 @@ from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parents[2]
-SCENARIO = ROOT / "tests" / "data" / "ring4.toml"
+SCENARIO = HERE / "ring4.toml"
 KEPT = ("recording.mcap", "verdict.json", "result.npz")
 # A tick of 25 ms instead of the scenario's 10 ms: 80 ticks to the horizon (2 s, the end of
 # the task windows [1.5, 2] s), a recording of about 200 kB instead of 500 kB.
@@ -63,9 +64,9 @@ def main() -> int:
         report = analyze((HERE / "recording.mcap").relative_to(ROOT),
                          out=Path(tmp) / "analysis")
         shutil.copyfile(Path(tmp) / "analysis" / "analysis.json", HERE / "analysis.json")
-    made = {"package_version": version("swarm-runtime"), "scenario": "tests/data/ring4.toml",
-            "overrides": OVERRIDES, "run": "golden", "ok": launch.verdict.ok, "ticks": launch.verdict.ticks,
-            "analysis_complete": report.complete}
+    made = {"package_version": version("swarm-runtime"), "scenario": "tests/data/golden/ring4.toml",
+            "overrides": OVERRIDES, "run": "golden", "ok": launch.verdict.ok,
+            "ticks": launch.verdict.ticks, "analysis_complete": report.complete}
     (HERE / "made.json").write_text(json.dumps(made, indent=2) + "\n")
     for name in (*KEPT, "analysis.json", "made.json"):
         print(f"{name}: {(HERE / name).stat().st_size} bytes")
