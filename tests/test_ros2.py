@@ -230,15 +230,11 @@ def test_ros2_refuses_a_bad_domain_and_an_unknown_run(tmp_path, capsys):
 # --- the bag of a real run, read back with rosbags ----------------------------------------
 
 @pytest.fixture(scope="module")
-def golden_bag(tmp_path_factory):
-    from swarm_runtime.runtime import launcher
-    s = scenario.load(RING4)
-    out = tmp_path_factory.mktemp("ring4-ros2")
-    launch = launcher.up(RING4, s.agent_ids, out=out, progress=False)
-    assert launch.verdict is not None, launch.message
-    bag = out / "ring4-ros2.mcap"
-    assert cli.main(["export", str(out / "recording.mcap"), "--ros2", str(bag)]) == 0
-    return read_recording(out / "recording.mcap"), bag
+def golden_bag(golden, tmp_path_factory):
+    """The committed golden recording (tests/data/golden/) and its bag."""
+    bag = tmp_path_factory.mktemp("ring4-ros2") / "ring4-ros2.mcap"
+    assert cli.main(["export", str(golden.path), "--ros2", str(bag)]) == 0
+    return golden.recording, bag
 
 
 def _recorded(rec):

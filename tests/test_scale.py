@@ -60,13 +60,11 @@ def test_a_bad_list_of_swarm_sizes_is_named(text, says):
     assert str(caught.value) == says
 
 
-def test_a_bad_list_of_swarm_sizes_is_one_line_and_exit_2():
-    import subprocess
-    import sys
-    done = subprocess.run([sys.executable, "-m", "swarm_runtime.cli", "bench", "--agents",
-                           "16,x"], capture_output=True, text=True, cwd=ROOT, timeout=60)
-    assert done.returncode == 2 and done.stdout == ""
-    assert done.stderr.splitlines() == [
+def test_a_bad_list_of_swarm_sizes_is_one_line_and_exit_2(capsys):
+    from swarm_runtime import cli
+    assert cli.main(["bench", "--agents", "16,x"]) == 2  # in this process: nothing starts
+    out, err = capsys.readouterr()
+    assert out == "" and err.splitlines() == [
         "swarm bench: error: --agents 16,x: expected a whole number, got 'x'"]
 
 

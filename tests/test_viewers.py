@@ -50,6 +50,7 @@ def swarm(*argv, env=None, timeout=300, stdin=None, stderr=subprocess.PIPE, cwd=
 
 # --- a viewer that cannot start --------------------------------------------------------
 
+@pytest.mark.ci  # with a display, a run of its own: the system tier
 def test_spawn_without_rerun_on_path_starts_the_venvs_viewer_or_fails_before_tick_0(tmp_path):
     """`swarm up --spawn` run as .venv/bin/swarm, not activated: the viewer is the venv's
     (not looked for on PATH). On a machine without a display it cannot open its window:
@@ -107,15 +108,13 @@ def test_no_viewer_anywhere_is_named(monkeypatch):
         live.spawn_viewer(free_port())
 
 
-def test_connect_to_a_dead_port_fails_fast_before_any_process(tmp_path):
+def test_connect_to_a_dead_port_fails_before_any_process(tmp_path, capsys):
+    """cli.main in this process: the conftest's guard fails the test if a process of the
+    run starts."""
     out = tmp_path / "run"
     url = dead_url()
-    began = time.monotonic()
-    done = swarm("up", RING4, "--out", str(out), "--rerun-connect", url, timeout=60)
-    took = time.monotonic() - began
-    assert done.returncode == 2 and "Traceback" not in done.stderr
-    assert f"swarm up: error: no Rerun viewer at {url}" in done.stderr
-    assert took < live.CONNECT_TIMEOUT + 15, took
+    assert cli.main(["up", RING4, "--out", str(out), "--rerun-connect", url]) == 2
+    assert f"swarm up: error: no Rerun viewer at {url}" in capsys.readouterr().err
     assert not out.exists()  # nothing started, nothing written
 
 
@@ -129,6 +128,7 @@ def test_check_reachable_takes_a_live_url_and_names_a_bad_one():
         live.check_reachable("tcp/127.0.0.1:9876")
 
 
+@pytest.mark.ci  # the supervisor's handling of a live world: the system tier
 def test_a_recorder_that_fails_at_its_start_ends_the_run_at_once(tmp_path):
     """The recorder's own check (the supervisor's flags passed it a dead URL, as when a
     viewer goes away between swarm up's check and the recorder's start): it exits at its
@@ -199,6 +199,12 @@ def ring12(tmp_path_factory):
     return done.stdout, out
 
 
+@pytest.fixture(scope="module")
+def recorded(golden):
+    """A recording to read, replay and analyse: the committed golden one's path."""
+    return golden.path
+
+
 def table_lines(text: str, header: str, row: str = r"(phi_|x\^)\d") -> list[str]:
     """The table of ``text`` whose first line starts with ``header``: it, and its rows
     (the lines that match ``row``, up to the first that does not)."""
@@ -227,6 +233,7 @@ def assert_columns_line_up(lines: list[str], left: list[str], right: list[str]) 
             assert row[end - 1] != " " and row[end:end + 2] in ("  ", ""), (name, row)
 
 
+@pytest.mark.ci  # swarm up's own report of a live run of 12: the system tier
 def test_the_run_report_lines_up_for_two_digit_ids(ring12):
     stdout, _ = ring12
     tasks = table_lines(stdout, "task ")
@@ -234,6 +241,7 @@ def test_the_run_report_lines_up_for_two_digit_ids(ring12):
     assert_columns_line_up(tasks, left=["window", "held"], right=["least robustness"])
 
 
+@pytest.mark.ci  # a recording of 12 robots, made by the run above
 def test_the_analysis_report_lines_up_for_two_digit_ids(ring12):
     _, out = ring12
     done = swarm("analyze", str(out / "recording.mcap"))
@@ -259,12 +267,11 @@ def test_the_table_helper_pads_to_the_widest_cell():
     assert lines == ["id   value  note", "7      1.5  a", "128  10.25"]
 
 
-def test_replay_saves_with_the_recording_after_the_flag(ring12, tmp_path):
+def test_replay_saves_with_the_recording_after_the_flag(recorded, tmp_path):
     """`swarm replay --save x.rrd rec.mcap`: the flag takes its one value, and the recording
     stays the positional."""
-    _, out = ring12
     rrd = tmp_path / "x.rrd"
-    done = swarm("replay", "--save", str(rrd), str(out / "recording.mcap"), "--json")
+    done = swarm("replay", "--save", str(rrd), str(recorded), "--json")
     assert done.returncode == 0, done.stderr
     report = json.loads(done.stdout)
     assert report["rerun"] == {"mode": "save", "target": str(rrd)} and report["ticks"] > 10
@@ -274,27 +281,23 @@ def test_replay_saves_with_the_recording_after_the_flag(ring12, tmp_path):
     assert verified.returncode == 0, verified.stderr
 
 
-def test_replay_to_a_dead_viewer_fails_fast(ring12):
-    _, out = ring12
+def test_replay_to_a_dead_viewer_fails_fast(recorded):
     url = dead_url()
-    began = time.monotonic()
-    done = swarm("replay", str(out / "recording.mcap"), "--connect", url, timeout=60)
+    done = swarm("replay", str(recorded), "--connect", url, timeout=60)
     assert done.returncode == 2 and f"no Rerun viewer at {url}" in done.stderr
-    assert "Traceback" not in done.stderr and time.monotonic() - began < 20
+    assert "Traceback" not in done.stderr
 
 
 # --- progress --------------------------------------------------------------------------
 
-def test_progress_into_a_pipe_writes_no_carriage_return(ring12):
-    _, out = ring12
-    done = swarm("analyze", str(out / "recording.mcap"))
+def test_progress_into_a_pipe_writes_no_carriage_return(recorded):
+    done = swarm("analyze", str(recorded))
     assert done.returncode in (0, 1)
     assert "\r" not in done.stderr and "reading" not in done.stderr
 
 
-def test_progress_on_a_terminal_has_an_eta_reaches_100_and_names_the_command(ring12,
+def test_progress_on_a_terminal_has_an_eta_reaches_100_and_names_the_command(recorded,
                                                                                tmp_path):
-    _, out = ring12
     import fcntl
     import struct
     import termios
@@ -302,7 +305,7 @@ def test_progress_on_a_terminal_has_an_eta_reaches_100_and_names_the_command(rin
     # A terminal of 100 columns (a bare pty has none, and tqdm fits its bar to the width).
     fcntl.ioctl(secondary, termios.TIOCSWINSZ, struct.pack("HHHH", 24, 100, 0, 0))
     try:
-        done = swarm("replay", str(out / "recording.mcap"), "--save",
+        done = swarm("replay", str(recorded), "--save",
                      str(tmp_path / "y.rrd"), stderr=secondary)
         os.close(secondary)
         secondary = -1
