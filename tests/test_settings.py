@@ -146,11 +146,13 @@ def test_a_process_of_the_run_shares_the_cores_as_told(policy, started, want):
 
 
 @pytest.mark.parametrize("command", ["up", "bench"])
-def test_a_bad_scheduling_variable_is_named_before_anything_starts(command):
+def test_a_bad_scheduling_variable_is_named_before_anything_starts(command, monkeypatch,
+                                                                  capsys):
     """swarm up and swarm bench start processes that each read $SWARM_SCHEDULING: a bad
-    value is named at once, not after the world's log and a connect timeout."""
-    done = subprocess.run([sys.executable, "-m", "swarm_runtime.cli", command, PAPER16],
-                          capture_output=True, text=True, cwd=ROOT, timeout=60,
-                          env=dict(os.environ, SWARM_SCHEDULING="fast"))
-    assert done.returncode == 2 and "Traceback" not in done.stderr
-    assert "$SWARM_SCHEDULING): expected batch or inherit, got 'fast'" in done.stderr
+    value is named at once, not after the world's log and a connect timeout. Asked of
+    cli.main in this process: the conftest's guard fails the test if a process starts."""
+    from swarm_runtime import cli
+    monkeypatch.setenv("SWARM_SCHEDULING", "fast")
+    assert cli.main([command, PAPER16]) == 2
+    assert "$SWARM_SCHEDULING): expected batch or inherit, got 'fast'" in \
+        capsys.readouterr().err

@@ -20,7 +20,7 @@ no I/O.
 
 Examples
 --------
->>> from swarm_runtime.core import generate, scenario
+>>> from swarm_runtime.core.scenarios import generate, scenario
 >>> s = scenario.loads(generate.random_scenario(16, k=3, seed=3))
 >>> len(s.agents), s.k
 (16, 3)

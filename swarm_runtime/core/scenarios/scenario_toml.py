@@ -25,7 +25,7 @@ def dumps(s: Scenario) -> str:
 
     Examples
     --------
-    >>> from swarm_runtime.core import scenario
+    >>> from swarm_runtime.core.scenarios import scenario
     >>> s = scenario.loads(dumps(scenario.load("scenarios/paper16.toml")))
     >>> s == scenario.load("scenarios/paper16.toml")
     True
