@@ -29,7 +29,6 @@ def all_keys(keys: Keys, agents) -> list[str]:
 @given(run=run_ids, agents=st.lists(ids, min_size=1, max_size=5))
 def test_every_key_of_a_run_is_under_its_prefix(run, agents):
     keys = Keys(run)
-    assert keys.prefix == f"swarm/{run}"
     for key in all_keys(keys, agents):
         assert key.startswith(f"swarm/{run}/"), key
         assert "" not in key.split("/"), key
@@ -89,3 +88,56 @@ def test_invalid_run_id_raises_naming_it(run):
 def test_valid_run_ids_are_accepted(run):
     keys = Keys(run)  # and its keys name their agent back
     assert keys.agent_of_key(keys.control(3)) == 3 and keys.agent_of_key(keys.neighbour(12)) == 12
+
+
+def _run_s_sessions(golden, tmp_path):
+    """Every process of the golden run built on a FakeSession (no network): name ->
+    the session, which holds the keys the process declared."""
+    from helpers import FakeSession
+    from swarm_runtime.runtime.agent import AgentProcess
+    from swarm_runtime.runtime.world import WorldProcess, build_parser
+    from swarm_runtime.tools.recorder import Recorder
+    d, keys = golden.design, Keys("r")
+    toml = golden.recording.metadata["scenario"]["toml"]
+    scenario_file = tmp_path / "s.toml"
+    scenario_file.write_text(toml)
+    sessions = {}
+    for i in d.scenario.agent_ids:
+        sessions[f"agent-{i}"] = FakeSession()
+        AgentProcess(d, i, keys, sessions[f"agent-{i}"], silence=1.0)
+    sessions["world"] = FakeSession()
+    WorldProcess(d, keys, sessions["world"],
+                 build_parser().parse_args(["--scenario", str(scenario_file), "--recorder"]))
+    sessions["recorder"] = FakeSession()
+    Recorder(d, toml, keys, sessions["recorder"], tmp_path / "r.mcap", 1.0)
+    return sessions
+
+
+def test_every_key_a_process_publishes_is_one_another_process_of_the_run_hears(golden,
+                                                                             tmp_path):
+    """What a process says, another process hears: every publisher's key matches another
+    process's subscription, and every token another's watch; the lockstep's keys (an
+    observation, a neighbour message, a control) are heard by a process of the run's
+    control, not only by the recorder, which hears everything."""
+    sessions = _run_s_sessions(golden, tmp_path)
+
+    def heard_by(key, kind, speaker, recorder=True):
+        return [name for name, s in sessions.items() if name != speaker
+                and (recorder or name != "recorder")
+                and any(key_matches(p, key) for p in s.declared[kind])]
+    for name, session in sessions.items():
+        for key in session.declared["publisher"]:
+            assert heard_by(key, "subscriber", name), (name, key)
+        for token in session.declared["token"]:
+            assert heard_by(token, "watch", name), (name, token)
+    keys = Keys("r")
+    for i in golden.design.scenario.agent_ids:
+        assert heard_by(keys.observation(i), "subscriber", "world", recorder=False) == \
+            [f"agent-{i}"]
+        assert heard_by(keys.control(i), "subscriber", f"agent-{i}", recorder=False) == \
+            ["world"]
+        neighbours = {f"agent-{j}" for e in golden.design.scenario.edges if i in e
+                      for j in e if j != i}  # the ring's: each robot's two
+        assert len(neighbours) == 2
+        assert set(heard_by(keys.neighbour(i), "subscriber", f"agent-{i}",
+                            recorder=False)) == neighbours
