@@ -513,8 +513,33 @@ def test_initial_draw_does_not_depend_on_target_order(paper):
                                       s.seed, s.design.init_fraction)
     for key in forward:
         np.testing.assert_array_equal(forward[key], backward[key])
-    for key in forward:
-        np.testing.assert_array_equal(forward[key], d.initial_estimates[key])
+
+
+def test_the_initial_draw_keeps_assumption_10_and_the_worst_signs_sit_on_its_bound(paper):
+    """Assumption 10 (the start): xi(0) = M_i (x_hat(0) - x(0)), stacked over target i's
+    estimators, lies within fraction * rho(0) in every component; the random draw uses
+    the room (not a zero error), and with every sign +1 every component is at its bound."""
+    s, d = paper
+    x0 = initial_states(s)
+    rho0 = {key: b.rho.v0 for key, b in d.bounds.items()}
+    fraction = s.design.init_fraction
+    drawn = draw_initial_estimates(d.matrices, rho0, x0, s.seed, fraction)
+    ones = {i: np.ones_like(x) for i, x in x0.items()}
+    worst = draw_initial_estimates(d.matrices, rho0, x0, s.seed, fraction, signs=ones)
+    checked = 0
+    for target, mats in d.matrices.items():
+        if not mats.order:
+            continue
+        bound = fraction * np.array([rho0[(j, target)] for j in mats.order])[:, None]
+        err = np.array([drawn[(j, target)] - x0[target] for j in mats.order])
+        xi = mats.M @ err
+        assert np.all(np.abs(xi) <= bound * (1 + 1e-12)), target
+        assert np.any(np.abs(err) > 1e-3 * bound), target  # a draw, not x(0) itself
+        at_bound = mats.M @ np.array([worst[(j, target)] - x0[target] for j in mats.order])
+        np.testing.assert_allclose(at_bound, np.broadcast_to(bound, at_bound.shape),
+                                   rtol=1e-9)
+        checked += 1
+    assert checked == len({t for (_, t) in d.bounds})  # every target with an estimator
 
 
 @pytest.mark.parametrize("source", ["paper16", "goals-8-12"])
