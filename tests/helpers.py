@@ -91,6 +91,18 @@ def running_swarm(scenario, out, *flags, until_tick: int, pace: float = 0.5, cwd
             proc.kill()
 
 
+def wait_until(predicate, seconds: float = 10.0, every: float = 0.01) -> bool:
+    """Whether ``predicate()`` holds within ``seconds``: returns as soon as it does (a wait
+    on a condition with a deadline, where a fixed sleep would guess how long it takes)."""
+    import time
+    end = time.monotonic() + seconds
+    while not predicate():
+        if time.monotonic() >= end:
+            return False
+        time.sleep(every)
+    return True
+
+
 def rogue_payloads(run: str) -> list[tuple[str, bytes]]:
     """Malformed and foreign messages, each on a key someone of the run hears."""
     keys = protocol.Keys(run)

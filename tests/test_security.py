@@ -18,7 +18,7 @@ from swarm_runtime.core.errors import FlagError
 from cryptography import x509
 from cryptography.x509.oid import NameOID
 
-from helpers import FakeSession, key_matches, rogue_payloads, running_swarm
+from helpers import FakeSession, key_matches, rogue_payloads, running_swarm, wait_until
 from swarm_runtime.core.wire import protocol
 from swarm_runtime.core.scenarios import scenario
 from swarm_runtime.core import sim
@@ -227,14 +227,22 @@ def test_a_spoke_sends_only_what_its_own_rules_grant_even_through_an_open_router
         sender = open_session("client", [endpoint], [], settings=security.session_settings(
             certs, "agent-3", False, grants))
         heard = Counter()
-        subs = [listener.declare_subscriber(k, lambda s: heard.update([str(s.key_expr)]))
-                for k in (keys.neighbour(3), keys.neighbour(5))]
-        time.sleep(0.5)
+        subs = [listener.declare_subscriber(
+            k, lambda s: heard.update([(str(s.key_expr), s.payload.to_bytes())]))
+            for k in (keys.neighbour(3), keys.neighbour(5))]
+
+        def probe_heard():  # the subscriptions have reached the sender: a probe comes back
+            sender.put(keys.neighbour(3), b"probe")
+            return wait_until(lambda: heard[(keys.neighbour(3), b"probe")] > 0, 0.2)
+        assert wait_until(probe_heard, 10.0, every=0.0)
         for _ in range(5):
             sender.put(keys.neighbour(5), b"forged")
             sender.put(keys.neighbour(3), b"mine")
-        time.sleep(0.5)
-        assert heard == {keys.neighbour(3): 5}
+        # The last put is a granted one: once all five are in, every forged one put before
+        # them would have come (one sender, one link, in order).
+        assert wait_until(lambda: heard[(keys.neighbour(3), b"mine")] == 5)
+        assert not [k for k in heard if k[0] == keys.neighbour(5)], heard
+        assert heard[(keys.neighbour(3), b"mine")] == 5
         del subs
         for s in (listener, sender):
             s.close()
