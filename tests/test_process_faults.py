@@ -16,7 +16,8 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from helpers import FakeSession, rogue_payloads, running_swarm, world_up_then_stop
+from helpers import (FakeSession, rogue_payloads, running_swarm, wait_until,
+                     world_up_then_stop)
 from swarm_runtime.core import design as designs
 from swarm_runtime.runtime import launcher
 from swarm_runtime.core.wire import protocol
@@ -331,7 +332,10 @@ def test_a_rogue_token_cannot_hide_a_killed_agent(tmp_path):
         try:
             token = session.liveliness().declare_token(
                 protocol.Keys(where["run"]).agent_token(7, str(session.zid())))
-            time.sleep(0.5)
+            # Killed once the world has seen the second token (it says so), not after a
+            # guess at how long the token takes to reach it.
+            assert wait_until(lambda: "agent 7 is declared by 2 sessions"
+                              in (out / "world.log").read_text(), 30.0)
             os.kill(pids["agent-7"], signal.SIGKILL)
             stdout, _ = proc.communicate(timeout=180)
             token.undeclare()
