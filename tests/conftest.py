@@ -168,7 +168,7 @@ def pytest_configure(config):
     def start(cmd, *args, **kwargs):  # each process launcher.up starts, forked or not
         _forbid("launcher.up, which starts " + " ".join(map(str, cmd[:3])))
         return real_start(cmd, *args, **kwargs)
-    subprocess.Popen.__init__ = popen_init  # type: ignore[method-assign]
+    subprocess.Popen.__init__ = popen_init
     launcher._start = start
 
 
