@@ -71,15 +71,15 @@ def test_a_cold_message_wakes_a_thread_blocked_on_a_hot_channel(pair):
     inbox.subscribe("t/world/ctl")
     assert reached(inbox, client)
     # Put once the main thread blocks on the hot channel (it sets inbox.expect to wait).
-    sent = threading.Event()
+    blocked = threading.Event()  # set before the put: the put came while it was blocked
 
     def put_when_blocked():
         if wait_for(lambda: inbox.expect == "t/nbr/5"):
+            blocked.set()
             client.put("t/world/ctl", b"stop")
-            sent.set()
     threading.Thread(target=put_when_blocked, daemon=True).start()
     item = inbox.get(10.0, "t/nbr/5")  # None would be the timeout: not woken
-    assert item == ("data", "t/world/ctl", b"stop") and sent.is_set()
+    assert item == ("data", "t/world/ctl", b"stop") and blocked.is_set()
 
 
 @pytest.mark.parametrize("timeout", [0.05, 0.5])
