@@ -158,3 +158,22 @@ def test_corrupted_recordings_never_raise_anything_but_a_recording_error(golden,
             pass
         else:
             assert isinstance(report.ticks_recorded, int)
+
+
+def test_the_world_s_arrays_and_the_recording_tell_one_run(golden):
+    """result.npz (the world's arrays) and the recording (the recorder's, from the
+    messages) of the golden run: at each tick, every robot where its Observation put it,
+    at the tick's time."""
+    from conftest import GOLDEN
+    rec, verdict, _ = golden
+    with np.load(GOLDEN / "result.npz") as arrays:
+        times, X, ids = arrays["times"], arrays["X"], [int(i) for i in arrays["ids"]]
+    assert len(times) == verdict.ticks + 1 == X.shape[0] and X.shape[1] == len(ids) == 4
+    seen = 0
+    for _, _, m in rec.messages:
+        if isinstance(m, dict) and m.get("type") == "Observation":
+            k = m["tick"]
+            assert m["t"] == pytest.approx(times[k], abs=1e-12)
+            np.testing.assert_array_equal(m["own"], X[k, ids.index(m["agent"])])
+            seen += 1
+    assert seen == X.shape[0] * X.shape[1]
