@@ -424,7 +424,7 @@ def test_truncated_recordings_are_read_up_to_the_break(recording, tmp_path):
     _, path = recording
     data = path.read_bytes()
     previous = 0
-    for fraction in (0.05, 0.3, 0.6, 0.9, 0.999):
+    for fraction in (0.2, 0.3, 0.6, 0.9, 0.999):  # the head: metadata, channels, no tick
         cut = tmp_path / f"cut-{fraction}.mcap"
         cut.write_bytes(data[: int(len(data) * fraction)])
         report = analyze(cut)
@@ -432,7 +432,7 @@ def test_truncated_recordings_are_read_up_to_the_break(recording, tmp_path):
         assert "breaks after" in report.end_note
         assert report.ticks_recorded >= previous
         previous = report.ticks_recorded
-    assert previous >= 495  # 99.9% of the file keeps all but the last few ticks
+    assert previous >= 75  # of 81: 99.9% of the file keeps all but the last few ticks
 
 
 @pytest.mark.parametrize("content", [b"", b"not an mcap file at all", b"\x89MCAP0\r\n" + b"\0" * 9,
@@ -520,7 +520,7 @@ def test_replay_to_rerun_round_trips_through_an_rrd_file(recording, tmp_path):
     _, path = recording
     rrd = tmp_path / "replay.rrd"
     ticks = replay(path, "save", str(rrd))
-    s = as_run(PAPER16)
+    s = recording[0].design.scenario
     assert ticks == round(s.horizon / s.tick) + 1
     rerun = Path(sys.executable).parent / "rerun"
     env = dict(os.environ, RERUN_ANALYTICS="false")
@@ -528,15 +528,15 @@ def test_replay_to_rerun_round_trips_through_an_rrd_file(recording, tmp_path):
                    env=env)
     printed = subprocess.run([str(rerun), "rrd", "print", str(rrd)], check=True,
                              capture_output=True, text=True, env=env).stdout
-    for entity in ("/world/agents", "/world/comm_graph", "/world/targets", "/world/trails/16",
-                   "/world/estimates/2_5", "/world/estimates/13_16",
-                   "/plots/observer/2_6/xi_x", "/plots/observer/2_6/rho_upper",
-                   "/plots/error/10_14/norm", "/plots/task/2/rho_hat",
-                   "/plots/task/2/funnel_lower"):
+    # x^1_3, the one estimate robot 1's task reads (robot 3 is two hops away).
+    for entity in ("/world/agents", "/world/comm_graph", "/world/targets", "/world/trails/4",
+                   "/world/estimates/1_3", "/plots/observer/1_3/xi_x",
+                   "/plots/observer/1_3/rho_upper", "/plots/error/1_3/norm",
+                   "/plots/task/2/rho_hat", "/plots/task/2/funnel_lower"):
         assert entity in printed, entity
     # Sent as columns: each time series is one chunk of every tick, not a chunk per tick.
     for entity in ("/world/agents", "/world/comm_graph", "/plots/task/2/rho_hat",
-                   "/plots/observer/2_6/xi_x", "/world/estimates/2_5"):
+                   "/plots/observer/1_3/xi_x", "/world/estimates/1_3"):
         chunks = [line for line in printed.splitlines()
                   if line.startswith("Chunk(") and f" - {entity} - " in line]
         assert len(chunks) == 1 and f" with {ticks} rows " in chunks[0], (entity, chunks)
