@@ -26,6 +26,25 @@ from swarm_runtime.core.wire.protocol import (AgentReport, ControlMessage, Diagn
 from swarm_runtime.core.stl import LinearPredicate, NormPredicate, Not
 
 ROOT = Path(__file__).resolve().parents[1]
+# The case study's scenario, for every test module: as a Path, and as a str for argv lists.
+PAPER16 = ROOT / "scenarios" / "paper16.toml"
+PAPER16_PATH = str(PAPER16)
+# The small swarm of the reader tests (windows [1.5, 2] s): for what the case study's
+# 16 robots would only make slower.
+RING4_PATH = str(ROOT / "tests" / "data" / "ring4.toml")
+# The golden run: ring4.toml run once as processes, with the recorder, by
+# tests/data/golden/make.py; its files are committed, and read by the tests that only read a
+# run (a recording made by an earlier version, not only today's round trip).
+GOLDEN = ROOT / "tests" / "data" / "golden"
+
+
+def as_run(path, **overrides):
+    """The scenario of ``path`` (with ``overrides``, as a command's flags give them) at the
+    timing its design runs (the design lowers a tick it does not certify, onto a grid that
+    holds the horizon); designed once per session, in the session's design cache."""
+    from swarm_runtime.core.scenarios import scenario
+    from swarm_runtime.runtime import design_file
+    return design_file.design_for(scenario.load(str(path), **overrides), None).scenario
 
 
 @contextmanager
