@@ -1,4 +1,4 @@
-"""A module with a ``main(argv)``, forked by tests/test_forking.py as the launcher forks
+"""A module with a ``main(argv)``, forked by tests/runtime/test_forking.py as the launcher forks
 ``swarm_runtime.runtime.agent`` (tests/ is on sys.path)."""
 
 import signal

@@ -39,7 +39,7 @@ def results_size(d) -> int:
     """An upper bound on the bytes of verdict.json and result.npz of a run of design ``d``:
     the arrays of ``write_results`` (float64, K+1 samples of N agents, P estimates, state
     width n, T tasks), and for the verdict and the archive's headers a margin that grows with
-    the agents and estimates (tests/test_chaos.py measures both against real runs)."""
+    the agents and estimates (tests/system/test_chaos.py measures both against real runs)."""
     s = d.scenario
     K = int(round(s.horizon / s.tick))
     N, P, T = len(s.agents), len(d.bounds), len(d.tasks)

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 PACKAGE = ROOT / "swarm_runtime"
 LAYERS = ("core", "runtime", "tools", "cli")  # bottom to top
 # What the core must never import: the network, processes, signals, the OS, the viewers

@@ -14,7 +14,7 @@ from swarm_runtime.core import design as designs
 from swarm_runtime.core.scenarios import scenario
 from swarm_runtime.core import sim
 
-from conftest import ROOT
+from helpers import ROOT
 
 THREE = """
 [scenario]

@@ -26,7 +26,7 @@ from swarm_runtime.core.scenarios import scenario
 from swarm_runtime.core import sim
 from swarm_runtime.runtime import design_file
 
-from conftest import ROOT
+from helpers import ROOT
 
 pytestmark = pytest.mark.ci  # four designs of 16 robots and five runs: minutes on 2 cores
 

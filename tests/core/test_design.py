@@ -28,7 +28,7 @@ from swarm_runtime.core.design import (EstimateBound, Exponential, admissible_ra
                                        initial_disagreement, initial_states,
                                        norm_constraint_holds, rho_t_value)
 
-from conftest import PAPER16  # noqa: E402 - the shared path
+from helpers import PAPER16  # noqa: E402 - the shared path
 FAST = settings(max_examples=80)
 
 

@@ -20,7 +20,7 @@ from swarm_runtime.core.scenarios import scenario as scenarios
 from swarm_runtime.core.dynamics import Disturbance, SwarmModel, omni_B, rotation
 from swarm_runtime.core.scenarios.scenario import AgentSpec, CouplingSpec, DisturbanceSpec
 
-from conftest import PAPER16  # noqa: E402 - the shared path
+from helpers import PAPER16  # noqa: E402 - the shared path
 
 
 @pytest.fixture(scope="module")

@@ -21,7 +21,7 @@ from swarm_runtime.core.errors import ScenarioError
 from swarm_runtime.core.scenarios.scenario import DisturbanceSpec, PiecewiseValues
 from swarm_runtime.runtime import design_file
 
-from conftest import RING4_PATH as RING4  # noqa: E402 - the shared paths
+from helpers import RING4_PATH as RING4  # noqa: E402 - the shared paths
 
 
 def ring4(**disturbance) -> scenario.Scenario:

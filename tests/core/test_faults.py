@@ -15,8 +15,8 @@ from swarm_runtime.runtime import launcher
 from swarm_runtime.core.errors import ScenarioError
 from swarm_runtime.tools.analysis.replay import analyze
 
-ROOT = Path(__file__).resolve().parents[1]
-from conftest import PAPER16  # noqa: E402 - the shared path
+ROOT = Path(__file__).resolve().parents[2]
+from helpers import PAPER16  # noqa: E402 - the shared path
 FAULTS = ROOT / "scenarios" / "paper16-faults.toml"
 EDGES = ((1, 2), (2, 3), (3, 4))
 

@@ -16,7 +16,7 @@ from swarm_runtime.core import design as designs
 from swarm_runtime.core.scenarios import generate, scenario
 from swarm_runtime.core.errors import SwarmError
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 # Small scenarios (a design takes 0.05-0.1 s), with a linear predicate, an F G window and a
 # ">=" pair distance added, so that every part of the grammar and of the file is hit.

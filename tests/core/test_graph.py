@@ -25,7 +25,7 @@ from swarm_runtime.core.scenarios import scenario
 from swarm_runtime.cli.report import graph_report
 from swarm_runtime.core.errors import ScenarioError
 
-from conftest import PAPER16  # noqa: E402 - the shared path
+from helpers import PAPER16  # noqa: E402 - the shared path
 
 
 # --------------------------------------------------------------------------------------

@@ -326,7 +326,7 @@ def test_saturation_scales_each_input_to_the_bound_and_keeps_its_direction():
 def test_a_bad_actuator_bound_fails_at_load():
     from swarm_runtime.core.scenarios import scenario
     from swarm_runtime.core.errors import ScenarioError
-    from conftest import PAPER16  # the shared path
+    from helpers import PAPER16  # the shared path
     text = PAPER16.read_text()
     with pytest.raises(ScenarioError) as info:
         scenario.loads(text.replace("seed = 1\n", "seed = 1\nu_max = -2.0\n", 1))

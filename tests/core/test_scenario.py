@@ -18,7 +18,7 @@ from swarm_runtime.core.scenarios import scenario
 from swarm_runtime.core import stl
 from swarm_runtime.core.errors import ScenarioError, StlSyntaxError
 
-from conftest import PAPER16  # noqa: E402 - the shared path
+from helpers import PAPER16  # noqa: E402 - the shared path
 PAPER16_TEXT = PAPER16.read_text(encoding="utf-8")
 
 # The sparsest graph consistent with the paper's published sets (CASE_STUDY.md).

@@ -24,7 +24,7 @@ from swarm_runtime.core.design import augment, checks, feasibility, reach
 from swarm_runtime.core.scenarios import generate, scenario
 from swarm_runtime.core import records, sim, stl
 
-from conftest import PAPER16_PATH, ROOT
+from helpers import PAPER16_PATH, ROOT
 
 DATA = ROOT / "tests" / "data"
 

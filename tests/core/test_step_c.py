@@ -14,7 +14,7 @@ from swarm_runtime.core import design as designs
 from swarm_runtime.core.design import checks, feasibility, reach
 from swarm_runtime.core.scenarios import scenario
 
-from conftest import ROOT
+from helpers import ROOT
 
 DATA = ROOT / "tests" / "data"
 EARLY = DATA / "step-c-early-13.toml"

@@ -24,7 +24,7 @@ from swarm_runtime.core import laws, sim
 from swarm_runtime.core.scenarios import scenario as scenarios
 from swarm_runtime.core.records import Exponential
 
-DATA = Path(__file__).resolve().parent / "data"
+DATA = Path(__file__).resolve().parents[1] / "data"
 
 SPEED = 3.5  # [m/s] the default assumed top speed
 

@@ -18,7 +18,7 @@ from swarm_runtime.core.errors import EXIT_FAILED, EXIT_NOT_CERTIFIED, EXIT_OK, 
 from swarm_runtime.core.verdict import (COUNTERS, Certificate, DistributedReport, Verdict,
                                         VerdictError)
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 @pytest.fixture(scope="module")

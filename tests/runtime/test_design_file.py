@@ -15,7 +15,7 @@ from swarm_runtime.runtime.design_file import DesignFileError
 
 from helpers import ROOT
 
-from conftest import PAPER16  # noqa: E402 - the shared path
+from helpers import PAPER16  # noqa: E402 - the shared path
 
 
 @pytest.fixture(scope="module")

@@ -17,8 +17,8 @@ from swarm_runtime.core.errors import SwarmError
 from swarm_runtime.runtime.transport import (close_quietly, config_from_file, connect_endpoints,
                                              free_port, open_session)
 
-ROOT = Path(__file__).resolve().parents[1]
-from conftest import PAPER16_PATH as PAPER16  # noqa: E402 - the shared path
+ROOT = Path(__file__).resolve().parents[2]
+from helpers import PAPER16_PATH as PAPER16  # noqa: E402 - the shared path
 
 
 def parsed(monkeypatch, env: dict, *argv):

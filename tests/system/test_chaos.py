@@ -5,8 +5,8 @@ the size estimates those checks rest on, against real files.
 
 Each ends with its documented status and a message that names the path and what was kept,
 never a traceback, and leaves no process and no reservation behind. (A recorder that dies
-at its start, a dead viewer URL: tests/test_viewers.py; a foreign liveliness token:
-tests/test_process_faults.py; absurd ticks: tests/test_scenario.py.)
+at its start, a dead viewer URL: tests/tools/test_viewers.py; a foreign liveliness token:
+tests/system/test_process_faults.py; absurd ticks: tests/core/test_scenario.py.)
 """
 
 from __future__ import annotations
@@ -28,13 +28,13 @@ from swarm_runtime.runtime import design_file
 from swarm_runtime.runtime.results import results_size, write_results
 from swarm_runtime.tools.recording import read_recording, recording_size
 
-from conftest import PAPER16_PATH as PAPER16  # noqa: E402 - the shared paths
-from conftest import RING4_PATH as RING4  # noqa: E402
+from helpers import PAPER16_PATH as PAPER16  # noqa: E402 - the shared paths
+from helpers import RING4_PATH as RING4  # noqa: E402
 from helpers import remount_read_only, tmpfs  # noqa: E402
 
 pytestmark = pytest.mark.ci  # each runs a swarm, or refuses one, as a user would
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 SWARM = str(Path(sys.executable).parent / "swarm")
 
 

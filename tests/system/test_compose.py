@@ -17,7 +17,7 @@ from swarm_runtime.core import sim
 from swarm_runtime.core import design as designs
 from swarm_runtime.runtime.transport import free_port
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 @pytest.fixture(scope="module")
@@ -154,7 +154,7 @@ def cert_directory(service: dict) -> str:
 # runs the same commands in podman).
 @pytest.mark.ci
 def test_compose_services_run_as_processes_and_reach_the_reference_verdict(compose, tmp_path):
-    # Shortened: the whole plain case study over processes is tests/test_runtime.py's.
+    # Shortened: the whole plain case study over processes is tests/system/test_runtime.py's.
     run_as_processes(compose["services"], tmp_path / "compose", horizon=1.0)
 
 

@@ -21,7 +21,7 @@ import yaml
 
 from swarm_runtime.core.verdict import Verdict
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 SCENARIO = "scenarios/grid64.toml"
 
 pytestmark = [pytest.mark.ci, pytest.mark.containers]

@@ -16,8 +16,8 @@ import pytest
 from swarm_runtime.runtime.transport import free_port
 from swarm_runtime.tools.recording import read_recording
 
-ROOT = Path(__file__).resolve().parents[1]
-from conftest import PAPER16_PATH as PAPER16  # noqa: E402 - the shared path
+ROOT = Path(__file__).resolve().parents[2]
+from helpers import PAPER16_PATH as PAPER16  # noqa: E402 - the shared path
 WANTED = ("/world/poses", "/derived/task/2")
 
 

@@ -21,9 +21,9 @@ import numpy as np
 import pytest
 
 import netns
-from conftest import PAPER16_PATH as PAPER16
+from helpers import PAPER16_PATH as PAPER16
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 RUN = "multihost"
 HOSTS = 5          # the hub (0) and four hosts of four agents each
 PORT = 7447

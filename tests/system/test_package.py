@@ -22,7 +22,7 @@ from swarm_runtime.core.errors import ScenarioError
 from swarm_runtime.runtime import agent, forking, launcher, world
 from swarm_runtime.tools import recorder
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 PYPROJECT = tomllib.loads((ROOT / "pyproject.toml").read_text())
 
 

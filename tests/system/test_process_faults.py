@@ -31,8 +31,8 @@ from swarm_runtime.runtime.membership import REJOIN_AHEAD
 from swarm_runtime.runtime.world import RECORDER_WINDOW
 from swarm_runtime.tools.recording import read_recording
 
-ROOT = Path(__file__).resolve().parents[1]
-from conftest import PAPER16, as_run  # noqa: E402 - the shared path
+ROOT = Path(__file__).resolve().parents[2]
+from helpers import PAPER16, as_run  # noqa: E402 - the shared path
 PROCESS = ROOT / "scenarios" / "paper16-process.toml"
 
 

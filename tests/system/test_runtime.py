@@ -16,8 +16,8 @@ import pytest
 from helpers import running_swarm
 from swarm_runtime.core.verdict import Verdict
 
-ROOT = Path(__file__).resolve().parents[1]
-from conftest import PAPER16_PATH as PAPER16  # noqa: E402 - the shared path
+ROOT = Path(__file__).resolve().parents[2]
+from helpers import PAPER16_PATH as PAPER16  # noqa: E402 - the shared path
 
 
 def test_distributed_case_study_holds(distributed, paper):

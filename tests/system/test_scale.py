@@ -12,7 +12,7 @@ from swarm_runtime.core.scenarios import scenario
 from swarm_runtime.core import sim
 from swarm_runtime.runtime import launcher
 
-from conftest import ROOT  # noqa: E402 - the shared paths
+from helpers import ROOT  # noqa: E402 - the shared paths
 
 GRID64 = ROOT / "scenarios" / "grid64.toml"  # swarm scenario grid --agents 64
 HORIZON = 0.25  # [s]: 50 ticks at the certified 5 ms, enough to cross every start-up path

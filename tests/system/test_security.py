@@ -30,8 +30,8 @@ from swarm_runtime.core.faults import Fault, fault_to_json
 from swarm_runtime.runtime.transport import (ConnectError, Inbox, free_port, lockstep_publisher,
                                              open_session)
 
-ROOT = Path(__file__).resolve().parents[1]
-from conftest import PAPER16  # noqa: E402 - the shared path
+ROOT = Path(__file__).resolve().parents[2]
+from helpers import PAPER16  # noqa: E402 - the shared path
 HORIZON = 2.5  # [s] of the run, at PACE times real time: 10 s, long enough for every
 PACE = 0.25    # attack to happen while the swarm runs
 

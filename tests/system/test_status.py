@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from conftest import PAPER16
+from helpers import PAPER16
 from helpers import running_swarm
 
 from swarm_runtime import cli

@@ -30,7 +30,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 from matplotlib.transforms import Bbox  # noqa: E402
 
-RING4 = Path(__file__).resolve().parent / "data" / "ring4.toml"
+RING4 = Path(__file__).resolve().parents[1] / "data" / "ring4.toml"
 PNG = b"\x89PNG\r\n\x1a\n"
 
 

@@ -13,8 +13,8 @@ from swarm_runtime import cli
 from swarm_runtime.core import design as designs
 from swarm_runtime.core.scenarios import scenario
 
-from conftest import PAPER16_PATH as PAPER16  # noqa: E402 - the shared paths
-from conftest import RING4_PATH as RING4  # noqa: E402
+from helpers import PAPER16_PATH as PAPER16  # noqa: E402 - the shared paths
+from helpers import RING4_PATH as RING4  # noqa: E402
 from helpers import strict_json  # noqa: E402
 
 
@@ -165,7 +165,7 @@ def test_a_one_robot_run_is_analysed(capsys, tmp_path):
     """No links and no estimates: the analysis says so instead of failing on max([])."""
     from swarm_runtime.runtime import launcher
     from swarm_runtime.core.scenarios import scenario
-    path = str(Path(__file__).parent / "data" / "one_robot.toml")
+    path = str(Path(__file__).resolve().parents[1] / "data" / "one_robot.toml")
     launch = launcher.up(path, scenario.load(path).agent_ids, out=tmp_path / "run",
                          progress=False)
     assert launch.world_status == 0, launch.message
@@ -180,7 +180,7 @@ def test_bench_counts_the_tick_the_design_runs_not_the_one_the_file_asks():
     """observer-floor-6 over 0.1 s with a 100 ms tick: its design certifies about 55 ms and
     runs at the largest tick under it that puts the 0.1 s horizon on a tick (1/20 s). The
     real-time factor is simulated time over wall time at the tick that ran."""
-    root = Path(__file__).resolve().parents[1]
+    root = Path(__file__).resolve().parents[2]
     done = subprocess.run([sys.executable, "-m", "swarm_runtime.cli", "bench",
                            str(root / "tests" / "data" / "observer-floor-6.toml"), "--horizon",
                            "0.1", "--tick", "0.1", "--json"], capture_output=True, text=True,
@@ -199,7 +199,7 @@ def test_bench_counts_the_tick_the_design_runs_not_the_one_the_file_asks():
 def test_bench_of_a_generated_swarm_prints_its_figures_memory_included(tmp_path):
     """`swarm bench --agents N --json`: the reference and the distributed run of the same
     generated grid, the start-up, the CPU split and every process's memory."""
-    root = Path(__file__).resolve().parents[1]
+    root = Path(__file__).resolve().parents[2]
     done = subprocess.run([sys.executable, "-m", "swarm_runtime.cli", "bench", "--agents", "4",
                            "--horizon", "0.5", "--json"], capture_output=True, text=True,
                           cwd=root, timeout=300)
@@ -376,7 +376,7 @@ def test_pace_holds_the_run_to_real_time(tmp_path):
     """`swarm up --pace X`: the world sends tick k no sooner than k * tick / X after tick
     0, so the lockstep lasts at least (K - 1) ticks of wall time at X = 1, however fast
     the machine; the wait is reported as its own phase."""
-    root = Path(__file__).resolve().parents[1]
+    root = Path(__file__).resolve().parents[2]
     done = subprocess.run([sys.executable, "-m", "swarm_runtime.cli", "up", RING4,
                            "--horizon", "0.3", "--pace", "1", "--no-record", "--quiet",
                            "--json", "--out", str(tmp_path / "run")],
@@ -391,7 +391,7 @@ def test_pace_holds_the_run_to_real_time(tmp_path):
 def test_a_bad_pace_is_named(tmp_path, monkeypatch, capsys):
     """A world refuses a pace that is no number of at least 0.001; `swarm up` refuses it
     before anything starts, and always tells its world the pace it was given."""
-    root = Path(__file__).resolve().parents[1]
+    root = Path(__file__).resolve().parents[2]
     bad = subprocess.run([sys.executable, "-m", "swarm_runtime.runtime.world", "--scenario",
                           RING4, "--pace", "-1"], capture_output=True, text=True, cwd=root,
                          timeout=60)
@@ -422,7 +422,7 @@ def test_a_bad_pace_is_named(tmp_path, monkeypatch, capsys):
 
 # --- three outcomes, three exit statuses ----------------------------------------------
 
-ONE_ROBOT = Path(__file__).parent / "data" / "one_robot.toml"
+ONE_ROBOT = Path(__file__).resolve().parents[1] / "data" / "one_robot.toml"
 GOAL = 'formula = "F[1, 2](|p1 - [0.5, 0.5]|^2 <= 2.43)"'
 # The one-robot scenario three ways: as it is (certified); with an avoidance conjunct far
 # from its path (a '>=' conjunct is convex: Theorem 2 says nothing of the task, which is

@@ -17,7 +17,7 @@ from swarm_runtime.core.scenarios import scenario
 from swarm_runtime.tools.analysis.replay import analyze
 from swarm_runtime.tools.recording import RecordingError, read_recording
 
-RING4 = Path(__file__).resolve().parent / "data" / "ring4.toml"
+RING4 = Path(__file__).resolve().parents[1] / "data" / "ring4.toml"
 
 
 @pytest.fixture(scope="module")
@@ -60,7 +60,7 @@ def test_today_s_analysis_of_the_golden_recording_is_the_one_its_version_wrote(g
     """analysis.json as the version that recorded the run wrote it (make.py): today's
     reader and analysis give the same report of the same file, field for field (the
     figures aside: make.py drew them, the analysis without ``out`` draws none)."""
-    from conftest import GOLDEN
+    from helpers import GOLDEN
     from swarm_runtime.core import jsonio
     _, _, path = golden
     then = json.loads((GOLDEN / "analysis.json").read_text())
@@ -94,7 +94,7 @@ def test_the_analysis_file_is_the_typed_analysis_and_the_docs_name_every_field(g
     written = json.loads((tmp_path / "analysis.json").read_text())
     assert written == json.loads(jsonio.dumps(report.to_json()))
     assert written["ok"] == report.ok and len(written["figures"]) == len(report.figures) == 5
-    doc = (Path(__file__).resolve().parents[1] / "docs" / "recordings.md").read_text()
+    doc = (Path(__file__).resolve().parents[2] / "docs" / "recordings.md").read_text()
     section = doc[doc.index("## The analysis (analysis.json)"):]
     documented = {name.removesuffix("[]")
                   for row in re.findall(r"^\| (`[^|]+) \|", section, flags=re.M)
@@ -164,7 +164,7 @@ def test_the_world_s_arrays_and_the_recording_tell_one_run(golden):
     """result.npz (the world's arrays) and the recording (the recorder's, from the
     messages) of the golden run: at each tick, every robot where its Observation put it,
     at the tick's time."""
-    from conftest import GOLDEN
+    from helpers import GOLDEN
     rec, verdict, _ = golden
     with np.load(GOLDEN / "result.npz") as arrays:
         times, X, ids = arrays["times"], arrays["X"], [int(i) for i in arrays["ids"]]

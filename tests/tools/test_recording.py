@@ -23,8 +23,8 @@ from swarm_runtime.core import stl
 from swarm_runtime.tools.analysis.replay import analyze, build_trace, load_scenario
 from swarm_runtime.tools.recording import RecordingError, read_recording
 
-ROOT = Path(__file__).resolve().parents[1]
-from conftest import PAPER16_PATH as PAPER16, as_run  # noqa: E402 - the shared path
+ROOT = Path(__file__).resolve().parents[2]
+from helpers import PAPER16_PATH as PAPER16, as_run  # noqa: E402 - the shared path
 from helpers import strict_json  # noqa: E402
 PNG = b"\x89PNG\r\n\x1a\n"
 
@@ -613,7 +613,7 @@ def test_replay_serves_a_recording_to_a_viewer_that_connects(recording, tmp_path
 def test_the_foxglove_layout_in_the_docs_is_the_one_the_code_builds(paper):
     from swarm_runtime.tools.foxglove_layout import layout_json
     _, d = paper
-    committed = Path(__file__).resolve().parents[1] / "docs" / "foxglove" / "paper16.json"
+    committed = Path(__file__).resolve().parents[2] / "docs" / "foxglove" / "paper16.json"
     assert committed.read_text() == layout_json(d), \
         "regenerate it: swarm layout scenarios/paper16.toml --out docs/foxglove/paper16.json"
 

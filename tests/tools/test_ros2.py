@@ -29,7 +29,7 @@ from swarm_runtime.tools.ros2 import (FLOAT64_ARRAY, MARKER_ARRAY, MARKERS, POSE
                                       gid_of, node_token, parse_attachment, publisher_token,
                                       scene_markers, task_topic, topic_key)
 
-from conftest import RING4_PATH as RING4  # noqa: E402 - the shared paths
+from helpers import RING4_PATH as RING4  # noqa: E402 - the shared paths
 from helpers import running_swarm  # noqa: E402
 
 JAZZY = get_typestore(Stores.ROS2_JAZZY)

@@ -13,7 +13,7 @@ from swarm_runtime.core.scenarios import scenario
 from swarm_runtime.core.faults import Fault, fault_from_json, fault_to_json
 from swarm_runtime.tools import scene as scenes
 
-from conftest import ROOT  # noqa: E402 - the shared paths
+from helpers import ROOT  # noqa: E402 - the shared paths
 
 FAULTS = ROOT / "scenarios" / "paper16-faults.toml"  # link (5, 9) dropped from 2 s to 3 s
 

@@ -24,11 +24,11 @@ from swarm_runtime import cli
 from swarm_runtime.runtime import launcher
 from swarm_runtime.tools import live
 
-from conftest import PAPER16_PATH as PAPER16  # noqa: E402 - the shared paths
-from conftest import RING4_PATH as RING4  # noqa: E402
+from helpers import PAPER16_PATH as PAPER16  # noqa: E402 - the shared paths
+from helpers import RING4_PATH as RING4  # noqa: E402
 from helpers import running_swarm  # noqa: E402
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 SWARM = str(Path(sys.executable).parent / "swarm")  # as installed, not activated
 NO_VIEWER_PATH = "/usr/bin:/bin"  # a PATH without the venv's bin, where `rerun` is
 
