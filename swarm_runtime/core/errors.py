@@ -65,6 +65,11 @@ class StlSyntaxError(ScenarioError):
         super().__init__(f"{message} at column {column}\n  {text}\n  {pointer}", field)
 
 
+class StlError(SwarmError, ValueError):
+    """An STL formula or a signal built in Python that is not one: an agent id, a bound, a
+    window, a time grid (the parser reports text as ``StlSyntaxError``)."""
+
+
 class FlagError(SwarmError, ValueError):
     """A command-line flag's value that is not what it must be: an endpoint, a URL, a mode,
     an identity, a path."""

@@ -357,13 +357,13 @@ def attachment(sequence: int, timestamp_ns: int, gid: bytes) -> bytes:
 
 
 def parse_attachment(data: bytes) -> tuple[int, int, bytes]:
-    """(sequence number, source timestamp [ns], GID) of an attachment; ValueError if it
-    is not one."""
+    """(sequence number, source timestamp [ns], GID) of an attachment; a ProtocolError
+    if it is not one."""
     if len(data) != _ATTACHMENT.size:
-        raise ValueError(f"attachment of {len(data)} bytes, rmw_zenoh's has {_ATTACHMENT.size}")
+        raise ProtocolError(f"attachment of {len(data)} bytes, rmw_zenoh's has {_ATTACHMENT.size}")
     sequence, stamp, size, gid = _ATTACHMENT.unpack(data)
     if size != 16:
-        raise ValueError(f"attachment's GID length is {size}, not 16")
+        raise ProtocolError(f"attachment's GID length is {size}, not 16")
     return sequence, stamp, gid
 
 

@@ -8,6 +8,8 @@ from functools import singledispatch
 
 import numpy as np
 
+from ..errors import StlError
+
 from .semantics import _eta, _evaluate, _require_non_temporal, _smooth_min_axis0, _state
 from .syntax import (agents_of, Always, Eventually, EventuallyAlways, predicates_of,
                      WINDOW_TOLERANCE, _real, _TEMPORAL)
@@ -20,9 +22,9 @@ from .syntax import (agents_of, Always, Eventually, EventuallyAlways, predicates
 def _times(times) -> np.ndarray:
     times = np.asarray(times, dtype=float)
     if times.ndim != 1 or times.size == 0:
-        raise ValueError(f"times must be a non-empty 1-D array, got shape {times.shape}")
+        raise StlError(f"times must be a non-empty 1-D array, got shape {times.shape}")
     if not np.all(np.isfinite(times)):
-        raise ValueError("times must be finite")
+        raise StlError("times must be finite")
     return times
 
 
@@ -56,7 +58,7 @@ def robustness_trace(
     for agent in agents_of(psi):
         x = _state(trace, agent, 2)
         if x.shape[0] != times.shape[0]:
-            raise ValueError(
+            raise StlError(
                 f"trace of agent {agent} has {x.shape[0]} samples, times has {times.shape[0]}"
             )
         states[agent] = x
@@ -70,7 +72,7 @@ def _sample_range(times: np.ndarray, start: float, end: float, label: str) -> tu
     lo = int(np.searchsorted(times, start - WINDOW_TOLERANCE, side="left"))
     hi = int(np.searchsorted(times, end + WINDOW_TOLERANCE, side="right"))
     if hi <= lo:
-        raise ValueError(
+        raise StlError(
             f"no sample of the trace falls in the window [{start!r}, {end!r}] of {label}"
         )
     return lo, hi
@@ -116,7 +118,7 @@ def temporal_robustness(
     t = _real(t, "t")
     times = _times(times)
     if np.any(np.diff(times) <= 0.0):
-        raise ValueError("times must be strictly increasing")
+        raise StlError("times must be strictly increasing")
     rho = robustness_trace(phi.psi, times, trace, eta)
     return _over_window(phi, times, rho, t)
 
@@ -149,7 +151,7 @@ def _(phi: EventuallyAlways, times, rho, t) -> float:
     empty = np.flatnonzero(inner_hi <= inner_lo)
     if empty.size:
         first = t1[empty[0]]
-        raise ValueError(
+        raise StlError(
             f"no sample of the trace falls in the window [{first + phi.c!r}, {first + phi.d!r}] "
             f"of G[{phi.c!r}, {phi.d!r}] at t1 = {first!r}"
         )

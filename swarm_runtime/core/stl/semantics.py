@@ -10,6 +10,8 @@ from functools import singledispatch
 
 import numpy as np
 
+from ..errors import StlError
+
 from .syntax import (agents_of, LinearPredicate, NormPredicate, Not, predicates_of,
                      _NON_TEMPORAL, _predicate_agents, _PREDICATES, _real, _TEMPORAL)
 
@@ -26,7 +28,7 @@ def _state(states: Mapping, agent: int, ndim: int) -> np.ndarray:
     x = np.asarray(x, dtype=float)
     if x.ndim != ndim:
         shape = "(n,)" if ndim == 1 else "(len(times), n)"
-        raise ValueError(f"state of agent {agent} must have shape {shape}, got {x.shape}")
+        raise StlError(f"state of agent {agent} must have shape {shape}, got {x.shape}")
     return x
 
 
@@ -63,7 +65,7 @@ def _(pred: LinearPredicate, states):
 def _position(states, agent):
     x = states[agent]
     if x.shape[-1] < 2:
-        raise ValueError(
+        raise StlError(
             f"state of agent {agent} has {x.shape[-1]} component(s); a position needs 2"
         )
     return x[..., :2]
@@ -72,7 +74,7 @@ def _position(states, agent):
 def _component(states, agent, k):
     x = states[agent]
     if k >= x.shape[-1]:
-        raise ValueError(
+        raise StlError(
             f"state of agent {agent} has {x.shape[-1]} component(s); "
             f"the predicate reads x{agent}[{k}]"
         )
@@ -162,7 +164,7 @@ def _(pred: LinearPredicate, local, sign, grads):
 def _eta(eta) -> float:
     eta = _real(eta, "eta")
     if eta <= 0.0:
-        raise ValueError(f"eta must be > 0, got {eta!r}")
+        raise StlError(f"eta must be > 0, got {eta!r}")
     return eta
 
 
@@ -190,7 +192,7 @@ def _smooth_min_axis0(values: np.ndarray, eta: float) -> np.ndarray:
 def _values_1d(values, name: str) -> np.ndarray:
     values = np.asarray(values, dtype=float)
     if values.ndim != 1 or values.size == 0:
-        raise ValueError(f"{name} needs a non-empty 1-D array of values, got shape {values.shape}")
+        raise StlError(f"{name} needs a non-empty 1-D array of values, got shape {values.shape}")
     return values
 
 

@@ -9,6 +9,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..errors import StlError
+
 # A sample at t + a - 1e-9 still counts as inside [t + a, t + b]: sample times built as
 # k * dt rarely hit the window edges exactly.
 WINDOW_TOLERANCE = 1e-9
@@ -23,7 +25,7 @@ def _agent_id(value, what: str) -> int:
     if isinstance(value, bool) or not isinstance(value, numbers.Integral):
         raise TypeError(f"{what} must be an integer agent id, got {value!r}")
     if value < 1:
-        raise ValueError(f"{what} must be a positive agent id, got {value!r}")
+        raise StlError(f"{what} must be a positive agent id, got {value!r}")
     return int(value)
 
 
@@ -31,7 +33,7 @@ def _real(value, what: str) -> float:
     if isinstance(value, bool) or not isinstance(value, numbers.Real):
         raise TypeError(f"{what} must be a real number, got {value!r}")
     if not math.isfinite(value):
-        raise ValueError(f"{what} must be finite, got {value!r}")
+        raise StlError(f"{what} must be finite, got {value!r}")
     return float(value)
 
 
@@ -79,12 +81,12 @@ class NormPredicate:
             for a in _tuple(self.agents, "NormPredicate.agents")
         )
         if len(agents) not in (1, 2):
-            raise ValueError(f"NormPredicate.agents must hold 1 or 2 agents, got {agents!r}")
+            raise StlError(f"NormPredicate.agents must hold 1 or 2 agents, got {agents!r}")
         if len(agents) == 2 and agents[0] == agents[1]:
-            raise ValueError(f"NormPredicate.agents needs two distinct agents, got {agents!r}")
+            raise StlError(f"NormPredicate.agents needs two distinct agents, got {agents!r}")
         offset = _tuple(self.offset, "NormPredicate.offset")
         if len(offset) != 2:
-            raise ValueError(f"NormPredicate.offset must have 2 components, got {offset!r}")
+            raise StlError(f"NormPredicate.offset must have 2 components, got {offset!r}")
         offset = tuple(_real(v, "NormPredicate.offset") for v in offset)
         if not isinstance(self.upper, (bool, np.bool_)):
             raise TypeError(f"NormPredicate.upper must be a bool, got {self.upper!r}")
@@ -116,7 +118,7 @@ class LinearPredicate:
         for term in _tuple(self.terms, "LinearPredicate.terms"):
             term = _tuple(term, "LinearPredicate.terms[...]")
             if len(term) != 3:
-                raise ValueError(
+                raise StlError(
                     f"LinearPredicate term must be (agent, component, coefficient), got {term!r}"
                 )
             agent = _agent_id(term[0], "LinearPredicate agent")
@@ -124,11 +126,11 @@ class LinearPredicate:
             if isinstance(component, bool) or not isinstance(component, numbers.Integral):
                 raise TypeError(f"LinearPredicate component must be an integer, got {component!r}")
             if component < 0:
-                raise ValueError(f"LinearPredicate component must be >= 0, got {component!r}")
+                raise StlError(f"LinearPredicate component must be >= 0, got {component!r}")
             key = (agent, int(component))
             merged[key] = merged.get(key, 0.0) + _real(term[2], "LinearPredicate coefficient")
         if not merged:
-            raise ValueError("LinearPredicate needs at least one term")
+            raise StlError("LinearPredicate needs at least one term")
         terms = tuple((a, k, c) for (a, k), c in sorted(merged.items()))
         for a, k, c in terms:
             # Summing finite coefficients can still overflow.
@@ -169,7 +171,7 @@ class And:
     def __post_init__(self):
         children = _tuple(self.children, "And.children")
         if len(children) < 2:
-            raise ValueError(
+            raise StlError(
                 f"And needs at least 2 children, got {len(children)}; use conjunction()"
             )
         for child in children:
@@ -187,7 +189,7 @@ def _interval(a, b, label: str) -> tuple[float, float]:
     a = _real(a, f"{label} start")
     b = _real(b, f"{label} end")
     if not 0.0 <= a <= b:
-        raise ValueError(f"interval {label}[{a!r}, {b!r}] needs 0 <= a <= b")
+        raise StlError(f"interval {label}[{a!r}, {b!r}] needs 0 <= a <= b")
     return a, b
 
 
@@ -359,7 +361,7 @@ def window(formula, t_star: float | None = None) -> tuple[float, float]:
     else:
         t = _real(t_star, "t_star")
         if not formula.a <= t <= formula.b:
-            raise ValueError(
+            raise StlError(
                 f"t_star = {t!r} is outside the interval F[{formula.a!r}, {formula.b!r}]"
             )
     if isinstance(formula, Eventually):
