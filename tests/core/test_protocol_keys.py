@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import threading
+
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
@@ -101,15 +103,23 @@ def _run_s_sessions(golden, tmp_path):
     toml = golden.recording.metadata["scenario"]["toml"]
     scenario_file = tmp_path / "s.toml"
     scenario_file.write_text(toml)
-    sessions = {}
+    sessions, processes = {}, []
     for i in d.scenario.agent_ids:
         sessions[f"agent-{i}"] = FakeSession()
-        AgentProcess(d, i, keys, sessions[f"agent-{i}"], silence=1.0)
+        processes.append(AgentProcess(d, i, keys, sessions[f"agent-{i}"], silence=1.0))
     sessions["world"] = FakeSession()
-    WorldProcess(d, keys, sessions["world"],
-                 build_parser().parse_args(["--scenario", str(scenario_file), "--recorder"]))
+    world = WorldProcess(d, keys, sessions["world"], build_parser().parse_args(
+        ["--scenario", str(scenario_file), "--recorder"]))
     sessions["recorder"] = FakeSession()
-    Recorder(d, toml, keys, sessions["recorder"], tmp_path / "r.mcap", 1.0)
+    processes += [world, Recorder(d, toml, keys, sessions["recorder"], tmp_path / "r.mcap",
+                                  1.0)]
+    # Their threads end here (a process's end with its process): the inboxes' watchdogs,
+    # the world's heartbeat; a thread left running would make later tests see two.
+    world.heartbeat.stop()
+    for process in processes:
+        process.inbox.closed = True
+        if process.inbox.watchdog is not None:
+            process.inbox.watchdog.join()
     return sessions
 
 
@@ -119,7 +129,9 @@ def test_every_key_a_process_publishes_is_one_another_process_of_the_run_hears(g
     process's subscription, and every token another's watch; the lockstep's keys (an
     observation, a neighbour message, a control) are heard by a process of the run's
     control, not only by the recorder, which hears everything."""
+    threads = threading.active_count()
     sessions = _run_s_sessions(golden, tmp_path)
+    assert threading.active_count() == threads  # what it built left no thread behind
 
     def heard_by(key, kind, speaker, recorder=True):
         return [name for name, s in sessions.items() if name != speaker
