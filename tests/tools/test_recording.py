@@ -562,7 +562,7 @@ def test_bad_rerun_flags_are_named():
 
 
 @pytest.mark.ci
-def test_replay_serves_a_recording_to_a_viewer_that_connects(recording, tmp_path):
+def test_replay_serves_a_recording_to_a_viewer_that_connects(recording, ran, tmp_path):
     """Headless: `swarm replay --rerun serve PORT`, and a Rerun viewer process elsewhere that
     connects and saves what it receives; SIGTERM then ends the server cleanly."""
     _, path = recording
@@ -588,15 +588,15 @@ def test_replay_serves_a_recording_to_a_viewer_that_connects(recording, tmp_path
                                    str(saved), "--port", str(free_port())],
                                   stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)
         rerun = Path(sys.executable).parent / "rerun"
-        s = as_run(PAPER16)
-        ticks, rows = round(s.horizon / s.tick) + 1, None
+        s = ran[0]
+        ticks, rows, last = round(s.horizon / s.tick) + 1, None, s.tasks[-1].agent
         deadline = time.monotonic() + 60
         while time.monotonic() < deadline:  # until the last column has arrived
             time.sleep(1)
             printed = subprocess.run([str(rerun), "rrd", "print", str(saved)], capture_output=True,
                                      text=True, env=env).stdout
             rows = [line for line in printed.splitlines()
-                    if " - /plots/task/16/funnel_lower - " in line]
+                    if f" - /plots/task/{last}/funnel_lower - " in line]
             if rows:
                 break
         viewer.terminate()
