@@ -78,12 +78,13 @@ WORKDIR /app
 ENV PATH=/opt/swarm/bin:$PATH PYTHONUNBUFFERED=1 SWARM_DESIGNS=/app/designs
 COPY --from=slim /opt/swarm /opt/swarm
 COPY --from=build /app /app
-# The user owns nothing but the compiled kernels' cache directory: numba uses a cache only
-# where it can write, and would otherwise compile every kernel again in every process.
+# The user owns nothing but the compiled kernels' cache (kernels.CACHE, named by the hash of
+# their sources): numba uses a cache only where it can write, and would otherwise compile
+# every kernel again in every process.
 RUN useradd --uid 10001 --user-group --home-dir /app --no-create-home \
       --shell /usr/sbin/nologin swarm \
- && chown swarm:swarm "$(python -c 'import importlib.util as u, os; \
-print(os.path.join(os.path.dirname(u.find_spec("swarm_runtime.core").origin), "__pycache__"))')"
+ && chown -R swarm:swarm "$(python -c 'from swarm_runtime.core import kernels; \
+print(kernels.CACHE)')"
 USER swarm
 CMD ["swarm", "--help"]
 
