@@ -1,4 +1,4 @@
-"""``python -m tools.snapshot OUT.pkl`` and ``python -m tools.snapshot --compare A.pkl B.pkl``:
+"""``python .ci/snapshot.py OUT.pkl`` and ``python .ci/snapshot.py --compare A.pkl B.pkl``:
 whether a change left the runs as they were, to the bit.
 
 The first form designs and runs, in this process and from this checkout, the case study
@@ -121,12 +121,20 @@ def compare(before_path: str, after_path: str) -> bool:
 
 def main(argv: list[str]) -> int:
     if len(argv) == 3 and argv[0] == "--compare":
-        return 0 if compare(argv[1], argv[2]) else 1
+        try:
+            return 0 if compare(argv[1], argv[2]) else 1
+        except (OSError, pickle.UnpicklingError, EOFError) as exc:
+            print(f"snapshot: cannot read a snapshot: {exc}", file=sys.stderr)
+            return 2
     if not argv or argv[0].startswith("-") or any(a not in RUNS for a in argv[1:]):
         print(__doc__.strip().split("\n\n")[0] + f"\nruns: {', '.join(RUNS)} (default: all)",
               file=sys.stderr)
         return 2
-    snapshot(argv[0], argv[1:] or list(RUNS))
+    try:
+        snapshot(argv[0], argv[1:] or list(RUNS))
+    except OSError as exc:
+        print(f"snapshot: {exc}", file=sys.stderr)
+        return 2
     return 0
 
 
