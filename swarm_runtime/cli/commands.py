@@ -60,7 +60,11 @@ def cmd_design(args) -> int:
     from ..core.design import design_to_dict
     from ..runtime import design_file
     s = scenario.load(args.scenario)
+    if args.repair:
+        _writable(args.repair, "--repair")
     d = design_file.design_for(s, None)  # from the design cache when it holds it
+    if args.repair:
+        return _repair(s, d, args)
     if args.save:
         Path(args.save).mkdir(parents=True, exist_ok=True)
         saved = design_file.save(d, s, design_file.cached_path(s, args.save))
@@ -70,6 +74,49 @@ def cmd_design(args) -> int:
     else:
         print_design(d)
     return design_exit_status(d)
+
+
+def _writable(path: str, flag: str) -> None:
+    """Fail before a long search, not after it, when ``path`` cannot be written."""
+    out = Path(path)
+    parent = out.parent if str(out.parent) else Path(".")
+    if out.is_dir():
+        raise FlagError(f"{flag} {path}: is a directory; give a file name, e.g. "
+                        f"{out / 'repaired.toml'}")
+    if not parent.is_dir():
+        raise FlagError(f"{flag} {path}: the directory {parent} does not exist")
+    if not os.access(parent, os.W_OK):
+        raise FlagError(f"{flag} {path}: the directory {parent} is not writable")
+
+
+def _repair(s, d, args) -> int:
+    """``swarm design FILE --repair OUT``: 0 when OUT's design is certified (or FILE's
+    already was, and OUT is not written), 1 when no repair was found."""
+    from ..core.design import design_to_dict, repair as repairs
+    from ..core.scenarios import scenario, scenario_toml
+    from .report import design_status, print_repair
+    if d.certified:
+        print(f"{s.name}: certified as written; nothing to repair ({args.repair} not written)")
+        return EXIT_OK
+    if not args.json:
+        print(f"{s.name}: {design_status(d)}; searching for a repair ...", flush=True)
+    r = repairs.repair(s, d)
+    if r.changed:
+        text = scenario_toml.dumps(r.scenario)
+        if scenario.loads(text) != r.scenario:
+            raise AssertionError("the repaired scenario does not read back as written")  # a bug
+        Path(args.repair).write_text(text, encoding="utf-8")
+    if args.json:
+        print(jsonio.dumps({
+            "scenario": s.name, "given": d.status, "repaired": r.design.status,
+            "out": args.repair if r.changed else None, "designs": r.designs,
+            "seconds": r.seconds,
+            "edits": [dict(zip(("task", "before", "after", "relative", "unblocked"), row))
+                      for row in repairs.table(r)],
+            "design": design_to_dict(r.design)}))
+    else:
+        print_repair(r, args.repair)
+    return EXIT_OK if r.certified else EXIT_FAILED
 
 
 def design_exit_status(d) -> int:

@@ -70,6 +70,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="also write the design into the design cache DIR, where a process "
                         "that SWARM_DESIGNS points to DIR finds it (the container image's "
                         "designs are made so)")
+    p.add_argument("--repair", metavar="OUT.toml",
+                   help="where the design is not certified, search the smallest change to "
+                        "the tasks (a goal radius, a pair bound, a later window, a goal region "
+                        "added, a read agent's bound, u_max) that certifies it; write the "
+                        "repaired scenario to OUT.toml and print what changed (docs/design.md)")
 
     p = sub.add_parser("layout", help="a Foxglove layout for the scenario's runs: the swarm, "
                                       "the funnels and the observer errors")

@@ -92,6 +92,34 @@ def print_graph(report: dict) -> None:
 
 # --- design --------------------------------------------------------------------------
 
+def design_status(d) -> str:
+    """A design's outcome in a few words."""
+    if d.certified:
+        return "certified"
+    if d.ok:
+        return f"designed on {len(d.caveats())} caveat(s), not certified"
+    return f"refused ({len(d.failures())} condition(s) failed)"
+
+
+def print_repair(r, out: str) -> None:
+    """``swarm design FILE --repair OUT`` as text: the changes, and the repaired design."""
+    from ..core.design import repair as repairs
+    if r.changed:
+        print(f"\n{len(r.edits) + len(r.parameters)} change(s), found in {r.seconds:.1f} s over "
+              f"{r.designs} designs:")
+        _print_table(["task (change)", "before", "after", "relative change", "unblocked"],
+                     repairs.table(r), "<<<><")
+    if r.certified:
+        print(f"\nrepaired: {out} is certified as written; `swarm design {out}` shows its "
+              "design")
+        return
+    print(f"\nno repair certifies {r.given.scenario.name} within the changes tried "
+          f"({r.designs} designs, {r.seconds:.1f} s)"
+          + (f"; {out} holds the best found, {r.design.status}" if r.changed else "") + ".")
+    for c in (r.design.failures() + r.design.caveats())[:5]:
+        print(f"  still binding: {c.condition} for {c.subject}: {(c.caveat or c.detail)[:300]}")
+
+
 def print_design(d) -> None:
     """``swarm design`` as text: the bounds, the funnels, what the design added, the tick,
     and every failed condition."""

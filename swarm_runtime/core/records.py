@@ -33,6 +33,9 @@ class Check:
     # only with formation members at their best place, not at their worst): a check that
     # holds with a caveat holds, and the design is then not certified.
     caveat: str = ""
+    # For a caveat: how far its condition is from being shown, relative (0 when shown or
+    # not measured); a repair (design.repair) steers by it.
+    short: float = 0.0
 
     @property
     def ok(self) -> bool:
@@ -164,6 +167,10 @@ class Design:
     start_speed: tuple = ()      # (robot, |p'(0)|): the fastest robot of the loop at t = 0
     # agent -> rho_max_position its task's rho_max was lowered to, so that Step C holds
     lowered: dict[int, float] = field(default_factory=dict)
+    # DesignSpec field -> (given, chosen): the free parameters the design moved so that its
+    # conditions hold (``design.choose``); empty when the values as given serve
+    chosen: dict[str, tuple[float, float]] = field(default_factory=dict)
+    chosen_tried: int = 0  # how many choices the search designed
     # target -> the implicit slope of its estimators' backward-Euler step (laws.observer_slope);
     # a target not here steps each estimator with its own M_jj
     observer_slopes: dict[int, float] = field(default_factory=dict)

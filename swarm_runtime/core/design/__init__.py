@@ -89,8 +89,27 @@ class _TaskLevel:
     funnel: FunnelSpec
 
 
-def design(s: Scenario, verify: bool = True) -> Design:
+def design(s: Scenario, verify: bool = True, choose: bool | None = None) -> Design:
     """Design every performance function of scenario ``s`` and check the paper's conditions.
+
+    Where the design of the free parameters as given (``DesignSpec``) is not certified,
+    and ``DesignSpec.choose`` is on (or ``choose=True``), the design searches them
+    (``choose.best``: rho_max's position, the share of estimation, gamma's level, the
+    reader's head, the decay rate)
+    for a choice that is, or failing that the one with the fewest failed conditions and
+    the largest least margin; ``Design.chosen`` says what it moved. ``verify=False`` designs
+    as given.
+    """
+    given = design_as_given(s, verify)
+    if not verify or not (s.design.choose if choose is None else choose):
+        return given
+    from . import choose as choices
+    return choices.best(s, given, lambda c: design_as_given(c, True, timed=False),
+                        lambda c: design_as_given(c, True))
+
+
+def design_as_given(s: Scenario, verify: bool = True, timed: bool = True) -> Design:
+    """Design every performance function of scenario ``s``, its free parameters as given.
 
     The steps, each a function of what the ones before it give: the tasks as the design
     runs them (Remark 9's anchors and narrowed goals, ``augment``), the observer's start
@@ -103,6 +122,9 @@ def design(s: Scenario, verify: bool = True) -> Design:
     ``verify=False`` skips the costly robust-feasibility check (``feasibility``), and with
     it step 6: the numbers before any rho_max is lowered. The processes of a run load the
     run's design file, or design with ``verify=True``, so that they all run one design.
+    ``timed=False`` skips the tick's certificate (the design's tasks and bounds do not
+    depend on it): the search of ``choose`` compares designs so, and certifies the tick of
+    the one it keeps.
     """
     comm = s.comm_graph()
     k = s.k_value
@@ -133,7 +155,7 @@ def design(s: Scenario, verify: bool = True) -> Design:
         tasks = _task_funnels(s, formulas, levels, bounds)
         d = Design(s, k, s.eta, matrices, bounds, tasks, start.estimates0, anchors=anchors,
                    tightened=tightened, lowered=lowered)
-        return _timed_and_checked(d, verify)
+        return _timed_and_checked(d, verify, timed)
 
     d = build({})
     return _lowered_for_step_c(s, d, build) if verify else d
@@ -323,15 +345,18 @@ def _task_funnels(s: Scenario, formulas, levels, bounds) -> dict[int, TaskFunnel
     return tasks
 
 
-def _timed_and_checked(d: Design, verify: bool) -> Design:
+def _timed_and_checked(d: Design, verify: bool, timed: bool = True) -> Design:
     """The speed the certificates assume, the tick (lowered to a certified one where the
-    scenario's is too large), then every check: each a new Design, none changed after."""
+    scenario's is too large), then every check: each a new Design, none changed after.
+    Untimed, every check but the tick's."""
     s = d.scenario
     top = start_speed(d)
     # With u_max the speed is proven (input_speed); without, it is a premise the run checks.
     speed = input_speed(d) if s.u_max is not None else \
         max(s.design.speed, START_SPEED_MARGIN * top[1] if top else 0.0)
     d = replace(d, start_speed=top, speed=speed)
+    if not timed:
+        return replace(d, checks=check_design(d, robust=verify, tick=False))
     slopes, held = slopes_and_ticks(d)
     d = replace(d, observer_slopes=slopes)
     certified, binding = largest_observer_tick(d, held)

@@ -45,8 +45,9 @@ def _gamma_bar(G: np.ndarray, eta: float) -> np.ndarray:
     return stl._smooth_min_axis0(G, eta) if G.shape[0] > 1 else G[0]
 
 
-def check_design(d: Design, robust: bool = True) -> list[Check]:
-    """Evaluate eq. (14), Lemma 5, Assumption 10 and conditions (i)-(iii)."""
+def check_design(d: Design, robust: bool = True, tick: bool = True) -> list[Check]:
+    """Evaluate eq. (14), Lemma 5, Assumption 10 and conditions (i)-(iii); ``tick=False``
+    leaves out the tick's certificate."""
     from .start import initial_states
     checks: list[Check] = []
     grid = _time_grid(d)
@@ -152,7 +153,8 @@ def check_design(d: Design, robust: bool = True) -> list[Check]:
     checks += theorem2_preconditions(d)
     if d.scenario.u_max is not None:
         checks += input_authority_checks(d, grid)
-    checks.append(tick_check(d))
+    if tick:
+        checks.append(tick_check(d))
     if robust and all(c.ok for c in checks):
         # The robust check is the costly one; it only matters once the rest holds.
         checks += feasibility.robust_checks(d)
@@ -216,9 +218,9 @@ def theorem2_preconditions(d: Design) -> list[Check]:
                             f"Theorem 2 says nothing of phi_{i}; the laws run it, and no "
                             "guarantee is shown for it" if convex else ""))
         if not convex:
-            shown, not_shown = stationary_only_at_the_maximum(d, i)
+            shown, not_shown, short = stationary_only_at_the_maximum(d, i)
             checks.append(Check(STATIONARY, f"phi_{i}", 1.0, "shown" if shown else "",
-                                caveat="" if shown else not_shown))
+                                caveat="" if shown else not_shown, short=short))
         reads_owner = any(i in stl.agents_of(c.predicate) for c in task.conjuncts)
         checks.append(Check("Theorem 2 rank: the task reads its owner's state", f"phi_{i}",
                             1.0 if reads_owner else -1.0,
@@ -233,10 +235,12 @@ def theorem2_preconditions(d: Design) -> list[Check]:
 WELL_POSED = "Assumption 9 (iii): well-posed (bounded in the hierarchy)"
 STATIONARY = "Assumption 9 (i): d rho / d x_i = 0 only at the global maximum"
 STATIONARY_CELLS = 32  # cells of [0, end] on which the mixed case is bounded
+STATIONARY_SPLITS = 5  # times a cell the bound does not show is halved
 
 
-def stationary_only_at_the_maximum(d: Design, i: int) -> tuple[bool, str]:
-    """Assumption 9 (i)'s second half on the funnel set: (shown, why not).
+def stationary_only_at_the_maximum(d: Design, i: int) -> tuple[bool, str, float]:
+    """Assumption 9 (i)'s second half on the funnel set: (shown, why not, how far short:
+    (rho_max - the level found) / |rho_max|, 0 where no level is found).
 
     rho_bar (eq. (32)) is a smooth minimum of concave predicates, so concave: -1/eta ln
     sum exp(-eta P_k) is concave and non-decreasing in each P_k. (a) Where every predicate
@@ -259,45 +263,64 @@ def stationary_only_at_the_maximum(d: Design, i: int) -> tuple[bool, str]:
     task = d.tasks[i]
     others = set().union(*(stl.agents_of(c.predicate) for c in task.conjuncts)) - {i}
     if not others:
-        return True, ""  # (a)
+        return True, "", 0.0  # (a)
     if len(task.conjuncts) == 1:  # (b)
         kind, base = predicate_kind(task.conjuncts[0].predicate)
         if kind == "upper":
-            return True, ""
+            return True, "", 0.0
         if isinstance(base, stl.LinearPredicate) and any(
                 a == i and comp in (0, 1) for a, comp, _ in base.terms):
-            return True, ""
+            return True, "", 0.0
     for c in task.conjuncts:
         base = predicate_kind(c.predicate)[1]
         if isinstance(base, stl.LinearPredicate) and any(
                 a != i and comp not in (0, 1) for a, comp, _ in base.terms):
-            return False, (f"not shown: phi_{i} has a linear predicate on another agent's non-"
-                           "position state; d rho / d x_i may vanish below the global maximum "
-                           "(Assumption 9 (i)), and Theorem 2's rank argument needs it not to")
+            return False, (f"not shown: phi_{i} has a linear predicate on another agent's "
+                           "non-position state; d rho / d x_i may vanish below the global "
+                           "maximum (Assumption 9 (i)), and Theorem 2's rank argument needs it "
+                           "not to"), 0.0
     from scipy import optimize
     end = max(d.scenario.horizon, task.window[1])
     edges = np.linspace(0.0, end, STATIONARY_CELLS + 1)
     start = np.asarray(d.scenario.agent(i).x0[:2], float)
-    for a, b in list(zip(edges[:-1], edges[1:])) + [(end, math.inf)]:
-        disks = reach.agent_disks(d, a, b if math.isfinite(b) else 1e9)
-        if not math.isfinite(b):
-            break  # the disks grow with the assumed speed: the tail is not bounded here
+    # A cell where the bound does not show it is halved, down to STATIONARY_SPLITS times
+    # (the disks of a shorter cell are smaller): each half is bounded over all its times.
+    cells = [(a, b, 0) for a, b in zip(edges[:-1], edges[1:])]
+    failed: tuple[float, float, float] | None = None  # the first cell not shown: a, b, level
+    worst = math.inf  # the least level over the cells not shown
+    while cells:
+        a, b, depth = cells.pop(0)
+        disks = reach.agent_disks(d, a, b)
         psi = _least_robustness(d, i, disks, a, b)
         if psi is None:
             return False, (f"not shown: at t in [{a:.3f}, {b:.3f}] an agent phi_{i} reads has "
-                           "no bounded disk")
+                           "no bounded disk"), 0.0
         best = optimize.minimize(lambda p, psi=psi: -psi(p), start, method="Nelder-Mead",
                                  options={"xatol": 1e-4, "fatol": 1e-6, "maxiter": 400})
         start = best.x
         level = psi(best.x)
-        if level < task.rho_max:
-            return False, (
-                f"not shown: at t in [{a:.3f}, {b:.3f}], with agent(s) {sorted(others)} "
-                f"where their funnels let them be, phi_{i}'s best level over x_{i} is only "
-                f"known to be {level:.4g} (rho_max {task.rho_max:.4g}): d rho / d x_{i} may "
-                "vanish inside the funnel there (Assumption 9 (i)), and Theorem 2's rank "
-                "argument (Step B) needs it not to")
-    return True, ""
+        if level >= task.rho_max:
+            continue
+        if failed is None and depth < STATIONARY_SPLITS:
+            mid = 0.5 * (a + b)
+            cells[:0] = [(a, mid, depth + 1), (mid, b, depth + 1)]
+            continue
+        # Not shown here; the rest of the coarse cells, unsplit, say how far short it is.
+        failed = (a, b, level) if failed is None else failed
+        worst = min(worst, level)
+        cells = [c for c in cells if c[2] == 0]
+    if failed is not None:
+        a, b, level = failed
+        return False, (
+            f"not shown: at t in [{a:.4g}, {b:.4g}], with agent(s) {sorted(others)} "
+            f"where their funnels let them be, phi_{i}'s best level over x_{i} is only "
+            f"known to be {level:.4g} (rho_max {task.rho_max:.4g}; the least over [0, "
+            f"{end:g}] {worst:.4g}): d rho / d x_{i} may vanish inside the funnel there "
+            "(Assumption 9 (i)), and Theorem 2's rank argument (Step B) needs it not to"), \
+            (task.rho_max - worst) / max(abs(task.rho_max), 1e-9)
+    # The tail after ``end``: the disks grow with the assumed speed, so it is not bounded
+    # here; the funnels have settled by then.
+    return True, "", 0.0
 
 
 def _least_robustness(d: Design, i: int, disks, a: float, b: float):

@@ -355,7 +355,7 @@ def robust_checks(design) -> list:
     for cluster in clusters_with_tasks(design):
         over = margin_over_time(design, cluster, cache)
         m, when = over.worst, _when(over.span)
-        caveat = ""
+        caveat, short = "", 0.0
         if m.margin <= 0 and not m.unbounded and m.formation:
             best = margin_over_time(design, cluster, cache, formation_at_best=True)
             if best.margin > 0:
@@ -368,6 +368,7 @@ def robust_checks(design) -> list:
                           "best place inside their disks, not at their worst: tighten their pair "
                           f"bounds or give them goal regions, or relax phi_{m.binding}, to "
                           "certify it")
+                short = -m.margin
                 over = best
                 m, when = over.worst, _when(over.span)
         others = sorted({a for _, a in m.worst})
@@ -394,5 +395,5 @@ def robust_checks(design) -> list:
                       "relax its bounds, tighten the tasks of the agents it estimates, or "
                       "start it later")
         label = cluster_label(cluster)
-        checks.append(Check(STEP_C, label, m.margin, detail, caveat))
+        checks.append(Check(STEP_C, label, m.margin, detail, caveat, short))
     return checks

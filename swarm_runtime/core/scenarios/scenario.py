@@ -137,6 +137,10 @@ class DesignSpec:
     anchor_radius: float = 0.75   # [m] psi^Bound radius for a taskless agent that estimates read
     # A task that reads estimates starts its funnel at least this * rho_max above rho^t(0).
     reader_head: float = 3.0
+    # true: where the knobs above, as given, do not certify the design, it searches them
+    # for a choice that does (``design.choose``; minutes on a large swarm). ``swarm design
+    # --repair`` searches them first in any case, and writes the choice into its file.
+    choose: bool = False
     observers: tuple[ObserverBoundSpec, ...] = ()
 
 
