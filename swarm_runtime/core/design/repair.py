@@ -17,7 +17,8 @@ user of the scenario would accept on those tasks, each as a relative change s > 
 The search is smallest change first: every change at each step of ``STEPS``, in turn; the
 first that certifies is narrowed by bisection between the step before and its own. Where
 no single change certifies, the one that leaves the fewest failures is kept and the search
-goes on from it (``ROUNDS`` changes at most). Every design of the search keeps the free
+goes on from it (``ROUNDS`` changes at most, each kind on each task once, so that no
+change compounds past +100%). Every design of the search keeps the free
 parameters the best choice found for the scenario as written; the repaired scenario is
 written with them, so that it is certified as written.
 """
@@ -292,7 +293,8 @@ def repair(s: Scenario, given: Design | None = None) -> Repair:
     for _ in range(ROUNDS):
         if now.certified:
             break
-        found = _first_certified(current, now, quick, witness)
+        found = _first_certified(current, now, quick, witness,
+                                 {(e.change.kind, e.change.agent) for e in edits})
         if found is None:
             break
         current, edit, now, done = found
@@ -306,10 +308,11 @@ def repair(s: Scenario, given: Design | None = None) -> Repair:
                   time.perf_counter() - started, dict(given.chosen))
 
 
-def _first_certified(s: Scenario, d: Design, quick, witness):
+def _first_certified(s: Scenario, d: Design, quick, witness, made=frozenset()):
     """(scenario, edit, design, certified?) of the smallest change that certifies; else of
-    the one that leaves the best score; None when no change improves on ``d``."""
-    changes = changes_for(d, first=True)
+    the one that leaves the best score; None when no change improves on ``d``. A change
+    already ``made`` (kind, task) is not made again: sizes do not compound."""
+    changes = [c for c in changes_for(d) if (c.kind, c.agent) not in made]
     before = _keyed(d)
     best = None  # (score, scenario, edit, design)
     for n in range(len(STEPS)):
