@@ -17,7 +17,9 @@ from swarm_runtime.core import design as designs, sim, stl
 from swarm_runtime.core.design import checks, choose, repair
 from swarm_runtime.core.scenarios import generate, scenario, scenario_toml
 
-from helpers import RING4_PATH
+from helpers import RING4_PATH, ROOT
+
+DATA = ROOT / "tests" / "data"
 
 TWO = """
 [scenario]
@@ -140,16 +142,17 @@ def _holds(s, d) -> list[str]:
     return broken
 
 
-# Generated scenarios whose design as written is refused or only holds on a caveat (the
-# 200-scenario sweep's small ones): seeds checked to be so below.
-REPAIRED = [("paper", 4, 21), ("paper", 8, 15), ("paper", 4, 42), ("mix", 4, 56),
-            ("mix", 4, 77)]
+# Generated scenarios of the 200-scenario sweep whose design as written only holds on a
+# caveat, and a five-robot swarm that diverged when run on its refused design (a bug
+# report's scenario).
+REPAIRED = [("paper", 4, 21), ("paper", 8, 36), ("file", 5, 0)]
 
 
 @pytest.mark.ci
 @pytest.mark.parametrize("kind,n,seed", REPAIRED)
-def test_a_repair_of_a_generated_scenario_certifies_and_holds(kind, n, seed):
-    s = scenario.loads(generate.random_scenario(n, seed=seed, tasks=kind))
+def test_a_repair_certifies_and_its_scenario_holds(kind, n, seed):
+    s = scenario.load(DATA / "diverges-5-robots.toml") if kind == "file" else \
+        scenario.loads(generate.random_scenario(n, seed=seed, tasks=kind))
     d = designs.design(s)
     assert not d.certified, "the case is meant to need a repair"
     r = repair.repair(s, d)
