@@ -270,6 +270,10 @@ def print_verdict(v: Verdict) -> None:
         print(f"top robot speed {top:.2f} m/s from tick to tick (the tick certificate assumes "
               f"at most {assumed:g} m/s"
               f"{'' if top <= assumed else ': EXCEEDED, the certificate does not apply'})")
+    if "input_peak" in c:
+        share = c.get("input_saturated", 0) / max(c.get("input_samples", 0), 1)
+        print(f"inputs: the saturated law, largest |u| {c['input_peak']:.4g}; at the bound "
+              f"u_max in {share:.1%} of robot-ticks")
     bad = [k for k in ("observer_bound_violations", "estimate_bound_violations",
                        "funnel_violations", "onboard_funnel_violations") if c.get(k)]
     for k in bad:

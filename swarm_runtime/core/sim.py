@@ -12,6 +12,7 @@ into the per-task and per-estimate table, a ``verdict.Verdict``.
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field
 
@@ -513,7 +514,9 @@ def verdict(result: RunResult, design: Design) -> Verdict:
     all_ratio = float(ratio.max()) if ratio.size else 0.0
     all_e = float(e_obs.max()) if e_obs.size else 0.0
     e = result.e_task
-    held = (all(t.satisfied for t in tasks) and all_ratio < 1.0 and all_e < 1.0
+    counters = dict(result.counters) | input_counters(result, design)
+    within = counters.get("input_peak", 0.0) <= (design.scenario.u_max or math.inf) * (1 + 1e-9)
+    held = (within and all(t.satisfied for t in tasks) and all_ratio < 1.0 and all_e < 1.0
             and result.counters.get("funnel_violations", 0) == 0
             and result.counters.get("onboard_funnel_violations", 0) == 0
             and result.status == RunStatus.HORIZON)
@@ -532,9 +535,24 @@ def verdict(result: RunResult, design: Design) -> Verdict:
         # (ints when there is no sample: the JSON has always said [0, 0] then)
         task_e_range=(float(np.nanmin(e)), float(np.nanmax(e)))
         if e.size and not np.all(np.isnan(e)) else (0, 0),  # no sample, or none reported
-        counters=dict(result.counters), wall_time_s=result.wall_time,
+        counters=counters, wall_time_s=result.wall_time,
         status=result.status, message=result.message, design_ok=design.ok,
         design_status=design.status, certificate=certificate(result, design))
+
+
+def input_counters(result: RunResult, design: Design) -> dict:
+    """With u_max set: the largest |u_i| of the run at any tick (``input_peak``) and how many
+    robot-ticks the saturated law held at the bound (``input_saturated``, of
+    ``input_samples``). |u_i| <= u_max is the actuator's bound, which the law keeps
+    (``laws.control_input``): a run above it did not run the saturated law."""
+    u_max = design.scenario.u_max
+    if u_max is None or result.U.size == 0:
+        return {}
+    norms = np.linalg.norm(result.U, axis=2)
+    finite = norms[np.isfinite(norms)]
+    return {"input_peak": float(finite.max()) if finite.size else 0.0,
+            "input_saturated": int(np.sum(finite >= u_max * (1 - 1e-6))),
+            "input_samples": int(finite.size)}
 
 
 def certificate(result: RunResult, design: Design) -> Certificate:

@@ -73,6 +73,7 @@ COUNTERS: dict[str, str] = {
     "tick0_unix": "number", "cpu_process_s": "number", "cpu_main_thread_s": "number",
     "cpu_physics_s": "number",
     "run_seconds": "number", "timing_s": "object",
+    "input_peak": "number", "input_saturated": "int", "input_samples": "int",  # with u_max
 }
 _ALWAYS_COUNTED = ("ticks", "observer_bound_violations", "estimate_bound_violations",
                    "funnel_violations")

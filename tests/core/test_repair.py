@@ -166,3 +166,26 @@ def test_a_repair_certifies_and_its_scenario_holds(kind, n, seed):
     for e in r.edits:
         assert e.relative > 0 or math.isnan(e.relative)
     assert _holds(written, again) == []
+
+
+def test_a_repair_of_a_short_actuator_proposes_the_least_u_max_and_its_run_holds():
+    """One robot far from a small goal, with u_max at half of what the input-authority
+    check asks: the design is refused on it, and the repair raises u_max to what the check
+    asks (1% above), not further; the saturated law then keeps the funnel."""
+    from test_authority import _needed, _one_robot
+    need = _needed(next(c for c in designs.design(_one_robot(1000.0)).checks
+                        if c.condition == checks.AUTHORITY))
+    s = _one_robot(0.5 * need)
+    d = designs.design(s)
+    assert d.status == "refused"
+    assert [c.condition for c in d.failures()] == [checks.AUTHORITY]
+    r = repair.repair(s, d)
+    assert r.certified and [e.change.kind for e in r.edits] == ["u_max"]
+    assert r.scenario.u_max == pytest.approx(1.01 * need, rel=1e-3)
+    v = sim.verdict(sim.run_lockstep(r.design), r.design)
+    assert v.ok and 0.5 * r.scenario.u_max < v.counters["input_peak"] <= r.scenario.u_max * (
+        1 + 1e-9)
+    # With the short actuator the law sat at its bound: the verdict counts it.
+    short = sim.verdict(sim.run_lockstep(d), d)
+    assert short.counters["input_saturated"] > 0 == v.counters["input_saturated"]
+    assert short.counters["input_peak"] == pytest.approx(s.u_max)

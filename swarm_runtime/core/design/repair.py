@@ -317,14 +317,15 @@ def _first_certified(s: Scenario, d: Design, quick, witness, made=frozenset()):
     best = None  # (score, scenario, edit, design)
     for n in range(len(STEPS)):
         for change in changes:
-            size = _size(change, n, s)
+            size = _size(change, n, s, d)
             if size is None:
                 continue
             candidate, b, a = apply(s, change, size, witness)
             e = quick(candidate)
             if e.certified:
                 low = STEPS[n - 1] if n else 0.0
-                for _ in range(BISECTIONS if change.kind != "goal region added" else 0):
+                for _ in range(BISECTIONS if change.kind not in ("goal region added", "u_max")
+                               else 0):
                     mid = 0.5 * (low + size)  # narrow it between the step before and this
                     c2, b2, a2 = apply(s, change, mid, witness)
                     e2 = quick(c2)
@@ -345,8 +346,21 @@ def _first_certified(s: Scenario, d: Design, quick, witness, made=frozenset()):
     return best[1], best[2], best[3], False
 
 
-def _size(change: Change, n: int, s: Scenario) -> float | None:
-    """The change's size at step n of ``STEPS``; None past its reach."""
+def least_u_max(d: Design) -> float | None:
+    """The least u_max that the failed input-authority checks ask for ("holds for u_max >=
+    ..." in their detail), 1% above it; None if none says."""
+    asked = [float(m.group(1)) for c in d.failures() if c.condition == conditions.AUTHORITY
+             for m in [re.search(r"holds for u_max >= ([0-9.eE+-]+)", c.detail)] if m]
+    return 1.01 * max(asked) if asked else None
+
+
+def _size(change: Change, n: int, s: Scenario, d: Design | None = None) -> float | None:
+    """The change's size at step n of ``STEPS``; None past its reach. u_max's first size is
+    the least the authority checks ask for (``least_u_max``)."""
+    if change.kind == "u_max" and d is not None and s.u_max:
+        least = least_u_max(d)
+        if least is not None:
+            return least / s.u_max - 1.0 if n == 0 else None
     if change.kind.startswith("read agent's"):
         return STEPS[n] if STEPS[n] <= TIGHTEST else None
     if change.kind == "goal region added":
