@@ -70,6 +70,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="also write the design into the design cache DIR, where a process "
                         "that SWARM_DESIGNS points to DIR finds it (the container image's "
                         "designs are made so)")
+    p.add_argument("--choose", action="store_true",
+                   help="where the design as written is not certified, search Theorem 2's free "
+                        "parameters for a choice that is (as [design] choose = true does), "
+                        "and print what it moved")
     p.add_argument("--repair", metavar="OUT.toml",
                    help="where the design is not certified, search the smallest change to "
                         "the tasks (a goal radius, a pair bound, a later window, a goal region "

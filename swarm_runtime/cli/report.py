@@ -153,6 +153,13 @@ def print_design(d) -> None:
         print(f"phi_{m}'s goal region is narrowed by the design, so that "
               f"{', '.join(f'phi_{i}' for i in n.readers)} can keep up wherever agent {m} is "
               f"inside it (the new task implies the old): {n.before}  ->  {n.after}")
+    if d.chosen:
+        print("free parameters chosen by the design (design.choose, over "
+              f"{d.chosen_tried} designs): " + ", ".join(
+                  f"{name} {a:g} -> {b:g}" for name, (a, b) in sorted(d.chosen.items())))
+    elif d.chosen_tried:
+        print(f"free parameters: {d.chosen_tried} other choices designed, none better than "
+              "the values given")
     if d.lowered:
         print(f"rho_max lowered by the design to {min(d.lowered.values()):g} of the way from "
               f"max(rho_hat(0), 0) to rho_opt (not {d.scenario.design.rho_max_position:g}) for "

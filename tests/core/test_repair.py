@@ -189,3 +189,23 @@ def test_a_repair_of_a_short_actuator_proposes_the_least_u_max_and_its_run_holds
     short = sim.verdict(sim.run_lockstep(d), d)
     assert short.counters["input_saturated"] > 0 == v.counters["input_saturated"]
     assert short.counters["input_peak"] == pytest.approx(s.u_max)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("kind,n,seed", [c for c in __import__("test_soundness").SWEEP
+                                          if c[1] <= 16])
+def test_a_certified_repair_of_a_sweep_scenario_holds(kind, n, seed):
+    """The 200-scenario sweep's scenarios of up to 16 robots whose design is not certified:
+    where a repair certifies, the repaired scenario holds in lockstep and continuous time.
+    (.ci/repairs.py counts how many get one, and how large the changes are.)"""
+    s = scenario.loads(generate.random_scenario(n, seed=seed, tasks=kind))
+    d = designs.design(s)
+    if d.certified:
+        pytest.skip("certified as written")
+    r = repair.repair(s, d)
+    if not r.certified:
+        pytest.skip(f"no certified repair: {r.design.status}, "
+                    + "; ".join(sorted({c.condition for c in r.design.failures()
+                                        + r.design.caveats()})))
+    written = scenario.loads(scenario_toml.dumps(r.scenario))
+    assert _holds(written, designs.design(written)) == []

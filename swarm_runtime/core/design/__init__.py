@@ -466,6 +466,7 @@ def design_to_dict(d: Design) -> dict:
                             "r": c.r, "estimated": [list(e) for e in c.estimated],
                             "gamma": c.gamma.to_dict()} for c in t.conjuncts]}
             for t in sorted(d.tasks.values(), key=lambda t: t.agent)],
+        "chosen": {name: {"given": a, "chosen": b} for name, (a, b) in sorted(d.chosen.items())},
         "admissible_ratio": {str(k): v for k, v in sorted(d.admissible_ratio.items())},
         "admissible_ratio_uniform_delta0": {
             str(k): v for k, v in sorted(admissible_ratios(d, initial=True).items())},

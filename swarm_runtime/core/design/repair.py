@@ -312,7 +312,9 @@ def _first_certified(s: Scenario, d: Design, quick, witness, made=frozenset()):
     """(scenario, edit, design, certified?) of the smallest change that certifies; else of
     the one that leaves the best score; None when no change improves on ``d``. A change
     already ``made`` (kind, task) is not made again: sizes do not compound."""
-    changes = [c for c in changes_for(d) if (c.kind, c.agent) not in made]
+    # The first binding check's changes; the others' once those are all made.
+    changes = [c for c in changes_for(d, first=True) if (c.kind, c.agent) not in made] or \
+        [c for c in changes_for(d) if (c.kind, c.agent) not in made]
     before = _keyed(d)
     best = None  # (score, scenario, edit, design)
     for n in range(len(STEPS)):
