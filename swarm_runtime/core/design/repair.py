@@ -276,7 +276,7 @@ def repair(s: Scenario, given: Design | None = None) -> Repair:
     from . import design as design_of, design_as_given
     started = time.perf_counter()
     given = given if given is not None else design_of(s)
-    if not given.certified:  # item one: the free parameters first
+    if not given.certified and not given.chosen_tried:  # the free parameters first
         given = design_of(s, choose=True)
     spec = given.scenario.design  # the free parameters as the best choice left them
     current = s.replace(design=replace(spec, choose=False), tick=s.tick, substep=s.substep)
