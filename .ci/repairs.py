@@ -99,12 +99,25 @@ def summary(path: Path) -> None:
     for r in fixed:
         if r not in held:
             print(f"  NOT HELD: {r['kind']} {r['n']} {r['seed']}: {r.get('repaired_held')}")
-    rel = [e["relative"] for r in fixed for e in r["edits"] if not math.isnan(e["relative"])]
+    from swarm_runtime.core.design.repair import PARAMETERS
+    rel = [e["relative"] for r in fixed for e in r["edits"]
+           if not math.isnan(e["relative"]) and e["kind"] not in PARAMETERS]
+    par = [e["relative"] for r in fixed for e in r["edits"] if e["kind"] in PARAMETERS]
     added = sum(e["kind"] == "goal region added" for r in fixed for e in r["edits"])
+    kinds: dict = {}
+    for r in fixed:
+        for e in r["edits"]:
+            kinds[e["kind"]] = kinds.get(e["kind"], 0) + 1
+    print("edits of the certified repairs, by kind:", kinds)
     if rel:
-        print(f"relative changes of the certified repairs' {len(rel)} sized edits: median "
+        print(f"relative changes of the certified repairs' {len(rel)} sized task edits: median "
               f"{np.median(rel):.1%}, 90th percentile {np.percentile(rel, 90):.1%}, largest "
               f"{max(rel):.1%}; {added} goal regions added")
+    if par:
+        print(f"and {len(par)} parameter edits (rho_max lowered, u_max): median "
+              f"{np.median(par):.1%}, largest {max(par):.1%}")
+    untouched = sum(not any(e["kind"] not in PARAMETERS for e in r["edits"]) for r in fixed)
+    print(f"certified repairs that leave every task as written: {untouched} of {len(fixed)}")
     per = [len(r["edits"]) for r in fixed]
     if per:
         print(f"edits per certified repair: median {np.median(per):g}, largest {max(per)}")

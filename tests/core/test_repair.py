@@ -209,3 +209,15 @@ def test_a_certified_repair_of_a_sweep_scenario_holds(kind, n, seed):
                                         + r.design.caveats()})))
     written = scenario.loads(scenario_toml.dumps(r.scenario))
     assert _holds(written, designs.design(written)) == []
+
+
+def test_a_lowered_rho_max_is_the_tasks_own_and_leaves_its_formula():
+    s = _two()
+    d = designs.design(s)
+    out, before, after = repair.apply(s, repair.Change("rho_max lowered", 1, 1), 0.25,
+                                      design=d)
+    task = next(t for t in out.tasks if t.agent == 1)
+    assert task.funnel.rho_max == pytest.approx(0.75 * d.tasks[1].rho_max)
+    assert task.formula == next(t for t in s.tasks if t.agent == 1).formula
+    assert designs.design(out).tasks[1].rho_max == pytest.approx(task.funnel.rho_max)
+    assert scenario.loads(scenario_toml.dumps(out)) == out

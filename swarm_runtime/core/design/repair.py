@@ -12,7 +12,10 @@ user of the scenario would accept on those tasks, each as a relative change s > 
 - a goal region |p_i - c|^2 <= R^2 added to a task whose owner only formation (pair) tasks
   bound (Assumption 9 (iii), and the Step C caveat's advice), centred where condition
   (iii)'s witness puts the agent, R the largest of ``ADDED_RADII`` that serves;
-- with u_max set and the input authority short of the funnel's rise, u_max raised.
+- with u_max set and the input authority short of the funnel's rise, u_max raised;
+- the binding task's rho_max lowered, r -> (1 - s) rho_max ("rho_max lowered"), a free
+  parameter of Theorem 2 (any 0 < rho_max < rho_opt serves) written as the task's
+  ``funnel.rho_max``: it is tried first, since the task stays as written.
 
 The search is smallest change first: every change at each step of ``STEPS``, in turn; the
 first that certifies is narrowed by bisection between the step before and its own. Where
@@ -150,7 +153,7 @@ def _applicable(kind: str, phi, agent: int) -> bool:
             and stl.window(phi)[1] > 0
     if kind == "goal region added":
         return not any(_goal(p, agent) for p in preds)
-    return kind == "u_max"
+    return kind in ("u_max", "rho_max lowered")
 
 
 def _witness(s: Scenario) -> dict[int, np.ndarray]:
@@ -170,8 +173,17 @@ def _pair_scale(phi, agent: int) -> float:
     return max(radii, default=1.0)
 
 
-def apply(s: Scenario, change: Change, size: float, witness=None) -> tuple[Scenario, str, str]:
-    """``s`` with ``change`` made at ``size``: (the scenario, the part before, after)."""
+def apply(s: Scenario, change: Change, size: float, witness=None,
+          design: Design | None = None) -> tuple[Scenario, str, str]:
+    """``s`` with ``change`` made at ``size``: (the scenario, the part before, after).
+    ``design`` (of ``s``) gives the rho_max that "rho_max lowered" lowers."""
+    if change.kind == "rho_max lowered":
+        assert design is not None
+        old = design.tasks[change.agent].rho_max
+        new_max = old * (1.0 - size)
+        tasks = tuple(replace(t, funnel=replace(t.funnel, rho_max=new_max))
+                      if t.agent == change.agent else t for t in s.tasks)
+        return s.replace(tasks=tasks), f"rho_max = {old:.6g}", f"rho_max = {new_max:.6g}"
     if change.kind == "u_max":
         assert s.u_max is not None
         u = s.u_max * (1.0 + size)
@@ -204,6 +216,10 @@ def apply(s: Scenario, change: Change, size: float, witness=None) -> tuple[Scena
 
 def relative_change(change: Change, size: float) -> float:
     return math.nan if change.kind == "goal region added" else size
+
+
+# Changes of a free parameter of Theorem 2, not of the task as the user wrote it.
+PARAMETERS = ("rho_max lowered", "u_max")
 
 
 # --- which changes a design asks for ------------------------------------------------
@@ -243,6 +259,8 @@ def changes_for(d: Design, first: bool = False) -> list[Change]:
             add("u_max", next(iter(_owners(d, check)), 0), next(iter(_owners(d, check)), 0))
             continue
         for i in _owners(d, check):
+            if check.condition in (conditions.STATIONARY, feasibility.STEP_C):
+                add("rho_max lowered", i, i)  # a free parameter first: the task stays
             if check.condition == conditions.WELL_POSED:
                 # the owner's own set is unbounded, or an agent it reads is
                 loose = [int(a) for a in re.findall(r"\d+", check.detail.split("[")[1].split(
@@ -322,14 +340,14 @@ def _first_certified(s: Scenario, d: Design, quick, witness, made=frozenset()):
             size = _size(change, n, s, d)
             if size is None:
                 continue
-            candidate, b, a = apply(s, change, size, witness)
+            candidate, b, a = apply(s, change, size, witness, d)
             e = quick(candidate)
             if e.certified:
                 low = STEPS[n - 1] if n else 0.0
                 for _ in range(BISECTIONS if change.kind not in ("goal region added", "u_max")
                                else 0):
                     mid = 0.5 * (low + size)  # narrow it between the step before and this
-                    c2, b2, a2 = apply(s, change, mid, witness)
+                    c2, b2, a2 = apply(s, change, mid, witness, d)
                     e2 = quick(c2)
                     if e2.certified:
                         candidate, b, a, e, size = c2, b2, a2, e2, mid
@@ -363,7 +381,7 @@ def _size(change: Change, n: int, s: Scenario, d: Design | None = None) -> float
         least = least_u_max(d)
         if least is not None:
             return least / s.u_max - 1.0 if n == 0 else None
-    if change.kind.startswith("read agent's"):
+    if change.kind.startswith("read agent's") or change.kind == "rho_max lowered":
         return STEPS[n] if STEPS[n] <= TIGHTEST else None
     if change.kind == "goal region added":
         if n >= len(ADDED_RADII):
@@ -380,7 +398,8 @@ def table(r: Repair) -> list[list[str]]:
             for name, (a, b) in sorted(r.parameters.items())]
     for e in r.edits:
         rel = "added" if math.isnan(e.relative) else f"{e.relative:+.1%}" \
-            if not e.change.kind.startswith("read agent's") else f"{-e.relative:+.1%}"
+            if not e.change.kind.startswith("read agent's") and e.change.kind != \
+            "rho_max lowered" else f"{-e.relative:+.1%}"
         rows.append([f"phi_{e.change.agent} ({e.change.kind})", e.before, e.after, rel,
                      "; ".join(e.unblocked) or "-"])
     return rows
