@@ -38,7 +38,7 @@ import numpy as np
 from . import checks as conditions, choose, feasibility, joint
 from .. import stl
 from ..records import Design
-from ..scenarios.scenario import Scenario, TaskSpec
+from ..scenarios.scenario import Scenario
 
 STEPS = (0.05, 0.1, 0.2, 0.35, 0.5, 0.75, 1.0)
 TIGHTEST = 0.6          # a read agent's goal radius shrinks by at most this share
@@ -54,9 +54,6 @@ class Change:
     kind: str
     agent: int          # the task changed
     because: int        # the task whose condition asked for it
-
-    def label(self) -> str:
-        return f"phi_{self.agent}: {self.kind}"
 
 
 @dataclass(frozen=True)
@@ -95,14 +92,12 @@ class Repair:
 # --- the changes --------------------------------------------------------------------
 
 def _rebuild(phi, fn):
-    """``phi`` with every predicate p (numbered n in order) replaced by fn(n, p)."""
-    count = iter(range(10 ** 6))
-
+    """``phi`` with every predicate p replaced by fn(p)."""
     def walk(psi):
         if isinstance(psi, stl.And):
             return stl.conjunction(*(walk(c) for c in psi.children))
         if isinstance(psi, (stl.NormPredicate, stl.LinearPredicate, stl.Not)):
-            return fn(next(count), psi)
+            return fn(psi)
         return psi
     return _with_psi(phi, walk(stl.non_temporal(phi)))
 
@@ -125,7 +120,7 @@ def _pair(pred, agent: int) -> bool:
 def _scaled(kind: str, agent: int, factor: float):
     test = _goal if kind == "goal" else _pair
 
-    def fn(_, pred):
+    def fn(pred):
         if test(pred, agent):
             return replace(pred, bound=pred.bound * factor * factor)
         return pred
@@ -405,4 +400,4 @@ def table(r: Repair) -> list[list[str]]:
     return rows
 
 
-__all__ = ["Change", "Edit", "Repair", "TaskSpec", "apply", "changes_for", "repair", "table"]
+__all__ = ["Change", "Edit", "Repair", "apply", "changes_for", "repair", "table"]
