@@ -221,3 +221,17 @@ def test_a_lowered_rho_max_is_the_tasks_own_and_leaves_its_formula():
     assert task.formula == next(t for t in s.tasks if t.agent == 1).formula
     assert designs.design(out).tasks[1].rho_max == pytest.approx(task.funnel.rho_max)
     assert scenario.loads(scenario_toml.dumps(out)) == out
+
+
+def test_a_change_made_twice_is_one_row_compounded_and_capped():
+    c = repair.Change("pair bound", 1, 1)
+    edits = [repair.Edit(c, 1.0, "a", "b", 1.0, ()), repair.Edit(c, 0.5, "b", "c", 0.5, ("x",))]
+    (merged,) = repair._merged(edits)
+    assert merged.relative == pytest.approx(2.0) and (merged.before, merged.after) == ("a", "c")
+    factor = repair._factors(edits)[("pair bound", 1)]
+    assert factor == pytest.approx(3.0)
+    assert repair._room("pair bound", factor) == pytest.approx((1 + repair.LARGEST) / 3 - 1)
+    assert repair._room("goal region added", 1.0) == 0.0
+    shrink = repair.Change("read agent's goal", 2, 1)
+    factor = repair._factors([repair.Edit(shrink, 0.5, "a", "b", 0.5, ())])[(shrink.kind, 2)]
+    assert repair._room(shrink.kind, factor) == pytest.approx(1 - (1 - repair.TIGHTEST) / 0.5)

@@ -20,10 +20,11 @@ user of the scenario would accept on those tasks, each as a relative change s > 
 The search is smallest change first: every change at each step of ``STEPS``, in turn; the
 first that certifies is narrowed by bisection between the step before and its own. Where
 no single change certifies, the one that leaves the fewest failures is kept and the search
-goes on from it (``ROUNDS`` changes at most, each kind on each task once, so that no
-change compounds past +100%). Every design of the search keeps the free
-parameters the best choice found for the scenario as written; the repaired scenario is
-written with them, so that it is certified as written.
+goes on from it (``ROUNDS`` changes at most; a change made again compounds, to at most
+(1 + ``LARGEST``) times the value written, and the table gives it once, compounded).
+Every design of the search keeps the free parameters the best choice found for the
+scenario as written; the repaired scenario is written with them, so that it is certified
+as written.
 """
 
 from __future__ import annotations
@@ -45,6 +46,8 @@ TIGHTEST = 0.6          # a read agent's goal radius shrinks by at most this sha
 ADDED_RADII = (2.0, 1.5, 1.0, 0.75)  # times the largest pair radius of the task, largest first
 BISECTIONS = 3
 ROUNDS = 6
+LARGEST = 3.0           # a change compounds to at most (1 + this) times the value written
+ONCE = ("goal region added", "u_max")  # changes made at most once
 
 
 @dataclass(frozen=True)
@@ -306,14 +309,14 @@ def repair(s: Scenario, given: Design | None = None) -> Repair:
     for _ in range(ROUNDS):
         if now.certified:
             break
-        found = _first_certified(current, now, quick, witness,
-                                 {(e.change.kind, e.change.agent) for e in edits})
+        found = _first_certified(current, now, quick, witness, _factors(edits))
         if found is None:
             break
         current, edit, now, done = found
         edits.append(edit)
         if done:
             break
+    edits = _merged(edits)
     final = design_as_given(current, True) if edits else given
     count[0] += (1 if edits else 0) + given.chosen_tried
     named = current.replace(name=f"{s.name}-repaired")
@@ -321,19 +324,69 @@ def repair(s: Scenario, given: Design | None = None) -> Repair:
                   time.perf_counter() - started, dict(given.chosen))
 
 
-def _first_certified(s: Scenario, d: Design, quick, witness, made=frozenset()):
+def _shrinks(kind: str) -> bool:
+    return kind.startswith("read agent's") or kind == "rho_max lowered"
+
+
+def _factors(edits: list[Edit]) -> dict[tuple[str, int], float]:
+    """(kind, task) -> the factor its edits so far compound to (a radius, a window's end,
+    rho_max, over the value written)."""
+    out: dict[tuple[str, int], float] = {}
+    for e in edits:
+        key = (e.change.kind, e.change.agent)
+        step = 1.0 - e.size if _shrinks(e.change.kind) else 1.0 + e.size
+        out[key] = out.get(key, 1.0) * step
+    return out
+
+
+def _room(kind: str, factor: float) -> float:
+    """How much more a change may be made, as its next size at most (0: none)."""
+    if kind in ONCE:
+        return 0.0
+    if _shrinks(kind):
+        return max(1.0 - (1.0 - TIGHTEST) / factor, 0.0)
+    return max((1.0 + LARGEST) / factor - 1.0, 0.0)
+
+
+def _merged(edits: list[Edit]) -> list[Edit]:
+    """One row per (kind, task): its sizes compounded, from the first before to the last
+    after."""
+    out: list[Edit] = []
+    for e in edits:
+        same = next((n for n, o in enumerate(out)
+                     if (o.change.kind, o.change.agent) == (e.change.kind, e.change.agent)), None)
+        if same is None:
+            out.append(e)
+            continue
+        o = out[same]
+        f = (1.0 - o.size) * (1.0 - e.size) if _shrinks(e.change.kind) else \
+            (1.0 + o.size) * (1.0 + e.size)
+        size = 1.0 - f if _shrinks(e.change.kind) else f - 1.0
+        out[same] = Edit(o.change, size, o.before, e.after, size,
+                         tuple(sorted(set(o.unblocked) | set(e.unblocked))))
+    return out
+
+
+def _first_certified(s: Scenario, d: Design, quick, witness, made=None):
     """(scenario, edit, design, certified?) of the smallest change that certifies; else of
-    the one that leaves the best score; None when no change improves on ``d``. A change
-    already ``made`` (kind, task) is not made again: sizes do not compound."""
+    the one that leaves the best score; None when no change improves on ``d``. ``made``:
+    (kind, task) -> the factor the edits so far compound to; a change compounds to at most
+    ``LARGEST`` (``TIGHTEST`` for one that shrinks), and those in ``ONCE`` are made once."""
+    made = made or {}
+
+    def room(c: Change) -> float:
+        key = (c.kind, c.agent)
+        return _room(c.kind, made[key]) if key in made else math.inf
+
     # The first binding check's changes; the others' once those are all made.
-    changes = [c for c in changes_for(d, first=True) if (c.kind, c.agent) not in made] or \
-        [c for c in changes_for(d) if (c.kind, c.agent) not in made]
+    changes = [c for c in changes_for(d, first=True) if room(c) > 0] or \
+        [c for c in changes_for(d) if room(c) > 0]
     before = _keyed(d)
     best = None  # (score, scenario, edit, design)
     for n in range(len(STEPS)):
         for change in changes:
             size = _size(change, n, s, d)
-            if size is None:
+            if size is None or size > room(change) + 1e-12:
                 continue
             candidate, b, a = apply(s, change, size, witness, d)
             e = quick(candidate)
