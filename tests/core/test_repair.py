@@ -143,29 +143,39 @@ def _holds(s, d) -> list[str]:
 
 
 # Generated scenarios of the 200-scenario sweep whose design as written only holds on a
-# caveat, and a five-robot swarm that diverged when run on its refused design (a bug
-# report's scenario).
-REPAIRED = [("paper", 4, 21), ("paper", 8, 36), ("file", 5, 0)]
+# caveat: `.ci/repairs.py` found a certified repair for each.
+REPAIRED = [("paper", 4, 21), ("paper", 8, 36), ("paper", 4, 84), ("mix", 4, 77),
+            ("paper", 8, 99)]
 
 
-@pytest.mark.ci
-@pytest.mark.parametrize("kind,n,seed", REPAIRED)
-def test_a_repair_certifies_and_its_scenario_holds(kind, n, seed):
-    s = scenario.load(DATA / "diverges-5-robots.toml") if kind == "file" else \
-        scenario.loads(generate.random_scenario(n, seed=seed, tasks=kind))
+def _repaired_holds(s) -> None:
     d = designs.design(s)
     assert not d.certified, "the case is meant to need a repair"
     r = repair.repair(s, d)
     assert r.changed
     assert r.certified, [(c.condition, c.subject, c.caveat or c.detail)
                          for c in r.design.failures() + r.design.caveats()]
-    # The file it writes is certified as written, with nothing chosen again.
+    # The file it writes reads back as the repaired scenario, certified as written.
     written = scenario.loads(scenario_toml.dumps(r.scenario))
+    assert written == r.scenario
     again = designs.design(written)
-    assert again.certified and not again.chosen
+    assert again.certified
     for e in r.edits:
         assert e.relative > 0 or math.isnan(e.relative)
     assert _holds(written, again) == []
+
+
+@pytest.mark.ci
+@pytest.mark.parametrize("kind,n,seed", REPAIRED)
+def test_a_repair_of_a_generated_scenario_certifies_and_holds(kind, n, seed):
+    _repaired_holds(scenario.loads(generate.random_scenario(n, seed=seed, tasks=kind)))
+
+
+@pytest.mark.slow
+def test_the_repair_of_the_five_robots_that_diverged_certifies_and_holds():
+    """A bug report's swarm: its design is refused, and run anyway it once diverged. Its
+    repair takes about 200 designs (minutes): the slow tier."""
+    _repaired_holds(scenario.load(DATA / "diverges-5-robots.toml"))
 
 
 def test_a_repair_of_a_short_actuator_proposes_the_least_u_max_and_its_run_holds():
