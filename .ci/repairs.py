@@ -1,15 +1,16 @@
 """The way forward, measured on the 200-scenario sweep (tests/core/test_soundness.py's SWEEP).
 
-    python .ci/repairs.py OUT.jsonl [--max-agents N] [--part I/K] [--runs]
+    python .ci/repairs.py OUT.jsonl [--max-agents N] [--part I/K] [--runs] [--no-repair]
     python .ci/repairs.py --summary OUT.jsonl
 
 Per scenario, one JSON line: the design's outcome as written, with its free parameters
 chosen (design.choose), and, where that is not certified, the repair's (design.repair):
 its changes, their relative sizes, its time; each repaired scenario run in lockstep and in
 continuous time. ``--runs`` runs the designs as written and as chosen too (held or not,
-whatever their outcome). A line already in OUT.jsonl is not measured again, so a stopped
-measurement goes on where it stopped; ``--part I/K`` takes every K-th scenario from the
-I-th, for K processes at once. ``--summary`` prints the counts and the distributions.
+whatever their outcome); ``--no-repair`` stops after the choice. A line already in
+OUT.jsonl is not measured again, so a stopped measurement goes on where it stopped;
+``--part I/K`` takes every K-th scenario from the I-th, for K processes at once.
+``--summary`` prints the counts and the distributions.
 """
 
 from __future__ import annotations
@@ -36,7 +37,7 @@ def _held(d) -> dict:
     return out
 
 
-def measure(kind: str, n: int, seed: int, runs: bool) -> dict:
+def measure(kind: str, n: int, seed: int, runs: bool, repair_it: bool = True) -> dict:
     from swarm_runtime.core import design as designs
     from swarm_runtime.core.design import repair
     from swarm_runtime.core.scenarios import generate, scenario, scenario_toml
@@ -55,6 +56,8 @@ def measure(kind: str, n: int, seed: int, runs: bool) -> dict:
                choose_s=time.perf_counter() - started)
     if runs and chosen.chosen:
         rec["chosen_held"] = _held(chosen)
+    if not repair_it:
+        return rec
     r = repair.repair(s, chosen)
     rec.update(repaired=r.design.status, repair_s=r.seconds, designs=r.designs,
                edits=[{"task": e.change.agent, "kind": e.change.kind, "relative": e.relative,
@@ -141,6 +144,7 @@ def main() -> int:
     p.add_argument("--max-agents", type=int, default=64)
     p.add_argument("--part", default="0/1")
     p.add_argument("--runs", action="store_true")
+    p.add_argument("--no-repair", action="store_true")
     a = p.parse_args()
     out = Path(a.out)
     if a.summary:
@@ -153,7 +157,7 @@ def main() -> int:
     for index, (kind, n, seed) in enumerate(SWEEP):
         if index % parts != part or n > a.max_agents or (kind, n, seed) in done:
             continue
-        rec = measure(kind, n, seed, a.runs)
+        rec = measure(kind, n, seed, a.runs, not a.no_repair)
         with out.open("a") as f:
             f.write(json.dumps(rec) + "\n")
         print(kind, n, seed, rec["as_written"], rec.get("chosen", ""), rec.get("repaired", ""),
