@@ -254,7 +254,9 @@ def changes_for(d: Design, first: bool = False) -> list[Change]:
 
     for check in d.failures() + d.caveats():
         if check.condition == conditions.AUTHORITY and not check.ok and s.u_max is not None:
-            add("u_max", next(iter(_owners(d, check)), 0), next(iter(_owners(d, check)), 0))
+            if all(c.kind != "u_max" for c in out):  # one bound for every robot
+                owner = next(iter(_owners(d, check)), 0)
+                out.append(Change("u_max", owner, owner))
             continue
         for i in _owners(d, check):
             if check.condition in (conditions.STATIONARY, feasibility.STEP_C):
