@@ -368,7 +368,7 @@ def robust_checks(design) -> list:
                           "best place inside their disks, not at their worst: tighten their pair "
                           f"bounds or give them goal regions, or relax phi_{m.binding}, to "
                           "certify it")
-                short = -m.margin
+                short = -m.margin / max(abs(design.tasks[m.binding].rho_max), 1e-9)
                 over = best
                 m, when = over.worst, _when(over.span)
         others = sorted({a for _, a in m.worst})
