@@ -65,7 +65,7 @@ def cmd_design(args) -> int:
     d = design_file.design_for(s, None)  # from the design cache when it holds it
     if args.choose and not d.certified and not args.repair:
         from ..core import design as designs
-        d = designs.design(s, choose=True)
+        d = designs.design(s, choose=True, given=d)
     if args.repair:
         return _repair(s, d, args)
     if args.save:

@@ -89,7 +89,8 @@ class _TaskLevel:
     funnel: FunnelSpec
 
 
-def design(s: Scenario, verify: bool = True, choose: bool | None = None) -> Design:
+def design(s: Scenario, verify: bool = True, choose: bool | None = None,
+           given: Design | None = None) -> Design:
     """Design every performance function of scenario ``s`` and check the paper's conditions.
 
     Where the design of the free parameters as given (``DesignSpec``) is not certified,
@@ -100,7 +101,7 @@ def design(s: Scenario, verify: bool = True, choose: bool | None = None) -> Desi
     the largest least margin; ``Design.chosen`` says what it moved. ``verify=False`` designs
     as given.
     """
-    given = design_as_given(s, verify)
+    given = given if given is not None else design_as_given(s, verify)  # ``given``: of ``s``
     if not verify or not (s.design.choose if choose is None else choose):
         return given
     from . import choose as choices

@@ -295,7 +295,7 @@ def repair(s: Scenario, given: Design | None = None) -> Repair:
     started = time.perf_counter()
     given = given if given is not None else design_of(s)
     if not given.certified and not given.chosen_tried:  # the free parameters first
-        given = design_of(s, choose=True)
+        given = design_of(s, choose=True, given=given)
     spec = given.scenario.design  # the free parameters as the best choice left them
     current = s.replace(design=replace(spec, choose=False), tick=s.tick, substep=s.substep)
     count = [0]
