@@ -379,6 +379,14 @@ class Inbox:
     draining the other channels, so that a flood on a key nobody waits for cannot fill
     its channel and stall Zenoh's receiving thread). A poke carries a random token of
     this process, so a remote message never passes for one.
+
+    Order across the two kinds: a cold message comes before every hot sample taken after
+    it was queued. One link delivers in the order sent, and a cold sample is queued
+    before its link's next sample reaches a channel, so a world's ``Membership`` of tick
+    k comes before its observation of tick k + 1, however long a backlog a paused process
+    finds (taken from the channels first, it once let an agent run 225 ticks on before
+    it read that it was lost). A liveliness change keeps its place after the data drained
+    with it: a process's last input comes before its token's end.
     """
 
     PERIOD = 0.1      # [s] how often the watchdog looks at a blocked main thread
@@ -390,6 +398,7 @@ class Inbox:
         self.subscribers: list[zenoh.Subscriber] = []
         self.hot: dict[str, Any] = {}          # key -> subscriber with a FIFO channel
         self.pending: deque[tuple[str, str, bytes]] = deque()  # drained, not yet returned
+        self.tokens: deque[tuple[str, str, bytes]] = deque()   # liveliness, after the data
         self.poke = os.urandom(16)
         self.expect: str | None = None         # the hot key the main thread is blocked on
         self.blocked_since = 0.0
@@ -445,19 +454,19 @@ class Inbox:
         while True:
             if self.pending:
                 return self.pending.popleft()
-            if channel is None or not self.queue.empty():
+            if channel is None or not self.queue.empty() or self.tokens:
                 # Data first: a process's last input comes before its token's end.
                 self._drain()
                 if self.pending:
                     return self.pending.popleft()
-            if not self.queue.empty():  # only this thread takes from it: still there
-                return self.queue.get_nowait()
+            if self.tokens:
+                return self.tokens.popleft()
             if channel is not None:
                 sample = channel.try_recv()
                 if sample is not None:
                     payload = sample.payload.to_bytes()
                     if payload != self.poke:
-                        return ("data", key, payload)
+                        return self._after_cold(("data", key, payload))
                     continue
             left = deadline - time.monotonic()
             if left <= 0:
@@ -467,10 +476,7 @@ class Inbox:
                     item = self.queue.get(timeout=min(left, self.PERIOD))
                 except queue.Empty:
                     continue
-                self._drain()  # data that came with it goes first
-                if not self.pending:
-                    return item
-                self.pending.append(item)
+                (self.pending if item[0] == "data" else self.tokens).append(item)
                 continue
             # Before blocking, what the other channels hold (a lost agent's late input,
             # a message of the next tick) is taken, so it is handled about when it came.
@@ -492,13 +498,32 @@ class Inbox:
             payload = sample.payload.to_bytes()
             # What came meanwhile on other keys, next in line; after a poke (the watchdog's,
             # every PERIOD of a long wait) always, so that no channel fills meanwhile.
-            if others or payload == self.poke:
-                self._drain(skip=expect)
             if payload != self.poke:
-                return ("data", key, payload)
+                item = self._after_cold(("data", key, payload))
+                if others:
+                    self._drain(skip=expect)
+                return item
+            self._drain(skip=expect)
+
+    def _after_cold(self, item: tuple[str, str, bytes]) -> tuple[str, str, bytes]:
+        """A hot sample just taken, or, if cold messages were queued before it was, the
+        first of those (the sample waits in ``pending`` behind them)."""
+        if self.queue.empty():
+            return item
+        self._cold()
+        self.pending.append(item)
+        return self.pending.popleft()
+
+    def _cold(self) -> None:
+        """Move the queued cold messages into ``pending`` (data) and ``tokens``."""
+        while not self.queue.empty():  # only this thread takes from it
+            item = self.queue.get_nowait()
+            (self.pending if item[0] == "data" else self.tokens).append(item)
 
     def _drain(self, skip: str | None = None) -> None:
-        """Move what the channels not waited on hold into ``pending``."""
+        """Move what the channels not waited on hold into ``pending``, behind the cold
+        messages queued before them."""
+        self._cold()
         for key, channel in self.hot.items():
             if key == skip:
                 continue

@@ -92,3 +92,31 @@ def test_a_blocked_wait_ends_at_its_timeout_with_nothing(pair, timeout):
     took = time.monotonic() - began
     assert took >= timeout  # never before it; how much after is the machine's load
     assert inbox.expect is None  # nobody pokes a key that is no longer waited on
+
+
+@pytest.mark.parametrize("others", [True, False])
+@pytest.mark.parametrize("expect", ["t/nbr/5", "t/obs/12", None])
+def test_a_cold_message_comes_before_the_backlog_sent_after_it(pair, expect, others):
+    """A paused agent wakes to a backlog: the world's Membership that lost it at tick k,
+    then its observations of ticks k + 1 on. Whichever key it waits on, the Membership
+    must come before every one of those observations, or the agent runs the ticks on with
+    the laws of an agent in the loop (it once ran 225 ticks so, then waited for ever)."""
+    router, client = pair
+    inbox = Inbox(router)
+    inbox.subscribe("t/obs/12", hot=True)
+    inbox.subscribe("t/nbr/5", hot=True)
+    inbox.subscribe("t/world/ctl")
+    assert reached(inbox, client)
+    client.put("t/world/ctl", b"lost at k")
+    for k in range(1, 41):
+        client.put("t/obs/12", b"obs %d" % k)
+        client.put("t/nbr/5", b"nbr %d" % k)
+    client.put("t/world/ctl", b"marker")  # sent last: once it is queued, all is here
+    assert wait_for(lambda: inbox.queue.qsize() == 2)
+    seen = []
+    while (item := inbox.get(0.2, expect, others=others)) is not None:
+        seen.append(item[2])
+    assert seen[0] == b"lost at k"
+    assert [p for p in seen if p.startswith(b"obs")] == [b"obs %d" % k for k in range(1, 41)]
+    assert [p for p in seen if p.startswith(b"nbr")] == [b"nbr %d" % k for k in range(1, 41)]
+    assert len(seen) == 82

@@ -492,7 +492,10 @@ def test_the_world_waits_for_a_recorder_that_falls_behind(paper):
     world.pace(k)
     # It read up to the first report that lets tick k go, and no further.
     assert world.recorded == 2 * RECORDER_WINDOW and world.paced
-    assert world.counters["rejected"] == 0 and not world.inbox.queue.empty()
+    # The two after it are still in the inbox (queued, or taken in order ahead of the
+    # hot channels: transport.Inbox).
+    assert world.counters["rejected"] == 0
+    assert len(world.inbox.pending) + world.inbox.queue.qsize() == 2
     world.pace(k + 5)
     assert world.recorded == 2 * RECORDER_WINDOW + 5
     assert world.counters["rejected"] == 0
