@@ -69,6 +69,9 @@ class Tee:
     def flush(self) -> None:
         self.writer.flush()
 
+    def flushed_whole(self) -> bool:
+        return self.writer.flushed_whole()
+
     def close(self) -> None:
         try:
             self.writer.close()

@@ -151,6 +151,7 @@ class Recorder:
         self.terminated = False  # set by SIGTERM (main)
         self.progress = lockstep_publisher(session, keys.recorder_progress)
         self.acked = -1
+        self.flushing: int | None = None  # the tick whose chunk is being flushed
         self.token = session.liveliness().declare_token(keys.recorder_alive)
         self.ids = s.agent_ids
         self.states: dict[int, dict[int, np.ndarray]] = defaultdict(dict)   # tick -> agent -> x
@@ -202,11 +203,13 @@ class Recorder:
         if self.reserved is not None:  # room for the words that follow
             self.reserved.release()
             self.reserved = None
+        self.writer.abandon()  # what its buffer held may fit in the room just freed
+        if self.flushing is not None and self.writer.flushed_whole():
+            self.acked = self.flushing  # its chunk is whole; its message indexes are not
         kept = (f"readable up to tick {self.acked} (t = {self.acked * self.s.tick:.3f} s)"
                 if self.acked >= 0 else "holds no tick")
         print(f"recorder: could not write {self.out}: {oserror_text(exc)}; the recording is "
               f"{kept}, and the rest of the run is not recorded", file=sys.stderr, flush=True)
-        self.writer.abandon()
         if self.live is not None:  # the live view ends with the recording
             self.live.close()
             self.live = None
@@ -358,7 +361,9 @@ class Recorder:
                     "max_error_over_delta": _max_abs(err) / delta[n]}, ns)
         self.last_tick = tick
         if tick - self.acked >= ACK_EVERY:  # on disk: the world may run further ahead
+            self.flushing = tick
             self.writer.flush()  # a chunk of ACK_EVERY ticks, compressed together
+            self.flushing = None
             self.progress.put(protocol.Recorded(tick).encode())
             self.acked = tick
         if self.live is not None:

@@ -56,6 +56,7 @@ from foxglove_schemas_protobuf.PointCloud_pb2 import PointCloud
 from foxglove_schemas_protobuf.PosesInFrame_pb2 import PosesInFrame
 from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
 from mcap.exceptions import McapError
+from mcap.opcode import Opcode
 from mcap.records import Channel, Chunk, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
@@ -207,6 +208,8 @@ class RecordingWriter:
                         for name, (encoding, data) in SCHEMAS.items()}
         self.channels: dict[tuple[str, str], int] = {}
         self.count = 0
+        self.path = Path(path)
+        self.synced = 0  # [bytes] the file's length the system had at the last flush
 
     def metadata(self, name: str, data: dict[str, str]) -> None:
         self.writer.add_metadata(name, data)
@@ -238,8 +241,31 @@ class RecordingWriter:
         return data
 
     def flush(self) -> None:
-        """End the chunk in progress (compressed, with its message indexes) and write it."""
+        """End the chunk in progress (compressed, with its message indexes) and hand it to
+        the system (the file's buffer too), so that a reader finds it."""
         self.writer.flush()
+        self.file.flush()
+        self.synced = self.file.tell()
+
+    def flushed_whole(self) -> bool:
+        """After a ``flush`` the disk refused: whether its chunk is whole in the file all
+        the same (the disk filled in the message indexes that follow it), so that a reader
+        has every message written before that flush. The records after the last good
+        flush are walked by their headers (opcode, length), up to the first chunk."""
+        try:
+            size = self.path.stat().st_size
+            with open(self.path, "rb") as f:
+                at = self.synced
+                while at + 9 <= size:
+                    f.seek(at)
+                    head = f.read(9)
+                    end = at + 9 + int.from_bytes(head[1:], "little")
+                    if head[0] == Opcode.CHUNK:
+                        return end <= size
+                    at = end
+        except OSError:
+            pass
+        return False
 
     def close(self) -> None:
         self.writer.finish()

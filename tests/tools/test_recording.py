@@ -246,6 +246,42 @@ def test_log_times_are_wall_clock_and_the_reader_gives_simulation_time(tmp_path)
     assert "at t = 0.290 s" in rec.end_note
 
 
+def test_a_flush_the_disk_refused_is_whole_exactly_when_its_chunk_is(tmp_path):
+    """A disk that fills in a flush may leave the chunk whole and its message indexes cut
+    (the recorder then says the flush's tick is readable), or the chunk cut (it is not).
+    ``flushed_whole`` is asked of the file cut at every length from the last good flush
+    on, and must agree with the reader at each."""
+    import numpy as np
+
+    from swarm_runtime.tools.recorder import message_json
+    from swarm_runtime.tools.recording import RecordingWriter, message_schema_name
+    path = tmp_path / "r.mcap"
+    w = RecordingWriter(path)
+    w.metadata("scenario", {"toml": "", "name": "x", "run": "r"})
+
+    def obs(k):
+        m = protocol.Observation(1, k, k * 0.01, np.full(3, k * 0.5), {})
+        w.write("/world/obs/1", message_schema_name(m), message_json(m), k * 10_000_000)
+    for k in range(10):
+        obs(k)
+    w.flush()
+    good = w.synced
+    assert good == path.stat().st_size  # a flush leaves nothing in the file's buffer
+    for k in range(10, 20):
+        obs(k)
+    w.writer.flush()  # the next flush, its bookkeeping not done: as if it had raised
+    w.file.flush()
+    whole = path.read_bytes()
+    verdicts = set()
+    for cut in range(good, len(whole) + 1, 7):
+        path.write_bytes(whole[:cut])
+        ticks = [m["tick"] for _, _, m in read_recording(path).messages]
+        assert ticks in (list(range(10)), list(range(20))), cut
+        assert w.flushed_whole() == (ticks[-1] == 19), cut
+        verdicts.add(w.flushed_whole())
+    assert verdicts == {True, False}
+
+
 def test_a_recording_without_start_metadata_keeps_its_log_times(tmp_path):
     """Recordings from before the ``start`` metadata logged simulation time: read as is."""
     from mcap.writer import Writer
