@@ -292,6 +292,16 @@ def _last_words(log) -> str:
     return _SOURCE.sub("", last).rstrip(".")[:400]  # not where in winit's source it failed
 
 
+def _abandoned_class():
+    """A RecordingStream whose collection does not flush it (see ``RerunSink.close``)."""
+    import rerun as rr
+
+    class Abandoned(rr.RecordingStream):
+        def __del__(self) -> None:
+            pass
+    return Abandoned
+
+
 class RerunSink:
     """Streams ticks of a run to Rerun."""
 
@@ -438,7 +448,16 @@ class RerunSink:
 
     def close(self) -> None:
         # Bounded: a viewer closed while the run went on must not hold the recorder's end.
-        self.rec.flush(timeout_sec=FLUSH_TIMEOUT)
+        try:
+            self.rec.flush(timeout_sec=FLUSH_TIMEOUT)
+        except RuntimeError:
+            # The sink cannot take what is left (a full disk under an .rrd). rerun-sdk
+            # would wait for it without bound twice more: when the stream is collected
+            # (its __del__ disconnects the streams nobody holds, flushing each) and at
+            # exit (its handler flushes every sink). Neither runs for this stream.
+            self.rr.unregister_shutdown()
+            self.rec.__class__ = _abandoned_class()
+            raise
         self.rr.disconnect(recording=self.rec)
 
 
