@@ -181,3 +181,53 @@ def test_the_gradient_condition_is_shown_or_said(paper):
         return stl.smooth_robustness(psi, view, d.eta)
     best = optimize.minimize(lambda p: -rho(p), x0[1][:2], method="Nelder-Mead")
     assert task.rho_init < -best.fun < task.rho_max
+
+
+def _vertex_least(d, cluster, t):
+    """The inner max at every combination of the estimates' polygon vertices at time t, by
+    enumeration (the case study's cluster {5, 9-13} reads two estimates: 256 of them)."""
+    import itertools
+    import math
+    from swarm_runtime.core.design.joint import InnerProblem
+    disks = reach.agent_disks(d, t)
+    owners = sorted(i for i in cluster if i in d.tasks)
+    need = {i: d.tasks[i].rho_max - (1 - feasibility.MARGIN) * reach.Gamma_bar_range(
+        d, i, t, t)[0] for i in owners}
+    slots = [(i, m) for i in owners for m in d.tasks[i].estimated]
+    free = sorted({a for i in owners for a in d.tasks[i].known})
+    x0 = {a.id: np.asarray(a.x0, float) for a in d.scenario.agents}
+    ring = feasibility._polygon(feasibility.BOUNDARY_POINTS)
+    vertices = {(i, m): np.asarray(disks[m].centre) + (disks[m].radius + math.sqrt(2) *
+                                                       reach.delta_max(d, i, m, t, t)) * ring
+                for i, m in slots}
+    problem = InnerProblem(d, owners, free, x0, need)
+    values = [problem.solve(dict(zip(slots, pick)))[0]
+              for pick in itertools.product(*vertices.values())]
+    return min(values), len(slots)
+
+
+@pytest.mark.parametrize("t", [3.75, 4.0])
+def test_the_least_over_several_estimates_is_proven_not_searched(paper, t):
+    """With two estimates the search's least is a value at one place; the margin is the
+    branch and bound's bound over every combination: at most the enumerated least, within
+    PROOF_SLACK of it, and the search's least at least that."""
+    _, d = paper
+    cluster = (5, 9, 10, 11, 12, 13)
+    least, slots = _vertex_least(d, cluster, t)
+    assert slots == 2
+    m = feasibility.cluster_margin(d, cluster, t, reach.agent_disks(d, t))
+    assert m.margin <= least + 1e-6  # the solver's own noise between two solves
+    assert m.margin >= (1 - feasibility.PROOF_SLACK) * least - 1e-6
+    assert m.searched >= least - 1e-6
+
+
+def test_a_search_that_misses_the_worst_place_does_not_lift_the_margin(paper, monkeypatch):
+    """No sweeps: the search stays at the disks' centres, where the cluster does better than
+    at its worst vertex; the margin must still be a bound on every vertex."""
+    _, d = paper
+    cluster, t = (5, 9, 10, 11, 12, 13), 4.0
+    least, _ = _vertex_least(d, cluster, t)
+    monkeypatch.setattr(feasibility, "SWEEPS", 0)
+    m = feasibility.cluster_margin(d, cluster, t, reach.agent_disks(d, t))
+    assert m.searched > least + 1.0  # the centres are far from the worst place
+    assert m.margin <= least + 1e-6

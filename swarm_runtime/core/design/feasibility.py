@@ -30,11 +30,13 @@ The check here closes that gap with sets a reader can verify by hand:
   disk is replaced by the 16-gon circumscribed about it, which holds it: for one
   estimate the least value over the polygon's vertices bounds the disk's minimum from
   below. For several, the search visits the vertices of the product by coordinate
-  sweeps (up to three, until one finds nothing lower): numerical, not a proof of the
-  global minimum. On the 200-scenario sweep, the 8 points on the circle and one sweep
-  that stood here before missed a worst case by 0.52 to 1.03 (16 robots, seed 30: 8
-  points -1.03, 16 points -0.73, 32 points -0.52 below zero; the design had been
-  certified).
+  sweeps (up to three, until one finds nothing lower), which finds a worst place but
+  proves nothing of the others; where it finds the margin positive, a branch and bound
+  over the combinations of vertices (``_proven_least``) proves a bound, and that bound is
+  the margin. Where it proves less than zero and the search found no place that fails,
+  the check holds on a caveat, not certified. (On the 200-scenario sweep, the 8 points
+  on the circle and one sweep that stood here before missed a worst case by 0.52 to
+  1.03: 16 robots, seed 30, a design that had been certified.)
 - ``margin_over_time``: the margin for every t in [0, end of the cluster's last window],
   not at sample times. Over a cell [a, b] every disk is taken at its largest and every
   level at its highest (each is an exponential of eq. (8), or a monotone function of
@@ -77,6 +79,9 @@ MARGIN = 0.1          # share of Gamma_bar(t) kept between the reachable level a
 BOUNDARY_POINTS = 16  # vertices per estimate of the polygon circumscribed about its disk
 SWEEPS = 3            # coordinate sweeps of the outer search (it stops when one finds nothing)
 POOL = 16             # cluster states kept to rule vertices out without a solve
+PROOF_SOLVES = 96     # inner problems a proof over several estimates may solve per call
+PROOF_INSTANCES = 600  # task instances one of its problems may hold (combinations of points)
+PROOF_SLACK = 0.05    # a proof stops once its bound is within this share of the search's least
 
 
 
@@ -97,6 +102,14 @@ class ClusterMargin:
     at_best: bool = False         # formation members were placed at their best, not searched
     radius: dict = field(default_factory=dict)  # (owner, estimated agent) -> searched radius
     solves: int = 0               # inner problems solved to find it
+    # The search's least over the places it visited, where ``margin`` is a proof's bound
+    # below it (several estimates: ``_proven_least``); None where they are the same.
+    found: float | None = None
+
+    @property
+    def searched(self) -> float:
+        """The least value the search met at an actual place of the estimates."""
+        return self.margin if self.found is None else self.found
 
 
 def _polygon(sides: int) -> np.ndarray:
@@ -212,8 +225,66 @@ def cluster_margin(design, cluster, t: float, disks: dict[int, Disk],
             improved |= moved
         if not improved:
             break
+    found = None
+    if best > 0 and len(searched) >= 2 and not movable:
+        # The sweeps' least is a value at one place, not a bound over all: prove one.
+        proven, more = _proven_least(problem_for=lambda vertices: InnerProblem(
+            design, owners, free, x0, need, vertices=vertices),
+            vertices={slot: centre[slot] + radius[slot] * ring for slot in slots},
+            owners={slot[0] for slot in slots}, start=pool[-1] if pool else None,
+            target=(1.0 - PROOF_SLACK) * best)
+        solves += more
+        best, found = min(best, proven), best
     return ClusterMargin(best, binding, {k: tuple(map(float, v)) for k, v in y.items()}, (),
-                         formation, formation_at_best, radius, solves)
+                         formation, formation_at_best, radius, solves, found)
+
+
+def _proven_least(problem_for, vertices: dict, owners: set, start, target: float
+                  ) -> tuple[float, int]:
+    """A lower bound on the least over every combination of the estimates' polygon
+    vertices of the inner max (so on the outer min over the polygons, the inner max being
+    concave in the estimates), and the problems solved.
+
+    Branch and bound on the combinations: a box (a set of each slot's vertices) is bounded
+    from below by one cluster state that serves all its combinations at once (``problem_for``
+    with those vertices: the max-min is at most the min-max), and a box's bound is at least
+    its parent's (fewer combinations to serve). The lowest box is split at its slot with
+    the most vertices, until the lowest bound reaches ``target`` (> 0: every box is then
+    above it, proven), a box of single vertices is the lowest (the bound there is the
+    solver's value at one place: nothing is left to split), or ``PROOF_SOLVES`` problems
+    were solved. What is returned is the lowest bound of the boxes left: a bound on every
+    combination.
+    """
+    import heapq
+    solves = 0
+
+    def bound(box, parent: float, guess) -> tuple[float, object]:
+        nonlocal solves
+        combos = {o: math.prod(len(ix) for (i, _), ix in box.items() if i == o) for o in owners}
+        if sum(combos.values()) > PROOF_INSTANCES:
+            return parent, guess  # too many combinations to serve at once: split it first
+        problem = problem_for({slot: vertices[slot][list(ix)] for slot, ix in box.items()})
+        problem.start = guess
+        solves += 1
+        value, _ = problem.solve({})
+        return max(value, parent), problem.start
+
+    root = {slot: tuple(range(len(points))) for slot, points in vertices.items()}
+    value, guess = bound(root, -math.inf, start)
+    heap = [(value, 0, root, guess)]
+    made = 1
+    while True:
+        value, _, box, guess = heap[0]
+        widest = max(box, key=lambda slot: len(box[slot]))
+        if value >= target or len(box[widest]) == 1 or solves >= PROOF_SOLVES:
+            return value, solves
+        heapq.heappop(heap)
+        ix = box[widest]
+        for part in (ix[: len(ix) // 2], ix[len(ix) // 2:]):
+            child = {**box, widest: part}
+            v, g = bound(child, value, guess)
+            heapq.heappush(heap, (v, made, child, g))
+            made += 1
 
 
 # is positive and at most end / RESOLUTION wide, or a time inside it fails by itself, or
@@ -305,7 +376,7 @@ def margin_over_time(design, cluster, cache=None, formation_at_best=False) -> Ma
         mid = 0.5 * (cell[0] + cell[1])
         if m.margin <= 0:
             point = evaluate(mid, mid, one_state=False)
-            if point.margin <= 0:
+            if point.searched <= 0:  # a place of the estimates where it fails
                 failed = (mid, point)
                 break
         del results[cell]
@@ -356,6 +427,19 @@ def robust_checks(design) -> list:
         over = margin_over_time(design, cluster, cache)
         m, when = over.worst, _when(over.span)
         caveat, short = "", 0.0
+        if m.margin <= 0 and m.searched > 0 and over.failed_at is None:
+            # Every place the search met holds; the bound over all places does not prove
+            # it (several estimates: ``_proven_least`` ran out of problems to solve).
+            read = sorted({a for _, a in m.worst})
+            checks.append(Check(
+                STEP_C, cluster_label(cluster), m.searched,
+                f"least found {m.searched:.4g} at {when} (phi_{m.binding}), proven "
+                f"{m.margin:.4g}; {over.cells} cells over [0, {over.end:.3g}] s",
+                f"at {when} the least found at the places searched is {m.searched:.4g}, but "
+                f"the bound over every place of agent(s) {read} proves only {m.margin:.4g}: "
+                "the search's least is not a proof, so the check holds on this caveat",
+                -m.margin / max(abs(design.tasks[m.binding].rho_max), 1e-9)))
+            continue
         if m.margin <= 0 and not m.unbounded and m.formation:
             best = margin_over_time(design, cluster, cache, formation_at_best=True)
             if best.margin > 0:
