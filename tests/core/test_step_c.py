@@ -30,15 +30,36 @@ def _step_c(d, cluster):
     return c
 
 
-def test_a_cell_bounds_every_time_inside_it(paper):
-    """The cell's bound is at most the margin at each time of the cell (case study, the
-    cluster whose least margin is between the old sample times)."""
+@pytest.mark.parametrize("a,b", [(3.5, 4.0), (4.0, 4.5), (1.0, 1.5)])
+def test_a_cell_bounds_every_time_inside_it(paper, a, b):
+    """The cell's bound is at most the least the search meets at each time of the cell on
+    the cell's disks (case study, the cluster whose least margin is between the old sample
+    times). The margin at a time on that time's own disks is no comparison: those disks
+    are each a bound on where the agents are, and one need not hold the other (the disks
+    at t = 4.0 reach 3.6 m outside the cell [4.0, 4.5]'s, where no agent is)."""
     _, d = paper
     cluster = (5, 9, 10, 11, 12, 13)
-    a, b = 3.5, 4.0
-    cell = feasibility.cluster_margin(d, cluster, a, reach.agent_disks(d, a, b), until=b)
-    times = np.linspace(a, b, 5)
-    assert all(cell.margin <= _margin_at(d, cluster, t) + 1e-9 for t in times)
+    disks = reach.agent_disks(d, a, b)
+    cell = feasibility.cluster_margin(d, cluster, a, disks, until=b)
+    for t in np.linspace(a, b, 5):
+        assert cell.margin <= feasibility.cluster_margin(d, cluster, t, disks).searched + 1e-6
+
+
+def test_the_cell_disks_hold_every_robot_of_a_run_at_every_tick_of_the_cell(paper, reference):
+    """Where the agents of the case study's run are, at every tick: inside the disks of
+    every cell that holds the tick (``reach.agent_disks`` over [a, b])."""
+    _, d = paper
+    times = reference.times
+    for a in np.arange(0.0, 5.0, 0.25):
+        b = a + 0.25
+        disks = reach.agent_disks(d, a, b)
+        ticks = (times >= a - 1e-12) & (times <= b + 1e-12)
+        for row, agent in enumerate(d.scenario.agent_ids):
+            disk = disks[agent]
+            if not disk.bounded:
+                continue
+            far = np.linalg.norm(reference.X[ticks, row, :2] - np.asarray(disk.centre), axis=1)
+            assert far.max() <= disk.radius + 1e-9, (agent, a, far.max(), disk.radius)
 
 
 def test_the_case_study_reports_its_least_margin_over_time(paper):
