@@ -244,11 +244,15 @@ def test_the_least_over_several_estimates_is_proven_not_searched(paper, t):
 
 def test_a_search_that_misses_the_worst_place_does_not_lift_the_margin(paper, monkeypatch):
     """No sweeps: the search stays at the disks' centres, where the cluster does better than
-    at its worst vertex; the margin must still be a bound on every vertex."""
+    at its worst vertex (as the margin would say without the proof); the margin is still a
+    bound on every vertex, and the proof's last box is the worst combination itself."""
     _, d = paper
     cluster, t = (5, 9, 10, 11, 12, 13), 4.0
     least, _ = _vertex_least(d, cluster, t)
     monkeypatch.setattr(feasibility, "SWEEPS", 0)
     m = feasibility.cluster_margin(d, cluster, t, reach.agent_disks(d, t))
-    assert m.searched > least + 1.0  # the centres are far from the worst place
     assert m.margin <= least + 1e-6
+    assert m.searched == pytest.approx(least, abs=1e-6)
+    monkeypatch.setattr(feasibility, "_proven_least", lambda *a, **k: (np.inf, 0, None))
+    unproven = feasibility.cluster_margin(d, cluster, t, reach.agent_disks(d, t))
+    assert unproven.margin > least + 1.0  # the centres are far from the worst place

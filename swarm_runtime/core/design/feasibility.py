@@ -228,19 +228,20 @@ def cluster_margin(design, cluster, t: float, disks: dict[int, Disk],
     found = None
     if best > 0 and len(searched) >= 2 and not movable:
         # The sweeps' least is a value at one place, not a bound over all: prove one.
-        proven, more = _proven_least(problem_for=lambda vertices: InnerProblem(
+        proven, more, place = _proven_least(problem_for=lambda vertices: InnerProblem(
             design, owners, free, x0, need, vertices=vertices),
             vertices={slot: centre[slot] + radius[slot] * ring for slot in slots},
             owners={slot[0] for slot in slots}, start=pool[-1] if pool else None,
             target=(1.0 - PROOF_SLACK) * best)
         solves += more
-        best, found = min(best, proven), best
+        found = best if place is None else min(best, place)  # its last box: one place
+        best = min(best, proven)
     return ClusterMargin(best, binding, {k: tuple(map(float, v)) for k, v in y.items()}, (),
                          formation, formation_at_best, radius, solves, found)
 
 
 def _proven_least(problem_for, vertices: dict, owners: set, start, target: float
-                  ) -> tuple[float, int]:
+                  ) -> tuple[float, int, float | None]:
     """A lower bound on the least over every combination of the estimates' polygon
     vertices of the inner max (so on the outer min over the polygons, the inner max being
     concave in the estimates), and the problems solved.
@@ -252,8 +253,10 @@ def _proven_least(problem_for, vertices: dict, owners: set, start, target: float
     the most vertices, until the lowest bound reaches ``target`` (> 0: every box is then
     above it, proven), a box of single vertices is the lowest (the bound there is the
     solver's value at one place: nothing is left to split), or ``PROOF_SOLVES`` problems
-    were solved. What is returned is the lowest bound of the boxes left: a bound on every
-    combination.
+    were solved. What is returned is the lowest bound of the boxes left (a bound on every
+    combination), the problems solved, and, where that box is a single combination, the
+    solver's value there: a place the search may have missed (the case study's bounded
+    variant under its worst push: the sweeps' least 13.2, one combination -0.08).
     """
     import heapq
     solves = 0
@@ -276,8 +279,10 @@ def _proven_least(problem_for, vertices: dict, owners: set, start, target: float
     while True:
         value, _, box, guess = heap[0]
         widest = max(box, key=lambda slot: len(box[slot]))
-        if value >= target or len(box[widest]) == 1 or solves >= PROOF_SOLVES:
-            return value, solves
+        if len(box[widest]) == 1:
+            return value, solves, value
+        if value >= target or solves >= PROOF_SOLVES:
+            return value, solves, None
         heapq.heappop(heap)
         ix = box[widest]
         for part in (ix[: len(ix) // 2], ix[len(ix) // 2:]):
